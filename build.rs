@@ -1,0 +1,25 @@
+//! Compiles the C++ side of the OpenVDB bridge (cpp/) against Debian's libopenvdb-dev.
+
+fn main() {
+    let header = std::path::Path::new("/usr/include/openvdb/openvdb.h");
+    let boost = std::path::Path::new("/usr/include/boost/version.hpp");
+    if !header.exists() || !boost.exists() {
+        eprintln!(
+            "\n\ncumulus needs the OpenVDB and Boost headers to build.\n\
+             Install them with:  sudo apt-get install -y libopenvdb-dev libboost-dev\n\n"
+        );
+        panic!("OpenVDB development files not found (libopenvdb-dev, libboost-dev)");
+    }
+    cxx_build::bridge("src/vdb.rs")
+        .file("cpp/vdb_bridge.cc")
+        .std("c++17")
+        .flag_if_supported("-Wno-deprecated-declarations")
+        .opt_level(2)
+        .compile("cumulus_vdb");
+    for lib in ["openvdb", "tbb", "Imath-3_1"] {
+        println!("cargo:rustc-link-lib={lib}");
+    }
+    println!("cargo:rerun-if-changed=cpp/vdb_bridge.cc");
+    println!("cargo:rerun-if-changed=cpp/vdb_bridge.h");
+    println!("cargo:rerun-if-changed=src/vdb.rs");
+}

@@ -1,0 +1,330 @@
+// See vdb_bridge.h. Exceptions thrown here reach Rust as `cxx::Exception`
+// (every bridge function is declared as returning Result).
+#include "cumulus/cpp/vdb_bridge.h"
+
+#include <cmath>
+#include <limits>
+#include <mutex>
+#include <sstream>
+#include <stdexcept>
+
+#include <openvdb/io/File.h>
+#include <openvdb/tools/Dense.h>
+
+#include "cumulus/src/vdb.rs.h"
+
+namespace cumulus {
+namespace {
+
+using openvdb::Coord;
+using openvdb::CoordBBox;
+
+void init_once() {
+  // Without initialize() grid types are unregistered and every read fails.
+  static std::once_flag flag;
+  std::call_once(flag, [] { openvdb::initialize(); });
+}
+
+std::string to_std(rust::Str s) { return std::string(s.data(), s.size()); }
+
+CoordBBox box_of(std::array<int32_t, 3> index_min, std::array<uint64_t, 3> dims) {
+  for (auto d : dims) {
+    if (d == 0 || d > uint64_t(std::numeric_limits<int32_t>::max()))
+      throw std::invalid_argument("grid dimensions must be between 1 and 2^31-1");
+  }
+  Coord lo(index_min[0], index_min[1], index_min[2]);
+  Coord hi(lo.x() + int32_t(dims[0]) - 1, lo.y() + int32_t(dims[1]) - 1,
+           lo.z() + int32_t(dims[2]) - 1);
+  return CoordBBox(lo, hi);
+}
+
+openvdb::GridClass class_of(rust::Str name) {
+  auto c = openvdb::GridBase::stringToGridClass(to_std(name));
+  if (c == openvdb::GRID_UNKNOWN && to_std(name) != "unknown" && !name.empty())
+    throw std::invalid_argument("unknown grid class '" + to_std(name) + "'");
+  return c;
+}
+
+void insert_meta(openvdb::MetaMap& map, rust::Slice<const MetaValue> meta) {
+  for (const MetaValue& m : meta) {
+    std::string key = to_std(m.key), kind = to_std(m.kind);
+    if (kind == "string") {
+      map.insertMeta(key, openvdb::StringMetadata(to_std(m.text)));
+    } else if (kind == "int") {
+      if (m.int_value >= std::numeric_limits<int32_t>::min() &&
+          m.int_value <= std::numeric_limits<int32_t>::max())
+        map.insertMeta(key, openvdb::Int32Metadata(int32_t(m.int_value)));
+      else
+        map.insertMeta(key, openvdb::Int64Metadata(m.int_value));
+    } else if (kind == "float") {
+      map.insertMeta(key, openvdb::DoubleMetadata(m.float_value));
+    } else if (kind == "bool") {
+      map.insertMeta(key, openvdb::BoolMetadata(m.int_value != 0));
+    } else if (kind == "vec3") {
+      map.insertMeta(key, openvdb::Vec3DMetadata(openvdb::Vec3d(
+                              m.vec3_value[0], m.vec3_value[1], m.vec3_value[2])));
+    } else {
+      throw std::invalid_argument("metadata '" + key + "': unsupported kind '" + kind + "'");
+    }
+  }
+}
+
+rust::Vec<MetaValue> meta_of(const openvdb::MetaMap& map) {
+  rust::Vec<MetaValue> out;
+  for (auto it = map.beginMeta(); it != map.endMeta(); ++it) {
+    const openvdb::Metadata& v = *it->second;
+    MetaValue m;
+    m.key = it->first;
+    m.text = v.str();
+    m.int_value = 0;
+    m.float_value = 0;
+    m.vec3_value = {0, 0, 0};
+    std::string t = v.typeName();
+    if (t == "string") {
+      m.kind = "string";
+    } else if (t == "int32" || t == "int64") {
+      m.kind = "int";
+      m.int_value = t == "int32" ? static_cast<const openvdb::Int32Metadata&>(v).value()
+                                 : static_cast<const openvdb::Int64Metadata&>(v).value();
+    } else if (t == "bool") {
+      m.kind = "bool";
+      m.int_value = static_cast<const openvdb::BoolMetadata&>(v).value() ? 1 : 0;
+    } else if (t == "float" || t == "double") {
+      m.kind = "float";
+      m.float_value = t == "float" ? static_cast<const openvdb::FloatMetadata&>(v).value()
+                                   : static_cast<const openvdb::DoubleMetadata&>(v).value();
+    } else if (t == "vec3s" || t == "vec3d" || t == "vec3i") {
+      m.kind = "vec3";
+      openvdb::Vec3d x(0.0);
+      if (t == "vec3s") x = static_cast<const openvdb::Vec3SMetadata&>(v).value();
+      if (t == "vec3d") x = static_cast<const openvdb::Vec3DMetadata&>(v).value();
+      if (t == "vec3i") x = static_cast<const openvdb::Vec3IMetadata&>(v).value();
+      m.vec3_value = {x[0], x[1], x[2]};
+    } else {
+      m.kind = t;  // reported as text
+    }
+    out.push_back(std::move(m));
+  }
+  return out;
+}
+
+struct Stats {
+  double min = std::numeric_limits<double>::infinity();
+  double max = -std::numeric_limits<double>::infinity();
+  double sum = 0;
+  uint64_t count = 0, nonfinite = 0;
+  void add(double v, uint64_t n) {
+    if (!std::isfinite(v)) { nonfinite += n; return; }
+    min = std::min(min, v);
+    max = std::max(max, v);
+    sum += v * double(n);
+    count += n;
+  }
+};
+
+// Statistics over active values (tiles weighted by their voxel count);
+// vectors by magnitude.
+template <typename GridT>
+Stats stats_of(const GridT& grid) {
+  Stats s;
+  for (auto it = grid.cbeginValueOn(); it; ++it) {
+    double v;
+    if constexpr (openvdb::VecTraits<typename GridT::ValueType>::IsVec)
+      v = double(it->length());
+    else
+      v = double(*it);
+    s.add(v, it.getVoxelCount());
+  }
+  return s;
+}
+
+GridHeader header_of(const openvdb::GridBase& grid, bool with_stats) {
+  GridHeader h;
+  h.name = grid.getName();
+  h.value_type = grid.valueType();
+  h.grid_class = openvdb::GridBase::gridClassToString(grid.getGridClass());
+  h.half_float = grid.saveFloatAsHalf();
+  CoordBBox box = grid.evalActiveVoxelBoundingBox();
+  h.empty = box.empty();
+  h.bbox_min = {box.min().x(), box.min().y(), box.min().z()};
+  h.bbox_max = {box.max().x(), box.max().y(), box.max().z()};
+  h.active_voxels = grid.activeVoxelCount();
+  const openvdb::math::Transform& xf = grid.transform();
+  openvdb::Vec3d vs = xf.voxelSize();
+  h.voxel_size = {vs[0], vs[1], vs[2]};
+  h.linear = xf.isLinear();
+  openvdb::Mat4d m = xf.baseMap()->getAffineMap()->getMat4();
+  // OpenVDB stores row vectors (p' = p * M); hand Rust the column form.
+  for (int r = 0; r < 4; ++r)
+    for (int c = 0; c < 4; ++c) h.index_to_world[r * 4 + c] = m[c][r];
+  h.metadata = meta_of(grid);
+  h.background = 0;
+  h.has_stats = false;
+  h.min = h.max = h.mean = 0;
+  h.nonfinite = 0;
+  Stats s;
+  if (auto g = dynamic_cast<const openvdb::FloatGrid*>(&grid)) {
+    h.background = g->background();
+    if (with_stats) { s = stats_of(*g); h.has_stats = true; }
+  } else if (auto g = dynamic_cast<const openvdb::DoubleGrid*>(&grid)) {
+    h.background = g->background();
+    if (with_stats) { s = stats_of(*g); h.has_stats = true; }
+  } else if (auto g = dynamic_cast<const openvdb::Int32Grid*>(&grid)) {
+    h.background = g->background();
+    if (with_stats) { s = stats_of(*g); h.has_stats = true; }
+  } else if (auto g = dynamic_cast<const openvdb::Vec3SGrid*>(&grid)) {
+    if (with_stats) { s = stats_of(*g); h.has_stats = true; }
+  } else if (auto g = dynamic_cast<const openvdb::Vec3DGrid*>(&grid)) {
+    if (with_stats) { s = stats_of(*g); h.has_stats = true; }
+  }
+  if (h.has_stats) {
+    h.nonfinite = s.nonfinite;
+    if (s.count > 0) { h.min = s.min; h.max = s.max; h.mean = s.sum / double(s.count); }
+  }
+  return h;
+}
+
+openvdb::math::Transform::Ptr transform_of(double voxel_size, std::array<double, 3> origin) {
+  if (!(voxel_size > 0) || !std::isfinite(voxel_size))
+    throw std::invalid_argument("voxel size must be a positive finite number");
+  auto xf = openvdb::math::Transform::createLinearTransform(voxel_size);
+  xf->postTranslate(openvdb::Vec3d(origin[0], origin[1], origin[2]));
+  return xf;
+}
+
+std::unique_ptr<openvdb::io::File> open_file(rust::Str path) {
+  init_once();
+  auto file = std::make_unique<openvdb::io::File>(to_std(path));
+  // Delayed loading maps the file and reads leaves later, where a damaged
+  // file could fail outside any try block: read everything up front.
+  file->open(/*delayLoad=*/false);
+  return file;
+}
+
+template <typename DenseValueT, typename GridT>
+void copy_to(const GridT& grid, const CoordBBox& box, DenseValueT* out) {
+  openvdb::tools::Dense<DenseValueT, openvdb::tools::LayoutXYZ> dense(box, out);
+  openvdb::tools::copyToDense(grid, dense);
+}
+
+}  // namespace
+
+std::unique_ptr<VdbWriter> new_writer() {
+  init_once();
+  return std::make_unique<VdbWriter>();
+}
+
+void add_scalar_grid(VdbWriter& writer, rust::Str name, rust::Str grid_class,
+                     std::array<int32_t, 3> index_min, std::array<uint64_t, 3> dims,
+                     rust::Slice<const float> data, double voxel_size,
+                     std::array<double, 3> origin, bool half, float background,
+                     float tolerance, rust::Slice<const MetaValue> meta) {
+  CoordBBox box = box_of(index_min, dims);
+  if (uint64_t(box.volume()) != data.size())
+    throw std::invalid_argument("grid '" + to_std(name) + "': data length does not match dimensions");
+  auto grid = openvdb::FloatGrid::create(background);
+  // Dense only reads through this pointer (copyFromDense takes it const).
+  openvdb::tools::Dense<float, openvdb::tools::LayoutXYZ> dense(box, const_cast<float*>(data.data()));
+  openvdb::tools::copyFromDense(dense, *grid, tolerance);
+  grid->setName(to_std(name));
+  grid->setGridClass(class_of(grid_class));
+  grid->setTransform(transform_of(voxel_size, origin));
+  grid->setSaveFloatAsHalf(half);
+  insert_meta(*grid, meta);
+  writer.grids.push_back(grid);
+}
+
+void add_vector_grid(VdbWriter& writer, rust::Str name, rust::Str grid_class,
+                     std::array<int32_t, 3> index_min, std::array<uint64_t, 3> dims,
+                     rust::Slice<const float> data, double voxel_size,
+                     std::array<double, 3> origin, bool half, float tolerance,
+                     rust::Slice<const MetaValue> meta) {
+  CoordBBox box = box_of(index_min, dims);
+  if (uint64_t(box.volume()) * 3 != data.size())
+    throw std::invalid_argument("grid '" + to_std(name) + "': data length does not match dimensions");
+  static_assert(sizeof(openvdb::Vec3f) == 3 * sizeof(float), "Vec3f must be three packed floats");
+  auto grid = openvdb::Vec3SGrid::create(openvdb::Vec3f(0));
+  auto* cells = reinterpret_cast<openvdb::Vec3f*>(const_cast<float*>(data.data()));
+  openvdb::tools::Dense<openvdb::Vec3f, openvdb::tools::LayoutXYZ> dense(box, cells);
+  openvdb::tools::copyFromDense(dense, *grid, openvdb::Vec3f(tolerance));
+  grid->setName(to_std(name));
+  grid->setGridClass(class_of(grid_class));
+  grid->setTransform(transform_of(voxel_size, origin));
+  grid->setSaveFloatAsHalf(half);
+  insert_meta(*grid, meta);
+  writer.grids.push_back(grid);
+}
+
+void write_file(const VdbWriter& writer, rust::Str path, uint32_t compression,
+                rust::Slice<const MetaValue> meta) {
+  init_once();
+  openvdb::MetaMap file_meta;
+  insert_meta(file_meta, meta);
+  openvdb::io::File file(to_std(path));
+  file.setCompression(compression);
+  file.write(writer.grids, file_meta);
+  file.close();
+}
+
+FileHeader read_file_header(rust::Str path, bool with_stats) {
+  auto file = open_file(path);
+  FileHeader h;
+  h.library_version = std::to_string(file->libraryVersion().first) + "." + std::to_string(file->libraryVersion().second);
+  h.file_version = file->fileVersion();
+  openvdb::MetaMap::Ptr meta = file->getMetadata();
+  h.metadata = meta_of(*meta);
+  // readGrid by name would miss the second of two grids with one name.
+  openvdb::GridPtrVecPtr grids = file->getGrids();
+  for (const auto& g : *grids) h.grids.push_back(header_of(*g, with_stats));
+  file->close();
+  return h;
+}
+
+std::unique_ptr<LoadedGrid> load_grid(rust::Str path, rust::Str name) {
+  auto file = open_file(path);
+  std::string wanted = to_std(name);
+  if (!file->hasGrid(wanted)) {
+    std::string names;
+    for (auto it = file->beginName(); it != file->endName(); ++it)
+      names += (names.empty() ? "" : ", ") + it.gridName();
+    throw openvdb::KeyError("no grid named '" + wanted + "' (grids in file: " +
+                            (names.empty() ? "none" : names) + ")");
+  }
+  auto out = std::make_unique<LoadedGrid>();
+  out->grid = file->readGrid(wanted);
+  file->close();
+  return out;
+}
+
+GridHeader loaded_header(const LoadedGrid& grid) { return header_of(*grid.grid, false); }
+
+void copy_scalar(const LoadedGrid& grid, std::array<int32_t, 3> index_min,
+                 std::array<uint64_t, 3> dims, rust::Slice<float> out) {
+  CoordBBox box = box_of(index_min, dims);
+  if (uint64_t(box.volume()) != out.size()) throw std::invalid_argument("output buffer size mismatch");
+  if (auto g = openvdb::GridBase::grid<openvdb::FloatGrid>(grid.grid)) {
+    copy_to(*g, box, out.data());
+  } else if (auto g = openvdb::GridBase::grid<openvdb::DoubleGrid>(grid.grid)) {
+    copy_to(*g, box, out.data());
+  } else {
+    throw openvdb::TypeError("grid '" + grid.grid->getName() + "' holds " +
+                             grid.grid->valueType() + " values, not scalars (float or double)");
+  }
+}
+
+void copy_vector(const LoadedGrid& grid, std::array<int32_t, 3> index_min,
+                 std::array<uint64_t, 3> dims, rust::Slice<float> out) {
+  CoordBBox box = box_of(index_min, dims);
+  if (uint64_t(box.volume()) * 3 != out.size()) throw std::invalid_argument("output buffer size mismatch");
+  auto* cells = reinterpret_cast<openvdb::Vec3f*>(out.data());
+  if (auto g = openvdb::GridBase::grid<openvdb::Vec3SGrid>(grid.grid)) {
+    copy_to(*g, box, cells);
+  } else if (auto g = openvdb::GridBase::grid<openvdb::Vec3DGrid>(grid.grid)) {
+    copy_to(*g, box, cells);
+  } else {
+    throw openvdb::TypeError("grid '" + grid.grid->getName() + "' holds " +
+                             grid.grid->valueType() + " values, not 3-vectors (vec3s or vec3d)");
+  }
+}
+
+}  // namespace cumulus

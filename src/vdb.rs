@@ -1,0 +1,586 @@
+//! The OpenVDB bridge: the only module that talks to C++ (`cpp/vdb_bridge.cc`).
+//!
+//! Writing takes dense grids and produces sparse OpenVDB grids (values within
+//! a tolerance of the background become inactive); reading lists any file's
+//! grids and loads one grid by name into a dense [`Grid`]. Writes go to a
+//! temporary file beside the target that is renamed at the end, so a failed
+//! or interrupted write never leaves a broken file under the target name.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use anyhow::{anyhow, bail, Context, Result};
+use serde::Serialize;
+
+use crate::grid::{check_allocation, Grid, ScalarGrid, VectorGrid};
+
+#[cxx::bridge(namespace = "cumulus")]
+mod ffi {
+    /// One metadata entry; `kind` says which field holds the value
+    /// ("string", "int", "float", "bool", "vec3", or another OpenVDB type
+    /// name whose value is only in `text`).
+    struct MetaValue {
+        key: String,
+        kind: String,
+        text: String,
+        int_value: i64,
+        float_value: f64,
+        vec3_value: [f64; 3],
+    }
+
+    struct GridHeader {
+        name: String,
+        value_type: String,
+        grid_class: String,
+        half_float: bool,
+        empty: bool,
+        bbox_min: [i32; 3],
+        bbox_max: [i32; 3],
+        active_voxels: u64,
+        voxel_size: [f64; 3],
+        linear: bool,
+        /// Row-major 4x4 matrix taking index coordinates (column vectors) to world.
+        index_to_world: [f64; 16],
+        background: f64,
+        metadata: Vec<MetaValue>,
+        has_stats: bool,
+        min: f64,
+        max: f64,
+        mean: f64,
+        nonfinite: u64,
+    }
+
+    struct FileHeader {
+        library_version: String,
+        file_version: u32,
+        metadata: Vec<MetaValue>,
+        grids: Vec<GridHeader>,
+    }
+
+    unsafe extern "C++" {
+        include!("cumulus/cpp/vdb_bridge.h");
+
+        type VdbWriter;
+        type LoadedGrid;
+
+        fn new_writer() -> UniquePtr<VdbWriter>;
+        #[allow(clippy::too_many_arguments)]
+        fn add_scalar_grid(
+            writer: Pin<&mut VdbWriter>,
+            name: &str,
+            grid_class: &str,
+            index_min: [i32; 3],
+            dims: [u64; 3],
+            data: &[f32],
+            voxel_size: f64,
+            origin: [f64; 3],
+            half: bool,
+            background: f32,
+            tolerance: f32,
+            meta: &[MetaValue],
+        ) -> Result<()>;
+        #[allow(clippy::too_many_arguments)]
+        fn add_vector_grid(
+            writer: Pin<&mut VdbWriter>,
+            name: &str,
+            grid_class: &str,
+            index_min: [i32; 3],
+            dims: [u64; 3],
+            data: &[f32],
+            voxel_size: f64,
+            origin: [f64; 3],
+            half: bool,
+            tolerance: f32,
+            meta: &[MetaValue],
+        ) -> Result<()>;
+        fn write_file(writer: &VdbWriter, path: &str, compression: u32, meta: &[MetaValue]) -> Result<()>;
+
+        fn read_file_header(path: &str, with_stats: bool) -> Result<FileHeader>;
+        fn load_grid(path: &str, name: &str) -> Result<UniquePtr<LoadedGrid>>;
+        fn loaded_header(grid: &LoadedGrid) -> GridHeader;
+        fn copy_scalar(grid: &LoadedGrid, index_min: [i32; 3], dims: [u64; 3], out: &mut [f32]) -> Result<()>;
+        fn copy_vector(grid: &LoadedGrid, index_min: [i32; 3], dims: [u64; 3], out: &mut [f32]) -> Result<()>;
+    }
+}
+
+/// A metadata value, as OpenVDB stores it in a file or on a grid.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+#[serde(untagged)]
+pub enum Meta {
+    String(String),
+    Int(i64),
+    Float(f64),
+    Bool(bool),
+    Vec3([f64; 3]),
+    /// A type cumulus does not interpret (e.g. a matrix), kept as text.
+    Other { type_name: String, text: String },
+}
+
+pub type Metadata = BTreeMap<String, Meta>;
+
+/// Metadata keys that OpenVDB itself writes and rewrites on every save;
+/// copying them from one file to another would be wrong or pointless.
+pub fn is_reserved_key(key: &str) -> bool {
+    matches!(key, "class" | "name" | "is_saved_as_half_float" | "vector_type" | "is_local_space" | "value_type")
+        || key.starts_with("file_")
+}
+
+/// OpenVDB's grid classes (how a reader should interpret the values).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum GridClass {
+    FogVolume,
+    LevelSet,
+    Staggered,
+    Unknown,
+}
+
+impl GridClass {
+    pub fn parse(name: &str) -> GridClass {
+        match name {
+            "fog volume" | "fog" => GridClass::FogVolume,
+            "level set" => GridClass::LevelSet,
+            "staggered" => GridClass::Staggered,
+            _ => GridClass::Unknown,
+        }
+    }
+    /// The name OpenVDB writes (`GridBase::gridClassToString`).
+    fn vdb_name(self) -> &'static str {
+        match self {
+            GridClass::FogVolume => "fog volume",
+            GridClass::LevelSet => "level set",
+            GridClass::Staggered => "staggered",
+            GridClass::Unknown => "unknown",
+        }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub enum GridData {
+    Scalar(ScalarGrid),
+    Vector(VectorGrid),
+}
+
+impl GridData {
+    pub fn dims(&self) -> [usize; 3] {
+        match self {
+            GridData::Scalar(g) => g.dims(),
+            GridData::Vector(g) => g.dims(),
+        }
+    }
+    pub fn voxel_size(&self) -> f64 {
+        match self {
+            GridData::Scalar(g) => g.voxel_size(),
+            GridData::Vector(g) => g.voxel_size(),
+        }
+    }
+    pub fn origin(&self) -> [f64; 3] {
+        match self {
+            GridData::Scalar(g) => g.origin(),
+            GridData::Vector(g) => g.origin(),
+        }
+    }
+    /// The first non-finite cell as (i, j, k), if any.
+    pub fn first_nonfinite(&self) -> Option<[usize; 3]> {
+        match self {
+            GridData::Scalar(g) => g.data().iter().position(|v| !v.is_finite()).map(|n| g.coords(n)),
+            GridData::Vector(g) => g
+                .data()
+                .iter()
+                .position(|v| v.iter().any(|c| !c.is_finite()))
+                .map(|n| g.coords(n)),
+        }
+    }
+}
+
+/// A grid with its name, class and metadata, as it goes into or comes out of a file.
+#[derive(Clone, Debug, PartialEq)]
+pub struct NamedGrid {
+    pub name: String,
+    pub class: GridClass,
+    pub data: GridData,
+    /// Value of the inactive voxels (scalar grids; vectors use zero).
+    pub background: f32,
+    pub metadata: Metadata,
+}
+
+impl NamedGrid {
+    /// A fog volume (background 0), the class Blender and Cycles expect for `density`.
+    pub fn fog(name: &str, grid: ScalarGrid) -> NamedGrid {
+        NamedGrid {
+            name: name.to_string(),
+            class: GridClass::FogVolume,
+            data: GridData::Scalar(grid),
+            background: 0.0,
+            metadata: Metadata::new(),
+        }
+    }
+    pub fn vector(name: &str, grid: VectorGrid) -> NamedGrid {
+        NamedGrid {
+            name: name.to_string(),
+            class: GridClass::Unknown,
+            data: GridData::Vector(grid),
+            background: 0.0,
+            metadata: Metadata::new(),
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, serde::Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "snake_case")]
+pub enum Compression {
+    None,
+    Zip,
+    Blosc,
+}
+
+impl Compression {
+    fn flags(self) -> u32 {
+        // io::COMPRESS_ZIP = 1, COMPRESS_ACTIVE_MASK = 2, COMPRESS_BLOSC = 4.
+        // OpenVDB drops ZIP for fog volumes (io/Archive.cc), so Blosc is the default.
+        match self {
+            Compression::None => 0,
+            Compression::Zip => 1 | 2,
+            Compression::Blosc => 4 | 2,
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct WriteOptions {
+    /// Store floats as 16-bit halves (about 3 significant digits).
+    pub half: bool,
+    pub compression: Compression,
+    /// Values within this distance of the background are stored as inactive
+    /// (0 keeps every value that differs from the background).
+    pub tolerance: f32,
+}
+
+impl Default for WriteOptions {
+    fn default() -> Self {
+        WriteOptions { half: false, compression: Compression::Blosc, tolerance: 0.0 }
+    }
+}
+
+/// Writes `grids` and file metadata `file_meta` into one `.vdb` at `path`.
+pub fn write(path: &Path, grids: &[NamedGrid], file_meta: &Metadata, options: &WriteOptions) -> Result<()> {
+    let ctx = || format!("writing {}", path.display());
+    let mut writer = ffi::new_writer();
+    for g in grids {
+        let meta = to_ffi_meta(&g.metadata);
+        let class = g.class.vdb_name();
+        let dims = g.data.dims().map(|d| d as u64);
+        let result = match &g.data {
+            GridData::Scalar(s) => ffi::add_scalar_grid(
+                writer.pin_mut(),
+                &g.name,
+                class,
+                [0; 3],
+                dims,
+                s.data(),
+                s.voxel_size(),
+                s.origin(),
+                options.half,
+                g.background,
+                options.tolerance,
+                &meta,
+            ),
+            GridData::Vector(v) => ffi::add_vector_grid(
+                writer.pin_mut(),
+                &g.name,
+                class,
+                [0; 3],
+                dims,
+                v.flat(),
+                v.voxel_size(),
+                v.origin(),
+                options.half,
+                options.tolerance,
+                &meta,
+            ),
+        };
+        result.map_err(|e| anyhow!("grid '{}': {}", g.name, e.what())).with_context(ctx)?;
+    }
+    let meta = to_ffi_meta(file_meta);
+    write_atomically(path, |tmp| {
+        ffi::write_file(&writer, path_str(tmp)?, options.compression.flags(), &meta)
+            .map_err(|e| anyhow!("{}", e.what()))
+    })
+    .with_context(ctx)
+}
+
+/// Runs `write` on a temporary file in `path`'s folder, then renames it to
+/// `path`; on failure the temporary file is removed and `path` is untouched.
+pub fn write_atomically(path: &Path, write: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
+    let tmp = temporary_path(path)?;
+    let result = write(&tmp).and_then(|()| {
+        std::fs::rename(&tmp, path).with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))
+    });
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    result
+}
+
+fn temporary_path(path: &Path) -> Result<PathBuf> {
+    let name = path
+        .file_name()
+        .ok_or_else(|| anyhow!("{} is not a file path", path.display()))?
+        .to_string_lossy();
+    let dir = match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    if !dir.is_dir() {
+        bail!("folder {} does not exist", dir.display());
+    }
+    Ok(dir.join(format!(".{name}.{}.tmp", std::process::id())))
+}
+
+fn path_str(path: &Path) -> Result<&str> {
+    path.to_str().ok_or_else(|| anyhow!("path {} is not valid UTF-8", path.display()))
+}
+
+/// What a file holds, without loading grids into dense form.
+#[derive(Clone, Debug, Serialize)]
+pub struct FileInfo {
+    pub path: PathBuf,
+    pub library_version: String,
+    pub file_version: u32,
+    pub metadata: Metadata,
+    pub grids: Vec<GridInfo>,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct GridInfo {
+    pub name: String,
+    /// OpenVDB's value type name: "float", "double", "vec3s", "int32", ...
+    pub value_type: String,
+    pub class: GridClass,
+    pub half_float: bool,
+    /// Inclusive active bounding box in index space; None when no voxel is active.
+    pub bbox: Option<([i32; 3], [i32; 3])>,
+    pub active_voxels: u64,
+    pub voxel_size: [f64; 3],
+    /// Index (column vector) to world, row-major.
+    pub index_to_world: [[f64; 4]; 4],
+    pub linear: bool,
+    pub background: f64,
+    pub metadata: Metadata,
+    /// Statistics over active values (vectors: their length); None where
+    /// they were not asked for or the type has none.
+    pub stats: Option<ValueStats>,
+}
+
+#[derive(Clone, Copy, Debug, Serialize, PartialEq)]
+pub struct ValueStats {
+    pub min: f64,
+    pub max: f64,
+    pub mean: f64,
+    /// Active values that are NaN or infinite (left out of min, max, mean).
+    pub nonfinite: u64,
+}
+
+impl GridInfo {
+    pub fn is_scalar(&self) -> bool {
+        matches!(self.value_type.as_str(), "float" | "double")
+    }
+    pub fn is_vector(&self) -> bool {
+        matches!(self.value_type.as_str(), "vec3s" | "vec3d")
+    }
+    /// World position of index (0, 0, 0).
+    pub fn translation(&self) -> [f64; 3] {
+        [self.index_to_world[0][3], self.index_to_world[1][3], self.index_to_world[2][3]]
+    }
+}
+
+/// Lists the grids of any `.vdb` file; `with_stats` also reads every value
+/// for min / max / mean.
+pub fn inspect(path: &Path, with_stats: bool) -> Result<FileInfo> {
+    let ctx = || format!("reading {}", path.display());
+    check_readable(path).with_context(ctx)?;
+    let h = ffi::read_file_header(path_str(path)?, with_stats)
+        .map_err(|e| anyhow!("{}", e.what()))
+        .with_context(ctx)?;
+    Ok(FileInfo {
+        path: path.to_path_buf(),
+        library_version: h.library_version,
+        file_version: h.file_version,
+        metadata: from_ffi_meta(&h.metadata),
+        grids: h.grids.iter().map(grid_info).collect(),
+    })
+}
+
+/// Which voxels to load: the grid's active bounding box, or an explicit one.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Region {
+    Active,
+    /// Inclusive index-space box.
+    Bounds([i32; 3], [i32; 3]),
+}
+
+/// Loads scalar grid `name` of `path` into a dense grid over `region`.
+pub fn read_scalar(path: &Path, name: &str, region: Region) -> Result<ScalarGrid> {
+    let (loaded, info, min, dims) = load(path, name, region, 4)?;
+    let mut out = Grid::<f32>::new(dims, uniform_voxel(&info, path)?, origin_of(&info, min))?;
+    ffi::copy_scalar(&loaded, min, dims.map(|d| d as u64), out.data_mut())
+        .map_err(|e| anyhow!("{}", e.what()))
+        .with_context(|| format!("reading grid '{name}' of {}", path.display()))?;
+    Ok(out)
+}
+
+/// Loads vector grid `name` of `path` into a dense grid over `region`.
+pub fn read_vector(path: &Path, name: &str, region: Region) -> Result<VectorGrid> {
+    let (loaded, info, min, dims) = load(path, name, region, 12)?;
+    let mut out = Grid::<[f32; 3]>::new(dims, uniform_voxel(&info, path)?, origin_of(&info, min))?;
+    ffi::copy_vector(&loaded, min, dims.map(|d| d as u64), out.data_mut().as_flattened_mut())
+        .map_err(|e| anyhow!("{}", e.what()))
+        .with_context(|| format!("reading grid '{name}' of {}", path.display()))?;
+    Ok(out)
+}
+
+/// Loads grid `name` whatever its type (scalar or vector), with its class and metadata.
+pub fn read_grid(path: &Path, name: &str, region: Region) -> Result<NamedGrid> {
+    let info = inspect(path, false)?
+        .grids
+        .into_iter()
+        .find(|g| g.name == name)
+        .ok_or_else(|| anyhow!("{}: no grid named '{name}'", path.display()))?;
+    let data = if info.is_vector() {
+        GridData::Vector(read_vector(path, name, region)?)
+    } else {
+        GridData::Scalar(read_scalar(path, name, region)?)
+    };
+    Ok(NamedGrid {
+        name: info.name,
+        class: info.class,
+        data,
+        background: info.background as f32,
+        metadata: info.metadata.into_iter().filter(|(k, _)| !is_reserved_key(k)).collect(),
+    })
+}
+
+type Loaded = (cxx::UniquePtr<ffi::LoadedGrid>, GridInfo, [i32; 3], [usize; 3]);
+
+fn load(path: &Path, name: &str, region: Region, bytes_per_cell: u128) -> Result<Loaded> {
+    let ctx = || format!("reading grid '{name}' of {}", path.display());
+    check_readable(path).with_context(ctx)?;
+    let loaded = ffi::load_grid(path_str(path)?, name)
+        .map_err(|e| anyhow!("{}", e.what()))
+        .with_context(ctx)?;
+    let info = grid_info(&ffi::loaded_header(&loaded));
+    let (min, max) = match region {
+        Region::Bounds(min, max) => (min, max),
+        // An empty grid loads as one background voxel at the index origin.
+        Region::Active => info.bbox.unwrap_or(([0; 3], [0; 3])),
+    };
+    let mut dims = [0usize; 3];
+    for a in 0..3 {
+        if max[a] < min[a] {
+            bail!("{}: region {:?}..{:?} is empty", ctx(), min, max);
+        }
+        dims[a] = (max[a] as i64 - min[a] as i64 + 1) as usize;
+    }
+    let cells: u128 = dims.iter().map(|&d| d as u128).product();
+    check_allocation(cells * bytes_per_cell, &format!("grid '{name}' ({}x{}x{} voxels)", dims[0], dims[1], dims[2]))
+        .with_context(ctx)?;
+    Ok((loaded, info, min, dims))
+}
+
+fn uniform_voxel(info: &GridInfo, path: &Path) -> Result<f64> {
+    let [x, y, z] = info.voxel_size;
+    let m = &info.index_to_world;
+    let axis_aligned = (0..3).all(|r| (0..3).all(|c| r == c || m[r][c] == 0.0));
+    let uniform = ((x - y).abs() <= 1e-9 * x) && ((x - z).abs() <= 1e-9 * x);
+    if !info.linear || !axis_aligned || !uniform {
+        bail!(
+            "{}: grid '{}' has a non-uniform, rotated or non-linear transform (voxel size {:?}); cumulus loads grids with cubic axis-aligned voxels",
+            path.display(),
+            info.name,
+            info.voxel_size
+        );
+    }
+    Ok(x)
+}
+
+fn origin_of(info: &GridInfo, index_min: [i32; 3]) -> [f64; 3] {
+    let t = info.translation();
+    let h = info.voxel_size;
+    [0, 1, 2].map(|a| t[a] + h[a] * index_min[a] as f64)
+}
+
+/// Clear messages for the cases OpenVDB reports obscurely.
+fn check_readable(path: &Path) -> Result<()> {
+    let meta = std::fs::metadata(path).map_err(|e| anyhow!("cannot open: {e}"))?;
+    if meta.is_dir() {
+        bail!("is a folder, not a .vdb file");
+    }
+    if meta.len() == 0 {
+        bail!("file is empty (0 bytes), not a .vdb file");
+    }
+    Ok(())
+}
+
+fn grid_info(h: &ffi::GridHeader) -> GridInfo {
+    let mut m = [[0.0; 4]; 4];
+    for (n, v) in h.index_to_world.iter().enumerate() {
+        m[n / 4][n % 4] = *v;
+    }
+    GridInfo {
+        name: h.name.clone(),
+        value_type: h.value_type.clone(),
+        class: GridClass::parse(&h.grid_class),
+        half_float: h.half_float,
+        bbox: (!h.empty).then_some((h.bbox_min, h.bbox_max)),
+        active_voxels: h.active_voxels,
+        voxel_size: h.voxel_size,
+        index_to_world: m,
+        linear: h.linear,
+        background: h.background,
+        metadata: from_ffi_meta(&h.metadata),
+        stats: h.has_stats.then_some(ValueStats { min: h.min, max: h.max, mean: h.mean, nonfinite: h.nonfinite }),
+    }
+}
+
+fn to_ffi_meta(meta: &Metadata) -> Vec<ffi::MetaValue> {
+    meta.iter()
+        .map(|(key, value)| {
+            let mut m = ffi::MetaValue {
+                key: key.clone(),
+                kind: String::new(),
+                text: String::new(),
+                int_value: 0,
+                float_value: 0.0,
+                vec3_value: [0.0; 3],
+            };
+            match value {
+                Meta::String(s) => (m.kind, m.text) = ("string".into(), s.clone()),
+                Meta::Int(i) => (m.kind, m.int_value) = ("int".into(), *i),
+                Meta::Float(f) => (m.kind, m.float_value) = ("float".into(), *f),
+                Meta::Bool(b) => (m.kind, m.int_value) = ("bool".into(), *b as i64),
+                Meta::Vec3(v) => (m.kind, m.vec3_value) = ("vec3".into(), *v),
+                // Types cumulus cannot rebuild are carried as their text form.
+                Meta::Other { type_name, text } => {
+                    (m.kind, m.text) = ("string".into(), format!("{type_name}: {text}"))
+                }
+            }
+            m
+        })
+        .collect()
+}
+
+fn from_ffi_meta(meta: &[ffi::MetaValue]) -> Metadata {
+    meta.iter()
+        .map(|m| {
+            let value = match m.kind.as_str() {
+                "string" => Meta::String(m.text.clone()),
+                "int" => Meta::Int(m.int_value),
+                "float" => Meta::Float(m.float_value),
+                "bool" => Meta::Bool(m.int_value != 0),
+                "vec3" => Meta::Vec3(m.vec3_value),
+                other => Meta::Other { type_name: other.to_string(), text: m.text.clone() },
+            };
+            (m.key.clone(), value)
+        })
+        .collect()
+}
