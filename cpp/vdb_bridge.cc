@@ -8,6 +8,12 @@
 #include <sstream>
 #include <stdexcept>
 
+#include <sys/resource.h>
+#include <unistd.h>
+
+#include <filesystem>
+#include <fstream>
+
 #include <openvdb/io/File.h>
 #include <openvdb/tools/Dense.h>
 
@@ -26,6 +32,69 @@ void init_once() {
 }
 
 std::string to_std(rust::Str s) { return std::string(s.data(), s.size()); }
+
+// A damaged file can make OpenVDB allocate whatever a corrupted size field
+// says; with no swap the kernel then kills the process. While a read is in
+// progress the address space is capped at what is in use plus a budget, so
+// such an allocation throws std::bad_alloc instead. The budget is what is
+// free, but at most 1024x the file's size (at least 512 MiB): Blosc or ZIP
+// rarely expand voxel data by more than ~100x.
+class MemoryGuard {
+ public:
+  explicit MemoryGuard(uint64_t file_bytes) {
+    std::lock_guard<std::mutex> lock(mutex());
+    if (depth()++ > 0) return;
+    getrlimit(RLIMIT_AS, &saved());
+    uint64_t budget = std::max<uint64_t>(uint64_t(512) << 20, file_bytes * 1024);
+    uint64_t cap = in_use_bytes() + std::min(budget, available_bytes());
+    if (cap > 0 && (saved().rlim_cur == RLIM_INFINITY || saved().rlim_cur > cap)) {
+      rlimit limited = saved();
+      limited.rlim_cur = cap;
+      setrlimit(RLIMIT_AS, &limited);
+    }
+  }
+  ~MemoryGuard() {
+    std::lock_guard<std::mutex> lock(mutex());
+    if (--depth() == 0) setrlimit(RLIMIT_AS, &saved());
+  }
+
+ private:
+  static std::mutex& mutex() { static std::mutex m; return m; }
+  static int& depth() { static int d = 0; return d; }
+  static rlimit& saved() { static rlimit r; return r; }
+  static uint64_t in_use_bytes() {
+    std::ifstream statm("/proc/self/statm");
+    uint64_t pages = 0;
+    statm >> pages;
+    return pages * uint64_t(sysconf(_SC_PAGESIZE));
+  }
+  static uint64_t available_bytes() {
+    std::ifstream info("/proc/meminfo");
+    std::string key;
+    uint64_t kb = 0;
+    while (info >> key >> kb) {
+      if (key == "MemAvailable:") return kb * 1024;
+      info.ignore(256, '\n');
+    }
+    return 0;
+  }
+};
+
+// Runs a read with the memory guard, turning an out-of-memory into a message
+// about the file.
+template <typename F>
+auto guarded_read(rust::Str path, F&& read) -> decltype(read()) {
+  std::error_code ec;
+  uint64_t bytes = std::filesystem::file_size(to_std(path), ec);
+  MemoryGuard guard(ec ? 0 : bytes);
+  try {
+    return read();
+  } catch (const std::bad_alloc&) {
+    throw std::runtime_error(
+        "reading it needs far more memory than a file of its size can: it is damaged or not a VDB file");
+  }
+}
+
 
 CoordBBox box_of(std::array<int32_t, 3> index_min, std::array<uint64_t, 3> dims) {
   for (auto d : dims) {
@@ -207,6 +276,23 @@ void copy_to(const GridT& grid, const CoordBBox& box, DenseValueT* out) {
   openvdb::tools::copyToDense(grid, dense);
 }
 
+bool has_nan(float v) { return std::isnan(v); }
+bool has_nan(const openvdb::Vec3f& v) { return std::isnan(v[0]) || std::isnan(v[1]) || std::isnan(v[2]); }
+
+// copyFromDense compares with the background through `!(|a - b| > tol)`, which
+// holds for NaN, so NaN voxels would silently become background: put them back.
+template <typename GridT, typename ValueT>
+void keep_nans(GridT& grid, const CoordBBox& box, const ValueT* data) {
+  auto acc = grid.getAccessor();
+  const openvdb::Coord dim = box.dim();
+  const size_t n = size_t(box.volume());
+  for (size_t i = 0; i < n; ++i) {
+    if (!has_nan(data[i])) continue;
+    size_t x = i % dim.x(), y = (i / dim.x()) % dim.y(), z = i / (size_t(dim.x()) * dim.y());
+    acc.setValueOn(box.min().offsetBy(int(x), int(y), int(z)), data[i]);
+  }
+}
+
 }  // namespace
 
 std::unique_ptr<VdbWriter> new_writer() {
@@ -226,6 +312,7 @@ void add_scalar_grid(VdbWriter& writer, rust::Str name, rust::Str grid_class,
   // Dense only reads through this pointer (copyFromDense takes it const).
   openvdb::tools::Dense<float, openvdb::tools::LayoutXYZ> dense(box, const_cast<float*>(data.data()));
   openvdb::tools::copyFromDense(dense, *grid, tolerance);
+  keep_nans(*grid, box, data.data());
   grid->setName(to_std(name));
   grid->setGridClass(class_of(grid_class));
   grid->setTransform(transform_of(voxel_size, origin));
@@ -247,6 +334,7 @@ void add_vector_grid(VdbWriter& writer, rust::Str name, rust::Str grid_class,
   auto* cells = reinterpret_cast<openvdb::Vec3f*>(const_cast<float*>(data.data()));
   openvdb::tools::Dense<openvdb::Vec3f, openvdb::tools::LayoutXYZ> dense(box, cells);
   openvdb::tools::copyFromDense(dense, *grid, openvdb::Vec3f(tolerance));
+  keep_nans(*grid, box, cells);
   grid->setName(to_std(name));
   grid->setGridClass(class_of(grid_class));
   grid->setTransform(transform_of(voxel_size, origin));
@@ -267,6 +355,7 @@ void write_file(const VdbWriter& writer, rust::Str path, uint32_t compression,
 }
 
 FileHeader read_file_header(rust::Str path, bool with_stats) {
+  return guarded_read(path, [&] {
   auto file = open_file(path);
   FileHeader h;
   h.library_version = std::to_string(file->libraryVersion().first) + "." + std::to_string(file->libraryVersion().second);
@@ -278,9 +367,11 @@ FileHeader read_file_header(rust::Str path, bool with_stats) {
   for (const auto& g : *grids) h.grids.push_back(header_of(*g, with_stats));
   file->close();
   return h;
+  });
 }
 
 std::unique_ptr<LoadedGrid> load_grid(rust::Str path, rust::Str name) {
+  return guarded_read(path, [&] {
   auto file = open_file(path);
   std::string wanted = to_std(name);
   if (!file->hasGrid(wanted)) {
@@ -294,6 +385,7 @@ std::unique_ptr<LoadedGrid> load_grid(rust::Str path, rust::Str name) {
   out->grid = file->readGrid(wanted);
   file->close();
   return out;
+  });
 }
 
 GridHeader loaded_header(const LoadedGrid& grid) { return header_of(*grid.grid, false); }

@@ -120,6 +120,65 @@ impl Grid<[f32; 3]> {
     }
 }
 
+/// A cell value that can be interpolated.
+pub trait Cell: Copy + Default + Send + Sync {
+    fn lerp(a: Self, b: Self, t: f32) -> Self;
+}
+
+impl Cell for f32 {
+    #[inline]
+    fn lerp(a: f32, b: f32, t: f32) -> f32 {
+        a + (b - a) * t
+    }
+}
+
+impl Cell for [f32; 3] {
+    #[inline]
+    fn lerp(a: Self, b: Self, t: f32) -> Self {
+        [0, 1, 2].map(|c| a[c] + (b[c] - a[c]) * t)
+    }
+}
+
+impl<T: Cell> Grid<T> {
+    /// Trilinear value at a fractional index position, clamped to the grid.
+    pub fn sample(&self, p: [f64; 3]) -> T {
+        let mut lo = [0usize; 3];
+        let mut t = [0f32; 3];
+        for a in 0..3 {
+            let max = (self.dims[a] - 1) as f64;
+            let x = p[a].clamp(0.0, max);
+            lo[a] = (x.floor() as usize).min(self.dims[a].saturating_sub(2));
+            t[a] = (x - lo[a] as f64) as f32;
+        }
+        let hi = [0, 1, 2].map(|a| (lo[a] + 1).min(self.dims[a] - 1));
+        let at = |i: usize, j: usize, k: usize| self.get(i, j, k);
+        let x00 = T::lerp(at(lo[0], lo[1], lo[2]), at(hi[0], lo[1], lo[2]), t[0]);
+        let x10 = T::lerp(at(lo[0], hi[1], lo[2]), at(hi[0], hi[1], lo[2]), t[0]);
+        let x01 = T::lerp(at(lo[0], lo[1], hi[2]), at(hi[0], lo[1], hi[2]), t[0]);
+        let x11 = T::lerp(at(lo[0], hi[1], hi[2]), at(hi[0], hi[1], hi[2]), t[0]);
+        T::lerp(T::lerp(x00, x10, t[1]), T::lerp(x01, x11, t[1]), t[2])
+    }
+
+    /// The same world-space box sampled at voxel size `voxel_size`
+    /// (trilinear; the first voxel centre stays where it was).
+    pub fn resample(&self, voxel_size: f64) -> Result<Grid<T>> {
+        ensure!(voxel_size.is_finite() && voxel_size > 0.0, "voxel size must be positive, got {voxel_size}");
+        let ratio = voxel_size / self.voxel_size;
+        let dims = self.dims.map(|n| (((n - 1) as f64 / ratio) + 1e-9).floor() as usize + 1);
+        let mut out = Grid::<T>::new(dims, voxel_size, self.origin)?;
+        let [nx, ny, _] = dims;
+        use rayon::prelude::*;
+        out.data.par_chunks_mut(nx * ny).enumerate().for_each(|(k, slab)| {
+            for j in 0..ny {
+                for i in 0..nx {
+                    slab[i + nx * j] = self.sample([i as f64 * ratio, j as f64 * ratio, k as f64 * ratio]);
+                }
+            }
+        });
+        Ok(out)
+    }
+}
+
 /// Number of cells of a lattice, refusing zero and overflow.
 pub fn cell_count(dims: [usize; 3]) -> Result<usize> {
     if dims.contains(&0) {
@@ -184,5 +243,30 @@ mod tests {
         assert!(err.to_string().contains("GiB"), "{err}");
         assert!(ScalarGrid::new([usize::MAX, 2, 2], 1.0, [0.0; 3]).is_err());
         assert!(ScalarGrid::new([2, 2, 2], -1.0, [0.0; 3]).is_err());
+    }
+
+    #[test]
+    fn resampling_reproduces_a_linear_field_exactly() {
+        // Trilinear interpolation is exact for a field linear in x, y, z.
+        let f = |p: [f64; 3]| (1.0 + 0.5 * p[0] - 0.25 * p[1] + 2.0 * p[2]) as f32;
+        let mut g = ScalarGrid::new([9, 7, 5], 1.0, [10.0, -3.0, 2.0]).unwrap();
+        for n in 0..g.len() {
+            let [i, j, k] = g.coords(n);
+            let v = f(g.world_position(i, j, k));
+            g.data_mut()[n] = v;
+        }
+        for h in [0.5, 0.75, 2.0, 3.0] {
+            let r = g.resample(h).unwrap();
+            assert_eq!(r.origin(), g.origin());
+            for n in 0..r.len() {
+                let [i, j, k] = r.coords(n);
+                let want = f(r.world_position(i, j, k));
+                assert!((r.data()[n] - want).abs() < 1e-4, "h={h} at {:?}: {} vs {want}", [i, j, k], r.data()[n]);
+            }
+            // The resampled box never reaches past the original one.
+            for a in 0..3 {
+                assert!((r.dims()[a] - 1) as f64 * h <= (g.dims()[a] - 1) as f64 + 1e-9);
+            }
+        }
     }
 }

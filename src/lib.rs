@@ -1,13 +1,24 @@
 //! cumulus: volumetric clouds for DCC tools.
 //!
-//! The crate follows the pipeline of `../shared/DESIGN.md`:
+//! The modules follow the pipeline of `DESIGN.md`
+//! (scene → plan → simulate → light → render → export):
 //!
-//! - [`grid`]: dense grids, the in-memory form of every volume;
-//! - [`vdb`]: the OpenVDB bridge (the only module touching C++);
 //! - [`scene`]: scene files (TOML) and the built-in default scene;
-//! - [`plan`]: which stages and effects the scene's outputs need;
-//! - [`convert`]: `.vdb` ⇄ `.vdb` / raw / `.npy` conversion;
-//! - [`info`]: what a `.vdb` file holds, for people and scripts.
+//! - [`plan`]: which stages and effects the scene's outputs need, and why the rest are skipped;
+//! - [`pipeline`]: `cumulus run`, the planned stages in order;
+//! - [`grid`]: dense grids, the in-memory form of every volume;
+//! - [`vdb`]: the OpenVDB bridge, the only module touching C++ (`cpp/`);
+//! - [`formats`]: raw f32 with a sidecar, and NumPy `.npy`;
+//! - [`convert`]: `cumulus convert`, between `.vdb`, raw and `.npy`;
+//! - [`info`]: `cumulus info`, what a `.vdb` file holds;
+//! - [`progress`]: progress bars, on terminals only.
 
+pub mod convert;
+pub mod formats;
 pub mod grid;
+pub mod info;
+pub mod pipeline;
+pub mod plan;
+pub mod progress;
+pub mod scene;
 pub mod vdb;

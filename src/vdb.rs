@@ -202,9 +202,27 @@ pub struct NamedGrid {
     /// Value of the inactive voxels (scalar grids; vectors use zero).
     pub background: f32,
     pub metadata: Metadata,
+    /// Store this grid's floats as halves even when `WriteOptions::half` is off.
+    pub half_float: bool,
 }
 
 impl NamedGrid {
+    /// Errors at the first NaN or infinite value, naming the grid, the voxel
+    /// and its world position.
+    pub fn check_finite(&self) -> Result<()> {
+        let Some([i, j, k]) = self.data.first_nonfinite() else { return Ok(()) };
+        let (h, o) = (self.data.voxel_size(), self.data.origin());
+        let value = match &self.data {
+            GridData::Scalar(s) => format!("{}", s.get(i, j, k)),
+            GridData::Vector(v) => format!("{:?}", v.get(i, j, k)),
+        };
+        bail!(
+            "grid '{}' has the non-finite value {value} at voxel ({i}, {j}, {k}) (world {:?})",
+            self.name,
+            [o[0] + h * i as f64, o[1] + h * j as f64, o[2] + h * k as f64]
+        )
+    }
+
     /// A fog volume (background 0), the class Blender and Cycles expect for `density`.
     pub fn fog(name: &str, grid: ScalarGrid) -> NamedGrid {
         NamedGrid {
@@ -213,6 +231,7 @@ impl NamedGrid {
             data: GridData::Scalar(grid),
             background: 0.0,
             metadata: Metadata::new(),
+            half_float: false,
         }
     }
     pub fn vector(name: &str, grid: VectorGrid) -> NamedGrid {
@@ -222,6 +241,7 @@ impl NamedGrid {
             data: GridData::Vector(grid),
             background: 0.0,
             metadata: Metadata::new(),
+            half_float: false,
         }
     }
 }
@@ -254,17 +274,24 @@ pub struct WriteOptions {
     /// Values within this distance of the background are stored as inactive
     /// (0 keeps every value that differs from the background).
     pub tolerance: f32,
+    /// Write NaN and Inf values instead of refusing them.
+    pub allow_nonfinite: bool,
 }
 
 impl Default for WriteOptions {
     fn default() -> Self {
-        WriteOptions { half: false, compression: Compression::Blosc, tolerance: 0.0 }
+        WriteOptions { half: false, compression: Compression::Blosc, tolerance: 0.0, allow_nonfinite: false }
     }
 }
 
 /// Writes `grids` and file metadata `file_meta` into one `.vdb` at `path`.
 pub fn write(path: &Path, grids: &[NamedGrid], file_meta: &Metadata, options: &WriteOptions) -> Result<()> {
     let ctx = || format!("writing {}", path.display());
+    if !options.allow_nonfinite {
+        for g in grids {
+            g.check_finite().with_context(ctx)?;
+        }
+    }
     let mut writer = ffi::new_writer();
     for g in grids {
         let meta = to_ffi_meta(&g.metadata);
@@ -280,7 +307,7 @@ pub fn write(path: &Path, grids: &[NamedGrid], file_meta: &Metadata, options: &W
                 s.data(),
                 s.voxel_size(),
                 s.origin(),
-                options.half,
+                options.half || g.half_float,
                 g.background,
                 options.tolerance,
                 &meta,
@@ -294,7 +321,7 @@ pub fn write(path: &Path, grids: &[NamedGrid], file_meta: &Metadata, options: &W
                 v.flat(),
                 v.voxel_size(),
                 v.origin(),
-                options.half,
+                options.half || g.half_float,
                 options.tolerance,
                 &meta,
             ),
@@ -457,6 +484,7 @@ pub fn read_grid(path: &Path, name: &str, region: Region) -> Result<NamedGrid> {
         data,
         background: info.background as f32,
         metadata: info.metadata.into_iter().filter(|(k, _)| !is_reserved_key(k)).collect(),
+        half_float: info.half_float,
     })
 }
 
@@ -509,8 +537,10 @@ fn origin_of(info: &GridInfo, index_min: [i32; 3]) -> [f64; 3] {
     [0, 1, 2].map(|a| t[a] + h[a] * index_min[a] as f64)
 }
 
-/// Clear messages for the cases OpenVDB reports obscurely.
+/// Clear messages for the cases OpenVDB reports obscurely or not at all
+/// (OpenVDB reads a file cut inside its header as one with no grids).
 fn check_readable(path: &Path) -> Result<()> {
+    use std::io::Read;
     let meta = std::fs::metadata(path).map_err(|e| anyhow!("cannot open: {e}"))?;
     if meta.is_dir() {
         bail!("is a folder, not a .vdb file");
@@ -518,8 +548,34 @@ fn check_readable(path: &Path) -> Result<()> {
     if meta.len() == 0 {
         bail!("file is empty (0 bytes), not a .vdb file");
     }
+    let mut head = Vec::with_capacity(HEADER_BYTES);
+    std::fs::File::open(path)
+        .and_then(|f| f.take(HEADER_BYTES as u64).read_to_end(&mut head))
+        .map_err(|e| anyhow!("cannot read: {e}"))?;
+    if head.len() < 8 || head[..8] != VDB_MAGIC {
+        bail!("not a VDB file (it does not start with OpenVDB's magic number)");
+    }
+    if head.len() < 12 {
+        bail!("file is truncated ({} bytes, inside the header)", meta.len());
+    }
+    let version = u32::from_le_bytes(head[8..12].try_into().expect("4 bytes"));
+    if !(FIRST_FILE_VERSION..=LAST_FILE_VERSION).contains(&version) {
+        bail!(
+            "unsupported VDB file format version {version} (OpenVDB 10 reads {FIRST_FILE_VERSION} to {LAST_FILE_VERSION}): damaged or from a newer OpenVDB"
+        );
+    }
+    if head.len() < HEADER_BYTES {
+        bail!("file is truncated ({} bytes, inside the header)", meta.len());
+    }
     Ok(())
 }
+
+/// OPENVDB_MAGIC (0x56444220) as the little-endian int64 that starts every file.
+const VDB_MAGIC: [u8; 8] = [0x20, 0x42, 0x44, 0x56, 0, 0, 0, 0];
+/// Magic, format version, library major and minor, grid-offsets flag, 36-byte UUID.
+const HEADER_BYTES: usize = 8 + 4 + 4 + 4 + 1 + 36;
+const FIRST_FILE_VERSION: u32 = 213;
+const LAST_FILE_VERSION: u32 = 224;
 
 fn grid_info(h: &ffi::GridHeader) -> GridInfo {
     let mut m = [[0.0; 4]; 4];

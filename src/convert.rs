@@ -1,0 +1,224 @@
+//! `cumulus convert`: `.vdb` ⇄ `.vdb`, raw f32 (+ sidecar) and `.npy`.
+//!
+//! Grids pass through dense form: a `.vdb` grid is loaded over its active
+//! bounding box, optionally resampled, checked for NaN / Inf, and written
+//! back. World positions are kept; index coordinates restart at the first
+//! active voxel.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context, Result};
+use serde::Serialize;
+
+use crate::formats::{self, SidecarFormat};
+use crate::vdb::{self, Compression, GridClass, GridData, Metadata, NamedGrid, Region, WriteOptions};
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Format {
+    Vdb,
+    Raw,
+    Npy,
+}
+
+impl Format {
+    pub fn of(path: &Path) -> Result<Format> {
+        match path.extension().and_then(|e| e.to_str()).map(|e| e.to_ascii_lowercase()).as_deref() {
+            Some("vdb") => Ok(Format::Vdb),
+            Some("raw") => Ok(Format::Raw),
+            Some("npy") => Ok(Format::Npy),
+            _ => bail!("{}: unknown format (the extension must be .vdb, .raw or .npy)", path.display()),
+        }
+    }
+}
+
+#[derive(Clone, Debug)]
+pub struct ConvertOptions {
+    /// Grids to keep (all when empty).
+    pub grids: Vec<String>,
+    /// Grids to leave out.
+    pub drop: Vec<String>,
+    /// (old, new) names.
+    pub rename: Vec<(String, String)>,
+    /// Half floats on (Some(true)) or off; None keeps each grid's own setting.
+    pub half: Option<bool>,
+    pub compression: Compression,
+    /// Values within this of the background become inactive.
+    pub tolerance: f32,
+    /// Resample every grid to this voxel size.
+    pub voxel_size: Option<f64>,
+    pub allow_nonfinite: bool,
+    /// Allow the output to be the input file.
+    pub overwrite_input: bool,
+    pub sidecar: SidecarFormat,
+    /// Voxel size and origin for `.npy` input without a sidecar.
+    pub npy_voxel_size: f64,
+    pub npy_origin: [f64; 3],
+}
+
+impl Default for ConvertOptions {
+    fn default() -> Self {
+        ConvertOptions {
+            grids: vec![],
+            drop: vec![],
+            rename: vec![],
+            half: None,
+            compression: Compression::Blosc,
+            tolerance: 0.0,
+            voxel_size: None,
+            allow_nonfinite: false,
+            overwrite_input: false,
+            sidecar: SidecarFormat::Json,
+            npy_voxel_size: 1.0,
+            npy_origin: [0.0; 3],
+        }
+    }
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct ConvertedGrid {
+    pub name: String,
+    pub dims: [usize; 3],
+    pub voxel_size: f64,
+    pub half: bool,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct ConvertSummary {
+    pub input: PathBuf,
+    pub output: PathBuf,
+    pub grids: Vec<ConvertedGrid>,
+}
+
+pub fn convert(input: &Path, output: &Path, opt: &ConvertOptions) -> Result<ConvertSummary> {
+    let in_format = Format::of(input)?;
+    let out_format = Format::of(output)?;
+    refuse_overwriting_input(input, output, opt.overwrite_input)?;
+
+    let (mut grids, file_meta) = read_input(input, in_format, opt)?;
+    for g in &mut grids {
+        if let Some(h) = opt.voxel_size {
+            g.data = match &g.data {
+                GridData::Scalar(s) => GridData::Scalar(s.resample(h)?),
+                GridData::Vector(v) => GridData::Vector(v.resample(h)?),
+            };
+        }
+        if let Some((_, new)) = opt.rename.iter().find(|(old, _)| *old == g.name) {
+            g.name = new.clone();
+        }
+    }
+
+    let mut half_of = Vec::new();
+    match out_format {
+        Format::Vdb => {
+            for g in &mut grids {
+                g.half_float = opt.half.unwrap_or(g.half_float);
+                half_of.push(g.half_float);
+            }
+            let options = WriteOptions {
+                half: false,
+                compression: opt.compression,
+                tolerance: opt.tolerance,
+                allow_nonfinite: opt.allow_nonfinite,
+            };
+            vdb::write(output, &grids, &file_meta, &options)?;
+        }
+        Format::Raw | Format::Npy => {
+            let [g] = grids.as_slice() else {
+                let names: Vec<_> = grids.iter().map(|g| g.name.as_str()).collect();
+                bail!(
+                    "{} holds one grid, but {} are selected ({}): choose one with --grid",
+                    output.display(),
+                    grids.len(),
+                    names.join(", ")
+                );
+            };
+            if out_format == Format::Raw {
+                formats::write_raw(output, &g.name, &g.data, opt.sidecar)?;
+            } else {
+                formats::write_npy(output, &g.data)?;
+            }
+            half_of.push(false);
+        }
+    }
+    Ok(ConvertSummary {
+        input: input.to_path_buf(),
+        output: output.to_path_buf(),
+        grids: grids
+            .iter()
+            .zip(half_of)
+            .map(|(g, half)| ConvertedGrid { name: g.name.clone(), dims: g.data.dims(), voxel_size: g.data.voxel_size(), half })
+            .collect(),
+    })
+}
+
+fn refuse_overwriting_input(input: &Path, output: &Path, allowed: bool) -> Result<()> {
+    let same = match (input.canonicalize(), output.canonicalize()) {
+        (Ok(a), Ok(b)) => a == b,
+        _ => false,
+    };
+    if same && !allowed {
+        bail!("{} would overwrite the input; pass --overwrite-input to allow it", output.display());
+    }
+    Ok(())
+}
+
+fn read_input(input: &Path, format: Format, opt: &ConvertOptions) -> Result<(Vec<NamedGrid>, Metadata)> {
+    let mut grids = Vec::new();
+    let mut file_meta = Metadata::new();
+    match format {
+        Format::Vdb => {
+            let info = vdb::inspect(input, false)?;
+            file_meta = info.metadata.into_iter().filter(|(k, _)| !vdb::is_reserved_key(k)).collect();
+            let names: Vec<String> = info.grids.iter().map(|g| g.name.clone()).collect();
+            for wanted in opt.grids.iter().chain(&opt.drop) {
+                if !names.contains(wanted) {
+                    bail!("{}: no grid named '{wanted}' (grids in file: {})", input.display(), names.join(", "));
+                }
+            }
+            for g in &info.grids {
+                let keep = (opt.grids.is_empty() || opt.grids.contains(&g.name)) && !opt.drop.contains(&g.name);
+                if !keep {
+                    continue;
+                }
+                if !g.is_scalar() && !g.is_vector() {
+                    bail!(
+                        "{}: grid '{}' holds {} values; cumulus converts float and vec3 grids (drop it with --drop {})",
+                        input.display(),
+                        g.name,
+                        g.value_type,
+                        g.name
+                    );
+                }
+                grids.push(vdb::read_grid(input, &g.name, Region::Active)?);
+            }
+        }
+        Format::Raw => {
+            let (name, data) = formats::read_raw(input)?;
+            grids.push(plain_grid(name, data));
+        }
+        Format::Npy => {
+            let sidecar = formats::read_sidecar(input)?;
+            let (h, o, name) = match sidecar {
+                Some((_, s)) => (s.voxel_size, s.origin, s.grid),
+                None => (opt.npy_voxel_size, opt.npy_origin, "density".to_string()),
+            };
+            let data = formats::read_npy(input, h, o)?;
+            grids.push(plain_grid(name, data));
+        }
+    }
+    if grids.is_empty() {
+        bail!("{}: no grid left to convert", input.display());
+    }
+    if !opt.allow_nonfinite {
+        for g in &grids {
+            g.check_finite()
+                .with_context(|| format!("{} (pass --allow-nonfinite to keep such values)", input.display()))?;
+        }
+    }
+    Ok((grids, file_meta))
+}
+
+fn plain_grid(name: String, data: GridData) -> NamedGrid {
+    let class = if matches!(data, GridData::Scalar(_)) { GridClass::FogVolume } else { GridClass::Unknown };
+    NamedGrid { name, class, data, background: 0.0, metadata: Metadata::new(), half_float: false }
+}

@@ -1,0 +1,334 @@
+//! The plan: which stages and effects a scene's outputs need, decided before
+//! any work. It is the single gate of the pipeline: a stage or effect that is
+//! not in the plan is never run, and the plan says why.
+
+use std::collections::BTreeSet;
+
+use anyhow::{bail, Result};
+use serde::Serialize;
+
+use crate::grid::check_allocation;
+use crate::scene::{LightEffect, OutputGrid, Scene, SimEffect};
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Stage {
+    /// Read the cloud's density from the scene's input `.vdb`.
+    Load,
+    /// Grow the cloud with the Coupled Map Lattice (section 4).
+    Simulate,
+    /// Incident light per voxel as SH coefficients (section 5).
+    Light,
+    /// Fourier volume rendering of previews (section 6).
+    Render,
+    /// Write the requested grids as `.vdb`.
+    Export,
+    /// Write the JSON report (timings, plan, statistics).
+    Report,
+}
+
+impl Stage {
+    pub const ALL: [Stage; 6] = [Stage::Load, Stage::Simulate, Stage::Light, Stage::Render, Stage::Export, Stage::Report];
+    pub fn name(self) -> &'static str {
+        match self {
+            Stage::Load => "load",
+            Stage::Simulate => "simulate",
+            Stage::Light => "light",
+            Stage::Render => "render",
+            Stage::Export => "export",
+            Stage::Report => "report",
+        }
+    }
+}
+
+/// Run or skip, and why.
+#[derive(Clone, Debug, Serialize)]
+pub struct Decision {
+    pub name: &'static str,
+    pub run: bool,
+    pub reason: String,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct StagePlan {
+    pub stage: Stage,
+    pub run: bool,
+    pub reason: String,
+    pub effects: Vec<Decision>,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct Plan {
+    pub scene: String,
+    pub stages: Vec<StagePlan>,
+    /// Memory the run's grids need, estimated before allocating anything.
+    pub estimated_bytes: u64,
+}
+
+impl Plan {
+    pub fn stage(&self, stage: Stage) -> &StagePlan {
+        self.stages.iter().find(|s| s.stage == stage).expect("every stage is planned")
+    }
+    pub fn runs(&self, stage: Stage) -> bool {
+        self.stage(stage).run
+    }
+    pub fn runs_sim_effect(&self, effect: SimEffect) -> bool {
+        self.runs_effect(Stage::Simulate, effect.name())
+    }
+    pub fn runs_light_effect(&self, effect: LightEffect) -> bool {
+        self.runs_effect(Stage::Light, effect.name())
+    }
+    fn runs_effect(&self, stage: Stage, name: &str) -> bool {
+        let s = self.stage(stage);
+        s.run && s.effects.iter().any(|e| e.name == name && e.run)
+    }
+
+    /// Human-readable form, as `cumulus plan` prints it.
+    pub fn to_text(&self) -> String {
+        let mut out = format!("plan for scene '{}' (about {} of grids)\n", self.scene, human_bytes(self.estimated_bytes));
+        for s in &self.stages {
+            let mark = if s.run { "run " } else { "skip" };
+            out += &format!("{mark} {:<9} {}\n", s.stage.name(), s.reason);
+            for e in &s.effects {
+                let mark = if e.run { "run " } else { "skip" };
+                out += &format!("       {mark} {:<20} {}\n", e.name, e.reason);
+            }
+        }
+        out
+    }
+}
+
+pub fn human_bytes(b: u64) -> String {
+    let b = b as f64;
+    if b >= (1u64 << 30) as f64 {
+        format!("{:.1} GiB", b / (1u64 << 30) as f64)
+    } else {
+        format!("{:.1} MiB", b / (1u64 << 20) as f64)
+    }
+}
+
+/// State variables of the lattice, for the effects' dependency analysis.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+enum Var {
+    Velocity,
+    Vapor,
+    CloudWater,
+    Energy,
+}
+
+impl Var {
+    fn name(self) -> &'static str {
+        match self {
+            Var::Velocity => "velocity",
+            Var::Vapor => "vapor",
+            Var::CloudWater => "cloud water",
+            Var::Energy => "temperature",
+        }
+    }
+}
+
+/// What each effect reads and writes (section 4 of the paper).
+fn reads_writes(e: SimEffect) -> (&'static [Var], &'static [Var]) {
+    use Var::*;
+    match e {
+        SimEffect::ViscosityPressure => (&[Velocity], &[Velocity]),
+        SimEffect::Advection => (&[Velocity, Vapor, CloudWater, Energy], &[Velocity, Vapor, CloudWater, Energy]),
+        SimEffect::VaporDiffusion => (&[Vapor], &[Vapor]),
+        SimEffect::ThermalDiffusion => (&[Energy], &[Energy]),
+        SimEffect::Buoyancy => (&[Energy, CloudWater], &[Velocity]),
+        SimEffect::PhaseTransition => (&[Vapor, CloudWater, Energy], &[Vapor, CloudWater, Energy]),
+    }
+}
+
+/// f32 values per cell of the simulation state and its scratch copies.
+const SIM_FLOATS_PER_CELL: u64 = 16;
+
+pub fn make_plan(scene: &Scene) -> Result<Plan> {
+    let requested: BTreeSet<OutputGrid> = scene.output.vdb.iter().flat_map(|o| o.grids.iter().copied()).collect();
+    let previews = !scene.output.preview.is_empty();
+    let wants_light = requested.contains(&OutputGrid::Sh) || previews;
+    let wants_density = wants_light || requested.contains(&OutputGrid::Density);
+    let sim_only: Vec<OutputGrid> = [OutputGrid::Vapor, OutputGrid::Temperature, OutputGrid::Velocity]
+        .into_iter()
+        .filter(|g| requested.contains(g))
+        .collect();
+
+    if scene.input.is_some() && !sim_only.is_empty() {
+        let names: Vec<_> = sim_only.iter().map(|g| g.name()).collect();
+        bail!(
+            "output grids {} come from the simulation, but the scene reads its cloud from input.vdb: drop them or remove [input]",
+            names.join(", ")
+        );
+    }
+
+    let mut needed_vars = BTreeSet::new();
+    if wants_density {
+        needed_vars.insert(Var::CloudWater);
+    }
+    for g in &sim_only {
+        needed_vars.insert(match g {
+            OutputGrid::Vapor => Var::Vapor,
+            OutputGrid::Temperature => Var::Energy,
+            _ => Var::Velocity,
+        });
+    }
+
+    let mut stages = Vec::new();
+    let load = scene.input.as_ref();
+    stages.push(StagePlan {
+        stage: Stage::Load,
+        run: load.is_some() && wants_density,
+        reason: match load {
+            Some(i) if wants_density => format!("density from grid '{}' of {}", i.grid, i.vdb.display()),
+            Some(_) => "no output needs the cloud".into(),
+            None => "the scene has no [input]; the cloud is simulated".into(),
+        },
+        effects: vec![],
+    });
+
+    let simulate = load.is_none() && !needed_vars.is_empty();
+    let sim_effects = plan_sim_effects(scene, simulate, needed_vars.clone());
+    let simulate = simulate && scene.simulation.steps > 0;
+    stages.push(StagePlan {
+        stage: Stage::Simulate,
+        run: simulate,
+        reason: if load.is_some() {
+            "the cloud is read from the input file".into()
+        } else if needed_vars.is_empty() {
+            "no output needs the simulation".into()
+        } else if scene.simulation.steps == 0 {
+            "simulation.steps is 0".into()
+        } else {
+            let vars: Vec<_> = needed_vars.iter().map(|v| v.name()).collect();
+            format!("{} steps for {}", scene.simulation.steps, vars.join(", "))
+        },
+        effects: sim_effects,
+    });
+
+    stages.push(StagePlan {
+        stage: Stage::Light,
+        run: wants_light,
+        reason: if wants_light {
+            format!("{} SH bands for {}", scene.lighting.bands, if previews { "the preview" } else { "the sh grids" })
+        } else {
+            "no output needs sh grids or a preview".into()
+        },
+        effects: plan_light_effects(scene, wants_light),
+    });
+    stages.push(StagePlan {
+        stage: Stage::Render,
+        run: previews,
+        reason: if previews {
+            format!("{} preview image(s)", scene.output.preview.len())
+        } else {
+            "no [[output.preview]]".into()
+        },
+        effects: vec![],
+    });
+    stages.push(StagePlan {
+        stage: Stage::Export,
+        run: !scene.output.vdb.is_empty(),
+        reason: if scene.output.vdb.is_empty() {
+            "no [[output.vdb]]".into()
+        } else {
+            let paths: Vec<_> = scene.output.vdb.iter().map(|o| o.path.display().to_string()).collect();
+            paths.join(", ")
+        },
+        effects: vec![],
+    });
+    stages.push(StagePlan {
+        stage: Stage::Report,
+        run: scene.output.report.is_some(),
+        reason: match &scene.output.report {
+            Some(r) => r.path.display().to_string(),
+            None => "no [output.report]".into(),
+        },
+        effects: vec![],
+    });
+
+    let cells: u64 = scene.lattice.size.iter().map(|&n| n as u64).product::<u64>();
+    let mut floats_per_cell = if simulate { SIM_FLOATS_PER_CELL } else { 1 };
+    if wants_light {
+        // SH coefficients plus the density they are computed from.
+        floats_per_cell += (scene.lighting.bands * scene.lighting.bands) as u64 + 1;
+    }
+    let estimated_bytes = cells.saturating_mul(floats_per_cell * 4);
+    if load.is_none() {
+        let [x, y, z] = scene.lattice.size;
+        check_allocation(estimated_bytes as u128, &format!("lattice.size [{x}, {y}, {z}]"))?;
+    }
+    Ok(Plan { scene: scene.name.clone(), stages, estimated_bytes })
+}
+
+/// Backward dependency analysis: an enabled effect runs when it writes a
+/// variable that an output needs, directly or through another running effect.
+fn plan_sim_effects(scene: &Scene, simulate: bool, mut needed: BTreeSet<Var>) -> Vec<Decision> {
+    let enabled: BTreeSet<SimEffect> = scene.simulation.effects.iter().copied().collect();
+    let mut running = BTreeSet::new();
+    loop {
+        let before = running.len();
+        for &e in &enabled {
+            let (reads, writes) = reads_writes(e);
+            if writes.iter().any(|v| needed.contains(v)) && running.insert(e) {
+                needed.extend(reads.iter().copied());
+            }
+        }
+        if running.len() == before {
+            break;
+        }
+    }
+    // Velocity starts at rest; only buoyancy sets it in motion.
+    let moving = running.contains(&SimEffect::Buoyancy);
+    SimEffect::ALL
+        .iter()
+        .map(|&e| {
+            let (run, reason) = if !simulate {
+                (false, "the simulation does not run".to_string())
+            } else if !enabled.contains(&e) {
+                (false, "not in simulation.effects".into())
+            } else if !running.contains(&e) {
+                let (_, writes) = reads_writes(e);
+                let w: Vec<_> = writes.iter().map(|v| v.name()).collect();
+                (false, format!("changes only {}, which no output needs", w.join(", ")))
+            } else if !moving && matches!(e, SimEffect::Advection | SimEffect::ViscosityPressure) {
+                (false, "velocity stays zero without buoyancy".into())
+            } else if scene.simulation.steps == 0 {
+                (false, "simulation.steps is 0".into())
+            } else {
+                (true, "enabled and needed".into())
+            };
+            Decision { name: e.name(), run, reason }
+        })
+        .collect()
+}
+
+fn plan_light_effects(scene: &Scene, light: bool) -> Vec<Decision> {
+    let enabled: BTreeSet<LightEffect> = scene.lighting.effects.iter().copied().collect();
+    let sun = enabled.contains(&LightEffect::DirectSun) && scene.sun.intensity > 0.0 && scene.sun.color.iter().any(|c| *c > 0.0);
+    let sky = enabled.contains(&LightEffect::Sky) && scene.sky.zenith.iter().chain(&scene.sky.horizon).any(|c| *c > 0.0);
+    LightEffect::ALL
+        .iter()
+        .map(|&e| {
+            let (run, reason) = if !light {
+                (false, "the light stage does not run".to_string())
+            } else if !enabled.contains(&e) {
+                (false, "not in lighting.effects".into())
+            } else {
+                match e {
+                    LightEffect::DirectSun if !sun => (false, "the sun is black (sun.intensity or sun.color is 0)".into()),
+                    LightEffect::Sky if !sky => (false, "the sky is black".into()),
+                    LightEffect::ForwardScattering | LightEffect::BackwardScattering if scene.lighting.albedo == 0.0 => {
+                        (false, "lighting.albedo is 0: nothing scatters".into())
+                    }
+                    LightEffect::ForwardScattering | LightEffect::BackwardScattering if !sun && !sky => {
+                        (false, "no sun or sky light to scatter".into())
+                    }
+                    LightEffect::Ground if scene.ground.albedo == 0.0 => (false, "ground.albedo is 0".into()),
+                    LightEffect::Ground if !sun && !sky => (false, "no sun or sky light reaches the ground".into()),
+                    _ => (true, "enabled and needed".into()),
+                }
+            };
+            Decision { name: e.name(), run, reason }
+        })
+        .collect()
+}

@@ -1,0 +1,416 @@
+//! Scene files: what to simulate, how to light and view it, and what to write.
+//!
+//! A scene is TOML. Unknown keys, wrong types and out-of-range values are
+//! errors naming the key and its line. [`DEFAULT_SCENE`] is built into the
+//! binary so that `cumulus run` works with no argument.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{anyhow, Context, Result};
+use serde::{Deserialize, Serialize};
+
+/// The built-in scene (`cumulus run` with no argument; `cumulus scene` prints it).
+pub const DEFAULT_SCENE: &str = include_str!("default_scene.toml");
+
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scene {
+    pub name: String,
+    pub lattice: Lattice,
+    /// Read the cloud from a `.vdb` instead of simulating it.
+    pub input: Option<Input>,
+    #[serde(default)]
+    pub simulation: Simulation,
+    #[serde(default)]
+    pub lighting: Lighting,
+    #[serde(default)]
+    pub sun: Sun,
+    #[serde(default)]
+    pub sky: Sky,
+    #[serde(default)]
+    pub ground: Ground,
+    #[serde(default)]
+    pub camera: Camera,
+    #[serde(default)]
+    pub output: Outputs,
+    /// Folder the scene's relative paths are resolved against (not in the file).
+    #[serde(skip)]
+    pub base_dir: PathBuf,
+}
+
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Lattice {
+    /// Cells along x, y, z.
+    pub size: [usize; 3],
+    /// Edge of one cell in world units (metres in the default scene).
+    pub voxel_size: f64,
+    /// World position of the centre of cell (0, 0, 0).
+    #[serde(default)]
+    pub origin: [f64; 3],
+    #[serde(default)]
+    pub seed: u64,
+}
+
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Input {
+    pub vdb: PathBuf,
+    #[serde(default = "default_density_name")]
+    pub grid: String,
+}
+
+fn default_density_name() -> String {
+    "density".into()
+}
+
+/// The paper's six CML effects (section 4).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Deserialize, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SimEffect {
+    ViscosityPressure,
+    Advection,
+    VaporDiffusion,
+    ThermalDiffusion,
+    Buoyancy,
+    PhaseTransition,
+}
+
+impl SimEffect {
+    pub const ALL: [SimEffect; 6] = [
+        SimEffect::ViscosityPressure,
+        SimEffect::Advection,
+        SimEffect::VaporDiffusion,
+        SimEffect::ThermalDiffusion,
+        SimEffect::Buoyancy,
+        SimEffect::PhaseTransition,
+    ];
+    pub fn name(self) -> &'static str {
+        match self {
+            SimEffect::ViscosityPressure => "viscosity_pressure",
+            SimEffect::Advection => "advection",
+            SimEffect::VaporDiffusion => "vapor_diffusion",
+            SimEffect::ThermalDiffusion => "thermal_diffusion",
+            SimEffect::Buoyancy => "buoyancy",
+            SimEffect::PhaseTransition => "phase_transition",
+        }
+    }
+}
+
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Simulation {
+    pub steps: usize,
+    pub effects: Vec<SimEffect>,
+}
+
+impl Default for Simulation {
+    fn default() -> Self {
+        Simulation { steps: 0, effects: Vec::new() }
+    }
+}
+
+/// The lighting effects of section 5 plus sky and ground light.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Deserialize, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LightEffect {
+    DirectSun,
+    ForwardScattering,
+    BackwardScattering,
+    Sky,
+    Ground,
+}
+
+impl LightEffect {
+    pub const ALL: [LightEffect; 5] = [
+        LightEffect::DirectSun,
+        LightEffect::ForwardScattering,
+        LightEffect::BackwardScattering,
+        LightEffect::Sky,
+        LightEffect::Ground,
+    ];
+    pub fn name(self) -> &'static str {
+        match self {
+            LightEffect::DirectSun => "direct_sun",
+            LightEffect::ForwardScattering => "forward_scattering",
+            LightEffect::BackwardScattering => "backward_scattering",
+            LightEffect::Sky => "sky",
+            LightEffect::Ground => "ground",
+        }
+    }
+}
+
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Lighting {
+    pub effects: Vec<LightEffect>,
+    /// SH bands (1..=8); band count b stores b² coefficients per voxel.
+    pub bands: usize,
+    /// Single-scattering albedo of the cloud (0..=1).
+    pub albedo: f64,
+    /// Henyey–Greenstein asymmetry (-1 < g < 1).
+    pub phase_g: f64,
+}
+
+impl Default for Lighting {
+    fn default() -> Self {
+        Lighting { effects: Vec::new(), bands: 3, albedo: 0.9, phase_g: 0.8 }
+    }
+}
+
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Sun {
+    /// Direction from the scene towards the sun (normalised on use).
+    pub direction: [f64; 3],
+    /// Linear RGB colour, multiplied by `intensity` (irradiance, W/m²-like units).
+    pub color: [f64; 3],
+    pub intensity: f64,
+}
+
+impl Default for Sun {
+    fn default() -> Self {
+        Sun { direction: [0.3, 0.2, 1.0], color: [1.0, 1.0, 1.0], intensity: 1.0 }
+    }
+}
+
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Sky {
+    /// Radiance at the zenith and at the horizon (linear RGB); equal for a uniform sky.
+    pub zenith: [f64; 3],
+    pub horizon: [f64; 3],
+}
+
+impl Default for Sky {
+    fn default() -> Self {
+        Sky { zenith: [0.1, 0.15, 0.3], horizon: [0.3, 0.35, 0.4] }
+    }
+}
+
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Ground {
+    /// Lambertian albedo of the ground plane z = lattice origin z.
+    pub albedo: f64,
+}
+
+impl Default for Ground {
+    fn default() -> Self {
+        Ground { albedo: 0.3 }
+    }
+}
+
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Camera {
+    /// Direction the camera looks along (parallel projection).
+    pub direction: [f64; 3],
+    pub up: [f64; 3],
+    /// Image size in pixels.
+    pub image: [usize; 2],
+    /// Width of the view in world units; 0 frames the lattice.
+    #[serde(default)]
+    pub width: f64,
+    /// Linear RGB behind the cloud.
+    #[serde(default)]
+    pub background: [f64; 3],
+}
+
+impl Default for Camera {
+    fn default() -> Self {
+        Camera { direction: [0.0, 1.0, 0.0], up: [0.0, 0.0, 1.0], image: [256, 256], width: 0.0, background: [0.0; 3] }
+    }
+}
+
+/// Grids a `.vdb` output can hold.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Deserialize, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum OutputGrid {
+    Density,
+    Vapor,
+    Temperature,
+    Velocity,
+    /// All SH coefficient grids `sh_<k>`.
+    Sh,
+}
+
+impl OutputGrid {
+    pub fn name(self) -> &'static str {
+        match self {
+            OutputGrid::Density => "density",
+            OutputGrid::Vapor => "vapor",
+            OutputGrid::Temperature => "temperature",
+            OutputGrid::Velocity => "velocity",
+            OutputGrid::Sh => "sh",
+        }
+    }
+}
+
+#[derive(Clone, Debug, Default, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Outputs {
+    #[serde(default)]
+    pub vdb: Vec<VdbOutput>,
+    #[serde(default)]
+    pub preview: Vec<PreviewOutput>,
+    pub report: Option<ReportOutput>,
+}
+
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct VdbOutput {
+    pub path: PathBuf,
+    pub grids: Vec<OutputGrid>,
+    #[serde(default)]
+    pub half: bool,
+}
+
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct PreviewOutput {
+    /// `.png` (tone-mapped) or `.exr` (linear).
+    pub path: PathBuf,
+}
+
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct ReportOutput {
+    pub path: PathBuf,
+}
+
+impl Scene {
+    /// Reads and validates a scene file; relative paths in it are resolved
+    /// against the file's folder.
+    pub fn load(path: &Path) -> Result<Scene> {
+        let text = std::fs::read_to_string(path).with_context(|| format!("reading scene {}", path.display()))?;
+        let base = path.parent().map(Path::to_path_buf).unwrap_or_default();
+        Scene::parse(&text, base).with_context(|| format!("scene {}", path.display()))
+    }
+
+    /// The built-in scene; its outputs go to the current folder.
+    pub fn default_scene() -> Scene {
+        Scene::parse(DEFAULT_SCENE, PathBuf::from(".")).expect("the built-in scene is valid")
+    }
+
+    pub fn parse(text: &str, base_dir: PathBuf) -> Result<Scene> {
+        // toml's own errors already name the key, line and column.
+        let mut scene: Scene = toml::from_str(text).map_err(|e| anyhow!("{e}"))?;
+        scene.base_dir = base_dir;
+        scene.validate().map_err(|(key, msg)| anyhow!("{}{key}: {msg}", location(text, &key)))?;
+        Ok(scene)
+    }
+
+    /// A scene path resolved against the scene's folder.
+    pub fn resolve(&self, path: &Path) -> PathBuf {
+        if path.is_absolute() {
+            path.to_path_buf()
+        } else {
+            self.base_dir.join(path)
+        }
+    }
+
+    /// Range checks serde cannot express; the error names the key (dotted path).
+    fn validate(&self) -> std::result::Result<(), (String, String)> {
+        let err = |key: &str, msg: String| Err((key.to_string(), msg));
+        let l = &self.lattice;
+        if l.size.contains(&0) {
+            return err("lattice.size", format!("every size must be at least 1, got {:?}", l.size));
+        }
+        if !(l.voxel_size.is_finite() && l.voxel_size > 0.0) {
+            return err("lattice.voxel_size", format!("must be a positive number, got {}", l.voxel_size));
+        }
+        if !l.origin.iter().all(|v| v.is_finite()) {
+            return err("lattice.origin", "must be finite".into());
+        }
+        let lt = &self.lighting;
+        if !(1..=8).contains(&lt.bands) {
+            return err("lighting.bands", format!("must be between 1 and 8, got {}", lt.bands));
+        }
+        if !(0.0..=1.0).contains(&lt.albedo) {
+            return err("lighting.albedo", format!("must be between 0 and 1, got {}", lt.albedo));
+        }
+        if !(lt.phase_g > -1.0 && lt.phase_g < 1.0) {
+            return err("lighting.phase_g", format!("must be strictly between -1 and 1, got {}", lt.phase_g));
+        }
+        if !nonzero_finite(self.sun.direction) {
+            return err("sun.direction", "must be a finite, non-zero vector".into());
+        }
+        for (key, c) in [("sun.color", self.sun.color), ("sky.zenith", self.sky.zenith), ("sky.horizon", self.sky.horizon)] {
+            if !c.iter().all(|v| v.is_finite() && *v >= 0.0) {
+                return err(key, format!("colours must be finite and non-negative, got {c:?}"));
+            }
+        }
+        if !(self.sun.intensity.is_finite() && self.sun.intensity >= 0.0) {
+            return err("sun.intensity", format!("must be non-negative, got {}", self.sun.intensity));
+        }
+        if !(0.0..=1.0).contains(&self.ground.albedo) {
+            return err("ground.albedo", format!("must be between 0 and 1, got {}", self.ground.albedo));
+        }
+        let c = &self.camera;
+        if !nonzero_finite(c.direction) {
+            return err("camera.direction", "must be a finite, non-zero vector".into());
+        }
+        if !nonzero_finite(c.up) || parallel(c.direction, c.up) {
+            return err("camera.up", "must be non-zero and not parallel to camera.direction".into());
+        }
+        if c.image.iter().any(|&n| n == 0 || n > 16384) {
+            return err("camera.image", format!("sizes must be between 1 and 16384, got {:?}", c.image));
+        }
+        if !(c.width.is_finite() && c.width >= 0.0) {
+            return err("camera.width", format!("must be non-negative, got {}", c.width));
+        }
+        for (n, out) in self.output.vdb.iter().enumerate() {
+            if out.grids.is_empty() {
+                return err(&format!("output.vdb.{n}.grids"), "lists no grid".into());
+            }
+        }
+        for (n, out) in self.output.preview.iter().enumerate() {
+            let ext = out.path.extension().and_then(|e| e.to_str()).unwrap_or("");
+            if !matches!(ext, "png" | "exr") {
+                return err(&format!("output.preview.{n}.path"), format!("must end in .png or .exr, got {:?}", out.path));
+            }
+        }
+        Ok(())
+    }
+}
+
+fn nonzero_finite(v: [f64; 3]) -> bool {
+    v.iter().all(|x| x.is_finite()) && v.iter().any(|x| *x != 0.0)
+}
+
+fn parallel(a: [f64; 3], b: [f64; 3]) -> bool {
+    let c = [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]];
+    let n = |v: [f64; 3]| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+    n(c) <= 1e-9 * n(a) * n(b)
+}
+
+/// "line N, key K: " for a dotted key path (numbers index arrays of
+/// tables), found through toml_edit's spans.
+fn location(text: &str, key: &str) -> String {
+    use toml_edit::{Item, Table};
+    enum Node<'a> {
+        Item(&'a Item),
+        Table(&'a Table),
+    }
+    let line = (|| {
+        let doc = toml_edit::ImDocument::parse(text).ok()?;
+        let mut node = Node::Table(doc.as_table());
+        for part in key.split('.') {
+            node = match (node, part.parse::<usize>()) {
+                (Node::Item(item), Ok(n)) => Node::Table(item.as_array_of_tables()?.get(n)?),
+                (Node::Item(item), Err(_)) => Node::Item(item.get(part)?),
+                (Node::Table(table), _) => Node::Item(table.get(part)?),
+            };
+        }
+        let span = match node {
+            Node::Item(item) => item.span()?,
+            Node::Table(table) => table.span()?,
+        };
+        Some(text[..span.start].matches('\n').count() + 1)
+    })();
+    match line {
+        Some(n) => format!("line {n}, key {key}: "),
+        None => format!("key {key}: "),
+    }
+}

@@ -1,0 +1,185 @@
+//! Bad inputs through the real binary: each must give a clear error naming
+//! the file, key or grid, exit code 1 (no panic, no abort) and no output file.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+
+use common::*;
+use cumulus::grid::ScalarGrid;
+use cumulus::vdb::{self, Metadata, NamedGrid, WriteOptions};
+
+fn good_vdb(dir: &Path) -> PathBuf {
+    let path = dir.join("good.vdb");
+    let mut g = ScalarGrid::new([24, 24, 24], 1.0, [0.0; 3]).unwrap();
+    for (n, v) in g.data_mut().iter_mut().enumerate() {
+        *v = (n % 97) as f32 * 0.01 + 0.001;
+    }
+    vdb::write(&path, &[NamedGrid::fog("density", g)], &Metadata::new(), &WriteOptions::default()).unwrap();
+    path
+}
+
+/// `cumulus info FILE` and `cumulus convert FILE out.vdb` both fail cleanly
+/// and the conversion leaves nothing behind.
+fn assert_unreadable(dir: &Path, file: &Path, expect: &[&str]) {
+    let name = file.file_name().unwrap().to_str().unwrap();
+    let mut expect = expect.to_vec();
+    expect.push(name);
+    assert_clean_failure(&cumulus(&["info", file.to_str().unwrap()]), &expect);
+    let out_dir = dir.join(format!("out-{name}"));
+    std::fs::create_dir(&out_dir).unwrap();
+    let out = out_dir.join("out.vdb");
+    assert_clean_failure(&cumulus(&["convert", file.to_str().unwrap(), out.to_str().unwrap()]), &expect);
+    assert!(files_in(&out_dir).is_empty(), "output left behind: {:?}", files_in(&out_dir));
+}
+
+/// 1-based line of the first line starting with `start`.
+fn line_of(text: &str, start: &str) -> usize {
+    text.lines().position(|l| l.starts_with(start)).expect("line present") + 1
+}
+
+#[test]
+fn missing_file() {
+    let dir = tempfile::tempdir().unwrap();
+    assert_unreadable(dir.path(), &dir.path().join("nothing-here.vdb"), &["cannot open"]);
+}
+
+#[test]
+fn empty_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let f = dir.path().join("empty.vdb");
+    std::fs::write(&f, b"").unwrap();
+    assert_unreadable(dir.path(), &f, &["empty"]);
+}
+
+#[test]
+fn text_file_named_vdb() {
+    let dir = tempfile::tempdir().unwrap();
+    let f = dir.path().join("notes.vdb");
+    std::fs::write(&f, "these are not voxels\n".repeat(20)).unwrap();
+    assert_unreadable(dir.path(), &f, &["not a VDB file"]);
+}
+
+#[test]
+fn truncated_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let good = std::fs::read(good_vdb(dir.path())).unwrap();
+    for cut in [good.len() / 2, good.len() - 9, 30] {
+        let f = dir.path().join(format!("truncated-{cut}.vdb"));
+        std::fs::write(&f, &good[..cut]).unwrap();
+        assert_unreadable(dir.path(), &f, &[]);
+    }
+}
+
+#[test]
+fn file_with_flipped_bytes() {
+    let dir = tempfile::tempdir().unwrap();
+    let good = std::fs::read(good_vdb(dir.path())).unwrap();
+    // Damage the header, the grid descriptor, and the middle of the tree.
+    for (n, at) in [8, 40, 150, good.len() / 2].into_iter().enumerate() {
+        let mut bad = good.clone();
+        for b in &mut bad[at..at + 8] {
+            *b = !*b;
+        }
+        let f = dir.path().join(format!("flipped-{n}.vdb"));
+        std::fs::write(&f, &bad).unwrap();
+        let o = cumulus(&["info", f.to_str().unwrap()]);
+        // Flipped value bytes can still be a valid file; it must never crash.
+        if !o.status.success() {
+            assert_clean_failure(&o, &[f.file_name().unwrap().to_str().unwrap()]);
+        }
+    }
+}
+
+#[test]
+fn grid_name_that_does_not_exist() {
+    let dir = tempfile::tempdir().unwrap();
+    let good = good_vdb(dir.path());
+    let out = dir.path().join("out.npy");
+    let o = cumulus(&["convert", good.to_str().unwrap(), out.to_str().unwrap(), "--grid", "densty"]);
+    assert_clean_failure(&o, &["densty", "good.vdb", "density"]);
+    assert!(!out.exists());
+}
+
+#[test]
+fn scene_with_a_typo_in_a_key() {
+    let dir = tempfile::tempdir().unwrap();
+    let f = dir.path().join("typo.toml");
+    let text = cumulus::scene::DEFAULT_SCENE.replace("voxel_size = 50.0", "voxelsize = 50.0");
+    std::fs::write(&f, &text).unwrap();
+    let line = format!("line {}", line_of(&text, "voxelsize"));
+    let o = cumulus(&["plan", f.to_str().unwrap()]);
+    assert_clean_failure(&o, &["typo.toml", "voxelsize", &line]);
+}
+
+#[test]
+fn scene_with_a_negative_lattice_size() {
+    let dir = tempfile::tempdir().unwrap();
+    let f = dir.path().join("negative.toml");
+    let text = cumulus::scene::DEFAULT_SCENE.replace("size = [128, 128, 64]", "size = [128, -128, 64]");
+    std::fs::write(&f, &text).unwrap();
+    let line = format!("line {}", line_of(&text, "size = [128, -128"));
+    assert_clean_failure(&cumulus(&["plan", f.to_str().unwrap()]), &["negative.toml", &line, "-128"]);
+}
+
+#[test]
+fn scene_with_an_out_of_range_value_names_key_and_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let f = dir.path().join("albedo.toml");
+    let text = cumulus::scene::DEFAULT_SCENE.replace("albedo = 0.9", "albedo = 1.5");
+    std::fs::write(&f, &text).unwrap();
+    let line = format!("line {}", line_of(&text, "albedo = 1.5"));
+    assert_clean_failure(&cumulus(&["plan", f.to_str().unwrap()]), &["lighting.albedo", &line, "1.5"]);
+}
+
+#[test]
+fn lattice_larger_than_memory_is_refused_before_allocating() {
+    let dir = tempfile::tempdir().unwrap();
+    let f = dir.path().join("huge.toml");
+    let text = cumulus::scene::DEFAULT_SCENE.replace("size = [128, 128, 64]", "size = [100000, 100000, 10000]");
+    std::fs::write(&f, text).unwrap();
+    for cmd in ["plan", "run"] {
+        let o = cumulus(&[cmd, f.to_str().unwrap()]);
+        assert_clean_failure(&o, &["lattice.size", "GiB", "available"]);
+    }
+    assert_eq!(files_in(dir.path()), vec!["huge.toml"]);
+}
+
+#[test]
+fn nonfinite_values_are_refused_with_their_voxel() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("nan.vdb");
+    let mut g = ScalarGrid::new([4, 4, 4], 1.0, [0.0; 3]).unwrap();
+    g.data_mut().fill(0.5);
+    g.set(1, 2, 3, f32::NAN);
+    let grids = [NamedGrid::fog("density", g)];
+    // cumulus refuses to write it unless told...
+    let e = vdb::write(&path, &grids, &Metadata::new(), &WriteOptions::default()).unwrap_err();
+    assert!(format!("{e:#}").contains("(1, 2, 3)"), "{e:#}");
+    assert!(!path.exists());
+    // ...and then keeps the NaN (OpenVDB's dense copy alone would drop it).
+    let allow = WriteOptions { allow_nonfinite: true, ..Default::default() };
+    vdb::write(&path, &grids, &Metadata::new(), &allow).unwrap();
+    assert_eq!(vdb::inspect(&path, true).unwrap().grids[0].stats.unwrap().nonfinite, 1);
+    let out = dir.path().join("out.vdb");
+    let o = cumulus(&["convert", path.to_str().unwrap(), out.to_str().unwrap()]);
+    assert_clean_failure(&o, &["nan.vdb", "density", "(1, 2, 3)", "NaN"]);
+    assert!(!out.exists());
+    let o = cumulus(&["convert", path.to_str().unwrap(), out.to_str().unwrap(), "--allow-nonfinite"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let info = vdb::inspect(&out, true).unwrap();
+    assert_eq!(info.grids[0].stats.unwrap().nonfinite, 1);
+}
+
+#[test]
+fn convert_refuses_to_overwrite_its_input() {
+    let dir = tempfile::tempdir().unwrap();
+    let good = good_vdb(dir.path());
+    let before = std::fs::read(&good).unwrap();
+    let o = cumulus(&["convert", good.to_str().unwrap(), good.to_str().unwrap(), "--half"]);
+    assert_clean_failure(&o, &["overwrite", "--overwrite-input"]);
+    assert_eq!(std::fs::read(&good).unwrap(), before);
+    let o = cumulus(&["convert", good.to_str().unwrap(), good.to_str().unwrap(), "--half", "--overwrite-input"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(vdb::inspect(&good, false).unwrap().grids[0].half_float);
+}

@@ -1,0 +1,61 @@
+//! Helpers shared by the integration tests: the real cumulus binary, Debian's
+//! python3 with python3-openvdb and numpy, and OpenVDB's command-line tools.
+#![allow(dead_code)]
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+/// Debian's interpreter: python3-openvdb is not in other pythons on PATH.
+pub const PYTHON: &str = "/usr/bin/python3";
+
+pub fn cumulus(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_cumulus")).args(args).output().expect("cumulus binary runs")
+}
+
+pub fn stdout(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+pub fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// Asserts a clean failure: exit code 1 (not a panic's 101 or an abort's
+/// signal) and an error message containing every part of `expect`.
+pub fn assert_clean_failure(o: &Output, expect: &[&str]) {
+    let err = stderr(o);
+    assert_eq!(o.status.code(), Some(1), "expected exit code 1, got {:?}; stderr:\n{err}", o.status);
+    assert!(!err.contains("panicked"), "panic instead of an error:\n{err}");
+    assert!(err.starts_with("error: "), "no error message:\n{err}");
+    for e in expect {
+        assert!(err.contains(e), "error message lacks {e:?}:\n{err}");
+    }
+}
+
+/// Runs a Python script with Debian's python3 and returns its stdout.
+pub fn python(script: &str, args: &[&str]) -> String {
+    let o = Command::new(PYTHON).arg("-c").arg(script).args(args).output().unwrap_or_else(|e| {
+        panic!("{PYTHON} must be installed (apt-get install python3-openvdb python3-numpy): {e}")
+    });
+    assert!(o.status.success(), "python failed:\n{}\n{}", stdout(&o), stderr(&o));
+    stdout(&o)
+}
+
+pub fn run_tool(tool: &str, args: &[&str]) -> String {
+    let o = Command::new(tool)
+        .args(args)
+        .output()
+        .unwrap_or_else(|e| panic!("{tool} must be installed (apt-get install libopenvdb-tools): {e}"));
+    assert!(o.status.success(), "{tool} failed:\n{}\n{}", stdout(&o), stderr(&o));
+    stdout(&o) + &stderr(&o)
+}
+
+/// Files in a folder, for checking that a failure left nothing behind.
+pub fn files_in(dir: &Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    v.sort();
+    v
+}
