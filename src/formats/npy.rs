@@ -19,6 +19,8 @@ const MAGIC: &[u8; 6] = b"\x93NUMPY";
 
 /// Values per slab when transposing between our x-fastest layout and C order.
 const SLAB_VALUES: usize = 1 << 20;
+/// Cells along k per transposition tile: a cache line of `f32`.
+const TILE: usize = 16;
 
 /// Writes `grid` to `path` as a C-order `<f4` array indexed `[i, j, k]` (vectors `[i, j, k, c]`).
 pub fn write_npy(path: &Path, grid: &GridData) -> Result<()> {
@@ -124,10 +126,10 @@ fn header(shape: &[usize]) -> Vec<u8> {
     out
 }
 
-/// x-rows per slab: at least 16, so that every access along x uses whole
-/// cache lines of the x-fastest side, and about [`SLAB_VALUES`] in all.
+/// x-rows per slab: at least [`TILE`], so that the x-fastest side of a tile
+/// is whole cache lines too, and about [`SLAB_VALUES`] in all.
 fn slab_rows(dims: [usize; 3], comp: usize) -> usize {
-    (SLAB_VALUES / (dims[1] * dims[2] * comp)).max(16).min(dims[0])
+    (SLAB_VALUES / (dims[1] * dims[2] * comp)).max(TILE).min(dims[0])
 }
 
 /// Copies x-rows `i0..` of the x-fastest `src` into `slab` in C order
@@ -142,11 +144,14 @@ fn gather_slab(src: &[f32], dims: [usize; 3], comp: usize, i0: usize, slab: &mut
 
 fn gather<const C: usize>(src: &[[f32; C]], [nx, ny, nz]: [usize; 3], i0: usize, slab: &mut [[f32; C]]) {
     let rows = slab.len() / (ny * nz);
+    // Tiles of TILE k by `rows` i use whole cache lines on both sides.
     for j in 0..ny {
-        for k in 0..nz {
-            let run = &src[i0 + nx * (j + ny * k)..][..rows];
-            for (ii, cell) in run.iter().enumerate() {
-                slab[(ii * ny + j) * nz + k] = *cell;
+        for k0 in (0..nz).step_by(TILE) {
+            for ii in 0..rows {
+                let out = &mut slab[(ii * ny + j) * nz + k0..][..TILE.min(nz - k0)];
+                for (dk, cell) in out.iter_mut().enumerate() {
+                    *cell = src[i0 + ii + nx * (j + ny * (k0 + dk))];
+                }
             }
         }
     }
@@ -163,10 +168,12 @@ fn scatter_slab(slab: &[f32], dims: [usize; 3], comp: usize, i0: usize, dst: &mu
 fn scatter<const C: usize>(slab: &[[f32; C]], [nx, ny, nz]: [usize; 3], i0: usize, dst: &mut [[f32; C]]) {
     let rows = slab.len() / (ny * nz);
     for j in 0..ny {
-        for k in 0..nz {
-            let run = &mut dst[i0 + nx * (j + ny * k)..][..rows];
-            for (ii, cell) in run.iter_mut().enumerate() {
-                *cell = slab[(ii * ny + j) * nz + k];
+        for k0 in (0..nz).step_by(TILE) {
+            for ii in 0..rows {
+                let run = &slab[(ii * ny + j) * nz + k0..][..TILE.min(nz - k0)];
+                for (dk, cell) in run.iter().enumerate() {
+                    dst[i0 + ii + nx * (j + ny * (k0 + dk))] = *cell;
+                }
             }
         }
     }

@@ -1,0 +1,133 @@
+//! The plan: stages and effects run only when an output needs them.
+
+mod common;
+
+use common::*;
+use cumulus::grid::ScalarGrid;
+use cumulus::plan::{make_plan, Plan, Stage};
+use cumulus::scene::{LightEffect, Scene, SimEffect, DEFAULT_SCENE};
+use cumulus::vdb::{self, Metadata, NamedGrid, Region, WriteOptions};
+
+fn plan_of(scene_toml: &str) -> Plan {
+    make_plan(&Scene::parse(scene_toml, ".".into()).unwrap()).unwrap()
+}
+
+/// The default scene with its outputs replaced by `outputs`.
+fn with_outputs(outputs: &str) -> String {
+    let head = &DEFAULT_SCENE[..DEFAULT_SCENE.find("[[output.vdb]]").unwrap()];
+    format!("{head}{outputs}")
+}
+
+fn reason(plan: &Plan, stage: Stage, effect: &str) -> String {
+    plan.stage(stage).effects.iter().find(|e| e.name == effect).unwrap().reason.clone()
+}
+
+#[test]
+fn default_scene_runs_every_stage_and_effect() {
+    let plan = make_plan(&Scene::default_scene()).unwrap();
+    for stage in [Stage::Simulate, Stage::Light, Stage::Render, Stage::Export, Stage::Report] {
+        assert!(plan.runs(stage), "{stage:?}");
+    }
+    assert!(!plan.runs(Stage::Load));
+    assert!(SimEffect::ALL.iter().all(|e| plan.runs_sim_effect(*e)));
+    assert!(LightEffect::ALL.iter().all(|e| plan.runs_light_effect(*e)));
+}
+
+#[test]
+fn effects_no_output_needs_are_skipped_with_a_reason() {
+    let plan = plan_of(
+        &with_outputs("[[output.vdb]]\npath = \"t.vdb\"\ngrids = [\"temperature\"]\n")
+            .replace(
+                "effects = [\"viscosity_pressure\", \"advection\", \"vapor_diffusion\", \"thermal_diffusion\", \"buoyancy\", \"phase_transition\"]",
+                "effects = [\"vapor_diffusion\", \"thermal_diffusion\"]",
+            ),
+    );
+    assert!(plan.runs(Stage::Simulate));
+    assert!(plan.runs_sim_effect(SimEffect::ThermalDiffusion));
+    assert!(!plan.runs_sim_effect(SimEffect::VaporDiffusion));
+    assert!(reason(&plan, Stage::Simulate, "vapor_diffusion").contains("no output needs"));
+    assert!(reason(&plan, Stage::Simulate, "buoyancy").contains("not in simulation.effects"));
+    for stage in [Stage::Light, Stage::Render] {
+        assert!(!plan.runs(stage), "{stage:?}");
+    }
+    assert!(plan.stage(Stage::Light).reason.contains("no output needs"));
+}
+
+#[test]
+fn temperature_alone_still_needs_phase_change_and_vapor() {
+    // Latent heat couples temperature to vapour: the dependency analysis follows it.
+    let plan = plan_of(&with_outputs("[[output.vdb]]\npath = \"t.vdb\"\ngrids = [\"temperature\"]\n"));
+    for e in SimEffect::ALL {
+        assert!(plan.runs_sim_effect(e), "{e:?}: {}", reason(&plan, Stage::Simulate, e.name()));
+    }
+}
+
+#[test]
+fn without_buoyancy_nothing_moves() {
+    let text = DEFAULT_SCENE.replace("\"buoyancy\", ", "");
+    let plan = plan_of(&text);
+    assert!(!plan.runs_sim_effect(SimEffect::Advection));
+    assert!(!plan.runs_sim_effect(SimEffect::ViscosityPressure));
+    assert!(reason(&plan, Stage::Simulate, "advection").contains("velocity stays zero"));
+}
+
+#[test]
+fn lighting_effects_follow_the_scene() {
+    let plan = plan_of(&DEFAULT_SCENE.replace("albedo = 0.9", "albedo = 0.0"));
+    assert!(!plan.runs_light_effect(LightEffect::ForwardScattering));
+    assert!(reason(&plan, Stage::Light, "backward_scattering").contains("albedo is 0"));
+    assert!(plan.runs_light_effect(LightEffect::DirectSun));
+    let plan = plan_of(&DEFAULT_SCENE.replace("albedo = 0.3", "albedo = 0.0"));
+    assert!(!plan.runs_light_effect(LightEffect::Ground));
+}
+
+#[test]
+fn an_input_file_replaces_the_simulation() {
+    let text = with_outputs("[input]\nvdb = \"in.vdb\"\n\n[[output.vdb]]\npath = \"out.vdb\"\ngrids = [\"density\"]\n");
+    let plan = plan_of(&text);
+    assert!(plan.runs(Stage::Load));
+    assert!(!plan.runs(Stage::Simulate));
+    assert!(plan.stage(Stage::Simulate).reason.contains("input"));
+    // Simulation-only grids cannot come from an input density.
+    let bad = with_outputs("[input]\nvdb = \"in.vdb\"\n\n[[output.vdb]]\npath = \"out.vdb\"\ngrids = [\"vapor\"]\n");
+    let e = make_plan(&Scene::parse(&bad, ".".into()).unwrap()).unwrap_err();
+    assert!(e.to_string().contains("vapor"), "{e}");
+}
+
+#[test]
+fn plan_command_prints_text_and_json() {
+    let o = cumulus(&["plan"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = stdout(&o);
+    assert!(text.contains("run  simulate") && text.contains("skip load"), "{text}");
+    let o = cumulus(&["plan", "--json"]);
+    let j: serde_json::Value = serde_json::from_str(&stdout(&o)).unwrap();
+    assert_eq!(j["stages"].as_array().unwrap().len(), Stage::ALL.len());
+    assert_eq!(j["stages"][1]["stage"], "simulate");
+    assert_eq!(j["stages"][1]["effects"].as_array().unwrap().len(), 6);
+}
+
+#[test]
+fn run_with_an_input_file_exports_its_density_and_a_report() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut g = ScalarGrid::new([6, 5, 4], 10.0, [0.0, 0.0, 100.0]).unwrap();
+    g.set(2, 2, 2, 0.75);
+    g.set(3, 2, 1, 0.25);
+    vdb::write(&dir.path().join("in.vdb"), &[NamedGrid::fog("smoke", g)], &Metadata::new(), &WriteOptions::default())
+        .unwrap();
+    let scene = with_outputs(
+        "[input]\nvdb = \"in.vdb\"\ngrid = \"smoke\"\n\n[[output.vdb]]\npath = \"out.vdb\"\ngrids = [\"density\"]\n\n[output.report]\npath = \"report.json\"\n",
+    );
+    let scene_path = dir.path().join("scene.toml");
+    std::fs::write(&scene_path, scene).unwrap();
+    let o = cumulus(&["run", scene_path.to_str().unwrap(), "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let d = vdb::read_scalar(&dir.path().join("out.vdb"), "density", Region::Active).unwrap();
+    assert_eq!(d.dims(), [2, 1, 2]);
+    assert_eq!(d.origin(), [20.0, 20.0, 110.0]);
+    assert_eq!(d.get(0, 0, 1), 0.75);
+    let info = vdb::inspect(&dir.path().join("out.vdb"), false).unwrap();
+    assert_eq!(info.metadata.get("scene"), Some(&vdb::Meta::String("default".into())));
+    let report: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.path().join("report.json")).unwrap()).unwrap();
+    assert_eq!(report["times"][0]["stage"], "load");
+}
