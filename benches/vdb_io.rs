@@ -90,15 +90,16 @@ fn cloud_density(n: usize) -> Vec<f32> {
                 let x = (i as f64 + 0.5) * inv;
                 let mut d = 0.0;
                 for b in &blobs {
-                    let r2 = ((x - b.centre[0]).powi(2) + (y - b.centre[1]).powi(2) + (z - b.centre[2]).powi(2))
-                        / (b.radius * b.radius);
+                    let r2 =
+                        ((x - b.centre[0]).powi(2) + (y - b.centre[1]).powi(2) + (z - b.centre[2]).powi(2))
+                            / (b.radius * b.radius);
                     if r2 < 1.0 {
                         d += b.density * (1.0 - r2) * (1.0 - r2);
                     }
                 }
                 if d > 0.0 {
-                    let wisp = 0.8
-                        + 0.2 * (23.0 * x + 1.3).sin() * (19.0 * y + 0.7).sin() * (29.0 * z + 2.1).sin();
+                    let wisp =
+                        0.8 + 0.2 * (23.0 * x + 1.3).sin() * (19.0 * y + 0.7).sin() * (29.0 * z + 2.1).sin();
                     slab[i + n * j] = (d * base_fade * wisp).min(1.0) as f32;
                 }
             }
@@ -367,14 +368,20 @@ fn main() {
         }
     }
     if gc.active_voxels != active_expected {
-        problems.push(format!("cumulus's file has {} active voxels, the field {active_expected}", gc.active_voxels));
+        problems.push(format!(
+            "cumulus's file has {} active voxels, the field {active_expected}",
+            gc.active_voxels
+        ));
     }
     // Every voxel of pyopenvdb's file against the field, through cumulus...
     let hi = [n as i32 - 1; 3];
-    let from_py = vdb::read_scalar(&p_path, "density", Region::Bounds([0; 3], hi)).expect("reading pyopenvdb's file");
-    let mismatches = from_py.data().iter().zip(grid.data()).filter(|(a, b)| a.to_bits() != b.to_bits()).count();
+    let from_py =
+        vdb::read_scalar(&p_path, "density", Region::Bounds([0; 3], hi)).expect("reading pyopenvdb's file");
+    let mismatches =
+        from_py.data().iter().zip(grid.data()).filter(|(a, b)| a.to_bits() != b.to_bits()).count();
     if mismatches != 0 {
-        problems.push(format!("pyopenvdb's file differs from the field at {mismatches} voxels (axis order?)"));
+        problems
+            .push(format!("pyopenvdb's file differs from the field at {mismatches} voxels (axis order?)"));
     }
     drop(from_py);
     // ...and every voxel of cumulus's file against the field, through pyopenvdb.
@@ -385,8 +392,10 @@ fn main() {
     // The timed reads loaded the same region on both sides.
     let last_py_read = py.request("read");
     let c_back = vdb::read_scalar(&c_path, "density", Region::Active).expect("cumulus read");
-    let py_shape: Vec<usize> =
-        last_py_read["shape"].as_array().map(|a| a.iter().filter_map(|x| x.as_u64()).map(|x| x as usize).collect()).unwrap_or_default();
+    let py_shape: Vec<usize> = last_py_read["shape"]
+        .as_array()
+        .map(|a| a.iter().filter_map(|x| x.as_u64()).map(|x| x as usize).collect())
+        .unwrap_or_default();
     if py_shape != c_back.dims().to_vec() {
         problems.push(format!("read regions differ: cumulus {:?}, pyopenvdb {:?}", c_back.dims(), py_shape));
     }
@@ -404,10 +413,16 @@ fn main() {
         ("write+read", median(&total(&cw, &cr)), median(&total(&pw, &pr))),
     ];
     println!();
-    println!("active voxels: {} (cumulus file) / {} (pyopenvdb file); bbox {:?}", gc.active_voxels, gp.active_voxels, gc.bbox);
+    println!(
+        "active voxels: {} (cumulus file) / {} (pyopenvdb file); bbox {:?}",
+        gc.active_voxels, gp.active_voxels, gc.bbox
+    );
     println!("file size:     cumulus {size_c} B, pyopenvdb {size_p} B");
     println!("compression:   cumulus {compression_c:?} (asked for {compression:?}), pyopenvdb {compression_p:?} (vdb.write default)");
-    println!("voxel check:   {}", if problems.is_empty() { "both files hold identical grids (every voxel compared)" } else { "FAILED" });
+    println!(
+        "voxel check:   {}",
+        if problems.is_empty() { "both files hold identical grids (every voxel compared)" } else { "FAILED" }
+    );
     println!();
     println!("| operation  | cumulus ms | pyopenvdb ms | ratio (cumulus/pyopenvdb) |");
     println!("|------------|-----------:|-------------:|--------------------------:|");
@@ -425,10 +440,7 @@ fn main() {
         per_rep[per_rep.len() - 1]
     );
     println!();
-    println!(
-        "total ratio {ratio:.3}: {} the 1.1x target",
-        if ratio <= 1.1 { "within" } else { "OUTSIDE" }
-    );
+    println!("total ratio {ratio:.3}: {} the 1.1x target", if ratio <= 1.1 { "within" } else { "OUTSIDE" });
 
     if !problems.is_empty() {
         eprintln!("\nthe two sides did not do the same work:");

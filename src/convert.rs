@@ -146,7 +146,12 @@ pub fn convert(input: &Path, output: &Path, opt: &ConvertOptions) -> Result<Conv
         grids: grids
             .iter()
             .zip(half_of)
-            .map(|(g, half)| ConvertedGrid { name: g.name.clone(), dims: g.data.dims(), voxel_size: g.data.voxel_size(), half })
+            .map(|(g, half)| ConvertedGrid {
+                name: g.name.clone(),
+                dims: g.data.dims(),
+                voxel_size: g.data.voxel_size(),
+                half,
+            })
             .collect(),
     })
 }
@@ -172,11 +177,16 @@ fn read_input(input: &Path, format: Format, opt: &ConvertOptions) -> Result<(Vec
             let names: Vec<String> = info.grids.iter().map(|g| g.name.clone()).collect();
             for wanted in opt.grids.iter().chain(&opt.drop) {
                 if !names.contains(wanted) {
-                    bail!("{}: no grid named '{wanted}' (grids in file: {})", input.display(), names.join(", "));
+                    bail!(
+                        "{}: no grid named '{wanted}' (grids in file: {})",
+                        input.display(),
+                        names.join(", ")
+                    );
                 }
             }
             for g in &info.grids {
-                let keep = (opt.grids.is_empty() || opt.grids.contains(&g.name)) && !opt.drop.contains(&g.name);
+                let keep =
+                    (opt.grids.is_empty() || opt.grids.contains(&g.name)) && !opt.drop.contains(&g.name);
                 if !keep {
                     continue;
                 }
@@ -211,8 +221,9 @@ fn read_input(input: &Path, format: Format, opt: &ConvertOptions) -> Result<(Vec
     }
     if !opt.allow_nonfinite {
         for g in &grids {
-            g.check_finite()
-                .with_context(|| format!("{} (pass --allow-nonfinite to keep such values)", input.display()))?;
+            g.check_finite().with_context(|| {
+                format!("{} (pass --allow-nonfinite to keep such values)", input.display())
+            })?;
         }
     }
     Ok((grids, file_meta))

@@ -105,11 +105,7 @@ impl<T: Copy + Default> Grid<T> {
     /// World-space centre of voxel (i, j, k).
     pub fn world_position(&self, i: usize, j: usize, k: usize) -> [f64; 3] {
         let h = self.voxel_size;
-        [
-            self.origin[0] + h * i as f64,
-            self.origin[1] + h * j as f64,
-            self.origin[2] + h * k as f64,
-        ]
+        [self.origin[0] + h * i as f64, self.origin[1] + h * j as f64, self.origin[2] + h * k as f64]
     }
 }
 
@@ -261,7 +257,12 @@ mod tests {
             for n in 0..r.len() {
                 let [i, j, k] = r.coords(n);
                 let want = f(r.world_position(i, j, k));
-                assert!((r.data()[n] - want).abs() < 1e-4, "h={h} at {:?}: {} vs {want}", [i, j, k], r.data()[n]);
+                assert!(
+                    (r.data()[n] - want).abs() < 1e-4,
+                    "h={h} at {:?}: {} vs {want}",
+                    [i, j, k],
+                    r.data()[n]
+                );
             }
             // The resampled box never reaches past the original one.
             for a in 0..3 {

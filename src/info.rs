@@ -36,7 +36,8 @@ pub fn to_text(files: &[FileInfo]) -> String {
             match g.bbox {
                 Some((lo, hi)) => {
                     let dims = [0, 1, 2].map(|a| hi[a] - lo[a] + 1);
-                    let _ = writeln!(out, "    active bbox {lo:?}..{hi:?} ({}x{}x{})", dims[0], dims[1], dims[2]);
+                    let _ =
+                        writeln!(out, "    active bbox {lo:?}..{hi:?} ({}x{}x{})", dims[0], dims[1], dims[2]);
                 }
                 None => {
                     let _ = writeln!(out, "    no active voxels");
@@ -59,7 +60,12 @@ pub fn to_text(files: &[FileInfo]) -> String {
                 }
             }
             out.push('\n');
-            let shown: Metadata = g.metadata.iter().filter(|(k, _)| !vdb::is_reserved_key(k)).map(|(k, v)| (k.clone(), v.clone())).collect();
+            let shown: Metadata = g
+                .metadata
+                .iter()
+                .filter(|(k, _)| !vdb::is_reserved_key(k))
+                .map(|(k, v)| (k.clone(), v.clone()))
+                .collect();
             write_meta(&mut out, "    ", &shown);
         }
     }

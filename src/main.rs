@@ -14,7 +14,11 @@ use cumulus::vdb::Compression;
 use cumulus::{info, pipeline, plan};
 
 #[derive(Parser)]
-#[command(name = "cumulus", version, about = "Volumetric clouds: simulate, light, preview and export as OpenVDB")]
+#[command(
+    name = "cumulus",
+    version,
+    about = "Volumetric clouds: simulate, light, preview and export as OpenVDB"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -174,7 +178,13 @@ fn run(cli: Cli) -> Result<()> {
                 grids: a.grids,
                 drop: a.drop,
                 rename,
-                half: if a.half { Some(true) } else if a.full { Some(false) } else { None },
+                half: if a.half {
+                    Some(true)
+                } else if a.full {
+                    Some(false)
+                } else {
+                    None
+                },
                 compression: a.compression,
                 tolerance: a.prune,
                 voxel_size: a.voxel_size,

@@ -75,7 +75,9 @@ fn export(scene: &Scene, products: &Products) -> Result<Vec<PathBuf>> {
         for g in &out.grids {
             match (g, &products.density) {
                 (OutputGrid::Density, Some(d)) => grids.push(NamedGrid::fog("density", d.clone())),
-                _ => bail!("output {}: no stage of this run produced grid '{}'", out.path.display(), g.name()),
+                _ => {
+                    bail!("output {}: no stage of this run produced grid '{}'", out.path.display(), g.name())
+                }
             }
         }
         let mut meta = Metadata::new();

@@ -28,7 +28,8 @@ pub enum Stage {
 }
 
 impl Stage {
-    pub const ALL: [Stage; 6] = [Stage::Load, Stage::Simulate, Stage::Light, Stage::Render, Stage::Export, Stage::Report];
+    pub const ALL: [Stage; 6] =
+        [Stage::Load, Stage::Simulate, Stage::Light, Stage::Render, Stage::Export, Stage::Report];
     pub fn name(self) -> &'static str {
         match self {
             Stage::Load => "load",
@@ -85,7 +86,11 @@ impl Plan {
 
     /// Human-readable form, as `cumulus plan` prints it.
     pub fn to_text(&self) -> String {
-        let mut out = format!("plan for scene '{}' (about {} of grids)\n", self.scene, human_bytes(self.estimated_bytes));
+        let mut out = format!(
+            "plan for scene '{}' (about {} of grids)\n",
+            self.scene,
+            human_bytes(self.estimated_bytes)
+        );
         for s in &self.stages {
             let mark = if s.run { "run " } else { "skip" };
             out += &format!("{mark} {:<9} {}\n", s.stage.name(), s.reason);
@@ -132,7 +137,9 @@ fn reads_writes(e: SimEffect) -> (&'static [Var], &'static [Var]) {
     use Var::*;
     match e {
         SimEffect::ViscosityPressure => (&[Velocity], &[Velocity]),
-        SimEffect::Advection => (&[Velocity, Vapor, CloudWater, Energy], &[Velocity, Vapor, CloudWater, Energy]),
+        SimEffect::Advection => {
+            (&[Velocity, Vapor, CloudWater, Energy], &[Velocity, Vapor, CloudWater, Energy])
+        }
         SimEffect::VaporDiffusion => (&[Vapor], &[Vapor]),
         SimEffect::ThermalDiffusion => (&[Energy], &[Energy]),
         SimEffect::Buoyancy => (&[Energy, CloudWater], &[Velocity]),
@@ -144,7 +151,8 @@ fn reads_writes(e: SimEffect) -> (&'static [Var], &'static [Var]) {
 const SIM_FLOATS_PER_CELL: u64 = 16;
 
 pub fn make_plan(scene: &Scene) -> Result<Plan> {
-    let requested: BTreeSet<OutputGrid> = scene.output.vdb.iter().flat_map(|o| o.grids.iter().copied()).collect();
+    let requested: BTreeSet<OutputGrid> =
+        scene.output.vdb.iter().flat_map(|o| o.grids.iter().copied()).collect();
     let previews = !scene.output.preview.is_empty();
     let wants_light = requested.contains(&OutputGrid::Sh) || previews;
     let wants_density = wants_light || requested.contains(&OutputGrid::Density);
@@ -209,7 +217,11 @@ pub fn make_plan(scene: &Scene) -> Result<Plan> {
         stage: Stage::Light,
         run: wants_light,
         reason: if wants_light {
-            format!("{} SH bands for {}", scene.lighting.bands, if previews { "the preview" } else { "the sh grids" })
+            format!(
+                "{} SH bands for {}",
+                scene.lighting.bands,
+                if previews { "the preview" } else { "the sh grids" }
+            )
         } else {
             "no output needs sh grids or a preview".into()
         },
@@ -304,8 +316,11 @@ fn plan_sim_effects(scene: &Scene, simulate: bool, mut needed: BTreeSet<Var>) ->
 
 fn plan_light_effects(scene: &Scene, light: bool) -> Vec<Decision> {
     let enabled: BTreeSet<LightEffect> = scene.lighting.effects.iter().copied().collect();
-    let sun = enabled.contains(&LightEffect::DirectSun) && scene.sun.intensity > 0.0 && scene.sun.color.iter().any(|c| *c > 0.0);
-    let sky = enabled.contains(&LightEffect::Sky) && scene.sky.zenith.iter().chain(&scene.sky.horizon).any(|c| *c > 0.0);
+    let sun = enabled.contains(&LightEffect::DirectSun)
+        && scene.sun.intensity > 0.0
+        && scene.sun.color.iter().any(|c| *c > 0.0);
+    let sky = enabled.contains(&LightEffect::Sky)
+        && scene.sky.zenith.iter().chain(&scene.sky.horizon).any(|c| *c > 0.0);
     LightEffect::ALL
         .iter()
         .map(|&e| {
@@ -315,16 +330,22 @@ fn plan_light_effects(scene: &Scene, light: bool) -> Vec<Decision> {
                 (false, "not in lighting.effects".into())
             } else {
                 match e {
-                    LightEffect::DirectSun if !sun => (false, "the sun is black (sun.intensity or sun.color is 0)".into()),
+                    LightEffect::DirectSun if !sun => {
+                        (false, "the sun is black (sun.intensity or sun.color is 0)".into())
+                    }
                     LightEffect::Sky if !sky => (false, "the sky is black".into()),
-                    LightEffect::ForwardScattering | LightEffect::BackwardScattering if scene.lighting.albedo == 0.0 => {
+                    LightEffect::ForwardScattering | LightEffect::BackwardScattering
+                        if scene.lighting.albedo == 0.0 =>
+                    {
                         (false, "lighting.albedo is 0: nothing scatters".into())
                     }
                     LightEffect::ForwardScattering | LightEffect::BackwardScattering if !sun && !sky => {
                         (false, "no sun or sky light to scatter".into())
                     }
                     LightEffect::Ground if scene.ground.albedo == 0.0 => (false, "ground.albedo is 0".into()),
-                    LightEffect::Ground if !sun && !sky => (false, "no sun or sky light reaches the ground".into()),
+                    LightEffect::Ground if !sun && !sky => {
+                        (false, "no sun or sky light reaches the ground".into())
+                    }
                     _ => (true, "enabled and needed".into()),
                 }
             };

@@ -219,7 +219,13 @@ pub struct Camera {
 
 impl Default for Camera {
     fn default() -> Self {
-        Camera { direction: [0.0, 1.0, 0.0], up: [0.0, 0.0, 1.0], image: [256, 256], width: 0.0, background: [0.0; 3] }
+        Camera {
+            direction: [0.0, 1.0, 0.0],
+            up: [0.0, 0.0, 1.0],
+            image: [256, 256],
+            width: 0.0,
+            background: [0.0; 3],
+        }
     }
 }
 
@@ -283,7 +289,8 @@ impl Scene {
     /// Reads and validates a scene file; relative paths in it are resolved
     /// against the file's folder.
     pub fn load(path: &Path) -> Result<Scene> {
-        let text = std::fs::read_to_string(path).with_context(|| format!("reading scene {}", path.display()))?;
+        let text =
+            std::fs::read_to_string(path).with_context(|| format!("reading scene {}", path.display()))?;
         let base = path.parent().map(Path::to_path_buf).unwrap_or_default();
         Scene::parse(&text, base).with_context(|| format!("scene {}", path.display()))
     }
@@ -336,7 +343,11 @@ impl Scene {
         if !nonzero_finite(self.sun.direction) {
             return err("sun.direction", "must be a finite, non-zero vector".into());
         }
-        for (key, c) in [("sun.color", self.sun.color), ("sky.zenith", self.sky.zenith), ("sky.horizon", self.sky.horizon)] {
+        for (key, c) in [
+            ("sun.color", self.sun.color),
+            ("sky.zenith", self.sky.zenith),
+            ("sky.horizon", self.sky.horizon),
+        ] {
             if !c.iter().all(|v| v.is_finite() && *v >= 0.0) {
                 return err(key, format!("colours must be finite and non-negative, got {c:?}"));
             }
@@ -368,7 +379,10 @@ impl Scene {
         for (n, out) in self.output.preview.iter().enumerate() {
             let ext = out.path.extension().and_then(|e| e.to_str()).unwrap_or("");
             if !matches!(ext, "png" | "exr") {
-                return err(&format!("output.preview.{n}.path"), format!("must end in .png or .exr, got {:?}", out.path));
+                return err(
+                    &format!("output.preview.{n}.path"),
+                    format!("must end in .png or .exr, got {:?}", out.path),
+                );
             }
         }
         Ok(())

@@ -98,8 +98,10 @@ mod ffi {
         fn read_file_header(path: &str, with_stats: bool) -> Result<FileHeader>;
         fn load_grid(path: &str, name: &str) -> Result<UniquePtr<LoadedGrid>>;
         fn loaded_header(grid: &LoadedGrid) -> GridHeader;
-        fn copy_scalar(grid: &LoadedGrid, index_min: [i32; 3], dims: [u64; 3], out: &mut [f32]) -> Result<()>;
-        fn copy_vector(grid: &LoadedGrid, index_min: [i32; 3], dims: [u64; 3], out: &mut [f32]) -> Result<()>;
+        fn copy_scalar(grid: &LoadedGrid, index_min: [i32; 3], dims: [u64; 3], out: &mut [f32])
+            -> Result<()>;
+        fn copy_vector(grid: &LoadedGrid, index_min: [i32; 3], dims: [u64; 3], out: &mut [f32])
+            -> Result<()>;
     }
 }
 
@@ -113,7 +115,10 @@ pub enum Meta {
     Bool(bool),
     Vec3([f64; 3]),
     /// A type cumulus does not interpret (e.g. a matrix), kept as text.
-    Other { type_name: String, text: String },
+    Other {
+        type_name: String,
+        text: String,
+    },
 }
 
 pub type Metadata = BTreeMap<String, Meta>;
@@ -121,8 +126,10 @@ pub type Metadata = BTreeMap<String, Meta>;
 /// Metadata keys that OpenVDB itself writes and rewrites on every save;
 /// copying them from one file to another would be wrong or pointless.
 pub fn is_reserved_key(key: &str) -> bool {
-    matches!(key, "class" | "name" | "is_saved_as_half_float" | "vector_type" | "is_local_space" | "value_type")
-        || key.starts_with("file_")
+    matches!(
+        key,
+        "class" | "name" | "is_saved_as_half_float" | "vector_type" | "is_local_space" | "value_type"
+    ) || key.starts_with("file_")
 }
 
 /// OpenVDB's grid classes (how a reader should interpret the values).
@@ -184,11 +191,9 @@ impl GridData {
     pub fn first_nonfinite(&self) -> Option<[usize; 3]> {
         match self {
             GridData::Scalar(g) => g.data().iter().position(|v| !v.is_finite()).map(|n| g.coords(n)),
-            GridData::Vector(g) => g
-                .data()
-                .iter()
-                .position(|v| v.iter().any(|c| !c.is_finite()))
-                .map(|n| g.coords(n)),
+            GridData::Vector(g) => {
+                g.data().iter().position(|v| v.iter().any(|c| !c.is_finite())).map(|n| g.coords(n))
+            }
         }
     }
 }
@@ -341,7 +346,8 @@ pub fn write(path: &Path, grids: &[NamedGrid], file_meta: &Metadata, options: &W
 pub fn write_atomically(path: &Path, write: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
     let tmp = temporary_path(path)?;
     let result = write(&tmp).and_then(|()| {
-        std::fs::rename(&tmp, path).with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))
+        std::fs::rename(&tmp, path)
+            .with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))
     });
     if result.is_err() {
         let _ = std::fs::remove_file(&tmp);
@@ -350,10 +356,8 @@ pub fn write_atomically(path: &Path, write: impl FnOnce(&Path) -> Result<()>) ->
 }
 
 fn temporary_path(path: &Path) -> Result<PathBuf> {
-    let name = path
-        .file_name()
-        .ok_or_else(|| anyhow!("{} is not a file path", path.display()))?
-        .to_string_lossy();
+    let name =
+        path.file_name().ok_or_else(|| anyhow!("{} is not a file path", path.display()))?.to_string_lossy();
     let dir = match path.parent() {
         Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
         _ => PathBuf::from("."),
@@ -493,9 +497,8 @@ type Loaded = (cxx::UniquePtr<ffi::LoadedGrid>, GridInfo, [i32; 3], [usize; 3]);
 fn load(path: &Path, name: &str, region: Region, bytes_per_cell: u128) -> Result<Loaded> {
     let ctx = || format!("reading grid '{name}' of {}", path.display());
     check_readable(path).with_context(ctx)?;
-    let loaded = ffi::load_grid(path_str(path)?, name)
-        .map_err(|e| anyhow!("{}", e.what()))
-        .with_context(ctx)?;
+    let loaded =
+        ffi::load_grid(path_str(path)?, name).map_err(|e| anyhow!("{}", e.what())).with_context(ctx)?;
     let info = grid_info(&ffi::loaded_header(&loaded));
     let (min, max) = match region {
         Region::Bounds(min, max) => (min, max),
@@ -510,8 +513,11 @@ fn load(path: &Path, name: &str, region: Region, bytes_per_cell: u128) -> Result
         dims[a] = (max[a] as i64 - min[a] as i64 + 1) as usize;
     }
     let cells: u128 = dims.iter().map(|&d| d as u128).product();
-    check_allocation(cells * bytes_per_cell, &format!("grid '{name}' ({}x{}x{} voxels)", dims[0], dims[1], dims[2]))
-        .with_context(ctx)?;
+    check_allocation(
+        cells * bytes_per_cell,
+        &format!("grid '{name}' ({}x{}x{} voxels)", dims[0], dims[1], dims[2]),
+    )
+    .with_context(ctx)?;
     Ok((loaded, info, min, dims))
 }
 
@@ -594,7 +600,12 @@ fn grid_info(h: &ffi::GridHeader) -> GridInfo {
         linear: h.linear,
         background: h.background,
         metadata: from_ffi_meta(&h.metadata),
-        stats: h.has_stats.then_some(ValueStats { min: h.min, max: h.max, mean: h.mean, nonfinite: h.nonfinite }),
+        stats: h.has_stats.then_some(ValueStats {
+            min: h.min,
+            max: h.max,
+            mean: h.mean,
+            nonfinite: h.nonfinite,
+        }),
     }
 }
 

@@ -136,7 +136,8 @@ fn scene_with_an_out_of_range_value_names_key_and_line() {
 fn lattice_larger_than_memory_is_refused_before_allocating() {
     let dir = tempfile::tempdir().unwrap();
     let f = dir.path().join("huge.toml");
-    let text = cumulus::scene::DEFAULT_SCENE.replace("size = [128, 128, 64]", "size = [100000, 100000, 10000]");
+    let text =
+        cumulus::scene::DEFAULT_SCENE.replace("size = [128, 128, 64]", "size = [100000, 100000, 10000]");
     std::fs::write(&f, text).unwrap();
     for cmd in ["plan", "run"] {
         let o = cumulus(&[cmd, f.to_str().unwrap()]);
@@ -179,7 +180,8 @@ fn convert_refuses_to_overwrite_its_input() {
     let o = cumulus(&["convert", good.to_str().unwrap(), good.to_str().unwrap(), "--half"]);
     assert_clean_failure(&o, &["overwrite", "--overwrite-input"]);
     assert_eq!(std::fs::read(&good).unwrap(), before);
-    let o = cumulus(&["convert", good.to_str().unwrap(), good.to_str().unwrap(), "--half", "--overwrite-input"]);
+    let o =
+        cumulus(&["convert", good.to_str().unwrap(), good.to_str().unwrap(), "--half", "--overwrite-input"]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(vdb::inspect(&good, false).unwrap().grids[0].half_float);
 }

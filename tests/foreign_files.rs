@@ -64,7 +64,8 @@ fn reads_a_mantaflow_bake() {
     let j: serde_json::Value = serde_json::from_str(&stdout(&o)).unwrap();
     assert_eq!(j[0]["grids"].as_array().unwrap().len(), 5);
     let out = dir.path().join("smoke.vdb");
-    let o = cumulus(&["convert", path.to_str().unwrap(), out.to_str().unwrap(), "--drop", "shadow", "--full"]);
+    let o =
+        cumulus(&["convert", path.to_str().unwrap(), out.to_str().unwrap(), "--drop", "shadow", "--full"]);
     assert!(o.status.success(), "{}", stderr(&o));
     let converted = vdb::inspect(&out, true).unwrap();
     assert_eq!(converted.grids.len(), 4);

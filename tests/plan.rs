@@ -23,8 +23,10 @@ fn reason(plan: &Plan, stage: Stage, effect: &str) -> String {
 }
 
 #[test]
-fn default_scene_runs_every_stage_and_effect() {
-    let plan = make_plan(&Scene::default_scene()).unwrap();
+fn a_scene_asking_for_everything_runs_every_stage_and_effect() {
+    let plan = plan_of(&format!(
+        "{DEFAULT_SCENE}\n[[output.vdb]]\npath = \"sh.vdb\"\ngrids = [\"sh\"]\n[[output.preview]]\npath = \"p.png\"\n"
+    ));
     for stage in [Stage::Simulate, Stage::Light, Stage::Render, Stage::Export, Stage::Report] {
         assert!(plan.runs(stage), "{stage:?}");
     }
@@ -83,13 +85,17 @@ fn lighting_effects_follow_the_scene() {
 
 #[test]
 fn an_input_file_replaces_the_simulation() {
-    let text = with_outputs("[input]\nvdb = \"in.vdb\"\n\n[[output.vdb]]\npath = \"out.vdb\"\ngrids = [\"density\"]\n");
+    let text = with_outputs(
+        "[input]\nvdb = \"in.vdb\"\n\n[[output.vdb]]\npath = \"out.vdb\"\ngrids = [\"density\"]\n",
+    );
     let plan = plan_of(&text);
     assert!(plan.runs(Stage::Load));
     assert!(!plan.runs(Stage::Simulate));
     assert!(plan.stage(Stage::Simulate).reason.contains("input"));
     // Simulation-only grids cannot come from an input density.
-    let bad = with_outputs("[input]\nvdb = \"in.vdb\"\n\n[[output.vdb]]\npath = \"out.vdb\"\ngrids = [\"vapor\"]\n");
+    let bad = with_outputs(
+        "[input]\nvdb = \"in.vdb\"\n\n[[output.vdb]]\npath = \"out.vdb\"\ngrids = [\"vapor\"]\n",
+    );
     let e = make_plan(&Scene::parse(&bad, ".".into()).unwrap()).unwrap_err();
     assert!(e.to_string().contains("vapor"), "{e}");
 }
@@ -113,8 +119,13 @@ fn run_with_an_input_file_exports_its_density_and_a_report() {
     let mut g = ScalarGrid::new([6, 5, 4], 10.0, [0.0, 0.0, 100.0]).unwrap();
     g.set(2, 2, 2, 0.75);
     g.set(3, 2, 1, 0.25);
-    vdb::write(&dir.path().join("in.vdb"), &[NamedGrid::fog("smoke", g)], &Metadata::new(), &WriteOptions::default())
-        .unwrap();
+    vdb::write(
+        &dir.path().join("in.vdb"),
+        &[NamedGrid::fog("smoke", g)],
+        &Metadata::new(),
+        &WriteOptions::default(),
+    )
+    .unwrap();
     let scene = with_outputs(
         "[input]\nvdb = \"in.vdb\"\ngrid = \"smoke\"\n\n[[output.vdb]]\npath = \"out.vdb\"\ngrids = [\"density\"]\n\n[output.report]\npath = \"report.json\"\n",
     );
@@ -128,6 +139,7 @@ fn run_with_an_input_file_exports_its_density_and_a_report() {
     assert_eq!(d.get(0, 0, 1), 0.75);
     let info = vdb::inspect(&dir.path().join("out.vdb"), false).unwrap();
     assert_eq!(info.metadata.get("scene"), Some(&vdb::Meta::String("default".into())));
-    let report: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.path().join("report.json")).unwrap()).unwrap();
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.path().join("report.json")).unwrap()).unwrap();
     assert_eq!(report["times"][0]["stage"], "load");
 }

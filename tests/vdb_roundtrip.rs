@@ -12,7 +12,11 @@ fn scalar_field(dims: [usize; 3], h: f64, origin: [f64; 3]) -> ScalarGrid {
     let mut g = ScalarGrid::new(dims, h, origin).unwrap();
     for n in 0..g.len() {
         let [i, j, k] = g.coords(n);
-        let v = if (i + j + k) % 5 == 0 { 0.0 } else { ((i as f32 * 0.37).sin() + j as f32 * 1e-3) * 10f32.powi(k as i32 % 7 - 3) };
+        let v = if (i + j + k) % 5 == 0 {
+            0.0
+        } else {
+            ((i as f32 * 0.37).sin() + j as f32 * 1e-3) * 10f32.powi(k as i32 % 7 - 3)
+        };
         g.data_mut()[n] = v;
     }
     g
@@ -164,7 +168,8 @@ print(json.dumps(out))
     let v = &out["grids"]["velocity"];
     assert_eq!(v["type"], "vec3s");
     let want = velocity.get(4, 5, 6).map(|c| c as f64);
-    let got: Vec<f64> = v["values"]["4,5,6"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+    let got: Vec<f64> =
+        v["values"]["4,5,6"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
     assert_eq!(got, want.to_vec());
 }
 

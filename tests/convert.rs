@@ -1,0 +1,194 @@
+//! `cumulus convert` end to end, through the real binary and real OpenVDB.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+
+use common::*;
+use cumulus::grid::{ScalarGrid, VectorGrid};
+use cumulus::vdb::{self, Meta, Metadata, NamedGrid, Region, WriteOptions};
+
+/// density (linear in world position, positive), heat, velocity; origin off zero.
+fn source(dir: &Path) -> (PathBuf, ScalarGrid) {
+    let path = dir.join("src.vdb");
+    let mut d = ScalarGrid::new([12, 10, 8], 0.5, [1.0, -2.0, 3.0]).unwrap();
+    for n in 0..d.len() {
+        let [x, y, z] = d.coords(n).map(|c| c as f32);
+        d.data_mut()[n] = 1.0 + 0.5 * x + 0.25 * y + 2.0 * z;
+    }
+    let mut heat = d.clone();
+    heat.data_mut().iter_mut().for_each(|v| *v = (*v * 0.1).sin().abs() * 0.01);
+    let mut v = VectorGrid::new([4, 4, 4], 0.5, [1.0, -2.0, 3.0]).unwrap();
+    v.data_mut().iter_mut().enumerate().for_each(|(n, c)| *c = [n as f32, 1.0, -2.0]);
+    let mut m = Metadata::new();
+    m.insert("scene".into(), Meta::String("test".into()));
+    let grids = [
+        NamedGrid::fog("density", d.clone()),
+        NamedGrid::fog("heat", heat),
+        NamedGrid::vector("velocity", v),
+    ];
+    vdb::write(&path, &grids, &m, &WriteOptions::default()).unwrap();
+    (path, d)
+}
+
+fn ok(args: &[&str]) -> String {
+    let o = cumulus(args);
+    assert!(o.status.success(), "cumulus {args:?} failed:\n{}", stderr(&o));
+    stdout(&o)
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+#[test]
+fn select_rename_and_drop_grids() {
+    let dir = tempfile::tempdir().unwrap();
+    let (src, density) = source(dir.path());
+    let out = dir.path().join("sel.vdb");
+    ok(&["convert", s(&src), s(&out), "--drop", "heat", "--rename", "density=smoke"]);
+    let info = vdb::inspect(&out, false).unwrap();
+    let names: Vec<&str> = info.grids.iter().map(|g| g.name.as_str()).collect();
+    assert_eq!(names, ["smoke", "velocity"]);
+    assert_eq!(info.metadata.get("scene"), Some(&Meta::String("test".into())), "file metadata carried over");
+    let smoke = vdb::read_scalar(&out, "smoke", Region::Active).unwrap();
+    assert_eq!(smoke, density, "values, voxel size and origin unchanged");
+    let text = run_tool("vdb_print", &[s(&out)]);
+    assert!(text.contains("smoke") && !text.contains("heat"), "{text}");
+
+    let only = dir.path().join("only.vdb");
+    ok(&["convert", s(&src), s(&only), "--grid", "velocity"]);
+    assert_eq!(vdb::inspect(&only, false).unwrap().grids.len(), 1);
+}
+
+#[test]
+fn half_floats_and_compression() {
+    let dir = tempfile::tempdir().unwrap();
+    let (src, density) = source(dir.path());
+    let mut sizes = Vec::new();
+    for (name, args) in [
+        ("none.vdb", vec!["--compression", "none"]),
+        ("zip.vdb", vec!["--compression", "zip"]),
+        ("blosc.vdb", vec![]),
+        ("half.vdb", vec!["--half"]),
+    ] {
+        let out = dir.path().join(name);
+        let mut a = vec!["convert", s(&src), s(&out)];
+        a.extend(args);
+        ok(&a);
+        let info = vdb::inspect(&out, false).unwrap();
+        let compression = |grid: &str| match info
+            .grids
+            .iter()
+            .find(|g| g.name == grid)
+            .unwrap()
+            .metadata
+            .get("file_compression")
+        {
+            Some(Meta::String(c)) => c.clone(),
+            other => panic!("no file_compression metadata: {other:?}"),
+        };
+        sizes.push(std::fs::metadata(&out).unwrap().len());
+        match name {
+            "none.vdb" => assert_eq!(compression("density"), "none"),
+            "zip.vdb" => {
+                assert!(compression("velocity").contains("zip"), "{}", compression("velocity"));
+                // OpenVDB never ZIPs fog volumes (io/Archive.cc), hence Blosc as the default.
+                assert!(!compression("density").contains("zip"), "{}", compression("density"));
+            }
+            _ => assert!(compression("density").contains("blosc"), "{}", compression("density")),
+        }
+        assert_eq!(info.grids[0].half_float, name == "half.vdb");
+        let back = vdb::read_scalar(&out, "density", Region::Active).unwrap();
+        if name == "half.vdb" {
+            for (a, b) in back.data().iter().zip(density.data()) {
+                assert!((a - b).abs() <= b.abs() * 2f32.powi(-11), "{a} vs {b}");
+            }
+        } else {
+            assert_eq!(back, density);
+        }
+    }
+    assert!(sizes[0] > sizes[2], "Blosc shrinks the file: {sizes:?}");
+    assert!(sizes[3] < sizes[2], "half floats shrink it further: {sizes:?}");
+    // --full turns half floats back off.
+    let full = dir.path().join("full.vdb");
+    ok(&["convert", s(&dir.path().join("half.vdb")), s(&full), "--full"]);
+    assert!(!vdb::inspect(&full, false).unwrap().grids[0].half_float);
+}
+
+#[test]
+fn pruning_makes_small_values_inactive() {
+    let dir = tempfile::tempdir().unwrap();
+    let (src, _) = source(dir.path());
+    let out = dir.path().join("pruned.vdb");
+    ok(&["convert", s(&src), s(&out), "--grid", "heat", "--prune", "0.005"]);
+    let heat = vdb::read_scalar(&src, "heat", Region::Active).unwrap();
+    let expected = heat.data().iter().filter(|v| v.abs() > 0.005).count() as u64;
+    assert_eq!(vdb::inspect(&out, false).unwrap().grids[0].active_voxels, expected);
+    assert!(expected < heat.len() as u64 && expected > 0);
+}
+
+#[test]
+fn voxel_size_change_resamples_in_world_space() {
+    let dir = tempfile::tempdir().unwrap();
+    let (src, density) = source(dir.path());
+    let out = dir.path().join("coarse.vdb");
+    ok(&["convert", s(&src), s(&out), "--grid", "density", "--voxel-size", "1.5"]);
+    let r = vdb::read_scalar(&out, "density", Region::Active).unwrap();
+    assert_eq!(r.voxel_size(), 1.5);
+    assert_eq!(r.origin(), density.origin());
+    assert_eq!(r.dims(), [4, 4, 3]);
+    // The field is linear in position, so trilinear resampling reproduces it.
+    for n in 0..r.len() {
+        let [i, j, k] = r.coords(n).map(|c| c as f32 * 3.0);
+        let want = 1.0 + 0.5 * i + 0.25 * j + 2.0 * k;
+        assert!((r.data()[n] - want).abs() < 1e-4, "{} vs {want}", r.data()[n]);
+    }
+}
+
+#[test]
+fn raw_round_trip_with_json_and_toml_sidecars() {
+    let dir = tempfile::tempdir().unwrap();
+    let (src, density) = source(dir.path());
+    for sidecar in ["json", "toml"] {
+        let raw = dir.path().join(format!("d-{sidecar}.raw"));
+        ok(&["convert", s(&src), s(&raw), "--grid", "density", "--sidecar", sidecar]);
+        assert!(PathBuf::from(format!("{}.{sidecar}", raw.display())).exists());
+        let bytes = std::fs::read(&raw).unwrap();
+        assert_eq!(bytes.len(), density.len() * 4);
+        let first = f32::from_le_bytes(bytes[4..8].try_into().unwrap());
+        assert_eq!(first, density.get(1, 0, 0), "x-fastest little-endian f32");
+        let back = dir.path().join(format!("back-{sidecar}.vdb"));
+        ok(&["convert", s(&raw), s(&back)]);
+        assert_eq!(vdb::read_scalar(&back, "density", Region::Active).unwrap(), density);
+    }
+    // More than one grid cannot go into one raw file.
+    let o = cumulus(&["convert", s(&src), s(&dir.path().join("all.raw"))]);
+    assert_clean_failure(&o, &["--grid", "density, heat, velocity"]);
+}
+
+#[test]
+fn npy_round_trip_scalar_and_vector() {
+    let dir = tempfile::tempdir().unwrap();
+    let (src, density) = source(dir.path());
+    let npy = dir.path().join("d.npy");
+    ok(&["convert", s(&src), s(&npy), "--grid", "density"]);
+    // NumPy sees arr[i, j, k] = voxel (i, j, k).
+    let script =
+        "import sys, numpy as np; a = np.load(sys.argv[1]); print(a.shape, a.dtype, float(a[3, 2, 1]))";
+    let out = python(script, &[s(&npy)]);
+    assert_eq!(out.trim(), format!("(12, 10, 8) float32 {:?}", density.get(3, 2, 1) as f64));
+    let back = dir.path().join("back.vdb");
+    ok(&["convert", s(&npy), s(&back), "--npy-voxel-size", "0.5"]);
+    let b = vdb::read_scalar(&back, "density", Region::Active).unwrap();
+    assert_eq!(b.data(), density.data());
+    assert_eq!(b.voxel_size(), 0.5);
+
+    let vnpy = dir.path().join("v.npy");
+    ok(&["convert", s(&src), s(&vnpy), "--grid", "velocity"]);
+    let out = python(
+        "import sys, numpy as np; a = np.load(sys.argv[1]); print(a.shape, list(a[1, 0, 0]))",
+        &[s(&vnpy)],
+    );
+    assert_eq!(out.trim(), "(4, 4, 4, 3) [1.0, 1.0, -2.0]");
+}
