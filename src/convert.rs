@@ -207,13 +207,15 @@ fn read_input(input: &Path, format: Format, opt: &ConvertOptions) -> Result<(Vec
             grids.push(plain_grid(name, data));
         }
         Format::Npy => {
-            let sidecar = formats::read_sidecar(input)?;
-            let (h, o, name) = match sidecar {
-                Some((_, s)) => (s.voxel_size, s.origin, s.grid),
-                None => (opt.npy_voxel_size, opt.npy_origin, "density".to_string()),
+            let grid = match formats::read_sidecar(input)? {
+                Some((path, s)) => {
+                    let data = formats::read_npy(input, s.voxel_size, s.origin)?;
+                    s.check_matches(&data).with_context(|| format!("sidecar {}", path.display()))?;
+                    plain_grid(s.grid, data)
+                }
+                None => plain_grid("density".into(), formats::read_npy(input, opt.npy_voxel_size, opt.npy_origin)?),
             };
-            let data = formats::read_npy(input, h, o)?;
-            grids.push(plain_grid(name, data));
+            grids.push(grid);
         }
     }
     if grids.is_empty() {

@@ -67,7 +67,7 @@ fn read(path: &Path, voxel_size: f64, origin: [f64; 3]) -> Result<GridData> {
         ),
     };
     // The declared size is checked against the file before anything is allocated for it.
-    let needed = header.shape.iter().map(|&d| d as u128).product::<u128>() * header.dtype.size() as u128;
+    let needed = header.shape.iter().fold(header.dtype.size() as u128, |n, &d| n.saturating_mul(d as u128));
     let present = (file_len - data_start) as u128;
     ensure!(
         needed <= present,
@@ -431,7 +431,7 @@ mod tests {
     fn npy_file(version: u8, dict: &str, data: &[u8]) -> Vec<u8> {
         let len_size = if version == 1 { 2 } else { 4 };
         let mut header = dict.to_string();
-        while (8 + len_size + header.len() + 1) % 64 != 0 {
+        while !(8 + len_size + header.len() + 1).is_multiple_of(64) {
             header.push(' ');
         }
         header.push('\n');
@@ -575,6 +575,15 @@ mod tests {
             ("f8_truncated.npy", npy_file(1, &dict("<f8", "(2, 3, 4)"), &f4), "needs 192 bytes"),
             // 10^12 cells: refused from the file length, nothing allocated.
             ("huge.npy", npy_file(1, &dict("<f4", "(10000, 10000, 10000)"), &f4), "truncated data"),
+            (
+                "overflow.npy",
+                npy_file(
+                    1,
+                    &dict("<f4", "(18446744073709551615, 18446744073709551615, 18446744073709551615, 3)"),
+                    &f4,
+                ),
+                "truncated data",
+            ),
             ("zero.npy", npy_file(1, &dict("<f4", "(2, 0, 4)"), &[]), "at least 1"),
             ("header.npy", npy_file(1, "{'descr': '<f4'", &[]), "malformed .npy header"),
             ("no_header.npy", b"\x93NUMPY\x01\x00\xff\x00{".to_vec(), "truncated header"),
