@@ -213,7 +213,10 @@ fn read_input(input: &Path, format: Format, opt: &ConvertOptions) -> Result<(Vec
                     s.check_matches(&data).with_context(|| format!("sidecar {}", path.display()))?;
                     plain_grid(s.grid, data)
                 }
-                None => plain_grid("density".into(), formats::read_npy(input, opt.npy_voxel_size, opt.npy_origin)?),
+                None => plain_grid(
+                    "density".into(),
+                    formats::read_npy(input, opt.npy_voxel_size, opt.npy_origin)?,
+                ),
             };
             grids.push(grid);
         }

@@ -97,17 +97,11 @@ impl SimEffect {
     }
 }
 
-#[derive(Clone, Debug, Deserialize, Serialize)]
+#[derive(Clone, Debug, Default, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct Simulation {
     pub steps: usize,
     pub effects: Vec<SimEffect>,
-}
-
-impl Default for Simulation {
-    fn default() -> Self {
-        Simulation { steps: 0, effects: Vec::new() }
-    }
 }
 
 /// The lighting effects of section 5 plus sky and ground light.

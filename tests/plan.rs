@@ -22,11 +22,14 @@ fn reason(plan: &Plan, stage: Stage, effect: &str) -> String {
     plan.stage(stage).effects.iter().find(|e| e.name == effect).unwrap().reason.clone()
 }
 
+/// The default scene asking also for SH grids and a preview.
+fn everything() -> String {
+    format!("{DEFAULT_SCENE}\n[[output.vdb]]\npath = \"sh.vdb\"\ngrids = [\"sh\"]\n[[output.preview]]\npath = \"p.png\"\n")
+}
+
 #[test]
 fn a_scene_asking_for_everything_runs_every_stage_and_effect() {
-    let plan = plan_of(&format!(
-        "{DEFAULT_SCENE}\n[[output.vdb]]\npath = \"sh.vdb\"\ngrids = [\"sh\"]\n[[output.preview]]\npath = \"p.png\"\n"
-    ));
+    let plan = plan_of(&everything());
     for stage in [Stage::Simulate, Stage::Light, Stage::Render, Stage::Export, Stage::Report] {
         assert!(plan.runs(stage), "{stage:?}");
     }
@@ -75,11 +78,12 @@ fn without_buoyancy_nothing_moves() {
 
 #[test]
 fn lighting_effects_follow_the_scene() {
-    let plan = plan_of(&DEFAULT_SCENE.replace("albedo = 0.9", "albedo = 0.0"));
+    assert!(!plan_of(DEFAULT_SCENE).runs(Stage::Light), "the default scene asks for no light");
+    let plan = plan_of(&everything().replace("albedo = 0.9", "albedo = 0.0"));
     assert!(!plan.runs_light_effect(LightEffect::ForwardScattering));
     assert!(reason(&plan, Stage::Light, "backward_scattering").contains("albedo is 0"));
     assert!(plan.runs_light_effect(LightEffect::DirectSun));
-    let plan = plan_of(&DEFAULT_SCENE.replace("albedo = 0.3", "albedo = 0.0"));
+    let plan = plan_of(&everything().replace("albedo = 0.3", "albedo = 0.0"));
     assert!(!plan.runs_light_effect(LightEffect::Ground));
 }
 

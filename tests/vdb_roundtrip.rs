@@ -235,7 +235,8 @@ fn failed_write_leaves_no_file_and_keeps_the_old_one() {
     let grid = NamedGrid::fog("density", scalar_field([4, 4, 4], 1.0, [0.0; 3]));
     // Writing into a folder that does not exist fails before anything is written.
     let missing = dir.path().join("no/such/folder/out.vdb");
-    let e = vdb::write(&missing, &[grid.clone()], &Metadata::new(), &WriteOptions::default()).unwrap_err();
+    let e = vdb::write(&missing, std::slice::from_ref(&grid), &Metadata::new(), &WriteOptions::default())
+        .unwrap_err();
     assert!(format!("{e:#}").contains("does not exist"), "{e:#}");
     // Make the rename fail: the target is a non-empty folder.
     let blocked = dir.path().join("blocked.vdb");
