@@ -16,6 +16,9 @@
 
 #include <openvdb/io/File.h>
 #include <openvdb/tools/Dense.h>
+#include <openvdb/tools/Prune.h>
+#include <tbb/parallel_for.h>
+#include <algorithm>
 
 #include "cumulus/src/vdb.rs.h"
 
@@ -270,27 +273,115 @@ std::unique_ptr<openvdb::io::File> open_file(rust::Str path) {
   return file;
 }
 
-template <typename DenseValueT, typename GridT>
-void copy_to(const GridT& grid, const CoordBBox& box, DenseValueT* out) {
-  openvdb::tools::Dense<DenseValueT, openvdb::tools::LayoutXYZ> dense(box, out);
-  openvdb::tools::copyToDense(grid, dense);
+inline bool nan_value(float v) { return std::isnan(v); }
+inline bool nan_value(const openvdb::Vec3f& v) { return std::isnan(v[0]) || std::isnan(v[1]) || std::isnan(v[2]); }
+inline bool finite_value(float v) { return std::isfinite(v); }
+inline bool finite_value(const openvdb::Vec3f& v) {
+  return std::isfinite(v[0]) && std::isfinite(v[1]) && std::isfinite(v[2]);
 }
 
-bool has_nan(float v) { return std::isnan(v); }
-bool has_nan(const openvdb::Vec3f& v) { return std::isnan(v[0]) || std::isnan(v[1]) || std::isnan(v[2]); }
+// OpenVDB's tools::copyFromDense / copyToDense walk each leaf block with z
+// innermost and the blocks themselves z-fastest: right for numpy's C order
+// (LayoutZYX), but on cumulus's x-fastest arrays (LayoutXYZ) every step jumps
+// nx*ny values and each cache line is fetched once per x. These do the same
+// work (same tolerance test, constant blocks to tiles, pruneTiles; every
+// voxel of the box from the tree) with x innermost and blocks x-fastest.
+template <typename LeafT>
+std::vector<CoordBBox> leaf_blocks_x_fastest(const CoordBBox& box) {
+  std::vector<CoordBBox> blocks;
+  for (CoordBBox sub = box; sub.min()[2] <= box.max()[2]; sub.min()[2] = sub.max()[2] + 1)
+    for (sub.min()[1] = box.min()[1]; sub.min()[1] <= box.max()[1]; sub.min()[1] = sub.max()[1] + 1)
+      for (sub.min()[0] = box.min()[0]; sub.min()[0] <= box.max()[0]; sub.min()[0] = sub.max()[0] + 1) {
+        sub.max() = Coord::minComponent(
+            box.max(), (sub.min() & (~(LeafT::DIM - 1u))).offsetBy(LeafT::DIM - 1u));
+        blocks.push_back(sub);
+      }
+  return blocks;
+}
 
-// copyFromDense compares with the background through `!(|a - b| > tol)`, which
-// holds for NaN, so NaN voxels would silently become background: put them back.
-template <typename GridT, typename ValueT>
-void keep_nans(GridT& grid, const CoordBBox& box, const ValueT* data) {
-  auto acc = grid.getAccessor();
-  const openvdb::Coord dim = box.dim();
-  const size_t n = size_t(box.volume());
-  for (size_t i = 0; i < n; ++i) {
-    if (!has_nan(data[i])) continue;
-    size_t x = i % dim.x(), y = (i / dim.x()) % dim.y(), z = i / (size_t(dim.x()) * dim.y());
-    acc.setValueOn(box.min().offsetBy(int(x), int(y), int(z)), data[i]);
+template <typename TreeT>
+uint64_t from_dense_xyz(const typename TreeT::ValueType* d, const CoordBBox& box, TreeT& tree,
+                    typename TreeT::ValueType tol) {
+  using LeafT = typename TreeT::LeafNodeType;
+  using ValueT = typename TreeT::ValueType;
+  const ValueT bg = tree.background();
+  const size_t nx = box.dim().x(), ny = box.dim().y();
+  const std::vector<CoordBBox> blocks = leaf_blocks_x_fastest<LeafT>(box);
+  struct Out { LeafT* leaf = nullptr; ValueT tile{}; bool tile_on = false; uint64_t nonfinite = ~uint64_t(0); };
+  std::vector<Out> out(blocks.size());
+  tbb::parallel_for(tbb::blocked_range<size_t>(0, blocks.size()), [&](const tbb::blocked_range<size_t>& r) {
+    LeafT* leaf = new LeafT();
+    for (size_t b = r.begin(); b != r.end(); ++b) {
+      const CoordBBox bb = blocks[b];
+      leaf->fill(bg, false);
+      ValueT* buf = leaf->buffer().data();
+      typename LeafT::NodeMaskType mask;
+      const openvdb::Int32 x0 = bb.min().x(), x1 = bb.max().x();
+      for (openvdb::Int32 z = bb.min().z(); z <= bb.max().z(); ++z)
+        for (openvdb::Int32 y = bb.min().y(); y <= bb.max().y(); ++y) {
+          const ValueT* row = d + size_t(x0 - box.min().x()) +
+                              nx * (size_t(y - box.min().y()) + ny * size_t(z - box.min().z()));
+          const openvdb::Index o = ((y & (LeafT::DIM - 1u)) << LeafT::LOG2DIM) | (z & (LeafT::DIM - 1u));
+          for (openvdb::Int32 x = x0; x <= x1; ++x) {
+            const ValueT v = row[x - x0];
+            const openvdb::Index n = ((x & (LeafT::DIM - 1u)) << 2 * LeafT::LOG2DIM) | o;
+            if (!finite_value(v)) out[b].nonfinite = std::min<uint64_t>(out[b].nonfinite, uint64_t(&row[x - x0] - d));
+            if (!nan_value(v) && openvdb::math::isApproxEqual(bg, v, tol)) {  // NaN stays active
+              buf[n] = bg;
+            } else {
+              buf[n] = v;
+              mask.setOn(n);
+            }
+          }
+        }
+      leaf->setValueMask(mask);
+      if (leaf->isConstant(out[b].tile, out[b].tile_on, tol)) continue;
+      leaf->setOrigin(bb.min() & (~(LeafT::DIM - 1u)));
+      out[b].leaf = leaf;
+      leaf = new LeafT();
+    }
+    delete leaf;
+  });
+  openvdb::tree::ValueAccessor<TreeT> acc(tree);
+  uint64_t first = ~uint64_t(0);
+  for (size_t b = 0; b < blocks.size(); ++b) {
+    first = std::min(first, out[b].nonfinite);
+    if (out[b].leaf) acc.addLeaf(out[b].leaf);
+    else if (out[b].tile_on) acc.addTile(1, blocks[b].min(), out[b].tile, true);
   }
+  openvdb::tools::pruneTiles(tree, tol);
+  return first;
+}
+
+template <typename DenseValueT, typename TreeT>
+void to_dense_xyz(const TreeT& tree, const CoordBBox& box, DenseValueT* d) {
+  using LeafT = typename TreeT::LeafNodeType;
+  const size_t nx = box.dim().x(), ny = box.dim().y();
+  const std::vector<CoordBBox> blocks = leaf_blocks_x_fastest<LeafT>(box);
+  tbb::parallel_for(tbb::blocked_range<size_t>(0, blocks.size()), [&](const tbb::blocked_range<size_t>& r) {
+    openvdb::tree::ValueAccessor<const TreeT> acc(tree);
+    for (size_t b = r.begin(); b != r.end(); ++b) {
+      const CoordBBox bb = blocks[b];
+      const openvdb::Int32 x0 = bb.min().x(), x1 = bb.max().x();
+      const LeafT* leaf = acc.probeConstLeaf(bb.min());
+      const auto* buf = leaf ? leaf->buffer().data() : nullptr;
+      const DenseValueT tile = leaf ? DenseValueT() : DenseValueT(acc.getValue(bb.min()));
+      for (openvdb::Int32 z = bb.min().z(); z <= bb.max().z(); ++z)
+        for (openvdb::Int32 y = bb.min().y(); y <= bb.max().y(); ++y) {
+          DenseValueT* row = d + size_t(x0 - box.min().x()) +
+                             nx * (size_t(y - box.min().y()) + ny * size_t(z - box.min().z()));
+          if (!buf) { std::fill(row, row + (x1 - x0 + 1), tile); continue; }
+          const openvdb::Index o = ((y & (LeafT::DIM - 1u)) << LeafT::LOG2DIM) | (z & (LeafT::DIM - 1u));
+          for (openvdb::Int32 x = x0; x <= x1; ++x)
+            *row++ = DenseValueT(buf[((x & (LeafT::DIM - 1u)) << 2 * LeafT::LOG2DIM) | o]);
+        }
+    }
+  });
+}
+
+template <typename DenseValueT, typename GridT>
+void copy_to(const GridT& grid, const CoordBBox& box, DenseValueT* out) {
+  to_dense_xyz(grid.tree(), box, out);
 }
 
 }  // namespace
@@ -300,7 +391,7 @@ std::unique_ptr<VdbWriter> new_writer() {
   return std::make_unique<VdbWriter>();
 }
 
-void add_scalar_grid(VdbWriter& writer, rust::Str name, rust::Str grid_class,
+uint64_t add_scalar_grid(VdbWriter& writer, rust::Str name, rust::Str grid_class,
                      std::array<int32_t, 3> index_min, std::array<uint64_t, 3> dims,
                      rust::Slice<const float> data, double voxel_size,
                      std::array<double, 3> origin, bool half, float background,
@@ -309,19 +400,17 @@ void add_scalar_grid(VdbWriter& writer, rust::Str name, rust::Str grid_class,
   if (uint64_t(box.volume()) != data.size())
     throw std::invalid_argument("grid '" + to_std(name) + "': data length does not match dimensions");
   auto grid = openvdb::FloatGrid::create(background);
-  // Dense only reads through this pointer (copyFromDense takes it const).
-  openvdb::tools::Dense<float, openvdb::tools::LayoutXYZ> dense(box, const_cast<float*>(data.data()));
-  openvdb::tools::copyFromDense(dense, *grid, tolerance);
-  keep_nans(*grid, box, data.data());
+  const uint64_t first_nonfinite = from_dense_xyz(data.data(), box, grid->tree(), tolerance);
   grid->setName(to_std(name));
   grid->setGridClass(class_of(grid_class));
   grid->setTransform(transform_of(voxel_size, origin));
   grid->setSaveFloatAsHalf(half);
   insert_meta(*grid, meta);
   writer.grids.push_back(grid);
+  return first_nonfinite;
 }
 
-void add_vector_grid(VdbWriter& writer, rust::Str name, rust::Str grid_class,
+uint64_t add_vector_grid(VdbWriter& writer, rust::Str name, rust::Str grid_class,
                      std::array<int32_t, 3> index_min, std::array<uint64_t, 3> dims,
                      rust::Slice<const float> data, double voxel_size,
                      std::array<double, 3> origin, bool half, float tolerance,
@@ -331,16 +420,15 @@ void add_vector_grid(VdbWriter& writer, rust::Str name, rust::Str grid_class,
     throw std::invalid_argument("grid '" + to_std(name) + "': data length does not match dimensions");
   static_assert(sizeof(openvdb::Vec3f) == 3 * sizeof(float), "Vec3f must be three packed floats");
   auto grid = openvdb::Vec3SGrid::create(openvdb::Vec3f(0));
-  auto* cells = reinterpret_cast<openvdb::Vec3f*>(const_cast<float*>(data.data()));
-  openvdb::tools::Dense<openvdb::Vec3f, openvdb::tools::LayoutXYZ> dense(box, cells);
-  openvdb::tools::copyFromDense(dense, *grid, openvdb::Vec3f(tolerance));
-  keep_nans(*grid, box, cells);
+  auto* cells = reinterpret_cast<const openvdb::Vec3f*>(data.data());
+  const uint64_t first_nonfinite = from_dense_xyz(cells, box, grid->tree(), openvdb::Vec3f(tolerance));
   grid->setName(to_std(name));
   grid->setGridClass(class_of(grid_class));
   grid->setTransform(transform_of(voxel_size, origin));
   grid->setSaveFloatAsHalf(half);
   insert_meta(*grid, meta);
   writer.grids.push_back(grid);
+  return first_nonfinite;
 }
 
 void write_file(const VdbWriter& writer, rust::Str path, uint32_t compression,

@@ -30,13 +30,13 @@ struct LoadedGrid {
 
 std::unique_ptr<VdbWriter> new_writer();
 
-void add_scalar_grid(VdbWriter& writer, rust::Str name, rust::Str grid_class,
+uint64_t add_scalar_grid(VdbWriter& writer, rust::Str name, rust::Str grid_class,
                      std::array<int32_t, 3> index_min, std::array<uint64_t, 3> dims,
                      rust::Slice<const float> data, double voxel_size,
                      std::array<double, 3> origin, bool half, float background,
                      float tolerance, rust::Slice<const MetaValue> meta);
 
-void add_vector_grid(VdbWriter& writer, rust::Str name, rust::Str grid_class,
+uint64_t add_vector_grid(VdbWriter& writer, rust::Str name, rust::Str grid_class,
                      std::array<int32_t, 3> index_min, std::array<uint64_t, 3> dims,
                      rust::Slice<const float> data, double voxel_size,
                      std::array<double, 3> origin, bool half, float tolerance,

@@ -78,7 +78,7 @@ mod ffi {
             background: f32,
             tolerance: f32,
             meta: &[MetaValue],
-        ) -> Result<()>;
+        ) -> Result<u64>;
         #[allow(clippy::too_many_arguments)]
         fn add_vector_grid(
             writer: Pin<&mut VdbWriter>,
@@ -92,7 +92,7 @@ mod ffi {
             half: bool,
             tolerance: f32,
             meta: &[MetaValue],
-        ) -> Result<()>;
+        ) -> Result<u64>;
         fn write_file(writer: &VdbWriter, path: &str, compression: u32, meta: &[MetaValue]) -> Result<()>;
 
         fn read_file_header(path: &str, with_stats: bool) -> Result<FileHeader>;
@@ -292,17 +292,15 @@ impl Default for WriteOptions {
 /// Writes `grids` and file metadata `file_meta` into one `.vdb` at `path`.
 pub fn write(path: &Path, grids: &[NamedGrid], file_meta: &Metadata, options: &WriteOptions) -> Result<()> {
     let ctx = || format!("writing {}", path.display());
-    if !options.allow_nonfinite {
-        for g in grids {
-            g.check_finite().with_context(ctx)?;
-        }
-    }
     let mut writer = ffi::new_writer();
     for g in grids {
         let meta = to_ffi_meta(&g.metadata);
         let class = g.class.vdb_name();
         let dims = g.data.dims().map(|d| d as u64);
-        let result = match &g.data {
+        let half = options.half || g.half_float;
+        // The dense copy reads every value anyway, so it also reports the
+        // first non-finite one (u64::MAX: none).
+        let first_nonfinite = match &g.data {
             GridData::Scalar(s) => ffi::add_scalar_grid(
                 writer.pin_mut(),
                 &g.name,
@@ -312,7 +310,7 @@ pub fn write(path: &Path, grids: &[NamedGrid], file_meta: &Metadata, options: &W
                 s.data(),
                 s.voxel_size(),
                 s.origin(),
-                options.half || g.half_float,
+                half,
                 g.background,
                 options.tolerance,
                 &meta,
@@ -326,12 +324,16 @@ pub fn write(path: &Path, grids: &[NamedGrid], file_meta: &Metadata, options: &W
                 v.flat(),
                 v.voxel_size(),
                 v.origin(),
-                options.half || g.half_float,
+                half,
                 options.tolerance,
                 &meta,
             ),
-        };
-        result.map_err(|e| anyhow!("grid '{}': {}", g.name, e.what())).with_context(ctx)?;
+        }
+        .map_err(|e| anyhow!("grid '{}': {}", g.name, e.what()))
+        .with_context(ctx)?;
+        if first_nonfinite != u64::MAX && !options.allow_nonfinite {
+            g.check_finite().with_context(ctx)?;
+        }
     }
     let meta = to_ffi_meta(file_meta);
     write_atomically(path, |tmp| {
