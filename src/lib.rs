@@ -21,4 +21,5 @@ pub mod pipeline;
 pub mod plan;
 pub mod progress;
 pub mod scene;
+pub mod simulate;
 pub mod vdb;

@@ -22,6 +22,10 @@ pub struct Scene {
     #[serde(default)]
     pub simulation: Simulation,
     #[serde(default)]
+    pub atmosphere: Atmosphere,
+    #[serde(default)]
+    pub sources: Sources,
+    #[serde(default)]
     pub lighting: Lighting,
     #[serde(default)]
     pub sun: Sun,
@@ -97,11 +101,120 @@ impl SimEffect {
     }
 }
 
-#[derive(Clone, Debug, Default, Deserialize, Serialize)]
-#[serde(deny_unknown_fields)]
+/// The simulation's settings. Coefficients are per step in lattice units
+/// (velocity in cells per step); their stability bounds are checked when
+/// the scene is read.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields, default)]
 pub struct Simulation {
     pub steps: usize,
     pub effects: Vec<SimEffect>,
+    /// Seconds one step stands for (only to write velocity in world units per second).
+    pub step_seconds: f64,
+    /// k_v of eq 2 (0..=1).
+    pub viscosity: f64,
+    /// k_p of eq 2; its bound depends on k_v (von Neumann analysis, see simulate/velocity.rs).
+    pub pressure: f64,
+    /// k_wv of eq 4 (0..=1, or more with `substeps`).
+    pub vapor_diffusion: f64,
+    /// k_E of eq 5 (0..=1, or more with `substeps`).
+    pub thermal_diffusion: f64,
+    /// Upward acceleration per kelvin of potential-temperature excess over the
+    /// ambient profile (cells/step²/K).
+    pub buoyancy: f64,
+    /// Downward acceleration per g/kg of cloud water (its weight).
+    pub water_weight: f64,
+    /// Fraction of the distance to saturation closed per step (0..=1).
+    pub phase_rate: f64,
+    /// Warming per g/kg of vapour condensed (K per g/kg; L/c_p ≈ 2.5).
+    pub latent_heat: f64,
+    /// Extinction σt per g/kg of cloud water, in 1/world-unit: `density = extinction · w_l`.
+    pub extinction: f64,
+    /// Split a diffusion coefficient above 1 into stable sub-steps instead of refusing it.
+    pub substeps: bool,
+    /// Write every k-th step as a numbered file (0: only the last step).
+    pub write_every: usize,
+}
+
+impl Default for Simulation {
+    fn default() -> Self {
+        Simulation {
+            steps: 0,
+            effects: Vec::new(),
+            step_seconds: 5.0,
+            viscosity: 0.2,
+            pressure: 0.1,
+            vapor_diffusion: 0.05,
+            thermal_diffusion: 0.05,
+            buoyancy: 0.02,
+            water_weight: 0.005,
+            phase_rate: 0.5,
+            latent_heat: 2.5,
+            extinction: 0.05,
+            substeps: false,
+            write_every: 0,
+        }
+    }
+}
+
+/// The ambient atmosphere the cloud grows in. A temperature that falls with
+/// height and a saturation that falls with temperature make rising moist air
+/// condense at about one height: the flat cloud base.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Atmosphere {
+    /// Air temperature at z = 0, °C.
+    pub ground_temperature: f64,
+    /// Fall of the ambient temperature with height, K/km (6.5 is the standard atmosphere).
+    pub lapse_rate: f64,
+    /// Above this height (world units) the ambient lapse rate is `inversion_lapse_rate`.
+    pub inversion_height: f64,
+    pub inversion_lapse_rate: f64,
+    /// Cooling of rising unsaturated air, K/km (dry adiabat).
+    pub dry_lapse_rate: f64,
+    /// Relative humidity of the ambient air at the ground and at the lattice top (0..=1).
+    pub ground_humidity: f64,
+    pub top_humidity: f64,
+    /// World units per km (1000 for metres).
+    pub units_per_km: f64,
+}
+
+impl Default for Atmosphere {
+    fn default() -> Self {
+        Atmosphere {
+            ground_temperature: 20.0,
+            lapse_rate: 6.5,
+            inversion_height: 2000.0,
+            inversion_lapse_rate: -2.0,
+            dry_lapse_rate: 9.8,
+            ground_humidity: 0.7,
+            top_humidity: 0.3,
+            units_per_km: 1000.0,
+        }
+    }
+}
+
+/// Heat and vapour entering from the ground as random bubbles.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Sources {
+    pub bubbles: usize,
+    /// Bubble radius, world units.
+    pub radius: f64,
+    /// Bubble centres lie within this distance of the lattice's centre axis (world units).
+    pub spread: f64,
+    /// Heating at a bubble's centre, K per step.
+    pub heat: f64,
+    /// Vapour added at a bubble's centre, g/kg per step.
+    pub vapor: f64,
+    /// Chance per step that a bubble switches on or off.
+    pub toggle: f64,
+}
+
+impl Default for Sources {
+    fn default() -> Self {
+        Sources { bubbles: 8, radius: 300.0, spread: 700.0, heat: 0.3, vapor: 0.1, toggle: 0.02 }
+    }
 }
 
 /// The lighting effects of section 5 plus sky and ground light.
@@ -323,6 +436,76 @@ impl Scene {
         }
         if !l.origin.iter().all(|v| v.is_finite()) {
             return err("lattice.origin", "must be finite".into());
+        }
+        let sim = &self.simulation;
+        let unit = |key: &str, v: f64| -> std::result::Result<(), (String, String)> {
+            if (0.0..=1.0).contains(&v) {
+                Ok(())
+            } else {
+                err(key, format!("must be between 0 and 1, got {v}"))
+            }
+        };
+        let nonneg = |key: &str, v: f64| -> std::result::Result<(), (String, String)> {
+            if v.is_finite() && v >= 0.0 {
+                Ok(())
+            } else {
+                err(key, format!("must be a non-negative number, got {v}"))
+            }
+        };
+        unit("simulation.viscosity", sim.viscosity)?;
+        unit("simulation.phase_rate", sim.phase_rate)?;
+        for (key, v) in [("simulation.vapor_diffusion", sim.vapor_diffusion), ("simulation.thermal_diffusion", sim.thermal_diffusion)] {
+            if sim.substeps {
+                nonneg(key, v)?;
+            } else if !(0.0..=1.0).contains(&v) {
+                return err(key, format!("{v} is past the stability bound 1 of explicit diffusion (set simulation.substeps = true to split it into stable sub-steps)"));
+            }
+        }
+        for (key, v) in [
+            ("simulation.pressure", sim.pressure),
+            ("simulation.buoyancy", sim.buoyancy),
+            ("simulation.water_weight", sim.water_weight),
+            ("simulation.latent_heat", sim.latent_heat),
+            ("simulation.extinction", sim.extinction),
+        ] {
+            nonneg(key, v)?;
+        }
+        if !(sim.step_seconds.is_finite() && sim.step_seconds > 0.0) {
+            return err("simulation.step_seconds", format!("must be positive, got {}", sim.step_seconds));
+        }
+        if sim.pressure > 0.0 {
+            let bound = crate::simulate::velocity::max_stable_pressure(sim.viscosity);
+            if sim.pressure > bound {
+                return err(
+                    "simulation.pressure",
+                    format!("{} is past the stability bound {bound:.4} for viscosity = {} (von Neumann analysis of eq 2)", sim.pressure, sim.viscosity),
+                );
+            }
+        }
+        let atm = &self.atmosphere;
+        unit("atmosphere.ground_humidity", atm.ground_humidity)?;
+        unit("atmosphere.top_humidity", atm.top_humidity)?;
+        for (key, v) in [
+            ("atmosphere.ground_temperature", atm.ground_temperature),
+            ("atmosphere.lapse_rate", atm.lapse_rate),
+            ("atmosphere.inversion_height", atm.inversion_height),
+            ("atmosphere.inversion_lapse_rate", atm.inversion_lapse_rate),
+            ("atmosphere.dry_lapse_rate", atm.dry_lapse_rate),
+        ] {
+            if !v.is_finite() {
+                return err(key, format!("must be finite, got {v}"));
+            }
+        }
+        if !(atm.units_per_km.is_finite() && atm.units_per_km > 0.0) {
+            return err("atmosphere.units_per_km", "must be positive".into());
+        }
+        if !(-60.0..=60.0).contains(&atm.ground_temperature) {
+            return err("atmosphere.ground_temperature", format!("must be between -60 and 60 °C, got {}", atm.ground_temperature));
+        }
+        let src = &self.sources;
+        unit("sources.toggle", src.toggle)?;
+        for (key, v) in [("sources.radius", src.radius), ("sources.spread", src.spread), ("sources.heat", src.heat), ("sources.vapor", src.vapor)] {
+            nonneg(key, v)?;
         }
         let lt = &self.lighting;
         if !(1..=8).contains(&lt.bands) {

@@ -1,0 +1,98 @@
+//! Diffusion of a scalar field (eq 4 for vapour, eq 5 for temperature):
+//! `u* = u + k·(mean of the 6 face neighbours − u)`.
+//!
+//! In this normalisation explicit diffusion is stable and monotone for
+//! 0 ≤ k ≤ 1. Neighbours outside the lattice are the cell itself (zero flux
+//! through every boundary), so diffusion conserves the total.
+
+use rayon::prelude::*;
+
+pub fn diffuse(src: &[f32], dst: &mut [f32], dims: [usize; 3], k: f32) {
+    let [nx, ny, nz] = dims;
+    let slab = nx * ny;
+    dst.par_chunks_mut(slab).enumerate().for_each(|(z, out)| {
+        let zm = if z > 0 { z - 1 } else { z };
+        let zp = if z + 1 < nz { z + 1 } else { z };
+        for y in 0..ny {
+            let ym = if y > 0 { y - 1 } else { y };
+            let yp = if y + 1 < ny { y + 1 } else { y };
+            let row = nx * y + slab * z;
+            let (row_ym, row_yp) = (nx * ym + slab * z, nx * yp + slab * z);
+            let (row_zm, row_zp) = (nx * y + slab * zm, nx * y + slab * zp);
+            for x in 0..nx {
+                let xm = if x > 0 { x - 1 } else { x };
+                let xp = if x + 1 < nx { x + 1 } else { x };
+                let c = src[row + x];
+                // Sum in a fixed order so the result is independent of threads.
+                let sum = src[row + xm] + src[row + xp] + src[row_ym + x] + src[row_yp + x] + src[row_zm + x] + src[row_zp + x];
+                out[nx * y + x] = c + k * (sum * (1.0 / 6.0) - c);
+            }
+        }
+    });
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Naive reference: the same stencil with explicit index arithmetic.
+    fn naive(src: &[f32], dims: [usize; 3], k: f32) -> Vec<f32> {
+        let [nx, ny, nz] = dims;
+        let at = |x: isize, y: isize, z: isize| {
+            let c = |v: isize, n: usize| v.clamp(0, n as isize - 1) as usize;
+            src[c(x, nx) + nx * (c(y, ny) + ny * c(z, nz))]
+        };
+        let mut out = vec![0.0; src.len()];
+        for z in 0..nz as isize {
+            for y in 0..ny as isize {
+                for x in 0..nx as isize {
+                    let c = at(x, y, z);
+                    let s = at(x - 1, y, z) + at(x + 1, y, z) + at(x, y - 1, z) + at(x, y + 1, z) + at(x, y, z - 1) + at(x, y, z + 1);
+                    out[x as usize + nx * (y as usize + ny * z as usize)] = c + k * (s / 6.0 - c);
+                }
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn a_point_spreads_by_the_discrete_kernel_and_keeps_its_total() {
+        let dims = [9, 9, 9];
+        let mut u = vec![0.0f32; 729];
+        u[4 + 9 * (4 + 9 * 4)] = 1.0;
+        let mut v = vec![0.0; 729];
+        diffuse(&u, &mut v, dims, 0.6);
+        assert!((v[4 + 9 * (4 + 9 * 4)] - 0.4).abs() < 1e-7);
+        assert!((v[5 + 9 * (4 + 9 * 4)] - 0.1).abs() < 1e-7);
+        assert!((v.iter().sum::<f32>() - 1.0).abs() < 1e-6);
+        // Many steps: still conserved, and the discrete kernel matches the naive one.
+        for _ in 0..50 {
+            diffuse(&v.clone(), &mut u, dims, 0.6);
+            let want = naive(&v, dims, 0.6);
+            assert_eq!(u, want);
+            v.copy_from_slice(&u);
+        }
+        assert!((v.iter().map(|x| *x as f64).sum::<f64>() - 1.0).abs() < 1e-5);
+    }
+
+    #[test]
+    fn matches_the_naive_stencil_on_odd_and_degenerate_lattices() {
+        for dims in [[1, 1, 7], [13, 1, 1], [5, 7, 11], [2, 3, 1]] {
+            let n = dims.iter().product();
+            let src: Vec<f32> = (0..n).map(|i| ((i * 37) % 11) as f32).collect();
+            let mut dst = vec![0.0; n];
+            diffuse(&src, &mut dst, dims, 1.0);
+            assert_eq!(dst, naive(&src, dims, 1.0));
+        }
+    }
+
+    #[test]
+    fn k_at_the_bound_stays_monotone() {
+        // At k = 1 a checkerboard must not overshoot its range.
+        let dims = [8, 8, 8];
+        let src: Vec<f32> = (0..512).map(|i| ((i % 8 + (i / 8) % 8 + i / 64) % 2) as f32).collect();
+        let mut dst = vec![0.0; 512];
+        diffuse(&src, &mut dst, dims, 1.0);
+        assert!(dst.iter().all(|v| (0.0..=1.0).contains(v)));
+    }
+}

@@ -1,0 +1,198 @@
+//! Viscosity and pressure (eq 2): `v* = v + k_v·Δv + k_p·∇(∇·v)`.
+//!
+//! Δ is the 1/6-normalised Laplacian (mean of the 6 face neighbours minus the
+//! centre); ∇(∇·v) uses second differences on the diagonal and centred
+//! cross differences off it, e.g. for x:
+//! `v_x(x+1) − 2v_x + v_x(x−1) + ¼[v_y(x+1,y+1) − v_y(x+1,y−1) − v_y(x−1,y+1) + v_y(x−1,y−1)] + ¼[… v_z …]`.
+//! Neighbours outside the lattice are the cell itself.
+//!
+//! Stability is decided by the operator's Fourier symbol (von Neumann
+//! analysis): [`max_amplification`] is the largest |eigenvalue| of the 3×3
+//! amplification matrix over all wave numbers, and must not exceed 1.
+
+use rayon::prelude::*;
+
+pub fn viscosity_pressure(src: &[[f32; 3]], dst: &mut [[f32; 3]], dims: [usize; 3], kv: f32, kp: f32) {
+    let [nx, ny, nz] = dims;
+    let slab = nx * ny;
+    let clamp = |v: usize, d: isize, n: usize| (v as isize + d).clamp(0, n as isize - 1) as usize;
+    dst.par_chunks_mut(slab).enumerate().for_each(|(z, out)| {
+        for y in 0..ny {
+            for x in 0..nx {
+                let at = |dx: isize, dy: isize, dz: isize| src[clamp(x, dx, nx) + nx * (clamp(y, dy, ny) + ny * clamp(z, dz, nz))];
+                let c = at(0, 0, 0);
+                let n = [at(-1, 0, 0), at(1, 0, 0), at(0, -1, 0), at(0, 1, 0), at(0, 0, -1), at(0, 0, 1)];
+                let mut v = c;
+                for a in 0..3 {
+                    let sum = n[0][a] + n[1][a] + n[2][a] + n[3][a] + n[4][a] + n[5][a];
+                    v[a] += kv * (sum * (1.0 / 6.0) - c[a]);
+                }
+                if kp != 0.0 {
+                    let cross = |a: usize, b: usize| {
+                        // ¼ ∂_a ∂_b v_b by centred differences along axes a and b.
+                        let mut d = [[0isize; 3]; 4];
+                        for (s, (sa, sb)) in [(1, 1), (1, -1), (-1, 1), (-1, -1)].into_iter().enumerate() {
+                            d[s][a] = sa;
+                            d[s][b] = sb;
+                        }
+                        let f = |o: [isize; 3]| at(o[0], o[1], o[2])[b];
+                        0.25 * (f(d[0]) - f(d[1]) - f(d[2]) + f(d[3]))
+                    };
+                    let gx = n[1][0] - 2.0 * c[0] + n[0][0] + cross(0, 1) + cross(0, 2);
+                    let gy = n[3][1] - 2.0 * c[1] + n[2][1] + cross(1, 0) + cross(1, 2);
+                    let gz = n[5][2] - 2.0 * c[2] + n[4][2] + cross(2, 0) + cross(2, 1);
+                    v[0] += kp * gx;
+                    v[1] += kp * gy;
+                    v[2] += kp * gz;
+                }
+                out[nx * y + x] = v;
+            }
+        }
+    });
+}
+
+/// Largest |eigenvalue| of the amplification matrix of one step, over a
+/// 33³ grid of wave numbers in [−π, π]³ (including 0 and ±π).
+pub fn max_amplification(kv: f64, kp: f64) -> f64 {
+    use std::f64::consts::PI;
+    const N: usize = 33;
+    let t = |i: usize| -PI + 2.0 * PI * i as f64 / (N - 1) as f64;
+    let mut worst = 0.0f64;
+    for i in 0..N {
+        for j in 0..N {
+            for k in 0..N {
+                let th = [t(i), t(j), t(k)];
+                let lap = th.iter().map(|a| 2.0 * a.cos() - 2.0).sum::<f64>() / 6.0;
+                let s = th.map(f64::sin);
+                let mut m = [[0.0; 3]; 3];
+                for a in 0..3 {
+                    for b in 0..3 {
+                        let g = if a == b { 2.0 * th[a].cos() - 2.0 } else { -s[a] * s[b] };
+                        m[a][b] = kp * g + if a == b { 1.0 + kv * lap } else { 0.0 };
+                    }
+                }
+                for e in symmetric_eigenvalues(m) {
+                    worst = worst.max(e.abs());
+                }
+            }
+        }
+    }
+    worst
+}
+
+/// The largest pressure coefficient that is stable with viscosity `kv`
+/// (0 when none is).
+pub fn max_stable_pressure(kv: f64) -> f64 {
+    if max_amplification(kv, 0.0) > 1.0 + 1e-9 {
+        return 0.0;
+    }
+    let (mut lo, mut hi) = (0.0, 2.0);
+    for _ in 0..30 {
+        let mid = 0.5 * (lo + hi);
+        if max_amplification(kv, mid) <= 1.0 + 1e-9 {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    lo
+}
+
+/// Eigenvalues of a real symmetric 3×3 matrix (trigonometric method).
+fn symmetric_eigenvalues(m: [[f64; 3]; 3]) -> [f64; 3] {
+    let p1 = m[0][1] * m[0][1] + m[0][2] * m[0][2] + m[1][2] * m[1][2];
+    if p1 < 1e-300 {
+        return [m[0][0], m[1][1], m[2][2]];
+    }
+    let q = (m[0][0] + m[1][1] + m[2][2]) / 3.0;
+    let p2 = (m[0][0] - q).powi(2) + (m[1][1] - q).powi(2) + (m[2][2] - q).powi(2) + 2.0 * p1;
+    let p = (p2 / 6.0).sqrt();
+    let b = |r: usize, c: usize| (m[r][c] - if r == c { q } else { 0.0 }) / p;
+    let det = b(0, 0) * (b(1, 1) * b(2, 2) - b(1, 2) * b(2, 1)) - b(0, 1) * (b(1, 0) * b(2, 2) - b(1, 2) * b(2, 0))
+        + b(0, 2) * (b(1, 0) * b(2, 1) - b(1, 1) * b(2, 0));
+    let phi = (det / 2.0).clamp(-1.0, 1.0).acos() / 3.0;
+    let e1 = q + 2.0 * p * phi.cos();
+    let e3 = q + 2.0 * p * (phi + 2.0 * std::f64::consts::PI / 3.0).cos();
+    [e1, 3.0 * q - e1 - e3, e3]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_uniform_flow_is_unchanged() {
+        let dims = [5, 6, 7];
+        let src = vec![[0.3f32, -0.2, 0.1]; 210];
+        let mut dst = vec![[0.0; 3]; 210];
+        viscosity_pressure(&src, &mut dst, dims, 0.4, 0.2);
+        assert!(dst.iter().all(|v| (0..3).all(|a| (v[a] - src[0][a]).abs() < 1e-7)));
+    }
+
+    #[test]
+    fn pressure_term_matches_grad_div_of_a_quadratic_field() {
+        // v = (x·y, 0, 0): ∇·v = y, ∇(∇·v) = (0, 1, 0) exactly for these stencils.
+        let dims = [6, 6, 6];
+        let mut src = vec![[0.0f32; 3]; 216];
+        for z in 0..6 {
+            for y in 0..6 {
+                for x in 0..6 {
+                    src[x + 6 * (y + 6 * z)] = [(x * y) as f32, 0.0, 0.0];
+                }
+            }
+        }
+        let mut dst = vec![[0.0; 3]; 216];
+        viscosity_pressure(&src, &mut dst, dims, 0.0, 0.5);
+        let c = 2 + 6 * (3 + 6 * 2);
+        assert!((dst[c][0] - src[c][0]).abs() < 1e-6);
+        assert!((dst[c][1] - 0.5).abs() < 1e-6, "{:?}", dst[c]);
+        assert!(dst[c][2].abs() < 1e-6);
+    }
+
+    #[test]
+    fn eigenvalues_match_a_known_matrix() {
+        let mut e = symmetric_eigenvalues([[2.0, 1.0, 0.0], [1.0, 2.0, 0.0], [0.0, 0.0, 5.0]]);
+        e.sort_by(f64::total_cmp);
+        for (a, b) in e.iter().zip([1.0, 3.0, 5.0]) {
+            assert!((a - b).abs() < 1e-12, "{e:?}");
+        }
+    }
+
+    #[test]
+    fn stability_bound_is_where_a_mode_starts_to_grow() {
+        // Pure viscosity: stable exactly up to k_v = 1.
+        assert!(max_amplification(1.0, 0.0) <= 1.0 + 1e-12);
+        assert!(max_amplification(1.01, 0.0) > 1.0);
+        for kv in [0.0, 0.2, 0.5] {
+            let kp = max_stable_pressure(kv);
+            assert!(kp > 0.0);
+            assert!(max_amplification(kv, kp) <= 1.0 + 1e-9);
+            assert!(max_amplification(kv, kp * 1.02) > 1.0 + 1e-6);
+        }
+    }
+
+    #[test]
+    fn at_the_bound_a_random_field_stays_bounded_and_past_it_grows() {
+        let dims = [12, 12, 12];
+        let n = 1728;
+        let mut seed = 12345u64;
+        let mut rnd = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            ((seed >> 40) as f32 / (1u64 << 24) as f32) - 0.5
+        };
+        let field: Vec<[f32; 3]> = (0..n).map(|_| [rnd(), rnd(), rnd()]).collect();
+        let kv = 0.3f32;
+        let kp = max_stable_pressure(kv as f64) as f32;
+        let run = |kp: f32| {
+            let mut a = field.clone();
+            let mut b = field.clone();
+            for _ in 0..400 {
+                viscosity_pressure(&a, &mut b, dims, kv, kp);
+                std::mem::swap(&mut a, &mut b);
+            }
+            a.iter().flat_map(|v| v.iter()).fold(0.0f32, |m, x| m.max(x.abs()))
+        };
+        assert!(run(kp) <= 0.5, "bounded at the bound");
+        assert!(run(kp * 1.5) > 10.0, "past the bound a mode grows");
+    }
+}
