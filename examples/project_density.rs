@@ -19,7 +19,8 @@ fn main() -> Result<()> {
         }
     }
     anyhow::ensure!(lo[0] <= hi[0], "no active voxels");
-    let d = vdb::read_scalar(args[1].as_ref(), "density", Region::Bounds(lo, hi)).context("reading density")?;
+    let d =
+        vdb::read_scalar(args[1].as_ref(), "density", Region::Bounds(lo, hi)).context("reading density")?;
     let [nx, ny, nz] = d.dims();
     let h = d.voxel_size() as f32;
     let scale = 4;

@@ -85,13 +85,17 @@ fn export(scene: &Scene, products: &Products) -> Result<Vec<PathBuf>> {
             let grid = match g {
                 OutputGrid::Density => products.density.clone().map(|d| NamedGrid::fog("density", d)),
                 OutputGrid::Vapor => products.vapor.clone().map(|d| NamedGrid::fog("vapor", d)),
-                OutputGrid::Temperature => products.temperature.clone().map(|d| NamedGrid::fog("temperature", d)),
+                OutputGrid::Temperature => {
+                    products.temperature.clone().map(|d| NamedGrid::fog("temperature", d))
+                }
                 OutputGrid::Velocity => products.velocity.clone().map(|v| NamedGrid::vector("velocity", v)),
                 OutputGrid::Sh => None,
             };
             match grid {
                 Some(grid) => grids.push(grid),
-                None => bail!("output {}: no stage of this run produced grid '{}'", out.path.display(), g.name()),
+                None => {
+                    bail!("output {}: no stage of this run produced grid '{}'", out.path.display(), g.name())
+                }
             }
         }
         let mut meta = products.metadata.clone();
@@ -130,7 +134,10 @@ fn simulate(scene: &Scene, plan: &Plan, products: &mut Products) -> Result<()> {
     ] {
         m.insert(format!("cml_{k}"), Meta::Float(v));
     }
-    m.insert("density_units".into(), Meta::String(format!("extinction 1/world-unit = {} x cloud water g/kg", s.extinction)));
+    m.insert(
+        "density_units".into(),
+        Meta::String(format!("extinction 1/world-unit = {} x cloud water g/kg", s.extinction)),
+    );
     products.simulation = Some(report);
     Ok(())
 }

@@ -184,10 +184,10 @@ impl Default for Atmosphere {
         Atmosphere {
             ground_temperature: 20.0,
             lapse_rate: 6.5,
-            inversion_height: 2000.0,
-            inversion_lapse_rate: -2.0,
+            inversion_height: 1600.0,
+            inversion_lapse_rate: -4.0,
             dry_lapse_rate: 9.8,
-            ground_humidity: 0.7,
+            ground_humidity: 0.8,
             top_humidity: 0.3,
             units_per_km: 1000.0,
         }
@@ -213,7 +213,7 @@ pub struct Sources {
 
 impl Default for Sources {
     fn default() -> Self {
-        Sources { bubbles: 8, radius: 300.0, spread: 700.0, heat: 0.3, vapor: 0.1, toggle: 0.02 }
+        Sources { bubbles: 14, radius: 450.0, spread: 900.0, heat: 0.4, vapor: 0.2, toggle: 0.02 }
     }
 }
 
@@ -454,7 +454,10 @@ impl Scene {
         };
         unit("simulation.viscosity", sim.viscosity)?;
         unit("simulation.phase_rate", sim.phase_rate)?;
-        for (key, v) in [("simulation.vapor_diffusion", sim.vapor_diffusion), ("simulation.thermal_diffusion", sim.thermal_diffusion)] {
+        for (key, v) in [
+            ("simulation.vapor_diffusion", sim.vapor_diffusion),
+            ("simulation.thermal_diffusion", sim.thermal_diffusion),
+        ] {
             if sim.substeps {
                 nonneg(key, v)?;
             } else if !(0.0..=1.0).contains(&v) {
@@ -500,11 +503,19 @@ impl Scene {
             return err("atmosphere.units_per_km", "must be positive".into());
         }
         if !(-60.0..=60.0).contains(&atm.ground_temperature) {
-            return err("atmosphere.ground_temperature", format!("must be between -60 and 60 °C, got {}", atm.ground_temperature));
+            return err(
+                "atmosphere.ground_temperature",
+                format!("must be between -60 and 60 °C, got {}", atm.ground_temperature),
+            );
         }
         let src = &self.sources;
         unit("sources.toggle", src.toggle)?;
-        for (key, v) in [("sources.radius", src.radius), ("sources.spread", src.spread), ("sources.heat", src.heat), ("sources.vapor", src.vapor)] {
+        for (key, v) in [
+            ("sources.radius", src.radius),
+            ("sources.spread", src.spread),
+            ("sources.heat", src.heat),
+            ("sources.vapor", src.vapor),
+        ] {
             nonneg(key, v)?;
         }
         let lt = &self.lighting;

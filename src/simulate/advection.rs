@@ -90,7 +90,13 @@ impl Stencil {
         let x11 = lerp(c[6], c[7], tx);
         let v = lerp(lerp(x00, x10, ty), lerp(x01, x11, ty), tz);
         let (lo, hi) = c.iter().fold((f32::INFINITY, f32::NEG_INFINITY), |(l, h), x| (l.min(*x), h.max(*x)));
-        v.clamp(lo, hi)
+        // With a NaN among the corners there is no range: pass the NaN on, for
+        // the simulation's check to stop at.
+        if lo <= hi {
+            v.clamp(lo, hi)
+        } else {
+            v
+        }
     }
 }
 
@@ -111,7 +117,8 @@ mod tests {
     fn a_constant_field_stays_constant() {
         let dims = [7, 5, 6];
         let n = 210;
-        let vel: Vec<[f32; 3]> = (0..n).map(|i| [(i % 3) as f32 * 0.7, -1.3, (i % 5) as f32 * 0.4 - 1.0]).collect();
+        let vel: Vec<[f32; 3]> =
+            (0..n).map(|i| [(i % 3) as f32 * 0.7, -1.3, (i % 5) as f32 * 0.4 - 1.0]).collect();
         let out = run(&vel, &vec![2.5; n], dims);
         assert!(out.iter().all(|v| *v == 2.5));
     }

@@ -10,7 +10,15 @@
 
 use rayon::prelude::*;
 
-pub fn buoyancy(velocity: &mut [[f32; 3]], theta: &[f32], water: &[f32], dims: [usize; 3], ambient: &[f32], kb: f32, kw: f32) {
+pub fn buoyancy(
+    velocity: &mut [[f32; 3]],
+    theta: &[f32],
+    water: &[f32],
+    dims: [usize; 3],
+    ambient: &[f32],
+    kb: f32,
+    kw: f32,
+) {
     let slab = dims[0] * dims[1];
     velocity.par_chunks_mut(slab).enumerate().for_each(|(z, v)| {
         let base = z * slab;

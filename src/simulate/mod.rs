@@ -50,7 +50,12 @@ impl State {
         let slab = dims[0] * dims[1];
         let n = slab * dims[2];
         let layer = |f: &[f32]| (0..n).map(|i| f[i / slab]).collect::<Vec<f32>>();
-        State { velocity: vec![[0.0; 3]; n], vapor: layer(&profile.vapor), water: vec![0.0; n], theta: layer(&profile.theta) }
+        State {
+            velocity: vec![[0.0; 3]; n],
+            vapor: layer(&profile.vapor),
+            water: vec![0.0; n],
+            theta: layer(&profile.theta),
+        }
     }
 
     /// Total vapour + cloud water (g/kg summed over cells), summed per slab
@@ -92,7 +97,10 @@ impl State {
                 None
             }
         };
-        (0..self.vapor.len()).into_par_iter().find_first(|&n| bad(n).is_some()).map(|n| (n, bad(n).expect("just found")))
+        (0..self.vapor.len())
+            .into_par_iter()
+            .find_first(|&n| bad(n).is_some())
+            .map(|n| (n, bad(n).expect("just found")))
     }
 }
 
@@ -146,7 +154,10 @@ impl Simulation {
     pub fn new(scene: &Scene, effects: &[SimEffect]) -> Result<Simulation> {
         let l = &scene.lattice;
         let cells = crate::grid::cell_count(l.size)?;
-        check_allocation(cells as u128 * BYTES_PER_CELL as u128, &format!("the simulation state of {:?}", l.size))?;
+        check_allocation(
+            cells as u128 * BYTES_PER_CELL as u128,
+            &format!("the simulation state of {:?}", l.size),
+        )?;
         let heights = (0..l.size[2]).map(|k| l.origin[2] + l.voxel_size * k as f64);
         let profile = Profile::new(&scene.atmosphere, heights);
         let state = State::ambient(l.size, &profile);
@@ -186,7 +197,13 @@ impl Simulation {
             let (st, sc) = (&mut self.state, &mut self.scratch);
             match effect {
                 SimEffect::ViscosityPressure => {
-                    velocity::viscosity_pressure(&st.velocity, &mut sc.velocity, dims, s.viscosity as f32, s.pressure as f32);
+                    velocity::viscosity_pressure(
+                        &st.velocity,
+                        &mut sc.velocity,
+                        dims,
+                        s.viscosity as f32,
+                        s.pressure as f32,
+                    );
                     std::mem::swap(&mut st.velocity, &mut sc.velocity);
                     zero_normal_velocity(&mut st.velocity, dims);
                 }
@@ -218,7 +235,8 @@ impl Simulation {
                 SimEffect::VaporDiffusion | SimEffect::ThermalDiffusion => {
                     let vapor = effect == SimEffect::VaporDiffusion;
                     let (n, k) = Self::substeps(if vapor { s.vapor_diffusion } else { s.thermal_diffusion });
-                    let (field, spare) = if vapor { (&mut st.vapor, &mut sc.vapor) } else { (&mut st.theta, &mut sc.theta) };
+                    let (field, spare) =
+                        if vapor { (&mut st.vapor, &mut sc.vapor) } else { (&mut st.theta, &mut sc.theta) };
                     for _ in 0..n {
                         diffusion::diffuse(field, spare, dims, k);
                         std::mem::swap(field, spare);
@@ -243,14 +261,22 @@ impl Simulation {
         if let Some((n, what)) = self.state.first_bad() {
             let g = self.density();
             let [i, j, k] = g.coords(n);
-            bail!("simulation stopped at step {}: {what} at cell ({i}, {j}, {k}) (world {:?})", self.step, g.world_position(i, j, k));
+            bail!(
+                "simulation stopped at step {}: {what} at cell ({i}, {j}, {k}) (world {:?})",
+                self.step,
+                g.world_position(i, j, k)
+            );
         }
         Ok(())
     }
 
     /// Runs `steps` steps with a progress bar (on a terminal), calling
     /// `frame` after each step.
-    pub fn run(&mut self, steps: usize, mut frame: impl FnMut(&Simulation) -> Result<()>) -> Result<SimReport> {
+    pub fn run(
+        &mut self,
+        steps: usize,
+        mut frame: impl FnMut(&Simulation) -> Result<()>,
+    ) -> Result<SimReport> {
         let start = Instant::now();
         let initial = self.state.total_water(self.dims);
         let bar = crate::progress::bar(steps as u64, "simulate");
@@ -275,7 +301,9 @@ impl Simulation {
                 ms_per_step: d.as_secs_f64() * 1e3 / steps,
                 substeps: match e {
                     SimEffect::VaporDiffusion if *runs > 0 => Self::substeps(self.settings.vapor_diffusion).0,
-                    SimEffect::ThermalDiffusion if *runs > 0 => Self::substeps(self.settings.thermal_diffusion).0,
+                    SimEffect::ThermalDiffusion if *runs > 0 => {
+                        Self::substeps(self.settings.thermal_diffusion).0
+                    }
                     _ => usize::from(*runs > 0),
                 },
             })

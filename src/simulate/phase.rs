@@ -4,9 +4,12 @@
 //!
 //! A plain relaxation `Δ = α·(w_v − w_max)` overshoots where condensing warms
 //! the air enough to raise `w_max` past `w_v` (needs α·(1 + Q·dw_max/dT) ≤ 1).
-//! Dividing by `1 + Q·dw_max/dT` (one Newton step of the saturation
-//! adjustment) makes every α in 0..=1 overshoot-free, whatever the
-//! temperature. Δ is clamped so no quantity goes negative.
+//! Instead each cell solves for the exchange Δ* that makes it exactly
+//! saturated (three Newton steps on `w_v − Δ = w_max(T + Q·Δ)`: each one
+//! overshoots the root a little, as the curve is convex, by ~2% after one
+//! step, ~0.04% after two, under 1e-5 after three) and
+//! moves the fraction α of the way: every α in 0..=1 is overshoot-free,
+//! whatever the temperature. Δ is clamped so no quantity goes negative.
 
 use rayon::prelude::*;
 
@@ -32,9 +35,12 @@ pub fn phase_transition(
         .for_each(|(z, ((wv, wl), th))| {
             for n in 0..slab {
                 let t = th[n] - dry_offset[z];
-                let excess = wv[n] - sat.w_max(t);
-                let mut delta = rate * excess / (1.0 + latent * sat.slope(t));
-                delta = delta.clamp(-wl[n], wv[n]);
+                let mut d = 0.0;
+                for _ in 0..3 {
+                    let tn = t + latent * d;
+                    d += (wv[n] - d - sat.w_max(tn)) / (1.0 + latent * sat.slope(tn));
+                }
+                let delta = (rate * d).clamp(-wl[n], wv[n]);
                 wv[n] -= delta;
                 wl[n] += delta;
                 th[n] += latent * delta;
@@ -83,7 +89,7 @@ mod tests {
             let (mut v, mut l, mut t) = (wv, 0.0, th);
             for _ in 0..20 {
                 (v, l, t) = one_cell(v, l, t, 1.0);
-                assert!(v >= sat.w_max(t) * (1.0 - 1e-4), "overshoot at θ={th}");
+                assert!(v >= sat.w_max(t) * (1.0 - 2e-5), "overshoot at θ={th}: {}", v / sat.w_max(t) - 1.0);
             }
             assert!((v - sat.w_max(t)).abs() < 1e-3 * v, "converged to saturation");
             let _ = l;

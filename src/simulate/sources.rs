@@ -55,7 +55,14 @@ impl Ground {
                 Bubble { x: cx + r * a.cos(), y: cy + r * a.sin(), on: rng.next_f64() < 0.5 }
             })
             .collect();
-        Ground { bubbles, radius: s.radius / voxel_size, heat: s.heat as f32, vapor: s.vapor as f32, toggle: s.toggle, rng }
+        Ground {
+            bubbles,
+            radius: s.radius / voxel_size,
+            heat: s.heat as f32,
+            vapor: s.vapor as f32,
+            toggle: s.toggle,
+            rng,
+        }
     }
 
     /// Adds one step of heat and vapour to the lowest layer that can move

@@ -19,7 +19,9 @@ pub fn viscosity_pressure(src: &[[f32; 3]], dst: &mut [[f32; 3]], dims: [usize; 
     dst.par_chunks_mut(slab).enumerate().for_each(|(z, out)| {
         for y in 0..ny {
             for x in 0..nx {
-                let at = |dx: isize, dy: isize, dz: isize| src[clamp(x, dx, nx) + nx * (clamp(y, dy, ny) + ny * clamp(z, dz, nz))];
+                let at = |dx: isize, dy: isize, dz: isize| {
+                    src[clamp(x, dx, nx) + nx * (clamp(y, dy, ny) + ny * clamp(z, dz, nz))]
+                };
                 let c = at(0, 0, 0);
                 let n = [at(-1, 0, 0), at(1, 0, 0), at(0, -1, 0), at(0, 1, 0), at(0, 0, -1), at(0, 0, 1)];
                 let mut v = c;
@@ -108,7 +110,8 @@ fn symmetric_eigenvalues(m: [[f64; 3]; 3]) -> [f64; 3] {
     let p2 = (m[0][0] - q).powi(2) + (m[1][1] - q).powi(2) + (m[2][2] - q).powi(2) + 2.0 * p1;
     let p = (p2 / 6.0).sqrt();
     let b = |r: usize, c: usize| (m[r][c] - if r == c { q } else { 0.0 }) / p;
-    let det = b(0, 0) * (b(1, 1) * b(2, 2) - b(1, 2) * b(2, 1)) - b(0, 1) * (b(1, 0) * b(2, 2) - b(1, 2) * b(2, 0))
+    let det = b(0, 0) * (b(1, 1) * b(2, 2) - b(1, 2) * b(2, 1))
+        - b(0, 1) * (b(1, 0) * b(2, 2) - b(1, 2) * b(2, 0))
         + b(0, 2) * (b(1, 0) * b(2, 1) - b(1, 1) * b(2, 0));
     let phi = (det / 2.0).clamp(-1.0, 1.0).acos() / 3.0;
     let e1 = q + 2.0 * p * phi.cos();
@@ -190,9 +193,17 @@ mod tests {
                 viscosity_pressure(&a, &mut b, dims, kv, kp);
                 std::mem::swap(&mut a, &mut b);
             }
-            a.iter().flat_map(|v| v.iter()).fold(0.0f32, |m, x| m.max(x.abs()))
+            // NaN counts as infinitely large (f32::max would skip it).
+            a.iter().flat_map(|v| v.iter()).fold(0.0f32, |m, x| {
+                if x.is_finite() {
+                    m.max(x.abs())
+                } else {
+                    f32::INFINITY
+                }
+            })
         };
-        assert!(run(kp) <= 0.5, "bounded at the bound");
-        assert!(run(kp * 1.5) > 10.0, "past the bound a mode grows");
+        let (at, past) = (run(kp), run(kp * 1.5));
+        assert!(at <= 0.5, "bounded at the bound");
+        assert!(past > 10.0, "past the bound a mode grows");
     }
 }
