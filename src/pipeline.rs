@@ -1,6 +1,6 @@
 //! `cumulus run`: the stages of the plan, in order, each timed.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
@@ -33,15 +33,27 @@ struct Products {
     vapor: Option<ScalarGrid>,
     temperature: Option<ScalarGrid>,
     velocity: Option<VectorGrid>,
-    simulation: Option<SimReport>,
     /// Metadata describing how the grids were made.
     metadata: Metadata,
+}
+
+impl Products {
+    fn grid(&self, g: OutputGrid) -> Option<NamedGrid> {
+        match g {
+            OutputGrid::Density => self.density.clone().map(|d| NamedGrid::fog("density", d)),
+            OutputGrid::Vapor => self.vapor.clone().map(|d| NamedGrid::fog("vapor", d)),
+            OutputGrid::Temperature => self.temperature.clone().map(|d| NamedGrid::fog("temperature", d)),
+            OutputGrid::Velocity => self.velocity.clone().map(|v| NamedGrid::vector("velocity", v)),
+            OutputGrid::Sh => None,
+        }
+    }
 }
 
 pub fn run(scene: &Scene, plan: Plan) -> Result<RunReport> {
     let mut products = Products::default();
     let mut times = Vec::new();
     let mut outputs = Vec::new();
+    let mut simulation = None;
     for stage in Stage::ALL {
         if !plan.runs(stage) || stage == Stage::Report {
             continue;
@@ -51,22 +63,30 @@ pub fn run(scene: &Scene, plan: Plan) -> Result<RunReport> {
             Stage::Load => {
                 let input = scene.input.as_ref().expect("the plan loads only with an [input]");
                 let path = scene.resolve(&input.vdb);
-                let density = vdb::read_scalar(&path, &input.grid, Region::Active)?;
-                if let Some([i, j, k]) = vdb::GridData::Scalar(density.clone()).first_nonfinite() {
-                    bail!("{}: grid '{}' is not finite at voxel ({i}, {j}, {k})", path.display(), input.grid);
-                }
-                products.density = Some(density);
+                let density =
+                    NamedGrid::fog("density", vdb::read_scalar(&path, &input.grid, Region::Active)?);
+                density
+                    .check_finite()
+                    .with_context(|| format!("{} (grid '{}')", path.display(), input.grid))?;
+                products.density = Some(match density.data {
+                    vdb::GridData::Scalar(d) => d,
+                    vdb::GridData::Vector(_) => unreachable!("read as scalar"),
+                });
             }
-            Stage::Simulate => simulate(scene, &plan, &mut products)?,
+            Stage::Simulate => {
+                let (report, frames) = simulate(scene, &plan, &mut products)?;
+                simulation = Some(report);
+                outputs.extend(frames);
+            }
             Stage::Light | Stage::Render => {
                 bail!("the {} stage is not available in this build of cumulus", stage.name())
             }
-            Stage::Export => outputs.extend(export(scene, &products)?),
+            Stage::Export => outputs.extend(export(scene, &products, None)?),
             Stage::Report => unreachable!(),
         }
         times.push(StageTime { stage, seconds: start.elapsed().as_secs_f64() });
     }
-    let mut report = RunReport { plan, times, outputs, simulation: products.simulation.take() };
+    let mut report = RunReport { plan, times, outputs, simulation };
     if let Some(r) = &scene.output.report {
         let path = scene.resolve(&r.path);
         report.outputs.push(path.clone());
@@ -77,22 +97,20 @@ pub fn run(scene: &Scene, plan: Plan) -> Result<RunReport> {
     Ok(report)
 }
 
-fn export(scene: &Scene, products: &Products) -> Result<Vec<PathBuf>> {
+/// Writes the scene's `.vdb` outputs; with `frame`, as numbered files
+/// (`cloud.vdb` → `cloud_0001.vdb`, a sequence Blender imports as one) and
+/// only those outputs whose grids exist at that point.
+fn export(scene: &Scene, products: &Products, frame: Option<usize>) -> Result<Vec<PathBuf>> {
     let mut written = Vec::new();
     for out in &scene.output.vdb {
-        let mut grids = Vec::new();
-        for g in &out.grids {
-            let grid = match g {
-                OutputGrid::Density => products.density.clone().map(|d| NamedGrid::fog("density", d)),
-                OutputGrid::Vapor => products.vapor.clone().map(|d| NamedGrid::fog("vapor", d)),
-                OutputGrid::Temperature => {
-                    products.temperature.clone().map(|d| NamedGrid::fog("temperature", d))
-                }
-                OutputGrid::Velocity => products.velocity.clone().map(|v| NamedGrid::vector("velocity", v)),
-                OutputGrid::Sh => None,
-            };
+        let grids: Vec<Option<NamedGrid>> = out.grids.iter().map(|g| products.grid(*g)).collect();
+        if frame.is_some() && grids.iter().any(Option::is_none) {
+            continue;
+        }
+        let mut named = Vec::new();
+        for (g, grid) in out.grids.iter().zip(grids) {
             match grid {
-                Some(grid) => grids.push(grid),
+                Some(grid) => named.push(grid),
                 None => {
                     bail!("output {}: no stage of this run produced grid '{}'", out.path.display(), g.name())
                 }
@@ -101,22 +119,41 @@ fn export(scene: &Scene, products: &Products) -> Result<Vec<PathBuf>> {
         let mut meta = products.metadata.clone();
         meta.insert("scene".into(), Meta::String(scene.name.clone()));
         meta.insert("creator".into(), Meta::String(format!("cumulus {}", env!("CARGO_PKG_VERSION"))));
-        let path = scene.resolve(&out.path);
-        vdb::write(&path, &grids, &meta, &WriteOptions { half: out.half, ..Default::default() })?;
+        let path = match frame {
+            Some(n) => numbered(&scene.resolve(&out.path), n),
+            None => scene.resolve(&out.path),
+        };
+        vdb::write(&path, &named, &meta, &WriteOptions { half: out.half, ..Default::default() })?;
         written.push(path);
     }
     Ok(written)
 }
 
-fn simulate(scene: &Scene, plan: &Plan, products: &mut Products) -> Result<()> {
+/// `dir/cloud.vdb` and 7 → `dir/cloud_0007.vdb`.
+pub fn numbered(path: &Path, n: usize) -> PathBuf {
+    let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    let ext = path.extension().map(|e| format!(".{}", e.to_string_lossy())).unwrap_or_default();
+    path.with_file_name(format!("{stem}_{n:04}{ext}"))
+}
+
+fn simulate(scene: &Scene, plan: &Plan, products: &mut Products) -> Result<(SimReport, Vec<PathBuf>)> {
     let effects: Vec<SimEffect> = SimEffect::ALL.into_iter().filter(|e| plan.runs_sim_effect(*e)).collect();
     let mut sim = Simulation::new(scene, &effects)?;
-    let report = sim.run(scene.simulation.steps, |_| Ok(()))?;
-    products.density = Some(sim.density());
-    products.vapor = Some(sim.vapor());
-    products.temperature = Some(sim.temperature());
-    products.velocity = Some(sim.velocity());
-    let m = &mut products.metadata;
+    let every = scene.simulation.write_every;
+    let mut frames = Vec::new();
+    let report = sim.run(scene.simulation.steps, |sim| {
+        if every > 0 && sim.step % every == 0 {
+            let p = products_of(scene, &effects, sim);
+            frames.extend(export(scene, &p, Some(sim.step / every))?);
+        }
+        Ok(())
+    })?;
+    *products = products_of(scene, &effects, &sim);
+    Ok((report, frames))
+}
+
+fn products_of(scene: &Scene, effects: &[SimEffect], sim: &Simulation) -> Products {
+    let mut m = Metadata::new();
     let s = &scene.simulation;
     m.insert("step".into(), Meta::Int(sim.step as i64));
     m.insert("seed".into(), Meta::Int(scene.lattice.seed as i64));
@@ -136,8 +173,13 @@ fn simulate(scene: &Scene, plan: &Plan, products: &mut Products) -> Result<()> {
     }
     m.insert(
         "density_units".into(),
-        Meta::String(format!("extinction 1/world-unit = {} x cloud water g/kg", s.extinction)),
+        Meta::String(format!("extinction in 1/world-unit = {} x cloud water in g/kg", s.extinction)),
     );
-    products.simulation = Some(report);
-    Ok(())
+    Products {
+        density: Some(sim.density()),
+        vapor: Some(sim.vapor()),
+        temperature: Some(sim.temperature()),
+        velocity: Some(sim.velocity()),
+        metadata: m,
+    }
 }

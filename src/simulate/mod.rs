@@ -22,6 +22,7 @@ pub mod buoyancy;
 pub mod diffusion;
 pub mod phase;
 pub mod sources;
+pub mod terrain;
 pub mod velocity;
 
 use std::time::{Duration, Instant};

@@ -1,0 +1,425 @@
+//! `cargo bench --bench simulate`: one CML step of the default scene (all six
+//! effects) on n³ lattices, against the memory-bandwidth floor of the same
+//! state measured in the same run. Target (the issue): a 128³ step within 3×
+//! of the floor.
+//!
+//! The floor is one copy of every state array (velocity 3 f32, vapour, cloud
+//! water, potential temperature: 6 f32 = 24 bytes per cell) from one buffer
+//! to another (24 B read + 24 B written per cell), slab by slab with rayon on
+//! the same thread pool the operators use: the least work any step that reads
+//! the whole state and writes a new one could do.
+//!
+//! The scene is `Scene::default_scene()` with `lattice.size = [n, n, n]` and
+//! `lattice.voxel_size = 50 m · 128 / n`, so the physical domain (6.4 km
+//! across) stays the same at every size; the lattice stays centred on x = y = 0
+//! with the ground at z = 0. Sources are in world units and scale with it.
+//!
+//! Environment:
+//! - `CUMULUS_BENCH_SIZES` lattice sizes per axis (default `64,128,256`);
+//! - `CUMULUS_BENCH_STEPS` timed steps per size (default 20 up to 64³, 10 up
+//!   to 128³, 3 beyond);
+//! - `CUMULUS_BENCH_WARMUP` untimed steps first (default 50 up to 64³, 3
+//!   beyond: larger lattices are timed on a young cloud);
+//! - `CUMULUS_BENCH_REPS` repetitions of the floor copy (default 11).
+//!
+//! Times per step are medians over the timed steps (each `advance()` timed on
+//! its own); the per-effect split comes from the `SimReport` timers, as the
+//! difference between the reports after the warm-up and after the timed
+//! steps, divided by the timed steps (so it is a mean, not a median).
+
+use std::process::Command;
+use std::time::Instant;
+
+use cumulus::scene::{Scene, SimEffect};
+use cumulus::simulate::{self, SimReport, Simulation};
+use rayon::prelude::*;
+
+fn env_usize(name: &str) -> Option<usize> {
+    std::env::var(name)
+        .ok()
+        .map(|s| s.trim().parse().unwrap_or_else(|_| panic!("{name}={s:?} is not a whole number")))
+}
+
+fn sizes() -> Vec<usize> {
+    match std::env::var("CUMULUS_BENCH_SIZES") {
+        Ok(s) => s
+            .split(',')
+            .filter(|p| !p.trim().is_empty())
+            .map(|p| {
+                p.trim().parse().unwrap_or_else(|_| panic!("CUMULUS_BENCH_SIZES={s:?}: not a list of sizes"))
+            })
+            .collect(),
+        Err(_) => vec![64, 128, 256],
+    }
+}
+
+fn median(v: &[f64]) -> f64 {
+    let mut s = v.to_vec();
+    s.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    let m = s.len() / 2;
+    if s.len() % 2 == 1 {
+        s[m]
+    } else {
+        0.5 * (s[m - 1] + s[m])
+    }
+}
+
+fn min_max(v: &[f64]) -> (f64, f64) {
+    v.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), x| (l.min(*x), h.max(*x)))
+}
+
+fn machine() -> (String, String) {
+    let nproc = Command::new("nproc")
+        .output()
+        .ok()
+        .and_then(|o| String::from_utf8(o.stdout).ok())
+        .map(|s| s.trim().to_string())
+        .filter(|s| !s.is_empty())
+        .unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.to_string()).unwrap_or("?".into()));
+    let cpu = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split_once(':'))
+                .map(|(_, m)| m.trim().to_string())
+        })
+        .unwrap_or_else(|| "unknown".into());
+    (nproc, cpu)
+}
+
+fn load_average() -> String {
+    let load = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
+    load.split_whitespace().take(3).collect::<Vec<_>>().join(" ")
+}
+
+/// A `Vm*` line of /proc/self/status, in bytes.
+fn vm_bytes(key: &str) -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with(key))?;
+    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024)
+}
+
+/// Resets VmHWM to the current RSS (Linux ≥ 4.0: `echo 5 > clear_refs`), so
+/// each size's peak is its own and not an earlier, larger one's.
+fn reset_peak_rss() -> bool {
+    std::fs::write("/proc/self/clear_refs", "5").is_ok()
+}
+
+fn mib(bytes: f64) -> f64 {
+    bytes / (1u64 << 20) as f64
+}
+
+/// The state's arrays, laid out as `simulate::State` lays them out.
+struct Arrays {
+    velocity: Vec<[f32; 3]>,
+    vapor: Vec<f32>,
+    water: Vec<f32>,
+    theta: Vec<f32>,
+}
+
+impl Arrays {
+    fn new(cells: usize, fill: f32) -> Arrays {
+        // Written, not just allocated: every page is mapped before timing.
+        Arrays {
+            velocity: vec![[fill, -fill, 0.5 * fill]; cells],
+            vapor: vec![fill; cells],
+            water: vec![0.1 * fill; cells],
+            theta: vec![fill + 10.0; cells],
+        }
+    }
+}
+
+/// One copy of the whole state, slab by slab in parallel (the floor).
+fn copy_state(src: &Arrays, dst: &mut Arrays, slab: usize) {
+    dst.velocity
+        .par_chunks_mut(slab)
+        .zip(dst.vapor.par_chunks_mut(slab))
+        .zip(dst.water.par_chunks_mut(slab))
+        .zip(dst.theta.par_chunks_mut(slab))
+        .zip(src.velocity.par_chunks(slab))
+        .zip(src.vapor.par_chunks(slab))
+        .zip(src.water.par_chunks(slab))
+        .zip(src.theta.par_chunks(slab))
+        .for_each(|(((((((v, a), b), c), sv), sa), sb), sc)| {
+            v.copy_from_slice(sv);
+            a.copy_from_slice(sa);
+            b.copy_from_slice(sb);
+            c.copy_from_slice(sc);
+        });
+}
+
+/// Median ms of `reps` copies of an n³ state (after one untimed copy).
+fn floor_ms(n: usize, reps: usize) -> (f64, f64, f64) {
+    let cells = n * n * n;
+    let src = Arrays::new(cells, 1.5);
+    let mut dst = Arrays::new(cells, 0.0);
+    copy_state(&src, &mut dst, n * n);
+    let mut t = Vec::with_capacity(reps);
+    for _ in 0..reps {
+        let start = Instant::now();
+        copy_state(&src, &mut dst, n * n);
+        t.push(start.elapsed().as_secs_f64() * 1e3);
+        std::hint::black_box(&dst.theta[cells / 2]);
+    }
+    assert_eq!(dst.theta[cells - 1], src.theta[cells - 1], "the copy copied");
+    let (lo, hi) = min_max(&t);
+    (median(&t), lo, hi)
+}
+
+fn scene_for(n: usize) -> Scene {
+    let mut scene = Scene::default_scene();
+    let vs = 50.0 * 128.0 / n as f64;
+    scene.lattice.size = [n, n, n];
+    scene.lattice.voxel_size = vs;
+    // Centred on x = y = 0 like the default scene; cell centres from vs/2 up.
+    let half = -0.5 * (n as f64 - 1.0) * vs;
+    scene.lattice.origin = [half, half, 0.5 * vs];
+    scene
+}
+
+struct Measured {
+    n: usize,
+    warmup: usize,
+    steps: usize,
+    step_ms: f64,
+    step_lo: f64,
+    step_hi: f64,
+    /// Per effect (name, ms per timed step), in `SimEffect::ALL` order.
+    effects: Vec<(&'static str, f64)>,
+    sources_ms: f64,
+    floor_ms: f64,
+    floor_lo: f64,
+    floor_hi: f64,
+    rss_after_new: Option<u64>,
+    peak_rss: Option<u64>,
+    peak_is_own: bool,
+    max_cloud_water: f32,
+    simulated_steps: usize,
+}
+
+impl Measured {
+    fn effects_sum(&self) -> f64 {
+        self.effects.iter().map(|e| e.1).sum()
+    }
+    /// Step time outside the effects and sources: the per-step check
+    /// (`first_bad`) and the loop itself.
+    fn other_ms(&self) -> f64 {
+        (self.step_ms - self.effects_sum() - self.sources_ms).max(0.0)
+    }
+    fn top(&self) -> (&'static str, f64) {
+        self.effects.iter().cloned().fold(("-", f64::NEG_INFINITY), |a, e| if e.1 > a.1 { e } else { a })
+    }
+}
+
+fn effect_seconds(r: &SimReport) -> Vec<(&'static str, f64)> {
+    r.effects.iter().map(|e| (e.effect, e.seconds)).collect()
+}
+
+fn measure(n: usize, reps: usize) -> Measured {
+    let warmup = env_usize("CUMULUS_BENCH_WARMUP").unwrap_or(if n <= 64 { 50 } else { 3 });
+    let steps = env_usize("CUMULUS_BENCH_STEPS").unwrap_or(if n <= 64 {
+        20
+    } else if n <= 128 {
+        10
+    } else {
+        3
+    });
+    let steps = steps.max(1);
+    let peak_is_own = reset_peak_rss();
+    let scene = scene_for(n);
+    let mut sim = Simulation::new(&scene, &SimEffect::ALL).expect("the simulation fits in memory");
+    let rss_after_new = vm_bytes("VmRSS:");
+
+    let t = Instant::now();
+    let before = sim.run(warmup, |_| Ok(())).expect("warm-up steps");
+    eprintln!("  {n}^3: {warmup} warm-up steps in {:.2} s", t.elapsed().as_secs_f64());
+
+    let mut step_times = Vec::with_capacity(steps);
+    for i in 0..steps {
+        let t = Instant::now();
+        sim.advance().expect("timed step");
+        let ms = t.elapsed().as_secs_f64() * 1e3;
+        eprintln!("  {n}^3: step {} (timed {}/{steps}): {ms:.1} ms", sim.step, i + 1);
+        step_times.push(ms);
+    }
+    // No further steps: only the report of the accumulated timers.
+    let after = sim.run(0, |_| Ok(())).expect("report");
+    let peak_rss = vm_bytes("VmHWM:");
+    let effects = effect_seconds(&after)
+        .into_iter()
+        .zip(effect_seconds(&before))
+        .map(|((name, s1), (_, s0))| (name, (s1 - s0) * 1e3 / steps as f64))
+        .collect();
+    let sources_ms = (after.sources_seconds - before.sources_seconds) * 1e3 / steps as f64;
+    let (max_cloud_water, simulated_steps) = (after.max_cloud_water, sim.step);
+    drop(sim);
+
+    let (floor_med, floor_lo, floor_hi) = floor_ms(n, reps);
+    let (step_lo, step_hi) = min_max(&step_times);
+    Measured {
+        n,
+        warmup,
+        steps,
+        step_ms: median(&step_times),
+        step_lo,
+        step_hi,
+        effects,
+        sources_ms,
+        floor_ms: floor_med,
+        floor_lo,
+        floor_hi,
+        rss_after_new,
+        peak_rss,
+        peak_is_own,
+        max_cloud_water,
+        simulated_steps,
+    }
+}
+
+fn main() {
+    // `cargo bench` passes `--bench`; a filter argument has nothing to select here.
+    let sizes = sizes();
+    assert!(!sizes.is_empty() && sizes.iter().all(|&n| n >= 4), "CUMULUS_BENCH_SIZES: sizes of at least 4");
+    let reps = env_usize("CUMULUS_BENCH_REPS").unwrap_or(11).max(1);
+    let (nproc, cpu) = machine();
+    println!(
+        "simulate: default scene, all six effects, n^3 lattices {:?} (voxel 50 m x 128/n); \
+         floor = median of {reps} parallel copies of the 24 B/cell state",
+        sizes
+    );
+    println!(
+        "machine: nproc {nproc}, CPU {cpu}, rayon threads {}, load average {}",
+        rayon::current_num_threads(),
+        load_average()
+    );
+
+    let t0 = Instant::now();
+    let results: Vec<Measured> = sizes.iter().map(|&n| measure(n, reps)).collect();
+    let total_s = t0.elapsed().as_secs_f64();
+
+    // ---- step vs floor ----------------------------------------------------
+    println!();
+    println!("| lattice | ms/step | floor ms (copy of the state) | ratio | top effect |");
+    println!("|---------|--------:|-----------------------------:|------:|------------|");
+    for m in &results {
+        let (top, top_ms) = m.top();
+        println!(
+            "| {:>3}³ | {:>8.2} | {:>8.3} | {:>6.1}× | {top} ({:.0}%) |",
+            m.n,
+            m.step_ms,
+            m.floor_ms,
+            m.step_ms / m.floor_ms,
+            100.0 * top_ms / m.step_ms
+        );
+    }
+    println!();
+    for m in &results {
+        let cells = (m.n * m.n * m.n) as f64;
+        println!(
+            "{:>3}³: {} timed steps after {} warm-up (step range {:.2}..{:.2} ms, {:.1} ns/cell); \
+             floor range {:.3}..{:.3} ms = {:.1} GB/s read+write; \
+             state at step {}, max cloud water {:.3} g/kg{}",
+            m.n,
+            m.steps,
+            m.warmup,
+            m.step_lo,
+            m.step_hi,
+            m.step_ms * 1e6 / cells,
+            m.floor_lo,
+            m.floor_hi,
+            48.0 * cells / (m.floor_ms * 1e-3) / 1e9,
+            m.simulated_steps,
+            m.max_cloud_water,
+            if m.simulated_steps < 50 { " (a young cloud: few steps since the ambient start)" } else { "" }
+        );
+    }
+
+    // ---- per effect --------------------------------------------------------
+    println!();
+    print!("| effect (ms/step) |");
+    for m in &results {
+        print!(" {:>3}³ |", m.n);
+    }
+    println!();
+    print!("|------------------|");
+    for _ in &results {
+        print!("-----:|");
+    }
+    println!();
+    let names: Vec<&str> = results[0].effects.iter().map(|e| e.0).collect();
+    for (i, name) in names.iter().enumerate() {
+        print!("| {name:<16} |");
+        for m in &results {
+            let ms = m.effects[i].1;
+            print!(" {ms:.2} ({:.0}%) |", 100.0 * ms / m.step_ms);
+        }
+        println!();
+    }
+    for (label, f) in [
+        ("sources", &(|m: &Measured| m.sources_ms) as &dyn Fn(&Measured) -> f64),
+        ("other (checks)", &|m: &Measured| m.other_ms()),
+        ("step (median)", &|m: &Measured| m.step_ms),
+        ("floor", &|m: &Measured| m.floor_ms),
+    ] {
+        print!("| {label:<16} |");
+        for m in &results {
+            let ms = f(m);
+            if label.starts_with("step") || label == "floor" {
+                print!(" {ms:.2} |");
+            } else {
+                print!(" {ms:.2} ({:.0}%) |", 100.0 * ms / m.step_ms);
+            }
+        }
+        println!();
+    }
+    println!(
+        "(effects and sources: mean over the timed steps from the SimReport timers; zero_normal_velocity \
+         and advection's total_water/restore_water passes are inside their effects; \"other\" = median step \
+         − effects − sources, mostly the per-step first_bad scan)"
+    );
+
+    // ---- memory ------------------------------------------------------------
+    println!();
+    println!(
+        "| lattice | state (24 B/cell) MiB | Simulation ({} B/cell) MiB | RSS after new MiB | peak RSS (VmHWM) MiB |",
+        simulate::BYTES_PER_CELL
+    );
+    println!("|---------|------:|------:|------:|------:|");
+    let fmt = |b: Option<u64>| b.map(|b| format!("{:.1}", mib(b as f64))).unwrap_or_else(|| "?".into());
+    for m in &results {
+        let cells = (m.n * m.n * m.n) as f64;
+        println!(
+            "| {:>3}³ | {:.1} | {:.1} | {} | {}{} |",
+            m.n,
+            mib(24.0 * cells),
+            mib(simulate::BYTES_PER_CELL as f64 * cells),
+            fmt(m.rss_after_new),
+            fmt(m.peak_rss),
+            if m.peak_is_own { "" } else { " (process peak so far)" }
+        );
+    }
+    println!(
+        "(peak RSS read after each size's timed steps, before its floor buffers are allocated; {})",
+        if results.iter().all(|m| m.peak_is_own) {
+            "VmHWM reset per size through /proc/self/clear_refs"
+        } else {
+            "could not reset VmHWM, so it is the process's peak so far"
+        }
+    );
+
+    // ---- verdict -------------------------------------------------------------
+    println!();
+    if let Some(m) = results.iter().find(|m| m.n == 128) {
+        let r = m.step_ms / m.floor_ms;
+        println!(
+            "128³ step / floor = {r:.1}×: {} the 3× target (a step within 3× would be {:.2} ms)",
+            if r <= 3.0 { "within" } else { "OUTSIDE" },
+            3.0 * m.floor_ms
+        );
+    } else {
+        println!("(128 not among the sizes: no verdict on the 3× target)");
+    }
+    println!("total {total_s:.1} s; load average now {}", load_average());
+}

@@ -1,0 +1,194 @@
+//! The simulate stage end to end: effect selection, stability bounds, hard
+//! cases, determinism across thread counts, and the written grids.
+
+mod common;
+
+use std::path::Path;
+
+use common::*;
+use cumulus::scene::{Scene, SimEffect, DEFAULT_SCENE};
+use cumulus::simulate::{diffusion, Simulation};
+use cumulus::vdb::{self, Meta, Region};
+
+/// The default scene's physics on a small lattice (same world extent).
+fn small_scene(extra: &str) -> String {
+    let text = DEFAULT_SCENE
+        .replace("size = [128, 128, 64]", "size = [32, 32, 16]")
+        .replace("voxel_size = 50.0 ", "voxel_size = 200.0")
+        .replace("origin = [-3175.0, -3175.0, 25.0]", "origin = [-3100.0, -3100.0, 100.0]");
+    format!("{text}\n{extra}")
+}
+
+fn scene(text: &str) -> Scene {
+    Scene::parse(text, ".".into()).unwrap()
+}
+
+#[test]
+fn disabled_effects_never_run_and_vapour_diffusion_alone_is_exactly_diffusion() {
+    let s = scene(&small_scene("").replace("bubbles = 14", "bubbles = 0"));
+    let mut sim = Simulation::new(&s, &[SimEffect::VaporDiffusion]).unwrap();
+    let mut expected = sim.state.vapor.clone();
+    let report = sim.run(25, |_| Ok(())).unwrap();
+    let mut spare = expected.clone();
+    for _ in 0..25 {
+        diffusion::diffuse(&expected, &mut spare, [32, 32, 16], 0.05);
+        std::mem::swap(&mut expected, &mut spare);
+    }
+    assert_eq!(sim.state.vapor, expected, "bit-identical to the operator alone");
+    for e in &report.effects {
+        let ran = e.effect == "vapor_diffusion";
+        assert_eq!(e.runs, if ran { 25 } else { 0 }, "{}", e.effect);
+        if !ran {
+            assert_eq!(e.seconds, 0.0, "{} was timed", e.effect);
+        }
+    }
+    assert!(sim.state.water.iter().all(|w| *w == 0.0));
+    assert!(sim.state.velocity.iter().all(|v| *v == [0.0; 3]));
+}
+
+#[test]
+fn the_default_physics_grows_a_cloud_with_a_flat_base() {
+    let s = scene(&small_scene(""));
+    let mut sim = Simulation::new(&s, &SimEffect::ALL).unwrap();
+    let report = sim.run(300, |_| Ok(())).unwrap();
+    assert!(report.max_cloud_water > 0.5, "a cloud formed: {}", report.max_cloud_water);
+    // The base: where air rises from the ground, the lowest cloudy cell of
+    // each column lies at the condensation level, the same for all columns
+    // within a layer. (Columns whose cloud starts higher are where the cloud
+    // spreads under the inversion: an overhang, not the base.)
+    let d = sim.density();
+    let inversion_layer =
+        ((s.atmosphere.inversion_height - s.lattice.origin[2]) / s.lattice.voxel_size) as usize;
+    let [nx, ny, nz] = d.dims();
+    let mut bases = Vec::new();
+    for y in 0..ny {
+        for x in 0..nx {
+            match (0..nz).find(|&z| d.get(x, y, z) > 0.01) {
+                Some(z) if z < inversion_layer => bases.push(z),
+                _ => {}
+            }
+        }
+    }
+    bases.sort();
+    assert!(bases.len() > 10, "cloudy columns: {}", bases.len());
+    let median = bases[bases.len() / 2];
+    assert!(median >= 1, "the base is above the ground");
+    let near = bases.iter().filter(|&&z| z.abs_diff(median) <= 1).count();
+    assert!(near * 10 >= bases.len() * 8, "80% of the base within one layer of the median: {bases:?}");
+}
+
+#[test]
+fn thousands_of_steps_stay_finite_and_within_the_water_budget() {
+    let s = scene(&small_scene(""));
+    let mut sim = Simulation::new(&s, &SimEffect::ALL).unwrap();
+    let r = sim.run(5000, |_| Ok(())).unwrap();
+    let budget = r.water_initial + r.water_injected;
+    assert!((r.water_final - budget).abs() <= 1e-4 * budget, "{} vs budget {budget}", r.water_final);
+    assert!(sim.state.theta.iter().all(|t| t.is_finite() && (-80.0..80.0).contains(t)));
+    assert!(sim.state.water.iter().all(|w| *w >= 0.0) && sim.state.vapor.iter().all(|w| *w >= 0.0));
+}
+
+#[test]
+fn hard_lattices_and_atmospheres_stay_finite() {
+    for (size, atmosphere) in [
+        ("[1, 1, 40]", ""),
+        ("[13, 7, 11]", ""),
+        ("[2, 2, 1]", ""),
+        ("[16, 16, 16]", "[atmosphere]\nground_humidity = 0.0\ntop_humidity = 0.0\n"),
+        ("[16, 16, 16]", "[atmosphere]\nground_humidity = 1.0\ntop_humidity = 1.0\n"),
+    ] {
+        let mut text = small_scene("").replace("size = [32, 32, 16]", &format!("size = {size}"));
+        if !atmosphere.is_empty() {
+            // Replace the default scene's [atmosphere] block.
+            let start = text.find("[atmosphere]").unwrap();
+            let end = text[start..].find("\n\n").unwrap() + start;
+            text.replace_range(start..end, atmosphere.trim_end());
+        }
+        if atmosphere.contains("humidity = 0.0") {
+            text = text.replace("vapor = 0.2 ", "vapor = 0.0 ");
+        }
+        let s = scene(&text);
+        let mut sim = Simulation::new(&s, &SimEffect::ALL).unwrap();
+        let r = sim.run(200, |_| Ok(())).unwrap_or_else(|e| panic!("{size} {atmosphere}: {e:#}"));
+        assert!(
+            (r.water_final - r.water_initial - r.water_injected).abs()
+                <= 1e-3 * (r.water_initial + r.water_injected).max(1.0)
+        );
+        if atmosphere.contains("humidity = 0.0") {
+            assert_eq!(r.max_cloud_water, 0.0, "no vapour, no cloud");
+        }
+    }
+}
+
+#[test]
+fn coefficients_at_their_bounds_run_and_past_them_are_refused() {
+    let bound = cumulus::simulate::velocity::max_stable_pressure(0.2);
+    let at = small_scene("").replace("pressure = 0.1 ", &format!("pressure = {bound}"));
+    let at = at
+        .replace("vapor_diffusion = 0.05", "vapor_diffusion = 1.0")
+        .replace("thermal_diffusion = 0.05", "thermal_diffusion = 1.0");
+    let mut sim = Simulation::new(&scene(&at), &SimEffect::ALL).unwrap();
+    sim.run(100, |_| Ok(())).unwrap();
+
+    let dir = tempfile::tempdir().unwrap();
+    for (from, to, key) in [
+        ("pressure = 0.1 ", format!("pressure = {}", bound * 1.01), "simulation.pressure"),
+        ("vapor_diffusion = 0.05", "vapor_diffusion = 1.01".to_string(), "simulation.vapor_diffusion"),
+        ("thermal_diffusion = 0.05", "thermal_diffusion = -0.1".to_string(), "simulation.thermal_diffusion"),
+        ("viscosity = 0.2", "viscosity = 1.2".to_string(), "simulation.viscosity"),
+        ("phase_rate = 0.5", "phase_rate = 1.5".to_string(), "simulation.phase_rate"),
+    ] {
+        let path = dir.path().join("past.toml");
+        std::fs::write(&path, small_scene("").replace(from, &to)).unwrap();
+        let o = cumulus(&["plan", path.to_str().unwrap()]);
+        assert_clean_failure(&o, &[key, "line"]);
+    }
+    // Diffusion past 1 runs in reported sub-steps when the scene allows it.
+    let sub = small_scene("")
+        .replace("vapor_diffusion = 0.05", "vapor_diffusion = 2.5")
+        .replace("step_seconds", "substeps = true\nstep_seconds");
+    let mut sim = Simulation::new(&scene(&sub), &SimEffect::ALL).unwrap();
+    let r = sim.run(20, |_| Ok(())).unwrap();
+    let vd = r.effects.iter().find(|e| e.effect == "vapor_diffusion").unwrap();
+    assert_eq!(vd.substeps, 3);
+}
+
+fn run_scene(dir: &Path, text: &str, threads: &str) -> std::process::Output {
+    let path = dir.join("scene.toml");
+    std::fs::write(&path, text).unwrap();
+    std::process::Command::new(env!("CARGO_BIN_EXE_cumulus"))
+        .args(["run", path.to_str().unwrap()])
+        .env("RAYON_NUM_THREADS", threads)
+        .output()
+        .unwrap()
+}
+
+#[test]
+fn one_and_two_threads_write_identical_grids_and_frames() {
+    let outputs = "[[output.vdb]]\npath = \"all.vdb\"\ngrids = [\"density\", \"vapor\", \"temperature\", \"velocity\"]\n";
+    let text = small_scene(outputs)
+        .replace("steps = 300", "steps = 60")
+        .replace("step_seconds", "write_every = 20\nstep_seconds");
+    let mut grids = Vec::new();
+    for threads in ["1", "2"] {
+        let dir = tempfile::tempdir().unwrap();
+        let o = run_scene(dir.path(), &text, threads);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let files = files_in(dir.path());
+        for f in ["all_0001.vdb", "all_0002.vdb", "all_0003.vdb", "all.vdb", "cumulus_default.vdb"] {
+            assert!(files.contains(&f.to_string()), "{f} in {files:?}");
+        }
+        let path = dir.path().join("all.vdb");
+        let info = vdb::inspect(&path, false).unwrap();
+        assert_eq!(info.metadata.get("step"), Some(&Meta::Int(60)));
+        assert_eq!(info.metadata.get("seed"), Some(&Meta::Int(7)));
+        let g: Vec<_> = ["density", "vapor", "temperature", "velocity"]
+            .iter()
+            .map(|n| vdb::read_grid(&path, n, Region::Bounds([0; 3], [31, 31, 15])).unwrap())
+            .collect();
+        grids.push(g);
+    }
+    assert_eq!(grids[0], grids[1], "bit-identical for 1 and 2 threads");
+    let vel = &grids[0][3];
+    assert!(matches!(vel.data, vdb::GridData::Vector(_)));
+}
