@@ -157,6 +157,8 @@ fn products_of(scene: &Scene, effects: &[SimEffect], sim: &Simulation) -> Produc
     let s = &scene.simulation;
     m.insert("step".into(), Meta::Int(sim.step as i64));
     m.insert("seed".into(), Meta::Int(scene.lattice.seed as i64));
+    // Grids are sparse; the lattice's own box lets a reader place them in it.
+    m.insert("lattice_size".into(), Meta::Vec3(scene.lattice.size.map(|n| n as f64)));
     m.insert("effects".into(), Meta::String(effects.iter().map(|e| e.name()).collect::<Vec<_>>().join(",")));
     for (k, v) in [
         ("viscosity", s.viscosity),

@@ -307,7 +307,7 @@ fn triangles(
             let pos: Vec<[f64; 3]> = positions
                 .map(|p| {
                     let w = m.transform_point3(DVec3::from(p.map(f64::from)));
-                    [w.x, w.z, w.y]
+                    [w.x, -w.z, w.y]
                 })
                 .collect();
             let idx: Vec<u32> = match reader.read_indices() {
