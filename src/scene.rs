@@ -25,6 +25,8 @@ pub struct Scene {
     pub atmosphere: Atmosphere,
     #[serde(default)]
     pub sources: Sources,
+    /// Ground shape that decides where the ground heats most.
+    pub terrain: Option<TerrainSettings>,
     #[serde(default)]
     pub lighting: Lighting,
     #[serde(default)]
@@ -215,6 +217,29 @@ impl Default for Sources {
     fn default() -> Self {
         Sources { bubbles: 14, radius: 450.0, spread: 900.0, heat: 0.4, vapor: 0.2, toggle: 0.02 }
     }
+}
+
+/// A terrain under the lattice: a height map image (`.png`, grey 0..1 →
+/// `base + scale·grey`, top row = +y edge) or a glTF/GLB mesh (world units,
+/// Y-up converted to Z-up as Blender does).
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct TerrainSettings {
+    pub path: PathBuf,
+    #[serde(default)]
+    pub base: f64,
+    #[serde(default = "default_terrain_scale")]
+    pub scale: f64,
+    /// How much more the highest ground heats than the lowest (1: twice as much).
+    #[serde(default = "default_elevation_gain")]
+    pub elevation_gain: f64,
+}
+
+fn default_terrain_scale() -> f64 {
+    500.0
+}
+fn default_elevation_gain() -> f64 {
+    1.0
 }
 
 /// The lighting effects of section 5 plus sky and ground light.

@@ -192,3 +192,44 @@ fn one_and_two_threads_write_identical_grids_and_frames() {
     let vel = &grids[0][3];
     assert!(matches!(vel.data, vdb::GridData::Vector(_)));
 }
+
+#[test]
+fn a_height_map_terrain_drives_the_sources() {
+    let dir = tempfile::tempdir().unwrap();
+    // A ridge along y: high in the middle of x.
+    let img = image::GrayImage::from_fn(32, 32, |x, _| {
+        image::Luma([255 - (x as i32 - 16).unsigned_abs() as u8 * 15])
+    });
+    img.save(dir.path().join("ridge.png")).unwrap();
+    let text =
+        small_scene("[terrain]\npath = \"ridge.png\"\nscale = 600.0\n").replace("steps = 300", "steps = 40");
+    let path = dir.path().join("scene.toml");
+    std::fs::write(&path, &text).unwrap();
+    let s = Scene::load(&path).unwrap();
+    let mut sim = Simulation::new(&s, &SimEffect::ALL).unwrap();
+    assert!(sim.run(40, |_| Ok(())).unwrap().water_injected > 0.0);
+    // With no effect running, the state shows where the sources put heat:
+    // on the ridge (and at the layer above it), not in the valleys.
+    let mut sim = Simulation::new(&s, &[]).unwrap();
+    sim.run(40, |_| Ok(())).unwrap();
+    let excess = |x: usize| -> f32 {
+        (0..32)
+            .flat_map(|y| (0..16).map(move |z| (y, z)))
+            .map(|(y, z)| sim.state.theta[x + 32 * (y + 32 * z)] - sim.profile.theta[z])
+            .sum()
+    };
+    let (edges, ridge) =
+        (excess(0) + excess(1) + excess(30) + excess(31), excess(15) + excess(16) + excess(17) + excess(14));
+    assert!(ridge > 3.0 * edges && ridge > 0.0, "ridge {ridge} vs edges {edges}");
+    let top = (((600.0 - 100.0) / 200.0) as usize).max(1);
+    let warm_layer = (0..16).max_by(|a, b| {
+        let sum =
+            |z: usize| (0..1024).map(|c| sim.state.theta[c + 1024 * z] - sim.profile.theta[z]).sum::<f32>();
+        sum(*a).total_cmp(&sum(*b))
+    });
+    assert!(warm_layer.unwrap() >= top, "heat enters above the terrain, layer {warm_layer:?}");
+
+    std::fs::remove_file(dir.path().join("ridge.png")).unwrap();
+    let o = cumulus(&["run", path.to_str().unwrap()]);
+    assert_clean_failure(&o, &["ridge.png"]);
+}

@@ -136,7 +136,7 @@ pub struct Simulation {
     pub origin: [f64; 3],
     pub state: State,
     scratch: State,
-    profile: Profile,
+    pub profile: Profile,
     ground: Ground,
     effects: Vec<SimEffect>,
     settings: crate::scene::Simulation,
@@ -162,13 +162,35 @@ impl Simulation {
         let heights = (0..l.size[2]).map(|k| l.origin[2] + l.voxel_size * k as f64);
         let profile = Profile::new(&scene.atmosphere, heights);
         let state = State::ambient(l.size, &profile);
+        let heat_map = match &scene.terrain {
+            None => None,
+            Some(t) => {
+                let terrain = terrain::Terrain::load(
+                    &scene.resolve(&t.path),
+                    [l.size[0], l.size[1]],
+                    l.voxel_size,
+                    l.origin,
+                    t.base,
+                    t.scale,
+                )?;
+                let layers = terrain
+                    .heights
+                    .iter()
+                    .map(|h| (((*h as f64 - l.origin[2]) / l.voxel_size).ceil().max(0.0) as usize).max(1))
+                    .collect();
+                Some(sources::HeatMap {
+                    weights: terrain.heating_weights(scene.sun.direction, t.elevation_gain),
+                    layers,
+                })
+            }
+        };
         Ok(Simulation {
             dims: l.size,
             voxel_size: l.voxel_size,
             origin: l.origin,
             scratch: state.clone(),
             state,
-            ground: Ground::new(&scene.sources, l.size, l.voxel_size, l.seed),
+            ground: Ground::new(&scene.sources, l.size, l.voxel_size, l.seed, heat_map.as_ref()),
             profile,
             effects: SimEffect::ALL.into_iter().filter(|e| effects.contains(e)).collect(),
             settings: scene.simulation.clone(),

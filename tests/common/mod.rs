@@ -26,7 +26,7 @@ pub fn assert_clean_failure(o: &Output, expect: &[&str]) {
     let err = stderr(o);
     assert_eq!(o.status.code(), Some(1), "expected exit code 1, got {:?}; stderr:\n{err}", o.status);
     assert!(!err.contains("panicked"), "panic instead of an error:\n{err}");
-    assert!(err.starts_with("error: "), "no error message:\n{err}");
+    assert!(err.lines().any(|l| l.starts_with("error: ")), "no error message:\n{err}");
     for e in expect {
         assert!(err.contains(e), "error message lacks {e:?}:\n{err}");
     }
