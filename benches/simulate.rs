@@ -20,12 +20,19 @@
 //!   to 128³, 3 beyond);
 //! - `CUMULUS_BENCH_WARMUP` untimed steps first (default 50 up to 64³, 3
 //!   beyond: larger lattices are timed on a young cloud);
-//! - `CUMULUS_BENCH_REPS` repetitions of the floor copy (default 11).
+//! - `CUMULUS_BENCH_REPS` floor copies per size at least (default 11), spread
+//!   over the timed steps (the same number before each step), so the step and
+//!   its floor are measured under the same machine load.
 //!
 //! Times per step are medians over the timed steps (each `advance()` timed on
 //! its own); the per-effect split comes from the `SimReport` timers, as the
 //! difference between the reports after the warm-up and after the timed
 //! steps, divided by the timed steps (so it is a mean, not a median).
+//!
+//! Memory: the state's raw size (24 B/cell), what `Simulation` allocates
+//! (`simulate::BYTES_PER_CELL`: the state and its scratch copy) and the
+//! process's peak RSS (VmHWM, reset per size through /proc/self/clear_refs),
+//! read after the warm-up steps and before the floor's buffers exist.
 
 use std::process::Command;
 use std::time::Instant;
@@ -150,22 +157,30 @@ fn copy_state(src: &Arrays, dst: &mut Arrays, slab: usize) {
         });
 }
 
-/// Median ms of `reps` copies of an n³ state (after one untimed copy).
-fn floor_ms(n: usize, reps: usize) -> (f64, f64, f64) {
-    let cells = n * n * n;
-    let src = Arrays::new(cells, 1.5);
-    let mut dst = Arrays::new(cells, 0.0);
-    copy_state(&src, &mut dst, n * n);
-    let mut t = Vec::with_capacity(reps);
-    for _ in 0..reps {
-        let start = Instant::now();
-        copy_state(&src, &mut dst, n * n);
-        t.push(start.elapsed().as_secs_f64() * 1e3);
-        std::hint::black_box(&dst.theta[cells / 2]);
+/// Buffers for the floor copy of an n³ state, every page written.
+struct Floor {
+    src: Arrays,
+    dst: Arrays,
+    slab: usize,
+    ms: Vec<f64>,
+}
+
+impl Floor {
+    fn new(n: usize) -> Floor {
+        let cells = n * n * n;
+        let mut f = Floor { src: Arrays::new(cells, 1.5), dst: Arrays::new(cells, 0.0), slab: n * n, ms: vec![] };
+        copy_state(&f.src, &mut f.dst, f.slab); // untimed
+        assert_eq!(f.dst.theta[cells - 1], f.src.theta[cells - 1], "the copy copied");
+        f
     }
-    assert_eq!(dst.theta[cells - 1], src.theta[cells - 1], "the copy copied");
-    let (lo, hi) = min_max(&t);
-    (median(&t), lo, hi)
+    fn time(&mut self, times: usize) {
+        for _ in 0..times {
+            let start = Instant::now();
+            copy_state(&self.src, &mut self.dst, self.slab);
+            self.ms.push(start.elapsed().as_secs_f64() * 1e3);
+            std::hint::black_box(&self.dst.theta[self.dst.theta.len() / 2]);
+        }
+    }
 }
 
 fn scene_for(n: usize) -> Scene {
@@ -192,6 +207,7 @@ struct Measured {
     floor_ms: f64,
     floor_lo: f64,
     floor_hi: f64,
+    floor_reps: usize,
     rss_after_new: Option<u64>,
     peak_rss: Option<u64>,
     peak_is_own: bool,
@@ -235,9 +251,16 @@ fn measure(n: usize, reps: usize) -> Measured {
     let t = Instant::now();
     let before = sim.run(warmup, |_| Ok(())).expect("warm-up steps");
     eprintln!("  {n}^3: {warmup} warm-up steps in {:.2} s", t.elapsed().as_secs_f64());
+    // The simulation's own peak: read before the floor's buffers exist.
+    let peak_rss = vm_bytes("VmHWM:");
 
+    // Floor copies interleaved with the timed steps, so both see the same
+    // machine (other load, frequency): `per_step` copies before each step.
+    let mut floor = Floor::new(n);
+    let per_step = reps.div_ceil(steps);
     let mut step_times = Vec::with_capacity(steps);
     for i in 0..steps {
+        floor.time(per_step);
         let t = Instant::now();
         sim.advance().expect("timed step");
         let ms = t.elapsed().as_secs_f64() * 1e3;
@@ -246,7 +269,6 @@ fn measure(n: usize, reps: usize) -> Measured {
     }
     // No further steps: only the report of the accumulated timers.
     let after = sim.run(0, |_| Ok(())).expect("report");
-    let peak_rss = vm_bytes("VmHWM:");
     let effects = effect_seconds(&after)
         .into_iter()
         .zip(effect_seconds(&before))
@@ -256,7 +278,9 @@ fn measure(n: usize, reps: usize) -> Measured {
     let (max_cloud_water, simulated_steps) = (after.max_cloud_water, sim.step);
     drop(sim);
 
-    let (floor_med, floor_lo, floor_hi) = floor_ms(n, reps);
+    let floor_med = median(&floor.ms);
+    let (floor_lo, floor_hi) = min_max(&floor.ms);
+    let floor_reps = floor.ms.len();
     let (step_lo, step_hi) = min_max(&step_times);
     Measured {
         n,
@@ -270,6 +294,7 @@ fn measure(n: usize, reps: usize) -> Measured {
         floor_ms: floor_med,
         floor_lo,
         floor_hi,
+        floor_reps,
         rss_after_new,
         peak_rss,
         peak_is_own,
@@ -286,7 +311,7 @@ fn main() {
     let (nproc, cpu) = machine();
     println!(
         "simulate: default scene, all six effects, n^3 lattices {:?} (voxel 50 m x 128/n); \
-         floor = median of {reps} parallel copies of the 24 B/cell state",
+         floor = median of >= {reps} parallel copies of the 24 B/cell state, interleaved with the timed steps",
         sizes
     );
     println!(
@@ -319,7 +344,7 @@ fn main() {
         let cells = (m.n * m.n * m.n) as f64;
         println!(
             "{:>3}³: {} timed steps after {} warm-up (step range {:.2}..{:.2} ms, {:.1} ns/cell); \
-             floor range {:.3}..{:.3} ms = {:.1} GB/s read+write; \
+             {} floor copies, range {:.3}..{:.3} ms, median = {:.1} GB/s read+write; \
              state at step {}, max cloud water {:.3} g/kg{}",
             m.n,
             m.steps,
@@ -327,6 +352,7 @@ fn main() {
             m.step_lo,
             m.step_hi,
             m.step_ms * 1e6 / cells,
+            m.floor_reps,
             m.floor_lo,
             m.floor_hi,
             48.0 * cells / (m.floor_ms * 1e-3) / 1e9,
@@ -401,7 +427,7 @@ fn main() {
         );
     }
     println!(
-        "(peak RSS read after each size's timed steps, before its floor buffers are allocated; {})",
+        "(peak RSS read after each size's warm-up steps, before its floor buffers are allocated; {})",
         if results.iter().all(|m| m.peak_is_own) {
             "VmHWM reset per size through /proc/self/clear_refs"
         } else {
