@@ -168,7 +168,8 @@ struct Floor {
 impl Floor {
     fn new(n: usize) -> Floor {
         let cells = n * n * n;
-        let mut f = Floor { src: Arrays::new(cells, 1.5), dst: Arrays::new(cells, 0.0), slab: n * n, ms: vec![] };
+        let mut f =
+            Floor { src: Arrays::new(cells, 1.5), dst: Arrays::new(cells, 0.0), slab: n * n, ms: vec![] };
         copy_state(&f.src, &mut f.dst, f.slab); // untimed
         assert_eq!(f.dst.theta[cells - 1], f.src.theta[cells - 1], "the copy copied");
         f
@@ -199,6 +200,7 @@ struct Measured {
     warmup: usize,
     steps: usize,
     step_ms: f64,
+    step_mean: f64,
     step_lo: f64,
     step_hi: f64,
     /// Per effect (name, ms per timed step), in `SimEffect::ALL` order.
@@ -220,9 +222,10 @@ impl Measured {
         self.effects.iter().map(|e| e.1).sum()
     }
     /// Step time outside the effects and sources: the per-step check
-    /// (`first_bad`) and the loop itself.
+    /// (`first_bad`) and the loop itself (from the mean step, as the effect
+    /// timers are means).
     fn other_ms(&self) -> f64 {
-        (self.step_ms - self.effects_sum() - self.sources_ms).max(0.0)
+        (self.step_mean - self.effects_sum() - self.sources_ms).max(0.0)
     }
     fn top(&self) -> (&'static str, f64) {
         self.effects.iter().cloned().fold(("-", f64::NEG_INFINITY), |a, e| if e.1 > a.1 { e } else { a })
@@ -287,6 +290,7 @@ fn measure(n: usize, reps: usize) -> Measured {
         warmup,
         steps,
         step_ms: median(&step_times),
+        step_mean: step_times.iter().sum::<f64>() / step_times.len() as f64,
         step_lo,
         step_hi,
         effects,
@@ -387,6 +391,7 @@ fn main() {
         ("sources", &(|m: &Measured| m.sources_ms) as &dyn Fn(&Measured) -> f64),
         ("other (checks)", &|m: &Measured| m.other_ms()),
         ("step (median)", &|m: &Measured| m.step_ms),
+        ("step (mean)", &|m: &Measured| m.step_mean),
         ("floor", &|m: &Measured| m.floor_ms),
     ] {
         print!("| {label:<16} |");
@@ -402,7 +407,7 @@ fn main() {
     }
     println!(
         "(effects and sources: mean over the timed steps from the SimReport timers; zero_normal_velocity \
-         and advection's total_water/restore_water passes are inside their effects; \"other\" = median step \
+         and advection's total_water/restore_water passes are inside their effects; \"other\" = mean step \
          − effects − sources, mostly the per-step first_bad scan)"
     );
 

@@ -23,7 +23,8 @@ pub struct RunReport {
     pub plan: Plan,
     pub times: Vec<StageTime>,
     pub outputs: Vec<PathBuf>,
-    pub simulation: Option<SimReport>,
+    /// One report per simulated cloud.
+    pub simulation: Vec<SimReport>,
 }
 
 /// What the stages have produced so far.
@@ -50,10 +51,11 @@ impl Products {
 }
 
 pub fn run(scene: &Scene, plan: Plan) -> Result<RunReport> {
-    let mut products = Products::default();
+    // One entry per cloud: its name (for file names) and what it produced.
+    let mut clouds: Vec<(Option<String>, Products)> = Vec::new();
     let mut times = Vec::new();
     let mut outputs = Vec::new();
-    let mut simulation = None;
+    let mut simulation = Vec::new();
     for stage in Stage::ALL {
         if !plan.runs(stage) || stage == Stage::Report {
             continue;
@@ -63,25 +65,30 @@ pub fn run(scene: &Scene, plan: Plan) -> Result<RunReport> {
             Stage::Load => {
                 let input = scene.input.as_ref().expect("the plan loads only with an [input]");
                 let path = scene.resolve(&input.vdb);
-                let density =
-                    NamedGrid::fog("density", vdb::read_scalar(&path, &input.grid, Region::Active)?);
-                density
-                    .check_finite()
-                    .with_context(|| format!("{} (grid '{}')", path.display(), input.grid))?;
-                products.density = Some(match density.data {
-                    vdb::GridData::Scalar(d) => d,
-                    vdb::GridData::Vector(_) => unreachable!("read as scalar"),
-                });
+                let density = vdb::read_scalar(&path, &input.grid, Region::Active)?;
+                if let Some([i, j, k]) =
+                    density.data().iter().position(|v| !v.is_finite()).map(|n| density.coords(n))
+                {
+                    bail!("{}: grid '{}' is not finite at voxel ({i}, {j}, {k})", path.display(), input.grid);
+                }
+                clouds.push((None, Products { density: Some(density), ..Products::default() }));
             }
             Stage::Simulate => {
-                let (report, frames) = simulate(scene, &plan, &mut products)?;
-                simulation = Some(report);
-                outputs.extend(frames);
+                for (name, cloud_scene) in scene.per_cloud() {
+                    let (report, products, frames) = simulate(&cloud_scene, name.as_deref(), &plan)?;
+                    simulation.push(report);
+                    outputs.extend(frames);
+                    clouds.push((name, products));
+                }
             }
             Stage::Light | Stage::Render => {
                 bail!("the {} stage is not available in this build of cumulus", stage.name())
             }
-            Stage::Export => outputs.extend(export(scene, &products, None)?),
+            Stage::Export => {
+                for (name, products) in &clouds {
+                    outputs.extend(export(scene, name.as_deref(), products, None)?);
+                }
+            }
             Stage::Report => unreachable!(),
         }
         times.push(StageTime { stage, seconds: start.elapsed().as_secs_f64() });
@@ -97,10 +104,16 @@ pub fn run(scene: &Scene, plan: Plan) -> Result<RunReport> {
     Ok(report)
 }
 
-/// Writes the scene's `.vdb` outputs; with `frame`, as numbered files
-/// (`cloud.vdb` → `cloud_0001.vdb`, a sequence Blender imports as one) and
-/// only those outputs whose grids exist at that point.
-fn export(scene: &Scene, products: &Products, frame: Option<usize>) -> Result<Vec<PathBuf>> {
+/// Writes the scene's `.vdb` outputs for one cloud (`cloud.vdb` →
+/// `cloud_<name>.vdb` when the scene has several); with `frame`, as numbered
+/// files (`cloud_0001.vdb`, a sequence Blender imports as one) and only those
+/// outputs whose grids exist at that point.
+fn export(
+    scene: &Scene,
+    cloud: Option<&str>,
+    products: &Products,
+    frame: Option<usize>,
+) -> Result<Vec<PathBuf>> {
     let mut written = Vec::new();
     for out in &scene.output.vdb {
         let grids: Vec<Option<NamedGrid>> = out.grids.iter().map(|g| products.grid(*g)).collect();
@@ -119,24 +132,28 @@ fn export(scene: &Scene, products: &Products, frame: Option<usize>) -> Result<Ve
         let mut meta = products.metadata.clone();
         meta.insert("scene".into(), Meta::String(scene.name.clone()));
         meta.insert("creator".into(), Meta::String(format!("cumulus {}", env!("CARGO_PKG_VERSION"))));
-        let path = match frame {
-            Some(n) => numbered(&scene.resolve(&out.path), n),
-            None => scene.resolve(&out.path),
-        };
+        let mut path = scene.resolve(&out.path);
+        if let Some(name) = cloud {
+            path = suffixed(&path, name);
+        }
+        if let Some(n) = frame {
+            path = suffixed(&path, &format!("{n:04}"));
+        }
         vdb::write(&path, &named, &meta, &WriteOptions { half: out.half, ..Default::default() })?;
         written.push(path);
     }
     Ok(written)
 }
 
-/// `dir/cloud.vdb` and 7 → `dir/cloud_0007.vdb`.
-pub fn numbered(path: &Path, n: usize) -> PathBuf {
+/// `dir/cloud.vdb` and "0007" → `dir/cloud_0007.vdb`.
+pub fn suffixed(path: &Path, suffix: &str) -> PathBuf {
     let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
     let ext = path.extension().map(|e| format!(".{}", e.to_string_lossy())).unwrap_or_default();
-    path.with_file_name(format!("{stem}_{n:04}{ext}"))
+    path.with_file_name(format!("{stem}_{suffix}{ext}"))
 }
 
-fn simulate(scene: &Scene, plan: &Plan, products: &mut Products) -> Result<(SimReport, Vec<PathBuf>)> {
+/// Simulates one cloud, writing its animation frames on the way.
+fn simulate(scene: &Scene, cloud: Option<&str>, plan: &Plan) -> Result<(SimReport, Products, Vec<PathBuf>)> {
     let effects: Vec<SimEffect> = SimEffect::ALL.into_iter().filter(|e| plan.runs_sim_effect(*e)).collect();
     let mut sim = Simulation::new(scene, &effects)?;
     let every = scene.simulation.write_every;
@@ -144,12 +161,11 @@ fn simulate(scene: &Scene, plan: &Plan, products: &mut Products) -> Result<(SimR
     let report = sim.run(scene.simulation.steps, |sim| {
         if every > 0 && sim.step % every == 0 {
             let p = products_of(scene, &effects, sim);
-            frames.extend(export(scene, &p, Some(sim.step / every))?);
+            frames.extend(export(scene, cloud, &p, Some(sim.step / every))?);
         }
         Ok(())
     })?;
-    *products = products_of(scene, &effects, &sim);
-    Ok((report, frames))
+    Ok((report, products_of(scene, &effects, &sim), frames))
 }
 
 fn products_of(scene: &Scene, effects: &[SimEffect], sim: &Simulation) -> Products {

@@ -258,13 +258,15 @@ pub fn make_plan(scene: &Scene) -> Result<Plan> {
         effects: vec![],
     });
 
+    // Clouds are simulated one after another; each one's grids are kept.
     let cells: u64 = scene.lattice.size.iter().map(|&n| n as u64).product::<u64>();
+    let clouds = scene.clouds.len().max(1) as u64;
     let mut floats_per_cell = if simulate { SIM_FLOATS_PER_CELL } else { 1 };
     if wants_light {
         // SH coefficients plus the density they are computed from.
         floats_per_cell += (scene.lighting.bands * scene.lighting.bands) as u64 + 1;
     }
-    let estimated_bytes = cells.saturating_mul(floats_per_cell * 4);
+    let estimated_bytes = cells.saturating_mul(floats_per_cell * 4 + (clouds - 1) * 24);
     if load.is_none() {
         let [x, y, z] = scene.lattice.size;
         check_allocation(estimated_bytes as u128, &format!("lattice.size [{x}, {y}, {z}]"))?;

@@ -27,6 +27,11 @@ pub struct Scene {
     pub sources: Sources,
     /// Ground shape that decides where the ground heats most.
     pub terrain: Option<TerrainSettings>,
+    /// Several clouds: each a lattice of its own (the `[lattice]` with these
+    /// overrides) placed in world space, simulated alone, written to its own
+    /// files (`NAME.vdb` → `NAME_<cloud>.vdb`). Empty: one cloud, `[lattice]`.
+    #[serde(default)]
+    pub clouds: Vec<Cloud>,
     #[serde(default)]
     pub lighting: Lighting,
     #[serde(default)]
@@ -56,6 +61,17 @@ pub struct Lattice {
     pub origin: [f64; 3],
     #[serde(default)]
     pub seed: u64,
+}
+
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Cloud {
+    /// Used in file names: letters, digits, `-` and `_`.
+    pub name: String,
+    /// World position of the centre of this cloud's cell (0, 0, 0).
+    pub origin: [f64; 3],
+    pub seed: Option<u64>,
+    pub size: Option<[usize; 3]>,
 }
 
 #[derive(Clone, Debug, Deserialize, Serialize)]
@@ -440,6 +456,25 @@ impl Scene {
         Ok(scene)
     }
 
+    /// One scene per cloud, each with its lattice in place of `[lattice]`,
+    /// and the cloud's name (None for a scene without `[[clouds]]`).
+    pub fn per_cloud(&self) -> Vec<(Option<String>, Scene)> {
+        if self.clouds.is_empty() {
+            return vec![(None, self.clone())];
+        }
+        self.clouds
+            .iter()
+            .map(|c| {
+                let mut s = self.clone();
+                s.clouds.clear();
+                s.lattice.origin = c.origin;
+                s.lattice.seed = c.seed.unwrap_or(self.lattice.seed);
+                s.lattice.size = c.size.unwrap_or(self.lattice.size);
+                (Some(c.name.clone()), s)
+            })
+            .collect()
+    }
+
     /// A scene path resolved against the scene's folder.
     pub fn resolve(&self, path: &Path) -> PathBuf {
         if path.is_absolute() {
@@ -461,6 +496,23 @@ impl Scene {
         }
         if !l.origin.iter().all(|v| v.is_finite()) {
             return err("lattice.origin", "must be finite".into());
+        }
+        let mut names = std::collections::BTreeSet::new();
+        for (n, c) in self.clouds.iter().enumerate() {
+            let ok = !c.name.is_empty()
+                && c.name.chars().all(|ch| ch.is_ascii_alphanumeric() || ch == '-' || ch == '_');
+            if !ok || !names.insert(c.name.as_str()) {
+                return err(
+                    &format!("clouds.{n}.name"),
+                    format!("{:?} must be unique, non-empty letters, digits, - or _", c.name),
+                );
+            }
+            if c.size.is_some_and(|s| s.contains(&0)) {
+                return err(&format!("clouds.{n}.size"), "every size must be at least 1".into());
+            }
+            if !c.origin.iter().all(|v| v.is_finite()) {
+                return err(&format!("clouds.{n}.origin"), "must be finite".into());
+            }
         }
         let sim = &self.simulation;
         let unit = |key: &str, v: f64| -> std::result::Result<(), (String, String)> {

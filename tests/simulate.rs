@@ -233,3 +233,24 @@ fn a_height_map_terrain_drives_the_sources() {
     let o = cumulus(&["run", path.to_str().unwrap()]);
     assert_clean_failure(&o, &["ridge.png"]);
 }
+
+#[test]
+fn several_clouds_are_placed_in_world_space_each_in_its_own_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let clouds = "[[clouds]]\nname = \"west\"\norigin = [-9000.0, 0.0, 100.0]\nseed = 1\n\n\
+                  [[clouds]]\nname = \"east\"\norigin = [5000.0, 2000.0, 100.0]\nseed = 2\nsize = [24, 20, 16]\n";
+    let text = small_scene(clouds).replace("steps = 300", "steps = 120");
+    let o = run_scene(dir.path(), &text, "2");
+    assert!(o.status.success(), "{}", stderr(&o));
+    let west = dir.path().join("cumulus_default_west.vdb");
+    let east = dir.path().join("cumulus_default_east.vdb");
+    let (w, e) = (vdb::inspect(&west, false).unwrap(), vdb::inspect(&east, false).unwrap());
+    assert_eq!(w.grids[0].translation(), [-9000.0, 0.0, 100.0]);
+    assert_eq!(e.grids[0].translation(), [5000.0, 2000.0, 100.0]);
+    assert_eq!(e.metadata.get("lattice_size"), Some(&Meta::Vec3([24.0, 20.0, 16.0])));
+    assert_eq!(w.metadata.get("seed"), Some(&Meta::Int(1)));
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.path().join("cumulus_default.json")).unwrap()).unwrap();
+    assert_eq!(report["simulation"].as_array().unwrap().len(), 2);
+    assert!(!dir.path().join("cumulus_default.vdb").exists());
+}
