@@ -34,10 +34,17 @@ pub fn advect(
                     let v = velocity[n + slab * z];
                     let p = [x as f32 - v[0], y as f32 - v[1], z as f32 - v[2]];
                     let s = Stencil::new(p, dims);
-                    vo[n] = [0, 1, 2].map(|comp| s.sample(|i| velocity[i][comp]));
-                    a[n] = s.sample(|i| scalars[0][i]);
-                    b[n] = s.sample(|i| scalars[1][i]);
-                    c[n] = s.sample(|i| scalars[2][i]);
+                    // Gather each corner's six values once, then interpolate
+                    // all six lanes together.
+                    let corners = s.index.map(|i| {
+                        let v = velocity[i];
+                        [v[0], v[1], v[2], scalars[0][i], scalars[1][i], scalars[2][i], 0.0, 0.0]
+                    });
+                    let out = s.interpolate(&corners);
+                    vo[n] = [out[0], out[1], out[2]];
+                    a[n] = out[3];
+                    b[n] = out[4];
+                    c[n] = out[5];
                 }
             }
         });
@@ -45,7 +52,7 @@ pub fn advect(
 
 /// The 8 cells and weights of a trilinear lookup at a clamped position.
 pub struct Stencil {
-    index: [usize; 8],
+    pub index: [usize; 8],
     t: [f32; 3],
 }
 
@@ -57,10 +64,10 @@ impl Stencil {
         for a in 0..3 {
             let max = (dims[a] - 1) as f32;
             let q = if p[a].is_finite() { p[a].clamp(0.0, max) } else { 0.0 };
-            let f = q.floor();
-            lo[a] = f as usize;
+            // q ≥ 0, so truncation is floor (and, unlike floorf, no libm call).
+            lo[a] = q as usize;
             hi[a] = (lo[a] + 1).min(dims[a] - 1);
-            t[a] = q - f;
+            t[a] = q - lo[a] as f32;
         }
         let [nx, ny, _] = dims;
         let idx = |x: usize, y: usize, z: usize| x + nx * (y + ny * z);
@@ -79,24 +86,27 @@ impl Stencil {
         }
     }
 
+    /// Trilinear interpolation of 8 lanes at once, each clamped to its
+    /// corners' range (no new extrema: no negative water).
     #[inline]
-    pub fn sample(&self, f: impl Fn(usize) -> f32) -> f32 {
-        let c = self.index.map(f);
+    pub fn interpolate(&self, c: &[[f32; 8]; 8]) -> [f32; 8] {
         let [tx, ty, tz] = self.t;
-        let lerp = |a: f32, b: f32, t: f32| a + (b - a) * t;
-        let x00 = lerp(c[0], c[1], tx);
-        let x10 = lerp(c[2], c[3], tx);
-        let x01 = lerp(c[4], c[5], tx);
-        let x11 = lerp(c[6], c[7], tx);
-        let v = lerp(lerp(x00, x10, ty), lerp(x01, x11, ty), tz);
-        let (lo, hi) = c.iter().fold((f32::INFINITY, f32::NEG_INFINITY), |(l, h), x| (l.min(*x), h.max(*x)));
-        // With a NaN among the corners there is no range: pass the NaN on, for
-        // the simulation's check to stop at.
-        if lo <= hi {
-            v.clamp(lo, hi)
-        } else {
-            v
+        let lerp = |a: &[f32; 8], b: &[f32; 8], t: f32| -> [f32; 8] {
+            std::array::from_fn(|l| a[l] + (b[l] - a[l]) * t)
+        };
+        let x00 = lerp(&c[0], &c[1], tx);
+        let x10 = lerp(&c[2], &c[3], tx);
+        let x01 = lerp(&c[4], &c[5], tx);
+        let x11 = lerp(&c[6], &c[7], tx);
+        let v = lerp(&lerp(&x00, &x10, ty), &lerp(&x01, &x11, ty), tz);
+        let (mut lo, mut hi) = ([f32::INFINITY; 8], [f32::NEG_INFINITY; 8]);
+        for corner in c {
+            for l in 0..8 {
+                lo[l] = lo[l].min(corner[l]);
+                hi[l] = hi[l].max(corner[l]);
+            }
         }
+        std::array::from_fn(|l| if lo[l] <= hi[l] { v[l].clamp(lo[l], hi[l]) } else { v[l] })
     }
 }
 

@@ -85,7 +85,7 @@ impl State {
 
     /// The first cell that is not finite or has negative water, if any.
     fn first_bad(&self) -> Option<(usize, &'static str)> {
-        let bad = |n: usize| -> Option<&'static str> {
+        let why = |n: usize| -> Option<&'static str> {
             if !self.velocity[n].iter().all(|c| c.is_finite()) {
                 Some("velocity is not finite")
             } else if !self.theta[n].is_finite() {
@@ -98,10 +98,22 @@ impl State {
                 None
             }
         };
-        (0..self.vapor.len())
-            .into_par_iter()
-            .find_first(|&n| bad(n).is_some())
-            .map(|n| (n, bad(n).expect("just found")))
+        // A branch-free pass over chunks finds a bad chunk; only that one is
+        // searched cell by cell.
+        const CHUNK: usize = 4096;
+        let ok = |n: usize| {
+            let v = self.velocity[n];
+            (v[0].is_finite() & v[1].is_finite() & v[2].is_finite() & self.theta[n].is_finite())
+                & (self.vapor[n] >= 0.0 && self.vapor[n] < f32::INFINITY)
+                & (self.water[n] >= 0.0 && self.water[n] < f32::INFINITY)
+        };
+        let chunks = self.vapor.len().div_ceil(CHUNK);
+        let bad_chunk = (0..chunks).into_par_iter().find_first(|&c| {
+            let end = ((c + 1) * CHUNK).min(self.vapor.len());
+            !(c * CHUNK..end).fold(true, |all, n| all & ok(n))
+        })?;
+        let end = ((bad_chunk + 1) * CHUNK).min(self.vapor.len());
+        (bad_chunk * CHUNK..end).find_map(|n| why(n).map(|w| (n, w)))
     }
 }
 
@@ -143,6 +155,7 @@ pub struct Simulation {
     timers: Vec<(SimEffect, u64, Duration)>,
     sources_time: Duration,
     pub step: usize,
+    pub water_initial: f64,
     pub water_injected: f64,
 }
 
@@ -162,6 +175,7 @@ impl Simulation {
         let heights = (0..l.size[2]).map(|k| l.origin[2] + l.voxel_size * k as f64);
         let profile = Profile::new(&scene.atmosphere, heights);
         let state = State::ambient(l.size, &profile);
+        let water_initial = state.total_water(l.size);
         let heat_map = match &scene.terrain {
             None => None,
             Some(t) => {
@@ -197,6 +211,7 @@ impl Simulation {
             timers: SimEffect::ALL.iter().map(|e| (*e, 0, Duration::ZERO)).collect(),
             sources_time: Duration::ZERO,
             step: 0,
+            water_initial,
             water_injected: 0.0,
         })
     }
@@ -253,6 +268,8 @@ impl Simulation {
                     );
                     std::mem::swap(st, sc);
                     zero_normal_velocity(&mut st.velocity, dims);
+                    // Only advection's own error is corrected: the water
+                    // budget test checks that everything else conserves.
                     st.restore_water(before, dims);
                 }
                 SimEffect::VaporDiffusion | SimEffect::ThermalDiffusion => {
@@ -301,7 +318,6 @@ impl Simulation {
         mut frame: impl FnMut(&Simulation) -> Result<()>,
     ) -> Result<SimReport> {
         let start = Instant::now();
-        let initial = self.state.total_water(self.dims);
         let bar = crate::progress::bar(steps as u64, "simulate");
         for _ in 0..steps {
             self.advance()?;
@@ -309,10 +325,10 @@ impl Simulation {
             bar.inc(1);
         }
         bar.finish_and_clear();
-        Ok(self.report(initial, start.elapsed()))
+        Ok(self.report(start.elapsed()))
     }
 
-    fn report(&self, water_initial: f64, elapsed: Duration) -> SimReport {
+    fn report(&self, elapsed: Duration) -> SimReport {
         let steps = self.step.max(1) as f64;
         let effects = self
             .timers
@@ -337,7 +353,7 @@ impl Simulation {
             seconds: elapsed.as_secs_f64(),
             effects,
             sources_seconds: self.sources_time.as_secs_f64(),
-            water_initial,
+            water_initial: self.water_initial,
             water_injected: self.water_injected,
             water_final: self.state.total_water(self.dims),
             max_cloud_water: self.state.water.iter().cloned().fold(0.0, f32::max),

@@ -35,6 +35,11 @@ pub fn phase_transition(
         .for_each(|(z, ((wv, wl), th))| {
             for n in 0..slab {
                 let t = th[n] - dry_offset[z];
+                // Clear, unsaturated air (most of the sky) has nothing to do:
+                // Δ would clamp to zero.
+                if wl[n] == 0.0 && wv[n] <= sat.w_max(t) {
+                    continue;
+                }
                 let mut d = 0.0;
                 for _ in 0..3 {
                     let tn = t + latent * d;
