@@ -28,6 +28,8 @@ struct Cli {
 enum Command {
     /// Run the whole pipeline of a scene (the built-in default scene without SCENE)
     Run(SceneArgs),
+    /// Run only the simulation of a scene: its outputs without SH grids and previews
+    Simulate(SceneArgs),
     /// Print the stages and effects a scene will run, and why others are skipped
     Plan(SceneArgs),
     /// Print the built-in default scene (a starting point for your own)
@@ -123,9 +125,13 @@ fn print_json(value: &impl serde::Serialize) -> Result<()> {
 }
 
 fn run(cli: Cli) -> Result<()> {
+    let simulate_only = matches!(cli.command, Command::Simulate(_));
     match cli.command {
-        Command::Run(a) => {
-            let scene = load_scene(&a.scene)?;
+        Command::Run(a) | Command::Simulate(a) => {
+            let mut scene = load_scene(&a.scene)?;
+            if simulate_only {
+                scene.simulation_outputs_only();
+            }
             let plan = plan::make_plan(&scene)?;
             if !a.json {
                 eprint!("{}", plan.to_text());
@@ -136,6 +142,17 @@ fn run(cli: Cli) -> Result<()> {
             } else {
                 for t in &report.times {
                     println!("{:<9} {:.3} s", t.stage.name(), t.seconds);
+                }
+                for sim in &report.simulation {
+                    let [x, y, z] = sim.dims;
+                    println!("simulation {x}x{y}x{z}, {} steps, time per step:", sim.steps);
+                    for e in sim.effects.iter().filter(|e| e.runs > 0) {
+                        println!("  {:<20} {:8.2} ms", e.effect, e.ms_per_step);
+                    }
+                    println!(
+                        "  water: {:.1} initial + {:.1} from sources = {:.1} at the end; max cloud water {:.2} g/kg",
+                        sim.water_initial, sim.water_injected, sim.water_final, sim.max_cloud_water
+                    );
                 }
                 for p in &report.outputs {
                     println!("wrote {}", p.display());

@@ -475,6 +475,16 @@ impl Scene {
             .collect()
     }
 
+    /// Drops the outputs that need more than the simulation (SH grids,
+    /// previews), for `cumulus simulate`.
+    pub fn simulation_outputs_only(&mut self) {
+        self.output.preview.clear();
+        for out in &mut self.output.vdb {
+            out.grids.retain(|g| *g != OutputGrid::Sh);
+        }
+        self.output.vdb.retain(|o| !o.grids.is_empty());
+    }
+
     /// A scene path resolved against the scene's folder.
     pub fn resolve(&self, path: &Path) -> PathBuf {
         if path.is_absolute() {
