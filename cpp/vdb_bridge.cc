@@ -5,6 +5,7 @@
 #include <cmath>
 #include <limits>
 #include <mutex>
+#include <thread>
 #include <sstream>
 #include <stdexcept>
 
@@ -40,15 +41,18 @@ std::string to_std(rust::Str s) { return std::string(s.data(), s.size()); }
 // says; with no swap the kernel then kills the process. While a read is in
 // progress the address space is capped at what is in use plus a budget, so
 // such an allocation throws std::bad_alloc instead. The budget is what is
-// free, but at most 1024x the file's size (at least 512 MiB): Blosc or ZIP
-// rarely expand voxel data by more than ~100x.
+// free, but at most 1024x the file's size: Blosc or ZIP rarely expand voxel
+// data by more than ~100x. The cap is on address space, which threads
+// reserve without using (stacks, malloc arenas), so the budget is never
+// below 2 GiB + 256 MiB per hardware thread.
 class MemoryGuard {
  public:
   explicit MemoryGuard(uint64_t file_bytes) {
     std::lock_guard<std::mutex> lock(mutex());
     if (depth()++ > 0) return;
     getrlimit(RLIMIT_AS, &saved());
-    uint64_t budget = std::max<uint64_t>(uint64_t(512) << 20, file_bytes * 1024);
+    uint64_t floor = (uint64_t(2) << 30) + (uint64_t(256) << 20) * std::max(1u, std::thread::hardware_concurrency());
+    uint64_t budget = std::max<uint64_t>(floor, file_bytes * 1024);
     uint64_t cap = in_use_bytes() + std::min(budget, available_bytes());
     if (cap > 0 && (saved().rlim_cur == RLIM_INFINITY || saved().rlim_cur > cap)) {
       rlimit limited = saved();

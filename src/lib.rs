@@ -6,6 +6,7 @@
 //! - [`scene`]: scene files (TOML) and the built-in default scene;
 //! - [`plan`]: which stages and effects the scene's outputs need, and why the rest are skipped;
 //! - [`pipeline`]: `cumulus run`, the planned stages in order;
+//! - [`simulate`]: the Coupled Map Lattice that grows clouds (section 4), one operator per file;
 //! - [`grid`]: dense grids, the in-memory form of every volume;
 //! - [`vdb`]: the OpenVDB bridge, the only module touching C++ (`cpp/`);
 //! - [`formats`]: raw f32 with a sidecar, and NumPy `.npy`;
