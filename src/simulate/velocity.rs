@@ -17,40 +17,55 @@ pub fn viscosity_pressure(src: &[[f32; 3]], dst: &mut [[f32; 3]], dims: [usize; 
     let slab = nx * ny;
     let clamp = |v: usize, d: isize, n: usize| (v as isize + d).clamp(0, n as isize - 1) as usize;
     dst.par_chunks_mut(slab).enumerate().for_each(|(z, out)| {
+        let inner_z = z > 0 && z + 1 < nz;
         for y in 0..ny {
+            let inner_yz = inner_z && y > 0 && y + 1 < ny;
             for x in 0..nx {
-                let at = |dx: isize, dy: isize, dz: isize| {
-                    src[clamp(x, dx, nx) + nx * (clamp(y, dy, ny) + ny * clamp(z, dz, nz))]
+                let v = if inner_yz && x > 0 && x + 1 < nx {
+                    // Interior: neighbours by offset (the common case, and
+                    // the same arithmetic as the clamped path below).
+                    let n = (x + nx * y + slab * z) as isize;
+                    let (sy, sz) = (nx as isize, slab as isize);
+                    cell(src, |dx, dy, dz| (n + dx + dy * sy + dz * sz) as usize, kv, kp)
+                } else {
+                    cell(src, |dx, dy, dz| clamp(x, dx, nx) + nx * (clamp(y, dy, ny) + ny * clamp(z, dz, nz)), kv, kp)
                 };
-                let c = at(0, 0, 0);
-                let n = [at(-1, 0, 0), at(1, 0, 0), at(0, -1, 0), at(0, 1, 0), at(0, 0, -1), at(0, 0, 1)];
-                let mut v = c;
-                for a in 0..3 {
-                    let sum = n[0][a] + n[1][a] + n[2][a] + n[3][a] + n[4][a] + n[5][a];
-                    v[a] += kv * (sum * (1.0 / 6.0) - c[a]);
-                }
-                if kp != 0.0 {
-                    let cross = |a: usize, b: usize| {
-                        // ¼ ∂_a ∂_b v_b by centred differences along axes a and b.
-                        let mut d = [[0isize; 3]; 4];
-                        for (s, (sa, sb)) in [(1, 1), (1, -1), (-1, 1), (-1, -1)].into_iter().enumerate() {
-                            d[s][a] = sa;
-                            d[s][b] = sb;
-                        }
-                        let f = |o: [isize; 3]| at(o[0], o[1], o[2])[b];
-                        0.25 * (f(d[0]) - f(d[1]) - f(d[2]) + f(d[3]))
-                    };
-                    let gx = n[1][0] - 2.0 * c[0] + n[0][0] + cross(0, 1) + cross(0, 2);
-                    let gy = n[3][1] - 2.0 * c[1] + n[2][1] + cross(1, 0) + cross(1, 2);
-                    let gz = n[5][2] - 2.0 * c[2] + n[4][2] + cross(2, 0) + cross(2, 1);
-                    v[0] += kp * gx;
-                    v[1] += kp * gy;
-                    v[2] += kp * gz;
-                }
                 out[nx * y + x] = v;
             }
         }
     });
+}
+
+/// One cell of the operator; `at(dx, dy, dz)` is the index of a neighbour.
+#[inline(always)]
+fn cell(src: &[[f32; 3]], at: impl Fn(isize, isize, isize) -> usize, kv: f32, kp: f32) -> [f32; 3] {
+    let get = |dx: isize, dy: isize, dz: isize| src[at(dx, dy, dz)];
+    let c = get(0, 0, 0);
+    let n = [get(-1, 0, 0), get(1, 0, 0), get(0, -1, 0), get(0, 1, 0), get(0, 0, -1), get(0, 0, 1)];
+    let mut v = c;
+    for a in 0..3 {
+        let sum = n[0][a] + n[1][a] + n[2][a] + n[3][a] + n[4][a] + n[5][a];
+        v[a] += kv * (sum * (1.0 / 6.0) - c[a]);
+    }
+    if kp != 0.0 {
+        let cross = |a: usize, b: usize| {
+            // ¼ ∂_a ∂_b v_b by centred differences along axes a and b.
+            let mut d = [[0isize; 3]; 4];
+            for (s, (sa, sb)) in [(1, 1), (1, -1), (-1, 1), (-1, -1)].into_iter().enumerate() {
+                d[s][a] = sa;
+                d[s][b] = sb;
+            }
+            let f = |o: [isize; 3]| get(o[0], o[1], o[2])[b];
+            0.25 * (f(d[0]) - f(d[1]) - f(d[2]) + f(d[3]))
+        };
+        let gx = n[1][0] - 2.0 * c[0] + n[0][0] + cross(0, 1) + cross(0, 2);
+        let gy = n[3][1] - 2.0 * c[1] + n[2][1] + cross(1, 0) + cross(1, 2);
+        let gz = n[5][2] - 2.0 * c[2] + n[4][2] + cross(2, 0) + cross(2, 1);
+        v[0] += kp * gx;
+        v[1] += kp * gy;
+        v[2] += kp * gz;
+    }
+    v
 }
 
 /// Largest |eigenvalue| of the amplification matrix of one step, over a
@@ -150,6 +165,21 @@ mod tests {
         assert!((dst[c][0] - src[c][0]).abs() < 1e-6);
         assert!((dst[c][1] - 0.5).abs() < 1e-6, "{:?}", dst[c]);
         assert!(dst[c][2].abs() < 1e-6);
+    }
+
+    #[test]
+    fn interior_and_boundary_paths_agree_with_a_fully_clamped_reference() {
+        let dims = [6, 5, 7];
+        let n = 210;
+        let src: Vec<[f32; 3]> = (0..n).map(|i| [(i % 7) as f32 * 0.3, ((i * 5) % 11) as f32 - 4.0, (i as f32).sin()]).collect();
+        let mut dst = vec![[0.0; 3]; n];
+        viscosity_pressure(&src, &mut dst, dims, 0.3, 0.2);
+        let clamp = |v: usize, d: isize, n: usize| (v as isize + d).clamp(0, n as isize - 1) as usize;
+        for i in 0..n {
+            let (x, y, z) = (i % 6, (i / 6) % 5, i / 30);
+            let want = cell(&src, |dx, dy, dz| clamp(x, dx, 6) + 6 * (clamp(y, dy, 5) + 5 * clamp(z, dz, 7)), 0.3, 0.2);
+            assert_eq!(dst[i], want, "cell ({x}, {y}, {z})");
+        }
     }
 
     #[test]
