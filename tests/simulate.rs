@@ -254,3 +254,35 @@ fn several_clouds_are_placed_in_world_space_each_in_its_own_file() {
     assert_eq!(report["simulation"].as_array().unwrap().len(), 2);
     assert!(!dir.path().join("cumulus_default.vdb").exists());
 }
+
+#[test]
+fn walls_on_every_face_let_nothing_through() {
+    let s = scene(&small_scene(""));
+    let mut sim = Simulation::new(&s, &SimEffect::ALL).unwrap();
+    let r = sim.run(150, |_| Ok(())).unwrap();
+    let [nx, ny, nz] = [32, 32, 16];
+    let v = |x: usize, y: usize, z: usize| sim.state.velocity[x + nx * (y + ny * z)];
+    let mut moving = 0.0f32;
+    for z in 0..nz {
+        for y in 0..ny {
+            for x in 0..nx {
+                let c = v(x, y, z);
+                moving = moving.max(c[2].abs());
+                // Normal velocity is zero on the sides, the ground and the top.
+                if x == 0 || x == nx - 1 {
+                    assert_eq!(c[0], 0.0, "x wall at ({x}, {y}, {z})");
+                }
+                if y == 0 || y == ny - 1 {
+                    assert_eq!(c[1], 0.0, "y wall at ({x}, {y}, {z})");
+                }
+                if z == 0 || z == nz - 1 {
+                    assert_eq!(c[2], 0.0, "ground or top at ({x}, {y}, {z})");
+                }
+            }
+        }
+    }
+    assert!(moving > 0.05, "the air moves inside: {moving}");
+    // Zero flux of water through the walls: only the sources change the total.
+    let budget = r.water_initial + r.water_injected;
+    assert!((r.water_final - budget).abs() <= 1e-5 * budget);
+}
