@@ -28,7 +28,12 @@ pub fn viscosity_pressure(src: &[[f32; 3]], dst: &mut [[f32; 3]], dims: [usize; 
                     let (sy, sz) = (nx as isize, slab as isize);
                     cell(src, |dx, dy, dz| (n + dx + dy * sy + dz * sz) as usize, kv, kp)
                 } else {
-                    cell(src, |dx, dy, dz| clamp(x, dx, nx) + nx * (clamp(y, dy, ny) + ny * clamp(z, dz, nz)), kv, kp)
+                    cell(
+                        src,
+                        |dx, dy, dz| clamp(x, dx, nx) + nx * (clamp(y, dy, ny) + ny * clamp(z, dz, nz)),
+                        kv,
+                        kp,
+                    )
                 };
                 out[nx * y + x] = v;
             }
@@ -171,14 +176,20 @@ mod tests {
     fn interior_and_boundary_paths_agree_with_a_fully_clamped_reference() {
         let dims = [6, 5, 7];
         let n = 210;
-        let src: Vec<[f32; 3]> = (0..n).map(|i| [(i % 7) as f32 * 0.3, ((i * 5) % 11) as f32 - 4.0, (i as f32).sin()]).collect();
+        let src: Vec<[f32; 3]> =
+            (0..n).map(|i| [(i % 7) as f32 * 0.3, ((i * 5) % 11) as f32 - 4.0, (i as f32).sin()]).collect();
         let mut dst = vec![[0.0; 3]; n];
         viscosity_pressure(&src, &mut dst, dims, 0.3, 0.2);
         let clamp = |v: usize, d: isize, n: usize| (v as isize + d).clamp(0, n as isize - 1) as usize;
-        for i in 0..n {
+        for (i, got) in dst.iter().enumerate() {
             let (x, y, z) = (i % 6, (i / 6) % 5, i / 30);
-            let want = cell(&src, |dx, dy, dz| clamp(x, dx, 6) + 6 * (clamp(y, dy, 5) + 5 * clamp(z, dz, 7)), 0.3, 0.2);
-            assert_eq!(dst[i], want, "cell ({x}, {y}, {z})");
+            let want = cell(
+                &src,
+                |dx, dy, dz| clamp(x, dx, 6) + 6 * (clamp(y, dy, 5) + 5 * clamp(z, dz, 7)),
+                0.3,
+                0.2,
+            );
+            assert_eq!(*got, want, "cell ({x}, {y}, {z})");
         }
     }
 
