@@ -51,6 +51,17 @@ impl Products {
 }
 
 pub fn run(scene: &Scene, plan: Plan) -> Result<RunReport> {
+    // Refuse before any work what this build cannot finish.
+    for stage in [Stage::Light, Stage::Render] {
+        if plan.runs(stage) {
+            bail!(
+                "the scene's outputs need the {} stage ({}), which this build of cumulus does not have yet; \
+                 `cumulus simulate` writes the simulation's grids without it",
+                stage.name(),
+                plan.stage(stage).reason
+            );
+        }
+    }
     // One entry per cloud: its name (for file names) and what it produced.
     let mut clouds: Vec<(Option<String>, Products)> = Vec::new();
     let mut times = Vec::new();
@@ -81,9 +92,7 @@ pub fn run(scene: &Scene, plan: Plan) -> Result<RunReport> {
                     clouds.push((name, products));
                 }
             }
-            Stage::Light | Stage::Render => {
-                bail!("the {} stage is not available in this build of cumulus", stage.name())
-            }
+            Stage::Light | Stage::Render => unreachable!("refused above"),
             Stage::Export => {
                 for (name, products) in &clouds {
                     outputs.extend(export(scene, name.as_deref(), products, None)?);

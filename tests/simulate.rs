@@ -286,3 +286,28 @@ fn walls_on_every_face_let_nothing_through() {
     let budget = r.water_initial + r.water_injected;
     assert!((r.water_final - budget).abs() <= 1e-5 * budget);
 }
+
+#[test]
+fn simulate_command_runs_only_the_simulation() {
+    let dir = tempfile::tempdir().unwrap();
+    let outputs = "[[output.vdb]]\npath = \"lit.vdb\"\ngrids = [\"density\", \"sh\"]\n\n[[output.preview]]\npath = \"p.png\"\n";
+    let text = small_scene(outputs).replace("steps = 300", "steps = 30");
+    let path = dir.path().join("scene.toml");
+    std::fs::write(&path, &text).unwrap();
+    // `run` needs the light stage for sh grids and the preview...
+    assert_clean_failure(&cumulus(&["run", path.to_str().unwrap()]), &["light"]);
+    // ...`simulate` drops those outputs and writes the simulation's grids.
+    let o = cumulus(&["simulate", path.to_str().unwrap(), "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let info = vdb::inspect(&dir.path().join("lit.vdb"), false).unwrap();
+    assert_eq!(info.grids.iter().map(|g| g.name.as_str()).collect::<Vec<_>>(), ["density"]);
+    assert!(!dir.path().join("p.png").exists());
+}
+
+#[test]
+fn every_command_has_help() {
+    for cmd in ["run", "simulate", "plan", "scene", "info", "convert"] {
+        let o = cumulus(&[cmd, "--help"]);
+        assert!(o.status.success() && stdout(&o).contains("Usage"), "{cmd}: {}", stderr(&o));
+    }
+}
