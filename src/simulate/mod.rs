@@ -179,23 +179,16 @@ impl Simulation {
         let heat_map = match &scene.terrain {
             None => None,
             Some(t) => {
-                let terrain = terrain::Terrain::load(
-                    &scene.resolve(&t.path),
-                    [l.size[0], l.size[1]],
-                    l.voxel_size,
-                    l.origin,
-                    t.base,
-                    t.scale,
-                )?;
-                let layers = terrain
-                    .heights
-                    .iter()
-                    .map(|h| (((*h as f64 - l.origin[2]) / l.voxel_size).ceil().max(0.0) as usize).max(1))
-                    .collect();
-                Some(sources::HeatMap {
-                    weights: terrain.heating_weights(scene.sun.direction, t.elevation_gain),
-                    layers,
-                })
+                let (dims, h) = ([l.size[0], l.size[1]], l.voxel_size);
+                let terrain =
+                    terrain::Terrain::load(&scene.resolve(&t.path), dims, h, l.origin, t.base, t.scale)?;
+                Some(sources::HeatMap::from_terrain(
+                    &terrain,
+                    l.origin[2],
+                    h,
+                    scene.sun.direction,
+                    t.elevation_gain,
+                ))
             }
         };
         Ok(Simulation {

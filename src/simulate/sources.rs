@@ -1,6 +1,7 @@
 //! Heat and vapour entering from the ground: round bubbles in the lowest
 //! layer that switch on and off at random (seeded, so runs repeat exactly).
 
+use super::terrain::Terrain;
 use crate::scene::Sources;
 
 /// SplitMix64: small, fast, and the same on every machine.
@@ -51,6 +52,25 @@ pub struct Ground {
 pub struct HeatMap {
     pub weights: Vec<f32>,
     pub layers: Vec<usize>,
+}
+
+impl HeatMap {
+    /// The terrain's heating weights, each column feeding the first layer
+    /// above its ground (at least layer 1, above the ground wall).
+    pub fn from_terrain(
+        t: &Terrain,
+        origin_z: f64,
+        voxel_size: f64,
+        sun: [f64; 3],
+        elevation_gain: f64,
+    ) -> HeatMap {
+        let layers = t
+            .heights
+            .iter()
+            .map(|h| (((*h as f64 - origin_z) / voxel_size).ceil().max(0.0) as usize).max(1))
+            .collect();
+        HeatMap { weights: t.heating_weights(sun, elevation_gain), layers }
+    }
 }
 
 impl Ground {
