@@ -107,12 +107,10 @@ pub fn convert(input: &Path, output: &Path, opt: &ConvertOptions) -> Result<Conv
         }
     }
 
-    let mut half_of = Vec::new();
     match out_format {
         Format::Vdb => {
             for g in &mut grids {
                 g.half_float = opt.half.unwrap_or(g.half_float);
-                half_of.push(g.half_float);
             }
             let options = WriteOptions {
                 half: false,
@@ -123,7 +121,7 @@ pub fn convert(input: &Path, output: &Path, opt: &ConvertOptions) -> Result<Conv
             vdb::write(output, &grids, &file_meta, &options)?;
         }
         Format::Raw | Format::Npy => {
-            let [g] = grids.as_slice() else {
+            let [g] = grids.as_mut_slice() else {
                 let names: Vec<_> = grids.iter().map(|g| g.name.as_str()).collect();
                 bail!(
                     "{} holds one grid, but {} are selected ({}): choose one with --grid",
@@ -137,7 +135,7 @@ pub fn convert(input: &Path, output: &Path, opt: &ConvertOptions) -> Result<Conv
             } else {
                 formats::write_npy(output, &g.data)?;
             }
-            half_of.push(false);
+            g.half_float = false;
         }
     }
     Ok(ConvertSummary {
@@ -145,12 +143,11 @@ pub fn convert(input: &Path, output: &Path, opt: &ConvertOptions) -> Result<Conv
         output: output.to_path_buf(),
         grids: grids
             .iter()
-            .zip(half_of)
-            .map(|(g, half)| ConvertedGrid {
+            .map(|g| ConvertedGrid {
                 name: g.name.clone(),
                 dims: g.data.dims(),
                 voxel_size: g.data.voxel_size(),
-                half,
+                half: g.half_float,
             })
             .collect(),
     })
