@@ -214,17 +214,29 @@ Stats stats_of(const GridT& grid) {
   return s;
 }
 
-GridHeader header_of(const openvdb::GridBase& grid, bool with_stats) {
+// `metadata_only`: the grid was read without its tree (readAllGridMetadata),
+// so its bounding box, voxel count and half flag come from the statistics
+// OpenVDB writes as metadata (absent in files written with stats disabled).
+GridHeader header_of(const openvdb::GridBase& grid, bool with_stats, bool metadata_only = false) {
   GridHeader h;
   h.name = grid.getName();
   h.value_type = grid.valueType();
   h.grid_class = openvdb::GridBase::gridClassToString(grid.getGridClass());
   h.half_float = grid.saveFloatAsHalf();
   CoordBBox box = grid.evalActiveVoxelBoundingBox();
+  h.active_voxels = grid.activeVoxelCount();
+  if (metadata_only) {
+    auto lo = grid.getMetadata<openvdb::Vec3IMetadata>(openvdb::GridBase::META_FILE_BBOX_MIN);
+    auto hi = grid.getMetadata<openvdb::Vec3IMetadata>(openvdb::GridBase::META_FILE_BBOX_MAX);
+    auto count = grid.getMetadata<openvdb::Int64Metadata>(openvdb::GridBase::META_FILE_VOXEL_COUNT);
+    auto half = grid.getMetadata<openvdb::BoolMetadata>(openvdb::GridBase::META_SAVE_HALF_FLOAT);
+    box = lo && hi ? CoordBBox(Coord(lo->value()), Coord(hi->value())) : CoordBBox();
+    h.active_voxels = count ? uint64_t(count->value()) : 0;
+    h.half_float = half && half->value();
+  }
   h.empty = box.empty();
   h.bbox_min = {box.min().x(), box.min().y(), box.min().z()};
   h.bbox_max = {box.max().x(), box.max().y(), box.max().z()};
-  h.active_voxels = grid.activeVoxelCount();
   const openvdb::math::Transform& xf = grid.transform();
   openvdb::Vec3d vs = xf.voxelSize();
   h.voxel_size = {vs[0], vs[1], vs[2]};
@@ -454,9 +466,10 @@ FileHeader read_file_header(rust::Str path, bool with_stats) {
   h.file_version = file->fileVersion();
   openvdb::MetaMap::Ptr meta = file->getMetadata();
   h.metadata = meta_of(*meta);
-  // readGrid by name would miss the second of two grids with one name.
-  openvdb::GridPtrVecPtr grids = file->getGrids();
-  for (const auto& g : *grids) h.grids.push_back(header_of(*g, with_stats));
+  // Without statistics only the metadata is needed: trees are not read.
+  // (readGrid by name would miss the second of two grids with one name.)
+  openvdb::GridPtrVecPtr grids = with_stats ? file->getGrids() : file->readAllGridMetadata();
+  for (const auto& g : *grids) h.grids.push_back(header_of(*g, with_stats, !with_stats));
   file->close();
   return h;
   });
