@@ -101,35 +101,32 @@ fn grid_name_that_does_not_exist() {
     assert!(!out.exists());
 }
 
+/// `cumulus plan` on the default scene with `from` replaced by `to`, written
+/// as `name`; must fail naming the file, the line of `to` and `expect`.
+fn assert_scene_error(name: &str, from: &str, to: &str, expect: &[&str]) {
+    let dir = tempfile::tempdir().unwrap();
+    let f = dir.path().join(name);
+    let text = cumulus::scene::DEFAULT_SCENE.replace(from, to);
+    std::fs::write(&f, &text).unwrap();
+    let line = format!("line {}", line_of(&text, to));
+    let mut expect = expect.to_vec();
+    expect.extend([name, line.as_str()]);
+    assert_clean_failure(&cumulus(&["plan", f.to_str().unwrap()]), &expect);
+}
+
 #[test]
 fn scene_with_a_typo_in_a_key() {
-    let dir = tempfile::tempdir().unwrap();
-    let f = dir.path().join("typo.toml");
-    let text = cumulus::scene::DEFAULT_SCENE.replace("voxel_size = 50.0", "voxelsize = 50.0");
-    std::fs::write(&f, &text).unwrap();
-    let line = format!("line {}", line_of(&text, "voxelsize"));
-    let o = cumulus(&["plan", f.to_str().unwrap()]);
-    assert_clean_failure(&o, &["typo.toml", "voxelsize", &line]);
+    assert_scene_error("typo.toml", "voxel_size = 50.0", "voxelsize = 50.0", &["voxelsize"]);
 }
 
 #[test]
 fn scene_with_a_negative_lattice_size() {
-    let dir = tempfile::tempdir().unwrap();
-    let f = dir.path().join("negative.toml");
-    let text = cumulus::scene::DEFAULT_SCENE.replace("size = [128, 128, 64]", "size = [128, -128, 64]");
-    std::fs::write(&f, &text).unwrap();
-    let line = format!("line {}", line_of(&text, "size = [128, -128"));
-    assert_clean_failure(&cumulus(&["plan", f.to_str().unwrap()]), &["negative.toml", &line, "-128"]);
+    assert_scene_error("negative.toml", "size = [128, 128, 64]", "size = [128, -128, 64]", &["-128"]);
 }
 
 #[test]
 fn scene_with_an_out_of_range_value_names_key_and_line() {
-    let dir = tempfile::tempdir().unwrap();
-    let f = dir.path().join("albedo.toml");
-    let text = cumulus::scene::DEFAULT_SCENE.replace("albedo = 0.9", "albedo = 1.5");
-    std::fs::write(&f, &text).unwrap();
-    let line = format!("line {}", line_of(&text, "albedo = 1.5"));
-    assert_clean_failure(&cumulus(&["plan", f.to_str().unwrap()]), &["lighting.albedo", &line, "1.5"]);
+    assert_scene_error("albedo.toml", "albedo = 0.9", "albedo = 1.5", &["lighting.albedo", "1.5"]);
 }
 
 #[test]
