@@ -30,7 +30,7 @@
 //! steps, divided by the timed steps (so it is a mean, not a median).
 //!
 //! Memory: the state's raw size (24 B/cell), what `Simulation` allocates
-//! (`simulate::BYTES_PER_CELL`: the state and its scratch copy) and the
+//! (`simulate::BYTES_PER_CELL`: the state and its scratch fields) and the
 //! process's peak RSS (VmHWM, reset per size through /proc/self/clear_refs),
 //! read after the warm-up steps and before the floor's buffers exist.
 

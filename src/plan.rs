@@ -147,8 +147,9 @@ fn reads_writes(e: SimEffect) -> (&'static [Var], &'static [Var]) {
     }
 }
 
-/// f32 values per cell of the simulation state and its scratch copies.
-const SIM_FLOATS_PER_CELL: u64 = 16;
+/// f32 values per cell of the simulation state and its scratch fields, plus
+/// one output grid being written.
+const SIM_FLOATS_PER_CELL: u64 = (crate::simulate::BYTES_PER_CELL / 4 + 3) as u64;
 
 pub fn make_plan(scene: &Scene) -> Result<Plan> {
     let requested: BTreeSet<OutputGrid> =

@@ -4,109 +4,169 @@
 //! range of the 8 cells it came from, so advection is unconditionally stable
 //! and creates no new extrema (no negative water).
 //!
-//! Velocity is in cells per step. Velocity itself and the three scalar
-//! fields are carried in one pass (one back-trace per cell).
+//! Velocity is in cells per step. Each field is carried in its own pass
+//! along the same (old) velocity: the caller then needs one scratch field per
+//! type, not a copy of the whole state, which keeps the simulation's memory
+//! under twice its raw state.
 
 use rayon::prelude::*;
 
-/// Carries `velocity` and the `scalars` along `velocity`, writing into the
-/// `*_out` buffers.
-pub fn advect(
-    velocity: &[[f32; 3]],
-    scalars: [&[f32]; 3],
-    velocity_out: &mut [[f32; 3]],
-    scalars_out: [&mut [f32]; 3],
-    dims: [usize; 3],
-) {
-    let [nx, ny, _] = dims;
-    let slab = nx * ny;
-    let [o0, o1, o2] = scalars_out;
-    velocity_out
-        .par_chunks_mut(slab)
-        .zip(o0.par_chunks_mut(slab))
-        .zip(o1.par_chunks_mut(slab))
-        .zip(o2.par_chunks_mut(slab))
-        .enumerate()
-        .for_each(|(z, (((vo, a), b), c))| {
-            for y in 0..ny {
-                for x in 0..nx {
-                    let n = x + nx * y;
-                    let v = velocity[n + slab * z];
-                    let p = [x as f32 - v[0], y as f32 - v[1], z as f32 - v[2]];
-                    let s = Stencil::new(p, dims);
-                    // Gather each corner's six values once, then interpolate
-                    // all six lanes together.
-                    let corners = s.index.map(|i| {
-                        let v = velocity[i];
-                        [v[0], v[1], v[2], scalars[0][i], scalars[1][i], scalars[2][i], 0.0, 0.0]
-                    });
-                    let out = s.interpolate(&corners);
-                    vo[n] = [out[0], out[1], out[2]];
-                    a[n] = out[3];
-                    b[n] = out[4];
-                    c[n] = out[5];
-                }
-            }
-        });
+/// A value trilinear interpolation can carry: f32 or a velocity.
+pub trait Lanes: Copy + Send + Sync {
+    fn lerp(a: Self, b: Self, t: f32) -> Self;
+    fn min(a: Self, b: Self) -> Self;
+    fn max(a: Self, b: Self) -> Self;
+    fn clamp(v: Self, lo: Self, hi: Self) -> Self;
 }
 
-/// The 8 cells and weights of a trilinear lookup at a clamped position.
+// Plain comparisons rather than f32::min/max: they compile to one minss /
+// maxss each, where the NaN-aware library versions take four instructions.
+// The state is checked finite after every step, so NaN never gets here.
+impl Lanes for f32 {
+    #[inline(always)]
+    fn lerp(a: f32, b: f32, t: f32) -> f32 {
+        a + (b - a) * t
+    }
+    #[inline(always)]
+    fn min(a: f32, b: f32) -> f32 {
+        if a < b {
+            a
+        } else {
+            b
+        }
+    }
+    #[inline(always)]
+    fn max(a: f32, b: f32) -> f32 {
+        if a > b {
+            a
+        } else {
+            b
+        }
+    }
+    #[inline(always)]
+    fn clamp(v: f32, lo: f32, hi: f32) -> f32 {
+        Self::min(Self::max(v, lo), hi)
+    }
+}
+
+impl Lanes for [f32; 3] {
+    #[inline(always)]
+    fn lerp(a: Self, b: Self, t: f32) -> Self {
+        [f32::lerp(a[0], b[0], t), f32::lerp(a[1], b[1], t), f32::lerp(a[2], b[2], t)]
+    }
+    #[inline(always)]
+    fn min(a: Self, b: Self) -> Self {
+        [<f32 as Lanes>::min(a[0], b[0]), <f32 as Lanes>::min(a[1], b[1]), <f32 as Lanes>::min(a[2], b[2])]
+    }
+    #[inline(always)]
+    fn max(a: Self, b: Self) -> Self {
+        [<f32 as Lanes>::max(a[0], b[0]), <f32 as Lanes>::max(a[1], b[1]), <f32 as Lanes>::max(a[2], b[2])]
+    }
+    #[inline(always)]
+    fn clamp(v: Self, lo: Self, hi: Self) -> Self {
+        [
+            <f32 as Lanes>::clamp(v[0], lo[0], hi[0]),
+            <f32 as Lanes>::clamp(v[1], lo[1], hi[1]),
+            <f32 as Lanes>::clamp(v[2], lo[2], hi[2]),
+        ]
+    }
+}
+
+/// Carries `field` along `velocity` into `out` (`field` may be the velocity
+/// itself).
+pub fn advect<T: Lanes>(velocity: &[[f32; 3]], field: &[T], out: &mut [T], dims: [usize; 3]) {
+    let [nx, ny, _] = dims;
+    let slab = nx * ny;
+    let lattice = Lattice::new(dims);
+    out.par_chunks_mut(slab).enumerate().for_each(|(z, out)| {
+        for y in 0..ny {
+            let row = nx * y;
+            let v_row = &velocity[row + slab * z..row + slab * z + nx];
+            let mut xf = 0.0f32;
+            for (o, v) in out[row..row + nx].iter_mut().zip(v_row) {
+                let p = [xf - v[0], y as f32 - v[1], z as f32 - v[2]];
+                *o = lattice.stencil(p).sample(field);
+                xf += 1.0;
+            }
+        }
+    });
+}
+
+/// Per-axis constants of a lattice's trilinear lookups, computed once.
+pub struct Lattice {
+    /// The last cell's coordinate.
+    max: [f32; 3],
+    /// The largest lower corner: one below the last cell (0 on an axis of
+    /// one cell).
+    lo_max: [i32; 3],
+    stride: [usize; 3],
+    /// Index step to the upper corner (0 on an axis of one cell).
+    step: [usize; 3],
+}
+
+impl Lattice {
+    pub fn new(dims: [usize; 3]) -> Lattice {
+        let stride = [1, dims[0], dims[0] * dims[1]];
+        Lattice {
+            max: dims.map(|n| (n - 1) as f32),
+            lo_max: dims.map(|n| n.saturating_sub(2) as i32),
+            stride,
+            step: std::array::from_fn(|a| if dims[a] > 1 { stride[a] } else { 0 }),
+        }
+    }
+
+    /// The lookup at `p` (cell coordinates), clamped to the lattice; a
+    /// non-finite coordinate lands on the first cell.
+    #[inline(always)]
+    pub fn stencil(&self, p: [f32; 3]) -> Stencil {
+        let (mut base, mut t) = (0, [0f32; 3]);
+        for a in 0..3 {
+            // max(NaN, 0) is 0: NaN and -inf land on 0, +inf on the last cell.
+            let q = p[a].max(0.0).min(self.max[a]);
+            // SAFETY: q is finite and in [0, max], so it fits an i32.
+            let lo = unsafe { q.to_int_unchecked::<i32>() }.min(self.lo_max[a]);
+            // The upper corner is always lo + 1 (t = 1 on the far face).
+            t[a] = q - lo as f32;
+            base += lo as usize * self.stride[a];
+        }
+        Stencil { base, step: self.step, t }
+    }
+}
+
+/// The 8 cells and weights of a trilinear lookup: the lower corner's index,
+/// the index steps to the upper corner and the weights.
 pub struct Stencil {
-    pub index: [usize; 8],
+    base: usize,
+    step: [usize; 3],
     t: [f32; 3],
 }
 
 impl Stencil {
-    pub fn new(p: [f32; 3], dims: [usize; 3]) -> Stencil {
-        let mut lo = [0usize; 3];
-        let mut hi = [0usize; 3];
-        let mut t = [0f32; 3];
-        for a in 0..3 {
-            let max = (dims[a] - 1) as f32;
-            let q = if p[a].is_finite() { p[a].clamp(0.0, max) } else { 0.0 };
-            // q ≥ 0, so truncation is floor (and, unlike floorf, no libm call).
-            lo[a] = q as usize;
-            hi[a] = (lo[a] + 1).min(dims[a] - 1);
-            t[a] = q - lo[a] as f32;
-        }
-        let [nx, ny, _] = dims;
-        let idx = |x: usize, y: usize, z: usize| x + nx * (y + ny * z);
-        Stencil {
-            index: [
-                idx(lo[0], lo[1], lo[2]),
-                idx(hi[0], lo[1], lo[2]),
-                idx(lo[0], hi[1], lo[2]),
-                idx(hi[0], hi[1], lo[2]),
-                idx(lo[0], lo[1], hi[2]),
-                idx(hi[0], lo[1], hi[2]),
-                idx(lo[0], hi[1], hi[2]),
-                idx(hi[0], hi[1], hi[2]),
-            ],
-            t,
-        }
-    }
-
-    /// Trilinear interpolation of 8 lanes at once, each clamped to its
-    /// corners' range (no new extrema: no negative water).
-    #[inline]
-    pub fn interpolate(&self, c: &[[f32; 8]; 8]) -> [f32; 8] {
+    /// Trilinear interpolation, clamped to the corners' range (no new
+    /// extrema: no negative water).
+    #[inline(always)]
+    pub fn sample<T: Lanes>(&self, f: &[T]) -> T {
+        let [sx, sy, sz] = self.step;
         let [tx, ty, tz] = self.t;
-        let lerp = |a: &[f32; 8], b: &[f32; 8], t: f32| -> [f32; 8] {
-            std::array::from_fn(|l| a[l] + (b[l] - a[l]) * t)
-        };
-        let x00 = lerp(&c[0], &c[1], tx);
-        let x10 = lerp(&c[2], &c[3], tx);
-        let x01 = lerp(&c[4], &c[5], tx);
-        let x11 = lerp(&c[6], &c[7], tx);
-        let v = lerp(&lerp(&x00, &x10, ty), &lerp(&x01, &x11, ty), tz);
-        let (mut lo, mut hi) = ([f32::INFINITY; 8], [f32::NEG_INFINITY; 8]);
-        for corner in c {
-            for l in 0..8 {
-                lo[l] = lo[l].min(corner[l]);
-                hi[l] = hi[l].max(corner[l]);
-            }
-        }
-        std::array::from_fn(|l| if lo[l] <= hi[l] { v[l].clamp(lo[l], hi[l]) } else { v[l] })
+        let b = self.base;
+        let c = [
+            f[b],
+            f[b + sx],
+            f[b + sy],
+            f[b + sx + sy],
+            f[b + sz],
+            f[b + sx + sz],
+            f[b + sy + sz],
+            f[b + sx + sy + sz],
+        ];
+        let x00 = T::lerp(c[0], c[1], tx);
+        let x10 = T::lerp(c[2], c[3], tx);
+        let x01 = T::lerp(c[4], c[5], tx);
+        let x11 = T::lerp(c[6], c[7], tx);
+        let v = T::lerp(T::lerp(x00, x10, ty), T::lerp(x01, x11, ty), tz);
+        let lo = c.iter().fold(c[0], |m, &x| T::min(m, x));
+        let hi = c.iter().fold(c[0], |m, &x| T::max(m, x));
+        T::clamp(v, lo, hi)
     }
 }
 
@@ -115,12 +175,9 @@ mod tests {
     use super::*;
 
     fn run(vel: &[[f32; 3]], field: &[f32], dims: [usize; 3]) -> Vec<f32> {
-        let n = field.len();
-        let mut vo = vec![[0.0; 3]; n];
-        let (mut a, mut b, mut c) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
-        advect(vel, [field, field, field], &mut vo, [&mut a, &mut b, &mut c], dims);
-        assert_eq!(a, b);
-        a
+        let mut out = vec![0.0; field.len()];
+        advect(vel, field, &mut out, dims);
+        out
     }
 
     #[test]
@@ -164,5 +221,59 @@ mod tests {
         let vel = vec![[100.0, f32::NAN, -1e30]; 64];
         let out = run(&vel, &field, dims);
         assert!(out.iter().all(|v| *v == 0.0), "traces land on x = 0");
+    }
+
+    /// Naive reference: clamp the back-traced point, floor it, interpolate
+    /// with min(lo + 1, n − 1) as the upper corner.
+    fn naive(vel: &[[f32; 3]], field: &[f32], dims: [usize; 3]) -> Vec<f32> {
+        let [nx, ny, nz] = dims;
+        let at = |x: usize, y: usize, z: usize| field[x + nx * (y + ny * z)];
+        let mut out = vec![0.0; field.len()];
+        for z in 0..nz {
+            for y in 0..ny {
+                for x in 0..nx {
+                    let n = x + nx * (y + ny * z);
+                    let p = [x as f32 - vel[n][0], y as f32 - vel[n][1], z as f32 - vel[n][2]];
+                    let mut lo = [0; 3];
+                    let mut hi = [0; 3];
+                    let mut t = [0.0f32; 3];
+                    for a in 0..3 {
+                        let q = p[a].clamp(0.0, (dims[a] - 1) as f32);
+                        lo[a] = q.floor() as usize;
+                        hi[a] = (lo[a] + 1).min(dims[a] - 1);
+                        t[a] = q - lo[a] as f32;
+                    }
+                    let mut v = 0.0;
+                    let (mut min, mut max) = (f32::INFINITY, f32::NEG_INFINITY);
+                    for c in 0..8 {
+                        let pick =
+                            |a: usize| if c >> a & 1 == 1 { (hi[a], t[a]) } else { (lo[a], 1.0 - t[a]) };
+                        let ((i, wx), (j, wy), (k, wz)) = (pick(0), pick(1), pick(2));
+                        let f = at(i, j, k);
+                        v += wx * wy * wz * f;
+                        min = min.min(f);
+                        max = max.max(f);
+                    }
+                    out[n] = v.clamp(min, max);
+                }
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn matches_the_naive_interpolation_on_odd_and_degenerate_lattices() {
+        for dims in [[1, 1, 7], [13, 1, 1], [5, 7, 11], [2, 3, 1], [1, 1, 1]] {
+            let n: usize = dims.iter().product();
+            // Pseudo-random velocities up to ±4 cells, some landing outside.
+            let r = |i: usize, s: usize| ((i * 2654435761 + s * 40503) % 1000) as f32 / 125.0 - 4.0;
+            let vel: Vec<[f32; 3]> = (0..n).map(|i| [r(i, 1), r(i, 2), r(i, 3)]).collect();
+            let field: Vec<f32> = (0..n).map(|i| ((i * 37) % 11) as f32).collect();
+            let got = run(&vel, &field, dims);
+            let want = naive(&vel, &field, dims);
+            for (i, (a, b)) in got.iter().zip(&want).enumerate() {
+                assert!((a - b).abs() <= 1e-5 * b.abs().max(1.0), "{dims:?} cell {i}: {a} vs {b}");
+            }
+        }
     }
 }

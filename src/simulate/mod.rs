@@ -147,7 +147,10 @@ pub struct Simulation {
     pub voxel_size: f64,
     pub origin: [f64; 3],
     pub state: State,
-    scratch: State,
+    /// One scratch field per type (each operator writes a new field from the
+    /// old one, then swaps): 16 B/cell beside the state's 24.
+    scratch_velocity: Vec<[f32; 3]>,
+    scratch_scalar: Vec<f32>,
     pub profile: Profile,
     ground: Ground,
     effects: Vec<SimEffect>,
@@ -159,8 +162,8 @@ pub struct Simulation {
     pub water_injected: f64,
 }
 
-/// The bytes the state and its scratch copy take per cell.
-pub const BYTES_PER_CELL: usize = 2 * (3 + 3) * 4;
+/// The bytes the state and its scratch fields take per cell.
+pub const BYTES_PER_CELL: usize = (3 + 3 + 3 + 1) * 4;
 
 impl Simulation {
     /// A lattice at rest in the scene's atmosphere that will run `effects`
@@ -195,7 +198,8 @@ impl Simulation {
             dims: l.size,
             voxel_size: l.voxel_size,
             origin: l.origin,
-            scratch: state.clone(),
+            scratch_velocity: vec![[0.0; 3]; cells],
+            scratch_scalar: vec![0.0; cells],
             state,
             ground: Ground::new(&scene.sources, l.size, l.voxel_size, l.seed, heat_map.as_ref()),
             profile,
@@ -225,17 +229,17 @@ impl Simulation {
         for idx in 0..self.effects.len() {
             let effect = self.effects[idx];
             let t = Instant::now();
-            let (st, sc) = (&mut self.state, &mut self.scratch);
+            let (st, sv, ss) = (&mut self.state, &mut self.scratch_velocity, &mut self.scratch_scalar);
             match effect {
                 SimEffect::ViscosityPressure => {
                     velocity::viscosity_pressure(
                         &st.velocity,
-                        &mut sc.velocity,
+                        sv,
                         dims,
                         s.viscosity as f32,
                         s.pressure as f32,
                     );
-                    std::mem::swap(&mut st.velocity, &mut sc.velocity);
+                    std::mem::swap(&mut st.velocity, sv);
                     zero_normal_velocity(&mut st.velocity, dims);
                 }
                 SimEffect::Buoyancy => {
@@ -252,14 +256,14 @@ impl Simulation {
                 }
                 SimEffect::Advection => {
                     let before = st.total_water(dims);
-                    advection::advect(
-                        &st.velocity,
-                        [&st.vapor, &st.water, &st.theta],
-                        &mut sc.velocity,
-                        [&mut sc.vapor, &mut sc.water, &mut sc.theta],
-                        dims,
-                    );
-                    std::mem::swap(st, sc);
+                    // Scalars first, all along the old velocity; the velocity
+                    // itself last.
+                    for field in [&mut st.vapor, &mut st.water, &mut st.theta] {
+                        advection::advect(&st.velocity, field, ss, dims);
+                        std::mem::swap(field, ss);
+                    }
+                    advection::advect(&st.velocity, &st.velocity, sv, dims);
+                    std::mem::swap(&mut st.velocity, sv);
                     zero_normal_velocity(&mut st.velocity, dims);
                     // Only advection's own error is corrected: the water
                     // budget test checks that everything else conserves.
@@ -268,11 +272,10 @@ impl Simulation {
                 SimEffect::VaporDiffusion | SimEffect::ThermalDiffusion => {
                     let vapor = effect == SimEffect::VaporDiffusion;
                     let (n, k) = Self::substeps(if vapor { s.vapor_diffusion } else { s.thermal_diffusion });
-                    let (field, spare) =
-                        if vapor { (&mut st.vapor, &mut sc.vapor) } else { (&mut st.theta, &mut sc.theta) };
+                    let field = if vapor { &mut st.vapor } else { &mut st.theta };
                     for _ in 0..n {
-                        diffusion::diffuse(field, spare, dims, k);
-                        std::mem::swap(field, spare);
+                        diffusion::diffuse(field, ss, dims, k);
+                        std::mem::swap(field, ss);
                     }
                 }
                 SimEffect::PhaseTransition => phase::phase_transition(
