@@ -7,6 +7,7 @@
 //! - [`plan`]: which stages and effects the scene's outputs need, and why the rest are skipped;
 //! - [`pipeline`]: `cumulus run`, the planned stages in order;
 //! - [`simulate`]: the Coupled Map Lattice that grows clouds (section 4), one operator per file;
+//! - [`light`]: per-voxel incident light as spherical harmonics (section 5);
 //! - [`grid`]: dense grids, the in-memory form of every volume;
 //! - [`vdb`]: the OpenVDB bridge, the only module touching C++ (`cpp/`);
 //! - [`formats`]: raw f32 with a sidecar, and NumPy `.npy`;
@@ -18,6 +19,7 @@ pub mod convert;
 pub mod formats;
 pub mod grid;
 pub mod info;
+pub mod light;
 pub mod pipeline;
 pub mod plan;
 pub mod progress;

@@ -1,0 +1,1 @@
+//! SH toolkit (being written).
