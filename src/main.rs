@@ -9,7 +9,8 @@ use clap::{Args, Parser, Subcommand};
 
 use cumulus::convert::{self, ConvertOptions};
 use cumulus::formats::SidecarFormat;
-use cumulus::scene::{Scene, DEFAULT_SCENE};
+use cumulus::light;
+use cumulus::scene::{LightMode, Scene, DEFAULT_SCENE};
 use cumulus::vdb::Compression;
 use cumulus::{info, pipeline, plan};
 
@@ -44,6 +45,61 @@ enum Command {
     },
     /// Convert between .vdb, raw f32 (+ .json/.toml sidecar) and .npy
     Convert(ConvertArgs),
+    /// Light a density grid: write it with per-voxel SH incident light (sh_<k> grids)
+    Light(LightArgs),
+    /// Compare the fast and converged lighting with a Monte Carlo reference on three small clouds
+    LightAccuracy {
+        /// Grid size per axis of the test clouds
+        #[arg(long, default_value_t = 16)]
+        size: usize,
+        /// Monte Carlo paths per voxel
+        #[arg(long, default_value_t = 4096)]
+        paths: usize,
+        /// SH bands
+        #[arg(long, default_value_t = 3)]
+        bands: usize,
+        /// Sample directions per voxel
+        #[arg(long, default_value_t = 64)]
+        directions: usize,
+        /// Print JSON instead of text
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+#[derive(Args)]
+struct LightArgs {
+    /// Input .vdb with a density grid (σt in 1/world-unit)
+    input: PathBuf,
+    /// Output .vdb: the density and the SH grids
+    output: PathBuf,
+    /// Scene whose [lighting], [sun], [sky] and [ground] to use (the default scene's without)
+    #[arg(long)]
+    scene: Option<PathBuf>,
+    /// Name of the density grid in the input
+    #[arg(long, default_value = "density")]
+    grid: String,
+    /// SH bands (1..=8)
+    #[arg(long)]
+    bands: Option<usize>,
+    /// fast (one sweep) or converged (iterated to --tolerance)
+    #[arg(long, value_enum)]
+    mode: Option<LightMode>,
+    /// Single-scattering albedo
+    #[arg(long)]
+    albedo: Option<f64>,
+    /// Henyey-Greenstein asymmetry g
+    #[arg(long)]
+    g: Option<f64>,
+    /// Direction towards the sun: X,Y,Z
+    #[arg(long, value_delimiter = ',', num_args = 3)]
+    sun: Option<Vec<f64>>,
+    /// Converged mode: stop when the estimated relative error is below this
+    #[arg(long)]
+    tolerance: Option<f64>,
+    /// Print JSON instead of text
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(Args)]
@@ -228,6 +284,49 @@ fn run(cli: Cli) -> Result<()> {
                         if g.half { " (half)" } else { "" }
                     );
                 }
+            }
+        }
+        Command::Light(a) => {
+            let mut scene = load_scene(&a.scene)?;
+            let lt = &mut scene.lighting;
+            if let Some(b) = a.bands {
+                lt.bands = b;
+            }
+            if let Some(m) = a.mode {
+                lt.mode = m;
+            }
+            if let Some(v) = a.albedo {
+                lt.albedo = v;
+            }
+            if let Some(v) = a.g {
+                lt.phase_g = v;
+            }
+            if let Some(v) = a.tolerance {
+                lt.tolerance = v;
+            }
+            if let Some(v) = &a.sun {
+                scene.sun.direction = [v[0], v[1], v[2]];
+            }
+            scene.validate_values().map_err(|e| anyhow!("{e:#}").context("command-line lighting options"))?;
+            let settings = light::Settings::from_scene(&scene);
+            let report = light::command::light_file(&a.input, &a.output, &a.grid, &settings)?;
+            if a.json {
+                print_json(&report)?;
+            } else {
+                print!("{}", report.to_text());
+                println!("wrote {}", a.output.display());
+            }
+        }
+        Command::LightAccuracy { size, paths, bands, directions, json } => {
+            if !(4..=64).contains(&size) || paths == 0 || !(1..=8).contains(&bands) || directions < 6 {
+                bail!("--size must be 4..=64, --paths at least 1, --bands 1..=8, --directions at least 6");
+            }
+            let s = light::accuracy::AccuracySettings { size, paths, bands, directions, ..Default::default() };
+            let results = light::accuracy::run(&s)?;
+            if json {
+                print_json(&results)?;
+            } else {
+                print!("{}", light::accuracy::to_text(&s, &results));
             }
         }
     }

@@ -298,11 +298,65 @@ pub struct Lighting {
     pub albedo: f64,
     /// Henyey–Greenstein asymmetry (-1 < g < 1).
     pub phase_g: f64,
+    /// `fast` (the paper's one sweep) or `converged` (iterated to `tolerance`).
+    #[serde(default)]
+    pub mode: LightMode,
+    /// Sample directions per voxel (eq 19's N).
+    #[serde(default = "default_directions")]
+    pub directions: usize,
+    /// Converged mode: stop when the estimated relative error is below this.
+    #[serde(default = "default_tolerance")]
+    pub tolerance: f64,
+    #[serde(default = "default_max_iterations")]
+    pub max_iterations: usize,
+    /// Voxels with σt above this (1/world-unit) get SH grids (active voxels).
+    #[serde(default = "default_threshold")]
+    pub threshold: f64,
+}
+
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize, Serialize, clap::ValueEnum)]
+#[serde(rename_all = "snake_case")]
+pub enum LightMode {
+    #[default]
+    Fast,
+    Converged,
+}
+
+impl LightMode {
+    pub fn name(self) -> &'static str {
+        match self {
+            LightMode::Fast => "fast",
+            LightMode::Converged => "converged",
+        }
+    }
+}
+
+fn default_directions() -> usize {
+    64
+}
+fn default_tolerance() -> f64 {
+    1e-3
+}
+fn default_max_iterations() -> usize {
+    200
+}
+fn default_threshold() -> f64 {
+    1e-4
 }
 
 impl Default for Lighting {
     fn default() -> Self {
-        Lighting { effects: Vec::new(), bands: 3, albedo: 0.9, phase_g: 0.8 }
+        Lighting {
+            effects: Vec::new(),
+            bands: 3,
+            albedo: 0.9,
+            phase_g: 0.8,
+            mode: LightMode::Fast,
+            directions: default_directions(),
+            tolerance: default_tolerance(),
+            max_iterations: default_max_iterations(),
+            threshold: default_threshold(),
+        }
     }
 }
 
@@ -494,6 +548,12 @@ impl Scene {
         }
     }
 
+    /// The range checks of [`Scene::load`], for a scene changed after loading
+    /// (e.g. by command-line options); the error names the key.
+    pub fn validate_values(&self) -> Result<()> {
+        self.validate().map_err(|(key, msg)| anyhow!("{key}: {msg}"))
+    }
+
     /// Range checks serde cannot express; the error names the key (dotted path).
     fn validate(&self) -> std::result::Result<(), (String, String)> {
         let err = |key: &str, msg: String| Err((key.to_string(), msg));
@@ -614,6 +674,21 @@ impl Scene {
         }
         if !(lt.phase_g > -1.0 && lt.phase_g < 1.0) {
             return err("lighting.phase_g", format!("must be strictly between -1 and 1, got {}", lt.phase_g));
+        }
+        if !(6..=4096).contains(&lt.directions) {
+            return err("lighting.directions", format!("must be between 6 and 4096, got {}", lt.directions));
+        }
+        if !(lt.tolerance > 0.0 && lt.tolerance < 1.0) {
+            return err(
+                "lighting.tolerance",
+                format!("must be strictly between 0 and 1, got {}", lt.tolerance),
+            );
+        }
+        if lt.max_iterations == 0 {
+            return err("lighting.max_iterations", "must be at least 1".into());
+        }
+        if !(lt.threshold.is_finite() && lt.threshold >= 0.0) {
+            return err("lighting.threshold", format!("must be non-negative, got {}", lt.threshold));
         }
         if !nonzero_finite(self.sun.direction) {
             return err("sun.direction", "must be a finite, non-zero vector".into());

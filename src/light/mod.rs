@@ -1,11 +1,406 @@
 //! The light stage (section 5): per-voxel incident light as spherical
-//! harmonics.
+//! harmonics, from any density grid.
 //!
 //! - [`model`]: the light-transport model every method solves;
 //! - [`sh`]: the SH toolkit (basis, projection, HG lobes, windows, δ-M);
+//! - [`sweep`]: marching light through the grid slice by slice;
+//! - [`fast`]: the paper's one-sweep model (eq 12–19);
+//! - [`converged`]: multiple scattering iterated to a tolerance;
 //! - [`reference`]: a Monte Carlo path tracer of the same model, the
-//!   brute-force reference for tests and the accuracy report.
+//!   brute-force reference for tests and the accuracy report;
+//! - [`accuracy`]: `cumulus light-accuracy`, both modes against the reference;
+//! - [`command`]: `cumulus light`, a `.vdb` in, its SH grids out.
+//!
+//! Light is solved per unit-white component (sun, sky zenith weight, sky
+//! horizon weight; see [`model`]) and written as one set of `sh_<k>` grids
+//! per component: `sh_<k>` for the sun, `sky_zenith_sh_<k>` and
+//! `sky_horizon_sh_<k>` for the sky. The medium is grey, so a colour is
+//! `sun_color·sh + sky_zenith·sky_zenith_sh + sky_horizon·sky_horizon_sh`
+//! with the colours from the file's metadata: recolouring needs no relight.
 
+pub mod accuracy;
+pub mod command;
+pub mod converged;
+pub mod fast;
 pub mod model;
 pub mod reference;
 pub mod sh;
+pub mod sweep;
+
+use std::time::Instant;
+
+use anyhow::{ensure, Result};
+use glam::Vec3;
+use serde::Serialize;
+
+use crate::grid::ScalarGrid;
+use crate::scene::{LightEffect, LightMode, Scene};
+use crate::vdb::{Meta, Metadata, NamedGrid};
+use model::{Component, Environment, Medium};
+
+/// Which lighting effects run.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+pub struct Effects {
+    pub direct_sun: bool,
+    pub forward_scattering: bool,
+    pub backward_scattering: bool,
+    pub sky: bool,
+    pub ground: bool,
+}
+
+impl Effects {
+    pub fn from_list(list: &[LightEffect]) -> Effects {
+        let has = |e| list.contains(&e);
+        Effects {
+            direct_sun: has(LightEffect::DirectSun),
+            forward_scattering: has(LightEffect::ForwardScattering),
+            backward_scattering: has(LightEffect::BackwardScattering),
+            sky: has(LightEffect::Sky),
+            ground: has(LightEffect::Ground),
+        }
+    }
+    pub fn all() -> Effects {
+        Effects::from_list(&LightEffect::ALL)
+    }
+}
+
+/// One component's light: the diffuse SH coefficients per voxel
+/// (`[cell][k]`, everything but the unscattered sun) and the optical depth
+/// to the sun (for the sun's own delta, `T_sun·Y(sun)`).
+#[derive(Clone, Debug)]
+pub struct Lit {
+    pub diffuse: Vec<f32>,
+    pub tau_sun: Vec<f32>,
+    pub bands: usize,
+    /// The sun's direction when this component holds the direct sun.
+    pub sun: Option<Vec3>,
+}
+
+impl Lit {
+    pub fn new(diffuse: Vec<f32>, tau_sun: Vec<f32>, bands: usize, sun: Option<Vec3>) -> Lit {
+        Lit { diffuse, tau_sun, bands, sun }
+    }
+
+    /// All of the incident light's coefficients at `cell`: the diffuse
+    /// ones plus the projected sun delta.
+    pub fn coefficients(&self, cell: usize, out: &mut [f32]) {
+        let k = sh::coefficient_count(self.bands);
+        out[..k].copy_from_slice(&self.diffuse[k * cell..k * (cell + 1)]);
+        if let Some(sun) = self.sun {
+            let mut y = [0.0f32; 64];
+            sh::eval(self.bands, sun, &mut y);
+            let t = (-self.tau_sun[cell]).exp();
+            out[..k].iter_mut().zip(&y).for_each(|(c, y)| *c += t * y);
+        }
+    }
+
+    /// The phase-weighted incident light `J(x, d) = ∫ p(ω·d) L_in(ω) dω`
+    /// towards an eye looking along `d`, with the sun's single scatter
+    /// exact and the rest from SH, clamped at 0 (SH lobes ring).
+    pub fn in_scattered(&self, cell: usize, d: Vec3, g: f32) -> f32 {
+        let k = sh::coefficient_count(self.bands);
+        let mut y = [0.0f32; 64];
+        sh::eval(self.bands, d, &mut y);
+        let mut conv = y[..k].to_vec();
+        sh::convolve(&mut conv, &sh::hg_zonal(g, self.bands));
+        let diffuse: f32 = self.diffuse[k * cell..k * (cell + 1)].iter().zip(&conv).map(|(a, b)| a * b).sum();
+        let sun =
+            self.sun.map_or(0.0, |s| (-self.tau_sun[cell]).exp() * model::henyey_greenstein(g, s.dot(d)));
+        (diffuse + sun).max(0.0)
+    }
+}
+
+/// Everything the light stage needs, from a scene (or the command line).
+#[derive(Clone, Debug, Serialize)]
+pub struct Settings {
+    pub effects: Effects,
+    pub bands: usize,
+    pub albedo: f32,
+    pub g: f32,
+    pub mode: LightMode,
+    pub directions: usize,
+    pub tolerance: f64,
+    pub max_iterations: usize,
+    pub threshold: f32,
+    /// Unit vector towards the sun.
+    #[serde(serialize_with = "serialize_vec3")]
+    pub sun: Vec3,
+    /// Sun colour × intensity, and the sky's colours (metadata only: the
+    /// grids are for unit white light).
+    pub sun_color: [f32; 3],
+    pub sky_zenith: [f32; 3],
+    pub sky_horizon: [f32; 3],
+    pub ground_albedo: f32,
+}
+
+fn serialize_vec3<S: serde::Serializer>(v: &Vec3, s: S) -> std::result::Result<S::Ok, S::Error> {
+    v.to_array().serialize(s)
+}
+
+impl Settings {
+    pub fn from_scene(scene: &Scene) -> Settings {
+        let lt = &scene.lighting;
+        let f3 = |v: [f64; 3]| v.map(|c| c as f32);
+        Settings {
+            effects: Effects::from_list(&lt.effects),
+            bands: lt.bands,
+            albedo: lt.albedo as f32,
+            g: lt.phase_g as f32,
+            mode: lt.mode,
+            directions: lt.directions,
+            tolerance: lt.tolerance,
+            max_iterations: lt.max_iterations,
+            threshold: lt.threshold as f32,
+            sun: Vec3::from(f3(scene.sun.direction)).normalize(),
+            sun_color: f3(scene.sun.color).map(|c| c * scene.sun.intensity as f32),
+            sky_zenith: f3(scene.sky.zenith),
+            sky_horizon: f3(scene.sky.horizon),
+            ground_albedo: scene.ground.albedo as f32,
+        }
+    }
+
+    /// The components the effects call for.
+    pub fn components(&self) -> Vec<Component> {
+        let mut c = Vec::new();
+        // The sun lights the cloud directly or through the ground.
+        if self.effects.direct_sun || (self.effects.ground && self.sun.z > 0.0) {
+            c.push(Component::Sun);
+        }
+        if self.effects.sky {
+            c.extend([Component::SkyZenith, Component::SkyHorizon]);
+        }
+        c
+    }
+
+    pub fn environment(&self) -> Environment {
+        Environment { sun: self.sun, ground_albedo: self.effects.ground.then_some(self.ground_albedo) }
+    }
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct ComponentReport {
+    pub component: &'static str,
+    pub seconds: f64,
+    pub convergence: Option<converged::Convergence>,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct LightReport {
+    pub dims: [usize; 3],
+    pub bands: usize,
+    pub mode: LightMode,
+    pub directions: usize,
+    pub active_voxels: usize,
+    pub seconds: f64,
+    pub components: Vec<ComponentReport>,
+    /// The most negative in-scattered radiance before clamping, relative to
+    /// the same voxel's peak (over 64 view directions, active voxels), for
+    /// the sun component: how much the SH lobes ring.
+    pub worst_negative_lobe: f32,
+}
+
+impl LightReport {
+    pub fn to_text(&self) -> String {
+        let [x, y, z] = self.dims;
+        let mut t = format!(
+            "light {x}x{y}x{z}, {} bands, {} mode, {} directions, {} active voxels: {:.3} s\n",
+            self.bands,
+            self.mode.name(),
+            self.directions,
+            self.active_voxels,
+            self.seconds
+        );
+        for c in &self.components {
+            t += &format!("  {:<12} {:.3} s", c.component, c.seconds);
+            if let Some(v) = &c.convergence {
+                t += &format!(
+                    ", {} iterations, last change {:.2e}, estimated error {:.2e} (rho {:.3}){}",
+                    v.iterations,
+                    v.residual,
+                    v.estimated_error,
+                    v.rho,
+                    if v.converged { "" } else { " — NOT converged: max_iterations reached" }
+                );
+            }
+            t += "\n";
+        }
+        t + &format!(
+            "  worst negative lobe of the in-scattered light: {:.1}% of its voxel's peak (clamped to 0)\n",
+            100.0 * self.worst_negative_lobe
+        )
+    }
+}
+
+/// The light stage's result: one [`Lit`] per component.
+pub struct Lighting {
+    pub components: Vec<(Component, Lit)>,
+    pub report: LightReport,
+    pub settings: Settings,
+}
+
+/// Lights `density` (σt in 1/world-unit).
+pub fn light(density: &ScalarGrid, settings: &Settings) -> Result<Lighting> {
+    ensure!((1..=sh::MAX_BANDS).contains(&settings.bands), "SH bands must be 1..=8, got {}", settings.bands);
+    if let Some(n) = density.data().iter().position(|v| !(v.is_finite() && *v >= 0.0)) {
+        let [i, j, k] = density.coords(n);
+        anyhow::bail!("density is negative or not finite at voxel ({i}, {j}, {k}): {}", density.data()[n]);
+    }
+    let start = Instant::now();
+    let medium = Medium {
+        sigma_t: density.data(),
+        dims: density.dims(),
+        voxel_size: density.voxel_size() as f32,
+        albedo: settings.albedo,
+        g: settings.g,
+    };
+    let env = settings.environment();
+    let dirs = sh::Quadrature::fibonacci(settings.directions);
+    let mut components = Vec::new();
+    let mut reports = Vec::new();
+    for component in settings.components() {
+        let t = Instant::now();
+        let lit = fast::light(&medium, &env, component, &settings.effects, settings.bands, &dirs);
+        let (lit, convergence) = match settings.mode {
+            LightMode::Fast => (lit, None),
+            LightMode::Converged => {
+                let (lit, c) = converged::light(
+                    &medium,
+                    &env,
+                    component,
+                    &settings.effects,
+                    settings.bands,
+                    &dirs,
+                    lit,
+                    settings.tolerance,
+                    settings.max_iterations,
+                );
+                (lit, Some(c))
+            }
+        };
+        reports.push(ComponentReport {
+            component: component.name(),
+            seconds: t.elapsed().as_secs_f64(),
+            convergence,
+        });
+        components.push((component, lit));
+    }
+    let active: Vec<usize> =
+        (0..density.data().len()).filter(|&n| density.data()[n] > settings.threshold).collect();
+    let worst_negative_lobe =
+        components.first().map(|(_, lit)| worst_negative_lobe(lit, &active, settings.g)).unwrap_or(0.0);
+    let report = LightReport {
+        dims: density.dims(),
+        bands: settings.bands,
+        mode: settings.mode,
+        directions: settings.directions,
+        active_voxels: active.len(),
+        seconds: start.elapsed().as_secs_f64(),
+        components: reports,
+        worst_negative_lobe,
+    };
+    Ok(Lighting { components, report, settings: settings.clone() })
+}
+
+/// min/max of the unclamped in-scattered radiance over 64 view directions,
+/// worst over `cells` (0 when nothing is negative).
+fn worst_negative_lobe(lit: &Lit, cells: &[usize], g: f32) -> f32 {
+    use rayon::prelude::*;
+    let k = sh::coefficient_count(lit.bands);
+    let views = sh::Quadrature::fibonacci(64);
+    let zonal = sh::hg_zonal(g, lit.bands);
+    let conv: Vec<Vec<f32>> = views
+        .directions
+        .iter()
+        .map(|&d| {
+            let mut y = vec![0.0; k];
+            sh::eval(lit.bands, d, &mut y);
+            sh::convolve(&mut y, &zonal);
+            y
+        })
+        .collect();
+    cells
+        .par_iter()
+        .map(|&cell| {
+            let c = &lit.diffuse[k * cell..k * (cell + 1)];
+            let t = (-lit.tau_sun[cell]).exp();
+            let (mut lo, mut hi) = (f32::INFINITY, f32::NEG_INFINITY);
+            for (d, y) in views.directions.iter().zip(&conv) {
+                let sun = lit.sun.map_or(0.0, |s| t * model::henyey_greenstein(g, s.dot(*d)));
+                let v = sun + c.iter().zip(y).map(|(a, b)| a * b).sum::<f32>();
+                lo = lo.min(v);
+                hi = hi.max(v);
+            }
+            if hi > 0.0 && lo < 0.0 {
+                lo / hi
+            } else {
+                0.0
+            }
+        })
+        .reduce(|| 0.0, f32::min)
+}
+
+impl Lighting {
+    /// The SH grids of every component (coefficients of the whole incident
+    /// light, sun delta included), active where σt > threshold.
+    pub fn grids(&self, density: &ScalarGrid) -> Result<Vec<NamedGrid>> {
+        let k_count = sh::coefficient_count(self.settings.bands);
+        let cells = density.data().len();
+        let mut out = Vec::new();
+        for (component, lit) in &self.components {
+            let prefix = match component {
+                Component::Sun => String::new(),
+                c => format!("{}_", c.name()),
+            };
+            let mut data = vec![vec![0.0f32; cells]; k_count];
+            let mut c = [0.0f32; 64];
+            for n in 0..cells {
+                if density.data()[n] > self.settings.threshold {
+                    lit.coefficients(n, &mut c);
+                    for k in 0..k_count {
+                        data[k][n] = c[k];
+                    }
+                }
+            }
+            for (k, d) in data.into_iter().enumerate() {
+                let grid = ScalarGrid::from_vec(density.dims(), density.voxel_size(), density.origin(), d)?;
+                out.push(NamedGrid::fog(&format!("{prefix}sh_{k}"), grid));
+            }
+        }
+        Ok(out)
+    }
+
+    /// File metadata describing the SH grids and how they were made.
+    pub fn metadata(&self) -> Metadata {
+        let s = &self.settings;
+        let r = &self.report;
+        let mut m = Metadata::new();
+        let v3 = |v: [f32; 3]| Meta::Vec3(v.map(|c| c as f64));
+        m.insert("sh_bands".into(), Meta::Int(s.bands as i64));
+        m.insert("sh_basis".into(), Meta::String(sh::BASIS.into()));
+        let names: Vec<&str> = self.components.iter().map(|(c, _)| c.name()).collect();
+        m.insert("sh_components".into(), Meta::String(names.join(" ")));
+        m.insert(
+            "sh_recolor".into(),
+            Meta::String(
+                "grids are for unit white light: rgb = sun_color*sh_k + sky_zenith*sky_zenith_sh_k + \
+                 sky_horizon*sky_horizon_sh_k"
+                    .into(),
+            ),
+        );
+        m.insert("sun_direction".into(), v3(s.sun.to_array()));
+        m.insert("sun_color".into(), v3(s.sun_color));
+        m.insert("sky_zenith".into(), v3(s.sky_zenith));
+        m.insert("sky_horizon".into(), v3(s.sky_horizon));
+        m.insert("albedo".into(), Meta::Float(s.albedo as f64));
+        m.insert("phase_g".into(), Meta::Float(s.g as f64));
+        m.insert("light_mode".into(), Meta::String(s.mode.name().into()));
+        m.insert("light_directions".into(), Meta::Int(s.directions as i64));
+        let conv = r.components.iter().filter_map(|c| c.convergence.as_ref());
+        let iterations = conv.clone().map(|c| c.iterations).max().unwrap_or(0);
+        let residual = conv.clone().map(|c| c.residual).fold(0.0, f64::max);
+        m.insert("light_iterations".into(), Meta::Int(iterations as i64));
+        m.insert("light_residual".into(), Meta::Float(residual));
+        m.insert("light_worst_negative_lobe".into(), Meta::Float(r.worst_negative_lobe as f64));
+        m
+    }
+}

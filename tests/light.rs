@@ -1,0 +1,260 @@
+//! The light stage's physics: empty space, slab transmittance, energy
+//! conservation, symmetry, the hard cases, and both modes against the Monte
+//! Carlo reference.
+
+use cumulus::grid::ScalarGrid;
+use cumulus::light::accuracy::{self, AccuracySettings};
+use cumulus::light::model::Component;
+use cumulus::light::{self, sh, Effects, Lighting, Settings};
+use cumulus::scene::LightMode;
+use glam::Vec3;
+
+fn settings(mode: LightMode) -> Settings {
+    Settings {
+        effects: Effects::all(),
+        bands: 3,
+        albedo: 0.9,
+        g: 0.6,
+        mode,
+        directions: 64,
+        tolerance: 1e-4,
+        max_iterations: 400,
+        threshold: 0.0,
+        sun: Vec3::new(0.3, 0.2, 0.93).normalize(),
+        sun_color: [1.0; 3],
+        sky_zenith: [0.2; 3],
+        sky_horizon: [0.4; 3],
+        ground_albedo: 0.3,
+    }
+}
+
+fn grid(dims: [usize; 3], f: impl Fn(usize, usize, usize) -> f32) -> ScalarGrid {
+    let data = (0..dims.iter().product())
+        .map(|n| f(n % dims[0], (n / dims[0]) % dims[1], n / (dims[0] * dims[1])))
+        .collect();
+    ScalarGrid::from_vec(dims, 1.0, [0.0; 3], data).unwrap()
+}
+
+fn component(l: &Lighting, c: Component) -> &light::Lit {
+    &l.components.iter().find(|(k, _)| *k == c).expect("component was lit").1
+}
+
+fn coefficients(lit: &light::Lit, cell: usize) -> Vec<f32> {
+    let mut c = vec![0.0; sh::coefficient_count(lit.bands)];
+    lit.coefficients(cell, &mut c);
+    c
+}
+
+#[test]
+fn a_voxel_in_empty_space_sees_only_the_sun_the_sky_and_the_ground() {
+    let s = settings(LightMode::Fast);
+    let env = s.environment();
+    let q = sh::Quadrature::fibonacci(s.directions);
+    for mode in [LightMode::Fast, LightMode::Converged] {
+        // One voxel of negligible density in the middle of clear air.
+        let density = grid([5, 5, 5], |i, j, k| if (i, j, k) == (2, 2, 2) { 1e-9 } else { 0.0 });
+        let lit = light::light(&density, &Settings { mode, ..s.clone() }).unwrap();
+        let cell = 2 + 5 * (2 + 5 * 2);
+        for c in [Component::Sun, Component::SkyZenith, Component::SkyHorizon] {
+            let got = coefficients(component(&lit, c), cell);
+            // The background projected with the same directions, plus the
+            // sun's delta T·Y(sun) with T = 1.
+            let mut want = sh::project(s.bands, |w| env.background(c, w), &q);
+            if c == Component::Sun {
+                let mut y = vec![0.0; 9];
+                sh::eval(3, s.sun, &mut y);
+                want.iter_mut().zip(&y).for_each(|(a, b)| *a += b);
+            }
+            for (k, (a, b)) in got.iter().zip(&want).enumerate() {
+                assert!((a - b).abs() < 1e-5, "{mode:?} {c:?} sh_{k}: {a} vs {b}");
+            }
+            // And the exact integral of the background, to the quadrature's accuracy.
+            let exact = sh::project(s.bands, |w| env.background(c, w), &sh::Quadrature::exact(200));
+            let delta = if c == Component::Sun { 0.282095 } else { 0.0 };
+            assert!((got[0] - delta - exact[0]).abs() < 0.03 * exact[0].abs().max(0.01), "{c:?}");
+        }
+    }
+}
+
+#[test]
+fn transmittance_through_a_slab_is_exp_minus_tau() {
+    // Albedo 0: the sun component is its beam alone, sh_0 = T·Y00.
+    let dims = [6, 6, 10];
+    let sigma = 0.7f32;
+    let density = grid(dims, |_, _, _| sigma);
+    for (sun, from_top) in [(Vec3::Z, true), (Vec3::NEG_Z, false)] {
+        let s = Settings {
+            albedo: 0.0,
+            sun,
+            effects: Effects { sky: false, ground: false, ..Effects::all() },
+            ..settings(LightMode::Fast)
+        };
+        let lit = light::light(&density, &s).unwrap();
+        let sun_lit = component(&lit, Component::Sun);
+        for k in 0..dims[2] {
+            let depth = if from_top { dims[2] - 1 - k } else { k };
+            let tau = sigma * (depth as f32 + 0.5);
+            let cell = 2 + 6 * (3 + 6 * k);
+            let t = coefficients(sun_lit, cell)[0] / 0.282_094_8;
+            let want = (-tau).exp();
+            assert!((t - want).abs() <= 1e-4 * want, "{sun:?} layer {k}: {t} vs {want}");
+        }
+    }
+}
+
+#[test]
+fn albedo_one_in_a_uniform_light_field_creates_no_light() {
+    // Sky zenith + horizon weights sum to 1 above the horizon, and a ground
+    // of albedo 1 returns exactly 1 below it: unit radiance from every
+    // direction. A conservative medium in that field changes nothing, so
+    // the converged fluence must stay 4π everywhere.
+    let density = grid([10, 10, 10], |i, j, k| {
+        let d = Vec3::new(i as f32 - 4.5, j as f32 - 4.5, k as f32 - 4.5).length();
+        if d < 4.0 {
+            3.0
+        } else {
+            0.0
+        }
+    });
+    let s = Settings {
+        albedo: 1.0,
+        ground_albedo: 1.0,
+        effects: Effects { direct_sun: false, ..Effects::all() },
+        sun: Vec3::new(0.0, 0.0, -1.0),
+        tolerance: 1e-5,
+        ..settings(LightMode::Converged)
+    };
+    let lit = light::light(&density, &s).unwrap();
+    let (z, h) = (component(&lit, Component::SkyZenith), component(&lit, Component::SkyHorizon));
+    let mut worst: f32 = 0.0;
+    for n in 0..1000 {
+        if density.data()[n] > 0.0 {
+            let fluence = (4.0 * std::f32::consts::PI).sqrt() * (z.diffuse[9 * n] + h.diffuse[9 * n]);
+            let rel = fluence / (4.0 * std::f32::consts::PI) - 1.0;
+            worst = worst.max(rel.abs());
+        }
+    }
+    println!("albedo 1, unit field: worst |fluence/4π − 1| = {worst:.2e}");
+    assert!(worst < 5e-3, "light created or lost: {worst}");
+    let c = lit.report.components[0].convergence.as_ref().unwrap();
+    assert!(c.converged, "{c:?}");
+}
+
+#[test]
+fn a_symmetric_scene_lights_symmetrically() {
+    // Sun straight down onto a sphere: mirror images in x and y agree.
+    let n = 9;
+    let density = grid([n; 3], |i, j, k| {
+        let d = Vec3::new(i as f32 - 4.0, j as f32 - 4.0, k as f32 - 4.0).length();
+        (2.0 - 0.5 * d).max(0.0)
+    });
+    let q = sh::Quadrature::exact(12);
+    for mode in [LightMode::Fast, LightMode::Converged] {
+        let s = Settings {
+            sun: Vec3::Z,
+            directions: q.directions.len(),
+            effects: Effects { sky: false, ground: false, ..Effects::all() },
+            ..settings(mode)
+        };
+        let lit = light::light(&density, &s).unwrap();
+        let sun = component(&lit, Component::Sun);
+        let at = |i: usize, j: usize, k: usize| sun.diffuse[9 * (i + n * (j + n * k))];
+        let mut worst: f32 = 0.0;
+        let peak = (0..n * n * n).map(|c| sun.diffuse[9 * c]).fold(0.0, f32::max);
+        for k in 0..n {
+            for j in 0..n {
+                for i in 0..n {
+                    worst = worst.max((at(i, j, k) - at(n - 1 - i, j, k)).abs() / peak);
+                    worst = worst.max((at(i, j, k) - at(i, n - 1 - j, k)).abs() / peak);
+                }
+            }
+        }
+        println!("{mode:?}: worst mirror asymmetry of sh_0 = {worst:.2e} of the peak");
+        assert!(worst < 0.03, "{mode:?}: {worst}");
+    }
+}
+
+#[test]
+fn hard_cases_stay_finite_and_non_negative() {
+    let sphere = |n: usize, sigma: f32| {
+        grid([n; 3], move |i, j, k| {
+            let c = (n as f32 - 1.0) / 2.0;
+            let d = Vec3::new(i as f32 - c, j as f32 - c, k as f32 - c).length();
+            if d <= 0.4 * n as f32 {
+                sigma
+            } else {
+                0.0
+            }
+        })
+    };
+    let cases: Vec<(&str, ScalarGrid, Settings)> = vec![
+        ("g = 0", sphere(8, 1.0), Settings { g: 0.0, ..settings(LightMode::Fast) }),
+        ("g = 0.99", sphere(8, 1.0), Settings { g: 0.99, ..settings(LightMode::Fast) }),
+        ("albedo 1", sphere(8, 2.0), Settings { albedo: 1.0, ..settings(LightMode::Fast) }),
+        ("tau 1e4 per voxel", sphere(8, 1e4), Settings { albedo: 1.0, ..settings(LightMode::Fast) }),
+        (
+            "grazing sun",
+            sphere(8, 1.0),
+            Settings { sun: Vec3::new(1.0, 0.0, 1e-3).normalize(), ..settings(LightMode::Fast) },
+        ),
+        ("sun along +z", sphere(8, 1.0), Settings { sun: Vec3::Z, ..settings(LightMode::Fast) }),
+        ("sun along -z", sphere(8, 1.0), Settings { sun: Vec3::NEG_Z, ..settings(LightMode::Fast) }),
+        ("empty grid", grid([6, 6, 6], |_, _, _| 0.0), settings(LightMode::Fast)),
+        ("one voxel", grid([1, 1, 1], |_, _, _| 2.0), settings(LightMode::Fast)),
+        (
+            "cloud touching the border",
+            grid([6, 7, 5], |i, _, _| if i < 3 { 2.0 } else { 0.0 }),
+            settings(LightMode::Fast),
+        ),
+    ];
+    for (name, density, s) in cases {
+        for mode in [LightMode::Fast, LightMode::Converged] {
+            let s = Settings { mode, max_iterations: 60, ..s.clone() };
+            let lit = light::light(&density, &s).unwrap_or_else(|e| panic!("{name}: {e:#}"));
+            let views = sh::Quadrature::fibonacci(32);
+            for (c, l) in &lit.components {
+                for n in 0..density.data().len() {
+                    let coeffs = coefficients(l, n);
+                    assert!(
+                        coeffs.iter().all(|v| v.is_finite()),
+                        "{name} {mode:?} {c:?} cell {n}: {coeffs:?}"
+                    );
+                    assert!(coeffs[0] >= 0.0, "{name} {mode:?} {c:?} cell {n}: c00 = {}", coeffs[0]);
+                    for d in &views.directions {
+                        let j = l.in_scattered(n, *d, s.g);
+                        assert!(j.is_finite() && j >= 0.0, "{name} {mode:?} {c:?} cell {n}: J = {j}");
+                    }
+                }
+            }
+            println!(
+                "{name} ({mode:?}): worst negative lobe {:.1}% of its voxel's peak",
+                100.0 * lit.report.worst_negative_lobe
+            );
+        }
+    }
+}
+
+#[test]
+fn converged_is_closer_to_monte_carlo_than_fast_and_both_within_their_bounds() {
+    // Test-sized: 10³ spheres, every other voxel, 2048 paths (the full-size
+    // figures come from `cumulus light-accuracy`). Measured at this size:
+    // converged fluence error 0.11 / 0.06 / 0.21 (thin / medium / thick;
+    // the reference's own noise 0.10 / 0.05 / 0.04), fast 0.23 / 0.20 /
+    // 0.40. The bounds leave room for the reference's noise, not for a
+    // method that got worse.
+    let s = AccuracySettings { size: 10, stride: 2, paths: 2048, ..Default::default() };
+    let results = accuracy::run(&s).unwrap();
+    print!("{}", accuracy::to_text(&s, &results));
+    for c in &results {
+        let (fast, conv) = (&c.methods[0], &c.methods[1]);
+        let (fast_bound, conv_bound) = match c.cloud {
+            "thin" => (0.35, 0.2),
+            "medium" => (0.3, 0.12),
+            _ => (0.55, 0.3),
+        };
+        assert!(conv.fluence < conv_bound, "{}: converged fluence error {}", c.cloud, conv.fluence);
+        assert!(fast.fluence < fast_bound, "{}: fast fluence error {}", c.cloud, fast.fluence);
+        assert!(conv.fluence < fast.fluence, "{}: converged should beat fast", c.cloud);
+        assert!(conv.in_scattered[1] < 0.3, "{}: converged J across {}", c.cloud, conv.in_scattered[1]);
+    }
+}
