@@ -210,6 +210,9 @@ fn run(cli: Cli) -> Result<()> {
                         sim.water_initial, sim.water_injected, sim.water_final, sim.max_cloud_water
                     );
                 }
+                for l in &report.lighting {
+                    print!("{}", l.to_text());
+                }
                 for p in &report.outputs {
                     println!("wrote {}", p.display());
                 }
@@ -321,7 +324,8 @@ fn run(cli: Cli) -> Result<()> {
             if !(4..=64).contains(&size) || paths == 0 || !(1..=8).contains(&bands) || directions < 6 {
                 bail!("--size must be 4..=64, --paths at least 1, --bands 1..=8, --directions at least 6");
             }
-            let s = light::accuracy::AccuracySettings { size, paths, bands, directions, ..Default::default() };
+            let s =
+                light::accuracy::AccuracySettings { size, paths, bands, directions, ..Default::default() };
             let results = light::accuracy::run(&s)?;
             if json {
                 print_json(&results)?;

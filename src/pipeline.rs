@@ -8,7 +8,7 @@ use serde::Serialize;
 
 use crate::grid::{ScalarGrid, VectorGrid};
 use crate::plan::{Plan, Stage};
-use crate::scene::{OutputGrid, Scene, SimEffect};
+use crate::scene::{LightEffect, OutputGrid, Scene, SimEffect};
 use crate::simulate::{SimReport, Simulation};
 use crate::vdb::{self, Meta, Metadata, NamedGrid, Region, WriteOptions};
 
@@ -25,6 +25,8 @@ pub struct RunReport {
     pub outputs: Vec<PathBuf>,
     /// One report per simulated cloud.
     pub simulation: Vec<SimReport>,
+    /// One report per lit cloud.
+    pub lighting: Vec<crate::light::LightReport>,
 }
 
 /// What the stages have produced so far.
@@ -34,25 +36,35 @@ struct Products {
     vapor: Option<ScalarGrid>,
     temperature: Option<ScalarGrid>,
     velocity: Option<VectorGrid>,
+    /// The light stage's SH coefficients.
+    lighting: Option<crate::light::Lighting>,
     /// Metadata describing how the grids were made.
     metadata: Metadata,
 }
 
 impl Products {
-    fn grid(&self, g: OutputGrid) -> Option<NamedGrid> {
-        match g {
-            OutputGrid::Density => self.density.clone().map(|d| NamedGrid::fog("density", d)),
-            OutputGrid::Vapor => self.vapor.clone().map(|d| NamedGrid::fog("vapor", d)),
-            OutputGrid::Temperature => self.temperature.clone().map(|d| NamedGrid::fog("temperature", d)),
-            OutputGrid::Velocity => self.velocity.clone().map(|v| NamedGrid::vector("velocity", v)),
-            OutputGrid::Sh => None,
-        }
+    /// The grids an output name stands for (`sh`: every SH grid), or None
+    /// when no stage made them.
+    fn grids(&self, g: OutputGrid) -> Result<Option<Vec<NamedGrid>>> {
+        let one = |g: Option<NamedGrid>| g.map(|g| vec![g]);
+        Ok(match g {
+            OutputGrid::Density => one(self.density.clone().map(|d| NamedGrid::fog("density", d))),
+            OutputGrid::Vapor => one(self.vapor.clone().map(|d| NamedGrid::fog("vapor", d))),
+            OutputGrid::Temperature => {
+                one(self.temperature.clone().map(|d| NamedGrid::fog("temperature", d)))
+            }
+            OutputGrid::Velocity => one(self.velocity.clone().map(|v| NamedGrid::vector("velocity", v))),
+            OutputGrid::Sh => match (&self.lighting, &self.density) {
+                (Some(l), Some(d)) => Some(l.grids(d)?),
+                _ => None,
+            },
+        })
     }
 }
 
 pub fn run(scene: &Scene, plan: Plan) -> Result<RunReport> {
     // Refuse before any work what this build cannot finish.
-    for stage in [Stage::Light, Stage::Render] {
+    for stage in [Stage::Render] {
         if plan.runs(stage) {
             bail!(
                 "the scene's outputs need the {} stage ({}), which this build of cumulus does not have yet; \
@@ -67,6 +79,7 @@ pub fn run(scene: &Scene, plan: Plan) -> Result<RunReport> {
     let mut times = Vec::new();
     let mut outputs = Vec::new();
     let mut simulation = Vec::new();
+    let mut lighting = Vec::new();
     for stage in Stage::ALL {
         if !plan.runs(stage) || stage == Stage::Report {
             continue;
@@ -92,7 +105,23 @@ pub fn run(scene: &Scene, plan: Plan) -> Result<RunReport> {
                     clouds.push((name, products));
                 }
             }
-            Stage::Light | Stage::Render => unreachable!("refused above"),
+            Stage::Light => {
+                let mut settings = crate::light::Settings::from_scene(scene);
+                settings.effects = crate::light::Effects::from_list(
+                    &LightEffect::ALL.into_iter().filter(|e| plan.runs_light_effect(*e)).collect::<Vec<_>>(),
+                );
+                for (name, products) in &mut clouds {
+                    let density = products.density.as_ref().expect("the plan lights only a density");
+                    let lit = crate::light::light(density, &settings).with_context(|| match name {
+                        Some(n) => format!("lighting cloud '{n}'"),
+                        None => "lighting".to_string(),
+                    })?;
+                    products.metadata.extend(lit.metadata());
+                    lighting.push(lit.report.clone());
+                    products.lighting = Some(lit);
+                }
+            }
+            Stage::Render => unreachable!("refused above"),
             Stage::Export => {
                 for (name, products) in &clouds {
                     outputs.extend(export(scene, name.as_deref(), products, None)?);
@@ -102,7 +131,7 @@ pub fn run(scene: &Scene, plan: Plan) -> Result<RunReport> {
         }
         times.push(StageTime { stage, seconds: start.elapsed().as_secs_f64() });
     }
-    let mut report = RunReport { plan, times, outputs, simulation };
+    let mut report = RunReport { plan, times, outputs, simulation, lighting };
     if let Some(r) = &scene.output.report {
         let path = scene.resolve(&r.path);
         report.outputs.push(path.clone());
@@ -125,14 +154,14 @@ fn export(
 ) -> Result<Vec<PathBuf>> {
     let mut written = Vec::new();
     for out in &scene.output.vdb {
-        let grids: Vec<Option<NamedGrid>> = out.grids.iter().map(|g| products.grid(*g)).collect();
+        let grids = out.grids.iter().map(|g| products.grids(*g)).collect::<Result<Vec<_>>>()?;
         if frame.is_some() && grids.iter().any(Option::is_none) {
             continue;
         }
         let mut named = Vec::new();
         for (g, grid) in out.grids.iter().zip(grids) {
             match grid {
-                Some(grid) => named.push(grid),
+                Some(grid) => named.extend(grid),
                 None => {
                     bail!("output {}: no stage of this run produced grid '{}'", out.path.display(), g.name())
                 }
@@ -207,6 +236,7 @@ fn products_of(scene: &Scene, effects: &[SimEffect], sim: &Simulation) -> Produc
         vapor: Some(sim.vapor()),
         temperature: Some(sim.temperature()),
         velocity: Some(sim.velocity()),
+        lighting: None,
         metadata: m,
     }
 }

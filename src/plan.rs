@@ -264,8 +264,11 @@ pub fn make_plan(scene: &Scene) -> Result<Plan> {
     let clouds = scene.clouds.len().max(1) as u64;
     let mut floats_per_cell = if simulate { SIM_FLOATS_PER_CELL } else { 1 };
     if wants_light {
-        // SH coefficients plus the density they are computed from.
-        floats_per_cell += (scene.lighting.bands * scene.lighting.bands) as u64 + 1;
+        // SH coefficients of up to three light components (twice over while
+        // converging), their output grids, and optical depths and density.
+        let coeffs = 3 * (scene.lighting.bands * scene.lighting.bands) as u64;
+        let converging = u64::from(scene.lighting.mode == crate::scene::LightMode::Converged);
+        floats_per_cell += coeffs * (2 + converging) + 4;
     }
     let estimated_bytes = cells.saturating_mul(floats_per_cell * 4 + (clouds - 1) * 24);
     if load.is_none() {

@@ -294,8 +294,8 @@ fn simulate_command_runs_only_the_simulation() {
     let text = small_scene(outputs).replace("steps = 300", "steps = 30");
     let path = dir.path().join("scene.toml");
     std::fs::write(&path, &text).unwrap();
-    // `run` needs the light stage for sh grids and the preview...
-    assert_clean_failure(&cumulus(&["run", path.to_str().unwrap()]), &["light"]);
+    // `run` needs the render stage for the preview...
+    assert_clean_failure(&cumulus(&["run", path.to_str().unwrap()]), &["render"]);
     // ...`simulate` drops those outputs and writes the simulation's grids.
     let o = cumulus(&["simulate", path.to_str().unwrap(), "--json"]);
     assert!(o.status.success(), "{}", stderr(&o));
@@ -306,7 +306,7 @@ fn simulate_command_runs_only_the_simulation() {
 
 #[test]
 fn every_command_has_help() {
-    for cmd in ["run", "simulate", "plan", "scene", "info", "convert"] {
+    for cmd in ["run", "simulate", "plan", "scene", "info", "convert", "light", "light-accuracy"] {
         let o = cumulus(&[cmd, "--help"]);
         assert!(o.status.success() && stdout(&o).contains("Usage"), "{cmd}: {}", stderr(&o));
     }

@@ -1,0 +1,461 @@
+//! `cargo bench --bench light`: the light stage (`light::light`) on an
+//! optically thick test cloud at n³ for 1–4 SH bands, fast and converged
+//! modes, against a streaming floor measured in the same run. Targets (the
+//! issue): the fast mode at 128³ with 3 bands in under 2 s; peak memory under
+//! 2 GB.
+//!
+//! The cloud is `light::accuracy::sphere(n, 20)`: a sphere of radius 0.4·n
+//! with a smooth edge and optical diameter τ = 20 through its centre, voxel
+//! size 1. The settings are every effect (`Effects::all()`: direct sun,
+//! forward and backward scattering, sky, ground — so three components are
+//! solved: sun, sky zenith, sky horizon), albedo 0.9, g 0.6, 64 directions,
+//! tolerance 1e-3, threshold 0, sun along normalize(0.4, −0.3, 0.87), white
+//! sun, sky zenith (0.1, 0.16, 0.32), horizon (0.3, 0.36, 0.45), ground
+//! albedo 0.3; only `bands` and `mode` vary.
+//!
+//! The floor is one streaming pass over the output's size: allocating and
+//! filling, in parallel with rayon, a `Vec<f32>` of bands² × 3 components ×
+//! n³ values (the SH coefficients every component writes), so it counts the
+//! page faults of fresh memory as the light stage's own output does. It is
+//! the least work any method producing that output could do; each
+//! configuration's time is printed as a multiple of it ("×floor"), the floor
+//! of the same n and band count, measured just before the configuration (so
+//! under the same machine load).
+//!
+//! Times: the fast mode is the median of `CUMULUS_BENCH_REPS` calls (wall
+//! time around `light::light`, which includes its input check, the active
+//! voxel list and the negative-lobe scan); per component the median of the
+//! `LightReport` timers over the same calls, and "other" is the wall time
+//! minus the components' sum. The converged mode (which starts from the fast
+//! mode's result, per component) runs once, and reports per component the
+//! iterations and the estimated remaining error
+//! (`report.components[i].convergence`); a progress line goes to stderr as
+//! each configuration finishes.
+//!
+//! Memory: the process's peak RSS (VmHWM) per configuration, reset through
+//! /proc/self/clear_refs just before it (after its floor's buffer is freed),
+//! so it is the configuration's own peak plus what the process already held
+//! (the density grid, n³ × 4 B). The SH output's raw size (bands² × 3 × n³ ×
+//! 4 B; `Lit` also holds one optical depth per voxel and component) is
+//! printed beside it. Nothing is asserted.
+//!
+//! Environment:
+//! - `CUMULUS_BENCH_SIZES` lattice sizes per axis (default `64,128`);
+//! - `CUMULUS_BENCH_BANDS` SH band counts (default `1,2,3,4`);
+//! - `CUMULUS_BENCH_MODES` `fast`, `converged` or both (default `fast,converged`);
+//! - `CUMULUS_BENCH_REPS` fast-mode calls per configuration (default 3);
+//! - `CUMULUS_BENCH_FLOOR_REPS` floor passes per configuration (default 5);
+//! - `CUMULUS_BENCH_MAX_ITERATIONS` the converged mode's `max_iterations`
+//!   (default 200, the scene default); a converged run stopped by it is
+//!   marked "NOT converged".
+//!
+//! All fast configurations run first, then the converged ones (the slow part).
+
+use std::time::Instant;
+
+mod common;
+
+use common::{load_average, machine, median};
+use cumulus::grid::ScalarGrid;
+use cumulus::light::{self, accuracy, Effects, Settings};
+use cumulus::scene::LightMode;
+use glam::Vec3;
+use rayon::prelude::*;
+
+/// Light components `Effects::all()` solves (sun, sky zenith, sky horizon).
+const COMPONENTS: usize = 3;
+/// The issue's targets.
+const TARGET_SECONDS: f64 = 2.0;
+const TARGET_BYTES: f64 = 2e9;
+
+fn env_usize(name: &str, default: usize) -> usize {
+    match std::env::var(name) {
+        Ok(s) => s.trim().parse().unwrap_or_else(|_| panic!("{name}={s:?} is not a whole number")),
+        Err(_) => default,
+    }
+}
+
+fn env_list(name: &str, default: &str) -> Vec<String> {
+    let s = std::env::var(name).unwrap_or_else(|_| default.to_string());
+    s.split(',').map(|p| p.trim().to_string()).filter(|p| !p.is_empty()).collect()
+}
+
+fn env_numbers(name: &str, default: &str) -> Vec<usize> {
+    env_list(name, default)
+        .iter()
+        .map(|p| p.parse().unwrap_or_else(|_| panic!("{name}: {p:?} is not a whole number")))
+        .collect()
+}
+
+fn modes() -> Vec<LightMode> {
+    env_list("CUMULUS_BENCH_MODES", "fast,converged")
+        .iter()
+        .map(|m| match m.as_str() {
+            "fast" => LightMode::Fast,
+            "converged" => LightMode::Converged,
+            other => panic!("CUMULUS_BENCH_MODES: {other:?} is neither fast nor converged"),
+        })
+        .collect()
+}
+
+/// A `Vm*` line of /proc/self/status, in bytes.
+fn vm_bytes(key: &str) -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with(key))?;
+    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024)
+}
+
+/// Resets VmHWM to the current RSS (Linux ≥ 4.0: `echo 5 > clear_refs`).
+fn reset_peak_rss() -> bool {
+    std::fs::write("/proc/self/clear_refs", "5").is_ok()
+}
+
+fn mib(bytes: f64) -> f64 {
+    bytes / (1u64 << 20) as f64
+}
+
+fn settings(bands: usize, mode: LightMode, max_iterations: usize) -> Settings {
+    Settings {
+        effects: Effects::all(),
+        bands,
+        albedo: 0.9,
+        g: 0.6,
+        mode,
+        directions: 64,
+        tolerance: 1e-3,
+        max_iterations,
+        threshold: 0.0,
+        sun: Vec3::new(0.4, -0.3, 0.87).normalize(),
+        sun_color: [1.0; 3],
+        sky_zenith: [0.1, 0.16, 0.32],
+        sky_horizon: [0.3, 0.36, 0.45],
+        ground_albedo: 0.3,
+    }
+}
+
+/// Values of the SH output: bands² coefficients × components × voxels.
+fn output_values(n: usize, bands: usize) -> usize {
+    bands * bands * COMPONENTS * n * n * n
+}
+
+/// One streaming pass: allocate and fill `len` floats in parallel; seconds.
+fn floor_pass(len: usize) -> f64 {
+    let start = Instant::now();
+    let mut v: Vec<f32> = Vec::with_capacity(len);
+    (0..len).into_par_iter().map(|i| (i & 1023) as f32).collect_into_vec(&mut v);
+    std::hint::black_box(&v[len / 2]);
+    let s = start.elapsed().as_secs_f64();
+    drop(v);
+    s
+}
+
+struct ComponentResult {
+    name: &'static str,
+    seconds: f64,
+    iterations: Option<usize>,
+    estimated_error: Option<f64>,
+    converged: Option<bool>,
+}
+
+struct Measured {
+    n: usize,
+    bands: usize,
+    mode: LightMode,
+    runs: usize,
+    seconds: f64,
+    seconds_lo: f64,
+    seconds_hi: f64,
+    components: Vec<ComponentResult>,
+    floor: f64,
+    floor_lo: f64,
+    floor_hi: f64,
+    peak_rss: Option<u64>,
+    peak_is_own: bool,
+    active_voxels: usize,
+}
+
+impl Measured {
+    fn ratio(&self) -> f64 {
+        self.seconds / self.floor
+    }
+    fn components_sum(&self) -> f64 {
+        self.components.iter().map(|c| c.seconds).sum()
+    }
+    fn other(&self) -> f64 {
+        (self.seconds - self.components_sum()).max(0.0)
+    }
+    fn joined<T>(&self, f: impl Fn(&ComponentResult) -> Option<T>, show: impl Fn(T) -> String) -> String {
+        let parts: Vec<String> = self.components.iter().filter_map(|c| f(c).map(&show)).collect();
+        if parts.is_empty() {
+            "–".into()
+        } else {
+            parts.join(" / ")
+        }
+    }
+    fn iterations(&self) -> String {
+        self.joined(
+            |c| c.iterations.map(|i| (i, c.converged.unwrap_or(true))),
+            |(i, ok)| {
+                if ok {
+                    i.to_string()
+                } else {
+                    format!("{i}!")
+                }
+            },
+        )
+    }
+    fn errors(&self) -> String {
+        self.joined(|c| c.estimated_error, |e| format!("{e:.1e}"))
+    }
+}
+
+fn measure(
+    density: &ScalarGrid,
+    n: usize,
+    bands: usize,
+    mode: LightMode,
+    reps: usize,
+    floor_reps: usize,
+    max_iterations: usize,
+) -> Measured {
+    // The floor first, under the same load, and freed before the peak reset.
+    let floors: Vec<f64> = (0..floor_reps).map(|_| floor_pass(output_values(n, bands))).collect();
+    let (floor_lo, floor_hi) = min_max(&floors);
+
+    let s = settings(bands, mode, max_iterations);
+    let runs = if mode == LightMode::Fast { reps } else { 1 };
+    let peak_is_own = reset_peak_rss();
+    let mut walls = Vec::with_capacity(runs);
+    let mut per_component: Vec<Vec<f64>> = Vec::new();
+    let mut last = None;
+    for _ in 0..runs {
+        let start = Instant::now();
+        let lit = light::light(density, &s).expect("the light stage runs");
+        walls.push(start.elapsed().as_secs_f64());
+        per_component.resize(lit.report.components.len(), Vec::new());
+        for (v, c) in per_component.iter_mut().zip(&lit.report.components) {
+            v.push(c.seconds);
+        }
+        std::hint::black_box(&lit.components[0].1.diffuse[lit.components[0].1.diffuse.len() / 2]);
+        last = Some(lit.report);
+        // `lit` (the SH output) is dropped here, before the next call.
+    }
+    let peak_rss = vm_bytes("VmHWM:");
+    let report = last.expect("at least one run");
+    let components = report
+        .components
+        .iter()
+        .zip(&per_component)
+        .map(|(c, secs)| ComponentResult {
+            name: c.component,
+            seconds: median(secs),
+            iterations: c.convergence.as_ref().map(|v| v.iterations),
+            estimated_error: c.convergence.as_ref().map(|v| v.estimated_error),
+            converged: c.convergence.as_ref().map(|v| v.converged),
+        })
+        .collect();
+    let (seconds_lo, seconds_hi) = min_max(&walls);
+    Measured {
+        n,
+        bands,
+        mode,
+        runs,
+        seconds: median(&walls),
+        seconds_lo,
+        seconds_hi,
+        components,
+        floor: median(&floors),
+        floor_lo,
+        floor_hi,
+        peak_rss,
+        peak_is_own,
+        active_voxels: report.active_voxels,
+    }
+}
+
+fn min_max(v: &[f64]) -> (f64, f64) {
+    v.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), x| (l.min(*x), h.max(*x)))
+}
+
+fn main() {
+    // `cargo bench` passes `--bench`; a filter argument has nothing to select here.
+    let sizes = env_numbers("CUMULUS_BENCH_SIZES", "64,128");
+    let bands = env_numbers("CUMULUS_BENCH_BANDS", "1,2,3,4");
+    let modes = modes();
+    let reps = env_usize("CUMULUS_BENCH_REPS", 3).max(1);
+    let floor_reps = env_usize("CUMULUS_BENCH_FLOOR_REPS", 5).max(1);
+    let max_iterations = env_usize("CUMULUS_BENCH_MAX_ITERATIONS", 200).max(1);
+    assert!(!sizes.is_empty() && sizes.iter().all(|&n| n >= 4), "CUMULUS_BENCH_SIZES: sizes of at least 4");
+    assert!(
+        !bands.is_empty() && bands.iter().all(|b| (1..=light::sh::MAX_BANDS).contains(b)),
+        "CUMULUS_BENCH_BANDS: band counts 1..={}",
+        light::sh::MAX_BANDS
+    );
+    assert!(!modes.is_empty(), "CUMULUS_BENCH_MODES: at least one mode");
+    let (nproc, cpu) = machine();
+    println!(
+        "light: sphere(n, tau = 20), all effects (3 components), albedo 0.9, g 0.6, 64 directions, \
+         tolerance 1e-3, max_iterations {max_iterations}; n^3 lattices {sizes:?}, bands {bands:?}, \
+         modes {:?}; fast = median of {reps} calls, converged = 1 call; floor = median of {floor_reps} \
+         parallel allocate+fill passes over bands^2 x 3 x n^3 f32",
+        modes.iter().map(|m| m.name()).collect::<Vec<_>>()
+    );
+
+    let t0 = Instant::now();
+    let densities: Vec<(usize, ScalarGrid)> = sizes.iter().map(|&n| (n, accuracy::sphere(n, 20.0))).collect();
+    let mut results: Vec<Measured> = Vec::new();
+    // Fast first (quick), then converged (slow).
+    let mut ordered_modes = modes.clone();
+    ordered_modes.sort_by_key(|m| (*m == LightMode::Converged) as u8);
+    for &mode in &ordered_modes {
+        for (n, density) in &densities {
+            for &b in &bands {
+                let t = Instant::now();
+                let m = measure(density, *n, b, mode, reps, floor_reps, max_iterations);
+                let mut line = format!(
+                    "  {n}^3, {b} bands, {}: {:.3} s ({:.1}x floor; {}",
+                    mode.name(),
+                    m.seconds,
+                    m.ratio(),
+                    m.components
+                        .iter()
+                        .map(|c| format!("{} {:.3} s", c.name, c.seconds))
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                );
+                if mode == LightMode::Converged {
+                    line += &format!("; iterations {}, est. error {}", m.iterations(), m.errors());
+                }
+                eprintln!(
+                    "{line}); configuration took {:.1} s, {:.0} s so far",
+                    t.elapsed().as_secs_f64(),
+                    t0.elapsed().as_secs_f64()
+                );
+                results.push(m);
+            }
+        }
+    }
+    let total_s = t0.elapsed().as_secs_f64();
+
+    // ---- machine -----------------------------------------------------------
+    println!();
+    println!(
+        "machine: nproc {nproc}, CPU {cpu}, rayon threads {}, load average {}",
+        rayon::current_num_threads(),
+        load_average()
+    );
+
+    // ---- main table --------------------------------------------------------
+    let fmt_rss = |m: &Measured| {
+        m.peak_rss
+            .map(|b| format!("{:.0}{}", mib(b as f64), if m.peak_is_own { "" } else { " (process peak)" }))
+            .unwrap_or_else(|| "?".into())
+    };
+    println!();
+    println!("| lattice | bands | mode | seconds | ×floor | iterations | est. error | peak RSS MiB |");
+    println!("|---------|------:|------|--------:|-------:|-----------:|-----------:|-------------:|");
+    for m in &results {
+        println!(
+            "| {}³ | {} | {} | {:.3} | {:.1}× | {} | {} | {} |",
+            m.n,
+            m.bands,
+            m.mode.name(),
+            m.seconds,
+            m.ratio(),
+            m.iterations(),
+            m.errors(),
+            fmt_rss(m)
+        );
+    }
+    println!(
+        "(iterations and est. error per component: sun / sky_zenith / sky_horizon; \"!\" = stopped by \
+         max_iterations {max_iterations} before the tolerance; peak RSS target {:.0} MiB = 2 GB)",
+        mib(TARGET_BYTES)
+    );
+
+    // ---- per component -----------------------------------------------------
+    println!();
+    println!(
+        "| lattice | bands | mode | sun s | sky_zenith s | sky_horizon s | other s | floor s | SH output MiB | \
+         active voxels |"
+    );
+    println!("|---------|------:|------|------:|-------------:|--------------:|--------:|--------:|------:|------:|");
+    for m in &results {
+        let comp = |name: &str| {
+            m.components
+                .iter()
+                .find(|c| c.name == name)
+                .map(|c| format!("{:.3} ({:.0}%)", c.seconds, 100.0 * c.seconds / m.seconds))
+                .unwrap_or_else(|| "–".into())
+        };
+        println!(
+            "| {}³ | {} | {} | {} | {} | {} | {:.3} ({:.0}%) | {:.4} | {:.1} | {} |",
+            m.n,
+            m.bands,
+            m.mode.name(),
+            comp("sun"),
+            comp("sky_zenith"),
+            comp("sky_horizon"),
+            m.other(),
+            100.0 * m.other() / m.seconds,
+            m.floor,
+            mib(4.0 * output_values(m.n, m.bands) as f64),
+            m.active_voxels
+        );
+    }
+    println!(
+        "(component seconds from the LightReport timers, median over the calls; \"other\" = wall − components: \
+         input check, active-voxel list, negative-lobe scan; SH output = bands² × 3 components × n³ × 4 B)"
+    );
+    println!();
+    for m in &results {
+        let cells = (m.n * m.n * m.n) as f64;
+        println!(
+            "{}³ {} bands {}: {} call(s), range {:.3}..{:.3} s, {:.1} ns/voxel/component; floor range \
+             {:.4}..{:.4} s ({:.1} GB/s written)",
+            m.n,
+            m.bands,
+            m.mode.name(),
+            m.runs,
+            m.seconds_lo,
+            m.seconds_hi,
+            m.seconds * 1e9 / (cells * COMPONENTS as f64),
+            m.floor_lo,
+            m.floor_hi,
+            4.0 * output_values(m.n, m.bands) as f64 / m.floor / 1e9
+        );
+    }
+
+    // ---- verdicts ----------------------------------------------------------
+    println!();
+    match results.iter().find(|m| m.n == 128 && m.bands == 3 && m.mode == LightMode::Fast) {
+        Some(m) => println!(
+            "fast 128³ 3 bands: {:.3} s — {} the < {TARGET_SECONDS} s target ({:.1}× floor)",
+            m.seconds,
+            if m.seconds < TARGET_SECONDS { "MEETS" } else { "MISSES" },
+            m.ratio()
+        ),
+        None => {
+            println!("(fast 128³ with 3 bands not among the configurations: no verdict on the 2 s target)")
+        }
+    }
+    if let Some(worst) = results.iter().filter(|m| m.peak_rss.is_some()).max_by_key(|m| m.peak_rss) {
+        let b = worst.peak_rss.unwrap() as f64;
+        let over: Vec<String> = results
+            .iter()
+            .filter(|m| m.peak_rss.is_some_and(|p| p as f64 >= TARGET_BYTES))
+            .map(|m| format!("{}³ {} bands {}", m.n, m.bands, m.mode.name()))
+            .collect();
+        println!(
+            "largest peak RSS: {:.0} MiB ({}³ {} bands {}) — {} the 2 GB target{}",
+            mib(b),
+            worst.n,
+            worst.bands,
+            worst.mode.name(),
+            if b < TARGET_BYTES { "within" } else { "OVER" },
+            if over.is_empty() { String::new() } else { format!(" (over: {})", over.join(", ")) }
+        );
+    }
+    println!("total {total_s:.1} s; load average now {}", load_average());
+}

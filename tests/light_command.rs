@@ -1,0 +1,145 @@
+//! `cumulus light` and the light stage of `cumulus run`, end to end through
+//! real `.vdb` files read back by python3-openvdb and `vdb_print`.
+
+mod common;
+
+use common::{assert_clean_failure, cumulus, files_in, python, run_tool, stderr, stdout};
+use cumulus::grid::ScalarGrid;
+use cumulus::light::{self, accuracy};
+use cumulus::scene::{Scene, DEFAULT_SCENE};
+use cumulus::vdb::{self, Metadata, NamedGrid, WriteOptions};
+
+fn write_density(path: &std::path::Path, grid: ScalarGrid, name: &str) {
+    vdb::write(path, &[NamedGrid::fog(name, grid)], &Metadata::new(), &WriteOptions::default()).unwrap();
+}
+
+#[test]
+fn light_writes_sh_grids_that_independent_readers_see() {
+    let dir = tempfile::tempdir().unwrap();
+    let (input, output) = (dir.path().join("cloud.vdb"), dir.path().join("lit.vdb"));
+    let density = accuracy::sphere(12, 6.0);
+    write_density(&input, density.clone(), "density");
+    let o = cumulus(&["light", input.to_str().unwrap(), output.to_str().unwrap(), "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let report: serde_json::Value = serde_json::from_str(&stdout(&o)).unwrap();
+    let active = density.data().iter().filter(|v| **v > 1e-4).count();
+    assert_eq!(report["active_voxels"], active);
+
+    // The same lighting through the library, with the default scene's
+    // settings, of the grid as the command reads it (its active box).
+    let settings = light::Settings::from_scene(&Scene::default_scene());
+    let density = vdb::read_scalar(&input, "density", vdb::Region::Active).unwrap();
+    let lit = light::light(&density, &settings).unwrap();
+    let grids = lit.grids(&density).unwrap();
+    let names: Vec<String> = grids.iter().map(|g| g.name.clone()).collect();
+    assert_eq!(names.len(), 3 * 9, "sun, sky zenith and sky horizon, 9 coefficients each");
+    for k in 0..9 {
+        assert!(names.contains(&format!("sh_{k}")) && names.contains(&format!("sky_zenith_sh_{k}")));
+    }
+
+    // python3-openvdb: grid names, metadata, active voxels and values.
+    let script = r#"
+import sys, json, numpy as np, pyopenvdb as vdb
+grids, meta = vdb.readAll(sys.argv[1])
+out = {"meta": {k: (list(v) if isinstance(v, tuple) else v) for k, v in meta.items()}, "grids": {}}
+for g in grids:
+    lo, hi = g.evalActiveVoxelBoundingBox()
+    a = np.zeros(tuple(h - l + 1 for l, h in zip(lo, hi)), np.float32)
+    g.copyToArray(a, ijk=lo)
+    out["grids"][g.name] = {"active": g.activeVoxelCount(), "lo": list(lo), "sum": float(a.sum(dtype=np.float64))}
+print(json.dumps(out))
+"#;
+    let py: serde_json::Value = serde_json::from_str(&python(script, &[output.to_str().unwrap()])).unwrap();
+    assert_eq!(py["meta"]["sh_bands"], 3);
+    assert!(py["meta"]["sh_basis"].as_str().unwrap().contains("no Condon-Shortley phase"));
+    assert_eq!(py["meta"]["light_mode"], "fast");
+    assert_eq!(py["meta"]["sh_components"], "sun sky_zenith sky_horizon");
+    let sun = py["meta"]["sun_direction"].as_array().unwrap();
+    assert!((sun[2].as_f64().unwrap() - settings.sun.z as f64).abs() < 1e-6);
+    assert_eq!(py["grids"]["density"]["active"], density.data().iter().filter(|v| **v > 0.0).count());
+    for g in &grids {
+        let p = &py["grids"][&g.name];
+        assert_eq!(p["active"], active, "{}: only voxels with cloud are active", g.name);
+        let vdb::GridData::Scalar(data) = &g.data else { panic!("{} is a float grid", g.name) };
+        let want: f64 = data.data().iter().map(|v| *v as f64).sum();
+        let got = p["sum"].as_f64().unwrap();
+        assert!((got - want).abs() <= 1e-5 * want.abs().max(1.0), "{}: {got} vs {want}", g.name);
+    }
+    // sh_0 is the mean incident light: non-negative everywhere it is active.
+    let vdb::GridData::Scalar(sh0) = &grids.iter().find(|g| g.name == "sh_0").unwrap().data else { panic!() };
+    assert!(sh0.data().iter().all(|v| *v >= 0.0));
+    let listing = run_tool("vdb_print", &["-l", output.to_str().unwrap()]);
+    for name in ["density", "sh_0", "sh_8", "sky_horizon_sh_4"] {
+        assert!(listing.contains(name), "vdb_print lacks {name}:\n{listing}");
+    }
+}
+
+#[test]
+fn run_lights_a_simulated_cloud_and_writes_its_sh_grids() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = DEFAULT_SCENE
+        .replace("size = [128, 128, 64]", "size = [32, 32, 16]")
+        .replace("voxel_size = 50.0 ", "voxel_size = 200.0")
+        .replace("steps = 300", "steps = 60")
+        .replace("grids = [\"density\"]", "grids = [\"density\", \"sh\"]")
+        .replace("bands = 3", "bands = 2");
+    let path = dir.path().join("scene.toml");
+    std::fs::write(&path, text).unwrap();
+    let o = cumulus(&["run", path.to_str().unwrap(), "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let report: serde_json::Value = serde_json::from_str(&stdout(&o)).unwrap();
+    assert_eq!(report["lighting"][0]["bands"], 2);
+    let info = vdb::inspect(&dir.path().join("cumulus_default.vdb"), false).unwrap();
+    let names: Vec<&str> = info.grids.iter().map(|g| g.name.as_str()).collect();
+    assert!(names.contains(&"density") && names.contains(&"sh_3") && !names.contains(&"sh_4"), "{names:?}");
+    for key in ["sh_bands", "sh_basis", "step", "cml_viscosity", "sun_color"] {
+        assert!(info.metadata.contains_key(key), "metadata lacks {key}");
+    }
+}
+
+#[test]
+fn bad_inputs_get_clear_errors_and_no_output() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |n: &str| dir.path().join(n).to_str().unwrap().to_string();
+    let out = p("out.vdb");
+    // A missing file.
+    assert_clean_failure(&cumulus(&["light", &p("missing.vdb"), &out]), &["missing.vdb"]);
+    // No density grid.
+    write_density(&dir.path().join("temp.vdb"), accuracy::sphere(4, 1.0), "temperature");
+    assert_clean_failure(
+        &cumulus(&["light", &p("temp.vdb"), &out]),
+        &["no grid named 'density'", "temperature"],
+    );
+    // A vec3 grid called density.
+    let v = cumulus::grid::VectorGrid::from_vec([2, 2, 2], 1.0, [0.0; 3], vec![[1.0, 0.0, 0.0]; 8]).unwrap();
+    vdb::write(
+        &dir.path().join("vec.vdb"),
+        &[NamedGrid::vector("density", v)],
+        &Metadata::new(),
+        &WriteOptions::default(),
+    )
+    .unwrap();
+    assert_clean_failure(&cumulus(&["light", &p("vec.vdb"), &out]), &["vec3s", "scalar"]);
+    // NaN and negative density, with the voxel named.
+    let mut nan = accuracy::sphere(6, 1.0);
+    nan.data_mut()[1 + 6 * (2 + 6 * 3)] = f32::NAN;
+    vdb::write(
+        &dir.path().join("nan.vdb"),
+        &[NamedGrid::fog("density", nan)],
+        &Metadata::new(),
+        &WriteOptions { allow_nonfinite: true, ..Default::default() },
+    )
+    .unwrap();
+    assert_clean_failure(&cumulus(&["light", &p("nan.vdb"), &out]), &["nan.vdb", "not finite"]);
+    // Out-of-range options name the setting.
+    write_density(&dir.path().join("ok.vdb"), accuracy::sphere(4, 1.0), "density");
+    assert_clean_failure(&cumulus(&["light", &p("ok.vdb"), &out, "--bands", "9"]), &["lighting.bands"]);
+    assert_clean_failure(&cumulus(&["light", &p("ok.vdb"), &out, "--g", "1"]), &["lighting.phase_g"]);
+    // The output may not replace the input.
+    assert_clean_failure(&cumulus(&["light", &p("ok.vdb"), &p("ok.vdb")]), &["replace the input"]);
+    assert!(
+        !files_in(dir.path()).iter().any(|f| f.starts_with("out") || f.contains(".tmp")),
+        "{:?}",
+        files_in(dir.path())
+    );
+}
