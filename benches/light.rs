@@ -156,6 +156,8 @@ struct ComponentResult {
     iterations: Option<usize>,
     estimated_error: Option<f64>,
     converged: Option<bool>,
+    /// The converged iteration's last change and estimated spectral radius.
+    residual_rho: Option<(f64, f64)>,
 }
 
 struct Measured {
@@ -253,6 +255,7 @@ fn measure(
             iterations: c.convergence.as_ref().map(|v| v.iterations),
             estimated_error: c.convergence.as_ref().map(|v| v.estimated_error),
             converged: c.convergence.as_ref().map(|v| v.converged),
+            residual_rho: c.convergence.as_ref().map(|v| (v.residual, v.rho)),
         })
         .collect();
     let (seconds_lo, seconds_hi) = min_max(&walls);
@@ -425,6 +428,16 @@ fn main() {
             m.floor_hi,
             4.0 * output_values(m.n, m.bands) as f64 / m.floor / 1e9
         );
+        if m.mode == LightMode::Converged {
+            let parts: Vec<String> = m
+                .components
+                .iter()
+                .filter_map(|c| {
+                    c.residual_rho.map(|(r, rho)| format!("{} last change {r:.2e}, rho {rho:.3}", c.name))
+                })
+                .collect();
+            println!("    {}", parts.join("; "));
+        }
     }
 
     // ---- verdicts ----------------------------------------------------------

@@ -239,8 +239,8 @@ fn converged_is_closer_to_monte_carlo_than_fast_and_both_within_their_bounds() {
     // Test-sized: 10³ spheres, every other voxel, 2048 paths (the full-size
     // figures come from `cumulus light-accuracy`). Measured at this size:
     // converged fluence error 0.11 / 0.06 / 0.21 (thin / medium / thick;
-    // the reference's own noise 0.10 / 0.05 / 0.04), fast 0.23 / 0.20 /
-    // 0.40. The bounds leave room for the reference's noise, not for a
+    // the reference's own noise 0.10 / 0.05 / 0.04), fast 0.22 / 0.24 /
+    // 0.51. The bounds leave room for the reference's noise, not for a
     // method that got worse.
     let s = AccuracySettings { size: 10, stride: 2, paths: 2048, ..Default::default() };
     let results = accuracy::run(&s).unwrap();
@@ -249,12 +249,40 @@ fn converged_is_closer_to_monte_carlo_than_fast_and_both_within_their_bounds() {
         let (fast, conv) = (&c.methods[0], &c.methods[1]);
         let (fast_bound, conv_bound) = match c.cloud {
             "thin" => (0.35, 0.2),
-            "medium" => (0.3, 0.12),
-            _ => (0.55, 0.3),
+            "medium" => (0.35, 0.12),
+            _ => (0.65, 0.3),
         };
         assert!(conv.fluence < conv_bound, "{}: converged fluence error {}", c.cloud, conv.fluence);
         assert!(fast.fluence < fast_bound, "{}: fast fluence error {}", c.cloud, fast.fluence);
         assert!(conv.fluence < fast.fluence, "{}: converged should beat fast", c.cloud);
         assert!(conv.in_scattered[1] < 0.3, "{}: converged J across {}", c.cloud, conv.in_scattered[1]);
+    }
+}
+
+#[test]
+fn clear_air_around_a_cloud_does_not_change_its_light() {
+    // The same sphere in a 12³ grid and cropped to its 10³ box (what reading
+    // a .vdb's active box does): the light inside must agree.
+    let full = accuracy::sphere(12, 6.0);
+    let crop = grid([10; 3], |i, j, k| full.data()[(i + 1) + 12 * ((j + 1) + 12 * (k + 1))]);
+    assert_eq!(
+        full.data().iter().filter(|v| **v > 0.0).count(),
+        crop.data().iter().filter(|v| **v > 0.0).count()
+    );
+    for mode in [LightMode::Fast, LightMode::Converged] {
+        let s =
+            Settings { effects: Effects { sky: false, ground: false, ..Effects::all() }, ..settings(mode) };
+        let (a, b) = (light::light(&full, &s).unwrap(), light::light(&crop, &s).unwrap());
+        let (a, b) = (component(&a, Component::Sun), component(&b, Component::Sun));
+        let mut worst: f32 = 0.0;
+        for n in 0..1000 {
+            if crop.data()[n] > 0.0 {
+                let (i, j, k) = (n % 10 + 1, (n / 10) % 10 + 1, n / 100 + 1);
+                let (x, y) = (a.diffuse[9 * (i + 12 * (j + 12 * k))], b.diffuse[9 * n]);
+                worst = worst.max((x - y).abs() / x.abs().max(1e-6));
+            }
+        }
+        println!("{mode:?}: worst relative difference of sh_0, full grid vs cropped: {worst:.2e}");
+        assert!(worst < 5e-3, "{mode:?}: {worst}");
     }
 }

@@ -38,12 +38,13 @@ const FORWARD_COS: f32 = 0.2;
 
 /// The backward light's scattered part as a share of `albedo·(1 − e^{−τ_b})`
 /// times the mean forward radiance. Chosen against the Monte Carlo
-/// reference (`cumulus light-accuracy`, 16³ spheres of optical diameter
-/// 0.5, 4 and 20, albedo 0.9, g 0.6): 0.1, 0.2, 0.25, 0.3, 0.5 and 1 gave
-/// fluence errors of 0.35, 0.31, 0.32, 0.32, 0.45 and 1.16 on the thick
-/// sphere, and 1.0 over-brightened every cloud — the forward samples then
-/// barely decay with depth.
-const BACKWARD_SHARE: f32 = 0.25;
+/// reference (`cumulus light-accuracy --paths 2048`: 16³ spheres of optical
+/// diameter 0.5, 4 and 20, albedo 0.9, g 0.6). Fluence errors
+/// (thin / medium / thick) for shares 0, 0.25, 0.5, 0.75 and 1:
+/// 0.25/0.42/0.65, 0.22/0.30/0.52, 0.20/0.18/0.39, 0.18/0.14/0.30,
+/// 0.16/0.24/0.34; the error of J seen from the sun's side grows past 0.5
+/// (0.39 → 0.63 → 0.93 on the medium sphere), so 0.5 balances the two.
+const BACKWARD_SHARE: f32 = 0.5;
 
 pub fn light(
     medium: &Medium,
@@ -87,6 +88,14 @@ pub fn light(
         conv: Vec<f32>,
         sun_phase: f32,
         background: f32,
+        /// The diffuse J of clear air (the background light, phase
+        /// weighted): what lies upstream of the grid's boundary.
+        clear_j: f32,
+    }
+    let mut clear = vec![0.0f32; k_count];
+    for (&w, &weight) in dirs.directions.iter().zip(&dirs.weights) {
+        let bg = env.background(component, w);
+        basis(w).iter().zip(&mut clear).for_each(|(y, c)| *c += weight * bg * y);
     }
     let samples: Vec<Sample> = fwd
         .iter()
@@ -98,9 +107,10 @@ pub fn light(
             Sample {
                 march: March::new_along(w, sweep.axis, dims, h),
                 proj: y.iter().map(|v| v * dirs.weights[j]).collect(),
-                conv,
                 sun_phase: if sun_lit { henyey_greenstein(medium.g, env.sun.dot(w)) } else { 0.0 },
                 background: env.background(component, w),
+                clear_j: clear.iter().zip(&conv).map(|(a, b)| a * b).sum(),
+                conv,
             }
         })
         .collect();
@@ -135,7 +145,7 @@ pub fn light(
         .iter()
         .map(|s| Buffers {
             l: vec![s.background; shape.len],
-            j: vec![0.0; shape.len],
+            j: vec![s.clear_j; shape.len],
             t: vec![1.0; shape.len],
             q: vec![0.0; shape.len],
         })
@@ -152,7 +162,8 @@ pub fn light(
             for ic in 0..shape.nc {
                 for ib in 0..shape.nb {
                     let n = shape.at(ib, ic);
-                    let sigma = medium.sigma_t[sweep.cell(dims, ia, ib, ic)];
+                    let cell = sweep.cell(dims, ia, ib, ic);
+                    let sigma = medium.sigma_t[cell];
                     let t_up = s.march.upstream(&shape, &prev.t, n);
                     let l_up = s.march.upstream(&shape, &prev.l, n);
                     let (q_up, j_up) = if effects.forward_scattering {
@@ -162,9 +173,15 @@ pub fn light(
                     };
                     let t_here = if sigma == 0.0 { 1.0 } else { (-half * sigma).exp() };
                     cur.t[n] = t_here;
-                    // The voxel's own J is not known yet in one sweep: the
-                    // upstream J stands in for it.
-                    cur.l[n] = t_here * (t_up * l_up + albedo * q_up) + (1.0 - t_here) * albedo * j_up;
+                    // The voxel's own J is not known yet in one sweep: its
+                    // sun single scatter is exact, the upstream voxel's
+                    // diffuse part stands in for the rest.
+                    let j_here = if effects.forward_scattering {
+                        ((-tau_sun[cell]).exp() * s.sun_phase + j_up).max(0.0)
+                    } else {
+                        0.0
+                    };
+                    cur.l[n] = t_here * (t_up * l_up + albedo * q_up) + (1.0 - t_here) * albedo * j_here;
                 }
             }
         });
@@ -207,8 +224,8 @@ pub fn light(
                     let c = &slice_coeffs[k_count * v..k_count * (v + 1)];
                     let diffuse: f32 = c.iter().zip(&s.conv).map(|(a, b)| a * b).sum();
                     let n = shape.at(ib, ic);
-                    b.j[n] = (slice_tsun[v] * s.sun_phase + diffuse).max(0.0);
-                    b.q[n] = (1.0 - b.t[n]) * b.j[n];
+                    b.j[n] = diffuse;
+                    b.q[n] = (1.0 - b.t[n]) * (slice_tsun[v] * s.sun_phase + diffuse).max(0.0);
                 }
             }
         });
