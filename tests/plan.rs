@@ -78,7 +78,7 @@ fn without_buoyancy_nothing_moves() {
 
 #[test]
 fn lighting_effects_follow_the_scene() {
-    assert!(!plan_of(DEFAULT_SCENE).runs(Stage::Light), "the default scene asks for no light");
+    assert!(plan_of(DEFAULT_SCENE).runs(Stage::Light), "the default scene asks for SH grids");
     let plan = plan_of(&everything().replace("albedo = 0.9", "albedo = 0.0"));
     assert!(!plan.runs_light_effect(LightEffect::ForwardScattering));
     assert!(reason(&plan, Stage::Light, "backward_scattering").contains("albedo is 0"));

@@ -43,9 +43,17 @@ pub struct Convergence {
 /// Writes to disjoint cells of one buffer from parallel rows.
 #[derive(Clone, Copy)]
 struct Shared(*mut f32);
-// SAFETY: every parallel task writes a distinct set of cells (see `light`).
+// SAFETY: every parallel task writes a distinct set of cells (see `march_one`).
 unsafe impl Send for Shared {}
 unsafe impl Sync for Shared {}
+
+impl Shared {
+    /// # Safety
+    /// `i` is in bounds and no other thread touches it meanwhile.
+    unsafe fn add(&self, i: usize, v: f32) {
+        *self.0.add(i) += v;
+    }
+}
 
 #[allow(clippy::too_many_arguments)]
 pub fn light(
@@ -209,7 +217,6 @@ fn march_one(
         let t_rows = cur_t[start..].par_chunks_mut(width).take(shape.nc);
         let q_rows = cur_q[start..].par_chunks_mut(width).take(shape.nc);
         l_rows.zip(t_rows).zip(q_rows).enumerate().for_each(|(ic, ((l_row, t_row), q_row))| {
-            let out = out;
             for ib in 0..shape.nb {
                 let n = shape.at(ib, ic);
                 let t_up = march.upstream(&shape, &prev_t, n);
@@ -231,10 +238,10 @@ fn march_one(
                 let l = t_here * (t_up * l_up + albedo * q_up) + albedo * q_here;
                 l_row[x] = l;
                 assert!(k_count * (cell + 1) <= len);
-                for k in 0..k_count {
+                for (k, p) in proj.iter().enumerate() {
                     // SAFETY: `cell` is distinct for every (ib, ic) of the
                     // slice, and in bounds (checked above).
-                    unsafe { *out.0.add(k_count * cell + k) += l * proj[k] };
+                    unsafe { out.add(k_count * cell + k, l * p) };
                 }
             }
         });

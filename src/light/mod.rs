@@ -246,9 +246,15 @@ pub fn light(density: &ScalarGrid, settings: &Settings) -> Result<Lighting> {
         anyhow::bail!("density is negative or not finite at voxel ({i}, {j}, {k}): {}", density.data()[n]);
     }
     let start = Instant::now();
+    // Only the cloud's box and one layer of clear air around it are lit:
+    // light crossing clear air does not change (a test checks that cropping
+    // leaves the light inside unchanged), and a cloud usually fills a small
+    // part of its lattice.
+    let window = CloudBox::of(density);
+    let sigma = window.crop(density.data());
     let medium = Medium {
-        sigma_t: density.data(),
-        dims: density.dims(),
+        sigma_t: &sigma,
+        dims: window.dims,
         voxel_size: density.voxel_size() as f32,
         albedo: settings.albedo,
         g: settings.g,
@@ -282,6 +288,9 @@ pub fn light(density: &ScalarGrid, settings: &Settings) -> Result<Lighting> {
             seconds: t.elapsed().as_secs_f64(),
             convergence,
         });
+        let k = sh::coefficient_count(settings.bands);
+        let lit =
+            Lit { diffuse: window.uncrop(&lit.diffuse, k), tau_sun: window.uncrop(&lit.tau_sun, 1), ..lit };
         components.push((component, lit));
     }
     let active: Vec<usize> =
@@ -299,6 +308,65 @@ pub fn light(density: &ScalarGrid, settings: &Settings) -> Result<Lighting> {
         worst_negative_lobe,
     };
     Ok(Lighting { components, report, settings: settings.clone() })
+}
+
+/// The box of voxels with cloud, grown by one voxel of clear air and
+/// clipped to the grid.
+struct CloudBox {
+    full: [usize; 3],
+    lo: [usize; 3],
+    dims: [usize; 3],
+}
+
+impl CloudBox {
+    fn of(density: &ScalarGrid) -> CloudBox {
+        let full = density.dims();
+        let (mut lo, mut hi) = (full, [0; 3]);
+        for (n, v) in density.data().iter().enumerate() {
+            if *v > 0.0 {
+                let c = density.coords(n);
+                for a in 0..3 {
+                    lo[a] = lo[a].min(c[a]);
+                    hi[a] = hi[a].max(c[a]);
+                }
+            }
+        }
+        if lo[0] > hi[0] {
+            // No cloud: one clear voxel stands for the grid.
+            return CloudBox { full, lo: [0; 3], dims: [1; 3] };
+        }
+        let lo = lo.map(|v| v.saturating_sub(1));
+        let dims = std::array::from_fn(|a| (hi[a] + 2).min(full[a]) - lo[a]);
+        CloudBox { full, lo, dims }
+    }
+
+    fn crop(&self, data: &[f32]) -> Vec<f32> {
+        let [nx, ny, nz] = self.dims;
+        let mut out = Vec::with_capacity(nx * ny * nz);
+        for k in 0..nz {
+            for j in 0..ny {
+                let start = self.lo[0] + self.full[0] * ((j + self.lo[1]) + self.full[1] * (k + self.lo[2]));
+                out.extend_from_slice(&data[start..start + nx]);
+            }
+        }
+        out
+    }
+
+    /// `per` values per cell of the box, placed in the full grid (zeros
+    /// outside).
+    fn uncrop(&self, data: &[f32], per: usize) -> Vec<f32> {
+        let [nx, ny, nz] = self.dims;
+        let mut out = vec![0.0; per * self.full.iter().product::<usize>()];
+        for k in 0..nz {
+            for j in 0..ny {
+                let src = per * nx * (j + ny * k);
+                let dst =
+                    per * (self.lo[0] + self.full[0] * ((j + self.lo[1]) + self.full[1] * (k + self.lo[2])));
+                out[dst..dst + per * nx].copy_from_slice(&data[src..src + per * nx]);
+            }
+        }
+        out
+    }
 }
 
 /// min/max of the unclamped in-scattered radiance over 64 view directions,
