@@ -286,3 +286,32 @@ fn clear_air_around_a_cloud_does_not_change_its_light() {
         assert!(worst < 5e-3, "{mode:?}: {worst}");
     }
 }
+
+#[test]
+fn the_converged_modes_error_estimate_is_honest() {
+    // Stopped at 1e-3, the result must be within a few times its own
+    // estimated error of the same iteration run to 1e-7 — albedo near 1,
+    // where the change per iteration understates the error most.
+    let density = accuracy::sphere(10, 20.0);
+    let base = Settings {
+        albedo: 0.99,
+        effects: Effects { sky: false, ground: false, ..Effects::all() },
+        max_iterations: 2000,
+        ..settings(LightMode::Converged)
+    };
+    let loose = light::light(&density, &Settings { tolerance: 1e-3, ..base.clone() }).unwrap();
+    let tight = light::light(&density, &Settings { tolerance: 1e-7, ..base }).unwrap();
+    let (a, b) = (component(&loose, Component::Sun), component(&tight, Component::Sun));
+    let (mut num, mut den) = (0.0f64, 0.0f64);
+    for n in 0..1000 {
+        let (x, y) = (a.diffuse[9 * n] as f64, b.diffuse[9 * n] as f64);
+        num += (x - y) * (x - y);
+        den += y * y;
+    }
+    let error = (num / den).sqrt();
+    let c = loose.report.components[0].convergence.clone().unwrap();
+    let t = tight.report.components[0].convergence.clone().unwrap();
+    println!("stopped at {c:?}\ntight {t:?}\nactual error {error:.2e}");
+    assert!(c.converged && t.converged);
+    assert!(error < 2.0 * c.estimated_error.max(1e-3), "actual {error} vs estimated {}", c.estimated_error);
+}

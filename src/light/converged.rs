@@ -12,7 +12,7 @@
 //! albedo in thick cloud), so at albedo near 1 the change per iteration
 //! badly underestimates the remaining error. The iteration therefore
 //! estimates ρ from successive changes and stops on the estimated error
-//! `change·ρ/(1 − ρ)`, not on the change; it starts from the fast mode's
+//! `change·ρ/(1 − ρ)` (with the slowest ρ seen), not on the change; it starts from the fast mode's
 //! result, and once ρ is steady it jumps ahead by that estimate (Aitken
 //! extrapolation along the slowest mode), which cuts the iterations at
 //! albedo near 1. It reports iterations, the last change and the estimated error,
@@ -33,7 +33,8 @@ pub struct Convergence {
     pub residual: f64,
     /// Estimated spectral radius of the iteration.
     pub rho: f64,
-    /// `residual·ρ/(1 − ρ)`: the estimated remaining relative error.
+    /// `residual·ρ_max/(1 − ρ_max)` with the slowest ρ seen: the estimated
+    /// remaining relative error.
     pub estimated_error: f64,
     pub converged: bool,
     /// How often the iteration jumped ahead along its slowest mode.
@@ -116,6 +117,7 @@ pub fn light(
     let mut last_change = f64::NAN;
     // Iterations since the start or the last extrapolation.
     let mut plain = 0usize;
+    let mut rho_max = 0.0f64;
     while report.iterations < max_iterations {
         new.iter_mut().for_each(|v| *v = 0.0);
         for d in &directions {
@@ -133,16 +135,21 @@ pub fn light(
         std::mem::swap(&mut old, &mut new);
         plain += 1;
         let last_rho = report.rho;
-        // ρ is only measured across two plain iterations in a row.
-        if plain >= 2 && last_change > 0.0 {
+        // ρ is only measured across plain iterations, and not from the
+        // first change after the start or a jump, which is of another kind
+        // (e.g. the fast mode's own error).
+        if plain >= 3 && last_change > 0.0 {
             report.rho = (change / last_change).min(0.999_999);
         }
         last_change = change;
         report.residual = change;
         report.estimated_error = if change == 0.0 {
             0.0
-        } else if plain >= 2 {
-            change * report.rho / (1.0 - report.rho)
+        } else if plain >= 3 {
+            // The slowest ρ seen so far: a jump removes most of the slowest
+            // mode but not all, and what is left still decays at that rate.
+            rho_max = rho_max.max(report.rho);
+            change * rho_max / (1.0 - rho_max)
         } else {
             f64::INFINITY
         };
@@ -153,7 +160,7 @@ pub fn light(
         // Once the slowest mode dominates (ρ steady), jump ahead along it:
         // the remaining error is about ρ/(1 − ρ) times the last change
         // (Aitken extrapolation), capped so a poor estimate cannot blow up.
-        if plain >= 4 && (report.rho - last_rho).abs() < 0.02 * report.rho && report.rho < 0.999 {
+        if plain >= 5 && (report.rho - last_rho).abs() < 0.02 * report.rho && report.rho < 0.999 {
             let f = (report.rho / (1.0 - report.rho)).min(10.0) as f32;
             old.iter_mut().zip(&new).for_each(|(a, b)| *a += f * (*a - *b));
             report.extrapolations += 1;
