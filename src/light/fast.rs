@@ -130,32 +130,28 @@ pub fn light(
     let pad = samples.iter().map(|s| s.march.reach()).max().unwrap_or(0);
     let shape = sweep.shape_with_pad(dims, pad);
     let nf = samples.len();
-    // Per forward sample and slice: radiance, J, and per voxel its
-    // half-segment transmittance and emitted light (1 − T)·J. Interpolating
-    // T and (1 − T)·J rather than σ and J keeps a uniform field uniform at
-    // the cloud's edges (clear air: T = 1, nothing emitted).
-    #[derive(Clone)]
-    struct Buffers {
-        l: Vec<f32>,
-        j: Vec<f32>,
-        t: Vec<f32>,
-        q: Vec<f32>,
-    }
-    let fresh: Vec<Buffers> = samples
-        .iter()
-        .map(|s| Buffers {
-            l: vec![s.background; shape.len],
-            j: vec![s.clear_j; shape.len],
-            t: vec![1.0; shape.len],
-            q: vec![0.0; shape.len],
-        })
-        .collect();
+    // Per forward sample and slice, per voxel: radiance, its half-segment
+    // transmittance T, the light it emits over that half, (1 − T)·J, and
+    // its diffuse J, packed so one upstream lookup reads all four.
+    // Interpolating T and (1 − T)·J rather than σ and J keeps a uniform
+    // field uniform at the cloud's edges (clear air: T = 1, nothing emitted).
+    const L: usize = 0;
+    const T: usize = 1;
+    const Q: usize = 2;
+    const J: usize = 3;
+    let fresh: Vec<Vec<[f32; 4]>> =
+        samples.iter().map(|s| vec![[s.background, 1.0, 0.0, s.clear_j]; shape.len]).collect();
     let (mut prev, mut cur) = (fresh.clone(), fresh);
     let mut coeffs = vec![0.0f32; cells * k_count];
     let slab = shape.nb * shape.nc;
     let mut slice_coeffs = vec![0.0f32; slab * k_count];
     let mut slice_tsun = vec![0.0f32; slab];
     for &ia in &sweep.order {
+        for ic in 0..shape.nc {
+            for ib in 0..shape.nb {
+                slice_tsun[ib + shape.nb * ic] = (-tau_sun[sweep.cell(dims, ia, ib, ic)]).exp();
+            }
+        }
         // Forward samples, each its own slice buffers.
         cur.par_iter_mut().zip(prev.par_iter()).zip(samples.par_iter()).for_each(|((cur, prev), s)| {
             let half = 0.5 * s.march.step;
@@ -164,58 +160,48 @@ pub fn light(
                     let n = shape.at(ib, ic);
                     let cell = sweep.cell(dims, ia, ib, ic);
                     let sigma = medium.sigma_t[cell];
-                    let t_up = s.march.upstream(&shape, &prev.t, n);
-                    let l_up = s.march.upstream(&shape, &prev.l, n);
-                    let (q_up, j_up) = if effects.forward_scattering {
-                        (s.march.upstream(&shape, &prev.q, n), s.march.upstream(&shape, &prev.j, n))
-                    } else {
-                        (0.0, 0.0)
-                    };
+                    let up = s.march.upstream4(&shape, prev, n);
+                    let (q_up, j_up) = if effects.forward_scattering { (up[Q], up[J]) } else { (0.0, 0.0) };
                     let t_here = if sigma == 0.0 { 1.0 } else { (-half * sigma).exp() };
-                    cur.t[n] = t_here;
                     // The voxel's own J is not known yet in one sweep: its
                     // sun single scatter is exact, the upstream voxel's
                     // diffuse part stands in for the rest.
                     let j_here = if effects.forward_scattering {
-                        ((-tau_sun[cell]).exp() * s.sun_phase + j_up).max(0.0)
+                        (slice_tsun[ib + shape.nb * ic] * s.sun_phase + j_up).max(0.0)
                     } else {
                         0.0
                     };
-                    cur.l[n] = t_here * (t_up * l_up + albedo * q_up) + (1.0 - t_here) * albedo * j_here;
+                    cur[n][L] = t_here * (up[T] * up[L] + albedo * q_up) + (1.0 - t_here) * albedo * j_here;
+                    cur[n][T] = t_here;
                 }
             }
         });
         // Coefficients of this slice's voxels.
-        slice_coeffs
-            .par_chunks_mut(k_count * shape.nb)
-            .zip(slice_tsun.par_chunks_mut(shape.nb))
-            .enumerate()
-            .for_each(|(ic, (row, tsun_row))| {
-                for ib in 0..shape.nb {
-                    let n = shape.at(ib, ic);
-                    let cell = sweep.cell(dims, ia, ib, ic);
-                    let c = &mut row[k_count * ib..k_count * (ib + 1)];
-                    c.iter_mut().for_each(|v| *v = 0.0);
-                    let mut mean = 0.0;
-                    for ((s, b), &j) in samples.iter().zip(&cur).zip(&fwd) {
-                        let l = b.l[n];
-                        mean += l * dirs.weights[j];
-                        for k in 0..k_count {
-                            c[k] += l * s.proj[k];
-                        }
-                    }
-                    let behind = (-tau_back[cell]).exp();
-                    let scatter = if effects.backward_scattering && nf > 0 {
-                        BACKWARD_SHARE * albedo * (1.0 - behind) * mean / fwd_weight
-                    } else {
-                        0.0
-                    };
+        slice_coeffs.par_chunks_mut(k_count * shape.nb).enumerate().for_each(|(ic, row)| {
+            for ib in 0..shape.nb {
+                let n = shape.at(ib, ic);
+                let cell = sweep.cell(dims, ia, ib, ic);
+                let c = &mut row[k_count * ib..k_count * (ib + 1)];
+                c.iter_mut().for_each(|v| *v = 0.0);
+                let mut mean = 0.0;
+                for ((s, b), &j) in samples.iter().zip(&cur).zip(&fwd) {
+                    let l = b[n][L];
+                    mean += l * dirs.weights[j];
                     for k in 0..k_count {
-                        c[k] += behind * back_bg[k] + scatter * back_one[k];
+                        c[k] += l * s.proj[k];
                     }
-                    tsun_row[ib] = (-tau_sun[cell]).exp();
                 }
-            });
+                let behind = (-tau_back[cell]).exp();
+                let scatter = if effects.backward_scattering && nf > 0 {
+                    BACKWARD_SHARE * albedo * (1.0 - behind) * mean / fwd_weight
+                } else {
+                    0.0
+                };
+                for k in 0..k_count {
+                    c[k] += behind * back_bg[k] + scatter * back_one[k];
+                }
+            }
+        });
         // J of this slice for every forward sample, for the next slice.
         cur.par_iter_mut().zip(samples.par_iter()).for_each(|(b, s)| {
             for ic in 0..shape.nc {
@@ -224,8 +210,8 @@ pub fn light(
                     let c = &slice_coeffs[k_count * v..k_count * (v + 1)];
                     let diffuse: f32 = c.iter().zip(&s.conv).map(|(a, b)| a * b).sum();
                     let n = shape.at(ib, ic);
-                    b.j[n] = diffuse;
-                    b.q[n] = (1.0 - b.t[n]) * (slice_tsun[v] * s.sun_phase + diffuse).max(0.0);
+                    b[n][J] = diffuse;
+                    b[n][Q] = (1.0 - b[n][T]) * (slice_tsun[v] * s.sun_phase + diffuse).max(0.0);
                 }
             }
         });

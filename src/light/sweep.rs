@@ -132,6 +132,20 @@ impl March {
         v
     }
 
+    /// [`March::upstream`] of four packed values at once.
+    #[inline(always)]
+    pub fn upstream4(&self, shape: &SliceShape, prev: &[[f32; 4]], n: usize) -> [f32; 4] {
+        let mut v = [0.0; 4];
+        for &(db, dc, w) in &self.taps {
+            let m = n as isize + db + dc * shape.width as isize;
+            let p = prev[m as usize];
+            for i in 0..4 {
+                v[i] += w * p[i];
+            }
+        }
+        v
+    }
+
     /// Copies slice `ia` of a grid field into a padded slice (the border is
     /// left as it is).
     pub fn gather(&self, dims: [usize; 3], field: &[f32], ia: usize, shape: &SliceShape, out: &mut [f32]) {
