@@ -25,8 +25,10 @@
 //! Times: the fast mode is the median of `CUMULUS_BENCH_REPS` calls (wall
 //! time around `light::light`, which includes its input check, the active
 //! voxel list and the negative-lobe scan); per component the median of the
-//! `LightReport` timers over the same calls, and "other" is the wall time
-//! minus the components' sum. The converged mode (which starts from the fast
+//! `LightReport` timers over the same calls, and "other" is the median over
+//! the calls of the wall time minus the components' sum (the input check,
+//! cropping the grid to the cloud's box and the output back, the active
+//! voxel list, the negative-lobe scan). The converged mode (which starts from the fast
 //! mode's result, per component) runs once, and reports per component the
 //! iterations and the estimated remaining error
 //! (`report.components[i].convergence`); a progress line goes to stderr as
@@ -50,6 +52,12 @@
 //!   marked "NOT converged".
 //!
 //! All fast configurations run first, then the converged ones (the slow part).
+//! On the 2-core development machine the default run took 7 min 46 s (load
+//! average 3–4 from other work): the fast configurations 35 s, the converged
+//! ones at 64³ 7–13 s each and at 128³ 56 s (1 band) to 155 s (4 bands) each.
+//! `CUMULUS_BENCH_MODES=fast` is the quick run; `CUMULUS_BENCH_MAX_ITERATIONS`
+//! shortens the converged one (about 15 iterations per component reach the
+//! tolerance here, so a lower cap leaves them not converged).
 
 use std::time::Instant;
 
@@ -169,6 +177,8 @@ struct Measured {
     seconds_lo: f64,
     seconds_hi: f64,
     components: Vec<ComponentResult>,
+    /// Wall time outside the component timers, median over the calls.
+    other: f64,
     floor: f64,
     floor_lo: f64,
     floor_hi: f64,
@@ -180,12 +190,6 @@ struct Measured {
 impl Measured {
     fn ratio(&self) -> f64 {
         self.seconds / self.floor
-    }
-    fn components_sum(&self) -> f64 {
-        self.components.iter().map(|c| c.seconds).sum()
-    }
-    fn other(&self) -> f64 {
-        (self.seconds - self.components_sum()).max(0.0)
     }
     fn joined<T>(&self, f: impl Fn(&ComponentResult) -> Option<T>, show: impl Fn(T) -> String) -> String {
         let parts: Vec<String> = self.components.iter().filter_map(|c| f(c).map(&show)).collect();
@@ -230,11 +234,14 @@ fn measure(
     let peak_is_own = reset_peak_rss();
     let mut walls = Vec::with_capacity(runs);
     let mut per_component: Vec<Vec<f64>> = Vec::new();
+    let mut others = Vec::with_capacity(runs);
     let mut last = None;
     for _ in 0..runs {
         let start = Instant::now();
         let lit = light::light(density, &s).expect("the light stage runs");
-        walls.push(start.elapsed().as_secs_f64());
+        let wall = start.elapsed().as_secs_f64();
+        walls.push(wall);
+        others.push(wall - lit.report.components.iter().map(|c| c.seconds).sum::<f64>());
         per_component.resize(lit.report.components.len(), Vec::new());
         for (v, c) in per_component.iter_mut().zip(&lit.report.components) {
             v.push(c.seconds);
@@ -268,6 +275,7 @@ fn measure(
         seconds_lo,
         seconds_hi,
         components,
+        other: median(&others),
         floor: median(&floors),
         floor_lo,
         floor_hi,
@@ -400,16 +408,16 @@ fn main() {
             comp("sun"),
             comp("sky_zenith"),
             comp("sky_horizon"),
-            m.other(),
-            100.0 * m.other() / m.seconds,
+            m.other,
+            100.0 * m.other / m.seconds,
             m.floor,
             mib(4.0 * output_values(m.n, m.bands) as f64),
             m.active_voxels
         );
     }
     println!(
-        "(component seconds from the LightReport timers, median over the calls; \"other\" = wall − components: \
-         input check, active-voxel list, negative-lobe scan; SH output = bands² × 3 components × n³ × 4 B)"
+        "(component seconds from the LightReport timers, median over the calls; \"other\" = wall − components \
+         per call, median: input check, crop to the cloud's box and back, active-voxel list, negative-lobe scan; SH output = bands² × 3 components × n³ × 4 B)"
     );
     println!();
     for m in &results {

@@ -118,9 +118,14 @@ pub fn light(
     // Iterations since the start or the last extrapolation.
     let mut plain = 0usize;
     let mut rho_max = 0.0f64;
+    // One bar per iteration over the directions, on a terminal only.
+    let bar = crate::progress::bar(directions.len() as u64, component.name());
     while report.iterations < max_iterations {
         new.iter_mut().for_each(|v| *v = 0.0);
+        bar.set_position(0);
+        bar.set_message(format!("{} #{}", component.name(), report.iterations + 1));
         for d in &directions {
+            bar.inc(1);
             let source = Source { t_sun: &t_sun, sun_phase: d.sun_phase, conv: &d.conv, coeffs: &old };
             march_one(medium, &d.march, d.background, albedo, &source, &d.proj, &mut new);
         }
@@ -167,6 +172,7 @@ pub fn light(
             plain = 0;
         }
     }
+    bar.finish_and_clear();
     (Lit { diffuse: old, ..start }, report)
 }
 
