@@ -63,7 +63,7 @@ use std::time::Instant;
 
 mod common;
 
-use common::{load_average, machine, median};
+use common::{load_average, machine, median, mib, reset_peak_rss, vm_bytes};
 use cumulus::grid::ScalarGrid;
 use cumulus::light::{self, accuracy, Effects, Settings};
 use cumulus::scene::LightMode;
@@ -104,23 +104,6 @@ fn modes() -> Vec<LightMode> {
             other => panic!("CUMULUS_BENCH_MODES: {other:?} is neither fast nor converged"),
         })
         .collect()
-}
-
-/// A `Vm*` line of /proc/self/status, in bytes.
-fn vm_bytes(key: &str) -> Option<u64> {
-    let status = std::fs::read_to_string("/proc/self/status").ok()?;
-    let line = status.lines().find(|l| l.starts_with(key))?;
-    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
-    Some(kb * 1024)
-}
-
-/// Resets VmHWM to the current RSS (Linux ≥ 4.0: `echo 5 > clear_refs`).
-fn reset_peak_rss() -> bool {
-    std::fs::write("/proc/self/clear_refs", "5").is_ok()
-}
-
-fn mib(bytes: f64) -> f64 {
-    bytes / (1u64 << 20) as f64
 }
 
 fn settings(bands: usize, mode: LightMode, max_iterations: usize) -> Settings {

@@ -38,7 +38,7 @@ use std::time::Instant;
 
 mod common;
 
-use common::{load_average, machine, median};
+use common::{load_average, machine, median, mib, reset_peak_rss, vm_bytes};
 use cumulus::scene::{Scene, SimEffect};
 use cumulus::simulate::{self, SimReport, Simulation};
 use rayon::prelude::*;
@@ -64,24 +64,6 @@ fn sizes() -> Vec<usize> {
 
 fn min_max(v: &[f64]) -> (f64, f64) {
     v.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), x| (l.min(*x), h.max(*x)))
-}
-
-/// A `Vm*` line of /proc/self/status, in bytes.
-fn vm_bytes(key: &str) -> Option<u64> {
-    let status = std::fs::read_to_string("/proc/self/status").ok()?;
-    let line = status.lines().find(|l| l.starts_with(key))?;
-    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
-    Some(kb * 1024)
-}
-
-/// Resets VmHWM to the current RSS (Linux ≥ 4.0: `echo 5 > clear_refs`), so
-/// each size's peak is its own and not an earlier, larger one's.
-fn reset_peak_rss() -> bool {
-    std::fs::write("/proc/self/clear_refs", "5").is_ok()
-}
-
-fn mib(bytes: f64) -> f64 {
-    bytes / (1u64 << 20) as f64
 }
 
 /// The state's arrays, laid out as `simulate::State` lays them out.

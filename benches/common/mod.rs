@@ -1,4 +1,5 @@
-//! Helpers shared by the benchmarks: the machine they ran on, medians.
+//! Helpers shared by the benchmarks: the machine they ran on, medians,
+//! memory figures.
 #![allow(dead_code)]
 
 use std::process::Command;
@@ -37,4 +38,22 @@ pub fn machine() -> (String, String) {
 pub fn load_average() -> String {
     let load = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
     load.split_whitespace().take(3).collect::<Vec<_>>().join(" ")
+}
+
+/// A `Vm*` line of /proc/self/status, in bytes.
+pub fn vm_bytes(key: &str) -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with(key))?;
+    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024)
+}
+
+/// Resets VmHWM to the current RSS (Linux ≥ 4.0: `echo 5 > clear_refs`), so
+/// each measurement's peak is its own and not an earlier, larger one's.
+pub fn reset_peak_rss() -> bool {
+    std::fs::write("/proc/self/clear_refs", "5").is_ok()
+}
+
+pub fn mib(bytes: f64) -> f64 {
+    bytes / (1u64 << 20) as f64
 }
