@@ -159,6 +159,8 @@ struct Measured {
     seconds: f64,
     seconds_lo: f64,
     seconds_hi: f64,
+    /// The fast sweep of every component at once (the converged mode's start).
+    sweep: f64,
     components: Vec<ComponentResult>,
     /// Wall time outside the component timers, median over the calls.
     other: f64,
@@ -218,13 +220,17 @@ fn measure(
     let mut walls = Vec::with_capacity(runs);
     let mut per_component: Vec<Vec<f64>> = Vec::new();
     let mut others = Vec::with_capacity(runs);
+    let mut sweeps = Vec::with_capacity(runs);
     let mut last = None;
     for _ in 0..runs {
         let start = Instant::now();
         let lit = light::light(density, &s).expect("the light stage runs");
         let wall = start.elapsed().as_secs_f64();
         walls.push(wall);
-        others.push(wall - lit.report.components.iter().map(|c| c.seconds).sum::<f64>());
+        sweeps.push(lit.report.sweep_seconds);
+        others.push(
+            wall - lit.report.sweep_seconds - lit.report.components.iter().map(|c| c.seconds).sum::<f64>(),
+        );
         per_component.resize(lit.report.components.len(), Vec::new());
         for (v, c) in per_component.iter_mut().zip(&lit.report.components) {
             v.push(c.seconds);
@@ -258,6 +264,7 @@ fn measure(
         seconds_lo,
         seconds_hi,
         components,
+        sweep: median(&sweeps),
         other: median(&others),
         floor: median(&floors),
         floor_lo,
@@ -308,10 +315,11 @@ fn main() {
                 let t = Instant::now();
                 let m = measure(density, *n, b, mode, reps, floor_reps, max_iterations);
                 let mut line = format!(
-                    "  {n}^3, {b} bands, {}: {:.3} s ({:.1}x floor; {}",
+                    "  {n}^3, {b} bands, {}: {:.3} s ({:.1}x floor; sweep {:.3} s, {}",
                     mode.name(),
                     m.seconds,
                     m.ratio(),
+                    m.sweep,
                     m.components
                         .iter()
                         .map(|c| format!("{} {:.3} s", c.name, c.seconds))
@@ -371,10 +379,10 @@ fn main() {
     // ---- per component -----------------------------------------------------
     println!();
     println!(
-        "| lattice | bands | mode | sun s | sky_zenith s | sky_horizon s | other s | floor s | SH output MiB | \
-         active voxels |"
+        "| lattice | bands | mode | sweep s | sun s | sky_zenith s | sky_horizon s | other s | floor s | \
+         SH output MiB | active voxels |"
     );
-    println!("|---------|------:|------|------:|-------------:|--------------:|--------:|--------:|------:|------:|");
+    println!("|---------|------:|------|------:|------:|-------------:|--------------:|--------:|--------:|------:|------:|");
     for m in &results {
         let comp = |name: &str| {
             m.components
@@ -384,10 +392,12 @@ fn main() {
                 .unwrap_or_else(|| "–".into())
         };
         println!(
-            "| {}³ | {} | {} | {} | {} | {} | {:.3} ({:.0}%) | {:.4} | {:.1} | {} |",
+            "| {}³ | {} | {} | {:.3} ({:.0}%) | {} | {} | {} | {:.3} ({:.0}%) | {:.4} | {:.1} | {} |",
             m.n,
             m.bands,
             m.mode.name(),
+            m.sweep,
+            100.0 * m.sweep / m.seconds,
             comp("sun"),
             comp("sky_zenith"),
             comp("sky_horizon"),
@@ -399,7 +409,8 @@ fn main() {
         );
     }
     println!(
-        "(component seconds from the LightReport timers, median over the calls; \"other\" = wall − components \
+        "(sweep: the fast sweep of all three components at once; component seconds: their converged \
+         iterations; both from the LightReport timers, median over the calls; \"other\" = wall − sweep − components \
          per call, median: input check, crop to the cloud's box and back, active-voxel list, negative-lobe scan; SH output = bands² × 3 components × n³ × 4 B)"
     );
     println!();

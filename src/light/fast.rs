@@ -28,8 +28,11 @@ use rayon::prelude::*;
 
 use super::model::{henyey_greenstein, Component, Environment, Medium};
 use super::sh::{self, Quadrature};
-use super::sweep::{optical_depth, March};
+use super::sweep::{optical_depth, Lanes, March, LANES};
 use super::{Effects, Lit};
+
+/// Sun, sky zenith and sky horizon.
+pub const MAX_COMPONENTS: usize = 3;
 
 /// Forward samples are those whose cosine with the sweep axis is above this
 /// (about 78°: 40% of the sphere). Closer to 90° the step to the upstream
@@ -46,20 +49,28 @@ const FORWARD_COS: f32 = 0.2;
 /// (0.39 → 0.63 → 0.93 on the medium sphere), so 0.5 balances the two.
 const BACKWARD_SHARE: f32 = 0.5;
 
+/// Lights every component in one sweep: they share every lookup weight and
+/// transmittance, and differ only in their background and sun terms.
 pub fn light(
     medium: &Medium,
     env: &Environment,
-    component: Component,
+    components: &[Component],
     effects: &Effects,
     bands: usize,
     dirs: &Quadrature,
-) -> Lit {
+) -> Vec<Lit> {
+    assert!(components.len() <= MAX_COMPONENTS, "at most {MAX_COMPONENTS} light components");
+    let nc = components.len();
     let dims = medium.dims;
     let cells = medium.sigma_t.len();
     let k_count = sh::coefficient_count(bands);
     let (albedo, h) = (medium.albedo, medium.voxel_size);
-    let sun_lit = component == Component::Sun && effects.direct_sun;
-    let tau_sun = if sun_lit { optical_depth(medium.sigma_t, dims, h, env.sun) } else { vec![0.0; cells] };
+    let sun_lit: Vec<bool> = components.iter().map(|c| *c == Component::Sun && effects.direct_sun).collect();
+    let tau_sun = if sun_lit.contains(&true) {
+        optical_depth(medium.sigma_t, dims, h, env.sun)
+    } else {
+        vec![0.0; cells]
+    };
 
     // The sweep follows the sun's dominant axis whatever the component, so
     // every component sees the same forward/backward split.
@@ -80,23 +91,27 @@ pub fn light(
     };
     let zonal = sh::hg_zonal(medium.g, bands);
     // Per forward direction: its march, its basis weighted for projection,
-    // the phase-convolved basis (J from SH coefficients), the sun's single
-    // scatter phase and its background radiance.
+    // the phase-convolved basis (J from SH coefficients), and per component
+    // the sun's single-scatter phase, the background radiance and the
+    // diffuse J of clear air (the background light, phase weighted: what
+    // lies upstream of the grid's boundary).
     struct Sample {
         march: March,
         proj: Vec<f32>,
         conv: Vec<f32>,
-        sun_phase: f32,
-        background: f32,
-        /// The diffuse J of clear air (the background light, phase
-        /// weighted): what lies upstream of the grid's boundary.
-        clear_j: f32,
+        sun_phase: [f32; MAX_COMPONENTS],
+        background: [f32; MAX_COMPONENTS],
+        clear_j: [f32; MAX_COMPONENTS],
     }
-    let mut clear = vec![0.0f32; k_count];
+    let mut clear = vec![vec![0.0f32; k_count]; nc];
     for (&w, &weight) in dirs.directions.iter().zip(&dirs.weights) {
-        let bg = env.background(component, w);
-        basis(w).iter().zip(&mut clear).for_each(|(y, c)| *c += weight * bg * y);
+        let y = basis(w);
+        for (c, comp) in components.iter().enumerate() {
+            let bg = env.background(*comp, w);
+            y.iter().zip(&mut clear[c]).for_each(|(y, v)| *v += weight * bg * y);
+        }
     }
+    let per_component = |f: &dyn Fn(usize) -> f32| std::array::from_fn(|c| if c < nc { f(c) } else { 0.0 });
     let samples: Vec<Sample> = fwd
         .iter()
         .map(|&j| {
@@ -104,47 +119,61 @@ pub fn light(
             let y = basis(w);
             let mut conv = y.clone();
             sh::convolve(&mut conv, &zonal);
+            let sun_phase = henyey_greenstein(medium.g, env.sun.dot(w));
             Sample {
                 march: March::new_along(w, sweep.axis, dims, h),
                 proj: y.iter().map(|v| v * dirs.weights[j]).collect(),
-                sun_phase: if sun_lit { henyey_greenstein(medium.g, env.sun.dot(w)) } else { 0.0 },
-                background: env.background(component, w),
-                clear_j: clear.iter().zip(&conv).map(|(a, b)| a * b).sum(),
+                sun_phase: per_component(&|c| if sun_lit[c] { sun_phase } else { 0.0 }),
+                background: per_component(&|c| env.background(components[c], w)),
+                clear_j: per_component(&|c| clear[c].iter().zip(&conv).map(|(a, b)| a * b).sum()),
                 conv,
             }
         })
         .collect();
     let fwd_weight: f32 = fwd.iter().map(|&j| dirs.weights[j]).sum();
-    // Backward samples enter only through these two projections.
-    let mut back_bg = vec![0.0f32; k_count];
+    // Backward samples enter only through these projections: of each
+    // component's background, and of a constant.
+    let mut back_bg = vec![vec![0.0f32; k_count]; nc];
     let mut back_one = vec![0.0f32; k_count];
     for &j in &bwd {
         let (w, y) = (dirs.directions[j], basis(dirs.directions[j]));
-        let bg = env.background(component, w);
         for k in 0..k_count {
-            back_bg[k] += dirs.weights[j] * bg * y[k];
             back_one[k] += dirs.weights[j] * y[k];
+        }
+        for (c, comp) in components.iter().enumerate() {
+            let bg = env.background(*comp, w);
+            back_bg[c].iter_mut().zip(&y).for_each(|(v, y)| *v += dirs.weights[j] * bg * y);
         }
     }
 
     let pad = samples.iter().map(|s| s.march.reach()).max().unwrap_or(0);
     let shape = sweep.shape_with_pad(dims, pad);
     let nf = samples.len();
-    // Per forward sample and slice, per voxel: radiance, its half-segment
-    // transmittance T, the light it emits over that half, (1 − T)·J, and
-    // its diffuse J, packed so one upstream lookup reads all four.
-    // Interpolating T and (1 − T)·J rather than σ and J keeps a uniform
-    // field uniform at the cloud's edges (clear air: T = 1, nothing emitted).
-    const L: usize = 0;
-    const T: usize = 1;
-    const Q: usize = 2;
-    const J: usize = 3;
-    let fresh: Vec<Vec<[f32; 4]>> =
-        samples.iter().map(|s| vec![[s.background, 1.0, 0.0, s.clear_j]; shape.len]).collect();
+    // Per forward sample and slice, per voxel: its half-segment
+    // transmittance T and, per component, its radiance, the light it emits
+    // over that half, (1 − T)·J, and its diffuse J — packed so one upstream
+    // lookup reads them all. Interpolating T and (1 − T)·J rather than σ and
+    // J keeps a uniform field uniform at the cloud's edges (clear air: T = 1,
+    // nothing emitted).
+    const T: usize = 0;
+    let (l, q, jj) = (|c: usize| 1 + 3 * c, |c: usize| 2 + 3 * c, |c: usize| 3 + 3 * c);
+    let fresh: Vec<Vec<Lanes>> = samples
+        .iter()
+        .map(|s| {
+            let mut v = [0.0; LANES];
+            v[T] = 1.0;
+            for c in 0..nc {
+                (v[l(c)], v[jj(c)]) = (s.background[c], s.clear_j[c]);
+            }
+            vec![v; shape.len]
+        })
+        .collect();
     let (mut prev, mut cur) = (fresh.clone(), fresh);
-    let mut coeffs = vec![0.0f32; cells * k_count];
+    let mut coeffs = vec![vec![0.0f32; cells * k_count]; nc];
     let slab = shape.nb * shape.nc;
-    let mut slice_coeffs = vec![0.0f32; slab * k_count];
+    // Per voxel of the slice, per component, the coefficients.
+    let per_voxel = nc * k_count;
+    let mut slice_coeffs = vec![0.0f32; slab * per_voxel];
     let mut slice_tsun = vec![0.0f32; slab];
     for &ia in &sweep.order {
         for ic in 0..shape.nc {
@@ -158,47 +187,49 @@ pub fn light(
             for ic in 0..shape.nc {
                 for ib in 0..shape.nb {
                     let n = shape.at(ib, ic);
-                    let cell = sweep.cell(dims, ia, ib, ic);
-                    let sigma = medium.sigma_t[cell];
-                    let up = s.march.upstream4(&shape, prev, n);
-                    let (q_up, j_up) = if effects.forward_scattering { (up[Q], up[J]) } else { (0.0, 0.0) };
+                    let sigma = medium.sigma_t[sweep.cell(dims, ia, ib, ic)];
+                    let up = s.march.upstream_lanes(&shape, prev, n);
                     let t_here = if sigma == 0.0 { 1.0 } else { (-half * sigma).exp() };
-                    // The voxel's own J is not known yet in one sweep: its
-                    // sun single scatter is exact, the upstream voxel's
-                    // diffuse part stands in for the rest.
-                    let j_here = if effects.forward_scattering {
-                        (slice_tsun[ib + shape.nb * ic] * s.sun_phase + j_up).max(0.0)
-                    } else {
-                        0.0
-                    };
-                    cur[n][L] = t_here * (up[T] * up[L] + albedo * q_up) + (1.0 - t_here) * albedo * j_here;
-                    cur[n][T] = t_here;
+                    let t_sun = slice_tsun[ib + shape.nb * ic];
+                    let out = &mut cur[n];
+                    out[T] = t_here;
+                    for c in 0..nc {
+                        // The voxel's own J is not known yet in one sweep:
+                        // its sun single scatter is exact, the upstream
+                        // voxel's diffuse part stands in for the rest.
+                        let (q_up, j_here) = if effects.forward_scattering {
+                            (up[q(c)], (t_sun * s.sun_phase[c] + up[jj(c)]).max(0.0))
+                        } else {
+                            (0.0, 0.0)
+                        };
+                        out[l(c)] =
+                            t_here * (up[T] * up[l(c)] + albedo * q_up) + (1.0 - t_here) * albedo * j_here;
+                    }
                 }
             }
         });
         // Coefficients of this slice's voxels.
-        slice_coeffs.par_chunks_mut(k_count * shape.nb).enumerate().for_each(|(ic, row)| {
+        slice_coeffs.par_chunks_mut(per_voxel * shape.nb).enumerate().for_each(|(ic, row)| {
             for ib in 0..shape.nb {
                 let n = shape.at(ib, ic);
-                let cell = sweep.cell(dims, ia, ib, ic);
-                let c = &mut row[k_count * ib..k_count * (ib + 1)];
-                c.iter_mut().for_each(|v| *v = 0.0);
-                let mut mean = 0.0;
-                for ((s, b), &j) in samples.iter().zip(&cur).zip(&fwd) {
-                    let l = b[n][L];
-                    mean += l * dirs.weights[j];
-                    for k in 0..k_count {
-                        c[k] += l * s.proj[k];
+                let behind = (-tau_back[sweep.cell(dims, ia, ib, ic)]).exp();
+                for c in 0..nc {
+                    let coeff = &mut row[per_voxel * ib + k_count * c..][..k_count];
+                    coeff.iter_mut().for_each(|v| *v = 0.0);
+                    let mut mean = 0.0;
+                    for ((s, b), &j) in samples.iter().zip(&cur).zip(&fwd) {
+                        let radiance = b[n][l(c)];
+                        mean += radiance * dirs.weights[j];
+                        coeff.iter_mut().zip(&s.proj).for_each(|(v, p)| *v += radiance * p);
                     }
-                }
-                let behind = (-tau_back[cell]).exp();
-                let scatter = if effects.backward_scattering && nf > 0 {
-                    BACKWARD_SHARE * albedo * (1.0 - behind) * mean / fwd_weight
-                } else {
-                    0.0
-                };
-                for k in 0..k_count {
-                    c[k] += behind * back_bg[k] + scatter * back_one[k];
+                    let scatter = if effects.backward_scattering && nf > 0 {
+                        BACKWARD_SHARE * albedo * (1.0 - behind) * mean / fwd_weight
+                    } else {
+                        0.0
+                    };
+                    for k in 0..k_count {
+                        coeff[k] += behind * back_bg[c][k] + scatter * back_one[k];
+                    }
                 }
             }
         });
@@ -207,11 +238,13 @@ pub fn light(
             for ic in 0..shape.nc {
                 for ib in 0..shape.nb {
                     let v = ib + shape.nb * ic;
-                    let c = &slice_coeffs[k_count * v..k_count * (v + 1)];
-                    let diffuse: f32 = c.iter().zip(&s.conv).map(|(a, b)| a * b).sum();
                     let n = shape.at(ib, ic);
-                    b[n][J] = diffuse;
-                    b[n][Q] = (1.0 - b[n][T]) * (slice_tsun[v] * s.sun_phase + diffuse).max(0.0);
+                    for c in 0..nc {
+                        let coeff = &slice_coeffs[per_voxel * v + k_count * c..][..k_count];
+                        let diffuse: f32 = coeff.iter().zip(&s.conv).map(|(a, b)| a * b).sum();
+                        b[n][jj(c)] = diffuse;
+                        b[n][q(c)] = (1.0 - b[n][T]) * (slice_tsun[v] * s.sun_phase[c] + diffuse).max(0.0);
+                    }
                 }
             }
         });
@@ -219,11 +252,17 @@ pub fn light(
             for ib in 0..shape.nb {
                 let v = ib + shape.nb * ic;
                 let cell = sweep.cell(dims, ia, ib, ic);
-                coeffs[k_count * cell..k_count * (cell + 1)]
-                    .copy_from_slice(&slice_coeffs[k_count * v..k_count * (v + 1)]);
+                for (c, out) in coeffs.iter_mut().enumerate() {
+                    out[k_count * cell..k_count * (cell + 1)]
+                        .copy_from_slice(&slice_coeffs[per_voxel * v + k_count * c..][..k_count]);
+                }
             }
         }
         std::mem::swap(&mut prev, &mut cur);
     }
-    Lit::new(coeffs, tau_sun, bands, sun_lit.then_some(env.sun))
+    coeffs
+        .into_iter()
+        .zip(&sun_lit)
+        .map(|(diffuse, &lit)| Lit::new(diffuse, tau_sun.clone(), bands, lit.then_some(env.sun)))
+        .collect()
 }

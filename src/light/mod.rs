@@ -192,9 +192,13 @@ pub struct LightReport {
     pub directions: usize,
     pub active_voxels: usize,
     pub seconds: f64,
+    /// The fast mode's sweep, all components at once (the converged mode
+    /// starts from it).
+    pub sweep_seconds: f64,
+    /// Per component: the converged iteration's time (0 in fast mode).
     pub components: Vec<ComponentReport>,
     /// The most negative in-scattered radiance before clamping, relative to
-    /// the same voxel's peak (over 64 view directions, active voxels), for
+    /// the same voxel's peak (over 32 view directions, active voxels), for
     /// the sun component: how much the SH lobes ring.
     pub worst_negative_lobe: f32,
 }
@@ -210,7 +214,8 @@ impl LightReport {
             self.active_voxels,
             self.seconds
         );
-        for c in &self.components {
+        t += &format!("  sweep        {:.3} s (every component at once)\n", self.sweep_seconds);
+        for c in self.components.iter().filter(|c| c.convergence.is_some()) {
             t += &format!("  {:<12} {:.3} s", c.component, c.seconds);
             if let Some(v) = &c.convergence {
                 t += &format!(
@@ -263,9 +268,13 @@ pub fn light(density: &ScalarGrid, settings: &Settings) -> Result<Lighting> {
     let dirs = sh::Quadrature::fibonacci(settings.directions);
     let mut components = Vec::new();
     let mut reports = Vec::new();
-    for component in settings.components() {
+    let wanted = settings.components();
+    let t = Instant::now();
+    let swept = fast::light(&medium, &env, &wanted, &settings.effects, settings.bands, &dirs);
+    let sweep_seconds = t.elapsed().as_secs_f64();
+    let k = sh::coefficient_count(settings.bands);
+    for (component, lit) in wanted.into_iter().zip(swept) {
         let t = Instant::now();
-        let lit = fast::light(&medium, &env, component, &settings.effects, settings.bands, &dirs);
         let (lit, convergence) = match settings.mode {
             LightMode::Fast => (lit, None),
             LightMode::Converged => {
@@ -288,7 +297,6 @@ pub fn light(density: &ScalarGrid, settings: &Settings) -> Result<Lighting> {
             seconds: t.elapsed().as_secs_f64(),
             convergence,
         });
-        let k = sh::coefficient_count(settings.bands);
         let lit =
             Lit { diffuse: window.uncrop(&lit.diffuse, k), tau_sun: window.uncrop(&lit.tau_sun, 1), ..lit };
         components.push((component, lit));
@@ -304,6 +312,7 @@ pub fn light(density: &ScalarGrid, settings: &Settings) -> Result<Lighting> {
         directions: settings.directions,
         active_voxels: active.len(),
         seconds: start.elapsed().as_secs_f64(),
+        sweep_seconds,
         components: reports,
         worst_negative_lobe,
     };
@@ -369,12 +378,12 @@ impl CloudBox {
     }
 }
 
-/// min/max of the unclamped in-scattered radiance over 64 view directions,
+/// min/max of the unclamped in-scattered radiance over 32 view directions,
 /// worst over `cells` (0 when nothing is negative).
 fn worst_negative_lobe(lit: &Lit, cells: &[usize], g: f32) -> f32 {
     use rayon::prelude::*;
     let k = sh::coefficient_count(lit.bands);
-    let views = sh::Quadrature::fibonacci(64);
+    let views = sh::Quadrature::fibonacci(32);
     let zonal = sh::hg_zonal(g, lit.bands);
     let conv: Vec<Vec<f32>> = views
         .directions

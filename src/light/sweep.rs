@@ -17,6 +17,11 @@
 
 use glam::Vec3;
 
+/// Values marched together per voxel: a transmittance and, for up to three
+/// light components, radiance, emitted light and J.
+pub const LANES: usize = 10;
+pub type Lanes = [f32; LANES];
+
 /// How one direction crosses the grid.
 #[derive(Clone, Debug)]
 pub struct March {
@@ -132,14 +137,14 @@ impl March {
         v
     }
 
-    /// [`March::upstream`] of four packed values at once.
+    /// [`March::upstream`] of packed values ([`Lanes`]) at once.
     #[inline(always)]
-    pub fn upstream4(&self, shape: &SliceShape, prev: &[[f32; 4]], n: usize) -> [f32; 4] {
-        let mut v = [0.0; 4];
+    pub fn upstream_lanes(&self, shape: &SliceShape, prev: &[Lanes], n: usize) -> Lanes {
+        let mut v = [0.0; LANES];
         for &(db, dc, w) in &self.taps {
             let m = n as isize + db + dc * shape.width as isize;
-            let p = prev[m as usize];
-            for i in 0..4 {
+            let p = &prev[m as usize];
+            for i in 0..LANES {
                 v[i] += w * p[i];
             }
         }
