@@ -55,8 +55,16 @@ fn a_voxel_in_empty_space_sees_only_the_sun_the_sky_and_the_ground() {
         let density = grid([5, 5, 5], |i, j, k| if (i, j, k) == (2, 2, 2) { 1e-9 } else { 0.0 });
         let lit = light::light(&density, &Settings { mode, ..s.clone() }).unwrap();
         let cell = 2 + 5 * (2 + 5 * 2);
+        let grids = lit.grids(&density).unwrap();
         for c in [Component::Sun, Component::SkyZenith, Component::SkyHorizon] {
             let got = coefficients(component(&lit, c), cell);
+            // The written grids hold the same coefficients.
+            let prefix = if c == Component::Sun { String::new() } else { format!("{}_", c.name()) };
+            for (k, v) in got.iter().enumerate() {
+                let g = grids.iter().find(|g| g.name == format!("{prefix}sh_{k}")).unwrap();
+                let cumulus::vdb::GridData::Scalar(data) = &g.data else { panic!() };
+                assert_eq!(data.data()[cell], *v, "{c:?} sh_{k}");
+            }
             // The background projected with the same directions, plus the
             // sun's delta T·Y(sun) with T = 1.
             let mut want = sh::project(s.bands, |w| env.background(c, w), &q);

@@ -429,12 +429,16 @@ impl Lighting {
                 c => format!("{}_", c.name()),
             };
             let mut data = vec![vec![0.0f32; cells]; k_count];
-            let mut c = [0.0f32; 64];
-            for n in 0..cells {
-                if density.data()[n] > self.settings.threshold {
-                    lit.coefficients(n, &mut c);
-                    for k in 0..k_count {
-                        data[k][n] = c[k];
+            let mut sun_basis = [0.0f32; 64];
+            if let Some(sun) = lit.sun {
+                sh::eval(lit.bands, sun, &mut sun_basis);
+            }
+            for (n, sigma) in density.data().iter().enumerate() {
+                if *sigma > self.settings.threshold {
+                    // As `Lit::coefficients`, with the sun's basis computed once.
+                    let t = if lit.sun.is_some() { (-lit.tau_sun[n]).exp() } else { 0.0 };
+                    for (k, d) in data.iter_mut().enumerate() {
+                        d[n] = lit.diffuse[k_count * n + k] + t * sun_basis[k];
                     }
                 }
             }
