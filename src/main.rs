@@ -92,7 +92,7 @@ struct LightArgs {
     #[arg(long)]
     g: Option<f64>,
     /// Direction towards the sun: X,Y,Z
-    #[arg(long, value_delimiter = ',', num_args = 3)]
+    #[arg(long, value_delimiter = ',', value_name = "X,Y,Z", allow_negative_numbers = true)]
     sun: Option<Vec<f64>>,
     /// Converged mode: stop when the estimated relative error is below this
     #[arg(long)]
@@ -308,7 +308,8 @@ fn run(cli: Cli) -> Result<()> {
                 lt.tolerance = v;
             }
             if let Some(v) = &a.sun {
-                scene.sun.direction = [v[0], v[1], v[2]];
+                let [x, y, z] = v[..] else { bail!("--sun takes three numbers X,Y,Z, got {}", v.len()) };
+                scene.sun.direction = [x, y, z];
             }
             scene.validate_values().map_err(|e| anyhow!("{e:#}").context("command-line lighting options"))?;
             let settings = light::Settings::from_scene(&scene);

@@ -135,6 +135,15 @@ fn bad_inputs_get_clear_errors_and_no_output() {
     write_density(&dir.path().join("ok.vdb"), accuracy::sphere(4, 1.0), "density");
     assert_clean_failure(&cumulus(&["light", &p("ok.vdb"), &out, "--bands", "9"]), &["lighting.bands"]);
     assert_clean_failure(&cumulus(&["light", &p("ok.vdb"), &out, "--g", "1"]), &["lighting.phase_g"]);
+    assert_clean_failure(
+        &cumulus(&["light", &p("ok.vdb"), &out, "--sun", "1,2"]),
+        &["--sun", "three numbers"],
+    );
+    // A sun given on the command line, below the cloud, normalised.
+    let o = cumulus(&["light", &p("ok.vdb"), &p("sun.vdb"), "--sun", "0,0,-2"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let meta = vdb::inspect(&dir.path().join("sun.vdb"), false).unwrap().metadata;
+    assert_eq!(meta.get("sun_direction"), Some(&vdb::Meta::Vec3([0.0, 0.0, -1.0])));
     // The output may not replace the input.
     assert_clean_failure(&cumulus(&["light", &p("ok.vdb"), &p("ok.vdb")]), &["replace the input"]);
     assert!(
