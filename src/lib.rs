@@ -8,6 +8,7 @@
 //! - [`pipeline`]: `cumulus run`, the planned stages in order;
 //! - [`simulate`]: the Coupled Map Lattice that grows clouds (section 4), one operator per file;
 //! - [`light`]: per-voxel incident light as spherical harmonics (section 5);
+//! - [`render`]: Fourier volume rendering (section 6; being built);
 //! - [`grid`]: dense grids, the in-memory form of every volume;
 //! - [`vdb`]: the OpenVDB bridge, the only module touching C++ (`cpp/`);
 //! - [`formats`]: raw f32 with a sidecar, and NumPy `.npy`;
@@ -23,6 +24,7 @@ pub mod light;
 pub mod pipeline;
 pub mod plan;
 pub mod progress;
+pub mod render;
 pub mod scene;
 pub mod simulate;
 pub mod vdb;
