@@ -199,7 +199,7 @@ pub struct LightReport {
     pub components: Vec<ComponentReport>,
     /// The most negative in-scattered radiance before clamping, relative to
     /// the same voxel's peak (over 32 view directions, active voxels), for
-    /// the sun component: how much the SH lobes ring.
+    /// the first component (the sun when it is lit): how much the SH lobes ring.
     pub worst_negative_lobe: f32,
 }
 
