@@ -117,50 +117,95 @@ impl Spectrum {
         }
     }
 
-    /// The parallel projection along the plane spanned by unit, orthogonal
-    /// `u` (image x) and `v` (image y): an n×n image (row-major, y rows) of
+    /// The central slice for the image plane spanned by unit, orthogonal
+    /// `u` (image x) and `v` (image y): n×n samples, row-major, DC at 0.
+    pub fn slice(&self, u: Vec3, v: Vec3, interp: Interpolation) -> Vec<Complex32> {
+        let n = self.n;
+        let half = (n / 2) as i64;
+        // Slice sample (a, b): frequency a·u + b·v (signed a, b).
+        let signed = |i: usize| if (i as i64) < n as i64 - half { i as i64 } else { i as i64 - n as i64 };
+        // For even n the row at −n/2 also stands for +n/2. An oblique slice
+        // has different values there; the average of the two keeps the slice
+        // Hermitian, so the image is real. (Along an axis they are equal.)
+        let nyquist = if n.is_multiple_of(2) { -half } else { i64::MIN };
+        let aliases = |x: i64| if x == nyquist { vec![x, -x] } else { vec![x] };
+        (0..n * n)
+            .into_par_iter()
+            .map(|p| {
+                let (a, b) = (signed(p % n), signed(p / n));
+                let (aa, bb) = (aliases(a), aliases(b));
+                let mut sum = Complex32::new(0.0, 0.0);
+                for &x in &aa {
+                    for &y in &bb {
+                        sum += self.sample(u * x as f32 + v * y as f32, interp);
+                    }
+                }
+                sum / (aa.len() * bb.len()) as f32
+            })
+            .collect()
+    }
+
+    /// The parallel projection for the image plane (u, v): an n×n image of
     /// line integrals, and the largest |imaginary part| left by the inverse
     /// FFT (≈ 0 for a correct slice; a check, not a result).
     pub fn project(&self, u: Vec3, v: Vec3, interp: Interpolation) -> (Vec<f32>, f32) {
-        let n = self.n;
-        let half = (n / 2) as i64;
-        // Slice sample (a, b), DC at 0: frequency a·u + b·v (signed a, b).
-        let signed = |i: usize| if (i as i64) < n as i64 - half { i as i64 } else { i as i64 - n as i64 };
-        let mut slice: Vec<Complex32> = (0..n * n)
-            .into_par_iter()
-            .map(|p| {
-                let (a, b) = (signed(p % n) as f32, signed(p / n) as f32);
-                self.sample(u * a + v * b, interp)
-            })
-            .collect();
-        let mut planner = FftPlanner::<f32>::new();
-        let fft = planner.plan_fft_inverse(n);
-        for row in slice.chunks_mut(n) {
-            fft.process(row);
-        }
-        let mut column = vec![Complex32::new(0.0, 0.0); n];
-        for x in 0..n {
-            for y in 0..n {
-                column[y] = slice[x + n * y];
-            }
-            fft.process(&mut column);
-            for y in 0..n {
-                slice[x + n * y] = column[y];
-            }
-        }
-        // fftshift: spatial index 0 (the rotation centre) back to pixel n/2.
-        let scale = self.voxel_size as f32 / (n * n) as f32;
-        let mut image = vec![0.0f32; n * n];
-        let mut worst_imaginary = 0.0f32;
-        for y in 0..n {
-            for x in 0..n {
-                let c = slice[(x + n - n / 2) % n + n * ((y + n - n / 2) % n)] * scale;
-                image[x + n * y] = c.re;
-                worst_imaginary = worst_imaginary.max(c.im.abs());
-            }
-        }
-        (image, worst_imaginary)
+        image(self.slice(u, v, interp), self.n, self.voxel_size)
     }
+}
+
+/// The projection of `Σ weights[i]·volume_i` from the spectra of the
+/// volumes (all of one size): the slices are weighted and summed in
+/// frequency space, then one inverse 2D FFT — the renderer's way to combine
+/// SH coefficient volumes (eq 29).
+pub fn project_sum(
+    spectra: &[&Spectrum],
+    weights: &[f32],
+    u: Vec3,
+    v: Vec3,
+    interp: Interpolation,
+) -> (Vec<f32>, f32) {
+    assert!(!spectra.is_empty() && spectra.len() == weights.len(), "one weight per spectrum");
+    let n = spectra[0].n;
+    assert!(spectra.iter().all(|s| s.n == n), "spectra of one size");
+    let mut sum = vec![Complex32::new(0.0, 0.0); n * n];
+    for (s, w) in spectra.iter().zip(weights) {
+        for (a, b) in sum.iter_mut().zip(s.slice(u, v, interp)) {
+            *a += b * *w;
+        }
+    }
+    image(sum, n, spectra[0].voxel_size)
+}
+
+/// Inverse 2D FFT of a slice (DC at 0), scaled to line integrals and
+/// shifted so the rotation centre is pixel n/2; also the largest
+/// |imaginary part|.
+fn image(mut slice: Vec<Complex32>, n: usize, voxel_size: f64) -> (Vec<f32>, f32) {
+    let mut planner = FftPlanner::<f32>::new();
+    let fft = planner.plan_fft_inverse(n);
+    for row in slice.chunks_mut(n) {
+        fft.process(row);
+    }
+    let mut column = vec![Complex32::new(0.0, 0.0); n];
+    for x in 0..n {
+        for y in 0..n {
+            column[y] = slice[x + n * y];
+        }
+        fft.process(&mut column);
+        for y in 0..n {
+            slice[x + n * y] = column[y];
+        }
+    }
+    let scale = voxel_size as f32 / (n * n) as f32;
+    let mut image = vec![0.0f32; n * n];
+    let mut worst_imaginary = 0.0f32;
+    for y in 0..n {
+        for x in 0..n {
+            let c = slice[(x + n - n / 2) % n + n * ((y + n - n / 2) % n)] * scale;
+            image[x + n * y] = c.re;
+            worst_imaginary = worst_imaginary.max(c.im.abs());
+        }
+    }
+    (image, worst_imaginary)
 }
 
 #[cfg(test)]
@@ -284,7 +329,49 @@ mod tests {
                 imag / peak
             );
             assert!(err < bound, "padding {padding} {interp:?}: {err}");
-            assert!(imag < 1e-3 * peak, "imaginary part {imag}");
+            assert!(imag < 1e-5 * peak, "imaginary part {imag}");
+        }
+    }
+
+    #[test]
+    fn projection_is_linear_and_weighting_in_frequency_equals_weighting_images() {
+        let a = volume([9, 9, 9]);
+        let b = ScalarGrid::from_vec(
+            [9, 9, 9],
+            0.5,
+            [0.0; 3],
+            (0..729).map(|i| ((i * 31) % 17) as f32 * 0.05).collect(),
+        )
+        .unwrap();
+        let sum = ScalarGrid::from_vec(
+            [9, 9, 9],
+            0.5,
+            [0.0; 3],
+            a.data().iter().zip(b.data()).map(|(x, y)| 0.7 * x - 1.3 * y).collect(),
+        )
+        .unwrap();
+        let view = Vec3::new(-0.2, 0.6, 0.77).normalize();
+        let u = view.any_orthonormal_vector();
+        let v = view.cross(u);
+        for padding in [1, 2] {
+            let (sa, sb, ss) =
+                (Spectrum::new(&a, padding), Spectrum::new(&b, padding), Spectrum::new(&sum, padding));
+            for interp in [Interpolation::Nearest, Interpolation::Trilinear] {
+                let (ia, _) = sa.project(u, v, interp);
+                let (ib, _) = sb.project(u, v, interp);
+                let (of_sum, _) = ss.project(u, v, interp);
+                let (weighted, imag) = project_sum(&[&sa, &sb], &[0.7, -1.3], u, v, interp);
+                let peak = of_sum.iter().map(|x| x.abs()).fold(0.0, f32::max);
+                for p in 0..ia.len() {
+                    let after = 0.7 * ia[p] - 1.3 * ib[p];
+                    // The render of the sum is the sum of the renders...
+                    assert!((of_sum[p] - after).abs() <= 1e-4 * peak, "pad {padding} {interp:?} pixel {p}");
+                    // ...and weighting slices before the inverse FFT equals
+                    // weighting the images after it.
+                    assert!((weighted[p] - after).abs() <= 1e-4 * peak, "pad {padding} {interp:?} pixel {p}");
+                }
+                assert!(imag <= 1e-5 * peak, "imaginary part {imag}");
+            }
         }
     }
 }
