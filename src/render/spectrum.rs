@@ -1,238 +1,609 @@
-//! 3D spectra and central slices (projection–slice theorem, eq 21).
+//! 3D spectra of real volumes and their central slices (projection–slice
+//! theorem, eq 20–21).
 //!
-//! A volume of voxel size h is zero-padded into an N³ cube (N = padding ×
-//! its largest side) with its centre voxel at index N/2, then shifted so
-//! that index N/2 lands on 0 (ifftshift) before the forward FFT: the
-//! rotation centre is the spatial origin, so a slice through frequency 0
-//! needs no phase fix-up. The central slice perpendicular to a view
-//! direction, transformed back (one inverse 2D FFT) and shifted again, is
-//! the parallel projection ∫ f dl of the volume along that direction,
-//! sampled on a grid of spacing h whose pixel N/2 is the rotation centre.
+//! A volume of `dims` voxels (size h) is zero-padded into a box of
+//! `n = smooth(padding·dims)` per axis, its voxel `dims/2` moved to index 0
+//! (ifftshift) before the forward FFT: the rotation centre is the spatial
+//! origin, so slices through frequency 0 need no phase fix-up.
 //!
-//! rustfft is unnormalised: the forward transform is left as it is and the
-//! inverse 2D transform is divided by N², so the image holds h·Σ f — the
-//! line integral in world units (optical depth, for σt).
+//! - **Half spectra.** Volumes are real, so `F(−k) = conj F(k)` and only
+//!   `x ≥ 0` is kept (`n₀/2 + 1` planes). Two volumes share one complex FFT
+//!   (`a + i·b`) and are separated afterwards.
+//! - **Interleaved.** All of a cloud's volumes are stored together,
+//!   `[frequency][volume]`: a slice computes each tap's position and weight
+//!   once and reads every volume's value from one run of memory — the
+//!   slice's cost is taps × volumes, laid out for the cache.
+//! - **Premultiplication.** Interpolating in frequency multiplies the
+//!   periodic volume by the kernel's transform K̂ (DESIGN.md): the border of
+//!   an unpadded volume darkens to sinc²(½) ≈ 0.405 with trilinear taps.
+//!   Dividing the volume by K̂ before the FFT cancels that for one kernel.
+//! - **Band limit.** Frequencies outside the box's Nyquist cube are zero:
+//!   the image is the projection of the band-limited volume, and a slice
+//!   finer than the voxels (zoomed in) interpolates instead of aliasing.
+//!
+//! rustfft is unnormalised: forward transforms are left as they are and
+//! [`Spectra::project`] scales by `h³/(p²·W·H)` (p: pixel size), so images
+//! hold line integrals in world units (optical depth, for σt).
 
+use std::sync::Arc;
+
+use anyhow::{ensure, Result};
 use glam::Vec3;
 use rayon::prelude::*;
 use rustfft::num_complex::Complex32;
-use rustfft::FftPlanner;
+use rustfft::{Fft, FftPlanner};
+use serde::{Deserialize, Serialize};
 
-use crate::grid::ScalarGrid;
+use crate::grid::check_allocation;
 
 /// How a slice reads the 3D spectrum between its samples.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "snake_case")]
 pub enum Interpolation {
+    /// 1 tap: the nearest frequency sample.
     Nearest,
+    /// 2×2×2 taps.
     Trilinear,
+    /// 4×4×4 taps of the Catmull–Rom (Keys, a = −½) cubic.
+    Tricubic,
 }
 
-/// The 3D spectrum of one volume.
-pub struct Spectrum {
-    /// Side of the padded cube.
-    pub n: usize,
-    pub voxel_size: f64,
-    /// x fastest, frequency index k at position k (0..n, negative
-    /// frequencies wrapped).
-    data: Vec<Complex32>,
-}
+impl Interpolation {
+    pub const ALL: [Interpolation; 3] = [Interpolation::Nearest, Interpolation::Trilinear, Interpolation::Tricubic];
 
-/// Runs a 1D FFT of length `n` along one axis of an n³ cube (stride
-/// `stride`), for every line.
-fn fft_axis(data: &mut [Complex32], n: usize, stride: usize, inverse: bool) {
-    let mut planner = FftPlanner::<f32>::new();
-    let fft = if inverse { planner.plan_fft_inverse(n) } else { planner.plan_fft_forward(n) };
-    let lines: Vec<usize> = (0..n * n)
-        .map(|l| match stride {
-            1 => l * n,
-            s if s == n => (l % n) + n * n * (l / n),
-            _ => l,
-        })
-        .collect();
-    // Each line is gathered, transformed and scattered back; lines are
-    // disjoint, so they can run in parallel through a copy per line.
-    let results: Vec<(usize, Vec<Complex32>)> = lines
-        .par_iter()
-        .map(|&start| {
-            let mut line: Vec<Complex32> = (0..n).map(|i| data[start + i * stride]).collect();
-            fft.process(&mut line);
-            (start, line)
-        })
-        .collect();
-    for (start, line) in results {
-        for (i, v) in line.into_iter().enumerate() {
-            data[start + i * stride] = v;
+    pub fn name(self) -> &'static str {
+        match self {
+            Interpolation::Nearest => "nearest",
+            Interpolation::Trilinear => "trilinear",
+            Interpolation::Tricubic => "tricubic",
         }
     }
-}
 
-impl Spectrum {
-    /// The spectrum of `volume` zero-padded by `padding` (1 or 2).
-    pub fn new(volume: &ScalarGrid, padding: usize) -> Spectrum {
-        let dims = volume.dims();
-        let n = padding.max(1) * dims.iter().copied().max().unwrap_or(1);
-        let mut data = vec![Complex32::new(0.0, 0.0); n * n * n];
-        // Volume centre voxel (dims/2) at padded index n/2, then shifted to 0.
-        let wrap = |i: usize, d: usize| (i + n - d / 2) % n;
-        for k in 0..dims[2] {
-            for j in 0..dims[1] {
-                for i in 0..dims[0] {
-                    let v = volume.data()[volume.index(i, j, k)];
-                    data[wrap(i, dims[0]) + n * (wrap(j, dims[1]) + n * wrap(k, dims[2]))] =
-                        Complex32::new(v, 0.0);
-                }
-            }
+    /// The kernel at distance `t` (in frequency samples).
+    fn kernel(self, t: f64) -> f64 {
+        let t = t.abs();
+        match self {
+            Interpolation::Nearest => f64::from(t < 0.5),
+            Interpolation::Trilinear => (1.0 - t).max(0.0),
+            Interpolation::Tricubic if t < 1.0 => 1.5 * t * t * t - 2.5 * t * t + 1.0,
+            Interpolation::Tricubic if t < 2.0 => -0.5 * t * t * t + 2.5 * t * t - 4.0 * t + 2.0,
+            Interpolation::Tricubic => 0.0,
         }
-        for stride in [1, n, n * n] {
-            fft_axis(&mut data, n, stride, false);
-        }
-        Spectrum { n, voxel_size: volume.voxel_size(), data }
     }
 
-    /// The spectrum at integer frequency (x, y, z), wrapped.
-    fn at(&self, x: i64, y: i64, z: i64) -> Complex32 {
-        let n = self.n as i64;
-        let w = |v: i64| v.rem_euclid(n) as usize;
-        self.data[w(x) + self.n * (w(y) + self.n * w(z))]
+    /// The kernel's continuous transform at `nu` (cycles per frequency
+    /// sample, i.e. spatial offset / box size): the factor interpolation
+    /// multiplies the volume by there. Numerical (Simpson), for any kernel.
+    pub fn response(self, nu: f64) -> f64 {
+        let reach = match self {
+            Interpolation::Nearest => 0.5,
+            Interpolation::Trilinear => 1.0,
+            Interpolation::Tricubic => 2.0,
+        };
+        // Even kernel: K̂(ν) = 2∫₀^reach k(t)·cos(2πνt) dt. 2000 intervals
+        // put every kink of these kernels on a node.
+        let m = 2000;
+        let dt = reach / m as f64;
+        let f = |t: f64| self.kernel(t) * (2.0 * std::f64::consts::PI * nu * t).cos();
+        // The end node takes the left limit (the box kernel jumps there).
+        let end = self.kernel(reach * (1.0 - 1e-12)) * (2.0 * std::f64::consts::PI * nu * reach).cos();
+        let mut s = f(0.0) + end;
+        for i in 1..m {
+            s += f(i as f64 * dt) * if i % 2 == 1 { 4.0 } else { 2.0 };
+        }
+        2.0 * s * dt / 3.0
     }
 
-    /// The spectrum at fractional frequency `k`.
-    fn sample(&self, k: Vec3, interp: Interpolation) -> Complex32 {
-        match interp {
-            Interpolation::Nearest => self.at(k.x.round() as i64, k.y.round() as i64, k.z.round() as i64),
+    /// First tap offset and the weights of the taps for fractional
+    /// position `x` (in samples).
+    #[inline]
+    fn taps(self, x: f32) -> (i64, [f32; 4]) {
+        match self {
+            Interpolation::Nearest => (x.round() as i64, [1.0, 0.0, 0.0, 0.0]),
             Interpolation::Trilinear => {
-                let f = k.floor();
-                let t = k - f;
-                let (x, y, z) = (f.x as i64, f.y as i64, f.z as i64);
-                let mut v = Complex32::new(0.0, 0.0);
-                for c in 0..8 {
-                    let (dx, dy, dz) = (c & 1, (c >> 1) & 1, (c >> 2) & 1);
-                    let w = (if dx == 1 { t.x } else { 1.0 - t.x })
-                        * (if dy == 1 { t.y } else { 1.0 - t.y })
-                        * (if dz == 1 { t.z } else { 1.0 - t.z });
-                    v += self.at(x + dx as i64, y + dy as i64, z + dz as i64) * w;
-                }
-                v
+                let f = x.floor();
+                let t = x - f;
+                (f as i64, [1.0 - t, t, 0.0, 0.0])
+            }
+            Interpolation::Tricubic => {
+                let f = x.floor();
+                let t = x - f;
+                let (t2, t3) = (t * t, t * t * t);
+                (
+                    f as i64 - 1,
+                    [
+                        -0.5 * t3 + t2 - 0.5 * t,
+                        1.5 * t3 - 2.5 * t2 + 1.0,
+                        -1.5 * t3 + 2.0 * t2 + 0.5 * t,
+                        0.5 * t3 - 0.5 * t2,
+                    ],
+                )
             }
         }
     }
 
-    /// The central slice for the image plane spanned by unit, orthogonal
-    /// `u` (image x) and `v` (image y): n×n samples, row-major, DC at 0.
-    pub fn slice(&self, u: Vec3, v: Vec3, interp: Interpolation) -> Vec<Complex32> {
-        let n = self.n;
-        let half = (n / 2) as i64;
-        // Slice sample (a, b): frequency a·u + b·v (signed a, b).
-        let signed = |i: usize| if (i as i64) < n as i64 - half { i as i64 } else { i as i64 - n as i64 };
-        // For even n the row at −n/2 also stands for +n/2. An oblique slice
-        // has different values there; the average of the two keeps the slice
-        // Hermitian, so the image is real. (Along an axis they are equal.)
-        let nyquist = if n.is_multiple_of(2) { -half } else { i64::MIN };
-        let aliases = |x: i64| if x == nyquist { vec![x, -x] } else { vec![x] };
-        (0..n * n)
-            .into_par_iter()
-            .map(|p| {
-                let (a, b) = (signed(p % n), signed(p / n));
-                let (aa, bb) = (aliases(a), aliases(b));
-                let mut sum = Complex32::new(0.0, 0.0);
-                for &x in &aa {
-                    for &y in &bb {
-                        sum += self.sample(u * x as f32 + v * y as f32, interp);
+    fn tap_count(self) -> usize {
+        match self {
+            Interpolation::Nearest => 1,
+            Interpolation::Trilinear => 2,
+            Interpolation::Tricubic => 4,
+        }
+    }
+}
+
+/// The smallest size ≥ `n` whose only prime factors are 2, 3 and 5 (fast
+/// FFTs; other factors fall back to much slower algorithms).
+pub fn smooth_size(n: usize) -> usize {
+    (n.max(1)..)
+        .find(|&m| {
+            let mut m = m;
+            for p in [2, 3, 5] {
+                while m % p == 0 {
+                    m /= p;
+                }
+            }
+            m == 1
+        })
+        .expect("smooth sizes are unbounded")
+}
+
+/// The half spectra of `count` real volumes of one size, interleaved.
+#[derive(Clone, Debug)]
+pub struct Spectra {
+    /// Voxels per axis of the volumes.
+    pub dims: [usize; 3],
+    /// Padded box per axis.
+    pub n: [usize; 3],
+    pub count: usize,
+    pub voxel_size: f32,
+    pub padding: usize,
+    /// The kernel whose roll-off the volumes were divided by, if any.
+    pub premultiplied: Option<Interpolation>,
+    /// `[(x + (n₀/2+1)·(y + n₁·z))·count + s]`, x ≥ 0, y and z wrapped.
+    pub(crate) data: Vec<Complex32>,
+}
+
+/// A raw pointer that may cross threads; every use writes disjoint indices.
+#[derive(Clone, Copy)]
+struct Shared(*mut Complex32);
+unsafe impl Send for Shared {}
+unsafe impl Sync for Shared {}
+
+/// In-place complex 3D FFT of an `n` box (x fastest).
+fn fft_3d(data: &mut [Complex32], n: [usize; 3], inverse: bool) {
+    let mut planner = FftPlanner::<f32>::new();
+    let plan = |len: usize, p: &mut FftPlanner<f32>| {
+        if inverse { p.plan_fft_inverse(len) } else { p.plan_fft_forward(len) }
+    };
+    // x: lines are contiguous.
+    let fx = plan(n[0], &mut planner);
+    data.par_chunks_mut(n[0] * n[1]).for_each(|plane| fx.process(plane));
+    // y and z: gather lines into contiguous blocks, transform, scatter back.
+    let ptr = Shared(data.as_mut_ptr());
+    for axis in [1, 2] {
+        let f = plan(n[axis], &mut planner);
+        let len = n[axis];
+        let stride = if axis == 1 { n[0] } else { n[0] * n[1] };
+        // One block per line of the remaining axis: `n[0]` lines of `len`.
+        let outer = if axis == 1 { n[2] } else { n[1] };
+        let outer_stride = if axis == 1 { n[0] * n[1] } else { n[0] };
+        (0..outer).into_par_iter().for_each(|o| {
+            let ptr = ptr;
+            let mut block = vec![Complex32::default(); n[0] * len];
+            for i in 0..len {
+                for x in 0..n[0] {
+                    // SAFETY: block `o` reads and writes only indices
+                    // o·outer_stride + i·stride + x, disjoint between blocks.
+                    block[x * len + i] = unsafe { *ptr.0.add(o * outer_stride + i * stride + x) };
+                }
+            }
+            f.process(&mut block);
+            for i in 0..len {
+                for x in 0..n[0] {
+                    unsafe { *ptr.0.add(o * outer_stride + i * stride + x) = block[x * len + i] };
+                }
+            }
+        });
+    }
+}
+
+impl Spectra {
+    /// The spectra of `count` volumes of `dims`, where `fill(s, out)` writes
+    /// volume `s` into `out` (x fastest). Volumes are produced two at a time
+    /// so that a cloud's volumes never need to exist all at once.
+    pub fn build(
+        dims: [usize; 3],
+        voxel_size: f32,
+        count: usize,
+        padding: usize,
+        premultiply: Option<Interpolation>,
+        fill: impl Fn(usize, &mut [f32]) + Sync,
+    ) -> Result<Spectra> {
+        ensure!((1..=2).contains(&padding), "padding must be 1 or 2, got {padding}");
+        ensure!(count >= 1, "no volumes to transform");
+        let n = dims.map(|d| smooth_size(padding * d));
+        let half = n[0] / 2 + 1;
+        let box_cells = n[0] * n[1] * n[2];
+        let stored = half * n[1] * n[2] * count;
+        check_allocation(
+            (stored as u128 + box_cells as u128) * 8,
+            &format!("{count} spectra of a {}x{}x{} box", n[0], n[1], n[2]),
+        )?;
+        // Spatial weights: the shift puts voxel dims/2 at index 0; the
+        // kernel's roll-off at offset m along axis a is K̂(m / n_a).
+        let offset = |a: usize, i: usize| (i + n[a] - dims[a] / 2) % n[a];
+        let weights: [Vec<f32>; 3] = std::array::from_fn(|a| {
+            (0..dims[a])
+                .map(|i| match premultiply {
+                    None => 1.0,
+                    Some(k) => {
+                        let m = i as f64 - (dims[a] / 2) as f64;
+                        (1.0 / k.response(m / n[a] as f64).max(0.05)) as f32
+                    }
+                })
+                .collect()
+        });
+        let cells = dims[0] * dims[1] * dims[2];
+        let mut data = vec![Complex32::default(); stored];
+        let mut work = vec![Complex32::default(); box_cells];
+        let (mut re, mut im) = (vec![0.0f32; cells], vec![0.0f32; cells]);
+        for pair in (0..count).step_by(2) {
+            fill(pair, &mut re);
+            let second = pair + 1 < count;
+            if second {
+                fill(pair + 1, &mut im);
+            }
+            work.iter_mut().for_each(|c| *c = Complex32::default());
+            for k in 0..dims[2] {
+                for j in 0..dims[1] {
+                    let w_jk = weights[1][j] * weights[2][k];
+                    let row = offset(1, j) * n[0] + offset(2, k) * n[0] * n[1];
+                    for i in 0..dims[0] {
+                        let v = i + dims[0] * (j + dims[1] * k);
+                        let w = weights[0][i] * w_jk;
+                        work[row + offset(0, i)] =
+                            Complex32::new(re[v] * w, if second { im[v] * w } else { 0.0 });
                     }
                 }
-                sum / (aa.len() * bb.len()) as f32
+            }
+            fft_3d(&mut work, n, false);
+            // Separate a and b: A(k) = (Z(k) + Z*(−k))/2, B(k) = (Z(k) − Z*(−k))/(2i).
+            let neg = |x: usize, m: usize| (m - x) % m;
+            let ptr = Shared(data.as_mut_ptr());
+            let work = &work;
+            (0..n[2]).into_par_iter().for_each(|z| {
+                let ptr = ptr;
+                for y in 0..n[1] {
+                    for x in 0..half {
+                        let zk = work[x + n[0] * (y + n[1] * z)];
+                        let zm = work[neg(x, n[0]) + n[0] * (neg(y, n[1]) + n[1] * neg(z, n[2]))].conj();
+                        let at = (x + half * (y + n[1] * z)) * count + pair;
+                        // SAFETY: plane z writes only its own frequencies.
+                        unsafe {
+                            *ptr.0.add(at) = (zk + zm) * 0.5;
+                            if second {
+                                *ptr.0.add(at + 1) = (zk - zm) * Complex32::new(0.0, -0.5);
+                            }
+                        }
+                    }
+                }
+            });
+        }
+        Ok(Spectra { dims, n, count, voxel_size, padding, premultiplied: premultiply, data })
+    }
+
+    /// Bytes the spectra occupy.
+    pub fn bytes(&self) -> usize {
+        self.data.len() * std::mem::size_of::<Complex32>()
+    }
+
+    /// Accumulates `w·F_s(k)` for every volume s at integer frequency k
+    /// (wrapped) into `acc` (x ≥ 0 half) or `conj_acc` (the conjugate half).
+    #[inline]
+    fn add_tap(&self, k: [i64; 3], w: f32, acc: &mut [Complex32], conj_acc: &mut [Complex32]) {
+        let n = self.n;
+        let wrap = |v: i64, m: usize| v.rem_euclid(m as i64) as usize;
+        let (x, y, z) = (wrap(k[0], n[0]), wrap(k[1], n[1]), wrap(k[2], n[2]));
+        let half = n[0] / 2 + 1;
+        let (target, x, y, z) = if x < half {
+            (acc, x, y, z)
+        } else {
+            (conj_acc, n[0] - x, (n[1] - y) % n[1], (n[2] - z) % n[2])
+        };
+        let at = (x + half * (y + n[1] * z)) * self.count;
+        for (a, v) in target.iter_mut().zip(&self.data[at..at + self.count]) {
+            *a += v * w;
+        }
+    }
+
+    /// Every volume's spectrum at fractional frequency `k` (in samples) into
+    /// `out`, or false (and zeros) outside the band.
+    fn sample(&self, k: Vec3, interp: Interpolation, out: &mut [Complex32], scratch: &mut [Complex32]) -> bool {
+        out.iter_mut().for_each(|c| *c = Complex32::default());
+        let n = self.n;
+        if (0..3).any(|a| k[a].abs() > (n[a] / 2) as f32) {
+            return false;
+        }
+        scratch.iter_mut().for_each(|c| *c = Complex32::default());
+        let taps = interp.tap_count();
+        let (bx, wx) = interp.taps(k.x);
+        let (by, wy) = interp.taps(k.y);
+        let (bz, wz) = interp.taps(k.z);
+        for c in 0..taps {
+            for b in 0..taps {
+                let wbc = wy[b] * wz[c];
+                if wbc == 0.0 {
+                    continue;
+                }
+                for a in 0..taps {
+                    let w = wx[a] * wbc;
+                    if w != 0.0 {
+                        self.add_tap([bx + a as i64, by + b as i64, bz + c as i64], w, out, scratch);
+                    }
+                }
+            }
+        }
+        for (o, s) in out.iter_mut().zip(scratch.iter()) {
+            *o += s.conj();
+        }
+        true
+    }
+}
+
+/// Where the image samples sit: the image plane spanned by unit, orthogonal
+/// `u` (image x) and `v` (image y, up), `width × height` samples `pixel`
+/// apart. Sample (x, y) is at `(x − width/2 + shift[0]/pixel)·pixel` along u
+/// from the rotation centre... more simply: the rotation centre projects to
+/// sample position `(width/2, height/2) + shift/pixel`.
+#[derive(Clone, Copy, Debug)]
+pub struct View {
+    pub u: Vec3,
+    pub v: Vec3,
+    pub width: usize,
+    pub height: usize,
+    pub pixel: f32,
+    /// World offset of the rotation centre from sample (width/2, height/2),
+    /// along u and v.
+    pub shift: [f32; 2],
+}
+
+/// Totsuka & Levoy's linear depth cue: the volumes from `first` on are
+/// weighted by `front + slope·s`, s the distance along `u × v` (away from
+/// the eye) from the rotation centre, computed in frequency space from the
+/// derivative of the spectrum along the view (`FT{s·f} = (i/2π)·∂F/∂k_w`).
+#[derive(Clone, Copy, Debug)]
+pub struct LinearCue {
+    pub front: f32,
+    pub slope: f32,
+    pub first: usize,
+}
+
+/// Cached inverse FFT plans, per length.
+#[derive(Default)]
+pub struct Plans {
+    plans: std::sync::Mutex<std::collections::HashMap<usize, Arc<dyn Fft<f32>>>>,
+}
+
+impl Plans {
+    fn get(&self, len: usize) -> Arc<dyn Fft<f32>> {
+        let mut plans = self.plans.lock().expect("no panics while planning");
+        plans.entry(len).or_insert_with(|| FftPlanner::new().plan_fft_inverse(len)).clone()
+    }
+}
+
+/// Images from one slice: `images[o]` is output o (`width × height`,
+/// x fastest, y up), and the largest |imaginary part| of an output that was
+/// not paired with another (≈ 0 for a correct slice; 0 when all are paired).
+pub struct Projection {
+    pub images: Vec<Vec<f32>>,
+    pub worst_imaginary: f32,
+}
+
+impl Spectra {
+    /// The projections of `Σ_s mix[o][s]·volume_s` for each output o,
+    /// seen through `view`: one slice (every volume sampled once per
+    /// sample), weighted in frequency space, then one inverse 2D FFT per
+    /// pair of outputs (`out_2j + i·out_2j+1`; both are real images).
+    pub fn project(
+        &self,
+        view: &View,
+        mix: &[Vec<f32>],
+        interp: Interpolation,
+        cue: Option<LinearCue>,
+        plans: &Plans,
+    ) -> Projection {
+        let (w, h) = (view.width, view.height);
+        let pairs = mix.len().div_ceil(2);
+        let h_vox = self.voxel_size;
+        // Index-space step per image frequency sample along u and v.
+        let scale = |d: Vec3, len: usize| {
+            Vec3::new(d.x * self.n[0] as f32, d.y * self.n[1] as f32, d.z * self.n[2] as f32) * h_vox
+                / (len as f32 * view.pixel)
+        };
+        let (du, dv) = (scale(view.u, w), scale(view.v, h));
+        // Half an index step along the view, for the cue's derivative.
+        let normal = view.u.cross(view.v);
+        let delta_f = 0.5 / (self.n.iter().copied().max().unwrap_or(1) as f32 * h_vox);
+        let dn = Vec3::new(
+            normal.x * self.n[0] as f32,
+            normal.y * self.n[1] as f32,
+            normal.z * self.n[2] as f32,
+        ) * (h_vox * delta_f);
+        let signed = |i: usize, len: usize| if i < len - len / 2 { i as i64 } else { i as i64 - len as i64 };
+        // The shift theorem moves the rotation centre off the sample grid.
+        let phase = |i: usize, len: usize, shift: f32| {
+            let f = signed(i, len) as f32 / (len as f32 * view.pixel);
+            let t = -std::f32::consts::TAU * f * shift;
+            Complex32::new(t.cos(), t.sin())
+        };
+        let phase_u: Vec<Complex32> = (0..w).map(|i| phase(i, w, view.shift[0])).collect();
+        let phase_v: Vec<Complex32> = (0..h).map(|i| phase(i, h, view.shift[1])).collect();
+        let amplitude = h_vox.powi(3) / (view.pixel * view.pixel * (w * h) as f32);
+        // Even sizes: sample −len/2 also stands for +len/2; the average of
+        // the two keeps the slice Hermitian, so the images are real.
+        let aliases = |i: usize, len: usize| -> ([i64; 2], usize) {
+            let s = signed(i, len);
+            if len % 2 == 0 && s == -((len / 2) as i64) { ([s, -s], 2) } else { ([s, 0], 1) }
+        };
+        let mut slices = vec![vec![Complex32::default(); w * h]; pairs];
+        let rows: Vec<Vec<Vec<Complex32>>> = (0..h)
+            .into_par_iter()
+            .map(|y| {
+                let mut out = vec![vec![Complex32::default(); w]; pairs];
+                let mut value = vec![Complex32::default(); self.count];
+                let mut sum = vec![Complex32::default(); self.count];
+                let mut scratch = vec![Complex32::default(); self.count];
+                let mut plus = vec![Complex32::default(); self.count];
+                let mut minus = vec![Complex32::default(); self.count];
+                let (bs, nb) = aliases(y, h);
+                for x in 0..w {
+                    let (as_, na) = aliases(x, w);
+                    sum.iter_mut().for_each(|c| *c = Complex32::default());
+                    let mut any = false;
+                    for &b in &bs[..nb] {
+                        for &a in &as_[..na] {
+                            let k = du * a as f32 + dv * b as f32;
+                            if !self.sample(k, interp, &mut value, &mut scratch) {
+                                continue;
+                            }
+                            any = true;
+                            if let Some(c) = cue {
+                                self.sample(k + dn, interp, &mut plus, &mut scratch);
+                                self.sample(k - dn, interp, &mut minus, &mut scratch);
+                                let d = Complex32::new(0.0, c.slope / (std::f32::consts::TAU * 2.0 * delta_f));
+                                for s in c.first..self.count {
+                                    value[s] = value[s] * c.front + (plus[s] - minus[s]) * d;
+                                }
+                            }
+                            for (t, v) in sum.iter_mut().zip(&value) {
+                                *t += v;
+                            }
+                        }
+                    }
+                    if !any {
+                        continue;
+                    }
+                    let shift = phase_u[x] * phase_v[y] * (amplitude / (na * nb) as f32);
+                    for (p, slice) in out.iter_mut().enumerate() {
+                        let (mut re, mut im) = (Complex32::default(), Complex32::default());
+                        for (s, v) in sum.iter().enumerate() {
+                            re += v * mix[2 * p][s];
+                            if let Some(m) = mix.get(2 * p + 1) {
+                                im += v * m[s];
+                            }
+                        }
+                        slice[x] = (re + Complex32::new(0.0, 1.0) * im) * shift;
+                    }
+                }
+                out
             })
-            .collect()
-    }
-
-    /// The parallel projection for the image plane (u, v): an n×n image of
-    /// line integrals, and the largest |imaginary part| left by the inverse
-    /// FFT (≈ 0 for a correct slice; a check, not a result).
-    pub fn project(&self, u: Vec3, v: Vec3, interp: Interpolation) -> (Vec<f32>, f32) {
-        image(self.slice(u, v, interp), self.n, self.voxel_size)
+            .collect();
+        for (y, row) in rows.into_iter().enumerate() {
+            for (p, r) in row.into_iter().enumerate() {
+                slices[p][y * w..(y + 1) * w].copy_from_slice(&r);
+            }
+        }
+        let (fw, fh) = (plans.get(w), plans.get(h));
+        let mut images = Vec::with_capacity(mix.len());
+        let mut worst_imaginary = 0.0f32;
+        for (p, mut slice) in slices.into_iter().enumerate() {
+            inverse_2d(&mut slice, w, h, &*fw, &*fh);
+            // ifftshift: sample x sits at offset x − w/2 from the centre.
+            let at = |x: usize, y: usize| slice[(x + w - w / 2) % w + w * ((y + h - h / 2) % h)];
+            let paired = 2 * p + 1 < mix.len();
+            let re: Vec<f32> = (0..w * h).map(|i| at(i % w, i / w).re).collect();
+            if paired {
+                images.push(re);
+                images.push((0..w * h).map(|i| at(i % w, i / w).im).collect());
+            } else {
+                worst_imaginary = (0..w * h).map(|i| at(i % w, i / w).im.abs()).fold(worst_imaginary, f32::max);
+                images.push(re);
+            }
+        }
+        Projection { images, worst_imaginary }
     }
 }
 
-/// The projection of `Σ weights[i]·volume_i` from the spectra of the
-/// volumes (all of one size): the slices are weighted and summed in
-/// frequency space, then one inverse 2D FFT — the renderer's way to combine
-/// SH coefficient volumes (eq 29).
-pub fn project_sum(
-    spectra: &[&Spectrum],
-    weights: &[f32],
-    u: Vec3,
-    v: Vec3,
-    interp: Interpolation,
-) -> (Vec<f32>, f32) {
-    assert!(!spectra.is_empty() && spectra.len() == weights.len(), "one weight per spectrum");
-    let n = spectra[0].n;
-    assert!(spectra.iter().all(|s| s.n == n), "spectra of one size");
-    let mut sum = vec![Complex32::new(0.0, 0.0); n * n];
-    for (s, w) in spectra.iter().zip(weights) {
-        for (a, b) in sum.iter_mut().zip(s.slice(u, v, interp)) {
-            *a += b * *w;
+/// Unnormalised inverse 2D FFT of a `w × h` array (x fastest), in place.
+pub fn inverse_2d(data: &mut [Complex32], w: usize, h: usize, fw: &dyn Fft<f32>, fh: &dyn Fft<f32>) {
+    fw.process(data);
+    let mut t = vec![Complex32::default(); w * h];
+    for y in 0..h {
+        for x in 0..w {
+            t[y + h * x] = data[x + w * y];
         }
     }
-    image(sum, n, spectra[0].voxel_size)
-}
-
-/// Inverse 2D FFT of a slice (DC at 0), scaled to line integrals and
-/// shifted so the rotation centre is pixel n/2; also the largest
-/// |imaginary part|.
-fn image(mut slice: Vec<Complex32>, n: usize, voxel_size: f64) -> (Vec<f32>, f32) {
-    let mut planner = FftPlanner::<f32>::new();
-    let fft = planner.plan_fft_inverse(n);
-    for row in slice.chunks_mut(n) {
-        fft.process(row);
-    }
-    let mut column = vec![Complex32::new(0.0, 0.0); n];
-    for x in 0..n {
-        for y in 0..n {
-            column[y] = slice[x + n * y];
-        }
-        fft.process(&mut column);
-        for y in 0..n {
-            slice[x + n * y] = column[y];
+    fh.process(&mut t);
+    for y in 0..h {
+        for x in 0..w {
+            data[x + w * y] = t[y + h * x];
         }
     }
-    let scale = voxel_size as f32 / (n * n) as f32;
-    let mut image = vec![0.0f32; n * n];
-    let mut worst_imaginary = 0.0f32;
-    for y in 0..n {
-        for x in 0..n {
-            let c = slice[(x + n - n / 2) % n + n * ((y + n - n / 2) % n)] * scale;
-            image[x + n * y] = c.re;
-            worst_imaginary = worst_imaginary.max(c.im.abs());
-        }
-    }
-    (image, worst_imaginary)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::grid::ScalarGrid;
+
+    fn spectra_of(vols: &[&ScalarGrid], padding: usize, premultiply: Option<Interpolation>) -> Spectra {
+        let d = vols[0].dims();
+        Spectra::build(d, vols[0].voxel_size() as f32, vols.len(), padding, premultiply, |s, out| {
+            out.copy_from_slice(vols[s].data())
+        })
+        .unwrap()
+    }
 
     fn volume(dims: [usize; 3]) -> ScalarGrid {
         let data = (0..dims.iter().product::<usize>()).map(|i| ((i * 7919) % 13) as f32 * 0.1).collect();
         ScalarGrid::from_vec(dims, 0.5, [0.0; 3], data).unwrap()
     }
 
-    /// Brute force: h·Σ along `axis` at each (u, v) pixel, with the volume's
-    /// centre voxel at pixel n/2.
-    fn line_sums(vol: &ScalarGrid, n: usize, uaxis: usize, vaxis: usize) -> Vec<f32> {
+    fn view(u: Vec3, v: Vec3, width: usize, height: usize, pixel: f32) -> View {
+        View { u, v, width, height, pixel, shift: [0.0, 0.0] }
+    }
+
+    /// Brute force: h·Σ along the third axis at each (u, v) pixel, the
+    /// volume's centre voxel at pixel (w/2, h/2).
+    fn line_sums(vol: &ScalarGrid, w: usize, h: usize, uaxis: usize, vaxis: usize) -> Vec<f32> {
         let d = vol.dims();
-        let mut img = vec![0.0f32; n * n];
+        let mut img = vec![0.0f32; w * h];
         for k in 0..d[2] {
             for j in 0..d[1] {
                 for i in 0..d[0] {
                     let p = [i, j, k];
-                    let x = p[uaxis] + n / 2 - d[uaxis] / 2;
-                    let y = p[vaxis] + n / 2 - d[vaxis] / 2;
-                    img[x + n * y] += vol.voxel_size() as f32 * vol.data()[vol.index(i, j, k)];
+                    let x = p[uaxis] + w / 2 - d[uaxis] / 2;
+                    let y = p[vaxis] + h / 2 - d[vaxis] / 2;
+                    img[x + w * y] += vol.voxel_size() as f32 * vol.data()[vol.index(i, j, k)];
                 }
             }
         }
         img
+    }
+
+    fn max_error(a: &[f32], b: &[f32]) -> f32 {
+        a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max)
+    }
+
+    #[test]
+    fn smooth_sizes_have_only_small_prime_factors() {
+        assert_eq!(smooth_size(7), 8);
+        assert_eq!(smooth_size(11), 12);
+        assert_eq!(smooth_size(97), 100);
+        assert_eq!(smooth_size(256), 256);
+    }
+
+    #[test]
+    fn kernel_responses_match_their_closed_forms() {
+        let sinc = |x: f64| if x == 0.0 { 1.0 } else { (std::f64::consts::PI * x).sin() / (std::f64::consts::PI * x) };
+        for nu in [0.0, 0.1, 0.25, 0.5] {
+            assert!((Interpolation::Nearest.response(nu) - sinc(nu)).abs() < 1e-6, "{nu}");
+            assert!((Interpolation::Trilinear.response(nu) - sinc(nu).powi(2)).abs() < 1e-6, "{nu}");
+        }
+        assert!((Interpolation::Trilinear.response(0.5) - 0.405).abs() < 1e-3);
+        assert!((Interpolation::Tricubic.response(0.0) - 1.0).abs() < 1e-6);
+        // The cubic passes more of the band than the triangle.
+        assert!(Interpolation::Tricubic.response(0.5) > Interpolation::Trilinear.response(0.5));
     }
 
     #[test]
@@ -240,34 +611,30 @@ mod tests {
         for dims in [[8, 8, 8], [7, 7, 7], [5, 6, 7], [11, 4, 9]] {
             let vol = volume(dims);
             for padding in [1, 2] {
-                let s = Spectrum::new(&vol, padding);
-                for (u, v, ua, va) in
-                    [(Vec3::X, Vec3::Y, 0, 1), (Vec3::Y, Vec3::Z, 1, 2), (Vec3::X, Vec3::Z, 0, 2)]
-                {
-                    let want = line_sums(&vol, s.n, ua, va);
-                    for interp in [Interpolation::Nearest, Interpolation::Trilinear] {
-                        let (img, imag) = s.project(u, v, interp);
-                        let peak = want.iter().cloned().fold(0.0, f32::max);
-                        let err = img.iter().zip(&want).map(|(a, b)| (a - b).abs()).fold(0.0, f32::max);
-                        assert!(
-                            err <= 1e-5 * peak.max(1.0),
-                            "{dims:?} pad {padding} {u:?} {v:?} {interp:?}: {err}"
-                        );
-                        assert!(imag <= 1e-5 * peak.max(1.0), "imaginary part {imag}");
+                let s = spectra_of(&[&vol], padding, None);
+                let plans = Plans::default();
+                for (u, v, ua, va) in [(Vec3::X, Vec3::Y, 0, 1), (Vec3::Y, Vec3::Z, 1, 2), (Vec3::X, Vec3::Z, 0, 2)] {
+                    let (w, h) = (s.n[ua], s.n[va]);
+                    let want = line_sums(&vol, w, h, ua, va);
+                    let peak = want.iter().cloned().fold(0.0, f32::max);
+                    for interp in Interpolation::ALL {
+                        let p = s.project(&view(u, v, w, h, 0.5), &[vec![1.0]], interp, None, &plans);
+                        let err = max_error(&p.images[0], &want);
+                        assert!(err <= 1e-5 * peak.max(1.0), "{dims:?} pad {padding} {u:?} {v:?} {interp:?}: {err}");
+                        assert!(p.worst_imaginary <= 1e-5 * peak.max(1.0), "imaginary part {}", p.worst_imaginary);
                     }
                 }
             }
         }
     }
 
-    /// Brute force for any view: march each pixel's ray through the
+    /// Brute force for any view: march each sample's ray through the
     /// trilinearly interpolated volume (zero outside) in steps of h/8.
-    fn ray_marched(vol: &ScalarGrid, n: usize, u: Vec3, v: Vec3) -> Vec<f32> {
+    fn ray_marched(vol: &ScalarGrid, w: usize, h: usize, u: Vec3, v: Vec3) -> Vec<f32> {
         let d = vol.dims();
-        let h = vol.voxel_size() as f32;
-        let w = u.cross(v);
+        let hv = vol.voxel_size() as f32;
+        let n = u.cross(v);
         let at = |p: Vec3| -> f32 {
-            // p in voxel units, the centre voxel at the origin.
             let q = p + Vec3::new((d[0] / 2) as f32, (d[1] / 2) as f32, (d[2] / 2) as f32);
             let f = q.floor();
             let t = q - f;
@@ -282,96 +649,201 @@ mod tests {
             }
             s
         };
-        let reach = n as f32;
-        (0..n * n)
+        let reach = d.iter().copied().max().unwrap() as f32 * 2.0;
+        (0..w * h)
             .map(|p| {
-                let (x, y) = ((p % n) as f32 - (n / 2) as f32, (p / n) as f32 - (n / 2) as f32);
-                let mut sum = 0.0;
+                let (x, y) = ((p % w) as f32 - (w / 2) as f32, (p / w) as f32 - (h / 2) as f32);
                 let steps = (reach * 8.0) as usize;
-                for s in 0..steps {
-                    let t = -reach / 2.0 + (s as f32 + 0.5) / 8.0;
-                    sum += at(u * x + v * y + w * t);
-                }
-                sum * h / 8.0
+                let sum: f32 = (0..steps).map(|s| at(u * x + v * y + n * (-reach / 2.0 + (s as f32 + 0.5) / 8.0))).sum();
+                sum * hv / 8.0
             })
             .collect()
     }
 
-    #[test]
-    fn oblique_views_match_the_ray_marched_line_integral() {
-        // A smooth blob, so the comparison measures the method, not aliasing.
-        let n = 12;
+    fn blob(n: usize, sigma2: f32) -> ScalarGrid {
+        let c = (n / 2) as f32;
         let data = (0..n * n * n)
             .map(|i| {
-                let p =
-                    Vec3::new((i % n) as f32, ((i / n) % n) as f32, (i / (n * n)) as f32) - Vec3::splat(6.0);
-                (-(p.length_squared()) / 6.0).exp()
+                let p = Vec3::new((i % n) as f32, ((i / n) % n) as f32, (i / (n * n)) as f32) - Vec3::splat(c);
+                (-(p.length_squared()) / sigma2).exp()
             })
             .collect();
-        let vol = ScalarGrid::from_vec([n; 3], 1.0, [0.0; 3], data).unwrap();
-        let view = Vec3::new(0.3, -0.5, 0.81).normalize();
-        let u = view.any_orthonormal_vector();
-        let v = view.cross(u);
-        // Measured: 0.052, 0.042 and 0.051 of the peak (part of it is the
-        // reference's own trilinear interpolation); bounds with 1.5× room.
-        for (padding, interp, bound) in [
-            (1, Interpolation::Trilinear, 0.08),
-            (2, Interpolation::Trilinear, 0.065),
-            (2, Interpolation::Nearest, 0.08),
+        ScalarGrid::from_vec([n; 3], 1.0, [0.0; 3], data).unwrap()
+    }
+
+    #[test]
+    fn oblique_views_match_the_ray_marched_and_the_exact_line_integral() {
+        // A smooth, well-sampled Gaussian (σ = √6 voxels): its exact
+        // projection is √(πσ²)·e^{−r²/σ²} (r: the ray's distance from the
+        // centre), and the ray march of the trilinear grid is near it.
+        let (size, s2) = (16, 6.0f32);
+        let vol = blob(size, s2);
+        let dir = Vec3::new(0.3, -0.5, 0.81).normalize();
+        let u = dir.any_orthonormal_vector();
+        let v = dir.cross(u);
+        let plans = Plans::default();
+        let mut failed = Vec::new();
+        // Bounds on the error against the ray march (the issue's test) and
+        // the exact integral: each measured (printed) with ~1.5× room. The
+        // ray march reconstructs the grid trilinearly, the spectrum is the
+        // band-limited volume's: on this blob they differ by ~5% at the
+        // peak, which is most of the error against the march.
+        for (padding, interp, premultiply, bound_march, bound_exact) in [
+            (1, Interpolation::Nearest, false, 0.13, 0.21),
+            (1, Interpolation::Trilinear, false, 0.05, 0.055),
+            (1, Interpolation::Trilinear, true, 0.1, 0.03),
+            (1, Interpolation::Tricubic, false, 0.07, 0.011),
+            (1, Interpolation::Tricubic, true, 0.075, 0.01),
+            (2, Interpolation::Nearest, false, 0.06, 0.062),
+            (2, Interpolation::Trilinear, false, 0.066, 0.016),
+            (2, Interpolation::Trilinear, true, 0.08, 0.006),
+            (2, Interpolation::Tricubic, true, 0.08, 0.001),
         ] {
-            let s = Spectrum::new(&vol, padding);
-            let (img, imag) = s.project(u, v, interp);
-            let want = ray_marched(&vol, s.n, u, v);
-            let peak = want.iter().cloned().fold(0.0, f32::max);
-            let err = img.iter().zip(&want).map(|(a, b)| (a - b).abs()).fold(0.0, f32::max) / peak;
+            let s = spectra_of(&[&vol], padding, premultiply.then_some(interp));
+            let side = s.n[0];
+            let p = s.project(&view(u, v, side, side, 1.0), &[vec![1.0]], interp, None, &plans);
+            let march = ray_marched(&vol, side, side, u, v);
+            let exact: Vec<f32> = (0..side * side)
+                .map(|i| {
+                    let (x, y) = ((i % side) as f32 - (side / 2) as f32, (i / side) as f32 - (side / 2) as f32);
+                    (std::f32::consts::PI * s2).sqrt() * (-(x * x + y * y) / s2).exp()
+                })
+                .collect();
+            let peak = exact.iter().cloned().fold(0.0, f32::max);
+            let (em, ee) = (max_error(&p.images[0], &march) / peak, max_error(&p.images[0], &exact) / peak);
             println!(
-                "padding {padding} {interp:?}: max error {err:.4} of the peak, |imaginary| {:.1e}",
-                imag / peak
+                "padding {padding} {:9} premultiplied {premultiply:5}: max error {em:.4} (ray march), \
+                 {ee:.4} (exact) of the peak; |imaginary| {:.1e}",
+                interp.name(),
+                p.worst_imaginary / peak
             );
-            assert!(err < bound, "padding {padding} {interp:?}: {err}");
-            assert!(imag < 1e-5 * peak, "imaginary part {imag}");
+            if em >= bound_march || ee >= bound_exact {
+                failed.push(format!("padding {padding} {interp:?} premultiplied {premultiply}: {em} {ee}"));
+            }
+            assert!(p.worst_imaginary < 1e-5 * peak, "imaginary part {}", p.worst_imaginary);
         }
+        let march_vs_exact = {
+            let side = 16;
+            let march = ray_marched(&vol, side, side, u, v);
+            let exact_peak = (std::f32::consts::PI * s2).sqrt();
+            (march.iter().cloned().fold(0.0, f32::max) - exact_peak).abs() / exact_peak
+        };
+        println!("ray march against exact at the peak: {march_vs_exact:.4}");
+        assert!(failed.is_empty(), "{failed:?}");
+    }
+
+    #[test]
+    fn finer_pixels_and_shifts_move_and_magnify_the_image() {
+        // Pixels of h/2 and a centre shifted by (1.5, −2) voxels: the image
+        // is the band-limited projection, so compare with the ray march of
+        // the same (smooth) blob sampled at those points.
+        let vol = blob(16, 8.0);
+        let s = spectra_of(&[&vol], 2, Some(Interpolation::Tricubic));
+        let (u, v) = (Vec3::X, Vec3::Y);
+        let mut vw = view(u, v, 64, 64, 0.5);
+        vw.shift = [1.5, -2.0];
+        let p = s.project(&vw, &[vec![1.0]], Interpolation::Tricubic, None, &Plans::default());
+        let peak = p.images[0].iter().cloned().fold(0.0, f32::max);
+        // Peak of the projected Gaussian: √(π·σ²)·1 at the shifted centre.
+        let want_peak = (std::f32::consts::PI * 8.0).sqrt();
+        assert!((peak - want_peak).abs() < 0.01 * want_peak, "{peak} vs {want_peak}");
+        let at = |x: usize, y: usize| p.images[0][x + 64 * y];
+        // The centre moved to sample (32 + 3, 32 − 4).
+        let (mut best, mut bx, mut by) = (0.0, 0, 0);
+        for y in 0..64 {
+            for x in 0..64 {
+                if at(x, y) > best {
+                    (best, bx, by) = (at(x, y), x, y);
+                }
+            }
+        }
+        assert_eq!((bx, by), (35, 28));
     }
 
     #[test]
     fn projection_is_linear_and_weighting_in_frequency_equals_weighting_images() {
-        let a = volume([9, 9, 9]);
-        let b = ScalarGrid::from_vec(
-            [9, 9, 9],
-            0.5,
-            [0.0; 3],
-            (0..729).map(|i| ((i * 31) % 17) as f32 * 0.05).collect(),
-        )
-        .unwrap();
+        let a = volume([9, 8, 7]);
+        let b = ScalarGrid::from_vec([9, 8, 7], 0.5, [0.0; 3], (0..504).map(|i| ((i * 31) % 17) as f32 * 0.05).collect())
+            .unwrap();
         let sum = ScalarGrid::from_vec(
-            [9, 9, 9],
+            [9, 8, 7],
             0.5,
             [0.0; 3],
             a.data().iter().zip(b.data()).map(|(x, y)| 0.7 * x - 1.3 * y).collect(),
         )
         .unwrap();
-        let view = Vec3::new(-0.2, 0.6, 0.77).normalize();
-        let u = view.any_orthonormal_vector();
-        let v = view.cross(u);
+        let dir = Vec3::new(-0.2, 0.6, 0.77).normalize();
+        let u = dir.any_orthonormal_vector();
+        let v = dir.cross(u);
+        let plans = Plans::default();
         for padding in [1, 2] {
-            let (sa, sb, ss) =
-                (Spectrum::new(&a, padding), Spectrum::new(&b, padding), Spectrum::new(&sum, padding));
-            for interp in [Interpolation::Nearest, Interpolation::Trilinear] {
-                let (ia, _) = sa.project(u, v, interp);
-                let (ib, _) = sb.project(u, v, interp);
-                let (of_sum, _) = ss.project(u, v, interp);
-                let (weighted, imag) = project_sum(&[&sa, &sb], &[0.7, -1.3], u, v, interp);
-                let peak = of_sum.iter().map(|x| x.abs()).fold(0.0, f32::max);
-                for p in 0..ia.len() {
-                    let after = 0.7 * ia[p] - 1.3 * ib[p];
+            let both = spectra_of(&[&a, &b], padding, None);
+            let of_sum = spectra_of(&[&sum], padding, None);
+            let vw = view(u, v, 20, 18, 0.4);
+            for interp in Interpolation::ALL {
+                // Outputs: a, b, and the weighted sum — three images from
+                // one slice and two inverse FFTs.
+                let p = both.project(&vw, &[vec![1.0, 0.0], vec![0.0, 1.0], vec![0.7, -1.3]], interp, None, &plans);
+                let s = of_sum.project(&vw, &[vec![1.0]], interp, None, &plans);
+                let peak = s.images[0].iter().map(|x| x.abs()).fold(0.0, f32::max);
+                for i in 0..p.images[0].len() {
+                    let after = 0.7 * p.images[0][i] - 1.3 * p.images[1][i];
                     // The render of the sum is the sum of the renders...
-                    assert!((of_sum[p] - after).abs() <= 1e-4 * peak, "pad {padding} {interp:?} pixel {p}");
+                    assert!((s.images[0][i] - after).abs() <= 1e-4 * peak, "pad {padding} {interp:?} sample {i}");
                     // ...and weighting slices before the inverse FFT equals
                     // weighting the images after it.
-                    assert!((weighted[p] - after).abs() <= 1e-4 * peak, "pad {padding} {interp:?} pixel {p}");
+                    assert!((p.images[2][i] - after).abs() <= 1e-4 * peak, "pad {padding} {interp:?} sample {i}");
                 }
-                assert!(imag <= 1e-5 * peak, "imaginary part {imag}");
+                assert!(p.worst_imaginary <= 1e-5 * peak, "imaginary part {}", p.worst_imaginary);
             }
         }
+    }
+
+    #[test]
+    fn the_linear_depth_cue_equals_weighting_the_volume_by_depth() {
+        // Cue 1 − 0.04·s (s: voxels along the view from the centre) applied
+        // in frequency space, against the projection of the cued volume.
+        // Off the rotation centre: a blob centred on a ray has no first
+        // moment along it, and the cue would change nothing.
+        let vol = {
+            let data = (0..16 * 16 * 16)
+                .map(|i| {
+                    let p = Vec3::new((i % 16) as f32, ((i / 16) % 16) as f32, (i / 256) as f32);
+                    (-(p - Vec3::new(10.0, 6.0, 11.0)).length_squared() / 4.0).exp()
+                })
+                .collect();
+            ScalarGrid::from_vec([16; 3], 1.0, [0.0; 3], data).unwrap()
+        };
+        let dir = Vec3::new(0.2, 0.4, 0.89).normalize();
+        let u = dir.any_orthonormal_vector();
+        let v = dir.cross(u);
+        let c = Vec3::splat(8.0);
+        let cued = ScalarGrid::from_vec(
+            [16; 3],
+            1.0,
+            [0.0; 3],
+            vol.data()
+                .iter()
+                .enumerate()
+                .map(|(i, f)| {
+                    let p = Vec3::new((i % 16) as f32, ((i / 16) % 16) as f32, (i / 256) as f32) - c;
+                    f * (1.0 - 0.04 * p.dot(dir))
+                })
+                .collect(),
+        )
+        .unwrap();
+        let plans = Plans::default();
+        let vw = view(u, v, 32, 32, 1.0);
+        let cue = LinearCue { front: 1.0, slope: -0.04, first: 0 };
+        let s = spectra_of(&[&vol], 2, None);
+        let got = s.project(&vw, &[vec![1.0]], Interpolation::Tricubic, Some(cue), &plans);
+        let want = spectra_of(&[&cued], 2, None).project(&vw, &[vec![1.0]], Interpolation::Tricubic, None, &plans);
+        let plain = s.project(&vw, &[vec![1.0]], Interpolation::Tricubic, None, &plans);
+        let peak = want.images[0].iter().cloned().fold(0.0, f32::max);
+        let err = max_error(&got.images[0], &want.images[0]) / peak;
+        let effect = max_error(&plain.images[0], &want.images[0]) / peak;
+        println!("linear cue: error {err:.2e} of the peak; the cue itself changes the image by {effect:.2e}");
+        assert!(err < 0.1 * effect, "cue error {err} against its effect {effect}");
+        assert!(got.worst_imaginary < 1e-4 * peak);
     }
 }

@@ -1,0 +1,260 @@
+//! A lit cloud as the renderers see it: extinction σt, albedo, phase g and,
+//! per light component, its colour and SH coefficient volumes.
+//!
+//! The light leaving a voxel towards an eye that looks along `d` is
+//! `S(x) = albedo·σt(x)·Σ_c colour_c·Σ_k ĝ_l·c_{c,k}(x)·Y_k(d)`, the SH
+//! convolution of the incident light with the Henyey–Greenstein lobe
+//! (ĝ_l = g^l, Funk–Hecke). It is linear in the coefficients and *not*
+//! clamped at 0, so the Fourier renderer (which cannot clamp per voxel) and
+//! the ray-marched reference render exactly the same field.
+
+use std::path::Path;
+
+use anyhow::{bail, ensure, Context, Result};
+use glam::Vec3;
+
+use crate::grid::ScalarGrid;
+use crate::light::{sh, Lighting};
+use crate::vdb::{self, Meta, Metadata, NamedGrid, Region};
+
+/// One light component's share of a cloud's light.
+#[derive(Clone, Debug)]
+pub struct LightVolumes {
+    /// `sun`, `sky_zenith` or `sky_horizon`.
+    pub name: String,
+    /// Linear RGB the unit-white coefficients are scaled by.
+    pub color: [f32; 3],
+    /// One volume per SH coefficient k, on the σt grid.
+    pub coefficients: Vec<ScalarGrid>,
+}
+
+#[derive(Clone, Debug)]
+pub struct Cloud {
+    pub name: String,
+    /// Extinction in 1/world unit; its grid places the cloud in the world.
+    pub sigma_t: ScalarGrid,
+    pub albedo: f32,
+    pub g: f32,
+    pub bands: usize,
+    pub lights: Vec<LightVolumes>,
+}
+
+fn float(meta: &Metadata, key: &str, file: &str) -> Result<f64> {
+    match meta.get(key) {
+        Some(Meta::Float(v)) => Ok(*v),
+        Some(Meta::Int(v)) => Ok(*v as f64),
+        _ => bail!("{file}: metadata '{key}' (a number) is missing; light the file with `cumulus light` first"),
+    }
+}
+
+fn vec3(meta: &Metadata, key: &str, file: &str) -> Result<[f32; 3]> {
+    match meta.get(key) {
+        Some(Meta::Vec3(v)) => Ok(v.map(|c| c as f32)),
+        _ => bail!("{file}: metadata '{key}' (a vec3) is missing; light the file with `cumulus light` first"),
+    }
+}
+
+impl Cloud {
+    /// A cloud from its σt grid, its `sh_*` grids (as `Lighting::grids`
+    /// names them) and the lighting metadata; `source` names where they came
+    /// from in errors.
+    pub fn from_grids(
+        name: &str,
+        sigma_t: ScalarGrid,
+        grids: Vec<NamedGrid>,
+        meta: &Metadata,
+        source: &str,
+    ) -> Result<Cloud> {
+        let bands = float(meta, "sh_bands", source)? as usize;
+        ensure!((1..=sh::MAX_BANDS).contains(&bands), "{source}: sh_bands {bands} outside 1..={}", sh::MAX_BANDS);
+        let components = match meta.get("sh_components") {
+            Some(Meta::String(s)) => s.split_whitespace().map(str::to_string).collect::<Vec<_>>(),
+            _ => vec!["sun".to_string()],
+        };
+        let mut grids: Vec<Option<NamedGrid>> = grids.into_iter().map(Some).collect();
+        let mut lights = Vec::new();
+        for component in components {
+            let (prefix, color_key) = match component.as_str() {
+                "sun" => (String::new(), "sun_color"),
+                "sky_zenith" => ("sky_zenith_".to_string(), "sky_zenith"),
+                "sky_horizon" => ("sky_horizon_".to_string(), "sky_horizon"),
+                other => bail!("{source}: unknown light component '{other}' in sh_components"),
+            };
+            let color = vec3(meta, color_key, source)?;
+            let mut coefficients = Vec::new();
+            for k in 0..sh::coefficient_count(bands) {
+                let want = format!("{prefix}sh_{k}");
+                let grid = grids
+                    .iter_mut()
+                    .find(|g| g.as_ref().is_some_and(|g| g.name == want))
+                    .and_then(Option::take)
+                    .with_context(|| format!("{source}: grid '{want}' is missing (sh_bands = {bands})"))?;
+                let vdb::GridData::Scalar(grid) = grid.data else {
+                    bail!("{source}: grid '{want}' is not a scalar grid");
+                };
+                ensure!(
+                    grid.dims() == sigma_t.dims() && grid.origin() == sigma_t.origin(),
+                    "{source}: grid '{want}' does not cover the density grid's voxels"
+                );
+                if let Some(n) = grid.data().iter().position(|v| !v.is_finite()) {
+                    let [i, j, k] = grid.coords(n);
+                    bail!("{source}: grid '{want}' is not finite at voxel ({i}, {j}, {k})");
+                }
+                coefficients.push(grid);
+            }
+            lights.push(LightVolumes { name: component, color, coefficients });
+        }
+        let albedo = float(meta, "albedo", source)? as f32;
+        let g = float(meta, "phase_g", source)? as f32;
+        ensure!((0.0..=1.0).contains(&albedo), "{source}: albedo {albedo} outside 0..=1");
+        ensure!(g.abs() < 1.0, "{source}: phase_g {g} outside (-1, 1)");
+        if let Some(n) = sigma_t.data().iter().position(|v| !v.is_finite() || *v < 0.0) {
+            let [i, j, k] = sigma_t.coords(n);
+            bail!("{source}: density is negative or not finite at voxel ({i}, {j}, {k})");
+        }
+        Ok(Cloud { name: name.to_string(), sigma_t, albedo, g, bands, lights })
+    }
+
+    /// The cloud just lit by the light stage.
+    pub fn from_lighting(name: &str, density: &ScalarGrid, lighting: &Lighting) -> Result<Cloud> {
+        Cloud::from_grids(name, density.clone(), lighting.grids(density)?, &lighting.metadata(), name)
+    }
+
+    /// A lit `.vdb` (`density` plus the `sh_*` grids and metadata that
+    /// `cumulus light` or `cumulus run` write), over density's active box.
+    pub fn from_file(path: &Path) -> Result<Cloud> {
+        let source = path.display().to_string();
+        let info = vdb::inspect(path, false)?;
+        let density_info = info
+            .grids
+            .iter()
+            .find(|g| g.name == "density")
+            .with_context(|| format!("{source}: no grid named 'density'"))?;
+        let Some((lo, hi)) = density_info.bbox else { bail!("{source}: grid 'density' has no active voxels") };
+        let region = Region::Bounds(lo, hi);
+        let sigma_t = vdb::read_scalar(path, "density", region.clone())?;
+        let mut meta = density_info.metadata.clone();
+        meta.extend(info.metadata.clone());
+        let mut grids = Vec::new();
+        for g in info.grids.iter().filter(|g| g.name.contains("sh_") && g.is_scalar()) {
+            let grid = vdb::read_scalar(path, &g.name, region.clone())?;
+            grids.push(NamedGrid::fog(&g.name, grid));
+        }
+        ensure!(!grids.is_empty(), "{source}: no sh_* grids; light the file with `cumulus light` first");
+        let name = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+        Cloud::from_grids(&name, sigma_t, grids, &meta, &source)
+    }
+
+    pub fn voxel_size(&self) -> f32 {
+        self.sigma_t.voxel_size() as f32
+    }
+
+    /// World box of the voxels (voxel centres ± h/2).
+    pub fn bounds(&self) -> (Vec3, Vec3) {
+        let h = self.voxel_size();
+        let o = Vec3::from_array(self.sigma_t.origin().map(|c| c as f32));
+        let d = Vec3::from_array(self.sigma_t.dims().map(|n| n as f32));
+        (o - Vec3::splat(h / 2.0), o + (d - Vec3::splat(0.5)) * h)
+    }
+
+    /// World position of voxel `dims/2`, the point spectra rotate about.
+    pub fn centre(&self) -> Vec3 {
+        let [i, j, k] = self.sigma_t.dims().map(|n| n / 2);
+        Vec3::from_array(self.sigma_t.world_position(i, j, k).map(|c| c as f32))
+    }
+
+    /// ĝ_l·Y_k(d) for every coefficient k: the weight of coefficient k in
+    /// the light scattered towards an eye looking along `view`.
+    pub fn phase_weights(&self, view: Vec3) -> Vec<f32> {
+        let mut y = vec![0.0f32; sh::coefficient_count(self.bands)];
+        sh::eval(self.bands, view.normalize(), &mut y);
+        sh::convolve(&mut y, &sh::hg_zonal(self.g, self.bands));
+        y
+    }
+
+    /// The mean chord ℓ of the voxels whose σt exceeds `threshold`, the
+    /// depth ψ assumes: 4V/S for any convex body (Cauchy). S is counted as
+    /// the faces the voxels share with clearer ones, which overstates a
+    /// smooth surface's area by 3/2 on average (the mean of |n|₁), hence
+    /// ℓ = 6V/S_faces.
+    pub fn mean_chord(&self, threshold: f32) -> f32 {
+        let d = self.sigma_t.dims();
+        let inside = |i: i64, j: i64, k: i64| {
+            i >= 0
+                && j >= 0
+                && k >= 0
+                && (i as usize) < d[0]
+                && (j as usize) < d[1]
+                && (k as usize) < d[2]
+                && self.sigma_t.get(i as usize, j as usize, k as usize) > threshold
+        };
+        let (mut cells, mut faces) = (0usize, 0usize);
+        for k in 0..d[2] as i64 {
+            for j in 0..d[1] as i64 {
+                for i in 0..d[0] as i64 {
+                    if inside(i, j, k) {
+                        cells += 1;
+                        for (a, b, c) in [(1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0), (0, 0, 1), (0, 0, -1)] {
+                            faces += usize::from(!inside(i + a, j + b, k + c));
+                        }
+                    }
+                }
+            }
+        }
+        if faces == 0 {
+            return self.voxel_size();
+        }
+        6.0 * cells as f32 / faces as f32 * self.voxel_size()
+    }
+}
+
+/// The paper's ψ(η), a stand-in for the transmittance to the eye that
+/// depends on the local σt only: the mean transmittance across a
+/// homogeneous layer of σt and depth `chord`, `(1 − e^{−σt·ℓ})/(σt·ℓ)`.
+/// Through such a layer, `ψ·S·ℓ` is exactly the light that leaves it.
+pub fn psi(sigma_t: f32, chord: f32) -> f32 {
+    let x = sigma_t * chord;
+    if x < 1e-4 {
+        1.0 - x / 2.0
+    } else {
+        -(-x).exp_m1() / x
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn psi_is_the_mean_transmittance_of_a_layer() {
+        for (s, l) in [(0.0, 3.0), (1e-6, 1.0), (0.5, 2.0), (10.0, 4.0)] {
+            // Midpoint rule for (1/ℓ)∫₀^ℓ e^{−σ t} dt.
+            let n = 100_000;
+            let mean: f64 = (0..n).map(|i| (-(s as f64) * l as f64 * (i as f64 + 0.5) / n as f64).exp()).sum::<f64>()
+                / n as f64;
+            assert!((psi(s, l) as f64 - mean).abs() < 1e-6, "σ {s} ℓ {l}: {} vs {mean}", psi(s, l));
+        }
+    }
+
+    #[test]
+    fn mean_chord_of_a_ball_is_near_four_thirds_of_its_radius() {
+        let n = 40;
+        let r = 15.0f32;
+        let data = (0..n * n * n)
+            .map(|i| {
+                let p = Vec3::new((i % n) as f32, ((i / n) % n) as f32, (i / (n * n)) as f32) - Vec3::splat(19.5);
+                if p.length() < r { 1.0 } else { 0.0 }
+            })
+            .collect();
+        let cloud = Cloud {
+            name: "ball".into(),
+            sigma_t: ScalarGrid::from_vec([n; 3], 1.0, [0.0; 3], data).unwrap(),
+            albedo: 1.0,
+            g: 0.0,
+            bands: 1,
+            lights: vec![],
+        };
+        let chord = cloud.mean_chord(0.5);
+        assert!((chord - 4.0 / 3.0 * r).abs() < 0.05 * 4.0 / 3.0 * r, "{chord}");
+    }
+}
