@@ -4,9 +4,16 @@
 //! - [`camera`]: the orthographic camera, framing, orbit and fly-through;
 //! - [`spectrum`]: 3D spectra of a volume and their central slices — the
 //!   projection–slice theorem that turns a parallel projection into one
-//!   slice and one inverse 2D FFT.
+//!   slice and one inverse 2D FFT;
+//! - [`fourier`]: the Fourier renderer — spectra once, then per frame one
+//!   SH-weighted slice and two inverse 2D FFTs, clouds composited in depth;
+//! - [`reference`]: a ray-marched renderer of the same model with exact
+//!   transmittance, the brute force the Fourier renderer is measured by;
+//! - [`picture`]: frames out as tone-mapped PNG or linear EXR.
 
 pub mod camera;
 pub mod cloud;
+pub mod fourier;
 pub mod picture;
+pub mod reference;
 pub mod spectrum;
