@@ -47,6 +47,8 @@ enum Command {
     Convert(ConvertArgs),
     /// Light a density grid: write it with per-voxel SH incident light (sh_<k> grids)
     Light(LightArgs),
+    /// Render previews of lit .vdb files (or saved .cuspec spectra) with the Fourier method
+    Render(RenderArgs),
     /// Compare the fast and converged lighting with a Monte Carlo reference on three small clouds
     LightAccuracy {
         /// Grid size per axis of the test clouds
@@ -97,6 +99,54 @@ struct LightArgs {
     /// Converged mode: stop when the estimated relative error is below this
     #[arg(long)]
     tolerance: Option<f64>,
+    /// Print JSON instead of text
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Args)]
+struct RenderArgs {
+    /// Lit .vdb files (density + sh_* grids; a bare density is lit first) or .cuspec spectra; one cloud each
+    #[arg(required = true)]
+    inputs: Vec<PathBuf>,
+    /// Output image: .png (tone-mapped) or .exr (linear); numbered when --frames > 1
+    #[arg(short, long, default_value = "preview.png")]
+    output: PathBuf,
+    /// Scene whose [camera], [render] and (for bare densities) [lighting] to use (the default scene's without)
+    #[arg(long)]
+    scene: Option<PathBuf>,
+    /// View direction X,Y,Z (the camera looks along it)
+    #[arg(long, value_delimiter = ',', value_name = "X,Y,Z", allow_negative_numbers = true)]
+    direction: Option<Vec<f64>>,
+    /// Image size WIDTHxHEIGHT
+    #[arg(long, value_name = "WxH")]
+    size: Option<String>,
+    /// Width of the view in world units (0 frames the clouds)
+    #[arg(long)]
+    view_width: Option<f64>,
+    #[arg(long, value_enum)]
+    interpolation: Option<cumulus::render::spectrum::Interpolation>,
+    /// Zero padding of the spectra: 1 or 2
+    #[arg(long)]
+    padding: Option<usize>,
+    /// Divide the volumes by the interpolation kernel's roll-off first
+    #[arg(long)]
+    premultiply: bool,
+    /// Depth cue: psi (the paper's), linear (Totsuka & Levoy) or none
+    #[arg(long, value_enum)]
+    depth: Option<cumulus::scene::DepthCue>,
+    /// Multiply radiance by this before tone mapping (PNG)
+    #[arg(long)]
+    exposure: Option<f64>,
+    /// Frames of an orbit about the vertical axis (numbered files)
+    #[arg(long, default_value_t = 1)]
+    frames: usize,
+    /// Also ray-march the first frame (exact transmittance), write it as NAME_reference.EXT and report the difference
+    #[arg(long)]
+    reference: bool,
+    /// Save the spectra to this .cuspec file, to render again without rebuilding them
+    #[arg(long)]
+    save_spectra: Option<PathBuf>,
     /// Print JSON instead of text
     #[arg(long)]
     json: bool,
@@ -213,6 +263,9 @@ fn run(cli: Cli) -> Result<()> {
                 for l in &report.lighting {
                     print!("{}", l.to_text());
                 }
+                if let Some(r) = &report.render {
+                    print!("{}", r.to_text());
+                }
                 for p in &report.outputs {
                     println!("wrote {}", p.display());
                 }
@@ -319,6 +372,53 @@ fn run(cli: Cli) -> Result<()> {
             } else {
                 print!("{}", report.to_text());
                 println!("wrote {}", a.output.display());
+            }
+        }
+        Command::Render(a) => {
+            let mut scene = load_scene(&a.scene)?;
+            if let Some(v) = &a.direction {
+                let [x, y, z] = v[..] else { bail!("--direction takes three numbers X,Y,Z, got {}", v.len()) };
+                scene.camera.direction = [x, y, z];
+            }
+            if let Some(s) = &a.size {
+                let parsed = s.split_once('x').and_then(|(w, h)| Some([w.parse().ok()?, h.parse().ok()?]));
+                scene.camera.image = parsed.ok_or_else(|| anyhow!("--size {s:?}: expected WIDTHxHEIGHT, e.g. 512x256"))?;
+            }
+            if let Some(w) = a.view_width {
+                scene.camera.width = w;
+            }
+            let r = &mut scene.render;
+            if let Some(i) = a.interpolation {
+                r.interpolation = i;
+            }
+            if let Some(p) = a.padding {
+                r.padding = p;
+            }
+            if a.premultiply {
+                r.premultiply = true;
+            }
+            if let Some(d) = a.depth {
+                r.depth = d;
+            }
+            if let Some(e) = a.exposure {
+                r.exposure = e;
+            }
+            scene.validate_values().map_err(|e| anyhow!("{e:#}").context("command-line render options"))?;
+            let request = cumulus::render::command::RenderRequest {
+                inputs: a.inputs,
+                output: a.output,
+                frames: a.frames,
+                save_spectra: a.save_spectra,
+                reference: a.reference,
+            };
+            let report = cumulus::render::command::render_files(&scene, &request)?;
+            if a.json {
+                print_json(&report)?;
+            } else {
+                print!("{}", report.to_text());
+                for p in &report.outputs {
+                    println!("wrote {}", p.display());
+                }
             }
         }
         Command::LightAccuracy { size, paths, bands, directions, json } => {

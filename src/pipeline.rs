@@ -8,6 +8,7 @@ use serde::Serialize;
 
 use crate::grid::{ScalarGrid, VectorGrid};
 use crate::plan::{Plan, Stage};
+use crate::render::{self, cloud::Cloud};
 use crate::scene::{LightEffect, OutputGrid, Scene, SimEffect};
 use crate::simulate::{SimReport, Simulation};
 use crate::vdb::{self, Meta, Metadata, NamedGrid, Region, WriteOptions};
@@ -27,6 +28,8 @@ pub struct RunReport {
     pub simulation: Vec<SimReport>,
     /// One report per lit cloud.
     pub lighting: Vec<crate::light::LightReport>,
+    /// The previews, when the scene asks for any.
+    pub render: Option<render::command::RenderReport>,
 }
 
 /// What the stages have produced so far.
@@ -63,23 +66,13 @@ impl Products {
 }
 
 pub fn run(scene: &Scene, plan: Plan) -> Result<RunReport> {
-    // Refuse before any work what this build cannot finish.
-    for stage in [Stage::Render] {
-        if plan.runs(stage) {
-            bail!(
-                "the scene's outputs need the {} stage ({}), which this build of cumulus does not have yet; \
-                 `cumulus simulate` writes the simulation's grids without it",
-                stage.name(),
-                plan.stage(stage).reason
-            );
-        }
-    }
     // One entry per cloud: its name (for file names) and what it produced.
     let mut clouds: Vec<(Option<String>, Products)> = Vec::new();
     let mut times = Vec::new();
     let mut outputs = Vec::new();
     let mut simulation = Vec::new();
     let mut lighting = Vec::new();
+    let mut render_report = None;
     for stage in Stage::ALL {
         if !plan.runs(stage) || stage == Stage::Report {
             continue;
@@ -121,7 +114,22 @@ pub fn run(scene: &Scene, plan: Plan) -> Result<RunReport> {
                     products.lighting = Some(lit);
                 }
             }
-            Stage::Render => unreachable!("refused above"),
+            Stage::Render => {
+                let lit: Vec<Cloud> = clouds
+                    .iter()
+                    .map(|(name, p)| {
+                        let name = name.clone().unwrap_or_else(|| scene.name.clone());
+                        let (Some(d), Some(l)) = (&p.density, &p.lighting) else {
+                            bail!("cloud '{name}': the preview needs its density and light");
+                        };
+                        Cloud::from_lighting(&name, d, l)
+                    })
+                    .collect::<Result<_>>()?;
+                let (prepared, spectra_seconds) = render::command::prepare_all(&lit, &render::command::settings(scene))?;
+                let r = render::command::write_previews(scene, &lit, &prepared, spectra_seconds, &scene.output.preview, false)?;
+                outputs.extend(r.outputs.iter().cloned());
+                render_report = Some(r);
+            }
             Stage::Export => {
                 for (name, products) in &clouds {
                     outputs.extend(export(scene, name.as_deref(), products, None)?);
@@ -131,7 +139,7 @@ pub fn run(scene: &Scene, plan: Plan) -> Result<RunReport> {
         }
         times.push(StageTime { stage, seconds: start.elapsed().as_secs_f64() });
     }
-    let mut report = RunReport { plan, times, outputs, simulation, lighting };
+    let mut report = RunReport { plan, times, outputs, simulation, lighting, render: render_report };
     if let Some(r) = &scene.output.report {
         let path = scene.resolve(&r.path);
         report.outputs.push(path.clone());

@@ -43,6 +43,8 @@ pub struct Scene {
     #[serde(default)]
     pub camera: Camera,
     #[serde(default)]
+    pub render: Render,
+    #[serde(default)]
     pub output: Outputs,
     /// Folder the scene's relative paths are resolved against (not in the file).
     #[serde(skip)]
@@ -479,6 +481,90 @@ pub struct VdbOutput {
 pub struct PreviewOutput {
     /// `.png` (tone-mapped) or `.exr` (linear).
     pub path: PathBuf,
+    /// More than 1: an orbit about the vertical axis, numbered files
+    /// (`NAME_0000.png`, ...).
+    #[serde(default = "one")]
+    pub frames: usize,
+    /// `fourier` (the preview) or `reference` (ray-marched, exact
+    /// transmittance; slow).
+    #[serde(default)]
+    pub renderer: Renderer,
+}
+
+fn one() -> usize {
+    1
+}
+fn two() -> usize {
+    2
+}
+
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize, Serialize, clap::ValueEnum)]
+#[serde(rename_all = "snake_case")]
+pub enum Renderer {
+    #[default]
+    Fourier,
+    Reference,
+}
+
+/// What stands in for the transmittance to the eye in the Fourier preview.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize, Serialize, clap::ValueEnum)]
+#[serde(rename_all = "snake_case")]
+pub enum DepthCue {
+    /// The paper's ψ(η): the mean transmittance of a layer of the cloud's mean chord.
+    #[default]
+    Psi,
+    /// Totsuka & Levoy's linear depth cue (`render.cue_strength`).
+    Linear,
+    /// None: X-ray emission.
+    None,
+}
+
+/// The Fourier preview's settings.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Render {
+    #[serde(default = "default_interpolation")]
+    pub interpolation: crate::render::spectrum::Interpolation,
+    /// Zero padding of the spectra: 1 or 2 (8× the memory, and no ghosts
+    /// of the cloud's periodic copies in oblique views).
+    #[serde(default = "two")]
+    pub padding: usize,
+    /// Divide the volume by the interpolation kernel's roll-off first
+    /// (brightens the box's border, but also the copies of the volume the
+    /// slice sees beyond it: off unless the cloud leaves the border clear).
+    #[serde(default)]
+    pub premultiply: bool,
+    #[serde(default)]
+    pub depth: DepthCue,
+    /// Linear cue: weight 1 at the cloud's front, 1 − strength at its back.
+    #[serde(default = "default_cue_strength")]
+    pub cue_strength: f64,
+    /// PNG only: linear radiance is multiplied by this before tone mapping.
+    #[serde(default = "default_exposure")]
+    pub exposure: f64,
+}
+
+fn default_interpolation() -> crate::render::spectrum::Interpolation {
+    crate::render::spectrum::Interpolation::Tricubic
+}
+fn default_cue_strength() -> f64 {
+    0.5
+}
+fn default_exposure() -> f64 {
+    1.0
+}
+
+impl Default for Render {
+    fn default() -> Self {
+        Render {
+            interpolation: default_interpolation(),
+            padding: 2,
+            premultiply: false,
+            depth: DepthCue::Psi,
+            cue_strength: default_cue_strength(),
+            exposure: default_exposure(),
+        }
+    }
 }
 
 #[derive(Clone, Debug, Deserialize, Serialize)]
@@ -734,6 +820,19 @@ impl Scene {
                     format!("must end in .png or .exr, got {:?}", out.path),
                 );
             }
+            if !(1..=100_000).contains(&out.frames) {
+                return err(&format!("output.preview.{n}.frames"), format!("must be 1..=100000, got {}", out.frames));
+            }
+        }
+        let r = &self.render;
+        if !(1..=2).contains(&r.padding) {
+            return err("render.padding", format!("must be 1 or 2, got {}", r.padding));
+        }
+        if !(0.0..=1.0).contains(&r.cue_strength) {
+            return err("render.cue_strength", format!("must be within 0..=1, got {}", r.cue_strength));
+        }
+        if !(r.exposure.is_finite() && r.exposure > 0.0) {
+            return err("render.exposure", format!("must be a positive number, got {}", r.exposure));
         }
         Ok(())
     }

@@ -32,7 +32,8 @@ fn light_writes_sh_grids_that_independent_readers_see() {
     let lit = light::light(&density, &settings).unwrap();
     let grids = lit.grids(&density).unwrap();
     let names: Vec<String> = grids.iter().map(|g| g.name.clone()).collect();
-    assert_eq!(names.len(), 3 * 9, "sun, sky zenith and sky horizon, 9 coefficients each");
+    assert_eq!(names.len(), 3 * 9 + 1, "sun, sky zenith and sky horizon, 9 coefficients each, and the sun's transmittance");
+    assert!(names.contains(&"sun_transmittance".to_string()));
     for k in 0..9 {
         assert!(names.contains(&format!("sh_{k}")) && names.contains(&format!("sky_zenith_sh_{k}")));
     }
@@ -68,6 +69,10 @@ print(json.dumps(out))
     // sh_0 is the mean incident light: non-negative everywhere it is active.
     let vdb::GridData::Scalar(sh0) = &grids.iter().find(|g| g.name == "sh_0").unwrap().data else { panic!() };
     assert!(sh0.data().iter().all(|v| *v >= 0.0));
+    let vdb::GridData::Scalar(t) = &grids.iter().find(|g| g.name == "sun_transmittance").unwrap().data else {
+        panic!()
+    };
+    assert!(t.data().iter().all(|v| (0.0..=1.0).contains(v)) && t.data().iter().any(|v| *v > 0.5));
     let listing = run_tool("vdb_print", &["-l", output.to_str().unwrap()]);
     for name in ["density", "sh_0", "sh_8", "sky_horizon_sh_4"] {
         assert!(listing.contains(name), "vdb_print lacks {name}:\n{listing}");

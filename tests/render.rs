@@ -32,6 +32,7 @@ fn blob_cloud(n: usize, origin: Vec3, sigma: f32, s2: f32, albedo: f32) -> Cloud
         albedo,
         g: 0.5,
         bands: 2,
+        sun: None,
         lights: vec![LightVolumes { name: "sun".into(), color: [1.0, 0.9, 0.8], coefficients }],
     }
 }
@@ -104,21 +105,25 @@ fn without_a_depth_substitute_the_thin_limit_equals_exact_transmittance() {
     // patch in the frame (an offset or flipped row would show here).
     let cloud = blob_cloud(16, Vec3::new(-4.0, 1.0, 2.0), 0.005, 12.0, 1.0);
     let dir = Vec3::new(-0.3, 0.9, 0.35).normalize();
-    let cam = camera(dir, &[&cloud], 40);
-    let want = reference::render(&[cloud.clone()], &cam, &reference::Settings { steps_per_voxel: 8, ..Default::default() });
-    let s = Settings { depth: Depth::None, interpolation: Interpolation::Tricubic, padding: 2, ..Settings::default() };
-    let got = fourier_frame(&[&cloud], &cam, &s);
-    // The in-scattered light alone (the background would hide it).
-    let light = |f: &Frame| -> Vec<f32> {
-        f.rgb.iter().zip(&f.tau).map(|(p, t)| p[0] - 0.2 * (-t).exp()).collect()
-    };
-    let (a, b) = (light(&got), light(&want));
-    let peak = b.iter().cloned().fold(0.0, f32::max);
-    let err = a.iter().zip(&b).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max) / peak;
-    let tau_peak = want.tau.iter().cloned().fold(0.0, f32::max);
-    let tau_err = got.tau.iter().zip(&want.tau).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max) / tau_peak;
-    println!("thin cloud: max error {err:.4} (light), {tau_err:.4} (τ) of the peak");
-    assert!(err < 0.05 && tau_err < 0.05, "{err} {tau_err}");
+    // 40 pixels: finer than the voxels (the patch is interpolated into the
+    // frame); 12: coarser (the patch is the frame's own pixels).
+    for size in [40, 12] {
+        let cam = camera(dir, &[&cloud], size);
+        let want =
+            reference::render(&[cloud.clone()], &cam, &reference::Settings { steps_per_voxel: 8, ..Default::default() });
+        let s = Settings { depth: Depth::None, interpolation: Interpolation::Tricubic, padding: 2, ..Settings::default() };
+        let got = fourier_frame(&[&cloud], &cam, &s);
+        // The in-scattered light alone (the background would hide it).
+        let light =
+            |f: &Frame| -> Vec<f32> { f.rgb.iter().zip(&f.tau).map(|(p, t)| p[0] - 0.2 * (-t).exp()).collect() };
+        let (a, b) = (light(&got), light(&want));
+        let peak = b.iter().cloned().fold(0.0, f32::max);
+        let err = a.iter().zip(&b).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max) / peak;
+        let tau_peak = want.tau.iter().cloned().fold(0.0, f32::max);
+        let tau_err = got.tau.iter().zip(&want.tau).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max) / tau_peak;
+        println!("thin cloud, {size} pixels (pixel {:.2} voxels): max error {err:.4} (light), {tau_err:.4} (τ) of the peak", cam.pixel);
+        assert!(err < 0.05 && tau_err < 0.05, "{size} pixels: {err} {tau_err}");
+    }
 }
 
 #[test]

@@ -446,6 +446,19 @@ impl Lighting {
                 let grid = ScalarGrid::from_vec(density.dims(), density.voxel_size(), density.origin(), d)?;
                 out.push(NamedGrid::fog(&format!("{prefix}sh_{k}"), grid));
             }
+            if lit.sun.is_some() {
+                // The sun's unscattered share on its own, so that a renderer
+                // can scatter it with the exact phase function instead of
+                // its few-band projection (which goes negative backwards).
+                let t = density
+                    .data()
+                    .iter()
+                    .zip(&lit.tau_sun)
+                    .map(|(s, tau)| if *s > self.settings.threshold { (-tau).exp() } else { 0.0 })
+                    .collect();
+                let grid = ScalarGrid::from_vec(density.dims(), density.voxel_size(), density.origin(), t)?;
+                out.push(NamedGrid::fog("sun_transmittance", grid));
+            }
         }
         Ok(out)
     }

@@ -2,11 +2,14 @@
 //! per light component, its colour and SH coefficient volumes.
 //!
 //! The light leaving a voxel towards an eye that looks along `d` is
-//! `S(x) = albedo·σt(x)·Σ_c colour_c·Σ_k ĝ_l·c_{c,k}(x)·Y_k(d)`, the SH
-//! convolution of the incident light with the Henyey–Greenstein lobe
-//! (ĝ_l = g^l, Funk–Hecke). It is linear in the coefficients and *not*
-//! clamped at 0, so the Fourier renderer (which cannot clamp per voxel) and
-//! the ray-marched reference render exactly the same field.
+//! `S(x) = albedo·σt(x)·[Σ_c colour_c·Σ_k ĝ_l·c_{c,k}(x)·Y_k(d)
+//! + sun_colour·p(sun·d)·T_sun(x)]`: the SH convolution of the scattered
+//! light with the Henyey–Greenstein lobe (ĝ_l = g^l, Funk–Hecke), and the
+//! unscattered sun with the exact lobe p (a 3-band HG lobe of g = 0.8 is
+//! negative backwards: the sunlit side would render darkest). It is linear
+//! in the coefficients and *not* clamped at 0, so the Fourier renderer
+//! (which cannot clamp per voxel) and the ray-marched reference render
+//! exactly the same field.
 
 use std::path::Path;
 
@@ -28,6 +31,17 @@ pub struct LightVolumes {
     pub coefficients: Vec<ScalarGrid>,
 }
 
+/// The sun's unscattered light, kept apart from the SH coefficients so
+/// that it is scattered with the exact phase function.
+#[derive(Clone, Debug)]
+pub struct DirectSun {
+    /// Towards the sun.
+    pub direction: Vec3,
+    pub color: [f32; 3],
+    /// e^{−τ} to the sun per voxel, on the σt grid.
+    pub transmittance: ScalarGrid,
+}
+
 #[derive(Clone, Debug)]
 pub struct Cloud {
     pub name: String,
@@ -36,6 +50,9 @@ pub struct Cloud {
     pub albedo: f32,
     pub g: f32,
     pub bands: usize,
+    /// When present, the `sun` light's coefficients hold only its scattered
+    /// light, and this its unscattered share.
+    pub sun: Option<DirectSun>,
     pub lights: Vec<LightVolumes>,
 }
 
@@ -112,7 +129,28 @@ impl Cloud {
             let [i, j, k] = sigma_t.coords(n);
             bail!("{source}: density is negative or not finite at voxel ({i}, {j}, {k})");
         }
-        Ok(Cloud { name: name.to_string(), sigma_t, albedo, g, bands, lights })
+        // Files with the sun's transmittance get its delta taken back out of
+        // the `sun` coefficients (`c = diffuse + T·Y(sun)`).
+        let mut sun = None;
+        let transmittance = grids.iter_mut().find(|g| g.as_ref().is_some_and(|g| g.name == "sun_transmittance"));
+        if let (Some(Some(t)), Some(light)) =
+            (transmittance.map(Option::take), lights.iter_mut().find(|l| l.name == "sun"))
+        {
+            let vdb::GridData::Scalar(t) = t.data else { bail!("{source}: grid 'sun_transmittance' is not scalar") };
+            ensure!(
+                t.dims() == sigma_t.dims() && t.origin() == sigma_t.origin(),
+                "{source}: grid 'sun_transmittance' does not cover the density grid's voxels"
+            );
+            let direction = Vec3::from_array(vec3(meta, "sun_direction", source)?).normalize();
+            ensure!(direction.is_finite(), "{source}: metadata 'sun_direction' is not a direction");
+            let mut y = vec![0.0f32; sh::coefficient_count(bands)];
+            sh::eval(bands, direction, &mut y);
+            for (c, yk) in light.coefficients.iter_mut().zip(&y) {
+                c.data_mut().iter_mut().zip(t.data()).for_each(|(c, t)| *c -= t * yk);
+            }
+            sun = Some(DirectSun { direction, color: light.color, transmittance: t });
+        }
+        Ok(Cloud { name: name.to_string(), sigma_t, albedo, g, bands, sun, lights })
     }
 
     /// The cloud just lit by the light stage.
@@ -136,13 +174,58 @@ impl Cloud {
         let mut meta = density_info.metadata.clone();
         meta.extend(info.metadata.clone());
         let mut grids = Vec::new();
-        for g in info.grids.iter().filter(|g| g.name.contains("sh_") && g.is_scalar()) {
+        for g in info.grids.iter().filter(|g| (g.name.contains("sh_") || g.name == "sun_transmittance") && g.is_scalar()) {
             let grid = vdb::read_scalar(path, &g.name, region.clone())?;
             grids.push(NamedGrid::fog(&g.name, grid));
         }
         ensure!(!grids.is_empty(), "{source}: no sh_* grids; light the file with `cumulus light` first");
         let name = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
         Cloud::from_grids(&name, sigma_t, grids, &meta, &source)
+    }
+
+    /// The cloud cut down to the voxels with σt above `threshold` plus one
+    /// voxel of clear air around them: what the spectra need to cover (a
+    /// lattice is mostly clear air). An empty cloud keeps one voxel.
+    pub fn cropped(&self, threshold: f32) -> Cloud {
+        let d = self.sigma_t.dims();
+        let (mut lo, mut hi) = ([usize::MAX; 3], [0usize; 3]);
+        for (n, v) in self.sigma_t.data().iter().enumerate() {
+            if *v > threshold {
+                let c = self.sigma_t.coords(n);
+                for a in 0..3 {
+                    lo[a] = lo[a].min(c[a]);
+                    hi[a] = hi[a].max(c[a]);
+                }
+            }
+        }
+        if lo[0] == usize::MAX {
+            (lo, hi) = ([0; 3], [0; 3]);
+        }
+        let lo = [0, 1, 2].map(|a| lo[a].saturating_sub(1));
+        let hi = [0, 1, 2].map(|a| (hi[a] + 1).min(d[a] - 1));
+        let dims = [0, 1, 2].map(|a| hi[a] - lo[a] + 1);
+        let cut = |g: &ScalarGrid| {
+            let mut data = Vec::with_capacity(dims.iter().product());
+            for k in lo[2]..=hi[2] {
+                for j in lo[1]..=hi[1] {
+                    let row = g.index(lo[0], j, k);
+                    data.extend_from_slice(&g.data()[row..row + dims[0]]);
+                }
+            }
+            ScalarGrid::from_vec(dims, g.voxel_size(), g.world_position(lo[0], lo[1], lo[2]), data)
+                .expect("a box inside the grid")
+        };
+        Cloud {
+            sigma_t: cut(&self.sigma_t),
+            sun: self.sun.as_ref().map(|s| DirectSun { transmittance: cut(&s.transmittance), ..s.clone() }),
+            lights: self
+                .lights
+                .iter()
+                .map(|l| LightVolumes { coefficients: l.coefficients.iter().map(cut).collect(), ..l.clone() })
+                .collect(),
+            name: self.name.clone(),
+            ..*self
+        }
     }
 
     pub fn voxel_size(&self) -> f32 {
@@ -170,6 +253,12 @@ impl Cloud {
         sh::eval(self.bands, view.normalize(), &mut y);
         sh::convolve(&mut y, &sh::hg_zonal(self.g, self.bands));
         y
+    }
+
+    /// The exact phase function's weight of the unscattered sun for an eye
+    /// looking along `view` (0 without a separate sun).
+    pub fn sun_weight(&self, view: Vec3) -> f32 {
+        self.sun.as_ref().map_or(0.0, |s| crate::light::model::henyey_greenstein(self.g, s.direction.dot(view.normalize())))
     }
 
     /// The mean chord ℓ of the voxels whose σt exceeds `threshold`, the
@@ -252,6 +341,7 @@ mod tests {
             albedo: 1.0,
             g: 0.0,
             bands: 1,
+            sun: None,
             lights: vec![],
         };
         let chord = cloud.mean_chord(0.5);

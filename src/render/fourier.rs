@@ -53,9 +53,9 @@ pub struct Settings {
 impl Default for Settings {
     fn default() -> Self {
         Settings {
-            interpolation: Interpolation::Trilinear,
-            padding: 1,
-            premultiply: true,
+            interpolation: Interpolation::Tricubic,
+            padding: 2,
+            premultiply: false,
             depth: Depth::Psi,
             threshold: 1e-4,
         }
@@ -70,10 +70,14 @@ pub struct Prepared {
     pub centre: Vec3,
     /// Radius of the sphere around `centre` that holds the lattice.
     pub radius: f32,
+    /// World box of the lattice (min, max corners).
+    pub bounds: (Vec3, Vec3),
     pub bands: usize,
     pub g: f32,
     /// Colour of each light component, in volume order.
     pub colors: Vec<[f32; 3]>,
+    /// The unscattered sun (direction, colour), the last volume.
+    pub sun: Option<(Vec3, [f32; 3])>,
     pub depth: Depth,
     pub interpolation: Interpolation,
     /// The mean chord ψ assumed (world units).
@@ -82,8 +86,10 @@ pub struct Prepared {
 
 /// Builds a cloud's spectra (the one-off O(N³ log N) step).
 pub fn prepare(cloud: &Cloud, settings: &Settings) -> Result<Prepared> {
+    let cloud = &cloud.cropped(settings.threshold);
     let k_count = crate::light::sh::coefficient_count(cloud.bands);
-    let count = 1 + cloud.lights.len() * k_count;
+    // σt, the SH volumes, and the unscattered sun's last.
+    let count = 1 + cloud.lights.len() * k_count + usize::from(cloud.sun.is_some());
     let chord = cloud.mean_chord(settings.threshold);
     let sigma = cloud.sigma_t.data();
     let alpha: Vec<f32> = sigma
@@ -102,6 +108,9 @@ pub fn prepare(cloud: &Cloud, settings: &Settings) -> Result<Prepared> {
         |s, out| {
             if s == 0 {
                 out.copy_from_slice(sigma);
+            } else if s == count - 1 && cloud.sun.is_some() {
+                let t = cloud.sun.as_ref().expect("checked").transmittance.data();
+                out.iter_mut().zip(t.iter().zip(&alpha)).for_each(|(o, (t, a))| *o = t * a);
             } else {
                 let (c, k) = ((s - 1) / k_count, (s - 1) % k_count);
                 let coeffs = cloud.lights[c].coefficients[k].data();
@@ -117,9 +126,11 @@ pub fn prepare(cloud: &Cloud, settings: &Settings) -> Result<Prepared> {
         spectra,
         centre,
         radius,
+        bounds: (lo, hi),
         bands: cloud.bands,
         g: cloud.g,
         colors: cloud.lights.iter().map(|l| l.color).collect(),
+        sun: cloud.sun.as_ref().map(|s| (s.direction, s.color)),
         depth: settings.depth,
         interpolation: settings.interpolation,
         chord,
@@ -157,26 +168,35 @@ impl Prepared {
                 }
             }
         }
+        if let Some((sun, color)) = self.sun {
+            let p = crate::light::model::henyey_greenstein(self.g, sun.dot(view.normalize()));
+            for ch in 0..3 {
+                mix[ch][count - 1] = color[ch] * p;
+            }
+        }
         mix[3][0] = 1.0;
         mix
     }
 
     fn render(&self, camera: &Camera, plans: &Plans) -> Patch {
         let p = camera.pixel;
+        // Never finer than the voxels: zoomed in, the slice would be mostly
+        // empty band and its sharp band edge would ring. The patch is
+        // rendered at the voxel size and interpolated (bilinearly, as a
+        // projection of trilinear voxels would be) into the frame.
+        let ps = p.max(self.spectra.voxel_size);
         // The periodic image must hold the whole footprint, or it wraps.
-        let side = smooth_size((2.0 * self.radius / p).ceil() as usize + 2);
+        let side = smooth_size((2.0 * self.radius / ps).ceil() as usize + 2);
         let rel = self.centre - camera.centre;
+        // The cloud's centre in frame pixels (continuous; pixel centres at
+        // integers), and its nearest pixel centre.
         let x_cont = rel.dot(camera.right) / p + camera.width as f32 / 2.0 - 0.5;
         let row_cont = camera.height as f32 / 2.0 - 0.5 - rel.dot(camera.up) / p;
         let (xr, rr) = (x_cont.round(), row_cont.round());
-        let view = View {
-            u: camera.right,
-            v: camera.up,
-            width: side,
-            height: side,
-            pixel: p,
-            shift: [(x_cont - xr) * p, (rr - row_cont) * p],
-        };
+        // At frame resolution the shift theorem puts samples exactly on
+        // pixel centres; at voxel resolution the samples are interpolated.
+        let shift = if ps == p { [(x_cont - xr) * p, (rr - row_cont) * p] } else { [0.0, 0.0] };
+        let view = View { u: camera.right, v: camera.up, width: side, height: side, pixel: ps, shift };
         // u × v points at the eye: s = +R is the sphere's front.
         let cue = match self.depth {
             Depth::Linear { strength } => Some(LinearCue {
@@ -187,22 +207,71 @@ impl Prepared {
             _ => None,
         };
         let proj = self.spectra.project(&view, &self.mix(camera.direction), self.interpolation, cue, plans);
-        let [r, g, b, tau] = [0, 1, 2, 3].map(|i| &proj.images[i]);
-        // Sample (x, y up) of the patch is frame pixel (x0 + x, row0 + side − 1 − y).
-        let (x0, row0) = (xr as i64 - (side / 2) as i64, rr as i64 + (side / 2) as i64 - (side - 1) as i64);
-        let mut rgb = vec![[0.0f32; 3]; side * side];
-        let mut t = vec![0.0f32; side * side];
-        for y in 0..side {
-            for x in 0..side {
-                let (src, dst) = (x + side * y, x + side * (side - 1 - y));
+        // Patch sample (j, b) (b up) sits at the rotation centre + (j − side/2,
+        // b − side/2)·ps − shift.
+        let at = |img: &[f32], fj: f32, fb: f32| -> f32 {
+            let (j0, b0) = (fj.floor(), fb.floor());
+            let (tj, tb) = (fj - j0, fb - b0);
+            let v = |j: f32, b: f32| {
+                if j < 0.0 || b < 0.0 || j >= side as f32 || b >= side as f32 {
+                    0.0
+                } else {
+                    img[j as usize + side * b as usize]
+                }
+            };
+            let top = v(j0, b0 + 1.0) * (1.0 - tj) + v(j0 + 1.0, b0 + 1.0) * tj;
+            let bottom = v(j0, b0) * (1.0 - tj) + v(j0 + 1.0, b0) * tj;
+            bottom * (1.0 - tb) + top * tb
+        };
+        // The footprint in frame pixels: the bounding sphere's square.
+        let reach = (self.radius / p).ceil() as i64 + 1;
+        let (x0, row0) = (xr as i64 - reach, rr as i64 - reach);
+        let size = (2 * reach + 1) as usize;
+        let mut rgb = vec![[0.0f32; 3]; size * size];
+        let mut t = vec![0.0f32; size * size];
+        // The spectra hold a periodic volume: outside the lattice's own
+        // footprint, what the slice shows are its neighbouring copies.
+        let (lo, hi) = self.bounds;
+        for py in 0..size {
+            for px in 0..size {
+                let (fx, frow) = ((x0 + px as i64) as f32, (row0 + py as i64) as f32);
+                let q = camera.centre
+                    + camera.right * ((fx + 0.5 - camera.width as f32 / 2.0) * p)
+                    + camera.up * ((camera.height as f32 / 2.0 - 0.5 - frow) * p);
+                if !ray_hits_box(q, camera.direction, lo, hi) {
+                    continue;
+                }
+                let d = q - self.centre;
+                let fj = (d.dot(camera.right) + shift[0]) / ps + (side / 2) as f32;
+                let fb = (d.dot(camera.up) + shift[1]) / ps + (side / 2) as f32;
+                let i = px + size * py;
                 // Slices ring (SH lobes, truncated spectra): no light or
                 // optical depth below zero reaches the frame.
-                rgb[dst] = [r[src].max(0.0), g[src].max(0.0), b[src].max(0.0)];
-                t[dst] = tau[src].max(0.0);
+                for c in 0..3 {
+                    rgb[i][c] = at(&proj.images[c], fj, fb).max(0.0);
+                }
+                t[i] = at(&proj.images[3], fj, fb).max(0.0);
             }
         }
-        Patch { x0, row0, width: side, height: side, rgb, tau: t, depth: rel.dot(camera.direction) }
+        Patch { x0, row0, width: size, height: size, rgb, tau: t, depth: rel.dot(camera.direction) }
     }
+}
+
+/// Whether the line `o + t·d` (any t) crosses the box.
+fn ray_hits_box(o: Vec3, d: Vec3, lo: Vec3, hi: Vec3) -> bool {
+    let (mut t0, mut t1) = (f32::MIN, f32::MAX);
+    for a in 0..3 {
+        if d[a].abs() < 1e-12 {
+            if o[a] < lo[a] || o[a] > hi[a] {
+                return false;
+            }
+        } else {
+            let (ta, tb) = ((lo[a] - o[a]) / d[a], (hi[a] - o[a]) / d[a]);
+            t0 = t0.max(ta.min(tb));
+            t1 = t1.min(ta.max(tb));
+        }
+    }
+    t0 <= t1
 }
 
 /// Renders the prepared clouds through `camera`: nearest cloud first,

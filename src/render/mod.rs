@@ -9,11 +9,15 @@
 //!   SH-weighted slice and two inverse 2D FFTs, clouds composited in depth;
 //! - [`reference`]: a ray-marched renderer of the same model with exact
 //!   transmittance, the brute force the Fourier renderer is measured by;
-//! - [`picture`]: frames out as tone-mapped PNG or linear EXR.
+//! - [`picture`]: frames out as tone-mapped PNG or linear EXR;
+//! - [`spectra_file`]: spectra saved and loaded (`.cuspec`);
+//! - [`command`]: the render stage of `cumulus run` and `cumulus render`.
 
 pub mod camera;
 pub mod cloud;
+pub mod command;
 pub mod fourier;
 pub mod picture;
 pub mod reference;
+pub mod spectra_file;
 pub mod spectrum;

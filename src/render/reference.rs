@@ -108,12 +108,22 @@ impl Prepared {
                 (l.color, coefficients)
             })
             .collect();
+        let sun = cloud
+            .sun
+            .as_ref()
+            .filter(|s| s.transmittance.dims() == dims)
+            .map(|s| (s.color, cloud.sun_weight(view), s.transmittance.data()));
         let cells = grid
             .data()
             .par_iter()
             .enumerate()
             .map(|(n, &sigma)| {
                 let mut q = [0.0f32; 3];
+                if let Some((color, weight, t)) = sun {
+                    for ch in 0..3 {
+                        q[ch] += color[ch] * weight * t[n];
+                    }
+                }
                 for (color, coefficients) in &lights {
                     let radiance: f32 = coefficients.iter().map(|(c, w)| w * c[n]).sum();
                     for ch in 0..3 {
@@ -347,6 +357,7 @@ mod tests {
             albedo,
             g,
             bands,
+            sun: None,
             lights: lights
                 .into_iter()
                 .map(|(color, coefficients)| LightVolumes { name: "sun".into(), color, coefficients })

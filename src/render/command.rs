@@ -1,0 +1,298 @@
+//! Previews from a scene's `[camera]`, `[render]` and `[[output.preview]]`:
+//! the render stage of `cumulus run`, and `cumulus render IN...` for lit
+//! `.vdb` files (or saved spectra).
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use glam::Vec3;
+use serde::Serialize;
+
+use super::camera::{self, Camera};
+use super::cloud::Cloud;
+use super::fourier::{self, Depth, Prepared};
+use super::picture::{self, Difference};
+use super::reference;
+use super::spectra_file;
+use super::spectrum::Plans;
+use crate::scene::{DepthCue, PreviewOutput, Renderer, Scene};
+
+/// The Fourier settings a scene asks for.
+pub fn settings(scene: &Scene) -> fourier::Settings {
+    let r = &scene.render;
+    fourier::Settings {
+        interpolation: r.interpolation,
+        padding: r.padding,
+        premultiply: r.premultiply,
+        depth: match r.depth {
+            DepthCue::Psi => Depth::Psi,
+            DepthCue::Linear => Depth::Linear { strength: r.cue_strength as f32 },
+            DepthCue::None => Depth::None,
+        },
+        threshold: scene.lighting.threshold as f32,
+    }
+}
+
+/// The scene's camera, framing `boxes` when `camera.width` is 0.
+pub fn scene_camera(scene: &Scene, boxes: &[(Vec3, Vec3)]) -> Camera {
+    let c = &scene.camera;
+    let v = |a: [f64; 3]| Vec3::new(a[0] as f32, a[1] as f32, a[2] as f32);
+    let mut cam = Camera::framing(v(c.direction), v(c.up), boxes, c.image[0], c.image[1], c.width as f32, 0.05);
+    cam.background = c.background.map(|x| x as f32);
+    cam
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct SpectraReport {
+    pub cloud: String,
+    pub dims: [usize; 3],
+    /// The padded box the spectra cover.
+    pub box_size: [usize; 3],
+    /// Volumes transformed: σt and one per light component and SH coefficient.
+    pub volumes: usize,
+    pub bytes: usize,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct RenderReport {
+    pub settings: fourier::Settings,
+    pub spectra: Vec<SpectraReport>,
+    /// Building (or loading) all spectra.
+    pub spectra_seconds: f64,
+    pub image: [usize; 2],
+    pub frames: usize,
+    /// The first Fourier frame (it also plans the FFTs) and the median of
+    /// all of them.
+    pub first_frame_seconds: f64,
+    pub median_frame_seconds: f64,
+    /// Ray-marched frames, when asked for.
+    pub reference_median_frame_seconds: Option<f64>,
+    /// The first frame against the ray-marched reference (exact transmittance).
+    pub reference_difference: Option<Difference>,
+    pub outputs: Vec<PathBuf>,
+}
+
+impl RenderReport {
+    pub fn to_text(&self) -> String {
+        let mut s = String::new();
+        for c in &self.spectra {
+            s += &format!(
+                "spectra {}: {}x{}x{} in a {}x{}x{} box, {} volumes, {:.1} MiB\n",
+                c.cloud,
+                c.dims[0],
+                c.dims[1],
+                c.dims[2],
+                c.box_size[0],
+                c.box_size[1],
+                c.box_size[2],
+                c.volumes,
+                c.bytes as f64 / (1 << 20) as f64
+            );
+        }
+        s += &format!(
+            "spectra {:.3} s; {} frame(s) of {}x{}: first {:.2} ms, median {:.2} ms ({} interpolation, padding {}{})\n",
+            self.spectra_seconds,
+            self.frames,
+            self.image[0],
+            self.image[1],
+            self.first_frame_seconds * 1e3,
+            self.median_frame_seconds * 1e3,
+            self.settings.interpolation.name(),
+            self.settings.padding,
+            if self.settings.premultiply { ", premultiplied" } else { "" }
+        );
+        if let Some(t) = self.reference_median_frame_seconds {
+            s += &format!("ray-marched reference: median {:.1} ms per frame\n", t * 1e3);
+        }
+        if let Some(d) = &self.reference_difference {
+            s += &format!(
+                "against the reference: RMSE {:.4}, relative RMSE {:.4}, max |difference| {:.4}\n",
+                d.rmse, d.relative_rmse, d.max_abs
+            );
+        }
+        s
+    }
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    if v.is_empty() { 0.0 } else { v[v.len() / 2] }
+}
+
+/// Spectra for `clouds`, timed.
+pub fn prepare_all(clouds: &[Cloud], settings: &fourier::Settings) -> Result<(Vec<Prepared>, f64)> {
+    fourier::check(settings)?;
+    let start = Instant::now();
+    let prepared = clouds
+        .iter()
+        .map(|c| fourier::prepare(c, settings).with_context(|| format!("spectra of cloud '{}'", c.name)))
+        .collect::<Result<Vec<_>>>()?;
+    Ok((prepared, start.elapsed().as_secs_f64()))
+}
+
+/// Renders every preview output: Fourier frames from `prepared` (or
+/// ray-marched ones from `clouds`), an orbit when `frames > 1`.
+pub fn write_previews(
+    scene: &Scene,
+    clouds: &[Cloud],
+    prepared: &[Prepared],
+    spectra_seconds: f64,
+    outputs: &[PreviewOutput],
+    compare_reference: bool,
+) -> Result<RenderReport> {
+    let boxes: Vec<(Vec3, Vec3)> = if clouds.is_empty() {
+        prepared.iter().map(|p| (p.centre - Vec3::splat(p.radius), p.centre + Vec3::splat(p.radius))).collect()
+    } else {
+        clouds.iter().map(Cloud::bounds).collect()
+    };
+    let start_cam = scene_camera(scene, &boxes);
+    let plans = Plans::default();
+    let exposure = scene.render.exposure as f32;
+    let (mut times, mut ref_times, mut written) = (Vec::new(), Vec::new(), Vec::new());
+    let mut difference = None;
+    for out in outputs {
+        let path = scene.resolve(&out.path);
+        for i in 0..out.frames {
+            let cam = camera::orbit(&start_cam, i, out.frames);
+            let frame = match out.renderer {
+                Renderer::Fourier => {
+                    let t = Instant::now();
+                    let f = fourier::render(prepared, &cam, &plans);
+                    times.push(t.elapsed().as_secs_f64());
+                    f
+                }
+                Renderer::Reference => {
+                    if clouds.is_empty() {
+                        bail!("{}: the reference renderer needs the lit .vdb, not saved spectra", path.display());
+                    }
+                    let t = Instant::now();
+                    let f = reference::render(clouds, &cam, &reference::Settings::default());
+                    ref_times.push(t.elapsed().as_secs_f64());
+                    f
+                }
+            };
+            let target = if out.frames > 1 { picture::numbered(&path, i, out.frames) } else { path.clone() };
+            picture::write(&target, &frame, exposure)?;
+            written.push(target);
+        }
+    }
+    if let (true, Some(out)) = (compare_reference && !clouds.is_empty(), outputs.first()) {
+        // The first frame again, ray-marched, written beside it.
+        let t = Instant::now();
+        let want = reference::render(clouds, &start_cam, &reference::Settings::default());
+        ref_times.push(t.elapsed().as_secs_f64());
+        let got = fourier::render(prepared, &start_cam, &plans);
+        difference = Some(picture::difference(&got, &want)?);
+        let path = scene.resolve(&out.path);
+        let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+        let ext = path.extension().map(|e| e.to_string_lossy().into_owned()).unwrap_or_default();
+        let target = path.with_file_name(format!("{stem}_reference.{ext}"));
+        picture::write(&target, &want, exposure)?;
+        written.push(target);
+    }
+    let first = times.first().copied().unwrap_or(0.0);
+    Ok(RenderReport {
+        settings: settings(scene),
+        spectra: prepared
+            .iter()
+            .map(|p| SpectraReport {
+                cloud: p.name.clone(),
+                dims: p.spectra.dims,
+                box_size: p.spectra.n,
+                volumes: p.spectra.count,
+                bytes: p.spectra.bytes(),
+            })
+            .collect(),
+        spectra_seconds,
+        image: [start_cam.width, start_cam.height],
+        frames: times.len(),
+        first_frame_seconds: first,
+        median_frame_seconds: median(times),
+        reference_median_frame_seconds: (!ref_times.is_empty()).then(|| median(ref_times)),
+        reference_difference: difference,
+        outputs: written,
+    })
+}
+
+/// What `cumulus render` was asked for.
+pub struct RenderRequest {
+    pub inputs: Vec<PathBuf>,
+    pub output: PathBuf,
+    pub frames: usize,
+    pub save_spectra: Option<PathBuf>,
+    pub reference: bool,
+}
+
+fn is_spectra(path: &Path) -> bool {
+    path.extension().is_some_and(|e| e.eq_ignore_ascii_case("cuspec"))
+}
+
+/// Loads a `.vdb` as a lit cloud, lighting it with the scene's lighting
+/// first when it has a density but no SH grids (a file from another tool).
+fn load_cloud(path: &Path, scene: &Scene) -> Result<Cloud> {
+    let info = crate::vdb::inspect(path, false)?;
+    if info.grids.iter().any(|g| g.name.contains("sh_")) {
+        return Cloud::from_file(path);
+    }
+    let Some(d) = info.grids.iter().find(|g| g.name == "density") else {
+        let names: Vec<&str> = info.grids.iter().map(|g| g.name.as_str()).collect();
+        bail!("{}: no grid named 'density' (it has: {})", path.display(), names.join(", "));
+    };
+    if !d.is_scalar() {
+        bail!("{}: grid 'density' holds {} values; rendering needs a scalar density", path.display(), d.value_type);
+    }
+    eprintln!("{}: no SH grids; lighting it with the scene's [lighting] first", path.display());
+    let density = crate::vdb::read_scalar(path, "density", crate::vdb::Region::Active)?;
+    if let Some(n) = density.data().iter().position(|v| !v.is_finite() || *v < 0.0) {
+        let [i, j, k] = density.coords(n);
+        bail!("{}: density is negative or not finite at voxel ({i}, {j}, {k})", path.display());
+    }
+    let lit = crate::light::light(&density, &crate::light::Settings::from_scene(scene))
+        .with_context(|| format!("lighting {}", path.display()))?;
+    let name = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    Cloud::from_lighting(&name, &density, &lit)
+}
+
+/// `cumulus render`: every input is one cloud (a lit `.vdb`, or all the
+/// clouds of a `.cuspec`), rendered together with the scene's camera.
+pub fn render_files(scene: &Scene, request: &RenderRequest) -> Result<RenderReport> {
+    let ext = request.output.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
+    if !matches!(ext.as_str(), "png" | "exr") {
+        bail!("{}: the output must end in .png or .exr", request.output.display());
+    }
+    if !(1..=100_000).contains(&request.frames) {
+        bail!("--frames must be 1..=100000, got {}", request.frames);
+    }
+    let settings = settings(scene);
+    let mut clouds = Vec::new();
+    let mut prepared = Vec::new();
+    let start = Instant::now();
+    for input in &request.inputs {
+        if is_spectra(input) {
+            prepared.extend(spectra_file::load(input)?);
+        } else {
+            clouds.push(load_cloud(input, scene)?);
+        }
+    }
+    if !clouds.is_empty() && !prepared.is_empty() && request.reference {
+        bail!("the reference needs every cloud as a .vdb; do not mix them with .cuspec inputs");
+    }
+    let (mut built, _) = prepare_all(&clouds, &settings)?;
+    prepared.append(&mut built);
+    for p in &mut prepared {
+        // A view's interpolation can change after the spectra were made.
+        p.interpolation = settings.interpolation;
+    }
+    let spectra_seconds = start.elapsed().as_secs_f64();
+    if let Some(path) = &request.save_spectra {
+        spectra_file::save(path, &prepared)?;
+    }
+    let output = PreviewOutput { path: request.output.clone(), frames: request.frames, renderer: Renderer::Fourier };
+    let reference_clouds = if prepared.len() == clouds.len() { &clouds[..] } else { &[] };
+    let mut report = write_previews(scene, reference_clouds, &prepared, spectra_seconds, &[output], request.reference)?;
+    if let Some(path) = &request.save_spectra {
+        report.outputs.push(path.clone());
+    }
+    Ok(report)
+}

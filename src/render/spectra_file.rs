@@ -1,0 +1,167 @@
+//! Saved spectra (`.cuspec`): a preview session that starts without
+//! recomputing them.
+//!
+//! Layout: the 16-byte magic `CUMULUS-SPECTRA\0`, a little-endian u32
+//! version, a u64 header length, the header (JSON: one entry per cloud,
+//! everything a frame needs but the data), then each cloud's spectra as
+//! little-endian f32 (re, im) pairs in [`Spectra`]'s order. Lengths are
+//! checked against the header before anything is allocated.
+
+use std::io::{BufReader, BufWriter, Read, Write};
+use std::path::Path;
+
+use anyhow::{bail, ensure, Context, Result};
+use glam::Vec3;
+use rustfft::num_complex::Complex32;
+use serde::{Deserialize, Serialize};
+
+use super::fourier::{Depth, Prepared};
+use super::spectrum::{Interpolation, Spectra};
+use crate::grid::check_allocation;
+use crate::vdb::write_atomically;
+
+const MAGIC: &[u8; 16] = b"CUMULUS-SPECTRA\0";
+const VERSION: u32 = 1;
+
+#[derive(Serialize, Deserialize)]
+struct Header {
+    name: String,
+    dims: [usize; 3],
+    n: [usize; 3],
+    count: usize,
+    voxel_size: f32,
+    padding: usize,
+    premultiplied: Option<Interpolation>,
+    centre: [f32; 3],
+    radius: f32,
+    bounds: [[f32; 3]; 2],
+    bands: usize,
+    g: f32,
+    colors: Vec<[f32; 3]>,
+    sun: Option<([f32; 3], [f32; 3])>,
+    depth: Depth,
+    interpolation: Interpolation,
+    chord: f32,
+}
+
+/// Writes the prepared clouds to `path` (atomically).
+pub fn save(path: &Path, clouds: &[Prepared]) -> Result<()> {
+    let headers: Vec<Header> = clouds
+        .iter()
+        .map(|c| Header {
+            name: c.name.clone(),
+            dims: c.spectra.dims,
+            n: c.spectra.n,
+            count: c.spectra.count,
+            voxel_size: c.spectra.voxel_size,
+            padding: c.spectra.padding,
+            premultiplied: c.spectra.premultiplied,
+            centre: c.centre.to_array(),
+            radius: c.radius,
+            bounds: [c.bounds.0.to_array(), c.bounds.1.to_array()],
+            bands: c.bands,
+            g: c.g,
+            colors: c.colors.clone(),
+            sun: c.sun.map(|(d, c)| (d.to_array(), c)),
+            depth: c.depth,
+            interpolation: c.interpolation,
+            chord: c.chord,
+        })
+        .collect();
+    let header = serde_json::to_vec(&headers)?;
+    write_atomically(path, |tmp| {
+        let mut w = BufWriter::new(std::fs::File::create(tmp)?);
+        w.write_all(MAGIC)?;
+        w.write_all(&VERSION.to_le_bytes())?;
+        w.write_all(&(header.len() as u64).to_le_bytes())?;
+        w.write_all(&header)?;
+        for c in clouds {
+            for v in &c.spectra.data {
+                w.write_all(&v.re.to_le_bytes())?;
+                w.write_all(&v.im.to_le_bytes())?;
+            }
+        }
+        w.flush()?;
+        Ok(())
+    })
+    .with_context(|| format!("writing spectra {}", path.display()))
+}
+
+/// Reads clouds saved by [`save`].
+pub fn load(path: &Path) -> Result<Vec<Prepared>> {
+    let file = || format!("{}", path.display());
+    let f = std::fs::File::open(path).with_context(|| format!("opening spectra {}", file()))?;
+    let size = f.metadata()?.len();
+    let mut r = BufReader::new(f);
+    let mut magic = [0u8; 16];
+    r.read_exact(&mut magic).ok();
+    ensure!(&magic == MAGIC, "{}: not a cumulus spectra file (bad magic number)", file());
+    let mut word = [0u8; 4];
+    r.read_exact(&mut word).with_context(|| format!("{}: truncated header", file()))?;
+    let version = u32::from_le_bytes(word);
+    ensure!(version == VERSION, "{}: spectra format version {version}, this cumulus reads {VERSION}", file());
+    let mut len = [0u8; 8];
+    r.read_exact(&mut len).with_context(|| format!("{}: truncated header", file()))?;
+    let len = u64::from_le_bytes(len);
+    ensure!(len <= size.saturating_sub(28), "{}: header length {len} exceeds the file", file());
+    let mut header = vec![0u8; len as usize];
+    r.read_exact(&mut header).with_context(|| format!("{}: truncated header", file()))?;
+    let headers: Vec<Header> =
+        serde_json::from_slice(&header).with_context(|| format!("{}: damaged header", file()))?;
+    let values = |h: &Header| -> Option<u64> {
+        let half = h.n[0] as u64 / 2 + 1;
+        half.checked_mul(h.n[1] as u64)?.checked_mul(h.n[2] as u64)?.checked_mul(h.count as u64)
+    };
+    let mut expected = 28 + len;
+    for h in &headers {
+        let v = values(h).with_context(|| format!("{}: cloud '{}': sizes overflow", file(), h.name))?;
+        ensure!(
+            h.dims.iter().zip(&h.n).all(|(d, n)| *d >= 1 && n >= d)
+                && (1..=crate::light::sh::MAX_BANDS).contains(&h.bands)
+                && h.count == 1 + h.colors.len() * h.bands * h.bands + usize::from(h.sun.is_some())
+                && h.voxel_size.is_finite()
+                && h.voxel_size > 0.0,
+            "{}: cloud '{}': inconsistent sizes in the header",
+            file(),
+            h.name
+        );
+        expected = expected.saturating_add(v.saturating_mul(8));
+    }
+    ensure!(size == expected, "{}: {size} bytes, but its header describes {expected}", file());
+    let mut out = Vec::new();
+    for h in headers {
+        let v = values(&h).expect("checked above") as usize;
+        check_allocation(v as u128 * 8, &format!("the spectra of cloud '{}'", h.name))?;
+        let mut bytes = vec![0u8; v * 8];
+        r.read_exact(&mut bytes).with_context(|| format!("{}: cloud '{}': truncated data", file(), h.name))?;
+        let f = |i: usize| f32::from_le_bytes(bytes[i..i + 4].try_into().expect("4 bytes"));
+        let data: Vec<Complex32> = (0..v).map(|i| Complex32::new(f(8 * i), f(8 * i + 4))).collect();
+        if let Some(i) = data.iter().position(|c| !c.re.is_finite() || !c.im.is_finite()) {
+            bail!("{}: cloud '{}': value {i} is not finite", file(), h.name);
+        }
+        let spectra = Spectra {
+            dims: h.dims,
+            n: h.n,
+            count: h.count,
+            voxel_size: h.voxel_size,
+            padding: h.padding,
+            premultiplied: h.premultiplied,
+            data,
+        };
+        out.push(Prepared {
+            name: h.name,
+            spectra,
+            centre: Vec3::from_array(h.centre),
+            radius: h.radius,
+            bounds: (Vec3::from_array(h.bounds[0]), Vec3::from_array(h.bounds[1])),
+            bands: h.bands,
+            g: h.g,
+            colors: h.colors,
+            sun: h.sun.map(|(d, c)| (Vec3::from_array(d), c)),
+            depth: h.depth,
+            interpolation: h.interpolation,
+            chord: h.chord,
+        });
+    }
+    Ok(out)
+}
