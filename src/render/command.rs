@@ -142,7 +142,7 @@ pub fn write_previews(
     compare_reference: bool,
 ) -> Result<RenderReport> {
     let boxes: Vec<(Vec3, Vec3)> = if clouds.is_empty() {
-        prepared.iter().map(|p| (p.centre - Vec3::splat(p.radius), p.centre + Vec3::splat(p.radius))).collect()
+        prepared.iter().map(|p| p.bounds).collect()
     } else {
         clouds.iter().map(Cloud::bounds).collect()
     };

@@ -1,0 +1,168 @@
+//! `cumulus render` and the preview stage of `cumulus run`, end to end:
+//! real `.vdb` files in, PNG / EXR / `.cuspec` out.
+
+mod common;
+
+use common::{assert_clean_failure, cumulus, files_in, stderr, stdout};
+use cumulus::light::accuracy;
+use cumulus::render::picture;
+use cumulus::scene::DEFAULT_SCENE;
+use cumulus::vdb::{self, Metadata, NamedGrid, WriteOptions};
+
+fn write_density(path: &std::path::Path, grid: cumulus::grid::ScalarGrid, name: &str) {
+    vdb::write(path, &[NamedGrid::fog(name, grid)], &Metadata::new(), &WriteOptions::default()).unwrap();
+}
+
+/// A lit 12³ sphere, written by `cumulus light`.
+fn lit_sphere(dir: &std::path::Path) -> std::path::PathBuf {
+    let (bare, lit) = (dir.join("bare.vdb"), dir.join("lit.vdb"));
+    write_density(&bare, accuracy::sphere(12, 6.0), "density");
+    let o = cumulus(&["light", bare.to_str().unwrap(), lit.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    lit
+}
+
+#[test]
+fn render_writes_frames_spectra_and_an_orbit() {
+    let dir = tempfile::tempdir().unwrap();
+    let lit = lit_sphere(dir.path());
+    let p = |n: &str| dir.path().join(n).to_str().unwrap().to_string();
+    let o = cumulus(&[
+        "render",
+        lit.to_str().unwrap(),
+        "-o",
+        &p("view.exr"),
+        "--size",
+        "64x48",
+        "--direction",
+        "0.3,1,-0.2",
+        "--save-spectra",
+        &p("cloud.cuspec"),
+        "--reference",
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let report: serde_json::Value = serde_json::from_str(&stdout(&o)).unwrap();
+    assert_eq!(report["image"], serde_json::json!([64, 48]));
+    assert!(report["median_frame_seconds"].as_f64().unwrap() > 0.0);
+    // σt, 9 SH volumes for each of 3 light components, the unscattered sun.
+    assert_eq!(report["spectra"][0]["volumes"], 1 + 3 * 9 + 1);
+    let diff = report["reference_difference"]["relative_rmse"].as_f64().unwrap();
+    println!("12³ sphere, 64x48: relative RMSE against the ray-marched reference {diff:.3}");
+    assert!(diff < 0.25, "the preview is far from the reference: {diff}");
+
+    let frame = picture::read_exr(&dir.path().join("view.exr")).unwrap();
+    let reference = picture::read_exr(&dir.path().join("view_reference.exr")).unwrap();
+    assert_eq!((frame.width, frame.height), (64, 48));
+    // The corners see the sky behind (the scene's background) exactly; the
+    // centre sees the cloud, which is not the background.
+    let background = [0.30f32, 0.36, 0.45];
+    for px in [frame.rgb[0], frame.rgb[63], frame.rgb[64 * 47]] {
+        assert!(px.iter().zip(&background).all(|(a, b)| (a - b).abs() < 1e-6), "{px:?}");
+    }
+    let centre = frame.rgb[32 + 64 * 24];
+    assert!((centre[0] - background[0]).abs() > 0.02, "the cloud is visible: {centre:?}");
+    assert!((reference.rgb[32 + 64 * 24][0] - centre[0]).abs() < 0.2);
+
+    // The saved spectra render the same frame without the .vdb.
+    let o = cumulus(&[
+        "render",
+        &p("cloud.cuspec"),
+        "-o",
+        &p("again.exr"),
+        "--size",
+        "64x48",
+        "--direction",
+        "0.3,1,-0.2",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let again = picture::read_exr(&dir.path().join("again.exr")).unwrap();
+    let worst = frame.rgb.iter().zip(&again.rgb).flat_map(|(a, b)| (0..3).map(move |c| (a[c] - b[c]).abs())).fold(0.0, f32::max);
+    assert!(worst < 1e-6, "saved spectra differ by {worst}");
+
+    // An orbit: numbered frames, each from its own side.
+    let o = cumulus(&["render", lit.to_str().unwrap(), "-o", &p("orbit.png"), "--size", "32x32", "--frames", "3"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    for i in 0..3 {
+        assert!(dir.path().join(format!("orbit_{i:04}.png")).exists(), "frame {i}");
+    }
+    let a = image::open(dir.path().join("orbit_0000.png")).unwrap().to_rgb8();
+    let b = image::open(dir.path().join("orbit_0001.png")).unwrap().to_rgb8();
+    assert_eq!(a.dimensions(), (32, 32));
+    assert_ne!(a.as_raw(), b.as_raw(), "the orbit turns");
+}
+
+#[test]
+fn a_bare_density_is_lit_before_it_is_rendered() {
+    let dir = tempfile::tempdir().unwrap();
+    let bare = dir.path().join("bare.vdb");
+    write_density(&bare, accuracy::sphere(10, 4.0), "density");
+    let out = dir.path().join("bare.png");
+    let o = cumulus(&["render", bare.to_str().unwrap(), "-o", out.to_str().unwrap(), "--size", "40x30"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("no SH grids; lighting it"), "{}", stderr(&o));
+    assert_eq!(image::open(&out).unwrap().to_rgb8().dimensions(), (40, 30));
+}
+
+#[test]
+fn run_renders_the_preview_of_a_simulated_cloud() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = DEFAULT_SCENE
+        .replace("size = [128, 128, 64]", "size = [32, 32, 16]")
+        .replace("voxel_size = 50.0 ", "voxel_size = 200.0")
+        .replace("steps = 300", "steps = 60")
+        .replace("bands = 3", "bands = 2")
+        .replace("image = [512, 256]", "image = [64, 32]");
+    let path = dir.path().join("scene.toml");
+    std::fs::write(&path, text).unwrap();
+    let o = cumulus(&["run", path.to_str().unwrap(), "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let report: serde_json::Value = serde_json::from_str(&stdout(&o)).unwrap();
+    assert!(report["render"]["median_frame_seconds"].as_f64().unwrap() > 0.0);
+    let png = image::open(dir.path().join("cumulus_default.png")).unwrap().to_rgb8();
+    assert_eq!(png.dimensions(), (64, 32));
+}
+
+#[test]
+fn bad_render_inputs_get_clear_errors_and_no_output() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |n: &str| dir.path().join(n).to_str().unwrap().to_string();
+    let out = p("out.png");
+    assert_clean_failure(&cumulus(&["render", &p("missing.vdb"), "-o", &out]), &["missing.vdb"]);
+    write_density(&dir.path().join("temp.vdb"), accuracy::sphere(4, 1.0), "temperature");
+    assert_clean_failure(&cumulus(&["render", &p("temp.vdb"), "-o", &out]), &["no grid named 'density'", "temperature"]);
+    let v = cumulus::grid::VectorGrid::from_vec([2, 2, 2], 1.0, [0.0; 3], vec![[1.0, 0.0, 0.0]; 8]).unwrap();
+    vdb::write(&dir.path().join("vec.vdb"), &[NamedGrid::vector("density", v)], &Metadata::new(), &WriteOptions::default())
+        .unwrap();
+    assert_clean_failure(&cumulus(&["render", &p("vec.vdb"), "-o", &out]), &["vec3s", "scalar"]);
+    let lit = lit_sphere(dir.path());
+    let lit = lit.to_str().unwrap();
+    assert_clean_failure(&cumulus(&["render", lit, "-o", &p("out.jpg")]), &["out.jpg", ".png or .exr"]);
+    assert_clean_failure(&cumulus(&["render", lit, "-o", &out, "--padding", "3"]), &["render.padding"]);
+    assert_clean_failure(&cumulus(&["render", lit, "-o", &out, "--size", "64"]), &["--size", "WIDTHxHEIGHT"]);
+    // Damaged spectra: not one, and one cut short.
+    std::fs::write(dir.path().join("text.cuspec"), "hello").unwrap();
+    assert_clean_failure(&cumulus(&["render", &p("text.cuspec"), "-o", &out]), &["text.cuspec", "not a cumulus spectra file"]);
+    let o = cumulus(&["render", lit, "-o", &p("ok.png"), "--save-spectra", &p("good.cuspec"), "--size", "16x16"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let bytes = std::fs::read(dir.path().join("good.cuspec")).unwrap();
+    std::fs::write(dir.path().join("short.cuspec"), &bytes[..bytes.len() - 100]).unwrap();
+    assert_clean_failure(&cumulus(&["render", &p("short.cuspec"), "-o", &out]), &["short.cuspec", "bytes"]);
+    // A SH grid that is not finite names its voxel.
+    let mut grids: Vec<NamedGrid> = Vec::new();
+    let info = vdb::inspect(std::path::Path::new(lit), false).unwrap();
+    for g in &info.grids {
+        grids.push(vdb::read_grid(std::path::Path::new(lit), &g.name, vdb::Region::Active).unwrap());
+    }
+    for g in grids.iter_mut().filter(|g| g.name == "sh_2") {
+        if let vdb::GridData::Scalar(s) = &mut g.data {
+            let n = s.index(5, 6, 6);
+            s.data_mut()[n] = f32::INFINITY;
+        }
+    }
+    vdb::write(&dir.path().join("inf.vdb"), &grids, &info.metadata, &WriteOptions { allow_nonfinite: true, ..Default::default() })
+        .unwrap();
+    assert_clean_failure(&cumulus(&["render", &p("inf.vdb"), "-o", &out]), &["inf.vdb", "sh_2", "not finite"]);
+    assert!(!dir.path().join("out.png").exists() && !dir.path().join("out.jpg").exists());
+    assert!(files_in(dir.path()).iter().all(|f| !f.contains(".tmp")), "{:?}", files_in(dir.path()));
+}
