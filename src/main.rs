@@ -94,7 +94,7 @@ struct LightArgs {
     #[arg(long)]
     g: Option<f64>,
     /// Direction towards the sun: X,Y,Z
-    #[arg(long, value_delimiter = ',', value_name = "X,Y,Z", allow_negative_numbers = true)]
+    #[arg(long, value_delimiter = ',', value_name = "X,Y,Z", allow_hyphen_values = true)]
     sun: Option<Vec<f64>>,
     /// Converged mode: stop when the estimated relative error is below this
     #[arg(long)]
@@ -116,7 +116,7 @@ struct RenderArgs {
     #[arg(long)]
     scene: Option<PathBuf>,
     /// View direction X,Y,Z (the camera looks along it)
-    #[arg(long, value_delimiter = ',', value_name = "X,Y,Z", allow_negative_numbers = true)]
+    #[arg(long, value_delimiter = ',', value_name = "X,Y,Z", allow_hyphen_values = true)]
     direction: Option<Vec<f64>>,
     /// Image size WIDTHxHEIGHT
     #[arg(long, value_name = "WxH")]

@@ -221,7 +221,11 @@ pub fn make_plan(scene: &Scene) -> Result<Plan> {
             format!(
                 "{} SH bands for {}",
                 scene.lighting.bands,
-                if previews { "the preview" } else { "the sh grids" }
+                match (previews, requested.contains(&OutputGrid::Sh)) {
+                    (true, true) => "the sh grids and the preview",
+                    (true, false) => "the preview",
+                    _ => "the sh grids",
+                }
             )
         } else {
             "no output needs sh grids or a preview".into()

@@ -82,20 +82,30 @@ fn fourier_frames_match_the_reference_with_the_same_depth_substitute() {
         &cam,
         &reference::Settings { steps_per_voxel: 8, occlusion: Occlusion::Psi { chords: vec![chord] } },
     );
-    for (interp, padding, bound) in [
-        // Measured (printed) with ~1.5× room.
-        (Interpolation::Nearest, 2, 0.06),
-        (Interpolation::Trilinear, 1, 0.055),
-        (Interpolation::Trilinear, 2, 0.045),
-        (Interpolation::Tricubic, 1, 0.04),
-        (Interpolation::Tricubic, 2, 0.035),
+    let mut failed = Vec::new();
+    // Measured (printed) with ~1.5× room. The blob's tails reach the
+    // lattice's border, where premultiplication matters at padding 1.
+    for (interp, padding, premultiply, bound) in [
+        (Interpolation::Nearest, 2, false, 0.08),
+        (Interpolation::Trilinear, 1, false, 0.18),
+        (Interpolation::Trilinear, 1, true, 0.045),
+        (Interpolation::Trilinear, 2, false, 0.045),
+        (Interpolation::Tricubic, 1, false, 0.05),
+        (Interpolation::Tricubic, 1, true, 0.025),
+        (Interpolation::Tricubic, 2, false, 0.015),
     ] {
-        let s = Settings { interpolation: interp, padding, ..settings };
+        let s = Settings { interpolation: interp, padding, premultiply, ..settings };
         let got = fourier_frame(&[&cloud], &cam, &s);
         let (e, et) = errors(&got, &want);
-        println!("{} padding {padding}: radiance {e:.4}, τ {et:.4} (relative RMS on the cloud)", interp.name());
-        assert!(e < bound && et < bound, "{interp:?} padding {padding}: {e} {et}");
+        println!(
+            "{:9} padding {padding} premultiplied {premultiply:5}: radiance {e:.4}, τ {et:.4} (relative RMS on the cloud)",
+            interp.name()
+        );
+        if e.max(et) >= bound {
+            failed.push(format!("{interp:?} padding {padding} premultiplied {premultiply}: {e} {et}"));
+        }
     }
+    assert!(failed.is_empty(), "{failed:?}");
 }
 
 #[test]

@@ -94,6 +94,25 @@ impl Camera {
     }
 }
 
+/// The stretch `(near, far)` of the ray `origin + s·dir` inside the box
+/// (slab test), if it has any length.
+pub fn slab(origin: Vec3, dir: Vec3, lo: Vec3, hi: Vec3) -> Option<(f32, f32)> {
+    let (mut near, mut far) = (f32::NEG_INFINITY, f32::INFINITY);
+    for a in 0..3 {
+        if dir[a] == 0.0 {
+            // Parallel to this pair of faces: inside between them or never.
+            if origin[a] < lo[a] || origin[a] > hi[a] {
+                return None;
+            }
+        } else {
+            let (t0, t1) = ((lo[a] - origin[a]) / dir[a], (hi[a] - origin[a]) / dir[a]);
+            near = near.max(t0.min(t1));
+            far = far.min(t0.max(t1));
+        }
+    }
+    (near < far).then_some((near, far))
+}
+
 /// The camera of frame `i` of `frames` on a full orbit about the z axis
 /// through the start camera's centre.
 pub fn orbit(start: &Camera, i: usize, frames: usize) -> Camera {

@@ -86,7 +86,8 @@ pub struct Prepared {
 
 /// Builds a cloud's spectra (the one-off O(N³ log N) step).
 pub fn prepare(cloud: &Cloud, settings: &Settings) -> Result<Prepared> {
-    let cloud = &cloud.cropped(settings.threshold);
+    // Every voxel with any σt stays: the threshold is for the mean chord only.
+    let cloud = &cloud.cropped(0.0);
     let k_count = crate::light::sh::coefficient_count(cloud.bands);
     // σt, the SH volumes, and the unscattered sun's last.
     let count = 1 + cloud.lights.len() * k_count + usize::from(cloud.sun.is_some());
@@ -238,7 +239,7 @@ impl Prepared {
                 let q = camera.centre
                     + camera.right * ((fx + 0.5 - camera.width as f32 / 2.0) * p)
                     + camera.up * ((camera.height as f32 / 2.0 - 0.5 - frow) * p);
-                if !ray_hits_box(q, camera.direction, lo, hi) {
+                if super::camera::slab(q, camera.direction, lo, hi).is_none() {
                     continue;
                 }
                 let d = q - self.centre;
@@ -255,23 +256,6 @@ impl Prepared {
         }
         Patch { x0, row0, width: size, height: size, rgb, tau: t, depth: rel.dot(camera.direction) }
     }
-}
-
-/// Whether the line `o + t·d` (any t) crosses the box.
-fn ray_hits_box(o: Vec3, d: Vec3, lo: Vec3, hi: Vec3) -> bool {
-    let (mut t0, mut t1) = (f32::MIN, f32::MAX);
-    for a in 0..3 {
-        if d[a].abs() < 1e-12 {
-            if o[a] < lo[a] || o[a] > hi[a] {
-                return false;
-            }
-        } else {
-            let (ta, tb) = ((lo[a] - o[a]) / d[a], (hi[a] - o[a]) / d[a]);
-            t0 = t0.max(ta.min(tb));
-            t1 = t1.min(ta.max(tb));
-        }
-    }
-    t0 <= t1
 }
 
 /// Renders the prepared clouds through `camera`: nearest cloud first,

@@ -32,7 +32,7 @@
 use glam::Vec3;
 use rayon::prelude::*;
 
-use super::camera::Camera;
+use super::camera::{self, Camera};
 use super::cloud::{psi, Cloud};
 use super::picture::Frame;
 use crate::light::sh;
@@ -184,25 +184,6 @@ impl Prepared {
     }
 }
 
-/// The stretch `(near, far)` of the ray `origin + s·dir` inside the box
-/// (slab test), if it has any length.
-fn slab(origin: Vec3, dir: Vec3, lo: Vec3, hi: Vec3) -> Option<(f32, f32)> {
-    let (mut near, mut far) = (f32::NEG_INFINITY, f32::INFINITY);
-    for a in 0..3 {
-        if dir[a] == 0.0 {
-            // Parallel to this pair of faces: inside between them or never.
-            if origin[a] < lo[a] || origin[a] > hi[a] {
-                return None;
-            }
-        } else {
-            let (t0, t1) = ((lo[a] - origin[a]) / dir[a], (hi[a] - origin[a]) / dir[a]);
-            near = near.max(t0.min(t1));
-            far = far.min(t0.max(t1));
-        }
-    }
-    (near < far).then_some((near, far))
-}
-
 /// (1 − e^{−x})/x, the mean transmittance across a step of optical depth x,
 /// with the series where the quotient would cancel.
 fn step_mean(x: f64) -> f64 {
@@ -224,7 +205,7 @@ fn march(
 ) -> ([f64; 3], f64) {
     hits.clear();
     hits.extend(
-        clouds.iter().enumerate().filter_map(|(c, p)| slab(origin, dir, p.lo, p.hi).map(|(a, b)| (a, b, c))),
+        clouds.iter().enumerate().filter_map(|(c, p)| camera::slab(origin, dir, p.lo, p.hi).map(|(a, b)| (a, b, c))),
     );
     hits.sort_by(|a, b| a.0.total_cmp(&b.0));
     let (mut light, mut tau) = ([0.0f64; 3], 0.0f64);
