@@ -139,14 +139,15 @@ pub fn prepare(cloud: &Cloud, settings: &Settings) -> Result<Prepared> {
 }
 
 /// One cloud's contribution to a frame: in-scattered RGB and τ over a
-/// `width × height` window of the frame whose top-left pixel is `(x0, row0)`.
+/// `width × height` window of the frame (inside it) whose top-left pixel is
+/// `(x0, row0)`.
 struct Patch {
     x0: i64,
     row0: i64,
     width: usize,
     height: usize,
-    rgb: Vec<[f32; 3]>,
-    tau: Vec<f32>,
+    /// In-scattered red, green, blue and τ.
+    cells: Vec<[f32; 4]>,
     depth: f32,
 }
 
@@ -208,88 +209,106 @@ impl Prepared {
             _ => None,
         };
         let proj = self.spectra.project(&view, &self.mix(camera.direction), self.interpolation, cue, plans);
-        // Patch sample (j, b) (b up) sits at the rotation centre + (j − side/2,
-        // b − side/2)·ps − shift.
-        let at = |img: &[f32], fj: f32, fb: f32| -> f32 {
+        // The four images interleaved: one bilinear lookup reads all four.
+        let images: Vec<[f32; 4]> =
+            (0..side * side).map(|i| [0, 1, 2, 3].map(|o| proj.images[o][i])).collect();
+        let lookup = |fj: f32, fb: f32| -> [f32; 4] {
             let (j0, b0) = (fj.floor(), fb.floor());
             let (tj, tb) = (fj - j0, fb - b0);
-            let v = |j: f32, b: f32| {
-                if j < 0.0 || b < 0.0 || j >= side as f32 || b >= side as f32 {
-                    0.0
-                } else {
-                    img[j as usize + side * b as usize]
+            let mut out = [0.0f32; 4];
+            for (dj, db, w) in [(0, 0, (1.0 - tj) * (1.0 - tb)), (1, 0, tj * (1.0 - tb)), (0, 1, (1.0 - tj) * tb), (1, 1, tj * tb)] {
+                let (j, b) = (j0 as i64 + dj, b0 as i64 + db);
+                if j >= 0 && b >= 0 && (j as usize) < side && (b as usize) < side {
+                    let v = images[j as usize + side * b as usize];
+                    (0..4).for_each(|o| out[o] += w * v[o]);
                 }
-            };
-            let top = v(j0, b0 + 1.0) * (1.0 - tj) + v(j0 + 1.0, b0 + 1.0) * tj;
-            let bottom = v(j0, b0) * (1.0 - tj) + v(j0 + 1.0, b0) * tj;
-            bottom * (1.0 - tb) + top * tb
+            }
+            out
         };
-        // The footprint in frame pixels: the bounding sphere's square.
-        let reach = (self.radius / p).ceil() as i64 + 1;
-        let (x0, row0) = (xr as i64 - reach, rr as i64 - reach);
-        let size = (2 * reach + 1) as usize;
-        let mut rgb = vec![[0.0f32; 3]; size * size];
-        let mut t = vec![0.0f32; size * size];
-        // The spectra hold a periodic volume: outside the lattice's own
-        // footprint, what the slice shows are its neighbouring copies.
+        // The footprint: the pixels whose ray crosses the lattice's box (the
+        // spectra hold a periodic volume: outside its own footprint, a slice
+        // shows its neighbouring copies). The box projects to a convex
+        // polygon, so each row's pixels are one run, between the outermost
+        // crossings of the row with the box's 12 projected edges.
         let (lo, hi) = self.bounds;
-        for py in 0..size {
-            for px in 0..size {
-                let (fx, frow) = ((x0 + px as i64) as f32, (row0 + py as i64) as f32);
-                let q = camera.centre
-                    + camera.right * ((fx + 0.5 - camera.width as f32 / 2.0) * p)
-                    + camera.up * ((camera.height as f32 / 2.0 - 0.5 - frow) * p);
-                if super::camera::slab(q, camera.direction, lo, hi).is_none() {
-                    continue;
+        let corner = |c: usize| {
+            let q = Vec3::new(
+                if c & 1 == 0 { lo.x } else { hi.x },
+                if c & 2 == 0 { lo.y } else { hi.y },
+                if c & 4 == 0 { lo.z } else { hi.z },
+            ) - camera.centre;
+            // (x, row) in frame pixels, pixel centres at integers.
+            (q.dot(camera.right) / p + camera.width as f32 / 2.0 - 0.5, camera.height as f32 / 2.0 - 0.5 - q.dot(camera.up) / p)
+        };
+        let corners: Vec<(f32, f32)> = (0..8).map(corner).collect();
+        let edges: Vec<((f32, f32), (f32, f32))> = (0..8)
+            .flat_map(|c| [1, 2, 4].into_iter().filter(move |bit| c & bit == 0).map(move |bit| (c, c | bit)))
+            .map(|(a, b)| (corners[a], corners[b]))
+            .collect();
+        let row_span = |row: f32| -> Option<(i64, i64)> {
+            let (mut x_min, mut x_max) = (f32::MAX, f32::MIN);
+            for &((xa, ya), (xb, yb)) in &edges {
+                if (ya - row) * (yb - row) <= 0.0 && ya != yb {
+                    let x = xa + (row - ya) / (yb - ya) * (xb - xa);
+                    x_min = x_min.min(x);
+                    x_max = x_max.max(x);
                 }
-                let d = q - self.centre;
-                let fj = (d.dot(camera.right) + shift[0]) / ps + (side / 2) as f32;
-                let fb = (d.dot(camera.up) + shift[1]) / ps + (side / 2) as f32;
-                let i = px + size * py;
+            }
+            let (a, b) = (x_min.ceil().max(0.0), x_max.floor().min(camera.width as f32 - 1.0));
+            (a <= b).then_some((a as i64, b as i64))
+        };
+        let row_lo = corners.iter().map(|c| c.1).fold(f32::MAX, f32::min).ceil().max(0.0) as i64;
+        let row_hi = corners.iter().map(|c| c.1).fold(f32::MIN, f32::max).floor().min(camera.height as f32 - 1.0) as i64;
+        let spans: Vec<Option<(i64, i64)>> = (row_lo..=row_hi).map(|r| row_span(r as f32)).collect();
+        let x0 = spans.iter().flatten().map(|s| s.0).min().unwrap_or(0);
+        let x1 = spans.iter().flatten().map(|s| s.1).max().unwrap_or(-1);
+        let (width, height) = ((x1 - x0 + 1).max(0) as usize, if x1 < x0 { 0 } else { spans.len() });
+        let row0 = row_lo;
+        let mut cells = vec![[0.0f32; 4]; width * height];
+        cells.par_chunks_mut(width.max(1)).zip(&spans).enumerate().for_each(|(py, (row, span))| {
+            let Some((a, b)) = *span else { return };
+            let frow = (row0 + py as i64) as f32;
+            let up = (camera.height as f32 / 2.0 - 0.5 - frow) * p;
+            // Along a row only the offset along `right` changes: the patch
+            // row is fixed and its column moves p/ps per pixel.
+            let fb = ((camera.centre - self.centre).dot(camera.up) + up + shift[1]) / ps + (side / 2) as f32;
+            let fj0 = ((camera.centre - self.centre).dot(camera.right) + shift[0]
+                + (0.5 - camera.width as f32 / 2.0) * p)
+                / ps
+                + (side / 2) as f32;
+            for x in a..=b {
                 // Slices ring (SH lobes, truncated spectra): no light or
                 // optical depth below zero reaches the frame.
-                for c in 0..3 {
-                    rgb[i][c] = at(&proj.images[c], fj, fb).max(0.0);
-                }
-                t[i] = at(&proj.images[3], fj, fb).max(0.0);
+                row[(x - x0) as usize] = lookup(fj0 + x as f32 * p / ps, fb).map(|v| v.max(0.0));
             }
-        }
-        Patch { x0, row0, width: size, height: size, rgb, tau: t, depth: rel.dot(camera.direction) }
+        });
+        Patch { x0, row0, width, height, cells, depth: rel.dot(camera.direction) }
     }
 }
 
-/// Renders the prepared clouds through `camera`: nearest cloud first,
-/// `L = Σ_i T_<i·S_i + T_all·background`.
+/// Renders the prepared clouds through `camera`: farthest cloud first,
+/// each over what lies behind it, `L ← S_i + exp(−τ_i)·L`, starting from
+/// the background — the same as `Σ_i T_<i·S_i + T_all·background`, but only
+/// the pixels a cloud covers are touched.
 pub fn render(clouds: &[Prepared], camera: &Camera, plans: &Plans) -> Frame {
     let mut patches: Vec<Patch> = clouds.par_iter().map(|c| c.render(camera, plans)).collect();
-    patches.sort_by(|a, b| a.depth.total_cmp(&b.depth));
-    let (w, h) = (camera.width, camera.height);
-    let mut frame = Frame::new(w, h, [0.0; 3]);
-    let mut transmittance = vec![1.0f32; w * h];
+    patches.sort_by(|a, b| b.depth.total_cmp(&a.depth));
+    let w = camera.width;
+    let mut frame = Frame::new(w, camera.height, camera.background);
     for patch in &patches {
         for py in 0..patch.height {
-            let row = patch.row0 + py as i64;
-            if row < 0 || row >= h as i64 {
-                continue;
-            }
-            for px in 0..patch.width {
-                let x = patch.x0 + px as i64;
-                if x < 0 || x >= w as i64 {
+            let start = patch.x0 as usize + w * (patch.row0 as usize + py);
+            let cells = &patch.cells[patch.width * py..patch.width * (py + 1)];
+            for (i, c) in (start..start + patch.width).zip(cells) {
+                if c[3] == 0.0 && c[0] == 0.0 && c[1] == 0.0 && c[2] == 0.0 {
                     continue;
                 }
-                let (src, dst) = (px + patch.width * py, x as usize + w * row as usize);
-                let t = transmittance[dst];
-                for c in 0..3 {
-                    frame.rgb[dst][c] += t * patch.rgb[src][c];
+                let t = (-c[3]).exp();
+                for ch in 0..3 {
+                    frame.rgb[i][ch] = c[ch] + t * frame.rgb[i][ch];
                 }
-                frame.tau[dst] += patch.tau[src];
-                transmittance[dst] = t * (-patch.tau[src]).exp();
+                frame.tau[i] += c[3];
             }
-        }
-    }
-    for (px, t) in frame.rgb.iter_mut().zip(&transmittance) {
-        for c in 0..3 {
-            px[c] += t * camera.background[c];
         }
     }
     frame

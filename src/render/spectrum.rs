@@ -297,25 +297,6 @@ impl Spectra {
         self.data.len() * std::mem::size_of::<Complex32>()
     }
 
-    /// Accumulates `w·F_s(k)` for every volume s at integer frequency k
-    /// (wrapped) into `acc` (x ≥ 0 half) or `conj_acc` (the conjugate half).
-    #[inline]
-    fn add_tap(&self, k: [i64; 3], w: f32, acc: &mut [Complex32], conj_acc: &mut [Complex32]) {
-        let n = self.n;
-        let wrap = |v: i64, m: usize| v.rem_euclid(m as i64) as usize;
-        let (x, y, z) = (wrap(k[0], n[0]), wrap(k[1], n[1]), wrap(k[2], n[2]));
-        let half = n[0] / 2 + 1;
-        let (target, x, y, z) = if x < half {
-            (acc, x, y, z)
-        } else {
-            (conj_acc, n[0] - x, (n[1] - y) % n[1], (n[2] - z) % n[2])
-        };
-        let at = (x + half * (y + n[1] * z)) * self.count;
-        for (a, v) in target.iter_mut().zip(&self.data[at..at + self.count]) {
-            *a += v * w;
-        }
-    }
-
     /// Every volume's spectrum at fractional frequency `k` (in samples) into
     /// `out`, or false (and zeros) outside the band.
     fn sample(&self, k: Vec3, interp: Interpolation, out: &mut [Complex32], scratch: &mut [Complex32]) -> bool {
@@ -329,6 +310,21 @@ impl Spectra {
         let (bx, wx) = interp.taps(k.x);
         let (by, wy) = interp.taps(k.y);
         let (bz, wz) = interp.taps(k.z);
+        let half = n[0] / 2 + 1;
+        let wrap = |v: i64, m: usize| v.rem_euclid(m as i64) as usize;
+        // Per axis, each tap's stored index, and for y and z also the
+        // mirrored one: x taps beyond n₀/2 read F(−k) = conj F(k).
+        let mut xs = [(0usize, false); 4];
+        let (mut ys, mut zs) = ([(0usize, 0usize); 4], [(0usize, 0usize); 4]);
+        for t in 0..taps {
+            let x = wrap(bx + t as i64, n[0]);
+            xs[t] = if x < half { (x, false) } else { (n[0] - x, true) };
+            let y = wrap(by + t as i64, n[1]);
+            ys[t] = (y, (n[1] - y) % n[1]);
+            let z = wrap(bz + t as i64, n[2]);
+            zs[t] = (z, (n[2] - z) % n[2]);
+        }
+        let count = self.count;
         for c in 0..taps {
             for b in 0..taps {
                 let wbc = wy[b] * wz[c];
@@ -337,8 +333,15 @@ impl Spectra {
                 }
                 for a in 0..taps {
                     let w = wx[a] * wbc;
-                    if w != 0.0 {
-                        self.add_tap([bx + a as i64, by + b as i64, bz + c as i64], w, out, scratch);
+                    if w == 0.0 {
+                        continue;
+                    }
+                    let (x, flip) = xs[a];
+                    let (y, z) = if flip { (ys[b].1, zs[c].1) } else { (ys[b].0, zs[c].0) };
+                    let at = (x + half * (y + n[1] * z)) * count;
+                    let target = if flip { &mut *scratch } else { &mut *out };
+                    for (acc, v) in target.iter_mut().zip(&self.data[at..at + count]) {
+                        *acc += v * w;
                     }
                 }
             }
@@ -445,18 +448,24 @@ impl Spectra {
             let s = signed(i, len);
             if len % 2 == 0 && s == -((len / 2) as i64) { ([s, -s], 2) } else { ([s, 0], 1) }
         };
-        let mut slices = vec![vec![Complex32::default(); w * h]; pairs];
-        let rows: Vec<Vec<Vec<Complex32>>> = (0..h)
+        // The slice of a real volume is Hermitian, S(−k) = conj S(k), and so
+        // is each output's: only half the samples are taken, the rest are
+        // their mirror. A row or column that is its own mirror (0, and the
+        // Nyquist one of an even size) is taken from its non-negative half.
+        let own_mirror = |i: usize, len: usize| i == 0 || (len % 2 == 0 && i == len / 2);
+        let taken = |i: usize, len: usize| signed(i, len) >= 0 || own_mirror(i, len);
+        let rows: Vec<usize> = (0..h).filter(|&y| taken(y, h)).collect();
+        let computed: Vec<(usize, Vec<(usize, Vec<Complex32>)>)> = rows
             .into_par_iter()
             .map(|y| {
-                let mut out = vec![vec![Complex32::default(); w]; pairs];
+                let mut done = Vec::new();
                 let mut value = vec![Complex32::default(); self.count];
                 let mut sum = vec![Complex32::default(); self.count];
                 let mut scratch = vec![Complex32::default(); self.count];
                 let mut plus = vec![Complex32::default(); self.count];
                 let mut minus = vec![Complex32::default(); self.count];
                 let (bs, nb) = aliases(y, h);
-                for x in 0..w {
+                for x in (0..w).filter(|&x| !own_mirror(y, h) || taken(x, w)) {
                     let (as_, na) = aliases(x, w);
                     sum.iter_mut().for_each(|c| *c = Complex32::default());
                     let mut any = false;
@@ -483,24 +492,29 @@ impl Spectra {
                     if !any {
                         continue;
                     }
+                    // Each output's spectrum at this sample, moved by the shift.
                     let shift = phase_u[x] * phase_v[y] * (amplitude / (na * nb) as f32);
-                    for (p, slice) in out.iter_mut().enumerate() {
-                        let (mut re, mut im) = (Complex32::default(), Complex32::default());
-                        for (s, v) in sum.iter().enumerate() {
-                            re += v * mix[2 * p][s];
-                            if let Some(m) = mix.get(2 * p + 1) {
-                                im += v * m[s];
-                            }
-                        }
-                        slice[x] = (re + Complex32::new(0.0, 1.0) * im) * shift;
-                    }
+                    let outputs: Vec<Complex32> = mix
+                        .iter()
+                        .map(|m| sum.iter().zip(m).fold(Complex32::default(), |acc, (v, w)| acc + v * w) * shift)
+                        .collect();
+                    done.push((x, outputs));
                 }
-                out
+                (y, done)
             })
             .collect();
-        for (y, row) in rows.into_iter().enumerate() {
-            for (p, r) in row.into_iter().enumerate() {
-                slices[p][y * w..(y + 1) * w].copy_from_slice(&r);
+        let mut slices = vec![vec![Complex32::default(); w * h]; pairs];
+        let i = Complex32::new(0.0, 1.0);
+        for (y, row) in computed {
+            let my = (h - y) % h;
+            for (x, outputs) in row {
+                let mx = (w - x) % w;
+                for (p, slice) in slices.iter_mut().enumerate() {
+                    let re = outputs[2 * p];
+                    let im = outputs.get(2 * p + 1).copied().unwrap_or_default();
+                    slice[x + w * y] = re + i * im;
+                    slice[mx + w * my] = re.conj() + i * im.conj();
+                }
             }
         }
         let (fw, fh) = (plans.get(w), plans.get(h));
