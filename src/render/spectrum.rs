@@ -455,10 +455,11 @@ impl Spectra {
         let own_mirror = |i: usize, len: usize| i == 0 || (len % 2 == 0 && i == len / 2);
         let taken = |i: usize, len: usize| signed(i, len) >= 0 || own_mirror(i, len);
         let rows: Vec<usize> = (0..h).filter(|&y| taken(y, h)).collect();
-        let computed: Vec<(usize, Vec<(usize, Vec<Complex32>)>)> = rows
+        // Per row taken: its samples' x and, for each, the outputs' values.
+        let computed: Vec<(usize, Vec<usize>, Vec<Complex32>)> = rows
             .into_par_iter()
             .map(|y| {
-                let mut done = Vec::new();
+                let (mut xs, mut values) = (Vec::with_capacity(w), Vec::with_capacity(w * mix.len()));
                 let mut value = vec![Complex32::default(); self.count];
                 let mut sum = vec![Complex32::default(); self.count];
                 let mut scratch = vec![Complex32::default(); self.count];
@@ -494,20 +495,19 @@ impl Spectra {
                     }
                     // Each output's spectrum at this sample, moved by the shift.
                     let shift = phase_u[x] * phase_v[y] * (amplitude / (na * nb) as f32);
-                    let outputs: Vec<Complex32> = mix
-                        .iter()
-                        .map(|m| sum.iter().zip(m).fold(Complex32::default(), |acc, (v, w)| acc + v * w) * shift)
-                        .collect();
-                    done.push((x, outputs));
+                    xs.push(x);
+                    values.extend(
+                        mix.iter().map(|m| sum.iter().zip(m).fold(Complex32::default(), |acc, (v, w)| acc + v * w) * shift),
+                    );
                 }
-                (y, done)
+                (y, xs, values)
             })
             .collect();
         let mut slices = vec![vec![Complex32::default(); w * h]; pairs];
         let i = Complex32::new(0.0, 1.0);
-        for (y, row) in computed {
+        for (y, xs, values) in computed {
             let my = (h - y) % h;
-            for (x, outputs) in row {
+            for (x, outputs) in xs.into_iter().zip(values.chunks(mix.len())) {
                 let mx = (w - x) % w;
                 for (p, slice) in slices.iter_mut().enumerate() {
                     let re = outputs[2 * p];
@@ -523,15 +523,15 @@ impl Spectra {
         for (p, mut slice) in slices.into_iter().enumerate() {
             inverse_2d(&mut slice, w, h, &*fw, &*fh);
             // ifftshift: sample x sits at offset x − w/2 from the centre.
-            let at = |x: usize, y: usize| slice[(x + w - w / 2) % w + w * ((y + h - h / 2) % h)];
-            let paired = 2 * p + 1 < mix.len();
-            let re: Vec<f32> = (0..w * h).map(|i| at(i % w, i / w).re).collect();
-            if paired {
-                images.push(re);
-                images.push((0..w * h).map(|i| at(i % w, i / w).im).collect());
+            let (sx, sy): (Vec<usize>, Vec<usize>) =
+                ((0..w).map(|x| (x + w - w / 2) % w).collect(), (0..h).map(|y| w * ((y + h - h / 2) % h)).collect());
+            let shifted = || sy.iter().flat_map(|&row| sx.iter().map(move |&x| row + x));
+            let re: Vec<f32> = shifted().map(|i| slice[i].re).collect();
+            images.push(re);
+            if 2 * p + 1 < mix.len() {
+                images.push(shifted().map(|i| slice[i].im).collect());
             } else {
-                worst_imaginary = (0..w * h).map(|i| at(i % w, i / w).im.abs()).fold(worst_imaginary, f32::max);
-                images.push(re);
+                worst_imaginary = shifted().map(|i| slice[i].im.abs()).fold(worst_imaginary, f32::max);
             }
         }
         Projection { images, worst_imaginary }
