@@ -1,0 +1,369 @@
+"""cumulus clouds in Blender: a File > Import add-on and a headless command.
+
+    blender -b --factory-startup --python blender/cumulus_blender.py -- \\
+        cloud.vdb [--sequence] [--render out.exr --size 64x64 --samples 16] [--report r.json]
+
+The file is laid out as Blender's bundled glTF add-on is: the import logic
+(plain functions of their inputs, usable from scripts), then the operator
+and its registration, then the headless command.
+
+What the import reproduces (cumulus's DESIGN.md): the `density` grid is the
+extinction coefficient σt in 1/world unit, so a Principled Volume with
+Density 1 and Absorption Color black has exactly σt = Density × grid; its
+Color is the file's single-scattering `albedo` and its Anisotropy the
+Henyey–Greenstein `phase_g`. Cycles samples a VDB half a voxel further
+along +x, +y and +z than OpenVDB's voxel-centre convention (its NanoVDB
+interpolator subtracts ½ from the index), so the object is moved back by
+half a voxel.
+"""
+
+bl_info = {
+    "name": "cumulus clouds (.vdb)",
+    "author": "cumulus",
+    "version": (0, 1, 0),
+    "blender": (3, 4, 0),
+    "location": "File > Import > cumulus cloud (.vdb)",
+    "description": "Import cumulus OpenVDB clouds with a material that reproduces their medium",
+    "category": "Import-Export",
+}
+
+import json
+import os
+import re
+import struct
+import sys
+import traceback
+
+import bpy
+from mathutils import Vector
+
+# ---------------------------------------------------------------- import logic
+
+
+class CumulusError(Exception):
+    """A bad input, reported with the file it concerns."""
+
+
+def read_metadata(path):
+    """The file-level metadata of a .vdb (Blender does not expose it): the
+    header is magic, version, library version, UUID, then name/type/value
+    entries."""
+    try:
+        with open(path, "rb") as f:
+            def u32():
+                b = f.read(4)
+                if len(b) != 4:
+                    raise CumulusError("%s: truncated header" % path)
+                return struct.unpack("<I", b)[0]
+
+            def string():
+                return f.read(u32()).decode("utf-8", "replace")
+
+            if struct.unpack("<q", f.read(8).ljust(8, b"\0"))[0] != 0x56444220:
+                raise CumulusError("%s: not an OpenVDB file" % path)
+            version = u32()
+            if version >= 211:
+                f.read(8)
+            if version >= 212:
+                f.read(1)
+            f.read(36)
+            formats = {"float": "<f", "double": "<d", "int32": "<i", "int64": "<q", "bool": "<?",
+                       "vec3s": "<3f", "vec3d": "<3d", "vec3i": "<3i"}
+            meta = {}
+            for _ in range(struct.unpack("<i", f.read(4))[0]):
+                name, kind = string(), string()
+                raw = f.read(u32())
+                if kind == "string":
+                    meta[name] = raw.decode("utf-8", "replace")
+                elif kind in formats and struct.calcsize(formats[kind]) == len(raw):
+                    v = struct.unpack(formats[kind], raw)
+                    meta[name] = v[0] if len(v) == 1 else tuple(v)
+            return meta
+    except OSError as e:
+        raise CumulusError("%s: %s" % (path, e.strerror))
+
+
+def sequence_files(path):
+    """The numbered files of the sequence `path` belongs to (the last run of
+    digits in its name), in order; a gap is an error."""
+    folder, name = os.path.split(os.path.abspath(path))
+    m = re.match(r"^(.*?)(\d+)(\D*)$", name)
+    if not m:
+        raise CumulusError("%s: no frame number in the name" % path)
+    head, digits, tail = m.groups()
+    pattern = re.compile(r"^%s(\d+)%s$" % (re.escape(head), re.escape(tail)))
+    numbers = sorted(int(p.group(1)) for p in map(pattern.match, os.listdir(folder)) if p)
+    for a, b in zip(numbers, numbers[1:]):
+        if b != a + 1:
+            raise CumulusError("%s: the sequence has a gap after frame %d (next is %d)"
+                               % (os.path.join(folder, head + "#" + tail), a, b))
+    width = len(digits)
+    return [os.path.join(folder, "%s%0*d%s" % (head, width, n, tail)) for n in numbers], numbers[0]
+
+
+def check_grids(volume, path):
+    """Refuses what cannot be a cumulus cloud, naming the file."""
+    names = {g.name: g for g in volume.grids}
+    if "density" not in names:
+        kinds = ", ".join("%s (%s)" % (g.name, g.data_type) for g in volume.grids) or "no grids"
+        raise CumulusError("%s: no grid named 'density' (it has: %s)" % (path, kinds))
+    if names["density"].data_type != "FLOAT" and names["density"].channels != 1:
+        raise CumulusError("%s: grid 'density' is %s, a cloud needs a scalar density"
+                           % (path, names["density"].data_type))
+
+
+def load_volume(path, sequence=False, name=None):
+    """A Volume object for `path` (or its numbered sequence), placed by the
+    file's transform. Returns (object, metadata, files)."""
+    if not os.path.isfile(path):
+        raise CumulusError("%s: no such file" % path)
+    files, first = sequence_files(path) if sequence else ([os.path.abspath(path)], None)
+    meta = read_metadata(files[0])
+    volume = bpy.data.volumes.new(name or os.path.splitext(os.path.basename(path))[0])
+    volume.filepath = files[0]
+    # The first file is checked before the volume becomes a sequence: an
+    # unevaluated sequence loads the grids of frame 0, which need not exist.
+    for f in files:
+        probe = bpy.data.volumes.new("probe")
+        probe.filepath = f
+        if not probe.grids.load():
+            raise CumulusError("%s: Blender cannot read it: %s" % (f, probe.grids.error_message))
+        check_grids(probe, f)
+        bpy.data.volumes.remove(probe)
+    m = volume.grids["density"].matrix_object.copy() if volume.grids.load() else None
+    if sequence:
+        volume.is_sequence = True
+        volume.frame_start = 1
+        volume.frame_duration = len(files)
+        volume.frame_offset = first - 1
+    obj = bpy.data.objects.new(volume.name, volume)
+    bpy.context.scene.collection.objects.link(obj)
+    obj.location = -0.5 * (m.to_3x3() @ Vector((1.0, 1.0, 1.0)))
+    return obj, meta, files
+
+
+def physical_material(meta, name="cumulus medium"):
+    """Principled Volume with σt = density, albedo and g from the file."""
+    mat = bpy.data.materials.new(name)
+    mat.use_nodes = True
+    nodes = mat.node_tree.nodes
+    for n in list(nodes):
+        if n.type != "OUTPUT_MATERIAL":
+            nodes.remove(n)
+    pv = nodes.new("ShaderNodeVolumePrincipled")
+    albedo = float(meta.get("albedo", 1.0))
+    pv.inputs["Color"].default_value = (albedo, albedo, albedo, 1.0)
+    pv.inputs["Density"].default_value = 1.0
+    pv.inputs["Density Attribute"].default_value = "density"
+    pv.inputs["Anisotropy"].default_value = float(meta.get("phase_g", 0.0))
+    pv.inputs["Absorption Color"].default_value = (0.0, 0.0, 0.0, 1.0)
+    out = nodes["Material Output"]
+    mat.node_tree.links.new(pv.outputs["Volume"], out.inputs["Volume"])
+    return mat
+
+
+def setup_cycles(scene, samples=64, bounces=16):
+    """Cycles settings for clouds: multiple scattering (volume bounces; the
+    default 0 is single scattering only), a fine step, the Standard view."""
+    scene.render.engine = "CYCLES"
+    c = scene.cycles
+    c.device = "CPU"
+    c.samples = samples
+    c.use_denoising = False
+    c.volume_bounces = bounces
+    c.max_bounces = max(c.max_bounces, bounces)
+    c.transparent_max_bounces = max(c.transparent_max_bounces, bounces)
+    c.volume_step_rate = 0.25
+    c.volume_max_steps = 1024
+    scene.view_settings.view_transform = "Standard"
+    scene.view_settings.look = "None"
+
+
+def import_cloud(path, sequence=False, material="physical"):
+    """Everything File > Import does: the object, its material, Cycles."""
+    obj, meta, files = load_volume(path, sequence)
+    obj.data.materials.append(physical_material(meta))
+    setup_cycles(bpy.context.scene)
+    return obj, meta, files
+
+
+def evaluated_grids(obj):
+    """The grids of the volume at the current frame (a sequence's frame)."""
+    volume = obj.evaluated_get(bpy.context.evaluated_depsgraph_get()).data
+    volume.grids.load()
+    return volume.grids
+
+
+def describe(obj, meta, files):
+    """What was imported, for scripts and tests (JSON-friendly)."""
+    volume = obj.data
+    grids = evaluated_grids(obj)
+    m = grids["density"].matrix_object
+    mat = volume.materials[0]
+    pv = next(n for n in mat.node_tree.nodes if n.bl_idname == "ShaderNodeVolumePrincipled")
+    return {
+        "object": obj.name,
+        "files": files,
+        "is_sequence": volume.is_sequence,
+        "frame_duration": volume.frame_duration if volume.is_sequence else 1,
+        "grids": sorted(g.name for g in grids),
+        "index_to_object": [list(row) for row in m],
+        "voxel_size": [m.col[i].to_3d().length for i in range(3)],
+        "location": list(obj.location),
+        "material": {
+            "color": list(pv.inputs["Color"].default_value)[:3],
+            "density": pv.inputs["Density"].default_value,
+            "density_attribute": pv.inputs["Density Attribute"].default_value,
+            "anisotropy": pv.inputs["Anisotropy"].default_value,
+        },
+        "metadata": {k: (list(v) if isinstance(v, tuple) else v) for k, v in meta.items()
+                     if isinstance(v, (int, float, str, tuple))},
+        "cycles": {"volume_bounces": bpy.context.scene.cycles.volume_bounces,
+                   "view_transform": bpy.context.scene.view_settings.view_transform},
+    }
+
+
+# ---------------------------------------------------------------- operator
+
+try:
+    from bpy_extras.io_utils import ImportHelper
+    from bpy.props import BoolProperty, StringProperty
+
+    class ImportCumulusCloud(bpy.types.Operator, ImportHelper):
+        """Import a cumulus cloud (.vdb) with a material that reproduces its medium"""
+        bl_idname = "import_scene.cumulus_cloud"
+        bl_label = "Import cumulus cloud"
+        bl_options = {"REGISTER", "UNDO"}
+        filename_ext = ".vdb"
+        filter_glob: StringProperty(default="*.vdb", options={"HIDDEN"})
+        sequence: BoolProperty(name="Sequence", description="Import the numbered files as an animation",
+                               default=False)
+
+        def execute(self, context):
+            try:
+                import_cloud(self.filepath, self.sequence)
+            except CumulusError as e:
+                self.report({"ERROR"}, str(e))
+                return {"CANCELLED"}
+            return {"FINISHED"}
+
+    def menu_import(self, context):
+        self.layout.operator(ImportCumulusCloud.bl_idname, text="cumulus cloud (.vdb)")
+
+    def register():
+        bpy.utils.register_class(ImportCumulusCloud)
+        bpy.types.TOPBAR_MT_file_import.append(menu_import)
+
+    def unregister():
+        bpy.types.TOPBAR_MT_file_import.remove(menu_import)
+        bpy.utils.unregister_class(ImportCumulusCloud)
+except ImportError:  # bpy_extras missing: the headless command still works
+    pass
+
+
+# ---------------------------------------------------------------- headless command
+
+def main(argv):
+    import argparse
+    p = argparse.ArgumentParser(prog="blender -b --factory-startup --python cumulus_blender.py --",
+                                description="Import a cumulus cloud; optionally render it with Cycles.")
+    p.add_argument("vdb", help="a cumulus .vdb (or the first file of a numbered sequence)")
+    p.add_argument("--sequence", action="store_true", help="import the numbered files as an animation")
+    p.add_argument("--report", help="write what was imported as JSON here")
+    p.add_argument("--render", help="render to this linear EXR")
+    p.add_argument("--size", default="64x64", help="render size WIDTHxHEIGHT")
+    p.add_argument("--samples", type=int, default=64)
+    p.add_argument("--bounces", type=int, default=16, help="volume bounces (0: single scattering)")
+    p.add_argument("--view", help="add an orthographic camera looking along X,Y,Z that frames the cloud")
+    p.add_argument("--background", default="0,0,0", help="world colour R,G,B (linear)")
+    a = p.parse_args(argv)
+    for o in list(bpy.data.objects):
+        bpy.data.objects.remove(o)
+    obj, meta, files = import_cloud(a.vdb, a.sequence)
+    setup_cycles(bpy.context.scene, a.samples, a.bounces)
+    set_world(bpy.context.scene, numbers(a.background, 3, "--background"))
+    if a.view:
+        frame_camera(bpy.context.scene, obj, Vector(numbers(a.view, 3, "--view")))
+    if a.report:
+        with open(a.report, "w") as f:
+            json.dump(describe(obj, meta, files), f, indent=2)
+    if a.render:
+        render_still(a.render, a.size)
+
+
+def numbers(text, count, option):
+    try:
+        values = [float(x) for x in text.split(",")]
+    except ValueError:
+        values = []
+    if len(values) != count:
+        raise CumulusError("%s %r: expected %d comma-separated numbers" % (option, text, count))
+    return values
+
+
+def set_world(scene, color):
+    """A uniform world of `color` (it also lights the cloud)."""
+    world = bpy.data.worlds.new("cumulus sky")
+    world.use_nodes = True
+    world.node_tree.nodes["Background"].inputs["Color"].default_value = (*color, 1.0)
+    world.node_tree.nodes["Background"].inputs["Strength"].default_value = 1.0
+    scene.world = world
+
+
+def frame_camera(scene, obj, direction, margin=1.1):
+    """An orthographic camera looking along `direction` at the cloud's box,
+    wide enough for its projection."""
+    if direction.length == 0:
+        raise CumulusError("--view: the direction must not be zero")
+    d = direction.normalized()
+    corners = [obj.matrix_world @ Vector(c) for c in obj.bound_box]
+    centre = sum(corners, Vector()) / 8.0
+    up = Vector((0, 0, 1)) if abs(d.z) < 0.99 else Vector((0, 1, 0))
+    right = d.cross(up).normalized()
+    up = right.cross(d)
+    half = max(max(abs((c - centre).dot(right)), abs((c - centre).dot(up))) for c in corners)
+    data = bpy.data.cameras.new("cumulus camera")
+    data.type = "ORTHO"
+    data.ortho_scale = 2.0 * half * margin + 1e-6
+    reach = max((c - centre).length for c in corners) + 1.0
+    data.clip_start, data.clip_end = 0.01, 4.0 * reach
+    cam = bpy.data.objects.new("cumulus camera", data)
+    cam.location = centre - d * (2.0 * reach)
+    cam.rotation_euler = (-d).to_track_quat("Z", "Y").to_euler()
+    scene.collection.objects.link(cam)
+    scene.camera = cam
+    return cam
+
+
+def render_still(path, size):
+    """A linear EXR through the scene's camera."""
+    scene = bpy.context.scene
+    try:
+        w, h = (int(x) for x in size.split("x"))
+    except ValueError:
+        raise CumulusError("--size %r: expected WIDTHxHEIGHT" % size)
+    if scene.camera is None:
+        raise CumulusError("%s: the scene has no camera to render with" % path)
+    scene.render.resolution_x, scene.render.resolution_y = w, h
+    scene.render.resolution_percentage = 100
+    im = scene.render.image_settings
+    im.file_format = "OPEN_EXR"
+    im.color_depth = "32"
+    scene.render.filepath = path
+    bpy.ops.render.render(write_still=True)
+
+
+if __name__ == "__main__":
+    if "--" in sys.argv and bpy.app.background:
+        try:
+            main(sys.argv[sys.argv.index("--") + 1:])
+        except CumulusError as e:
+            print("error: %s" % e, file=sys.stderr)
+            sys.exit(1)
+        except SystemExit:
+            raise
+        except Exception:
+            traceback.print_exc()
+            sys.exit(1)
+    else:
+        register()

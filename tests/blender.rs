@@ -1,0 +1,143 @@
+//! `blender/cumulus_blender.py` in real Blender, headless: what it imports,
+//! the medium Cycles renders from it, and its errors.
+
+mod common;
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+use common::stderr;
+use cumulus::grid::ScalarGrid;
+use cumulus::render::picture;
+use cumulus::vdb::{self, Meta, Metadata, NamedGrid, WriteOptions};
+
+const SCRIPT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/blender/cumulus_blender.py");
+
+fn blender(args: &[&str]) -> Output {
+    Command::new("blender")
+        .args(["-b", "--factory-startup", "--python", SCRIPT, "--"])
+        .args(args)
+        .output()
+        .expect("blender must be installed (apt-get install blender)")
+}
+
+fn write(path: &Path, grids: Vec<NamedGrid>, meta: Metadata) {
+    vdb::write(path, &grids, &meta, &WriteOptions::default()).unwrap();
+}
+
+fn medium_meta(albedo: f64, g: f64) -> Metadata {
+    let mut m = Metadata::new();
+    m.insert("albedo".into(), Meta::Float(albedo));
+    m.insert("phase_g".into(), Meta::Float(g));
+    m
+}
+
+#[test]
+fn import_places_the_grids_and_reproduces_the_medium() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("cloud.vdb");
+    let density = ScalarGrid::from_vec([4, 5, 6], 0.5, [1.0, -2.0, 3.0], vec![0.3; 120]).unwrap();
+    let sh = ScalarGrid::from_vec([4, 5, 6], 0.5, [1.0, -2.0, 3.0], vec![0.1; 120]).unwrap();
+    write(&path, vec![NamedGrid::fog("density", density), NamedGrid::fog("sh_0", sh)], medium_meta(0.85, 0.6));
+    let report = dir.path().join("report.json");
+    let o = blender(&[path.to_str().unwrap(), "--report", report.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let r: serde_json::Value = serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();
+    assert_eq!(r["grids"], serde_json::json!(["density", "sh_0"]));
+    for (a, h) in r["voxel_size"].as_array().unwrap().iter().zip([0.5; 3]) {
+        assert!((a.as_f64().unwrap() - h).abs() < 1e-6, "voxel size {a}");
+    }
+    // Index (0,0,0) sits at the file's origin, and the object is moved back
+    // by Cycles' half voxel.
+    let m = &r["index_to_object"];
+    for (row, o) in [1.0, -2.0, 3.0].iter().enumerate() {
+        assert!((m[row][3].as_f64().unwrap() - o).abs() < 1e-6, "translation row {row}: {m}");
+        assert!((r["location"][row].as_f64().unwrap() + 0.25).abs() < 1e-6);
+    }
+    let mat = &r["material"];
+    assert!((mat["color"][0].as_f64().unwrap() - 0.85).abs() < 1e-6);
+    assert!((mat["anisotropy"].as_f64().unwrap() - 0.6).abs() < 1e-6);
+    assert_eq!(mat["density"], 1.0);
+    assert_eq!(mat["density_attribute"], "density");
+    assert!(r["cycles"]["volume_bounces"].as_i64().unwrap() > 0);
+    assert_eq!(r["cycles"]["view_transform"], "Standard");
+}
+
+#[test]
+fn cycles_transmittance_through_a_slab_is_exp_of_minus_tau() {
+    // A pure absorber (albedo 0): σt = 0.25 over 16 voxels of 0.25 along z,
+    // τ = 1 through the middle, seen against a white world.
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("slab.vdb");
+    let n = [12, 12, 16];
+    let slab = ScalarGrid::from_vec(n, 0.25, [0.0; 3], vec![0.25; 12 * 12 * 16]).unwrap();
+    write(&path, vec![NamedGrid::fog("density", slab)], medium_meta(0.0, 0.0));
+    let out = dir.path().join("slab.exr");
+    let o = blender(&[
+        path.to_str().unwrap(),
+        "--view",
+        "0,0,-1",
+        "--background",
+        "1,1,1",
+        "--render",
+        out.to_str().unwrap(),
+        "--size",
+        "16x16",
+        "--samples",
+        "16",
+        "--bounces",
+        "0",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let frame = picture::read_exr(&out).unwrap();
+    let centre = frame.rgb[8 + 16 * 8];
+    let want = (-1.0f32).exp();
+    println!("Cycles through τ = 1: {centre:?}, exp(−1) = {want:.4}");
+    for c in centre {
+        assert!((c - want).abs() < 0.01, "{c} vs {want}");
+    }
+}
+
+#[test]
+fn a_numbered_sequence_imports_as_an_animation() {
+    let dir = tempfile::tempdir().unwrap();
+    for i in 1..=3 {
+        let d = ScalarGrid::from_vec([3, 3, 3], 1.0, [0.0; 3], vec![0.1 * i as f32; 27]).unwrap();
+        write(&dir.path().join(format!("cloud_{i:04}.vdb")), vec![NamedGrid::fog("density", d)], medium_meta(0.9, 0.5));
+    }
+    let report = dir.path().join("r.json");
+    let first = dir.path().join("cloud_0001.vdb");
+    let o = blender(&[first.to_str().unwrap(), "--sequence", "--report", report.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let r: serde_json::Value = serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();
+    assert_eq!(r["is_sequence"], true);
+    assert_eq!(r["frame_duration"], 3);
+    assert_eq!(r["files"].as_array().unwrap().len(), 3);
+}
+
+#[test]
+fn bad_inputs_fail_with_a_message_and_a_non_zero_exit() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |n: &str| dir.path().join(n).to_str().unwrap().to_string();
+    let check = |o: Output, expect: &[&str]| {
+        let err = stderr(&o);
+        assert_eq!(o.status.code(), Some(1), "exit code; stderr:\n{err}");
+        for e in expect {
+            assert!(err.contains(e), "message lacks {e:?}:\n{err}");
+        }
+    };
+    check(blender(&[&p("missing.vdb")]), &["missing.vdb", "no such file"]);
+    let t = ScalarGrid::from_vec([2, 2, 2], 1.0, [0.0; 3], vec![1.0; 8]).unwrap();
+    write(&dir.path().join("temp.vdb"), vec![NamedGrid::fog("temperature", t)], Metadata::new());
+    check(blender(&[&p("temp.vdb")]), &["temp.vdb", "no grid named 'density'", "temperature"]);
+    let v = cumulus::grid::VectorGrid::from_vec([2, 2, 2], 1.0, [0.0; 3], vec![[1.0, 0.0, 0.0]; 8]).unwrap();
+    write(&dir.path().join("vec.vdb"), vec![NamedGrid::vector("velocity", v)], Metadata::new());
+    check(blender(&[&p("vec.vdb")]), &["vec.vdb", "no grid named 'density'", "velocity"]);
+    std::fs::write(dir.path().join("text.vdb"), "not a vdb").unwrap();
+    check(blender(&[&p("text.vdb")]), &["text.vdb"]);
+    for i in [1, 2, 4] {
+        let d = ScalarGrid::from_vec([2, 2, 2], 1.0, [0.0; 3], vec![0.1; 8]).unwrap();
+        write(&dir.path().join(format!("gap_{i:04}.vdb")), vec![NamedGrid::fog("density", d)], Metadata::new());
+    }
+    check(blender(&[&p("gap_0001.vdb"), "--sequence"]), &["gap", "after frame 2"]);
+}
