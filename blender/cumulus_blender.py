@@ -162,6 +162,123 @@ def physical_material(meta, name="cumulus medium"):
     return mat
 
 
+def sh_basis(bands, d):
+    """cumulus's real SH basis at unit direction d: orthonormal, no
+    Condon–Shortley phase, k = l(l+1)+m, band 1 = 0.488603·(y, z, x)."""
+    from math import factorial, pi, sqrt, atan2, cos, sin
+    x, y, z = d
+    phi = atan2(y, x)
+    s = sqrt(max(0.0, 1.0 - z * z))
+    out = [0.0] * (bands * bands)
+    for l in range(bands):
+        for m in range(0, l + 1):
+            # P_l^m(z) without the (−1)^m phase, by the standard recurrences.
+            p_mm = 1.0
+            for i in range(1, m + 1):
+                p_mm *= (2 * i - 1) * s
+            if l == m:
+                p = p_mm
+            else:
+                p_prev, p = p_mm, z * (2 * m + 1) * p_mm
+                for ll in range(m + 2, l + 1):
+                    p_prev, p = p, ((2 * ll - 1) * z * p - (ll + m - 1) * p_prev) / (ll - m)
+            k = sqrt((2 * l + 1) / (4 * pi) * factorial(l - m) / factorial(l + m))
+            if m == 0:
+                out[l * (l + 1)] = k * p
+            else:
+                out[l * (l + 1) + m] = sqrt(2) * k * p * cos(m * phi)
+                out[l * (l + 1) - m] = sqrt(2) * k * p * sin(m * phi)
+    return out
+
+
+def henyey_greenstein(g, cos_theta):
+    from math import pi
+    return (1 - g * g) / (4 * pi * (1 + g * g - 2 * g * cos_theta) ** 1.5)
+
+
+def baked_material(meta, grids, view, name="cumulus baked light"):
+    """Emits cumulus's own in-scattered light towards a camera looking along
+    `view`, absorbs by `density`, scatters nothing: Cycles then renders
+    cumulus's lighting model, which separates the lighting's error from the
+    preview's. Per unit length the emission is
+    `albedo·σt·Σ_c colour_c·Σ_k g^l·Y_k(view)·sh_k` — the light a voxel
+    scatters towards the eye, as cumulus's renderers compute it — with the
+    sun's unscattered share scattered by the exact Henyey–Greenstein lobe
+    when the file has `sun_transmittance`."""
+    for key in ("sh_bands", "albedo", "phase_g"):
+        if key not in meta:
+            raise CumulusError("the file has no '%s' metadata: light it with `cumulus light` first" % key)
+    bands, g, albedo = int(meta["sh_bands"]), float(meta["phase_g"]), float(meta["albedo"])
+    d = Vector(view).normalized()
+    w = sh_basis(bands, d)
+    for l in range(bands):
+        for k in range(l * l, (l + 1) * (l + 1)):
+            w[k] *= g ** l
+    colors = {"sun": "sun_color", "sky_zenith": "sky_zenith", "sky_horizon": "sky_horizon"}
+    components = str(meta.get("sh_components", "sun")).split()
+    mat = bpy.data.materials.new(name)
+    mat.use_nodes = True
+    nt = mat.node_tree
+    nodes, links = nt.nodes, nt.links
+    for n in list(nodes):
+        if n.type != "OUTPUT_MATERIAL":
+            nodes.remove(n)
+
+    def attribute(grid):
+        if grid not in grids:
+            raise CumulusError("grid '%s' is missing for the baked light (sh_bands = %d)" % (grid, bands))
+        a = nodes.new("ShaderNodeAttribute")
+        a.attribute_type = "GEOMETRY"
+        a.attribute_name = grid
+        return a.outputs["Fac"]
+
+    def math(op, a, b, c=None):
+        n = nodes.new("ShaderNodeMath")
+        n.operation = op
+        for i, v in enumerate((a, b, c)[: 3 if c is not None else 2]):
+            if isinstance(v, float):
+                n.inputs[i].default_value = v
+            else:
+                links.new(v, n.inputs[i])
+        return n.outputs[0]
+
+    color_sum = None
+    for comp in components:
+        prefix = "" if comp == "sun" else comp + "_"
+        total = 0.0
+        for k in range(bands * bands):
+            total = math("MULTIPLY_ADD", attribute("%ssh_%d" % (prefix, k)), float(w[k]), total)
+        if comp == "sun" and "sun_transmittance" in grids and "sun_direction" in meta:
+            sun = Vector(meta["sun_direction"]).normalized()
+            y_sun = sh_basis(bands, sun)
+            weight = henyey_greenstein(g, sun.dot(d)) - sum(a * b for a, b in zip(w, y_sun))
+            total = math("MULTIPLY_ADD", attribute("sun_transmittance"), float(weight), total)
+        rgb = meta.get(colors.get(comp, ""), (1.0, 1.0, 1.0))
+        scaled = nodes.new("ShaderNodeVectorMath")
+        scaled.operation = "SCALE"
+        scaled.inputs[0].default_value = tuple(float(c) for c in rgb)
+        links.new(total if not isinstance(total, float) else math("ADD", 0.0, 0.0), scaled.inputs["Scale"])
+        if color_sum is None:
+            color_sum = scaled.outputs[0]
+        else:
+            add = nodes.new("ShaderNodeVectorMath")
+            add.operation = "ADD"
+            links.new(color_sum, add.inputs[0])
+            links.new(scaled.outputs[0], add.inputs[1])
+            color_sum = add.outputs[0]
+    emission = nodes.new("ShaderNodeEmission")
+    links.new(color_sum, emission.inputs["Color"])
+    links.new(math("MULTIPLY", attribute("density"), albedo), emission.inputs["Strength"])
+    absorption = nodes.new("ShaderNodeVolumeAbsorption")
+    absorption.inputs["Color"].default_value = (0.0, 0.0, 0.0, 1.0)
+    links.new(attribute("density"), absorption.inputs["Density"])
+    both = nodes.new("ShaderNodeAddShader")
+    links.new(emission.outputs[0], both.inputs[0])
+    links.new(absorption.outputs[0], both.inputs[1])
+    links.new(both.outputs[0], nodes["Material Output"].inputs["Volume"])
+    return mat
+
+
 def setup_cycles(scene, samples=64, bounces=16):
     """Cycles settings for clouds: multiple scattering (volume bounces; the
     default 0 is single scattering only), a fine step, the Standard view."""
@@ -179,10 +296,18 @@ def setup_cycles(scene, samples=64, bounces=16):
     scene.view_settings.look = "None"
 
 
-def import_cloud(path, sequence=False, material="physical"):
-    """Everything File > Import does: the object, its material, Cycles."""
+def import_cloud(path, sequence=False, material="physical", view=None):
+    """Everything File > Import does: the object, its material, Cycles.
+    `material` is "physical" (Cycles scatters) or "baked" (cumulus's light,
+    for a camera looking along `view`)."""
     obj, meta, files = load_volume(path, sequence)
-    obj.data.materials.append(physical_material(meta))
+    if material == "baked":
+        if view is None:
+            raise CumulusError("%s: the baked light needs the view direction (--view)" % path)
+        grids = {g.name for g in evaluated_grids(obj)}
+        obj.data.materials.append(baked_material(meta, grids, view))
+    else:
+        obj.data.materials.append(physical_material(meta))
     setup_cycles(bpy.context.scene)
     return obj, meta, files
 
@@ -200,7 +325,7 @@ def describe(obj, meta, files):
     grids = evaluated_grids(obj)
     m = grids["density"].matrix_object
     mat = volume.materials[0]
-    pv = next(n for n in mat.node_tree.nodes if n.bl_idname == "ShaderNodeVolumePrincipled")
+    pv = next((n for n in mat.node_tree.nodes if n.bl_idname == "ShaderNodeVolumePrincipled"), None)
     return {
         "object": obj.name,
         "files": files,
@@ -211,11 +336,14 @@ def describe(obj, meta, files):
         "voxel_size": [m.col[i].to_3d().length for i in range(3)],
         "location": list(obj.location),
         "material": {
+            "name": mat.name,
             "color": list(pv.inputs["Color"].default_value)[:3],
             "density": pv.inputs["Density"].default_value,
             "density_attribute": pv.inputs["Density Attribute"].default_value,
             "anisotropy": pv.inputs["Anisotropy"].default_value,
-        },
+        } if pv else {"name": mat.name,
+                      "attributes": sorted({n.attribute_name for n in mat.node_tree.nodes
+                                            if n.bl_idname == "ShaderNodeAttribute"})},
         "metadata": {k: (list(v) if isinstance(v, tuple) else v) for k, v in meta.items()
                      if isinstance(v, (int, float, str, tuple))},
         "cycles": {"volume_bounces": bpy.context.scene.cycles.volume_bounces,
@@ -276,10 +404,13 @@ def main(argv):
     p.add_argument("--bounces", type=int, default=16, help="volume bounces (0: single scattering)")
     p.add_argument("--view", help="add an orthographic camera looking along X,Y,Z that frames the cloud")
     p.add_argument("--background", default="0,0,0", help="world colour R,G,B (linear)")
+    p.add_argument("--material", choices=["physical", "baked"], default="physical",
+                   help="physical: Principled Volume from the file's medium; baked: cumulus's SH light (needs --view)")
     a = p.parse_args(argv)
     for o in list(bpy.data.objects):
         bpy.data.objects.remove(o)
-    obj, meta, files = import_cloud(a.vdb, a.sequence)
+    view = Vector(numbers(a.view, 3, "--view")) if a.view else None
+    obj, meta, files = import_cloud(a.vdb, a.sequence, a.material, view)
     setup_cycles(bpy.context.scene, a.samples, a.bounces)
     set_world(bpy.context.scene, numbers(a.background, 3, "--background"))
     if a.view:

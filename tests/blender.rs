@@ -141,3 +141,68 @@ fn bad_inputs_fail_with_a_message_and_a_non_zero_exit() {
     }
     check(blender(&[&p("gap_0001.vdb"), "--sequence"]), &["gap", "after frame 2"]);
 }
+
+#[test]
+fn the_baked_material_emits_cumulus_light_towards_the_camera() {
+    // A homogeneous slab with constant 2-band light of one coloured
+    // component; seen obliquely, L = albedo·J·(1 − e^{−σt·ℓ}) per channel,
+    // J = Σ g^l·c_k·Y_k(view) in cumulus's own basis (so this also checks
+    // the script's SH basis against `light::sh::eval`).
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("lit.vdb");
+    let (n, h, sigma) = ([12, 12, 16], 0.25, 0.25f32);
+    let cells = 12 * 12 * 16;
+    let coeffs = [0.5f32, 0.1, -0.2, 0.3];
+    let mut grids = vec![NamedGrid::fog("density", ScalarGrid::from_vec(n, h, [0.0; 3], vec![sigma; cells]).unwrap())];
+    for (k, c) in coeffs.iter().enumerate() {
+        grids.push(NamedGrid::fog(&format!("sh_{k}"), ScalarGrid::from_vec(n, h, [0.0; 3], vec![*c; cells]).unwrap()));
+    }
+    let (albedo, g, color) = (0.7f32, 0.6f32, [1.0f32, 0.5, 0.25]);
+    let mut meta = medium_meta(albedo as f64, g as f64);
+    meta.insert("sh_bands".into(), Meta::Int(2));
+    meta.insert("sh_components".into(), Meta::String("sun".into()));
+    meta.insert("sun_color".into(), Meta::Vec3(color.map(f64::from)));
+    write(&path, grids, meta);
+    let view = glam::Vec3::new(0.3, -0.2, -1.0).normalize();
+    let out = dir.path().join("baked.exr");
+    let o = blender(&[
+        path.to_str().unwrap(),
+        "--material",
+        "baked",
+        "--view",
+        &format!("{},{},{}", view.x, view.y, view.z),
+        "--render",
+        out.to_str().unwrap(),
+        "--size",
+        "16x16",
+        "--samples",
+        "16",
+        "--bounces",
+        "0",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let mut y = [0.0f32; 4];
+    cumulus::light::sh::eval(2, view, &mut y);
+    let j: f32 = coeffs.iter().zip(&y).enumerate().map(|(k, (c, y))| c * y * if k == 0 { 1.0 } else { g }).sum();
+    // Through the slab's middle the ray leaves by its top and bottom. Both
+    // Cycles and cumulus interpolate the grids linearly towards zero over
+    // the half voxel beyond the outer voxel centres, so the emission
+    // (σt·sh, a product of two ramps) is integrated numerically along z.
+    let ramp = |z: f64| ((z + h) / h).clamp(0.0, 1.0).min(((3.75 + h) - z) / h).clamp(0.0, 1.0);
+    let (steps, z0, z1) = (200_000, -h, 3.75 + h);
+    let dz = (z1 - z0) / steps as f64;
+    let ds = dz / view.z.abs() as f64;
+    let (mut light, mut tau) = (0.0f64, 0.0f64);
+    for i in 0..steps {
+        let r = ramp(z0 + (i as f64 + 0.5) * dz);
+        light += (albedo * j) as f64 * sigma as f64 * r * r * (-tau).exp() * ds;
+        tau += sigma as f64 * r * ds;
+    }
+    let frame = picture::read_exr(&out).unwrap();
+    let got = frame.rgb[8 + 16 * 8];
+    for c in 0..3 {
+        let want = (light * color[c] as f64) as f32;
+        println!("channel {c}: Cycles {:.5}, cumulus {want:.5}", got[c]);
+        assert!((got[c] - want).abs() < 0.01 * want.abs() + 1e-4, "channel {c}: {} vs {want}", got[c]);
+    }
+}
