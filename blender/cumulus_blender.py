@@ -351,6 +351,22 @@ def describe(obj, meta, files):
     }
 
 
+def describe_scene(camera, sun, clouds):
+    """The imported glTF scene's camera, sun and clouds, in world space."""
+    m = camera.matrix_world
+    out = {
+        "camera": {"type": camera.data.type, "ortho_scale": camera.data.ortho_scale,
+                   "location": list(m.translation),
+                   "forward": list(m.to_3x3() @ Vector((0, 0, -1))),
+                   "up": list(m.to_3x3() @ Vector((0, 1, 0)))},
+        "clouds": [c.name for c in clouds],
+    }
+    if sun is not None:
+        out["sun"] = {"energy": sun.data.energy, "color": list(sun.data.color),
+                      "travel": list(sun.matrix_world.to_3x3() @ Vector((0, 0, -1)))}
+    return out
+
+
 # ---------------------------------------------------------------- operator
 
 try:
@@ -395,7 +411,7 @@ def main(argv):
     import argparse
     p = argparse.ArgumentParser(prog="blender -b --factory-startup --python cumulus_blender.py --",
                                 description="Import a cumulus cloud; optionally render it with Cycles.")
-    p.add_argument("vdb", help="a cumulus .vdb (or the first file of a numbered sequence)")
+    p.add_argument("vdb", help="a cumulus .vdb (or the first file of a numbered sequence), or a cumulus scene .glb")
     p.add_argument("--sequence", action="store_true", help="import the numbered files as an animation")
     p.add_argument("--report", help="write what was imported as JSON here")
     p.add_argument("--render", help="render to this linear EXR")
@@ -410,6 +426,15 @@ def main(argv):
     for o in list(bpy.data.objects):
         bpy.data.objects.remove(o)
     view = Vector(numbers(a.view, 3, "--view")) if a.view else None
+    if a.vdb.lower().endswith((".glb", ".gltf")):
+        camera, sun, clouds = import_scene_gltf(a.vdb)
+        setup_cycles(bpy.context.scene, a.samples, a.bounces)
+        if a.report:
+            with open(a.report, "w") as f:
+                json.dump(describe_scene(camera, sun, clouds), f, indent=2)
+        if a.render:
+            render_still(a.render, a.size)
+        return
     obj, meta, files = import_cloud(a.vdb, a.sequence, a.material, view)
     setup_cycles(bpy.context.scene, a.samples, a.bounces)
     set_world(bpy.context.scene, numbers(a.background, 3, "--background"))
@@ -464,6 +489,31 @@ def frame_camera(scene, obj, direction, margin=1.1):
     scene.collection.objects.link(cam)
     scene.camera = cam
     return cam
+
+
+def import_scene_gltf(path):
+    """A cumulus scene (.glb) through Blender's bundled glTF importer: the
+    preview's camera becomes the scene camera, the sun arrives with
+    strength = cumulus's irradiance (the file holds it ×683 lux, which the
+    importer's default SPEC mode divides back), and every node naming a
+    `cumulus_vdb` is imported as a cloud. Returns (camera, sun, clouds)."""
+    if not os.path.isfile(path):
+        raise CumulusError("%s: no such file" % path)
+    if bpy.ops.import_scene.gltf(filepath=path, convert_lighting_mode="SPEC") != {"FINISHED"}:
+        raise CumulusError("%s: Blender's glTF importer failed" % path)
+    scene = bpy.context.scene
+    cameras = [o for o in scene.objects if o.type == "CAMERA"]
+    suns = [o for o in scene.objects if o.type == "LIGHT" and o.data.type == "SUN"]
+    if not cameras:
+        raise CumulusError("%s: no camera in the scene" % path)
+    scene.camera = cameras[0]
+    clouds = []
+    for o in list(scene.objects):
+        vdb = o.get("cumulus_vdb")
+        if vdb:
+            full = vdb if os.path.isabs(vdb) else os.path.join(os.path.dirname(os.path.abspath(path)), vdb)
+            clouds.append(import_cloud(full)[0])
+    return cameras[0], (suns[0] if suns else None), clouds
 
 
 def render_still(path, size):

@@ -9,6 +9,7 @@
 //! - [`simulate`]: the Coupled Map Lattice that grows clouds (section 4), one operator per file;
 //! - [`light`]: per-voxel incident light as spherical harmonics (section 5);
 //! - [`render`]: Fourier volume rendering (section 6; being built);
+//! - [`glb`]: the scene as glTF (camera, sun, clouds) for DCC tools;
 //! - [`grid`]: dense grids, the in-memory form of every volume;
 //! - [`vdb`]: the OpenVDB bridge, the only module touching C++ (`cpp/`);
 //! - [`formats`]: raw f32 with a sidecar, and NumPy `.npy`;
@@ -18,6 +19,7 @@
 
 pub mod convert;
 pub mod formats;
+pub mod glb;
 pub mod grid;
 pub mod info;
 pub mod light;

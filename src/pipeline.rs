@@ -131,8 +131,34 @@ pub fn run(scene: &Scene, plan: Plan) -> Result<RunReport> {
                 render_report = Some(r);
             }
             Stage::Export => {
+                let mut vdbs = Vec::new();
                 for (name, products) in &clouds {
-                    outputs.extend(export(scene, name.as_deref(), products, None)?);
+                    let written = export(scene, name.as_deref(), products, None)?;
+                    if let Some(first) = written.first() {
+                        vdbs.push((name.clone().unwrap_or_else(|| scene.name.clone()), first.clone()));
+                    }
+                    outputs.extend(written);
+                }
+                if let Some(out) = &scene.output.gltf {
+                    let boxes: Vec<_> = clouds.iter().filter_map(|(_, p)| p.density.as_ref()).map(grid_box).collect();
+                    let path = scene.resolve(&out.path);
+                    if boxes.is_empty() {
+                        bail!("{}: the glTF scene needs a cloud to frame; no stage produced a density", path.display());
+                    }
+                    let camera = render::command::scene_camera(scene, &boxes);
+                    let sun = &scene.sun;
+                    let v = |a: [f64; 3]| glam::Vec3::new(a[0] as f32, a[1] as f32, a[2] as f32);
+                    crate::glb::write(
+                        &path,
+                        &crate::glb::SceneGlb {
+                            camera: &camera,
+                            sun_direction: v(sun.direction),
+                            sun_color: sun.color.map(|c| c as f32),
+                            sun_irradiance: sun.intensity as f32,
+                            clouds: vdbs,
+                        },
+                    )?;
+                    outputs.push(path);
                 }
             }
             Stage::Report => unreachable!(),
@@ -154,6 +180,14 @@ pub fn run(scene: &Scene, plan: Plan) -> Result<RunReport> {
 /// `cloud_<name>.vdb` when the scene has several); with `frame`, as numbered
 /// files (`cloud_0001.vdb`, a sequence Blender imports as one) and only those
 /// outputs whose grids exist at that point.
+/// World box of a grid's voxels (centres ± h/2).
+fn grid_box(g: &ScalarGrid) -> (glam::Vec3, glam::Vec3) {
+    let h = g.voxel_size() as f32;
+    let o = glam::Vec3::from_array(g.origin().map(|c| c as f32));
+    let d = glam::Vec3::from_array(g.dims().map(|n| n as f32));
+    (o - glam::Vec3::splat(h / 2.0), o + (d - glam::Vec3::splat(0.5)) * h)
+}
+
 fn export(
     scene: &Scene,
     cloud: Option<&str>,

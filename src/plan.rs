@@ -244,12 +244,11 @@ pub fn make_plan(scene: &Scene) -> Result<Plan> {
     });
     stages.push(StagePlan {
         stage: Stage::Export,
-        run: !scene.output.vdb.is_empty(),
-        reason: if scene.output.vdb.is_empty() {
-            "no [[output.vdb]]".into()
-        } else {
-            let paths: Vec<_> = scene.output.vdb.iter().map(|o| o.path.display().to_string()).collect();
-            paths.join(", ")
+        run: !scene.output.vdb.is_empty() || scene.output.gltf.is_some(),
+        reason: {
+            let mut paths: Vec<_> = scene.output.vdb.iter().map(|o| o.path.display().to_string()).collect();
+            paths.extend(scene.output.gltf.iter().map(|o| o.path.display().to_string()));
+            if paths.is_empty() { "no [[output.vdb]] or [output.gltf]".into() } else { paths.join(", ") }
         },
         effects: vec![],
     });

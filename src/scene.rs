@@ -465,6 +465,8 @@ pub struct Outputs {
     #[serde(default)]
     pub preview: Vec<PreviewOutput>,
     pub report: Option<ReportOutput>,
+    /// The scene as glTF: the preview's camera, the sun, a node per cloud.
+    pub gltf: Option<ReportOutput>,
 }
 
 #[derive(Clone, Debug, Deserialize, Serialize)]

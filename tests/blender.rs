@@ -206,3 +206,47 @@ fn the_baked_material_emits_cumulus_light_towards_the_camera() {
         assert!((got[c] - want).abs() < 0.01 * want.abs() + 1e-4, "channel {c}: {} vs {want}", got[c]);
     }
 }
+
+#[test]
+fn the_scene_gltf_brings_the_preview_camera_and_the_sun_into_blender() {
+    // `cumulus run` of a small scene writes the .vdb and the .glb; Blender's
+    // own glTF importer must give the same camera pose and scale, and a sun
+    // of the scene's irradiance (checked through the importer's unit
+    // conversion, not assumed).
+    let dir = tempfile::tempdir().unwrap();
+    let text = cumulus::scene::DEFAULT_SCENE
+        .replace("size = [128, 128, 64]", "size = [24, 24, 12]")
+        .replace("voxel_size = 50.0 ", "voxel_size = 250.0")
+        .replace("steps = 300", "steps = 20")
+        .replace("bands = 3", "bands = 1")
+        .replace("image = [512, 256]", "image = [32, 16]")
+        .replace("direction = [0.0, 1.0, 0.0]", "direction = [0.3, 1.0, -0.2]");
+    let scene = dir.path().join("scene.toml");
+    std::fs::write(&scene, text).unwrap();
+    let o = common::cumulus(&["run", scene.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let glb = dir.path().join("cumulus_default.glb");
+    let report = dir.path().join("r.json");
+    let o = blender(&[glb.to_str().unwrap(), "--report", report.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let r: serde_json::Value = serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();
+    let v = |x: &serde_json::Value| glam::Vec3::new(x[0].as_f64().unwrap() as f32, x[1].as_f64().unwrap() as f32, x[2].as_f64().unwrap() as f32);
+    let forward = v(&r["camera"]["forward"]);
+    let want = glam::Vec3::new(0.3, 1.0, -0.2).normalize();
+    assert!((forward - want).length() < 1e-4, "camera looks along {forward}, the preview along {want}");
+    assert!(v(&r["camera"]["up"]).z > 0.9);
+    assert_eq!(r["camera"]["type"], "ORTHO");
+    // The preview's view width (2·xmag, landscape) is Blender's ortho scale.
+    let g = gltf::Gltf::open(&glb).unwrap();
+    let camera = g.cameras().next().unwrap();
+    let gltf::camera::Projection::Orthographic(o) = camera.projection() else { panic!() };
+    let scale = r["camera"]["ortho_scale"].as_f64().unwrap() as f32;
+    assert!((scale - 2.0 * o.xmag().max(o.ymag())).abs() < 1e-3 * scale, "{scale} vs {}", 2.0 * o.xmag());
+    let sc = cumulus::scene::Scene::load(&scene).unwrap();
+    let energy = r["sun"]["energy"].as_f64().unwrap();
+    assert!((energy - sc.sun.intensity).abs() < 1e-4 * sc.sun.intensity, "sun strength {energy} vs irradiance {}", sc.sun.intensity);
+    let travel = v(&r["sun"]["travel"]);
+    let towards = glam::Vec3::new(0.4, -0.3, 0.87).normalize();
+    assert!((travel + towards).length() < 1e-4, "sunlight travels along {travel}");
+    assert_eq!(r["clouds"].as_array().unwrap().len(), 1);
+}

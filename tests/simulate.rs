@@ -294,8 +294,13 @@ fn simulate_command_runs_only_the_simulation() {
     let text = small_scene(outputs).replace("steps = 300", "steps = 30");
     let path = dir.path().join("scene.toml");
     std::fs::write(&path, &text).unwrap();
-    // `run` needs the render stage for the preview...
-    assert_clean_failure(&cumulus(&["run", path.to_str().unwrap()]), &["render"]);
+    // `run` lights the cloud and renders the preview...
+    let o = cumulus(&["run", path.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(dir.path().join("p.png").exists());
+    let info = vdb::inspect(&dir.path().join("lit.vdb"), false).unwrap();
+    assert!(info.grids.iter().any(|g| g.name == "sh_0"));
+    std::fs::remove_file(dir.path().join("p.png")).unwrap();
     // ...`simulate` drops those outputs and writes the simulation's grids.
     let o = cumulus(&["simulate", path.to_str().unwrap(), "--json"]);
     assert!(o.status.success(), "{}", stderr(&o));
@@ -306,7 +311,7 @@ fn simulate_command_runs_only_the_simulation() {
 
 #[test]
 fn every_command_has_help() {
-    for cmd in ["run", "simulate", "plan", "scene", "info", "convert", "light", "light-accuracy"] {
+    for cmd in ["run", "simulate", "plan", "scene", "info", "convert", "light", "light-accuracy", "render"] {
         let o = cumulus(&[cmd, "--help"]);
         assert!(o.status.success() && stdout(&o).contains("Usage"), "{cmd}: {}", stderr(&o));
     }
