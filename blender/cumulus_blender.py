@@ -279,6 +279,24 @@ def baked_material(meta, grids, view, name="cumulus baked light"):
     return mat
 
 
+def add_sun(scene, meta):
+    """The file's sun (`sun_direction`, `sun_color` = colour × irradiance)
+    as a Blender sun of that strength; None when the file has none."""
+    if "sun_direction" not in meta or "sun_color" not in meta:
+        return None
+    rgb = [float(c) for c in meta["sun_color"]]
+    energy = max(rgb) if max(rgb) > 0 else 0.0
+    data = bpy.data.lights.new("cumulus sun", "SUN")
+    data.energy = energy
+    data.color = [c / energy for c in rgb] if energy > 0 else (1.0, 1.0, 1.0)
+    data.angle = 0.0
+    sun = bpy.data.objects.new("cumulus sun", data)
+    # A sun lamp shines along its local −Z: point it away from the sun.
+    sun.rotation_euler = Vector(meta["sun_direction"]).normalized().to_track_quat("Z", "Y").to_euler()
+    scene.collection.objects.link(sun)
+    return sun
+
+
 def setup_cycles(scene, samples=64, bounces=16):
     """Cycles settings for clouds: multiple scattering (volume bounces; the
     default 0 is single scattering only), a fine step, the Standard view."""
@@ -292,6 +310,9 @@ def setup_cycles(scene, samples=64, bounces=16):
     c.transparent_max_bounces = max(c.transparent_max_bounces, bounces)
     c.volume_step_rate = 0.25
     c.volume_max_steps = 1024
+    # One pixel, one box: the preview samples each pixel's centre ray.
+    c.pixel_filter_type = "BOX"
+    c.filter_width = 1.0
     scene.view_settings.view_transform = "Standard"
     scene.view_settings.look = "None"
 
@@ -421,14 +442,16 @@ def main(argv):
     p.add_argument("--view", help="add an orthographic camera looking along X,Y,Z that frames the cloud")
     p.add_argument("--background", default="0,0,0", help="world colour R,G,B (linear)")
     p.add_argument("--material", choices=["physical", "baked"], default="physical",
-                   help="physical: Principled Volume from the file's medium; baked: cumulus's SH light (needs --view)")
+                   help="physical: Principled Volume from the file's medium; baked: cumulus's SH light "
+                        "(needs --view, or the camera of a .glb)")
     a = p.parse_args(argv)
     for o in list(bpy.data.objects):
         bpy.data.objects.remove(o)
     view = Vector(numbers(a.view, 3, "--view")) if a.view else None
     if a.vdb.lower().endswith((".glb", ".gltf")):
-        camera, sun, clouds = import_scene_gltf(a.vdb)
+        camera, sun, clouds = import_scene_gltf(a.vdb, a.material)
         setup_cycles(bpy.context.scene, a.samples, a.bounces)
+        set_world(bpy.context.scene, numbers(a.background, 3, "--background"))
         if a.report:
             with open(a.report, "w") as f:
                 json.dump(describe_scene(camera, sun, clouds), f, indent=2)
@@ -436,6 +459,8 @@ def main(argv):
             render_still(a.render, a.size)
         return
     obj, meta, files = import_cloud(a.vdb, a.sequence, a.material, view)
+    if a.material == "physical":
+        add_sun(bpy.context.scene, meta)
     setup_cycles(bpy.context.scene, a.samples, a.bounces)
     set_world(bpy.context.scene, numbers(a.background, 3, "--background"))
     if a.view:
@@ -491,7 +516,7 @@ def frame_camera(scene, obj, direction, margin=1.1):
     return cam
 
 
-def import_scene_gltf(path):
+def import_scene_gltf(path, material="physical"):
     """A cumulus scene (.glb) through Blender's bundled glTF importer: the
     preview's camera becomes the scene camera, the sun arrives with
     strength = cumulus's irradiance (the file holds it ×683 lux, which the
@@ -507,12 +532,13 @@ def import_scene_gltf(path):
     if not cameras:
         raise CumulusError("%s: no camera in the scene" % path)
     scene.camera = cameras[0]
+    view = cameras[0].matrix_world.to_3x3() @ Vector((0.0, 0.0, -1.0))
     clouds = []
     for o in list(scene.objects):
         vdb = o.get("cumulus_vdb")
         if vdb:
             full = vdb if os.path.isabs(vdb) else os.path.join(os.path.dirname(os.path.abspath(path)), vdb)
-            clouds.append(import_cloud(full)[0])
+            clouds.append(import_cloud(full, material=material, view=view)[0])
     return cameras[0], (suns[0] if suns else None), clouds
 
 

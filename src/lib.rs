@@ -13,10 +13,12 @@
 //! - [`grid`]: dense grids, the in-memory form of every volume;
 //! - [`vdb`]: the OpenVDB bridge, the only module touching C++ (`cpp/`);
 //! - [`formats`]: raw f32 with a sidecar, and NumPy `.npy`;
+//! - [`compare`]: `cumulus compare`, the preview beside Cycles renders of the same scene;
 //! - [`convert`]: `cumulus convert`, between `.vdb`, raw and `.npy`;
 //! - [`info`]: `cumulus info`, what a `.vdb` file holds;
 //! - [`progress`]: progress bars, on terminals only.
 
+pub mod compare;
 pub mod convert;
 pub mod formats;
 pub mod glb;

@@ -49,6 +49,26 @@ enum Command {
     Light(LightArgs),
     /// Render previews of lit .vdb files (or saved .cuspec spectra) with the Fourier method
     Render(RenderArgs),
+    /// Compare the preview with Cycles (baked light and path-traced) on the same camera and sun
+    Compare {
+        /// Scene file (TOML); the built-in default scene when omitted
+        scene: Option<PathBuf>,
+        /// Folder for the renders, compare.png and compare.json
+        #[arg(short, long, default_value = "compare")]
+        out: PathBuf,
+        /// The Blender executable
+        #[arg(long, default_value = "blender")]
+        blender: PathBuf,
+        /// The cumulus Blender script (default: the one in this source tree)
+        #[arg(long)]
+        script: Option<PathBuf>,
+        /// Cycles samples per pixel
+        #[arg(long, default_value_t = 64)]
+        samples: usize,
+        /// Print JSON instead of text
+        #[arg(long)]
+        json: bool,
+    },
     /// Compare the fast and converged lighting with a Monte Carlo reference on three small clouds
     LightAccuracy {
         /// Grid size per axis of the test clouds
@@ -417,6 +437,37 @@ fn run(cli: Cli) -> Result<()> {
             } else {
                 print!("{}", report.to_text());
                 for p in &report.outputs {
+                    println!("wrote {}", p.display());
+                }
+            }
+        }
+        Command::Compare { scene, out, blender, script, samples, json } => {
+            let scene = load_scene(&scene)?;
+            let script = script.unwrap_or_else(cumulus::compare::default_script);
+            let r = cumulus::compare::compare(&scene, &out, &blender, &script, samples.max(1))?;
+            if json {
+                print_json(&r)?;
+            } else {
+                for (name, m) in [
+                    ("preview vs Cycles path-traced", &r.preview_vs_path_traced),
+                    ("preview vs Cycles baked", &r.preview_vs_baked),
+                    ("Cycles baked vs path-traced", &r.baked_vs_path_traced),
+                ] {
+                    println!(
+                        "{name:<30} RMSE {:.4}  relative RMSE {:.4}  mean relative error on the cloud {:.4}",
+                        m.rmse, m.relative_rmse, m.mean_relative_error_on_cloud
+                    );
+                }
+                let t = &r.seconds;
+                println!(
+                    "times: pipeline {:.1} s, preview frame {:.1} ms, Cycles baked {:.1} s, path-traced {:.1} s; heat map full scale {:.4}",
+                    t.pipeline,
+                    t.preview_frame * 1e3,
+                    t.cycles_baked,
+                    t.cycles_path_traced,
+                    r.heat_map_scale
+                );
+                for p in &r.outputs {
                     println!("wrote {}", p.display());
                 }
             }

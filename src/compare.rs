@@ -1,0 +1,200 @@
+//! `cumulus compare SCENE`: the preview beside Cycles.
+//!
+//! Runs the scene (its `.vdb` with SH grids, the scene `.glb` and the
+//! preview as linear EXR), then Blender headless twice through the glb —
+//! so Cycles sees exactly the preview's camera and sun — once with the
+//! baked-lighting material (cumulus's own light: what is left is the
+//! Fourier preview's error) and once path-traced with the physical material
+//! (what is left is the lighting's error too). Writes a side-by-side PNG
+//! (preview | Cycles baked | Cycles path-traced | difference heat map with
+//! its scale bar below) and the metrics as JSON.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use serde::Serialize;
+
+use crate::render::picture::{self, Frame};
+use crate::scene::{OutputGrid, PreviewOutput, ReportOutput, Scene, VdbOutput};
+
+#[derive(Clone, Debug, Serialize)]
+pub struct Metrics {
+    pub rmse: f64,
+    pub relative_rmse: f64,
+    /// Mean of |a − b| / b over the cloud's pixels (radiance averaged over
+    /// the channels).
+    pub mean_relative_error_on_cloud: f64,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct CompareReport {
+    pub image: [usize; 2],
+    pub cloud_pixels: usize,
+    pub preview_vs_path_traced: Metrics,
+    pub preview_vs_baked: Metrics,
+    pub baked_vs_path_traced: Metrics,
+    /// Largest |preview − path-traced| (mean over channels): the heat map's
+    /// full scale.
+    pub heat_map_scale: f64,
+    pub seconds: Times,
+    pub outputs: Vec<PathBuf>,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct Times {
+    pub pipeline: f64,
+    pub preview_frame: f64,
+    pub cycles_baked: f64,
+    pub cycles_path_traced: f64,
+}
+
+fn metrics(a: &Frame, b: &Frame, cloud: &[bool]) -> Result<Metrics> {
+    let d = picture::difference(a, b)?;
+    let (mut sum, mut n) = (0.0f64, 0usize);
+    for (i, inside) in cloud.iter().enumerate() {
+        if *inside {
+            let (x, y) = (mean(a.rgb[i]), mean(b.rgb[i]));
+            if y > 1e-6 {
+                sum += ((x - y) / y).abs();
+                n += 1;
+            }
+        }
+    }
+    Ok(Metrics { rmse: d.rmse, relative_rmse: d.relative_rmse, mean_relative_error_on_cloud: sum / n.max(1) as f64 })
+}
+
+fn mean(p: [f32; 3]) -> f64 {
+    (p[0] as f64 + p[1] as f64 + p[2] as f64) / 3.0
+}
+
+/// Runs the Blender script; a failure's error holds the end of its log.
+fn blender(exe: &Path, script: &Path, args: &[String]) -> Result<f64> {
+    let start = Instant::now();
+    let out = Command::new(exe)
+        .args(["-b", "--factory-startup", "--python"])
+        .arg(script)
+        .arg("--")
+        .args(args)
+        .output()
+        .map_err(|e| {
+            anyhow::anyhow!(
+                "cannot run Blender as '{}': {e}; install it (apt-get install blender) or pass --blender PATH",
+                exe.display()
+            )
+        })?;
+    if !out.status.success() {
+        let log = String::from_utf8_lossy(&out.stdout).into_owned() + &String::from_utf8_lossy(&out.stderr);
+        let tail: Vec<&str> = log.lines().rev().take(25).collect::<Vec<_>>().into_iter().rev().collect();
+        bail!("Blender failed ({}); the end of its log:\n{}", out.status, tail.join("\n"));
+    }
+    Ok(start.elapsed().as_secs_f64())
+}
+
+/// Where the Blender script is: beside the executable's source tree, or
+/// given.
+pub fn default_script() -> PathBuf {
+    PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/blender/cumulus_blender.py"))
+}
+
+/// The comparison of `scene` in `out_dir`.
+pub fn compare(scene: &Scene, out_dir: &Path, blender_exe: &Path, script: &Path, samples: usize) -> Result<CompareReport> {
+    if !script.is_file() {
+        bail!("{}: the Blender script is missing (pass --script)", script.display());
+    }
+    std::fs::create_dir_all(out_dir).with_context(|| format!("creating {}", out_dir.display()))?;
+    let out_dir = out_dir.canonicalize()?;
+    // What the comparison needs, whatever the scene asked for.
+    let mut scene = scene.clone();
+    scene.clouds.truncate(1);
+    let at = |name: &str| out_dir.join(name);
+    scene.output.vdb = vec![VdbOutput { path: at("compare.vdb"), grids: vec![OutputGrid::Density, OutputGrid::Sh], half: false }];
+    scene.output.preview = vec![PreviewOutput { path: at("preview.exr"), frames: 1, renderer: Default::default() }];
+    scene.output.gltf = Some(ReportOutput { path: at("compare.glb") });
+    scene.output.report = None;
+    let start = Instant::now();
+    let plan = crate::plan::make_plan(&scene)?;
+    let run = crate::pipeline::run(&scene, plan)?;
+    let pipeline_seconds = start.elapsed().as_secs_f64();
+    let preview_frame = run.render.as_ref().map_or(0.0, |r| r.median_frame_seconds);
+    let [w, h] = scene.camera.image;
+    let size = format!("{w}x{h}");
+    let bg = scene.camera.background;
+    let background = format!("{},{},{}", bg[0], bg[1], bg[2]);
+    let glb = out_dir.join("compare.glb");
+    let mut times = [0.0; 2];
+    for (i, material) in ["baked", "physical"].iter().enumerate() {
+        let exr = out_dir.join(format!("cycles_{material}.exr"));
+        let args: Vec<String> = [
+            glb.to_str().unwrap_or_default(),
+            "--material",
+            material,
+            "--render",
+            exr.to_str().unwrap_or_default(),
+            "--size",
+            &size,
+            "--samples",
+            &samples.to_string(),
+            "--background",
+            &background,
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+        times[i] = blender(blender_exe, script, &args).with_context(|| format!("the Cycles render ({material})"))?;
+    }
+    let preview = picture::read_exr(&out_dir.join("preview.exr"))?;
+    let baked = picture::read_exr(&out_dir.join("cycles_baked.exr"))?;
+    let traced = picture::read_exr(&out_dir.join("cycles_physical.exr"))?;
+    // The cloud's pixels: where either Cycles render leaves the background.
+    let off = |p: [f32; 3]| (0..3).any(|c| (p[c] - bg[c] as f32).abs() > 0.01 * (bg[c] as f32).max(0.01));
+    let cloud: Vec<bool> = baked.rgb.iter().zip(&traced.rgb).map(|(a, b)| off(*a) || off(*b)).collect();
+    let heat: Vec<f64> = preview.rgb.iter().zip(&traced.rgb).map(|(a, b)| (mean(*a) - mean(*b)).abs()).collect();
+    let scale = heat.iter().cloned().fold(0.0, f64::max);
+    // Side by side: the three renders tone-mapped alike, then the heat map
+    // (black → red → yellow → white over 0..scale) with its scale bar.
+    let exposure = scene.render.exposure as f32;
+    let bar = (h / 16).max(4);
+    let (sw, sh) = (4 * w, h + bar);
+    let mut png = image::RgbImage::new(sw as u32, sh as u32);
+    for (col, frame) in [&preview, &baked, &traced].iter().enumerate() {
+        let bytes = picture::to_srgb8(frame, exposure);
+        for i in 0..w * h {
+            png.put_pixel((col * w + i % w) as u32, (i / w) as u32, image::Rgb([bytes[3 * i], bytes[3 * i + 1], bytes[3 * i + 2]]));
+        }
+    }
+    let ramp = |t: f64| {
+        let t = t.clamp(0.0, 1.0) * 3.0;
+        let c = |x: f64| (x.clamp(0.0, 1.0) * 255.0) as u8;
+        image::Rgb([c(t), c(t - 1.0), c(t - 2.0)])
+    };
+    for i in 0..w * h {
+        png.put_pixel((3 * w + i % w) as u32, (i / w) as u32, ramp(heat[i] / scale.max(1e-12)));
+    }
+    for x in 0..w {
+        for y in 0..bar {
+            png.put_pixel((3 * w + x) as u32, (h + y) as u32, ramp(x as f64 / (w - 1).max(1) as f64));
+        }
+    }
+    let side = out_dir.join("compare.png");
+    crate::vdb::write_atomically(&side, |tmp| {
+        png.save_with_format(tmp, image::ImageFormat::Png).context("encoding PNG")
+    })
+    .with_context(|| format!("writing {}", side.display()))?;
+    let report = CompareReport {
+        image: [w, h],
+        cloud_pixels: cloud.iter().filter(|c| **c).count(),
+        preview_vs_path_traced: metrics(&preview, &traced, &cloud)?,
+        preview_vs_baked: metrics(&preview, &baked, &cloud)?,
+        baked_vs_path_traced: metrics(&baked, &traced, &cloud)?,
+        heat_map_scale: scale,
+        seconds: Times { pipeline: pipeline_seconds, preview_frame, cycles_baked: times[0], cycles_path_traced: times[1] },
+        outputs: vec![side, out_dir.join("compare.json")],
+    };
+    let json = serde_json::to_string_pretty(&report)?;
+    let path = out_dir.join("compare.json");
+    crate::vdb::write_atomically(&path, |tmp| std::fs::write(tmp, &json).context("writing JSON"))
+        .with_context(|| format!("writing {}", path.display()))?;
+    Ok(report)
+}

@@ -1,0 +1,58 @@
+//! `cumulus compare` end to end: the pipeline, Blender headless twice, the
+//! side-by-side picture and its metrics.
+
+mod common;
+
+use common::{assert_clean_failure, cumulus, stderr, stdout};
+use cumulus::scene::DEFAULT_SCENE;
+
+fn small_scene(dir: &std::path::Path) -> std::path::PathBuf {
+    let text = DEFAULT_SCENE
+        .replace("size = [128, 128, 64]", "size = [24, 24, 12]")
+        .replace("voxel_size = 50.0 ", "voxel_size = 250.0")
+        .replace("steps = 300", "steps = 40")
+        .replace("bands = 3", "bands = 2")
+        .replace("image = [512, 256]", "image = [32, 16]");
+    let path = dir.join("scene.toml");
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+#[test]
+fn compare_writes_the_side_by_side_picture_and_its_metrics() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = small_scene(dir.path());
+    let out = dir.path().join("cmp");
+    let o = cumulus(&["compare", scene.to_str().unwrap(), "-o", out.to_str().unwrap(), "--samples", "8", "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let r: serde_json::Value = serde_json::from_str(&stdout(&o)).unwrap();
+    println!("{}", serde_json::to_string_pretty(&r).unwrap());
+    let png = image::open(out.join("compare.png")).unwrap().to_rgb8();
+    // Four panels of 32x16, the heat map's scale bar below.
+    assert_eq!(png.width(), 4 * 32);
+    assert!(png.height() > 16);
+    assert!(r["cloud_pixels"].as_u64().unwrap() > 0, "the cloud is in view");
+    for key in ["preview_vs_path_traced", "preview_vs_baked", "baked_vs_path_traced"] {
+        let m = &r[key];
+        for k in ["rmse", "relative_rmse", "mean_relative_error_on_cloud"] {
+            let v = m[k].as_f64().unwrap();
+            assert!(v.is_finite() && v >= 0.0, "{key}.{k} = {v}");
+        }
+    }
+    // The renders differ from each other but see the same cloud in the same
+    // place: the baked Cycles render (cumulus's own light) is nearer to the
+    // preview than to a blank sky.
+    assert!(r["preview_vs_baked"]["relative_rmse"].as_f64().unwrap() < 0.5);
+    assert!(r["seconds"]["cycles_baked"].as_f64().unwrap() > 0.0);
+    assert!(out.join("compare.json").exists());
+}
+
+#[test]
+fn compare_without_blender_says_so() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = small_scene(dir.path());
+    let out = dir.path().join("cmp");
+    let o = cumulus(&["compare", scene.to_str().unwrap(), "-o", out.to_str().unwrap(), "--blender", "/nonexistent/blender"]);
+    assert_clean_failure(&o, &["/nonexistent/blender", "--blender"]);
+    assert!(!out.join("compare.png").exists());
+}
