@@ -355,9 +355,8 @@ impl Spectra {
 
 /// Where the image samples sit: the image plane spanned by unit, orthogonal
 /// `u` (image x) and `v` (image y, up), `width × height` samples `pixel`
-/// apart. Sample (x, y) is at `(x − width/2 + shift[0]/pixel)·pixel` along u
-/// from the rotation centre... more simply: the rotation centre projects to
-/// sample position `(width/2, height/2) + shift/pixel`.
+/// apart, with the rotation centre at sample position
+/// `(width/2, height/2) + shift/pixel`.
 #[derive(Clone, Copy, Debug)]
 pub struct View {
     pub u: Vec3,
