@@ -62,7 +62,11 @@ fn metrics(a: &Frame, b: &Frame, cloud: &[bool]) -> Result<Metrics> {
             }
         }
     }
-    Ok(Metrics { rmse: d.rmse, relative_rmse: d.relative_rmse, mean_relative_error_on_cloud: sum / n.max(1) as f64 })
+    Ok(Metrics {
+        rmse: d.rmse,
+        relative_rmse: d.relative_rmse,
+        mean_relative_error_on_cloud: sum / n.max(1) as f64,
+    })
 }
 
 fn mean(p: [f32; 3]) -> f64 {
@@ -99,7 +103,13 @@ pub fn default_script() -> PathBuf {
 }
 
 /// The comparison of `scene` in `out_dir`.
-pub fn compare(scene: &Scene, out_dir: &Path, blender_exe: &Path, script: &Path, samples: usize) -> Result<CompareReport> {
+pub fn compare(
+    scene: &Scene,
+    out_dir: &Path,
+    blender_exe: &Path,
+    script: &Path,
+    samples: usize,
+) -> Result<CompareReport> {
     if !script.is_file() {
         bail!("{}: the Blender script is missing (pass --script)", script.display());
     }
@@ -109,8 +119,13 @@ pub fn compare(scene: &Scene, out_dir: &Path, blender_exe: &Path, script: &Path,
     let mut scene = scene.clone();
     scene.clouds.truncate(1);
     let at = |name: &str| out_dir.join(name);
-    scene.output.vdb = vec![VdbOutput { path: at("compare.vdb"), grids: vec![OutputGrid::Density, OutputGrid::Sh], half: false }];
-    scene.output.preview = vec![PreviewOutput { path: at("preview.exr"), frames: 1, renderer: Default::default() }];
+    scene.output.vdb = vec![VdbOutput {
+        path: at("compare.vdb"),
+        grids: vec![OutputGrid::Density, OutputGrid::Sh],
+        half: false,
+    }];
+    scene.output.preview =
+        vec![PreviewOutput { path: at("preview.exr"), frames: 1, renderer: Default::default() }];
     scene.output.gltf = Some(ReportOutput { path: at("compare.glb") });
     scene.output.report = None;
     let start = Instant::now();
@@ -142,7 +157,8 @@ pub fn compare(scene: &Scene, out_dir: &Path, blender_exe: &Path, script: &Path,
         .iter()
         .map(|s| s.to_string())
         .collect();
-        times[i] = blender(blender_exe, script, &args).with_context(|| format!("the Cycles render ({material})"))?;
+        times[i] =
+            blender(blender_exe, script, &args).with_context(|| format!("the Cycles render ({material})"))?;
     }
     let preview = picture::read_exr(&out_dir.join("preview.exr"))?;
     let baked = picture::read_exr(&out_dir.join("cycles_baked.exr"))?;
@@ -150,7 +166,8 @@ pub fn compare(scene: &Scene, out_dir: &Path, blender_exe: &Path, script: &Path,
     // The cloud's pixels: where either Cycles render leaves the background.
     let off = |p: [f32; 3]| (0..3).any(|c| (p[c] - bg[c] as f32).abs() > 0.01 * (bg[c] as f32).max(0.01));
     let cloud: Vec<bool> = baked.rgb.iter().zip(&traced.rgb).map(|(a, b)| off(*a) || off(*b)).collect();
-    let heat: Vec<f64> = preview.rgb.iter().zip(&traced.rgb).map(|(a, b)| (mean(*a) - mean(*b)).abs()).collect();
+    let heat: Vec<f64> =
+        preview.rgb.iter().zip(&traced.rgb).map(|(a, b)| (mean(*a) - mean(*b)).abs()).collect();
     let scale = heat.iter().cloned().fold(0.0, f64::max);
     // Side by side: the three renders tone-mapped alike, then the heat map
     // (black → red → yellow → white over 0..scale) with its scale bar.
@@ -161,7 +178,11 @@ pub fn compare(scene: &Scene, out_dir: &Path, blender_exe: &Path, script: &Path,
     for (col, frame) in [&preview, &baked, &traced].iter().enumerate() {
         let bytes = picture::to_srgb8(frame, exposure);
         for i in 0..w * h {
-            png.put_pixel((col * w + i % w) as u32, (i / w) as u32, image::Rgb([bytes[3 * i], bytes[3 * i + 1], bytes[3 * i + 2]]));
+            png.put_pixel(
+                (col * w + i % w) as u32,
+                (i / w) as u32,
+                image::Rgb([bytes[3 * i], bytes[3 * i + 1], bytes[3 * i + 2]]),
+            );
         }
     }
     let ramp = |t: f64| {
@@ -189,7 +210,12 @@ pub fn compare(scene: &Scene, out_dir: &Path, blender_exe: &Path, script: &Path,
         preview_vs_baked: metrics(&preview, &baked, &cloud)?,
         baked_vs_path_traced: metrics(&baked, &traced, &cloud)?,
         heat_map_scale: scale,
-        seconds: Times { pipeline: pipeline_seconds, preview_frame, cycles_baked: times[0], cycles_path_traced: times[1] },
+        seconds: Times {
+            pipeline: pipeline_seconds,
+            preview_frame,
+            cycles_baked: times[0],
+            cycles_path_traced: times[1],
+        },
         outputs: vec![side, out_dir.join("compare.json")],
     };
     let json = serde_json::to_string_pretty(&report)?;

@@ -119,7 +119,8 @@ mod tests {
 
     #[test]
     fn the_file_is_valid_gltf_with_the_camera_looking_where_the_preview_looks() {
-        let cam = Camera::looking(Vec3::new(0.3, 1.0, -0.2), Vec3::Z, Vec3::new(10.0, 20.0, 30.0), 200, 100, 0.5);
+        let cam =
+            Camera::looking(Vec3::new(0.3, 1.0, -0.2), Vec3::Z, Vec3::new(10.0, 20.0, 30.0), 200, 100, 0.5);
         let s = SceneGlb {
             camera: &cam,
             sun_direction: Vec3::new(0.4, -0.3, 0.87),

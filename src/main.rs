@@ -397,12 +397,15 @@ fn run(cli: Cli) -> Result<()> {
         Command::Render(a) => {
             let mut scene = load_scene(&a.scene)?;
             if let Some(v) = &a.direction {
-                let [x, y, z] = v[..] else { bail!("--direction takes three numbers X,Y,Z, got {}", v.len()) };
+                let [x, y, z] = v[..] else {
+                    bail!("--direction takes three numbers X,Y,Z, got {}", v.len())
+                };
                 scene.camera.direction = [x, y, z];
             }
             if let Some(s) = &a.size {
                 let parsed = s.split_once('x').and_then(|(w, h)| Some([w.parse().ok()?, h.parse().ok()?]));
-                scene.camera.image = parsed.ok_or_else(|| anyhow!("--size {s:?}: expected WIDTHxHEIGHT, e.g. 512x256"))?;
+                scene.camera.image =
+                    parsed.ok_or_else(|| anyhow!("--size {s:?}: expected WIDTHxHEIGHT, e.g. 512x256"))?;
             }
             if let Some(w) = a.view_width {
                 scene.camera.width = w;

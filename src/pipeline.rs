@@ -125,8 +125,16 @@ pub fn run(scene: &Scene, plan: Plan) -> Result<RunReport> {
                         Cloud::from_lighting(&name, d, l)
                     })
                     .collect::<Result<_>>()?;
-                let (prepared, spectra_seconds) = render::command::prepare_all(&lit, &render::command::settings(scene))?;
-                let r = render::command::write_previews(scene, &lit, &prepared, spectra_seconds, &scene.output.preview, false)?;
+                let (prepared, spectra_seconds) =
+                    render::command::prepare_all(&lit, &render::command::settings(scene))?;
+                let r = render::command::write_previews(
+                    scene,
+                    &lit,
+                    &prepared,
+                    spectra_seconds,
+                    &scene.output.preview,
+                    false,
+                )?;
                 outputs.extend(r.outputs.iter().cloned());
                 render_report = Some(r);
             }
@@ -140,10 +148,14 @@ pub fn run(scene: &Scene, plan: Plan) -> Result<RunReport> {
                     outputs.extend(written);
                 }
                 if let Some(out) = &scene.output.gltf {
-                    let boxes: Vec<_> = clouds.iter().filter_map(|(_, p)| p.density.as_ref()).map(grid_box).collect();
+                    let boxes: Vec<_> =
+                        clouds.iter().filter_map(|(_, p)| p.density.as_ref()).map(grid_box).collect();
                     let path = scene.resolve(&out.path);
                     if boxes.is_empty() {
-                        bail!("{}: the glTF scene needs a cloud to frame; no stage produced a density", path.display());
+                        bail!(
+                            "{}: the glTF scene needs a cloud to frame; no stage produced a density",
+                            path.display()
+                        );
                     }
                     let camera = render::command::scene_camera(scene, &boxes);
                     let sun = &scene.sun;

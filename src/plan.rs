@@ -248,7 +248,11 @@ pub fn make_plan(scene: &Scene) -> Result<Plan> {
         reason: {
             let mut paths: Vec<_> = scene.output.vdb.iter().map(|o| o.path.display().to_string()).collect();
             paths.extend(scene.output.gltf.iter().map(|o| o.path.display().to_string()));
-            if paths.is_empty() { "no [[output.vdb]] or [output.gltf]".into() } else { paths.join(", ") }
+            if paths.is_empty() {
+                "no [[output.vdb]] or [output.gltf]".into()
+            } else {
+                paths.join(", ")
+            }
         },
         effects: vec![],
     });

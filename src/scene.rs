@@ -823,7 +823,10 @@ impl Scene {
                 );
             }
             if !(1..=100_000).contains(&out.frames) {
-                return err(&format!("output.preview.{n}.frames"), format!("must be 1..=100000, got {}", out.frames));
+                return err(
+                    &format!("output.preview.{n}.frames"),
+                    format!("must be 1..=100000, got {}", out.frames),
+                );
             }
         }
         let r = &self.render;

@@ -38,7 +38,11 @@ fn import_places_the_grids_and_reproduces_the_medium() {
     let path = dir.path().join("cloud.vdb");
     let density = ScalarGrid::from_vec([4, 5, 6], 0.5, [1.0, -2.0, 3.0], vec![0.3; 120]).unwrap();
     let sh = ScalarGrid::from_vec([4, 5, 6], 0.5, [1.0, -2.0, 3.0], vec![0.1; 120]).unwrap();
-    write(&path, vec![NamedGrid::fog("density", density), NamedGrid::fog("sh_0", sh)], medium_meta(0.85, 0.6));
+    write(
+        &path,
+        vec![NamedGrid::fog("density", density), NamedGrid::fog("sh_0", sh)],
+        medium_meta(0.85, 0.6),
+    );
     let report = dir.path().join("report.json");
     let o = blender(&[path.to_str().unwrap(), "--report", report.to_str().unwrap()]);
     assert!(o.status.success(), "{}", stderr(&o));
@@ -103,7 +107,11 @@ fn a_numbered_sequence_imports_as_an_animation() {
     let dir = tempfile::tempdir().unwrap();
     for i in 1..=3 {
         let d = ScalarGrid::from_vec([3, 3, 3], 1.0, [0.0; 3], vec![0.1 * i as f32; 27]).unwrap();
-        write(&dir.path().join(format!("cloud_{i:04}.vdb")), vec![NamedGrid::fog("density", d)], medium_meta(0.9, 0.5));
+        write(
+            &dir.path().join(format!("cloud_{i:04}.vdb")),
+            vec![NamedGrid::fog("density", d)],
+            medium_meta(0.9, 0.5),
+        );
     }
     let report = dir.path().join("r.json");
     let first = dir.path().join("cloud_0001.vdb");
@@ -137,7 +145,11 @@ fn bad_inputs_fail_with_a_message_and_a_non_zero_exit() {
     check(blender(&[&p("text.vdb")]), &["text.vdb"]);
     for i in [1, 2, 4] {
         let d = ScalarGrid::from_vec([2, 2, 2], 1.0, [0.0; 3], vec![0.1; 8]).unwrap();
-        write(&dir.path().join(format!("gap_{i:04}.vdb")), vec![NamedGrid::fog("density", d)], Metadata::new());
+        write(
+            &dir.path().join(format!("gap_{i:04}.vdb")),
+            vec![NamedGrid::fog("density", d)],
+            Metadata::new(),
+        );
     }
     check(blender(&[&p("gap_0001.vdb"), "--sequence"]), &["gap", "after frame 2"]);
 }
@@ -153,9 +165,13 @@ fn the_baked_material_emits_cumulus_light_towards_the_camera() {
     let (n, h, sigma) = ([12, 12, 16], 0.25, 0.25f32);
     let cells = 12 * 12 * 16;
     let coeffs = [0.5f32, 0.1, -0.2, 0.3];
-    let mut grids = vec![NamedGrid::fog("density", ScalarGrid::from_vec(n, h, [0.0; 3], vec![sigma; cells]).unwrap())];
+    let mut grids =
+        vec![NamedGrid::fog("density", ScalarGrid::from_vec(n, h, [0.0; 3], vec![sigma; cells]).unwrap())];
     for (k, c) in coeffs.iter().enumerate() {
-        grids.push(NamedGrid::fog(&format!("sh_{k}"), ScalarGrid::from_vec(n, h, [0.0; 3], vec![*c; cells]).unwrap()));
+        grids.push(NamedGrid::fog(
+            &format!("sh_{k}"),
+            ScalarGrid::from_vec(n, h, [0.0; 3], vec![*c; cells]).unwrap(),
+        ));
     }
     let (albedo, g, color) = (0.7f32, 0.6f32, [1.0f32, 0.5, 0.25]);
     let mut meta = medium_meta(albedo as f64, g as f64);
@@ -183,7 +199,8 @@ fn the_baked_material_emits_cumulus_light_towards_the_camera() {
     assert!(o.status.success(), "{}", stderr(&o));
     let mut y = [0.0f32; 4];
     cumulus::light::sh::eval(2, view, &mut y);
-    let j: f32 = coeffs.iter().zip(&y).enumerate().map(|(k, (c, y))| c * y * if k == 0 { 1.0 } else { g }).sum();
+    let j: f32 =
+        coeffs.iter().zip(&y).enumerate().map(|(k, (c, y))| c * y * if k == 0 { 1.0 } else { g }).sum();
     // Through the slab's middle the ray leaves by its top and bottom. Both
     // Cycles and cumulus interpolate the grids linearly towards zero over
     // the half voxel beyond the outer voxel centres, so the emission
@@ -230,7 +247,13 @@ fn the_scene_gltf_brings_the_preview_camera_and_the_sun_into_blender() {
     let o = blender(&[glb.to_str().unwrap(), "--report", report.to_str().unwrap()]);
     assert!(o.status.success(), "{}", stderr(&o));
     let r: serde_json::Value = serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();
-    let v = |x: &serde_json::Value| glam::Vec3::new(x[0].as_f64().unwrap() as f32, x[1].as_f64().unwrap() as f32, x[2].as_f64().unwrap() as f32);
+    let v = |x: &serde_json::Value| {
+        glam::Vec3::new(
+            x[0].as_f64().unwrap() as f32,
+            x[1].as_f64().unwrap() as f32,
+            x[2].as_f64().unwrap() as f32,
+        )
+    };
     let forward = v(&r["camera"]["forward"]);
     let want = glam::Vec3::new(0.3, 1.0, -0.2).normalize();
     assert!((forward - want).length() < 1e-4, "camera looks along {forward}, the preview along {want}");
@@ -244,7 +267,11 @@ fn the_scene_gltf_brings_the_preview_camera_and_the_sun_into_blender() {
     assert!((scale - 2.0 * o.xmag().max(o.ymag())).abs() < 1e-3 * scale, "{scale} vs {}", 2.0 * o.xmag());
     let sc = cumulus::scene::Scene::load(&scene).unwrap();
     let energy = r["sun"]["energy"].as_f64().unwrap();
-    assert!((energy - sc.sun.intensity).abs() < 1e-4 * sc.sun.intensity, "sun strength {energy} vs irradiance {}", sc.sun.intensity);
+    assert!(
+        (energy - sc.sun.intensity).abs() < 1e-4 * sc.sun.intensity,
+        "sun strength {energy} vs irradiance {}",
+        sc.sun.intensity
+    );
     let travel = v(&r["sun"]["travel"]);
     let towards = glam::Vec3::new(0.4, -0.3, 0.87).normalize();
     assert!((travel + towards).length() < 1e-4, "sunlight travels along {travel}");

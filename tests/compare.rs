@@ -23,7 +23,15 @@ fn compare_writes_the_side_by_side_picture_and_its_metrics() {
     let dir = tempfile::tempdir().unwrap();
     let scene = small_scene(dir.path());
     let out = dir.path().join("cmp");
-    let o = cumulus(&["compare", scene.to_str().unwrap(), "-o", out.to_str().unwrap(), "--samples", "8", "--json"]);
+    let o = cumulus(&[
+        "compare",
+        scene.to_str().unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+        "--samples",
+        "8",
+        "--json",
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let r: serde_json::Value = serde_json::from_str(&stdout(&o)).unwrap();
     println!("{}", serde_json::to_string_pretty(&r).unwrap());
@@ -52,7 +60,14 @@ fn compare_without_blender_says_so() {
     let dir = tempfile::tempdir().unwrap();
     let scene = small_scene(dir.path());
     let out = dir.path().join("cmp");
-    let o = cumulus(&["compare", scene.to_str().unwrap(), "-o", out.to_str().unwrap(), "--blender", "/nonexistent/blender"]);
+    let o = cumulus(&[
+        "compare",
+        scene.to_str().unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+        "--blender",
+        "/nonexistent/blender",
+    ]);
     assert_clean_failure(&o, &["/nonexistent/blender", "--blender"]);
     assert!(!out.join("compare.png").exists());
 }

@@ -32,7 +32,11 @@ fn light_writes_sh_grids_that_independent_readers_see() {
     let lit = light::light(&density, &settings).unwrap();
     let grids = lit.grids(&density).unwrap();
     let names: Vec<String> = grids.iter().map(|g| g.name.clone()).collect();
-    assert_eq!(names.len(), 3 * 9 + 1, "sun, sky zenith and sky horizon, 9 coefficients each, and the sun's transmittance");
+    assert_eq!(
+        names.len(),
+        3 * 9 + 1,
+        "sun, sky zenith and sky horizon, 9 coefficients each, and the sun's transmittance"
+    );
     assert!(names.contains(&"sun_transmittance".to_string()));
     for k in 0..9 {
         assert!(names.contains(&format!("sh_{k}")) && names.contains(&format!("sky_zenith_sh_{k}")));

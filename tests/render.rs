@@ -16,8 +16,13 @@ fn blob_cloud(n: usize, origin: Vec3, sigma: f32, s2: f32, albedo: f32) -> Cloud
     let c = Vec3::splat((n / 2) as f32);
     let at = |i: usize| Vec3::new((i % n) as f32, ((i / n) % n) as f32, (i / (n * n)) as f32) - c;
     let grid = |f: &dyn Fn(Vec3) -> f32| {
-        ScalarGrid::from_vec([n; 3], 1.0, origin.to_array().map(f64::from), (0..n * n * n).map(|i| f(at(i))).collect())
-            .unwrap()
+        ScalarGrid::from_vec(
+            [n; 3],
+            1.0,
+            origin.to_array().map(f64::from),
+            (0..n * n * n).map(|i| f(at(i))).collect(),
+        )
+        .unwrap()
     };
     let sigma_t = grid(&|p| sigma * (-p.length_squared() / s2).exp());
     let coefficients = vec![
@@ -119,18 +124,28 @@ fn without_a_depth_substitute_the_thin_limit_equals_exact_transmittance() {
     // frame); 12: coarser (the patch is the frame's own pixels).
     for size in [40, 12] {
         let cam = camera(dir, &[&cloud], size);
-        let want =
-            reference::render(&[cloud.clone()], &cam, &reference::Settings { steps_per_voxel: 8, ..Default::default() });
-        let s = Settings { depth: Depth::None, interpolation: Interpolation::Tricubic, padding: 2, ..Settings::default() };
+        let want = reference::render(
+            &[cloud.clone()],
+            &cam,
+            &reference::Settings { steps_per_voxel: 8, ..Default::default() },
+        );
+        let s = Settings {
+            depth: Depth::None,
+            interpolation: Interpolation::Tricubic,
+            padding: 2,
+            ..Settings::default()
+        };
         let got = fourier_frame(&[&cloud], &cam, &s);
         // The in-scattered light alone (the background would hide it).
-        let light =
-            |f: &Frame| -> Vec<f32> { f.rgb.iter().zip(&f.tau).map(|(p, t)| p[0] - 0.2 * (-t).exp()).collect() };
+        let light = |f: &Frame| -> Vec<f32> {
+            f.rgb.iter().zip(&f.tau).map(|(p, t)| p[0] - 0.2 * (-t).exp()).collect()
+        };
         let (a, b) = (light(&got), light(&want));
         let peak = b.iter().cloned().fold(0.0, f32::max);
         let err = a.iter().zip(&b).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max) / peak;
         let tau_peak = want.tau.iter().cloned().fold(0.0, f32::max);
-        let tau_err = got.tau.iter().zip(&want.tau).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max) / tau_peak;
+        let tau_err =
+            got.tau.iter().zip(&want.tau).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max) / tau_peak;
         println!("thin cloud, {size} pixels (pixel {:.2} voxels): max error {err:.4} (light), {tau_err:.4} (τ) of the peak", cam.pixel);
         assert!(err < 0.05 && tau_err < 0.05, "{size} pixels: {err} {tau_err}");
     }
@@ -145,7 +160,12 @@ fn nearer_clouds_hide_farther_ones() {
     let glow = blob_cloud(12, Vec3::new(0.0, 30.0, 0.0), 0.01, 8.0, 1.0);
     let mut absorber = blob_cloud(12, Vec3::new(1.0, 0.0, 0.0), 0.5, 8.0, 0.0);
     absorber.name = "absorber".into();
-    let s = Settings { depth: Depth::None, interpolation: Interpolation::Tricubic, padding: 2, ..Settings::default() };
+    let s = Settings {
+        depth: Depth::None,
+        interpolation: Interpolation::Tricubic,
+        padding: 2,
+        ..Settings::default()
+    };
     let mut cam = camera(dir, &[&glow, &absorber], 40);
     cam.background = [0.0; 3];
     let steps = reference::Settings { steps_per_voxel: 8, ..Default::default() };
@@ -164,5 +184,7 @@ fn nearer_clouds_hide_farther_ones() {
     let behind = fourier_frame(&[&glow, &absorber], &back, &s);
     let alone_back = fourier_frame(&[&glow], &back, &s);
     let c2 = back.width / 2 + back.width * (back.height / 2);
-    assert!((behind.rgb[c2][0] - alone_back.rgb[c2][0]).abs() < 1e-4 * alone_back.rgb[c2][0].max(1e-6) + 1e-7);
+    assert!(
+        (behind.rgb[c2][0] - alone_back.rgb[c2][0]).abs() < 1e-4 * alone_back.rgb[c2][0].max(1e-6) + 1e-7
+    );
 }

@@ -77,11 +77,25 @@ fn render_writes_frames_spectra_and_an_orbit() {
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let again = picture::read_exr(&dir.path().join("again.exr")).unwrap();
-    let worst = frame.rgb.iter().zip(&again.rgb).flat_map(|(a, b)| (0..3).map(move |c| (a[c] - b[c]).abs())).fold(0.0, f32::max);
+    let worst = frame
+        .rgb
+        .iter()
+        .zip(&again.rgb)
+        .flat_map(|(a, b)| (0..3).map(move |c| (a[c] - b[c]).abs()))
+        .fold(0.0, f32::max);
     assert!(worst < 1e-6, "saved spectra differ by {worst}");
 
     // An orbit: numbered frames, each from its own side.
-    let o = cumulus(&["render", lit.to_str().unwrap(), "-o", &p("orbit.png"), "--size", "32x32", "--frames", "3"]);
+    let o = cumulus(&[
+        "render",
+        lit.to_str().unwrap(),
+        "-o",
+        &p("orbit.png"),
+        "--size",
+        "32x32",
+        "--frames",
+        "3",
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
     for i in 0..3 {
         assert!(dir.path().join(format!("orbit_{i:04}.png")).exists(), "frame {i}");
@@ -130,10 +144,18 @@ fn bad_render_inputs_get_clear_errors_and_no_output() {
     let out = p("out.png");
     assert_clean_failure(&cumulus(&["render", &p("missing.vdb"), "-o", &out]), &["missing.vdb"]);
     write_density(&dir.path().join("temp.vdb"), accuracy::sphere(4, 1.0), "temperature");
-    assert_clean_failure(&cumulus(&["render", &p("temp.vdb"), "-o", &out]), &["no grid named 'density'", "temperature"]);
+    assert_clean_failure(
+        &cumulus(&["render", &p("temp.vdb"), "-o", &out]),
+        &["no grid named 'density'", "temperature"],
+    );
     let v = cumulus::grid::VectorGrid::from_vec([2, 2, 2], 1.0, [0.0; 3], vec![[1.0, 0.0, 0.0]; 8]).unwrap();
-    vdb::write(&dir.path().join("vec.vdb"), &[NamedGrid::vector("density", v)], &Metadata::new(), &WriteOptions::default())
-        .unwrap();
+    vdb::write(
+        &dir.path().join("vec.vdb"),
+        &[NamedGrid::vector("density", v)],
+        &Metadata::new(),
+        &WriteOptions::default(),
+    )
+    .unwrap();
     assert_clean_failure(&cumulus(&["render", &p("vec.vdb"), "-o", &out]), &["vec3s", "scalar"]);
     let lit = lit_sphere(dir.path());
     let lit = lit.to_str().unwrap();
@@ -142,8 +164,12 @@ fn bad_render_inputs_get_clear_errors_and_no_output() {
     assert_clean_failure(&cumulus(&["render", lit, "-o", &out, "--size", "64"]), &["--size", "WIDTHxHEIGHT"]);
     // Damaged spectra: not one, and one cut short.
     std::fs::write(dir.path().join("text.cuspec"), "hello").unwrap();
-    assert_clean_failure(&cumulus(&["render", &p("text.cuspec"), "-o", &out]), &["text.cuspec", "not a cumulus spectra file"]);
-    let o = cumulus(&["render", lit, "-o", &p("ok.png"), "--save-spectra", &p("good.cuspec"), "--size", "16x16"]);
+    assert_clean_failure(
+        &cumulus(&["render", &p("text.cuspec"), "-o", &out]),
+        &["text.cuspec", "not a cumulus spectra file"],
+    );
+    let o =
+        cumulus(&["render", lit, "-o", &p("ok.png"), "--save-spectra", &p("good.cuspec"), "--size", "16x16"]);
     assert!(o.status.success(), "{}", stderr(&o));
     let bytes = std::fs::read(dir.path().join("good.cuspec")).unwrap();
     std::fs::write(dir.path().join("short.cuspec"), &bytes[..bytes.len() - 100]).unwrap();
@@ -160,9 +186,17 @@ fn bad_render_inputs_get_clear_errors_and_no_output() {
             s.data_mut()[n] = f32::INFINITY;
         }
     }
-    vdb::write(&dir.path().join("inf.vdb"), &grids, &info.metadata, &WriteOptions { allow_nonfinite: true, ..Default::default() })
-        .unwrap();
-    assert_clean_failure(&cumulus(&["render", &p("inf.vdb"), "-o", &out]), &["inf.vdb", "sh_2", "not finite"]);
+    vdb::write(
+        &dir.path().join("inf.vdb"),
+        &grids,
+        &info.metadata,
+        &WriteOptions { allow_nonfinite: true, ..Default::default() },
+    )
+    .unwrap();
+    assert_clean_failure(
+        &cumulus(&["render", &p("inf.vdb"), "-o", &out]),
+        &["inf.vdb", "sh_2", "not finite"],
+    );
     assert!(!dir.path().join("out.png").exists() && !dir.path().join("out.jpg").exists());
     assert!(files_in(dir.path()).iter().all(|f| !f.contains(".tmp")), "{:?}", files_in(dir.path()));
 }

@@ -311,7 +311,18 @@ fn simulate_command_runs_only_the_simulation() {
 
 #[test]
 fn every_command_has_help() {
-    for cmd in ["run", "simulate", "plan", "scene", "info", "convert", "light", "light-accuracy", "render", "compare"] {
+    for cmd in [
+        "run",
+        "simulate",
+        "plan",
+        "scene",
+        "info",
+        "convert",
+        "light",
+        "light-accuracy",
+        "render",
+        "compare",
+    ] {
         let o = cumulus(&[cmd, "--help"]);
         assert!(o.status.success() && stdout(&o).contains("Usage"), "{cmd}: {}", stderr(&o));
     }

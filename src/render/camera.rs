@@ -28,7 +28,14 @@ pub struct Camera {
 impl Camera {
     /// A camera looking along `direction` with `up` as close to the image's
     /// up as the direction allows. `direction` and `up` must not be parallel.
-    pub fn looking(direction: Vec3, up: Vec3, centre: Vec3, width: usize, height: usize, pixel: f32) -> Camera {
+    pub fn looking(
+        direction: Vec3,
+        up: Vec3,
+        centre: Vec3,
+        width: usize,
+        height: usize,
+        pixel: f32,
+    ) -> Camera {
         let direction = direction.normalize();
         let right = direction.cross(up).normalize();
         let up = right.cross(direction);
@@ -129,7 +136,8 @@ pub fn fly_through(start: &Camera, target: Vec3, drift: f32, i: usize, frames: u
     let t = i as f32 / frames.max(1) as f32;
     let azimuth = 2.0 * TAU * t;
     let elevation = (-10.0 + 60.0 * (PI * t).sin()).to_radians();
-    let towards = Vec3::new(azimuth.cos() * elevation.cos(), azimuth.sin() * elevation.cos(), elevation.sin());
+    let towards =
+        Vec3::new(azimuth.cos() * elevation.cos(), azimuth.sin() * elevation.cos(), elevation.sin());
     let mut cam = Camera::looking(-towards, Vec3::Z, target, start.width, start.height, start.pixel);
     cam.centre = target + cam.right * (drift * (TAU * t).sin()) + cam.up * (0.5 * drift * (TAU * t).cos());
     cam.background = start.background;

@@ -60,7 +60,9 @@ fn float(meta: &Metadata, key: &str, file: &str) -> Result<f64> {
     match meta.get(key) {
         Some(Meta::Float(v)) => Ok(*v),
         Some(Meta::Int(v)) => Ok(*v as f64),
-        _ => bail!("{file}: metadata '{key}' (a number) is missing; light the file with `cumulus light` first"),
+        _ => {
+            bail!("{file}: metadata '{key}' (a number) is missing; light the file with `cumulus light` first")
+        }
     }
 }
 
@@ -83,7 +85,11 @@ impl Cloud {
         source: &str,
     ) -> Result<Cloud> {
         let bands = float(meta, "sh_bands", source)? as usize;
-        ensure!((1..=sh::MAX_BANDS).contains(&bands), "{source}: sh_bands {bands} outside 1..={}", sh::MAX_BANDS);
+        ensure!(
+            (1..=sh::MAX_BANDS).contains(&bands),
+            "{source}: sh_bands {bands} outside 1..={}",
+            sh::MAX_BANDS
+        );
         let components = match meta.get("sh_components") {
             Some(Meta::String(s)) => s.split_whitespace().map(str::to_string).collect::<Vec<_>>(),
             _ => vec!["sun".to_string()],
@@ -132,11 +138,14 @@ impl Cloud {
         // Files with the sun's transmittance get its delta taken back out of
         // the `sun` coefficients (`c = diffuse + T·Y(sun)`).
         let mut sun = None;
-        let transmittance = grids.iter_mut().find(|g| g.as_ref().is_some_and(|g| g.name == "sun_transmittance"));
+        let transmittance =
+            grids.iter_mut().find(|g| g.as_ref().is_some_and(|g| g.name == "sun_transmittance"));
         if let (Some(Some(t)), Some(light)) =
             (transmittance.map(Option::take), lights.iter_mut().find(|l| l.name == "sun"))
         {
-            let vdb::GridData::Scalar(t) = t.data else { bail!("{source}: grid 'sun_transmittance' is not scalar") };
+            let vdb::GridData::Scalar(t) = t.data else {
+                bail!("{source}: grid 'sun_transmittance' is not scalar")
+            };
             ensure!(
                 t.dims() == sigma_t.dims() && t.origin() == sigma_t.origin(),
                 "{source}: grid 'sun_transmittance' does not cover the density grid's voxels"
@@ -168,13 +177,19 @@ impl Cloud {
             .iter()
             .find(|g| g.name == "density")
             .with_context(|| format!("{source}: no grid named 'density'"))?;
-        let Some((lo, hi)) = density_info.bbox else { bail!("{source}: grid 'density' has no active voxels") };
+        let Some((lo, hi)) = density_info.bbox else {
+            bail!("{source}: grid 'density' has no active voxels")
+        };
         let region = Region::Bounds(lo, hi);
         let sigma_t = vdb::read_scalar(path, "density", region.clone())?;
         let mut meta = density_info.metadata.clone();
         meta.extend(info.metadata.clone());
         let mut grids = Vec::new();
-        for g in info.grids.iter().filter(|g| (g.name.contains("sh_") || g.name == "sun_transmittance") && g.is_scalar()) {
+        for g in info
+            .grids
+            .iter()
+            .filter(|g| (g.name.contains("sh_") || g.name == "sun_transmittance") && g.is_scalar())
+        {
             let grid = vdb::read_scalar(path, &g.name, region.clone())?;
             grids.push(NamedGrid::fog(&g.name, grid));
         }
@@ -258,7 +273,9 @@ impl Cloud {
     /// The exact phase function's weight of the unscattered sun for an eye
     /// looking along `view` (0 without a separate sun).
     pub fn sun_weight(&self, view: Vec3) -> f32 {
-        self.sun.as_ref().map_or(0.0, |s| crate::light::model::henyey_greenstein(self.g, s.direction.dot(view.normalize())))
+        self.sun.as_ref().map_or(0.0, |s| {
+            crate::light::model::henyey_greenstein(self.g, s.direction.dot(view.normalize()))
+        })
     }
 
     /// The mean chord ℓ of the voxels whose σt exceeds `threshold`, the
@@ -283,7 +300,8 @@ impl Cloud {
                 for i in 0..d[0] as i64 {
                     if inside(i, j, k) {
                         cells += 1;
-                        for (a, b, c) in [(1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0), (0, 0, 1), (0, 0, -1)] {
+                        for (a, b, c) in [(1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0), (0, 0, 1), (0, 0, -1)]
+                        {
                             faces += usize::from(!inside(i + a, j + b, k + c));
                         }
                     }
@@ -319,8 +337,9 @@ mod tests {
         for (s, l) in [(0.0, 3.0), (1e-6, 1.0), (0.5, 2.0), (10.0, 4.0)] {
             // Midpoint rule for (1/ℓ)∫₀^ℓ e^{−σ t} dt.
             let n = 100_000;
-            let mean: f64 = (0..n).map(|i| (-(s as f64) * l as f64 * (i as f64 + 0.5) / n as f64).exp()).sum::<f64>()
-                / n as f64;
+            let mean: f64 =
+                (0..n).map(|i| (-(s as f64) * l as f64 * (i as f64 + 0.5) / n as f64).exp()).sum::<f64>()
+                    / n as f64;
             assert!((psi(s, l) as f64 - mean).abs() < 1e-6, "σ {s} ℓ {l}: {} vs {mean}", psi(s, l));
         }
     }
@@ -331,8 +350,13 @@ mod tests {
         let r = 15.0f32;
         let data = (0..n * n * n)
             .map(|i| {
-                let p = Vec3::new((i % n) as f32, ((i / n) % n) as f32, (i / (n * n)) as f32) - Vec3::splat(19.5);
-                if p.length() < r { 1.0 } else { 0.0 }
+                let p =
+                    Vec3::new((i % n) as f32, ((i / n) % n) as f32, (i / (n * n)) as f32) - Vec3::splat(19.5);
+                if p.length() < r {
+                    1.0
+                } else {
+                    0.0
+                }
             })
             .collect();
         let cloud = Cloud {

@@ -38,7 +38,8 @@ pub fn settings(scene: &Scene) -> fourier::Settings {
 pub fn scene_camera(scene: &Scene, boxes: &[(Vec3, Vec3)]) -> Camera {
     let c = &scene.camera;
     let v = |a: [f64; 3]| Vec3::new(a[0] as f32, a[1] as f32, a[2] as f32);
-    let mut cam = Camera::framing(v(c.direction), v(c.up), boxes, c.image[0], c.image[1], c.width as f32, 0.05);
+    let mut cam =
+        Camera::framing(v(c.direction), v(c.up), boxes, c.image[0], c.image[1], c.width as f32, 0.05);
     cam.background = c.background.map(|x| x as f32);
     cam
 }
@@ -117,7 +118,11 @@ impl RenderReport {
 
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
-    if v.is_empty() { 0.0 } else { v[v.len() / 2] }
+    if v.is_empty() {
+        0.0
+    } else {
+        v[v.len() / 2]
+    }
 }
 
 /// Spectra for `clouds`, timed.
@@ -164,7 +169,10 @@ pub fn write_previews(
                 }
                 Renderer::Reference => {
                     if clouds.is_empty() {
-                        bail!("{}: the reference renderer needs the lit .vdb, not saved spectra", path.display());
+                        bail!(
+                            "{}: the reference renderer needs the lit .vdb, not saved spectra",
+                            path.display()
+                        );
                     }
                     let t = Instant::now();
                     let f = reference::render(clouds, &cam, &reference::Settings::default());
@@ -240,7 +248,11 @@ fn load_cloud(path: &Path, scene: &Scene) -> Result<Cloud> {
         bail!("{}: no grid named 'density' (it has: {})", path.display(), names.join(", "));
     };
     if !d.is_scalar() {
-        bail!("{}: grid 'density' holds {} values; rendering needs a scalar density", path.display(), d.value_type);
+        bail!(
+            "{}: grid 'density' holds {} values; rendering needs a scalar density",
+            path.display(),
+            d.value_type
+        );
     }
     eprintln!("{}: no SH grids; lighting it with the scene's [lighting] first", path.display());
     let density = crate::vdb::read_scalar(path, "density", crate::vdb::Region::Active)?;
@@ -288,9 +300,11 @@ pub fn render_files(scene: &Scene, request: &RenderRequest) -> Result<RenderRepo
     if let Some(path) = &request.save_spectra {
         spectra_file::save(path, &prepared)?;
     }
-    let output = PreviewOutput { path: request.output.clone(), frames: request.frames, renderer: Renderer::Fourier };
+    let output =
+        PreviewOutput { path: request.output.clone(), frames: request.frames, renderer: Renderer::Fourier };
     let reference_clouds = if prepared.len() == clouds.len() { &clouds[..] } else { &[] };
-    let mut report = write_previews(scene, reference_clouds, &prepared, spectra_seconds, &[output], request.reference)?;
+    let mut report =
+        write_previews(scene, reference_clouds, &prepared, spectra_seconds, &[output], request.reference)?;
     if let Some(path) = &request.save_spectra {
         report.outputs.push(path.clone());
     }

@@ -95,9 +95,7 @@ pub fn prepare(cloud: &Cloud, settings: &Settings) -> Result<Prepared> {
     let sigma = cloud.sigma_t.data();
     let alpha: Vec<f32> = sigma
         .iter()
-        .map(|&s| {
-            cloud.albedo * s * if settings.depth == Depth::Psi { psi(s, chord) } else { 1.0 }
-        })
+        .map(|&s| cloud.albedo * s * if settings.depth == Depth::Psi { psi(s, chord) } else { 1.0 })
         .collect();
     let premultiply = settings.premultiply.then_some(settings.interpolation);
     let spectra = Spectra::build(
@@ -216,7 +214,12 @@ impl Prepared {
             let (j0, b0) = (fj.floor(), fb.floor());
             let (tj, tb) = (fj - j0, fb - b0);
             let mut out = [0.0f32; 4];
-            for (dj, db, w) in [(0, 0, (1.0 - tj) * (1.0 - tb)), (1, 0, tj * (1.0 - tb)), (0, 1, (1.0 - tj) * tb), (1, 1, tj * tb)] {
+            for (dj, db, w) in [
+                (0, 0, (1.0 - tj) * (1.0 - tb)),
+                (1, 0, tj * (1.0 - tb)),
+                (0, 1, (1.0 - tj) * tb),
+                (1, 1, tj * tb),
+            ] {
                 let (j, b) = (j0 as i64 + dj, b0 as i64 + db);
                 if j >= 0 && b >= 0 && (j as usize) < side && (b as usize) < side {
                     let v = images[j as usize + side * b as usize];
@@ -238,7 +241,10 @@ impl Prepared {
                 if c & 4 == 0 { lo.z } else { hi.z },
             ) - camera.centre;
             // (x, row) in frame pixels, pixel centres at integers.
-            (q.dot(camera.right) / p + camera.width as f32 / 2.0 - 0.5, camera.height as f32 / 2.0 - 0.5 - q.dot(camera.up) / p)
+            (
+                q.dot(camera.right) / p + camera.width as f32 / 2.0 - 0.5,
+                camera.height as f32 / 2.0 - 0.5 - q.dot(camera.up) / p,
+            )
         };
         let corners: Vec<(f32, f32)> = (0..8).map(corner).collect();
         let edges: Vec<((f32, f32), (f32, f32))> = (0..8)
@@ -258,7 +264,9 @@ impl Prepared {
             (a <= b).then_some((a as i64, b as i64))
         };
         let row_lo = corners.iter().map(|c| c.1).fold(f32::MAX, f32::min).ceil().max(0.0) as i64;
-        let row_hi = corners.iter().map(|c| c.1).fold(f32::MIN, f32::max).floor().min(camera.height as f32 - 1.0) as i64;
+        let row_hi =
+            corners.iter().map(|c| c.1).fold(f32::MIN, f32::max).floor().min(camera.height as f32 - 1.0)
+                as i64;
         let spans: Vec<Option<(i64, i64)>> = (row_lo..=row_hi).map(|r| row_span(r as f32)).collect();
         let x0 = spans.iter().flatten().map(|s| s.0).min().unwrap_or(0);
         let x1 = spans.iter().flatten().map(|s| s.1).max().unwrap_or(-1);
@@ -272,7 +280,8 @@ impl Prepared {
             // Along a row only the offset along `right` changes: the patch
             // row is fixed and its column moves p/ps per pixel.
             let fb = ((camera.centre - self.centre).dot(camera.up) + up + shift[1]) / ps + (side / 2) as f32;
-            let fj0 = ((camera.centre - self.centre).dot(camera.right) + shift[0]
+            let fj0 = ((camera.centre - self.centre).dot(camera.right)
+                + shift[0]
                 + (0.5 - camera.width as f32 / 2.0) * p)
                 / ps
                 + (side / 2) as f32;

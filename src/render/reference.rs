@@ -205,7 +205,10 @@ fn march(
 ) -> ([f64; 3], f64) {
     hits.clear();
     hits.extend(
-        clouds.iter().enumerate().filter_map(|(c, p)| camera::slab(origin, dir, p.lo, p.hi).map(|(a, b)| (a, b, c))),
+        clouds
+            .iter()
+            .enumerate()
+            .filter_map(|(c, p)| camera::slab(origin, dir, p.lo, p.hi).map(|(a, b)| (a, b, c))),
     );
     hits.sort_by(|a, b| a.0.total_cmp(&b.0));
     let (mut light, mut tau) = ([0.0f64; 3], 0.0f64);

@@ -133,7 +133,8 @@ pub fn load(path: &Path) -> Result<Vec<Prepared>> {
         let v = values(&h).expect("checked above") as usize;
         check_allocation(v as u128 * 8, &format!("the spectra of cloud '{}'", h.name))?;
         let mut bytes = vec![0u8; v * 8];
-        r.read_exact(&mut bytes).with_context(|| format!("{}: cloud '{}': truncated data", file(), h.name))?;
+        r.read_exact(&mut bytes)
+            .with_context(|| format!("{}: cloud '{}': truncated data", file(), h.name))?;
         let f = |i: usize| f32::from_le_bytes(bytes[i..i + 4].try_into().expect("4 bytes"));
         let data: Vec<Complex32> = (0..v).map(|i| Complex32::new(f(8 * i), f(8 * i + 4))).collect();
         if let Some(i) = data.iter().position(|c| !c.re.is_finite() || !c.im.is_finite()) {

@@ -49,7 +49,8 @@ pub enum Interpolation {
 }
 
 impl Interpolation {
-    pub const ALL: [Interpolation; 3] = [Interpolation::Nearest, Interpolation::Trilinear, Interpolation::Tricubic];
+    pub const ALL: [Interpolation; 3] =
+        [Interpolation::Nearest, Interpolation::Trilinear, Interpolation::Tricubic];
 
     pub fn name(self) -> &'static str {
         match self {
@@ -173,7 +174,11 @@ unsafe impl Sync for Shared {}
 fn fft_3d(data: &mut [Complex32], n: [usize; 3], inverse: bool) {
     let mut planner = FftPlanner::<f32>::new();
     let plan = |len: usize, p: &mut FftPlanner<f32>| {
-        if inverse { p.plan_fft_inverse(len) } else { p.plan_fft_forward(len) }
+        if inverse {
+            p.plan_fft_inverse(len)
+        } else {
+            p.plan_fft_forward(len)
+        }
     };
     // x: lines are contiguous.
     let fx = plan(n[0], &mut planner);
@@ -299,7 +304,13 @@ impl Spectra {
 
     /// Every volume's spectrum at fractional frequency `k` (in samples) into
     /// `out`, or false (and zeros) outside the band.
-    fn sample(&self, k: Vec3, interp: Interpolation, out: &mut [Complex32], scratch: &mut [Complex32]) -> bool {
+    fn sample(
+        &self,
+        k: Vec3,
+        interp: Interpolation,
+        out: &mut [Complex32],
+        scratch: &mut [Complex32],
+    ) -> bool {
         out.iter_mut().for_each(|c| *c = Complex32::default());
         let n = self.n;
         if (0..3).any(|a| k[a].abs() > (n[a] / 2) as f32) {
@@ -426,11 +437,9 @@ impl Spectra {
         // Half an index step along the view, for the cue's derivative.
         let normal = view.u.cross(view.v);
         let delta_f = 0.5 / (self.n.iter().copied().max().unwrap_or(1) as f32 * h_vox);
-        let dn = Vec3::new(
-            normal.x * self.n[0] as f32,
-            normal.y * self.n[1] as f32,
-            normal.z * self.n[2] as f32,
-        ) * (h_vox * delta_f);
+        let dn =
+            Vec3::new(normal.x * self.n[0] as f32, normal.y * self.n[1] as f32, normal.z * self.n[2] as f32)
+                * (h_vox * delta_f);
         let signed = |i: usize, len: usize| if i < len - len / 2 { i as i64 } else { i as i64 - len as i64 };
         // The shift theorem moves the rotation centre off the sample grid.
         let phase = |i: usize, len: usize, shift: f32| {
@@ -445,7 +454,11 @@ impl Spectra {
         // the two keeps the slice Hermitian, so the images are real.
         let aliases = |i: usize, len: usize| -> ([i64; 2], usize) {
             let s = signed(i, len);
-            if len % 2 == 0 && s == -((len / 2) as i64) { ([s, -s], 2) } else { ([s, 0], 1) }
+            if len % 2 == 0 && s == -((len / 2) as i64) {
+                ([s, -s], 2)
+            } else {
+                ([s, 0], 1)
+            }
         };
         // The slice of a real volume is Hermitian, S(−k) = conj S(k), and so
         // is each output's: only half the samples are taken, the rest are
@@ -479,7 +492,8 @@ impl Spectra {
                             if let Some(c) = cue {
                                 self.sample(k + dn, interp, &mut plus, &mut scratch);
                                 self.sample(k - dn, interp, &mut minus, &mut scratch);
-                                let d = Complex32::new(0.0, c.slope / (std::f32::consts::TAU * 2.0 * delta_f));
+                                let d =
+                                    Complex32::new(0.0, c.slope / (std::f32::consts::TAU * 2.0 * delta_f));
                                 for s in c.first..self.count {
                                     value[s] = value[s] * c.front + (plus[s] - minus[s]) * d;
                                 }
@@ -495,9 +509,9 @@ impl Spectra {
                     // Each output's spectrum at this sample, moved by the shift.
                     let shift = phase_u[x] * phase_v[y] * (amplitude / (na * nb) as f32);
                     xs.push(x);
-                    values.extend(
-                        mix.iter().map(|m| sum.iter().zip(m).fold(Complex32::default(), |acc, (v, w)| acc + v * w) * shift),
-                    );
+                    values.extend(mix.iter().map(|m| {
+                        sum.iter().zip(m).fold(Complex32::default(), |acc, (v, w)| acc + v * w) * shift
+                    }));
                 }
                 (y, xs, values)
             })
@@ -522,8 +536,10 @@ impl Spectra {
         for (p, mut slice) in slices.into_iter().enumerate() {
             inverse_2d(&mut slice, w, h, &*fw, &*fh);
             // ifftshift: sample x sits at offset x − w/2 from the centre.
-            let (sx, sy): (Vec<usize>, Vec<usize>) =
-                ((0..w).map(|x| (x + w - w / 2) % w).collect(), (0..h).map(|y| w * ((y + h - h / 2) % h)).collect());
+            let (sx, sy): (Vec<usize>, Vec<usize>) = (
+                (0..w).map(|x| (x + w - w / 2) % w).collect(),
+                (0..h).map(|y| w * ((y + h - h / 2) % h)).collect(),
+            );
             let shifted = || sy.iter().flat_map(|&row| sx.iter().map(move |&x| row + x));
             let re: Vec<f32> = shifted().map(|i| slice[i].re).collect();
             images.push(re);
@@ -608,7 +624,13 @@ mod tests {
 
     #[test]
     fn kernel_responses_match_their_closed_forms() {
-        let sinc = |x: f64| if x == 0.0 { 1.0 } else { (std::f64::consts::PI * x).sin() / (std::f64::consts::PI * x) };
+        let sinc = |x: f64| {
+            if x == 0.0 {
+                1.0
+            } else {
+                (std::f64::consts::PI * x).sin() / (std::f64::consts::PI * x)
+            }
+        };
         for nu in [0.0, 0.1, 0.25, 0.5] {
             assert!((Interpolation::Nearest.response(nu) - sinc(nu)).abs() < 1e-6, "{nu}");
             assert!((Interpolation::Trilinear.response(nu) - sinc(nu).powi(2)).abs() < 1e-6, "{nu}");
@@ -626,15 +648,24 @@ mod tests {
             for padding in [1, 2] {
                 let s = spectra_of(&[&vol], padding, None);
                 let plans = Plans::default();
-                for (u, v, ua, va) in [(Vec3::X, Vec3::Y, 0, 1), (Vec3::Y, Vec3::Z, 1, 2), (Vec3::X, Vec3::Z, 0, 2)] {
+                for (u, v, ua, va) in
+                    [(Vec3::X, Vec3::Y, 0, 1), (Vec3::Y, Vec3::Z, 1, 2), (Vec3::X, Vec3::Z, 0, 2)]
+                {
                     let (w, h) = (s.n[ua], s.n[va]);
                     let want = line_sums(&vol, w, h, ua, va);
                     let peak = want.iter().cloned().fold(0.0, f32::max);
                     for interp in Interpolation::ALL {
                         let p = s.project(&view(u, v, w, h, 0.5), &[vec![1.0]], interp, None, &plans);
                         let err = max_error(&p.images[0], &want);
-                        assert!(err <= 1e-5 * peak.max(1.0), "{dims:?} pad {padding} {u:?} {v:?} {interp:?}: {err}");
-                        assert!(p.worst_imaginary <= 1e-5 * peak.max(1.0), "imaginary part {}", p.worst_imaginary);
+                        assert!(
+                            err <= 1e-5 * peak.max(1.0),
+                            "{dims:?} pad {padding} {u:?} {v:?} {interp:?}: {err}"
+                        );
+                        assert!(
+                            p.worst_imaginary <= 1e-5 * peak.max(1.0),
+                            "imaginary part {}",
+                            p.worst_imaginary
+                        );
                     }
                 }
             }
@@ -667,7 +698,8 @@ mod tests {
             .map(|p| {
                 let (x, y) = ((p % w) as f32 - (w / 2) as f32, (p / w) as f32 - (h / 2) as f32);
                 let steps = (reach * 8.0) as usize;
-                let sum: f32 = (0..steps).map(|s| at(u * x + v * y + n * (-reach / 2.0 + (s as f32 + 0.5) / 8.0))).sum();
+                let sum: f32 =
+                    (0..steps).map(|s| at(u * x + v * y + n * (-reach / 2.0 + (s as f32 + 0.5) / 8.0))).sum();
                 sum * hv / 8.0
             })
             .collect()
@@ -677,7 +709,8 @@ mod tests {
         let c = (n / 2) as f32;
         let data = (0..n * n * n)
             .map(|i| {
-                let p = Vec3::new((i % n) as f32, ((i / n) % n) as f32, (i / (n * n)) as f32) - Vec3::splat(c);
+                let p =
+                    Vec3::new((i % n) as f32, ((i / n) % n) as f32, (i / (n * n)) as f32) - Vec3::splat(c);
                 (-(p.length_squared()) / sigma2).exp()
             })
             .collect();
@@ -718,7 +751,8 @@ mod tests {
             let march = ray_marched(&vol, side, side, u, v);
             let exact: Vec<f32> = (0..side * side)
                 .map(|i| {
-                    let (x, y) = ((i % side) as f32 - (side / 2) as f32, (i / side) as f32 - (side / 2) as f32);
+                    let (x, y) =
+                        ((i % side) as f32 - (side / 2) as f32, (i / side) as f32 - (side / 2) as f32);
                     (std::f32::consts::PI * s2).sqrt() * (-(x * x + y * y) / s2).exp()
                 })
                 .collect();
@@ -776,8 +810,13 @@ mod tests {
     #[test]
     fn projection_is_linear_and_weighting_in_frequency_equals_weighting_images() {
         let a = volume([9, 8, 7]);
-        let b = ScalarGrid::from_vec([9, 8, 7], 0.5, [0.0; 3], (0..504).map(|i| ((i * 31) % 17) as f32 * 0.05).collect())
-            .unwrap();
+        let b = ScalarGrid::from_vec(
+            [9, 8, 7],
+            0.5,
+            [0.0; 3],
+            (0..504).map(|i| ((i * 31) % 17) as f32 * 0.05).collect(),
+        )
+        .unwrap();
         let sum = ScalarGrid::from_vec(
             [9, 8, 7],
             0.5,
@@ -796,16 +835,28 @@ mod tests {
             for interp in Interpolation::ALL {
                 // Outputs: a, b, and the weighted sum — three images from
                 // one slice and two inverse FFTs.
-                let p = both.project(&vw, &[vec![1.0, 0.0], vec![0.0, 1.0], vec![0.7, -1.3]], interp, None, &plans);
+                let p = both.project(
+                    &vw,
+                    &[vec![1.0, 0.0], vec![0.0, 1.0], vec![0.7, -1.3]],
+                    interp,
+                    None,
+                    &plans,
+                );
                 let s = of_sum.project(&vw, &[vec![1.0]], interp, None, &plans);
                 let peak = s.images[0].iter().map(|x| x.abs()).fold(0.0, f32::max);
                 for i in 0..p.images[0].len() {
                     let after = 0.7 * p.images[0][i] - 1.3 * p.images[1][i];
                     // The render of the sum is the sum of the renders...
-                    assert!((s.images[0][i] - after).abs() <= 1e-4 * peak, "pad {padding} {interp:?} sample {i}");
+                    assert!(
+                        (s.images[0][i] - after).abs() <= 1e-4 * peak,
+                        "pad {padding} {interp:?} sample {i}"
+                    );
                     // ...and weighting slices before the inverse FFT equals
                     // weighting the images after it.
-                    assert!((p.images[2][i] - after).abs() <= 1e-4 * peak, "pad {padding} {interp:?} sample {i}");
+                    assert!(
+                        (p.images[2][i] - after).abs() <= 1e-4 * peak,
+                        "pad {padding} {interp:?} sample {i}"
+                    );
                 }
                 assert!(p.worst_imaginary <= 1e-5 * peak, "imaginary part {}", p.worst_imaginary);
             }
@@ -850,7 +901,8 @@ mod tests {
         let cue = LinearCue { front: 1.0, slope: -0.04, first: 0 };
         let s = spectra_of(&[&vol], 2, None);
         let got = s.project(&vw, &[vec![1.0]], Interpolation::Tricubic, Some(cue), &plans);
-        let want = spectra_of(&[&cued], 2, None).project(&vw, &[vec![1.0]], Interpolation::Tricubic, None, &plans);
+        let want =
+            spectra_of(&[&cued], 2, None).project(&vw, &[vec![1.0]], Interpolation::Tricubic, None, &plans);
         let plain = s.project(&vw, &[vec![1.0]], Interpolation::Tricubic, None, &plans);
         let peak = want.images[0].iter().cloned().fold(0.0, f32::max);
         let err = max_error(&got.images[0], &want.images[0]) / peak;
