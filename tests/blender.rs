@@ -231,12 +231,7 @@ fn the_scene_gltf_brings_the_preview_camera_and_the_sun_into_blender() {
     // of the scene's irradiance (checked through the importer's unit
     // conversion, not assumed).
     let dir = tempfile::tempdir().unwrap();
-    let text = cumulus::scene::DEFAULT_SCENE
-        .replace("size = [128, 128, 64]", "size = [24, 24, 12]")
-        .replace("voxel_size = 50.0 ", "voxel_size = 250.0")
-        .replace("steps = 300", "steps = 20")
-        .replace("bands = 3", "bands = 1")
-        .replace("image = [512, 256]", "image = [32, 16]")
+    let text = common::small_default_scene([24, 24, 12], 250.0, 20, 1, [32, 16])
         .replace("direction = [0.0, 1.0, 0.0]", "direction = [0.3, 1.0, -0.2]");
     let scene = dir.path().join("scene.toml");
     std::fs::write(&scene, text).unwrap();

@@ -4,15 +4,9 @@
 mod common;
 
 use common::{assert_clean_failure, cumulus, stderr, stdout};
-use cumulus::scene::DEFAULT_SCENE;
 
 fn small_scene(dir: &std::path::Path) -> std::path::PathBuf {
-    let text = DEFAULT_SCENE
-        .replace("size = [128, 128, 64]", "size = [24, 24, 12]")
-        .replace("voxel_size = 50.0 ", "voxel_size = 250.0")
-        .replace("steps = 300", "steps = 40")
-        .replace("bands = 3", "bands = 2")
-        .replace("image = [512, 256]", "image = [32, 16]");
+    let text = common::small_default_scene([24, 24, 12], 250.0, 40, 2, [32, 16]);
     let path = dir.join("scene.toml");
     std::fs::write(&path, text).unwrap();
     path

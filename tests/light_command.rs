@@ -6,7 +6,7 @@ mod common;
 use common::{assert_clean_failure, cumulus, files_in, python, run_tool, stderr, stdout};
 use cumulus::grid::ScalarGrid;
 use cumulus::light::{self, accuracy};
-use cumulus::scene::{Scene, DEFAULT_SCENE};
+use cumulus::scene::Scene;
 use cumulus::vdb::{self, Metadata, NamedGrid, WriteOptions};
 
 fn write_density(path: &std::path::Path, grid: ScalarGrid, name: &str) {
@@ -86,12 +86,7 @@ print(json.dumps(out))
 #[test]
 fn run_lights_a_simulated_cloud_and_writes_its_sh_grids() {
     let dir = tempfile::tempdir().unwrap();
-    let text = DEFAULT_SCENE
-        .replace("size = [128, 128, 64]", "size = [32, 32, 16]")
-        .replace("voxel_size = 50.0 ", "voxel_size = 200.0")
-        .replace("steps = 300", "steps = 60")
-        .replace("grids = [\"density\"]", "grids = [\"density\", \"sh\"]")
-        .replace("bands = 3", "bands = 2");
+    let text = common::small_default_scene([32, 32, 16], 200.0, 60, 2, [512, 256]);
     let path = dir.path().join("scene.toml");
     std::fs::write(&path, text).unwrap();
     let o = cumulus(&["run", path.to_str().unwrap(), "--json"]);

@@ -6,7 +6,6 @@ mod common;
 use common::{assert_clean_failure, cumulus, files_in, stderr, stdout};
 use cumulus::light::accuracy;
 use cumulus::render::picture;
-use cumulus::scene::DEFAULT_SCENE;
 use cumulus::vdb::{self, Metadata, NamedGrid, WriteOptions};
 
 fn write_density(path: &std::path::Path, grid: cumulus::grid::ScalarGrid, name: &str) {
@@ -121,12 +120,7 @@ fn a_bare_density_is_lit_before_it_is_rendered() {
 #[test]
 fn run_renders_the_preview_of_a_simulated_cloud() {
     let dir = tempfile::tempdir().unwrap();
-    let text = DEFAULT_SCENE
-        .replace("size = [128, 128, 64]", "size = [32, 32, 16]")
-        .replace("voxel_size = 50.0 ", "voxel_size = 200.0")
-        .replace("steps = 300", "steps = 60")
-        .replace("bands = 3", "bands = 2")
-        .replace("image = [512, 256]", "image = [64, 32]");
+    let text = common::small_default_scene([32, 32, 16], 200.0, 60, 2, [64, 32]);
     let path = dir.path().join("scene.toml");
     std::fs::write(&path, text).unwrap();
     let o = cumulus(&["run", path.to_str().unwrap(), "--json"]);

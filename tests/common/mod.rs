@@ -59,3 +59,21 @@ pub fn files_in(dir: &Path) -> Vec<String> {
     v.sort();
     v
 }
+
+/// The default scene on a small lattice with fewer steps, SH bands and
+/// pixels: the whole pipeline in about a second.
+#[allow(dead_code)]
+pub fn small_default_scene(
+    size: [usize; 3],
+    voxel_size: f64,
+    steps: usize,
+    bands: usize,
+    image: [usize; 2],
+) -> String {
+    cumulus::scene::DEFAULT_SCENE
+        .replace("size = [128, 128, 64]", &format!("size = [{}, {}, {}]", size[0], size[1], size[2]))
+        .replace("voxel_size = 50.0 ", &format!("voxel_size = {voxel_size:?}"))
+        .replace("steps = 300", &format!("steps = {steps}"))
+        .replace("bands = 3", &format!("bands = {bands}"))
+        .replace("image = [512, 256]", &format!("image = [{}, {}]", image[0], image[1]))
+}
