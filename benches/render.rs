@@ -348,7 +348,7 @@ fn fig11(sizes: &[usize], counts: &[usize], frames: usize, budget: f64, t0: Inst
         let target = (lo + hi) * 0.5;
         let view_width = 2.5 * (hi - lo).length() / 2.0;
         let start =
-            Camera::framing(Vec3::new(0.3, 1.0, -0.2), Vec3::Z, &boxes, IMAGE, IMAGE, view_width, 0.0);
+            Camera::framing(Vec3::new(0.3, 1.0, -0.2), Vec3::Z, &boxes, None, IMAGE, IMAGE, view_width, 0.0);
         let drift = 0.1 * view_width;
         let mut size = Fig11Size {
             n,
@@ -667,8 +667,16 @@ fn frame_part(sizes: &[usize], orbit_frames: usize, floor_reps: usize, vdb_runs:
     for &n in sizes {
         let (cloud, light_seconds) = lit_sphere(n, 8.0, "sphere");
         eprintln!("  frame {n}^3: lit in {light_seconds:.1} s; {:.0} s so far", t0.elapsed().as_secs_f64());
-        let cam =
-            Camera::framing(Vec3::new(0.3, 1.0, -0.2), Vec3::Z, &[cloud.bounds()], IMAGE, IMAGE, 0.0, 0.05);
+        let cam = Camera::framing(
+            Vec3::new(0.3, 1.0, -0.2),
+            Vec3::Z,
+            &[cloud.bounds()],
+            None,
+            IMAGE,
+            IMAGE,
+            0.0,
+            0.05,
+        );
         let mut interps = Vec::new();
         let (lo, hi) = cloud.bounds();
         let radius = (hi - lo).length() / 2.0;
@@ -861,7 +869,8 @@ struct ErrorRow {
 
 fn error_part(n: usize, t0: Instant) {
     let (cloud, light_seconds) = lit_sphere(n, 6.0, "sphere");
-    let cam = Camera::framing(Vec3::new(0.3, 1.0, -0.2), Vec3::Z, &[cloud.bounds()], 256, 256, 0.0, 0.05);
+    let cam =
+        Camera::framing(Vec3::new(0.3, 1.0, -0.2), Vec3::Z, &[cloud.bounds()], None, 256, 256, 0.0, 0.05);
     let chord = cloud.mean_chord(THRESHOLD);
     let t = Instant::now();
     let ref_psi = reference::render(

@@ -22,7 +22,7 @@ bl_info = {
     "author": "cumulus",
     "version": (0, 1, 0),
     "blender": (3, 4, 0),
-    "location": "File > Import > cumulus cloud (.vdb)",
+    "location": "File > Import > cumulus cloud (.vdb) / cumulus scene (.glb)",
     "description": "Import cumulus OpenVDB clouds with a material that reproduces their medium",
     "category": "Import-Export",
 }
@@ -340,7 +340,7 @@ def evaluated_grids(obj):
     return volume.grids
 
 
-def describe(obj, meta, files):
+def describe(obj, meta, files, sun=None):
     """What was imported, for scripts and tests (JSON-friendly)."""
     volume = obj.data
     grids = evaluated_grids(obj)
@@ -369,11 +369,13 @@ def describe(obj, meta, files):
                      if isinstance(v, (int, float, str, tuple))},
         "cycles": {"volume_bounces": bpy.context.scene.cycles.volume_bounces,
                    "view_transform": bpy.context.scene.view_settings.view_transform},
+        "sun": describe_sun(sun) if sun is not None else None,
     }
 
 
-def describe_scene(camera, sun, clouds):
-    """The imported glTF scene's camera, sun and clouds, in world space."""
+def describe_scene(camera, sun, clouds, terrains):
+    """The imported glTF scene's camera, sun, clouds and terrain meshes, in
+    world space."""
     m = camera.matrix_world
     out = {
         "camera": {"type": camera.data.type, "ortho_scale": camera.data.ortho_scale,
@@ -381,18 +383,36 @@ def describe_scene(camera, sun, clouds):
                    "forward": list(m.to_3x3() @ Vector((0, 0, -1))),
                    "up": list(m.to_3x3() @ Vector((0, 1, 0)))},
         "clouds": [c.name for c in clouds],
+        "terrains": [],
     }
+    for t in terrains:
+        points = [t.matrix_world @ v.co for v in t.data.vertices]
+        mat = t.active_material
+        bsdf = next((n for n in mat.node_tree.nodes if n.bl_idname == "ShaderNodeBsdfPrincipled"), None) \
+            if mat and mat.use_nodes else None
+        out["terrains"].append({
+            "name": t.name, "vertices": len(points), "faces": len(t.data.polygons),
+            "min": [min(p[i] for p in points) for i in range(3)],
+            "max": [max(p[i] for p in points) for i in range(3)],
+            "points": [list(p) for p in points[:4]],
+            "base_color": list(bsdf.inputs["Base Color"].default_value)[:3] if bsdf else None,
+            "visible_camera": t.visible_camera,
+        })
     if sun is not None:
-        out["sun"] = {"energy": sun.data.energy, "color": list(sun.data.color),
-                      "travel": list(sun.matrix_world.to_3x3() @ Vector((0, 0, -1)))}
+        out["sun"] = describe_sun(sun)
     return out
+
+
+def describe_sun(sun):
+    return {"energy": sun.data.energy, "color": list(sun.data.color),
+            "travel": list(sun.matrix_world.to_3x3() @ Vector((0, 0, -1)))}
 
 
 # ---------------------------------------------------------------- operator
 
 try:
     from bpy_extras.io_utils import ImportHelper
-    from bpy.props import BoolProperty, StringProperty
+    from bpy.props import BoolProperty, EnumProperty, StringProperty
 
     class ImportCumulusCloud(bpy.types.Operator, ImportHelper):
         """Import a cumulus cloud (.vdb) with a material that reproduces its medium"""
@@ -412,15 +432,39 @@ try:
                 return {"CANCELLED"}
             return {"FINISHED"}
 
+    class ImportCumulusScene(bpy.types.Operator, ImportHelper):
+        """Import a cumulus scene (.glb): the preview's camera, the sun, the terrain and every cloud"""
+        bl_idname = "import_scene.cumulus_scene"
+        bl_label = "Import cumulus scene"
+        bl_options = {"REGISTER", "UNDO"}
+        filename_ext = ".glb"
+        filter_glob: StringProperty(default="*.glb;*.gltf", options={"HIDDEN"})
+        material: EnumProperty(
+            name="Material",
+            items=[("physical", "Physical", "Principled Volume from the file's medium; Cycles scatters"),
+                   ("baked", "Baked light", "cumulus's SH light towards the scene camera; no scattering")],
+            default="physical")
+
+        def execute(self, context):
+            try:
+                import_scene_gltf(self.filepath, self.material)
+            except CumulusError as e:
+                self.report({"ERROR"}, str(e))
+                return {"CANCELLED"}
+            return {"FINISHED"}
+
     def menu_import(self, context):
         self.layout.operator(ImportCumulusCloud.bl_idname, text="cumulus cloud (.vdb)")
+        self.layout.operator(ImportCumulusScene.bl_idname, text="cumulus scene (.glb)")
 
     def register():
         bpy.utils.register_class(ImportCumulusCloud)
+        bpy.utils.register_class(ImportCumulusScene)
         bpy.types.TOPBAR_MT_file_import.append(menu_import)
 
     def unregister():
         bpy.types.TOPBAR_MT_file_import.remove(menu_import)
+        bpy.utils.unregister_class(ImportCumulusScene)
         bpy.utils.unregister_class(ImportCumulusCloud)
 except ImportError:  # bpy_extras missing: the headless command still works
     pass
@@ -444,30 +488,31 @@ def main(argv):
     p.add_argument("--material", choices=["physical", "baked"], default="physical",
                    help="physical: Principled Volume from the file's medium; baked: cumulus's SH light "
                         "(needs --view, or the camera of a .glb)")
+    p.add_argument("--hide-ground", action="store_true",
+                   help="a .glb's terrain shadows and reflects light but is not seen by the camera")
     a = p.parse_args(argv)
     for o in list(bpy.data.objects):
         bpy.data.objects.remove(o)
     view = Vector(numbers(a.view, 3, "--view")) if a.view else None
     if a.vdb.lower().endswith((".glb", ".gltf")):
-        camera, sun, clouds = import_scene_gltf(a.vdb, a.material)
+        camera, sun, clouds, terrains = import_scene_gltf(a.vdb, a.material, a.hide_ground)
         setup_cycles(bpy.context.scene, a.samples, a.bounces)
         set_world(bpy.context.scene, numbers(a.background, 3, "--background"))
         if a.report:
             with open(a.report, "w") as f:
-                json.dump(describe_scene(camera, sun, clouds), f, indent=2)
+                json.dump(describe_scene(camera, sun, clouds, terrains), f, indent=2)
         if a.render:
             render_still(a.render, a.size)
         return
     obj, meta, files = import_cloud(a.vdb, a.sequence, a.material, view)
-    if a.material == "physical":
-        add_sun(bpy.context.scene, meta)
+    sun = add_sun(bpy.context.scene, meta) if a.material == "physical" else None
     setup_cycles(bpy.context.scene, a.samples, a.bounces)
     set_world(bpy.context.scene, numbers(a.background, 3, "--background"))
     if a.view:
         frame_camera(bpy.context.scene, obj, Vector(numbers(a.view, 3, "--view")))
     if a.report:
         with open(a.report, "w") as f:
-            json.dump(describe(obj, meta, files), f, indent=2)
+            json.dump(describe(obj, meta, files, sun), f, indent=2)
     if a.render:
         render_still(a.render, a.size)
 
@@ -516,15 +561,22 @@ def frame_camera(scene, obj, direction, margin=1.1):
     return cam
 
 
-def import_scene_gltf(path, material="physical"):
+def import_scene_gltf(path, material="physical", hide_ground=False):
     """A cumulus scene (.glb) through Blender's bundled glTF importer: the
     preview's camera becomes the scene camera, the sun arrives with
     strength = cumulus's irradiance (the file holds it ×683 lux, which the
-    importer's default SPEC mode divides back), and every node naming a
-    `cumulus_vdb` is imported as a cloud. Returns (camera, sun, clouds)."""
+    importer's default SPEC mode divides back), every node naming a
+    `cumulus_vdb` is imported as a cloud, and the terrain meshes (marked
+    `cumulus_terrain`) keep the glTF's grey ground material; `hide_ground`
+    hides them from the camera but not from the light. Returns (camera,
+    sun, clouds, terrains)."""
     if not os.path.isfile(path):
         raise CumulusError("%s: no such file" % path)
-    if bpy.ops.import_scene.gltf(filepath=path, convert_lighting_mode="SPEC") != {"FINISHED"}:
+    # SMOOTH shading: the terrain is a smooth surface, and the default
+    # (NORMALS) path of Blender 3.4's importer uses np.bool, which Debian's
+    # numpy 1.24 no longer has.
+    if bpy.ops.import_scene.gltf(filepath=path, convert_lighting_mode="SPEC",
+                                 import_shading="SMOOTH") != {"FINISHED"}:
         raise CumulusError("%s: Blender's glTF importer failed" % path)
     scene = bpy.context.scene
     cameras = [o for o in scene.objects if o.type == "CAMERA"]
@@ -539,7 +591,10 @@ def import_scene_gltf(path, material="physical"):
         if vdb:
             full = vdb if os.path.isabs(vdb) else os.path.join(os.path.dirname(os.path.abspath(path)), vdb)
             clouds.append(import_cloud(full, material=material, view=view)[0])
-    return cameras[0], (suns[0] if suns else None), clouds
+    terrains = [o for o in scene.objects if o.type == "MESH" and o.get("cumulus_terrain")]
+    for t in terrains:
+        t.visible_camera = not hide_ground
+    return cameras[0], (suns[0] if suns else None), clouds, terrains
 
 
 def render_still(path, size):

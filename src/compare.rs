@@ -153,6 +153,8 @@ pub fn compare(
             &samples.to_string(),
             "--background",
             &background,
+            // The preview draws clouds only; the ground still lights them.
+            "--hide-ground",
         ]
         .iter()
         .map(|s| s.to_string())

@@ -12,14 +12,20 @@
 //!   lighting mode (`COMPAT` and `RAW` would read 683·E).
 //! - **Clouds.** One node each; its `.vdb` (which carries its own transform)
 //!   is named in the node's `extras` as `cumulus_vdb`, relative to the `.glb`.
+//! - **Terrain.** The ground the simulation heated, one mesh per lattice: a
+//!   vertex on every column centre at the terrain's height, with its
+//!   normal, in the file's binary chunk; a grey material of the ground's
+//!   albedo; `extras.cumulus_terrain = true`. Read back as a terrain it
+//!   gives the same heights (the columns sit on the vertices).
 
 use std::path::Path;
 
-use anyhow::{Context, Result};
-use glam::{Mat3, Quat, Vec3};
+use anyhow::{anyhow, ensure, Context, Result};
+use glam::{DMat4, DVec3, Mat3, Quat, Vec3};
 use serde_json::{json, Value};
 
 use crate::render::camera::Camera;
+use crate::simulate::terrain::Terrain;
 
 /// Lumens per watt in glTF's photometric units (and Blender's importer).
 pub const LUMENS_PER_WATT: f32 = 683.0;
@@ -48,10 +54,99 @@ pub struct SceneGlb<'a> {
     pub sun_irradiance: f32,
     /// (name, `.vdb` path) per cloud.
     pub clouds: Vec<(String, std::path::PathBuf)>,
+    pub terrains: Vec<GroundMesh>,
 }
 
-/// The glTF JSON of a scene.
-pub fn document(s: &SceneGlb, base: &Path) -> Value {
+/// A terrain and where its columns are.
+pub struct GroundMesh {
+    pub name: String,
+    pub terrain: Terrain,
+    /// The lattice's voxel size and the world position of column (0, 0)'s
+    /// centre (its z is not used: the heights are world z).
+    pub voxel_size: f64,
+    pub origin: [f64; 3],
+    /// Lambertian albedo of the ground.
+    pub albedo: f32,
+}
+
+/// Appends `data` to the binary chunk as a buffer view and accessor;
+/// returns the accessor's index.
+fn accessor(
+    bin: &mut Vec<u8>,
+    views: &mut Vec<Value>,
+    accessors: &mut Vec<Value>,
+    data: &[u8],
+    mut acc: Value,
+    target: u32,
+) -> usize {
+    views.push(json!({"buffer": 0, "byteOffset": bin.len(), "byteLength": data.len(), "target": target}));
+    bin.extend_from_slice(data);
+    acc["bufferView"] = json!(views.len() - 1);
+    accessors.push(acc);
+    accessors.len() - 1
+}
+
+/// The mesh of a terrain: vertices, normals and two triangles per quad of
+/// columns, wound counter-clockwise seen from above. None for a lattice one
+/// column wide, which has no quads.
+fn terrain_mesh(
+    t: &GroundMesh,
+    bin: &mut Vec<u8>,
+    views: &mut Vec<Value>,
+    accessors: &mut Vec<Value>,
+) -> Option<Value> {
+    let [nx, ny] = t.terrain.dims;
+    if nx < 2 || ny < 2 {
+        return None;
+    }
+    let (h, o) = (t.voxel_size, t.origin);
+    let points: Vec<Vec3> = (0..nx * ny)
+        .map(|n| {
+            let (i, j) = ((n % nx) as f64, (n / nx) as f64);
+            let world = Vec3::new((o[0] + h * i) as f32, (o[1] + h * j) as f32, t.terrain.heights[n]);
+            to_gltf(world)
+        })
+        .collect();
+    let (lo, hi) = points
+        .iter()
+        .fold((Vec3::splat(f32::MAX), Vec3::splat(f32::MIN)), |(a, b), p| (a.min(*p), b.max(*p)));
+    let bytes = |v: &mut dyn Iterator<Item = f32>| v.flat_map(f32::to_le_bytes).collect::<Vec<u8>>();
+    let position = bytes(&mut points.iter().flat_map(|p| p.to_array()));
+    let normal = bytes(&mut t.terrain.normals.iter().flat_map(|n| to_gltf(Vec3::from_array(*n)).to_array()));
+    let mut index = Vec::with_capacity((nx - 1) * (ny - 1) * 24);
+    for j in 0..ny - 1 {
+        for i in 0..nx - 1 {
+            let a = (i + nx * j) as u32;
+            let (b, c, d) = (a + 1, a + 1 + nx as u32, a + nx as u32);
+            for v in [a, b, c, a, c, d] {
+                index.extend_from_slice(&v.to_le_bytes());
+            }
+        }
+    }
+    const VERTICES: u32 = 34962;
+    const INDICES: u32 = 34963;
+    let vec3 = |count: usize| json!({"componentType": 5126, "count": count, "type": "VEC3"});
+    let mut pos_acc = vec3(points.len());
+    pos_acc["min"] = json!(lo.to_array());
+    pos_acc["max"] = json!(hi.to_array());
+    let p = accessor(bin, views, accessors, &position, pos_acc, VERTICES);
+    let n = accessor(bin, views, accessors, &normal, vec3(points.len()), VERTICES);
+    let count = index.len() / 4;
+    let i = accessor(
+        bin,
+        views,
+        accessors,
+        &index,
+        json!({"componentType": 5125, "count": count, "type": "SCALAR"}),
+        INDICES,
+    );
+    Some(
+        json!({"name": t.name, "primitives": [{"attributes": {"POSITION": p, "NORMAL": n}, "indices": i, "mode": 4, "material": 0}]}),
+    )
+}
+
+/// The glTF JSON of a scene and its binary chunk.
+pub fn document(s: &SceneGlb, base: &Path) -> (Value, Vec<u8>) {
     let cam = s.camera;
     let half = [cam.width as f32 * cam.pixel / 2.0, cam.height as f32 * cam.pixel / 2.0];
     // Far enough back that the whole view is in front of the camera.
@@ -74,7 +169,15 @@ pub fn document(s: &SceneGlb, base: &Path) -> Value {
         let rel = path.strip_prefix(base).unwrap_or(path);
         nodes.push(json!({"name": name, "extras": {"cumulus_vdb": rel.to_string_lossy()}}));
     }
-    json!({
+    let (mut bin, mut views, mut accessors, mut meshes) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    for t in &s.terrains {
+        if let Some(mesh) = terrain_mesh(t, &mut bin, &mut views, &mut accessors) {
+            meshes.push(mesh);
+            nodes
+                .push(json!({"name": t.name, "mesh": meshes.len() - 1, "extras": {"cumulus_terrain": true}}));
+        }
+    }
+    let mut doc = json!({
         "asset": {"version": "2.0", "generator": concat!("cumulus ", env!("CARGO_PKG_VERSION"))},
         "extensionsUsed": ["KHR_lights_punctual"],
         "extensions": {"KHR_lights_punctual": {"lights": [{
@@ -91,26 +194,159 @@ pub fn document(s: &SceneGlb, base: &Path) -> Value {
         "nodes": nodes,
         "scenes": [{"name": "cumulus", "nodes": (0..nodes.len()).collect::<Vec<_>>()}],
         "scene": 0,
-    })
+    });
+    if !meshes.is_empty() {
+        let albedo = s.terrains[0].albedo;
+        doc["meshes"] = json!(meshes);
+        doc["accessors"] = json!(accessors);
+        doc["bufferViews"] = json!(views);
+        doc["buffers"] = json!([{"byteLength": bin.len()}]);
+        doc["materials"] = json!([{
+            "name": "ground",
+            "pbrMetallicRoughness": {"baseColorFactor": [albedo, albedo, albedo, 1.0], "metallicFactor": 0.0, "roughnessFactor": 1.0},
+        }]);
+    }
+    (doc, bin)
 }
 
-/// Writes `document` as a binary glTF (JSON chunk only) to `path`, atomically.
+/// Writes `document` as a binary glTF to `path`, atomically.
 pub fn write(path: &Path, s: &SceneGlb) -> Result<()> {
     let base = path.parent().unwrap_or(Path::new(""));
-    let mut json = serde_json::to_vec(&document(s, base))?;
+    let (doc, bin) = document(s, base);
+    let mut json = serde_json::to_vec(&doc)?;
     while json.len() % 4 != 0 {
         json.push(b' ');
     }
-    let total = 12 + 8 + json.len();
+    let chunk = |out: &mut Vec<u8>, kind: &[u8], data: &[u8]| {
+        out.extend_from_slice(&(data.len() as u32).to_le_bytes());
+        out.extend_from_slice(kind);
+        out.extend_from_slice(data);
+    };
+    let total = 12 + 8 + json.len() + if bin.is_empty() { 0 } else { 8 + bin.len() };
+    anyhow::ensure!(
+        total <= u32::MAX as usize,
+        "{}: the scene is too big for a .glb ({total} bytes)",
+        path.display()
+    );
     let mut out = Vec::with_capacity(total);
     out.extend_from_slice(b"glTF");
     out.extend_from_slice(&2u32.to_le_bytes());
     out.extend_from_slice(&(total as u32).to_le_bytes());
-    out.extend_from_slice(&(json.len() as u32).to_le_bytes());
-    out.extend_from_slice(b"JSON");
-    out.extend_from_slice(&json);
+    chunk(&mut out, b"JSON", &json);
+    if !bin.is_empty() {
+        chunk(&mut out, b"BIN\0", &bin);
+    }
     crate::vdb::write_atomically(path, |tmp| std::fs::write(tmp, &out).context("writing glTF"))
         .with_context(|| format!("writing {}", path.display()))
+}
+
+// ------------------------------------------------------------------ reading
+
+/// A camera found in a glTF file, in cumulus's world (Z-up).
+#[derive(Clone, Debug, PartialEq)]
+pub struct FoundCamera {
+    pub name: String,
+    pub position: DVec3,
+    /// Unit view direction and image up.
+    pub forward: DVec3,
+    pub up: DVec3,
+    pub projection: Projection,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Projection {
+    /// Half the view's width and height.
+    Orthographic { xmag: f64, ymag: f64 },
+    /// Vertical field of view (radians) and width/height, if the file says.
+    Perspective { yfov: f64, aspect: Option<f64> },
+}
+
+/// A directional light found in a glTF file.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FoundSun {
+    pub name: String,
+    /// Unit direction towards the sun (world, Z-up).
+    pub towards: DVec3,
+    pub color: [f64; 3],
+    /// The file's lux ÷ 683 (the inverse of what [`write`] and Blender's
+    /// exporter in its default mode do).
+    pub irradiance: f64,
+}
+
+/// What a glTF scene offers cumulus: the first camera and the first
+/// directional light met walking its default scene's nodes depth first,
+/// and how many of its nodes carry a mesh.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FoundScene {
+    pub camera: Option<FoundCamera>,
+    pub sun: Option<FoundSun>,
+    pub meshes: usize,
+}
+
+/// Reads the camera, sun and mesh count of a `.gltf` or `.glb`.
+pub fn read(path: &Path) -> Result<FoundScene> {
+    read_scene(path).with_context(|| format!("glTF scene {}", path.display()))
+}
+
+fn read_scene(path: &Path) -> Result<FoundScene> {
+    let meta = std::fs::metadata(path).map_err(|e| anyhow!("cannot open: {e}"))?;
+    ensure!(!meta.is_dir(), "is a folder, not a file");
+    let g = gltf::Gltf::open(path).context("cannot read it as glTF")?;
+    let scene = g.default_scene().or_else(|| g.scenes().next()).ok_or_else(|| anyhow!("has no scene"))?;
+    let mut found = FoundScene { camera: None, sun: None, meshes: 0 };
+    let mut stack: Vec<(gltf::Node, DMat4, usize)> = scene.nodes().map(|n| (n, DMat4::IDENTITY, 0)).collect();
+    stack.reverse();
+    while let Some((node, parent, depth)) = stack.pop() {
+        ensure!(depth < 256, "its node hierarchy is deeper than 256 levels (a cycle?)");
+        let local = node.transform().matrix().map(|col| col.map(f64::from));
+        let m = parent * DMat4::from_cols_array_2d(&local);
+        let name = || node.name().map_or_else(|| format!("node {}", node.index()), str::to_string);
+        // Directions in glTF space, then to cumulus's Z-up world.
+        let axis = |v: DVec3| from_gltf(m.transform_vector3(v)).normalize();
+        let position = from_gltf(m.transform_point3(DVec3::ZERO));
+        found.meshes += node.mesh().is_some() as usize;
+        if let (None, Some(c)) = (&found.camera, node.camera()) {
+            let projection = match c.projection() {
+                gltf::camera::Projection::Orthographic(o) => {
+                    Projection::Orthographic { xmag: o.xmag() as f64, ymag: o.ymag() as f64 }
+                }
+                gltf::camera::Projection::Perspective(p) => {
+                    Projection::Perspective { yfov: p.yfov() as f64, aspect: p.aspect_ratio().map(f64::from) }
+                }
+            };
+            let (forward, up) = (axis(DVec3::NEG_Z), axis(DVec3::Y));
+            ensure!(
+                forward.is_finite() && up.is_finite() && position.is_finite(),
+                "camera {:?}: its node's transform is degenerate or not finite",
+                name()
+            );
+            found.camera = Some(FoundCamera { name: name(), position, forward, up, projection });
+        }
+        if let (None, Some(light)) = (&found.sun, node.light()) {
+            if let gltf::khr_lights_punctual::Kind::Directional = light.kind() {
+                let towards = -axis(DVec3::NEG_Z);
+                let irradiance = light.intensity() as f64 / LUMENS_PER_WATT as f64;
+                let color = light.color().map(f64::from);
+                ensure!(
+                    towards.is_finite()
+                        && irradiance.is_finite()
+                        && irradiance >= 0.0
+                        && color.iter().all(|c| c.is_finite() && *c >= 0.0),
+                    "light {:?}: direction, colour or intensity is not a finite non-negative value",
+                    name()
+                );
+                found.sun = Some(FoundSun { name: name(), towards, color, irradiance });
+            }
+        }
+        for child in node.children().collect::<Vec<_>>().into_iter().rev() {
+            stack.push((child, m, depth + 1));
+        }
+    }
+    Ok(found)
+}
+
+fn from_gltf(v: DVec3) -> DVec3 {
+    DVec3::new(v.x, -v.z, v.y)
 }
 
 #[cfg(test)]
@@ -127,6 +363,7 @@ mod tests {
             sun_color: [1.0, 0.9, 0.8],
             sun_irradiance: 8.0,
             clouds: vec![("a".into(), "/x/a.vdb".into())],
+            terrains: vec![],
         };
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("scene.glb");
@@ -150,5 +387,62 @@ mod tests {
         assert!((travel + to_gltf(s.sun_direction.normalize())).length() < 1e-5);
         let cloud = g.nodes().find(|n| n.name() == Some("a")).unwrap();
         assert_eq!(cloud.extras().as_ref().unwrap().get(), r#"{"cumulus_vdb":"/x/a.vdb"}"#);
+    }
+
+    #[test]
+    fn the_terrain_mesh_reads_back_as_the_same_terrain_and_the_view_as_the_same_view() {
+        let dims = [5, 4];
+        let (h, origin) = (10.0, [-20.0, 5.0, 0.0]);
+        let heights: Vec<f32> = (0..20).map(|n| ((n % 5) * (n / 5)) as f32 * 3.0 + 7.0).collect();
+        let terrain = Terrain { dims, normals: vec![[0.0, 0.0, 1.0]; 20], heights: heights.clone() };
+        let cam = Camera::looking(Vec3::new(0.2, 1.0, -0.3), Vec3::Z, Vec3::new(1.0, 2.0, 3.0), 64, 32, 2.0);
+        let s = SceneGlb {
+            camera: &cam,
+            sun_direction: Vec3::new(-0.5, 0.2, 0.8),
+            sun_color: [1.0, 0.5, 0.25],
+            sun_irradiance: 3.0,
+            clouds: vec![],
+            terrains: vec![GroundMesh {
+                name: "terrain".into(),
+                terrain,
+                voxel_size: h,
+                origin,
+                albedo: 0.3,
+            }],
+        };
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("scene.glb");
+        write(&path, &s).unwrap();
+        // The gltf crate validates the binary chunk, accessors and indices.
+        let (doc, buffers, _) = gltf::import(&path).unwrap();
+        let mesh = doc.meshes().next().unwrap();
+        let prim = mesh.primitives().next().unwrap();
+        let reader = prim.reader(|b| Some(&buffers[b.index()].0[..]));
+        assert_eq!(reader.read_positions().unwrap().count(), 20);
+        assert_eq!(reader.read_indices().unwrap().into_u32().count(), 3 * 2 * 4 * 3);
+        // Every triangle faces up (counter-clockwise seen from above).
+        let p: Vec<[f32; 3]> = reader.read_positions().unwrap().collect();
+        let idx: Vec<u32> = reader.read_indices().unwrap().into_u32().collect();
+        for t in idx.chunks(3) {
+            let [a, b, c] = [t[0], t[1], t[2]].map(|i| Vec3::from_array(p[i as usize]));
+            assert!((b - a).cross(c - a).y > 0.0, "triangle {t:?} faces down");
+        }
+        let back = Terrain::from_gltf(&path, dims, h, origin).unwrap();
+        for (a, b) in back.heights.iter().zip(&heights) {
+            assert!((a - b).abs() < 1e-4, "{:?} vs {heights:?}", back.heights);
+        }
+        let found = read(&path).unwrap();
+        let c = found.camera.unwrap();
+        let f = |v: Vec3| v.as_dvec3();
+        assert!((c.forward - f(cam.direction)).length() < 1e-6 && (c.up - f(cam.up)).length() < 1e-6);
+        assert!(
+            (c.position - f(cam.centre)).cross(c.forward).length() < 1e-3,
+            "the centre is on the central ray"
+        );
+        assert_eq!(c.projection, Projection::Orthographic { xmag: 64.0, ymag: 32.0 });
+        let sun = found.sun.unwrap();
+        assert!((sun.towards - DVec3::new(-0.5, 0.2, 0.8).normalize()).length() < 1e-6);
+        assert!((sun.irradiance - 3.0).abs() < 1e-6 && sun.color == [1.0, 0.5, 0.25]);
+        assert_eq!(found.meshes, 1);
     }
 }

@@ -158,6 +158,18 @@ pub fn run(scene: &Scene, plan: Plan) -> Result<RunReport> {
                         );
                     }
                     let camera = render::command::scene_camera(scene, &boxes);
+                    let mut terrains = Vec::new();
+                    for (cloud, s) in scene.per_cloud() {
+                        if let Some(terrain) = crate::simulate::terrain::Terrain::for_scene(&s)? {
+                            terrains.push(crate::glb::GroundMesh {
+                                name: cloud.map_or("terrain".into(), |c| format!("terrain_{c}")),
+                                terrain,
+                                voxel_size: s.lattice.voxel_size,
+                                origin: s.lattice.origin,
+                                albedo: s.ground.albedo as f32,
+                            });
+                        }
+                    }
                     let sun = &scene.sun;
                     let v = |a: [f64; 3]| glam::Vec3::new(a[0] as f32, a[1] as f32, a[2] as f32);
                     crate::glb::write(
@@ -168,6 +180,7 @@ pub fn run(scene: &Scene, plan: Plan) -> Result<RunReport> {
                             sun_color: sun.color.map(|c| c as f32),
                             sun_irradiance: sun.intensity as f32,
                             clouds: vdbs,
+                            terrains,
                         },
                     )?;
                     outputs.push(path);

@@ -6,7 +6,7 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{anyhow, Context, Result};
+use anyhow::{anyhow, bail, Context, Result};
 use serde::{Deserialize, Serialize};
 
 /// The built-in scene (`cumulus run` with no argument; `cumulus scene` prints it).
@@ -27,6 +27,9 @@ pub struct Scene {
     pub sources: Sources,
     /// Ground shape that decides where the ground heats most.
     pub terrain: Option<TerrainSettings>,
+    /// A glTF scene whose camera, sun and terrain replace `[camera]`'s
+    /// view, `[sun]` and `[terrain]`.
+    pub gltf: Option<GltfScene>,
     /// Several clouds: each a lattice of its own (the `[lattice]` with these
     /// overrides) placed in world space, simulated alone, written to its own
     /// files (`NAME.vdb` → `NAME_<cloud>.vdb`). Empty: one cloud, `[lattice]`.
@@ -253,6 +256,36 @@ pub struct TerrainSettings {
     pub elevation_gain: f64,
 }
 
+/// A glTF scene (`.gltf`/`.glb`, exported from Blender or written by
+/// `cumulus run`) that supplies the view, the sun and the terrain.
+///
+/// - **Camera** (the first met walking the default scene's nodes): its
+///   pose becomes `[camera]`'s `direction`, `up` and `centre`. Orthographic:
+///   the view is `2·xmag` wide. Perspective (the preview is a parallel
+///   view): the view is as wide as the camera sees at the distance of the
+///   clouds' centre. `[camera]`'s image size and background stay.
+/// - **Sun** (the first directional `KHR_lights_punctual` light): its
+///   direction, colour and intensity ÷ 683 lux (Blender's exporter writes
+///   strength × 683) replace `[sun]`.
+/// - **Terrain**: every mesh of the default scene, read as
+///   [`TerrainSettings`] with this path would read it.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct GltfScene {
+    pub path: PathBuf,
+    /// What to take; each listed part must be in the file. Default: every
+    /// part the file has. After loading, what was taken.
+    pub take: Option<Vec<GltfPart>>,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum GltfPart {
+    Camera,
+    Sun,
+    Terrain,
+}
+
 fn default_terrain_scale() -> f64 {
     500.0
 }
@@ -416,6 +449,10 @@ pub struct Camera {
     /// Width of the view in world units; 0 frames the lattice.
     #[serde(default)]
     pub width: f64,
+    /// A world point the view's central ray passes through; default: the
+    /// clouds' centre.
+    #[serde(default)]
+    pub centre: Option<[f64; 3]>,
     /// Linear RGB behind the cloud.
     #[serde(default)]
     pub background: [f64; 3],
@@ -428,6 +465,7 @@ impl Default for Camera {
             up: [0.0, 0.0, 1.0],
             image: [256, 256],
             width: 0.0,
+            centre: None,
             background: [0.0; 3],
         }
     }
@@ -595,7 +633,92 @@ impl Scene {
         let mut scene: Scene = toml::from_str(text).map_err(|e| anyhow!("{e}"))?;
         scene.base_dir = base_dir;
         scene.validate().map_err(|(key, msg)| anyhow!("{}{key}: {msg}", location(text, &key)))?;
+        scene.take_from_gltf().map_err(|e| anyhow!("{}{e:#}", location(text, "gltf.path")))?;
         Ok(scene)
+    }
+
+    /// Replaces the view, sun and terrain by `[gltf]`'s (see [`GltfScene`]).
+    fn take_from_gltf(&mut self) -> Result<()> {
+        let Some(g) = &self.gltf else { return Ok(()) };
+        let path = self.resolve(&g.path);
+        let found = crate::glb::read(&path)?;
+        let has = |p: GltfPart| match p {
+            GltfPart::Camera => found.camera.is_some(),
+            GltfPart::Sun => found.sun.is_some(),
+            GltfPart::Terrain => found.meshes > 0,
+        };
+        let take = match &g.take {
+            Some(list) => {
+                if let Some(p) = list.iter().find(|p| !has(**p)) {
+                    let (part, missing) = match p {
+                        GltfPart::Camera => ("camera", "camera"),
+                        GltfPart::Sun => ("sun", "directional light"),
+                        GltfPart::Terrain => ("terrain", "mesh"),
+                    };
+                    bail!("{}: take lists \"{part}\", but the file has no {missing}", path.display());
+                }
+                list.clone()
+            }
+            None => {
+                [GltfPart::Camera, GltfPart::Sun, GltfPart::Terrain].into_iter().filter(|p| has(*p)).collect()
+            }
+        };
+        if let Some(c) = found.camera.as_ref().filter(|_| take.contains(&GltfPart::Camera)) {
+            let width = match c.projection {
+                crate::glb::Projection::Orthographic { xmag, .. } => 2.0 * xmag,
+                crate::glb::Projection::Perspective { yfov, aspect } => {
+                    let centres: Vec<glam::DVec3> = self
+                        .per_cloud()
+                        .iter()
+                        .map(|(_, s)| {
+                            let l = &s.lattice;
+                            let size = glam::DVec3::from_array(l.size.map(|n| n as f64 - 1.0));
+                            glam::DVec3::from_array(l.origin) + size * (l.voxel_size / 2.0)
+                        })
+                        .collect();
+                    let centre = centres.iter().sum::<glam::DVec3>() / centres.len() as f64;
+                    let distance = (centre - c.position).dot(c.forward);
+                    if !(distance > 0.0) {
+                        bail!(
+                            "{}: camera {:?} looks away from the clouds (their centre is {:.1} behind it)",
+                            path.display(),
+                            c.name,
+                            -distance
+                        );
+                    }
+                    let [w, h] = self.camera.image;
+                    let aspect = aspect.unwrap_or(w as f64 / h as f64);
+                    2.0 * distance * (yfov / 2.0).tan() * aspect
+                }
+            };
+            if !(width.is_finite() && width > 0.0) {
+                bail!("{}: camera {:?} gives a view {width} wide", path.display(), c.name);
+            }
+            let cam = &mut self.camera;
+            cam.width = width;
+            cam.direction = c.forward.to_array();
+            cam.up = c.up.to_array();
+            cam.centre = Some(c.position.to_array());
+        }
+        if let Some(sun) = found.sun.as_ref().filter(|_| take.contains(&GltfPart::Sun)) {
+            self.sun = Sun { direction: sun.towards.to_array(), color: sun.color, intensity: sun.irradiance };
+        }
+        if take.contains(&GltfPart::Terrain) {
+            if self.terrain.is_some() {
+                bail!(
+                    "{}: the terrain is given twice, by [terrain] and by this file's meshes; drop one (or leave \"terrain\" out of gltf.take)",
+                    path.display()
+                );
+            }
+            self.terrain = Some(TerrainSettings {
+                path: g.path.clone(),
+                base: 0.0,
+                scale: default_terrain_scale(),
+                elevation_gain: default_elevation_gain(),
+            });
+        }
+        self.gltf.as_mut().expect("checked above").take = Some(take);
+        Ok(())
     }
 
     /// One scene per cloud, each with its lattice in place of `[lattice]`,

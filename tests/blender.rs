@@ -272,3 +272,234 @@ fn the_scene_gltf_brings_the_preview_camera_and_the_sun_into_blender() {
     assert!((travel + towards).length() < 1e-4, "sunlight travels along {travel}");
     assert_eq!(r["clouds"].as_array().unwrap().len(), 1);
 }
+
+/// Blender builds a shot (an orthographic camera, a sun of strength 5 and
+/// a tilted ground plane `z = 300 + 0.05·x + 0.02·y`), exports it with its
+/// own glTF exporter as `ortho.glb`, and again with the camera made
+/// perspective as `persp.glb`; `poses.json` holds the poses Blender had.
+const BLENDER_SHOT: &str = r#"
+import bpy, json, math, sys
+from mathutils import Euler, Vector
+out = sys.argv[sys.argv.index("--") + 1]
+for o in list(bpy.data.objects):
+    bpy.data.objects.remove(o)
+scene = bpy.context.scene
+scene.render.resolution_x, scene.render.resolution_y = 32, 16
+cam = bpy.data.objects.new("shot", bpy.data.cameras.new("shot"))
+cam.data.type = "ORTHO"
+cam.data.ortho_scale = 5000.0
+cam.location = (300.0, -9000.0, 1500.0)
+cam.rotation_euler = Euler((math.radians(85), 0.0, math.radians(8)))
+scene.collection.objects.link(cam)
+scene.camera = cam
+sun = bpy.data.objects.new("sun", bpy.data.lights.new("sun", "SUN"))
+sun.data.energy = 5.0
+sun.data.color = (1.0, 0.9, 0.8)
+sun.rotation_euler = Euler((0.6, 0.2, 1.1))
+scene.collection.objects.link(sun)
+f = lambda x, y: 300.0 + 0.05 * x + 0.02 * y
+corners = [(-5000, -5000), (5000, -5000), (5000, 5000), (-5000, 5000)]
+mesh = bpy.data.meshes.new("ground")
+mesh.from_pydata([(x, y, f(x, y)) for x, y in corners], [], [(0, 1, 2, 3)])
+mesh.update()
+scene.collection.objects.link(bpy.data.objects.new("ground", mesh))
+bpy.context.view_layer.update()
+def pose(o):
+    m = o.matrix_world.to_3x3()
+    return {"location": list(o.matrix_world.translation), "forward": list(m @ Vector((0, 0, -1))),
+            "up": list(m @ Vector((0, 1, 0)))}
+poses = {"camera": pose(cam), "sun": pose(sun)}
+def export(name):
+    r = bpy.ops.export_scene.gltf(filepath=out + "/" + name, export_format="GLB",
+                                  export_cameras=True, export_lights=True)
+    assert r == {"FINISHED"}, r
+export("ortho.glb")
+cam.data.type = "PERSP"
+cam.data.lens = 35.0
+poses["angle"] = cam.data.angle
+export("persp.glb")
+with open(out + "/poses.json", "w") as fh:
+    json.dump(poses, fh)
+"#;
+
+fn vec3(x: &serde_json::Value) -> glam::DVec3 {
+    glam::DVec3::new(x[0].as_f64().unwrap(), x[1].as_f64().unwrap(), x[2].as_f64().unwrap())
+}
+
+#[test]
+fn a_shot_exported_from_blender_gives_cumulus_its_camera_sun_and_terrain_and_goes_back() {
+    let dir = tempfile::tempdir().unwrap();
+    let shot = dir.path().join("shot.py");
+    std::fs::write(&shot, BLENDER_SHOT).unwrap();
+    let o = Command::new("blender")
+        .args(["-b", "--factory-startup", "--python-exit-code", "1", "--python"])
+        .arg(&shot)
+        .arg("--")
+        .arg(dir.path())
+        .output()
+        .expect("blender must be installed");
+    assert!(o.status.success(), "{}", stderr(&o));
+    let poses: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.path().join("poses.json")).unwrap()).unwrap();
+    let (forward, up) = (vec3(&poses["camera"]["forward"]), vec3(&poses["camera"]["up"]));
+    let location = vec3(&poses["camera"]["location"]);
+    let sun_travel = vec3(&poses["sun"]["forward"]);
+    let scene_text = |glb: &str| {
+        common::small_default_scene([24, 24, 12], 250.0, 20, 1, [32, 16])
+            + &format!("\n[gltf]\npath = \"{glb}\"\n")
+    };
+    let close = |a: glam::DVec3, b: glam::DVec3, what: &str| {
+        assert!((a - b).length() < 1e-4 * b.length().max(1.0), "{what}: cumulus {a}, Blender {b}")
+    };
+
+    // Orthographic: the pose, the view width (Blender's ortho scale spans
+    // the wider side), the sun and the plane, as cumulus loads them.
+    let path = dir.path().join("ortho.toml");
+    std::fs::write(&path, scene_text("ortho.glb")).unwrap();
+    let s = cumulus::scene::Scene::load(&path).unwrap();
+    let d = |a: [f64; 3]| glam::DVec3::from_array(a);
+    close(d(s.camera.direction), forward, "view direction");
+    close(d(s.camera.up), up, "image up");
+    close(d(s.camera.centre.unwrap()), location, "camera position");
+    assert!((s.camera.width - 5000.0).abs() < 1e-3, "view width {}", s.camera.width);
+    close(d(s.sun.direction), -sun_travel, "towards the sun");
+    assert!((s.sun.intensity - 5.0).abs() < 1e-5, "sun irradiance {}", s.sun.intensity);
+    close(d(s.sun.color), glam::DVec3::new(1.0, 0.9, 0.8), "sun colour");
+    use cumulus::scene::GltfPart;
+    assert_eq!(s.gltf.as_ref().unwrap().take, Some(vec![GltfPart::Camera, GltfPart::Sun, GltfPart::Terrain]));
+    let terrain = cumulus::simulate::terrain::Terrain::for_scene(&s).unwrap().unwrap();
+    let plane = |x: f64, y: f64| 300.0 + 0.05 * x + 0.02 * y;
+    let column = |i: usize, j: usize| {
+        let l = &s.lattice;
+        (l.origin[0] + l.voxel_size * i as f64, l.origin[1] + l.voxel_size * j as f64)
+    };
+    for (n, &h) in terrain.heights.iter().enumerate() {
+        let (x, y) = column(n % 24, n / 24);
+        assert!((h as f64 - plane(x, y)).abs() < 1e-2, "column {n}: height {h}, plane {}", plane(x, y));
+    }
+
+    // Perspective: a parallel view as wide as Blender's camera sees at the
+    // lattice's centre (horizontal field of view, landscape image).
+    let path = dir.path().join("persp.toml");
+    std::fs::write(&path, scene_text("persp.glb")).unwrap();
+    let p = cumulus::scene::Scene::load(&path).unwrap();
+    let l = &p.lattice;
+    let centre = d(l.origin) + glam::DVec3::new(23.0, 23.0, 11.0) * (l.voxel_size / 2.0);
+    let want = 2.0 * (centre - location).dot(forward) * (poses["angle"].as_f64().unwrap() / 2.0).tan();
+    assert!(
+        (p.camera.width - want).abs() < 1e-3 * want,
+        "perspective view width {} vs {want}",
+        p.camera.width
+    );
+
+    // Back to Blender: `cumulus run` writes its scene .glb with that camera,
+    // sun and the terrain mesh, and Blender's importer sees what it exported.
+    let o = common::cumulus(&["run", dir.path().join("ortho.toml").to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let report = dir.path().join("r.json");
+    let glb = dir.path().join("cumulus_default.glb");
+    let o = blender(&[glb.to_str().unwrap(), "--report", report.to_str().unwrap(), "--hide-ground"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let r: serde_json::Value = serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();
+    close(vec3(&r["camera"]["forward"]), forward, "camera forward after the round trip");
+    close(vec3(&r["camera"]["up"]), up, "camera up after the round trip");
+    let scale = r["camera"]["ortho_scale"].as_f64().unwrap();
+    assert!((scale - 5000.0).abs() < 1e-2, "ortho scale {scale}");
+    close(vec3(&r["sun"]["travel"]), sun_travel, "sunlight after the round trip");
+    assert!((r["sun"]["energy"].as_f64().unwrap() - 5.0).abs() < 1e-4);
+    let t = &r["terrains"][0];
+    assert_eq!(t["vertices"], 24 * 24);
+    assert_eq!(t["faces"], 2 * 23 * 23);
+    let (lo, hi) = (column(0, 0), column(23, 23));
+    assert!((t["min"][2].as_f64().unwrap() - plane(lo.0, lo.1)).abs() < 1e-2, "lowest vertex {t}");
+    assert!((t["max"][2].as_f64().unwrap() - plane(hi.0, hi.1)).abs() < 1e-2, "highest vertex {t}");
+    for p in t["points"].as_array().unwrap() {
+        let p = vec3(p);
+        assert!((p.z - plane(p.x, p.y)).abs() < 1e-2, "vertex {p} is off the plane");
+    }
+    assert!((t["base_color"][0].as_f64().unwrap() - s.ground.albedo).abs() < 1e-6, "ground colour {t}");
+    assert_eq!(t["visible_camera"], false, "--hide-ground hides the terrain from the camera");
+}
+
+#[test]
+fn a_vdb_files_sun_shines_away_from_its_direction_with_its_irradiance() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("lit.vdb");
+    let density = ScalarGrid::from_vec([2, 2, 2], 1.0, [0.0; 3], vec![0.5; 8]).unwrap();
+    let mut meta = medium_meta(0.9, 0.8);
+    let towards = glam::DVec3::new(0.4, -0.3, 0.87);
+    meta.insert("sun_direction".into(), Meta::Vec3(towards.to_array()));
+    meta.insert("sun_color".into(), Meta::Vec3([8.0, 7.76, 7.36]));
+    write(&path, vec![NamedGrid::fog("density", density)], meta);
+    let report = dir.path().join("r.json");
+    let o = blender(&[path.to_str().unwrap(), "--report", report.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let r: serde_json::Value = serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();
+    let sun = &r["sun"];
+    let travel = vec3(&sun["travel"]);
+    assert!((travel + towards.normalize()).length() < 1e-5, "sunlight travels along {travel}");
+    assert!((sun["energy"].as_f64().unwrap() - 8.0).abs() < 1e-5, "{sun}");
+    let color = vec3(&sun["color"]);
+    assert!((color - glam::DVec3::new(1.0, 0.97, 0.92)).length() < 1e-5, "{sun}");
+}
+
+/// Installs and enables the script as an add-on the way a user does
+/// (Preferences > Add-ons > Install), then runs its two File > Import
+/// operators: on a cloud, on a missing file (the error Blender reports) and
+/// on a scene `.glb`.
+const ADDON_SESSION: &str = r#"
+import bpy, json, sys
+script, vdb, glb, missing, out = sys.argv[sys.argv.index("--") + 1:]
+bpy.ops.preferences.addon_install(filepath=script)
+bpy.ops.preferences.addon_enable(module="cumulus_blender")
+for o in list(bpy.data.objects):
+    bpy.data.objects.remove(o)
+r = {"cloud": sorted(bpy.ops.import_scene.cumulus_cloud(filepath=vdb))}
+r["volumes"] = [o.name for o in bpy.context.scene.objects if o.type == "VOLUME"]
+try:
+    bpy.ops.import_scene.cumulus_cloud(filepath=missing)
+    r["missing"] = None
+except RuntimeError as e:
+    r["missing"] = str(e)
+for o in list(bpy.data.objects):
+    bpy.data.objects.remove(o)
+r["scene"] = sorted(bpy.ops.import_scene.cumulus_scene(filepath=glb, material="baked"))
+r["camera"] = bpy.context.scene.camera.name if bpy.context.scene.camera else None
+r["scene_volumes"] = [(o.name, o.data.materials[0].name) for o in bpy.context.scene.objects if o.type == "VOLUME"]
+with open(out, "w") as fh:
+    json.dump(r, fh)
+"#;
+
+#[test]
+fn the_add_on_installs_and_its_import_operators_work() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = common::small_default_scene([24, 24, 12], 250.0, 20, 1, [32, 16]);
+    let scene = dir.path().join("scene.toml");
+    std::fs::write(&scene, text).unwrap();
+    let o = common::cumulus(&["run", scene.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let session = dir.path().join("session.py");
+    std::fs::write(&session, ADDON_SESSION).unwrap();
+    let (vdb, glb) = (dir.path().join("cumulus_default.vdb"), dir.path().join("cumulus_default.glb"));
+    let (missing, out) = (dir.path().join("nowhere.vdb"), dir.path().join("addon.json"));
+    // The add-on is installed into a private user folder, not the user's own.
+    let o = Command::new("blender")
+        .env("BLENDER_USER_SCRIPTS", dir.path().join("user_scripts"))
+        .env("BLENDER_USER_CONFIG", dir.path().join("user_config"))
+        .args(["-b", "--factory-startup", "--python-exit-code", "1", "--python"])
+        .arg(&session)
+        .arg("--")
+        .args([Path::new(SCRIPT), &vdb, &glb, &missing, &out])
+        .output()
+        .expect("blender must be installed");
+    assert!(o.status.success(), "{}\n{}", common::stdout(&o), stderr(&o));
+    let r: serde_json::Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
+    assert_eq!(r["cloud"], serde_json::json!(["FINISHED"]), "{r}");
+    assert_eq!(r["volumes"].as_array().unwrap().len(), 1, "{r}");
+    let missing = r["missing"].as_str().unwrap_or_else(|| panic!("no error for a missing file: {r}"));
+    assert!(missing.contains("nowhere.vdb"), "the error does not name the file: {missing}");
+    assert_eq!(r["scene"], serde_json::json!(["FINISHED"]), "{r}");
+    assert_eq!(r["camera"], "cumulus camera", "{r}");
+    assert_eq!(r["scene_volumes"].as_array().unwrap().len(), 1, "{r}");
+    assert!(r["scene_volumes"][0][1].as_str().unwrap().contains("baked"), "{r}");
+}

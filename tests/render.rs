@@ -44,7 +44,7 @@ fn blob_cloud(n: usize, origin: Vec3, sigma: f32, s2: f32, albedo: f32) -> Cloud
 
 fn camera(direction: Vec3, clouds: &[&Cloud], size: usize) -> Camera {
     let boxes: Vec<_> = clouds.iter().map(|c| c.bounds()).collect();
-    let mut cam = Camera::framing(direction, Vec3::Z, &boxes, size, size * 3 / 4, 0.0, 0.1);
+    let mut cam = Camera::framing(direction, Vec3::Z, &boxes, None, size, size * 3 / 4, 0.0, 0.1);
     cam.background = [0.2, 0.3, 0.5];
     cam
 }

@@ -45,10 +45,14 @@ impl Camera {
     /// A camera looking along `direction` that frames the boxes
     /// (`(min, max)` corners, world units) with `margin` (a fraction of the
     /// view) to spare on the tighter side, `view_width` wide when positive.
+    /// Its central ray passes through `centre` when given, else through the
+    /// boxes' centre.
+    #[allow(clippy::too_many_arguments)]
     pub fn framing(
         direction: Vec3,
         up: Vec3,
         boxes: &[(Vec3, Vec3)],
+        centre: Option<Vec3>,
         width: usize,
         height: usize,
         view_width: f32,
@@ -58,7 +62,7 @@ impl Camera {
         let (lo, hi) = boxes
             .iter()
             .fold((Vec3::splat(f32::MAX), Vec3::splat(f32::MIN)), |(a, b), (l, h)| (a.min(*l), b.max(*h)));
-        cam.centre = (lo + hi) * 0.5;
+        cam.centre = centre.unwrap_or((lo + hi) * 0.5);
         cam.pixel = if view_width > 0.0 {
             view_width / width as f32
         } else {
@@ -151,7 +155,7 @@ mod tests {
     #[test]
     fn framing_keeps_the_box_inside_and_axes_orthonormal() {
         let boxes = [(Vec3::new(-10.0, -5.0, 0.0), Vec3::new(10.0, 5.0, 8.0))];
-        let cam = Camera::framing(Vec3::new(0.3, 1.0, -0.2), Vec3::Z, &boxes, 200, 100, 0.0, 0.05);
+        let cam = Camera::framing(Vec3::new(0.3, 1.0, -0.2), Vec3::Z, &boxes, None, 200, 100, 0.0, 0.05);
         assert!((cam.right.dot(cam.up)).abs() < 1e-6 && (cam.right.dot(cam.direction)).abs() < 1e-6);
         assert!(cam.up.z > 0.0, "up stays up");
         for c in 0..8 {

@@ -38,8 +38,9 @@ pub fn settings(scene: &Scene) -> fourier::Settings {
 pub fn scene_camera(scene: &Scene, boxes: &[(Vec3, Vec3)]) -> Camera {
     let c = &scene.camera;
     let v = |a: [f64; 3]| Vec3::new(a[0] as f32, a[1] as f32, a[2] as f32);
+    let centre = c.centre.map(v);
     let mut cam =
-        Camera::framing(v(c.direction), v(c.up), boxes, c.image[0], c.image[1], c.width as f32, 0.05);
+        Camera::framing(v(c.direction), v(c.up), boxes, centre, c.image[0], c.image[1], c.width as f32, 0.05);
     cam.background = c.background.map(|x| x as f32);
     cam
 }

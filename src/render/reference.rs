@@ -650,7 +650,7 @@ mod tests {
         let cloud = homogeneous([n; 3], h, origin, 0.0, 0.0, 1.0);
         let cloud = Cloud { sigma_t: lattice([n; 3], h, origin, blob), ..cloud };
         let view = Vec3::new(0.3, -0.5, 0.81).normalize();
-        let cam = Camera::framing(view, Vec3::Z, &[cloud.bounds()], 16, 16, 0.0, 0.1);
+        let cam = Camera::framing(view, Vec3::Z, &[cloud.bounds()], None, 16, 16, 0.0, 0.1);
         let frame = render(std::slice::from_ref(&cloud), &cam, &Settings::default());
         // Zero-padded trilinear interpolation written out again, in f64.
         let sigma = |p: [f64; 3]| -> f64 {

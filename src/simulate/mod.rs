@@ -179,20 +179,15 @@ impl Simulation {
         let profile = Profile::new(&scene.atmosphere, heights);
         let state = State::ambient(l.size, &profile);
         let water_initial = state.total_water(l.size);
-        let heat_map = match &scene.terrain {
-            None => None,
-            Some(t) => {
-                let (dims, h) = ([l.size[0], l.size[1]], l.voxel_size);
-                let terrain =
-                    terrain::Terrain::load(&scene.resolve(&t.path), dims, h, l.origin, t.base, t.scale)?;
-                Some(sources::HeatMap::from_terrain(
-                    &terrain,
-                    l.origin[2],
-                    h,
-                    scene.sun.direction,
-                    t.elevation_gain,
-                ))
-            }
+        let heat_map = match (terrain::Terrain::for_scene(scene)?, &scene.terrain) {
+            (Some(terrain), Some(t)) => Some(sources::HeatMap::from_terrain(
+                &terrain,
+                l.origin[2],
+                l.voxel_size,
+                scene.sun.direction,
+                t.elevation_gain,
+            )),
+            _ => None,
         };
         Ok(Simulation {
             dims: l.size,

@@ -66,6 +66,14 @@ impl Terrain {
         mesh(path, dims, voxel_size, origin).with_context(|| format!("terrain mesh {}", path.display()))
     }
 
+    /// The scene's `[terrain]` under its lattice, or None without one.
+    pub fn for_scene(scene: &crate::scene::Scene) -> Result<Option<Terrain>> {
+        let Some(t) = &scene.terrain else { return Ok(None) };
+        let l = &scene.lattice;
+        let dims = [l.size[0], l.size[1]];
+        Terrain::load(&scene.resolve(&t.path), dims, l.voxel_size, l.origin, t.base, t.scale).map(Some)
+    }
+
     /// By extension (any case): `.png` is a height map (with `base` and
     /// `scale`), `.gltf` and `.glb` a mesh (which ignores them).
     pub fn load(
