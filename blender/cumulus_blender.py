@@ -388,15 +388,14 @@ def describe_scene(camera, sun, clouds, terrains):
     for t in terrains:
         points = [t.matrix_world @ v.co for v in t.data.vertices]
         mat = t.active_material
-        bsdf = next((n for n in mat.node_tree.nodes if n.bl_idname == "ShaderNodeBsdfPrincipled"), None) \
+        bsdf = next((n for n in mat.node_tree.nodes if n.bl_idname == "ShaderNodeBsdfDiffuse"), None) \
             if mat and mat.use_nodes else None
         out["terrains"].append({
             "name": t.name, "vertices": len(points), "faces": len(t.data.polygons),
             "min": [min(p[i] for p in points) for i in range(3)],
             "max": [max(p[i] for p in points) for i in range(3)],
             "points": [list(p) for p in points[:4]],
-            "base_color": list(bsdf.inputs["Base Color"].default_value)[:3] if bsdf else None,
-            "visible_camera": t.visible_camera,
+            "diffuse_color": list(bsdf.inputs["Color"].default_value)[:3] if bsdf else None,
         })
     if sun is not None:
         out["sun"] = describe_sun(sun)
@@ -448,6 +447,7 @@ try:
         def execute(self, context):
             try:
                 import_scene_gltf(self.filepath, self.material)
+                scene_world(context.scene)
             except CumulusError as e:
                 self.report({"ERROR"}, str(e))
                 return {"CANCELLED"}
@@ -484,20 +484,21 @@ def main(argv):
     p.add_argument("--samples", type=int, default=64)
     p.add_argument("--bounces", type=int, default=16, help="volume bounces (0: single scattering)")
     p.add_argument("--view", help="add an orthographic camera looking along X,Y,Z that frames the cloud")
-    p.add_argument("--background", default="0,0,0", help="world colour R,G,B (linear)")
+    p.add_argument("--background", help="R,G,B (linear) behind everything; for a .vdb also the world's light "
+                                         "(default black, or a .glb's preview background)")
     p.add_argument("--material", choices=["physical", "baked"], default="physical",
                    help="physical: Principled Volume from the file's medium; baked: cumulus's SH light "
                         "(needs --view, or the camera of a .glb)")
-    p.add_argument("--hide-ground", action="store_true",
-                   help="a .glb's terrain shadows and reflects light but is not seen by the camera")
+    p.add_argument("--without-terrain", action="store_true",
+                   help="leave a .glb's terrain out (its surroundings already hold cumulus's ground)")
     a = p.parse_args(argv)
     for o in list(bpy.data.objects):
         bpy.data.objects.remove(o)
     view = Vector(numbers(a.view, 3, "--view")) if a.view else None
     if a.vdb.lower().endswith((".glb", ".gltf")):
-        camera, sun, clouds, terrains = import_scene_gltf(a.vdb, a.material, a.hide_ground)
+        camera, sun, clouds, terrains = import_scene_gltf(a.vdb, a.material, a.without_terrain)
         setup_cycles(bpy.context.scene, a.samples, a.bounces)
-        set_world(bpy.context.scene, numbers(a.background, 3, "--background"))
+        scene_world(bpy.context.scene, numbers(a.background, 3, "--background") if a.background else None)
         if a.report:
             with open(a.report, "w") as f:
                 json.dump(describe_scene(camera, sun, clouds, terrains), f, indent=2)
@@ -507,7 +508,7 @@ def main(argv):
     obj, meta, files = import_cloud(a.vdb, a.sequence, a.material, view)
     sun = add_sun(bpy.context.scene, meta) if a.material == "physical" else None
     setup_cycles(bpy.context.scene, a.samples, a.bounces)
-    set_world(bpy.context.scene, numbers(a.background, 3, "--background"))
+    set_world(bpy.context.scene, numbers(a.background, 3, "--background") if a.background else [0.0, 0.0, 0.0])
     if a.view:
         frame_camera(bpy.context.scene, obj, Vector(numbers(a.view, 3, "--view")))
     if a.report:
@@ -536,6 +537,60 @@ def set_world(scene, color):
     scene.world = world
 
 
+def scene_world(scene, background=None):
+    """The world of an imported cumulus .glb: its `cumulus_surroundings` when
+    it has them (camera rays see `background`, default the preview's), else
+    a uniform `background` (default black)."""
+    s = scene.get("cumulus_surroundings")
+    if s is None:
+        set_world(scene, background or [0.0, 0.0, 0.0])
+    else:
+        set_surroundings(scene, list(s["zenith"]), list(s["horizon"]), list(s["ground"]),
+                         background or list(s["background"]))
+
+
+def set_surroundings(scene, zenith, horizon, ground, background):
+    """cumulus's light around the clouds as the world: towards ω above the
+    horizon `zenith·ω_z + horizon·(1 − ω_z)`, below it the ground's uniform
+    radiance; camera rays see `background`, as the preview does."""
+    world = bpy.data.worlds.new("cumulus surroundings")
+    world.use_nodes = True
+    nodes, links = world.node_tree.nodes, world.node_tree.links
+    direction = nodes.new("ShaderNodeSeparateXYZ")
+    links.new(nodes.new("ShaderNodeTexCoord").outputs["Generated"], direction.inputs[0])
+    sky = nodes.new("ShaderNodeMixRGB")
+    links.new(direction.outputs["Z"], sky.inputs["Fac"])
+    sky.inputs["Color1"].default_value = (*horizon, 1.0)
+    sky.inputs["Color2"].default_value = (*zenith, 1.0)
+    above = nodes.new("ShaderNodeMath")
+    above.operation = "GREATER_THAN"
+    above.inputs[1].default_value = 0.0
+    links.new(direction.outputs["Z"], above.inputs[0])
+    env = nodes.new("ShaderNodeMixRGB")
+    links.new(above.outputs[0], env.inputs["Fac"])
+    env.inputs["Color1"].default_value = (*ground, 1.0)
+    links.new(sky.outputs[0], env.inputs["Color2"])
+    seen = nodes.new("ShaderNodeMixRGB")
+    links.new(nodes.new("ShaderNodeLightPath").outputs["Is Camera Ray"], seen.inputs["Fac"])
+    links.new(env.outputs[0], seen.inputs["Color1"])
+    seen.inputs["Color2"].default_value = (*background, 1.0)
+    links.new(seen.outputs[0], nodes["Background"].inputs["Color"])
+    nodes["Background"].inputs["Strength"].default_value = 1.0
+    scene.world = world
+
+
+def ground_material(color):
+    """Lambertian, as cumulus's ground is."""
+    mat = bpy.data.materials.new("cumulus ground")
+    mat.use_nodes = True
+    nodes = mat.node_tree.nodes
+    nodes.clear()
+    bsdf = nodes.new("ShaderNodeBsdfDiffuse")
+    bsdf.inputs["Color"].default_value = (*color, 1.0)
+    mat.node_tree.links.new(bsdf.outputs[0], nodes.new("ShaderNodeOutputMaterial").inputs["Surface"])
+    return mat
+
+
 def frame_camera(scene, obj, direction, margin=1.1):
     """An orthographic camera looking along `direction` at the cloud's box,
     wide enough for its projection."""
@@ -561,15 +616,16 @@ def frame_camera(scene, obj, direction, margin=1.1):
     return cam
 
 
-def import_scene_gltf(path, material="physical", hide_ground=False):
+def import_scene_gltf(path, material="physical", without_terrain=False):
     """A cumulus scene (.glb) through Blender's bundled glTF importer: the
     preview's camera becomes the scene camera, the sun arrives with
     strength = cumulus's irradiance (the file holds it ×683 lux, which the
     importer's default SPEC mode divides back), every node naming a
     `cumulus_vdb` is imported as a cloud, and the terrain meshes (marked
-    `cumulus_terrain`) keep the glTF's grey ground material; `hide_ground`
-    hides them from the camera but not from the light. Returns (camera,
-    sun, clouds, terrains)."""
+    `cumulus_terrain`) get a Lambertian material of the glTF's ground colour,
+    or are left out with `without_terrain`. The scene's
+    `cumulus_surroundings` (sky, ground, background) become scene custom
+    properties. Returns (camera, sun, clouds, terrains)."""
     if not os.path.isfile(path):
         raise CumulusError("%s: no such file" % path)
     # SMOOTH shading: the terrain is a smooth surface, and the default
@@ -592,8 +648,17 @@ def import_scene_gltf(path, material="physical", hide_ground=False):
             full = vdb if os.path.isabs(vdb) else os.path.join(os.path.dirname(os.path.abspath(path)), vdb)
             clouds.append(import_cloud(full, material=material, view=view)[0])
     terrains = [o for o in scene.objects if o.type == "MESH" and o.get("cumulus_terrain")]
+    if without_terrain:
+        for t in terrains:
+            bpy.data.objects.remove(t)
+        terrains = []
     for t in terrains:
-        t.visible_camera = not hide_ground
+        glb_material = t.active_material
+        bsdf = next((n for n in glb_material.node_tree.nodes if n.bl_idname == "ShaderNodeBsdfPrincipled"), None) \
+            if glb_material and glb_material.use_nodes else None
+        color = list(bsdf.inputs["Base Color"].default_value)[:3] if bsdf else [0.8, 0.8, 0.8]
+        t.data.materials.clear()
+        t.data.materials.append(ground_material(color))
     return cameras[0], (suns[0] if suns else None), clouds, terrains
 
 

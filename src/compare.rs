@@ -153,8 +153,9 @@ pub fn compare(
             &samples.to_string(),
             "--background",
             &background,
-            // The preview draws clouds only; the ground still lights them.
-            "--hide-ground",
+            // The light stage's ground is in the glb's surroundings; a
+            // terrain mesh would count it twice.
+            "--without-terrain",
         ]
         .iter()
         .map(|s| s.to_string())

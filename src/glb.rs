@@ -24,6 +24,7 @@ use anyhow::{anyhow, ensure, Context, Result};
 use glam::{DMat4, DVec3, Mat3, Quat, Vec3};
 use serde_json::{json, Value};
 
+use crate::light::Surroundings;
 use crate::render::camera::Camera;
 use crate::simulate::terrain::Terrain;
 
@@ -55,6 +56,8 @@ pub struct SceneGlb<'a> {
     /// (name, `.vdb` path) per cloud.
     pub clouds: Vec<(String, std::path::PathBuf)>,
     pub terrains: Vec<GroundMesh>,
+    /// The sky and ground radiance the lighting assumed.
+    pub surroundings: Surroundings,
 }
 
 /// A terrain and where its columns are.
@@ -192,7 +195,16 @@ pub fn document(s: &SceneGlb, base: &Path) -> (Value, Vec<u8>) {
             "orthographic": {"xmag": half[0], "ymag": half[1], "znear": 0.01, "zfar": back * 2.0 + half[0].max(half[1]) * 4.0},
         }],
         "nodes": nodes,
-        "scenes": [{"name": "cumulus", "nodes": (0..nodes.len()).collect::<Vec<_>>()}],
+        "scenes": [{
+            "name": "cumulus",
+            "nodes": (0..nodes.len()).collect::<Vec<_>>(),
+            "extras": {"cumulus_surroundings": {
+                "zenith": s.surroundings.zenith,
+                "horizon": s.surroundings.horizon,
+                "ground": s.surroundings.ground,
+                "background": cam.background,
+            }},
+        }],
         "scene": 0,
     });
     if !meshes.is_empty() {
@@ -364,6 +376,7 @@ mod tests {
             sun_irradiance: 8.0,
             clouds: vec![("a".into(), "/x/a.vdb".into())],
             terrains: vec![],
+            surroundings: Surroundings { zenith: [0.1; 3], horizon: [0.3; 3], ground: [0.05; 3] },
         };
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("scene.glb");
@@ -409,6 +422,7 @@ mod tests {
                 origin,
                 albedo: 0.3,
             }],
+            surroundings: Surroundings { zenith: [0.1; 3], horizon: [0.3; 3], ground: [0.05; 3] },
         };
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("scene.glb");

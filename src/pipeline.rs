@@ -181,6 +181,7 @@ pub fn run(scene: &Scene, plan: Plan) -> Result<RunReport> {
                             sun_irradiance: sun.intensity as f32,
                             clouds: vdbs,
                             terrains,
+                            surroundings: crate::light::Settings::from_scene(scene).surroundings(),
                         },
                     )?;
                     outputs.push(path);

@@ -398,7 +398,7 @@ fn a_shot_exported_from_blender_gives_cumulus_its_camera_sun_and_terrain_and_goe
     assert!(o.status.success(), "{}", stderr(&o));
     let report = dir.path().join("r.json");
     let glb = dir.path().join("cumulus_default.glb");
-    let o = blender(&[glb.to_str().unwrap(), "--report", report.to_str().unwrap(), "--hide-ground"]);
+    let o = blender(&[glb.to_str().unwrap(), "--report", report.to_str().unwrap()]);
     assert!(o.status.success(), "{}", stderr(&o));
     let r: serde_json::Value = serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();
     close(vec3(&r["camera"]["forward"]), forward, "camera forward after the round trip");
@@ -417,8 +417,17 @@ fn a_shot_exported_from_blender_gives_cumulus_its_camera_sun_and_terrain_and_goe
         let p = vec3(p);
         assert!((p.z - plane(p.x, p.y)).abs() < 1e-2, "vertex {p} is off the plane");
     }
-    assert!((t["base_color"][0].as_f64().unwrap() - s.ground.albedo).abs() < 1e-6, "ground colour {t}");
-    assert_eq!(t["visible_camera"], false, "--hide-ground hides the terrain from the camera");
+    // Lambertian with the ground's albedo, as cumulus's ground is.
+    for c in 0..3 {
+        assert!(
+            (t["diffuse_color"][c].as_f64().unwrap() - s.ground.albedo).abs() < 1e-6,
+            "ground colour {t}"
+        );
+    }
+    let o = blender(&[glb.to_str().unwrap(), "--report", report.to_str().unwrap(), "--without-terrain"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let r: serde_json::Value = serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();
+    assert_eq!(r["terrains"], serde_json::json!([]), "--without-terrain leaves it out");
 }
 
 #[test]
@@ -502,4 +511,94 @@ fn the_add_on_installs_and_its_import_operators_work() {
     assert_eq!(r["camera"], "cumulus camera", "{r}");
     assert_eq!(r["scene_volumes"].as_array().unwrap().len(), 1, "{r}");
     assert!(r["scene_volumes"][0][1].as_str().unwrap().contains("baked"), "{r}");
+}
+
+/// A flat ground (a 2 × 2 terrain, 1 km wide, albedo 0.3) under the given
+/// surroundings and sun, seen straight down (or up) by a 16 m wide
+/// orthographic camera: the scene `.glb` as `cumulus run` writes it.
+fn ground_glb(
+    path: &Path,
+    look: glam::Vec3,
+    sun: glam::Vec3,
+    irradiance: f32,
+    s: cumulus::light::Surroundings,
+) {
+    use cumulus::render::camera::Camera;
+    use cumulus::simulate::terrain::Terrain;
+    let up = if look.z.abs() > 0.9 { glam::Vec3::Y } else { glam::Vec3::Z };
+    let camera = Camera::looking(look, up, glam::Vec3::ZERO, 16, 16, 1.0);
+    let terrain = Terrain { dims: [2, 2], heights: vec![0.0; 4], normals: vec![[0.0, 0.0, 1.0]; 4] };
+    let ground = cumulus::glb::GroundMesh {
+        name: "terrain".into(),
+        terrain,
+        voxel_size: 1000.0,
+        origin: [-500.0, -500.0, 0.0],
+        albedo: 0.3,
+    };
+    let scene = cumulus::glb::SceneGlb {
+        camera: &camera,
+        sun_direction: sun,
+        sun_color: [1.0, 0.8, 0.6],
+        sun_irradiance: irradiance,
+        clouds: vec![],
+        terrains: vec![ground],
+        surroundings: s,
+    };
+    cumulus::glb::write(path, &scene).unwrap();
+}
+
+fn mean_pixel(path: &Path) -> [f64; 3] {
+    let f = picture::read_exr(path).unwrap();
+    let mut m = [0.0f64; 3];
+    for px in &f.rgb {
+        for c in 0..3 {
+            m[c] += px[c] as f64 / f.rgb.len() as f64;
+        }
+    }
+    m
+}
+
+#[test]
+fn cycles_lights_the_ground_with_the_sun_sky_and_ground_light_cumulus_assumes() {
+    // The units end to end: cumulus's sun irradiance E through the glb's
+    // lux and Blender's importer, and its sky and ground radiance through
+    // the world the script builds. A Lambertian ground of albedo ρ seen from
+    // above has radiance ρ/π·(E·sun_z·colour + zenith·2π/3 + horizon·π/3)
+    // (the light stage's horizontal irradiances); its underside sees only
+    // the uniform ground light G below the horizon, so it has ρ·G.
+    use cumulus::light::Surroundings;
+    let dir = tempfile::tempdir().unwrap();
+    let sun = glam::Vec3::new(0.4, -0.3, 0.6).normalize();
+    let s = Surroundings { zenith: [0.1, 0.2, 0.4], horizon: [0.3, 0.35, 0.4], ground: [0.2, 0.1, 0.05] };
+    let (irradiance, rho) = (2.0f32, 0.3f64);
+    let colour = [1.0, 0.8, 0.6];
+    for (name, look) in [("above", -glam::Vec3::Z), ("below", glam::Vec3::Z)] {
+        let glb = dir.path().join(format!("{name}.glb"));
+        ground_glb(&glb, look, sun, irradiance, s);
+        let exr = dir.path().join(format!("{name}.exr"));
+        let o = blender(&[
+            glb.to_str().unwrap(),
+            "--render",
+            exr.to_str().unwrap(),
+            "--size",
+            "16x16",
+            "--samples",
+            "64",
+        ]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let got = mean_pixel(&exr);
+        for c in 0..3 {
+            use std::f64::consts::PI;
+            let want = if name == "above" {
+                let e = irradiance as f64 * sun.z as f64 * colour[c]
+                    + s.zenith[c] as f64 * 2.0 * PI / 3.0
+                    + s.horizon[c] as f64 * PI / 3.0;
+                rho / PI * e
+            } else {
+                rho * s.ground[c] as f64
+            };
+            println!("ground seen from {name}, channel {c}: Cycles {:.5}, cumulus {want:.5}", got[c]);
+            assert!((got[c] - want).abs() < 0.005 * want, "{name}, channel {c}: Cycles {} vs {want}", got[c]);
+        }
+    }
 }

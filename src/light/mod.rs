@@ -159,6 +159,28 @@ impl Settings {
         }
     }
 
+    /// The light around the grid in linear RGB, as this stage assumes it,
+    /// for renderers outside cumulus (the scene's glTF): the sky's zenith
+    /// and horizon radiance (black without the sky effect) and the ground's
+    /// uniform radiance below the horizon (black without the ground effect).
+    pub fn surroundings(&self) -> Surroundings {
+        let env = self.environment();
+        let mut ground = [0.0f32; 3];
+        for c in self.components() {
+            let colour = match c {
+                Component::Sun => self.sun_color,
+                Component::SkyZenith => self.sky_zenith,
+                Component::SkyHorizon => self.sky_horizon,
+            };
+            let radiance = env.background(c, -Vec3::Z);
+            for (g, k) in ground.iter_mut().zip(colour) {
+                *g += k * radiance;
+            }
+        }
+        let sky = |c: [f32; 3]| if self.effects.sky { c } else { [0.0; 3] };
+        Surroundings { zenith: sky(self.sky_zenith), horizon: sky(self.sky_horizon), ground }
+    }
+
     /// The components the effects call for.
     pub fn components(&self) -> Vec<Component> {
         let mut c = Vec::new();
@@ -175,6 +197,15 @@ impl Settings {
     pub fn environment(&self) -> Environment {
         Environment { sun: self.sun, ground_albedo: self.effects.ground.then_some(self.ground_albedo) }
     }
+}
+
+/// See [`Settings::surroundings`]: above the horizon a direction ω sees
+/// `zenith·ω_z + horizon·(1 − ω_z)`, below it `ground`.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct Surroundings {
+    pub zenith: [f32; 3],
+    pub horizon: [f32; 3],
+    pub ground: [f32; 3],
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -496,5 +527,32 @@ impl Lighting {
         m.insert("light_residual".into(), Meta::Float(residual));
         m.insert("light_worst_negative_lobe".into(), Meta::Float(r.worst_negative_lobe as f64));
         m
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_surroundings_follow_the_effects() {
+        use std::f32::consts::PI;
+        let scene = Scene::default_scene();
+        let s = Settings::from_scene(&scene);
+        let all = s.surroundings();
+        // Default scene: sun 8·(1, 0.97, 0.92) at sun_z = 0.87/|(0.4, −0.3, 0.87)|, ground 0.3.
+        let sun_z = 0.87 / (0.4f32 * 0.4 + 0.3 * 0.3 + 0.87 * 0.87).sqrt();
+        let e_red = 8.0 * sun_z + 0.10 * 2.0 * PI / 3.0 + 0.30 * PI / 3.0;
+        assert!((all.ground[0] - 0.3 / PI * e_red).abs() < 1e-5, "{all:?}");
+        assert_eq!((all.zenith, all.horizon), ([0.10, 0.16, 0.32], [0.30, 0.36, 0.45]));
+        let without = |effect: &str| {
+            let mut sc = scene.clone();
+            sc.lighting.effects.retain(|e| e.name() != effect);
+            Settings::from_scene(&sc).surroundings()
+        };
+        let no_sky = without("sky");
+        assert_eq!((no_sky.zenith, no_sky.horizon), ([0.0; 3], [0.0; 3]));
+        assert!((no_sky.ground[0] - 0.3 / PI * 8.0 * sun_z).abs() < 1e-5, "{no_sky:?}");
+        assert_eq!(without("ground").ground, [0.0; 3]);
     }
 }
