@@ -26,6 +26,9 @@ pub struct Metrics {
     /// Mean of |a − b| / b over the cloud's pixels (radiance averaged over
     /// the channels).
     pub mean_relative_error_on_cloud: f64,
+    /// Structural similarity of the two pictures as the PNG shows them
+    /// (1: identical).
+    pub ssim: f64,
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -50,7 +53,7 @@ pub struct Times {
     pub cycles_path_traced: f64,
 }
 
-fn metrics(a: &Frame, b: &Frame, cloud: &[bool]) -> Result<Metrics> {
+fn metrics(a: &Frame, b: &Frame, cloud: &[bool], exposure: f32) -> Result<Metrics> {
     let d = picture::difference(a, b)?;
     let (mut sum, mut n) = (0.0f64, 0usize);
     for (i, inside) in cloud.iter().enumerate() {
@@ -66,6 +69,7 @@ fn metrics(a: &Frame, b: &Frame, cloud: &[bool]) -> Result<Metrics> {
         rmse: d.rmse,
         relative_rmse: d.relative_rmse,
         mean_relative_error_on_cloud: sum / n.max(1) as f64,
+        ssim: crate::render::ssim::ssim(a, b, exposure)?,
     })
 }
 
@@ -209,9 +213,9 @@ pub fn compare(
     let report = CompareReport {
         image: [w, h],
         cloud_pixels: cloud.iter().filter(|c| **c).count(),
-        preview_vs_path_traced: metrics(&preview, &traced, &cloud)?,
-        preview_vs_baked: metrics(&preview, &baked, &cloud)?,
-        baked_vs_path_traced: metrics(&baked, &traced, &cloud)?,
+        preview_vs_path_traced: metrics(&preview, &traced, &cloud, exposure)?,
+        preview_vs_baked: metrics(&preview, &baked, &cloud, exposure)?,
+        baked_vs_path_traced: metrics(&baked, &traced, &cloud, exposure)?,
         heat_map_scale: scale,
         seconds: Times {
             pipeline: pipeline_seconds,

@@ -17,6 +17,12 @@
 //!   normal, in the file's binary chunk; a grey material of the ground's
 //!   albedo; `extras.cumulus_terrain = true`. Read back as a terrain it
 //!   gives the same heights (the columns sit on the vertices).
+//! - **Surroundings.** The scene's `extras.cumulus_surroundings`: the sky
+//!   and ground radiance the light stage assumed and the preview's
+//!   background, which the Blender script builds as the world.
+//!
+//! [`read`] goes the other way: the camera and sun of any glTF scene (a
+//! shot exported from Blender, or this file) for a scene's `[gltf]`.
 
 use std::path::Path;
 
@@ -56,6 +62,8 @@ pub struct SceneGlb<'a> {
     /// (name, `.vdb` path) per cloud.
     pub clouds: Vec<(String, std::path::PathBuf)>,
     pub terrains: Vec<GroundMesh>,
+    /// Lambertian albedo of the ground (the terrains' material).
+    pub ground_albedo: f32,
     /// The sky and ground radiance the lighting assumed.
     pub surroundings: Surroundings,
 }
@@ -68,8 +76,6 @@ pub struct GroundMesh {
     /// centre (its z is not used: the heights are world z).
     pub voxel_size: f64,
     pub origin: [f64; 3],
-    /// Lambertian albedo of the ground.
-    pub albedo: f32,
 }
 
 /// Appends `data` to the binary chunk as a buffer view and accessor;
@@ -208,7 +214,7 @@ pub fn document(s: &SceneGlb, base: &Path) -> (Value, Vec<u8>) {
         "scene": 0,
     });
     if !meshes.is_empty() {
-        let albedo = s.terrains[0].albedo;
+        let albedo = s.ground_albedo;
         doc["meshes"] = json!(meshes);
         doc["accessors"] = json!(accessors);
         doc["bufferViews"] = json!(views);
@@ -235,7 +241,7 @@ pub fn write(path: &Path, s: &SceneGlb) -> Result<()> {
         out.extend_from_slice(data);
     };
     let total = 12 + 8 + json.len() + if bin.is_empty() { 0 } else { 8 + bin.len() };
-    anyhow::ensure!(
+    ensure!(
         total <= u32::MAX as usize,
         "{}: the scene is too big for a .glb ({total} bytes)",
         path.display()
@@ -376,6 +382,7 @@ mod tests {
             sun_irradiance: 8.0,
             clouds: vec![("a".into(), "/x/a.vdb".into())],
             terrains: vec![],
+            ground_albedo: 0.3,
             surroundings: Surroundings { zenith: [0.1; 3], horizon: [0.3; 3], ground: [0.05; 3] },
         };
         let dir = tempfile::tempdir().unwrap();
@@ -415,13 +422,8 @@ mod tests {
             sun_color: [1.0, 0.5, 0.25],
             sun_irradiance: 3.0,
             clouds: vec![],
-            terrains: vec![GroundMesh {
-                name: "terrain".into(),
-                terrain,
-                voxel_size: h,
-                origin,
-                albedo: 0.3,
-            }],
+            terrains: vec![GroundMesh { name: "terrain".into(), terrain, voxel_size: h, origin }],
+            ground_albedo: 0.3,
             surroundings: Surroundings { zenith: [0.1; 3], horizon: [0.3; 3], ground: [0.05; 3] },
         };
         let dir = tempfile::tempdir().unwrap();

@@ -457,8 +457,8 @@ fn run(cli: Cli) -> Result<()> {
                     ("Cycles baked vs path-traced", &r.baked_vs_path_traced),
                 ] {
                     println!(
-                        "{name:<30} RMSE {:.4}  relative RMSE {:.4}  mean relative error on the cloud {:.4}",
-                        m.rmse, m.relative_rmse, m.mean_relative_error_on_cloud
+                        "{name:<30} RMSE {:.4}  relative RMSE {:.4}  mean relative error on the cloud {:.4}  SSIM {:.4}",
+                        m.rmse, m.relative_rmse, m.mean_relative_error_on_cloud, m.ssim
                     );
                 }
                 let t = &r.seconds;

@@ -166,7 +166,6 @@ pub fn run(scene: &Scene, plan: Plan) -> Result<RunReport> {
                                 terrain,
                                 voxel_size: s.lattice.voxel_size,
                                 origin: s.lattice.origin,
-                                albedo: s.ground.albedo as f32,
                             });
                         }
                     }
@@ -181,6 +180,7 @@ pub fn run(scene: &Scene, plan: Plan) -> Result<RunReport> {
                             sun_irradiance: sun.intensity as f32,
                             clouds: vdbs,
                             terrains,
+                            ground_albedo: scene.ground.albedo as f32,
                             surroundings: crate::light::Settings::from_scene(scene).surroundings(),
                         },
                     )?;

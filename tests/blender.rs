@@ -533,7 +533,6 @@ fn ground_glb(
         terrain,
         voxel_size: 1000.0,
         origin: [-500.0, -500.0, 0.0],
-        albedo: 0.3,
     };
     let scene = cumulus::glb::SceneGlb {
         camera: &camera,
@@ -542,6 +541,7 @@ fn ground_glb(
         sun_irradiance: irradiance,
         clouds: vec![],
         terrains: vec![ground],
+        ground_albedo: 0.3,
         surroundings: s,
     };
     cumulus::glb::write(path, &scene).unwrap();

@@ -40,6 +40,8 @@ fn compare_writes_the_side_by_side_picture_and_its_metrics() {
             let v = m[k].as_f64().unwrap();
             assert!(v.is_finite() && v >= 0.0, "{key}.{k} = {v}");
         }
+        let ssim = m["ssim"].as_f64().unwrap();
+        assert!(ssim > -1.0 && ssim < 1.0, "{key}.ssim = {ssim}: different renders, not identical ones");
     }
     // The renders differ from each other but see the same cloud in the same
     // place: the baked Cycles render (cumulus's own light) is nearer to the

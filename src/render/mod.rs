@@ -10,6 +10,7 @@
 //! - [`reference`]: a ray-marched renderer of the same model with exact
 //!   transmittance, the brute force the Fourier renderer is measured by;
 //! - [`picture`]: frames out as tone-mapped PNG or linear EXR;
+//! - [`ssim`]: structural similarity of two frames as they are shown;
 //! - [`spectra_file`]: spectra saved and loaded (`.cuspec`);
 //! - [`command`]: the render stage of `cumulus run` and `cumulus render`.
 
@@ -21,3 +22,4 @@ pub mod picture;
 pub mod reference;
 pub mod spectra_file;
 pub mod spectrum;
+pub mod ssim;
