@@ -340,13 +340,20 @@ def evaluated_grids(obj):
     return volume.grids
 
 
+def first_node(material, idname):
+    """The material's first node of type `idname`, or None."""
+    if material is None or not material.use_nodes:
+        return None
+    return next((n for n in material.node_tree.nodes if n.bl_idname == idname), None)
+
+
 def describe(obj, meta, files, sun=None):
     """What was imported, for scripts and tests (JSON-friendly)."""
     volume = obj.data
     grids = evaluated_grids(obj)
     m = grids["density"].matrix_object
     mat = volume.materials[0]
-    pv = next((n for n in mat.node_tree.nodes if n.bl_idname == "ShaderNodeVolumePrincipled"), None)
+    pv = first_node(mat, "ShaderNodeVolumePrincipled")
     return {
         "object": obj.name,
         "files": files,
@@ -382,14 +389,15 @@ def describe_scene(camera, sun, clouds, terrains):
                    "location": list(m.translation),
                    "forward": list(m.to_3x3() @ Vector((0, 0, -1))),
                    "up": list(m.to_3x3() @ Vector((0, 1, 0)))},
-        "clouds": [c.name for c in clouds],
+        "clouds": [{"name": c.name, "node": c.parent.name,
+                    "node_matrix": [list(row) for row in c.parent.matrix_world],
+                    "index_to_object": [list(row) for row in evaluated_grids(c)["density"].matrix_object],
+                    "location": list(c.matrix_world.translation)} for c in clouds],
         "terrains": [],
     }
     for t in terrains:
         points = [t.matrix_world @ v.co for v in t.data.vertices]
-        mat = t.active_material
-        bsdf = next((n for n in mat.node_tree.nodes if n.bl_idname == "ShaderNodeBsdfDiffuse"), None) \
-            if mat and mat.use_nodes else None
+        bsdf = first_node(t.active_material, "ShaderNodeBsdfDiffuse")
         out["terrains"].append({
             "name": t.name, "vertices": len(points), "faces": len(t.data.polygons),
             "min": [min(p[i] for p in points) for i in range(3)],
@@ -405,6 +413,118 @@ def describe_scene(camera, sun, clouds, terrains):
 def describe_sun(sun):
     return {"energy": sun.data.energy, "color": list(sun.data.color),
             "travel": list(sun.matrix_world.to_3x3() @ Vector((0, 0, -1)))}
+
+
+def set_world(scene, color):
+    """A uniform world of `color` (it also lights the cloud)."""
+    world = bpy.data.worlds.new("cumulus sky")
+    world.use_nodes = True
+    world.node_tree.nodes["Background"].inputs["Color"].default_value = (*color, 1.0)
+    world.node_tree.nodes["Background"].inputs["Strength"].default_value = 1.0
+    scene.world = world
+
+
+def scene_world(scene, background=None):
+    """The world of an imported cumulus .glb: its `cumulus_surroundings` when
+    it has them (camera rays see `background`, default the preview's), else
+    a uniform `background` (default black)."""
+    s = scene.get("cumulus_surroundings")
+    if s is None:
+        set_world(scene, background or [0.0, 0.0, 0.0])
+    else:
+        set_surroundings(scene, list(s["zenith"]), list(s["horizon"]), list(s["ground"]),
+                         background or list(s["background"]))
+
+
+def set_surroundings(scene, zenith, horizon, ground, background):
+    """cumulus's light around the clouds as the world: towards ω above the
+    horizon `zenith·ω_z + horizon·(1 − ω_z)`, below it the ground's uniform
+    radiance; camera rays see `background`, as the preview does."""
+    world = bpy.data.worlds.new("cumulus surroundings")
+    world.use_nodes = True
+    nodes, links = world.node_tree.nodes, world.node_tree.links
+    direction = nodes.new("ShaderNodeSeparateXYZ")
+    links.new(nodes.new("ShaderNodeTexCoord").outputs["Generated"], direction.inputs[0])
+    sky = nodes.new("ShaderNodeMixRGB")
+    links.new(direction.outputs["Z"], sky.inputs["Fac"])
+    sky.inputs["Color1"].default_value = (*horizon, 1.0)
+    sky.inputs["Color2"].default_value = (*zenith, 1.0)
+    above = nodes.new("ShaderNodeMath")
+    above.operation = "GREATER_THAN"
+    above.inputs[1].default_value = 0.0
+    links.new(direction.outputs["Z"], above.inputs[0])
+    env = nodes.new("ShaderNodeMixRGB")
+    links.new(above.outputs[0], env.inputs["Fac"])
+    env.inputs["Color1"].default_value = (*ground, 1.0)
+    links.new(sky.outputs[0], env.inputs["Color2"])
+    seen = nodes.new("ShaderNodeMixRGB")
+    links.new(nodes.new("ShaderNodeLightPath").outputs["Is Camera Ray"], seen.inputs["Fac"])
+    links.new(env.outputs[0], seen.inputs["Color1"])
+    seen.inputs["Color2"].default_value = (*background, 1.0)
+    links.new(seen.outputs[0], nodes["Background"].inputs["Color"])
+    nodes["Background"].inputs["Strength"].default_value = 1.0
+    scene.world = world
+
+
+def ground_material(color):
+    """Lambertian, as cumulus's ground is."""
+    mat = bpy.data.materials.new("cumulus ground")
+    mat.use_nodes = True
+    nodes = mat.node_tree.nodes
+    nodes.clear()
+    bsdf = nodes.new("ShaderNodeBsdfDiffuse")
+    bsdf.inputs["Color"].default_value = (*color, 1.0)
+    mat.node_tree.links.new(bsdf.outputs[0], nodes.new("ShaderNodeOutputMaterial").inputs["Surface"])
+    return mat
+
+
+def import_scene_gltf(path, material="physical", without_terrain=False):
+    """A cumulus scene (.glb) through Blender's bundled glTF importer: the
+    preview's camera becomes the scene camera, the sun arrives with
+    strength = cumulus's irradiance (the file holds it ×683 lux, which the
+    importer's default SPEC mode divides back), every node naming a
+    `cumulus_vdb` is imported as a cloud, and the terrain meshes (marked
+    `cumulus_terrain`) get a Lambertian material of the glTF's ground colour,
+    or are left out with `without_terrain`. The scene's
+    `cumulus_surroundings` (sky, ground, background) become scene custom
+    properties. Returns (camera, sun, clouds, terrains)."""
+    if not os.path.isfile(path):
+        raise CumulusError("%s: no such file" % path)
+    # SMOOTH shading: the terrain is a smooth surface, and the default
+    # (NORMALS) path of Blender 3.4's importer uses np.bool, which Debian's
+    # numpy 1.24 no longer has.
+    if bpy.ops.import_scene.gltf(filepath=path, convert_lighting_mode="SPEC",
+                                 import_shading="SMOOTH") != {"FINISHED"}:
+        raise CumulusError("%s: Blender's glTF importer failed" % path)
+    scene = bpy.context.scene
+    cameras = [o for o in scene.objects if o.type == "CAMERA"]
+    suns = [o for o in scene.objects if o.type == "LIGHT" and o.data.type == "SUN"]
+    if not cameras:
+        raise CumulusError("%s: no camera in the scene" % path)
+    scene.camera = cameras[0]
+    view = cameras[0].matrix_world.to_3x3() @ Vector((0.0, 0.0, -1.0))
+    clouds = []
+    for o in list(scene.objects):
+        vdb = o.get("cumulus_vdb")
+        if vdb:
+            full = vdb if os.path.isabs(vdb) else os.path.join(os.path.dirname(os.path.abspath(path)), vdb)
+            cloud = import_cloud(full, material=material, view=view)[0]
+            # Under its node (whose transform is the grid's index → world
+            # map), keeping the placement the .vdb gives it.
+            cloud.parent = o
+            cloud.matrix_parent_inverse = o.matrix_world.inverted()
+            clouds.append(cloud)
+    terrains = [o for o in scene.objects if o.type == "MESH" and o.get("cumulus_terrain")]
+    if without_terrain:
+        for t in terrains:
+            bpy.data.objects.remove(t)
+        terrains = []
+    for t in terrains:
+        bsdf = first_node(t.active_material, "ShaderNodeBsdfPrincipled")
+        color = list(bsdf.inputs["Base Color"].default_value)[:3] if bsdf else [0.8, 0.8, 0.8]
+        t.data.materials.clear()
+        t.data.materials.append(ground_material(color))
+    return cameras[0], (suns[0] if suns else None), clouds, terrains
 
 
 # ---------------------------------------------------------------- operator
@@ -528,69 +648,6 @@ def numbers(text, count, option):
     return values
 
 
-def set_world(scene, color):
-    """A uniform world of `color` (it also lights the cloud)."""
-    world = bpy.data.worlds.new("cumulus sky")
-    world.use_nodes = True
-    world.node_tree.nodes["Background"].inputs["Color"].default_value = (*color, 1.0)
-    world.node_tree.nodes["Background"].inputs["Strength"].default_value = 1.0
-    scene.world = world
-
-
-def scene_world(scene, background=None):
-    """The world of an imported cumulus .glb: its `cumulus_surroundings` when
-    it has them (camera rays see `background`, default the preview's), else
-    a uniform `background` (default black)."""
-    s = scene.get("cumulus_surroundings")
-    if s is None:
-        set_world(scene, background or [0.0, 0.0, 0.0])
-    else:
-        set_surroundings(scene, list(s["zenith"]), list(s["horizon"]), list(s["ground"]),
-                         background or list(s["background"]))
-
-
-def set_surroundings(scene, zenith, horizon, ground, background):
-    """cumulus's light around the clouds as the world: towards ω above the
-    horizon `zenith·ω_z + horizon·(1 − ω_z)`, below it the ground's uniform
-    radiance; camera rays see `background`, as the preview does."""
-    world = bpy.data.worlds.new("cumulus surroundings")
-    world.use_nodes = True
-    nodes, links = world.node_tree.nodes, world.node_tree.links
-    direction = nodes.new("ShaderNodeSeparateXYZ")
-    links.new(nodes.new("ShaderNodeTexCoord").outputs["Generated"], direction.inputs[0])
-    sky = nodes.new("ShaderNodeMixRGB")
-    links.new(direction.outputs["Z"], sky.inputs["Fac"])
-    sky.inputs["Color1"].default_value = (*horizon, 1.0)
-    sky.inputs["Color2"].default_value = (*zenith, 1.0)
-    above = nodes.new("ShaderNodeMath")
-    above.operation = "GREATER_THAN"
-    above.inputs[1].default_value = 0.0
-    links.new(direction.outputs["Z"], above.inputs[0])
-    env = nodes.new("ShaderNodeMixRGB")
-    links.new(above.outputs[0], env.inputs["Fac"])
-    env.inputs["Color1"].default_value = (*ground, 1.0)
-    links.new(sky.outputs[0], env.inputs["Color2"])
-    seen = nodes.new("ShaderNodeMixRGB")
-    links.new(nodes.new("ShaderNodeLightPath").outputs["Is Camera Ray"], seen.inputs["Fac"])
-    links.new(env.outputs[0], seen.inputs["Color1"])
-    seen.inputs["Color2"].default_value = (*background, 1.0)
-    links.new(seen.outputs[0], nodes["Background"].inputs["Color"])
-    nodes["Background"].inputs["Strength"].default_value = 1.0
-    scene.world = world
-
-
-def ground_material(color):
-    """Lambertian, as cumulus's ground is."""
-    mat = bpy.data.materials.new("cumulus ground")
-    mat.use_nodes = True
-    nodes = mat.node_tree.nodes
-    nodes.clear()
-    bsdf = nodes.new("ShaderNodeBsdfDiffuse")
-    bsdf.inputs["Color"].default_value = (*color, 1.0)
-    mat.node_tree.links.new(bsdf.outputs[0], nodes.new("ShaderNodeOutputMaterial").inputs["Surface"])
-    return mat
-
-
 def frame_camera(scene, obj, direction, margin=1.1):
     """An orthographic camera looking along `direction` at the cloud's box,
     wide enough for its projection."""
@@ -614,52 +671,6 @@ def frame_camera(scene, obj, direction, margin=1.1):
     scene.collection.objects.link(cam)
     scene.camera = cam
     return cam
-
-
-def import_scene_gltf(path, material="physical", without_terrain=False):
-    """A cumulus scene (.glb) through Blender's bundled glTF importer: the
-    preview's camera becomes the scene camera, the sun arrives with
-    strength = cumulus's irradiance (the file holds it ×683 lux, which the
-    importer's default SPEC mode divides back), every node naming a
-    `cumulus_vdb` is imported as a cloud, and the terrain meshes (marked
-    `cumulus_terrain`) get a Lambertian material of the glTF's ground colour,
-    or are left out with `without_terrain`. The scene's
-    `cumulus_surroundings` (sky, ground, background) become scene custom
-    properties. Returns (camera, sun, clouds, terrains)."""
-    if not os.path.isfile(path):
-        raise CumulusError("%s: no such file" % path)
-    # SMOOTH shading: the terrain is a smooth surface, and the default
-    # (NORMALS) path of Blender 3.4's importer uses np.bool, which Debian's
-    # numpy 1.24 no longer has.
-    if bpy.ops.import_scene.gltf(filepath=path, convert_lighting_mode="SPEC",
-                                 import_shading="SMOOTH") != {"FINISHED"}:
-        raise CumulusError("%s: Blender's glTF importer failed" % path)
-    scene = bpy.context.scene
-    cameras = [o for o in scene.objects if o.type == "CAMERA"]
-    suns = [o for o in scene.objects if o.type == "LIGHT" and o.data.type == "SUN"]
-    if not cameras:
-        raise CumulusError("%s: no camera in the scene" % path)
-    scene.camera = cameras[0]
-    view = cameras[0].matrix_world.to_3x3() @ Vector((0.0, 0.0, -1.0))
-    clouds = []
-    for o in list(scene.objects):
-        vdb = o.get("cumulus_vdb")
-        if vdb:
-            full = vdb if os.path.isabs(vdb) else os.path.join(os.path.dirname(os.path.abspath(path)), vdb)
-            clouds.append(import_cloud(full, material=material, view=view)[0])
-    terrains = [o for o in scene.objects if o.type == "MESH" and o.get("cumulus_terrain")]
-    if without_terrain:
-        for t in terrains:
-            bpy.data.objects.remove(t)
-        terrains = []
-    for t in terrains:
-        glb_material = t.active_material
-        bsdf = next((n for n in glb_material.node_tree.nodes if n.bl_idname == "ShaderNodeBsdfPrincipled"), None) \
-            if glb_material and glb_material.use_nodes else None
-        color = list(bsdf.inputs["Base Color"].default_value)[:3] if bsdf else [0.8, 0.8, 0.8]
-        t.data.materials.clear()
-        t.data.materials.append(ground_material(color))
-    return cameras[0], (suns[0] if suns else None), clouds, terrains
 
 
 def render_still(path, size):

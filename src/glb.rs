@@ -10,8 +10,12 @@
 //!   Blender's terms), so the file holds E·683 lm/W, which Blender's
 //!   importer turns back into a sun of strength E in its default `SPEC`
 //!   lighting mode (`COMPAT` and `RAW` would read 683·E).
-//! - **Clouds.** One node each; its `.vdb` (which carries its own transform)
-//!   is named in the node's `extras` as `cumulus_vdb`, relative to the `.glb`.
+//! - **Clouds.** One node each, whose transform is the grid's index → world
+//!   map (translation: voxel (0, 0, 0)'s centre; scale: the voxel size; in
+//!   the node's Y-up frame index (i, j, k) is the point (i, k, −j), as for
+//!   world points), so a tool that reads volumes in index space places them
+//!   from the node. Its `.vdb` is named in the node's `extras` as
+//!   `cumulus_vdb`, relative to the `.glb`.
 //! - **Terrain.** The ground the simulation heated, one mesh per lattice: a
 //!   vertex on every column centre at the terrain's height, with its
 //!   normal, in the file's binary chunk; a grey material of the ground's
@@ -59,13 +63,21 @@ pub struct SceneGlb<'a> {
     /// Linear RGB of the sun, and its irradiance.
     pub sun_color: [f32; 3],
     pub sun_irradiance: f32,
-    /// (name, `.vdb` path) per cloud.
-    pub clouds: Vec<(String, std::path::PathBuf)>,
+    pub clouds: Vec<GlbCloud>,
     pub terrains: Vec<GroundMesh>,
     /// Lambertian albedo of the ground (the terrains' material).
     pub ground_albedo: f32,
     /// The sky and ground radiance the lighting assumed.
     pub surroundings: Surroundings,
+}
+
+/// A cloud's `.vdb` and its grid's placement.
+pub struct GlbCloud {
+    pub name: String,
+    pub vdb: std::path::PathBuf,
+    /// World position of voxel (0, 0, 0)'s centre, and the voxel size.
+    pub origin: [f64; 3],
+    pub voxel_size: f64,
 }
 
 /// A terrain and where its columns are.
@@ -174,9 +186,14 @@ pub fn document(s: &SceneGlb, base: &Path) -> (Value, Vec<u8>) {
             "extensions": {"KHR_lights_punctual": {"light": 0}},
         }),
     ];
-    for (name, path) in &s.clouds {
-        let rel = path.strip_prefix(base).unwrap_or(path);
-        nodes.push(json!({"name": name, "extras": {"cumulus_vdb": rel.to_string_lossy()}}));
+    for c in &s.clouds {
+        let rel = c.vdb.strip_prefix(base).unwrap_or(&c.vdb);
+        nodes.push(json!({
+            "name": c.name,
+            "translation": to_gltf(Vec3::from_array(c.origin.map(|x| x as f32))).to_array(),
+            "scale": Vec3::splat(c.voxel_size as f32).to_array(),
+            "extras": {"cumulus_vdb": rel.to_string_lossy()},
+        }));
     }
     let (mut bin, mut views, mut accessors, mut meshes) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     for t in &s.terrains {
@@ -380,7 +397,12 @@ mod tests {
             sun_direction: Vec3::new(0.4, -0.3, 0.87),
             sun_color: [1.0, 0.9, 0.8],
             sun_irradiance: 8.0,
-            clouds: vec![("a".into(), "/x/a.vdb".into())],
+            clouds: vec![GlbCloud {
+                name: "a".into(),
+                vdb: "/x/a.vdb".into(),
+                origin: [100.0, -200.0, 25.0],
+                voxel_size: 50.0,
+            }],
             terrains: vec![],
             ground_albedo: 0.3,
             surroundings: Surroundings { zenith: [0.1; 3], horizon: [0.3; 3], ground: [0.05; 3] },
@@ -407,6 +429,12 @@ mod tests {
         assert!((travel + to_gltf(s.sun_direction.normalize())).length() < 1e-5);
         let cloud = g.nodes().find(|n| n.name() == Some("a")).unwrap();
         assert_eq!(cloud.extras().as_ref().unwrap().get(), r#"{"cumulus_vdb":"/x/a.vdb"}"#);
+        // The node maps index (i, j, k) to the world point origin + h·(i, j, k).
+        let m = glam::Mat4::from_cols_array_2d(&cloud.transform().matrix());
+        for ijk in [Vec3::ZERO, Vec3::X, Vec3::Y, Vec3::Z, Vec3::new(3.0, -2.0, 5.0)] {
+            let want = to_gltf(Vec3::new(100.0, -200.0, 25.0) + 50.0 * ijk);
+            assert!((m.transform_point3(to_gltf(ijk)) - want).length() < 1e-3, "index {ijk}");
+        }
     }
 
     #[test]

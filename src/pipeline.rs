@@ -142,8 +142,13 @@ pub fn run(scene: &Scene, plan: Plan) -> Result<RunReport> {
                 let mut vdbs = Vec::new();
                 for (name, products) in &clouds {
                     let written = export(scene, name.as_deref(), products, None)?;
-                    if let Some(first) = written.first() {
-                        vdbs.push((name.clone().unwrap_or_else(|| scene.name.clone()), first.clone()));
+                    if let (Some(vdb), Some(d)) = (written.first(), &products.density) {
+                        vdbs.push(crate::glb::GlbCloud {
+                            name: name.clone().unwrap_or_else(|| scene.name.clone()),
+                            vdb: vdb.clone(),
+                            origin: d.origin(),
+                            voxel_size: d.voxel_size(),
+                        });
                     }
                     outputs.extend(written);
                 }

@@ -271,6 +271,23 @@ fn the_scene_gltf_brings_the_preview_camera_and_the_sun_into_blender() {
     let towards = glam::Vec3::new(0.4, -0.3, 0.87).normalize();
     assert!((travel + towards).length() < 1e-4, "sunlight travels along {travel}");
     assert_eq!(r["clouds"].as_array().unwrap().len(), 1);
+    // The cloud's node carries the grid's index → world map: Blender's
+    // reading of the .vdb's own transform (OpenVDB inside Blender) agrees.
+    let c = &r["clouds"][0];
+    for row in 0..4 {
+        for col in 0..4 {
+            let (node, grid) = (
+                c["node_matrix"][row][col].as_f64().unwrap(),
+                c["index_to_object"][row][col].as_f64().unwrap(),
+            );
+            assert!((node - grid).abs() < 1e-3, "row {row} col {col}: node {node}, grid {grid}\n{c}");
+        }
+    }
+    // Parented under its node, the volume keeps its half-voxel place.
+    let h = sc.lattice.voxel_size;
+    for axis in 0..3 {
+        assert!((c["location"][axis].as_f64().unwrap() + h / 2.0).abs() < 1e-3, "{c}");
+    }
 }
 
 /// Blender builds a shot (an orthographic camera, a sun of strength 5 and
