@@ -77,25 +77,49 @@ fn mean(p: [f32; 3]) -> f64 {
     (p[0] as f64 + p[1] as f64 + p[2] as f64) / 3.0
 }
 
-/// Runs the Blender script; a failure's error holds the end of its log.
-fn blender(exe: &Path, script: &Path, args: &[String]) -> Result<f64> {
+/// Runs the Blender script with a progress bar of Cycles' samples (on a
+/// terminal); a failure's error holds the end of its log.
+fn blender(exe: &Path, script: &Path, args: &[String], what: &str, samples: usize) -> Result<f64> {
+    use std::io::{BufRead, BufReader, Read};
     let start = Instant::now();
-    let out = Command::new(exe)
+    let mut child = Command::new(exe)
         .args(["-b", "--factory-startup", "--python"])
         .arg(script)
         .arg("--")
         .args(args)
-        .output()
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
         .map_err(|e| {
             anyhow::anyhow!(
                 "cannot run Blender as '{}': {e}; install it (apt-get install blender) or pass --blender PATH",
                 exe.display()
             )
         })?;
-    if !out.status.success() {
-        let log = String::from_utf8_lossy(&out.stdout).into_owned() + &String::from_utf8_lossy(&out.stderr);
-        let tail: Vec<&str> = log.lines().rev().take(25).collect::<Vec<_>>().into_iter().rev().collect();
-        bail!("Blender failed ({}); the end of its log:\n{}", out.status, tail.join("\n"));
+    let mut stderr = child.stderr.take().expect("piped");
+    let errors = std::thread::spawn(move || {
+        let mut text = String::new();
+        stderr.read_to_string(&mut text).map(|_| text)
+    });
+    let bar = crate::progress::bar(samples as u64, what);
+    let mut log = Vec::new();
+    for line in BufReader::new(child.stdout.take().expect("piped")).lines() {
+        let line = line.context("reading Blender's output")?;
+        // Cycles reports "... | Sample 12/32".
+        if let Some(at) = line.rfind("Sample ") {
+            if let Some(Ok(n)) = line[at + 7..].split('/').next().map(str::parse) {
+                bar.set_position(n);
+            }
+        }
+        log.push(line);
+    }
+    bar.finish_and_clear();
+    let status = child.wait().context("waiting for Blender")?;
+    let errors = errors.join().expect("stderr reader").context("reading Blender's errors")?;
+    if !status.success() {
+        log.extend(errors.lines().map(str::to_string));
+        let tail = &log[log.len().saturating_sub(25)..];
+        bail!("Blender failed ({status}); the end of its log:\n{}", tail.join("\n"));
     }
     Ok(start.elapsed().as_secs_f64())
 }
@@ -164,8 +188,9 @@ pub fn compare(
         .iter()
         .map(|s| s.to_string())
         .collect();
-        times[i] =
-            blender(blender_exe, script, &args).with_context(|| format!("the Cycles render ({material})"))?;
+        let what = if *material == "baked" { "Cycles baked" } else { "path-traced" };
+        times[i] = blender(blender_exe, script, &args, what, samples)
+            .with_context(|| format!("the Cycles render ({material})"))?;
     }
     let preview = picture::read_exr(&out_dir.join("preview.exr"))?;
     let baked = picture::read_exr(&out_dir.join("cycles_baked.exr"))?;

@@ -67,3 +67,23 @@ fn compare_without_blender_says_so() {
     assert_clean_failure(&o, &["/nonexistent/blender", "--blender"]);
     assert!(!out.join("compare.png").exists());
 }
+
+#[test]
+fn a_failing_blender_script_brings_its_log_into_the_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = small_scene(dir.path());
+    let script = dir.path().join("broken.py");
+    std::fs::write(&script, "import sys\nprint('the script reached line 2', file=sys.stderr)\nsys.exit(3)\n")
+        .unwrap();
+    let out = dir.path().join("cmp");
+    let o = cumulus(&[
+        "compare",
+        scene.to_str().unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+        "--script",
+        script.to_str().unwrap(),
+    ]);
+    assert_clean_failure(&o, &["Blender failed", "the script reached line 2", "Cycles render (baked)"]);
+    assert!(!out.join("compare.png").exists());
+}
