@@ -21,6 +21,14 @@ fn blender(args: &[&str]) -> Output {
         .expect("blender must be installed (apt-get install blender)")
 }
 
+/// Runs the script with `--report` and returns what it reports.
+fn blender_report(dir: &Path, args: &[&str]) -> serde_json::Value {
+    let report = dir.join("report.json");
+    let o = blender(&[args, &["--report", report.to_str().unwrap()]].concat());
+    assert!(o.status.success(), "{}", stderr(&o));
+    serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap()
+}
+
 fn write(path: &Path, grids: Vec<NamedGrid>, meta: Metadata) {
     vdb::write(path, &grids, &meta, &WriteOptions::default()).unwrap();
 }
@@ -43,10 +51,7 @@ fn import_places_the_grids_and_reproduces_the_medium() {
         vec![NamedGrid::fog("density", density), NamedGrid::fog("sh_0", sh)],
         medium_meta(0.85, 0.6),
     );
-    let report = dir.path().join("report.json");
-    let o = blender(&[path.to_str().unwrap(), "--report", report.to_str().unwrap()]);
-    assert!(o.status.success(), "{}", stderr(&o));
-    let r: serde_json::Value = serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();
+    let r = blender_report(dir.path(), &[path.to_str().unwrap()]);
     assert_eq!(r["grids"], serde_json::json!(["density", "sh_0"]));
     for (a, h) in r["voxel_size"].as_array().unwrap().iter().zip([0.5; 3]) {
         assert!((a.as_f64().unwrap() - h).abs() < 1e-6, "voxel size {a}");
@@ -113,11 +118,8 @@ fn a_numbered_sequence_imports_as_an_animation() {
             medium_meta(0.9, 0.5),
         );
     }
-    let report = dir.path().join("r.json");
     let first = dir.path().join("cloud_0001.vdb");
-    let o = blender(&[first.to_str().unwrap(), "--sequence", "--report", report.to_str().unwrap()]);
-    assert!(o.status.success(), "{}", stderr(&o));
-    let r: serde_json::Value = serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();
+    let r = blender_report(dir.path(), &[first.to_str().unwrap(), "--sequence"]);
     assert_eq!(r["is_sequence"], true);
     assert_eq!(r["frame_duration"], 3);
     assert_eq!(r["files"].as_array().unwrap().len(), 3);
@@ -238,21 +240,11 @@ fn the_scene_gltf_brings_the_preview_camera_and_the_sun_into_blender() {
     let o = common::cumulus(&["run", scene.to_str().unwrap()]);
     assert!(o.status.success(), "{}", stderr(&o));
     let glb = dir.path().join("cumulus_default.glb");
-    let report = dir.path().join("r.json");
-    let o = blender(&[glb.to_str().unwrap(), "--report", report.to_str().unwrap()]);
-    assert!(o.status.success(), "{}", stderr(&o));
-    let r: serde_json::Value = serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();
-    let v = |x: &serde_json::Value| {
-        glam::Vec3::new(
-            x[0].as_f64().unwrap() as f32,
-            x[1].as_f64().unwrap() as f32,
-            x[2].as_f64().unwrap() as f32,
-        )
-    };
-    let forward = v(&r["camera"]["forward"]);
-    let want = glam::Vec3::new(0.3, 1.0, -0.2).normalize();
+    let r = blender_report(dir.path(), &[glb.to_str().unwrap()]);
+    let forward = vec3(&r["camera"]["forward"]);
+    let want = glam::DVec3::new(0.3, 1.0, -0.2).normalize();
     assert!((forward - want).length() < 1e-4, "camera looks along {forward}, the preview along {want}");
-    assert!(v(&r["camera"]["up"]).z > 0.9);
+    assert!(vec3(&r["camera"]["up"]).z > 0.9);
     assert_eq!(r["camera"]["type"], "ORTHO");
     // The preview's view width (2·xmag, landscape) is Blender's ortho scale.
     let g = gltf::Gltf::open(&glb).unwrap();
@@ -267,8 +259,8 @@ fn the_scene_gltf_brings_the_preview_camera_and_the_sun_into_blender() {
         "sun strength {energy} vs irradiance {}",
         sc.sun.intensity
     );
-    let travel = v(&r["sun"]["travel"]);
-    let towards = glam::Vec3::new(0.4, -0.3, 0.87).normalize();
+    let travel = vec3(&r["sun"]["travel"]);
+    let towards = glam::DVec3::new(0.4, -0.3, 0.87).normalize();
     assert!((travel + towards).length() < 1e-4, "sunlight travels along {travel}");
     assert_eq!(r["clouds"].as_array().unwrap().len(), 1);
     // The cloud's node carries the grid's index → world map: Blender's
@@ -413,11 +405,8 @@ fn a_shot_exported_from_blender_gives_cumulus_its_camera_sun_and_terrain_and_goe
     // sun and the terrain mesh, and Blender's importer sees what it exported.
     let o = common::cumulus(&["run", dir.path().join("ortho.toml").to_str().unwrap()]);
     assert!(o.status.success(), "{}", stderr(&o));
-    let report = dir.path().join("r.json");
     let glb = dir.path().join("cumulus_default.glb");
-    let o = blender(&[glb.to_str().unwrap(), "--report", report.to_str().unwrap()]);
-    assert!(o.status.success(), "{}", stderr(&o));
-    let r: serde_json::Value = serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();
+    let r = blender_report(dir.path(), &[glb.to_str().unwrap()]);
     close(vec3(&r["camera"]["forward"]), forward, "camera forward after the round trip");
     close(vec3(&r["camera"]["up"]), up, "camera up after the round trip");
     let scale = r["camera"]["ortho_scale"].as_f64().unwrap();
@@ -441,9 +430,7 @@ fn a_shot_exported_from_blender_gives_cumulus_its_camera_sun_and_terrain_and_goe
             "ground colour {t}"
         );
     }
-    let o = blender(&[glb.to_str().unwrap(), "--report", report.to_str().unwrap(), "--without-terrain"]);
-    assert!(o.status.success(), "{}", stderr(&o));
-    let r: serde_json::Value = serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();
+    let r = blender_report(dir.path(), &[glb.to_str().unwrap(), "--without-terrain"]);
     assert_eq!(r["terrains"], serde_json::json!([]), "--without-terrain leaves it out");
 }
 
@@ -457,10 +444,7 @@ fn a_vdb_files_sun_shines_away_from_its_direction_with_its_irradiance() {
     meta.insert("sun_direction".into(), Meta::Vec3(towards.to_array()));
     meta.insert("sun_color".into(), Meta::Vec3([8.0, 7.76, 7.36]));
     write(&path, vec![NamedGrid::fog("density", density)], meta);
-    let report = dir.path().join("r.json");
-    let o = blender(&[path.to_str().unwrap(), "--report", report.to_str().unwrap()]);
-    assert!(o.status.success(), "{}", stderr(&o));
-    let r: serde_json::Value = serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();
+    let r = blender_report(dir.path(), &[path.to_str().unwrap()]);
     let sun = &r["sun"];
     let travel = vec3(&sun["travel"]);
     assert!((travel + towards.normalize()).length() < 1e-5, "sunlight travels along {travel}");
