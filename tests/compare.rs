@@ -5,27 +5,19 @@ mod common;
 
 use common::{assert_clean_failure, cumulus, stderr, stdout};
 
-fn small_scene(dir: &std::path::Path) -> std::path::PathBuf {
+/// `cumulus compare` of a small scene into `DIR/cmp`, with `extra` options.
+fn compare(dir: &std::path::Path, extra: &[&str]) -> (std::process::Output, std::path::PathBuf) {
     let text = common::small_default_scene([24, 24, 12], 250.0, 40, 2, [32, 16]);
-    let path = dir.join("scene.toml");
-    std::fs::write(&path, text).unwrap();
-    path
+    let (scene, out) = (dir.join("scene.toml"), dir.join("cmp"));
+    std::fs::write(&scene, text).unwrap();
+    let args = [&["compare", scene.to_str().unwrap(), "-o", out.to_str().unwrap()], extra].concat();
+    (cumulus(&args), out)
 }
 
 #[test]
 fn compare_writes_the_side_by_side_picture_and_its_metrics() {
     let dir = tempfile::tempdir().unwrap();
-    let scene = small_scene(dir.path());
-    let out = dir.path().join("cmp");
-    let o = cumulus(&[
-        "compare",
-        scene.to_str().unwrap(),
-        "-o",
-        out.to_str().unwrap(),
-        "--samples",
-        "8",
-        "--json",
-    ]);
+    let (o, out) = compare(dir.path(), &["--samples", "8", "--json"]);
     assert!(o.status.success(), "{}", stderr(&o));
     let r: serde_json::Value = serde_json::from_str(&stdout(&o)).unwrap();
     println!("{}", serde_json::to_string_pretty(&r).unwrap());
@@ -54,16 +46,7 @@ fn compare_writes_the_side_by_side_picture_and_its_metrics() {
 #[test]
 fn compare_without_blender_says_so() {
     let dir = tempfile::tempdir().unwrap();
-    let scene = small_scene(dir.path());
-    let out = dir.path().join("cmp");
-    let o = cumulus(&[
-        "compare",
-        scene.to_str().unwrap(),
-        "-o",
-        out.to_str().unwrap(),
-        "--blender",
-        "/nonexistent/blender",
-    ]);
+    let (o, out) = compare(dir.path(), &["--blender", "/nonexistent/blender"]);
     assert_clean_failure(&o, &["/nonexistent/blender", "--blender"]);
     assert!(!out.join("compare.png").exists());
 }
@@ -71,19 +54,10 @@ fn compare_without_blender_says_so() {
 #[test]
 fn a_failing_blender_script_brings_its_log_into_the_error() {
     let dir = tempfile::tempdir().unwrap();
-    let scene = small_scene(dir.path());
     let script = dir.path().join("broken.py");
     std::fs::write(&script, "import sys\nprint('the script reached line 2', file=sys.stderr)\nsys.exit(3)\n")
         .unwrap();
-    let out = dir.path().join("cmp");
-    let o = cumulus(&[
-        "compare",
-        scene.to_str().unwrap(),
-        "-o",
-        out.to_str().unwrap(),
-        "--script",
-        script.to_str().unwrap(),
-    ]);
+    let (o, out) = compare(dir.path(), &["--script", script.to_str().unwrap()]);
     assert_clean_failure(&o, &["Blender failed", "the script reached line 2", "Cycles render (baked)"]);
     assert!(!out.join("compare.png").exists());
 }
