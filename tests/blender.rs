@@ -29,6 +29,14 @@ fn blender_report(dir: &Path, args: &[&str]) -> serde_json::Value {
     serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap()
 }
 
+/// Renders `input` with `options` to a 16×16 EXR at `out` and reads it back.
+fn render16(input: &Path, options: &[&str], out: &Path, samples: &str) -> picture::Frame {
+    let render = ["--render", out.to_str().unwrap(), "--size", "16x16", "--samples", samples];
+    let o = blender(&[&[input.to_str().unwrap()], options, &render].concat());
+    assert!(o.status.success(), "{}", stderr(&o));
+    picture::read_exr(out).unwrap()
+}
+
 fn write(path: &Path, grids: Vec<NamedGrid>, meta: Metadata) {
     vdb::write(path, &grids, &meta, &WriteOptions::default()).unwrap();
 }
@@ -82,23 +90,7 @@ fn cycles_transmittance_through_a_slab_is_exp_of_minus_tau() {
     let slab = ScalarGrid::from_vec(n, 0.25, [0.0; 3], vec![0.25; 12 * 12 * 16]).unwrap();
     write(&path, vec![NamedGrid::fog("density", slab)], medium_meta(0.0, 0.0));
     let out = dir.path().join("slab.exr");
-    let o = blender(&[
-        path.to_str().unwrap(),
-        "--view",
-        "0,0,-1",
-        "--background",
-        "1,1,1",
-        "--render",
-        out.to_str().unwrap(),
-        "--size",
-        "16x16",
-        "--samples",
-        "16",
-        "--bounces",
-        "0",
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
-    let frame = picture::read_exr(&out).unwrap();
+    let frame = render16(&path, &["--view", "0,0,-1", "--background", "1,1,1", "--bounces", "0"], &out, "16");
     let centre = frame.rgb[8 + 16 * 8];
     let want = (-1.0f32).exp();
     println!("Cycles through τ = 1: {centre:?}, exp(−1) = {want:.4}");
@@ -183,22 +175,8 @@ fn the_baked_material_emits_cumulus_light_towards_the_camera() {
     write(&path, grids, meta);
     let view = glam::Vec3::new(0.3, -0.2, -1.0).normalize();
     let out = dir.path().join("baked.exr");
-    let o = blender(&[
-        path.to_str().unwrap(),
-        "--material",
-        "baked",
-        "--view",
-        &format!("{},{},{}", view.x, view.y, view.z),
-        "--render",
-        out.to_str().unwrap(),
-        "--size",
-        "16x16",
-        "--samples",
-        "16",
-        "--bounces",
-        "0",
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    let view_arg = format!("{},{},{}", view.x, view.y, view.z);
+    let frame = render16(&path, &["--material", "baked", "--view", &view_arg, "--bounces", "0"], &out, "16");
     let mut y = [0.0f32; 4];
     cumulus::light::sh::eval(2, view, &mut y);
     let j: f32 =
@@ -217,7 +195,6 @@ fn the_baked_material_emits_cumulus_light_towards_the_camera() {
         light += (albedo * j) as f64 * sigma as f64 * r * r * (-tau).exp() * ds;
         tau += sigma as f64 * r * ds;
     }
-    let frame = picture::read_exr(&out).unwrap();
     let got = frame.rgb[8 + 16 * 8];
     for c in 0..3 {
         let want = (light * color[c] as f64) as f32;
@@ -548,8 +525,7 @@ fn ground_glb(
     cumulus::glb::write(path, &scene).unwrap();
 }
 
-fn mean_pixel(path: &Path) -> [f64; 3] {
-    let f = picture::read_exr(path).unwrap();
+fn mean_pixel(f: &picture::Frame) -> [f64; 3] {
     let mut m = [0.0f64; 3];
     for px in &f.rgb {
         for c in 0..3 {
@@ -577,17 +553,7 @@ fn cycles_lights_the_ground_with_the_sun_sky_and_ground_light_cumulus_assumes() 
         let glb = dir.path().join(format!("{name}.glb"));
         ground_glb(&glb, look, sun, irradiance, s);
         let exr = dir.path().join(format!("{name}.exr"));
-        let o = blender(&[
-            glb.to_str().unwrap(),
-            "--render",
-            exr.to_str().unwrap(),
-            "--size",
-            "16x16",
-            "--samples",
-            "64",
-        ]);
-        assert!(o.status.success(), "{}", stderr(&o));
-        let got = mean_pixel(&exr);
+        let got = mean_pixel(&render16(&glb, &[], &exr, "64"));
         for c in 0..3 {
             use std::f64::consts::PI;
             let want = if name == "above" {
