@@ -3,17 +3,12 @@
 #include "cumulus/cpp/vdb_bridge.h"
 
 #include <cmath>
-#include <limits>
 #include <mutex>
-#include <thread>
+#include <limits>
 #include <sstream>
 #include <stdexcept>
 
-#include <sys/resource.h>
-#include <unistd.h>
 
-#include <filesystem>
-#include <fstream>
 
 #include <openvdb/io/File.h>
 #include <openvdb/tools/Dense.h>
@@ -37,63 +32,11 @@ void init_once() {
 
 std::string to_std(rust::Str s) { return std::string(s.data(), s.size()); }
 
-// A damaged file can make OpenVDB allocate whatever a corrupted size field
-// says; with no swap the kernel then kills the process. While a read is in
-// progress the address space is capped at what is in use plus a budget, so
-// such an allocation throws std::bad_alloc instead. The budget is what is
-// free, but at most 1024x the file's size: Blosc or ZIP rarely expand voxel
-// data by more than ~100x. The cap is on address space, which threads
-// reserve without using (stacks, malloc arenas), so the budget is never
-// below 2 GiB + 256 MiB per hardware thread.
-class MemoryGuard {
- public:
-  explicit MemoryGuard(uint64_t file_bytes) {
-    std::lock_guard<std::mutex> lock(mutex());
-    if (depth()++ > 0) return;
-    getrlimit(RLIMIT_AS, &saved());
-    uint64_t floor = (uint64_t(2) << 30) + (uint64_t(256) << 20) * std::max(1u, std::thread::hardware_concurrency());
-    uint64_t budget = std::max<uint64_t>(floor, file_bytes * 1024);
-    uint64_t cap = in_use_bytes() + std::min(budget, available_bytes());
-    if (cap > 0 && (saved().rlim_cur == RLIM_INFINITY || saved().rlim_cur > cap)) {
-      rlimit limited = saved();
-      limited.rlim_cur = cap;
-      setrlimit(RLIMIT_AS, &limited);
-    }
-  }
-  ~MemoryGuard() {
-    std::lock_guard<std::mutex> lock(mutex());
-    if (--depth() == 0) setrlimit(RLIMIT_AS, &saved());
-  }
-
- private:
-  static std::mutex& mutex() { static std::mutex m; return m; }
-  static int& depth() { static int d = 0; return d; }
-  static rlimit& saved() { static rlimit r; return r; }
-  static uint64_t in_use_bytes() {
-    std::ifstream statm("/proc/self/statm");
-    uint64_t pages = 0;
-    statm >> pages;
-    return pages * uint64_t(sysconf(_SC_PAGESIZE));
-  }
-  static uint64_t available_bytes() {
-    std::ifstream info("/proc/meminfo");
-    std::string key;
-    uint64_t kb = 0;
-    while (info >> key >> kb) {
-      if (key == "MemAvailable:") return kb * 1024;
-      info.ignore(256, '\n');
-    }
-    return 0;
-  }
-};
-
-// Runs a read with the memory guard, turning an out-of-memory into a message
-// about the file.
+// Reads run in cumulus's reader child (src/vdb/sandbox.rs) under a cap on
+// address space, so an allocation that a corrupted size field asks for
+// throws std::bad_alloc: say what that means.
 template <typename F>
-auto guarded_read(rust::Str path, F&& read) -> decltype(read()) {
-  std::error_code ec;
-  uint64_t bytes = std::filesystem::file_size(to_std(path), ec);
-  MemoryGuard guard(ec ? 0 : bytes);
+auto guarded_read(F&& read) -> decltype(read()) {
   try {
     return read();
   } catch (const std::bad_alloc&) {
@@ -101,7 +44,6 @@ auto guarded_read(rust::Str path, F&& read) -> decltype(read()) {
         "reading it needs far more memory than a file of its size can: it is damaged or not a VDB file");
   }
 }
-
 
 CoordBBox box_of(std::array<int32_t, 3> index_min, std::array<uint64_t, 3> dims) {
   for (auto d : dims) {
@@ -459,7 +401,7 @@ void write_file(const VdbWriter& writer, rust::Str path, uint32_t compression,
 }
 
 FileHeader read_file_header(rust::Str path, bool with_stats) {
-  return guarded_read(path, [&] {
+  return guarded_read([&] {
   auto file = open_file(path);
   FileHeader h;
   h.library_version = std::to_string(file->libraryVersion().first) + "." + std::to_string(file->libraryVersion().second);
@@ -476,7 +418,7 @@ FileHeader read_file_header(rust::Str path, bool with_stats) {
 }
 
 std::unique_ptr<LoadedGrid> load_grid(rust::Str path, rust::Str name) {
-  return guarded_read(path, [&] {
+  return guarded_read([&] {
   auto file = open_file(path);
   std::string wanted = to_std(name);
   if (!file->hasGrid(wanted)) {

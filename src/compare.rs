@@ -231,7 +231,7 @@ pub fn compare(
         }
     }
     let side = out_dir.join("compare.png");
-    crate::vdb::write_atomically(&side, |tmp| {
+    crate::output::write_atomically(&side, |tmp| {
         png.save_with_format(tmp, image::ImageFormat::Png).context("encoding PNG")
     })
     .with_context(|| format!("writing {}", side.display()))?;
@@ -252,7 +252,7 @@ pub fn compare(
     };
     let json = serde_json::to_string_pretty(&report)?;
     let path = out_dir.join("compare.json");
-    crate::vdb::write_atomically(&path, |tmp| std::fs::write(tmp, &json).context("writing JSON"))
+    crate::output::write_atomically(&path, |tmp| std::fs::write(tmp, &json).context("writing JSON"))
         .with_context(|| format!("writing {}", path.display()))?;
     Ok(report)
 }

@@ -2,8 +2,8 @@
 //!
 //! Grids pass through dense form: a `.vdb` grid is loaded over its active
 //! bounding box, optionally resampled, checked for NaN / Inf, and written
-//! back. World positions are kept; index coordinates restart at the first
-//! active voxel.
+//! back. World positions are kept, and so are index coordinates, unless the
+//! grid is resampled to another voxel size (then they start at its first voxel).
 
 use std::path::{Path, PathBuf};
 
@@ -101,6 +101,7 @@ pub fn convert(input: &Path, output: &Path, opt: &ConvertOptions) -> Result<Conv
                 GridData::Scalar(s) => GridData::Scalar(s.resample(h)?),
                 GridData::Vector(v) => GridData::Vector(v.resample(h)?),
             };
+            g.index_origin = [0; 3];
         }
         if let Some((_, new)) = opt.rename.iter().find(|(old, _)| *old == g.name) {
             g.name = new.clone();
@@ -181,6 +182,7 @@ fn read_input(input: &Path, format: Format, opt: &ConvertOptions) -> Result<(Vec
                     );
                 }
             }
+            let mut names = Vec::new();
             for g in &info.grids {
                 let keep =
                     (opt.grids.is_empty() || opt.grids.contains(&g.name)) && !opt.drop.contains(&g.name);
@@ -196,7 +198,10 @@ fn read_input(input: &Path, format: Format, opt: &ConvertOptions) -> Result<(Vec
                         g.name
                     );
                 }
-                grids.push(vdb::read_grid(input, &g.name, Region::Active)?);
+                names.push(g.name.as_str());
+            }
+            if !names.is_empty() {
+                grids = vdb::read_grids(input, &names, Region::Active)?;
             }
         }
         Format::Raw => {
@@ -233,5 +238,13 @@ fn read_input(input: &Path, format: Format, opt: &ConvertOptions) -> Result<(Vec
 
 fn plain_grid(name: String, data: GridData) -> NamedGrid {
     let class = if matches!(data, GridData::Scalar(_)) { GridClass::FogVolume } else { GridClass::Unknown };
-    NamedGrid { name, class, data, background: 0.0, metadata: Metadata::new(), half_float: false }
+    NamedGrid {
+        name,
+        class,
+        data,
+        background: 0.0,
+        metadata: Metadata::new(),
+        half_float: false,
+        index_origin: [0; 3],
+    }
 }

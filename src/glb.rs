@@ -271,7 +271,7 @@ pub fn write(path: &Path, s: &SceneGlb) -> Result<()> {
     if !bin.is_empty() {
         chunk(&mut out, b"BIN\0", &bin);
     }
-    crate::vdb::write_atomically(path, |tmp| std::fs::write(tmp, &out).context("writing glTF"))
+    crate::output::write_atomically(path, |tmp| std::fs::write(tmp, &out).context("writing glTF"))
         .with_context(|| format!("writing {}", path.display()))
 }
 

@@ -11,11 +11,13 @@
 //! - [`render`]: Fourier volume rendering (section 6; being built);
 //! - [`glb`]: the scene as glTF (camera, sun, clouds) for DCC tools;
 //! - [`grid`]: dense grids, the in-memory form of every volume;
-//! - [`vdb`]: the OpenVDB bridge, the only module touching C++ (`cpp/`);
+//! - [`vdb`]: the OpenVDB bridge, the only module touching C++ (`cpp/`); it reads
+//!   untrusted files in a child process under resource limits;
 //! - [`formats`]: raw f32 with a sidecar, and NumPy `.npy`;
 //! - [`compare`]: `cumulus compare`, the preview beside Cycles renders of the same scene;
 //! - [`convert`]: `cumulus convert`, between `.vdb`, raw and `.npy`;
 //! - [`info`]: `cumulus info`, what a `.vdb` file holds;
+//! - [`output`]: atomic writes, a run's files committed together, stale temporaries swept;
 //! - [`progress`]: progress bars, on terminals only.
 
 pub mod compare;
@@ -25,6 +27,7 @@ pub mod glb;
 pub mod grid;
 pub mod info;
 pub mod light;
+pub mod output;
 pub mod pipeline;
 pub mod plan;
 pub mod progress;

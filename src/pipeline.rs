@@ -65,7 +65,10 @@ impl Products {
     }
 }
 
+/// Runs the plan; its output files appear together when it has succeeded
+/// (an [`OutputSet`](crate::output::OutputSet)), none of them on an error.
 pub fn run(scene: &Scene, plan: Plan) -> Result<RunReport> {
+    let files = crate::output::OutputSet::begin();
     // One entry per cloud: its name (for file names) and what it produced.
     let mut clouds: Vec<(Option<String>, Products)> = Vec::new();
     let mut times = Vec::new();
@@ -201,9 +204,9 @@ pub fn run(scene: &Scene, plan: Plan) -> Result<RunReport> {
         let path = scene.resolve(&r.path);
         report.outputs.push(path.clone());
         let json = serde_json::to_string_pretty(&report)?;
-        vdb::write_atomically(&path, |tmp| std::fs::write(tmp, &json).context("writing report"))
-            .with_context(|| format!("writing {}", path.display()))?;
+        crate::output::write_text(&path, &json)?;
     }
+    files.commit()?;
     Ok(report)
 }
 

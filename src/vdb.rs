@@ -2,9 +2,9 @@
 //!
 //! Writing takes dense grids and produces sparse OpenVDB grids (values within
 //! a tolerance of the background become inactive); reading lists any file's
-//! grids and loads one grid by name into a dense [`Grid`]. Writes go to a
-//! temporary file beside the target that is renamed at the end, so a failed
-//! or interrupted write never leaves a broken file under the target name.
+//! grids and loads grids by name into dense [`Grid`](crate::grid::Grid)s. Reads run in a child
+//! process ([`sandbox`]), because OpenVDB's reader is not safe on damaged
+//! files; writes stay in this process and go through [`crate::output`].
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -12,7 +12,13 @@ use std::path::{Path, PathBuf};
 use anyhow::{anyhow, bail, Context, Result};
 use serde::Serialize;
 
-use crate::grid::{check_allocation, Grid, ScalarGrid, VectorGrid};
+use crate::grid::{check_allocation, ScalarGrid, VectorGrid};
+
+mod sandbox;
+mod wire;
+
+use sandbox::Kind;
+pub use sandbox::TIMEOUT_ENV;
 
 #[cxx::bridge(namespace = "cumulus")]
 mod ffi {
@@ -209,6 +215,10 @@ pub struct NamedGrid {
     pub metadata: Metadata,
     /// Store this grid's floats as halves even when `WriteOptions::half` is off.
     pub half_float: bool,
+    /// Index of the dense grid's first voxel in the file's index space:
+    /// where it was read from, so a rewrite keeps every voxel's index (0 for
+    /// grids cumulus makes).
+    pub index_origin: [i32; 3],
 }
 
 impl NamedGrid {
@@ -221,9 +231,13 @@ impl NamedGrid {
             GridData::Scalar(s) => format!("{}", s.get(i, j, k)),
             GridData::Vector(v) => format!("{:?}", v.get(i, j, k)),
         };
+        let [a, b, c] = self.index_origin.map(|n| n as i64);
         bail!(
-            "grid '{}' has the non-finite value {value} at voxel ({i}, {j}, {k}) (world {:?})",
+            "grid '{}' has the non-finite value {value} at voxel ({}, {}, {}) (world {:?})",
             self.name,
+            a + i as i64,
+            b + j as i64,
+            c + k as i64,
             [o[0] + h * i as f64, o[1] + h * j as f64, o[2] + h * k as f64]
         )
     }
@@ -237,6 +251,7 @@ impl NamedGrid {
             background: 0.0,
             metadata: Metadata::new(),
             half_float: false,
+            index_origin: [0; 3],
         }
     }
     pub fn vector(name: &str, grid: VectorGrid) -> NamedGrid {
@@ -247,6 +262,7 @@ impl NamedGrid {
             background: 0.0,
             metadata: Metadata::new(),
             half_float: false,
+            index_origin: [0; 3],
         }
     }
 }
@@ -298,6 +314,10 @@ pub fn write(path: &Path, grids: &[NamedGrid], file_meta: &Metadata, options: &W
         let class = g.class.vdb_name();
         let dims = g.data.dims().map(|d| d as u64);
         let half = options.half || g.half_float;
+        let index_min = g.index_origin;
+        // The transform's translation is the world position of index (0, 0, 0).
+        let (h, o) = (g.data.voxel_size(), g.data.origin());
+        let translation = [0, 1, 2].map(|a| o[a] - h * index_min[a] as f64);
         // The dense copy reads every value anyway, so it also reports the
         // first non-finite one (u64::MAX: none).
         let first_nonfinite = match &g.data {
@@ -305,11 +325,11 @@ pub fn write(path: &Path, grids: &[NamedGrid], file_meta: &Metadata, options: &W
                 writer.pin_mut(),
                 &g.name,
                 class,
-                [0; 3],
+                index_min,
                 dims,
                 s.data(),
-                s.voxel_size(),
-                s.origin(),
+                h,
+                translation,
                 half,
                 g.background,
                 options.tolerance,
@@ -319,11 +339,11 @@ pub fn write(path: &Path, grids: &[NamedGrid], file_meta: &Metadata, options: &W
                 writer.pin_mut(),
                 &g.name,
                 class,
-                [0; 3],
+                index_min,
                 dims,
                 v.flat(),
-                v.voxel_size(),
-                v.origin(),
+                h,
+                translation,
                 half,
                 options.tolerance,
                 &meta,
@@ -336,38 +356,11 @@ pub fn write(path: &Path, grids: &[NamedGrid], file_meta: &Metadata, options: &W
         }
     }
     let meta = to_ffi_meta(file_meta);
-    write_atomically(path, |tmp| {
+    crate::output::write_atomically(path, |tmp| {
         ffi::write_file(&writer, path_str(tmp)?, options.compression.flags(), &meta)
             .map_err(|e| anyhow!("{}", e.what()))
     })
     .with_context(ctx)
-}
-
-/// Runs `write` on a temporary file in `path`'s folder, then renames it to
-/// `path`; on failure the temporary file is removed and `path` is untouched.
-pub fn write_atomically(path: &Path, write: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
-    let tmp = temporary_path(path)?;
-    let result = write(&tmp).and_then(|()| {
-        std::fs::rename(&tmp, path)
-            .with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))
-    });
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    result
-}
-
-fn temporary_path(path: &Path) -> Result<PathBuf> {
-    let name =
-        path.file_name().ok_or_else(|| anyhow!("{} is not a file path", path.display()))?.to_string_lossy();
-    let dir = match path.parent() {
-        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
-        _ => PathBuf::from("."),
-    };
-    if !dir.is_dir() {
-        bail!("folder {} does not exist", dir.display());
-    }
-    Ok(dir.join(format!(".{name}.{}.tmp", std::process::id())))
 }
 
 fn path_str(path: &Path) -> Result<&str> {
@@ -428,20 +421,11 @@ impl GridInfo {
 }
 
 /// Lists the grids of any `.vdb` file; `with_stats` also reads every value
-/// for min / max / mean.
+/// for min / max / mean. The file is read in a child process (see [`sandbox`]).
 pub fn inspect(path: &Path, with_stats: bool) -> Result<FileInfo> {
     let ctx = || format!("reading {}", path.display());
     check_readable(path).with_context(ctx)?;
-    let h = ffi::read_file_header(path_str(path)?, with_stats)
-        .map_err(|e| anyhow!("{}", e.what()))
-        .with_context(ctx)?;
-    Ok(FileInfo {
-        path: path.to_path_buf(),
-        library_version: h.library_version,
-        file_version: h.file_version,
-        metadata: from_ffi_meta(&h.metadata),
-        grids: h.grids.iter().map(grid_info).collect(),
-    })
+    sandbox::inspect(path, with_stats).with_context(ctx)
 }
 
 /// Which voxels to load: the grid's active bounding box, or an explicit one.
@@ -454,73 +438,143 @@ pub enum Region {
 
 /// Loads scalar grid `name` of `path` into a dense grid over `region`.
 pub fn read_scalar(path: &Path, name: &str, region: Region) -> Result<ScalarGrid> {
-    let (loaded, info, min, dims) = load(path, name, region, 4)?;
-    let mut out = Grid::<f32>::new(dims, uniform_voxel(&info, path)?, origin_of(&info, min))?;
-    ffi::copy_scalar(&loaded, min, dims.map(|d| d as u64), out.data_mut())
-        .map_err(|e| anyhow!("{}", e.what()))
-        .with_context(|| format!("reading grid '{name}' of {}", path.display()))?;
-    Ok(out)
+    match read(path, &[name], Kind::Scalar, region)?.pop().map(|g| g.data) {
+        Some(GridData::Scalar(g)) => Ok(g),
+        _ => bail!("{}: the reader returned no scalar grid '{name}'", path.display()),
+    }
 }
 
 /// Loads vector grid `name` of `path` into a dense grid over `region`.
 pub fn read_vector(path: &Path, name: &str, region: Region) -> Result<VectorGrid> {
-    let (loaded, info, min, dims) = load(path, name, region, 12)?;
-    let mut out = Grid::<[f32; 3]>::new(dims, uniform_voxel(&info, path)?, origin_of(&info, min))?;
-    ffi::copy_vector(&loaded, min, dims.map(|d| d as u64), out.data_mut().as_flattened_mut())
-        .map_err(|e| anyhow!("{}", e.what()))
-        .with_context(|| format!("reading grid '{name}' of {}", path.display()))?;
-    Ok(out)
+    match read(path, &[name], Kind::Vector, region)?.pop().map(|g| g.data) {
+        Some(GridData::Vector(g)) => Ok(g),
+        _ => bail!("{}: the reader returned no vector grid '{name}'", path.display()),
+    }
 }
 
 /// Loads grid `name` whatever its type (scalar or vector), with its class and metadata.
 pub fn read_grid(path: &Path, name: &str, region: Region) -> Result<NamedGrid> {
-    let info = inspect(path, false)?
-        .grids
-        .into_iter()
-        .find(|g| g.name == name)
-        .ok_or_else(|| anyhow!("{}: no grid named '{name}'", path.display()))?;
-    let data = if info.is_vector() {
-        GridData::Vector(read_vector(path, name, region)?)
-    } else {
-        GridData::Scalar(read_scalar(path, name, region)?)
+    read_grids(path, &[name], region)?
+        .pop()
+        .ok_or_else(|| anyhow!("{}: the reader returned no grid '{name}'", path.display()))
+}
+
+/// Loads several grids of one file (scalar or vector each) with one read of the file.
+pub fn read_grids(path: &Path, names: &[&str], region: Region) -> Result<Vec<NamedGrid>> {
+    read(path, names, Kind::Any, region)
+}
+
+fn read(path: &Path, names: &[&str], kind: Kind, region: Region) -> Result<Vec<NamedGrid>> {
+    let ctx = || match names {
+        [one] => format!("reading grid '{one}' of {}", path.display()),
+        _ => format!("reading {}", path.display()),
     };
-    Ok(NamedGrid {
-        name: info.name,
-        class: info.class,
-        data,
-        background: info.background as f32,
-        metadata: info.metadata.into_iter().filter(|(k, _)| !is_reserved_key(k)).collect(),
-        half_float: info.half_float,
+    check_readable(path).with_context(ctx)?;
+    let grids = sandbox::load(path, names, kind, region).with_context(ctx)?;
+    Ok(grids
+        .into_iter()
+        .map(|g| NamedGrid {
+            name: g.info.name,
+            class: g.info.class,
+            data: g.data,
+            background: g.info.background as f32,
+            metadata: g.info.metadata.into_iter().filter(|(k, _)| !is_reserved_key(k)).collect(),
+            half_float: g.info.half_float,
+            index_origin: g.index_min,
+        })
+        .collect())
+}
+
+/// Refuses a dense copy that would not fit in memory, or that a damaged file
+/// makes absurd: cumulus loads grids densely over their active box, and a
+/// flipped coordinate in a damaged file spreads a few voxels over a huge box.
+/// Boxes over [`SPARSE_BOX_CELLS`] cells must hold at least one active voxel
+/// per [`SPARSE_BOX_RATIO`] cells (`docs/robustness.md`).
+pub fn check_dense_box(path: &Path, info: &GridInfo, dims: [usize; 3], bytes_per_cell: u128) -> Result<()> {
+    let cells: u128 = dims.iter().map(|&d| d as u128).product();
+    let what = format!(
+        "{}: grid '{}' ({}x{}x{} voxels as a dense grid)",
+        path.display(),
+        info.name,
+        dims[0],
+        dims[1],
+        dims[2]
+    );
+    let refuse = |message: String| anyhow::Error::new(wire::Refused(message));
+    if cells > SPARSE_BOX_CELLS && cells > SPARSE_BOX_RATIO * info.active_voxels as u128 {
+        return Err(refuse(format!(
+            "{what} holds only {} active voxels in its box: damaged, or too sparse to load densely (more than {SPARSE_BOX_RATIO} empty cells per voxel in a box over {SPARSE_BOX_CELLS} cells)",
+            info.active_voxels
+        )));
+    }
+    check_allocation(cells * bytes_per_cell, &what).map_err(|e| refuse(format!("{e:#}")))
+}
+
+/// Above this many cells a dense box must be at least 1/[`SPARSE_BOX_RATIO`] full.
+pub const SPARSE_BOX_CELLS: u128 = 1 << 27;
+pub const SPARSE_BOX_RATIO: u128 = 64;
+
+/// What a file holds, read in this process (the reader child's side).
+fn inspect_in_process(path: &Path, with_stats: bool) -> Result<FileInfo> {
+    let h = ffi::read_file_header(path_str(path)?, with_stats).map_err(|e| anyhow!("{}", e.what()))?;
+    Ok(FileInfo {
+        path: path.to_path_buf(),
+        library_version: h.library_version,
+        file_version: h.file_version,
+        metadata: from_ffi_meta(&h.metadata),
+        grids: h.grids.iter().map(grid_info).collect(),
     })
 }
 
-type Loaded = (cxx::UniquePtr<ffi::LoadedGrid>, GridInfo, [i32; 3], [usize; 3]);
+/// One grid read into OpenVDB's tree in this process (the reader child's side).
+struct LoadedGrid {
+    grid: cxx::UniquePtr<ffi::LoadedGrid>,
+    info: GridInfo,
+}
 
-fn load(path: &Path, name: &str, region: Region, bytes_per_cell: u128) -> Result<Loaded> {
-    let ctx = || format!("reading grid '{name}' of {}", path.display());
-    check_readable(path).with_context(ctx)?;
-    let loaded =
-        ffi::load_grid(path_str(path)?, name).map_err(|e| anyhow!("{}", e.what())).with_context(ctx)?;
-    let info = grid_info(&ffi::loaded_header(&loaded));
-    let (min, max) = match region {
-        Region::Bounds(min, max) => (min, max),
-        // An empty grid loads as one background voxel at the index origin.
-        Region::Active => info.bbox.unwrap_or(([0; 3], [0; 3])),
-    };
-    let mut dims = [0usize; 3];
-    for a in 0..3 {
-        if max[a] < min[a] {
-            bail!("{}: region {:?}..{:?} is empty", ctx(), min, max);
-        }
-        dims[a] = (max[a] as i64 - min[a] as i64 + 1) as usize;
+impl LoadedGrid {
+    fn open(path: &Path, name: &str) -> Result<LoadedGrid> {
+        let grid = ffi::load_grid(path_str(path)?, name)
+            .map_err(|e| anyhow!("{}", e.what()))
+            .with_context(|| format!("reading grid '{name}' of {}", path.display()))?;
+        let info = grid_info(&ffi::loaded_header(&grid));
+        Ok(LoadedGrid { grid, info })
     }
-    let cells: u128 = dims.iter().map(|&d| d as u128).product();
-    check_allocation(
-        cells * bytes_per_cell,
-        &format!("grid '{name}' ({}x{}x{} voxels)", dims[0], dims[1], dims[2]),
-    )
-    .with_context(ctx)?;
-    Ok((loaded, info, min, dims))
+
+    /// First index and size of the dense box `region` stands for.
+    fn dense_box(&self, path: &Path, region: Region) -> Result<([i32; 3], [usize; 3])> {
+        let (min, max) = match region {
+            Region::Bounds(min, max) => (min, max),
+            // An empty grid loads as one background voxel at the index origin.
+            Region::Active => self.info.bbox.unwrap_or(([0; 3], [0; 3])),
+        };
+        let mut dims = [0usize; 3];
+        for a in 0..3 {
+            if max[a] < min[a] {
+                bail!("{}: grid '{}': region {min:?}..{max:?} is empty", path.display(), self.info.name);
+            }
+            dims[a] = (max[a] as i64 - min[a] as i64 + 1) as usize;
+        }
+        Ok((min, dims))
+    }
+
+    fn copy(
+        &self,
+        path: &Path,
+        vector: bool,
+        min: [i32; 3],
+        dims: [usize; 3],
+        out: &mut [f32],
+    ) -> Result<()> {
+        let dims = dims.map(|d| d as u64);
+        if vector {
+            ffi::copy_vector(&self.grid, min, dims, out)
+        } else {
+            ffi::copy_scalar(&self.grid, min, dims, out)
+        }
+        .map_err(|e| anyhow!("{}", e.what()))
+        .with_context(|| format!("reading grid '{}' of {}", self.info.name, path.display()))
+    }
 }
 
 fn uniform_voxel(info: &GridInfo, path: &Path) -> Result<f64> {
@@ -549,17 +603,34 @@ fn origin_of(info: &GridInfo, index_min: [i32; 3]) -> [f64; 3] {
 /// (OpenVDB reads a file cut inside its header as one with no grids).
 fn check_readable(path: &Path) -> Result<()> {
     use std::io::Read;
+    use std::os::unix::fs::FileTypeExt;
     let meta = std::fs::metadata(path).map_err(|e| anyhow!("cannot open: {e}"))?;
-    if meta.is_dir() {
+    let kind = meta.file_type();
+    if kind.is_dir() {
         bail!("is a folder, not a .vdb file");
     }
-    if meta.len() == 0 {
-        bail!("file is empty (0 bytes), not a .vdb file");
+    if !kind.is_file() {
+        let what = if kind.is_fifo() {
+            "a FIFO"
+        } else if kind.is_char_device() || kind.is_block_device() {
+            "a device"
+        } else if kind.is_socket() {
+            "a socket"
+        } else {
+            "not a regular file"
+        };
+        bail!("is {what}, not a .vdb file");
     }
-    let mut head = Vec::with_capacity(HEADER_BYTES);
+    let mut head = Vec::with_capacity(MIN_FILE_BYTES);
     std::fs::File::open(path)
-        .and_then(|f| f.take(HEADER_BYTES as u64).read_to_end(&mut head))
+        .and_then(|f| f.take(MIN_FILE_BYTES as u64).read_to_end(&mut head))
         .map_err(|e| anyhow!("cannot read: {e}"))?;
+    if meta.len() == 0 {
+        if head.is_empty() {
+            bail!("file is empty (0 bytes), not a .vdb file");
+        }
+        bail!("has no size but holds data (a special file such as those in /proc), not a .vdb file");
+    }
     if head.len() < 8 || head[..8] != VDB_MAGIC {
         bail!("not a VDB file (it does not start with OpenVDB's magic number)");
     }
@@ -572,7 +643,7 @@ fn check_readable(path: &Path) -> Result<()> {
             "unsupported VDB file format version {version} (OpenVDB 10 reads {FIRST_FILE_VERSION} to {LAST_FILE_VERSION}): damaged or from a newer OpenVDB"
         );
     }
-    if head.len() < HEADER_BYTES {
+    if head.len() < MIN_FILE_BYTES {
         bail!("file is truncated ({} bytes, inside the header)", meta.len());
     }
     Ok(())
@@ -582,6 +653,9 @@ fn check_readable(path: &Path) -> Result<()> {
 const VDB_MAGIC: [u8; 8] = [0x20, 0x42, 0x44, 0x56, 0, 0, 0, 0];
 /// Magic, format version, library major and minor, grid-offsets flag, 36-byte UUID.
 const HEADER_BYTES: usize = 8 + 4 + 4 + 4 + 1 + 36;
+/// The header, then the file's metadata count and grid count (4 bytes each):
+/// OpenVDB reads a file cut before them as one with no grids.
+const MIN_FILE_BYTES: usize = HEADER_BYTES + 4 + 4;
 const FIRST_FILE_VERSION: u32 = 213;
 const LAST_FILE_VERSION: u32 = 224;
 

@@ -14,7 +14,7 @@
 //! instance from a sidecar beside it (`cloud.npy.json`, see
 //! [`Sidecar::for_npy`], [`read_sidecar`] and [`Sidecar::check_matches`]).
 //! Every file is written to a temporary file that is renamed at the end
-//! ([`crate::vdb::write_atomically`]), so a failed write leaves no broken file.
+//! ([`crate::output::write_atomically`]), so a failed write leaves no broken file.
 
 pub mod npy;
 pub mod raw;

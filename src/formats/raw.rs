@@ -21,7 +21,8 @@ use serde::{Deserialize, Serialize};
 
 use super::{components, new_grid, read_floats, values, values_mut, write_f32le, LeFloat};
 use crate::grid::cell_count;
-use crate::vdb::{write_atomically, GridData};
+use crate::output::write_atomically;
+use crate::vdb::GridData;
 
 /// What a data file beside it holds, and where it sits in the world.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

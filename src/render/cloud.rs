@@ -18,7 +18,7 @@ use glam::Vec3;
 
 use crate::grid::ScalarGrid;
 use crate::light::{sh, Lighting};
-use crate::vdb::{self, Meta, Metadata, NamedGrid, Region};
+use crate::vdb::{self, GridData, Meta, Metadata, NamedGrid, Region};
 
 /// One light component's share of a cloud's light.
 #[derive(Clone, Debug)]
@@ -181,18 +181,26 @@ impl Cloud {
             bail!("{source}: grid 'density' has no active voxels")
         };
         let region = Region::Bounds(lo, hi);
-        let sigma_t = vdb::read_scalar(path, "density", region.clone())?;
         let mut meta = density_info.metadata.clone();
         meta.extend(info.metadata.clone());
-        let mut grids = Vec::new();
-        for g in info
+        let light_names: Vec<&str> = info
             .grids
             .iter()
             .filter(|g| (g.name.contains("sh_") || g.name == "sun_transmittance") && g.is_scalar())
-        {
-            let grid = vdb::read_scalar(path, &g.name, region.clone())?;
-            grids.push(NamedGrid::fog(&g.name, grid));
-        }
+            .map(|g| g.name.as_str())
+            .collect();
+        ensure!(
+            !light_names.is_empty(),
+            "{source}: no sh_* grids; light the file with `cumulus light` first"
+        );
+        // One read of the file for all of them.
+        let mut names = vec!["density"];
+        names.extend(&light_names);
+        let mut loaded = vdb::read_grids(path, &names, region)?.into_iter();
+        let Some(GridData::Scalar(sigma_t)) = loaded.next().map(|g| g.data) else {
+            bail!("{source}: grid 'density' holds vectors; a lit cloud needs a scalar density")
+        };
+        let grids: Vec<NamedGrid> = loaded.map(|g| NamedGrid { metadata: Default::default(), ..g }).collect();
         ensure!(!grids.is_empty(), "{source}: no sh_* grids; light the file with `cumulus light` first");
         let name = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
         Cloud::from_grids(&name, sigma_t, grids, &meta, &source)

@@ -26,7 +26,7 @@ use anyhow::{anyhow, bail, ensure, Context, Result};
 use image::{ImageFormat, Rgb32FImage, RgbImage};
 use serde::Serialize;
 
-use crate::vdb::write_atomically;
+use crate::output::write_atomically;
 
 /// The display curve of PNG previews, as a display value in [0, 1].
 ///

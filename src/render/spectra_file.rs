@@ -18,7 +18,7 @@ use serde::{Deserialize, Serialize};
 use super::fourier::{Depth, Prepared};
 use super::spectrum::{Interpolation, Spectra};
 use crate::grid::check_allocation;
-use crate::vdb::write_atomically;
+use crate::output::write_atomically;
 
 const MAGIC: &[u8; 16] = b"CUMULUS-SPECTRA\0";
 const VERSION: u32 = 1;
