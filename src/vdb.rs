@@ -490,11 +490,10 @@ fn read(path: &Path, names: &[&str], kind: Kind, region: Region) -> Result<Vec<N
 /// flipped coordinate in a damaged file spreads a few voxels over a huge box.
 /// Boxes over [`SPARSE_BOX_CELLS`] cells must hold at least one active voxel
 /// per [`SPARSE_BOX_RATIO`] cells (`docs/robustness.md`).
-pub fn check_dense_box(path: &Path, info: &GridInfo, dims: [usize; 3], bytes_per_cell: u128) -> Result<()> {
+pub fn check_dense_box(info: &GridInfo, dims: [usize; 3], bytes_per_cell: u128) -> Result<()> {
     let cells: u128 = dims.iter().map(|&d| d as u128).product();
     let what = format!(
-        "{}: grid '{}' ({}x{}x{} voxels as a dense grid)",
-        path.display(),
+        "grid '{}' ({}x{}x{} voxels as a dense grid)",
         info.name,
         dims[0],
         dims[1],

@@ -182,3 +182,135 @@ fn convert_refuses_to_overwrite_its_input() {
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(vdb::inspect(&good, false).unwrap().grids[0].half_float);
 }
+
+/// SplitMix64: a seeded source of mutations, the same on every run.
+struct Mutations(u64);
+
+impl Mutations {
+    fn next(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce5_e4b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        z ^ (z >> 31)
+    }
+    fn below(&mut self, n: usize) -> usize {
+        (self.next() % n as u64) as usize
+    }
+    /// A copy of `file` with one run of bytes past the header deleted or duplicated.
+    fn chunk_edit(&mut self, file: &[u8]) -> Vec<u8> {
+        let at = 60 + self.below(file.len() - 60);
+        let len = 1 + self.below(4096.min(file.len() - at));
+        let mut out = file[..at].to_vec();
+        if self.next() % 2 == 0 {
+            out.extend_from_slice(&file[at..at + len]);
+        }
+        out.extend_from_slice(&file[at..]);
+        if out.len() > file.len() {
+            out
+        } else {
+            [&file[..at], &file[at + len..]].concat()
+        }
+    }
+}
+
+/// Files that make OpenVDB's own `vdb_print` die by a signal (heap
+/// corruption, segfaults: its reader is not safe on damaged files) are
+/// refused by every reading command with a clean error, and nothing is left
+/// behind: cumulus reads in a child process.
+#[test]
+fn files_that_crash_openvdb_itself_are_refused_cleanly() {
+    use std::os::unix::process::ExitStatusExt;
+    let dir = tempfile::tempdir().unwrap();
+    let good = std::fs::read(good_vdb(dir.path())).unwrap();
+    let mut rng = Mutations(12);
+    let mut crashers = Vec::new();
+    for n in 0..400 {
+        let f = dir.path().join(format!("mutant-{n}.vdb"));
+        std::fs::write(&f, rng.chunk_edit(&good)).unwrap();
+        // (`timeout`: some mutants make vdb_print allocate for minutes.)
+        let o = std::process::Command::new("timeout")
+            .args(["--signal=KILL", "3", "vdb_print", "-l", f.to_str().unwrap()])
+            .output()
+            .expect("vdb_print (libopenvdb-tools) runs");
+        // timeout(1) reports its child's death by a signal as 128 + the signal.
+        let died = o.status.signal().is_some() || o.status.code().is_some_and(|c| c > 128 && c != 137);
+        if died {
+            crashers.push(f);
+            if crashers.len() == 3 {
+                break;
+            }
+        } else {
+            std::fs::remove_file(&f).unwrap();
+        }
+    }
+    assert!(!crashers.is_empty(), "no mutant crashed vdb_print: the test lost its cases");
+    for f in &crashers {
+        let name = f.file_name().unwrap().to_str().unwrap();
+        assert_unreadable(dir.path(), f, &[]);
+        let out_dir = dir.path().join(format!("render-{name}"));
+        std::fs::create_dir(&out_dir).unwrap();
+        let png = out_dir.join("p.png");
+        let o = cumulus(&["render", f.to_str().unwrap(), "-o", png.to_str().unwrap()]);
+        assert_clean_failure(&o, &[name]);
+        assert!(files_in(&out_dir).is_empty(), "left behind: {:?}", files_in(&out_dir));
+    }
+}
+
+/// A few voxels spread over a huge box (what a flipped coordinate makes) are
+/// refused before the dense grid is allocated; `info` still describes them.
+#[test]
+fn voxels_spread_over_a_huge_box_are_refused_before_allocating() {
+    let dir = tempfile::tempdir().unwrap();
+    let f = dir.path().join("spread.vdb");
+    python(
+        "import pyopenvdb as vdb, sys\n\
+         g = vdb.FloatGrid(); g.name = 'density'; a = g.getAccessor()\n\
+         a.setValueOn((0, 0, 0), 1.0); a.setValueOn((3000, 2000, 1000), 1.0)\n\
+         vdb.write(sys.argv[1], [g])",
+        &[f.to_str().unwrap()],
+    );
+    let info = cumulus(&["info", f.to_str().unwrap()]);
+    assert!(info.status.success(), "{}", stderr(&info));
+    let expect = ["spread.vdb", "3001x2001x1001", "2 active voxels"];
+    for (cmd, out) in [("convert", "out.vdb"), ("light", "lit.vdb")] {
+        let out = dir.path().join(out);
+        assert_clean_failure(&cumulus(&[cmd, f.to_str().unwrap(), out.to_str().unwrap()]), &expect);
+    }
+    assert_eq!(files_in(dir.path()), vec!["spread.vdb"]);
+}
+
+/// Special files are named for what they are, not read.
+#[test]
+fn fifos_and_devices_are_named_not_read() {
+    let dir = tempfile::tempdir().unwrap();
+    let fifo = dir.path().join("pipe.vdb");
+    let made = std::process::Command::new("mkfifo").arg(&fifo).status().unwrap();
+    assert!(made.success());
+    assert_unreadable(dir.path(), &fifo, &["a FIFO"]);
+    assert_clean_failure(&cumulus(&["info", "/dev/urandom"]), &["/dev/urandom", "a device"]);
+}
+
+/// `convert` keeps every voxel's index: a grid whose data starts at index
+/// (3, 1, 4) comes back there, with the same transform (python3-openvdb reads both).
+#[test]
+fn convert_keeps_the_index_space() {
+    let dir = tempfile::tempdir().unwrap();
+    let (src, out) = (dir.path().join("src.vdb"), dir.path().join("out.vdb"));
+    python(
+        "import pyopenvdb as vdb, numpy as np, sys\n\
+         g = vdb.FloatGrid(); g.name = 'density'\n\
+         g.copyFromArray(np.ones((5, 6, 7), np.float32), ijk=(3, 1, 4))\n\
+         g.transform = vdb.createLinearTransform(0.25); g.transform.translate((1.0, -2.0, 0.5))\n\
+         vdb.write(sys.argv[1], [g])",
+        &[src.to_str().unwrap()],
+    );
+    let o = cumulus(&["convert", src.to_str().unwrap(), out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let describe = "import pyopenvdb as vdb, sys\n\
+                    g = vdb.read(sys.argv[1], 'density')\n\
+                    print(g.evalActiveVoxelBoundingBox(), g.transform.indexToWorld((0, 0, 0)))";
+    let (a, b) = (python(describe, &[src.to_str().unwrap()]), python(describe, &[out.to_str().unwrap()]));
+    assert!(a.contains("(3, 1, 4), (7, 6, 10)"), "{a}");
+    assert_eq!(a, b);
+}

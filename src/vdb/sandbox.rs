@@ -89,7 +89,7 @@ fn receive_grid(path: &Path, r: &mut WireReader<impl Read>) -> Result<DenseGrid>
     let dims = r.u64x3()?.map(|d| d as usize);
     let vector = r.bool()?;
     let bytes_per_cell = if vector { 12 } else { 4 };
-    check_dense_box(path, &info, dims, bytes_per_cell)?;
+    check_dense_box(&info, dims, bytes_per_cell)?;
     let origin = super::origin_of(&info, index_min);
     let h = super::uniform_voxel(&info, path)?;
     let data = if vector {
@@ -365,7 +365,7 @@ fn answer(path: &Path, request: &Request, out: &mut impl Write) -> Result<()> {
                     ),
                 };
                 let (min, dims) = grid.dense_box(path, *region)?;
-                check_dense_box(path, &grid.info, dims, if vector { 12 } else { 4 })?;
+                check_dense_box(&grid.info, dims, if vector { 12 } else { 4 })?;
                 loaded.push((grid, vector, min, dims));
             }
             let mut w = WireWriter::default();
