@@ -1,7 +1,9 @@
 //! `cargo bench --bench vdb_io`: writing and reading an N³ cloud density grid
 //! through cumulus (`vdb::write`, `vdb::read_scalar`) against the same work
 //! through Debian's pyopenvdb (`/usr/bin/python3`, python3-openvdb), which sits
-//! on the same libopenvdb. Target: cumulus within 1.1× of pyopenvdb.
+//! on the same libopenvdb. Target: cumulus within 1.1× of pyopenvdb. cumulus
+//! reads in a child process (`src/vdb/sandbox.rs`); the same read in-process
+//! is timed too, for what the isolation costs (target: under 1.1×).
 //!
 //! Environment:
 //! - `CUMULUS_BENCH_N` lattice size per axis (default 256; 64 for a smoke run);
@@ -273,11 +275,21 @@ fn main() {
         drop(back);
         elapsed
     };
+    // The same read without the child process (how cumulus read before it
+    // isolated OpenVDB's reader): the baseline of what isolation costs.
+    let in_process_read = || -> f64 {
+        let t = Instant::now();
+        let back = vdb::read_scalar_in_process_unprotected(&c_path, "density").expect("in-process read");
+        let elapsed = ms(t.elapsed());
+        drop(back);
+        elapsed
+    };
 
     let mut cw = Vec::new();
     let mut cr = Vec::new();
     let mut pw = Vec::new();
     let mut pr = Vec::new();
+    let mut ir = Vec::new();
     for rep in 0..warmup + reps {
         let timed = rep >= warmup;
         // Alternate which side goes first.
@@ -300,8 +312,10 @@ fn main() {
             r1 = cumulus_read();
         }
         std::thread::sleep(settle);
+        let r3 = in_process_read();
+        std::thread::sleep(settle);
         eprintln!(
-            "  {} {}: cumulus write {w1:8.2} read {r1:8.2} | pyopenvdb write {w2:8.2} read {r2:8.2} ms",
+            "  {} {}: cumulus write {w1:8.2} read {r1:8.2} (in-process {r3:8.2}) | pyopenvdb write {w2:8.2} read {r2:8.2} ms",
             if timed { "rep" } else { "warm-up" },
             if timed { rep - warmup + 1 } else { rep + 1 }
         );
@@ -310,6 +324,7 @@ fn main() {
             cr.push(r1);
             pw.push(w2);
             pr.push(r2);
+            ir.push(r3);
         }
     }
 
@@ -402,6 +417,16 @@ fn main() {
         println!("| {op:<10} | {c:>10.2} | {p:>12.2} | {:>25.3} |", c / p);
     }
     let ratio = rows[2].1 / rows[2].2;
+    let isolated: Vec<f64> = cr.iter().zip(&ir).map(|(c, i)| c / i).collect();
+    println!();
+    println!(
+        "read in a child process {:.2} ms vs in-process (unprotected) {:.2} ms: isolation costs {:.3}x (per repetition {:.3}..{:.3}; target under 1.1x)",
+        median(&cr),
+        median(&ir),
+        median(&cr) / median(&ir),
+        isolated.iter().cloned().fold(f64::INFINITY, f64::min),
+        isolated.iter().cloned().fold(0.0, f64::max),
+    );
     // Spread of the per-repetition ratios (cumulus and pyopenvdb ran back to back).
     let mut per_rep: Vec<f64> = total(&cw, &cr).iter().zip(total(&pw, &pr)).map(|(c, p)| c / p).collect();
     per_rep.sort_by(|a, b| a.partial_cmp(b).unwrap());

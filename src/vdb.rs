@@ -485,6 +485,19 @@ fn read(path: &Path, names: &[&str], kind: Kind, region: Region) -> Result<Vec<N
         .collect())
 }
 
+/// [`read_scalar`] without the child process: OpenVDB reads `path` in this
+/// process, unprotected. Only for measuring what the isolation costs
+/// (`benches/vdb_io.rs`); never use it on a file cumulus did not write.
+#[doc(hidden)]
+pub fn read_scalar_in_process_unprotected(path: &Path, name: &str) -> Result<ScalarGrid> {
+    let grid = LoadedGrid::open(path, name)?;
+    let (min, dims) = grid.dense_box(path, Region::Active)?;
+    check_dense_box(&grid.info, dims, 4)?;
+    let mut out = crate::grid::Grid::new(dims, uniform_voxel(&grid.info, path)?, origin_of(&grid.info, min))?;
+    grid.copy(path, false, min, dims, out.data_mut())?;
+    Ok(out)
+}
+
 /// Refuses a dense copy that would not fit in memory, or that a damaged file
 /// makes absurd: cumulus loads grids densely over their active box, and a
 /// flipped coordinate in a damaged file spreads a few voxels over a huge box.
@@ -492,13 +505,7 @@ fn read(path: &Path, names: &[&str], kind: Kind, region: Region) -> Result<Vec<N
 /// per [`SPARSE_BOX_RATIO`] cells (`docs/robustness.md`).
 pub fn check_dense_box(info: &GridInfo, dims: [usize; 3], bytes_per_cell: u128) -> Result<()> {
     let cells: u128 = dims.iter().map(|&d| d as u128).product();
-    let what = format!(
-        "grid '{}' ({}x{}x{} voxels as a dense grid)",
-        info.name,
-        dims[0],
-        dims[1],
-        dims[2]
-    );
+    let what = format!("grid '{}' ({}x{}x{} voxels as a dense grid)", info.name, dims[0], dims[1], dims[2]);
     let refuse = |message: String| anyhow::Error::new(wire::Refused(message));
     if cells > SPARSE_BOX_CELLS && cells > SPARSE_BOX_RATIO * info.active_voxels as u128 {
         return Err(refuse(format!(

@@ -140,6 +140,12 @@ fn exchange<T>(
         .context("starting the .vdb reader process")?;
     let mut stdin = child.stdin.take().expect("piped");
     let stdout = child.stdout.take().expect("piped");
+    {
+        use std::os::fd::AsRawFd;
+        // A 1 MiB pipe instead of 64 KiB: dense data crosses in far fewer wake-ups.
+        // SAFETY: fcntl on a pipe this process owns; failure only leaves the default size.
+        unsafe { libc::fcntl(stdout.as_raw_fd(), libc::F_SETPIPE_SZ, 1 << 20) };
+    }
     let stderr = child.stderr.take().expect("piped");
     let mut message = WireWriter::default();
     message.request(path, request);
