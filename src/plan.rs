@@ -152,6 +152,7 @@ fn reads_writes(e: SimEffect) -> (&'static [Var], &'static [Var]) {
 const SIM_FLOATS_PER_CELL: u64 = (crate::simulate::BYTES_PER_CELL / 4 + 3) as u64;
 
 pub fn make_plan(scene: &Scene) -> Result<Plan> {
+    check_output_paths(scene)?;
     let requested: BTreeSet<OutputGrid> =
         scene.output.vdb.iter().flat_map(|o| o.grids.iter().copied()).collect();
     let previews = !scene.output.preview.is_empty();
@@ -198,6 +199,10 @@ pub fn make_plan(scene: &Scene) -> Result<Plan> {
     let simulate = load.is_none() && !needed_vars.is_empty();
     let sim_effects = plan_sim_effects(scene, simulate, needed_vars.clone());
     let simulate = simulate && scene.simulation.steps > 0;
+    if load.is_none() && scene.simulation.steps == 0 && !needed_vars.is_empty() {
+        // Without a step there is no cloud, and every output needs one.
+        bail!("simulation.steps is 0, but the outputs need the simulated cloud: set simulation.steps or read the cloud from [input]");
+    }
     stages.push(StagePlan {
         stage: Stage::Simulate,
         run: simulate,
@@ -282,7 +287,80 @@ pub fn make_plan(scene: &Scene) -> Result<Plan> {
         let [x, y, z] = scene.lattice.size;
         check_allocation(estimated_bytes as u128, &format!("lattice.size [{x}, {y}, {z}]"))?;
     }
+    if previews {
+        // A frame's RGB, optical depth and 8-bit copy, and the Fourier
+        // patch's four lanes.
+        let [w, h] = scene.camera.image;
+        check_allocation(w as u128 * h as u128 * 36, &format!("camera.image [{w}, {h}]"))?;
+    }
     Ok(Plan { scene: scene.name.clone(), stages, estimated_bytes })
+}
+
+/// Every output path, with its key: it must be writable before any work
+/// is done, so that a run never fails after writing other files.
+fn check_output_paths(scene: &Scene) -> Result<()> {
+    let mut outputs: Vec<(String, &std::path::Path)> = Vec::new();
+    for (n, o) in scene.output.vdb.iter().enumerate() {
+        outputs.push((format!("output.vdb.{n}.path"), &o.path));
+    }
+    for (n, o) in scene.output.preview.iter().enumerate() {
+        outputs.push((format!("output.preview.{n}.path"), &o.path));
+    }
+    if let Some(r) = &scene.output.report {
+        outputs.push(("output.report.path".into(), &r.path));
+    }
+    if let Some(g) = &scene.output.gltf {
+        outputs.push(("output.gltf.path".into(), &g.path));
+    }
+    let mut seen: Vec<(String, std::path::PathBuf)> = Vec::new();
+    if let Some(i) = &scene.input {
+        seen.push(("input.vdb".into(), normalised(&scene.resolve(&i.vdb))));
+    }
+    for (key, path) in outputs {
+        if path.as_os_str().is_empty() {
+            bail!("{key}: the path is empty");
+        }
+        let full = scene.resolve(path);
+        let shown = full.display();
+        if full.is_dir() || path.to_string_lossy().ends_with('/') {
+            bail!("{key}: {shown} is a folder, not a file");
+        }
+        if full.file_name().is_none() {
+            bail!("{key}: {shown} names no file");
+        }
+        let parent = match full.parent() {
+            Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+            _ => std::path::PathBuf::from("."),
+        };
+        if !parent.is_dir() {
+            bail!("{key}: {shown}: the folder {} does not exist", parent.display());
+        }
+        // Permission bits do not tell (root, ACLs, read-only mounts): a
+        // probe file does, and is removed at once.
+        let probe = parent.join(format!(".cumulus-probe-{}", std::process::id()));
+        match std::fs::OpenOptions::new().write(true).create_new(true).open(&probe) {
+            Ok(_) => {
+                let _ = std::fs::remove_file(&probe);
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {}
+            Err(e) => bail!("{key}: {shown}: the folder {} is not writable ({e})", parent.display()),
+        }
+        let norm = normalised(&full);
+        if let Some((other, _)) = seen.iter().find(|(_, p)| *p == norm) {
+            bail!("{key}: {shown} is also the path of {other}; give each output its own file");
+        }
+        seen.push((key, norm));
+    }
+    Ok(())
+}
+
+/// `path` with its folder canonicalised (the file need not exist), so that
+/// `a/./x.vdb` and `a/x.vdb` compare equal.
+fn normalised(path: &std::path::Path) -> std::path::PathBuf {
+    match (path.parent().and_then(|p| p.canonicalize().ok()), path.file_name()) {
+        (Some(dir), Some(name)) => dir.join(name),
+        _ => path.to_path_buf(),
+    }
 }
 
 /// Backward dependency analysis: an enabled effect runs when it writes a

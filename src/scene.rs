@@ -347,6 +347,10 @@ pub struct Lighting {
     /// Voxels with σt above this (1/world-unit) get SH grids (active voxels).
     #[serde(default = "default_threshold")]
     pub threshold: f64,
+    /// Converged mode: write a result that did not reach `tolerance`
+    /// (recorded as `light_converged = false`) instead of refusing it.
+    #[serde(default)]
+    pub allow_unconverged: bool,
 }
 
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize, Serialize, clap::ValueEnum)]
@@ -391,6 +395,7 @@ impl Default for Lighting {
             tolerance: default_tolerance(),
             max_iterations: default_max_iterations(),
             threshold: default_threshold(),
+            allow_unconverged: false,
         }
     }
 }
@@ -766,18 +771,38 @@ impl Scene {
     }
 
     /// Range checks serde cannot express; the error names the key (dotted path).
+    ///
+    /// Every number a scene carries is bounded here, before any work: sizes
+    /// and counts that drive allocation or time have stated limits (see the
+    /// `MAX_*` constants), and every real number is finite and small enough
+    /// that it and the positions, products and f32 casts made from it stay
+    /// finite.
     fn validate(&self) -> std::result::Result<(), (String, String)> {
         let err = |key: &str, msg: String| Err((key.to_string(), msg));
         let l = &self.lattice;
-        if l.size.contains(&0) {
-            return err("lattice.size", format!("every size must be at least 1, got {:?}", l.size));
-        }
+        let sizes = |key: &str, size: [usize; 3]| -> std::result::Result<(), (String, String)> {
+            if size.iter().any(|&n| n == 0 || n > MAX_LATTICE_AXIS) {
+                return err(
+                    key,
+                    format!("every size must be between 1 and {MAX_LATTICE_AXIS}, got {size:?}"),
+                );
+            }
+            Ok(())
+        };
+        sizes("lattice.size", l.size)?;
         if !(l.voxel_size.is_finite() && l.voxel_size > 0.0) {
             return err("lattice.voxel_size", format!("must be a positive number, got {}", l.voxel_size));
         }
-        if !l.origin.iter().all(|v| v.is_finite()) {
-            return err("lattice.origin", "must be finite".into());
+        if !(VOXEL_SIZE_RANGE.0..=VOXEL_SIZE_RANGE.1).contains(&l.voxel_size) {
+            return err(
+                "lattice.voxel_size",
+                format!(
+                    "must be between {:e} and {:e} world units, got {:e}",
+                    VOXEL_SIZE_RANGE.0, VOXEL_SIZE_RANGE.1, l.voxel_size
+                ),
+            );
         }
+        placed("lattice.origin", l.origin, l.size, l.voxel_size)?;
         let mut names = std::collections::BTreeSet::new();
         for (n, c) in self.clouds.iter().enumerate() {
             let ok = !c.name.is_empty()
@@ -788,12 +813,13 @@ impl Scene {
                     format!("{:?} must be unique, non-empty letters, digits, - or _", c.name),
                 );
             }
-            if c.size.is_some_and(|s| s.contains(&0)) {
-                return err(&format!("clouds.{n}.size"), "every size must be at least 1".into());
+            if let Some(s) = c.size {
+                sizes(&format!("clouds.{n}.size"), s)?;
             }
-            if !c.origin.iter().all(|v| v.is_finite()) {
-                return err(&format!("clouds.{n}.origin"), "must be finite".into());
-            }
+            placed(&format!("clouds.{n}.origin"), c.origin, c.size.unwrap_or(l.size), l.voxel_size)?;
+        }
+        if self.clouds.len() > MAX_CLOUDS {
+            return err("clouds", format!("at most {MAX_CLOUDS} clouds, got {}", self.clouds.len()));
         }
         let sim = &self.simulation;
         let unit = |key: &str, v: f64| -> std::result::Result<(), (String, String)> {
@@ -803,13 +829,35 @@ impl Scene {
                 err(key, format!("must be between 0 and 1, got {v}"))
             }
         };
-        let nonneg = |key: &str, v: f64| -> std::result::Result<(), (String, String)> {
-            if v.is_finite() && v >= 0.0 {
+        // A non-negative number at most `max`.
+        let upto = |key: &str, v: f64, max: f64| -> std::result::Result<(), (String, String)> {
+            if v.is_finite() && v >= 0.0 && v <= max {
                 Ok(())
             } else {
-                err(key, format!("must be a non-negative number, got {v}"))
+                err(key, format!("must be a number between 0 and {max:e}, got {v}"))
             }
         };
+        let within = |key: &str, v: f64, max: f64| -> std::result::Result<(), (String, String)> {
+            if v.is_finite() && v.abs() <= max {
+                Ok(())
+            } else {
+                err(key, format!("must be a number between {:e} and {max:e}, got {v}", -max))
+            }
+        };
+        if sim.steps > MAX_STEPS {
+            return err("simulation.steps", format!("must be at most {MAX_STEPS}, got {}", sim.steps));
+        }
+        if sim.write_every > 0 && sim.steps / sim.write_every > MAX_FILES {
+            return err(
+                "simulation.write_every",
+                format!(
+                    "{} steps written every {} step(s) would write {} numbered files per output; at most {MAX_FILES}",
+                    sim.steps,
+                    sim.write_every,
+                    sim.steps / sim.write_every
+                ),
+            );
+        }
         unit("simulation.viscosity", sim.viscosity)?;
         unit("simulation.phase_rate", sim.phase_rate)?;
         for (key, v) in [
@@ -817,7 +865,8 @@ impl Scene {
             ("simulation.thermal_diffusion", sim.thermal_diffusion),
         ] {
             if sim.substeps {
-                nonneg(key, v)?;
+                // One sub-step per unit of the coefficient: this bounds the time.
+                upto(key, v, MAX_SUBSTEPS as f64)?;
             } else if !(0.0..=1.0).contains(&v) {
                 return err(key, format!("{v} is past the stability bound 1 of explicit diffusion (set simulation.substeps = true to split it into stable sub-steps)"));
             }
@@ -827,16 +876,23 @@ impl Scene {
             ("simulation.buoyancy", sim.buoyancy),
             ("simulation.water_weight", sim.water_weight),
             ("simulation.latent_heat", sim.latent_heat),
-            ("simulation.extinction", sim.extinction),
         ] {
-            nonneg(key, v)?;
+            upto(key, v, MAX_COEFFICIENT)?;
         }
-        if !(sim.step_seconds.is_finite() && sim.step_seconds > 0.0) {
-            return err("simulation.step_seconds", format!("must be positive, got {}", sim.step_seconds));
+        upto("simulation.extinction", sim.extinction, MAX_EXTINCTION)?;
+        if !(sim.step_seconds.is_finite() && sim.step_seconds >= 1e-6 && sim.step_seconds <= 1e9) {
+            return err(
+                "simulation.step_seconds",
+                format!("must be between 1e-6 and 1e9, got {}", sim.step_seconds),
+            );
         }
-        if sim.pressure > 0.0 {
+        // One amplification scan decides; the bound (a bisection of 30 scans,
+        // 0.15 s unoptimised) is only worked out for the message.
+        if sim.pressure > 0.0
+            && crate::simulate::velocity::max_amplification(sim.viscosity, sim.pressure) > 1.0 + 1e-9
+        {
             let bound = crate::simulate::velocity::max_stable_pressure(sim.viscosity);
-            if sim.pressure > bound {
+            {
                 return err(
                     "simulation.pressure",
                     format!("{} is past the stability bound {bound:.4} for viscosity = {} (von Neumann analysis of eq 2)", sim.pressure, sim.viscosity),
@@ -846,19 +902,16 @@ impl Scene {
         let atm = &self.atmosphere;
         unit("atmosphere.ground_humidity", atm.ground_humidity)?;
         unit("atmosphere.top_humidity", atm.top_humidity)?;
-        for (key, v) in [
-            ("atmosphere.ground_temperature", atm.ground_temperature),
-            ("atmosphere.lapse_rate", atm.lapse_rate),
-            ("atmosphere.inversion_height", atm.inversion_height),
-            ("atmosphere.inversion_lapse_rate", atm.inversion_lapse_rate),
-            ("atmosphere.dry_lapse_rate", atm.dry_lapse_rate),
-        ] {
-            if !v.is_finite() {
-                return err(key, format!("must be finite, got {v}"));
-            }
-        }
-        if !(atm.units_per_km.is_finite() && atm.units_per_km > 0.0) {
-            return err("atmosphere.units_per_km", "must be positive".into());
+        within("atmosphere.ground_temperature", atm.ground_temperature, 1e3)?;
+        within("atmosphere.lapse_rate", atm.lapse_rate, MAX_LAPSE_RATE)?;
+        within("atmosphere.inversion_lapse_rate", atm.inversion_lapse_rate, MAX_LAPSE_RATE)?;
+        within("atmosphere.dry_lapse_rate", atm.dry_lapse_rate, MAX_LAPSE_RATE)?;
+        within("atmosphere.inversion_height", atm.inversion_height, MAX_LENGTH)?;
+        if !(atm.units_per_km.is_finite() && atm.units_per_km >= 1e-6 && atm.units_per_km <= 1e12) {
+            return err(
+                "atmosphere.units_per_km",
+                format!("must be between 1e-6 and 1e12, got {}", atm.units_per_km),
+            );
         }
         if !(-60.0..=60.0).contains(&atm.ground_temperature) {
             return err(
@@ -866,15 +919,41 @@ impl Scene {
                 format!("must be between -60 and 60 °C, got {}", atm.ground_temperature),
             );
         }
+        // The saturation curve A·exp(−B/(T + C)) has a pole at T = −237 °C,
+        // and the state is f32: the ambient air must stay in a sane range
+        // over every lattice's heights.
+        for (name, s) in self.per_cloud() {
+            let l = &s.lattice;
+            let heights = [l.origin[2], l.origin[2] + l.voxel_size * (l.size[2] - 1) as f64];
+            let p = crate::simulate::atmosphere::Profile::new(atm, heights.into_iter());
+            for (z, (theta, dry)) in heights.iter().zip(p.theta.iter().zip(&p.dry_offset)) {
+                let t = theta - dry;
+                if !(t.is_finite() && (-150.0..=100.0).contains(&t) && theta.abs() <= 1e3) {
+                    let at = name.as_ref().map_or(String::new(), |n| format!(" of cloud '{n}'"));
+                    return err(
+                        "atmosphere.lapse_rate",
+                        format!(
+                            "the ambient air at height {z}{at} would be {t:.1} °C (potential temperature {theta:.1} °C); \
+                             keep it within -150..=100 °C (atmosphere.lapse_rate, inversion_height, inversion_lapse_rate, \
+                             dry_lapse_rate and units_per_km set it)"
+                        ),
+                    );
+                }
+            }
+        }
         let src = &self.sources;
+        if src.bubbles > MAX_BUBBLES {
+            return err("sources.bubbles", format!("must be at most {MAX_BUBBLES}, got {}", src.bubbles));
+        }
         unit("sources.toggle", src.toggle)?;
-        for (key, v) in [
-            ("sources.radius", src.radius),
-            ("sources.spread", src.spread),
-            ("sources.heat", src.heat),
-            ("sources.vapor", src.vapor),
-        ] {
-            nonneg(key, v)?;
+        upto("sources.radius", src.radius, MAX_LENGTH)?;
+        upto("sources.spread", src.spread, MAX_LENGTH)?;
+        upto("sources.heat", src.heat, MAX_SOURCE)?;
+        upto("sources.vapor", src.vapor, MAX_SOURCE)?;
+        if let Some(t) = &self.terrain {
+            within("terrain.base", t.base, MAX_LENGTH)?;
+            within("terrain.scale", t.scale, MAX_LENGTH)?;
+            within("terrain.elevation_gain", t.elevation_gain, MAX_COEFFICIENT)?;
         }
         let lt = &self.lighting;
         if !(1..=8).contains(&lt.bands) {
@@ -889,48 +968,60 @@ impl Scene {
         if !(6..=4096).contains(&lt.directions) {
             return err("lighting.directions", format!("must be between 6 and 4096, got {}", lt.directions));
         }
-        if !(lt.tolerance > 0.0 && lt.tolerance < 1.0) {
+        if !(lt.tolerance >= 1e-9 && lt.tolerance < 1.0) {
             return err(
                 "lighting.tolerance",
-                format!("must be strictly between 0 and 1, got {}", lt.tolerance),
+                format!("must be at least 1e-9 and below 1, got {}", lt.tolerance),
             );
         }
-        if lt.max_iterations == 0 {
-            return err("lighting.max_iterations", "must be at least 1".into());
+        if !(1..=MAX_ITERATIONS).contains(&lt.max_iterations) {
+            return err(
+                "lighting.max_iterations",
+                format!("must be between 1 and {MAX_ITERATIONS}, got {}", lt.max_iterations),
+            );
         }
-        if !(lt.threshold.is_finite() && lt.threshold >= 0.0) {
-            return err("lighting.threshold", format!("must be non-negative, got {}", lt.threshold));
-        }
-        if !nonzero_finite(self.sun.direction) {
-            return err("sun.direction", "must be a finite, non-zero vector".into());
+        upto("lighting.threshold", lt.threshold, MAX_EXTINCTION)?;
+        if let Err(msg) = direction(self.sun.direction) {
+            return err("sun.direction", msg);
         }
         for (key, c) in [
             ("sun.color", self.sun.color),
             ("sky.zenith", self.sky.zenith),
             ("sky.horizon", self.sky.horizon),
+            ("camera.background", self.camera.background),
         ] {
-            if !c.iter().all(|v| v.is_finite() && *v >= 0.0) {
-                return err(key, format!("colours must be finite and non-negative, got {c:?}"));
+            if !c.iter().all(|v| v.is_finite() && *v >= 0.0 && *v <= MAX_LIGHT) {
+                return err(key, format!("colours must be between 0 and {MAX_LIGHT:e}, got {c:?}"));
             }
         }
-        if !(self.sun.intensity.is_finite() && self.sun.intensity >= 0.0) {
-            return err("sun.intensity", format!("must be non-negative, got {}", self.sun.intensity));
-        }
+        upto("sun.intensity", self.sun.intensity, MAX_LIGHT)?;
         if !(0.0..=1.0).contains(&self.ground.albedo) {
             return err("ground.albedo", format!("must be between 0 and 1, got {}", self.ground.albedo));
         }
         let c = &self.camera;
-        if !nonzero_finite(c.direction) {
-            return err("camera.direction", "must be a finite, non-zero vector".into());
+        if let Err(msg) = direction(c.direction) {
+            return err("camera.direction", msg);
         }
-        if !nonzero_finite(c.up) || parallel(c.direction, c.up) {
-            return err("camera.up", "must be non-zero and not parallel to camera.direction".into());
+        if direction(c.up).is_err() || parallel(c.direction, c.up) {
+            return err(
+                "camera.up",
+                "must be a finite non-zero vector (largest component between 1e-18 and 1e18), not parallel to camera.direction".into(),
+            );
         }
-        if c.image.iter().any(|&n| n == 0 || n > 16384) {
-            return err("camera.image", format!("sizes must be between 1 and 16384, got {:?}", c.image));
+        if c.image.iter().any(|&n| n == 0 || n > MAX_IMAGE_SIDE) {
+            return err(
+                "camera.image",
+                format!("sizes must be between 1 and {MAX_IMAGE_SIDE}, got {:?}", c.image),
+            );
         }
-        if !(c.width.is_finite() && c.width >= 0.0) {
-            return err("camera.width", format!("must be non-negative, got {}", c.width));
+        upto("camera.width", c.width, MAX_LENGTH)?;
+        if let Some(centre) = c.centre {
+            if !centre.iter().all(|v| v.is_finite() && v.abs() <= MAX_LENGTH) {
+                return err(
+                    "camera.centre",
+                    format!("must be finite, within ±{MAX_LENGTH:e}, got {centre:?}"),
+                );
+            }
         }
         for (n, out) in self.output.vdb.iter().enumerate() {
             if out.grids.is_empty() {
@@ -945,10 +1036,10 @@ impl Scene {
                     format!("must end in .png or .exr, got {:?}", out.path),
                 );
             }
-            if !(1..=100_000).contains(&out.frames) {
+            if !(1..=MAX_FRAMES).contains(&out.frames) {
                 return err(
                     &format!("output.preview.{n}.frames"),
-                    format!("must be 1..=100000, got {}", out.frames),
+                    format!("must be between 1 and {MAX_FRAMES}, got {}", out.frames),
                 );
             }
         }
@@ -959,10 +1050,85 @@ impl Scene {
         if !(0.0..=1.0).contains(&r.cue_strength) {
             return err("render.cue_strength", format!("must be within 0..=1, got {}", r.cue_strength));
         }
-        if !(r.exposure.is_finite() && r.exposure > 0.0) {
-            return err("render.exposure", format!("must be a positive number, got {}", r.exposure));
+        if !(r.exposure.is_finite() && r.exposure >= 1e-9 && r.exposure <= 1e9) {
+            return err("render.exposure", format!("must be between 1e-9 and 1e9, got {}", r.exposure));
         }
         Ok(())
+    }
+}
+
+/// Cells per lattice axis. The product is checked against the machine's
+/// memory by the plan; one axis past this is a typo, not a lattice.
+pub const MAX_LATTICE_AXIS: usize = 16384;
+/// World units per voxel. Past either end f32 positions, σt·h and the
+/// grid transform lose their meaning.
+pub const VOXEL_SIZE_RANGE: (f64, f64) = (1e-6, 1e9);
+/// How far (in voxels) a lattice may lie from world 0: f32 positions there
+/// still resolve 1/16 of a voxel (2^24 / 2^20).
+pub const MAX_VOXELS_FROM_ZERO: f64 = (1u64 << 20) as f64;
+pub const MAX_CLOUDS: usize = 1024;
+/// Simulation steps (time: the default's 300 steps take ~20 s at 128×128×64).
+pub const MAX_STEPS: usize = 100_000;
+/// Numbered files one output may write (`simulation.write_every`).
+pub const MAX_FILES: usize = 10_000;
+/// Diffusion sub-steps per step with `simulation.substeps`.
+pub const MAX_SUBSTEPS: usize = 100;
+/// Ground bubbles: each one touches up to its disc's cells every step.
+pub const MAX_BUBBLES: usize = 10_000;
+/// Frames of one preview orbit (one minute at 60 fps).
+pub const MAX_FRAMES: usize = 3600;
+pub const MAX_IMAGE_SIDE: usize = 16384;
+pub const MAX_ITERATIONS: usize = 100_000;
+/// Per-step CML coefficients (stable ones are below 1; this only keeps the
+/// f32 state finite long enough for the simulation's own check to name
+/// the cell that blows up).
+pub const MAX_COEFFICIENT: f64 = 1e6;
+/// Heat (K) and vapour (g/kg) a bubble adds per step.
+pub const MAX_SOURCE: f64 = 1e3;
+/// σt per g/kg and thresholds on σt (1/world-unit): f32 holds σt up to
+/// 3e38, so this leaves room for the cloud water it multiplies.
+pub const MAX_EXTINCTION: f64 = 1e30;
+/// Lengths in world units (radii, heights, view widths, positions).
+pub const MAX_LENGTH: f64 = 1e15;
+/// Colours and intensities (their product is taken in f32).
+pub const MAX_LIGHT: f64 = 1e9;
+/// |lapse rate| in K per km.
+pub const MAX_LAPSE_RATE: f64 = 100.0;
+
+/// A lattice placed at `origin` must keep every voxel centre representable:
+/// its far corner within [`MAX_VOXELS_FROM_ZERO`] voxels of world 0.
+fn placed(
+    key: &str,
+    origin: [f64; 3],
+    size: [usize; 3],
+    voxel_size: f64,
+) -> std::result::Result<(), (String, String)> {
+    if !origin.iter().all(|v| v.is_finite()) {
+        return Err((key.into(), format!("must be finite, got {origin:?}")));
+    }
+    let far = (0..3).map(|a| origin[a].abs() + voxel_size * (size[a] - 1) as f64).fold(0.0, f64::max);
+    if far > MAX_VOXELS_FROM_ZERO * voxel_size {
+        return Err((
+            key.into(),
+            format!(
+                "{origin:?} puts the lattice {:.3e} voxels from world 0; at most {MAX_VOXELS_FROM_ZERO:e} (f32 positions must still tell its voxels apart): move the origin closer or use larger voxels",
+                far / voxel_size
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// A direction whose f32 form can be normalised: finite, non-zero, its
+/// largest component within 1e-18..=1e18 (squares stay within f32).
+fn direction(v: [f64; 3]) -> std::result::Result<(), String> {
+    let largest = v.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+    if nonzero_finite(v) && (1e-18..=1e18).contains(&largest) {
+        Ok(())
+    } else {
+        Err(format!(
+            "must be a finite, non-zero vector with its largest component between 1e-18 and 1e18, got {v:?}"
+        ))
     }
 }
 

@@ -274,8 +274,8 @@ pub fn render_files(scene: &Scene, request: &RenderRequest) -> Result<RenderRepo
     if !matches!(ext.as_str(), "png" | "exr") {
         bail!("{}: the output must end in .png or .exr", request.output.display());
     }
-    if !(1..=100_000).contains(&request.frames) {
-        bail!("--frames must be 1..=100000, got {}", request.frames);
+    if !(1..=crate::scene::MAX_FRAMES).contains(&request.frames) {
+        bail!("--frames must be 1..={}, got {}", crate::scene::MAX_FRAMES, request.frames);
     }
     let settings = settings(scene);
     let mut clouds = Vec::new();
