@@ -82,6 +82,56 @@ pub struct Prepared {
     pub interpolation: Interpolation,
     /// The mean chord ψ assumed (world units).
     pub chord: f32,
+    /// Per channel, the most in-scattered radiance the cloud can send out
+    /// (see [`radiance_bound`]): frames are clamped to it.
+    pub radiance_bound: [f32; 3],
+}
+
+/// Optical depth per voxel the σt volume is capped at. Past it the
+/// background behind the voxel is black anyway (e^{−64} ≈ 1e−28), and
+/// the cap keeps τ comparable to the light sharing its inverse FFT
+/// (`blue + i·τ`): at σt·h of 1e30, f32 round-off of τ alone swamped blue.
+pub const MAX_VOXEL_TAU: f32 = 64.0;
+
+/// The most in-scattered radiance the cloud can send towards any eye, per
+/// channel: `albedo·max_x J(x, ·)`. In the model the renderers share, light
+/// leaving the cloud along a ray is `∫ T·σs·J ds ≤ albedo·max J·(1 − T)`:
+/// however dense the cloud, it cannot exceed this. The Fourier preview has
+/// no occlusion and can (X-ray sums through dense voxels), so its frames
+/// are clamped to it. J is bounded per voxel over all directions with the
+/// addition theorem, `|Σ_m g^l·Y_lm(d)·c_lm| ≤ |g|^l·√((2l+1)/4π)·‖c_l‖`,
+/// and the unscattered sun by the HG lobe's peak; the bound is loose, so
+/// ordinary clouds stay well under it and are not changed.
+pub fn radiance_bound(cloud: &Cloud) -> [f32; 3] {
+    let bands = cloud.bands;
+    let g = cloud.g.abs() as f64;
+    let n = cloud.sigma_t.len();
+    let mut bound = [0.0f64; 3];
+    let peak = (1.0 + g) / (4.0 * std::f64::consts::PI * (1.0 - g) * (1.0 - g));
+    for x in 0..n {
+        if cloud.sigma_t.data()[x] <= 0.0 {
+            continue;
+        }
+        let mut j = [0.0f64; 3];
+        for light in &cloud.lights {
+            let mut d = 0.0f64;
+            for l in 0..bands {
+                let norm: f64 = (l * l..(l + 1) * (l + 1))
+                    .map(|k| (light.coefficients[k].data()[x] as f64).powi(2))
+                    .sum();
+                d += g.powi(l as i32)
+                    * ((2 * l + 1) as f64 / (4.0 * std::f64::consts::PI)).sqrt()
+                    * norm.sqrt();
+            }
+            (0..3).for_each(|ch| j[ch] += light.color[ch].max(0.0) as f64 * d);
+        }
+        if let Some(sun) = &cloud.sun {
+            let t = sun.transmittance.data()[x] as f64;
+            (0..3).for_each(|ch| j[ch] += sun.color[ch].max(0.0) as f64 * peak * t);
+        }
+        (0..3).for_each(|ch| bound[ch] = bound[ch].max(j[ch]));
+    }
+    bound.map(|b| ((cloud.albedo as f64 * b) as f32).min(f32::MAX))
 }
 
 /// Builds a cloud's spectra (the one-off O(N³ log N) step).
@@ -93,9 +143,13 @@ pub fn prepare(cloud: &Cloud, settings: &Settings) -> Result<Prepared> {
     let count = 1 + cloud.lights.len() * k_count + usize::from(cloud.sun.is_some());
     let chord = cloud.mean_chord(settings.threshold);
     let sigma = cloud.sigma_t.data();
+    let tau_cap = MAX_VOXEL_TAU / cloud.voxel_size();
+    // The capped σt here too: a voxel past the cap is opaque either way,
+    // and σs·c of an uncapped σt can overflow f32 (NaN through the FFT).
     let alpha: Vec<f32> = sigma
         .iter()
-        .map(|&s| cloud.albedo * s * if settings.depth == Depth::Psi { psi(s, chord) } else { 1.0 })
+        .map(|&s| s.min(tau_cap))
+        .map(|s| cloud.albedo * s * if settings.depth == Depth::Psi { psi(s, chord) } else { 1.0 })
         .collect();
     let premultiply = settings.premultiply.then_some(settings.interpolation);
     let spectra = Spectra::build(
@@ -106,7 +160,7 @@ pub fn prepare(cloud: &Cloud, settings: &Settings) -> Result<Prepared> {
         premultiply,
         |s, out| {
             if s == 0 {
-                out.copy_from_slice(sigma);
+                out.iter_mut().zip(sigma).for_each(|(o, s)| *o = s.min(tau_cap));
             } else if s == count - 1 && cloud.sun.is_some() {
                 let t = cloud.sun.as_ref().expect("checked").transmittance.data();
                 out.iter_mut().zip(t.iter().zip(&alpha)).for_each(|(o, (t, a))| *o = t * a);
@@ -133,6 +187,7 @@ pub fn prepare(cloud: &Cloud, settings: &Settings) -> Result<Prepared> {
         depth: settings.depth,
         interpolation: settings.interpolation,
         chord,
+        radiance_bound: radiance_bound(cloud),
     })
 }
 
@@ -288,7 +343,9 @@ impl Prepared {
             for x in a..=b {
                 // Slices ring (SH lobes, truncated spectra): no light or
                 // optical depth below zero reaches the frame.
-                row[(x - x0) as usize] = lookup(fj0 + x as f32 * p / ps, fb).map(|v| v.max(0.0));
+                let mut v = lookup(fj0 + x as f32 * p / ps, fb).map(|v| v.max(0.0));
+                (0..3).for_each(|ch| v[ch] = v[ch].min(self.radiance_bound[ch]));
+                row[(x - x0) as usize] = v;
             }
         });
         Patch { x0, row0, width, height, cells, depth: rel.dot(camera.direction) }

@@ -42,6 +42,10 @@ struct Header {
     depth: Depth,
     interpolation: Interpolation,
     chord: f32,
+    /// The in-scattered radiance bound per channel (files written before
+    /// it existed have none: their frames are not clamped).
+    #[serde(default)]
+    radiance_bound: Option<[f32; 3]>,
 }
 
 /// Writes the prepared clouds to `path` (atomically).
@@ -66,6 +70,7 @@ pub fn save(path: &Path, clouds: &[Prepared]) -> Result<()> {
             depth: c.depth,
             interpolation: c.interpolation,
             chord: c.chord,
+            radiance_bound: c.radiance_bound.iter().all(|b| b.is_finite()).then_some(c.radiance_bound),
         })
         .collect();
     let header = serde_json::to_vec(&headers)?;
@@ -162,6 +167,7 @@ pub fn load(path: &Path) -> Result<Vec<Prepared>> {
             depth: h.depth,
             interpolation: h.interpolation,
             chord: h.chord,
+            radiance_bound: h.radiance_bound.unwrap_or([f32::INFINITY; 3]),
         });
     }
     Ok(out)
