@@ -116,6 +116,8 @@ fn settings(bands: usize, mode: LightMode, max_iterations: usize) -> Settings {
         directions: 64,
         tolerance: 1e-3,
         max_iterations,
+        // It times the iterations; an unconverged run is still a measurement.
+        allow_unconverged: true,
         threshold: 0.0,
         sun: Vec3::new(0.4, -0.3, 0.87).normalize(),
         sun_color: [1.0; 3],

@@ -89,7 +89,9 @@ enum Command {
     },
 }
 
+// Numeric options take negative values as written (`--g -0.99`).
 #[derive(Args)]
+#[command(allow_negative_numbers = true)]
 struct LightArgs {
     /// Input .vdb with a density grid (σt in 1/world-unit)
     input: PathBuf,
@@ -119,12 +121,16 @@ struct LightArgs {
     /// Converged mode: stop when the estimated relative error is below this
     #[arg(long)]
     tolerance: Option<f64>,
+    /// Converged mode: write a result that did not reach the tolerance (recorded as light_converged = false) instead of failing
+    #[arg(long)]
+    allow_unconverged: bool,
     /// Print JSON instead of text
     #[arg(long)]
     json: bool,
 }
 
 #[derive(Args)]
+#[command(allow_negative_numbers = true)]
 struct RenderArgs {
     /// Lit .vdb files (density + sh_* grids; a bare density is lit first) or .cuspec spectra; one cloud each
     #[arg(required = true)]
@@ -379,6 +385,9 @@ fn run(cli: Cli) -> Result<()> {
             }
             if let Some(v) = a.tolerance {
                 lt.tolerance = v;
+            }
+            if a.allow_unconverged {
+                lt.allow_unconverged = true;
             }
             if let Some(v) = &a.sun {
                 let [x, y, z] = v[..] else { bail!("--sun takes three numbers X,Y,Z, got {}", v.len()) };

@@ -19,6 +19,7 @@ fn settings(mode: LightMode) -> Settings {
         directions: 64,
         tolerance: 1e-4,
         max_iterations: 400,
+        allow_unconverged: false,
         threshold: 0.0,
         sun: Vec3::new(0.3, 0.2, 0.93).normalize(),
         sun_color: [1.0; 3],

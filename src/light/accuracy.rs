@@ -134,6 +134,9 @@ pub fn run(s: &AccuracySettings) -> Result<Vec<CloudAccuracy>> {
             directions: s.directions,
             tolerance: 1e-4,
             max_iterations: 500,
+            // The report measures each mode's error against the reference,
+            // converged or not.
+            allow_unconverged: true,
             threshold: 0.0,
             sun: s.sun,
             sun_color: [1.0; 3],

@@ -39,7 +39,24 @@ pub struct Convergence {
     pub converged: bool,
     /// How often the iteration jumped ahead along its slowest mode.
     pub extrapolations: usize,
+    /// The change grew instead of shrinking: the iteration was stopped.
+    pub diverged: bool,
+    /// Why the result is not a converged solution (None when it is).
+    pub problem: Option<String>,
+    /// False when the result must not be written at all (diverged, not
+    /// finite), whatever `allow_unconverged` says.
+    pub usable: bool,
 }
+
+/// Consecutive plain iterations whose absolute change grew that make the
+/// iteration count as diverging. A contraction's changes shrink
+/// geometrically; a few growing in a row (after the first iterations from
+/// the start or a jump) only happen when the operator gains energy (e.g.
+/// clamped, ringing SH lobes at albedo 1 and |g| near 1).
+const GROWING: usize = 4;
+/// An absolute change this many times the smallest seen is divergence too,
+/// however it got there.
+const BLOW_UP: f64 = 1e3;
 
 /// Writes to disjoint cells of one buffer from parallel rows.
 #[derive(Clone, Copy)]
@@ -104,6 +121,11 @@ pub fn light(
         })
         .collect();
 
+    // Changes are relative to the solution, but never to less than 1e-6 of
+    // the start: in an opaque block light decays towards zero, and its
+    // relative change would stay put although the iteration converges.
+    let floor: f64 =
+        1e-12 * start.diffuse.iter().step_by(k_count).map(|v| (*v as f64) * (*v as f64)).sum::<f64>();
     let mut old = start.diffuse;
     let mut new = vec![0.0f32; cells * k_count];
     let mut report = Convergence {
@@ -113,7 +135,11 @@ pub fn light(
         estimated_error: f64::INFINITY,
         converged: false,
         extrapolations: 0,
+        diverged: false,
+        problem: None,
+        usable: true,
     };
+    let (mut last_abs, mut min_abs, mut growing) = (f64::NAN, f64::INFINITY, 0usize);
     let mut last_change = f64::NAN;
     // Iterations since the start or the last extrapolation.
     let mut plain = 0usize;
@@ -136,9 +162,38 @@ pub fn light(
             diff += (a - b) * (a - b);
             norm += a * a;
         }
+        let norm = norm.max(floor);
         let change = if norm > 0.0 { (diff / norm).sqrt() } else { 0.0 };
         std::mem::swap(&mut old, &mut new);
         plain += 1;
+        if !(diff.is_finite() && norm.is_finite()) {
+            report.residual = f64::INFINITY;
+            report.diverged = true;
+            report.problem = Some(format!("diverged: its values overflowed, so it was stopped"));
+            report.usable = false;
+            break;
+        }
+        // The absolute change (not relative to the solution, which grows
+        // with a diverging iteration and hides it).
+        let abs = diff.sqrt();
+        if plain >= 2 {
+            growing = if abs > last_abs { growing + 1 } else { 0 };
+            min_abs = min_abs.min(abs);
+        }
+        last_abs = abs;
+        if abs > 0.0 && (growing >= GROWING || abs > BLOW_UP * min_abs) {
+            report.residual = change;
+            report.diverged = true;
+            let how = if growing >= GROWING {
+                format!("grew for {growing} iterations in a row")
+            } else {
+                format!("grew to {:.0}x its smallest", abs / min_abs)
+            };
+            report.problem =
+                Some(format!("diverged: the change between iterations {how}, so it was stopped"));
+            report.usable = false;
+            break;
+        }
         let last_rho = report.rho;
         // ρ is only measured across plain iterations, and not from the
         // first change after the start or a jump, which is of another kind
@@ -173,6 +228,35 @@ pub fn light(
         }
     }
     bar.finish_and_clear();
+    if report.problem.is_none() && !report.converged {
+        report.problem = Some(format!(
+            "did not converge: lighting.max_iterations ({max_iterations}) stopped it above the tolerance"
+        ));
+    }
+    if report.usable {
+        // The iteration marches non-negative radiance, so only a jump ahead
+        // can make the mean radiance (k = 0) negative.
+        let (mut worst, mut peak, mut at) = (0.0f32, 0.0f32, 0usize);
+        for (c, v) in old.iter().step_by(k_count).enumerate() {
+            if !v.is_finite() {
+                report.problem = Some(format!("produced a non-finite radiance at cell {c}"));
+                report.usable = false;
+                break;
+            }
+            peak = peak.max(*v);
+            if *v < worst {
+                (worst, at) = (*v, c);
+            }
+        }
+        if report.usable && worst < -1e-6 * peak.max(f32::MIN_POSITIVE) {
+            report.converged = false;
+            let p = format!("produced a negative mean radiance ({worst:.3e} at cell {at}, peak {peak:.3e})");
+            report.problem = Some(match report.problem.take() {
+                Some(q) => format!("{q}, and {p}"),
+                None => p,
+            });
+        }
+    }
     (Lit { diffuse: old, ..start }, report)
 }
 

@@ -121,6 +121,9 @@ pub struct Settings {
     pub directions: usize,
     pub tolerance: f64,
     pub max_iterations: usize,
+    /// Converged mode: write a result that did not converge (flagged in the
+    /// report and metadata) instead of refusing it.
+    pub allow_unconverged: bool,
     pub threshold: f32,
     /// Unit vector towards the sun.
     #[serde(serialize_with = "serialize_vec3")]
@@ -150,6 +153,7 @@ impl Settings {
             directions: lt.directions,
             tolerance: lt.tolerance,
             max_iterations: lt.max_iterations,
+            allow_unconverged: lt.allow_unconverged,
             threshold: lt.threshold as f32,
             sun: Vec3::from(f3(scene.sun.direction)).normalize(),
             sun_color: f3(scene.sun.color).map(|c| c * scene.sun.intensity as f32),
@@ -232,6 +236,9 @@ pub struct LightReport {
     /// the same voxel's peak (over 32 view directions, active voxels), for
     /// the first component (the sun when it is lit): how much the SH lobes ring.
     pub worst_negative_lobe: f32,
+    /// Converged mode: whether every component converged (false only with
+    /// `allow_unconverged`; None in fast mode, which does not iterate).
+    pub light_converged: Option<bool>,
 }
 
 impl LightReport {
@@ -255,7 +262,11 @@ impl LightReport {
                     v.residual,
                     v.estimated_error,
                     v.rho,
-                    if v.converged { "" } else { " — NOT converged: max_iterations reached" }
+                    if v.converged {
+                        ""
+                    } else {
+                        " — NOT converged (written because unconverged results are allowed)"
+                    }
                 );
             }
             t += "\n";
@@ -279,7 +290,10 @@ pub fn light(density: &ScalarGrid, settings: &Settings) -> Result<Lighting> {
     ensure!((1..=sh::MAX_BANDS).contains(&settings.bands), "SH bands must be 1..=8, got {}", settings.bands);
     if let Some(n) = density.data().iter().position(|v| !(v.is_finite() && *v >= 0.0)) {
         let [i, j, k] = density.coords(n);
-        anyhow::bail!("density is negative or not finite at voxel ({i}, {j}, {k}): {}", density.data()[n]);
+        anyhow::bail!(
+            "the input density is negative or not finite at voxel ({i}, {j}, {k}) (index {n}): {}",
+            density.data()[n]
+        );
     }
     let start = Instant::now();
     // Only the cloud's box and one layer of clear air around it are lit:
@@ -320,9 +334,35 @@ pub fn light(density: &ScalarGrid, settings: &Settings) -> Result<Lighting> {
                     settings.tolerance,
                     settings.max_iterations,
                 );
+                if let Some(problem) = &c.problem {
+                    if !c.usable || !settings.allow_unconverged {
+                        let hint = if c.usable {
+                            "raise lighting.max_iterations or the tolerance, or allow an unconverged result (lighting.allow_unconverged = true, --allow-unconverged)"
+                        } else {
+                            "the result is unusable, so it is not written even when unconverged results are allowed; lower the albedo or |g|, use more SH bands, or use mode fast"
+                        };
+                        anyhow::bail!(
+                            "the converged lighting of the {} light {problem} after {} iterations: estimated error {:.2e}, tolerance {:e}; {hint}",
+                            component.name(),
+                            c.iterations,
+                            c.estimated_error,
+                            settings.tolerance
+                        );
+                    }
+                }
                 (lit, Some(c))
             }
         };
+        // Every method keeps its arithmetic finite for finite input; a
+        // non-finite value here is a bug, refused before anything is written.
+        if let Some(n) = lit.diffuse.iter().position(|v| !v.is_finite()) {
+            let [i, j, k] = window.coords(n / k);
+            anyhow::bail!(
+                "internal error: the {} light's SH coefficient {} is not finite at voxel ({i}, {j}, {k})",
+                component.name(),
+                n % k
+            );
+        }
         reports.push(ComponentReport {
             component: component.name(),
             seconds: t.elapsed().as_secs_f64(),
@@ -344,6 +384,8 @@ pub fn light(density: &ScalarGrid, settings: &Settings) -> Result<Lighting> {
         active_voxels: active.len(),
         seconds: start.elapsed().as_secs_f64(),
         sweep_seconds,
+        light_converged: (settings.mode == LightMode::Converged)
+            .then(|| reports.iter().all(|r| r.convergence.as_ref().is_none_or(|c| c.converged))),
         components: reports,
         worst_negative_lobe,
     };
@@ -378,6 +420,12 @@ impl CloudBox {
         let lo = lo.map(|v| v.saturating_sub(1));
         let dims = std::array::from_fn(|a| (hi[a] + 2).min(full[a]) - lo[a]);
         CloudBox { full, lo, dims }
+    }
+
+    /// Full-grid coordinates of cell `n` of the box.
+    fn coords(&self, n: usize) -> [usize; 3] {
+        let [nx, ny, _] = self.dims;
+        [self.lo[0] + n % nx, self.lo[1] + (n / nx) % ny, self.lo[2] + n / (nx * ny)]
     }
 
     fn crop(&self, data: &[f32]) -> Vec<f32> {
@@ -525,6 +573,9 @@ impl Lighting {
         let residual = conv.clone().map(|c| c.residual).fold(0.0, f64::max);
         m.insert("light_iterations".into(), Meta::Int(iterations as i64));
         m.insert("light_residual".into(), Meta::Float(residual));
+        if let Some(c) = r.light_converged {
+            m.insert("light_converged".into(), Meta::Bool(c));
+        }
         m.insert("light_worst_negative_lobe".into(), Meta::Float(r.worst_negative_lobe as f64));
         m
     }

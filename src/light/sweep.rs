@@ -162,6 +162,10 @@ impl March {
     }
 }
 
+/// The largest optical depth kept: exp(−τ) is 0 in f32 long before
+/// (τ ≈ 104), and sums of a few capped values stay finite.
+pub const MAX_TAU: f32 = 1e30;
+
 /// Optical depth from every voxel centre to the grid's boundary towards `w`
 /// (the sun's, for direct light), marched with the half-segment rule:
 /// exact along an axis, bilinear in between. Accumulated as τ, never as a
@@ -180,7 +184,11 @@ pub fn optical_depth(sigma_t: &[f32], dims: [usize; 3], voxel_size: f32, w: Vec3
             for ib in 0..shape.nb {
                 let n = shape.at(ib, ic);
                 let up_sigma = march.upstream(&shape, &prev_sigma, n);
-                let t = march.upstream(&shape, &prev_tau, n) + half * (up_sigma + cur_sigma[n]);
+                // Each product is capped before the sum: σ·ℓ of a huge but
+                // finite σ overflows f32, and an infinite τ turns into NaN
+                // where a zero tap weight meets it in the next slice.
+                let segment = (half * up_sigma).min(MAX_TAU) + (half * cur_sigma[n]).min(MAX_TAU);
+                let t = (march.upstream(&shape, &prev_tau, n) + segment).min(MAX_TAU);
                 cur_tau[n] = t;
                 tau[march.cell(dims, ia, ib, ic)] = t;
             }
