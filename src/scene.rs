@@ -919,22 +919,23 @@ impl Scene {
                 format!("must be between -60 and 60 °C, got {}", atm.ground_temperature),
             );
         }
-        // The saturation curve A·exp(−B/(T + C)) has a pole at T = −237 °C,
-        // and the state is f32: the ambient air must stay in a sane range
-        // over every lattice's heights.
+        // The saturation curve A·exp(−B/(T + C)) has a pole at T = −237 °C
+        // (past it saturation overflows), and the state is f32: the ambient
+        // air must stay above −150 °C over every lattice's heights. Hot air
+        // is only unphysical, not a numerical hazard: its bound is loose.
         for (name, s) in self.per_cloud() {
             let l = &s.lattice;
             let heights = [l.origin[2], l.origin[2] + l.voxel_size * (l.size[2] - 1) as f64];
             let p = crate::simulate::atmosphere::Profile::new(atm, heights.into_iter());
             for (z, (theta, dry)) in heights.iter().zip(p.theta.iter().zip(&p.dry_offset)) {
                 let t = theta - dry;
-                if !(t.is_finite() && (-150.0..=100.0).contains(&t) && theta.abs() <= 1e3) {
+                if !(t.is_finite() && (-150.0..=1e4).contains(&t) && theta.abs() <= 1e6) {
                     let at = name.as_ref().map_or(String::new(), |n| format!(" of cloud '{n}'"));
                     return err(
                         "atmosphere.lapse_rate",
                         format!(
                             "the ambient air at height {z}{at} would be {t:.1} °C (potential temperature {theta:.1} °C); \
-                             keep it within -150..=100 °C (atmosphere.lapse_rate, inversion_height, inversion_lapse_rate, \
+                             keep it within -150..=10000 °C (atmosphere.lapse_rate, inversion_height, inversion_lapse_rate, \
                              dry_lapse_rate and units_per_km set it)"
                         ),
                     );
@@ -1057,9 +1058,10 @@ impl Scene {
     }
 }
 
-/// Cells per lattice axis. The product is checked against the machine's
-/// memory by the plan; one axis past this is a typo, not a lattice.
-pub const MAX_LATTICE_AXIS: usize = 16384;
+/// Cells per lattice axis (2^20, as far as f32 positions resolve voxels:
+/// [`MAX_VOXELS_FROM_ZERO`]). What fits is the plan's memory check; an axis
+/// past this is a typo, not a lattice.
+pub const MAX_LATTICE_AXIS: usize = 1 << 20;
 /// World units per voxel. Past either end f32 positions, σt·h and the
 /// grid transform lose their meaning.
 pub const VOXEL_SIZE_RANGE: (f64, f64) = (1e-6, 1e9);

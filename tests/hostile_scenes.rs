@@ -139,7 +139,7 @@ fn sizes_counts_and_tiny_voxels_are_refused_by_the_plan_with_key_and_line() {
         ("bubbles = 14", "bubbles = 1000000000", "key sources.bubbles"),
         ("steps = 2", "steps = 100000000", "key simulation.steps"),
         ("path = \"cumulus_default.png\"", "path = \"cumulus_default.png\"\nframes = 100000", "frames"),
-        ("size = [8, 8, 8]", "size = [8, 8, 100000]", "key lattice.size"),
+        ("size = [8, 8, 8]", "size = [8, 8, 10000000]", "key lattice.size"),
         ("origin = [-3175.0, -3175.0, 25.0]", "origin = [1e300, 0.0, 0.0]", "key lattice.origin"),
         ("direction = [0.4, -0.3, 0.87]", "direction = [1e300, 0.0, 1.0]", "key sun.direction"),
         ("intensity = 8.0", "intensity = 1e300", "key sun.intensity"),
