@@ -82,9 +82,26 @@ fn plan_and_run(text: &str, dir: &Path) -> Result<(), String> {
     }
 }
 
+/// [`tiny_scene`] with the numeric keys the default scene leaves at their
+/// defaults spelled out, so that they are tried too.
+fn tiny_scene_with_every_key() -> String {
+    let mut text = tiny_scene();
+    for (table, keys) in [
+        ("[simulation]", "write_every = 1"),
+        ("[atmosphere]", "units_per_km = 1000.0\ndry_lapse_rate = 9.8"),
+        ("[lighting]", "max_iterations = 200\nthreshold = 1e-4"),
+        ("[camera]", "width = 4000.0\ncentre = [0.0, 0.0, 200.0]"),
+        ("[render]", "cue_strength = 0.5"),
+    ] {
+        assert!(text.contains(table), "{table}");
+        text = text.replacen(table, &format!("{table}\n{keys}"), 1);
+    }
+    text
+}
+
 #[test]
 fn every_number_of_the_default_scene_is_refused_cleanly_or_runs() {
-    let base = tiny_scene();
+    let base = tiny_scene_with_every_key();
     let cases = variants(&base);
     // The default scene's numbers: lattice, simulation, atmosphere, sources,
     // lighting, sun, sky, ground, camera, render (about 60 of them).
