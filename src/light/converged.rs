@@ -169,7 +169,7 @@ pub fn light(
         if !(diff.is_finite() && norm.is_finite()) {
             report.residual = f64::INFINITY;
             report.diverged = true;
-            report.problem = Some(format!("diverged: its values overflowed, so it was stopped"));
+            report.problem = Some("diverged: its values overflowed, so it was stopped".into());
             report.usable = false;
             break;
         }
