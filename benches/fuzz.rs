@@ -27,7 +27,6 @@ mod mutate;
 #[path = "../tests/fuzz/scenes.rs"]
 mod scenes;
 
-use std::collections::BTreeMap;
 use std::time::Instant;
 
 use campaign::*;
@@ -36,26 +35,6 @@ use mutate::Budget;
 
 fn env_or(name: &str, default: u64) -> u64 {
     std::env::var(name).ok().and_then(|v| v.parse().ok()).unwrap_or(default)
-}
-
-/// Failures by input kind and command: which mutations break what.
-fn by_kind(inputs: &[VdbInput], verdicts: &[Verdict]) -> String {
-    let mut counts: BTreeMap<(String, String), (usize, usize)> = BTreeMap::new();
-    for v in verdicts {
-        let kind = inputs
-            .iter()
-            .find(|i| v.input == format!("{} ({})", i.description, i.path.display()))
-            .map(|i| i.kind.clone())
-            .unwrap_or_default();
-        let e = counts.entry((kind, v.command.clone())).or_default();
-        e.0 += 1;
-        e.1 += v.failed() as usize;
-    }
-    let mut s = format!("{:<12} {:<8} {:>6} {:>8}\n", "kind", "command", "tries", "failures");
-    for ((k, c), (n, f)) in counts {
-        s += &format!("{k:<12} {c:<8} {n:>6} {f:>8}\n");
-    }
-    s
 }
 
 fn print_failures(verdicts: &[Verdict]) -> usize {
@@ -96,7 +75,7 @@ fn main() {
                 &verdicts
             )
         );
-        println!("{}", by_kind(&inputs, &verdicts));
+        println!("{}", kind_table(&vdb_kinds(&inputs, &verdicts)));
         failed += print_failures(&verdicts);
     }
 
@@ -108,13 +87,9 @@ fn main() {
         let runs = env_or("CUMULUS_FUZZ_SCENE_RUNS", 60) as usize;
         let (plans, run_verdicts) =
             run_scene_campaign(&scenes, &dir.path().join("scene-work"), &limits, workers, runs, seed);
-        for (s, v) in scenes.iter().zip(&plans) {
-            if v.failed() {
-                let name =
-                    format!("{}.toml", s.path.parent().unwrap().file_name().unwrap().to_string_lossy());
-                keep_failing_input(&name, &s.bytes, &s.description);
-            }
-        }
+        keep_scene_failures(&scenes, &plans, &run_verdicts);
+        let kinds: Vec<(String, &Verdict)> = scenes.iter().map(|s| s.kind.clone()).zip(&plans).collect();
+        println!("{}", kind_table(&kinds));
         let mut all = plans.clone();
         all.extend(run_verdicts.iter().cloned());
         println!(

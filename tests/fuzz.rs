@@ -99,6 +99,7 @@ fn damaged_and_hostile_vdb_inputs_fail_cleanly() {
     inputs.extend(special_inputs(&dir.path().join("special"), &dir.path().join("bases/fog.vdb")));
     let verdicts = run_vdb_campaign(&inputs, &dir.path().join("work"), &limits, WORKERS);
     keep_failures(&inputs, &verdicts);
+    println!("{}", kind_table(&vdb_kinds(&inputs, &verdicts)));
     let failures = report(&format!("{} inputs, seed {}", inputs.len(), seed()), &verdicts);
     assert!(
         failures.is_empty(),
@@ -116,16 +117,9 @@ fn hostile_scenes_are_accepted_or_refused_cleanly() {
     let default_scene = String::from_utf8(default_scene.stdout).unwrap();
     let scenes = scene_inputs(&dir.path().join("scenes"), &default_scene, 104, seed());
     let (plans, runs) = run_scene_campaign(&scenes, &dir.path().join("work"), &limits, WORKERS, 10, seed());
-    for s in scenes
-        .iter()
-        .filter(|s| plans.iter().any(|v| v.failed() && v.input.contains(&*s.path.to_string_lossy())))
-    {
-        keep_failing_input(
-            &format!("{}.toml", s.path.parent().unwrap().file_name().unwrap().to_string_lossy()),
-            &s.bytes,
-            &s.description,
-        );
-    }
+    keep_scene_failures(&scenes, &plans, &runs);
+    let kinds: Vec<(String, &Verdict)> = scenes.iter().map(|s| s.kind.clone()).zip(&plans).collect();
+    println!("{}", kind_table(&kinds));
     let mut failures = report(&format!("{} scenes through plan, seed {}", scenes.len(), seed()), &plans);
     failures.extend(report(&format!("{} of them (accepted, made small) through run", runs.len()), &runs));
     assert!(failures.is_empty(), "{} scene runs broke the contract (listed above)", failures.len());

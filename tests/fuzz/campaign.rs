@@ -240,6 +240,12 @@ pub fn run_vdb_campaign(inputs: &[VdbInput], work: &Path, limits: &Limits, worke
     verdicts
 }
 
+/// Each verdict with its input's kind, for `kind_table` (the verdicts come
+/// in the inputs' order, one per command).
+pub fn vdb_kinds<'a>(inputs: &[VdbInput], verdicts: &'a [Verdict]) -> Vec<(String, &'a Verdict)> {
+    verdicts.iter().enumerate().map(|(i, v)| (inputs[i / VDB_COMMANDS.len()].kind.clone(), v)).collect()
+}
+
 /// Keeps every failing mutant's file (see `keep_failing_input`).
 pub fn keep_failures(inputs: &[VdbInput], verdicts: &[Verdict]) {
     for inp in inputs {
@@ -252,6 +258,19 @@ pub fn keep_failures(inputs: &[VdbInput], verdicts: &[Verdict]) {
                     &inp.description,
                 );
             }
+        }
+    }
+}
+
+/// Keeps every scene mutant that failed in `plan` or (made small) in `run`.
+pub fn keep_scene_failures(scenes: &[SceneInput], plans: &[Verdict], runs: &[Verdict]) {
+    for (s, plan) in scenes.iter().zip(plans) {
+        let path = s.path.to_string_lossy();
+        let failed_run = runs.iter().any(|r| r.failed() && r.input.contains(&*path));
+        if plan.failed() || failed_run {
+            let name = s.path.parent().unwrap().file_name().unwrap().to_string_lossy().into_owned();
+            let how = if plan.failed() { "fails in plan" } else { "fails in run, made small" };
+            keep_failing_input(&format!("{name}.toml"), &s.bytes, &format!("{} ({how})", s.description));
         }
     }
 }

@@ -407,6 +407,27 @@ pub fn table(title: &str, verdicts: &[Verdict]) -> String {
     s
 }
 
+/// Outcomes by input kind and command: which mutations are refused, which
+/// accepted, which break the contract.
+pub fn kind_table(rows: &[(String, &Verdict)]) -> String {
+    let mut counts: BTreeMap<(String, String), [usize; 4]> = BTreeMap::new();
+    for (kind, v) in rows {
+        let e = counts.entry((kind.clone(), v.command.clone())).or_default();
+        e[0] += 1;
+        e[1] += (v.outcome == Outcome::CleanError) as usize;
+        e[2] += (v.outcome == Outcome::AcceptedValid) as usize;
+        e[3] += v.failed() as usize;
+    }
+    let mut s = format!(
+        "{:<15} {:<8} {:>6} {:>6} {:>8} {:>8}\n",
+        "kind", "command", "tries", "clean", "accepted", "failures"
+    );
+    for ((k, c), [n, clean, accepted, failed]) in counts {
+        let _ = writeln!(s, "{k:<15} {c:<8} {n:>6} {clean:>6} {accepted:>8} {failed:>8}");
+    }
+    s
+}
+
 /// Copies a failing input to `CUMULUS_FUZZ_KEEP` (if set) with its
 /// description beside it, so it can be replayed by hand.
 pub fn keep_failing_input(name: &str, bytes: &[u8], description: &str) {
