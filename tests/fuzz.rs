@@ -33,13 +33,13 @@ fn seed() -> u64 {
 const WORKERS: usize = 2;
 
 /// The suite's budget for base file `i`: two truncations and one hostile
-/// size field on every base, and three of the seven other kinds in turn, so
-/// the six bases cover every kind at least twice (about 30 mutants; each
-/// goes through four commands).
+/// size field on every base, and two of the seven other kinds in turn, so
+/// the six bases cover every kind (24 random mutants; with the fixed cases
+/// and the special inputs about 40 inputs, each through four commands).
 fn suite_budget(i: usize) -> Budget {
     let mut b = Budget { truncate: 2, size_field: 1, ..Budget::uniform(0) };
-    for k in 0..3 {
-        match (3 * i + k) % 7 {
+    for k in 0..2 {
+        match (2 * i + k) % 7 {
             0 => b.delete = 1,
             1 => b.duplicate = 1,
             2 => b.swap = 1,

@@ -7,8 +7,8 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use super::harness::*;
-use super::mutate::{mutants, Base, Budget, SplitMix64};
-use super::scenes::{scene_mutants, shrink_for_run};
+use super::mutate::{mutants, Base, Budget, Edit, Mutant, SplitMix64};
+use super::scenes::{fixed_scene_mutants, scene_mutants, shrink_for_run};
 
 /// The commands that read a `.vdb`, with the arguments that keep each run
 /// short (few SH bands, a tiny image) without changing what is read.
@@ -59,7 +59,27 @@ pub struct VdbInput {
     pub may_be_valid: bool,
 }
 
-/// Writes mutants of every base into `dir`; `budget_for(i)` is base i's budget.
+/// Mutants that broke the contract in earlier campaigns (seed 12), replayed
+/// on every run. Offsets hold because python3-openvdb writes the same layout
+/// each time (only the UUID's characters differ).
+pub fn fixed_mutants(bases: &[Base]) -> Vec<Mutant> {
+    let cases: [(&str, Edit, &str); 4] = [
+        ("multi.vdb", Edit::Xor { at: 17972, n: 1, mask: 0x50 }, "aborted: double free or corruption"),
+        ("multi.vdb", Edit::Xor { at: 2013, n: 2, mask: 0x11 }, "aborted: malloc(): invalid size"),
+        ("multi.vdb", Edit::Fill { start: 16829, end: 17037, byte: 0xff }, "aborted: heap corruption"),
+        ("half.vdb", Edit::Duplicate { start: 12436, end: 12584 }, "SIGSEGV / SIGABRT after a read error"),
+    ];
+    cases
+        .iter()
+        .filter_map(|(name, edit, why)| {
+            let base = bases.iter().find(|b| b.name == *name)?;
+            edit.apply(base, bases, why)
+        })
+        .collect()
+}
+
+/// Writes the fixed mutants and random mutants of every base into `dir`;
+/// `budget_for(i)` is base i's budget.
 pub fn mutant_inputs(
     dir: &Path,
     bases: &[Base],
@@ -69,6 +89,16 @@ pub fn mutant_inputs(
     std::fs::create_dir_all(dir).unwrap();
     let mut rng = SplitMix64::new(seed);
     let mut inputs = Vec::new();
+    for m in fixed_mutants(bases) {
+        let path = dir.join(format!("f{:04}-{}.vdb", inputs.len(), m.kind));
+        std::fs::write(&path, &m.bytes).unwrap();
+        inputs.push(VdbInput {
+            path,
+            kind: m.kind.to_string(),
+            description: m.description,
+            may_be_valid: true,
+        });
+    }
     for (i, base) in bases.iter().enumerate() {
         for m in mutants(base, bases, &budget_for(i), &mut rng) {
             let path = dir.join(format!("m{:04}-{}.vdb", inputs.len(), m.kind));
@@ -284,10 +314,12 @@ pub struct SceneInput {
     pub bytes: Vec<u8>,
 }
 
+/// The fixed scene cases (failures found before), then `count` random ones.
 pub fn scene_inputs(dir: &Path, default_scene: &str, count: usize, seed: u64) -> Vec<SceneInput> {
     let mut rng = SplitMix64::new(seed);
-    scene_mutants(default_scene, count, &mut rng)
-        .into_iter()
+    let mut all = fixed_scene_mutants(default_scene);
+    all.extend(scene_mutants(default_scene, count, &mut rng));
+    all.into_iter()
         .enumerate()
         .map(|(i, m)| {
             let folder = dir.join(format!("s{i:04}-{}", m.kind));
@@ -420,15 +452,19 @@ pub fn run_scene_campaign(
         description: "the default scene, unmutated".into(),
         bytes: cumulus::scene::DEFAULT_SCENE.as_bytes().to_vec(),
     };
-    let accepted: Vec<SceneInput> = scenes
-        .iter()
-        .zip(&plans)
-        .filter(|(_, v)| v.outcome == Outcome::AcceptedValid)
-        .map(|(s, _)| s.clone())
-        .collect();
+    // Every accepted fixed case runs; the others are a sample.
+    let accepted = |fixed: bool| -> Vec<SceneInput> {
+        scenes
+            .iter()
+            .zip(&plans)
+            .filter(|(s, v)| v.outcome == Outcome::AcceptedValid && (s.kind == "fixed") == fixed)
+            .map(|(s, _)| s.clone())
+            .collect()
+    };
     let mut rng = SplitMix64::new(seed);
     let mut sample = vec![control];
-    sample.extend(rng.sample(&accepted, run_count));
+    sample.extend(accepted(true));
+    sample.extend(rng.sample(&accepted(false), run_count));
     let results = parallel(sample, workers, |i, s| {
         run_scene_case(&s, &work.join(format!("run-{i:04}")), &logs, limits)
     });

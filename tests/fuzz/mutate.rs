@@ -509,3 +509,81 @@ pub fn mutants(base: &Base, others: &[Base], budget: &Budget, rng: &mut SplitMix
     out.retain(|m| m.bytes != *bytes);
     out
 }
+
+/// One edit, written out by hand: how a failure the random campaign found
+/// is replayed as a fixed case (the descriptions hold these numbers).
+#[derive(Clone, Debug)]
+pub enum Edit {
+    Truncate(usize),
+    Delete {
+        start: usize,
+        end: usize,
+    },
+    Duplicate {
+        start: usize,
+        end: usize,
+    },
+    /// This file up to `here`, then `other` from `there`.
+    Splice {
+        here: usize,
+        other: &'static str,
+        there: usize,
+    },
+    Xor {
+        at: usize,
+        n: usize,
+        mask: u8,
+    },
+    SetField {
+        at: usize,
+        width: usize,
+        value: u64,
+    },
+    Fill {
+        start: usize,
+        end: usize,
+        byte: u8,
+    },
+}
+
+impl Edit {
+    /// The mutant of `base` (`bases` for splices); None where the edit does
+    /// not fit the file (the base files changed shape).
+    pub fn apply(&self, base: &Base, bases: &[Base], why: &str) -> Option<Mutant> {
+        let b = &base.bytes;
+        let bytes = match *self {
+            Edit::Truncate(at) => b.get(..at)?.to_vec(),
+            Edit::Delete { start, end } => [b.get(..start)?, b.get(end..)?].concat(),
+            Edit::Duplicate { start, end } => [b.get(..end)?, b.get(start..)?].concat(),
+            Edit::Splice { here, other, there } => {
+                let o = bases.iter().find(|x| x.name == other)?;
+                [b.get(..here)?, o.bytes.get(there..)?].concat()
+            }
+            Edit::Xor { at, n, mask } => {
+                let mut v = b.clone();
+                v.get_mut(at..at + n)?.iter_mut().for_each(|x| *x ^= mask);
+                v
+            }
+            Edit::SetField { at, width, value } => {
+                let mut v = b.clone();
+                v.get_mut(at..at + width)?.copy_from_slice(&value.to_le_bytes()[..width]);
+                v
+            }
+            Edit::Fill { start, end, byte } => {
+                let mut v = b.clone();
+                v.get_mut(start..end)?.fill(byte);
+                v
+            }
+        };
+        let at = match *self {
+            Edit::Truncate(at) | Edit::Xor { at, .. } | Edit::SetField { at, .. } => at,
+            Edit::Delete { start, .. } | Edit::Duplicate { start, .. } | Edit::Fill { start, .. } => start,
+            Edit::Splice { here, .. } => here,
+        };
+        Some(Mutant {
+            kind: "fixed",
+            description: format!("{}: {self:?} ({}; {why})", base.name, parse_layout(b).describe(at)),
+            bytes,
+        })
+    }
+}

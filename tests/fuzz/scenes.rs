@@ -371,3 +371,37 @@ pub fn shrink_for_run(scene: &[u8], steps: i64) -> Option<String> {
     }
     Some(doc.to_string())
 }
+
+/// Scene mutants that broke the contract in a bench campaign (seed 12),
+/// replayed as fixed cases: each is planned and, if accepted, always run.
+pub fn fixed_scene_mutants(default_scene: &str) -> Vec<SceneMutant> {
+    let edit = |what: &str, f: &dyn Fn(&mut DocumentMut)| {
+        let mut doc: DocumentMut = default_scene.parse().expect("the default scene parses");
+        f(&mut doc);
+        SceneMutant { kind: "fixed", description: what.to_string(), bytes: doc.to_string().into_bytes() }
+    };
+    let set = |table: &'static str, key: &'static str, literal: &'static str| {
+        move |doc: &mut DocumentMut| {
+            doc[table][key] = value(literal.parse::<Value>().unwrap());
+        }
+    };
+    vec![
+        // The simulation clamps with NaN bounds: a panic in f32::clamp.
+        edit("lattice.voxel_size = 1e-300", &set("lattice", "voxel_size", "1e-300")),
+        // Every source allocated up front: an abort, 32 GB.
+        edit("sources.bubbles = 1000000000", &set("sources", "bubbles", "1000000000")),
+        // Without [lighting] the light stage's chunk size is 0: a panic.
+        edit("deleted table [lighting]", &|d| {
+            d.remove("lighting");
+        }),
+        // The .vdb write fails after the preview was written: a leftover PNG.
+        edit(
+            "lattice.origin = [-3175.0, i64::MIN, 25.0]",
+            &set("lattice", "origin", "[-3175.0, -9223372036854775808, 25.0]"),
+        ),
+        // The glTF output fails after the preview was written: a leftover PNG.
+        edit("deleted table [simulation]", &|d| {
+            d.remove("simulation");
+        }),
+    ]
+}
