@@ -109,8 +109,36 @@ fn check_other(p: &Path) -> Result<(), String> {
     }
 }
 
+/// One campaign at a time: the kill moments are drawn from a duration
+/// measured alone, and the two campaigns would slow each other down.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+/// Runs the command to completion in `dir`, watching the folder: its wall
+/// time and when the first hidden (temporary) file appeared, i.e. when the
+/// first write began.
+fn measure(args: &[String], dir: &Path) -> (f64, Option<f64>) {
+    let a: Vec<&str> = args.iter().map(String::as_str).collect();
+    let mut cmd = cumulus_command(&a, &limits());
+    cmd.stdin(Stdio::null()).stdout(Stdio::null()).stderr(Stdio::null());
+    let start = Instant::now();
+    let mut child = cmd.spawn().unwrap();
+    let mut first_write = None;
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        if first_write.is_none() && !hidden(dir).is_empty() {
+            first_write = Some(start.elapsed().as_secs_f64());
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    };
+    assert!(status.success(), "cumulus {args:?} failed: {status:?}");
+    (start.elapsed().as_secs_f64(), first_write)
+}
+
 /// The kill campaign for one command: `args` run in `dir`.
 fn kill_campaign(name: &str, args: Vec<String>, dir: &Path, seed: u64) {
+    let _alone = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let snapshots = dir.parent().unwrap().join(format!("{name}-snapshots"));
     // The measured duration, in a folder of its own (the kills' folder
     // starts empty, so the first kills find nothing there yet).
@@ -118,17 +146,26 @@ fn kill_campaign(name: &str, args: Vec<String>, dir: &Path, seed: u64) {
     std::fs::create_dir_all(&measure_dir).unwrap();
     let measured_args: Vec<String> =
         args.iter().map(|a| a.replace(dir.to_str().unwrap(), measure_dir.to_str().unwrap())).collect();
-    // The faster of two runs: the first one in a cold folder is slower.
-    let duration = complete(&measured_args, &measure_dir).min(complete(&measured_args, &measure_dir));
+    // The faster of two runs (the first one in a cold folder is slower),
+    // and when the first write began in it.
+    let (d1, w1) = measure(&measured_args, &measure_dir);
+    let (d2, w2) = measure(&measured_args, &measure_dir);
+    let (duration, first_write) = if d1 < d2 { (d1, w1.or(w2)) } else { (d2, w2.or(w1)) };
     let mut rng = SplitMix64::new(seed);
     let mut kills = 0;
     let mut files = Vec::new();
     let mut temporaries_seen = Vec::new();
-    println!("{name}: complete run {duration:.2} s; {} tries", tries());
+    println!("{name}: complete run {duration:.2} s, first write at {first_write:.2?} s; {} tries", tries());
     for n in 0..tries() {
-        // Up to 0.9 of the measured time: later runs in a warm folder are
-        // a little faster, and a kill after the end tests nothing.
-        let at = rng.uniform(0.02, 0.9) * duration;
+        // Up to 0.9 of the measured time (later runs in a warm folder are
+        // a little faster, and a kill after the end tests nothing); every
+        // other try from the moment the first write began, so that kills
+        // also land inside writes, not only in the computing before them.
+        let from = match first_write {
+            Some(w) if n % 2 == 1 => (w / duration).min(0.85),
+            _ => 0.02,
+        };
+        let at = rng.uniform(from, 0.9) * duration;
         let killed = kill_after(&args, Duration::from_secs_f64(at));
         kills += killed as usize;
         let copied = snapshot(dir, &snapshots, n);

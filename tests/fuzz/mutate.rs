@@ -580,9 +580,17 @@ impl Edit {
             Edit::Delete { start, .. } | Edit::Duplicate { start, .. } | Edit::Fill { start, .. } => start,
             Edit::Splice { here, .. } => here,
         };
+        // Masks and fill bytes in hex, as the random mutants print them.
+        let edit = match *self {
+            Edit::Xor { at, n, mask } => format!("Xor {{ at: {at}, n: {n}, mask: 0x{mask:02x} }}"),
+            Edit::Fill { start, end, byte } => {
+                format!("Fill {{ start: {start}, end: {end}, byte: 0x{byte:02x} }}")
+            }
+            _ => format!("{self:?}"),
+        };
         Some(Mutant {
             kind: "fixed",
-            description: format!("{}: {self:?} ({}; {why})", base.name, parse_layout(b).describe(at)),
+            description: format!("{}: {edit} ({}; {why})", base.name, parse_layout(b).describe(at)),
             bytes,
         })
     }
