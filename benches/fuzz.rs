@@ -5,10 +5,12 @@
 //! the same for scenes; then every failure with the input's description.
 //!
 //! Counts from the environment:
-//! - `CUMULUS_FUZZ_PER_KIND` mutants of each kind per base file (default 20;
-//!   six bases, nine kinds, four commands: about 4000 runs)
-//! - `CUMULUS_FUZZ_SCENES` scene mutants through `plan` (default 1000)
-//! - `CUMULUS_FUZZ_SCENE_RUNS` accepted ones through `run` (default 60)
+//! - `CUMULUS_FUZZ_PER_KIND` mutants of each kind per base file (default 8:
+//!   six bases, nine kinds, four commands, about 1750 runs; 18 minutes on
+//!   this machine, shared, with today's in-process reader)
+//! - `CUMULUS_FUZZ_SCENES` scene mutants through `plan` (default 500)
+//! - `CUMULUS_FUZZ_SCENE_RUNS` accepted ones through `run` (default 40;
+//!   scenes take about a minute)
 //! - `CUMULUS_FUZZ_WORKERS` runs at a time (default 2)
 //! - `CUMULUS_FUZZ_SEED`, `CUMULUS_FUZZ_KILL_AFTER` (default 30 s),
 //!   `CUMULUS_FUZZ_READ_TIMEOUT` (default 5 s)
@@ -58,7 +60,7 @@ fn main() {
     if only.is_empty() || only == "vdb" {
         let start = Instant::now();
         let bases = make_bases(&dir.path().join("bases"), &limits);
-        let budget = Budget::uniform(env_or("CUMULUS_FUZZ_PER_KIND", 20) as usize);
+        let budget = Budget::uniform(env_or("CUMULUS_FUZZ_PER_KIND", 8) as usize);
         let mut inputs = mutant_inputs(&dir.path().join("mutants"), &bases, &|_| budget, seed);
         inputs.extend(special_inputs(&dir.path().join("special"), &dir.path().join("bases/fog.vdb")));
         let verdicts = run_vdb_campaign(&inputs, &dir.path().join("work"), &limits, workers);
@@ -82,9 +84,9 @@ fn main() {
     if only.is_empty() || only == "scenes" {
         let start = Instant::now();
         let default_scene = cumulus::scene::DEFAULT_SCENE;
-        let count = env_or("CUMULUS_FUZZ_SCENES", 1000) as usize;
+        let count = env_or("CUMULUS_FUZZ_SCENES", 500) as usize;
         let scenes = scene_inputs(&dir.path().join("scenes"), default_scene, count, seed);
-        let runs = env_or("CUMULUS_FUZZ_SCENE_RUNS", 60) as usize;
+        let runs = env_or("CUMULUS_FUZZ_SCENE_RUNS", 40) as usize;
         let (plans, run_verdicts) =
             run_scene_campaign(&scenes, &dir.path().join("scene-work"), &limits, workers, runs, seed);
         keep_scene_failures(&scenes, &plans, &run_verdicts);
