@@ -61,6 +61,10 @@ pub fn light(
 ) -> Vec<Lit> {
     assert!(components.len() <= MAX_COMPONENTS, "at most {MAX_COMPONENTS} light components");
     let nc = components.len();
+    if nc == 0 {
+        // No light source among the effects: nothing to sweep.
+        return Vec::new();
+    }
     let dims = medium.dims;
     let cells = medium.sigma_t.len();
     let k_count = sh::coefficient_count(bands);
