@@ -2,12 +2,16 @@
 //! the file, key or grid, exit code 1 (no panic, no abort) and no output file.
 
 mod common;
+#[allow(dead_code)]
+#[path = "fuzz/mutate.rs"]
+mod mutate;
 
 use std::path::{Path, PathBuf};
 
 use common::*;
 use cumulus::grid::ScalarGrid;
 use cumulus::vdb::{self, Metadata, NamedGrid, WriteOptions};
+use mutate::SplitMix64;
 
 fn good_vdb(dir: &Path) -> PathBuf {
     let path = dir.join("good.vdb");
@@ -183,34 +187,14 @@ fn convert_refuses_to_overwrite_its_input() {
     assert!(vdb::inspect(&good, false).unwrap().grids[0].half_float);
 }
 
-/// SplitMix64: a seeded source of mutations, the same on every run.
-struct Mutations(u64);
-
-impl Mutations {
-    fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce5_e4b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        z ^ (z >> 31)
-    }
-    fn below(&mut self, n: usize) -> usize {
-        (self.next() % n as u64) as usize
-    }
-    /// A copy of `file` with one run of bytes past the header deleted or duplicated.
-    fn chunk_edit(&mut self, file: &[u8]) -> Vec<u8> {
-        let at = 60 + self.below(file.len() - 60);
-        let len = 1 + self.below(4096.min(file.len() - at));
-        let mut out = file[..at].to_vec();
-        if self.next() % 2 == 0 {
-            out.extend_from_slice(&file[at..at + len]);
-        }
-        out.extend_from_slice(&file[at..]);
-        if out.len() > file.len() {
-            out
-        } else {
-            [&file[..at], &file[at + len..]].concat()
-        }
+/// A copy of `file` with one run of bytes past the header deleted or duplicated.
+fn chunk_edit(rng: &mut SplitMix64, file: &[u8]) -> Vec<u8> {
+    let at = 60 + rng.below(file.len() - 60);
+    let len = 1 + rng.below(4096.min(file.len() - at));
+    if rng.next_u64() % 2 == 0 {
+        [&file[..at + len], &file[at..]].concat()
+    } else {
+        [&file[..at], &file[at + len..]].concat()
     }
 }
 
@@ -223,11 +207,11 @@ fn files_that_crash_openvdb_itself_are_refused_cleanly() {
     use std::os::unix::process::ExitStatusExt;
     let dir = tempfile::tempdir().unwrap();
     let good = std::fs::read(good_vdb(dir.path())).unwrap();
-    let mut rng = Mutations(12);
+    let mut rng = SplitMix64::new(12);
     let mut crashers = Vec::new();
     for n in 0..400 {
         let f = dir.path().join(format!("mutant-{n}.vdb"));
-        std::fs::write(&f, rng.chunk_edit(&good)).unwrap();
+        std::fs::write(&f, chunk_edit(&mut rng, &good)).unwrap();
         // (`timeout`: some mutants make vdb_print allocate for minutes.)
         let o = std::process::Command::new("timeout")
             .args(["--signal=KILL", "3", "vdb_print", "-l", f.to_str().unwrap()])

@@ -88,9 +88,9 @@ pub fn mutant_inputs(
 ) -> Vec<VdbInput> {
     std::fs::create_dir_all(dir).unwrap();
     let mut rng = SplitMix64::new(seed);
-    let mut inputs = Vec::new();
-    for m in fixed_mutants(bases) {
-        let path = dir.join(format!("f{:04}-{}.vdb", inputs.len(), m.kind));
+    let mut inputs: Vec<VdbInput> = Vec::new();
+    let mut add = |prefix: &str, m: Mutant| {
+        let path = dir.join(format!("{prefix}{:04}-{}.vdb", inputs.len(), m.kind));
         std::fs::write(&path, &m.bytes).unwrap();
         inputs.push(VdbInput {
             path,
@@ -98,17 +98,13 @@ pub fn mutant_inputs(
             description: m.description,
             may_be_valid: true,
         });
+    };
+    for m in fixed_mutants(bases) {
+        add("f", m);
     }
     for (i, base) in bases.iter().enumerate() {
         for m in mutants(base, bases, &budget_for(i), &mut rng) {
-            let path = dir.join(format!("m{:04}-{}.vdb", inputs.len(), m.kind));
-            std::fs::write(&path, &m.bytes).unwrap();
-            inputs.push(VdbInput {
-                path,
-                kind: m.kind.to_string(),
-                description: m.description,
-                may_be_valid: true,
-            });
+            add("m", m);
         }
     }
     inputs
