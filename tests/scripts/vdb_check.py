@@ -23,8 +23,15 @@ def check(path, finite):
             continue
         lo, hi = g.evalActiveVoxelBoundingBox()
         shape = tuple(h - l + 1 for l, h in zip(lo, hi))
-        if 0 in shape or np.prod(shape) > 64_000_000:
-            raise ValueError(f"grid '{g.name}': implausible active box {lo}..{hi}")
+        if 0 in shape:
+            raise ValueError(f"grid '{g.name}': empty active box {lo}..{hi}")
+        if np.prod(shape) > 64_000_000:
+            # Too big to copy densely here (a damaged leaf origin spreads a
+            # few voxels far apart): look at the active values one by one.
+            bad = sum(1 for v in g.citerOnValues() if not np.isfinite(v["value"]).all())
+            if bad:
+                raise ValueError(f"grid '{g.name}': {bad} NaN/Inf values")
+            continue
         if isinstance(g, (vdb.Vec3SGrid,)):
             shape = shape + (3,)
         a = np.zeros(shape, dtype=np.float32)
