@@ -401,3 +401,107 @@ impl<R: Read> WireReader<R> {
         Ok(m)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sample() -> FileInfo {
+        let mut metadata = Metadata::new();
+        metadata.insert("name".into(), Meta::String("cloud ☁".into()));
+        metadata.insert("n".into(), Meta::Int(-7));
+        metadata.insert("nan".into(), Meta::Float(f64::NAN));
+        metadata.insert("flag".into(), Meta::Bool(true));
+        metadata.insert("v".into(), Meta::Vec3([1.0, -2.5, f64::INFINITY]));
+        metadata.insert("m".into(), Meta::Other { type_name: "mat4d".into(), text: "[[1]]".into() });
+        let grid = GridInfo {
+            name: "density".into(),
+            value_type: "float".into(),
+            class: GridClass::FogVolume,
+            half_float: true,
+            bbox: Some(([-3, 0, 2], [10, 11, 12])),
+            active_voxels: 123,
+            voxel_size: [0.5; 3],
+            index_to_world: [
+                [0.5, 0.0, 0.0, 1.0],
+                [0.0, 0.5, 0.0, 2.0],
+                [0.0, 0.0, 0.5, 3.0],
+                [0.0, 0.0, 0.0, 1.0],
+            ],
+            linear: true,
+            background: 0.0,
+            metadata: metadata.clone(),
+            stats: Some(ValueStats { min: 0.0, max: 2.0, mean: 1.0, nonfinite: 4 }),
+        };
+        let empty =
+            GridInfo { name: "v".into(), bbox: None, stats: None, metadata: Metadata::new(), ..grid.clone() };
+        FileInfo {
+            path: PathBuf::new(),
+            library_version: "10.0".into(),
+            file_version: 224,
+            metadata,
+            grids: vec![grid, empty],
+        }
+    }
+
+    fn encoded(info: &FileInfo) -> Vec<u8> {
+        let mut w = WireWriter::default();
+        w.ok();
+        w.file_info(info);
+        w.into_bytes()
+    }
+
+    #[test]
+    fn file_info_round_trips_with_nonfinite_metadata() {
+        let info = sample();
+        let bytes = encoded(&info);
+        let mut r = WireReader::new(&bytes[..], 1 << 20);
+        assert_eq!(r.status().unwrap(), Ok(()));
+        let back = r.file_info().unwrap();
+        // Debug text compares NaN as equal to itself.
+        assert_eq!(format!("{back:?}"), format!("{info:?}"));
+        assert!(r.at_end());
+    }
+
+    #[test]
+    fn a_cut_reply_is_an_error_at_every_length() {
+        let bytes = encoded(&sample());
+        for cut in 0..bytes.len() {
+            let mut r = WireReader::new(&bytes[..cut], 1 << 20);
+            assert!(r.status().and_then(|_| r.file_info()).is_err(), "cut at {cut} decoded");
+        }
+    }
+
+    #[test]
+    fn a_huge_length_is_refused_before_allocating() {
+        let mut w = WireWriter::default();
+        w.ok();
+        w.len(1 << 60); // a string length in place of the library version
+        let bytes = w.into_bytes();
+        let mut r = WireReader::new(&bytes[..], 1 << 20);
+        r.status().unwrap().unwrap();
+        let e = r.file_info().unwrap_err();
+        assert!(format!("{e}").contains("larger than any header"), "{e}");
+    }
+
+    #[test]
+    fn requests_round_trip() {
+        let path = Path::new("/tmp/a b/ü.vdb");
+        let mut w = WireWriter::default();
+        w.request(
+            path,
+            &Request::Load {
+                names: vec!["density".into(), "sh_0".into()],
+                kind: Kind::Any,
+                region: Region::Bounds([-1, 2, 3], [4, 5, 6]),
+            },
+        );
+        let bytes = w.into_bytes();
+        let (p, r) = WireReader::new(&bytes[..], 1 << 20).request().unwrap();
+        assert_eq!(p, path);
+        let Request::Load { names, kind, region } = r else { panic!("not a load") };
+        assert_eq!(names, ["density", "sh_0"]);
+        assert_eq!(kind, Kind::Any);
+        assert_eq!(region, Region::Bounds([-1, 2, 3], [4, 5, 6]));
+    }
+}
