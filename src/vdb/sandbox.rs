@@ -184,6 +184,12 @@ fn exchange<T>(
     drop(reader); // closes the pipe: a child still writing a refused reply stops
     let _ = done.send(());
     let mut timed_out = watchdog.join().unwrap_or(false);
+    if let (true, false, Ok(Ok(_))) = (complete, timed_out, &reply) {
+        // The whole reply arrived and decoded: the child has nothing left to
+        // do but exit, which need not be waited for (a thread reaps it).
+        std::thread::spawn(move || child.wait());
+        return reply.and_then(|r| r.map_err(|m| anyhow!(m)));
+    }
     if !complete && !timed_out {
         // Nothing more is wanted from it.
         let _ = child.kill();
@@ -218,7 +224,6 @@ fn exchange<T>(
         }
     };
     match reply {
-        Ok(Ok(value)) if complete && status.success() => Ok(value),
         // A clean refusal from the reader: OpenVDB's own exception, or a check of ours.
         Ok(Err(message)) if status.success() => Err(anyhow!(printable(&message))),
         // The parent refused what the child sent (a box too big for memory).
@@ -275,7 +280,10 @@ fn signal_name(signal: i32) -> String {
 extern "C" fn reader_child_entry() {
     if std::env::var_os(CHILD_ENV).is_some_and(|v| v == CHILD_TOKEN) {
         let code = std::panic::catch_unwind(serve).unwrap_or(3);
-        std::process::exit(code);
+        // The reply is flushed; skip freeing the tree and C++'s static
+        // destructors, which only cost time.
+        // SAFETY: _exit ends the process at once; nothing is left to run.
+        unsafe { libc::_exit(code) };
     }
 }
 
