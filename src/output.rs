@@ -140,6 +140,20 @@ fn writer_pid(name: &str) -> Option<u32> {
     pid.parse().ok()
 }
 
+/// Whether files can be created in `dir`. Permission bits do not tell
+/// (root, ACLs, read-only mounts), so a probe file is created and removed
+/// at once; it is named as a temporary, so a kill in between leaves
+/// nothing the next write would not sweep.
+pub fn check_writable(dir: &Path) -> std::io::Result<()> {
+    let probe = dir.join(format!("{TEMP_PREFIX}{}-0-probe", std::process::id()));
+    match std::fs::OpenOptions::new().write(true).create_new(true).open(&probe) {
+        Ok(_) => std::fs::remove_file(&probe),
+        // Another thread of this process probing the same folder.
+        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => Ok(()),
+        Err(e) => Err(e),
+    }
+}
+
 /// Writes `text` to `path` atomically, naming the file in any error.
 pub fn write_text(path: &Path, text: &str) -> Result<()> {
     write_atomically(path, |tmp| std::fs::write(tmp, text).map_err(Into::into))

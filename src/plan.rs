@@ -335,16 +335,9 @@ fn check_output_paths(scene: &Scene) -> Result<()> {
         if !parent.is_dir() {
             bail!("{key}: {shown}: the folder {} does not exist", parent.display());
         }
-        // Permission bits do not tell (root, ACLs, read-only mounts): a
-        // probe file does, and is removed at once.
-        let probe = parent.join(format!(".cumulus-probe-{}", std::process::id()));
-        match std::fs::OpenOptions::new().write(true).create_new(true).open(&probe) {
-            Ok(_) => {
-                let _ = std::fs::remove_file(&probe);
-            }
-            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {}
-            Err(e) => bail!("{key}: {shown}: the folder {} is not writable ({e})", parent.display()),
-        }
+        crate::output::check_writable(&parent).map_err(|e| {
+            anyhow::anyhow!("{key}: {shown}: the folder {} is not writable ({e})", parent.display())
+        })?;
         let norm = normalised(&full);
         if let Some((other, _)) = seen.iter().find(|(_, p)| *p == norm) {
             bail!("{key}: {shown} is also the path of {other}; give each output its own file");
