@@ -95,6 +95,8 @@ pub fn convert(input: &Path, output: &Path, opt: &ConvertOptions) -> Result<Conv
     refuse_overwriting_input(input, output, opt.overwrite_input)?;
 
     let (mut grids, file_meta) = read_input(input, in_format, opt)?;
+    // A raw file and its sidecar appear together, or neither.
+    let files = crate::output::OutputSet::begin();
     for g in &mut grids {
         if let Some(h) = opt.voxel_size {
             g.data = match &g.data {
@@ -139,6 +141,7 @@ pub fn convert(input: &Path, output: &Path, opt: &ConvertOptions) -> Result<Conv
             g.half_float = false;
         }
     }
+    files.commit()?;
     Ok(ConvertSummary {
         input: input.to_path_buf(),
         output: output.to_path_buf(),

@@ -278,6 +278,8 @@ pub fn render_files(scene: &Scene, request: &RenderRequest) -> Result<RenderRepo
         bail!("--frames must be 1..={}, got {}", crate::scene::MAX_FRAMES, request.frames);
     }
     let settings = settings(scene);
+    // Frames, reference and spectra appear together, or none of them.
+    let files = crate::output::OutputSet::begin();
     let mut clouds = Vec::new();
     let mut prepared = Vec::new();
     let start = Instant::now();
@@ -309,5 +311,6 @@ pub fn render_files(scene: &Scene, request: &RenderRequest) -> Result<RenderRepo
     if let Some(path) = &request.save_spectra {
         report.outputs.push(path.clone());
     }
+    files.commit()?;
     Ok(report)
 }
