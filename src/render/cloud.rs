@@ -170,8 +170,12 @@ impl Cloud {
     /// A lit `.vdb` (`density` plus the `sh_*` grids and metadata that
     /// `cumulus light` or `cumulus run` write), over density's active box.
     pub fn from_file(path: &Path) -> Result<Cloud> {
+        Cloud::from_listed_file(path, &vdb::inspect(path, false)?)
+    }
+
+    /// [`Cloud::from_file`] for a file already listed (`info`), saving a read.
+    pub fn from_listed_file(path: &Path, info: &vdb::FileInfo) -> Result<Cloud> {
         let source = path.display().to_string();
-        let info = vdb::inspect(path, false)?;
         let density_info = info
             .grids
             .iter()

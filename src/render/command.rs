@@ -242,7 +242,7 @@ fn is_spectra(path: &Path) -> bool {
 fn load_cloud(path: &Path, scene: &Scene) -> Result<Cloud> {
     let info = crate::vdb::inspect(path, false)?;
     if info.grids.iter().any(|g| g.name.contains("sh_")) {
-        return Cloud::from_file(path);
+        return Cloud::from_listed_file(path, &info);
     }
     let Some(d) = info.grids.iter().find(|g| g.name == "density") else {
         let names: Vec<&str> = info.grids.iter().map(|g| g.name.as_str()).collect();
