@@ -400,6 +400,8 @@ void write_file(const VdbWriter& writer, rust::Str path, uint32_t compression,
   file.close();
 }
 
+void initialize() { init_once(); }
+
 FileHeader read_file_header(rust::Str path, bool with_stats) {
   return guarded_read([&] {
   auto file = open_file(path);

@@ -101,6 +101,9 @@ mod ffi {
         ) -> Result<u64>;
         fn write_file(writer: &VdbWriter, path: &str, compression: u32, meta: &[MetaValue]) -> Result<()>;
 
+        /// Registers OpenVDB's types (idempotent); the reader server calls
+        /// it once so that its forked workers start with it done.
+        fn initialize();
         fn read_file_header(path: &str, with_stats: bool) -> Result<FileHeader>;
         fn load_grid(path: &str, name: &str) -> Result<UniquePtr<LoadedGrid>>;
         fn loaded_header(grid: &LoadedGrid) -> GridHeader;
@@ -519,6 +522,11 @@ pub fn check_dense_box(info: &GridInfo, dims: [usize; 3], bytes_per_cell: u128) 
 /// Above this many cells a dense box must be at least 1/[`SPARSE_BOX_RATIO`] full.
 pub const SPARSE_BOX_CELLS: u128 = 1 << 27;
 pub const SPARSE_BOX_RATIO: u128 = 64;
+
+/// OpenVDB's one-off set-up, done in the reader server before it forks workers.
+fn initialize() {
+    ffi::initialize();
+}
 
 /// What a file holds, read in this process (the reader child's side).
 fn inspect_in_process(path: &Path, with_stats: bool) -> Result<FileInfo> {

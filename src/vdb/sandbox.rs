@@ -16,10 +16,11 @@
 //! parent checks against its memory before it allocates.
 
 use std::io::{BufReader, Read, Write};
+use std::os::fd::{AsRawFd, FromRawFd, OwnedFd, RawFd};
 use std::os::unix::process::ExitStatusExt;
 use std::path::Path;
 use std::process::{Command, Stdio};
-use std::sync::mpsc;
+use std::sync::{mpsc, Mutex};
 use std::time::{Duration, Instant};
 
 use anyhow::{anyhow, bail, Context, Result};
@@ -30,7 +31,7 @@ use crate::grid::Grid;
 
 /// Set (to [`CHILD_TOKEN`]) in the environment of a reader child.
 const CHILD_ENV: &str = "CUMULUS_INTERNAL_VDB_READER";
-const CHILD_TOKEN: &str = "1";
+const SERVER_TOKEN: &str = "server";
 /// Overrides the reader's time limit (seconds of CPU and of wall time).
 pub const TIMEOUT_ENV: &str = "CUMULUS_READ_TIMEOUT";
 /// Largest header part of a reply (metadata and grid descriptions).
@@ -120,100 +121,160 @@ fn time_limit(path: &Path) -> Result<Duration> {
     Ok(Duration::from_secs(10 + mib))
 }
 
-/// Runs one request in a child and decodes its reply with `decode`.
-fn exchange<T>(
-    path: &Path,
-    request: &Request,
-    decode: impl FnOnce(&mut WireReader<BufReader<std::process::ChildStdout>>) -> Result<T>,
-) -> Result<T> {
-    let limit = time_limit(path)?;
-    let mut child = Command::new("/proc/self/exe")
-        .env(CHILD_ENV, CHILD_TOKEN)
+/// The reader server: a process started once (this executable again, which
+/// links libopenvdb once) that forks a fresh worker for every request. Its
+/// socket is held under the lock for a whole exchange, so requests from
+/// several threads take turns.
+struct Server {
+    process: std::process::Child,
+    socket: OwnedFd,
+}
+
+static SERVER: Mutex<Option<Server>> = Mutex::new(None);
+
+/// The running server, started when there is none or it has stopped.
+fn running_server(slot: &mut Option<Server>) -> Result<&mut Server> {
+    if let Some(server) = slot {
+        if matches!(server.process.try_wait(), Ok(None)) {
+            return Ok(slot.as_mut().expect("checked"));
+        }
+    }
+    *slot = None;
+    let (ours, theirs) = socket_pair().context("creating the .vdb reader's socket")?;
+    let process = Command::new("/proc/self/exe")
+        .env(CHILD_ENV, SERVER_TOKEN)
         // One malloc arena: the address-space cap then measures the heap,
         // not per-thread arena reservations.
         .env("MALLOC_ARENA_MAX", "1")
-        .env(TIMEOUT_ENV, format!("{}", limit.as_secs_f64()))
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
+        .stdin(Stdio::from(theirs))
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
         .spawn()
         .context("starting the .vdb reader process")?;
-    let mut stdin = child.stdin.take().expect("piped");
-    let stdout = child.stdout.take().expect("piped");
-    {
-        use std::os::fd::AsRawFd;
-        // A 1 MiB pipe instead of 64 KiB: dense data crosses in far fewer wake-ups.
-        // SAFETY: fcntl on a pipe this process owns; failure only leaves the default size.
-        unsafe { libc::fcntl(stdout.as_raw_fd(), libc::F_SETPIPE_SZ, 1 << 20) };
-    }
-    let stderr = child.stderr.take().expect("piped");
-    let mut message = WireWriter::default();
-    message.request(path, request);
-    // The child reads the whole request before it writes, so this cannot block on a full stdout pipe.
-    let _ = stdin.write_all(&message.into_bytes());
-    drop(stdin);
+    Ok(slot.insert(Server { process, socket: ours }))
+}
 
-    // While the reply is read, a watchdog kills the child at the deadline;
-    // only this thread reaps it, and only after the watchdog has stopped, so
-    // the watchdog never signals a reused pid.
-    let deadline = Instant::now() + limit;
-    let pid = child.id() as libc::pid_t;
+/// Runs one request in a worker of the reader server and decodes its reply
+/// with `decode`.
+fn exchange<T>(
+    path: &Path,
+    request: &Request,
+    decode: impl FnOnce(&mut WireReader<BufReader<std::fs::File>>) -> Result<T>,
+) -> Result<T> {
+    let limit = time_limit(path)?;
+    let mut slot = SERVER.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+    let result = exchange_with(running_server(&mut slot)?, path, request, limit, decode);
+    if let Err(Broken(e)) = result {
+        // The server itself failed: start a new one next time.
+        if let Some(mut server) = slot.take() {
+            let _ = server.process.kill();
+            let _ = server.process.wait();
+        }
+        return Err(e);
+    }
+    result.map_err(|Broken(e)| e).and_then(|r| r)
+}
+
+/// A failure of the reader server itself (not of a worker or a file).
+struct Broken(anyhow::Error);
+
+fn exchange_with<T>(
+    server: &mut Server,
+    path: &Path,
+    request: &Request,
+    limit: Duration,
+    decode: impl FnOnce(&mut WireReader<BufReader<std::fs::File>>) -> Result<T>,
+) -> std::result::Result<Result<T>, Broken> {
+    let broken = |e: std::io::Error| Broken(anyhow!("the .vdb reader process failed: {e}"));
+    let (reply_read, reply_write) = pipe().map_err(broken)?;
+    let (errors_read, errors_write) = pipe().map_err(broken)?;
+    // A 1 MiB pipe instead of 64 KiB: dense data crosses in far fewer wake-ups.
+    // SAFETY: fcntl on a pipe this process owns; failure only leaves the default size.
+    unsafe { libc::fcntl(reply_read.as_raw_fd(), libc::F_SETPIPE_SZ, 1 << 20) };
+    let mut message = limit.as_secs_f64().to_le_bytes().to_vec();
+    let mut wire = WireWriter::default();
+    wire.request(path, request);
+    message.extend(wire.into_bytes());
+    send_with_fds(&server.socket, &message, &[reply_write.as_raw_fd(), errors_write.as_raw_fd()])
+        .map_err(broken)?;
+    // The worker holds them now; ours must close, or the reply never ends.
+    drop((reply_write, errors_write));
+    let started = receive(&server.socket).map_err(broken)?;
+    let Some(Event::Started(pid)) = started else {
+        return Err(Broken(anyhow!("the .vdb reader process did not start a worker")));
+    };
+
+    // The server kills a worker at the deadline; this watchdog is for a
+    // server that stops answering (it is then killed too).
+    let server_pid = server.process.id() as libc::pid_t;
     let (done, finished) = mpsc::channel::<()>();
     let watchdog = std::thread::spawn(move || {
-        if finished.recv_timeout(limit) == Err(mpsc::RecvTimeoutError::Timeout) {
-            // SAFETY: the child is not reaped before this thread is joined.
-            unsafe { libc::kill(pid, libc::SIGKILL) };
+        if finished.recv_timeout(limit + Duration::from_secs(5)) == Err(mpsc::RecvTimeoutError::Timeout) {
+            // SAFETY: kill only sends signals; the server is this process's
+            // child and not reaped while this thread runs.
+            unsafe {
+                libc::kill(pid, libc::SIGKILL);
+                libc::kill(server_pid, libc::SIGKILL);
+            }
             return true;
         }
         false
     });
-    // The reader's own messages (OpenVDB warnings, glibc's abort text), kept short.
+    // The worker's own messages (OpenVDB warnings, glibc's abort text), kept short.
     let errors = std::thread::spawn(move || {
-        let (mut stderr, mut text) = (stderr, Vec::new());
+        let (mut stderr, mut text) = (std::fs::File::from(errors_read), Vec::new());
         let _ = (&mut stderr).take(64 << 10).read_to_end(&mut text);
-        let _ = std::io::copy(&mut stderr, &mut std::io::sink()); // so the child never blocks on it
+        let _ = std::io::copy(&mut stderr, &mut std::io::sink()); // so the worker never blocks on it
         String::from_utf8_lossy(&text).trim().to_string()
     });
 
-    let mut reader = WireReader::new(BufReader::with_capacity(1 << 20, stdout), MAX_HEADER_BYTES);
+    let mut reader =
+        WireReader::new(BufReader::with_capacity(1 << 20, std::fs::File::from(reply_read)), MAX_HEADER_BYTES);
     let reply = reader.status().and_then(|ok| match ok {
         Ok(()) => decode(&mut reader).map(Ok),
         Err(message) => Ok(Err(message)),
     });
     let complete = reply.is_ok() && reader.at_end();
-    drop(reader); // closes the pipe: a child still writing a refused reply stops
+    drop(reader); // closes the pipe: a worker still writing a refused reply stops
+    if !complete {
+        // Nothing more is wanted from it; the server stops it.
+        let _ = send_with_fds(&server.socket, b"stop", &[]);
+    }
+    let ended = receive(&server.socket);
     let _ = done.send(());
-    let mut timed_out = watchdog.join().unwrap_or(false);
-    if let (true, false, Ok(Ok(_))) = (complete, timed_out, &reply) {
-        // The whole reply arrived and decoded: the child has nothing left to
-        // do but exit, which need not be waited for (a thread reaps it).
-        std::thread::spawn(move || child.wait());
-        return reply.and_then(|r| r.map_err(|m| anyhow!(m)));
-    }
-    if !complete && !timed_out {
-        // Nothing more is wanted from it.
-        let _ = child.kill();
-    }
-    let status = loop {
-        if let Some(status) = child.try_wait().context("waiting for the .vdb reader")? {
-            break status;
-        }
-        if Instant::now() >= deadline {
-            let _ = child.kill();
-            timed_out = true;
-        }
-        std::thread::sleep(Duration::from_millis(1));
-    };
+    let watchdog_fired = watchdog.join().unwrap_or(false);
     let stderr_text = errors.join().unwrap_or_default();
+    let (status, timed_out) = match ended {
+        Ok(Some(Event::Ended { status, timed_out })) if !watchdog_fired => (status, timed_out),
+        Ok(_) | Err(_) if watchdog_fired => {
+            return Err(Broken(anyhow!(
+                "damaged or unreadable .vdb (reader stopped after {:.0} s; set {TIMEOUT_ENV} to allow more)",
+                limit.as_secs_f64()
+            )))
+        }
+        Ok(_) => return Err(Broken(anyhow!("the .vdb reader process sent no status"))),
+        Err(e) => return Err(broken(e)),
+    };
+    Ok(judge(reply, complete, status, timed_out, limit, &stderr_text))
+}
 
+/// The outcome of one exchange, from the reply and how the worker ended.
+fn judge<T>(
+    reply: Result<std::result::Result<T, String>>,
+    complete: bool,
+    status: std::process::ExitStatus,
+    timed_out: bool,
+    limit: Duration,
+    stderr_text: &str,
+) -> Result<T> {
     if timed_out {
         bail!(
             "damaged or unreadable .vdb (reader stopped after {:.0} s; set {TIMEOUT_ENV} to allow more)",
             limit.as_secs_f64()
         );
     }
-    let crashed = |status: std::process::ExitStatus| -> String {
-        let extra = last_line(&stderr_text).map(|l| format!(": {}", printable(l))).unwrap_or_default();
+    let crashed = || -> String {
+        let extra = last_line(stderr_text).map(|l| format!(": {}", printable(l))).unwrap_or_default();
         match status.signal() {
             Some(libc::SIGXCPU) => format!(
                 "damaged or unreadable .vdb (reader stopped after {:.0} s of CPU; set {TIMEOUT_ENV} to allow more)",
@@ -224,15 +285,139 @@ fn exchange<T>(
         }
     };
     match reply {
+        // The whole reply arrived and decoded.
+        Ok(Ok(value)) if complete => Ok(value),
         // A clean refusal from the reader: OpenVDB's own exception, or a check of ours.
         Ok(Err(message)) if status.success() => Err(anyhow!(printable(&message))),
-        // The parent refused what the child sent (a box too big for memory).
+        // The parent refused what the worker sent (a box too big for memory).
         Err(e) if e.downcast_ref::<Refused>().is_some() => Err(e),
         Err(e) if status.success() => {
             Err(e.context("damaged or unreadable .vdb (malformed reply from the reader)"))
         }
-        _ => bail!(crashed(status)),
+        _ => bail!(crashed()),
     }
+}
+
+// ---------------------------------------------------------------------------
+// Sockets and pipes (libc: std has no SCM_RIGHTS on stable Rust).
+
+/// What the server tells the parent about a worker.
+enum Event {
+    Started(libc::pid_t),
+    Ended { status: std::process::ExitStatus, timed_out: bool },
+}
+
+fn socket_pair() -> std::io::Result<(OwnedFd, OwnedFd)> {
+    let mut fds = [0; 2];
+    // SAFETY: socketpair writes two descriptors into `fds`, which are then owned here.
+    let r = unsafe {
+        libc::socketpair(libc::AF_UNIX, libc::SOCK_SEQPACKET | libc::SOCK_CLOEXEC, 0, fds.as_mut_ptr())
+    };
+    if r != 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    // SAFETY: both descriptors are fresh and owned by nobody else.
+    Ok(unsafe { (OwnedFd::from_raw_fd(fds[0]), OwnedFd::from_raw_fd(fds[1])) })
+}
+
+fn pipe() -> std::io::Result<(OwnedFd, OwnedFd)> {
+    let mut fds = [0; 2];
+    // SAFETY: pipe2 writes two descriptors into `fds`, which are then owned here.
+    if unsafe { libc::pipe2(fds.as_mut_ptr(), libc::O_CLOEXEC) } != 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    // SAFETY: both descriptors are fresh and owned by nobody else.
+    Ok(unsafe { (OwnedFd::from_raw_fd(fds[0]), OwnedFd::from_raw_fd(fds[1])) })
+}
+
+/// Sends one message on a SOCK_SEQPACKET socket, with descriptors attached.
+fn send_with_fds(socket: &impl AsRawFd, data: &[u8], fds: &[RawFd]) -> std::io::Result<()> {
+    let mut iov = libc::iovec { iov_base: data.as_ptr() as *mut libc::c_void, iov_len: data.len() };
+    let fd_bytes = std::mem::size_of_val(fds) as u32;
+    // SAFETY: CMSG_SPACE is arithmetic.
+    let space = if fds.is_empty() { 0 } else { (unsafe { libc::CMSG_SPACE(fd_bytes) }) as usize };
+    let mut control = vec![0u8; space];
+    // SAFETY: an all-zero msghdr is valid; the pointers set below outlive the call.
+    let mut msg: libc::msghdr = unsafe { std::mem::zeroed() };
+    msg.msg_iov = &mut iov;
+    msg.msg_iovlen = 1;
+    if !fds.is_empty() {
+        msg.msg_control = control.as_mut_ptr() as *mut libc::c_void;
+        msg.msg_controllen = space as _;
+        // SAFETY: the control buffer has room for one header and the descriptors (CMSG_SPACE).
+        unsafe {
+            let cmsg = libc::CMSG_FIRSTHDR(&msg);
+            (*cmsg).cmsg_level = libc::SOL_SOCKET;
+            (*cmsg).cmsg_type = libc::SCM_RIGHTS;
+            (*cmsg).cmsg_len = libc::CMSG_LEN(fd_bytes) as _;
+            std::ptr::copy_nonoverlapping(fds.as_ptr(), libc::CMSG_DATA(cmsg) as *mut RawFd, fds.len());
+        }
+    }
+    // SAFETY: msg describes valid buffers.
+    if unsafe { libc::sendmsg(socket.as_raw_fd(), &msg, libc::MSG_NOSIGNAL) } < 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    Ok(())
+}
+
+/// Receives one message of at most `max` bytes and up to two descriptors;
+/// None when the other side has closed the socket.
+fn receive_with_fds(
+    socket: RawFd,
+    max: usize,
+    flags: i32,
+) -> std::io::Result<Option<(Vec<u8>, Vec<OwnedFd>)>> {
+    let mut data = vec![0u8; max];
+    let mut iov = libc::iovec { iov_base: data.as_mut_ptr() as *mut libc::c_void, iov_len: max };
+    // SAFETY: CMSG_SPACE is arithmetic.
+    let space = unsafe { libc::CMSG_SPACE(2 * std::mem::size_of::<RawFd>() as u32) } as usize;
+    let mut control = vec![0u8; space];
+    // SAFETY: an all-zero msghdr is valid; the pointers set below outlive the call.
+    let mut msg: libc::msghdr = unsafe { std::mem::zeroed() };
+    msg.msg_iov = &mut iov;
+    msg.msg_iovlen = 1;
+    msg.msg_control = control.as_mut_ptr() as *mut libc::c_void;
+    msg.msg_controllen = space as _;
+    // SAFETY: msg describes valid buffers.
+    let n = unsafe { libc::recvmsg(socket, &mut msg, libc::MSG_CMSG_CLOEXEC | flags) };
+    if n < 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    if n == 0 {
+        return Ok(None);
+    }
+    data.truncate(n as usize);
+    let mut fds = Vec::new();
+    // SAFETY: the kernel filled the control buffer; the walk stays within msg_controllen.
+    unsafe {
+        let mut cmsg = libc::CMSG_FIRSTHDR(&msg);
+        while !cmsg.is_null() {
+            if (*cmsg).cmsg_level == libc::SOL_SOCKET && (*cmsg).cmsg_type == libc::SCM_RIGHTS {
+                let count =
+                    ((*cmsg).cmsg_len as usize - libc::CMSG_LEN(0) as usize) / std::mem::size_of::<RawFd>();
+                let first = libc::CMSG_DATA(cmsg) as *const RawFd;
+                for i in 0..count {
+                    fds.push(OwnedFd::from_raw_fd(std::ptr::read_unaligned(first.add(i))));
+                }
+            }
+            cmsg = libc::CMSG_NXTHDR(&msg, cmsg);
+        }
+    }
+    Ok(Some((data, fds)))
+}
+
+/// One event from the server.
+fn receive(socket: &OwnedFd) -> std::io::Result<Option<Event>> {
+    let Some((data, _)) = receive_with_fds(socket.as_raw_fd(), 16, 0)? else { return Ok(None) };
+    let word = |at: usize| data.get(at..at + 4).map(|b| i32::from_le_bytes(b.try_into().expect("4 bytes")));
+    Ok(match (data.first(), word(1)) {
+        (Some(0), Some(pid)) => Some(Event::Started(pid)),
+        (Some(1), Some(raw)) => Some(Event::Ended {
+            status: std::process::ExitStatus::from_raw(raw),
+            timed_out: data.get(5) == Some(&1),
+        }),
+        _ => None,
+    })
 }
 
 /// A message from a damaged file's contents, made fit to print: control
@@ -276,12 +461,10 @@ fn signal_name(signal: i32) -> String {
 // The child.
 
 /// Runs before `main` in every binary that links cumulus: a no-op unless this
-/// process was started as a reader child.
+/// process was started as the reader server.
 extern "C" fn reader_child_entry() {
-    if std::env::var_os(CHILD_ENV).is_some_and(|v| v == CHILD_TOKEN) {
-        let code = std::panic::catch_unwind(serve).unwrap_or(3);
-        // The reply is flushed; skip freeing the tree and C++'s static
-        // destructors, which only cost time.
+    if std::env::var_os(CHILD_ENV).is_some_and(|v| v == SERVER_TOKEN) {
+        let code = std::panic::catch_unwind(serve_requests).unwrap_or(3);
         // SAFETY: _exit ends the process at once; nothing is left to run.
         unsafe { libc::_exit(code) };
     }
@@ -291,15 +474,86 @@ extern "C" fn reader_child_entry() {
 #[link_section = ".init_array"]
 static READER_CHILD_ENTRY: extern "C" fn() = reader_child_entry;
 
-/// The child's whole life: read the request, apply the limits, answer.
-fn serve() -> i32 {
-    let mut input = Vec::new();
-    if std::io::stdin().take(1 << 20).read_to_end(&mut input).is_err() {
-        return 2;
+/// The server: single-threaded, it never reads a file itself. Each request
+/// arrives on its socket (stdin) with the worker's reply and error pipes; a
+/// forked worker answers it, and the server reports how the worker ended,
+/// killing it at the request's deadline or when the parent says stop.
+fn serve_requests() -> i32 {
+    super::initialize();
+    loop {
+        let Ok(Some((message, fds))) = receive_with_fds(0, 1 << 20, 0) else { return 0 };
+        let (Ok([reply, errors]), Some(limit)) = (<[OwnedFd; 2]>::try_from(fds), message.get(..8)) else {
+            continue; // not a request (a late "stop"): nothing to do
+        };
+        let seconds = f64::from_le_bytes(limit.try_into().expect("8 bytes"));
+        // SAFETY: this process is single-threaded (before main, no threads
+        // started), so the child may run anything.
+        let pid = unsafe { libc::fork() };
+        if pid == 0 {
+            // SAFETY: plain descriptor juggling in the fresh child.
+            unsafe {
+                libc::dup2(reply.as_raw_fd(), 1);
+                libc::dup2(errors.as_raw_fd(), 2);
+                libc::close(0);
+            }
+            drop((reply, errors));
+            let code = std::panic::catch_unwind(|| work(&message[8..], seconds)).unwrap_or(3);
+            // SAFETY: the reply is flushed; skip freeing the tree and C++'s static destructors.
+            unsafe { libc::_exit(code) };
+        }
+        drop((reply, errors));
+        if pid < 0 {
+            continue; // no worker: the parent sees its reply end at once
+        }
+        let mut started = vec![0u8];
+        started.extend(pid.to_le_bytes());
+        if send_with_fds(&BorrowedStdin, &started, &[]).is_err() {
+            return 0;
+        }
+        let (status, timed_out) = wait_for(pid, Duration::from_secs_f64(seconds.clamp(0.001, 1e6)));
+        let mut ended = vec![1u8];
+        ended.extend(status.to_le_bytes());
+        ended.push(timed_out as u8);
+        if send_with_fds(&BorrowedStdin, &ended, &[]).is_err() {
+            return 0;
+        }
     }
-    let Ok((path, request)) = WireReader::new(&input[..], 1 << 20).request() else { return 2 };
+}
+
+/// The server's socket, fd 0.
+struct BorrowedStdin;
+impl AsRawFd for BorrowedStdin {
+    fn as_raw_fd(&self) -> RawFd {
+        0
+    }
+}
+
+/// Waits for worker `pid`, killing it at `limit` or when the parent sends
+/// "stop"; returns its raw wait status and whether it was killed for time.
+fn wait_for(pid: libc::pid_t, limit: Duration) -> (i32, bool) {
+    let deadline = Instant::now() + limit;
+    let mut killed_for_time = false;
+    loop {
+        let mut status = 0;
+        // SAFETY: waitpid on this process's own child.
+        let r = unsafe { libc::waitpid(pid, &mut status, libc::WNOHANG) };
+        if r == pid || r < 0 {
+            return (status, killed_for_time);
+        }
+        let stop = matches!(receive_with_fds(0, 16, libc::MSG_DONTWAIT), Ok(Some(_)) | Ok(None));
+        if stop || Instant::now() >= deadline {
+            killed_for_time |= !stop;
+            // SAFETY: the worker is not reaped yet, so the pid is still its.
+            unsafe { libc::kill(pid, libc::SIGKILL) };
+        }
+        std::thread::sleep(Duration::from_micros(500));
+    }
+}
+
+/// A worker's whole life: apply the limits, answer the request on stdout.
+fn work(request: &[u8], seconds: f64) -> i32 {
+    let Ok((path, request)) = WireReader::new(request, 1 << 20).request() else { return 2 };
     let file_bytes = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
-    let seconds = std::env::var(TIMEOUT_ENV).ok().and_then(|s| s.parse::<f64>().ok()).unwrap_or(10.0);
     apply_limits(file_bytes, seconds);
     let mut out = std::io::stdout().lock();
     let result = answer(&path, &request, &mut out);
