@@ -2,7 +2,7 @@
 //! through cumulus (`vdb::write`, `vdb::read_scalar`) against the same work
 //! through Debian's pyopenvdb (`/usr/bin/python3`, python3-openvdb), which sits
 //! on the same libopenvdb. Target: cumulus within 1.1× of pyopenvdb. cumulus
-//! reads in a child process (`src/vdb/sandbox.rs`); the same read in-process
+//! reads in a worker process (`src/vdb/sandbox.rs`); the same read in-process
 //! is timed too, for what the isolation costs (target: under 1.1×).
 //!
 //! Environment:
@@ -275,7 +275,7 @@ fn main() {
         drop(back);
         elapsed
     };
-    // The same read without the child process (how cumulus read before it
+    // The same read without a worker process (how cumulus read before it
     // isolated OpenVDB's reader): the baseline of what isolation costs.
     let in_process_read = || -> f64 {
         let t = Instant::now();
@@ -420,7 +420,7 @@ fn main() {
     let isolated: Vec<f64> = cr.iter().zip(&ir).map(|(c, i)| c / i).collect();
     println!();
     println!(
-        "read in a child process {:.2} ms vs in-process (unprotected) {:.2} ms: isolation costs {:.3}x (per repetition {:.3}..{:.3}; target under 1.1x)",
+        "read by a worker process {:.2} ms vs in-process (unprotected) {:.2} ms: isolation costs {:.3}x (per repetition {:.3}..{:.3}; target under 1.1x)",
         median(&cr),
         median(&ir),
         median(&cr) / median(&ir),

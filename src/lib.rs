@@ -12,7 +12,7 @@
 //! - [`glb`]: the scene as glTF (camera, sun, clouds) for DCC tools;
 //! - [`grid`]: dense grids, the in-memory form of every volume;
 //! - [`vdb`]: the OpenVDB bridge, the only module touching C++ (`cpp/`); it reads
-//!   untrusted files in a child process under resource limits;
+//!   untrusted files in worker processes under resource limits;
 //! - [`formats`]: raw f32 with a sidecar, and NumPy `.npy`;
 //! - [`compare`]: `cumulus compare`, the preview beside Cycles renders of the same scene;
 //! - [`convert`]: `cumulus convert`, between `.vdb`, raw and `.npy`;

@@ -424,7 +424,7 @@ impl GridInfo {
 }
 
 /// Lists the grids of any `.vdb` file; `with_stats` also reads every value
-/// for min / max / mean. The file is read in a child process (see [`sandbox`]).
+/// for min / max / mean. The file is read by a worker process (see [`sandbox`]).
 pub fn inspect(path: &Path, with_stats: bool) -> Result<FileInfo> {
     let ctx = || format!("reading {}", path.display());
     check_readable(path).with_context(ctx)?;
@@ -488,7 +488,7 @@ fn read(path: &Path, names: &[&str], kind: Kind, region: Region) -> Result<Vec<N
         .collect())
 }
 
-/// [`read_scalar`] without the child process: OpenVDB reads `path` in this
+/// [`read_scalar`] without a worker process: OpenVDB reads `path` in this
 /// process, unprotected. Only for measuring what the isolation costs
 /// (`benches/vdb_io.rs`); never use it on a file cumulus did not write.
 #[doc(hidden)]

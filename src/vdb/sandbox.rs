@@ -1,19 +1,23 @@
-//! Reading untrusted `.vdb` files in a child process.
+//! Reading untrusted `.vdb` files in worker processes.
 //!
 //! OpenVDB's reader is not written for hostile input: damaged files make it
 //! corrupt its heap, crash or spin for minutes (`docs/robustness.md`), and no
 //! check in front of it can catch every case. So, as browsers do with their
-//! parsers, every read runs in a child process: this same executable,
-//! started again through `/proc/self/exe` with [`CHILD_ENV`] set and caught
-//! before `main` by an `.init_array` entry, so that test and bench binaries
-//! linking the library serve as their own reader too. The child runs under a
-//! cap on address space and CPU time, the parent under a wall-clock deadline;
-//! a crash, a signal or a timeout of the child becomes a clean error naming
-//! the file. Writing stays in-process: cumulus trusts its own grids.
+//! parsers, every read runs in a worker process. At the first read a reader
+//! server starts: this same executable, started again through
+//! `/proc/self/exe` with [`CHILD_ENV`] set and caught before `main` by an
+//! `.init_array` entry (so test and bench binaries linking the library serve
+//! as their own reader too). The server is single-threaded, never reads a
+//! file, and forks a fresh worker for each request, so one damaged file
+//! cannot touch the next read, and libopenvdb is linked once, not per read.
+//! A worker runs under caps on address space and CPU time; the server kills
+//! it at the deadline. A crash, a signal or a timeout becomes a clean error
+//! naming the file. Writing stays in-process: cumulus trusts its own grids.
 //!
-//! The request goes to the child's stdin, the reply comes back on its stdout
-//! in the [`wire`] format: headers first, then dense voxel data, which the
-//! parent checks against its memory before it allocates.
+//! The request goes over the server's socket with the worker's reply and
+//! error pipes attached; the reply comes back in the [`super::wire`] format:
+//! headers first, then dense voxel data, which the parent checks against
+//! its memory before it allocates.
 
 use std::io::{BufReader, Read, Write};
 use std::os::fd::{AsRawFd, FromRawFd, OwnedFd, RawFd};
