@@ -298,3 +298,21 @@ fn convert_keeps_the_index_space() {
     assert!(a.contains("(3, 1, 4), (7, 6, 10)"), "{a}");
     assert_eq!(a, b);
 }
+
+/// A read that takes longer than its limit (here 1 µs, set through
+/// `CUMULUS_READ_TIMEOUT`) is stopped, and says how to allow more.
+#[test]
+fn a_read_past_its_time_limit_is_stopped_cleanly() {
+    let dir = tempfile::tempdir().unwrap();
+    let good = good_vdb(dir.path());
+    let out = dir.path().join("out.vdb");
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_cumulus"))
+        .args(["convert", good.to_str().unwrap(), out.to_str().unwrap()])
+        .env("CUMULUS_READ_TIMEOUT", "0.000001")
+        .output()
+        .unwrap();
+    assert_clean_failure(&o, &["good.vdb", "reader stopped after 0.000001 s", "CUMULUS_READ_TIMEOUT"]);
+    assert!(!out.exists());
+    // The next read, with the default limit, is served normally.
+    assert!(cumulus(&["info", good.to_str().unwrap()]).status.success());
+}

@@ -252,7 +252,7 @@ fn exchange_with<T>(
         Ok(Some(Event::Ended { status, timed_out })) if !watchdog_fired => (status, timed_out),
         Ok(_) | Err(_) if watchdog_fired => {
             return Err(Broken(anyhow!(
-                "damaged or unreadable .vdb (reader stopped after {:.0} s; set {TIMEOUT_ENV} to allow more)",
+                "damaged or unreadable .vdb (reader stopped after {} s; set {TIMEOUT_ENV} to allow more)",
                 limit.as_secs_f64()
             )))
         }
@@ -273,7 +273,7 @@ fn judge<T>(
 ) -> Result<T> {
     if timed_out {
         bail!(
-            "damaged or unreadable .vdb (reader stopped after {:.0} s; set {TIMEOUT_ENV} to allow more)",
+            "damaged or unreadable .vdb (reader stopped after {} s; set {TIMEOUT_ENV} to allow more)",
             limit.as_secs_f64()
         );
     }
@@ -281,7 +281,7 @@ fn judge<T>(
         let extra = last_line(stderr_text).map(|l| format!(": {}", printable(l))).unwrap_or_default();
         match status.signal() {
             Some(libc::SIGXCPU) => format!(
-                "damaged or unreadable .vdb (reader stopped after {:.0} s of CPU; set {TIMEOUT_ENV} to allow more)",
+                "damaged or unreadable .vdb (reader stopped after {} s of CPU; set {TIMEOUT_ENV} to allow more)",
                 limit.as_secs_f64()
             ),
             Some(signal) => format!("damaged or unreadable .vdb (reader stopped by {}{extra})", signal_name(signal)),
