@@ -11,22 +11,18 @@
 
 use std::fmt;
 
-/// A tiny deterministic RNG (SplitMix64): the same seed gives the same
-/// mutants on every machine, and no crate is needed for it.
+/// A deterministic RNG: the same seed gives the same mutants on every
+/// machine. It is the simulation's SplitMix64, with helpers for picking.
 #[derive(Clone, Debug)]
-pub struct SplitMix64(u64);
+pub struct SplitMix64(cumulus::simulate::sources::Rng);
 
 impl SplitMix64 {
     pub fn new(seed: u64) -> Self {
-        SplitMix64(seed)
+        SplitMix64(cumulus::simulate::sources::Rng::new(seed))
     }
 
     pub fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
+        self.0.next_u64()
     }
 
     /// Uniform in `0..n` (n > 0); the modulo bias is irrelevant here.
@@ -37,7 +33,7 @@ impl SplitMix64 {
 
     /// Uniform in `lo..hi` (seconds, fractions).
     pub fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
-        lo + (hi - lo) * (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
+        lo + (hi - lo) * self.0.next_f64()
     }
 
     pub fn pick<'a, T>(&mut self, items: &'a [T]) -> &'a T {
