@@ -197,7 +197,9 @@ fn exchange_with<T>(
     unsafe { libc::fcntl(reply_read.as_raw_fd(), libc::F_SETPIPE_SZ, 1 << 20) };
     let mut message = limit.as_secs_f64().to_le_bytes().to_vec();
     let mut wire = WireWriter::default();
-    wire.request(path, request);
+    // The server's working folder is the one it started in: send an absolute path.
+    let absolute = std::path::absolute(path).unwrap_or_else(|_| path.to_path_buf());
+    wire.request(&absolute, request);
     message.extend(wire.into_bytes());
     send_with_fds(&server.socket, &message, &[reply_write.as_raw_fd(), errors_write.as_raw_fd()])
         .map_err(broken)?;
