@@ -492,6 +492,7 @@ fn serve_requests() -> i32 {
             continue; // not a request (a late "stop"): nothing to do
         };
         let seconds = f64::from_le_bytes(limit.try_into().expect("8 bytes"));
+        let deadline = Instant::now() + Duration::from_secs_f64(seconds.clamp(1e-6, 1e6));
         // SAFETY: this process is single-threaded (before main, no threads
         // started), so the child may run anything.
         let pid = unsafe { libc::fork() };
@@ -516,7 +517,7 @@ fn serve_requests() -> i32 {
         if send_with_fds(&BorrowedStdin, &started, &[]).is_err() {
             return 0;
         }
-        let (status, timed_out) = wait_for(pid, Duration::from_secs_f64(seconds.clamp(0.001, 1e6)));
+        let (status, timed_out) = wait_for(pid, deadline);
         let mut ended = vec![1u8];
         ended.extend(status.to_le_bytes());
         ended.push(timed_out as u8);
@@ -534,23 +535,28 @@ impl AsRawFd for BorrowedStdin {
     }
 }
 
-/// Waits for worker `pid`, killing it at `limit` or when the parent sends
-/// "stop"; returns its raw wait status and whether it was killed for time.
-fn wait_for(pid: libc::pid_t, limit: Duration) -> (i32, bool) {
-    let deadline = Instant::now() + limit;
-    let mut killed_for_time = false;
+/// Waits for worker `pid`, killing it at `deadline` or when the parent sends
+/// "stop"; returns its raw wait status and whether it overran the deadline
+/// (also when it finished just after it: the limit is the longest a read
+/// may take, whoever notices first).
+fn wait_for(pid: libc::pid_t, deadline: Instant) -> (i32, bool) {
     loop {
         let mut status = 0;
         // SAFETY: waitpid on this process's own child.
         let r = unsafe { libc::waitpid(pid, &mut status, libc::WNOHANG) };
         if r == pid || r < 0 {
-            return (status, killed_for_time);
+            return (status, Instant::now() > deadline);
         }
         let stop = matches!(receive_with_fds(0, 16, libc::MSG_DONTWAIT), Ok(Some(_)) | Ok(None));
         if stop || Instant::now() >= deadline {
-            killed_for_time |= !stop;
             // SAFETY: the worker is not reaped yet, so the pid is still its.
             unsafe { libc::kill(pid, libc::SIGKILL) };
+            if stop {
+                let mut status = 0;
+                // SAFETY: as above.
+                unsafe { libc::waitpid(pid, &mut status, 0) };
+                return (status, false);
+            }
         }
         std::thread::sleep(Duration::from_micros(500));
     }
