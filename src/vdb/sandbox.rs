@@ -33,18 +33,18 @@ use super::wire::{Refused, WireReader, WireWriter};
 use super::{check_dense_box, FileInfo, GridData, GridInfo, Region};
 use crate::grid::Grid;
 
-/// Set (to [`CHILD_TOKEN`]) in the environment of a reader child.
+/// Set (to [`SERVER_TOKEN`]) in the environment of the reader server.
 const CHILD_ENV: &str = "CUMULUS_INTERNAL_VDB_READER";
 const SERVER_TOKEN: &str = "server";
 /// Overrides the reader's time limit (seconds of CPU and of wall time).
 pub const TIMEOUT_ENV: &str = "CUMULUS_READ_TIMEOUT";
 /// Largest header part of a reply (metadata and grid descriptions).
 const MAX_HEADER_BYTES: u64 = 256 << 20;
-/// z-layers the child copies to dense form at a time: its memory stays the
+/// z-layers a worker copies to dense form at a time: its memory stays the
 /// tree plus one slab, whatever the grid's size.
 const SLAB_BYTES: u64 = 32 << 20;
 
-/// What a child is asked to do.
+/// What a worker is asked to do.
 pub(super) enum Request {
     Inspect {
         with_stats: bool,
@@ -64,7 +64,7 @@ pub(super) enum Kind {
     Any,
 }
 
-/// A grid as the child hands it over: its description, the index of its
+/// A grid as a worker hands it over: its description, the index of its
 /// first dense voxel and the dense data.
 pub(super) struct DenseGrid {
     pub info: GridInfo,
@@ -167,16 +167,17 @@ fn exchange<T>(
 ) -> Result<T> {
     let limit = time_limit(path)?;
     let mut slot = SERVER.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
-    let result = exchange_with(running_server(&mut slot)?, path, request, limit, decode);
-    if let Err(Broken(e)) = result {
-        // The server itself failed: start a new one next time.
-        if let Some(mut server) = slot.take() {
-            let _ = server.process.kill();
-            let _ = server.process.wait();
+    match exchange_with(running_server(&mut slot)?, path, request, limit, decode) {
+        Ok(outcome) => outcome,
+        Err(Broken(e)) => {
+            // The server itself failed: start a new one next time.
+            if let Some(mut server) = slot.take() {
+                let _ = server.process.kill();
+                let _ = server.process.wait();
+            }
+            Err(e)
         }
-        return Err(e);
     }
-    result.map_err(|Broken(e)| e).and_then(|r| r)
 }
 
 /// A failure of the reader server itself (not of a worker or a file).
@@ -464,7 +465,7 @@ fn signal_name(signal: i32) -> String {
 }
 
 // ---------------------------------------------------------------------------
-// The child.
+// The server and its workers (in the reader process, before main).
 
 /// Runs before `main` in every binary that links cumulus: a no-op unless this
 /// process was started as the reader server.
@@ -585,10 +586,10 @@ fn work(request: &[u8], seconds: f64) -> i32 {
     0
 }
 
-/// Caps the child's CPU time and its address space. The budget is what is in
+/// Caps a worker's CPU time and its address space. The budget is what is in
 /// use now plus 1024x the file's size (Blosc and ZIP rarely expand voxel data
-/// by ~100x), at least 1 GiB, at most what the machine has free, plus the
-/// one slab of dense data it copies at a time. A corrupted size field then
+/// by ~100x), at least 1 GiB, at most what the machine has free, plus room
+/// for the slab of dense data it copies at a time. A corrupted size field then
 /// ends in std::bad_alloc (a clean error) instead of exhausting memory.
 fn apply_limits(file_bytes: u64, seconds: f64) {
     let budget = (file_bytes.saturating_mul(1024))
