@@ -20,6 +20,7 @@
 //! - [`output`]: atomic writes, a run's files committed together, stale temporaries swept;
 //! - [`progress`]: progress bars, on terminals only.
 
+pub mod cli;
 pub mod compare;
 pub mod convert;
 pub mod formats;

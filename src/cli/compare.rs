@@ -1,0 +1,61 @@
+//! `cumulus compare`: the preview beside Cycles renders (baked light and
+//! path-traced) of the same scene, camera and sun.
+
+use std::path::PathBuf;
+
+use anyhow::Result;
+
+use super::{load_scene, print_json};
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// Scene file (TOML); the built-in default scene when omitted
+    scene: Option<PathBuf>,
+    /// Folder for the renders, compare.png and compare.json
+    #[arg(short, long, default_value = "compare")]
+    out: PathBuf,
+    /// The Blender executable
+    #[arg(long, default_value = "blender")]
+    blender: PathBuf,
+    /// The cumulus Blender script (default: the one in this source tree)
+    #[arg(long)]
+    script: Option<PathBuf>,
+    /// Cycles samples per pixel
+    #[arg(long, default_value_t = 64)]
+    samples: usize,
+    /// Print JSON instead of text
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn run(a: &Args) -> Result<()> {
+    let scene = load_scene(&a.scene)?;
+    let script = a.script.clone().unwrap_or_else(crate::compare::default_script);
+    let r = crate::compare::compare(&scene, &a.out, &a.blender, &script, a.samples.max(1))?;
+    if a.json {
+        return print_json(&r);
+    }
+    for (name, m) in [
+        ("preview vs Cycles path-traced", &r.preview_vs_path_traced),
+        ("preview vs Cycles baked", &r.preview_vs_baked),
+        ("Cycles baked vs path-traced", &r.baked_vs_path_traced),
+    ] {
+        println!(
+            "{name:<30} RMSE {:.4}  relative RMSE {:.4}  mean relative error on the cloud {:.4}  SSIM {:.4}",
+            m.rmse, m.relative_rmse, m.mean_relative_error_on_cloud, m.ssim
+        );
+    }
+    let t = &r.seconds;
+    println!(
+        "times: pipeline {:.1} s, preview frame {:.1} ms, Cycles baked {:.1} s, path-traced {:.1} s; heat map full scale {:.4}",
+        t.pipeline,
+        t.preview_frame * 1e3,
+        t.cycles_baked,
+        t.cycles_path_traced,
+        r.heat_map_scale
+    );
+    for p in &r.outputs {
+        println!("wrote {}", p.display());
+    }
+    Ok(())
+}

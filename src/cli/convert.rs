@@ -1,0 +1,112 @@
+//! `cumulus convert`: between `.vdb`, raw f32 with a sidecar, and `.npy`.
+
+use std::path::PathBuf;
+
+use anyhow::{anyhow, bail, Result};
+
+use super::print_json;
+use crate::convert::{self, ConvertOptions};
+use crate::formats::SidecarFormat;
+use crate::vdb::Compression;
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// Input file (.vdb, .raw with its sidecar, or .npy)
+    input: PathBuf,
+    /// Output file (.vdb, .raw or .npy)
+    output: PathBuf,
+    /// Keep only this grid (repeat for several)
+    #[arg(long = "grid", value_name = "NAME")]
+    grids: Vec<String>,
+    /// Leave this grid out (repeat for several)
+    #[arg(long, value_name = "NAME")]
+    drop: Vec<String>,
+    /// Rename a grid: OLD=NEW (repeat for several)
+    #[arg(long, value_name = "OLD=NEW")]
+    rename: Vec<String>,
+    /// Store floats as 16-bit halves
+    #[arg(long, conflicts_with = "full")]
+    half: bool,
+    /// Store full 32-bit floats (default: keep each grid's own setting)
+    #[arg(long)]
+    full: bool,
+    /// Compression of the output .vdb
+    #[arg(long, value_enum, default_value = "blosc")]
+    compression: Compression,
+    /// Make values within this distance of the background inactive (sparser output)
+    #[arg(long, value_name = "TOLERANCE", default_value_t = 0.0)]
+    prune: f32,
+    /// Resample to this voxel size (trilinear; same world-space box)
+    #[arg(long, value_name = "SIZE")]
+    voxel_size: Option<f64>,
+    /// Keep NaN and Inf values instead of refusing them
+    #[arg(long)]
+    allow_nonfinite: bool,
+    /// Allow the output to replace the input file
+    #[arg(long)]
+    overwrite_input: bool,
+    /// Sidecar format for raw output
+    #[arg(long, value_enum, default_value = "json")]
+    sidecar: SidecarFormat,
+    /// Voxel size of .npy input that has no sidecar
+    #[arg(long, default_value_t = 1.0)]
+    npy_voxel_size: f64,
+    /// Print JSON instead of text
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn run(a: Args) -> Result<()> {
+    let rename = a
+        .rename
+        .iter()
+        .map(|r| {
+            r.split_once('=')
+                .filter(|(o, n)| !o.is_empty() && !n.is_empty())
+                .map(|(o, n)| (o.to_string(), n.to_string()))
+                .ok_or_else(|| anyhow!("--rename {r:?}: expected OLD=NEW"))
+        })
+        .collect::<Result<Vec<_>>>()?;
+    if !(a.npy_voxel_size.is_finite() && a.npy_voxel_size > 0.0) {
+        bail!("--npy-voxel-size must be positive");
+    }
+    let opt = ConvertOptions {
+        grids: a.grids,
+        drop: a.drop,
+        rename,
+        half: if a.half {
+            Some(true)
+        } else if a.full {
+            Some(false)
+        } else {
+            None
+        },
+        compression: a.compression,
+        tolerance: a.prune,
+        voxel_size: a.voxel_size,
+        allow_nonfinite: a.allow_nonfinite,
+        overwrite_input: a.overwrite_input,
+        sidecar: a.sidecar,
+        npy_voxel_size: a.npy_voxel_size,
+        npy_origin: [0.0; 3],
+    };
+    let summary = convert::convert(&a.input, &a.output, &opt)?;
+    if a.json {
+        print_json(&summary)?;
+    } else {
+        for g in &summary.grids {
+            println!(
+                "{} -> {}: {} {}x{}x{} voxel size {}{}",
+                summary.input.display(),
+                summary.output.display(),
+                g.name,
+                g.dims[0],
+                g.dims[1],
+                g.dims[2],
+                g.voxel_size,
+                if g.half { " (half)" } else { "" }
+            );
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,87 @@
+//! `cumulus light IN.vdb OUT.vdb`: lights the density grid of any `.vdb`
+//! with the scene's lighting, adjusted by the options.
+
+use std::path::PathBuf;
+
+use anyhow::{anyhow, bail, Result};
+
+use super::{load_scene, print_json};
+use crate::light;
+use crate::scene::LightMode;
+
+// Numeric options take negative values as written (`--g -0.99`).
+#[derive(clap::Args)]
+#[command(allow_negative_numbers = true)]
+pub struct Args {
+    /// Input .vdb with a density grid (σt in 1/world-unit)
+    input: PathBuf,
+    /// Output .vdb: the density and the SH grids
+    output: PathBuf,
+    /// Scene whose [lighting], [sun], [sky] and [ground] to use (the default scene's without)
+    #[arg(long)]
+    scene: Option<PathBuf>,
+    /// Name of the density grid in the input
+    #[arg(long, default_value = "density")]
+    grid: String,
+    /// SH bands (1..=8)
+    #[arg(long)]
+    bands: Option<usize>,
+    /// fast (one sweep) or converged (iterated to --tolerance)
+    #[arg(long, value_enum)]
+    mode: Option<LightMode>,
+    /// Single-scattering albedo
+    #[arg(long)]
+    albedo: Option<f64>,
+    /// Henyey-Greenstein asymmetry g
+    #[arg(long)]
+    g: Option<f64>,
+    /// Direction towards the sun: X,Y,Z
+    #[arg(long, value_delimiter = ',', value_name = "X,Y,Z", allow_hyphen_values = true)]
+    sun: Option<Vec<f64>>,
+    /// Converged mode: stop when the estimated relative error is below this
+    #[arg(long)]
+    tolerance: Option<f64>,
+    /// Converged mode: write a result that did not reach the tolerance (recorded as light_converged = false) instead of failing
+    #[arg(long)]
+    allow_unconverged: bool,
+    /// Print JSON instead of text
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn run(a: &Args) -> Result<()> {
+    let mut scene = load_scene(&a.scene)?;
+    let lt = &mut scene.lighting;
+    if let Some(b) = a.bands {
+        lt.bands = b;
+    }
+    if let Some(m) = a.mode {
+        lt.mode = m;
+    }
+    if let Some(v) = a.albedo {
+        lt.albedo = v;
+    }
+    if let Some(v) = a.g {
+        lt.phase_g = v;
+    }
+    if let Some(v) = a.tolerance {
+        lt.tolerance = v;
+    }
+    if a.allow_unconverged {
+        lt.allow_unconverged = true;
+    }
+    if let Some(v) = &a.sun {
+        let [x, y, z] = v[..] else { bail!("--sun takes three numbers X,Y,Z, got {}", v.len()) };
+        scene.sun.direction = [x, y, z];
+    }
+    scene.validate_values().map_err(|e| anyhow!("{e:#}").context("command-line lighting options"))?;
+    let settings = light::Settings::from_scene(&scene);
+    let report = light::command::light_file(&a.input, &a.output, &a.grid, &settings)?;
+    if a.json {
+        print_json(&report)?;
+    } else {
+        print!("{}", report.to_text());
+        println!("wrote {}", a.output.display());
+    }
+    Ok(())
+}

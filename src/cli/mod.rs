@@ -1,0 +1,108 @@
+//! The `cumulus` command line, one file per command. Each command parses its
+//! arguments, applies them to the scene (where it takes one), calls the
+//! library and prints text or, with `--json`, the same report as JSON.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::Result;
+use clap::{Parser, Subcommand};
+
+use crate::scene::{Scene, DEFAULT_SCENE};
+
+mod compare;
+mod convert;
+mod info;
+mod light;
+mod light_accuracy;
+mod plan;
+mod render;
+mod run;
+
+#[derive(Parser)]
+#[command(
+    name = "cumulus",
+    version,
+    about = "Volumetric clouds: simulate, light, preview and export as OpenVDB"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run the whole pipeline of a scene (the built-in default scene without SCENE)
+    Run(SceneArgs),
+    /// Run only the simulation of a scene: its outputs without SH grids and previews
+    Simulate(SceneArgs),
+    /// Print the stages and effects a scene will run, and why others are skipped
+    Plan(SceneArgs),
+    /// Print the built-in default scene (a starting point for your own)
+    Scene,
+    /// Describe .vdb files: grids, types, bounding boxes, statistics, metadata
+    Info(info::Args),
+    /// Convert between .vdb, raw f32 (+ .json/.toml sidecar) and .npy
+    Convert(convert::Args),
+    /// Light a density grid: write it with per-voxel SH incident light (sh_<k> grids)
+    Light(light::Args),
+    /// Render previews of lit .vdb files (or saved .cuspec spectra) with the Fourier method
+    Render(render::Args),
+    /// Compare the preview with Cycles (baked light and path-traced) on the same camera and sun
+    Compare(compare::Args),
+    /// Compare the fast and converged lighting with a Monte Carlo reference on three small clouds
+    LightAccuracy(light_accuracy::Args),
+}
+
+/// The arguments of the commands that take a scene and nothing else.
+#[derive(clap::Args)]
+struct SceneArgs {
+    /// Scene file (TOML); the built-in default scene when omitted
+    scene: Option<PathBuf>,
+    /// Print JSON instead of text
+    #[arg(long)]
+    json: bool,
+}
+
+/// The program: parses the command line, runs the command, and turns an
+/// error into one line on stderr and exit code 1.
+pub fn main() -> ExitCode {
+    match dispatch(Cli::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn dispatch(cli: Cli) -> Result<()> {
+    match cli.command {
+        Command::Run(a) => run::run(&a, false),
+        Command::Simulate(a) => run::run(&a, true),
+        Command::Plan(a) => plan::run(&a),
+        Command::Scene => {
+            print!("{DEFAULT_SCENE}");
+            Ok(())
+        }
+        Command::Info(a) => info::run(&a),
+        Command::Convert(a) => convert::run(a),
+        Command::Light(a) => light::run(&a),
+        Command::Render(a) => render::run(a),
+        Command::Compare(a) => compare::run(&a),
+        Command::LightAccuracy(a) => light_accuracy::run(&a),
+    }
+}
+
+/// The scene a command works on: the file's, or the built-in default.
+fn load_scene(path: &Option<PathBuf>) -> Result<Scene> {
+    match path {
+        Some(p) => Scene::load(p),
+        None => Ok(Scene::default_scene()),
+    }
+}
+
+fn print_json(value: &impl serde::Serialize) -> Result<()> {
+    println!("{}", serde_json::to_string_pretty(value)?);
+    Ok(())
+}

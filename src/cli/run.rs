@@ -1,0 +1,46 @@
+//! `cumulus run` and `cumulus simulate`: the whole pipeline of a scene, or
+//! only the outputs its simulation makes.
+
+use anyhow::Result;
+
+use super::{load_scene, print_json, SceneArgs};
+use crate::{pipeline, plan};
+
+pub fn run(a: &SceneArgs, simulate_only: bool) -> Result<()> {
+    let mut scene = load_scene(&a.scene)?;
+    if simulate_only {
+        scene.simulation_outputs_only();
+    }
+    let plan = plan::make_plan(&scene)?;
+    if !a.json {
+        eprint!("{}", plan.to_text());
+    }
+    let report = pipeline::run(&scene, plan)?;
+    if a.json {
+        return print_json(&report);
+    }
+    for t in &report.times {
+        println!("{:<9} {:.3} s", t.stage.name(), t.seconds);
+    }
+    for sim in &report.simulation {
+        let [x, y, z] = sim.dims;
+        println!("simulation {x}x{y}x{z}, {} steps, time per step:", sim.steps);
+        for e in sim.effects.iter().filter(|e| e.runs > 0) {
+            println!("  {:<20} {:8.2} ms", e.effect, e.ms_per_step);
+        }
+        println!(
+            "  water: {:.1} initial + {:.1} from sources = {:.1} at the end; max cloud water {:.2} g/kg",
+            sim.water_initial, sim.water_injected, sim.water_final, sim.max_cloud_water
+        );
+    }
+    for l in &report.lighting {
+        print!("{}", l.to_text());
+    }
+    if let Some(r) = &report.render {
+        print!("{}", r.to_text());
+    }
+    for p in &report.outputs {
+        println!("wrote {}", p.display());
+    }
+    Ok(())
+}
