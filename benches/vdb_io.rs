@@ -33,6 +33,7 @@ mod common;
 
 use common::{machine, median};
 use cumulus::grid::ScalarGrid;
+use cumulus::rng::SplitMix64;
 use cumulus::vdb::{self, Compression, Meta, Metadata, NamedGrid, Region, WriteOptions};
 use rayon::prelude::*;
 use serde_json::Value;
@@ -44,20 +45,9 @@ fn env_usize(name: &str, default: usize) -> usize {
     }
 }
 
-/// Deterministic pseudo-random numbers (splitmix64), for blob placement only.
-struct Rng(u64);
-impl Rng {
-    fn next_f64(&mut self) -> f64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^= z >> 31;
-        (z >> 11) as f64 / (1u64 << 53) as f64
-    }
-    fn range(&mut self, lo: f64, hi: f64) -> f64 {
-        lo + (hi - lo) * self.next_f64()
-    }
+/// Blob placement only: a uniform draw in [lo, hi).
+fn range(rng: &mut SplitMix64, lo: f64, hi: f64) -> f64 {
+    lo + (hi - lo) * rng.next_f64()
 }
 
 struct Blob {
@@ -71,14 +61,14 @@ struct Blob {
 /// gentle internal modulation. Exactly 0 outside the puffs, so the VDB grid is
 /// sparse (about an eighth of the voxels active) with many partly filled leaves.
 fn cloud_density(n: usize) -> Vec<f32> {
-    let mut rng = Rng(0x00C0_FFEE_2024);
+    let mut rng = SplitMix64::new(0x00C0_FFEE_2024);
     let mut blobs = Vec::new();
     // One broad body and smaller turrets on top of it.
     blobs.push(Blob { centre: [0.5, 0.5, 0.42], radius: 0.30, density: 0.8 });
     for _ in 0..7 {
-        let radius = rng.range(0.10, 0.20);
-        let centre = [rng.range(0.25, 0.75), rng.range(0.25, 0.75), rng.range(0.45, 0.68)];
-        blobs.push(Blob { centre, radius, density: rng.range(0.5, 1.0) });
+        let radius = range(&mut rng, 0.10, 0.20);
+        let centre = [range(&mut rng, 0.25, 0.75), range(&mut rng, 0.25, 0.75), range(&mut rng, 0.45, 0.68)];
+        blobs.push(Blob { centre, radius, density: range(&mut rng, 0.5, 1.0) });
     }
     let base = 0.22; // flat cloud base: nothing below
     let mut data = vec![0f32; n * n * n];

@@ -17,6 +17,7 @@
 //! - [`compare`]: `cumulus compare`, the preview beside Cycles renders of the same scene;
 //! - [`convert`]: `cumulus convert`, between `.vdb`, raw and `.npy`;
 //! - [`info`]: `cumulus info`, what a `.vdb` file holds;
+//! - [`rng`]: the one seeded random generator (SplitMix64);
 //! - [`output`]: atomic writes, a run's files committed together, stale temporaries swept;
 //! - [`progress`]: progress bars, on terminals only.
 
@@ -33,6 +34,7 @@ pub mod pipeline;
 pub mod plan;
 pub mod progress;
 pub mod render;
+pub mod rng;
 pub mod scene;
 pub mod simulate;
 pub mod vdb;

@@ -2,28 +2,8 @@
 //! layer that switch on and off at random (seeded, so runs repeat exactly).
 
 use super::terrain::Terrain;
+use crate::rng::SplitMix64;
 use crate::scene::Sources;
-
-/// SplitMix64: small, fast, and the same on every machine.
-#[derive(Clone, Debug)]
-pub struct Rng(u64);
-
-impl Rng {
-    pub fn new(seed: u64) -> Rng {
-        Rng(seed)
-    }
-    pub fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-    /// Uniform in [0, 1).
-    pub fn next_f64(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
-    }
-}
 
 #[derive(Clone, Debug)]
 struct Bubble {
@@ -44,7 +24,7 @@ pub struct Ground {
     heat: f32,
     vapor: f32,
     toggle: f64,
-    rng: Rng,
+    rng: SplitMix64,
 }
 
 /// Where the ground heats: per-column weights (mean 1) and the layer just
@@ -78,7 +58,7 @@ impl Ground {
     /// centre axis, or, with a terrain's `heat` map, anywhere on the lattice
     /// with probability and strength proportional to the map's weight.
     pub fn new(s: &Sources, dims: [usize; 3], voxel_size: f64, seed: u64, heat: Option<&HeatMap>) -> Ground {
-        let mut rng = Rng::new(seed);
+        let mut rng = SplitMix64::new(seed);
         let (nx, ny) = (dims[0], dims[1]);
         let (cx, cy) = ((nx - 1) as f64 / 2.0, (ny - 1) as f64 / 2.0);
         let spread = s.spread / voxel_size;

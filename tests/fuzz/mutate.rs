@@ -12,13 +12,13 @@
 use std::fmt;
 
 /// A deterministic RNG: the same seed gives the same mutants on every
-/// machine. It is the simulation's SplitMix64, with helpers for picking.
+/// machine. It is cumulus's SplitMix64, with helpers for picking.
 #[derive(Clone, Debug)]
-pub struct SplitMix64(cumulus::simulate::sources::Rng);
+pub struct SplitMix64(cumulus::rng::SplitMix64);
 
 impl SplitMix64 {
     pub fn new(seed: u64) -> Self {
-        SplitMix64(cumulus::simulate::sources::Rng::new(seed))
+        SplitMix64(cumulus::rng::SplitMix64::new(seed))
     }
 
     pub fn next_u64(&mut self) -> u64 {
