@@ -39,8 +39,8 @@ struct Products {
     vapor: Option<ScalarGrid>,
     temperature: Option<ScalarGrid>,
     velocity: Option<VectorGrid>,
-    /// The light stage's SH coefficients.
-    lighting: Option<crate::light::Lighting>,
+    /// The light stage's result as it is written, for the renderer and export.
+    lighting: Option<crate::light::lit_grid::LitGrids>,
     /// Metadata describing how the grids were made.
     metadata: Metadata,
 }
@@ -57,10 +57,7 @@ impl Products {
                 one(self.temperature.clone().map(|d| NamedGrid::fog("temperature", d)))
             }
             OutputGrid::Velocity => one(self.velocity.clone().map(|v| NamedGrid::vector("velocity", v))),
-            OutputGrid::Sh => match (&self.lighting, &self.density) {
-                (Some(l), Some(d)) => Some(l.grids(d)?),
-                _ => None,
-            },
+            OutputGrid::Sh => self.lighting.as_ref().map(|l| l.grids()),
         })
     }
 }
@@ -112,9 +109,9 @@ pub fn run(scene: &Scene, plan: Plan) -> Result<RunReport> {
                         Some(n) => format!("lighting cloud '{n}'"),
                         None => "lighting".to_string(),
                     })?;
-                    products.metadata.extend(lit.metadata());
-                    lighting.push(lit.report.clone());
-                    products.lighting = Some(lit);
+                    products.metadata.extend(crate::light::lit_grid::metadata(&lit));
+                    products.lighting = Some(crate::light::lit_grid::LitGrids::from_lighting(density, &lit)?);
+                    lighting.push(lit.report);
                 }
             }
             Stage::Render => {
@@ -125,7 +122,7 @@ pub fn run(scene: &Scene, plan: Plan) -> Result<RunReport> {
                         let (Some(d), Some(l)) = (&p.density, &p.lighting) else {
                             bail!("cloud '{name}': the preview needs its density and light");
                         };
-                        Cloud::from_lighting(&name, d, l)
+                        Ok(Cloud::from_lit(&name, d.clone(), l.clone()))
                     })
                     .collect::<Result<_>>()?;
                 let (prepared, spectra_seconds) =

@@ -5,7 +5,7 @@ use std::path::Path;
 
 use anyhow::{bail, Context, Result};
 
-use super::{light, LightReport, Settings};
+use super::{light, lit_grid, LightReport, Settings};
 use crate::vdb::{self, Region, WriteOptions};
 
 /// Reads grid `grid` of `input` as σt, lights it and writes `output`: the
@@ -29,11 +29,11 @@ pub fn light_file(input: &Path, output: &Path, grid: &str, settings: &Settings) 
     }
     let density = vdb::read_scalar(input, grid, Region::Active)?;
     let lit = light(&density, settings).with_context(|| format!("{}: grid '{grid}'", input.display()))?;
-    let mut grids = vec![vdb::NamedGrid::fog("density", density.clone())];
-    grids.extend(lit.grids(&density)?);
+    let mut grids = vec![vdb::NamedGrid::fog(lit_grid::DENSITY, density.clone())];
+    grids.extend(lit_grid::LitGrids::from_lighting(&density, &lit)?.into_grids());
     let mut metadata = header.metadata.clone();
     metadata.retain(|k, _| !vdb::is_reserved_key(k));
-    metadata.extend(lit.metadata());
+    metadata.extend(lit_grid::metadata(&lit));
     vdb::write(output, &grids, &metadata, &WriteOptions::default())?;
     Ok(lit.report)
 }

@@ -2,19 +2,20 @@
 //! harmonics, from any density grid.
 //!
 //! - [`model`]: the light-transport model every method solves;
-//! - [`sh`]: the SH toolkit (basis, projection, HG lobes, windows, δ-M);
+//! - [`sh`]: the SH toolkit (basis, projection, HG lobes, convolution);
 //! - [`sweep`]: marching light through the grid slice by slice;
 //! - [`fast`]: the paper's one-sweep model (eq 12–19);
 //! - [`converged`]: multiple scattering iterated to a tolerance;
 //! - [`reference`]: a Monte Carlo path tracer of the same model, the
 //!   brute-force reference for tests and the accuracy report;
 //! - [`accuracy`]: `cumulus light-accuracy`, both modes against the reference;
+//! - [`lit_grid`]: the lit-grid format, the stage's result as grids and
+//!   metadata (and the only code that writes or reads them), and J(d);
 //! - [`command`]: `cumulus light`, a `.vdb` in, its SH grids out.
 //!
 //! Light is solved per unit-white component (sun, sky zenith weight, sky
-//! horizon weight; see [`model`]) and written as one set of `sh_<k>` grids
-//! per component: `sh_<k>` for the sun, `sky_zenith_sh_<k>` and
-//! `sky_horizon_sh_<k>` for the sky. The medium is grey, so a colour is
+//! horizon weight; see [`model`]) and written as one set of SH grids per
+//! component ([`lit_grid`] names them). The medium is grey, so a colour is
 //! `sun_color·sh + sky_zenith·sky_zenith_sh + sky_horizon·sky_horizon_sh`
 //! with the colours from the file's metadata: recolouring needs no relight.
 
@@ -22,6 +23,7 @@ pub mod accuracy;
 pub mod command;
 pub mod converged;
 pub mod fast;
+pub mod lit_grid;
 pub mod model;
 pub mod reference;
 pub mod sh;
@@ -35,7 +37,7 @@ use serde::Serialize;
 
 use crate::grid::ScalarGrid;
 use crate::scene::{LightEffect, LightMode, Scene};
-use crate::vdb::{Meta, Metadata, NamedGrid};
+use crate::vdb::{Metadata, NamedGrid};
 use model::{Component, Environment, Medium};
 
 /// Which lighting effects run.
@@ -87,26 +89,18 @@ impl Lit {
         let k = sh::coefficient_count(self.bands);
         out[..k].copy_from_slice(&self.diffuse[k * cell..k * (cell + 1)]);
         if let Some(sun) = self.sun {
-            let mut y = [0.0f32; 64];
-            sh::eval(self.bands, sun, &mut y);
-            let t = (-self.tau_sun[cell]).exp();
-            out[..k].iter_mut().zip(&y).for_each(|(c, y)| *c += t * y);
+            lit_grid::add_beam(&mut out[..k], self.bands, sun, (-self.tau_sun[cell]).exp());
         }
     }
 
-    /// The phase-weighted incident light `J(x, d) = ∫ p(ω·d) L_in(ω) dω`
-    /// towards an eye looking along `d`, with the sun's single scatter
-    /// exact and the rest from SH, clamped at 0 (SH lobes ring).
+    /// The phase-weighted incident light `J(x, d)` ([`lit_grid`]) towards an
+    /// eye looking along `d`, with the sun's single scatter exact and the
+    /// rest from SH, clamped at 0 (SH lobes ring).
     pub fn in_scattered(&self, cell: usize, d: Vec3, g: f32) -> f32 {
         let k = sh::coefficient_count(self.bands);
-        let mut y = [0.0f32; 64];
-        sh::eval(self.bands, d, &mut y);
-        let mut conv = y[..k].to_vec();
-        sh::convolve(&mut conv, &sh::hg_zonal(g, self.bands));
-        let diffuse: f32 = self.diffuse[k * cell..k * (cell + 1)].iter().zip(&conv).map(|(a, b)| a * b).sum();
-        let sun =
-            self.sun.map_or(0.0, |s| (-self.tau_sun[cell]).exp() * model::henyey_greenstein(g, s.dot(d)));
-        (diffuse + sun).max(0.0)
+        let weights = lit_grid::ViewWeights::new(self.bands, g, self.sun, d);
+        let t = self.sun.map_or(0.0, |_| (-self.tau_sun[cell]).exp());
+        weights.radiance(&self.diffuse[k * cell..k * (cell + 1)], t).max(0.0)
     }
 }
 
@@ -462,17 +456,10 @@ impl CloudBox {
 fn worst_negative_lobe(lit: &Lit, cells: &[usize], g: f32) -> f32 {
     use rayon::prelude::*;
     let k = sh::coefficient_count(lit.bands);
-    let views = sh::Quadrature::fibonacci(32);
-    let zonal = sh::hg_zonal(g, lit.bands);
-    let conv: Vec<Vec<f32>> = views
+    let views: Vec<lit_grid::ViewWeights> = sh::Quadrature::fibonacci(32)
         .directions
         .iter()
-        .map(|&d| {
-            let mut y = vec![0.0; k];
-            sh::eval(lit.bands, d, &mut y);
-            sh::convolve(&mut y, &zonal);
-            y
-        })
+        .map(|&d| lit_grid::ViewWeights::new(lit.bands, g, lit.sun, d))
         .collect();
     cells
         .par_iter()
@@ -480,9 +467,8 @@ fn worst_negative_lobe(lit: &Lit, cells: &[usize], g: f32) -> f32 {
             let c = &lit.diffuse[k * cell..k * (cell + 1)];
             let t = (-lit.tau_sun[cell]).exp();
             let (mut lo, mut hi) = (f32::INFINITY, f32::NEG_INFINITY);
-            for (d, y) in views.directions.iter().zip(&conv) {
-                let sun = lit.sun.map_or(0.0, |s| t * model::henyey_greenstein(g, s.dot(*d)));
-                let v = sun + c.iter().zip(y).map(|(a, b)| a * b).sum::<f32>();
+            for view in &views {
+                let v = view.radiance(c, t);
                 lo = lo.min(v);
                 hi = hi.max(v);
             }
@@ -496,88 +482,16 @@ fn worst_negative_lobe(lit: &Lit, cells: &[usize], g: f32) -> f32 {
 }
 
 impl Lighting {
-    /// The SH grids of every component (coefficients of the whole incident
-    /// light, sun delta included), active where σt > threshold.
+    /// The SH grids of every component as they are written
+    /// ([`lit_grid::LitGrids::into_grids`]).
     pub fn grids(&self, density: &ScalarGrid) -> Result<Vec<NamedGrid>> {
-        let k_count = sh::coefficient_count(self.settings.bands);
-        let cells = density.data().len();
-        let mut out = Vec::new();
-        for (component, lit) in &self.components {
-            let prefix = match component {
-                Component::Sun => String::new(),
-                c => format!("{}_", c.name()),
-            };
-            let mut data = vec![vec![0.0f32; cells]; k_count];
-            let mut sun_basis = [0.0f32; 64];
-            if let Some(sun) = lit.sun {
-                sh::eval(lit.bands, sun, &mut sun_basis);
-            }
-            for (n, sigma) in density.data().iter().enumerate() {
-                if *sigma > self.settings.threshold {
-                    // As `Lit::coefficients`, with the sun's basis computed once.
-                    let t = if lit.sun.is_some() { (-lit.tau_sun[n]).exp() } else { 0.0 };
-                    for (k, d) in data.iter_mut().enumerate() {
-                        d[n] = lit.diffuse[k_count * n + k] + t * sun_basis[k];
-                    }
-                }
-            }
-            for (k, d) in data.into_iter().enumerate() {
-                let grid = ScalarGrid::from_vec(density.dims(), density.voxel_size(), density.origin(), d)?;
-                out.push(NamedGrid::fog(&format!("{prefix}sh_{k}"), grid));
-            }
-            if lit.sun.is_some() {
-                // The sun's unscattered share on its own, so that a renderer
-                // can scatter it with the exact phase function instead of
-                // its few-band projection (which goes negative backwards).
-                let t = density
-                    .data()
-                    .iter()
-                    .zip(&lit.tau_sun)
-                    .map(|(s, tau)| if *s > self.settings.threshold { (-tau).exp() } else { 0.0 })
-                    .collect();
-                let grid = ScalarGrid::from_vec(density.dims(), density.voxel_size(), density.origin(), t)?;
-                out.push(NamedGrid::fog("sun_transmittance", grid));
-            }
-        }
-        Ok(out)
+        Ok(lit_grid::LitGrids::from_lighting(density, self)?.into_grids())
     }
 
-    /// File metadata describing the SH grids and how they were made.
+    /// File metadata describing the SH grids and how they were made
+    /// ([`lit_grid::metadata`]).
     pub fn metadata(&self) -> Metadata {
-        let s = &self.settings;
-        let r = &self.report;
-        let mut m = Metadata::new();
-        let v3 = |v: [f32; 3]| Meta::Vec3(v.map(|c| c as f64));
-        m.insert("sh_bands".into(), Meta::Int(s.bands as i64));
-        m.insert("sh_basis".into(), Meta::String(sh::BASIS.into()));
-        let names: Vec<&str> = self.components.iter().map(|(c, _)| c.name()).collect();
-        m.insert("sh_components".into(), Meta::String(names.join(" ")));
-        m.insert(
-            "sh_recolor".into(),
-            Meta::String(
-                "grids are for unit white light: rgb = sun_color*sh_k + sky_zenith*sky_zenith_sh_k + \
-                 sky_horizon*sky_horizon_sh_k"
-                    .into(),
-            ),
-        );
-        m.insert("sun_direction".into(), v3(s.sun.to_array()));
-        m.insert("sun_color".into(), v3(s.sun_color));
-        m.insert("sky_zenith".into(), v3(s.sky_zenith));
-        m.insert("sky_horizon".into(), v3(s.sky_horizon));
-        m.insert("albedo".into(), Meta::Float(s.albedo as f64));
-        m.insert("phase_g".into(), Meta::Float(s.g as f64));
-        m.insert("light_mode".into(), Meta::String(s.mode.name().into()));
-        m.insert("light_directions".into(), Meta::Int(s.directions as i64));
-        let conv = r.components.iter().filter_map(|c| c.convergence.as_ref());
-        let iterations = conv.clone().map(|c| c.iterations).max().unwrap_or(0);
-        let residual = conv.clone().map(|c| c.residual).fold(0.0, f64::max);
-        m.insert("light_iterations".into(), Meta::Int(iterations as i64));
-        m.insert("light_residual".into(), Meta::Float(residual));
-        if let Some(c) = r.light_converged {
-            m.insert("light_converged".into(), Meta::Bool(c));
-        }
-        m.insert("light_worst_negative_lobe".into(), Meta::Float(r.worst_negative_lobe as f64));
-        m
+        lit_grid::metadata(self)
     }
 }
 

@@ -1,15 +1,15 @@
 //! A lit cloud as the renderers see it: extinction σt, albedo, phase g and,
-//! per light component, its colour and SH coefficient volumes.
+//! per light component, its colour and SH coefficient volumes, read from
+//! the lit-grid format ([`lit_grid`]) with the sun's beam kept apart.
 //!
 //! The light leaving a voxel towards an eye that looks along `d` is
-//! `S(x) = albedo·σt(x)·[Σ_c colour_c·Σ_k ĝ_l·c_{c,k}(x)·Y_k(d)
-//! + sun_colour·p(sun·d)·T_sun(x)]`: the SH convolution of the scattered
-//! light with the Henyey–Greenstein lobe (ĝ_l = g^l, Funk–Hecke), and the
-//! unscattered sun with the exact lobe p (a 3-band HG lobe of g = 0.8 is
-//! negative backwards: the sunlit side would render darkest). It is linear
-//! in the coefficients and *not* clamped at 0, so the Fourier renderer
-//! (which cannot clamp per voxel) and the ray-marched reference render
-//! exactly the same field.
+//! `S(x) = albedo·σt(x)·Σ_c colour_c·J_c(x, d)`, with J as [`lit_grid`]
+//! defines it: the SH convolution of the scattered light with the
+//! Henyey–Greenstein lobe, and the unscattered sun with the exact lobe (a
+//! 3-band HG lobe of g = 0.8 is negative backwards: the sunlit side would
+//! render darkest). It is linear in the coefficients and *not* clamped at
+//! 0, so the Fourier renderer (which cannot clamp per voxel) and the
+//! ray-marched reference render exactly the same field.
 
 use std::path::Path;
 
@@ -17,30 +17,10 @@ use anyhow::{bail, ensure, Context, Result};
 use glam::Vec3;
 
 use crate::grid::ScalarGrid;
-use crate::light::{sh, Lighting};
-use crate::vdb::{self, GridData, Meta, Metadata, NamedGrid, Region};
-
-/// One light component's share of a cloud's light.
-#[derive(Clone, Debug)]
-pub struct LightVolumes {
-    /// `sun`, `sky_zenith` or `sky_horizon`.
-    pub name: String,
-    /// Linear RGB the unit-white coefficients are scaled by.
-    pub color: [f32; 3],
-    /// One volume per SH coefficient k, on the σt grid.
-    pub coefficients: Vec<ScalarGrid>,
-}
-
-/// The sun's unscattered light, kept apart from the SH coefficients so
-/// that it is scattered with the exact phase function.
-#[derive(Clone, Debug)]
-pub struct DirectSun {
-    /// Towards the sun.
-    pub direction: Vec3,
-    pub color: [f32; 3],
-    /// e^{−τ} to the sun per voxel, on the σt grid.
-    pub transmittance: ScalarGrid,
-}
+use crate::light::lit_grid::{self, LitGrids, Scattered};
+pub use crate::light::lit_grid::{DirectSun, LightVolumes};
+use crate::light::Lighting;
+use crate::vdb::{self, GridData, Metadata, NamedGrid, Region};
 
 #[derive(Clone, Debug)]
 pub struct Cloud {
@@ -56,27 +36,10 @@ pub struct Cloud {
     pub lights: Vec<LightVolumes>,
 }
 
-fn float(meta: &Metadata, key: &str, file: &str) -> Result<f64> {
-    match meta.get(key) {
-        Some(Meta::Float(v)) => Ok(*v),
-        Some(Meta::Int(v)) => Ok(*v as f64),
-        _ => {
-            bail!("{file}: metadata '{key}' (a number) is missing; light the file with `cumulus light` first")
-        }
-    }
-}
-
-fn vec3(meta: &Metadata, key: &str, file: &str) -> Result<[f32; 3]> {
-    match meta.get(key) {
-        Some(Meta::Vec3(v)) => Ok(v.map(|c| c as f32)),
-        _ => bail!("{file}: metadata '{key}' (a vec3) is missing; light the file with `cumulus light` first"),
-    }
-}
-
 impl Cloud {
-    /// A cloud from its σt grid, its `sh_*` grids (as `Lighting::grids`
-    /// names them) and the lighting metadata; `source` names where they came
-    /// from in errors.
+    /// A cloud from its σt grid, its `sh_*` grids and the lighting
+    /// metadata (the lit-grid format, [`lit_grid`]); `source` names where
+    /// they came from in errors.
     pub fn from_grids(
         name: &str,
         sigma_t: ScalarGrid,
@@ -84,87 +47,21 @@ impl Cloud {
         meta: &Metadata,
         source: &str,
     ) -> Result<Cloud> {
-        let bands = float(meta, "sh_bands", source)? as usize;
-        ensure!(
-            (1..=sh::MAX_BANDS).contains(&bands),
-            "{source}: sh_bands {bands} outside 1..={}",
-            sh::MAX_BANDS
-        );
-        let components = match meta.get("sh_components") {
-            Some(Meta::String(s)) => s.split_whitespace().map(str::to_string).collect::<Vec<_>>(),
-            _ => vec!["sun".to_string()],
-        };
-        let mut grids: Vec<Option<NamedGrid>> = grids.into_iter().map(Some).collect();
-        let mut lights = Vec::new();
-        for component in components {
-            let (prefix, color_key) = match component.as_str() {
-                "sun" => (String::new(), "sun_color"),
-                "sky_zenith" => ("sky_zenith_".to_string(), "sky_zenith"),
-                "sky_horizon" => ("sky_horizon_".to_string(), "sky_horizon"),
-                other => bail!("{source}: unknown light component '{other}' in sh_components"),
-            };
-            let color = vec3(meta, color_key, source)?;
-            let mut coefficients = Vec::new();
-            for k in 0..sh::coefficient_count(bands) {
-                let want = format!("{prefix}sh_{k}");
-                let grid = grids
-                    .iter_mut()
-                    .find(|g| g.as_ref().is_some_and(|g| g.name == want))
-                    .and_then(Option::take)
-                    .with_context(|| format!("{source}: grid '{want}' is missing (sh_bands = {bands})"))?;
-                let vdb::GridData::Scalar(grid) = grid.data else {
-                    bail!("{source}: grid '{want}' is not a scalar grid");
-                };
-                ensure!(
-                    grid.dims() == sigma_t.dims() && grid.origin() == sigma_t.origin(),
-                    "{source}: grid '{want}' does not cover the density grid's voxels"
-                );
-                if let Some(n) = grid.data().iter().position(|v| !v.is_finite()) {
-                    let [i, j, k] = grid.coords(n);
-                    bail!("{source}: grid '{want}' is not finite at voxel ({i}, {j}, {k})");
-                }
-                coefficients.push(grid);
-            }
-            lights.push(LightVolumes { name: component, color, coefficients });
-        }
-        let albedo = float(meta, "albedo", source)? as f32;
-        let g = float(meta, "phase_g", source)? as f32;
-        ensure!((0.0..=1.0).contains(&albedo), "{source}: albedo {albedo} outside 0..=1");
-        ensure!(g.abs() < 1.0, "{source}: phase_g {g} outside (-1, 1)");
-        if let Some(n) = sigma_t.data().iter().position(|v| !v.is_finite() || *v < 0.0) {
-            let [i, j, k] = sigma_t.coords(n);
-            bail!("{source}: density is negative or not finite at voxel ({i}, {j}, {k})");
-        }
-        // Files with the sun's transmittance get its delta taken back out of
-        // the `sun` coefficients (`c = diffuse + T·Y(sun)`).
-        let mut sun = None;
-        let transmittance =
-            grids.iter_mut().find(|g| g.as_ref().is_some_and(|g| g.name == "sun_transmittance"));
-        if let (Some(Some(t)), Some(light)) =
-            (transmittance.map(Option::take), lights.iter_mut().find(|l| l.name == "sun"))
-        {
-            let vdb::GridData::Scalar(t) = t.data else {
-                bail!("{source}: grid 'sun_transmittance' is not scalar")
-            };
-            ensure!(
-                t.dims() == sigma_t.dims() && t.origin() == sigma_t.origin(),
-                "{source}: grid 'sun_transmittance' does not cover the density grid's voxels"
-            );
-            let direction = Vec3::from_array(vec3(meta, "sun_direction", source)?).normalize();
-            ensure!(direction.is_finite(), "{source}: metadata 'sun_direction' is not a direction");
-            let mut y = vec![0.0f32; sh::coefficient_count(bands)];
-            sh::eval(bands, direction, &mut y);
-            for (c, yk) in light.coefficients.iter_mut().zip(&y) {
-                c.data_mut().iter_mut().zip(t.data()).for_each(|(c, t)| *c -= t * yk);
-            }
-            sun = Some(DirectSun { direction, color: light.color, transmittance: t });
-        }
-        Ok(Cloud { name: name.to_string(), sigma_t, albedo, g, bands, sun, lights })
+        let lit = LitGrids::read(&sigma_t, grids, meta, source)?;
+        Ok(Cloud::from_lit(name, sigma_t, lit))
+    }
+
+    /// A cloud from its σt grid and its light as written, the sun's beam
+    /// then kept apart.
+    pub fn from_lit(name: &str, sigma_t: ScalarGrid, lit: LitGrids) -> Cloud {
+        let (bands, albedo, g) = (lit.bands, lit.albedo, lit.g);
+        let Scattered { lights, sun } = lit.scattered();
+        Cloud { name: name.to_string(), sigma_t, albedo, g, bands, sun, lights }
     }
 
     /// The cloud just lit by the light stage.
     pub fn from_lighting(name: &str, density: &ScalarGrid, lighting: &Lighting) -> Result<Cloud> {
-        Cloud::from_grids(name, density.clone(), lighting.grids(density)?, &lighting.metadata(), name)
+        Ok(Cloud::from_lit(name, density.clone(), LitGrids::from_lighting(density, lighting)?))
     }
 
     /// A lit `.vdb` (`density` plus the `sh_*` grids and metadata that
@@ -179,10 +76,10 @@ impl Cloud {
         let density_info = info
             .grids
             .iter()
-            .find(|g| g.name == "density")
-            .with_context(|| format!("{source}: no grid named 'density'"))?;
+            .find(|g| g.name == lit_grid::DENSITY)
+            .with_context(|| format!("{source}: no grid named '{}'", lit_grid::DENSITY))?;
         let Some((lo, hi)) = density_info.bbox else {
-            bail!("{source}: grid 'density' has no active voxels")
+            bail!("{source}: grid '{}' has no active voxels", lit_grid::DENSITY)
         };
         let region = Region::Bounds(lo, hi);
         let mut meta = density_info.metadata.clone();
@@ -190,7 +87,7 @@ impl Cloud {
         let light_names: Vec<&str> = info
             .grids
             .iter()
-            .filter(|g| (g.name.contains("sh_") || g.name == "sun_transmittance") && g.is_scalar())
+            .filter(|g| lit_grid::is_light_grid(&g.name) && g.is_scalar())
             .map(|g| g.name.as_str())
             .collect();
         ensure!(
@@ -198,11 +95,11 @@ impl Cloud {
             "{source}: no sh_* grids; light the file with `cumulus light` first"
         );
         // One read of the file for all of them.
-        let mut names = vec!["density"];
+        let mut names = vec![lit_grid::DENSITY];
         names.extend(&light_names);
         let mut loaded = vdb::read_grids(path, &names, region)?.into_iter();
         let Some(GridData::Scalar(sigma_t)) = loaded.next().map(|g| g.data) else {
-            bail!("{source}: grid 'density' holds vectors; a lit cloud needs a scalar density")
+            bail!("{source}: grid '{}' holds vectors; a lit cloud needs a scalar density", lit_grid::DENSITY)
         };
         let grids: Vec<NamedGrid> = loaded.map(|g| NamedGrid { metadata: Default::default(), ..g }).collect();
         ensure!(!grids.is_empty(), "{source}: no sh_* grids; light the file with `cumulus light` first");
@@ -274,20 +171,17 @@ impl Cloud {
     }
 
     /// ĝ_l·Y_k(d) for every coefficient k: the weight of coefficient k in
-    /// the light scattered towards an eye looking along `view`.
+    /// the light scattered towards an eye looking along `view`
+    /// ([`lit_grid::coefficient_weights`]).
     pub fn phase_weights(&self, view: Vec3) -> Vec<f32> {
-        let mut y = vec![0.0f32; sh::coefficient_count(self.bands)];
-        sh::eval(self.bands, view.normalize(), &mut y);
-        sh::convolve(&mut y, &sh::hg_zonal(self.g, self.bands));
-        y
+        lit_grid::coefficient_weights(self.bands, self.g, view.normalize())
     }
 
     /// The exact phase function's weight of the unscattered sun for an eye
-    /// looking along `view` (0 without a separate sun).
+    /// looking along `view` (0 without a separate sun;
+    /// [`lit_grid::beam_weight`]).
     pub fn sun_weight(&self, view: Vec3) -> f32 {
-        self.sun.as_ref().map_or(0.0, |s| {
-            crate::light::model::henyey_greenstein(self.g, s.direction.dot(view.normalize()))
-        })
+        self.sun.as_ref().map_or(0.0, |s| lit_grid::beam_weight(self.g, s.direction, view.normalize()))
     }
 
     /// The mean chord ℓ of the voxels whose σt exceeds `threshold`, the

@@ -241,7 +241,7 @@ fn is_spectra(path: &Path) -> bool {
 /// first when it has a density but no SH grids (a file from another tool).
 fn load_cloud(path: &Path, scene: &Scene) -> Result<Cloud> {
     let info = crate::vdb::inspect(path, false)?;
-    if info.grids.iter().any(|g| g.name.contains("sh_")) {
+    if info.grids.iter().any(|g| crate::light::lit_grid::is_coefficient_grid(&g.name)) {
         return Cloud::from_listed_file(path, &info);
     }
     let Some(d) = info.grids.iter().find(|g| g.name == "density") else {

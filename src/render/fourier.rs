@@ -208,12 +208,13 @@ impl Prepared {
     /// The mix of the slice's volumes into red, green, blue (in-scattered)
     /// and τ for a camera looking along `view` (eq 29's phase weights).
     fn mix(&self, view: Vec3) -> Vec<Vec<f32>> {
-        let y = {
-            let mut y = vec![0.0f32; crate::light::sh::coefficient_count(self.bands)];
-            crate::light::sh::eval(self.bands, view.normalize(), &mut y);
-            crate::light::sh::convolve(&mut y, &crate::light::sh::hg_zonal(self.g, self.bands));
-            y
-        };
+        let weights = crate::light::lit_grid::ViewWeights::new(
+            self.bands,
+            self.g,
+            self.sun.map(|(sun, _)| sun),
+            view.normalize(),
+        );
+        let y = &weights.coefficients;
         let count = self.spectra.count;
         let mut mix = vec![vec![0.0f32; count]; 4];
         for (c, color) in self.colors.iter().enumerate() {
@@ -223,8 +224,7 @@ impl Prepared {
                 }
             }
         }
-        if let Some((sun, color)) = self.sun {
-            let p = crate::light::model::henyey_greenstein(self.g, sun.dot(view.normalize()));
+        if let (Some((_, color)), Some(p)) = (self.sun, weights.beam) {
             for ch in 0..3 {
                 mix[ch][count - 1] = color[ch] * p;
             }
