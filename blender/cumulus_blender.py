@@ -7,7 +7,7 @@ The file is laid out as Blender's bundled glTF add-on is: the import logic
 (plain functions of their inputs, usable from scripts), then the operator
 and its registration, then the headless command.
 
-What the import reproduces (cumulus's DESIGN.md): the `density` grid is the
+What the import reproduces (cumulus's docs/conventions.md): the `density` grid is the
 extinction coefficient σt in 1/world unit, so a Principled Volume with
 Density 1 and Absorption Color black has exactly σt = Density × grid; its
 Color is the file's single-scattering `albedo` and its Anisotropy the
@@ -36,6 +36,29 @@ import traceback
 
 import bpy
 from mathutils import Vector
+
+# The names of cumulus's lit-grid format (grids and metadata keys). cumulus's
+# src/light/lit_grid.rs owns the format and generates this table
+# (`lit_grid::python_table`); a test there fails when the two differ.
+LIT_GRID = {
+    "density": "density",
+    "sun_transmittance": "sun_transmittance",
+    "coefficient": "sh_",
+    "bands": "sh_bands",
+    "components": "sh_components",
+    "default_components": "sun",
+    "beam_component": "sun",
+    "albedo": "albedo",
+    "phase_g": "phase_g",
+    "sun_direction": "sun_direction",
+    "sun_color": "sun_color",
+    # per light component: (its grids' name prefix, its colour's metadata key)
+    "component": {
+        "sun": ("", "sun_color"),
+        "sky_zenith": ("sky_zenith_", "sky_zenith"),
+        "sky_horizon": ("sky_horizon_", "sky_horizon"),
+    },
+}
 
 # ---------------------------------------------------------------- import logic
 
@@ -104,12 +127,13 @@ def sequence_files(path):
 def check_grids(volume, path):
     """Refuses what cannot be a cumulus cloud, naming the file."""
     names = {g.name: g for g in volume.grids}
-    if "density" not in names:
+    density = LIT_GRID["density"]
+    if density not in names:
         kinds = ", ".join("%s (%s)" % (g.name, g.data_type) for g in volume.grids) or "no grids"
-        raise CumulusError("%s: no grid named 'density' (it has: %s)" % (path, kinds))
-    if names["density"].data_type != "FLOAT" and names["density"].channels != 1:
-        raise CumulusError("%s: grid 'density' is %s, a cloud needs a scalar density"
-                           % (path, names["density"].data_type))
+        raise CumulusError("%s: no grid named '%s' (it has: %s)" % (path, density, kinds))
+    if names[density].data_type != "FLOAT" and names[density].channels != 1:
+        raise CumulusError("%s: grid '%s' is %s, a cloud needs a scalar density"
+                           % (path, density, names[density].data_type))
 
 
 def load_volume(path, sequence=False, name=None):
@@ -130,7 +154,7 @@ def load_volume(path, sequence=False, name=None):
             raise CumulusError("%s: Blender cannot read it: %s" % (f, probe.grids.error_message))
         check_grids(probe, f)
         bpy.data.volumes.remove(probe)
-    m = volume.grids["density"].matrix_object.copy() if volume.grids.load() else None
+    m = volume.grids[LIT_GRID["density"]].matrix_object.copy() if volume.grids.load() else None
     if sequence:
         volume.is_sequence = True
         volume.frame_start = 1
@@ -151,11 +175,11 @@ def physical_material(meta, name="cumulus medium"):
         if n.type != "OUTPUT_MATERIAL":
             nodes.remove(n)
     pv = nodes.new("ShaderNodeVolumePrincipled")
-    albedo = float(meta.get("albedo", 1.0))
+    albedo = float(meta.get(LIT_GRID["albedo"], 1.0))
     pv.inputs["Color"].default_value = (albedo, albedo, albedo, 1.0)
     pv.inputs["Density"].default_value = 1.0
-    pv.inputs["Density Attribute"].default_value = "density"
-    pv.inputs["Anisotropy"].default_value = float(meta.get("phase_g", 0.0))
+    pv.inputs["Density Attribute"].default_value = LIT_GRID["density"]
+    pv.inputs["Anisotropy"].default_value = float(meta.get(LIT_GRID["phase_g"], 0.0))
     pv.inputs["Absorption Color"].default_value = (0.0, 0.0, 0.0, 1.0)
     out = nodes["Material Output"]
     mat.node_tree.links.new(pv.outputs["Volume"], out.inputs["Volume"])
@@ -202,20 +226,21 @@ def baked_material(meta, grids, view, name="cumulus baked light"):
     cumulus's lighting model, which separates the lighting's error from the
     preview's. Per unit length the emission is
     `albedo·σt·Σ_c colour_c·Σ_k g^l·Y_k(view)·sh_k` — the light a voxel
-    scatters towards the eye, as cumulus's renderers compute it — with the
-    sun's unscattered share scattered by the exact Henyey–Greenstein lobe
-    when the file has `sun_transmittance`."""
-    for key in ("sh_bands", "albedo", "phase_g"):
+    scatters towards the eye, J(view) as cumulus's src/light/lit_grid.rs
+    defines it and its renderers compute it — with the sun's unscattered
+    share scattered by the exact Henyey–Greenstein lobe when the file has
+    `sun_transmittance`."""
+    for key in (LIT_GRID["bands"], LIT_GRID["albedo"], LIT_GRID["phase_g"]):
         if key not in meta:
             raise CumulusError("the file has no '%s' metadata: light it with `cumulus light` first" % key)
-    bands, g, albedo = int(meta["sh_bands"]), float(meta["phase_g"]), float(meta["albedo"])
+    bands = int(meta[LIT_GRID["bands"]])
+    g, albedo = float(meta[LIT_GRID["phase_g"]]), float(meta[LIT_GRID["albedo"]])
     d = Vector(view).normalized()
     w = sh_basis(bands, d)
     for l in range(bands):
         for k in range(l * l, (l + 1) * (l + 1)):
             w[k] *= g ** l
-    colors = {"sun": "sun_color", "sky_zenith": "sky_zenith", "sky_horizon": "sky_horizon"}
-    components = str(meta.get("sh_components", "sun")).split()
+    components = str(meta.get(LIT_GRID["components"], LIT_GRID["default_components"])).split()
     mat = bpy.data.materials.new(name)
     mat.use_nodes = True
     nt = mat.node_tree
@@ -226,7 +251,8 @@ def baked_material(meta, grids, view, name="cumulus baked light"):
 
     def attribute(grid):
         if grid not in grids:
-            raise CumulusError("grid '%s' is missing for the baked light (sh_bands = %d)" % (grid, bands))
+            raise CumulusError("grid '%s' is missing for the baked light (%s = %d)"
+                               % (grid, LIT_GRID["bands"], bands))
         a = nodes.new("ShaderNodeAttribute")
         a.attribute_type = "GEOMETRY"
         a.attribute_name = grid
@@ -244,16 +270,21 @@ def baked_material(meta, grids, view, name="cumulus baked light"):
 
     color_sum = None
     for comp in components:
-        prefix = "" if comp == "sun" else comp + "_"
+        prefix, color_key = LIT_GRID["component"].get(comp, (comp + "_", ""))
         total = 0.0
         for k in range(bands * bands):
-            total = math("MULTIPLY_ADD", attribute("%ssh_%d" % (prefix, k)), float(w[k]), total)
-        if comp == "sun" and "sun_transmittance" in grids and "sun_direction" in meta:
-            sun = Vector(meta["sun_direction"]).normalized()
+            total = math("MULTIPLY_ADD", attribute("%s%s%d" % (prefix, LIT_GRID["coefficient"], k)),
+                         float(w[k]), total)
+        transmittance = LIT_GRID["sun_transmittance"]
+        if (comp == LIT_GRID["beam_component"] and transmittance in grids
+                and LIT_GRID["sun_direction"] in meta):
+            # The coefficients hold the beam's projection T·Y(sun): it is
+            # taken out and scattered by the exact lobe instead.
+            sun = Vector(meta[LIT_GRID["sun_direction"]]).normalized()
             y_sun = sh_basis(bands, sun)
             weight = henyey_greenstein(g, sun.dot(d)) - sum(a * b for a, b in zip(w, y_sun))
-            total = math("MULTIPLY_ADD", attribute("sun_transmittance"), float(weight), total)
-        rgb = meta.get(colors.get(comp, ""), (1.0, 1.0, 1.0))
+            total = math("MULTIPLY_ADD", attribute(transmittance), float(weight), total)
+        rgb = meta.get(color_key, (1.0, 1.0, 1.0))
         scaled = nodes.new("ShaderNodeVectorMath")
         scaled.operation = "SCALE"
         scaled.inputs[0].default_value = tuple(float(c) for c in rgb)
@@ -268,10 +299,10 @@ def baked_material(meta, grids, view, name="cumulus baked light"):
             color_sum = add.outputs[0]
     emission = nodes.new("ShaderNodeEmission")
     links.new(color_sum, emission.inputs["Color"])
-    links.new(math("MULTIPLY", attribute("density"), albedo), emission.inputs["Strength"])
+    links.new(math("MULTIPLY", attribute(LIT_GRID["density"]), albedo), emission.inputs["Strength"])
     absorption = nodes.new("ShaderNodeVolumeAbsorption")
     absorption.inputs["Color"].default_value = (0.0, 0.0, 0.0, 1.0)
-    links.new(attribute("density"), absorption.inputs["Density"])
+    links.new(attribute(LIT_GRID["density"]), absorption.inputs["Density"])
     both = nodes.new("ShaderNodeAddShader")
     links.new(emission.outputs[0], both.inputs[0])
     links.new(absorption.outputs[0], both.inputs[1])
@@ -282,9 +313,10 @@ def baked_material(meta, grids, view, name="cumulus baked light"):
 def add_sun(scene, meta):
     """The file's sun (`sun_direction`, `sun_color` = colour × irradiance)
     as a Blender sun of that strength; None when the file has none."""
-    if "sun_direction" not in meta or "sun_color" not in meta:
+    direction, color = LIT_GRID["sun_direction"], LIT_GRID["sun_color"]
+    if direction not in meta or color not in meta:
         return None
-    rgb = [float(c) for c in meta["sun_color"]]
+    rgb = [float(c) for c in meta[color]]
     energy = max(rgb) if max(rgb) > 0 else 0.0
     data = bpy.data.lights.new("cumulus sun", "SUN")
     data.energy = energy
@@ -292,7 +324,7 @@ def add_sun(scene, meta):
     data.angle = 0.0
     sun = bpy.data.objects.new("cumulus sun", data)
     # A sun lamp shines along its local −Z: point it away from the sun.
-    sun.rotation_euler = Vector(meta["sun_direction"]).normalized().to_track_quat("Z", "Y").to_euler()
+    sun.rotation_euler = Vector(meta[direction]).normalized().to_track_quat("Z", "Y").to_euler()
     scene.collection.objects.link(sun)
     return sun
 
@@ -351,7 +383,7 @@ def describe(obj, meta, files, sun=None):
     """What was imported, for scripts and tests (JSON-friendly)."""
     volume = obj.data
     grids = evaluated_grids(obj)
-    m = grids["density"].matrix_object
+    m = grids[LIT_GRID["density"]].matrix_object
     mat = volume.materials[0]
     pv = first_node(mat, "ShaderNodeVolumePrincipled")
     return {
@@ -391,7 +423,7 @@ def describe_scene(camera, sun, clouds, terrains):
                    "up": list(m.to_3x3() @ Vector((0, 1, 0)))},
         "clouds": [{"name": c.name, "node": c.parent.name,
                     "node_matrix": [list(row) for row in c.parent.matrix_world],
-                    "index_to_object": [list(row) for row in evaluated_grids(c)["density"].matrix_object],
+                    "index_to_object": [list(row) for row in evaluated_grids(c)[LIT_GRID["density"]].matrix_object],
                     "location": list(c.matrix_world.translation)} for c in clouds],
         "terrains": [],
     }

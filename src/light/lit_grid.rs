@@ -71,9 +71,10 @@ pub mod key {
 /// Every component a file can hold.
 const COMPONENTS: [Component; 3] = [Component::Sun, Component::SkyZenith, Component::SkyHorizon];
 
-/// The component whose coefficients hold the beam, and the one a file
-/// without `sh_components` is taken to hold.
+/// The component whose coefficients hold the beam.
 const BEAM_COMPONENT: Component = Component::Sun;
+/// What a file without `sh_components` is taken to hold.
+const DEFAULT_COMPONENT: Component = Component::Sun;
 
 /// The prefix of a component's coefficient grids.
 fn prefix(component: &str) -> String {
@@ -257,7 +258,7 @@ impl LitGrids {
         );
         let names = match meta.get(key::COMPONENTS) {
             Some(Meta::String(s)) => s.split_whitespace().map(str::to_string).collect::<Vec<_>>(),
-            _ => vec![BEAM_COMPONENT.name().to_string()],
+            _ => vec![DEFAULT_COMPONENT.name().to_string()],
         };
         let mut grids: Vec<Option<NamedGrid>> = grids.into_iter().map(Some).collect();
         let mut lights = Vec::new();
@@ -440,6 +441,7 @@ pub fn python_table() -> String {
         ("coefficient", COEFFICIENT),
         ("bands", key::BANDS),
         ("components", key::COMPONENTS),
+        ("default_components", DEFAULT_COMPONENT.name()),
         ("beam_component", BEAM_COMPONENT.name()),
         ("albedo", key::ALBEDO),
         ("phase_g", key::PHASE_G),
