@@ -1,6 +1,5 @@
 //! The spherical-harmonics toolkit of the light stage: the real SH basis, quadratures that project
-//! functions onto it, Henyey–Greenstein lobes (zonal coefficients, rotation, convolution), windows
-//! against ringing and δ-M truncation of strongly forward phase functions.
+//! functions onto it, and Henyey–Greenstein lobes (zonal coefficients, convolution).
 //!
 //! **Convention** (shared by every file that writes or reads SH coefficients; [`BASIS`] is its
 //! one-line form for file metadata): real orthonormal SH over the unit sphere, flat index
@@ -134,17 +133,6 @@ fn bands_of(len: usize) -> usize {
     bands
 }
 
-/// The function Σ_k c_k·Y_k(w) reconstructed from its coefficients (bands = sqrt(coeffs.len())).
-pub fn eval_sum(coeffs: &[f32], w: Vec3) -> f32 {
-    let bands = bands_of(coeffs.len());
-    if bands == 0 {
-        return 0.0;
-    }
-    let mut y = [0.0f32; MAX_COEFFS];
-    eval(bands, w, &mut y);
-    coeffs.iter().zip(&y).map(|(c, y)| c * y).sum()
-}
-
 /// A quadrature rule on the unit sphere: ∫ f dω ≈ Σ_i weights[i]·f(directions[i]).
 #[derive(Clone, Debug)]
 pub struct Quadrature {
@@ -263,18 +251,6 @@ fn zonal_scale(l: usize) -> f32 {
     (4.0 * PI / (2 * l + 1) as f64).sqrt() as f32
 }
 
-/// Coefficients (zonal.len()² of them) of the zonal lobe `zonal` turned so that its axis points
-/// along the unit direction `dir`: f_lm = sqrt(4π/(2l+1))·z_l·Y_lm(dir), by the addition theorem.
-pub fn rotate_zonal(zonal: &[f32], dir: Vec3, out: &mut [f32]) {
-    let bands = zonal.len();
-    debug_assert!(out.len() >= bands * bands);
-    eval(bands, dir, out);
-    for (l, &z) in zonal.iter().enumerate() {
-        let scale = zonal_scale(l) * z;
-        out[l * l..(l + 1) * (l + 1)].iter_mut().for_each(|c| *c *= scale);
-    }
-}
-
 /// Convolves a function with a zonal kernel in place, (k ∗ f)(ω) = ∫ k(ω·ω') f(ω') dω': by
 /// Funk–Hecke each coefficient of band l is multiplied by sqrt(4π/(2l+1))·z_l. For a normalised HG
 /// kernel ([`hg_zonal`]) that is g^l. `zonal` needs at least as many bands as `coeffs`.
@@ -285,91 +261,6 @@ pub fn convolve(coeffs: &mut [f32], zonal: &[f32]) {
         let scale = zonal_scale(l) * z;
         coeffs[l * l..(l + 1) * (l + 1)].iter_mut().for_each(|c| *c *= scale);
     }
-}
-
-/// Per-band attenuation against ringing: truncating a sharp lobe to few bands leaves negative lobes
-/// (Gibbs); tapering the high bands trades sharpness for fewer and smaller negative values.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Deserialize, serde::Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Window {
-    /// Plain truncation.
-    None,
-    /// σ_l = (1 + cos(π l / bands)) / 2.
-    Hann,
-    /// σ_l = sinc(l / bands) = sin(π l / bands) / (π l / bands).
-    Lanczos,
-}
-
-/// The window's factors σ_l, l < `bands` (σ_0 = 1, so the integral is preserved).
-pub fn window(w: Window, bands: usize) -> Vec<f32> {
-    (0..bands)
-        .map(|l| {
-            let t = l as f64 / bands as f64;
-            let sigma = match w {
-                Window::None => 1.0,
-                Window::Hann => 0.5 * (1.0 + (PI * t).cos()),
-                Window::Lanczos if l == 0 => 1.0,
-                Window::Lanczos => (PI * t).sin() / (PI * t),
-            };
-            sigma as f32
-        })
-        .collect()
-}
-
-/// Multiplies band l of `coeffs` by `factors[l]` (`factors` needs at least as many bands).
-pub fn apply_window(coeffs: &mut [f32], factors: &[f32]) {
-    let bands = bands_of(coeffs.len());
-    debug_assert!(factors.len() >= bands, "{} window factors for {bands} bands", factors.len());
-    for (l, &s) in factors.iter().enumerate().take(bands) {
-        coeffs[l * l..(l + 1) * (l + 1)].iter_mut().for_each(|c| *c *= s);
-    }
-}
-
-/// A δ-M scaled medium (see [`delta_m`]).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct DeltaM {
-    /// Fraction of the scattering moved into the forward delta, g^bands.
-    pub f: f32,
-    /// Asymmetry (first Legendre moment) of the truncated phase function, (g − f)/(1 − f).
-    pub g: f32,
-    /// σt'/σt = 1 − albedo·f.
-    pub sigma_scale: f32,
-    /// Single-scattering albedo of the scaled medium, albedo(1 − f)/(1 − albedo·f).
-    pub albedo: f32,
-}
-
-/// δ-M truncation (Wiscombe 1977) of a Henyey–Greenstein medium of asymmetry `g` and single
-/// scattering albedo `albedo` whose light is kept to `bands` SH bands.
-///
-/// What it is for: a strongly forward phase function (clouds have g ≈ 0.85) needs many bands, and
-/// cut to few bands it rings and spreads the forward peak. δ-M instead writes the phase function as
-/// f·δ(forward) + (1 − f)·p', with f = g^bands chosen so that p' has Legendre moments
-/// χ_l = (g^l − f)/(1 − f), exactly zero at l = bands and small above: p' is well represented by
-/// `bands` bands (approximately HG with asymmetry g' = χ_1). Scattering into the delta is no
-/// scattering at all, so it is removed from the extinction: σt' = (1 − albedo·f)·σt and
-/// albedo' = albedo(1 − f)/(1 − albedo·f); absorption σt(1 − albedo) is unchanged, and the moments
-/// g^l for l < bands are reproduced. The light is then solved in the scaled medium with p' in place
-/// of p.
-///
-/// For g < 0 and odd `bands`, f is negative (the formula is the same; the scaling is then mild).
-/// When all of the scattering is forward (albedo·f = 1), σt' = 0 and albedo' is reported as `albedo`.
-pub fn delta_m(g: f32, albedo: f32, bands: usize) -> DeltaM {
-    let (g64, a64) = (g as f64, albedo as f64);
-    let f = g64.powi(bands as i32);
-    // g = ±1 leaves nothing for p' to describe; any g' works, 0 keeps the numbers finite.
-    let g_trunc = if (1.0 - f).abs() > 1e-12 { (g64 - f) / (1.0 - f) } else { 0.0 };
-    let scale = 1.0 - a64 * f;
-    let albedo_trunc = if scale.abs() > 1e-12 { a64 * (1.0 - f) / scale } else { a64 };
-    DeltaM { f: f as f32, g: g_trunc as f32, sigma_scale: scale as f32, albedo: albedo_trunc as f32 }
-}
-
-/// (minimum, maximum) of the function reconstructed from `coeffs` over the directions of `q`, to
-/// report negative lobes and ringing. (+∞, −∞) for an empty rule.
-pub fn lobe_minimum(coeffs: &[f32], q: &Quadrature) -> (f32, f32) {
-    q.directions
-        .iter()
-        .map(|&d| eval_sum(coeffs, d))
-        .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), v| (lo.min(v), hi.max(v)))
 }
 
 #[cfg(test)]
@@ -403,6 +294,31 @@ mod tests {
         }
         fn coeffs(&mut self, n: usize) -> Vec<f32> {
             (0..n).map(|_| self.signed() as f32).collect()
+        }
+    }
+
+    // References for the tests of the functions above; nothing else needs them.
+
+    /// The function Σ_k c_k·Y_k(w) reconstructed from its coefficients (bands = sqrt(coeffs.len())).
+    fn eval_sum(coeffs: &[f32], w: Vec3) -> f32 {
+        let bands = bands_of(coeffs.len());
+        if bands == 0 {
+            return 0.0;
+        }
+        let mut y = [0.0f32; MAX_COEFFS];
+        eval(bands, w, &mut y);
+        coeffs.iter().zip(&y).map(|(c, y)| c * y).sum()
+    }
+
+    /// Coefficients (zonal.len()² of them) of the zonal lobe `zonal` turned so that its axis points
+    /// along the unit direction `dir`: f_lm = sqrt(4π/(2l+1))·z_l·Y_lm(dir), by the addition theorem.
+    fn rotate_zonal(zonal: &[f32], dir: Vec3, out: &mut [f32]) {
+        let bands = zonal.len();
+        debug_assert!(out.len() >= bands * bands);
+        eval(bands, dir, out);
+        for (l, &z) in zonal.iter().enumerate() {
+            let scale = zonal_scale(l) * z;
+            out[l * l..(l + 1) * (l + 1)].iter_mut().for_each(|c| *c *= scale);
         }
     }
 
@@ -755,95 +671,6 @@ mod tests {
     }
 
     #[test]
-    fn windows_taper_and_reduce_ringing() {
-        for bands in 1..=MAX_BANDS {
-            assert!(window(Window::None, bands).iter().all(|&s| s == 1.0));
-            for w in [Window::Hann, Window::Lanczos] {
-                let s = window(w, bands);
-                assert_eq!(s.len(), bands);
-                assert_eq!(s[0], 1.0);
-                assert!(s.windows(2).all(|p| p[1] < p[0] && p[1] > 0.0), "{w:?} {bands}: {s:?}");
-            }
-        }
-        let hann3 = window(Window::Hann, 3);
-        assert!((hann3[1] - 0.75).abs() < 1e-6 && (hann3[2] - 0.25).abs() < 1e-6);
-        let lanczos2 = window(Window::Lanczos, 2);
-        assert!((lanczos2[1] - 2.0 / std::f32::consts::PI).abs() < 1e-6);
-
-        // g = 0.9 at 3 bands: 4π·lobe(μ) = 1 + 2.7μ + 6.075μ² − 2.025, minimum −1.325 at
-        // μ = −2/9, peak 7.75 at μ = 1.
-        let mut rng = Rng(8);
-        let d = rng.dir();
-        let q = Quadrature::fibonacci(20_000);
-        let zonal = hg_zonal(0.9, 3);
-        let mut c = vec![0.0; 9];
-        rotate_zonal(&zonal, d, &mut c);
-        let (lo, hi) = lobe_minimum(&c, &q);
-        let ratio = lo / hi;
-        eprintln!("g = 0.9, 3 bands: min/max = {ratio:.4} (closed form {:.4})", -1.325 / 7.75);
-        assert!((-0.25..=-0.15).contains(&ratio));
-        assert!((ratio - (-1.325 / 7.75)).abs() < 2e-3);
-        assert!((hi as f64 - 7.75 / (4.0 * PI)).abs() < 2e-3 * 7.75 / (4.0 * PI));
-        for w in [Window::Hann, Window::Lanczos] {
-            let mut cw = c.clone();
-            apply_window(&mut cw, &window(w, 3));
-            let (lo_w, hi_w) = lobe_minimum(&cw, &q);
-            eprintln!("  {w:?}: min/max = {:.4}", lo_w / hi_w);
-            assert!(lo_w.abs() / hi_w < 0.5 * lo.abs() / hi, "{w:?} min/max {}", lo_w / hi_w);
-        }
-        // Windowing scales band l by σ_l, pinning apply_window's band layout.
-        let mut cw = c.clone();
-        apply_window(&mut cw, &hann3);
-        for (l, &sigma) in hann3.iter().enumerate() {
-            for k in l * l..(l + 1) * (l + 1) {
-                assert_eq!(cw[k], c[k] * sigma);
-            }
-        }
-    }
-
-    #[test]
-    fn delta_m_preserves_moments_and_absorption() {
-        for bands in 1..=MAX_BANDS {
-            for g in [0.0f32, 0.3, 0.6, 0.85, 0.99, -0.5] {
-                for albedo in [0.0f32, 0.5, 0.9, 1.0] {
-                    let dm = delta_m(g, albedo, bands);
-                    let (f, g1, s, a1) = (dm.f as f64, dm.g as f64, dm.sigma_scale as f64, dm.albedo as f64);
-                    let (g, a) = (g as f64, albedo as f64);
-                    let ctx = format!("g = {g}, albedo = {a}, {bands} bands: {dm:?}");
-                    // The truncated phase function's moment χ_bands vanishes: that defines f.
-                    assert!((f - g.powi(bands as i32)).abs() < 1e-6, "{ctx}");
-                    // First moment preserved by delta + truncated part.
-                    assert!((f + (1.0 - f) * g1 - g).abs() < 1e-6, "{ctx}");
-                    // Moments χ_l = (g^l − f)/(1 − f) recombine to g^l, and χ_1 is the reported g'.
-                    if (1.0 - f).abs() > 1e-6 {
-                        for l in 0..bands {
-                            let chi = (g.powi(l as i32) - f) / (1.0 - f);
-                            assert!((f + (1.0 - f) * chi - g.powi(l as i32)).abs() < 1e-9, "{ctx}");
-                            if l == 1 {
-                                assert!((chi - g1).abs() < 1e-6, "{ctx}");
-                            }
-                        }
-                    }
-                    // Absorption, σt(1 − albedo), unchanged.
-                    assert!((s * (1.0 - a1) - (1.0 - a)).abs() < 1e-6, "{ctx}");
-                    // Scattering off the delta: σs' = σs(1 − f).
-                    assert!((s * a1 - a * (1.0 - f)).abs() < 1e-6, "{ctx}");
-                    // Similarity relation: σs'(1 − g') = σs(1 − g).
-                    assert!((s * a1 * (1.0 - g1) - a * (1.0 - g)).abs() < 1e-6, "{ctx}");
-                }
-            }
-        }
-        // Degenerate inputs stay finite.
-        for dm in [delta_m(1.0, 1.0, 3), delta_m(1.0, 0.5, 1), delta_m(-1.0, 1.0, 2)] {
-            assert!(
-                dm.f.is_finite() && dm.g.is_finite() && dm.sigma_scale.is_finite() && dm.albedo.is_finite()
-            );
-        }
-        let dm = delta_m(0.0, 0.8, 4);
-        assert_eq!((dm.f, dm.g, dm.sigma_scale, dm.albedo), (0.0, 0.0, 1.0, 0.8));
-    }
-
-    #[test]
     fn fibonacci_is_near_uniform() {
         let n = 4000;
         let q = Quadrature::fibonacci(n);
@@ -869,8 +696,5 @@ mod tests {
         assert!((eval_sum(&c, d) - want).abs() < 1e-6);
         assert_eq!(coefficient_count(MAX_BANDS), 64);
         assert!(!BASIS.contains('\n') && BASIS.contains("0.282095") && BASIS.contains("0.488603(y, z, x)"));
-        let w: Window = serde_json::from_str("\"lanczos\"").unwrap();
-        assert_eq!(w, Window::Lanczos);
-        assert_eq!(serde_json::to_string(&Window::Hann).unwrap(), "\"hann\"");
     }
 }
