@@ -210,7 +210,7 @@ impl LitGrids {
                     .map(|(sigma, tau)| if *sigma > s.threshold { (-tau).exp() } else { 0.0 })
                     .collect();
                 // The direction a reader of the written metadata would see.
-                let direction = sun_direction(s.sun.to_array(), component.name())?;
+                let direction = sun_direction(s.sun.to_array(), "the light settings")?;
                 sun = Some(DirectSun { direction, color, transmittance: on_lattice(t)? });
             }
             lights.push(LightVolumes { name: component.name().to_string(), color, coefficients });
