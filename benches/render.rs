@@ -118,7 +118,7 @@ use std::time::Instant;
 mod common;
 
 use common::{load_average, machine, median, mib, reset_peak_rss, vm_bytes};
-use cumulus::grid::ScalarGrid;
+use cumulus::grid::{Metadata, NamedGrid, ScalarGrid};
 use cumulus::light::{self, accuracy};
 use cumulus::render::camera::{self, Camera};
 use cumulus::render::cloud::Cloud;
@@ -127,7 +127,7 @@ use cumulus::render::picture::{self, Frame};
 use cumulus::render::reference::{self, Occlusion};
 use cumulus::render::spectrum::{inverse_2d, smooth_size, Interpolation, Plans};
 use cumulus::scene::Scene;
-use cumulus::vdb::{self, Metadata, NamedGrid, WriteOptions};
+use cumulus::vdb::{self, WriteOptions};
 use glam::Vec3;
 use rustfft::num_complex::Complex32;
 use rustfft::FftPlanner;

@@ -32,8 +32,8 @@ use std::time::{Duration, Instant};
 mod common;
 
 use common::{machine, median};
-use cumulus::grid::ScalarGrid;
-use cumulus::vdb::{self, Compression, Meta, Metadata, NamedGrid, Region, WriteOptions};
+use cumulus::grid::{Meta, Metadata, NamedGrid, ScalarGrid};
+use cumulus::vdb::{self, Compression, Region, WriteOptions};
 use rayon::prelude::*;
 use serde_json::Value;
 

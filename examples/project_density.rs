@@ -6,6 +6,7 @@
 //! `cargo run --release --example project_density -- IN.vdb OUT.png [k]`
 
 use anyhow::{Context, Result};
+use cumulus::grid;
 use cumulus::vdb::{self, Region};
 
 fn main() -> Result<()> {
@@ -15,7 +16,7 @@ fn main() -> Result<()> {
     // The whole lattice when cumulus wrote the file, else the box of all grids.
     let info = vdb::inspect(args[1].as_ref(), false)?;
     let (mut lo, mut hi) = ([i32::MAX; 3], [i32::MIN; 3]);
-    if let Some(vdb::Meta::Vec3(n)) = info.metadata.get("lattice_size") {
+    if let Some(grid::Meta::Vec3(n)) = info.metadata.get("lattice_size") {
         (lo, hi) = ([0; 3], n.map(|v| v as i32 - 1));
     } else {
         for (a, b) in info.grids.iter().filter_map(|g| g.bbox) {

@@ -10,8 +10,9 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context, Result};
 use serde::Serialize;
 
-use crate::formats::{self, SidecarFormat};
-use crate::vdb::{self, Compression, GridClass, GridData, Metadata, NamedGrid, Region, WriteOptions};
+use crate::export::{npy, raw, raw::SidecarFormat};
+use crate::grid::{GridClass, GridData, Metadata, NamedGrid};
+use crate::vdb::{self, Compression, Region, WriteOptions};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Format {
@@ -134,9 +135,9 @@ pub fn convert(input: &Path, output: &Path, opt: &ConvertOptions) -> Result<Conv
                 );
             };
             if out_format == Format::Raw {
-                formats::write_raw(output, &g.name, &g.data, opt.sidecar)?;
+                raw::write_raw(output, &g.name, &g.data, opt.sidecar)?;
             } else {
-                formats::write_npy(output, &g.data)?;
+                npy::write_npy(output, &g.data)?;
             }
             g.half_float = false;
         }
@@ -208,20 +209,19 @@ fn read_input(input: &Path, format: Format, opt: &ConvertOptions) -> Result<(Vec
             }
         }
         Format::Raw => {
-            let (name, data) = formats::read_raw(input)?;
+            let (name, data) = raw::read_raw(input)?;
             grids.push(plain_grid(name, data));
         }
         Format::Npy => {
-            let grid = match formats::read_sidecar(input)? {
+            let grid = match raw::read_sidecar(input)? {
                 Some((path, s)) => {
-                    let data = formats::read_npy(input, s.voxel_size, s.origin)?;
+                    let data = npy::read_npy(input, s.voxel_size, s.origin)?;
                     s.check_matches(&data).with_context(|| format!("sidecar {}", path.display()))?;
                     plain_grid(s.grid, data)
                 }
-                None => plain_grid(
-                    "density".into(),
-                    formats::read_npy(input, opt.npy_voxel_size, opt.npy_origin)?,
-                ),
+                None => {
+                    plain_grid("density".into(), npy::read_npy(input, opt.npy_voxel_size, opt.npy_origin)?)
+                }
             };
             grids.push(grid);
         }

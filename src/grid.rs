@@ -4,8 +4,15 @@
 //! (`index = i + nx·(j + ny·k)`), a uniform voxel size `h` and an origin `o`:
 //! voxel (i, j, k) is centred at `o + h·(i, j, k)` in Z-up world space, which
 //! is exactly OpenVDB's linear transform (scale h, translation o).
+//!
+//! A [`NamedGrid`] is a grid with the name, class and metadata it has in a
+//! file: what every reader returns and every writer takes.
 
 use anyhow::{bail, ensure, Result};
+
+mod named;
+
+pub use named::{GridClass, GridData, Meta, Metadata, NamedGrid};
 
 /// One grid of cells of type `T` (`f32` for scalars, `[f32; 3]` for vectors).
 #[derive(Clone, Debug, PartialEq)]

@@ -5,7 +5,8 @@ use std::path::Path;
 
 use anyhow::Result;
 
-use crate::vdb::{self, FileInfo, Meta, Metadata};
+use crate::grid::{Meta, Metadata};
+use crate::vdb::{self, FileInfo};
 
 /// Reads every grid of every file, values included (for the statistics).
 pub fn inspect_files(paths: &[impl AsRef<Path>]) -> Result<Vec<FileInfo>> {

@@ -9,11 +9,12 @@
 //! - [`simulate`]: the Coupled Map Lattice that grows clouds (section 4), one operator per file;
 //! - [`light`]: per-voxel incident light as spherical harmonics (section 5);
 //! - [`render`]: Fourier volume rendering (section 6; being built);
-//! - [`glb`]: the scene as glTF (camera, sun, clouds) for DCC tools;
-//! - [`grid`]: dense grids, the in-memory form of every volume;
+//! - [`glb`]: reading glTF scenes (a shot's camera and sun) for a scene's `[gltf]`;
+//! - [`grid`]: dense grids, the in-memory form of every volume, and named grids with metadata;
 //! - [`vdb`]: the OpenVDB bridge, the only module touching C++ (`cpp/`); it reads
 //!   untrusted files in worker processes under resource limits;
-//! - [`formats`]: raw f32 with a sidecar, and NumPy `.npy`;
+//! - [`export`]: every file written of a scene's products: its `.vdb` outputs, the glTF
+//!   scene, and raw f32 (with a sidecar) and NumPy `.npy` for `cumulus convert`;
 //! - [`compare`]: `cumulus compare`, the preview beside Cycles renders of the same scene;
 //! - [`convert`]: `cumulus convert`, between `.vdb`, raw and `.npy`;
 //! - [`info`]: `cumulus info`, what a `.vdb` file holds;
@@ -22,7 +23,7 @@
 
 pub mod compare;
 pub mod convert;
-pub mod formats;
+pub mod export;
 pub mod glb;
 pub mod grid;
 pub mod info;

@@ -8,7 +8,7 @@ use anyhow::{anyhow, bail, Result};
 use clap::{Args, Parser, Subcommand};
 
 use cumulus::convert::{self, ConvertOptions};
-use cumulus::formats::SidecarFormat;
+use cumulus::export::raw::SidecarFormat;
 use cumulus::light;
 use cumulus::scene::{LightMode, Scene, DEFAULT_SCENE};
 use cumulus::vdb::Compression;

@@ -1,17 +1,18 @@
 //! `cumulus run`: the stages of the plan, in order, each timed.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
 use serde::Serialize;
 
-use crate::grid::{ScalarGrid, VectorGrid};
+use crate::grid::{Meta, Metadata, NamedGrid, ScalarGrid, VectorGrid};
 use crate::plan::{Plan, Stage};
 use crate::render::{self, cloud::Cloud};
 use crate::scene::{LightEffect, OutputGrid, Scene, SimEffect};
+use crate::simulate::terrain::Terrain;
 use crate::simulate::{SimReport, Simulation};
-use crate::vdb::{self, Meta, Metadata, NamedGrid, Region, WriteOptions};
+use crate::vdb::{self, Region};
 
 #[derive(Clone, Debug, Serialize)]
 pub struct StageTime {
@@ -43,11 +44,11 @@ struct Products {
     lighting: Option<crate::light::Lighting>,
     /// Metadata describing how the grids were made.
     metadata: Metadata,
+    /// The terrain the simulation ran on, kept for the glTF scene.
+    terrain: Option<Terrain>,
 }
 
-impl Products {
-    /// The grids an output name stands for (`sh`: every SH grid), or None
-    /// when no stage made them.
+impl crate::export::CloudProducts for Products {
     fn grids(&self, g: OutputGrid) -> Result<Option<Vec<NamedGrid>>> {
         let one = |g: Option<NamedGrid>| g.map(|g| vec![g]);
         Ok(match g {
@@ -62,6 +63,15 @@ impl Products {
                 _ => None,
             },
         })
+    }
+    fn metadata(&self) -> &Metadata {
+        &self.metadata
+    }
+    fn density(&self) -> Option<&ScalarGrid> {
+        self.density.as_ref()
+    }
+    fn terrain(&self) -> Option<&Terrain> {
+        self.terrain.as_ref()
     }
 }
 
@@ -141,60 +151,7 @@ pub fn run(scene: &Scene, plan: Plan) -> Result<RunReport> {
                 outputs.extend(r.outputs.iter().cloned());
                 render_report = Some(r);
             }
-            Stage::Export => {
-                let mut vdbs = Vec::new();
-                for (name, products) in &clouds {
-                    let written = export(scene, name.as_deref(), products, None)?;
-                    if let (Some(vdb), Some(d)) = (written.first(), &products.density) {
-                        vdbs.push(crate::glb::GlbCloud {
-                            name: name.clone().unwrap_or_else(|| scene.name.clone()),
-                            vdb: vdb.clone(),
-                            origin: d.origin(),
-                            voxel_size: d.voxel_size(),
-                        });
-                    }
-                    outputs.extend(written);
-                }
-                if let Some(out) = &scene.output.gltf {
-                    let boxes: Vec<_> =
-                        clouds.iter().filter_map(|(_, p)| p.density.as_ref()).map(grid_box).collect();
-                    let path = scene.resolve(&out.path);
-                    if boxes.is_empty() {
-                        bail!(
-                            "{}: the glTF scene needs a cloud to frame; no stage produced a density",
-                            path.display()
-                        );
-                    }
-                    let camera = render::command::scene_camera(scene, &boxes);
-                    let mut terrains = Vec::new();
-                    for (cloud, s) in scene.per_cloud() {
-                        if let Some(terrain) = crate::simulate::terrain::Terrain::for_scene(&s)? {
-                            terrains.push(crate::glb::GroundMesh {
-                                name: cloud.map_or("terrain".into(), |c| format!("terrain_{c}")),
-                                terrain,
-                                voxel_size: s.lattice.voxel_size,
-                                origin: s.lattice.origin,
-                            });
-                        }
-                    }
-                    let sun = &scene.sun;
-                    let v = |a: [f64; 3]| glam::Vec3::new(a[0] as f32, a[1] as f32, a[2] as f32);
-                    crate::glb::write(
-                        &path,
-                        &crate::glb::SceneGlb {
-                            camera: &camera,
-                            sun_direction: v(sun.direction),
-                            sun_color: sun.color.map(|c| c as f32),
-                            sun_irradiance: sun.intensity as f32,
-                            clouds: vdbs,
-                            terrains,
-                            ground_albedo: scene.ground.albedo as f32,
-                            surroundings: crate::light::Settings::from_scene(scene).surroundings(),
-                        },
-                    )?;
-                    outputs.push(path);
-                }
-            }
+            Stage::Export => outputs.extend(crate::export::write(scene, &clouds)?),
             Stage::Report => unreachable!(),
         }
         times.push(StageTime { stage, seconds: start.elapsed().as_secs_f64() });
@@ -210,62 +167,6 @@ pub fn run(scene: &Scene, plan: Plan) -> Result<RunReport> {
     Ok(report)
 }
 
-/// Writes the scene's `.vdb` outputs for one cloud (`cloud.vdb` →
-/// `cloud_<name>.vdb` when the scene has several); with `frame`, as numbered
-/// files (`cloud_0001.vdb`, a sequence Blender imports as one) and only those
-/// outputs whose grids exist at that point.
-/// World box of a grid's voxels (centres ± h/2).
-fn grid_box(g: &ScalarGrid) -> (glam::Vec3, glam::Vec3) {
-    let h = g.voxel_size() as f32;
-    let o = glam::Vec3::from_array(g.origin().map(|c| c as f32));
-    let d = glam::Vec3::from_array(g.dims().map(|n| n as f32));
-    (o - glam::Vec3::splat(h / 2.0), o + (d - glam::Vec3::splat(0.5)) * h)
-}
-
-fn export(
-    scene: &Scene,
-    cloud: Option<&str>,
-    products: &Products,
-    frame: Option<usize>,
-) -> Result<Vec<PathBuf>> {
-    let mut written = Vec::new();
-    for out in &scene.output.vdb {
-        let grids = out.grids.iter().map(|g| products.grids(*g)).collect::<Result<Vec<_>>>()?;
-        if frame.is_some() && grids.iter().any(Option::is_none) {
-            continue;
-        }
-        let mut named = Vec::new();
-        for (g, grid) in out.grids.iter().zip(grids) {
-            match grid {
-                Some(grid) => named.extend(grid),
-                None => {
-                    bail!("output {}: no stage of this run produced grid '{}'", out.path.display(), g.name())
-                }
-            }
-        }
-        let mut meta = products.metadata.clone();
-        meta.insert("scene".into(), Meta::String(scene.name.clone()));
-        meta.insert("creator".into(), Meta::String(format!("cumulus {}", env!("CARGO_PKG_VERSION"))));
-        let mut path = scene.resolve(&out.path);
-        if let Some(name) = cloud {
-            path = suffixed(&path, name);
-        }
-        if let Some(n) = frame {
-            path = suffixed(&path, &format!("{n:04}"));
-        }
-        vdb::write(&path, &named, &meta, &WriteOptions { half: out.half, ..Default::default() })?;
-        written.push(path);
-    }
-    Ok(written)
-}
-
-/// `dir/cloud.vdb` and "0007" → `dir/cloud_0007.vdb`.
-pub fn suffixed(path: &Path, suffix: &str) -> PathBuf {
-    let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
-    let ext = path.extension().map(|e| format!(".{}", e.to_string_lossy())).unwrap_or_default();
-    path.with_file_name(format!("{stem}_{suffix}{ext}"))
-}
-
 /// Simulates one cloud, writing its animation frames on the way.
 fn simulate(scene: &Scene, cloud: Option<&str>, plan: &Plan) -> Result<(SimReport, Products, Vec<PathBuf>)> {
     let effects: Vec<SimEffect> = SimEffect::ALL.into_iter().filter(|e| plan.runs_sim_effect(*e)).collect();
@@ -275,11 +176,13 @@ fn simulate(scene: &Scene, cloud: Option<&str>, plan: &Plan) -> Result<(SimRepor
     let report = sim.run(scene.simulation.steps, |sim| {
         if every > 0 && sim.step % every == 0 {
             let p = products_of(scene, &effects, sim);
-            frames.extend(export(scene, cloud, &p, Some(sim.step / every))?);
+            frames.extend(crate::export::vdb::write(scene, cloud, &p, Some(sim.step / every))?);
         }
         Ok(())
     })?;
-    Ok((report, products_of(scene, &effects, &sim), frames))
+    let mut products = products_of(scene, &effects, &sim);
+    products.terrain = sim.terrain.take();
+    Ok((report, products, frames))
 }
 
 fn products_of(scene: &Scene, effects: &[SimEffect], sim: &Simulation) -> Products {
@@ -314,5 +217,6 @@ fn products_of(scene: &Scene, effects: &[SimEffect], sim: &Simulation) -> Produc
         velocity: Some(sim.velocity()),
         lighting: None,
         metadata: m,
+        terrain: None,
     }
 }

@@ -21,7 +21,8 @@ pub enum Stage {
     Light,
     /// Fourier volume rendering of previews (section 6).
     Render,
-    /// Write the requested grids as `.vdb`.
+    /// Write the requested grids as `.vdb` and the scene as glTF (every
+    /// output of [`crate::export`]).
     Export,
     /// Write the JSON report (timings, plan, statistics).
     Report,
@@ -153,8 +154,8 @@ const SIM_FLOATS_PER_CELL: u64 = (crate::simulate::BYTES_PER_CELL / 4 + 3) as u6
 
 pub fn make_plan(scene: &Scene) -> Result<Plan> {
     check_output_paths(scene)?;
-    let requested: BTreeSet<OutputGrid> =
-        scene.output.vdb.iter().flat_map(|o| o.grids.iter().copied()).collect();
+    let exports = crate::export::outputs(scene);
+    let requested: BTreeSet<OutputGrid> = exports.iter().flat_map(|o| o.grids.iter().copied()).collect();
     let previews = !scene.output.preview.is_empty();
     let wants_light = requested.contains(&OutputGrid::Sh) || previews;
     let wants_density = wants_light || requested.contains(&OutputGrid::Density);
@@ -249,15 +250,11 @@ pub fn make_plan(scene: &Scene) -> Result<Plan> {
     });
     stages.push(StagePlan {
         stage: Stage::Export,
-        run: !scene.output.vdb.is_empty() || scene.output.gltf.is_some(),
-        reason: {
-            let mut paths: Vec<_> = scene.output.vdb.iter().map(|o| o.path.display().to_string()).collect();
-            paths.extend(scene.output.gltf.iter().map(|o| o.path.display().to_string()));
-            if paths.is_empty() {
-                "no [[output.vdb]] or [output.gltf]".into()
-            } else {
-                paths.join(", ")
-            }
+        run: !exports.is_empty(),
+        reason: if exports.is_empty() {
+            format!("no {}", crate::export::TABLES.join(" or "))
+        } else {
+            exports.iter().map(|o| o.path.display().to_string()).collect::<Vec<_>>().join(", ")
         },
         effects: vec![],
     });
@@ -299,18 +296,13 @@ pub fn make_plan(scene: &Scene) -> Result<Plan> {
 /// Every output path, with its key: it must be writable before any work
 /// is done, so that a run never fails after writing other files.
 fn check_output_paths(scene: &Scene) -> Result<()> {
-    let mut outputs: Vec<(String, &std::path::Path)> = Vec::new();
-    for (n, o) in scene.output.vdb.iter().enumerate() {
-        outputs.push((format!("output.vdb.{n}.path"), &o.path));
-    }
+    let mut outputs: Vec<(String, &std::path::Path)> =
+        crate::export::outputs(scene).into_iter().map(|o| (o.key, o.path)).collect();
     for (n, o) in scene.output.preview.iter().enumerate() {
         outputs.push((format!("output.preview.{n}.path"), &o.path));
     }
     if let Some(r) = &scene.output.report {
         outputs.push(("output.report.path".into(), &r.path));
-    }
-    if let Some(g) = &scene.output.gltf {
-        outputs.push(("output.gltf.path".into(), &g.path));
     }
     let mut seen: Vec<(String, std::path::PathBuf)> = Vec::new();
     if let Some(i) = &scene.input {

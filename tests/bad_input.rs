@@ -9,8 +9,8 @@ mod mutate;
 use std::path::{Path, PathBuf};
 
 use common::*;
-use cumulus::grid::ScalarGrid;
-use cumulus::vdb::{self, Metadata, NamedGrid, WriteOptions};
+use cumulus::grid::{Metadata, NamedGrid, ScalarGrid};
+use cumulus::vdb::{self, WriteOptions};
 use mutate::SplitMix64;
 
 fn good_vdb(dir: &Path) -> PathBuf {

@@ -7,9 +7,9 @@ use std::path::Path;
 use std::process::{Command, Output};
 
 use common::stderr;
-use cumulus::grid::ScalarGrid;
+use cumulus::grid::{Meta, Metadata, NamedGrid, ScalarGrid};
 use cumulus::render::picture;
-use cumulus::vdb::{self, Meta, Metadata, NamedGrid, WriteOptions};
+use cumulus::vdb::{self, WriteOptions};
 
 const SCRIPT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/blender/cumulus_blender.py");
 
@@ -506,13 +506,13 @@ fn ground_glb(
     let up = if look.z.abs() > 0.9 { glam::Vec3::Y } else { glam::Vec3::Z };
     let camera = Camera::looking(look, up, glam::Vec3::ZERO, 16, 16, 1.0);
     let terrain = Terrain { dims: [2, 2], heights: vec![0.0; 4], normals: vec![[0.0, 0.0, 1.0]; 4] };
-    let ground = cumulus::glb::GroundMesh {
+    let ground = cumulus::export::gltf::GroundMesh {
         name: "terrain".into(),
         terrain,
         voxel_size: 1000.0,
         origin: [-500.0, -500.0, 0.0],
     };
-    let scene = cumulus::glb::SceneGlb {
+    let scene = cumulus::export::gltf::SceneGlb {
         camera: &camera,
         sun_direction: sun,
         sun_color: [1.0, 0.8, 0.6],
@@ -522,7 +522,7 @@ fn ground_glb(
         ground_albedo: 0.3,
         surroundings: s,
     };
-    cumulus::glb::write(path, &scene).unwrap();
+    cumulus::export::gltf::write(path, &scene).unwrap();
 }
 
 fn mean_pixel(f: &picture::Frame) -> [f64; 3] {

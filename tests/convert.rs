@@ -5,8 +5,8 @@ mod common;
 use std::path::{Path, PathBuf};
 
 use common::*;
-use cumulus::grid::{ScalarGrid, VectorGrid};
-use cumulus::vdb::{self, Meta, Metadata, NamedGrid, Region, WriteOptions};
+use cumulus::grid::{Meta, Metadata, NamedGrid, ScalarGrid, VectorGrid};
+use cumulus::vdb::{self, Region, WriteOptions};
 
 /// density (linear in world position, positive), heat, velocity; origin off zero.
 fn source(dir: &Path) -> (PathBuf, ScalarGrid) {

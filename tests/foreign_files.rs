@@ -7,7 +7,8 @@ use std::path::PathBuf;
 use std::process::Command;
 
 use common::*;
-use cumulus::vdb::{self, GridClass, Region};
+use cumulus::grid::GridClass;
+use cumulus::vdb::{self, Region};
 
 /// Bakes a 32³ Mantaflow smoke + fire simulation and returns its last frame.
 fn bake_mantaflow(dir: &std::path::Path) -> PathBuf {

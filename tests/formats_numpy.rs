@@ -7,9 +7,8 @@ mod common;
 use std::path::Path;
 
 use common::python;
-use cumulus::formats::{read_npy, write_npy};
-use cumulus::grid::Grid;
-use cumulus::vdb::GridData;
+use cumulus::export::npy::{read_npy, write_npy};
+use cumulus::grid::{Grid, GridData};
 
 /// The value of component `c` of voxel (i, j, k) in every test array
 /// (exact in f32 for the sizes used here).

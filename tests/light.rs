@@ -63,7 +63,7 @@ fn a_voxel_in_empty_space_sees_only_the_sun_the_sky_and_the_ground() {
             let prefix = if c == Component::Sun { String::new() } else { format!("{}_", c.name()) };
             for (k, v) in got.iter().enumerate() {
                 let g = grids.iter().find(|g| g.name == format!("{prefix}sh_{k}")).unwrap();
-                let cumulus::vdb::GridData::Scalar(data) = &g.data else { panic!() };
+                let cumulus::grid::GridData::Scalar(data) = &g.data else { panic!() };
                 assert_eq!(data.data()[cell], *v, "{c:?} sh_{k}");
             }
             // The background projected with the same directions, plus the

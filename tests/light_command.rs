@@ -4,10 +4,10 @@
 mod common;
 
 use common::{assert_clean_failure, cumulus, files_in, python, run_tool, stderr, stdout};
-use cumulus::grid::ScalarGrid;
+use cumulus::grid::{self, GridData, Metadata, NamedGrid, ScalarGrid};
 use cumulus::light::{self, accuracy};
 use cumulus::scene::Scene;
-use cumulus::vdb::{self, Metadata, NamedGrid, WriteOptions};
+use cumulus::vdb::{self, WriteOptions};
 
 fn write_density(path: &std::path::Path, grid: ScalarGrid, name: &str) {
     vdb::write(path, &[NamedGrid::fog(name, grid)], &Metadata::new(), &WriteOptions::default()).unwrap();
@@ -65,15 +65,15 @@ print(json.dumps(out))
     for g in &grids {
         let p = &py["grids"][&g.name];
         assert_eq!(p["active"], active, "{}: only voxels with cloud are active", g.name);
-        let vdb::GridData::Scalar(data) = &g.data else { panic!("{} is a float grid", g.name) };
+        let GridData::Scalar(data) = &g.data else { panic!("{} is a float grid", g.name) };
         let want: f64 = data.data().iter().map(|v| *v as f64).sum();
         let got = p["sum"].as_f64().unwrap();
         assert!((got - want).abs() <= 1e-5 * want.abs().max(1.0), "{}: {got} vs {want}", g.name);
     }
     // sh_0 is the mean incident light: non-negative everywhere it is active.
-    let vdb::GridData::Scalar(sh0) = &grids.iter().find(|g| g.name == "sh_0").unwrap().data else { panic!() };
+    let GridData::Scalar(sh0) = &grids.iter().find(|g| g.name == "sh_0").unwrap().data else { panic!() };
     assert!(sh0.data().iter().all(|v| *v >= 0.0));
-    let vdb::GridData::Scalar(t) = &grids.iter().find(|g| g.name == "sun_transmittance").unwrap().data else {
+    let GridData::Scalar(t) = &grids.iter().find(|g| g.name == "sun_transmittance").unwrap().data else {
         panic!()
     };
     assert!(t.data().iter().all(|v| (0.0..=1.0).contains(v)) && t.data().iter().any(|v| *v > 0.5));
@@ -147,7 +147,7 @@ fn bad_inputs_get_clear_errors_and_no_output() {
     let o = cumulus(&["light", &p("ok.vdb"), &p("sun.vdb"), "--sun", "0,0,-2"]);
     assert!(o.status.success(), "{}", stderr(&o));
     let meta = vdb::inspect(&dir.path().join("sun.vdb"), false).unwrap().metadata;
-    assert_eq!(meta.get("sun_direction"), Some(&vdb::Meta::Vec3([0.0, 0.0, -1.0])));
+    assert_eq!(meta.get("sun_direction"), Some(&grid::Meta::Vec3([0.0, 0.0, -1.0])));
     // The output may not replace the input.
     assert_clean_failure(&cumulus(&["light", &p("ok.vdb"), &p("ok.vdb")]), &["replace the input"]);
     assert!(

@@ -4,10 +4,10 @@
 mod common;
 
 use common::{assert_clean_failure, cumulus, files_in, stderr, stdout};
-use cumulus::grid::ScalarGrid;
+use cumulus::grid::{self, Meta, Metadata, NamedGrid, ScalarGrid};
 use cumulus::light;
 use cumulus::scene::{LightMode, Scene};
-use cumulus::vdb::{self, Meta, Metadata, NamedGrid, WriteOptions};
+use cumulus::vdb::{self, WriteOptions};
 
 /// A 3³ fog of σt 0.5 with a centre voxel of σt `centre`.
 fn fog(centre: f32) -> ScalarGrid {
@@ -103,7 +103,7 @@ fn any_finite_density_gives_finite_light_in_both_modes() {
                 let lit =
                     light::light(&grid, &settings).unwrap_or_else(|e| panic!("σt {sigma} {mode:?}: {e:#}"));
                 for g in lit.grids(&grid).unwrap() {
-                    let vdb::GridData::Scalar(data) = &g.data else { panic!("{} is not scalar", g.name) };
+                    let grid::GridData::Scalar(data) = &g.data else { panic!("{} is not scalar", g.name) };
                     let bad = data.data().iter().position(|v| !v.is_finite());
                     assert_eq!(bad, None, "σt {sigma}, {mode:?}: grid {} is not finite", g.name);
                 }

@@ -3,10 +3,10 @@
 mod common;
 
 use common::*;
-use cumulus::grid::ScalarGrid;
+use cumulus::grid::{self, Metadata, NamedGrid, ScalarGrid};
 use cumulus::plan::{make_plan, Plan, Stage};
 use cumulus::scene::{LightEffect, Scene, SimEffect, DEFAULT_SCENE};
-use cumulus::vdb::{self, Metadata, NamedGrid, Region, WriteOptions};
+use cumulus::vdb::{self, Region, WriteOptions};
 
 fn plan_of(scene_toml: &str) -> Plan {
     make_plan(&Scene::parse(scene_toml, ".".into()).unwrap()).unwrap()
@@ -142,7 +142,7 @@ fn run_with_an_input_file_exports_its_density_and_a_report() {
     assert_eq!(d.origin(), [20.0, 20.0, 110.0]);
     assert_eq!(d.get(0, 0, 1), 0.75);
     let info = vdb::inspect(&dir.path().join("out.vdb"), false).unwrap();
-    assert_eq!(info.metadata.get("scene"), Some(&vdb::Meta::String("default".into())));
+    assert_eq!(info.metadata.get("scene"), Some(&grid::Meta::String("default".into())));
     let report: serde_json::Value =
         serde_json::from_slice(&std::fs::read(dir.path().join("report.json")).unwrap()).unwrap();
     assert_eq!(report["times"][0]["stage"], "load");

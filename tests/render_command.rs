@@ -4,9 +4,10 @@
 mod common;
 
 use common::{assert_clean_failure, cumulus, files_in, stderr, stdout};
+use cumulus::grid::{self, Metadata, NamedGrid};
 use cumulus::light::accuracy;
 use cumulus::render::picture;
-use cumulus::vdb::{self, Metadata, NamedGrid, WriteOptions};
+use cumulus::vdb::{self, WriteOptions};
 
 fn write_density(path: &std::path::Path, grid: cumulus::grid::ScalarGrid, name: &str) {
     vdb::write(path, &[NamedGrid::fog(name, grid)], &Metadata::new(), &WriteOptions::default()).unwrap();
@@ -175,7 +176,7 @@ fn bad_render_inputs_get_clear_errors_and_no_output() {
         grids.push(vdb::read_grid(std::path::Path::new(lit), &g.name, vdb::Region::Active).unwrap());
     }
     for g in grids.iter_mut().filter(|g| g.name == "sh_2") {
-        if let vdb::GridData::Scalar(s) = &mut g.data {
+        if let grid::GridData::Scalar(s) = &mut g.data {
             let n = s.index(5, 6, 6);
             s.data_mut()[n] = f32::INFINITY;
         }

@@ -6,9 +6,10 @@ mod common;
 use std::path::Path;
 
 use common::*;
+use cumulus::grid::{self, Meta};
 use cumulus::scene::{Scene, SimEffect, DEFAULT_SCENE};
 use cumulus::simulate::{diffusion, Simulation};
-use cumulus::vdb::{self, Meta, Region};
+use cumulus::vdb::{self, Region};
 
 /// The default scene's physics on a small lattice (same world extent).
 fn small_scene(extra: &str) -> String {
@@ -190,7 +191,7 @@ fn one_and_two_threads_write_identical_grids_and_frames() {
     }
     assert_eq!(grids[0], grids[1], "bit-identical for 1 and 2 threads");
     let vel = &grids[0][3];
-    assert!(matches!(vel.data, vdb::GridData::Vector(_)));
+    assert!(matches!(vel.data, grid::GridData::Vector(_)));
 }
 
 #[test]

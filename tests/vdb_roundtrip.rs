@@ -4,8 +4,8 @@
 mod common;
 
 use common::*;
-use cumulus::grid::{ScalarGrid, VectorGrid};
-use cumulus::vdb::{self, GridClass, Meta, Metadata, NamedGrid, Region, WriteOptions};
+use cumulus::grid::{GridClass, Meta, Metadata, NamedGrid, ScalarGrid, VectorGrid};
+use cumulus::vdb::{self, Region, WriteOptions};
 
 /// A field with every kind of float: signs, tiny and large magnitudes, exact zeros.
 fn scalar_field(dims: [usize; 3], h: f64, origin: [f64; 3]) -> ScalarGrid {

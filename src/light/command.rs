@@ -29,7 +29,7 @@ pub fn light_file(input: &Path, output: &Path, grid: &str, settings: &Settings) 
     }
     let density = vdb::read_scalar(input, grid, Region::Active)?;
     let lit = light(&density, settings).with_context(|| format!("{}: grid '{grid}'", input.display()))?;
-    let mut grids = vec![vdb::NamedGrid::fog("density", density.clone())];
+    let mut grids = vec![crate::grid::NamedGrid::fog("density", density.clone())];
     grids.extend(lit.grids(&density)?);
     let mut metadata = header.metadata.clone();
     metadata.retain(|k, _| !vdb::is_reserved_key(k));

@@ -33,9 +33,8 @@ use anyhow::{ensure, Result};
 use glam::Vec3;
 use serde::Serialize;
 
-use crate::grid::ScalarGrid;
+use crate::grid::{Meta, Metadata, NamedGrid, ScalarGrid};
 use crate::scene::{LightEffect, LightMode, Scene};
-use crate::vdb::{Meta, Metadata, NamedGrid};
 use model::{Component, Environment, Medium};
 
 /// Which lighting effects run.

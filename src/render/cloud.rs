@@ -16,9 +16,9 @@ use std::path::Path;
 use anyhow::{bail, ensure, Context, Result};
 use glam::Vec3;
 
-use crate::grid::ScalarGrid;
+use crate::grid::{GridData, Meta, Metadata, NamedGrid, ScalarGrid};
 use crate::light::{sh, Lighting};
-use crate::vdb::{self, GridData, Meta, Metadata, NamedGrid, Region};
+use crate::vdb::{self, Region};
 
 /// One light component's share of a cloud's light.
 #[derive(Clone, Debug)]
@@ -112,7 +112,7 @@ impl Cloud {
                     .find(|g| g.as_ref().is_some_and(|g| g.name == want))
                     .and_then(Option::take)
                     .with_context(|| format!("{source}: grid '{want}' is missing (sh_bands = {bands})"))?;
-                let vdb::GridData::Scalar(grid) = grid.data else {
+                let GridData::Scalar(grid) = grid.data else {
                     bail!("{source}: grid '{want}' is not a scalar grid");
                 };
                 ensure!(
@@ -143,7 +143,7 @@ impl Cloud {
         if let (Some(Some(t)), Some(light)) =
             (transmittance.map(Option::take), lights.iter_mut().find(|l| l.name == "sun"))
         {
-            let vdb::GridData::Scalar(t) = t.data else {
+            let GridData::Scalar(t) = t.data else {
                 bail!("{source}: grid 'sun_transmittance' is not scalar")
             };
             ensure!(

@@ -160,6 +160,9 @@ pub struct Simulation {
     pub step: usize,
     pub water_initial: f64,
     pub water_injected: f64,
+    /// The scene's `[terrain]` under this lattice, as loaded (the glTF
+    /// scene shows it without loading it again).
+    pub terrain: Option<terrain::Terrain>,
 }
 
 /// The bytes the state and its scratch fields take per cell.
@@ -179,9 +182,10 @@ impl Simulation {
         let profile = Profile::new(&scene.atmosphere, heights);
         let state = State::ambient(l.size, &profile);
         let water_initial = state.total_water(l.size);
-        let heat_map = match (terrain::Terrain::for_scene(scene)?, &scene.terrain) {
+        let terrain = terrain::Terrain::for_scene(scene)?;
+        let heat_map = match (&terrain, &scene.terrain) {
             (Some(terrain), Some(t)) => Some(sources::HeatMap::from_terrain(
-                &terrain,
+                terrain,
                 l.origin[2],
                 l.voxel_size,
                 scene.sun.direction,
@@ -205,6 +209,7 @@ impl Simulation {
             step: 0,
             water_initial,
             water_injected: 0.0,
+            terrain,
         })
     }
 

@@ -30,8 +30,8 @@ use std::time::{Duration, Instant};
 use anyhow::{anyhow, bail, Context, Result};
 
 use super::wire::{Refused, WireReader, WireWriter};
-use super::{check_dense_box, FileInfo, GridData, GridInfo, Region};
-use crate::grid::Grid;
+use super::{check_dense_box, FileInfo, GridInfo, Region};
+use crate::grid::{Grid, GridData};
 
 /// Set (to [`SERVER_TOKEN`]) in the environment of the reader server.
 const CHILD_ENV: &str = "CUMULUS_INTERNAL_VDB_READER";

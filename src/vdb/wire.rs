@@ -11,7 +11,8 @@ use std::path::{Path, PathBuf};
 use anyhow::{anyhow, bail, Result};
 
 use super::sandbox::{Kind, Request};
-use super::{FileInfo, GridClass, GridInfo, Meta, Metadata, Region, ValueStats};
+use super::{FileInfo, GridInfo, Region, ValueStats};
+use crate::grid::{GridClass, Meta, Metadata};
 
 const MAGIC: &[u8; 4] = b"CVR1";
 

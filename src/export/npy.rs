@@ -12,9 +12,9 @@ use std::path::Path;
 
 use anyhow::{anyhow, bail, ensure, Context, Result};
 
-use super::{components, new_grid, read_floats, values, values_mut, write_f32le, LeFloat, CHUNK};
+use super::dense::{components, new_grid, read_floats, values, values_mut, write_f32le, LeFloat, CHUNK};
+use crate::grid::GridData;
 use crate::output::write_atomically;
-use crate::vdb::GridData;
 
 const MAGIC: &[u8; 6] = b"\x93NUMPY";
 

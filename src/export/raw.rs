@@ -19,10 +19,9 @@ use std::path::{Path, PathBuf};
 use anyhow::{anyhow, ensure, Context, Result};
 use serde::{Deserialize, Serialize};
 
-use super::{components, new_grid, read_floats, values, values_mut, write_f32le, LeFloat};
-use crate::grid::cell_count;
+use super::dense::{components, new_grid, read_floats, values, values_mut, write_f32le, LeFloat};
+use crate::grid::{cell_count, GridData};
 use crate::output::write_atomically;
-use crate::vdb::GridData;
 
 /// What a data file beside it holds, and where it sits in the world.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
