@@ -1,6 +1,6 @@
 //! Reading glTF scenes: the camera and sun of any glTF file (a shot
 //! exported from Blender, or the scene `.glb` cumulus writes, see
-//! [`crate::export::gltf`]) for a scene's `[gltf]`.
+//! `export/gltf.rs`) for a scene's `[gltf]`.
 //!
 //! cumulus is Z-up, glTF Y-up: a glTF point (x, y, z) is the cumulus point
 //! (x, −z, y). A sun's intensity in lux is read as the radiometric
@@ -41,7 +41,7 @@ pub struct FoundSun {
     /// Unit direction towards the sun (world, Z-up).
     pub towards: DVec3,
     pub color: [f64; 3],
-    /// The file's lux ÷ 683 (the inverse of what [`crate::export::gltf::write`] and Blender's
+    /// The file's lux ÷ 683 (the inverse of what cumulus's glTF writer and Blender's
     /// exporter in its default mode do).
     pub irradiance: f64,
 }

@@ -147,3 +147,15 @@ fn run_with_an_input_file_exports_its_density_and_a_report() {
         serde_json::from_slice(&std::fs::read(dir.path().join("report.json")).unwrap()).unwrap();
     assert_eq!(report["times"][0]["stage"], "load");
 }
+
+#[test]
+fn a_gltf_scene_alone_has_its_cloud_simulated() {
+    // The glTF scene frames and places the clouds by their density: the plan makes one for it.
+    let plan = plan_of(&with_outputs("[output.gltf]\npath = \"s.glb\"\n"));
+    assert!(plan.runs(Stage::Simulate) && plan.runs(Stage::Export));
+    assert!(!plan.runs(Stage::Light) && !plan.runs(Stage::Render));
+    assert_eq!(plan.stage(Stage::Export).reason, "s.glb");
+    let plan = plan_of(&with_outputs(""));
+    assert!(!plan.runs(Stage::Export) && !plan.runs(Stage::Simulate));
+    assert_eq!(plan.stage(Stage::Export).reason, "no [[output.vdb]] or [output.gltf]");
+}

@@ -88,3 +88,31 @@ pub fn write<P: CloudProducts>(scene: &Scene, clouds: &[(Option<String>, P)]) ->
     let gltf = gltf::write_scene(scene, clouds, &vdbs)?;
     Ok(vdbs.into_iter().flatten().chain(gltf).collect())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scene::DEFAULT_SCENE;
+
+    fn scene(text: &str) -> Scene {
+        Scene::parse(text, ".".into()).unwrap()
+    }
+
+    #[test]
+    fn every_file_export_writes_is_listed_with_the_grids_it_needs() {
+        let s = scene(DEFAULT_SCENE);
+        let listed: Vec<_> =
+            outputs(&s).into_iter().map(|o| (o.key, o.path.to_path_buf(), o.grids)).collect();
+        assert_eq!(
+            listed,
+            [
+                (
+                    "output.vdb.0.path".into(),
+                    "cumulus_default.vdb".into(),
+                    vec![OutputGrid::Density, OutputGrid::Sh]
+                ),
+                ("output.gltf.path".into(), "cumulus_default.glb".into(), vec![OutputGrid::Density]),
+            ]
+        );
+    }
+}
