@@ -12,12 +12,12 @@
 //!
 //! [`outputs`] lists what a scene asks export to write and the grids each
 //! file needs: the plan decides from it what the export stage needs and
-//! whether it runs. [`write`] is the export stage of `cumulus run`; it reads
+//! whether it runs. [`write()`] is the export stage of `cumulus run`; it reads
 //! the stages' products through [`CloudProducts`]. Every file is written to a
 //! temporary file renamed at the end ([`crate::output::write_atomically`]),
 //! so a failed write leaves no broken file.
 //!
-//! A new format is a file here, its entry in [`outputs`] and [`write`], and
+//! A new format is a file here, its entry in [`outputs`] and [`write()`], and
 //! its table in the scene's `[output]`.
 
 pub mod gltf;
@@ -62,7 +62,7 @@ pub struct Output<'a> {
 /// The scene tables that ask for export outputs, for messages.
 pub const TABLES: [&str; 2] = ["[[output.vdb]]", "[output.gltf]"];
 
-/// Every export output of `scene`, in the order [`write`] writes them.
+/// Every export output of `scene`, in the order [`write()`] writes them.
 pub fn outputs(scene: &Scene) -> Vec<Output<'_>> {
     let vdb = scene.output.vdb.iter().enumerate().map(|(n, o)| Output {
         key: format!("output.vdb.{n}.path"),
