@@ -6,7 +6,7 @@ use anyhow::{anyhow, bail, Result};
 
 use super::print_json;
 use crate::convert::{self, ConvertOptions};
-use crate::formats::SidecarFormat;
+use crate::export::raw::SidecarFormat;
 use crate::vdb::Compression;
 
 #[derive(clap::Args)]

@@ -29,7 +29,7 @@ pub fn light_file(input: &Path, output: &Path, grid: &str, settings: &Settings) 
     }
     let density = vdb::read_scalar(input, grid, Region::Active)?;
     let lit = light(&density, settings).with_context(|| format!("{}: grid '{grid}'", input.display()))?;
-    let mut grids = vec![vdb::NamedGrid::fog(lit_grid::DENSITY, density.clone())];
+    let mut grids = vec![crate::grid::NamedGrid::fog(lit_grid::DENSITY, density.clone())];
     grids.extend(lit_grid::LitGrids::from_lighting(&density, &lit)?.into_grids());
     let mut metadata = header.metadata.clone();
     metadata.retain(|k, _| !vdb::is_reserved_key(k));

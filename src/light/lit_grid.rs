@@ -39,7 +39,7 @@ use glam::Vec3;
 use super::model::{self, Component};
 use super::{sh, Lighting};
 use crate::grid::ScalarGrid;
-use crate::vdb::{GridData, Meta, Metadata, NamedGrid};
+use crate::grid::{GridData, Meta, Metadata, NamedGrid};
 
 /// The σt grid (1/world unit) every lit file holds.
 pub const DENSITY: &str = "density";

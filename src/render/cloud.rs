@@ -16,11 +16,11 @@ use std::path::Path;
 use anyhow::{bail, ensure, Context, Result};
 use glam::Vec3;
 
-use crate::grid::ScalarGrid;
+use crate::grid::{GridData, Metadata, NamedGrid, ScalarGrid};
 use crate::light::lit_grid::{self, LitGrids, Scattered};
 pub use crate::light::lit_grid::{DirectSun, LightVolumes};
 use crate::light::Lighting;
-use crate::vdb::{self, GridData, Metadata, NamedGrid, Region};
+use crate::vdb::{self, Region};
 
 #[derive(Clone, Debug)]
 pub struct Cloud {
