@@ -287,18 +287,8 @@ fn products_of(scene: &Scene, effects: &[SimEffect], sim: &Simulation) -> Produc
     // Grids are sparse; the lattice's own box lets a reader place them in it.
     m.insert("lattice_size".into(), Meta::Vec3(scene.lattice.size.map(|n| n as f64)));
     m.insert("effects".into(), Meta::String(effects.iter().map(|e| e.name()).collect::<Vec<_>>().join(",")));
-    for (k, v) in [
-        ("viscosity", s.viscosity),
-        ("pressure", s.pressure),
-        ("vapor_diffusion", s.vapor_diffusion),
-        ("thermal_diffusion", s.thermal_diffusion),
-        ("buoyancy", s.buoyancy),
-        ("water_weight", s.water_weight),
-        ("phase_rate", s.phase_rate),
-        ("latent_heat", s.latent_heat),
-        ("extinction", s.extinction),
-    ] {
-        m.insert(format!("cml_{k}"), Meta::Float(v));
+    for c in crate::simulate::effects::coefficients() {
+        m.insert(c.metadata.into(), Meta::Float((c.value)(s)));
     }
     m.insert(
         "density_units".into(),

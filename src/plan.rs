@@ -9,6 +9,7 @@ use serde::Serialize;
 
 use crate::grid::check_allocation;
 use crate::scene::{LightEffect, OutputGrid, Scene, SimEffect};
+use crate::simulate::effects::{self, Var};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
@@ -109,41 +110,6 @@ pub fn human_bytes(b: u64) -> String {
         format!("{:.1} GiB", b / (1u64 << 30) as f64)
     } else {
         format!("{:.1} MiB", b / (1u64 << 20) as f64)
-    }
-}
-
-/// State variables of the lattice, for the effects' dependency analysis.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
-enum Var {
-    Velocity,
-    Vapor,
-    CloudWater,
-    Energy,
-}
-
-impl Var {
-    fn name(self) -> &'static str {
-        match self {
-            Var::Velocity => "velocity",
-            Var::Vapor => "vapor",
-            Var::CloudWater => "cloud water",
-            Var::Energy => "temperature",
-        }
-    }
-}
-
-/// What each effect reads and writes (section 4 of the paper).
-fn reads_writes(e: SimEffect) -> (&'static [Var], &'static [Var]) {
-    use Var::*;
-    match e {
-        SimEffect::ViscosityPressure => (&[Velocity], &[Velocity]),
-        SimEffect::Advection => {
-            (&[Velocity, Vapor, CloudWater, Energy], &[Velocity, Vapor, CloudWater, Energy])
-        }
-        SimEffect::VaporDiffusion => (&[Vapor], &[Vapor]),
-        SimEffect::ThermalDiffusion => (&[Energy], &[Energy]),
-        SimEffect::Buoyancy => (&[Energy, CloudWater], &[Velocity]),
-        SimEffect::PhaseTransition => (&[Vapor, CloudWater, Energy], &[Vapor, CloudWater, Energy]),
     }
 }
 
@@ -364,36 +330,36 @@ fn plan_sim_effects(scene: &Scene, simulate: bool, mut needed: BTreeSet<Var>) ->
     loop {
         let before = running.len();
         for &e in &enabled {
-            let (reads, writes) = reads_writes(e);
-            if writes.iter().any(|v| needed.contains(v)) && running.insert(e) {
-                needed.extend(reads.iter().copied());
+            let effect = effects::of(e);
+            if effect.writes.iter().any(|v| needed.contains(v)) && running.insert(e) {
+                needed.extend(effect.reads.iter().copied());
             }
         }
         if running.len() == before {
             break;
         }
     }
-    // Velocity starts at rest; only buoyancy sets it in motion.
-    let moving = running.contains(&SimEffect::Buoyancy);
-    SimEffect::ALL
+    // Velocity starts at rest.
+    let moving = running.iter().any(|&e| effects::of(e).starts_motion);
+    effects::REGISTRY
         .iter()
-        .map(|&e| {
+        .map(|effect| {
+            let e = effect.id;
             let (run, reason) = if !simulate {
                 (false, "the simulation does not run".to_string())
             } else if !enabled.contains(&e) {
                 (false, "not in simulation.effects".into())
             } else if !running.contains(&e) {
-                let (_, writes) = reads_writes(e);
-                let w: Vec<_> = writes.iter().map(|v| v.name()).collect();
+                let w: Vec<_> = effect.writes.iter().map(|v| v.name()).collect();
                 (false, format!("changes only {}, which no output needs", w.join(", ")))
-            } else if !moving && matches!(e, SimEffect::Advection | SimEffect::ViscosityPressure) {
+            } else if !moving && effect.needs_motion {
                 (false, "velocity stays zero without buoyancy".into())
             } else if scene.simulation.steps == 0 {
                 (false, "simulation.steps is 0".into())
             } else {
                 (true, "enabled and needed".into())
             };
-            Decision { name: e.name(), run, reason }
+            Decision { name: effect.name, run, reason }
         })
         .collect()
 }

@@ -91,7 +91,10 @@ fn default_density_name() -> String {
     "density".into()
 }
 
-/// The paper's six CML effects (section 4).
+/// The names `simulation.effects` may list: the paper's CML effects
+/// (section 4). Only the words: the run order, each effect's variables,
+/// coefficients and step, and `ALL` and `name()` are the registry's
+/// (`simulate::effects`); the order here is only that of serde's messages.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Deserialize, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum SimEffect {
@@ -101,27 +104,6 @@ pub enum SimEffect {
     ThermalDiffusion,
     Buoyancy,
     PhaseTransition,
-}
-
-impl SimEffect {
-    pub const ALL: [SimEffect; 6] = [
-        SimEffect::ViscosityPressure,
-        SimEffect::Advection,
-        SimEffect::VaporDiffusion,
-        SimEffect::ThermalDiffusion,
-        SimEffect::Buoyancy,
-        SimEffect::PhaseTransition,
-    ];
-    pub fn name(self) -> &'static str {
-        match self {
-            SimEffect::ViscosityPressure => "viscosity_pressure",
-            SimEffect::Advection => "advection",
-            SimEffect::VaporDiffusion => "vapor_diffusion",
-            SimEffect::ThermalDiffusion => "thermal_diffusion",
-            SimEffect::Buoyancy => "buoyancy",
-            SimEffect::PhaseTransition => "phase_transition",
-        }
-    }
 }
 
 /// The simulation's settings. Coefficients are per step in lattice units

@@ -11,6 +11,8 @@
 
 use rayon::prelude::*;
 
+use super::state::{zero_normal_velocity, Fields};
+
 /// A value trilinear interpolation can carry: f32 or a velocity.
 pub trait Lanes: Copy + Send + Sync {
     fn lerp(a: Self, b: Self, t: f32) -> Self;
@@ -168,6 +170,23 @@ impl Stencil {
         let hi = c.iter().fold(c[0], |m, &x| T::max(m, x));
         T::clamp(v, lo, hi)
     }
+}
+
+/// The `advection` effect's step (registered in [`super::effects`]).
+pub fn step(f: &mut Fields) {
+    let (st, dims) = (&mut *f.state, f.dims);
+    let before = st.total_water(dims);
+    // Scalars first, all along the old velocity; the velocity itself last.
+    for field in [&mut st.vapor, &mut st.water, &mut st.theta] {
+        advect(&st.velocity, field, f.scratch_scalar, dims);
+        std::mem::swap(field, f.scratch_scalar);
+    }
+    advect(&st.velocity, &st.velocity, f.scratch_velocity, dims);
+    std::mem::swap(&mut st.velocity, f.scratch_velocity);
+    zero_normal_velocity(&mut st.velocity, dims);
+    // Only advection's own error is corrected: the water budget test checks
+    // that everything else conserves.
+    st.restore_water(before, dims);
 }
 
 #[cfg(test)]

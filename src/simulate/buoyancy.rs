@@ -10,6 +10,8 @@
 
 use rayon::prelude::*;
 
+use super::state::{zero_normal_velocity, Fields};
+
 pub fn buoyancy(
     velocity: &mut [[f32; 3]],
     theta: &[f32],
@@ -26,6 +28,21 @@ pub fn buoyancy(
             v[n][2] += kb * (theta[base + n] - ambient[z]) - kw * water[base + n];
         }
     });
+}
+
+/// The `buoyancy` effect's step (registered in [`super::effects`]).
+pub fn step(f: &mut Fields) {
+    let (st, s) = (&mut *f.state, f.settings);
+    buoyancy(
+        &mut st.velocity,
+        &st.theta,
+        &st.water,
+        f.dims,
+        &f.profile.theta,
+        s.buoyancy as f32,
+        s.water_weight as f32,
+    );
+    zero_normal_velocity(&mut st.velocity, f.dims);
 }
 
 #[cfg(test)]

@@ -7,6 +7,8 @@
 
 use rayon::prelude::*;
 
+use super::state::Fields;
+
 pub fn diffuse(src: &[f32], dst: &mut [f32], dims: [usize; 3], k: f32) {
     let [nx, ny, nz] = dims;
     let slab = nx * ny;
@@ -34,6 +36,31 @@ pub fn diffuse(src: &[f32], dst: &mut [f32], dims: [usize; 3], k: f32) {
             }
         }
     });
+}
+
+/// The `vapor_diffusion` effect's step (registered in [`super::effects`]).
+pub fn vapor_step(f: &mut Fields) {
+    diffuse_substeps(&mut f.state.vapor, f.scratch_scalar, f.dims, f.settings.vapor_diffusion);
+}
+
+/// The `thermal_diffusion` effect's step (registered in [`super::effects`]).
+pub fn thermal_step(f: &mut Fields) {
+    diffuse_substeps(&mut f.state.theta, f.scratch_scalar, f.dims, f.settings.thermal_diffusion);
+}
+
+/// A coefficient `k` as ⌈k⌉ sub-steps (at least one) of `k/⌈k⌉` each: past
+/// 1 (allowed with `simulation.substeps`) each sub-step stays stable.
+pub fn substeps(k: f64) -> (usize, f32) {
+    let n = k.ceil().max(1.0) as usize;
+    (n, (k / n as f64) as f32)
+}
+
+fn diffuse_substeps(field: &mut Vec<f32>, scratch: &mut Vec<f32>, dims: [usize; 3], k: f64) {
+    let (n, k) = substeps(k);
+    for _ in 0..n {
+        diffuse(field, scratch, dims, k);
+        std::mem::swap(field, scratch);
+    }
 }
 
 #[cfg(test)]

@@ -14,6 +14,7 @@
 use rayon::prelude::*;
 
 use super::atmosphere::Saturation;
+use super::state::Fields;
 
 #[allow(clippy::too_many_arguments)]
 pub fn phase_transition(
@@ -51,6 +52,21 @@ pub fn phase_transition(
                 th[n] += latent * delta;
             }
         });
+}
+
+/// The `phase_transition` effect's step (registered in [`super::effects`]).
+pub fn step(f: &mut Fields) {
+    let (st, s, p) = (&mut *f.state, f.settings, f.profile);
+    phase_transition(
+        &mut st.vapor,
+        &mut st.water,
+        &mut st.theta,
+        f.dims,
+        &p.dry_offset,
+        p.saturation,
+        s.phase_rate as f32,
+        s.latent_heat as f32,
+    );
 }
 
 #[cfg(test)]

@@ -12,6 +12,8 @@
 
 use rayon::prelude::*;
 
+use super::state::{zero_normal_velocity, Fields};
+
 pub fn viscosity_pressure(src: &[[f32; 3]], dst: &mut [[f32; 3]], dims: [usize; 3], kv: f32, kp: f32) {
     let [nx, ny, nz] = dims;
     let slab = nx * ny;
@@ -137,6 +139,14 @@ fn symmetric_eigenvalues(m: [[f64; 3]; 3]) -> [f64; 3] {
     let e1 = q + 2.0 * p * phi.cos();
     let e3 = q + 2.0 * p * (phi + 2.0 * std::f64::consts::PI / 3.0).cos();
     [e1, 3.0 * q - e1 - e3, e3]
+}
+
+/// The `viscosity_pressure` effect's step (registered in [`super::effects`]).
+pub fn step(f: &mut Fields) {
+    let s = f.settings;
+    viscosity_pressure(&f.state.velocity, f.scratch_velocity, f.dims, s.viscosity as f32, s.pressure as f32);
+    std::mem::swap(&mut f.state.velocity, f.scratch_velocity);
+    zero_normal_velocity(&mut f.state.velocity, f.dims);
 }
 
 #[cfg(test)]

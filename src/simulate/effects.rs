@@ -1,0 +1,277 @@
+//! The registry of CML effects: everything the rest of the program knows
+//! about an effect, one entry per effect, in the order a step runs them.
+//!
+//! The plan reads an entry's variables to decide which effects an output
+//! needs; the simulation calls its step and times it in the entry's slot
+//! (its index in [`REGISTRY`]); the run report lists the effects in this
+//! order; `cumulus run` writes every entry's coefficients into the `.vdb`
+//! metadata under their keys.
+//!
+//! A new effect is its operator file (the operator and a
+//! `step(&mut Fields)`) plus one entry here; the scene only adds its name to
+//! `scene::SimEffect` (the words a scene file may use) and a field to
+//! `scene::Simulation` for each new coefficient, with its bound. The order
+//! (and so [`SimEffect::ALL`]) is this list's, not the enum's.
+
+use super::diffusion::substeps;
+use super::state::Fields;
+use super::{advection, buoyancy, diffusion, phase, velocity};
+use crate::scene::{SimEffect, Simulation as Settings};
+
+/// A variable of the lattice's state, for the plan's dependency analysis.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+pub enum Var {
+    Velocity,
+    Vapor,
+    CloudWater,
+    Energy,
+}
+
+impl Var {
+    pub fn name(self) -> &'static str {
+        match self {
+            Var::Velocity => "velocity",
+            Var::Vapor => "vapor",
+            Var::CloudWater => "cloud water",
+            Var::Energy => "temperature",
+        }
+    }
+}
+
+/// A coefficient of `[simulation]` and the metadata key it is written under.
+pub struct Coefficient {
+    /// Its key in `[simulation]`.
+    pub field: &'static str,
+    /// Its `.vdb` metadata key: `cml_` and the field.
+    pub metadata: &'static str,
+    pub value: fn(&Settings) -> f64,
+}
+
+/// One CML effect (section 4 of the paper).
+pub struct Effect {
+    pub id: SimEffect,
+    /// Its name in `simulation.effects`, the plan and the report.
+    pub name: &'static str,
+    pub reads: &'static [Var],
+    pub writes: &'static [Var],
+    /// Sets air at rest in motion. Without a running effect that does, the
+    /// velocity stays zero and the plan skips the effects that `need_motion`.
+    pub starts_motion: bool,
+    /// Changes nothing while the velocity is zero.
+    pub needs_motion: bool,
+    /// Its coefficients, in the order the metadata lists them.
+    pub coefficients: &'static [Coefficient],
+    pub step: fn(&mut Fields),
+    /// Passes of the operator one step makes (reported).
+    pub substeps: fn(&Settings) -> usize,
+}
+
+const fn one(_: &Settings) -> usize {
+    1
+}
+
+/// Every effect, in run order.
+pub const REGISTRY: &[Effect] = {
+    use Var::*;
+    &[
+        Effect {
+            id: SimEffect::ViscosityPressure,
+            name: "viscosity_pressure",
+            reads: &[Velocity],
+            writes: &[Velocity],
+            starts_motion: false,
+            needs_motion: true,
+            coefficients: &[
+                Coefficient { field: "viscosity", metadata: "cml_viscosity", value: |s| s.viscosity },
+                Coefficient { field: "pressure", metadata: "cml_pressure", value: |s| s.pressure },
+            ],
+            step: velocity::step,
+            substeps: one,
+        },
+        Effect {
+            id: SimEffect::Advection,
+            name: "advection",
+            reads: &[Velocity, Vapor, CloudWater, Energy],
+            writes: &[Velocity, Vapor, CloudWater, Energy],
+            starts_motion: false,
+            needs_motion: true,
+            coefficients: &[],
+            step: advection::step,
+            substeps: one,
+        },
+        Effect {
+            id: SimEffect::VaporDiffusion,
+            name: "vapor_diffusion",
+            reads: &[Vapor],
+            writes: &[Vapor],
+            starts_motion: false,
+            needs_motion: false,
+            coefficients: &[Coefficient {
+                field: "vapor_diffusion",
+                metadata: "cml_vapor_diffusion",
+                value: |s| s.vapor_diffusion,
+            }],
+            step: diffusion::vapor_step,
+            substeps: |s| substeps(s.vapor_diffusion).0,
+        },
+        Effect {
+            id: SimEffect::ThermalDiffusion,
+            name: "thermal_diffusion",
+            reads: &[Energy],
+            writes: &[Energy],
+            starts_motion: false,
+            needs_motion: false,
+            coefficients: &[Coefficient {
+                field: "thermal_diffusion",
+                metadata: "cml_thermal_diffusion",
+                value: |s| s.thermal_diffusion,
+            }],
+            step: diffusion::thermal_step,
+            substeps: |s| substeps(s.thermal_diffusion).0,
+        },
+        Effect {
+            id: SimEffect::Buoyancy,
+            name: "buoyancy",
+            reads: &[Energy, CloudWater],
+            writes: &[Velocity],
+            starts_motion: true,
+            needs_motion: false,
+            coefficients: &[
+                Coefficient { field: "buoyancy", metadata: "cml_buoyancy", value: |s| s.buoyancy },
+                Coefficient {
+                    field: "water_weight",
+                    metadata: "cml_water_weight",
+                    value: |s| s.water_weight,
+                },
+            ],
+            step: buoyancy::step,
+            substeps: one,
+        },
+        Effect {
+            id: SimEffect::PhaseTransition,
+            name: "phase_transition",
+            reads: &[Vapor, CloudWater, Energy],
+            writes: &[Vapor, CloudWater, Energy],
+            starts_motion: false,
+            needs_motion: false,
+            coefficients: &[
+                Coefficient { field: "phase_rate", metadata: "cml_phase_rate", value: |s| s.phase_rate },
+                Coefficient { field: "latent_heat", metadata: "cml_latent_heat", value: |s| s.latent_heat },
+            ],
+            step: phase::step,
+            substeps: one,
+        },
+    ]
+};
+
+/// Not an effect's coefficient: how cloud water becomes the density grid
+/// (`Simulation::density`), written beside the effects' coefficients.
+pub static EXTINCTION: Coefficient =
+    Coefficient { field: "extinction", metadata: "cml_extinction", value: |s| s.extinction };
+
+/// Every coefficient the `.vdb` metadata records: the effects' in run order,
+/// then [`EXTINCTION`].
+pub fn coefficients() -> impl Iterator<Item = &'static Coefficient> {
+    REGISTRY.iter().flat_map(|e| e.coefficients).chain(std::iter::once(&EXTINCTION))
+}
+
+/// The registry's entry of an effect.
+pub fn of(effect: SimEffect) -> &'static Effect {
+    REGISTRY
+        .iter()
+        .find(|e| e.id == effect)
+        .expect("every SimEffect is registered (test every_effect_is_registered)")
+}
+
+impl SimEffect {
+    /// Every effect, in run order.
+    pub const ALL: [SimEffect; REGISTRY.len()] = {
+        let mut all = [SimEffect::Advection; REGISTRY.len()];
+        let mut n = 0;
+        while n < all.len() {
+            all[n] = REGISTRY[n].id;
+            n += 1;
+        }
+        all
+    };
+
+    pub fn name(self) -> &'static str {
+        of(self).name
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The run order. Changing it changes every simulated cloud: do it on
+    /// purpose, with this list.
+    #[test]
+    fn the_run_order_is_pinned() {
+        let names: Vec<_> = REGISTRY.iter().map(|e| e.name).collect();
+        assert_eq!(
+            names,
+            [
+                "viscosity_pressure",
+                "advection",
+                "vapor_diffusion",
+                "thermal_diffusion",
+                "buoyancy",
+                "phase_transition"
+            ]
+        );
+        assert_eq!(SimEffect::ALL.map(SimEffect::name), names[..]);
+    }
+
+    /// Every word a scene may use has one entry, under the same name.
+    #[test]
+    fn every_effect_is_registered() {
+        // serde's error for an unknown name lists every variant of the enum.
+        let err = serde_json::from_str::<SimEffect>("\"no such effect\"").unwrap_err().to_string();
+        let (_, list) = err.split_once("expected one of").expect("serde lists the variants");
+        let variants: Vec<&str> = list.split('`').skip(1).step_by(2).collect();
+        assert_eq!(variants.len(), REGISTRY.len(), "{err}");
+        for v in variants {
+            let e: SimEffect = serde_json::from_str(&format!("\"{v}\"")).unwrap();
+            let entries: Vec<_> = REGISTRY.iter().filter(|r| r.id == e).collect();
+            assert_eq!(entries.len(), 1, "{v} has one entry");
+            assert_eq!(entries[0].name, v, "the registry's name is the scene's");
+        }
+    }
+
+    /// A coefficient's field is a key of `[simulation]` (which refuses
+    /// unknown and repeated keys) holding the value it reads, and its
+    /// metadata key is `cml_` and that key.
+    #[test]
+    fn coefficients_name_their_scene_keys() {
+        // Distinct values, so that a coefficient reading another field shows.
+        let value = |n: usize| 0.125 * (n + 1) as f64;
+        let text: String =
+            coefficients().enumerate().map(|(n, c)| format!("{} = {}\n", c.field, value(n))).collect();
+        let s: Settings = toml::from_str(&text).unwrap();
+        for (n, c) in coefficients().enumerate() {
+            assert_eq!(c.metadata, format!("cml_{}", c.field));
+            assert_eq!((c.value)(&s), value(n), "{} reads its own field", c.field);
+        }
+    }
+
+    /// The metadata keys `cumulus run` has always written, in this order.
+    #[test]
+    fn the_metadata_keys_are_pinned() {
+        let keys: Vec<_> = coefficients().map(|c| c.metadata).collect();
+        assert_eq!(
+            keys,
+            [
+                "cml_viscosity",
+                "cml_pressure",
+                "cml_vapor_diffusion",
+                "cml_thermal_diffusion",
+                "cml_buoyancy",
+                "cml_water_weight",
+                "cml_phase_rate",
+                "cml_latent_heat",
+                "cml_extinction"
+            ]
+        );
+    }
+}

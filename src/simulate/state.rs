@@ -1,0 +1,122 @@
+//! The lattice's state, and the fields an effect's step works on.
+//!
+//! Every effect reads and writes only through [`Fields`]: the state, one
+//! scratch field per type, and the inputs that do not change during a run.
+
+use rayon::prelude::*;
+
+use super::atmosphere::Profile;
+
+/// The lattice's state.
+#[derive(Clone, Debug, PartialEq)]
+pub struct State {
+    pub velocity: Vec<[f32; 3]>,
+    pub vapor: Vec<f32>,
+    pub water: Vec<f32>,
+    pub theta: Vec<f32>,
+}
+
+impl State {
+    /// At rest in the ambient atmosphere.
+    pub(super) fn ambient(dims: [usize; 3], profile: &Profile) -> State {
+        let slab = dims[0] * dims[1];
+        let n = slab * dims[2];
+        let layer = |f: &[f32]| (0..n).map(|i| f[i / slab]).collect::<Vec<f32>>();
+        State {
+            velocity: vec![[0.0; 3]; n],
+            vapor: layer(&profile.vapor),
+            water: vec![0.0; n],
+            theta: layer(&profile.theta),
+        }
+    }
+
+    /// Total vapour + cloud water (g/kg summed over cells), summed per slab
+    /// and then over slabs in order, so it does not depend on threads.
+    pub fn total_water(&self, dims: [usize; 3]) -> f64 {
+        let slab = dims[0] * dims[1];
+        let per_slab: Vec<f64> = self
+            .vapor
+            .par_chunks(slab)
+            .zip(self.water.par_chunks(slab))
+            .map(|(v, w)| v.iter().zip(w).map(|(a, b)| *a as f64 + *b as f64).sum())
+            .collect();
+        per_slab.iter().sum()
+    }
+
+    /// Semi-Lagrangian advection does not conserve mass where the flow
+    /// converges or diverges; scaling vapour and cloud water by one factor
+    /// restores the total (keeping them non-negative).
+    pub(super) fn restore_water(&mut self, total: f64, dims: [usize; 3]) {
+        let now = self.total_water(dims);
+        if now > 0.0 && total > 0.0 {
+            let f = (total / now) as f32;
+            self.vapor.par_iter_mut().chain(self.water.par_iter_mut()).for_each(|w| *w *= f);
+        }
+    }
+
+    /// The first cell that is not finite or has negative water, if any.
+    pub(super) fn first_bad(&self) -> Option<(usize, &'static str)> {
+        let why = |n: usize| -> Option<&'static str> {
+            if !self.velocity[n].iter().all(|c| c.is_finite()) {
+                Some("velocity is not finite")
+            } else if !self.theta[n].is_finite() {
+                Some("temperature is not finite")
+            } else if !(self.vapor[n] >= 0.0 && self.vapor[n].is_finite()) {
+                Some("vapour is negative or not finite")
+            } else if !(self.water[n] >= 0.0 && self.water[n].is_finite()) {
+                Some("cloud water is negative or not finite")
+            } else {
+                None
+            }
+        };
+        // A branch-free pass over chunks finds a bad chunk; only that one is
+        // searched cell by cell.
+        const CHUNK: usize = 4096;
+        let ok = |n: usize| {
+            let v = self.velocity[n];
+            (v[0].is_finite() & v[1].is_finite() & v[2].is_finite() & self.theta[n].is_finite())
+                & (self.vapor[n] >= 0.0 && self.vapor[n] < f32::INFINITY)
+                & (self.water[n] >= 0.0 && self.water[n] < f32::INFINITY)
+        };
+        let chunks = self.vapor.len().div_ceil(CHUNK);
+        let bad_chunk = (0..chunks).into_par_iter().find_first(|&c| {
+            let end = ((c + 1) * CHUNK).min(self.vapor.len());
+            !(c * CHUNK..end).fold(true, |all, n| all & ok(n))
+        })?;
+        let end = ((bad_chunk + 1) * CHUNK).min(self.vapor.len());
+        (bad_chunk * CHUNK..end).find_map(|n| why(n).map(|w| (n, w)))
+    }
+}
+
+/// What one step of one effect works on. Each operator writes a new field
+/// from the old one into the scratch field of its type, then swaps the two:
+/// 16 B/cell of scratch beside the state's 24.
+pub struct Fields<'a> {
+    pub state: &'a mut State,
+    pub scratch_velocity: &'a mut Vec<[f32; 3]>,
+    pub scratch_scalar: &'a mut Vec<f32>,
+    pub dims: [usize; 3],
+    /// The ambient atmosphere (buoyancy and phase transition measure against it).
+    pub profile: &'a Profile,
+    /// The scene's coefficients.
+    pub settings: &'a crate::scene::Simulation,
+}
+
+/// Walls on every face: no flow through the lattice's boundary.
+pub(super) fn zero_normal_velocity(v: &mut [[f32; 3]], dims: [usize; 3]) {
+    let [nx, ny, nz] = dims;
+    let slab = nx * ny;
+    v.par_chunks_mut(slab).enumerate().for_each(|(z, s)| {
+        for y in 0..ny {
+            s[nx * y][0] = 0.0;
+            s[nx * y + nx - 1][0] = 0.0;
+        }
+        for x in 0..nx {
+            s[x][1] = 0.0;
+            s[x + nx * (ny - 1)][1] = 0.0;
+        }
+        if z == 0 || z == nz - 1 {
+            s.iter_mut().for_each(|c| c[2] = 0.0);
+        }
+    });
+}
