@@ -5,8 +5,8 @@
 //! The paper's form `k_b/4·[4E − ΣE(horizontal neighbours)]` measures
 //! warmth against the four horizontal neighbours, which gives no force
 //! inside a warm region wider than one cell; measuring it against the
-//! ambient profile of the same height (DESIGN.md) keeps the paper's
-//! intent (warm rises) at every width.
+//! ambient profile of the same height (docs/conventions.md, Stability of
+//! the lattice) keeps the paper's intent (warm rises) at every width.
 
 use rayon::prelude::*;
 
