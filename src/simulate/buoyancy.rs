@@ -5,10 +5,12 @@
 //! The paper's form `k_b/4·[4E − ΣE(horizontal neighbours)]` measures
 //! warmth against the four horizontal neighbours, which gives no force
 //! inside a warm region wider than one cell; measuring it against the
-//! ambient profile of the same height (DESIGN.md) keeps the paper's
-//! intent (warm rises) at every width.
+//! ambient profile of the same height (docs/conventions.md, Stability of
+//! the lattice) keeps the paper's intent (warm rises) at every width.
 
 use rayon::prelude::*;
+
+use super::state::{zero_normal_velocity, Fields};
 
 pub fn buoyancy(
     velocity: &mut [[f32; 3]],
@@ -26,6 +28,21 @@ pub fn buoyancy(
             v[n][2] += kb * (theta[base + n] - ambient[z]) - kw * water[base + n];
         }
     });
+}
+
+/// The `buoyancy` effect's step (registered in [`super::effects`]).
+pub fn step(f: &mut Fields) {
+    let (st, s) = (&mut *f.state, f.settings);
+    buoyancy(
+        &mut st.velocity,
+        &st.theta,
+        &st.water,
+        f.dims,
+        &f.profile.theta,
+        s.buoyancy as f32,
+        s.water_weight as f32,
+    );
+    zero_normal_velocity(&mut st.velocity, f.dims);
 }
 
 #[cfg(test)]
