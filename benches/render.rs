@@ -69,8 +69,8 @@
 //! beforehand; each sample refills the buffer (untimed) and times both
 //! transforms; median of 20 (`CUMULUS_BENCH_FLOOR_REPS`). These run on one
 //! thread, as the renderer runs its FFTs. Per size, once: (d) the
-//! ray-marched reference `reference::render(&[cloud], &camera,
-//! &reference::Settings::default())` (4 steps per voxel, exact
+//! ray-marched reference `ray_march::render(&[cloud], &camera,
+//! &ray_march::Settings::default())` (4 steps per voxel, exact
 //! transmittance), one frame; (e) `vdb_render` (Debian's libopenvdb-tools):
 //! the cloud's σt written as a `density` fog volume (`vdb::write`, default
 //! options) to a temp `.vdb`, then the wall time of the whole process
@@ -124,7 +124,7 @@ use cumulus::render::camera::{self, Camera};
 use cumulus::render::cloud::Cloud;
 use cumulus::render::fourier::{self, Depth, Prepared, Settings};
 use cumulus::render::picture::{self, Frame};
-use cumulus::render::reference::{self, Occlusion};
+use cumulus::render::ray_march::{self, Occlusion};
 use cumulus::render::spectrum::{inverse_2d, smooth_size, Interpolation, Plans};
 use cumulus::scene::Scene;
 use cumulus::vdb::{self, WriteOptions};
@@ -727,7 +727,7 @@ fn frame_part(sizes: &[usize], orbit_frames: usize, floor_reps: usize, vdb_runs:
             });
         }
         let t = Instant::now();
-        let f = reference::render(std::slice::from_ref(&cloud), &cam, &reference::Settings::default());
+        let f = ray_march::render(std::slice::from_ref(&cloud), &cam, &ray_march::Settings::default());
         let reference = t.elapsed().as_secs_f64();
         sink(&f);
         if let Some(k) = &keep {
@@ -873,17 +873,17 @@ fn error_part(n: usize, t0: Instant) {
         Camera::framing(Vec3::new(0.3, 1.0, -0.2), Vec3::Z, &[cloud.bounds()], None, 256, 256, 0.0, 0.05);
     let chord = cloud.mean_chord(THRESHOLD);
     let t = Instant::now();
-    let ref_psi = reference::render(
+    let ref_psi = ray_march::render(
         std::slice::from_ref(&cloud),
         &cam,
-        &reference::Settings { steps_per_voxel: 8, occlusion: Occlusion::Psi { chords: vec![chord] } },
+        &ray_march::Settings { steps_per_voxel: 8, occlusion: Occlusion::Psi { chords: vec![chord] } },
     );
     let psi_seconds = t.elapsed().as_secs_f64();
     let t = Instant::now();
-    let ref_exact = reference::render(
+    let ref_exact = ray_march::render(
         std::slice::from_ref(&cloud),
         &cam,
-        &reference::Settings { steps_per_voxel: 8, occlusion: Occlusion::Exact },
+        &ray_march::Settings { steps_per_voxel: 8, occlusion: Occlusion::Exact },
     );
     let exact_seconds = t.elapsed().as_secs_f64();
     let psi_vs_exact = picture::difference(&ref_psi, &ref_exact).expect("same size").relative_rmse;

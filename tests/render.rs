@@ -5,7 +5,7 @@ use cumulus::render::camera::Camera;
 use cumulus::render::cloud::{Cloud, LightVolumes};
 use cumulus::render::fourier::{self, Depth, Settings};
 use cumulus::render::picture::Frame;
-use cumulus::render::reference::{self, Occlusion};
+use cumulus::render::ray_march::{self, Occlusion};
 use cumulus::render::spectrum::{Interpolation, Plans};
 use glam::Vec3;
 
@@ -82,10 +82,10 @@ fn fourier_frames_match_the_reference_with_the_same_depth_substitute() {
     let cam = camera(dir, &[&cloud], 48);
     let settings = Settings { threshold: 0.05, ..Settings::default() };
     let chord = cloud.mean_chord(settings.threshold);
-    let want = reference::render(
+    let want = ray_march::render(
         &[cloud.clone()],
         &cam,
-        &reference::Settings { steps_per_voxel: 8, occlusion: Occlusion::Psi { chords: vec![chord] } },
+        &ray_march::Settings { steps_per_voxel: 8, occlusion: Occlusion::Psi { chords: vec![chord] } },
     );
     let mut failed = Vec::new();
     // Measured (printed) with ~1.5× room. The blob's tails reach the
@@ -124,10 +124,10 @@ fn without_a_depth_substitute_the_thin_limit_equals_exact_transmittance() {
     // frame); 12: coarser (the patch is the frame's own pixels).
     for size in [40, 12] {
         let cam = camera(dir, &[&cloud], size);
-        let want = reference::render(
+        let want = ray_march::render(
             &[cloud.clone()],
             &cam,
-            &reference::Settings { steps_per_voxel: 8, ..Default::default() },
+            &ray_march::Settings { steps_per_voxel: 8, ..Default::default() },
         );
         let s = Settings {
             depth: Depth::None,
@@ -168,9 +168,9 @@ fn nearer_clouds_hide_farther_ones() {
     };
     let mut cam = camera(dir, &[&glow, &absorber], 40);
     cam.background = [0.0; 3];
-    let steps = reference::Settings { steps_per_voxel: 8, ..Default::default() };
+    let steps = ray_march::Settings { steps_per_voxel: 8, ..Default::default() };
     let front = fourier_frame(&[&glow, &absorber], &cam, &s);
-    let want = reference::render(&[glow.clone(), absorber.clone()], &cam, &steps);
+    let want = ray_march::render(&[glow.clone(), absorber.clone()], &cam, &steps);
     let alone = fourier_frame(&[&glow], &cam, &s);
     let centre = cam.width / 2 + cam.width * (cam.height / 2);
     let (f, w, a) = (front.rgb[centre][0], want.rgb[centre][0], alone.rgb[centre][0]);

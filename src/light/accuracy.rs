@@ -23,7 +23,7 @@ use glam::Vec3;
 use serde::Serialize;
 
 use super::model::{Component, Medium};
-use super::reference::{self, ReferenceSettings};
+use super::monte_carlo::{self, ReferenceSettings};
 use super::{light, Effects, Settings};
 use crate::grid::ScalarGrid;
 use crate::scene::LightMode;
@@ -152,7 +152,7 @@ pub fn run(s: &AccuracySettings) -> Result<Vec<CloudAccuracy>> {
             g: s.g,
         };
         let t = Instant::now();
-        let refs = reference::trace(
+        let refs = monte_carlo::trace(
             &medium,
             &settings.environment(),
             Component::Sun,

@@ -25,7 +25,7 @@ pub mod converged;
 pub mod fast;
 pub mod lit_grid;
 pub mod model;
-pub mod reference;
+pub mod monte_carlo;
 pub mod sh;
 pub mod sweep;
 

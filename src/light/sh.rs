@@ -267,20 +267,13 @@ pub fn convolve(coeffs: &mut [f32], zonal: &[f32]) {
 mod tests {
     use super::*;
 
-    /// SplitMix64: deterministic test inputs without a dependency.
-    struct Rng(u64);
+    /// Deterministic test inputs: cumulus's SplitMix64 with helpers.
+    struct Rng(crate::rng::SplitMix64);
 
     impl Rng {
-        fn next_u64(&mut self) -> u64 {
-            self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-            let mut z = self.0;
-            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-            z ^ (z >> 31)
-        }
         /// Uniform in [−1, 1).
         fn signed(&mut self) -> f64 {
-            (self.next_u64() >> 11) as f64 / (1u64 << 52) as f64 - 1.0
+            2.0 * self.0.next_f64() - 1.0
         }
         fn dir(&mut self) -> Vec3 {
             loop {
@@ -457,7 +450,7 @@ mod tests {
 
     #[test]
     fn matches_explicit_formulas_for_bands_0_to_2() {
-        let mut rng = Rng(1);
+        let mut rng = Rng(crate::rng::SplitMix64::new(1));
         let axes = [Vec3::X, Vec3::NEG_X, Vec3::Y, Vec3::NEG_Y, Vec3::Z, Vec3::NEG_Z];
         let dirs: Vec<Vec3> = axes.into_iter().chain((0..50).map(|_| rng.dir())).collect();
         let mut worst = 0.0f32;
@@ -509,7 +502,7 @@ mod tests {
 
     #[test]
     fn matches_textbook_formula_for_all_bands() {
-        let mut rng = Rng(2);
+        let mut rng = Rng(crate::rng::SplitMix64::new(2));
         let mut worst = 0.0f64;
         for _ in 0..40 {
             let d = rng.dir();
@@ -528,7 +521,7 @@ mod tests {
 
     #[test]
     fn projection_of_band_limited_function_is_exact() {
-        let mut rng = Rng(3);
+        let mut rng = Rng(crate::rng::SplitMix64::new(3));
         for bands in 1..=MAX_BANDS {
             let c = rng.coeffs(bands * bands);
             let q = Quadrature::exact(bands);
@@ -597,7 +590,7 @@ mod tests {
     fn projected_hg_lobe_matches_rotated_zonal() {
         // The closed-form HG lobe about a random axis, projected with a fine rule, against
         // rotate_zonal of hg_zonal: checks rotation, zonal coefficients and projection together.
-        let mut rng = Rng(5);
+        let mut rng = Rng(crate::rng::SplitMix64::new(5));
         let q = Quadrature::exact(48);
         let mut worst = 0.0f32;
         for g in [0.3f32, 0.8, -0.6] {
@@ -615,7 +608,7 @@ mod tests {
 
     #[test]
     fn rotated_zonal_lobe_is_lobe_at_rotated_direction() {
-        let mut rng = Rng(6);
+        let mut rng = Rng(crate::rng::SplitMix64::new(6));
         let mut worst = 0.0f64;
         for bands in 1..=MAX_BANDS {
             for _ in 0..20 {
@@ -634,7 +627,7 @@ mod tests {
 
     #[test]
     fn convolution_with_hg_matches_numerical_integral() {
-        let mut rng = Rng(7);
+        let mut rng = Rng(crate::rng::SplitMix64::new(7));
         let inner = Quadrature::exact(32);
         let mut worst = 0.0f32;
         for g in [0.6f32, -0.4] {
@@ -687,7 +680,7 @@ mod tests {
 
     #[test]
     fn eval_sum_and_basis_string() {
-        let mut rng = Rng(9);
+        let mut rng = Rng(crate::rng::SplitMix64::new(9));
         let c = rng.coeffs(25);
         let d = rng.dir();
         let mut y = [0.0; 25];

@@ -13,7 +13,7 @@ use super::camera::{self, Camera};
 use super::cloud::Cloud;
 use super::fourier::{self, Depth, Prepared};
 use super::picture::{self, Difference};
-use super::reference;
+use super::ray_march;
 use super::spectra_file;
 use super::spectrum::Plans;
 use crate::scene::{DepthCue, PreviewOutput, Renderer, Scene};
@@ -176,7 +176,7 @@ pub fn write_previews(
                         );
                     }
                     let t = Instant::now();
-                    let f = reference::render(clouds, &cam, &reference::Settings::default());
+                    let f = ray_march::render(clouds, &cam, &ray_march::Settings::default());
                     ref_times.push(t.elapsed().as_secs_f64());
                     f
                 }
@@ -189,7 +189,7 @@ pub fn write_previews(
     if let (true, Some(out)) = (compare_reference && !clouds.is_empty(), outputs.first()) {
         // The first frame again, ray-marched, written beside it.
         let t = Instant::now();
-        let want = reference::render(clouds, &start_cam, &reference::Settings::default());
+        let want = ray_march::render(clouds, &start_cam, &ray_march::Settings::default());
         ref_times.push(t.elapsed().as_secs_f64());
         let got = fourier::render(prepared, &start_cam, &plans);
         difference = Some(picture::difference(&got, &want)?);

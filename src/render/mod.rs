@@ -19,7 +19,7 @@ pub mod cloud;
 pub mod command;
 pub mod fourier;
 pub mod picture;
-pub mod reference;
+pub mod ray_march;
 pub mod spectra_file;
 pub mod spectrum;
 pub mod ssim;

@@ -58,6 +58,7 @@ use glam::Vec3;
 use rayon::prelude::*;
 
 use super::model::{henyey_greenstein, Component, Environment, Medium};
+use crate::rng::SplitMix64;
 
 /// Beyond this optical depth exp(−τ) is exactly 0 in f64 (and in f32), so
 /// stopping the transmittance walk there changes nothing.
@@ -253,7 +254,7 @@ impl Tracer<'_> {
     fn voxel(&self, cell: [usize; 3], views: &[Vec3], s: &ReferenceSettings) -> (VoxelReference, usize) {
         let dims = self.grid.dims;
         let linear = cell[0] as u64 + dims[0] as u64 * (cell[1] as u64 + dims[1] as u64 * cell[2] as u64);
-        let mut rng = Rng::new(s.seed, linear);
+        let mut rng = SplitMix64::for_stream(s.seed, linear);
         let (p, c) = self.grid.centre(cell);
         let sun_on = self.component == Component::Sun;
         let t_sun = if sun_on { (-self.grid.optical_depth(p, c, self.sun)).exp() as f32 } else { 0.0 };
@@ -294,11 +295,11 @@ impl Tracer<'_> {
     /// One-sample estimate of L_in,diffuse(p, w) (light arriving at p
     /// travelling along −w, sun beam excluded), and whether the event cap
     /// cut the path.
-    fn radiance(&self, mut p: [f64; 3], mut c: [i64; 3], mut w: Vec3, rng: &mut Rng) -> (f64, bool) {
+    fn radiance(&self, mut p: [f64; 3], mut c: [i64; 3], mut w: Vec3, rng: &mut SplitMix64) -> (f64, bool) {
         let sun_on = self.component == Component::Sun;
         let (mut thr, mut l, mut events) = (1.0f64, 0.0f64, 0usize);
         loop {
-            match self.grid.fly(p, c, w, -rng.uniform().ln()) {
+            match self.grid.fly(p, c, w, -rng.next_open_f64().ln()) {
                 Flight::Escaped { .. } => {
                     l += thr * self.env.background(self.component, w) as f64;
                     return (l, false);
@@ -320,7 +321,7 @@ impl Tracer<'_> {
                         return (l, false);
                     }
                     if events >= RR_START && thr < RR_THRESHOLD {
-                        if rng.uniform() * RR_THRESHOLD >= thr {
+                        if rng.next_open_f64() * RR_THRESHOLD >= thr {
                             return (l, false);
                         }
                         thr = RR_THRESHOLD;
@@ -359,36 +360,10 @@ impl Stats {
     }
 }
 
-/// SplitMix64: tiny, full-period, and good enough that per-voxel streams
-/// started from hashed (seed, index) states never visibly correlate.
-struct Rng(u64);
-
-impl Rng {
-    fn new(seed: u64, index: u64) -> Self {
-        Rng(mix(seed ^ mix(index.wrapping_add(0x632B_E59B_D9B4_E019))))
-    }
-
-    fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        mix(self.0)
-    }
-
-    /// Uniform in the open interval (0, 1): −ln u stays finite and positive.
-    fn uniform(&mut self) -> f64 {
-        ((self.next_u64() >> 11) as f64 + 0.5) * (1.0 / (1u64 << 53) as f64)
-    }
-}
-
-fn mix(mut z: u64) -> u64 {
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
-}
-
-fn sample_sphere(rng: &mut Rng) -> Vec3 {
-    let z = 1.0 - 2.0 * rng.uniform();
+fn sample_sphere(rng: &mut SplitMix64) -> Vec3 {
+    let z = 1.0 - 2.0 * rng.next_open_f64();
     let r = (1.0 - z * z).max(0.0).sqrt();
-    let phi = 2.0 * PI * rng.uniform();
+    let phi = 2.0 * PI * rng.next_open_f64();
     Vec3::new((r * phi.cos()) as f32, (r * phi.sin()) as f32, z as f32)
 }
 
@@ -403,10 +378,10 @@ fn hg_cos(g: f64, u: f64) -> f64 {
 }
 
 /// A direction whose cosine with `axis` is HG(g) distributed.
-fn sample_hg(axis: Vec3, g: f32, rng: &mut Rng) -> Vec3 {
-    let cos = hg_cos(g as f64, rng.uniform());
+fn sample_hg(axis: Vec3, g: f32, rng: &mut SplitMix64) -> Vec3 {
+    let cos = hg_cos(g as f64, rng.next_open_f64());
     let sin = (1.0 - cos * cos).max(0.0).sqrt();
-    let phi = 2.0 * PI * rng.uniform();
+    let phi = 2.0 * PI * rng.next_open_f64();
     let (t, b) = frame(axis);
     let lateral = t * (sin * phi.cos()) as f32 + b * (sin * phi.sin()) as f32;
     (axis * cos as f32 + lateral).normalize()
@@ -726,7 +701,7 @@ mod tests {
 
     #[test]
     fn hg_samples_have_mean_cosine_g() {
-        let mut rng = Rng::new(5, 0);
+        let mut rng = SplitMix64::for_stream(5, 0);
         for axis in [Vec3::Z, Vec3::NEG_Z, Vec3::new(1.0, 2.0, -3.0).normalize()] {
             let (t, b) = frame(axis);
             let dots = [t.dot(b), t.dot(axis), b.dot(axis), t.length() - 1.0, b.length() - 1.0];
