@@ -28,7 +28,6 @@ pub mod convert;
 pub mod export;
 pub mod glb;
 pub mod grid;
-pub mod info;
 pub mod light;
 pub mod output;
 pub mod pipeline;

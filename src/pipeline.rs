@@ -30,7 +30,7 @@ pub struct RunReport {
     /// One report per lit cloud.
     pub lighting: Vec<crate::light::LightReport>,
     /// The previews, when the scene asks for any.
-    pub render: Option<render::command::RenderReport>,
+    pub render: Option<render::preview::RenderReport>,
 }
 
 /// What the stages have produced so far.
@@ -136,8 +136,8 @@ pub fn run(scene: &Scene, plan: Plan) -> Result<RunReport> {
                     })
                     .collect::<Result<_>>()?;
                 let (prepared, spectra_seconds) =
-                    render::command::prepare_all(&lit, &render::command::settings(scene))?;
-                let r = render::command::write_previews(
+                    render::preview::prepare_all(&lit, &render::preview::settings(scene))?;
+                let r = render::preview::write_previews(
                     scene,
                     &lit,
                     &prepared,

@@ -1,13 +1,15 @@
 //! `cumulus light IN.vdb OUT.vdb`: lights the density grid of any `.vdb`
 //! with the scene's lighting, adjusted by the options.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
-use anyhow::{anyhow, bail, Result};
+use anyhow::{anyhow, bail, Context, Result};
 
 use super::{load_scene, print_json};
-use crate::light;
+use crate::grid::NamedGrid;
+use crate::light::{self, lit_grid, LightReport, Settings};
 use crate::scene::LightMode;
+use crate::vdb::{self, Region, WriteOptions};
 
 // Numeric options take negative values as written (`--g -0.99`).
 #[derive(clap::Args)]
@@ -76,7 +78,7 @@ pub fn run(a: &Args) -> Result<()> {
     }
     scene.validate_values().map_err(|e| anyhow!("{e:#}").context("command-line lighting options"))?;
     let settings = light::Settings::from_scene(&scene);
-    let report = light::command::light_file(&a.input, &a.output, &a.grid, &settings)?;
+    let report = light_file(&a.input, &a.output, &a.grid, &settings)?;
     if a.json {
         print_json(&report)?;
     } else {
@@ -84,4 +86,42 @@ pub fn run(a: &Args) -> Result<()> {
         println!("wrote {}", a.output.display());
     }
     Ok(())
+}
+
+/// Reads grid `grid` of `input` as σt, lights it and writes `output`: the
+/// input's density (renamed `density`), every SH grid and the metadata of
+/// both the input file and the lighting.
+fn light_file(input: &Path, output: &Path, grid: &str, settings: &Settings) -> Result<LightReport> {
+    if input == output || (output.exists() && same_file(input, output)) {
+        bail!("{}: the output would replace the input; write to another file", output.display());
+    }
+    let header = vdb::inspect(input, false)?;
+    let Some(found) = header.grids.iter().find(|g| g.name == grid) else {
+        let names: Vec<&str> = header.grids.iter().map(|g| g.name.as_str()).collect();
+        bail!("{}: no grid named '{grid}' (it has: {})", input.display(), names.join(", "));
+    };
+    if found.value_type != "float" && found.value_type != "double" {
+        bail!(
+            "{}: grid '{grid}' holds {} values; lighting needs a scalar density",
+            input.display(),
+            found.value_type
+        );
+    }
+    let density = vdb::read_scalar(input, grid, Region::Active)?;
+    let lit =
+        light::light(&density, settings).with_context(|| format!("{}: grid '{grid}'", input.display()))?;
+    let mut grids = vec![NamedGrid::fog(lit_grid::DENSITY, density.clone())];
+    grids.extend(lit_grid::LitGrids::from_lighting(&density, &lit)?.into_grids());
+    let mut metadata = header.metadata.clone();
+    metadata.retain(|k, _| !vdb::is_reserved_key(k));
+    metadata.extend(lit_grid::metadata(&lit));
+    vdb::write(output, &grids, &metadata, &WriteOptions::default())?;
+    Ok(lit.report)
+}
+
+fn same_file(a: &Path, b: &Path) -> bool {
+    match (a.canonicalize(), b.canonicalize()) {
+        (Ok(a), Ok(b)) => a == b,
+        _ => false,
+    }
 }

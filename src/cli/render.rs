@@ -1,11 +1,16 @@
 //! `cumulus render`: previews of lit `.vdb` files (or saved spectra) with
 //! the scene's camera and render settings, adjusted by the options.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
 
-use anyhow::{anyhow, bail, Result};
+use anyhow::{anyhow, bail, Context, Result};
 
 use super::{load_scene, print_json};
+use crate::render::cloud::Cloud;
+use crate::render::preview::{prepare_all, settings, write_previews, RenderReport};
+use crate::render::spectra_file;
+use crate::scene::{PreviewOutput, Renderer, Scene};
 
 #[derive(clap::Args)]
 #[command(allow_negative_numbers = true)]
@@ -87,14 +92,7 @@ pub fn run(a: Args) -> Result<()> {
         r.exposure = e;
     }
     scene.validate_values().map_err(|e| anyhow!("{e:#}").context("command-line render options"))?;
-    let request = crate::render::command::RenderRequest {
-        inputs: a.inputs,
-        output: a.output,
-        frames: a.frames,
-        save_spectra: a.save_spectra,
-        reference: a.reference,
-    };
-    let report = crate::render::command::render_files(&scene, &request)?;
+    let report = render_files(&scene, &a)?;
     if a.json {
         print_json(&report)?;
     } else {
@@ -104,4 +102,86 @@ pub fn run(a: Args) -> Result<()> {
         }
     }
     Ok(())
+}
+
+fn is_spectra(path: &Path) -> bool {
+    path.extension().is_some_and(|e| e.eq_ignore_ascii_case("cuspec"))
+}
+
+/// Loads a `.vdb` as a lit cloud, lighting it with the scene's lighting
+/// first when it has a density but no SH grids (a file from another tool).
+fn load_cloud(path: &Path, scene: &Scene) -> Result<Cloud> {
+    let info = crate::vdb::inspect(path, false)?;
+    if info.grids.iter().any(|g| crate::light::lit_grid::is_coefficient_grid(&g.name)) {
+        return Cloud::from_listed_file(path, &info);
+    }
+    let Some(d) = info.grids.iter().find(|g| g.name == "density") else {
+        let names: Vec<&str> = info.grids.iter().map(|g| g.name.as_str()).collect();
+        bail!("{}: no grid named 'density' (it has: {})", path.display(), names.join(", "));
+    };
+    if !d.is_scalar() {
+        bail!(
+            "{}: grid 'density' holds {} values; rendering needs a scalar density",
+            path.display(),
+            d.value_type
+        );
+    }
+    eprintln!("{}: no SH grids; lighting it with the scene's [lighting] first", path.display());
+    let density = crate::vdb::read_scalar(path, "density", crate::vdb::Region::Active)?;
+    if let Some(n) = density.data().iter().position(|v| !v.is_finite() || *v < 0.0) {
+        let [i, j, k] = density.coords(n);
+        bail!("{}: density is negative or not finite at voxel ({i}, {j}, {k})", path.display());
+    }
+    let lit = crate::light::light(&density, &crate::light::Settings::from_scene(scene))
+        .with_context(|| format!("lighting {}", path.display()))?;
+    let name = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    Cloud::from_lighting(&name, &density, &lit)
+}
+
+/// `cumulus render`: every input is one cloud (a lit `.vdb`, or all the
+/// clouds of a `.cuspec`), rendered together with the scene's camera.
+fn render_files(scene: &Scene, request: &Args) -> Result<RenderReport> {
+    let ext = request.output.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
+    if !matches!(ext.as_str(), "png" | "exr") {
+        bail!("{}: the output must end in .png or .exr", request.output.display());
+    }
+    if !(1..=crate::scene::MAX_FRAMES).contains(&request.frames) {
+        bail!("--frames must be 1..={}, got {}", crate::scene::MAX_FRAMES, request.frames);
+    }
+    let settings = settings(scene);
+    // Frames, reference and spectra appear together, or none of them.
+    let files = crate::output::OutputSet::begin();
+    let mut clouds = Vec::new();
+    let mut prepared = Vec::new();
+    let start = Instant::now();
+    for input in &request.inputs {
+        if is_spectra(input) {
+            prepared.extend(spectra_file::load(input)?);
+        } else {
+            clouds.push(load_cloud(input, scene)?);
+        }
+    }
+    if !clouds.is_empty() && !prepared.is_empty() && request.reference {
+        bail!("the reference needs every cloud as a .vdb; do not mix them with .cuspec inputs");
+    }
+    let (mut built, _) = prepare_all(&clouds, &settings)?;
+    prepared.append(&mut built);
+    for p in &mut prepared {
+        // A view's interpolation can change after the spectra were made.
+        p.interpolation = settings.interpolation;
+    }
+    let spectra_seconds = start.elapsed().as_secs_f64();
+    if let Some(path) = &request.save_spectra {
+        spectra_file::save(path, &prepared)?;
+    }
+    let output =
+        PreviewOutput { path: request.output.clone(), frames: request.frames, renderer: Renderer::Fourier };
+    let reference_clouds = if prepared.len() == clouds.len() { &clouds[..] } else { &[] };
+    let mut report =
+        write_previews(scene, reference_clouds, &prepared, spectra_seconds, &[output], request.reference)?;
+    if let Some(path) = &request.save_spectra {
+        report.outputs.push(path.clone());
+    }
+    files.commit()?;
+    Ok(report)
 }

@@ -120,7 +120,7 @@ pub fn write_scene<P: CloudProducts>(
     if boxes.is_empty() {
         bail!("{}: the glTF scene needs a cloud to frame; no stage produced a density", path.display());
     }
-    let camera = crate::render::command::scene_camera(scene, &boxes);
+    let camera = crate::render::preview::scene_camera(scene, &boxes);
     let mut terrains = Vec::new();
     for (cloud, s) in scene.per_cloud() {
         // The simulation's own terrain when it ran on one; loaded here only

@@ -20,7 +20,6 @@
 //! with the colours from the file's metadata: recolouring needs no relight.
 
 pub mod accuracy;
-pub mod command;
 pub mod converged;
 pub mod fast;
 pub mod lit_grid;

@@ -16,9 +16,9 @@
 
 pub mod camera;
 pub mod cloud;
-pub mod command;
 pub mod fourier;
 pub mod picture;
+pub mod preview;
 pub mod ray_march;
 pub mod spectra_file;
 pub mod spectrum;
