@@ -3,13 +3,14 @@
 //! The modules follow the pipeline of `DESIGN.md`
 //! (scene → plan → simulate → light → render → export):
 //!
-//! - [`scene`]: scene files (TOML) and the built-in default scene;
+//! - [`scene`]: scene files (TOML), their validation and the built-in default scene;
 //! - [`plan`]: which stages and effects the scene's outputs need, and why the rest are skipped;
 //! - [`pipeline`]: `cumulus run`, the planned stages in order;
 //! - [`simulate`]: the Coupled Map Lattice that grows clouds (section 4), one operator per file;
 //! - [`light`]: per-voxel incident light as spherical harmonics (section 5);
 //! - [`render`]: Fourier volume rendering (section 6; being built);
 //! - [`glb`]: the scene as glTF (camera, sun, clouds) for DCC tools;
+//! - [`gltf`]: reading glTF: axes, the node walk, and a scene's `[gltf]` shot (camera, sun);
 //! - [`grid`]: dense grids, the in-memory form of every volume;
 //! - [`vdb`]: the OpenVDB bridge, the only module touching C++ (`cpp/`); it reads
 //!   untrusted files in worker processes under resource limits;
@@ -26,6 +27,7 @@ pub mod compare;
 pub mod convert;
 pub mod formats;
 pub mod glb;
+pub mod gltf;
 pub mod grid;
 pub mod info;
 pub mod light;

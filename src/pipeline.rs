@@ -99,10 +99,9 @@ pub fn run(scene: &Scene, plan: Plan) -> Result<RunReport> {
                 }
             }
             Stage::Light => {
-                let mut settings = crate::light::Settings::from_scene(scene);
-                settings.effects = crate::light::Effects::from_list(
-                    &LightEffect::ALL.into_iter().filter(|e| plan.runs_light_effect(*e)).collect::<Vec<_>>(),
-                );
+                let settings = crate::light::Settings::from_scene_running(scene, |e: LightEffect| {
+                    plan.runs_light_effect(e)
+                });
                 for (name, products) in &mut clouds {
                     let density = products.density.as_ref().expect("the plan lights only a density");
                     let lit = crate::light::light(density, &settings).with_context(|| match name {
@@ -186,7 +185,11 @@ pub fn run(scene: &Scene, plan: Plan) -> Result<RunReport> {
                             clouds: vdbs,
                             terrains,
                             ground_albedo: scene.ground.albedo as f32,
-                            surroundings: crate::light::Settings::from_scene(scene).surroundings(),
+                            // What the light stage assumed; the scene's light when it did not run.
+                            surroundings: match clouds.iter().find_map(|(_, p)| p.lighting.as_ref()) {
+                                Some(lit) => lit.settings.surroundings(),
+                                None => crate::light::Settings::from_scene(scene).surroundings(),
+                            },
                         },
                     )?;
                     outputs.push(path);

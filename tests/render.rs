@@ -6,7 +6,8 @@ use cumulus::render::cloud::{Cloud, LightVolumes};
 use cumulus::render::fourier::{self, Depth, Settings};
 use cumulus::render::picture::Frame;
 use cumulus::render::reference::{self, Occlusion};
-use cumulus::render::spectrum::{Interpolation, Plans};
+use cumulus::render::spectrum::Plans;
+use cumulus::scene::Interpolation;
 use glam::Vec3;
 
 /// A smooth cloud: a Gaussian of σt (peak `sigma`, width² `s2` voxels²)

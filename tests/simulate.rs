@@ -122,7 +122,7 @@ fn hard_lattices_and_atmospheres_stay_finite() {
 
 #[test]
 fn coefficients_at_their_bounds_run_and_past_them_are_refused() {
-    let bound = cumulus::simulate::velocity::max_stable_pressure(0.2);
+    let bound = cumulus::scene::stability::max_stable_pressure(0.2);
     let at = small_scene("").replace("pressure = 0.1 ", &format!("pressure = {bound}"));
     let at = at
         .replace("vapor_diffusion = 0.05", "vapor_diffusion = 1.0")

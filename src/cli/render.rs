@@ -29,7 +29,7 @@ pub struct Args {
     #[arg(long)]
     view_width: Option<f64>,
     #[arg(long, value_enum)]
-    interpolation: Option<crate::render::spectrum::Interpolation>,
+    interpolation: Option<crate::scene::Interpolation>,
     /// Zero padding of the spectra: 1 or 2
     #[arg(long)]
     padding: Option<usize>,

@@ -104,7 +104,11 @@ impl Lit {
     }
 }
 
-/// Everything the light stage needs, from a scene (or the command line).
+/// Everything the light stage needs: the one form in which it reads a
+/// scene's `[lighting]`, `[sun]`, `[sky]` and `[ground]` (the scene holds
+/// them as written; [`Settings::from_scene`] and
+/// [`Settings::from_scene_running`] are the only translations), or what a
+/// caller lighting a grid without a scene sets itself.
 #[derive(Clone, Debug, Serialize)]
 pub struct Settings {
     pub effects: Effects,
@@ -135,11 +139,21 @@ fn serialize_vec3<S: serde::Serializer>(v: &Vec3, s: S) -> std::result::Result<S
 }
 
 impl Settings {
+    /// The settings for `scene`, with every effect `lighting.effects` lists.
     pub fn from_scene(scene: &Scene) -> Settings {
+        Settings::from_scene_running(scene, |_| true)
+    }
+
+    /// The settings for `scene`, with those of its effects that `runs`
+    /// keeps: in `cumulus run`, the plan's decision (an effect with nothing
+    /// to light is skipped), so that the light stage and what the export
+    /// says about its light agree.
+    pub fn from_scene_running(scene: &Scene, runs: impl Fn(LightEffect) -> bool) -> Settings {
         let lt = &scene.lighting;
         let f3 = |v: [f64; 3]| v.map(|c| c as f32);
+        let effects: Vec<LightEffect> = lt.effects.iter().copied().filter(|e| runs(*e)).collect();
         Settings {
-            effects: Effects::from_list(&lt.effects),
+            effects: Effects::from_list(&effects),
             bands: lt.bands,
             albedo: lt.albedo as f32,
             g: lt.phase_g as f32,

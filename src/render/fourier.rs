@@ -27,7 +27,8 @@ use serde::{Deserialize, Serialize};
 use super::camera::Camera;
 use super::cloud::{psi, Cloud};
 use super::picture::Frame;
-use super::spectrum::{smooth_size, Interpolation, LinearCue, Plans, Spectra, View};
+use super::spectrum::{smooth_size, LinearCue, Plans, Spectra, View};
+use crate::scene::Interpolation;
 
 /// What stands in for the transmittance to the eye inside a cloud.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]

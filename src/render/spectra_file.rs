@@ -16,9 +16,10 @@ use rustfft::num_complex::Complex32;
 use serde::{Deserialize, Serialize};
 
 use super::fourier::{Depth, Prepared};
-use super::spectrum::{Interpolation, Spectra};
+use super::spectrum::Spectra;
 use crate::grid::check_allocation;
 use crate::output::write_atomically;
+use crate::scene::Interpolation;
 
 const MAGIC: &[u8; 16] = b"CUMULUS-SPECTRA\0";
 const VERSION: u32 = 1;

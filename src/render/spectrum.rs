@@ -32,34 +32,12 @@ use glam::Vec3;
 use rayon::prelude::*;
 use rustfft::num_complex::Complex32;
 use rustfft::{Fft, FftPlanner};
-use serde::{Deserialize, Serialize};
 
 use crate::grid::check_allocation;
+use crate::scene::Interpolation;
 
-/// How a slice reads the 3D spectrum between its samples.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
-#[serde(rename_all = "snake_case")]
-pub enum Interpolation {
-    /// 1 tap: the nearest frequency sample.
-    Nearest,
-    /// 2×2×2 taps.
-    Trilinear,
-    /// 4×4×4 taps of the Catmull–Rom (Keys, a = −½) cubic.
-    Tricubic,
-}
-
+// The kernels of the scene's `render.interpolation` setting.
 impl Interpolation {
-    pub const ALL: [Interpolation; 3] =
-        [Interpolation::Nearest, Interpolation::Trilinear, Interpolation::Tricubic];
-
-    pub fn name(self) -> &'static str {
-        match self {
-            Interpolation::Nearest => "nearest",
-            Interpolation::Trilinear => "trilinear",
-            Interpolation::Tricubic => "tricubic",
-        }
-    }
-
     /// The kernel at distance `t` (in frequency samples).
     fn kernel(self, t: f64) -> f64 {
         let t = t.abs();

@@ -58,15 +58,7 @@ impl Profile {
         let (z0, z1) = (heights[0], *heights.last().expect("at least one layer"));
         let mut p = Profile { dry_offset: vec![], theta: vec![], vapor: vec![], saturation: sat };
         for &z in &heights {
-            let km = z / atm.units_per_km;
-            let inv = atm.inversion_height / atm.units_per_km;
-            let t = atm.ground_temperature
-                - if km <= inv {
-                    atm.lapse_rate * km
-                } else {
-                    atm.lapse_rate * inv + atm.inversion_lapse_rate * (km - inv)
-                };
-            let dry = atm.dry_lapse_rate * km;
+            let (t, dry) = atm.ambient(z);
             let f = if z1 > z0 { (z - z0) / (z1 - z0) } else { 0.0 };
             let rh = atm.ground_humidity + (atm.top_humidity - atm.ground_humidity) * f;
             p.dry_offset.push(dry as f32);

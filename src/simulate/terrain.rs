@@ -50,12 +50,9 @@ impl Terrain {
     /// first) with its node transforms applied; triangles, strips and fans
     /// count, points and lines do not.
     ///
-    /// Axes: glTF is right-handed with +Y up and the asset's front facing +Z
-    /// (glTF 2.0 spec, §3.4 "Coordinate System and Units"). Points map to
-    /// cumulus's Z-up world as `(x, y, z)_gltf → (x, −z, y)_world`, a +90°
-    /// rotation about x, exactly what Blender's importer does
-    /// (io_scene_gltf2 `convert_loc`, "glTF Y-Up space --> Blender Z-up
-    /// space"), so a terrain exported from Blender comes back where it was.
+    /// Axes: glTF's Y-up points map to cumulus's Z-up world as Blender's
+    /// importer maps them ([`crate::gltf`]), so a terrain exported from
+    /// Blender comes back where it was.
     ///
     /// The height of a column is that of the highest triangle a vertical
     /// line through its centre meets (overhangs and roofs win over the
@@ -261,17 +258,13 @@ type Triangle = [[f64; 3]; 3];
 
 fn mesh(path: &Path, dims: [usize; 2], voxel_size: f64, origin: [f64; 3]) -> Result<Terrain> {
     let c = Columns::new(dims, voxel_size, origin)?;
-    check_file(path)?;
-    let gltf::Gltf { document, blob } = gltf::Gltf::open(path).context("cannot read it as glTF")?;
+    let gltf::Gltf { document, blob } = crate::gltf::open(path)?;
     let buffers = gltf::import_buffers(&document, path.parent(), blob).context("cannot load its buffers")?;
-    let roots: Vec<gltf::Node> = match document.default_scene().or_else(|| document.scenes().next()) {
-        Some(scene) => scene.nodes().collect(),
-        None => bail!("has no scene, so nothing places its meshes"),
+    let Some(scene) = crate::gltf::default_scene(&document) else {
+        bail!("has no scene, so nothing places its meshes")
     };
     let mut tris = Vec::new();
-    for node in &roots {
-        triangles(node, DMat4::IDENTITY, &buffers, &mut tris, 0)?;
-    }
+    crate::gltf::walk(scene, |node, m| triangles(node, m, &buffers, &mut tris))?;
     ensure!(!tris.is_empty(), "has no triangles");
     ensure!(tris.iter().flatten().flatten().all(|x| x.is_finite()), "a vertex is not finite");
     let lowest = tris.iter().flatten().map(|p| p[2]).fold(f64::INFINITY, f64::min);
@@ -296,27 +289,20 @@ fn mesh(path: &Path, dims: [usize; 2], voxel_size: f64, origin: [f64; 3]) -> Res
     Terrain::from_heights(heights, &c)
 }
 
-/// Collects a node's and its descendants' triangles in cumulus world space.
+/// Collects a node's triangles in cumulus world space; `m` is the node's
+/// world transform (glTF space).
 fn triangles(
     node: &gltf::Node,
-    parent: DMat4,
+    m: &DMat4,
     buffers: &[gltf::buffer::Data],
     out: &mut Vec<Triangle>,
-    depth: usize,
 ) -> Result<()> {
-    // The spec forbids cycles, but a broken file must not overflow the stack.
-    ensure!(depth < 256, "its node hierarchy is deeper than 256 levels (a cycle?)");
-    let local = node.transform().matrix().map(|col| col.map(f64::from));
-    let m = parent * DMat4::from_cols_array_2d(&local);
     if let Some(mesh) = node.mesh() {
         for prim in mesh.primitives() {
             let reader = prim.reader(|b| buffers.get(b.index()).map(|d| &d.0[..]));
             let Some(positions) = reader.read_positions() else { continue };
             let pos: Vec<[f64; 3]> = positions
-                .map(|p| {
-                    let w = m.transform_point3(DVec3::from(p.map(f64::from)));
-                    [w.x, -w.z, w.y]
-                })
+                .map(|p| crate::gltf::z_up(m.transform_point3(DVec3::from(p.map(f64::from)))).to_array())
                 .collect();
             let idx: Vec<u32> = match reader.read_indices() {
                 Some(i) => i.into_u32().collect(),
@@ -349,9 +335,6 @@ fn triangles(
                 _ => {}
             }
         }
-    }
-    for child in node.children() {
-        triangles(&child, m, buffers, out, depth + 1)?;
     }
     Ok(())
 }

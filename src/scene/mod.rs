@@ -3,10 +3,25 @@
 //! A scene is TOML. Unknown keys, wrong types and out-of-range values are
 //! errors naming the key and its line. [`DEFAULT_SCENE`] is built into the
 //! binary so that `cumulus run` works with no argument.
+//!
+//! This module is the scene's data and its checks only, and imports no
+//! stage and no glTF code: the stages read their settings from it.
+//!
+//! - here: the types, their defaults, parsing ([`Scene::from_toml`]) and the
+//!   bounds every value is held to (the `MAX_*` constants);
+//! - [`validate`](Scene::validate_values): the range checks;
+//! - [`stability`]: the CML's stability bounds the checks rely on.
+//!
+//! A scene file is read by [`Scene::load`] / [`Scene::parse`], which also
+//! take a `[gltf]` shot's camera, sun and terrain; they live with the glTF
+//! reader, in [`crate::gltf::shot`].
+
+pub mod stability;
+mod validate;
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{anyhow, bail, Context, Result};
+use anyhow::{anyhow, Result};
 use serde::{Deserialize, Serialize};
 
 /// The built-in scene (`cumulus run` with no argument; `cumulus scene` prints it).
@@ -202,6 +217,24 @@ pub struct Atmosphere {
     pub units_per_km: f64,
 }
 
+impl Atmosphere {
+    /// The ambient air at world height `z`: its temperature (°C) and the
+    /// dry adiabat's cooling from the ground, Γ_d·z (K), so that its
+    /// potential temperature is their sum. The simulation's ambient profile
+    /// and the scene's validation both start from these.
+    pub fn ambient(&self, z: f64) -> (f64, f64) {
+        let km = z / self.units_per_km;
+        let inv = self.inversion_height / self.units_per_km;
+        let t = self.ground_temperature
+            - if km <= inv {
+                self.lapse_rate * km
+            } else {
+                self.lapse_rate * inv + self.inversion_lapse_rate * (km - inv)
+            };
+        (t, self.dry_lapse_rate * km)
+    }
+}
+
 impl Default for Atmosphere {
     fn default() -> Self {
         Atmosphere {
@@ -284,6 +317,19 @@ pub enum GltfPart {
     Camera,
     Sun,
     Terrain,
+}
+
+impl TerrainSettings {
+    /// The terrain at `path` with every other key at its default, as a
+    /// `[terrain]` table holding only `path` reads.
+    pub fn at(path: PathBuf) -> TerrainSettings {
+        TerrainSettings {
+            path,
+            base: 0.0,
+            scale: default_terrain_scale(),
+            elevation_gain: default_elevation_gain(),
+        }
+    }
 }
 
 fn default_terrain_scale() -> f64 {
@@ -528,7 +574,7 @@ pub struct PreviewOutput {
     pub path: PathBuf,
     /// More than 1: an orbit about the vertical axis, numbered files
     /// (`NAME_0000.png`, ...).
-    #[serde(default = "one")]
+    #[serde(default = "default_frames")]
     pub frames: usize,
     /// `fourier` (the preview) or `reference` (ray-marched, exact
     /// transmittance; slow).
@@ -536,11 +582,8 @@ pub struct PreviewOutput {
     pub renderer: Renderer,
 }
 
-fn one() -> usize {
+fn default_frames() -> usize {
     1
-}
-fn two() -> usize {
-    2
 }
 
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize, Serialize, clap::ValueEnum)]
@@ -564,15 +607,41 @@ pub enum DepthCue {
     None,
 }
 
+/// How the preview's slice reads the 3D spectrum between its samples (the
+/// kernels are in `render/spectrum.rs`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "snake_case")]
+pub enum Interpolation {
+    /// 1 tap: the nearest frequency sample.
+    Nearest,
+    /// 2×2×2 taps.
+    Trilinear,
+    /// 4×4×4 taps of the Catmull–Rom (Keys, a = −½) cubic.
+    Tricubic,
+}
+
+impl Interpolation {
+    pub const ALL: [Interpolation; 3] =
+        [Interpolation::Nearest, Interpolation::Trilinear, Interpolation::Tricubic];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Interpolation::Nearest => "nearest",
+            Interpolation::Trilinear => "trilinear",
+            Interpolation::Tricubic => "tricubic",
+        }
+    }
+}
+
 /// The Fourier preview's settings.
 #[derive(Clone, Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct Render {
     #[serde(default = "default_interpolation")]
-    pub interpolation: crate::render::spectrum::Interpolation,
+    pub interpolation: Interpolation,
     /// Zero padding of the spectra: 1 or 2 (8× the memory, and no ghosts
     /// of the cloud's periodic copies in oblique views).
-    #[serde(default = "two")]
+    #[serde(default = "default_padding")]
     pub padding: usize,
     /// Divide the volume by the interpolation kernel's roll-off first
     /// (brightens the box's border, but also the copies of the volume the
@@ -589,8 +658,11 @@ pub struct Render {
     pub exposure: f64,
 }
 
-fn default_interpolation() -> crate::render::spectrum::Interpolation {
-    crate::render::spectrum::Interpolation::Tricubic
+fn default_interpolation() -> Interpolation {
+    Interpolation::Tricubic
+}
+fn default_padding() -> usize {
+    2
 }
 fn default_cue_strength() -> f64 {
     0.5
@@ -603,7 +675,7 @@ impl Default for Render {
     fn default() -> Self {
         Render {
             interpolation: default_interpolation(),
-            padding: 2,
+            padding: default_padding(),
             premultiply: false,
             depth: DepthCue::Psi,
             cue_strength: default_cue_strength(),
@@ -619,111 +691,19 @@ pub struct ReportOutput {
 }
 
 impl Scene {
-    /// Reads and validates a scene file; relative paths in it are resolved
-    /// against the file's folder.
-    pub fn load(path: &Path) -> Result<Scene> {
-        let text =
-            std::fs::read_to_string(path).with_context(|| format!("reading scene {}", path.display()))?;
-        let base = path.parent().map(Path::to_path_buf).unwrap_or_default();
-        Scene::parse(&text, base).with_context(|| format!("scene {}", path.display()))
-    }
-
     /// The built-in scene; its outputs go to the current folder.
     pub fn default_scene() -> Scene {
-        Scene::parse(DEFAULT_SCENE, PathBuf::from(".")).expect("the built-in scene is valid")
+        Scene::from_toml(DEFAULT_SCENE, PathBuf::from(".")).expect("the built-in scene is valid")
     }
 
-    pub fn parse(text: &str, base_dir: PathBuf) -> Result<Scene> {
+    /// A scene from its TOML text, validated, with `[gltf]` not yet taken
+    /// (what [`Scene::parse`] does before it reads the glTF file).
+    pub fn from_toml(text: &str, base_dir: PathBuf) -> Result<Scene> {
         // toml's own errors already name the key, line and column.
         let mut scene: Scene = toml::from_str(text).map_err(|e| anyhow!("{e}"))?;
         scene.base_dir = base_dir;
         scene.validate().map_err(|(key, msg)| anyhow!("{}{key}: {msg}", location(text, &key)))?;
-        scene.take_from_gltf().map_err(|e| anyhow!("{}{e:#}", location(text, "gltf.path")))?;
         Ok(scene)
-    }
-
-    /// Replaces the view, sun and terrain by `[gltf]`'s (see [`GltfScene`]).
-    fn take_from_gltf(&mut self) -> Result<()> {
-        let Some(g) = &self.gltf else { return Ok(()) };
-        let path = self.resolve(&g.path);
-        let found = crate::glb::read(&path)?;
-        let has = |p: GltfPart| match p {
-            GltfPart::Camera => found.camera.is_some(),
-            GltfPart::Sun => found.sun.is_some(),
-            GltfPart::Terrain => found.meshes > 0,
-        };
-        let take = match &g.take {
-            Some(list) => {
-                if let Some(p) = list.iter().find(|p| !has(**p)) {
-                    let (part, missing) = match p {
-                        GltfPart::Camera => ("camera", "camera"),
-                        GltfPart::Sun => ("sun", "directional light"),
-                        GltfPart::Terrain => ("terrain", "mesh"),
-                    };
-                    bail!("{}: take lists \"{part}\", but the file has no {missing}", path.display());
-                }
-                list.clone()
-            }
-            None => {
-                [GltfPart::Camera, GltfPart::Sun, GltfPart::Terrain].into_iter().filter(|p| has(*p)).collect()
-            }
-        };
-        if let Some(c) = found.camera.as_ref().filter(|_| take.contains(&GltfPart::Camera)) {
-            let width = match c.projection {
-                crate::glb::Projection::Orthographic { xmag, .. } => 2.0 * xmag,
-                crate::glb::Projection::Perspective { yfov, aspect } => {
-                    let centres: Vec<glam::DVec3> = self
-                        .per_cloud()
-                        .iter()
-                        .map(|(_, s)| {
-                            let l = &s.lattice;
-                            let size = glam::DVec3::from_array(l.size.map(|n| n as f64 - 1.0));
-                            glam::DVec3::from_array(l.origin) + size * (l.voxel_size / 2.0)
-                        })
-                        .collect();
-                    let centre = centres.iter().sum::<glam::DVec3>() / centres.len() as f64;
-                    let distance = (centre - c.position).dot(c.forward);
-                    if !(distance > 0.0) {
-                        bail!(
-                            "{}: camera {:?} looks away from the clouds (their centre is {:.1} behind it)",
-                            path.display(),
-                            c.name,
-                            -distance
-                        );
-                    }
-                    let [w, h] = self.camera.image;
-                    let aspect = aspect.unwrap_or(w as f64 / h as f64);
-                    2.0 * distance * (yfov / 2.0).tan() * aspect
-                }
-            };
-            if !(width.is_finite() && width > 0.0) {
-                bail!("{}: camera {:?} gives a view {width} wide", path.display(), c.name);
-            }
-            let cam = &mut self.camera;
-            cam.width = width;
-            cam.direction = c.forward.to_array();
-            cam.up = c.up.to_array();
-            cam.centre = Some(c.position.to_array());
-        }
-        if let Some(sun) = found.sun.as_ref().filter(|_| take.contains(&GltfPart::Sun)) {
-            self.sun = Sun { direction: sun.towards.to_array(), color: sun.color, intensity: sun.irradiance };
-        }
-        if take.contains(&GltfPart::Terrain) {
-            if self.terrain.is_some() {
-                bail!(
-                    "{}: the terrain is given twice, by [terrain] and by this file's meshes; drop one (or leave \"terrain\" out of gltf.take)",
-                    path.display()
-                );
-            }
-            self.terrain = Some(TerrainSettings {
-                path: g.path.clone(),
-                base: 0.0,
-                scale: default_terrain_scale(),
-                elevation_gain: default_elevation_gain(),
-            });
-        }
-        self.gltf.as_mut().expect("checked above").take = Some(take);
-        Ok(())
     }
 
     /// One scene per cloud, each with its lattice in place of `[lattice]`,
@@ -762,299 +742,6 @@ impl Scene {
         } else {
             self.base_dir.join(path)
         }
-    }
-
-    /// The range checks of [`Scene::load`], for a scene changed after loading
-    /// (e.g. by command-line options); the error names the key.
-    pub fn validate_values(&self) -> Result<()> {
-        self.validate().map_err(|(key, msg)| anyhow!("{key}: {msg}"))
-    }
-
-    /// Range checks serde cannot express; the error names the key (dotted path).
-    ///
-    /// Every number a scene carries is bounded here, before any work: sizes
-    /// and counts that drive allocation or time have stated limits (see the
-    /// `MAX_*` constants), and every real number is finite and small enough
-    /// that it and the positions, products and f32 casts made from it stay
-    /// finite.
-    fn validate(&self) -> std::result::Result<(), (String, String)> {
-        let err = |key: &str, msg: String| Err((key.to_string(), msg));
-        let l = &self.lattice;
-        let sizes = |key: &str, size: [usize; 3]| -> std::result::Result<(), (String, String)> {
-            if size.iter().any(|&n| n == 0 || n > MAX_LATTICE_AXIS) {
-                return err(
-                    key,
-                    format!("every size must be between 1 and {MAX_LATTICE_AXIS}, got {size:?}"),
-                );
-            }
-            Ok(())
-        };
-        sizes("lattice.size", l.size)?;
-        if !(l.voxel_size.is_finite() && l.voxel_size > 0.0) {
-            return err("lattice.voxel_size", format!("must be a positive number, got {}", l.voxel_size));
-        }
-        if !(VOXEL_SIZE_RANGE.0..=VOXEL_SIZE_RANGE.1).contains(&l.voxel_size) {
-            return err(
-                "lattice.voxel_size",
-                format!(
-                    "must be between {:e} and {:e} world units, got {:e}",
-                    VOXEL_SIZE_RANGE.0, VOXEL_SIZE_RANGE.1, l.voxel_size
-                ),
-            );
-        }
-        placed("lattice.origin", l.origin, l.size, l.voxel_size)?;
-        let mut names = std::collections::BTreeSet::new();
-        for (n, c) in self.clouds.iter().enumerate() {
-            let ok = !c.name.is_empty()
-                && c.name.chars().all(|ch| ch.is_ascii_alphanumeric() || ch == '-' || ch == '_');
-            if !ok || !names.insert(c.name.as_str()) {
-                return err(
-                    &format!("clouds.{n}.name"),
-                    format!("{:?} must be unique, non-empty letters, digits, - or _", c.name),
-                );
-            }
-            if let Some(s) = c.size {
-                sizes(&format!("clouds.{n}.size"), s)?;
-            }
-            placed(&format!("clouds.{n}.origin"), c.origin, c.size.unwrap_or(l.size), l.voxel_size)?;
-        }
-        if self.clouds.len() > MAX_CLOUDS {
-            return err("clouds", format!("at most {MAX_CLOUDS} clouds, got {}", self.clouds.len()));
-        }
-        let sim = &self.simulation;
-        let unit = |key: &str, v: f64| -> std::result::Result<(), (String, String)> {
-            if (0.0..=1.0).contains(&v) {
-                Ok(())
-            } else {
-                err(key, format!("must be between 0 and 1, got {v}"))
-            }
-        };
-        // A non-negative number at most `max`.
-        let upto = |key: &str, v: f64, max: f64| -> std::result::Result<(), (String, String)> {
-            if v.is_finite() && v >= 0.0 && v <= max {
-                Ok(())
-            } else {
-                err(key, format!("must be a number between 0 and {max:e}, got {v}"))
-            }
-        };
-        let within = |key: &str, v: f64, max: f64| -> std::result::Result<(), (String, String)> {
-            if v.is_finite() && v.abs() <= max {
-                Ok(())
-            } else {
-                err(key, format!("must be a number between {:e} and {max:e}, got {v}", -max))
-            }
-        };
-        if sim.steps > MAX_STEPS {
-            return err("simulation.steps", format!("must be at most {MAX_STEPS}, got {}", sim.steps));
-        }
-        if sim.write_every > 0 && sim.steps / sim.write_every > MAX_FILES {
-            return err(
-                "simulation.write_every",
-                format!(
-                    "{} steps written every {} step(s) would write {} numbered files per output; at most {MAX_FILES}",
-                    sim.steps,
-                    sim.write_every,
-                    sim.steps / sim.write_every
-                ),
-            );
-        }
-        unit("simulation.viscosity", sim.viscosity)?;
-        unit("simulation.phase_rate", sim.phase_rate)?;
-        for (key, v) in [
-            ("simulation.vapor_diffusion", sim.vapor_diffusion),
-            ("simulation.thermal_diffusion", sim.thermal_diffusion),
-        ] {
-            if sim.substeps {
-                // One sub-step per unit of the coefficient: this bounds the time.
-                upto(key, v, MAX_SUBSTEPS as f64)?;
-            } else if !(0.0..=1.0).contains(&v) {
-                return err(key, format!("{v} is past the stability bound 1 of explicit diffusion (set simulation.substeps = true to split it into stable sub-steps)"));
-            }
-        }
-        for (key, v) in [
-            ("simulation.pressure", sim.pressure),
-            ("simulation.buoyancy", sim.buoyancy),
-            ("simulation.water_weight", sim.water_weight),
-            ("simulation.latent_heat", sim.latent_heat),
-        ] {
-            upto(key, v, MAX_COEFFICIENT)?;
-        }
-        upto("simulation.extinction", sim.extinction, MAX_EXTINCTION)?;
-        if !(sim.step_seconds.is_finite() && sim.step_seconds >= 1e-6 && sim.step_seconds <= 1e9) {
-            return err(
-                "simulation.step_seconds",
-                format!("must be between 1e-6 and 1e9, got {}", sim.step_seconds),
-            );
-        }
-        // One amplification scan decides; the bound (a bisection of 30 scans,
-        // 0.15 s unoptimised) is only worked out for the message.
-        if sim.pressure > 0.0
-            && crate::simulate::velocity::max_amplification(sim.viscosity, sim.pressure) > 1.0 + 1e-9
-        {
-            let bound = crate::simulate::velocity::max_stable_pressure(sim.viscosity);
-            {
-                return err(
-                    "simulation.pressure",
-                    format!("{} is past the stability bound {bound:.4} for viscosity = {} (von Neumann analysis of eq 2)", sim.pressure, sim.viscosity),
-                );
-            }
-        }
-        let atm = &self.atmosphere;
-        unit("atmosphere.ground_humidity", atm.ground_humidity)?;
-        unit("atmosphere.top_humidity", atm.top_humidity)?;
-        within("atmosphere.ground_temperature", atm.ground_temperature, 1e3)?;
-        within("atmosphere.lapse_rate", atm.lapse_rate, MAX_LAPSE_RATE)?;
-        within("atmosphere.inversion_lapse_rate", atm.inversion_lapse_rate, MAX_LAPSE_RATE)?;
-        within("atmosphere.dry_lapse_rate", atm.dry_lapse_rate, MAX_LAPSE_RATE)?;
-        within("atmosphere.inversion_height", atm.inversion_height, MAX_LENGTH)?;
-        if !(atm.units_per_km.is_finite() && atm.units_per_km >= 1e-6 && atm.units_per_km <= 1e12) {
-            return err(
-                "atmosphere.units_per_km",
-                format!("must be between 1e-6 and 1e12, got {}", atm.units_per_km),
-            );
-        }
-        if !(-60.0..=60.0).contains(&atm.ground_temperature) {
-            return err(
-                "atmosphere.ground_temperature",
-                format!("must be between -60 and 60 °C, got {}", atm.ground_temperature),
-            );
-        }
-        // The saturation curve A·exp(−B/(T + C)) has a pole at T = −237 °C
-        // (past it saturation overflows), and the state is f32: the ambient
-        // air must stay above −150 °C over every lattice's heights. Hot air
-        // is only unphysical, not a numerical hazard: its bound is loose.
-        for (name, s) in self.per_cloud() {
-            let l = &s.lattice;
-            let heights = [l.origin[2], l.origin[2] + l.voxel_size * (l.size[2] - 1) as f64];
-            let p = crate::simulate::atmosphere::Profile::new(atm, heights.into_iter());
-            for (z, (theta, dry)) in heights.iter().zip(p.theta.iter().zip(&p.dry_offset)) {
-                let t = theta - dry;
-                if !(t.is_finite() && (-150.0..=1e4).contains(&t) && theta.abs() <= 1e6) {
-                    let at = name.as_ref().map_or(String::new(), |n| format!(" of cloud '{n}'"));
-                    return err(
-                        "atmosphere.lapse_rate",
-                        format!(
-                            "the ambient air at height {z}{at} would be {t:.1} °C (potential temperature {theta:.1} °C); \
-                             keep it within -150..=10000 °C (atmosphere.lapse_rate, inversion_height, inversion_lapse_rate, \
-                             dry_lapse_rate and units_per_km set it)"
-                        ),
-                    );
-                }
-            }
-        }
-        let src = &self.sources;
-        if src.bubbles > MAX_BUBBLES {
-            return err("sources.bubbles", format!("must be at most {MAX_BUBBLES}, got {}", src.bubbles));
-        }
-        unit("sources.toggle", src.toggle)?;
-        upto("sources.radius", src.radius, MAX_LENGTH)?;
-        upto("sources.spread", src.spread, MAX_LENGTH)?;
-        upto("sources.heat", src.heat, MAX_SOURCE)?;
-        upto("sources.vapor", src.vapor, MAX_SOURCE)?;
-        if let Some(t) = &self.terrain {
-            within("terrain.base", t.base, MAX_LENGTH)?;
-            within("terrain.scale", t.scale, MAX_LENGTH)?;
-            within("terrain.elevation_gain", t.elevation_gain, MAX_COEFFICIENT)?;
-        }
-        let lt = &self.lighting;
-        if !(1..=8).contains(&lt.bands) {
-            return err("lighting.bands", format!("must be between 1 and 8, got {}", lt.bands));
-        }
-        if !(0.0..=1.0).contains(&lt.albedo) {
-            return err("lighting.albedo", format!("must be between 0 and 1, got {}", lt.albedo));
-        }
-        if !(lt.phase_g > -1.0 && lt.phase_g < 1.0) {
-            return err("lighting.phase_g", format!("must be strictly between -1 and 1, got {}", lt.phase_g));
-        }
-        if !(6..=4096).contains(&lt.directions) {
-            return err("lighting.directions", format!("must be between 6 and 4096, got {}", lt.directions));
-        }
-        if !(lt.tolerance >= 1e-9 && lt.tolerance < 1.0) {
-            return err(
-                "lighting.tolerance",
-                format!("must be at least 1e-9 and below 1, got {}", lt.tolerance),
-            );
-        }
-        if !(1..=MAX_ITERATIONS).contains(&lt.max_iterations) {
-            return err(
-                "lighting.max_iterations",
-                format!("must be between 1 and {MAX_ITERATIONS}, got {}", lt.max_iterations),
-            );
-        }
-        upto("lighting.threshold", lt.threshold, MAX_EXTINCTION)?;
-        if let Err(msg) = direction(self.sun.direction) {
-            return err("sun.direction", msg);
-        }
-        for (key, c) in [
-            ("sun.color", self.sun.color),
-            ("sky.zenith", self.sky.zenith),
-            ("sky.horizon", self.sky.horizon),
-            ("camera.background", self.camera.background),
-        ] {
-            if !c.iter().all(|v| v.is_finite() && *v >= 0.0 && *v <= MAX_LIGHT) {
-                return err(key, format!("colours must be between 0 and {MAX_LIGHT:e}, got {c:?}"));
-            }
-        }
-        upto("sun.intensity", self.sun.intensity, MAX_LIGHT)?;
-        if !(0.0..=1.0).contains(&self.ground.albedo) {
-            return err("ground.albedo", format!("must be between 0 and 1, got {}", self.ground.albedo));
-        }
-        let c = &self.camera;
-        if let Err(msg) = direction(c.direction) {
-            return err("camera.direction", msg);
-        }
-        if direction(c.up).is_err() || parallel(c.direction, c.up) {
-            return err(
-                "camera.up",
-                "must be a finite non-zero vector (largest component between 1e-18 and 1e18), not parallel to camera.direction".into(),
-            );
-        }
-        if c.image.iter().any(|&n| n == 0 || n > MAX_IMAGE_SIDE) {
-            return err(
-                "camera.image",
-                format!("sizes must be between 1 and {MAX_IMAGE_SIDE}, got {:?}", c.image),
-            );
-        }
-        upto("camera.width", c.width, MAX_LENGTH)?;
-        if let Some(centre) = c.centre {
-            if !centre.iter().all(|v| v.is_finite() && v.abs() <= MAX_LENGTH) {
-                return err(
-                    "camera.centre",
-                    format!("must be finite, within ±{MAX_LENGTH:e}, got {centre:?}"),
-                );
-            }
-        }
-        for (n, out) in self.output.vdb.iter().enumerate() {
-            if out.grids.is_empty() {
-                return err(&format!("output.vdb.{n}.grids"), "lists no grid".into());
-            }
-        }
-        for (n, out) in self.output.preview.iter().enumerate() {
-            let ext = out.path.extension().and_then(|e| e.to_str()).unwrap_or("");
-            if !matches!(ext, "png" | "exr") {
-                return err(
-                    &format!("output.preview.{n}.path"),
-                    format!("must end in .png or .exr, got {:?}", out.path),
-                );
-            }
-            if !(1..=MAX_FRAMES).contains(&out.frames) {
-                return err(
-                    &format!("output.preview.{n}.frames"),
-                    format!("must be between 1 and {MAX_FRAMES}, got {}", out.frames),
-                );
-            }
-        }
-        let r = &self.render;
-        if !(1..=2).contains(&r.padding) {
-            return err("render.padding", format!("must be 1 or 2, got {}", r.padding));
-        }
-        if !(0.0..=1.0).contains(&r.cue_strength) {
-            return err("render.cue_strength", format!("must be within 0..=1, got {}", r.cue_strength));
-        }
-        if !(r.exposure.is_finite() && r.exposure >= 1e-9 && r.exposure <= 1e9) {
-            return err("render.exposure", format!("must be between 1e-9 and 1e9, got {}", r.exposure));
-        }
-        Ok(())
     }
 }
 
@@ -1097,56 +784,10 @@ pub const MAX_LIGHT: f64 = 1e9;
 /// |lapse rate| in K per km.
 pub const MAX_LAPSE_RATE: f64 = 100.0;
 
-/// A lattice placed at `origin` must keep every voxel centre representable:
-/// its far corner within [`MAX_VOXELS_FROM_ZERO`] voxels of world 0.
-fn placed(
-    key: &str,
-    origin: [f64; 3],
-    size: [usize; 3],
-    voxel_size: f64,
-) -> std::result::Result<(), (String, String)> {
-    if !origin.iter().all(|v| v.is_finite()) {
-        return Err((key.into(), format!("must be finite, got {origin:?}")));
-    }
-    let far = (0..3).map(|a| origin[a].abs() + voxel_size * (size[a] - 1) as f64).fold(0.0, f64::max);
-    if far > MAX_VOXELS_FROM_ZERO * voxel_size {
-        return Err((
-            key.into(),
-            format!(
-                "{origin:?} puts the lattice {:.3e} voxels from world 0; at most {MAX_VOXELS_FROM_ZERO:e} (f32 positions must still tell its voxels apart): move the origin closer or use larger voxels",
-                far / voxel_size
-            ),
-        ));
-    }
-    Ok(())
-}
-
-/// A direction whose f32 form can be normalised: finite, non-zero, its
-/// largest component within 1e-18..=1e18 (squares stay within f32).
-fn direction(v: [f64; 3]) -> std::result::Result<(), String> {
-    let largest = v.iter().fold(0.0f64, |m, x| m.max(x.abs()));
-    if nonzero_finite(v) && (1e-18..=1e18).contains(&largest) {
-        Ok(())
-    } else {
-        Err(format!(
-            "must be a finite, non-zero vector with its largest component between 1e-18 and 1e18, got {v:?}"
-        ))
-    }
-}
-
-fn nonzero_finite(v: [f64; 3]) -> bool {
-    v.iter().all(|x| x.is_finite()) && v.iter().any(|x| *x != 0.0)
-}
-
-fn parallel(a: [f64; 3], b: [f64; 3]) -> bool {
-    let c = [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]];
-    let n = |v: [f64; 3]| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
-    n(c) <= 1e-9 * n(a) * n(b)
-}
-
 /// "line N, key K: " for a dotted key path (numbers index arrays of
-/// tables), found through toml_edit's spans.
-fn location(text: &str, key: &str) -> String {
+/// tables), found through toml_edit's spans: the prefix of an error about
+/// that key of the scene's `text`.
+pub fn location(text: &str, key: &str) -> String {
     use toml_edit::{Item, Table};
     enum Node<'a> {
         Item(&'a Item),
