@@ -15,8 +15,8 @@
 //!   transform (its ancestors' local transforms times its own, in glTF
 //!   space).
 //!
-//! The `.glb` that `cumulus run` writes is the writer's business
-//! ([`crate::glb`]); it maps axes the other way.
+//! The `.glb` that `cumulus run` writes is the export's (`glb.rs`), which
+//! maps axes the other way.
 
 pub mod shot;
 

@@ -12,9 +12,9 @@
 //! - [`validate`](Scene::validate_values): the range checks;
 //! - [`stability`]: the CML's stability bounds the checks rely on.
 //!
-//! A scene file is read by [`Scene::load`] / [`Scene::parse`], which also
-//! take a `[gltf]` shot's camera, sun and terrain; they live with the glTF
-//! reader, in [`crate::gltf::shot`].
+//! A scene file is read by `Scene::load` / `Scene::parse`, which also take
+//! a `[gltf]` shot's camera, sun and terrain; they live with the glTF
+//! reader, in `gltf/shot.rs`.
 
 pub mod stability;
 mod validate;
@@ -25,7 +25,7 @@ use anyhow::{anyhow, Result};
 use serde::{Deserialize, Serialize};
 
 /// The built-in scene (`cumulus run` with no argument; `cumulus scene` prints it).
-pub const DEFAULT_SCENE: &str = include_str!("default_scene.toml");
+pub const DEFAULT_SCENE: &str = include_str!("../default_scene.toml");
 
 #[derive(Clone, Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
