@@ -4,12 +4,13 @@
 //! through here: the shot a scene file takes its camera and sun from
 //! ([`shot`]) and the terrain mesh (`simulate/terrain.rs`).
 //!
-//! - **Axes.** glTF is right-handed with +Y up and the asset's front facing
-//!   +Z (glTF 2.0 spec, §3.4 "Coordinate System and Units"); cumulus is
-//!   Z-up. [`z_up`] maps `(x, y, z)_gltf → (x, −z, y)_world`, a +90°
-//!   rotation about x, exactly what Blender's importer does (io_scene_gltf2
-//!   `convert_loc`, "glTF Y-Up space --> Blender Z-up space"), so what was
-//!   exported from Blender comes back where it was.
+//! - **Axes** (docs/conventions.md, Axes and units). glTF is right-handed
+//!   with +Y up and the asset's front facing +Z (glTF 2.0 spec, §3.4
+//!   "Coordinate System and Units"); cumulus is Z-up. [`z_up`] maps
+//!   `(x, y, z)_gltf → (x, −z, y)_world`, a +90° rotation about x, exactly
+//!   what Blender's importer does (io_scene_gltf2 `convert_loc`, "glTF Y-Up
+//!   space --> Blender Z-up space"), so what was exported from Blender comes
+//!   back where it was; [`y_up`] is its inverse, for writing.
 //! - **Nodes.** [`walk`] visits the nodes of a scene depth first, a parent
 //!   before its children and children in their order, each with its world
 //!   transform (its ancestors' local transforms times its own, in glTF
@@ -23,7 +24,7 @@ pub mod shot;
 use std::path::Path;
 
 use anyhow::{anyhow, ensure, Context, Result};
-use glam::{DMat4, DVec3};
+use glam::{DMat4, DVec3, Vec3};
 
 /// Lumens per watt in glTF's photometric units (and Blender's importer):
 /// a directional light's lux ÷ this is its irradiance.
@@ -36,6 +37,12 @@ const MAX_DEPTH: usize = 256;
 /// A vector or point of glTF space (Y-up) in cumulus's world (Z-up).
 pub fn z_up(v: DVec3) -> DVec3 {
     DVec3::new(v.x, -v.z, v.y)
+}
+
+/// A vector or point of cumulus's world (Z-up) in glTF space (Y-up), in
+/// the f32 a `.glb` stores: the inverse of [`z_up`].
+pub fn y_up(v: Vec3) -> Vec3 {
+    Vec3::new(v.x, v.z, -v.y)
 }
 
 /// Opens a `.gltf` or `.glb`; a missing file or a folder is named as such
@@ -86,6 +93,10 @@ mod tests {
         // A rotation: lengths and handedness are kept.
         let (a, b) = (DVec3::new(1.0, 2.0, 3.0), DVec3::new(-4.0, 0.5, 2.0));
         assert!((z_up(a).cross(z_up(b)) - z_up(a.cross(b))).length() < 1e-12);
+        // Writing and reading back is the identity.
+        for v in [Vec3::X, Vec3::Y, Vec3::Z, Vec3::new(0.3, -2.0, 7.5)] {
+            assert_eq!(z_up(y_up(v).as_dvec3()).as_vec3(), v);
+        }
     }
 
     #[test]

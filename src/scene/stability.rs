@@ -1,12 +1,12 @@
 //! The stability bound of the velocity operator (eq 2, `simulate/velocity.rs`),
 //! by von Neumann analysis: [`max_amplification`] is the largest |eigenvalue|
 //! of the 3×3 amplification matrix of one step over all wave numbers, and
-//! must not exceed 1.
+//! must not exceed 1 (docs/conventions.md, Stability of the lattice).
 //!
 //! Pure formulas of the coefficients, here so that the scene's validation
 //! and the simulation use the same ones without the scene importing the
-//! simulation. The symbol mirrors the stencil of `simulate/velocity.rs`:
-//! a change to one is a change to the other.
+//! simulation. The symbol mirrors the stencil of `simulate/velocity.rs`: a
+//! change to one is a change to the other.
 
 /// Largest |eigenvalue| of the amplification matrix of one step, over a
 /// 33³ grid of wave numbers in [−π, π]³ (including 0 and ±π).
