@@ -14,8 +14,9 @@
 //!   once and reads every volume's value from one run of memory — the
 //!   slice's cost is taps × volumes, laid out for the cache.
 //! - **Premultiplication.** Interpolating in frequency multiplies the
-//!   periodic volume by the kernel's transform K̂ (DESIGN.md): the border of
-//!   an unpadded volume darkens to sinc²(½) ≈ 0.405 with trilinear taps.
+//!   periodic volume by the kernel's transform K̂ (docs/conventions.md,
+//!   Fourier preview): the border of an unpadded volume darkens to
+//!   sinc²(½) ≈ 0.405 with trilinear taps.
 //!   Dividing the volume by K̂ before the FFT cancels that for one kernel.
 //! - **Band limit.** Frequencies outside the box's Nyquist cube are zero:
 //!   the image is the projection of the band-limited volume, and a slice
