@@ -185,11 +185,11 @@ pub fn run(scene: &Scene, plan: Plan) -> Result<RunReport> {
                             clouds: vdbs,
                             terrains,
                             ground_albedo: scene.ground.albedo as f32,
-                            // What the light stage assumed; the scene's light when it did not run.
-                            surroundings: match clouds.iter().find_map(|(_, p)| p.lighting.as_ref()) {
-                                Some(lit) => lit.settings.surroundings(),
-                                None => crate::light::Settings::from_scene(scene).surroundings(),
-                            },
+                            // Every effect the scene lists, not only those the plan runs: without
+                            // a light stage it runs none, and it drops the ground when neither a
+                            // direct sun nor a sky shines, though the light model still lights the
+                            // ground by the sun (`Settings::components`). Kept: the .glb is as before.
+                            surroundings: crate::light::Settings::from_scene(scene).surroundings(),
                         },
                     )?;
                     outputs.push(path);

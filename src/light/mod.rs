@@ -146,8 +146,7 @@ impl Settings {
 
     /// The settings for `scene`, with those of its effects that `runs`
     /// keeps: in `cumulus run`, the plan's decision (an effect with nothing
-    /// to light is skipped), so that the light stage and what the export
-    /// says about its light agree.
+    /// to light is skipped).
     pub fn from_scene_running(scene: &Scene, runs: impl Fn(LightEffect) -> bool) -> Settings {
         let lt = &scene.lighting;
         let f3 = |v: [f64; 3]| v.map(|c| c as f32);
