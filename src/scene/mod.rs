@@ -369,6 +369,9 @@ impl LightEffect {
     }
 }
 
+/// `[lighting]` as the file says it. The light stage reads it, with
+/// `[sun]`, `[sky]` and `[ground]`, only through `light::Settings`, whose
+/// `from_scene` is the one translation.
 #[derive(Clone, Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct Lighting {
