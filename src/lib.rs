@@ -3,13 +3,13 @@
 //! The modules follow the pipeline of `DESIGN.md`
 //! (scene → plan → simulate → light → render → export):
 //!
-//! - [`scene`]: scene files (TOML) and the built-in default scene;
+//! - [`scene`]: scene files (TOML), their validation and the built-in default scene;
 //! - [`plan`]: which stages and effects the scene's outputs need, and why the rest are skipped;
 //! - [`pipeline`]: `cumulus run`, the planned stages in order;
 //! - [`simulate`]: the Coupled Map Lattice that grows clouds (section 4), one operator per file;
 //! - [`light`]: per-voxel incident light as spherical harmonics (section 5);
 //! - [`render`]: Fourier volume rendering (section 6; being built);
-//! - [`glb`]: reading glTF scenes (a shot's camera and sun) for a scene's `[gltf]`;
+//! - [`gltf`]: reading glTF: axes, the node walk, and a scene's `[gltf]` shot (camera, sun);
 //! - [`grid`]: dense grids, the in-memory form of every volume, and named grids with metadata;
 //! - [`vdb`]: the OpenVDB bridge, the only module touching C++ (`cpp/`); it reads
 //!   untrusted files in worker processes under resource limits;
@@ -17,7 +17,6 @@
 //!   scene, and raw f32 (with a sidecar) and NumPy `.npy` for `cumulus convert`;
 //! - [`compare`]: `cumulus compare`, the preview beside Cycles renders of the same scene;
 //! - [`convert`]: `cumulus convert`, between `.vdb`, raw and `.npy`;
-//! - [`info`]: `cumulus info`, what a `.vdb` file holds;
 //! - [`rng`]: the one seeded random generator (SplitMix64);
 //! - [`output`]: atomic writes, a run's files committed together, stale temporaries swept;
 //! - [`progress`]: progress bars, on terminals only.
@@ -26,7 +25,7 @@ pub mod cli;
 pub mod compare;
 pub mod convert;
 pub mod export;
-pub mod glb;
+pub mod gltf;
 pub mod grid;
 pub mod light;
 pub mod output;

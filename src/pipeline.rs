@@ -109,10 +109,9 @@ pub fn run(scene: &Scene, plan: Plan) -> Result<RunReport> {
                 }
             }
             Stage::Light => {
-                let mut settings = crate::light::Settings::from_scene(scene);
-                settings.effects = crate::light::Effects::from_list(
-                    &LightEffect::ALL.into_iter().filter(|e| plan.runs_light_effect(*e)).collect::<Vec<_>>(),
-                );
+                let settings = crate::light::Settings::from_scene_running(scene, |e: LightEffect| {
+                    plan.runs_light_effect(e)
+                });
                 for (name, products) in &mut clouds {
                     let density = products.density.as_ref().expect("the plan lights only a density");
                     let lit = crate::light::light(density, &settings).with_context(|| match name {

@@ -25,7 +25,7 @@
 //!   and ground radiance the light stage assumed and the preview's
 //!   background, which the Blender script builds as the world.
 //!
-//! [`crate::glb::read`] goes the other way: the camera and sun of any glTF
+//! [`crate::gltf::shot::read`] goes the other way: the camera and sun of any glTF
 //! scene (a shot exported from Blender, or this file) for a scene's `[gltf]`.
 
 use std::path::{Path, PathBuf};
@@ -35,22 +35,18 @@ use glam::{Mat3, Quat, Vec3};
 use serde_json::{json, Value};
 
 use super::CloudProducts;
-use crate::glb::LUMENS_PER_WATT;
+use crate::gltf::{y_up, LUMENS_PER_WATT};
 use crate::grid::ScalarGrid;
 use crate::light::Surroundings;
 use crate::render::camera::Camera;
 use crate::scene::Scene;
 use crate::simulate::terrain::Terrain;
 
-fn to_gltf(v: Vec3) -> Vec3 {
-    Vec3::new(v.x, v.z, -v.y)
-}
-
 /// The rotation (glTF space) that turns a camera's or light's local −Z to
 /// `forward` and +Y as near `up` as it allows.
 fn orientation(forward: Vec3, up: Vec3) -> [f32; 4] {
-    let f = to_gltf(forward).normalize();
-    let right = f.cross(to_gltf(up)).normalize();
+    let f = y_up(forward).normalize();
+    let right = f.cross(y_up(up)).normalize();
     let right = if right.is_finite() { right } else { f.any_orthonormal_vector() };
     let up = right.cross(f);
     Quat::from_mat3(&Mat3::from_cols(right, up, -f)).normalize().to_array()
@@ -200,7 +196,7 @@ fn terrain_mesh(
         .map(|n| {
             let (i, j) = ((n % nx) as f64, (n / nx) as f64);
             let world = Vec3::new((o[0] + h * i) as f32, (o[1] + h * j) as f32, t.terrain.heights[n]);
-            to_gltf(world)
+            y_up(world)
         })
         .collect();
     let (lo, hi) = points
@@ -208,7 +204,7 @@ fn terrain_mesh(
         .fold((Vec3::splat(f32::MAX), Vec3::splat(f32::MIN)), |(a, b), p| (a.min(*p), b.max(*p)));
     let bytes = |v: &mut dyn Iterator<Item = f32>| v.flat_map(f32::to_le_bytes).collect::<Vec<u8>>();
     let position = bytes(&mut points.iter().flat_map(|p| p.to_array()));
-    let normal = bytes(&mut t.terrain.normals.iter().flat_map(|n| to_gltf(Vec3::from_array(*n)).to_array()));
+    let normal = bytes(&mut t.terrain.normals.iter().flat_map(|n| y_up(Vec3::from_array(*n)).to_array()));
     let mut index = Vec::with_capacity((nx - 1) * (ny - 1) * 24);
     for j in 0..ny - 1 {
         for i in 0..nx - 1 {
@@ -247,7 +243,7 @@ pub fn document(s: &SceneGlb, base: &Path) -> (Value, Vec<u8>) {
     let half = [cam.width as f32 * cam.pixel / 2.0, cam.height as f32 * cam.pixel / 2.0];
     // Far enough back that the whole view is in front of the camera.
     let back = (half[0].max(half[1]) * 4.0).max(1.0);
-    let position = to_gltf(cam.centre - cam.direction * back);
+    let position = y_up(cam.centre - cam.direction * back);
     let mut nodes = vec![
         json!({
             "name": "cumulus camera",
@@ -265,7 +261,7 @@ pub fn document(s: &SceneGlb, base: &Path) -> (Value, Vec<u8>) {
         let rel = c.vdb.strip_prefix(base).unwrap_or(&c.vdb);
         nodes.push(json!({
             "name": c.name,
-            "translation": to_gltf(Vec3::from_array(c.origin.map(|x| x as f32))).to_array(),
+            "translation": y_up(Vec3::from_array(c.origin.map(|x| x as f32))).to_array(),
             "scale": Vec3::splat(c.voxel_size as f32).to_array(),
             "extras": {"cumulus_vdb": rel.to_string_lossy()},
         }));
@@ -353,7 +349,7 @@ pub fn write(path: &Path, s: &SceneGlb) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::glb::{read, Projection};
+    use crate::gltf::shot::{read, Projection};
     use glam::DVec3;
 
     #[test]
@@ -386,22 +382,22 @@ mod tests {
         let node = g.nodes().find(|n| n.camera().is_some()).unwrap();
         let (t, r, _) = node.transform().decomposed();
         let forward = Quat::from_array(r) * Vec3::NEG_Z;
-        assert!((forward - to_gltf(cam.direction)).length() < 1e-5, "{forward}");
+        assert!((forward - y_up(cam.direction)).length() < 1e-5, "{forward}");
         let up = Quat::from_array(r) * Vec3::Y;
-        assert!((up - to_gltf(cam.up)).length() < 1e-5);
+        assert!((up - y_up(cam.up)).length() < 1e-5);
         // The image centre is straight ahead of the camera.
-        let to_centre = to_gltf(cam.centre) - Vec3::from_array(t);
+        let to_centre = y_up(cam.centre) - Vec3::from_array(t);
         assert!(to_centre.normalize().dot(forward) > 0.99999);
         let sun = g.nodes().find(|n| n.name() == Some("cumulus sun")).unwrap();
         let travel = Quat::from_array(sun.transform().decomposed().1) * Vec3::NEG_Z;
-        assert!((travel + to_gltf(s.sun_direction.normalize())).length() < 1e-5);
+        assert!((travel + y_up(s.sun_direction.normalize())).length() < 1e-5);
         let cloud = g.nodes().find(|n| n.name() == Some("a")).unwrap();
         assert_eq!(cloud.extras().as_ref().unwrap().get(), r#"{"cumulus_vdb":"/x/a.vdb"}"#);
         // The node maps index (i, j, k) to the world point origin + h·(i, j, k).
         let m = glam::Mat4::from_cols_array_2d(&cloud.transform().matrix());
         for ijk in [Vec3::ZERO, Vec3::X, Vec3::Y, Vec3::Z, Vec3::new(3.0, -2.0, 5.0)] {
-            let want = to_gltf(Vec3::new(100.0, -200.0, 25.0) + 50.0 * ijk);
-            assert!((m.transform_point3(to_gltf(ijk)) - want).length() < 1e-3, "index {ijk}");
+            let want = y_up(Vec3::new(100.0, -200.0, 25.0) + 50.0 * ijk);
+            assert!((m.transform_point3(y_up(ijk)) - want).length() < 1e-3, "index {ijk}");
         }
     }
 
