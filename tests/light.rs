@@ -5,7 +5,7 @@
 use cumulus::grid::ScalarGrid;
 use cumulus::light::accuracy::{self, AccuracySettings};
 use cumulus::light::model::Component;
-use cumulus::light::{self, sh, Effects, Lighting, Settings};
+use cumulus::light::{self, sh, Effects, IncidentLight, Settings};
 use cumulus::scene::LightMode;
 use glam::Vec3;
 
@@ -36,7 +36,7 @@ fn grid(dims: [usize; 3], f: impl Fn(usize, usize, usize) -> f32) -> ScalarGrid 
     ScalarGrid::from_vec(dims, 1.0, [0.0; 3], data).unwrap()
 }
 
-fn component(l: &Lighting, c: Component) -> &light::Lit {
+fn component(l: &IncidentLight, c: Component) -> &light::Lit {
     &l.components.iter().find(|(k, _)| *k == c).expect("component was lit").1
 }
 

@@ -37,7 +37,7 @@ use anyhow::{bail, ensure, Context, Result};
 use glam::Vec3;
 
 use super::model::{self, Component};
-use super::{sh, Lighting};
+use super::{sh, IncidentLight};
 use crate::grid::ScalarGrid;
 use crate::grid::{GridData, Meta, Metadata, NamedGrid};
 
@@ -176,7 +176,7 @@ fn sun_direction(v: [f32; 3], source: &str) -> Result<Vec3> {
 
 impl LitGrids {
     /// The light stage's result on `density`'s lattice, as it is written.
-    pub fn from_lighting(density: &ScalarGrid, lighting: &Lighting) -> Result<LitGrids> {
+    pub fn from_lighting(density: &ScalarGrid, lighting: &IncidentLight) -> Result<LitGrids> {
         let s = &lighting.settings;
         let k_count = sh::coefficient_count(s.bands);
         let cells = density.data().len();
@@ -354,7 +354,7 @@ fn vec3(meta: &Metadata, key: &str, file: &str) -> Result<[f32; 3]> {
 }
 
 /// The file metadata describing the light stage's grids and how they were made.
-pub fn metadata(lighting: &Lighting) -> Metadata {
+pub fn metadata(lighting: &IncidentLight) -> Metadata {
     let s = &lighting.settings;
     let r = &lighting.report;
     let mut m = Metadata::new();

@@ -284,14 +284,14 @@ impl LightReport {
 }
 
 /// The light stage's result: one [`Lit`] per component.
-pub struct Lighting {
+pub struct IncidentLight {
     pub components: Vec<(Component, Lit)>,
     pub report: LightReport,
     pub settings: Settings,
 }
 
 /// Lights `density` (σt in 1/world-unit).
-pub fn light(density: &ScalarGrid, settings: &Settings) -> Result<Lighting> {
+pub fn light(density: &ScalarGrid, settings: &Settings) -> Result<IncidentLight> {
     ensure!((1..=sh::MAX_BANDS).contains(&settings.bands), "SH bands must be 1..=8, got {}", settings.bands);
     if let Some(n) = density.data().iter().position(|v| !(v.is_finite() && *v >= 0.0)) {
         let [i, j, k] = density.coords(n);
@@ -394,7 +394,7 @@ pub fn light(density: &ScalarGrid, settings: &Settings) -> Result<Lighting> {
         components: reports,
         worst_negative_lobe,
     };
-    Ok(Lighting { components, report, settings: settings.clone() })
+    Ok(IncidentLight { components, report, settings: settings.clone() })
 }
 
 /// The box of voxels with cloud, grown by one voxel of clear air and
@@ -492,7 +492,7 @@ fn worst_negative_lobe(lit: &Lit, cells: &[usize], g: f32) -> f32 {
         .reduce(|| 0.0, f32::min)
 }
 
-impl Lighting {
+impl IncidentLight {
     /// The SH grids of every component as they are written
     /// ([`lit_grid::LitGrids::into_grids`]).
     pub fn grids(&self, density: &ScalarGrid) -> Result<Vec<NamedGrid>> {

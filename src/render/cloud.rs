@@ -19,7 +19,7 @@ use glam::Vec3;
 use crate::grid::{GridData, Metadata, NamedGrid, ScalarGrid};
 use crate::light::lit_grid::{self, LitGrids, Scattered};
 pub use crate::light::lit_grid::{DirectSun, LightVolumes};
-use crate::light::Lighting;
+use crate::light::IncidentLight;
 use crate::vdb::{self, Region};
 
 #[derive(Clone, Debug)]
@@ -60,7 +60,7 @@ impl Cloud {
     }
 
     /// The cloud just lit by the light stage.
-    pub fn from_lighting(name: &str, density: &ScalarGrid, lighting: &Lighting) -> Result<Cloud> {
+    pub fn from_lighting(name: &str, density: &ScalarGrid, lighting: &IncidentLight) -> Result<Cloud> {
         Ok(Cloud::from_lit(name, density.clone(), LitGrids::from_lighting(density, lighting)?))
     }
 

@@ -35,7 +35,7 @@ pub struct Scene {
     /// Read the cloud from a `.vdb` instead of simulating it.
     pub input: Option<Input>,
     #[serde(default)]
-    pub simulation: Simulation,
+    pub simulation: SimulationSettings,
     #[serde(default)]
     pub atmosphere: Atmosphere,
     #[serde(default)]
@@ -49,7 +49,7 @@ pub struct Scene {
     /// overrides) placed in world space, simulated alone, written to its own
     /// files (`NAME.vdb` → `NAME_<cloud>.vdb`). Empty: one cloud, `[lattice]`.
     #[serde(default)]
-    pub clouds: Vec<Cloud>,
+    pub clouds: Vec<CloudPlacement>,
     #[serde(default)]
     pub lighting: Lighting,
     #[serde(default)]
@@ -59,7 +59,7 @@ pub struct Scene {
     #[serde(default)]
     pub ground: Ground,
     #[serde(default)]
-    pub camera: Camera,
+    pub camera: CameraSettings,
     #[serde(default)]
     pub render: Render,
     #[serde(default)]
@@ -85,7 +85,7 @@ pub struct Lattice {
 
 #[derive(Clone, Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
-pub struct Cloud {
+pub struct CloudPlacement {
     /// Used in file names: letters, digits, `-` and `_`.
     pub name: String,
     /// World position of the centre of this cloud's cell (0, 0, 0).
@@ -126,7 +126,7 @@ pub enum SimEffect {
 /// the scene is read.
 #[derive(Clone, Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields, default)]
-pub struct Simulation {
+pub struct SimulationSettings {
     pub steps: usize,
     pub effects: Vec<SimEffect>,
     /// Seconds one step stands for (only to write velocity in world units per second).
@@ -156,9 +156,9 @@ pub struct Simulation {
     pub write_every: usize,
 }
 
-impl Default for Simulation {
+impl Default for SimulationSettings {
     fn default() -> Self {
-        Simulation {
+        SimulationSettings {
             steps: 0,
             effects: Vec::new(),
             step_seconds: 5.0,
@@ -476,7 +476,7 @@ impl Default for Ground {
 
 #[derive(Clone, Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
-pub struct Camera {
+pub struct CameraSettings {
     /// Direction the camera looks along (parallel projection).
     pub direction: [f64; 3],
     pub up: [f64; 3],
@@ -494,9 +494,9 @@ pub struct Camera {
     pub background: [f64; 3],
 }
 
-impl Default for Camera {
+impl Default for CameraSettings {
     fn default() -> Self {
-        Camera {
+        CameraSettings {
             direction: [0.0, 1.0, 0.0],
             up: [0.0, 0.0, 1.0],
             image: [256, 256],

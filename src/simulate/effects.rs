@@ -10,13 +10,13 @@
 //! A new effect is its operator file (the operator and a
 //! `step(&mut Fields)`) plus one entry here; the scene only adds its name to
 //! `scene::SimEffect` (the words a scene file may use) and a field to
-//! `scene::Simulation` for each new coefficient, with its bound. The order
+//! `scene::SimulationSettings` for each new coefficient, with its bound. The order
 //! (and so [`SimEffect::ALL`]) is this list's, not the enum's.
 
 use super::diffusion::substeps;
 use super::state::Fields;
 use super::{advection, buoyancy, diffusion, phase, velocity};
-use crate::scene::{SimEffect, Simulation as Settings};
+use crate::scene::{SimEffect, SimulationSettings as Settings};
 
 /// A variable of the lattice's state, for the plan's dependency analysis.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]

@@ -40,7 +40,7 @@ use crate::grid::{check_allocation, Grid, ScalarGrid, VectorGrid};
 use crate::scene::{Scene, SimEffect};
 use atmosphere::Profile;
 use effects::REGISTRY;
-use sources::Ground;
+use sources::GroundSources;
 pub use state::State;
 
 /// How often and how long one effect ran.
@@ -78,10 +78,10 @@ pub struct Simulation {
     scratch_velocity: Vec<[f32; 3]>,
     scratch_scalar: Vec<f32>,
     pub profile: Profile,
-    ground: Ground,
+    ground: GroundSources,
     /// The selected effects' slots in the registry, in run order.
     selected: Vec<usize>,
-    settings: crate::scene::Simulation,
+    settings: crate::scene::SimulationSettings,
     /// Runs and time of every registered effect, by slot.
     timers: Vec<(u64, Duration)>,
     sources_time: Duration,
@@ -128,7 +128,7 @@ impl Simulation {
             scratch_velocity: vec![[0.0; 3]; cells],
             scratch_scalar: vec![0.0; cells],
             state,
-            ground: Ground::new(&scene.sources, l.size, l.voxel_size, l.seed, heat_map.as_ref()),
+            ground: GroundSources::new(&scene.sources, l.size, l.voxel_size, l.seed, heat_map.as_ref()),
             profile,
             selected: (0..REGISTRY.len()).filter(|&n| effects.contains(&REGISTRY[n].id)).collect(),
             settings: scene.simulation.clone(),

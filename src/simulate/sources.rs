@@ -18,7 +18,7 @@ struct Bubble {
 
 /// The ground's bubbles, in cell units.
 #[derive(Clone, Debug)]
-pub struct Ground {
+pub struct GroundSources {
     bubbles: Vec<Bubble>,
     radius: f64,
     heat: f32,
@@ -53,11 +53,11 @@ impl HeatMap {
     }
 }
 
-impl Ground {
+impl GroundSources {
     /// Bubbles uniform over a disc of radius `spread` around the lattice's
     /// centre axis, or, with a terrain's `heat` map, anywhere on the lattice
     /// with probability and strength proportional to the map's weight.
-    pub fn new(s: &Sources, dims: [usize; 3], voxel_size: f64, seed: u64, heat: Option<&HeatMap>) -> Ground {
+    pub fn new(s: &Sources, dims: [usize; 3], voxel_size: f64, seed: u64, heat: Option<&HeatMap>) -> GroundSources {
         let mut rng = SplitMix64::new(seed);
         let (nx, ny) = (dims[0], dims[1]);
         let (cx, cy) = ((nx - 1) as f64 / 2.0, (ny - 1) as f64 / 2.0);
@@ -89,7 +89,7 @@ impl Ground {
                 }
             })
             .collect();
-        Ground {
+        GroundSources {
             bubbles,
             radius: s.radius / voxel_size,
             heat: s.heat as f32,
@@ -144,7 +144,7 @@ mod tests {
         let s = Sources::default();
         let dims = [64, 64, 4];
         let run = |seed| {
-            let mut g = Ground::new(&s, dims, 50.0, seed, None);
+            let mut g = GroundSources::new(&s, dims, 50.0, seed, None);
             let (mut t, mut v) = (vec![0.0; 64 * 64 * 4], vec![0.0; 64 * 64 * 4]);
             let added: f64 = (0..100).map(|_| g.apply(&mut t, &mut v, dims)).sum();
             (t, v, added)
@@ -170,7 +170,7 @@ mod tests {
         }
         let map = HeatMap { weights, layers: vec![3; 200] };
         let s = Sources { bubbles: 40, toggle: 0.0, ..Sources::default() };
-        let g = Ground::new(&s, dims, 50.0, 3, Some(&map));
+        let g = GroundSources::new(&s, dims, 50.0, 3, Some(&map));
         assert!(g.bubbles.iter().all(|b| b.x >= 9.5 && b.layer == 3), "{:?}", g.bubbles);
         assert!(g.bubbles.iter().any(|b| b.strength == 2.0));
     }

@@ -99,7 +99,7 @@ pub struct Fields<'a> {
     /// The ambient atmosphere (buoyancy and phase transition measure against it).
     pub profile: &'a Profile,
     /// The scene's coefficients.
-    pub settings: &'a crate::scene::Simulation,
+    pub settings: &'a crate::scene::SimulationSettings,
 }
 
 /// Walls on every face: no flow through the lattice's boundary.
