@@ -1,14 +1,17 @@
 //! cumulus: volumetric clouds for DCC tools.
 //!
-//! The modules follow the pipeline of `DESIGN.md`
-//! (scene → plan → simulate → light → render → export):
+//! The modules follow the pipeline (scene → plan → simulate → light →
+//! render → export); the conventions they share (axes, units, grid names,
+//! the SH basis, stability bounds) are in `docs/conventions.md`.
 //!
-//! - [`scene`]: scene files (TOML), their validation and the built-in default scene;
+//! - [`cli`]: the command line, one file per command;
+//! - [`scene`]: scene files (TOML) as data, their validation and the built-in default scene;
 //! - [`plan`]: which stages and effects the scene's outputs need, and why the rest are skipped;
 //! - [`pipeline`]: `cumulus run`, the planned stages in order;
 //! - [`simulate`]: the Coupled Map Lattice that grows clouds (section 4), one operator per file;
-//! - [`light`]: per-voxel incident light as spherical harmonics (section 5);
-//! - [`render`]: Fourier volume rendering (section 6; being built);
+//! - [`light`]: per-voxel incident light as spherical harmonics (section 5), and the
+//!   lit-grid format that carries it (`light::lit_grid`);
+//! - [`render`]: the previews: Fourier volume rendering (section 6) and a ray-marched reference;
 //! - [`gltf`]: reading glTF: axes, the node walk, and a scene's `[gltf]` shot (camera, sun);
 //! - [`grid`]: dense grids, the in-memory form of every volume, and named grids with metadata;
 //! - [`vdb`]: the OpenVDB bridge, the only module touching C++ (`cpp/`); it reads

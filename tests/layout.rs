@@ -27,14 +27,16 @@ fn module_of(file: &Path) -> Option<String> {
     (name != "lib" && name != "main").then_some(name)
 }
 
-/// The code of a file without its unit tests (by convention the last item,
-/// `#[cfg(test)] mod tests`), which may reach across modules.
+/// The code of a file without comments (a doc link is not an import) and
+/// without its unit tests (by convention the last item, `#[cfg(test)] mod
+/// tests`), which may reach across modules.
 fn code_of(file: &Path) -> String {
     let text = std::fs::read_to_string(file).unwrap();
-    match text.find("#[cfg(test)]\nmod tests") {
-        Some(n) => text[..n].to_string(),
-        None => text,
-    }
+    let code = match text.find("#[cfg(test)]\nmod tests") {
+        Some(n) => &text[..n],
+        None => &text,
+    };
+    code.lines().filter(|l| !l.trim_start().starts_with("//")).collect::<Vec<_>>().join("\n")
 }
 
 /// Module → the other top-level modules its code names as `crate::NAME`.
@@ -134,16 +136,27 @@ fn the_readme_layout_names_every_source_file() {
 fn the_code_cites_documents_of_the_repository() {
     let mut files = Vec::new();
     sources(&Path::new(ROOT).join("src"), &mut files);
-    files.extend(["blender/cumulus_blender.py", "cpp/vdb_bridge.cc", "src/default_scene.toml"].map(|f| Path::new(ROOT).join(f)));
+    files.extend(
+        ["blender/cumulus_blender.py", "cpp/vdb_bridge.cc", "src/scene/default.toml"]
+            .map(|f| Path::new(ROOT).join(f)),
+    );
     for file in files.iter().filter(|f| f.exists()) {
         let text = std::fs::read_to_string(file).unwrap();
-        assert!(!text.contains("DESIGN.md"), "{} cites DESIGN.md, which is not in the repository", file.display());
+        assert!(
+            !text.contains("DESIGN.md"),
+            "{} cites DESIGN.md, which is not in the repository",
+            file.display()
+        );
         for (n, _) in text.match_indices("docs/") {
             let name: String =
                 text[n..].chars().take_while(|c| c.is_alphanumeric() || "/_.-".contains(*c)).collect();
             let name = name.trim_end_matches('.');
             if name.ends_with(".md") {
-                assert!(Path::new(ROOT).join(name).exists(), "{} cites {name}, which does not exist", file.display());
+                assert!(
+                    Path::new(ROOT).join(name).exists(),
+                    "{} cites {name}, which does not exist",
+                    file.display()
+                );
             }
         }
     }

@@ -26,8 +26,8 @@
 //! step that is optically thick still returns its full, bounded light
 //! instead of overshooting as a plain Riemann sum would. Optical depth is
 //! accumulated and exponentiated, never multiplied as transmittances
-//! (DESIGN: e^{−τ} underflows f32 past τ ≈ 87), and in f64 so long rays do
-//! not lose the small late contributions.
+//! (e^{−τ} underflows f32 past τ ≈ 87: docs/conventions.md, Numerical hard
+//! cases), and in f64 so long rays do not lose the small late contributions.
 
 use glam::Vec3;
 use rayon::prelude::*;

@@ -25,7 +25,7 @@ use anyhow::{anyhow, Result};
 use serde::{Deserialize, Serialize};
 
 /// The built-in scene (`cumulus run` with no argument; `cumulus scene` prints it).
-pub const DEFAULT_SCENE: &str = include_str!("../default_scene.toml");
+pub const DEFAULT_SCENE: &str = include_str!("default.toml");
 
 #[derive(Clone, Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
