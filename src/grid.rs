@@ -3,7 +3,8 @@
 //! A grid has `dims = [nx, ny, nz]` cells stored x-fastest
 //! (`index = i + nx·(j + ny·k)`), a uniform voxel size `h` and an origin `o`:
 //! voxel (i, j, k) is centred at `o + h·(i, j, k)` in Z-up world space, which
-//! is exactly OpenVDB's linear transform (scale h, translation o).
+//! is exactly OpenVDB's linear transform (scale h, translation o;
+//! docs/conventions.md, Axes and units).
 //!
 //! A [`NamedGrid`] is a grid with the name, class and metadata it has in a
 //! file: what every reader returns and every writer takes.

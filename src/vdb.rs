@@ -5,6 +5,9 @@
 //! grids and loads grids by name into dense [`Grid`](crate::grid::Grid)s. Reads run in a child
 //! process ([`sandbox`]), because OpenVDB's reader is not safe on damaged
 //! files; writes stay in this process and go through [`crate::output`].
+//! What the bridge relies on of OpenVDB 10 (initialisation before reads,
+//! Blosc for fog volumes, the `creator` Blender reads) is in
+//! docs/conventions.md, OpenVDB.
 
 use std::path::{Path, PathBuf};
 

@@ -16,8 +16,8 @@
 //!   transform (its ancestors' local transforms times its own, in glTF
 //!   space).
 //!
-//! The `.glb` that `cumulus run` writes is the export's (`glb.rs`), which
-//! maps axes the other way.
+//! The `.glb` that `cumulus run` writes is `export/gltf.rs`'s, which
+//! maps axes the other way with [`y_up`].
 
 pub mod shot;
 

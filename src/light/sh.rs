@@ -1,8 +1,8 @@
 //! The spherical-harmonics toolkit of the light stage: the real SH basis, quadratures that project
 //! functions onto it, and Henyey–Greenstein lobes (zonal coefficients, convolution).
 //!
-//! **Convention** (shared by every file that writes or reads SH coefficients; [`BASIS`] is its
-//! one-line form for file metadata): real orthonormal SH over the unit sphere, flat index
+//! **Convention** (docs/conventions.md, Spherical harmonics; shared by every file that writes or
+//! reads SH coefficients; [`BASIS`] is its one-line form for file metadata): real orthonormal SH over the unit sphere, flat index
 //! k = l(l+1)+m, *no* Condon–Shortley phase, θ measured from +z, φ from +x towards +y:
 //!
 //! - Y_l^m = √2·K_l^m·cos(mφ)·P_l^m(cos θ) for m > 0,

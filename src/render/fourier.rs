@@ -1,7 +1,8 @@
 //! The Fourier renderer (section 6.2): spectra once per cloud, then per
 //! frame one slice of all of them, SH-weighted in frequency space (eq 29),
 //! and two inverse 2D FFTs — `red + i·green` and `blue + i·τ` — whatever the
-//! number of SH coefficients and light components.
+//! number of SH coefficients and light components (docs/conventions.md,
+//! Fourier preview).
 //!
 //! Per cloud, volume 0 is σt (the optical-depth image, so the background is
 //! attenuated by exactly `exp(−τ)`, eq 22–23) and volume `1 + c·K + k` is

@@ -2,7 +2,7 @@
 //! `u* = u + k·(mean of the 6 face neighbours − u)`.
 //!
 //! In this normalisation explicit diffusion is stable and monotone for
-//! 0 ≤ k ≤ 1. Neighbours outside the lattice are the cell itself (zero flux
+//! 0 ≤ k ≤ 1 (docs/conventions.md, Stability of the lattice). Neighbours outside the lattice are the cell itself (zero flux
 //! through every boundary), so diffusion conserves the total.
 
 use rayon::prelude::*;
