@@ -9,6 +9,7 @@
 //! - [`plan`]: which stages and effects the scene's outputs need, and why the rest are skipped;
 //! - [`pipeline`]: `cumulus run`, the planned stages in order;
 //! - [`simulate`]: the Coupled Map Lattice that grows clouds (section 4), one operator per file;
+//! - [`detail`]: billows and wisps finer than the lattice, added to the density before it is lit;
 //! - [`light`]: per-voxel incident light as spherical harmonics (section 5), and the
 //!   lit-grid format that carries it (`light::lit_grid`);
 //! - [`render`]: the previews: Fourier volume rendering (section 6) and a ray-marched reference;
@@ -27,6 +28,7 @@
 pub mod cli;
 pub mod compare;
 pub mod convert;
+pub mod detail;
 pub mod export;
 pub mod gltf;
 pub mod grid;

@@ -108,6 +108,15 @@ pub fn run(scene: &Scene, plan: Plan) -> Result<RunReport> {
                     clouds.push((name, products));
                 }
             }
+            Stage::Detail => {
+                let d = scene.detail.as_ref().expect("the plan runs detail only with [detail]");
+                for (_, products) in &mut clouds {
+                    let density = products.density.as_ref().expect("the plan refines only a density");
+                    products.density =
+                        Some(crate::detail::refine(density, d, scene.lattice.seed, scene.sun.direction)?);
+                    products.metadata.extend(crate::detail::metadata(d));
+                }
+            }
             Stage::Light => {
                 let settings = crate::light::Settings::from_scene_running(scene, |e: LightEffect| {
                     plan.runs_light_effect(e)

@@ -18,6 +18,9 @@ pub enum Stage {
     Load,
     /// Grow the cloud with the Coupled Map Lattice (section 4).
     Simulate,
+    /// Billows and wisps finer than the lattice, added to the density
+    /// (`[detail]`; crate::detail).
+    Detail,
     /// Incident light per voxel as SH coefficients (section 5).
     Light,
     /// Fourier volume rendering of previews (section 6).
@@ -30,12 +33,20 @@ pub enum Stage {
 }
 
 impl Stage {
-    pub const ALL: [Stage; 6] =
-        [Stage::Load, Stage::Simulate, Stage::Light, Stage::Render, Stage::Export, Stage::Report];
+    pub const ALL: [Stage; 7] = [
+        Stage::Load,
+        Stage::Simulate,
+        Stage::Detail,
+        Stage::Light,
+        Stage::Render,
+        Stage::Export,
+        Stage::Report,
+    ];
     pub fn name(self) -> &'static str {
         match self {
             Stage::Load => "load",
             Stage::Simulate => "simulate",
+            Stage::Detail => "detail",
             Stage::Light => "light",
             Stage::Render => "render",
             Stage::Export => "export",
@@ -186,6 +197,19 @@ pub fn make_plan(scene: &Scene) -> Result<Plan> {
         effects: sim_effects,
     });
 
+    let has_cloud = (load.is_some() || simulate) && wants_density;
+    let detail = has_cloud && scene.detail.is_some();
+    stages.push(StagePlan {
+        stage: Stage::Detail,
+        run: detail,
+        reason: match &scene.detail {
+            Some(d) if detail => format!("density refined x{} (billow {}, wisp {})", d.refine, d.billow, d.wisp),
+            Some(_) => "no output needs the density".into(),
+            None => "no [detail]".into(),
+        },
+        effects: vec![],
+    });
+
     stages.push(StagePlan {
         stage: Stage::Light,
         run: wants_light,
@@ -238,12 +262,20 @@ pub fn make_plan(scene: &Scene) -> Result<Plan> {
     let cells: u64 = scene.lattice.size.iter().map(|&n| n as u64).product::<u64>();
     let clouds = scene.clouds.len().max(1) as u64;
     let mut floats_per_cell = if simulate { SIM_FLOATS_PER_CELL } else { 1 };
+    // The refined density, and every later stage, has refine³ voxels per cell.
+    let fine = match &scene.detail {
+        Some(d) if detail => (d.refine as u64).pow(3),
+        _ => 1,
+    };
+    if fine > 1 {
+        floats_per_cell += fine;
+    }
     if wants_light {
         // SH coefficients of up to three light components (twice over while
         // converging), their output grids, and optical depths and density.
         let coeffs = 3 * (scene.lighting.bands * scene.lighting.bands) as u64;
         let converging = u64::from(scene.lighting.mode == crate::scene::LightMode::Converged);
-        floats_per_cell += coeffs * (2 + converging) + 4;
+        floats_per_cell += (coeffs * (2 + converging) + 4) * fine;
     }
     let estimated_bytes = cells.saturating_mul(floats_per_cell * 4 + (clouds - 1) * 24);
     if load.is_none() {

@@ -50,6 +50,9 @@ pub struct Scene {
     /// files (`NAME.vdb` → `NAME_<cloud>.vdb`). Empty: one cloud, `[lattice]`.
     #[serde(default)]
     pub clouds: Vec<CloudPlacement>,
+    /// Detail finer than the lattice, added to the density before it is
+    /// lit and exported (the detail stage; absent: none).
+    pub detail: Option<Detail>,
     #[serde(default)]
     pub lighting: Lighting,
     #[serde(default)]
@@ -616,6 +619,37 @@ impl Interpolation {
             Interpolation::Tricubic => "tricubic",
         }
     }
+}
+
+/// `[detail]`: billows and wisps finer than the lattice (`detail::refine`).
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Detail {
+    /// Fine voxels per lattice cell along each axis: 2, 3 or 4.
+    #[serde(default = "default_refine")]
+    pub refine: usize,
+    /// 0..=1: how far the tops billow out (1: up to 1.5 lattice cells).
+    #[serde(default = "default_billow")]
+    pub billow: f64,
+    /// 0..=1: how much the sides fray into wisps.
+    #[serde(default = "default_wisp")]
+    pub wisp: f64,
+    /// The billows' size in lattice cells (0.5..=16).
+    #[serde(default = "default_detail_scale")]
+    pub scale: f64,
+}
+
+fn default_refine() -> usize {
+    2
+}
+fn default_billow() -> f64 {
+    0.6
+}
+fn default_wisp() -> f64 {
+    0.4
+}
+fn default_detail_scale() -> f64 {
+    1.5
 }
 
 /// The Fourier preview's settings.

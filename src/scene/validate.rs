@@ -285,6 +285,20 @@ impl Scene {
                 );
             }
         }
+        if let Some(d) = &self.detail {
+            if !(2..=4).contains(&d.refine) {
+                return err("detail.refine", format!("must be 2, 3 or 4, got {}", d.refine));
+            }
+            if !(0.0..=1.0).contains(&d.billow) {
+                return err("detail.billow", format!("must be within 0..=1, got {}", d.billow));
+            }
+            if !(0.0..=1.0).contains(&d.wisp) {
+                return err("detail.wisp", format!("must be within 0..=1, got {}", d.wisp));
+            }
+            if !(0.5..=16.0).contains(&d.scale) {
+                return err("detail.scale", format!("must be within 0.5..=16 lattice cells, got {}", d.scale));
+            }
+        }
         let r = &self.render;
         if !(1..=2).contains(&r.padding) {
             return err("render.padding", format!("must be 1 or 2, got {}", r.padding));
