@@ -345,7 +345,9 @@ fn plan_sim_effects(scene: &Scene, simulate: bool, mut needed: BTreeSet<Var>) ->
                 let w: Vec<_> = effect.writes.iter().map(|v| v.name()).collect();
                 (false, format!("changes only {}, which no output needs", w.join(", ")))
             } else if !moving && effect.needs_motion {
-                (false, "velocity stays zero without buoyancy".into())
+                let starters: Vec<_> =
+                    effects::REGISTRY.iter().filter(|e| e.starts_motion).map(|e| e.name).collect();
+                (false, format!("velocity stays zero without {}", starters.join(" or ")))
             } else if scene.simulation.steps == 0 {
                 (false, "simulation.steps is 0".into())
             } else {

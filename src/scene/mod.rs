@@ -118,6 +118,8 @@ pub enum SimEffect {
     VaporDiffusion,
     ThermalDiffusion,
     Buoyancy,
+    /// Nudges each layer's mean horizontal velocity towards `[atmosphere] wind`.
+    Wind,
     PhaseTransition,
 }
 
@@ -152,6 +154,9 @@ pub struct SimulationSettings {
     pub extinction: f64,
     /// Split a diffusion coefficient above 1 into stable sub-steps instead of refusing it.
     pub substeps: bool,
+    /// The `wind` effect: fraction of the gap between each layer's mean
+    /// horizontal velocity and `[atmosphere] wind` closed per step (0..=1, 1/steps).
+    pub wind_relaxation: f64,
     /// Write every k-th step as a numbered file (0: only the last step).
     pub write_every: usize,
 }
@@ -173,6 +178,7 @@ impl Default for SimulationSettings {
             extinction: 0.05,
             substeps: false,
             write_every: 0,
+            wind_relaxation: 0.02,
         }
     }
 }
@@ -197,6 +203,13 @@ pub struct Atmosphere {
     pub top_humidity: f64,
     /// World units per km (1000 for metres).
     pub units_per_km: f64,
+    /// The wind by height, `[height, speed, direction]` rows: world height,
+    /// world units per second, degrees the wind blows *from*, clockwise from
+    /// +y (north; 270 blows towards +x). Heights increase; the components are
+    /// interpolated linearly between rows and held beyond them
+    /// (docs/conventions.md, Wind). Empty: no wind. Only the `wind` effect
+    /// reads it.
+    pub wind: Vec<[f64; 3]>,
 }
 
 impl Atmosphere {
@@ -228,6 +241,7 @@ impl Default for Atmosphere {
             ground_humidity: 0.8,
             top_humidity: 0.3,
             units_per_km: 1000.0,
+            wind: Vec::new(),
         }
     }
 }
@@ -247,11 +261,47 @@ pub struct Sources {
     pub vapor: f64,
     /// Chance per step that a bubble switches on or off.
     pub toggle: f64,
+    /// Relative modulation of the bubbles' heat and vapour by an evolving
+    /// noise over the ground: the noise's standard deviation (0: none). The
+    /// mean flux stays the bubbles' own and no flux goes negative.
+    pub noise: f64,
+    /// Size of the noise's largest features, world units.
+    pub noise_scale: f64,
+    /// Octaves of the noise (each half the size and half the amplitude of the last).
+    pub noise_octaves: usize,
+    /// How fast the noise pattern renews, world units per second: a feature
+    /// of size `noise_scale` changes in `noise_scale / noise_speed` seconds.
+    pub noise_speed: f64,
+    /// Random potential-temperature perturbations at the start, K (RMS per
+    /// layer, zero mean per layer; 0: none).
+    pub perturbation: f64,
+    /// The perturbations fill the layers below this world height.
+    pub boundary_layer: f64,
+    /// Log-normal σ of the bubbles' radii (0: all `radius`); their mean is `radius`.
+    pub radius_spread: f64,
+    /// Log-normal σ of the bubbles' heat and vapour (0: all `heat` and
+    /// `vapor`); their mean is the scene's.
+    pub strength_spread: f64,
 }
 
 impl Default for Sources {
     fn default() -> Self {
-        Sources { bubbles: 14, radius: 450.0, spread: 900.0, heat: 0.4, vapor: 0.2, toggle: 0.02 }
+        Sources {
+            bubbles: 14,
+            radius: 450.0,
+            spread: 900.0,
+            heat: 0.4,
+            vapor: 0.2,
+            toggle: 0.02,
+            noise: 0.0,
+            noise_scale: 800.0,
+            noise_octaves: 3,
+            noise_speed: 1.0,
+            perturbation: 0.0,
+            boundary_layer: 500.0,
+            radius_spread: 0.0,
+            strength_spread: 0.0,
+        }
     }
 }
 
@@ -768,6 +818,13 @@ pub const MAX_LENGTH: f64 = 1e15;
 pub const MAX_LIGHT: f64 = 1e9;
 /// |lapse rate| in K per km.
 pub const MAX_LAPSE_RATE: f64 = 100.0;
+/// Rows of `atmosphere.wind`.
+pub const MAX_WIND_ROWS: usize = 10_000;
+/// Octaves of the ground's noise (each doubles its cost).
+pub const MAX_NOISE_OCTAVES: usize = 8;
+/// Log-normal σ of the bubbles' spreads: at 3 one bubble in a thousand is
+/// e^(3·3.1 − 4.5) ≈ 120× the mean.
+pub const MAX_SPREAD: f64 = 3.0;
 
 /// "line N, key K: " for a dotted key path (numbers index arrays of
 /// tables), found through toml_edit's spans: the prefix of an error about

@@ -152,6 +152,36 @@ impl Scene {
                 format!("must be between 1e-6 and 1e12, got {}", atm.units_per_km),
             );
         }
+        unit("simulation.wind_relaxation", sim.wind_relaxation)?;
+        if atm.wind.len() > MAX_WIND_ROWS {
+            return err("atmosphere.wind", format!("at most {MAX_WIND_ROWS} rows, got {}", atm.wind.len()));
+        }
+        for (n, &[height, speed, direction]) in atm.wind.iter().enumerate() {
+            // Speeds become cells per step in f32: at most 1e15 · 1e9 s / 1e-6.
+            let bad = if !(height.is_finite() && height.abs() <= MAX_LENGTH) {
+                Some(format!("height {height} must be within ±{MAX_LENGTH:e}"))
+            } else if !(speed.is_finite() && (0.0..=MAX_LENGTH).contains(&speed)) {
+                Some(format!("speed {speed} must be between 0 and {MAX_LENGTH:e} world units per second"))
+            } else if !(direction.is_finite() && (0.0..=360.0).contains(&direction)) {
+                Some(format!("direction {direction} must be between 0 and 360 degrees"))
+            } else if n > 0 && height <= atm.wind[n - 1][0] {
+                Some(format!("height {height} must be above the row before's ({})", atm.wind[n - 1][0]))
+            } else {
+                None
+            };
+            if let Some(why) = bad {
+                return err(
+                    "atmosphere.wind",
+                    format!("row {n} ([height, speed, direction]): {why}"),
+                );
+            }
+        }
+        if sim.effects.contains(&SimEffect::Wind) && atm.wind.is_empty() {
+            return err(
+                "simulation.effects",
+                "lists wind, but atmosphere.wind is empty: give the profile as [[height, speed, direction], ...]".into(),
+            );
+        }
         if !(-60.0..=60.0).contains(&atm.ground_temperature) {
             return err(
                 "atmosphere.ground_temperature",
@@ -192,6 +222,26 @@ impl Scene {
         upto("sources.spread", src.spread, MAX_LENGTH)?;
         upto("sources.heat", src.heat, MAX_SOURCE)?;
         upto("sources.vapor", src.vapor, MAX_SOURCE)?;
+        // The turbulent ground (simulate/sources.rs): every key 0 or its
+        // default leaves the sources as they were.
+        upto("sources.noise", src.noise, 10.0)?;
+        if !(src.noise_scale.is_finite() && (1e-6..=MAX_LENGTH).contains(&src.noise_scale)) {
+            return err(
+                "sources.noise_scale",
+                format!("must be between 1e-6 and {MAX_LENGTH:e} world units, got {}", src.noise_scale),
+            );
+        }
+        if !(1..=MAX_NOISE_OCTAVES).contains(&src.noise_octaves) {
+            return err(
+                "sources.noise_octaves",
+                format!("must be between 1 and {MAX_NOISE_OCTAVES}, got {}", src.noise_octaves),
+            );
+        }
+        upto("sources.noise_speed", src.noise_speed, MAX_LENGTH)?;
+        upto("sources.perturbation", src.perturbation, MAX_SOURCE)?;
+        within("sources.boundary_layer", src.boundary_layer, MAX_LENGTH)?;
+        upto("sources.radius_spread", src.radius_spread, MAX_SPREAD)?;
+        upto("sources.strength_spread", src.strength_spread, MAX_SPREAD)?;
         if let Some(t) = &self.terrain {
             within("terrain.base", t.base, MAX_LENGTH)?;
             within("terrain.scale", t.scale, MAX_LENGTH)?;

@@ -7,6 +7,9 @@
 //! adiabatic lapse rate. Rising air therefore cools, its saturation
 //! `w_max(T)` falls, and it condenses at the height where `w_max(T) = w_v`:
 //! the same height for all air from the same ground, the flat cloud base.
+//!
+//! The wind profile (`[atmosphere] wind`, [`wind_at`]) is the ambient
+//! horizontal velocity per layer that the `wind` effect relaxes towards.
 
 use crate::scene::Atmosphere;
 
@@ -47,6 +50,9 @@ pub struct Profile {
     pub theta: Vec<f32>,
     /// Ambient vapour, g/kg.
     pub vapor: Vec<f32>,
+    /// Ambient horizontal wind (x, y) in cells per step; empty without a
+    /// wind profile ([`Profile::with_wind`]).
+    pub wind: Vec<[f32; 2]>,
     pub saturation: Saturation,
 }
 
@@ -56,7 +62,7 @@ impl Profile {
         let sat = Saturation::default();
         let heights: Vec<f64> = heights.collect();
         let (z0, z1) = (heights[0], *heights.last().expect("at least one layer"));
-        let mut p = Profile { dry_offset: vec![], theta: vec![], vapor: vec![], saturation: sat };
+        let mut p = Profile { dry_offset: vec![], theta: vec![], vapor: vec![], wind: vec![], saturation: sat };
         for &z in &heights {
             let (t, dry) = atm.ambient(z);
             let f = if z1 > z0 { (z - z0) / (z1 - z0) } else { 0.0 };
@@ -69,9 +75,82 @@ impl Profile {
     }
 }
 
+impl Profile {
+    /// The profile with `wind` (`[atmosphere] wind` rows) at each layer's
+    /// height `origin_z + voxel_size·k`, in cells per step: world units per
+    /// second × `step_seconds` / `voxel_size` (docs/conventions.md, Axes and
+    /// units). No rows: no wind.
+    pub fn with_wind(mut self, wind: &[[f64; 3]], origin_z: f64, voxel_size: f64, step_seconds: f64) -> Profile {
+        let k = step_seconds / voxel_size;
+        self.wind = if wind.is_empty() {
+            Vec::new()
+        } else {
+            (0..self.theta.len())
+                .map(|n| wind_at(wind, origin_z + voxel_size * n as f64).map(|c| (c * k) as f32))
+                .collect()
+        };
+        self
+    }
+}
+
+/// The horizontal wind (x, y components, world units per second) at world
+/// height `z` of a profile of `[height, speed, direction]` rows with rising
+/// heights (docs/conventions.md, Wind): the direction is where the wind
+/// blows from, in degrees clockwise from +y (north), so the wind blows
+/// towards (−sin d, −cos d). The components are interpolated linearly
+/// between rows and held below the first row and above the last.
+pub fn wind_at(rows: &[[f64; 3]], z: f64) -> [f64; 2] {
+    let vector = |[_, speed, direction]: [f64; 3]| {
+        let d = direction.to_radians();
+        [-speed * d.sin(), -speed * d.cos()]
+    };
+    let Some(first) = rows.first() else { return [0.0; 2] };
+    let above = rows.partition_point(|r| r[0] <= z);
+    if above == 0 {
+        return vector(*first);
+    }
+    if above == rows.len() {
+        return vector(rows[rows.len() - 1]);
+    }
+    let (lo, hi) = (rows[above - 1], rows[above]);
+    let f = (z - lo[0]) / (hi[0] - lo[0]);
+    let (a, b) = (vector(lo), vector(hi));
+    [a[0] + (b[0] - a[0]) * f, a[1] + (b[1] - a[1]) * f]
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_wind_is_interpolated_by_components_and_held_beyond_its_rows() {
+        // 10 from the west (towards +x) at 0 m, 20 from the south (towards +y) at 1000 m.
+        let rows = [[0.0, 10.0, 270.0], [1000.0, 20.0, 180.0]];
+        let close = |a: [f64; 2], b: [f64; 2]| (a[0] - b[0]).abs() < 1e-9 && (a[1] - b[1]).abs() < 1e-9;
+        assert!(close(wind_at(&rows, -50.0), [10.0, 0.0]));
+        assert!(close(wind_at(&rows, 0.0), [10.0, 0.0]));
+        assert!(close(wind_at(&rows, 250.0), [7.5, 5.0]));
+        assert!(close(wind_at(&rows, 500.0), [5.0, 10.0]));
+        assert!(close(wind_at(&rows, 1000.0), [0.0, 20.0]));
+        assert!(close(wind_at(&rows, 5000.0), [0.0, 20.0]));
+        // From the north (0°) blows towards −y; from the east (90°) towards −x.
+        assert!(close(wind_at(&[[0.0, 3.0, 0.0]], 7.0), [0.0, -3.0]));
+        assert!(close(wind_at(&[[0.0, 3.0, 90.0]], 7.0), [-3.0, 0.0]));
+        assert_eq!(wind_at(&[], 10.0), [0.0; 2]);
+    }
+
+    #[test]
+    fn the_profile_holds_the_wind_in_cells_per_step() {
+        let rows = [[0.0, 10.0, 270.0], [1000.0, 20.0, 270.0]];
+        let p = Profile::new(&Atmosphere::default(), (0..5).map(|k| 25.0 + 50.0 * k as f64));
+        assert!(p.wind.is_empty(), "no wind unless asked for");
+        let p = p.with_wind(&rows, 25.0, 50.0, 5.0);
+        assert_eq!(p.wind.len(), 5);
+        for (k, w) in p.wind.iter().enumerate() {
+            let m_s = 10.0 + 10.0 * (25.0 + 50.0 * k as f64) / 1000.0;
+            assert!((w[0] as f64 - m_s * 5.0 / 50.0).abs() < 1e-6 && w[1].abs() < 1e-6, "{k}: {w:?}");
+        }
+    }
 
     #[test]
     fn saturation_matches_tetens() {

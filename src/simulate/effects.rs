@@ -15,7 +15,7 @@
 
 use super::diffusion::substeps;
 use super::state::Fields;
-use super::{advection, buoyancy, diffusion, phase, velocity};
+use super::{advection, buoyancy, diffusion, phase, velocity, wind};
 use crate::scene::{SimEffect, SimulationSettings as Settings};
 
 /// A variable of the lattice's state, for the plan's dependency analysis.
@@ -148,6 +148,22 @@ pub const REGISTRY: &[Effect] = {
             substeps: one,
         },
         Effect {
+            id: SimEffect::Wind,
+            name: "wind",
+            reads: &[Velocity],
+            writes: &[Velocity],
+            // The lattice starts with the profile's wind (Simulation::new).
+            starts_motion: true,
+            needs_motion: false,
+            coefficients: &[Coefficient {
+                field: "wind_relaxation",
+                metadata: "cml_wind_relaxation",
+                value: |s| s.wind_relaxation,
+            }],
+            step: wind::step,
+            substeps: one,
+        },
+        Effect {
             id: SimEffect::PhaseTransition,
             name: "phase_transition",
             reads: &[Vapor, CloudWater, Energy],
@@ -217,6 +233,7 @@ mod tests {
                 "vapor_diffusion",
                 "thermal_diffusion",
                 "buoyancy",
+                "wind",
                 "phase_transition"
             ]
         );
@@ -268,6 +285,7 @@ mod tests {
                 "cml_thermal_diffusion",
                 "cml_buoyancy",
                 "cml_water_weight",
+                "cml_wind_relaxation",
                 "cml_phase_rate",
                 "cml_latent_heat",
                 "cml_extinction"

@@ -4,8 +4,8 @@
 //! (g/kg) and potential temperature (°C; see [`atmosphere`]). One step runs
 //! the ground sources and then each effect the plan selected, in the order of
 //! the [`effects`] registry: viscosity & pressure → advection → vapour
-//! diffusion → thermal diffusion → buoyancy → phase transition (pinned by a
-//! test there). An effect that is not selected is not called at all; its
+//! diffusion → thermal diffusion → buoyancy → wind → phase transition
+//! (pinned by a test there). An effect that is not selected is not called at all; its
 //! counter and timer stay at zero.
 //!
 //! Each effect is one operator file holding the operator and its step
@@ -25,11 +25,13 @@ pub mod atmosphere;
 pub mod buoyancy;
 pub mod diffusion;
 pub mod effects;
+pub mod noise;
 pub mod phase;
 pub mod sources;
 pub mod state;
 pub mod terrain;
 pub mod velocity;
+pub mod wind;
 
 use std::time::{Duration, Instant};
 
@@ -107,8 +109,26 @@ impl Simulation {
             &format!("the simulation state of {:?}", l.size),
         )?;
         let heights = (0..l.size[2]).map(|k| l.origin[2] + l.voxel_size * k as f64);
-        let profile = Profile::new(&scene.atmosphere, heights);
-        let state = State::ambient(l.size, &profile);
+        let profile = Profile::new(&scene.atmosphere, heights).with_wind(
+            &scene.atmosphere.wind,
+            l.origin[2],
+            l.voxel_size,
+            scene.simulation.step_seconds,
+        );
+        let mut state = State::ambient(l.size, &profile);
+        // The turbulent ground's start: a perturbed boundary layer and the
+        // wind already blowing (each nothing unless the scene asks for it).
+        sources::perturb_boundary_layer(
+            &mut state.theta,
+            l.size,
+            l.origin[2],
+            l.voxel_size,
+            &scene.sources,
+            l.seed,
+        );
+        if effects.contains(&SimEffect::Wind) {
+            wind::start(&mut state.velocity, l.size, &profile.wind);
+        }
         let water_initial = state.total_water(l.size);
         let terrain = terrain::Terrain::for_scene(scene)?;
         let heat_map = match (&terrain, &scene.terrain) {
@@ -128,7 +148,14 @@ impl Simulation {
             scratch_velocity: vec![[0.0; 3]; cells],
             scratch_scalar: vec![0.0; cells],
             state,
-            ground: GroundSources::new(&scene.sources, l.size, l.voxel_size, l.seed, heat_map.as_ref()),
+            ground: GroundSources::new(
+                &scene.sources,
+                l.size,
+                l.voxel_size,
+                scene.simulation.step_seconds,
+                l.seed,
+                heat_map.as_ref(),
+            ),
             profile,
             selected: (0..REGISTRY.len()).filter(|&n| effects.contains(&REGISTRY[n].id)).collect(),
             settings: scene.simulation.clone(),
