@@ -86,9 +86,19 @@ fn plan_and_run(text: &str, dir: &Path) -> Result<(), String> {
 /// defaults spelled out, so that they are tried too.
 fn tiny_scene_with_every_key() -> String {
     let mut text = tiny_scene();
+    // The turbulent ground and the wind (off in the default scene).
+    text = text.replacen("\"buoyancy\", ", "\"buoyancy\", \"wind\", ", 1);
     for (table, keys) in [
-        ("[simulation]", "write_every = 1"),
-        ("[atmosphere]", "units_per_km = 1000.0\ndry_lapse_rate = 9.8"),
+        ("[simulation]", "write_every = 1\nwind_relaxation = 0.02"),
+        (
+            "[atmosphere]",
+            "units_per_km = 1000.0\ndry_lapse_rate = 9.8\nwind = [[0.0, 5.0, 270.0], [1000.0, 10.0, 250.0]]",
+        ),
+        (
+            "[sources]",
+            "noise = 0.5\nnoise_scale = 800.0\nnoise_octaves = 3\nnoise_speed = 1.0\nperturbation = 0.3\n\
+             boundary_layer = 500.0\nradius_spread = 0.3\nstrength_spread = 0.3",
+        ),
         ("[lighting]", "max_iterations = 200\nthreshold = 1e-4"),
         ("[camera]", "width = 4000.0\ncentre = [0.0, 0.0, 200.0]"),
         ("[render]", "cue_strength = 0.5"),

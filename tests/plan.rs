@@ -22,6 +22,12 @@ fn reason(plan: &Plan, stage: Stage, effect: &str) -> String {
     plan.stage(stage).effects.iter().find(|e| e.name == effect).unwrap().reason.clone()
 }
 
+/// The effects the default scene lists (the paper's CML; the others are
+/// off unless a scene asks for them).
+fn listed() -> Vec<SimEffect> {
+    Scene::parse(DEFAULT_SCENE, ".".into()).unwrap().simulation.effects
+}
+
 /// The default scene asking also for SH grids and a preview.
 fn everything() -> String {
     format!("{DEFAULT_SCENE}\n[[output.vdb]]\npath = \"sh.vdb\"\ngrids = [\"sh\"]\n[[output.preview]]\npath = \"p.png\"\n")
@@ -34,7 +40,8 @@ fn a_scene_asking_for_everything_runs_every_stage_and_effect() {
         assert!(plan.runs(stage), "{stage:?}");
     }
     assert!(!plan.runs(Stage::Load));
-    assert!(SimEffect::ALL.iter().all(|e| plan.runs_sim_effect(*e)));
+    assert!(listed().iter().all(|e| plan.runs_sim_effect(*e)));
+    assert!(SimEffect::ALL.iter().all(|e| listed().contains(e) || !plan.runs_sim_effect(*e)));
     assert!(LightEffect::ALL.iter().all(|e| plan.runs_light_effect(*e)));
 }
 
@@ -62,7 +69,7 @@ fn effects_no_output_needs_are_skipped_with_a_reason() {
 fn temperature_alone_still_needs_phase_change_and_vapor() {
     // Latent heat couples temperature to vapour: the dependency analysis follows it.
     let plan = plan_of(&with_outputs("[[output.vdb]]\npath = \"t.vdb\"\ngrids = [\"temperature\"]\n"));
-    for e in SimEffect::ALL {
+    for e in listed() {
         assert!(plan.runs_sim_effect(e), "{e:?}: {}", reason(&plan, Stage::Simulate, e.name()));
     }
 }
@@ -74,6 +81,23 @@ fn without_buoyancy_nothing_moves() {
     assert!(!plan.runs_sim_effect(SimEffect::Advection));
     assert!(!plan.runs_sim_effect(SimEffect::ViscosityPressure));
     assert!(reason(&plan, Stage::Simulate, "advection").contains("velocity stays zero"));
+}
+
+/// The wind starts motion on its own (the lattice starts with the
+/// profile's velocity), so advection runs without buoyancy.
+#[test]
+fn a_wind_alone_sets_the_air_in_motion() {
+    let text = DEFAULT_SCENE
+        .replace("\"buoyancy\", ", "\"wind\", ")
+        .replace("top_humidity = 0.3", "top_humidity = 0.3\nwind = [[0.0, 5.0, 270.0]]");
+    let plan = plan_of(&text);
+    assert!(plan.runs_sim_effect(SimEffect::Wind));
+    assert!(plan.runs_sim_effect(SimEffect::Advection));
+    assert!(!plan.runs_sim_effect(SimEffect::Buoyancy));
+    // The paper's effects alone run none of the new ones.
+    let plan = plan_of(DEFAULT_SCENE);
+    assert!(!plan.runs_sim_effect(SimEffect::Wind));
+    assert!(reason(&plan, Stage::Simulate, "wind").contains("not in simulation.effects"));
 }
 
 #[test]
@@ -114,7 +138,7 @@ fn plan_command_prints_text_and_json() {
     let j: serde_json::Value = serde_json::from_str(&stdout(&o)).unwrap();
     assert_eq!(j["stages"].as_array().unwrap().len(), Stage::ALL.len());
     assert_eq!(j["stages"][1]["stage"], "simulate");
-    assert_eq!(j["stages"][1]["effects"].as_array().unwrap().len(), 6);
+    assert_eq!(j["stages"][1]["effects"].as_array().unwrap().len(), SimEffect::ALL.len());
 }
 
 #[test]

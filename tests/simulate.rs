@@ -328,3 +328,107 @@ fn every_command_has_help() {
         assert!(o.status.success() && stdout(&o).contains("Usage"), "{cmd}: {}", stderr(&o));
     }
 }
+
+/// `small_scene` with the turbulent ground and a westerly wind that grows
+/// with height (0 at the ground, `top` m/s at 3 km).
+fn windy_scene(top: f64) -> String {
+    small_scene("")
+        .replacen("\"buoyancy\", ", "\"buoyancy\", \"wind\", ", 1)
+        .replacen(
+            "top_humidity = 0.3",
+            &format!("top_humidity = 0.3\nwind = [[0.0, 0.0, 270.0], [3000.0, {top:?}, 270.0]]"),
+            1,
+        )
+        .replacen(
+            "[sources]",
+            "[sources]\nnoise = 0.6\nnoise_scale = 800.0\nnoise_octaves = 3\nnoise_speed = 2.0\n\
+             perturbation = 0.3\nboundary_layer = 500.0\nradius_spread = 0.4\nstrength_spread = 0.4",
+            1,
+        )
+}
+
+#[test]
+fn a_turbulent_ground_and_a_wind_repeat_bit_for_bit_for_1_and_2_threads() {
+    let s = scene(&windy_scene(4.0));
+    let run = |threads: usize, seed: u64| {
+        let mut s = s.clone();
+        s.lattice.seed = seed;
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        pool.install(|| {
+            let mut sim = Simulation::new(&s, &s.simulation.effects).unwrap();
+            let r = sim.run(60, |_| Ok(())).unwrap();
+            let budget = r.water_initial + r.water_injected;
+            assert!((r.water_final - budget).abs() <= 1e-4 * budget, "{} vs {budget}", r.water_final);
+            sim.state
+        })
+    };
+    let one = run(1, 7);
+    assert!(one == run(2, 7), "bit-identical for 1 and 2 threads");
+    assert!(one != run(2, 8), "another seed, another ground");
+}
+
+/// A wind that grows with height carries the cloud downwind (+x for a wind
+/// from 270°), and the layers' mean flow follows the profile.
+#[test]
+fn a_westerly_wind_carries_the_cloud_east() {
+    let centroid_x = |text: &str| {
+        let s = scene(text);
+        let mut sim = Simulation::new(&s, &s.simulation.effects).unwrap();
+        sim.run(300, |_| Ok(())).unwrap();
+        let [nx, ny, nz] = [32, 32, 16];
+        let (mut sum, mut mass) = (0.0f64, 0.0f64);
+        for n in 0..nx * ny * nz {
+            sum += (n % nx) as f64 * sim.state.water[n] as f64;
+            mass += sim.state.water[n] as f64;
+        }
+        assert!(mass > 1.0, "a cloud formed");
+        // Upper layers' mean eastward flow, m/s (cells/step × 200 m / 5 s).
+        let upper = (10..14)
+            .map(|z| {
+                let layer = &sim.state.velocity[z * nx * ny..(z + 1) * nx * ny];
+                layer.iter().map(|v| v[0] as f64).sum::<f64>() / (nx * ny) as f64 * 40.0
+            })
+            .sum::<f64>()
+            / 4.0;
+        (sum / mass, upper)
+    };
+    let (calm, calm_flow) = centroid_x(&windy_scene(0.0));
+    let (windy, windy_flow) = centroid_x(&windy_scene(2.0));
+    assert!(calm_flow.abs() < 0.2, "no mean flow without wind: {calm_flow} m/s");
+    // The profile gives 1.4–1.9 m/s there; the walls (zero normal velocity)
+    // and advection hold the mean somewhat below it.
+    assert!(windy_flow > 0.5 && windy_flow < 2.0, "upper-layer mean flow {windy_flow} m/s");
+    assert!(windy > calm + 1.0, "cloud centroid x {windy} vs {calm} without wind");
+}
+
+#[test]
+fn wind_rows_and_ground_keys_are_checked_with_the_key_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let base = windy_scene(4.0);
+    let bad_rows = [
+        ("[[0.0, 0.0, 270.0], [3000.0, 4.0, 270.0]]", "[[0.0, 0.0, 270.0], [0.0, 4.0, 270.0]]", "row 1"),
+        ("[[0.0, 0.0, 270.0], [3000.0, 4.0, 270.0]]", "[[0.0, -1.0, 270.0]]", "row 0"),
+        ("[[0.0, 0.0, 270.0], [3000.0, 4.0, 270.0]]", "[[0.0, 1.0, 400.0]]", "direction"),
+        ("[[0.0, 0.0, 270.0], [3000.0, 4.0, 270.0]]", "[[nan, 1.0, 40.0]]", "height"),
+    ];
+    for (from, to, why) in bad_rows {
+        let path = dir.path().join("s.toml");
+        std::fs::write(&path, base.replace(from, to)).unwrap();
+        assert_clean_failure(
+            &cumulus(&["plan", path.to_str().unwrap()]),
+            &["key atmosphere.wind", why, "line"],
+        );
+    }
+    for (from, to, key) in [
+        ("wind = [[0.0, 0.0, 270.0], [3000.0, 4.0, 270.0]]", "", "key simulation.effects"),
+        ("noise_octaves = 3", "noise_octaves = 9", "key sources.noise_octaves"),
+        ("radius_spread = 0.4", "radius_spread = 3.5", "key sources.radius_spread"),
+        ("noise_scale = 800.0", "noise_scale = 0.0", "key sources.noise_scale"),
+        ("noise = 0.6", "noise = -0.1", "key sources.noise"),
+        ("[simulation]", "[simulation]\nwind_relaxation = 1.5", "key simulation.wind_relaxation"),
+    ] {
+        let path = dir.path().join("s.toml");
+        std::fs::write(&path, base.replacen(from, to, 1)).unwrap();
+        assert_clean_failure(&cumulus(&["plan", path.to_str().unwrap()]), &[key]);
+    }
+}

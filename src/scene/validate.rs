@@ -170,10 +170,7 @@ impl Scene {
                 None
             };
             if let Some(why) = bad {
-                return err(
-                    "atmosphere.wind",
-                    format!("row {n} ([height, speed, direction]): {why}"),
-                );
+                return err("atmosphere.wind", format!("row {n} ([height, speed, direction]): {why}"));
             }
         }
         if sim.effects.contains(&SimEffect::Wind) && atm.wind.is_empty() {

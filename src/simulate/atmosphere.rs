@@ -62,7 +62,8 @@ impl Profile {
         let sat = Saturation::default();
         let heights: Vec<f64> = heights.collect();
         let (z0, z1) = (heights[0], *heights.last().expect("at least one layer"));
-        let mut p = Profile { dry_offset: vec![], theta: vec![], vapor: vec![], wind: vec![], saturation: sat };
+        let mut p =
+            Profile { dry_offset: vec![], theta: vec![], vapor: vec![], wind: vec![], saturation: sat };
         for &z in &heights {
             let (t, dry) = atm.ambient(z);
             let f = if z1 > z0 { (z - z0) / (z1 - z0) } else { 0.0 };
@@ -80,7 +81,13 @@ impl Profile {
     /// height `origin_z + voxel_size·k`, in cells per step: world units per
     /// second × `step_seconds` / `voxel_size` (docs/conventions.md, Axes and
     /// units). No rows: no wind.
-    pub fn with_wind(mut self, wind: &[[f64; 3]], origin_z: f64, voxel_size: f64, step_seconds: f64) -> Profile {
+    pub fn with_wind(
+        mut self,
+        wind: &[[f64; 3]],
+        origin_z: f64,
+        voxel_size: f64,
+        step_seconds: f64,
+    ) -> Profile {
         let k = step_seconds / voxel_size;
         self.wind = if wind.is_empty() {
             Vec::new()

@@ -47,12 +47,10 @@ pub fn value(seed: u64, p: [f64; 3]) -> f64 {
     let [i, j, k] = f.map(|c| c as i64);
     let [sx, sy, sz] = [0, 1, 2].map(|a| fade(p[a] - f[a]));
     let lerp = |a: f64, b: f64, s: f64| a + (b - a) * s;
-    let at = |di: i64, dj: i64, dk: i64| {
-        lattice(seed, i.wrapping_add(di), j.wrapping_add(dj), k.wrapping_add(dk))
-    };
-    let plane = |dk: i64| {
-        lerp(lerp(at(0, 0, dk), at(1, 0, dk), sx), lerp(at(0, 1, dk), at(1, 1, dk), sx), sy)
-    };
+    let at =
+        |di: i64, dj: i64, dk: i64| lattice(seed, i.wrapping_add(di), j.wrapping_add(dj), k.wrapping_add(dk));
+    let plane =
+        |dk: i64| lerp(lerp(at(0, 0, dk), at(1, 0, dk), sx), lerp(at(0, 1, dk), at(1, 1, dk), sx), sy);
     lerp(plane(0), plane(1), sz)
 }
 

@@ -169,8 +169,7 @@ impl GroundSources {
                         // Rejection sampling, bounded so a map of zeros cannot loop forever.
                         let mut pick = (cx, cy);
                         for _ in 0..10_000 {
-                            let (x, y) =
-                                (rng.next_f64() * (nx - 1) as f64, rng.next_f64() * (ny - 1) as f64);
+                            let (x, y) = (rng.next_f64() * (nx - 1) as f64, rng.next_f64() * (ny - 1) as f64);
                             if rng.next_f64() * max < map.weights[column(x, y)] as f64 {
                                 pick = (x, y);
                                 break;
@@ -387,10 +386,19 @@ mod tests {
             let added_a = a.apply(&mut ta, &mut va, dims);
             let added_b = b.apply(&mut tb, &mut vb, dims);
             let ((ha, wa), (hb, wb)) = (totals(&ta, &va), totals(&tb, &vb));
-            assert!((hb - ha).abs() <= 1e-5 * ha && (wb - wa).abs() <= 1e-5 * wa, "step {step}: heat {hb} vs {ha}, vapour {wb} vs {wa}");
-            assert!((added_b - wb).abs() <= 1e-6 * wb, "the budget reports what was added");
+            assert!(
+                (hb - ha).abs() <= 1e-5 * ha && (wb - wa).abs() <= 1e-5 * wa,
+                "step {step}: heat {hb} vs {ha}, vapour {wb} vs {wa}"
+            );
+            assert!(
+                (added_a - wa).abs() <= 1e-6 * wa && (added_b - wb).abs() <= 1e-6 * wb,
+                "the budget reports what was added"
+            );
             assert!(tb.iter().chain(&vb).all(|x| *x >= 0.0), "step {step}: a negative flux");
-            assert!(ta.iter().zip(&tb).all(|(a, b)| (*a > 0.0) == (*b > 0.0) || *b == 0.0), "only the bubbles' cells");
+            assert!(
+                ta.iter().zip(&tb).all(|(a, b)| (*a > 0.0) == (*b > 0.0) || *b == 0.0),
+                "only the bubbles' cells"
+            );
             let ratio: Vec<f64> =
                 ta.iter().zip(&tb).filter(|(a, _)| **a > 1e-3).map(|(a, b)| (*b / *a) as f64).collect();
             let mean = ratio.iter().sum::<f64>() / ratio.len() as f64;
@@ -399,7 +407,8 @@ mod tests {
             if step == 0 {
                 first_heat = tb;
             } else if step == 59 {
-                let moved = first_heat.iter().zip(&tb).filter(|(x, y)| (**x - **y).abs() > 1e-3 * x.abs().max(1e-3));
+                let moved =
+                    first_heat.iter().zip(&tb).filter(|(x, y)| (**x - **y).abs() > 1e-3 * x.abs().max(1e-3));
                 assert!(moved.count() > 100, "the pattern evolves");
             }
         }
@@ -418,7 +427,10 @@ mod tests {
             let logs: Vec<f64> = f.iter().map(|x| x.ln()).collect();
             let lm = logs.iter().sum::<f64>() / n as f64;
             let ls = (logs.iter().map(|l| (l - lm).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt();
-            assert!((lm + sigma * sigma / 2.0).abs() < 4.0 * sigma / (n as f64).sqrt(), "σ {sigma}: ln mean {lm}");
+            assert!(
+                (lm + sigma * sigma / 2.0).abs() < 4.0 * sigma / (n as f64).sqrt(),
+                "σ {sigma}: ln mean {lm}"
+            );
             assert!((ls / sigma - 1.0).abs() < 0.04, "σ {sigma}: ln sd {ls}");
         }
     }
@@ -475,7 +487,8 @@ mod tests {
         assert_eq!(theta, run(7, 2), "the same for 1 and 2 threads");
         assert_ne!(theta, run(8, 1), "another seed, other perturbations");
         for k in 0..12 {
-            let d: Vec<f64> = theta[k * slab..(k + 1) * slab].iter().map(|t| *t as f64 - (20.0 + 0.5 * k as f64)).collect();
+            let d: Vec<f64> =
+                theta[k * slab..(k + 1) * slab].iter().map(|t| *t as f64 - (20.0 + 0.5 * k as f64)).collect();
             let mean = d.iter().sum::<f64>() / slab as f64;
             let rms = (d.iter().map(|x| x * x).sum::<f64>() / slab as f64).sqrt();
             // Layer centres 25, 75, ..., 475 m lie in the boundary layer.
