@@ -8,6 +8,7 @@ use std::path::Path;
 use common::*;
 use cumulus::grid::{self, Meta};
 use cumulus::scene::{Scene, SimEffect, DEFAULT_SCENE};
+use cumulus::simulate::state::Edge;
 use cumulus::simulate::{diffusion, Simulation};
 use cumulus::vdb::{self, Region};
 
@@ -32,7 +33,7 @@ fn disabled_effects_never_run_and_vapour_diffusion_alone_is_exactly_diffusion() 
     let report = sim.run(25, |_| Ok(())).unwrap();
     let mut spare = expected.clone();
     for _ in 0..25 {
-        diffusion::diffuse(&expected, &mut spare, [32, 32, 16], 0.05);
+        diffusion::diffuse(&expected, &mut spare, Edge::walls([32, 32, 16]), 0.05);
         std::mem::swap(&mut expected, &mut spare);
     }
     assert_eq!(sim.state.vapor, expected, "bit-identical to the operator alone");

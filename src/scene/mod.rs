@@ -119,6 +119,31 @@ pub enum SimEffect {
     ThermalDiffusion,
     Buoyancy,
     PhaseTransition,
+    PressureProjection,
+}
+
+/// What the lattice's four side faces are (`simulation.boundaries`); the
+/// ground and the top are always walls.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Deserialize, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Boundaries {
+    /// No flow through them (zero normal velocity, zero flux).
+    #[default]
+    Walls,
+    /// Each side continues at the opposite one.
+    Periodic,
+    /// Air passes (pressure 0 outside; the velocity's normal gradient is 0).
+    Open,
+}
+
+impl Boundaries {
+    pub fn name(self) -> &'static str {
+        match self {
+            Boundaries::Walls => "walls",
+            Boundaries::Periodic => "periodic",
+            Boundaries::Open => "open",
+        }
+    }
 }
 
 /// The simulation's settings. Coefficients are per step in lattice units
@@ -154,6 +179,13 @@ pub struct SimulationSettings {
     pub substeps: bool,
     /// Write every k-th step as a numbered file (0: only the last step).
     pub write_every: usize,
+    /// The lattice's side faces (the ground and the top are walls).
+    pub boundaries: Boundaries,
+    /// `pressure_projection` stops when max |∇·v| is below this fraction
+    /// of its value before the projection...
+    pub projection_tolerance: f64,
+    /// ...or after this many iterations.
+    pub projection_iterations: usize,
 }
 
 impl Default for SimulationSettings {
@@ -173,6 +205,9 @@ impl Default for SimulationSettings {
             extinction: 0.05,
             substeps: false,
             write_every: 0,
+            boundaries: Boundaries::Walls,
+            projection_tolerance: 1e-4,
+            projection_iterations: 100,
         }
     }
 }
@@ -753,6 +788,9 @@ pub const MAX_BUBBLES: usize = 10_000;
 pub const MAX_FRAMES: usize = 3600;
 pub const MAX_IMAGE_SIDE: usize = 16384;
 pub const MAX_ITERATIONS: usize = 100_000;
+/// Iterations of the pressure projection per step (each a multigrid
+/// V-cycle; a converging solve takes a few).
+pub const MAX_PROJECTION_ITERATIONS: usize = 1000;
 /// Per-step CML coefficients (stable ones are below 1; this only keeps the
 /// f32 state finite long enough for the simulation's own check to name
 /// the cell that blows up).

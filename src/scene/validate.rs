@@ -121,6 +121,21 @@ impl Scene {
             upto(key, v, MAX_COEFFICIENT)?;
         }
         upto("simulation.extinction", sim.extinction, MAX_EXTINCTION)?;
+        if !(sim.projection_tolerance >= 1e-9 && sim.projection_tolerance < 1.0) {
+            return err(
+                "simulation.projection_tolerance",
+                format!("must be at least 1e-9 and below 1, got {}", sim.projection_tolerance),
+            );
+        }
+        if !(1..=MAX_PROJECTION_ITERATIONS).contains(&sim.projection_iterations) {
+            return err(
+                "simulation.projection_iterations",
+                format!(
+                    "must be between 1 and {MAX_PROJECTION_ITERATIONS}, got {}",
+                    sim.projection_iterations
+                ),
+            );
+        }
         if !(sim.step_seconds.is_finite() && sim.step_seconds >= 1e-6 && sim.step_seconds <= 1e9) {
             return err(
                 "simulation.step_seconds",

@@ -11,7 +11,7 @@
 
 use rayon::prelude::*;
 
-use super::state::{zero_normal_velocity, Fields};
+use super::state::{zero_normal_velocity, Edge, Fields};
 
 /// A value trilinear interpolation can carry: f32 or a velocity.
 pub trait Lanes: Copy + Send + Sync {
@@ -75,11 +75,12 @@ impl Lanes for [f32; 3] {
 }
 
 /// Carries `field` along `velocity` into `out` (`field` may be the velocity
-/// itself).
-pub fn advect<T: Lanes>(velocity: &[[f32; 3]], field: &[T], out: &mut [T], dims: [usize; 3]) {
-    let [nx, ny, _] = dims;
+/// itself); back-traces leaving the lattice are clamped to it, or wrap
+/// round a periodic axis.
+pub fn advect<T: Lanes>(velocity: &[[f32; 3]], field: &[T], out: &mut [T], edges: [Edge; 3]) {
+    let [nx, ny, _] = edges.map(|e| e.n);
     let slab = nx * ny;
-    let lattice = Lattice::new(dims);
+    let lattice = Lattice::new(edges);
     out.par_chunks_mut(slab).enumerate().for_each(|(z, out)| {
         for y in 0..ny {
             let row = nx * y;
@@ -104,25 +105,40 @@ pub struct Lattice {
     stride: [usize; 3],
     /// Index step to the upper corner (0 on an axis of one cell).
     step: [usize; 3],
+    edges: [Edge; 3],
 }
 
 impl Lattice {
-    pub fn new(dims: [usize; 3]) -> Lattice {
+    pub fn new(edges: [Edge; 3]) -> Lattice {
+        let dims = edges.map(|e| e.n);
         let stride = [1, dims[0], dims[0] * dims[1]];
         Lattice {
             max: dims.map(|n| (n - 1) as f32),
             lo_max: dims.map(|n| n.saturating_sub(2) as i32),
             stride,
             step: std::array::from_fn(|a| if dims[a] > 1 { stride[a] } else { 0 }),
+            edges,
         }
     }
 
-    /// The lookup at `p` (cell coordinates), clamped to the lattice; a
-    /// non-finite coordinate lands on the first cell.
+    /// The lookup at `p` (cell coordinates), clamped to the lattice or
+    /// wrapped round a periodic axis; a non-finite coordinate lands on the
+    /// first cell.
     #[inline(always)]
     pub fn stencil(&self, p: [f32; 3]) -> Stencil {
-        let (mut base, mut t) = (0, [0f32; 3]);
+        let (mut base, mut t, mut step) = (0, [0f32; 3], self.step);
         for a in 0..3 {
+            if self.edges[a].wraps() {
+                let (lo, w) = self.edges[a].wrapped(p[a]);
+                t[a] = w;
+                base += lo * self.stride[a];
+                // From the last cell the upper corner is the first: a step
+                // back (in wrapping arithmetic; 0 on an axis of one cell).
+                if lo + 1 == self.edges[a].n {
+                    step[a] = 0usize.wrapping_sub(lo * self.stride[a]);
+                }
+                continue;
+            }
             // max(NaN, 0) is 0: NaN and -inf land on 0, +inf on the last cell.
             let q = p[a].max(0.0).min(self.max[a]);
             // SAFETY: q is finite and in [0, max], so it fits an i32.
@@ -131,12 +147,13 @@ impl Lattice {
             t[a] = q - lo as f32;
             base += lo as usize * self.stride[a];
         }
-        Stencil { base, step: self.step, t }
+        Stencil { base, step, t }
     }
 }
 
 /// The 8 cells and weights of a trilinear lookup: the lower corner's index,
-/// the index steps to the upper corner and the weights.
+/// the index steps to the upper corner (wrapping arithmetic: a step may
+/// lead back round a periodic axis) and the weights.
 pub struct Stencil {
     base: usize,
     step: [usize; 3],
@@ -151,15 +168,16 @@ impl Stencil {
         let [sx, sy, sz] = self.step;
         let [tx, ty, tz] = self.t;
         let b = self.base;
+        let at = |s: usize| f[b.wrapping_add(s)];
         let c = [
             f[b],
-            f[b + sx],
-            f[b + sy],
-            f[b + sx + sy],
-            f[b + sz],
-            f[b + sx + sz],
-            f[b + sy + sz],
-            f[b + sx + sy + sz],
+            at(sx),
+            at(sy),
+            at(sx.wrapping_add(sy)),
+            at(sz),
+            at(sx.wrapping_add(sz)),
+            at(sy.wrapping_add(sz)),
+            at(sx.wrapping_add(sy).wrapping_add(sz)),
         ];
         let x00 = T::lerp(c[0], c[1], tx);
         let x10 = T::lerp(c[2], c[3], tx);
@@ -174,16 +192,17 @@ impl Stencil {
 
 /// The `advection` effect's step (registered in [`super::effects`]).
 pub fn step(f: &mut Fields) {
+    let edges = f.edges();
     let (st, dims) = (&mut *f.state, f.dims);
     let before = st.total_water(dims);
     // Scalars first, all along the old velocity; the velocity itself last.
     for field in [&mut st.vapor, &mut st.water, &mut st.theta] {
-        advect(&st.velocity, field, f.scratch_scalar, dims);
+        advect(&st.velocity, field, f.scratch_scalar, edges);
         std::mem::swap(field, f.scratch_scalar);
     }
-    advect(&st.velocity, &st.velocity, f.scratch_velocity, dims);
+    advect(&st.velocity, &st.velocity, f.scratch_velocity, edges);
     std::mem::swap(&mut st.velocity, f.scratch_velocity);
-    zero_normal_velocity(&mut st.velocity, dims);
+    zero_normal_velocity(&mut st.velocity, edges);
     // Only advection's own error is corrected: the water budget test checks
     // that everything else conserves.
     st.restore_water(before, dims);
@@ -195,7 +214,7 @@ mod tests {
 
     fn run(vel: &[[f32; 3]], field: &[f32], dims: [usize; 3]) -> Vec<f32> {
         let mut out = vec![0.0; field.len()];
-        advect(vel, field, &mut out, dims);
+        advect(vel, field, &mut out, Edge::walls(dims));
         out
     }
 

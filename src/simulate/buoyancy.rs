@@ -32,6 +32,7 @@ pub fn buoyancy(
 
 /// The `buoyancy` effect's step (registered in [`super::effects`]).
 pub fn step(f: &mut Fields) {
+    let edges = f.edges();
     let (st, s) = (&mut *f.state, f.settings);
     buoyancy(
         &mut st.velocity,
@@ -42,7 +43,7 @@ pub fn step(f: &mut Fields) {
         s.buoyancy as f32,
         s.water_weight as f32,
     );
-    zero_normal_velocity(&mut st.velocity, f.dims);
+    zero_normal_velocity(&mut st.velocity, edges);
 }
 
 #[cfg(test)]

@@ -7,23 +7,23 @@
 
 use rayon::prelude::*;
 
-use super::state::Fields;
+use super::state::{Edge, Fields};
 
-pub fn diffuse(src: &[f32], dst: &mut [f32], dims: [usize; 3], k: f32) {
-    let [nx, ny, nz] = dims;
+/// One step of `u + k·Δu`; past an end the neighbour is as `edges` say
+/// (the cell itself, or the opposite end on a periodic axis).
+pub fn diffuse(src: &[f32], dst: &mut [f32], edges: [Edge; 3], k: f32) {
+    let [ex, ey, ez] = edges;
+    let [nx, ny, _] = edges.map(|e| e.n);
     let slab = nx * ny;
     dst.par_chunks_mut(slab).enumerate().for_each(|(z, out)| {
-        let zm = if z > 0 { z - 1 } else { z };
-        let zp = if z + 1 < nz { z + 1 } else { z };
+        let (zm, zp) = (ez.step(z, -1), ez.step(z, 1));
         for y in 0..ny {
-            let ym = if y > 0 { y - 1 } else { y };
-            let yp = if y + 1 < ny { y + 1 } else { y };
+            let (ym, yp) = (ey.step(y, -1), ey.step(y, 1));
             let row = nx * y + slab * z;
             let (row_ym, row_yp) = (nx * ym + slab * z, nx * yp + slab * z);
             let (row_zm, row_zp) = (nx * y + slab * zm, nx * y + slab * zp);
             for x in 0..nx {
-                let xm = if x > 0 { x - 1 } else { x };
-                let xp = if x + 1 < nx { x + 1 } else { x };
+                let (xm, xp) = (ex.step(x, -1), ex.step(x, 1));
                 let c = src[row + x];
                 // Sum in a fixed order so the result is independent of threads.
                 let sum = src[row + xm]
@@ -40,12 +40,14 @@ pub fn diffuse(src: &[f32], dst: &mut [f32], dims: [usize; 3], k: f32) {
 
 /// The `vapor_diffusion` effect's step (registered in [`super::effects`]).
 pub fn vapor_step(f: &mut Fields) {
-    diffuse_substeps(&mut f.state.vapor, f.scratch_scalar, f.dims, f.settings.vapor_diffusion);
+    let edges = f.edges();
+    diffuse_substeps(&mut f.state.vapor, f.scratch_scalar, edges, f.settings.vapor_diffusion);
 }
 
 /// The `thermal_diffusion` effect's step (registered in [`super::effects`]).
 pub fn thermal_step(f: &mut Fields) {
-    diffuse_substeps(&mut f.state.theta, f.scratch_scalar, f.dims, f.settings.thermal_diffusion);
+    let edges = f.edges();
+    diffuse_substeps(&mut f.state.theta, f.scratch_scalar, edges, f.settings.thermal_diffusion);
 }
 
 /// A coefficient `k` as ⌈k⌉ sub-steps (at least one) of `k/⌈k⌉` each: past
@@ -55,10 +57,10 @@ pub fn substeps(k: f64) -> (usize, f32) {
     (n, (k / n as f64) as f32)
 }
 
-fn diffuse_substeps(field: &mut Vec<f32>, scratch: &mut Vec<f32>, dims: [usize; 3], k: f64) {
+fn diffuse_substeps(field: &mut Vec<f32>, scratch: &mut Vec<f32>, edges: [Edge; 3], k: f64) {
     let (n, k) = substeps(k);
     for _ in 0..n {
-        diffuse(field, scratch, dims, k);
+        diffuse(field, scratch, edges, k);
         std::mem::swap(field, scratch);
     }
 }
@@ -98,13 +100,13 @@ mod tests {
         let mut u = vec![0.0f32; 729];
         u[4 + 9 * (4 + 9 * 4)] = 1.0;
         let mut v = vec![0.0; 729];
-        diffuse(&u, &mut v, dims, 0.6);
+        diffuse(&u, &mut v, Edge::walls(dims), 0.6);
         assert!((v[4 + 9 * (4 + 9 * 4)] - 0.4).abs() < 1e-7);
         assert!((v[5 + 9 * (4 + 9 * 4)] - 0.1).abs() < 1e-7);
         assert!((v.iter().sum::<f32>() - 1.0).abs() < 1e-6);
         // Many steps: still conserved, and the discrete kernel matches the naive one.
         for _ in 0..50 {
-            diffuse(&v.clone(), &mut u, dims, 0.6);
+            diffuse(&v.clone(), &mut u, Edge::walls(dims), 0.6);
             let want = naive(&v, dims, 0.6);
             assert!(u.iter().zip(&want).all(|(a, b)| (a - b).abs() <= 1e-6 * b.abs().max(1e-6)));
             v.copy_from_slice(&u);
@@ -118,7 +120,7 @@ mod tests {
             let n = dims.iter().product();
             let src: Vec<f32> = (0..n).map(|i| ((i * 37) % 11) as f32).collect();
             let mut dst = vec![0.0; n];
-            diffuse(&src, &mut dst, dims, 1.0);
+            diffuse(&src, &mut dst, Edge::walls(dims), 1.0);
             assert!(
                 dst.iter().zip(naive(&src, dims, 1.0)).all(|(a, b)| (a - b).abs() <= 1e-6 * b.abs().max(1.0)),
                 "{dims:?}"
@@ -132,7 +134,7 @@ mod tests {
         let dims = [8, 8, 8];
         let src: Vec<f32> = (0..512).map(|i| ((i % 8 + (i / 8) % 8 + i / 64) % 2) as f32).collect();
         let mut dst = vec![0.0; 512];
-        diffuse(&src, &mut dst, dims, 1.0);
+        diffuse(&src, &mut dst, Edge::walls(dims), 1.0);
         assert!(dst.iter().all(|v| (0.0..=1.0).contains(v)));
     }
 }

@@ -15,7 +15,7 @@
 
 use super::diffusion::substeps;
 use super::state::Fields;
-use super::{advection, buoyancy, diffusion, phase, velocity};
+use super::{advection, buoyancy, diffusion, phase, projection, velocity};
 use crate::scene::{SimEffect, SimulationSettings as Settings};
 
 /// A variable of the lattice's state, for the plan's dependency analysis.
@@ -161,6 +161,23 @@ pub const REGISTRY: &[Effect] = {
             step: phase::step,
             substeps: one,
         },
+        // Last: the stored and exported velocity, and the next step's
+        // advection, see a divergence-free field.
+        Effect {
+            id: SimEffect::PressureProjection,
+            name: "pressure_projection",
+            reads: &[Velocity],
+            writes: &[Velocity],
+            starts_motion: false,
+            needs_motion: true,
+            coefficients: &[Coefficient {
+                field: "projection_tolerance",
+                metadata: "cml_projection_tolerance",
+                value: |s| s.projection_tolerance,
+            }],
+            step: projection::step,
+            substeps: one,
+        },
     ]
 };
 
@@ -217,7 +234,8 @@ mod tests {
                 "vapor_diffusion",
                 "thermal_diffusion",
                 "buoyancy",
-                "phase_transition"
+                "phase_transition",
+                "pressure_projection"
             ]
         );
         assert_eq!(SimEffect::ALL.map(SimEffect::name), names[..]);
@@ -270,6 +288,7 @@ mod tests {
                 "cml_water_weight",
                 "cml_phase_rate",
                 "cml_latent_heat",
+                "cml_projection_tolerance",
                 "cml_extinction"
             ]
         );

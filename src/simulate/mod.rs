@@ -26,6 +26,8 @@ pub mod buoyancy;
 pub mod diffusion;
 pub mod effects;
 pub mod phase;
+pub mod poisson;
+pub mod projection;
 pub mod sources;
 pub mod state;
 pub mod terrain;
@@ -66,6 +68,10 @@ pub struct SimReport {
     pub water_injected: f64,
     pub water_final: f64,
     pub max_cloud_water: f32,
+    /// The pressure projection's residual, iterations and divergence, when
+    /// it ran.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub projection: Option<projection::Report>,
 }
 
 pub struct Simulation {
@@ -77,6 +83,9 @@ pub struct Simulation {
     /// old one, then swaps): 16 B/cell beside the state's 24.
     scratch_velocity: Vec<[f32; 3]>,
     scratch_scalar: Vec<f32>,
+    /// The pressure projection's last pressure and work space (empty unless
+    /// it runs).
+    projection: projection::Projection,
     pub profile: Profile,
     ground: GroundSources,
     /// The selected effects' slots in the registry, in run order.
@@ -102,8 +111,13 @@ impl Simulation {
     pub fn new(scene: &Scene, effects: &[SimEffect]) -> Result<Simulation> {
         let l = &scene.lattice;
         let cells = crate::grid::cell_count(l.size)?;
+        let projection = if effects.contains(&SimEffect::PressureProjection) {
+            projection::Projection::new(state::Edge::of(l.size, scene.simulation.boundaries))
+        } else {
+            projection::Projection::default()
+        };
         check_allocation(
-            cells as u128 * BYTES_PER_CELL as u128,
+            cells as u128 * BYTES_PER_CELL as u128 + projection.floats() as u128 * 4,
             &format!("the simulation state of {:?}", l.size),
         )?;
         let heights = (0..l.size[2]).map(|k| l.origin[2] + l.voxel_size * k as f64);
@@ -127,6 +141,7 @@ impl Simulation {
             origin: l.origin,
             scratch_velocity: vec![[0.0; 3]; cells],
             scratch_scalar: vec![0.0; cells],
+            projection,
             state,
             ground: GroundSources::new(&scene.sources, l.size, l.voxel_size, l.seed, heat_map.as_ref()),
             profile,
@@ -157,6 +172,7 @@ impl Simulation {
                 dims,
                 profile: &self.profile,
                 settings: &self.settings,
+                projection: &mut self.projection,
             });
             let timer = &mut self.timers[slot];
             timer.0 += 1;
@@ -216,6 +232,7 @@ impl Simulation {
             water_injected: self.water_injected,
             water_final: self.state.total_water(self.dims),
             max_cloud_water: self.state.water.iter().cloned().fold(0.0, f32::max),
+            projection: self.projection.report(&self.settings),
         }
     }
 

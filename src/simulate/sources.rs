@@ -57,7 +57,13 @@ impl GroundSources {
     /// Bubbles uniform over a disc of radius `spread` around the lattice's
     /// centre axis, or, with a terrain's `heat` map, anywhere on the lattice
     /// with probability and strength proportional to the map's weight.
-    pub fn new(s: &Sources, dims: [usize; 3], voxel_size: f64, seed: u64, heat: Option<&HeatMap>) -> GroundSources {
+    pub fn new(
+        s: &Sources,
+        dims: [usize; 3],
+        voxel_size: f64,
+        seed: u64,
+        heat: Option<&HeatMap>,
+    ) -> GroundSources {
         let mut rng = SplitMix64::new(seed);
         let (nx, ny) = (dims[0], dims[1]);
         let (cx, cy) = ((nx - 1) as f64 / 2.0, (ny - 1) as f64 / 2.0);

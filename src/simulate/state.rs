@@ -6,6 +6,7 @@
 use rayon::prelude::*;
 
 use super::atmosphere::Profile;
+use crate::scene::Boundaries;
 
 /// The lattice's state.
 #[derive(Clone, Debug, PartialEq)]
@@ -100,22 +101,99 @@ pub struct Fields<'a> {
     pub profile: &'a Profile,
     /// The scene's coefficients.
     pub settings: &'a crate::scene::SimulationSettings,
+    /// The pressure projection's last pressure (its warm start) and work
+    /// space; empty unless `pressure_projection` runs.
+    pub projection: &'a mut super::projection::Projection,
 }
 
-/// Walls on every face: no flow through the lattice's boundary.
-pub(super) fn zero_normal_velocity(v: &mut [[f32; 3]], dims: [usize; 3]) {
-    let [nx, ny, nz] = dims;
+impl Fields<'_> {
+    /// The lattice's axes with the scene's side faces.
+    pub fn edges(&self) -> [Edge; 3] {
+        Edge::of(self.dims, self.settings.boundaries)
+    }
+}
+
+/// One axis of the lattice and what lies past its ends (docs/conventions.md,
+/// Boundaries): walls and open faces repeat the end cell (zero flux, zero
+/// normal gradient), a periodic axis wraps round. The ground and the top
+/// (z) are always walls.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Edge {
+    pub n: usize,
+    pub kind: Boundaries,
+}
+
+impl Edge {
+    /// The axes of a lattice whose side faces are `sides`.
+    pub fn of(dims: [usize; 3], sides: Boundaries) -> [Edge; 3] {
+        [
+            Edge { n: dims[0], kind: sides },
+            Edge { n: dims[1], kind: sides },
+            Edge { n: dims[2], kind: Boundaries::Walls },
+        ]
+    }
+
+    /// Walls on every face.
+    pub fn walls(dims: [usize; 3]) -> [Edge; 3] {
+        Edge::of(dims, Boundaries::Walls)
+    }
+
+    pub fn wraps(self) -> bool {
+        self.kind == Boundaries::Periodic
+    }
+
+    /// The cell `d` (−1, 0 or 1) away from cell `i`: past an end the end
+    /// cell itself, or the opposite end on a periodic axis.
+    #[inline(always)]
+    pub fn step(self, i: usize, d: isize) -> usize {
+        let j = i as isize + d;
+        if j >= 0 && (j as usize) < self.n {
+            j as usize
+        } else if self.wraps() {
+            j.rem_euclid(self.n as isize) as usize
+        } else {
+            i
+        }
+    }
+
+    /// A coordinate (cells) on a periodic axis as the lower corner of its
+    /// linear lookup and the upper corner's weight; the upper corner is the
+    /// next cell, the first after the last. A non-finite coordinate lands
+    /// on the first cell.
+    #[inline(always)]
+    pub fn wrapped(self, p: f32) -> (usize, f32) {
+        let n = self.n as f32;
+        let q = p.rem_euclid(n);
+        // rem_euclid of a tiny negative p rounds to n itself: that is 0.
+        if !(q >= 0.0 && q < n) {
+            return (0, 0.0);
+        }
+        let lo = (q as usize).min(self.n - 1);
+        (lo, q - lo as f32)
+    }
+}
+
+/// No flow through a wall: the normal velocity is zero on each face whose
+/// axis has walls (the ground and the top always; the sides unless they
+/// are periodic or open).
+pub(super) fn zero_normal_velocity(v: &mut [[f32; 3]], edges: [Edge; 3]) {
+    let [nx, ny, nz] = edges.map(|e| e.n);
+    let walls = edges.map(|e| e.kind == Boundaries::Walls);
     let slab = nx * ny;
     v.par_chunks_mut(slab).enumerate().for_each(|(z, s)| {
-        for y in 0..ny {
-            s[nx * y][0] = 0.0;
-            s[nx * y + nx - 1][0] = 0.0;
+        if walls[0] {
+            for y in 0..ny {
+                s[nx * y][0] = 0.0;
+                s[nx * y + nx - 1][0] = 0.0;
+            }
         }
-        for x in 0..nx {
-            s[x][1] = 0.0;
-            s[x + nx * (ny - 1)][1] = 0.0;
+        if walls[1] {
+            for x in 0..nx {
+                s[x][1] = 0.0;
+                s[x + nx * (ny - 1)][1] = 0.0;
+            }
         }
-        if z == 0 || z == nz - 1 {
+        if walls[2] && (z == 0 || z == nz - 1) {
             s.iter_mut().for_each(|c| c[2] = 0.0);
         }
     });

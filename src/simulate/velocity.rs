@@ -17,12 +17,13 @@
 
 use rayon::prelude::*;
 
-use super::state::{zero_normal_velocity, Fields};
+use super::state::{zero_normal_velocity, Edge, Fields};
 
-pub fn viscosity_pressure(src: &[[f32; 3]], dst: &mut [[f32; 3]], dims: [usize; 3], kv: f32, kp: f32) {
-    let [nx, ny, nz] = dims;
+/// One step of the operator; past an end the neighbour is as `edges` say.
+pub fn viscosity_pressure(src: &[[f32; 3]], dst: &mut [[f32; 3]], edges: [Edge; 3], kv: f32, kp: f32) {
+    let [ex, ey, ez] = edges;
+    let [nx, ny, nz] = edges.map(|e| e.n);
     let slab = nx * ny;
-    let clamp = |v: usize, d: isize, n: usize| (v as isize + d).clamp(0, n as isize - 1) as usize;
     dst.par_chunks_mut(slab).enumerate().for_each(|(z, out)| {
         let inner_z = z > 0 && z + 1 < nz;
         for y in 0..ny {
@@ -37,7 +38,7 @@ pub fn viscosity_pressure(src: &[[f32; 3]], dst: &mut [[f32; 3]], dims: [usize; 
                 } else {
                     cell(
                         src,
-                        |dx, dy, dz| clamp(x, dx, nx) + nx * (clamp(y, dy, ny) + ny * clamp(z, dz, nz)),
+                        |dx, dy, dz| ex.step(x, dx) + nx * (ey.step(y, dy) + ny * ez.step(z, dz)),
                         kv,
                         kp,
                     )
@@ -82,10 +83,10 @@ fn cell(src: &[[f32; 3]], at: impl Fn(isize, isize, isize) -> usize, kv: f32, kp
 
 /// The `viscosity_pressure` effect's step (registered in [`super::effects`]).
 pub fn step(f: &mut Fields) {
-    let s = f.settings;
-    viscosity_pressure(&f.state.velocity, f.scratch_velocity, f.dims, s.viscosity as f32, s.pressure as f32);
+    let (s, edges) = (f.settings, f.edges());
+    viscosity_pressure(&f.state.velocity, f.scratch_velocity, edges, s.viscosity as f32, s.pressure as f32);
     std::mem::swap(&mut f.state.velocity, f.scratch_velocity);
-    zero_normal_velocity(&mut f.state.velocity, f.dims);
+    zero_normal_velocity(&mut f.state.velocity, edges);
 }
 
 #[cfg(test)]
@@ -98,7 +99,7 @@ mod tests {
         let dims = [5, 6, 7];
         let src = vec![[0.3f32, -0.2, 0.1]; 210];
         let mut dst = vec![[0.0; 3]; 210];
-        viscosity_pressure(&src, &mut dst, dims, 0.4, 0.2);
+        viscosity_pressure(&src, &mut dst, Edge::walls(dims), 0.4, 0.2);
         assert!(dst.iter().all(|v| (0..3).all(|a| (v[a] - src[0][a]).abs() < 1e-7)));
     }
 
@@ -115,7 +116,7 @@ mod tests {
             }
         }
         let mut dst = vec![[0.0; 3]; 216];
-        viscosity_pressure(&src, &mut dst, dims, 0.0, 0.5);
+        viscosity_pressure(&src, &mut dst, Edge::walls(dims), 0.0, 0.5);
         let c = 2 + 6 * (3 + 6 * 2);
         assert!((dst[c][0] - src[c][0]).abs() < 1e-6);
         assert!((dst[c][1] - 0.5).abs() < 1e-6, "{:?}", dst[c]);
@@ -129,7 +130,7 @@ mod tests {
         let src: Vec<[f32; 3]> =
             (0..n).map(|i| [(i % 7) as f32 * 0.3, ((i * 5) % 11) as f32 - 4.0, (i as f32).sin()]).collect();
         let mut dst = vec![[0.0; 3]; n];
-        viscosity_pressure(&src, &mut dst, dims, 0.3, 0.2);
+        viscosity_pressure(&src, &mut dst, Edge::walls(dims), 0.3, 0.2);
         let clamp = |v: usize, d: isize, n: usize| (v as isize + d).clamp(0, n as isize - 1) as usize;
         for (i, got) in dst.iter().enumerate() {
             let (x, y, z) = (i % 6, (i / 6) % 5, i / 30);
@@ -159,7 +160,7 @@ mod tests {
             let mut a = field.clone();
             let mut b = field.clone();
             for _ in 0..400 {
-                viscosity_pressure(&a, &mut b, dims, kv, kp);
+                viscosity_pressure(&a, &mut b, Edge::walls(dims), kv, kp);
                 std::mem::swap(&mut a, &mut b);
             }
             // NaN counts as infinitely large (f32::max would skip it).

@@ -1,0 +1,755 @@
+//! A Poisson solver on a box of cells: Δp = f with the 7-point Laplacian in
+//! sum form (`Σ_axes p(+1) + p(−1) − 2p`, no 1/6), solved by conjugate
+//! gradients preconditioned with one multigrid V-cycle per iteration
+//! (docs/conventions.md, Pressure projection).
+//!
+//! Each end of an axis says what stands in for the missing neighbour
+//! ([`End`]), or the axis is periodic. Written in conservative form —
+//! multiplied by a cell weight that halves a cell at a mirror end — the
+//! operator is symmetric, and its coefficients are separable: a face's
+//! conductance and a cell's weight are products of one number per axis.
+//! The whole multigrid hierarchy is then a few short arrays per axis:
+//!
+//! - a coarse cell is a block of up to 2 cells per axis (an axis of one
+//!   cell stays one cell), so any size coarsens down to a single cell;
+//! - its weight is the sum of its cells' weights, the conductance between
+//!   two blocks the fine face's divided by 2 (area over distance, the
+//!   coarse operator a rediscretisation: half the Galerkin product of
+//!   piecewise-constant transfers), its coupling to a fixed p = 0 likewise;
+//! - restriction sums a block's residuals, prolongation copies a block's
+//!   correction to its cells (each the other's transpose);
+//! - the smoother is damped Jacobi (ω = 6/7, the best smoothing factor
+//!   for the 3D 7-point stencil), two sweeps before and after: the V-cycle
+//!   is a fixed symmetric linear operator, as conjugate gradients need.
+//!
+//! Without a fixed p = 0 anywhere the problem is singular up to a
+//! constant: the right-hand side loses its weighted mean (what makes it
+//! solvable) and the solution is returned with weighted mean 0.
+//!
+//! Every pass writes each cell from its inputs alone (slabs in parallel);
+//! sums are taken per slab in f64 and then over slabs in order, so results
+//! are bit-identical for any number of threads.
+
+use rayon::prelude::*;
+
+/// What stands in for the neighbour past one end of an axis.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum End {
+    /// The cell itself: no flux through the face half a cell out.
+    Closed,
+    /// The mirror image of the neighbour inside: no flux through the end
+    /// cell's centre (the end cell is half a cell).
+    Mirror,
+    /// Zero: p is fixed at 0 one cell out.
+    Zero,
+    /// Minus the cell itself: p = 0 half a cell out.
+    Antisymmetric,
+}
+
+/// The boundary of one axis.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Ends {
+    Both(End, End),
+    Periodic,
+}
+
+/// One axis of one level: per cell its weight, its conductances to the
+/// neighbours before and after it and its coupling to a fixed p = 0.
+#[derive(Clone, Debug)]
+struct Axis {
+    weight: Vec<f32>,
+    /// Conductance from cell i to i+1; the last joins n−1 to 0 (periodic)
+    /// or is 0.
+    face: Vec<f32>,
+    sink: Vec<f32>,
+    /// The neighbours' indices; a missing one is any index with
+    /// conductance 0.
+    before: Vec<usize>,
+    after: Vec<usize>,
+}
+
+impl Axis {
+    fn new(n: usize, ends: Ends) -> Axis {
+        let mut weight = vec![1.0f32; n];
+        let mut face = vec![1.0f32; n];
+        let mut sink = vec![0.0f32; n];
+        face[n - 1] = 0.0;
+        match ends {
+            Ends::Periodic => {
+                if n > 1 {
+                    face[n - 1] = 1.0;
+                }
+            }
+            Ends::Both(lo, hi) => {
+                for (end, cell) in [(lo, 0), (hi, n - 1)] {
+                    match end {
+                        // On an axis of one cell p does not vary along it:
+                        // a mirror is the cell itself.
+                        End::Closed => {}
+                        End::Mirror => {
+                            if n > 1 {
+                                weight[cell] *= 0.5;
+                            }
+                        }
+                        End::Zero => sink[cell] += 1.0,
+                        End::Antisymmetric => sink[cell] += 2.0,
+                    }
+                }
+            }
+        }
+        Axis::from_parts(weight, face, sink)
+    }
+
+    fn from_parts(weight: Vec<f32>, face: Vec<f32>, sink: Vec<f32>) -> Axis {
+        let n = weight.len();
+        Axis {
+            before: (0..n).map(|i| if i == 0 { n - 1 } else { i - 1 }).collect(),
+            after: (0..n).map(|i| if i + 1 == n { 0 } else { i + 1 }).collect(),
+            weight,
+            face,
+            sink,
+        }
+    }
+
+    fn len(&self) -> usize {
+        self.weight.len()
+    }
+
+    /// Blocks of two cells (the last may be one); an axis of one cell stays.
+    fn coarsen(&self) -> Axis {
+        let n = self.len();
+        if n == 1 {
+            return self.clone();
+        }
+        let m = n.div_ceil(2);
+        let block = |v: &[f32], c: usize| v[2 * c] + if 2 * c + 1 < n { v[2 * c + 1] } else { 0.0 };
+        let weight = (0..m).map(|c| block(&self.weight, c)).collect();
+        let sink = (0..m).map(|c| 0.5 * block(&self.sink, c)).collect();
+        let mut face: Vec<f32> =
+            (0..m).map(|c| if c + 1 < m { 0.5 * self.face[2 * c + 1] } else { 0.0 }).collect();
+        // The wrap face joins the last block to the first (within one block
+        // on a one-block axis: no face).
+        if m > 1 {
+            face[m - 1] = 0.5 * self.face[n - 1];
+        }
+        Axis::from_parts(weight, face, sink)
+    }
+
+    #[inline(always)]
+    fn conductances(&self, i: usize) -> (f32, f32) {
+        (self.face[self.before[i]], self.face[i])
+    }
+}
+
+struct Level {
+    dims: [usize; 3],
+    axes: [Axis; 3],
+}
+
+impl Level {
+    fn cells(&self) -> usize {
+        self.dims.iter().product()
+    }
+
+    /// Calls `emit(n, (K·p)_n, K_nn)` for every cell of slab `k` (K = −Δ in
+    /// conservative form); `n` counts from the slab's start.
+    #[inline(always)]
+    fn slab(&self, p: &[f32], k: usize, mut emit: impl FnMut(usize, f32, f32)) {
+        let [nx, ny, _] = self.dims;
+        let [ax, ay, az] = &self.axes;
+        let slab = nx * ny;
+        let (zb, za) = (az.before[k], az.after[k]);
+        let (czb, cza) = az.conductances(k);
+        let (wz, sz) = (az.weight[k], az.sink[k]);
+        for j in 0..ny {
+            let (yb, ya) = (ay.before[j], ay.after[j]);
+            let (cyb, cya) = ay.conductances(j);
+            let (wy, sy) = (ay.weight[j], ay.sink[j]);
+            let row = nx * j + slab * k;
+            let (row_yb, row_ya) = (nx * yb + slab * k, nx * ya + slab * k);
+            let (row_zb, row_za) = (nx * j + slab * zb, nx * j + slab * za);
+            let tx = wy * wz;
+            for i in 0..nx {
+                let (cxb, cxa) = ax.conductances(i);
+                let (wx, sx) = (ax.weight[i], ax.sink[i]);
+                let c = p[row + i];
+                let kx = cxb * (c - p[row + ax.before[i]]) + cxa * (c - p[row + ax.after[i]]) + sx * c;
+                let ky = cyb * (c - p[row_yb + i]) + cya * (c - p[row_ya + i]) + sy * c;
+                let kz = czb * (c - p[row_zb + i]) + cza * (c - p[row_za + i]) + sz * c;
+                let kp = tx * kx + wx * (wz * ky + wy * kz);
+                let diag = tx * (cxb + cxa + sx) + wx * (wz * (cyb + cya + sy) + wy * (czb + cza + sz));
+                emit(nx * j + i, kp, diag);
+            }
+        }
+    }
+
+    /// The cell weight of cell n.
+    #[inline(always)]
+    fn weight(&self, n: usize) -> f32 {
+        let [nx, ny, _] = self.dims;
+        let [ax, ay, az] = &self.axes;
+        ax.weight[n % nx] * ay.weight[(n / nx) % ny] * az.weight[n / (nx * ny)]
+    }
+}
+
+/// Runs `f(k, slab)` over the slabs of `out`, in parallel when the level is
+/// large enough to pay for it; returns the per-slab values in slab order.
+fn over_slabs<R: Send>(
+    out: &mut [f32],
+    slab: usize,
+    f: impl Fn(usize, &mut [f32]) -> R + Sync + Send,
+) -> Vec<R> {
+    if out.len() >= 1 << 15 {
+        out.par_chunks_mut(slab).enumerate().map(|(k, s)| f(k, s)).collect()
+    } else {
+        out.chunks_mut(slab).enumerate().map(|(k, s)| f(k, s)).collect()
+    }
+}
+
+/// How the solve went.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Stats {
+    /// Conjugate-gradient iterations (one V-cycle each).
+    pub iterations: usize,
+    /// max |f − Δp| at the start (the warm start's) and at the end.
+    pub initial_residual: f32,
+    pub residual: f32,
+}
+
+/// The solver for one box: its multigrid hierarchy (a few numbers per axis
+/// and level; the vectors live in a [`Workspace`]).
+pub struct Solver {
+    levels: Vec<Level>,
+    /// No fixed p = 0 anywhere: the solution is defined up to a constant.
+    singular: bool,
+}
+
+/// Work vectors, reusable across solvers (they grow to the largest).
+#[derive(Default)]
+pub struct Workspace {
+    r: Vec<f32>,
+    d: Vec<f32>,
+    q: Vec<f32>,
+    /// Per level: right-hand side, correction, scratch.
+    levels: Vec<[Vec<f32>; 3]>,
+}
+
+impl Workspace {
+    /// f32 values this workspace holds.
+    pub fn len(&self) -> usize {
+        self.r.len() + self.d.len() + self.q.len() + self.levels.iter().flatten().map(Vec::len).sum::<usize>()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+/// Damped Jacobi's weight.
+const OMEGA: f32 = 6.0 / 7.0;
+/// Jacobi sweeps before and after each coarse correction.
+const SWEEPS: usize = 2;
+
+impl Solver {
+    pub fn new(dims: [usize; 3], ends: [Ends; 3]) -> Solver {
+        assert!(dims.iter().all(|&n| n > 0), "a box of at least one cell");
+        let axes: [Axis; 3] = std::array::from_fn(|a| Axis::new(dims[a], ends[a]));
+        let singular = axes.iter().all(|a| a.sink.iter().all(|s| *s == 0.0));
+        let mut levels = vec![Level { dims, axes }];
+        while levels.last().unwrap().cells() > 1 {
+            let l = levels.last().unwrap();
+            let axes: [Axis; 3] = std::array::from_fn(|a| l.axes[a].coarsen());
+            levels.push(Level { dims: std::array::from_fn(|a| axes[a].len()), axes });
+        }
+        Solver { levels, singular }
+    }
+
+    pub fn dims(&self) -> [usize; 3] {
+        self.levels[0].dims
+    }
+
+    /// The number of cells of the box.
+    pub fn cells(&self) -> usize {
+        self.levels[0].cells()
+    }
+
+    /// f32 values a workspace for this solver holds.
+    pub fn workspace_len(&self) -> usize {
+        5 * self.cells() + self.levels[1..].iter().map(|l| 3 * l.cells()).sum::<usize>()
+    }
+
+    /// Solves Δp = f from the guess in `p` until max |f − Δp| ≤ `tolerance`
+    /// or `max_iterations` iterations. A singular problem solves
+    /// Δp = f − mean(f) (weighted) and returns p with weighted mean 0.
+    pub fn solve(
+        &self,
+        ws: &mut Workspace,
+        f: &[f32],
+        p: &mut [f32],
+        tolerance: f32,
+        max_iterations: usize,
+    ) -> Stats {
+        let n = self.cells();
+        assert!(f.len() == n && p.len() == n);
+        self.prepare(ws);
+        let fine = &self.levels[0];
+        let slab = fine.dims[0] * fine.dims[1];
+        let mean_f = if self.singular { self.weighted_mean(f) } else { 0.0 };
+        // r = g − K·p with g = −W·(f − mean): the conservative form of f − Δp.
+        let guess: &[f32] = p;
+        let worst: Vec<f32> = over_slabs(&mut ws.r, slab, |k, out| {
+            let mut worst = 0.0f32;
+            fine.slab(guess, k, |m, kp, _| {
+                let n = m + slab * k;
+                let w = fine.weight(n);
+                out[m] = -w * (f[n] - mean_f) - kp;
+                worst = worst.max((out[m] / w).abs());
+            });
+            worst
+        });
+        let mut residual = worst.into_iter().fold(0.0, f32::max);
+        let mut stats = Stats { iterations: 0, initial_residual: residual, residual };
+        if residual > tolerance {
+            let (r, d, q, levels) = (&mut ws.r, &mut ws.d, &mut ws.q, &mut ws.levels);
+            self.precondition(r, levels);
+            let z = &levels[0][1];
+            let mut rho = dot(r, z);
+            d.copy_from_slice(z);
+            while stats.iterations < max_iterations {
+                stats.iterations += 1;
+                // q = K·d and d·q in one pass.
+                let dq: f64 = over_slabs(q, slab, |k, out| {
+                    let mut sum = 0.0f64;
+                    fine.slab(d, k, |m, kd, _| {
+                        out[m] = kd;
+                        sum += (d[m + slab * k] * kd) as f64;
+                    });
+                    sum
+                })
+                .into_iter()
+                .sum();
+                if !(dq > 0.0 && rho > 0.0 && rho.is_finite()) {
+                    break;
+                }
+                let alpha = (rho / dq) as f32;
+                for (pv, dv) in p.iter_mut().zip(d.iter()) {
+                    *pv += alpha * dv;
+                }
+                let worst: Vec<f32> = over_slabs(r, slab, |k, out| {
+                    let mut worst = 0.0f32;
+                    for (m, rv) in out.iter_mut().enumerate() {
+                        let n = m + slab * k;
+                        *rv -= alpha * q[n];
+                        worst = worst.max((*rv / fine.weight(n)).abs());
+                    }
+                    worst
+                });
+                residual = worst.into_iter().fold(0.0, f32::max);
+                if residual <= tolerance {
+                    break;
+                }
+                self.precondition(r, levels);
+                let z = &levels[0][1];
+                let rho_next = dot(r, z);
+                let beta = (rho_next / rho) as f32;
+                rho = rho_next;
+                for (dv, zv) in d.iter_mut().zip(z.iter()) {
+                    *dv = zv + beta * *dv;
+                }
+            }
+            stats.residual = residual;
+        }
+        if self.singular {
+            let mean = self.weighted_mean(p);
+            p.iter_mut().for_each(|v| *v -= mean);
+        }
+        stats
+    }
+
+    /// Σ W·v / Σ W, summed per slab in f64 and then in order.
+    fn weighted_mean(&self, v: &[f32]) -> f32 {
+        let fine = &self.levels[0];
+        let [nx, ny, nz] = fine.dims;
+        let [ax, ay, az] = &fine.axes;
+        let (mut sum, mut total) = (0.0f64, 0.0f64);
+        for k in 0..nz {
+            for j in 0..ny {
+                let wyz = (ay.weight[j] * az.weight[k]) as f64;
+                for i in 0..nx {
+                    let w = ax.weight[i] as f64 * wyz;
+                    sum += w * v[i + nx * (j + ny * k)] as f64;
+                    total += w;
+                }
+            }
+        }
+        (sum / total) as f32
+    }
+
+    fn prepare(&self, ws: &mut Workspace) {
+        let n = self.cells();
+        for v in [&mut ws.r, &mut ws.d, &mut ws.q] {
+            v.resize(n, 0.0);
+        }
+        if ws.levels.len() < self.levels.len() {
+            ws.levels.resize_with(self.levels.len(), Default::default);
+        }
+        for (n, (l, bufs)) in self.levels.iter().zip(ws.levels.iter_mut()).enumerate() {
+            for (m, b) in bufs.iter_mut().enumerate() {
+                // The fine level's right-hand side is the residual itself.
+                b.resize(if n == 0 && m == 0 { 0 } else { l.cells() }, 0.0);
+            }
+        }
+    }
+
+    /// levels[0][1] = M·r, one V-cycle from zero.
+    fn precondition(&self, r: &[f32], levels: &mut [[Vec<f32>; 3]]) {
+        // The fine level's right-hand side is r itself (levels[0][0] unused).
+        let ([_, x, t], coarser) = levels.split_first_mut().unwrap();
+        self.vcycle(0, r, (x, t), coarser);
+    }
+
+    fn vcycle(
+        &self,
+        l: usize,
+        g: &[f32],
+        (x, t): (&mut Vec<f32>, &mut Vec<f32>),
+        coarser: &mut [[Vec<f32>; 3]],
+    ) {
+        let lv = &self.levels[l];
+        let slab = lv.dims[0] * lv.dims[1];
+        if l + 1 == self.levels.len() {
+            // One cell: exact (0 for the singular problem's constant).
+            let zero = vec![0.0f32; x.len()];
+            over_slabs(x, slab, |k, out| {
+                lv.slab(&zero, k, |m, _, diag| {
+                    out[m] = if diag > 0.0 { g[m + slab * k] / diag } else { 0.0 };
+                })
+            });
+            return;
+        }
+        // The first sweep from x = 0 is x = ω·g/diag.
+        x.fill(0.0);
+        for _ in 0..SWEEPS {
+            jacobi(lv, g, x, t);
+        }
+        // Residual, summed over blocks into the coarser level.
+        over_slabs(t, slab, |k, out| {
+            lv.slab(x, k, |m, kx, _| out[m] = g[m + slab * k] - kx);
+        });
+        let (next, rest) = coarser.split_first_mut().unwrap();
+        let [gc, xc, tc] = next;
+        let cl = &self.levels[l + 1];
+        restrict(lv.dims, t, cl.dims, gc);
+        self.vcycle(l + 1, gc, (xc, tc), rest);
+        prolong_add(lv.dims, x, cl.dims, xc);
+        for _ in 0..SWEEPS {
+            jacobi(lv, g, x, t);
+        }
+    }
+}
+
+/// One damped Jacobi sweep of K·x = g (x updated through the scratch t).
+fn jacobi(lv: &Level, g: &[f32], x: &mut Vec<f32>, t: &mut Vec<f32>) {
+    let slab = lv.dims[0] * lv.dims[1];
+    over_slabs(t, slab, |k, out| {
+        lv.slab(x, k, |m, kx, diag| {
+            let n = m + slab * k;
+            out[m] = if diag > 0.0 { x[n] + OMEGA * (g[n] - kx) / diag } else { x[n] };
+        })
+    });
+    std::mem::swap(x, t);
+}
+
+/// The fine index's block along one axis.
+#[inline(always)]
+fn block(i: usize, fine: usize) -> usize {
+    if fine > 1 {
+        i / 2
+    } else {
+        i
+    }
+}
+
+/// Coarse value = the sum of its block's fine values.
+fn restrict(fd: [usize; 3], fine: &[f32], cd: [usize; 3], coarse: &mut [f32]) {
+    let cslab = cd[0] * cd[1];
+    let span = |c: usize, a: usize| {
+        if fd[a] > 1 {
+            2 * c..(2 * c + 2).min(fd[a])
+        } else {
+            c..c + 1
+        }
+    };
+    over_slabs(coarse, cslab, |kc, out| {
+        for jc in 0..cd[1] {
+            for ic in 0..cd[0] {
+                let mut sum = 0.0f32;
+                for k in span(kc, 2) {
+                    for j in span(jc, 1) {
+                        for i in span(ic, 0) {
+                            sum += fine[i + fd[0] * (j + fd[1] * k)];
+                        }
+                    }
+                }
+                out[ic + cd[0] * jc] = sum;
+            }
+        }
+    });
+}
+
+/// Fine value += its block's coarse value.
+fn prolong_add(fd: [usize; 3], fine: &mut [f32], cd: [usize; 3], coarse: &[f32]) {
+    let slab = fd[0] * fd[1];
+    over_slabs(fine, slab, |k, out| {
+        let kc = block(k, fd[2]);
+        for j in 0..fd[1] {
+            let row = cd[0] * (block(j, fd[1]) + cd[1] * kc);
+            for i in 0..fd[0] {
+                out[i + fd[0] * j] += coarse[row + block(i, fd[0])];
+            }
+        }
+    });
+}
+
+/// Σ a·b in f64, per chunk and then in order (independent of threads).
+fn dot(a: &[f32], b: &[f32]) -> f64 {
+    const CHUNK: usize = 1 << 14;
+    let parts: Vec<f64> = a
+        .par_chunks(CHUNK)
+        .zip(b.par_chunks(CHUNK))
+        .map(|(a, b)| a.iter().zip(b).map(|(x, y)| (*x * *y) as f64).sum())
+        .collect();
+    parts.iter().sum()
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+
+    /// Pseudo-random values in −1..1.
+    pub(crate) fn noise(n: usize, seed: u64) -> Vec<f32> {
+        let mut s = seed.wrapping_mul(0x9E3779B97F4A7C15) | 1;
+        (0..n)
+            .map(|_| {
+                s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                ((s >> 40) as f32 / (1u64 << 23) as f32) - 1.0
+            })
+            .collect()
+    }
+
+    /// Solves the dense system `a·x = b` by Gaussian elimination with
+    /// partial pivoting (f64).
+    pub(crate) fn gauss(mut a: Vec<Vec<f64>>, mut b: Vec<f64>) -> Vec<f64> {
+        let n = b.len();
+        for c in 0..n {
+            let piv = (c..n).max_by(|&x, &y| a[x][c].abs().total_cmp(&a[y][c].abs())).unwrap();
+            assert!(a[piv][c].abs() > 1e-12, "singular at column {c}");
+            a.swap(c, piv);
+            b.swap(c, piv);
+            for r in c + 1..n {
+                let f = a[r][c] / a[c][c];
+                if f != 0.0 {
+                    for k in c..n {
+                        a[r][k] -= f * a[c][k];
+                    }
+                    b[r] -= f * b[c];
+                }
+            }
+        }
+        let mut x = vec![0.0; n];
+        for c in (0..n).rev() {
+            let s: f64 = (c + 1..n).map(|k| a[c][k] * x[k]).sum();
+            x[c] = (b[c] - s) / a[c][c];
+        }
+        x
+    }
+
+    /// The dense matrix of Δ, each missing neighbour replaced as its end
+    /// says (written from the definitions, not from the solver's weights).
+    fn dense_laplacian(dims: [usize; 3], ends: [Ends; 3]) -> Vec<Vec<f64>> {
+        let n: usize = dims.iter().product();
+        let mut m = vec![vec![0.0; n]; n];
+        let index = |c: [usize; 3]| c[0] + dims[0] * (c[1] + dims[1] * c[2]);
+        for row in 0..n {
+            let cell = [row % dims[0], (row / dims[0]) % dims[1], row / (dims[0] * dims[1])];
+            for a in 0..3 {
+                let len = dims[a];
+                for dir in [-1isize, 1] {
+                    m[row][row] -= 1.0;
+                    let to = cell[a] as isize + dir;
+                    let mut other = cell;
+                    if to >= 0 && (to as usize) < len {
+                        other[a] = to as usize;
+                        m[row][index(other)] += 1.0;
+                        continue;
+                    }
+                    let end = match ends[a] {
+                        Ends::Periodic => {
+                            other[a] = to.rem_euclid(len as isize) as usize;
+                            m[row][index(other)] += 1.0;
+                            continue;
+                        }
+                        Ends::Both(lo, hi) => {
+                            if dir < 0 {
+                                lo
+                            } else {
+                                hi
+                            }
+                        }
+                    };
+                    match end {
+                        End::Closed => m[row][row] += 1.0,
+                        End::Mirror => {
+                            // The neighbour on the other side (the cell itself on one cell).
+                            other[a] = (cell[a] as isize - dir).clamp(0, len as isize - 1) as usize;
+                            m[row][index(other)] += 1.0;
+                        }
+                        End::Zero => {}
+                        End::Antisymmetric => m[row][row] -= 1.0,
+                    }
+                }
+            }
+        }
+        m
+    }
+
+    /// Δp = f solved densely: p up to a constant when singular (the
+    /// bordered system adds an unknown constant to f and fixes p's sum).
+    fn dense_solve(dims: [usize; 3], ends: [Ends; 3], f: &[f32], singular: bool) -> Vec<f64> {
+        let n = f.len();
+        let mut a = dense_laplacian(dims, ends);
+        let mut b: Vec<f64> = f.iter().map(|v| *v as f64).collect();
+        if singular {
+            for (r, row) in a.iter_mut().enumerate() {
+                row.push(1.0);
+                let _ = r;
+            }
+            let mut last = vec![1.0; n];
+            last.push(0.0);
+            a.push(last);
+            b.push(0.0);
+        }
+        let mut x = gauss(a, b);
+        x.truncate(n);
+        x
+    }
+
+    fn solve(dims: [usize; 3], ends: [Ends; 3], f: &[f32], tol: f32, iterations: usize) -> (Vec<f32>, Stats) {
+        let s = Solver::new(dims, ends);
+        let mut p = vec![0.0; f.len()];
+        let stats = s.solve(&mut Workspace::default(), f, &mut p, tol, iterations);
+        (p, stats)
+    }
+
+    use End::*;
+    const CASES: &[([usize; 3], [Ends; 3])] = &[
+        ([6, 5, 4], [Ends::Both(Closed, Closed); 3]),
+        ([6, 5, 4], [Ends::Both(Mirror, Mirror); 3]),
+        ([6, 5, 4], [Ends::Both(Mirror, Closed), Ends::Both(Closed, Mirror), Ends::Both(Mirror, Mirror)]),
+        ([6, 5, 4], [Ends::Periodic, Ends::Periodic, Ends::Both(Closed, Mirror)]),
+        ([6, 5, 4], [Ends::Both(Zero, Antisymmetric), Ends::Periodic, Ends::Both(Mirror, Closed)]),
+        ([6, 5, 4], [Ends::Both(Antisymmetric, Antisymmetric); 3]),
+        ([7, 3, 5], [Ends::Periodic, Ends::Both(Mirror, Mirror), Ends::Both(Zero, Closed)]),
+        ([2, 7, 3], [Ends::Periodic, Ends::Periodic, Ends::Both(Mirror, Zero)]),
+        ([1, 1, 7], [Ends::Both(Mirror, Mirror), Ends::Periodic, Ends::Both(Mirror, Closed)]),
+        ([5, 1, 1], [Ends::Both(Zero, Zero), Ends::Both(Mirror, Mirror), Ends::Periodic]),
+        ([1, 1, 1], [Ends::Both(Closed, Closed); 3]),
+        ([1, 1, 1], [Ends::Both(Zero, Antisymmetric); 3]),
+        ([4, 4, 4], [Ends::Periodic; 3]),
+    ];
+
+    #[test]
+    fn matches_a_dense_solve_for_every_kind_of_end() {
+        for (case, &(dims, ends)) in CASES.iter().enumerate() {
+            let n: usize = dims.iter().product();
+            let f = noise(n, case as u64 + 1);
+            let solver = Solver::new(dims, ends);
+            let (p, stats) = solve(dims, ends, &f, 1e-6, 200);
+            let want = dense_solve(dims, ends, &f, solver.singular);
+            // Up to a constant where p is only defined up to one.
+            let shift = |v: &[f64]| if solver.singular { v.iter().sum::<f64>() / n as f64 } else { 0.0 };
+            let got: Vec<f64> = p.iter().map(|v| *v as f64).collect();
+            let (sg, sw) = (shift(&got), shift(&want));
+            let scale = want.iter().fold(1e-9f64, |m, v| m.max((v - sw).abs()));
+            for (c, (g, w)) in got.iter().zip(&want).enumerate() {
+                assert!(
+                    ((g - sg) - (w - sw)).abs() <= 2e-5 * scale,
+                    "case {case} {dims:?} {ends:?} cell {c}: {g} vs {w} ({stats:?})"
+                );
+            }
+            assert!(stats.residual <= 1e-6, "case {case}: {stats:?}");
+        }
+    }
+
+    #[test]
+    fn a_singular_problem_returns_weighted_mean_zero_and_ignores_the_rhs_mean() {
+        let dims = [6, 5, 4];
+        let ends = [Ends::Both(Mirror, Closed), Ends::Periodic, Ends::Both(Mirror, Mirror)];
+        let f = noise(120, 9);
+        let (p, _) = solve(dims, ends, &f, 1e-6, 200);
+        let solver = Solver::new(dims, ends);
+        assert!(solver.weighted_mean(&p).abs() < 1e-6);
+        let shifted: Vec<f32> = f.iter().map(|v| v + 3.0).collect();
+        let (q, _) = solve(dims, ends, &shifted, 1e-6, 200);
+        assert!(p.iter().zip(&q).all(|(a, b)| (a - b).abs() < 1e-4), "a constant in f changes nothing");
+    }
+
+    /// Residual after k iterations from zero, for k = 0..=count.
+    fn history(dims: [usize; 3], ends: [Ends; 3], f: &[f32], count: usize) -> Vec<f32> {
+        let s = Solver::new(dims, ends);
+        let mut ws = Workspace::default();
+        (0..=count)
+            .map(|k| {
+                let mut p = vec![0.0; f.len()];
+                s.solve(&mut ws, f, &mut p, 0.0, k).residual
+            })
+            .collect()
+    }
+
+    #[test]
+    fn the_residual_falls_by_a_steady_factor_per_iteration() {
+        for (dims, ends) in [
+            ([32, 32, 32], [Ends::Both(Mirror, Closed); 3]),
+            ([33, 31, 17], [Ends::Periodic, Ends::Periodic, Ends::Both(Closed, Mirror)]),
+            ([40, 24, 20], [Ends::Both(Zero, Antisymmetric), Ends::Periodic, Ends::Both(Mirror, Mirror)]),
+        ] {
+            let n: usize = dims.iter().product();
+            let f = noise(n, 5);
+            let h = history(dims, ends, &f, 8);
+            let factor = (h[8] / h[0]).powf(1.0 / 8.0);
+            println!("{dims:?} {ends:?}: residuals {h:?}, mean factor {factor:.3}");
+            assert!(h.windows(2).all(|w| w[1] < w[0]), "falls every iteration: {h:?}");
+            assert!(factor < 0.3, "mean reduction per iteration {factor}");
+        }
+    }
+
+    #[test]
+    fn a_warm_start_at_the_solution_takes_no_iteration() {
+        let dims = [9, 8, 7];
+        let ends = [Ends::Periodic, Ends::Both(Zero, Zero), Ends::Both(Mirror, Mirror)];
+        let f = noise(504, 3);
+        let s = Solver::new(dims, ends);
+        let mut ws = Workspace::default();
+        let mut p = vec![0.0; 504];
+        let first = s.solve(&mut ws, &f, &mut p, 1e-4, 100);
+        assert!(first.iterations > 0 && first.residual <= 1e-4);
+        let again = s.solve(&mut ws, &f, &mut p, 1e-4, 100);
+        assert_eq!(again.iterations, 0);
+        assert!(again.initial_residual <= 1e-4);
+    }
+
+    #[test]
+    fn one_and_two_threads_give_identical_bits() {
+        let dims = [40, 40, 24];
+        let ends = [Ends::Periodic, Ends::Both(Mirror, Closed), Ends::Both(Mirror, Mirror)];
+        let f = noise(40 * 40 * 24, 11);
+        let run = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            pool.install(|| solve(dims, ends, &f, 1e-5, 50))
+        };
+        let (a, sa) = run(1);
+        let (b, sb) = run(2);
+        assert_eq!(sa, sb);
+        assert!(a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits()));
+    }
+}
