@@ -393,3 +393,368 @@ pub fn step(f: &mut Fields) {
         s.projection_iterations,
     );
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::simulate::poisson::tests::noise;
+    use Boundaries::*;
+
+    fn edges(dims: [usize; 3], kind: Boundaries) -> [Edge; 3] {
+        Edge::of(dims, kind)
+    }
+
+    /// A random velocity with the walls' normal velocity zero.
+    fn random_velocity(e: [Edge; 3], seed: u64) -> Vec<[f32; 3]> {
+        let n: usize = e.iter().map(|e| e.n).product();
+        let r = noise(3 * n, seed);
+        let mut v: Vec<[f32; 3]> = (0..n).map(|c| [r[3 * c], r[3 * c + 1], r[3 * c + 2]]).collect();
+        zero_normal_velocity(&mut v, e);
+        v
+    }
+
+    fn project(v: &[[f32; 3]], e: [Edge; 3], tol: f64, iterations: usize) -> (Vec<[f32; 3]>, StepStats) {
+        let mut proj = Projection::new(e);
+        let mut v = v.to_vec();
+        let mut scratch = vec![0.0; v.len()];
+        let stats = proj.project(&mut v, &mut scratch, tol, iterations);
+        (v, stats)
+    }
+
+    /// The divergence as the shape measure takes it from an exported
+    /// velocity: central differences inside, one-sided at a wall or open
+    /// face, wrapped round a periodic axis; None on an open face, which
+    /// the projection does not constrain.
+    fn measured(v: &[[f32; 3]], e: [Edge; 3]) -> Vec<Option<f64>> {
+        let dims = e.map(|e| e.n);
+        let at = |c: [usize; 3]| c[0] + dims[0] * (c[1] + dims[1] * c[2]);
+        (0..v.len())
+            .map(|n| {
+                let c = [n % dims[0], (n / dims[0]) % dims[1], n / (dims[0] * dims[1])];
+                let mut sum = 0.0f64;
+                for a in 0..3 {
+                    let (len, i) = (dims[a], c[a]);
+                    if len == 1 {
+                        continue;
+                    }
+                    let u = |i: usize| {
+                        let mut d = c;
+                        d[a] = i;
+                        v[at(d)][a] as f64
+                    };
+                    sum += if e[a].wraps() {
+                        (u((i + 1) % len) - u((i + len - 1) % len)) / 2.0
+                    } else if e[a].kind == Open && (i == 0 || i == len - 1) {
+                        return None;
+                    } else if i == 0 {
+                        u(1) - u(0)
+                    } else if i == len - 1 {
+                        u(len - 1) - u(len - 2)
+                    } else {
+                        (u(i + 1) - u(i - 1)) / 2.0
+                    };
+                }
+                Some(sum)
+            })
+            .collect()
+    }
+
+    fn worst(d: &[Option<f64>]) -> f64 {
+        d.iter().flatten().fold(0.0, |m, v| m.max(v.abs()))
+    }
+
+    /// Solves a consistent, possibly singular system: Gaussian elimination
+    /// with full pivoting, free unknowns set to 0.
+    fn solve_consistent(mut a: Vec<Vec<f64>>, mut b: Vec<f64>) -> Vec<f64> {
+        let (rows, cols) = (a.len(), a[0].len());
+        let scale = a.iter().flatten().fold(0.0f64, |m, v| m.max(v.abs()));
+        let mut order: Vec<usize> = (0..cols).collect();
+        let mut rank = 0;
+        while rank < rows.min(cols) {
+            let mut best = (rank, rank, 0.0f64);
+            for (r, row) in a.iter().enumerate().skip(rank) {
+                for (c, v) in row.iter().enumerate().skip(rank) {
+                    if v.abs() > best.2 {
+                        best = (r, c, v.abs());
+                    }
+                }
+            }
+            if best.2 < 1e-10 * scale {
+                break;
+            }
+            a.swap(rank, best.0);
+            b.swap(rank, best.0);
+            for row in a.iter_mut() {
+                row.swap(rank, best.1);
+            }
+            order.swap(rank, best.1);
+            for r in rank + 1..rows {
+                let f = a[r][rank] / a[rank][rank];
+                if f != 0.0 {
+                    for c in rank..cols {
+                        a[r][c] -= f * a[rank][c];
+                    }
+                    b[r] -= f * b[rank];
+                }
+            }
+            rank += 1;
+        }
+        let bs = b.iter().fold(1e-30f64, |m, v| m.max(v.abs()));
+        assert!(b[rank..].iter().all(|v| v.abs() <= 1e-9 * bs), "the system is consistent");
+        let mut y = vec![0.0; cols];
+        for k in (0..rank).rev() {
+            let s: f64 = (k + 1..rank).map(|j| a[k][j] * y[j]).sum();
+            y[k] = (b[k] - s) / a[k][k];
+        }
+        let mut x = vec![0.0; cols];
+        for (k, &c) in order.iter().enumerate() {
+            x[c] = y[k];
+        }
+        x
+    }
+
+    /// The projection written out densely from its definition: p on every
+    /// cell but the open faces' (0 there), ∇p by central differences with p
+    /// even about a wall cell and odd about an open face cell, ∇·v by central
+    /// differences with the normal velocity odd about a wall cell, one
+    /// equation per constrained cell; v − ∇p for the p that solves them.
+    fn dense_projection(v: &[[f32; 3]], e: [Edge; 3]) -> Vec<[f64; 3]> {
+        let dims = e.map(|e| e.n);
+        let n = v.len();
+        let coords = |n: usize| [n % dims[0], (n / dims[0]) % dims[1], n / (dims[0] * dims[1])];
+        let at = |c: [usize; 3]| c[0] + dims[0] * (c[1] + dims[1] * c[2]);
+        let face = |c: [usize; 3]| {
+            (0..3).any(|a| e[a].kind == Open && dims[a] > 1 && (c[a] == 0 || c[a] == dims[a] - 1))
+        };
+        // The value past an end, as (cell, sign).
+        let neighbour = |c: [usize; 3], a: usize, d: isize, wall_sign: f64, open_sign: f64| -> (usize, f64) {
+            let len = dims[a] as isize;
+            let j = c[a] as isize + d;
+            let mut o = c;
+            if (0..len).contains(&j) {
+                o[a] = j as usize;
+                return (at(o), 1.0);
+            }
+            if e[a].wraps() {
+                o[a] = j.rem_euclid(len) as usize;
+                return (at(o), 1.0);
+            }
+            o[a] = (c[a] as isize - d).clamp(0, len - 1) as usize;
+            (at(o), if e[a].kind == Walls { wall_sign } else { open_sign })
+        };
+        let grad = |p: &[f64]| -> Vec<[f64; 3]> {
+            (0..n)
+                .map(|m| {
+                    let c = coords(m);
+                    std::array::from_fn(|a| {
+                        if dims[a] == 1 {
+                            return 0.0;
+                        }
+                        let (hi, sh) = neighbour(c, a, 1, 1.0, -1.0);
+                        let (lo, sl) = neighbour(c, a, -1, 1.0, -1.0);
+                        (sh * p[hi] - sl * p[lo]) / 2.0
+                    })
+                })
+                .collect()
+        };
+        let rows: Vec<usize> = (0..n).filter(|&m| !face(coords(m))).collect();
+        let div = |u: &[[f64; 3]]| -> Vec<f64> {
+            rows.iter()
+                .map(|&m| {
+                    let c = coords(m);
+                    (0..3)
+                        .filter(|&a| dims[a] > 1)
+                        .map(|a| {
+                            let (hi, sh) = neighbour(c, a, 1, -1.0, 1.0);
+                            let (lo, sl) = neighbour(c, a, -1, -1.0, 1.0);
+                            (sh * u[hi][a] - sl * u[lo][a]) / 2.0
+                        })
+                        .sum()
+                })
+                .collect()
+        };
+        let mut matrix = vec![vec![0.0; rows.len()]; rows.len()];
+        for (col, &m) in rows.iter().enumerate() {
+            let mut unit = vec![0.0; n];
+            unit[m] = 1.0;
+            for (r, value) in div(&grad(&unit)).into_iter().enumerate() {
+                matrix[r][col] = value;
+            }
+        }
+        let v64: Vec<[f64; 3]> = v.iter().map(|c| c.map(|x| x as f64)).collect();
+        let sol = solve_consistent(matrix, div(&v64));
+        let mut p = vec![0.0; n];
+        for (k, &m) in rows.iter().enumerate() {
+            p[m] = sol[k];
+        }
+        let g = grad(&p);
+        (0..n).map(|m| std::array::from_fn(|a| v64[m][a] - g[m][a])).collect()
+    }
+
+    #[test]
+    fn matches_a_dense_projection_for_every_boundary() {
+        for dims in [[6, 5, 4], [5, 7, 3], [4, 1, 5]] {
+            for kind in [Walls, Periodic, Open] {
+                let e = edges(dims, kind);
+                let v = random_velocity(e, 3);
+                let (got, stats) = project(&v, e, 1e-6, 500);
+                let want = dense_projection(&v, e);
+                for (n, (g, w)) in got.iter().zip(&want).enumerate() {
+                    for a in 0..3 {
+                        assert!(
+                            (g[a] as f64 - w[a]).abs() <= 1e-5,
+                            "{dims:?} {kind:?} cell {n} axis {a}: {} vs {} ({stats:?})",
+                            g[a],
+                            w[a]
+                        );
+                    }
+                }
+                let d = worst(&measured(&got, e));
+                assert!(d <= 1e-5, "{dims:?} {kind:?}: measured divergence {d}");
+                assert!((stats.divergence as f64 - d).abs() <= 1e-6, "reported {} vs {d}", stats.divergence);
+            }
+        }
+    }
+
+    #[test]
+    fn a_random_field_leaves_at_most_1e_minus_3_of_divergence() {
+        for dims in [[24, 20, 16], [17, 13, 11], [32, 9, 23]] {
+            for kind in [Walls, Periodic, Open] {
+                let e = edges(dims, kind);
+                let v = random_velocity(e, 7);
+                let before = worst(&measured(&v, e));
+                let (got, stats) = project(&v, e, 1e-4, 100);
+                let after = worst(&measured(&got, e));
+                println!("{dims:?} {kind:?}: max |div| {before:.3} -> {after:.2e}, {stats:?}");
+                assert!(after <= 1e-3 && after <= 1e-4 * before * 1.01 + 1e-6, "{dims:?} {kind:?}: {after}");
+                assert!(stats.iterations < 20, "{stats:?}");
+                assert!((stats.divergence_before as f64 - before).abs() <= 1e-5 * before);
+                // Walls still let nothing through.
+                let mut walled = got.clone();
+                zero_normal_velocity(&mut walled, e);
+                assert_eq!(walled, got, "{dims:?} {kind:?}");
+            }
+        }
+    }
+
+    /// A flow round vertical axes from a stream function ψ (zero on the
+    /// walls): v = (∂ψ/∂y, −∂ψ/∂x, 0) by the projection's own central
+    /// differences is divergence-free, so it comes back unchanged.
+    #[test]
+    fn a_divergence_free_field_is_left_unchanged() {
+        let dims = [12, 10, 6];
+        for kind in [Walls, Periodic] {
+            let e = edges(dims, kind);
+            let [nx, ny, nz] = dims;
+            let mut psi = noise(nx * ny * nz, 4);
+            let at = |x: usize, y: usize, z: usize| x + nx * (y + ny * z);
+            if kind == Walls {
+                for z in 0..nz {
+                    for y in 0..ny {
+                        for x in 0..nx {
+                            if x == 0 || y == 0 || x == nx - 1 || y == ny - 1 {
+                                psi[at(x, y, z)] = 0.0;
+                            }
+                        }
+                    }
+                }
+            }
+            // ψ is odd about the walls (zero there).
+            let value = |x: isize, y: isize, z: usize| -> f32 {
+                let fold = |i: isize, n: usize| -> (usize, f32) {
+                    let n = n as isize;
+                    match kind {
+                        Periodic => (i.rem_euclid(n) as usize, 1.0),
+                        _ if i < 0 => ((-i) as usize, -1.0),
+                        _ if i >= n => ((2 * (n - 1) - i) as usize, -1.0),
+                        _ => (i as usize, 1.0),
+                    }
+                };
+                let ((x, sx), (y, sy)) = (fold(x, nx), fold(y, ny));
+                sx * sy * psi[at(x, y, z)]
+            };
+            let mut v = vec![[0.0f32; 3]; nx * ny * nz];
+            for z in 0..nz {
+                for y in 0..ny as isize {
+                    for x in 0..nx as isize {
+                        v[at(x as usize, y as usize, z)] = [
+                            (value(x, y + 1, z) - value(x, y - 1, z)) / 2.0,
+                            -(value(x + 1, y, z) - value(x - 1, y, z)) / 2.0,
+                            0.0,
+                        ];
+                    }
+                }
+            }
+            assert!(worst(&measured(&v, e)) < 1e-6, "{kind:?}: the field is divergence-free");
+            let (got, stats) = project(&v, e, 1e-4, 100);
+            let change = got
+                .iter()
+                .zip(&v)
+                .flat_map(|(a, b)| (0..3).map(move |k| (a[k] - b[k]).abs()))
+                .fold(0.0, f32::max);
+            assert!(change <= 1e-6, "{kind:?}: changed by {change} ({stats:?})");
+        }
+        // Open faces: projecting twice changes little the second time.
+        let e = edges(dims, Open);
+        let (once, _) = project(&random_velocity(e, 5), e, 1e-5, 100);
+        let (twice, _) = project(&once, e, 1e-5, 100);
+        let change = once
+            .iter()
+            .zip(&twice)
+            .flat_map(|(a, b)| (0..3).map(move |k| (a[k] - b[k]).abs()))
+            .fold(0.0, f32::max);
+        assert!(change <= 1e-4, "open: changed by {change}");
+    }
+
+    #[test]
+    fn tiny_and_thin_lattices_work() {
+        for dims in [[4, 4, 4], [1, 1, 7], [8, 1, 6], [5, 7, 1], [2, 2, 2], [1, 1, 1], [3, 3, 3], [2, 9, 2]] {
+            for kind in [Walls, Periodic, Open] {
+                let e = edges(dims, kind);
+                let v = random_velocity(e, 2);
+                let (got, stats) = project(&v, e, 1e-4, 100);
+                assert!(got.iter().flatten().all(|x| x.is_finite()), "{dims:?} {kind:?}");
+                let after = worst(&measured(&got, e));
+                assert!(after <= 1e-3, "{dims:?} {kind:?}: {after} ({stats:?})");
+            }
+        }
+    }
+
+    #[test]
+    fn the_last_pressure_is_the_next_warm_start() {
+        let e = edges([20, 18, 12], Periodic);
+        let v = random_velocity(e, 8);
+        let mut proj = Projection::new(e);
+        let mut scratch = vec![0.0; v.len()];
+        let mut first = v.clone();
+        let a = proj.project(&mut first, &mut scratch, 1e-4, 100);
+        // The same divergence again: last step's pressure already removes it.
+        let mut again = v.clone();
+        let b = proj.project(&mut again, &mut scratch, 1e-4, 100);
+        assert!(a.iterations > 2 && b.iterations == 0, "{a:?} then {b:?}");
+        let change =
+            first.iter().flatten().zip(again.iter().flatten()).fold(0.0f32, |m, (x, y)| m.max((x - y).abs()));
+        assert!(change <= 1e-6, "the same result: {change}");
+        let r = proj.report(&crate::scene::SimulationSettings::default()).unwrap();
+        assert_eq!((r.steps, r.last, r.worst.iterations), (2, b, a.iterations));
+    }
+
+    #[test]
+    fn one_and_two_threads_give_identical_bits() {
+        for kind in [Walls, Periodic, Open] {
+            let e = edges([40, 33, 20], kind);
+            let v = random_velocity(e, 12);
+            let run = |threads: usize| {
+                let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+                pool.install(|| project(&v, e, 1e-4, 100))
+            };
+            let (a, sa) = run(1);
+            let (b, sb) = run(2);
+            assert_eq!(sa, sb);
+            assert!(
+                a.iter().flatten().zip(b.iter().flatten()).all(|(x, y)| x.to_bits() == y.to_bits()),
+                "{kind:?}"
+            );
+        }
+    }
+}
