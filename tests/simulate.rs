@@ -329,3 +329,135 @@ fn every_command_has_help() {
         assert!(o.status.success() && stdout(&o).contains("Usage"), "{cmd}: {}", stderr(&o));
     }
 }
+
+/// The default physics with the pressure projection and the given sides.
+fn projected_scene(boundaries: &str, extra: &str) -> String {
+    small_scene(extra)
+        .replace("\"phase_transition\"]", "\"phase_transition\", \"pressure_projection\"]")
+        .replace("step_seconds", &format!("boundaries = \"{boundaries}\"\nstep_seconds"))
+}
+
+#[test]
+fn the_projection_keeps_every_step_divergence_free_on_any_thread_count() {
+    let outputs = "[[output.vdb]]\npath = \"all.vdb\"\ngrids = [\"density\", \"vapor\", \"temperature\", \"velocity\"]\n";
+    for boundaries in ["walls", "periodic", "open"] {
+        let text = projected_scene(boundaries, outputs).replace("steps = 300", "steps = 60");
+        let mut runs = Vec::new();
+        for threads in ["1", "2"] {
+            let dir = tempfile::tempdir().unwrap();
+            let o = run_scene(dir.path(), &text, threads);
+            assert!(o.status.success(), "{}", stderr(&o));
+            let path = dir.path().join("all.vdb");
+            let g: Vec<_> = ["density", "vapor", "temperature", "velocity"]
+                .iter()
+                .map(|n| vdb::read_grid(&path, n, Region::Bounds([0; 3], [31, 31, 15])).unwrap())
+                .collect();
+            let report: serde_json::Value =
+                serde_json::from_slice(&std::fs::read(dir.path().join("cumulus_default.json")).unwrap())
+                    .unwrap();
+            runs.push((g, report["simulation"][0]["projection"].clone()));
+        }
+        assert_eq!(runs[0].0, runs[1].0, "{boundaries}: bit-identical for 1 and 2 threads");
+        let p = &runs[0].1;
+        assert_eq!(p["boundaries"], boundaries);
+        assert_eq!(p["steps"], 60);
+        let worst = p["worst"]["divergence"].as_f64().unwrap();
+        assert!(worst <= 1e-3, "{boundaries}: max |div v| after projection {worst}");
+        assert!(p["worst"]["divergence_before"].as_f64().unwrap() > 10.0 * worst, "{p}");
+        assert!(p["last"]["iterations"].as_u64().unwrap() >= 1, "{p}");
+    }
+}
+
+#[test]
+fn the_projection_makes_sinking_air_beside_the_updrafts() {
+    // The CML's k_p·∇(∇·v) only spreads divergence: nearly all air that
+    // rises through a layer is new. The projection makes it come down
+    // beside the updraft: net upward flux ÷ gross falls.
+    let ratio = |text: &str| {
+        let s = scene(text);
+        let effects = s.simulation.effects.clone();
+        let mut sim = Simulation::new(&s, &effects).unwrap();
+        sim.run(120, |_| Ok(())).unwrap();
+        let [nx, ny, nz] = [32, 32, 16];
+        (1..nz - 1)
+            .map(|z| {
+                let (mut net, mut gross) = (0.0f64, 0.0f64);
+                for c in 0..nx * ny {
+                    let w = sim.state.velocity[c + nx * ny * z][2] as f64;
+                    net += w;
+                    gross += w.max(0.0);
+                }
+                if gross > 0.0 {
+                    net / gross
+                } else {
+                    0.0
+                }
+            })
+            .fold(0.0f64, f64::max)
+    };
+    let paper = ratio(&small_scene(""));
+    let projected = ratio(&projected_scene("walls", ""));
+    println!("largest net/gross upward flux over the layers: CML {paper:.3}, projected {projected:.3}");
+    assert!(paper > 0.5 && projected < 0.05, "CML {paper}, projected {projected}");
+}
+
+#[test]
+fn the_projection_keeps_hard_cases_finite() {
+    for boundaries in ["walls", "periodic", "open"] {
+        for (size, extra) in [
+            ("[1, 1, 40]", ""),
+            ("[13, 7, 11]", ""),
+            ("[2, 2, 1]", ""),
+            ("[4, 4, 4]", ""),
+            ("[16, 16, 16]", "zero viscosity"),
+            ("[16, 16, 16]", "saturated"),
+        ] {
+            let mut text =
+                projected_scene(boundaries, "").replace("size = [32, 32, 16]", &format!("size = {size}"));
+            if extra == "zero viscosity" {
+                text = text
+                    .replace("viscosity = 0.2", "viscosity = 0.0")
+                    .replace("pressure = 0.1 ", "pressure = 0.0 ");
+            }
+            if extra == "saturated" {
+                text = text
+                    .replace("ground_humidity = 0.8", "ground_humidity = 1.0")
+                    .replace("top_humidity = 0.3", "top_humidity = 1.0");
+            }
+            let s = scene(&text);
+            let mut sim = Simulation::new(&s, &SimEffect::ALL).unwrap();
+            let r = sim.run(150, |_| Ok(())).unwrap_or_else(|e| panic!("{boundaries} {size} {extra}: {e:#}"));
+            let p = r.projection.expect("the projection ran");
+            assert!(p.worst.divergence <= 1e-3, "{boundaries} {size} {extra}: {p:?}");
+            let budget = r.water_initial + r.water_injected;
+            assert!((r.water_final - budget).abs() <= 1e-3 * budget.max(1.0), "{boundaries} {size} {extra}");
+        }
+    }
+}
+
+#[test]
+fn projection_settings_out_of_range_are_refused_and_the_paper_scene_runs_none_of_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("s.toml");
+    for (setting, key) in [
+        ("projection_tolerance = 0.0", "simulation.projection_tolerance"),
+        ("projection_tolerance = 1.5", "simulation.projection_tolerance"),
+        ("projection_iterations = 0", "simulation.projection_iterations"),
+        ("projection_iterations = 5000", "simulation.projection_iterations"),
+        ("boundaries = \"sideways\"", "boundaries"),
+    ] {
+        let text = projected_scene("walls", "").replace("step_seconds", &format!("{setting}\nstep_seconds"));
+        let text = text.replace(
+            "boundaries = \"walls\"\n",
+            if key == "boundaries" { "" } else { "boundaries = \"walls\"\n" },
+        );
+        std::fs::write(&path, text).unwrap();
+        let o = cumulus(&["plan", path.to_str().unwrap()]);
+        assert_clean_failure(&o, &[key]);
+    }
+    std::fs::write(&path, small_scene("")).unwrap();
+    let o = cumulus(&["plan", path.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let line = stdout(&o).lines().find(|l| l.contains("pressure_projection")).unwrap().to_string();
+    assert!(line.contains("skip") && line.contains("not in simulation.effects"), "{line}");
+}

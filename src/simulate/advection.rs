@@ -314,4 +314,75 @@ mod tests {
             }
         }
     }
+
+    /// Reference for periodic sides: the corners wrap round x and y, z is clamped.
+    fn naive_periodic(vel: &[[f32; 3]], field: &[f32], dims: [usize; 3]) -> Vec<f32> {
+        let [nx, ny, nz] = dims;
+        let mut out = vec![0.0; field.len()];
+        for n in 0..field.len() {
+            let c = [n % nx, (n / nx) % ny, n / (nx * ny)];
+            let (mut lo, mut hi, mut t) = ([0; 3], [0; 3], [0.0f32; 3]);
+            for a in 0..3 {
+                let p = c[a] as f32 - vel[n][a];
+                let len = dims[a];
+                if a < 2 {
+                    let q = p.rem_euclid(len as f32);
+                    let q = if q >= len as f32 { 0.0 } else { q };
+                    lo[a] = q.floor() as usize;
+                    hi[a] = (lo[a] + 1) % len;
+                    t[a] = q - lo[a] as f32;
+                } else {
+                    let q = p.clamp(0.0, (len - 1) as f32);
+                    lo[a] = q.floor() as usize;
+                    hi[a] = (lo[a] + 1).min(len - 1);
+                    t[a] = q - lo[a] as f32;
+                }
+            }
+            let (mut v, mut min, mut max) = (0.0, f32::INFINITY, f32::NEG_INFINITY);
+            for corner in 0..8 {
+                let pick = |a: usize| if corner >> a & 1 == 1 { (hi[a], t[a]) } else { (lo[a], 1.0 - t[a]) };
+                let ((i, wx), (j, wy), (k, wz)) = (pick(0), pick(1), pick(2));
+                let f = field[i + nx * (j + ny * k)];
+                v += wx * wy * wz * f;
+                min = min.min(f);
+                max = max.max(f);
+            }
+            let _ = nz;
+            out[n] = v.clamp(min, max);
+        }
+        out
+    }
+
+    #[test]
+    fn periodic_sides_wrap_the_back_trace() {
+        use crate::scene::Boundaries;
+        for dims in [[6, 5, 4], [1, 7, 3], [9, 1, 1], [2, 2, 5]] {
+            let n: usize = dims.iter().product();
+            let r = |i: usize, s: usize| ((i * 2654435761 + s * 40503) % 1000) as f32 / 100.0 - 5.0;
+            let vel: Vec<[f32; 3]> = (0..n).map(|i| [r(i, 1), r(i, 2), r(i, 3)]).collect();
+            let field: Vec<f32> = (0..n).map(|i| ((i * 37) % 11) as f32).collect();
+            let mut got = vec![0.0; n];
+            advect(&vel, &field, &mut got, Edge::of(dims, Boundaries::Periodic));
+            let want = naive_periodic(&vel, &field, dims);
+            for (i, (a, b)) in got.iter().zip(&want).enumerate() {
+                assert!((a - b).abs() <= 1e-4 * b.abs().max(1.0), "{dims:?} cell {i}: {a} vs {b}");
+            }
+        }
+        // A blob leaving through +x comes back in at x = 0, whole.
+        let dims = [6, 4, 3];
+        let mut blob = vec![0.0f32; 72];
+        blob[5 + 6 * (1 + 4)] = 1.0;
+        let mut out = vec![0.0; 72];
+        advect(&vec![[1.0, 0.0, 0.0]; 72], &blob, &mut out, Edge::of(dims, Boundaries::Periodic));
+        assert_eq!(out[6 * (1 + 4)], 1.0);
+        assert_eq!(out.iter().sum::<f32>(), 1.0);
+        // Non-finite traces land on the first cell.
+        advect(
+            &vec![[f32::NAN, f32::INFINITY, 0.0]; 72],
+            &blob,
+            &mut out,
+            Edge::of(dims, Boundaries::Periodic),
+        );
+        assert!(out.iter().all(|v| v.is_finite()));
+    }
 }

@@ -137,4 +137,38 @@ mod tests {
         diffuse(&src, &mut dst, Edge::walls(dims), 1.0);
         assert!(dst.iter().all(|v| (0.0..=1.0).contains(v)));
     }
+
+    #[test]
+    fn periodic_sides_wrap_and_conserve() {
+        use crate::scene::Boundaries;
+        for dims in [[5, 7, 4], [1, 3, 2], [2, 1, 3], [6, 6, 1]] {
+            let [nx, ny, nz] = dims;
+            let n = nx * ny * nz;
+            let src: Vec<f32> = (0..n).map(|i| ((i * 37) % 11) as f32).collect();
+            let mut dst = vec![0.0; n];
+            diffuse(&src, &mut dst, Edge::of(dims, Boundaries::Periodic), 0.7);
+            let at = |x: isize, y: isize, z: isize| {
+                let w = |v: isize, n: usize| v.rem_euclid(n as isize) as usize;
+                src[w(x, nx) + nx * (w(y, ny) + ny * (z.clamp(0, nz as isize - 1) as usize))]
+            };
+            for z in 0..nz as isize {
+                for y in 0..ny as isize {
+                    for x in 0..nx as isize {
+                        let c = at(x, y, z);
+                        let s = at(x - 1, y, z)
+                            + at(x + 1, y, z)
+                            + at(x, y - 1, z)
+                            + at(x, y + 1, z)
+                            + at(x, y, z - 1)
+                            + at(x, y, z + 1);
+                        let want = c + 0.7 * (s / 6.0 - c);
+                        let got = dst[x as usize + nx * (y as usize + ny * z as usize)];
+                        assert!((got - want).abs() <= 1e-5 * want.abs().max(1.0), "{dims:?} ({x}, {y}, {z})");
+                    }
+                }
+            }
+            let total = |v: &[f32]| v.iter().map(|x| *x as f64).sum::<f64>();
+            assert!((total(&dst) - total(&src)).abs() < 1e-3, "{dims:?}");
+        }
+    }
 }

@@ -176,4 +176,27 @@ mod tests {
         assert!(at <= 0.5, "bounded at the bound");
         assert!(past > 10.0, "past the bound a mode grows");
     }
+
+    #[test]
+    fn periodic_sides_take_their_neighbours_from_the_opposite_side() {
+        use crate::scene::Boundaries;
+        let dims = [6, 5, 7];
+        let n = 210;
+        let src: Vec<[f32; 3]> =
+            (0..n).map(|i| [(i % 7) as f32 * 0.3, ((i * 5) % 11) as f32 - 4.0, (i as f32).sin()]).collect();
+        let mut dst = vec![[0.0; 3]; n];
+        viscosity_pressure(&src, &mut dst, Edge::of(dims, Boundaries::Periodic), 0.3, 0.2);
+        let wrap = |v: usize, d: isize, n: usize| (v as isize + d).rem_euclid(n as isize) as usize;
+        let clamp = |v: usize, d: isize, n: usize| (v as isize + d).clamp(0, n as isize - 1) as usize;
+        for (i, got) in dst.iter().enumerate() {
+            let (x, y, z) = (i % 6, (i / 6) % 5, i / 30);
+            let want = cell(
+                &src,
+                |dx, dy, dz| wrap(x, dx, 6) + 6 * (wrap(y, dy, 5) + 5 * clamp(z, dz, 7)),
+                0.3,
+                0.2,
+            );
+            assert_eq!(*got, want, "cell ({x}, {y}, {z})");
+        }
+    }
 }
