@@ -192,6 +192,8 @@ fn products_of(scene: &Scene, effects: &[SimEffect], sim: &Simulation) -> Produc
     for c in crate::simulate::effects::coefficients() {
         m.insert(c.metadata.into(), Meta::Float((c.value)(s)));
     }
+    // A reader measuring ∇·v must know whether the sides wrap.
+    m.insert("boundaries".into(), Meta::String(s.boundaries.name().into()));
     m.insert(
         "density_units".into(),
         Meta::String(format!("extinction in 1/world-unit = {} x cloud water in g/kg", s.extinction)),

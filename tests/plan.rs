@@ -22,6 +22,11 @@ fn reason(plan: &Plan, stage: Stage, effect: &str) -> String {
     plan.stage(stage).effects.iter().find(|e| e.name == effect).unwrap().reason.clone()
 }
 
+/// The effects the default scene lists.
+fn default_effects() -> Vec<SimEffect> {
+    Scene::default_scene().simulation.effects
+}
+
 /// The default scene asking also for SH grids and a preview.
 fn everything() -> String {
     format!("{DEFAULT_SCENE}\n[[output.vdb]]\npath = \"sh.vdb\"\ngrids = [\"sh\"]\n[[output.preview]]\npath = \"p.png\"\n")
@@ -34,7 +39,11 @@ fn a_scene_asking_for_everything_runs_every_stage_and_effect() {
         assert!(plan.runs(stage), "{stage:?}");
     }
     assert!(!plan.runs(Stage::Load));
-    assert!(SimEffect::ALL.iter().all(|e| plan.runs_sim_effect(*e)));
+    // Every effect the scene lists; the ones it does not (the effects
+    // beyond the paper's CML) never run.
+    for e in SimEffect::ALL {
+        assert_eq!(plan.runs_sim_effect(e), default_effects().contains(&e), "{e:?}");
+    }
     assert!(LightEffect::ALL.iter().all(|e| plan.runs_light_effect(*e)));
 }
 
@@ -62,7 +71,7 @@ fn effects_no_output_needs_are_skipped_with_a_reason() {
 fn temperature_alone_still_needs_phase_change_and_vapor() {
     // Latent heat couples temperature to vapour: the dependency analysis follows it.
     let plan = plan_of(&with_outputs("[[output.vdb]]\npath = \"t.vdb\"\ngrids = [\"temperature\"]\n"));
-    for e in SimEffect::ALL {
+    for e in default_effects() {
         assert!(plan.runs_sim_effect(e), "{e:?}: {}", reason(&plan, Stage::Simulate, e.name()));
     }
 }
@@ -114,7 +123,7 @@ fn plan_command_prints_text_and_json() {
     let j: serde_json::Value = serde_json::from_str(&stdout(&o)).unwrap();
     assert_eq!(j["stages"].as_array().unwrap().len(), Stage::ALL.len());
     assert_eq!(j["stages"][1]["stage"], "simulate");
-    assert_eq!(j["stages"][1]["effects"].as_array().unwrap().len(), 6);
+    assert_eq!(j["stages"][1]["effects"].as_array().unwrap().len(), SimEffect::ALL.len());
 }
 
 #[test]

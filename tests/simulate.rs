@@ -51,7 +51,7 @@ fn disabled_effects_never_run_and_vapour_diffusion_alone_is_exactly_diffusion() 
 #[test]
 fn the_default_physics_grows_a_cloud_with_a_flat_base() {
     let s = scene(&small_scene(""));
-    let mut sim = Simulation::new(&s, &SimEffect::ALL).unwrap();
+    let mut sim = Simulation::new(&s, &s.simulation.effects).unwrap();
     let report = sim.run(300, |_| Ok(())).unwrap();
     assert!(report.max_cloud_water > 0.5, "a cloud formed: {}", report.max_cloud_water);
     // The base: where air rises from the ground, the lowest cloudy cell of
@@ -82,7 +82,7 @@ fn the_default_physics_grows_a_cloud_with_a_flat_base() {
 #[test]
 fn thousands_of_steps_stay_finite_and_within_the_water_budget() {
     let s = scene(&small_scene(""));
-    let mut sim = Simulation::new(&s, &SimEffect::ALL).unwrap();
+    let mut sim = Simulation::new(&s, &s.simulation.effects).unwrap();
     let r = sim.run(5000, |_| Ok(())).unwrap();
     let budget = r.water_initial + r.water_injected;
     assert!((r.water_final - budget).abs() <= 1e-4 * budget, "{} vs budget {budget}", r.water_final);
@@ -110,7 +110,7 @@ fn hard_lattices_and_atmospheres_stay_finite() {
             text = text.replace("vapor = 0.2 ", "vapor = 0.0 ");
         }
         let s = scene(&text);
-        let mut sim = Simulation::new(&s, &SimEffect::ALL).unwrap();
+        let mut sim = Simulation::new(&s, &s.simulation.effects).unwrap();
         let r = sim.run(200, |_| Ok(())).unwrap_or_else(|e| panic!("{size} {atmosphere}: {e:#}"));
         assert!(
             (r.water_final - r.water_initial - r.water_injected).abs()
@@ -129,7 +129,8 @@ fn coefficients_at_their_bounds_run_and_past_them_are_refused() {
     let at = at
         .replace("vapor_diffusion = 0.05", "vapor_diffusion = 1.0")
         .replace("thermal_diffusion = 0.05", "thermal_diffusion = 1.0");
-    let mut sim = Simulation::new(&scene(&at), &SimEffect::ALL).unwrap();
+    let at = scene(&at);
+    let mut sim = Simulation::new(&at, &at.simulation.effects).unwrap();
     sim.run(100, |_| Ok(())).unwrap();
 
     let dir = tempfile::tempdir().unwrap();
@@ -149,7 +150,8 @@ fn coefficients_at_their_bounds_run_and_past_them_are_refused() {
     let sub = small_scene("")
         .replace("vapor_diffusion = 0.05", "vapor_diffusion = 2.5")
         .replace("step_seconds", "substeps = true\nstep_seconds");
-    let mut sim = Simulation::new(&scene(&sub), &SimEffect::ALL).unwrap();
+    let sub = scene(&sub);
+    let mut sim = Simulation::new(&sub, &sub.simulation.effects).unwrap();
     let r = sim.run(20, |_| Ok(())).unwrap();
     let vd = r.effects.iter().find(|e| e.effect == "vapor_diffusion").unwrap();
     assert_eq!(vd.substeps, 3);
@@ -208,7 +210,7 @@ fn a_height_map_terrain_drives_the_sources() {
     let path = dir.path().join("scene.toml");
     std::fs::write(&path, &text).unwrap();
     let s = Scene::load(&path).unwrap();
-    let mut sim = Simulation::new(&s, &SimEffect::ALL).unwrap();
+    let mut sim = Simulation::new(&s, &s.simulation.effects).unwrap();
     assert!(sim.run(40, |_| Ok(())).unwrap().water_injected > 0.0);
     // With no effect running, the state shows where the sources put heat:
     // on the ridge (and at the layer above it), not in the valleys.
@@ -260,7 +262,7 @@ fn several_clouds_are_placed_in_world_space_each_in_its_own_file() {
 #[test]
 fn walls_on_every_face_let_nothing_through() {
     let s = scene(&small_scene(""));
-    let mut sim = Simulation::new(&s, &SimEffect::ALL).unwrap();
+    let mut sim = Simulation::new(&s, &s.simulation.effects).unwrap();
     let r = sim.run(150, |_| Ok(())).unwrap();
     let [nx, ny, nz] = [32, 32, 16];
     let v = |x: usize, y: usize, z: usize| sim.state.velocity[x + nx * (y + ny * z)];
@@ -425,7 +427,7 @@ fn the_projection_keeps_hard_cases_finite() {
                     .replace("top_humidity = 0.3", "top_humidity = 1.0");
             }
             let s = scene(&text);
-            let mut sim = Simulation::new(&s, &SimEffect::ALL).unwrap();
+            let mut sim = Simulation::new(&s, &s.simulation.effects).unwrap();
             let r = sim.run(150, |_| Ok(())).unwrap_or_else(|e| panic!("{boundaries} {size} {extra}: {e:#}"));
             let p = r.projection.expect("the projection ran");
             assert!(p.worst.divergence <= 1e-3, "{boundaries} {size} {extra}: {p:?}");

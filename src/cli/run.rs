@@ -32,6 +32,12 @@ pub fn run(a: &SceneArgs, simulate_only: bool) -> Result<()> {
             "  water: {:.1} initial + {:.1} from sources = {:.1} at the end; max cloud water {:.2} g/kg",
             sim.water_initial, sim.water_injected, sim.water_final, sim.max_cloud_water
         );
+        if let Some(p) = &sim.projection {
+            println!(
+                "  projection ({} sides): {} iterations (at most {}), max |div v| {:.1e} (at most {:.1e}, from {:.2} before)",
+                p.boundaries, p.last.iterations, p.worst.iterations, p.last.divergence, p.worst.divergence, p.last.divergence_before
+            );
+        }
     }
     for l in &report.lighting {
         print!("{}", l.to_text());

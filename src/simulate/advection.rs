@@ -1,6 +1,7 @@
 //! Semi-Lagrangian advection (Stam 1999): each cell takes the value found by
 //! tracing its velocity one step back, interpolated trilinearly. The
-//! back-trace is clamped to the lattice and the interpolated value to the
+//! back-trace is clamped to the lattice (wrapped round periodic sides:
+//! docs/conventions.md, Boundaries) and the interpolated value to the
 //! range of the 8 cells it came from, so advection is unconditionally stable
 //! and creates no new extrema (no negative water).
 //!

@@ -3,7 +3,8 @@
 //!
 //! In this normalisation explicit diffusion is stable and monotone for
 //! 0 ≤ k ≤ 1 (docs/conventions.md, Stability of the lattice). Neighbours outside the lattice are the cell itself (zero flux
-//! through every boundary), so diffusion conserves the total.
+//! through every boundary) or, across periodic sides, the opposite side's
+//! cells (docs/conventions.md, Boundaries), so diffusion conserves the total.
 
 use rayon::prelude::*;
 

@@ -4,17 +4,19 @@
 //! (g/kg) and potential temperature (°C; see [`atmosphere`]). One step runs
 //! the ground sources and then each effect the plan selected, in the order of
 //! the [`effects`] registry: viscosity & pressure → advection → vapour
-//! diffusion → thermal diffusion → buoyancy → phase transition (pinned by a
-//! test there). An effect that is not selected is not called at all; its
+//! diffusion → thermal diffusion → buoyancy → phase transition → pressure
+//! projection (pinned by a test there). An effect that is not selected is not called at all; its
 //! counter and timer stay at zero.
 //!
 //! Each effect is one operator file holding the operator and its step
 //! ([`state::Fields`] in, the state updated); [`effects`] registers them.
 //!
-//! Boundaries: heat and vapour enter through the bottom layer; every face of
-//! the lattice (ground, top, sides) is a wall with zero normal velocity and
-//! zero flux of heat and water (diffusion's neighbours outside the lattice
-//! are the cell itself; advection's back-trace is clamped inside).
+//! Boundaries: heat and vapour enter through the bottom layer; the ground
+//! and the top are walls with zero normal velocity and zero flux of heat
+//! and water (diffusion's neighbours outside the lattice are the cell
+//! itself; advection's back-trace is clamped inside), and so are the sides
+//! unless `simulation.boundaries` makes them periodic (everything wraps) or
+//! open ([`state::Edge`]; docs/conventions.md, Boundaries).
 //!
 //! Every operator writes each cell from its inputs alone, slabs in parallel,
 //! with sums in a fixed order: results are bit-identical for any number of

@@ -4,7 +4,8 @@
 //! centre); ∇(∇·v) uses second differences on the diagonal and centred
 //! cross differences off it, e.g. for x:
 //! `v_x(x+1) − 2v_x + v_x(x−1) + ¼[v_y(x+1,y+1) − v_y(x+1,y−1) − v_y(x−1,y+1) + v_y(x−1,y−1)] + ¼[… v_z …]`.
-//! Neighbours outside the lattice are the cell itself.
+//! Neighbours outside the lattice are the cell itself, or across periodic
+//! sides the opposite side's cells (docs/conventions.md, Boundaries).
 //!
 //! Stability is decided by the operator's Fourier symbol (von Neumann
 //! analysis): [`max_amplification`] is the largest |eigenvalue| of the 3×3
