@@ -40,8 +40,11 @@ fn a_scene_asking_for_everything_runs_every_stage_and_effect() {
         assert!(plan.runs(stage), "{stage:?}");
     }
     assert!(!plan.runs(Stage::Load));
-    assert!(listed().iter().all(|e| plan.runs_sim_effect(*e)));
-    assert!(SimEffect::ALL.iter().all(|e| listed().contains(e) || !plan.runs_sim_effect(*e)));
+    // Every effect the scene lists; the ones it does not (the effects
+    // beyond the paper's CML) never run.
+    for e in SimEffect::ALL {
+        assert_eq!(plan.runs_sim_effect(e), listed().contains(&e), "{e:?}");
+    }
     assert!(LightEffect::ALL.iter().all(|e| plan.runs_light_effect(*e)));
 }
 

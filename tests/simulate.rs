@@ -8,6 +8,7 @@ use std::path::Path;
 use common::*;
 use cumulus::grid::{self, Meta};
 use cumulus::scene::{Scene, SimEffect, DEFAULT_SCENE};
+use cumulus::simulate::state::Edge;
 use cumulus::simulate::{diffusion, Simulation};
 use cumulus::vdb::{self, Region};
 
@@ -32,7 +33,7 @@ fn disabled_effects_never_run_and_vapour_diffusion_alone_is_exactly_diffusion() 
     let report = sim.run(25, |_| Ok(())).unwrap();
     let mut spare = expected.clone();
     for _ in 0..25 {
-        diffusion::diffuse(&expected, &mut spare, [32, 32, 16], 0.05);
+        diffusion::diffuse(&expected, &mut spare, Edge::walls([32, 32, 16]), 0.05);
         std::mem::swap(&mut expected, &mut spare);
     }
     assert_eq!(sim.state.vapor, expected, "bit-identical to the operator alone");
@@ -50,7 +51,7 @@ fn disabled_effects_never_run_and_vapour_diffusion_alone_is_exactly_diffusion() 
 #[test]
 fn the_default_physics_grows_a_cloud_with_a_flat_base() {
     let s = scene(&small_scene(""));
-    let mut sim = Simulation::new(&s, &SimEffect::ALL).unwrap();
+    let mut sim = Simulation::new(&s, &s.simulation.effects).unwrap();
     let report = sim.run(300, |_| Ok(())).unwrap();
     assert!(report.max_cloud_water > 0.5, "a cloud formed: {}", report.max_cloud_water);
     // The base: where air rises from the ground, the lowest cloudy cell of
@@ -81,7 +82,7 @@ fn the_default_physics_grows_a_cloud_with_a_flat_base() {
 #[test]
 fn thousands_of_steps_stay_finite_and_within_the_water_budget() {
     let s = scene(&small_scene(""));
-    let mut sim = Simulation::new(&s, &SimEffect::ALL).unwrap();
+    let mut sim = Simulation::new(&s, &s.simulation.effects).unwrap();
     let r = sim.run(5000, |_| Ok(())).unwrap();
     let budget = r.water_initial + r.water_injected;
     assert!((r.water_final - budget).abs() <= 1e-4 * budget, "{} vs budget {budget}", r.water_final);
@@ -109,7 +110,7 @@ fn hard_lattices_and_atmospheres_stay_finite() {
             text = text.replace("vapor = 0.2 ", "vapor = 0.0 ");
         }
         let s = scene(&text);
-        let mut sim = Simulation::new(&s, &SimEffect::ALL).unwrap();
+        let mut sim = Simulation::new(&s, &s.simulation.effects).unwrap();
         let r = sim.run(200, |_| Ok(())).unwrap_or_else(|e| panic!("{size} {atmosphere}: {e:#}"));
         assert!(
             (r.water_final - r.water_initial - r.water_injected).abs()
@@ -128,7 +129,8 @@ fn coefficients_at_their_bounds_run_and_past_them_are_refused() {
     let at = at
         .replace("vapor_diffusion = 0.05", "vapor_diffusion = 1.0")
         .replace("thermal_diffusion = 0.05", "thermal_diffusion = 1.0");
-    let mut sim = Simulation::new(&scene(&at), &SimEffect::ALL).unwrap();
+    let at = scene(&at);
+    let mut sim = Simulation::new(&at, &at.simulation.effects).unwrap();
     sim.run(100, |_| Ok(())).unwrap();
 
     let dir = tempfile::tempdir().unwrap();
@@ -148,7 +150,8 @@ fn coefficients_at_their_bounds_run_and_past_them_are_refused() {
     let sub = small_scene("")
         .replace("vapor_diffusion = 0.05", "vapor_diffusion = 2.5")
         .replace("step_seconds", "substeps = true\nstep_seconds");
-    let mut sim = Simulation::new(&scene(&sub), &SimEffect::ALL).unwrap();
+    let sub = scene(&sub);
+    let mut sim = Simulation::new(&sub, &sub.simulation.effects).unwrap();
     let r = sim.run(20, |_| Ok(())).unwrap();
     let vd = r.effects.iter().find(|e| e.effect == "vapor_diffusion").unwrap();
     assert_eq!(vd.substeps, 3);
@@ -207,7 +210,7 @@ fn a_height_map_terrain_drives_the_sources() {
     let path = dir.path().join("scene.toml");
     std::fs::write(&path, &text).unwrap();
     let s = Scene::load(&path).unwrap();
-    let mut sim = Simulation::new(&s, &SimEffect::ALL).unwrap();
+    let mut sim = Simulation::new(&s, &s.simulation.effects).unwrap();
     assert!(sim.run(40, |_| Ok(())).unwrap().water_injected > 0.0);
     // With no effect running, the state shows where the sources put heat:
     // on the ridge (and at the layer above it), not in the valleys.
@@ -259,7 +262,7 @@ fn several_clouds_are_placed_in_world_space_each_in_its_own_file() {
 #[test]
 fn walls_on_every_face_let_nothing_through() {
     let s = scene(&small_scene(""));
-    let mut sim = Simulation::new(&s, &SimEffect::ALL).unwrap();
+    let mut sim = Simulation::new(&s, &s.simulation.effects).unwrap();
     let r = sim.run(150, |_| Ok(())).unwrap();
     let [nx, ny, nz] = [32, 32, 16];
     let v = |x: usize, y: usize, z: usize| sim.state.velocity[x + nx * (y + ny * z)];
@@ -431,4 +434,135 @@ fn wind_rows_and_ground_keys_are_checked_with_the_key_named() {
         std::fs::write(&path, base.replacen(from, to, 1)).unwrap();
         assert_clean_failure(&cumulus(&["plan", path.to_str().unwrap()]), &[key]);
     }
+}
+/// The default physics with the pressure projection and the given sides.
+fn projected_scene(boundaries: &str, extra: &str) -> String {
+    small_scene(extra)
+        .replace("\"phase_transition\"]", "\"phase_transition\", \"pressure_projection\"]")
+        .replace("step_seconds", &format!("boundaries = \"{boundaries}\"\nstep_seconds"))
+}
+
+#[test]
+fn the_projection_keeps_every_step_divergence_free_on_any_thread_count() {
+    let outputs = "[[output.vdb]]\npath = \"all.vdb\"\ngrids = [\"density\", \"vapor\", \"temperature\", \"velocity\"]\n";
+    for boundaries in ["walls", "periodic", "open"] {
+        let text = projected_scene(boundaries, outputs).replace("steps = 300", "steps = 60");
+        let mut runs = Vec::new();
+        for threads in ["1", "2"] {
+            let dir = tempfile::tempdir().unwrap();
+            let o = run_scene(dir.path(), &text, threads);
+            assert!(o.status.success(), "{}", stderr(&o));
+            let path = dir.path().join("all.vdb");
+            let g: Vec<_> = ["density", "vapor", "temperature", "velocity"]
+                .iter()
+                .map(|n| vdb::read_grid(&path, n, Region::Bounds([0; 3], [31, 31, 15])).unwrap())
+                .collect();
+            let report: serde_json::Value =
+                serde_json::from_slice(&std::fs::read(dir.path().join("cumulus_default.json")).unwrap())
+                    .unwrap();
+            runs.push((g, report["simulation"][0]["projection"].clone()));
+        }
+        assert_eq!(runs[0].0, runs[1].0, "{boundaries}: bit-identical for 1 and 2 threads");
+        let p = &runs[0].1;
+        assert_eq!(p["boundaries"], boundaries);
+        assert_eq!(p["steps"], 60);
+        let worst = p["worst"]["divergence"].as_f64().unwrap();
+        assert!(worst <= 1e-3, "{boundaries}: max |div v| after projection {worst}");
+        assert!(p["worst"]["divergence_before"].as_f64().unwrap() > 10.0 * worst, "{p}");
+        assert!(p["last"]["iterations"].as_u64().unwrap() >= 1, "{p}");
+    }
+}
+
+#[test]
+fn the_projection_makes_sinking_air_beside_the_updrafts() {
+    // The CML's k_p·∇(∇·v) only spreads divergence: nearly all air that
+    // rises through a layer is new. The projection makes it come down
+    // beside the updraft: net upward flux ÷ gross falls.
+    let ratio = |text: &str| {
+        let s = scene(text);
+        let effects = s.simulation.effects.clone();
+        let mut sim = Simulation::new(&s, &effects).unwrap();
+        sim.run(120, |_| Ok(())).unwrap();
+        let [nx, ny, nz] = [32, 32, 16];
+        (1..nz - 1)
+            .map(|z| {
+                let (mut net, mut gross) = (0.0f64, 0.0f64);
+                for c in 0..nx * ny {
+                    let w = sim.state.velocity[c + nx * ny * z][2] as f64;
+                    net += w;
+                    gross += w.max(0.0);
+                }
+                if gross > 0.0 {
+                    net / gross
+                } else {
+                    0.0
+                }
+            })
+            .fold(0.0f64, f64::max)
+    };
+    let paper = ratio(&small_scene(""));
+    let projected = ratio(&projected_scene("walls", ""));
+    println!("largest net/gross upward flux over the layers: CML {paper:.3}, projected {projected:.3}");
+    assert!(paper > 0.5 && projected < 0.05, "CML {paper}, projected {projected}");
+}
+
+#[test]
+fn the_projection_keeps_hard_cases_finite() {
+    for boundaries in ["walls", "periodic", "open"] {
+        for (size, extra) in [
+            ("[1, 1, 40]", ""),
+            ("[13, 7, 11]", ""),
+            ("[2, 2, 1]", ""),
+            ("[4, 4, 4]", ""),
+            ("[16, 16, 16]", "zero viscosity"),
+            ("[16, 16, 16]", "saturated"),
+        ] {
+            let mut text =
+                projected_scene(boundaries, "").replace("size = [32, 32, 16]", &format!("size = {size}"));
+            if extra == "zero viscosity" {
+                text = text
+                    .replace("viscosity = 0.2", "viscosity = 0.0")
+                    .replace("pressure = 0.1 ", "pressure = 0.0 ");
+            }
+            if extra == "saturated" {
+                text = text
+                    .replace("ground_humidity = 0.8", "ground_humidity = 1.0")
+                    .replace("top_humidity = 0.3", "top_humidity = 1.0");
+            }
+            let s = scene(&text);
+            let mut sim = Simulation::new(&s, &s.simulation.effects).unwrap();
+            let r = sim.run(150, |_| Ok(())).unwrap_or_else(|e| panic!("{boundaries} {size} {extra}: {e:#}"));
+            let p = r.projection.expect("the projection ran");
+            assert!(p.worst.divergence <= 1e-3, "{boundaries} {size} {extra}: {p:?}");
+            let budget = r.water_initial + r.water_injected;
+            assert!((r.water_final - budget).abs() <= 1e-3 * budget.max(1.0), "{boundaries} {size} {extra}");
+        }
+    }
+}
+
+#[test]
+fn projection_settings_out_of_range_are_refused_and_the_paper_scene_runs_none_of_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("s.toml");
+    for (setting, key) in [
+        ("projection_tolerance = 0.0", "simulation.projection_tolerance"),
+        ("projection_tolerance = 1.5", "simulation.projection_tolerance"),
+        ("projection_iterations = 0", "simulation.projection_iterations"),
+        ("projection_iterations = 5000", "simulation.projection_iterations"),
+        ("boundaries = \"sideways\"", "boundaries"),
+    ] {
+        let text = projected_scene("walls", "").replace("step_seconds", &format!("{setting}\nstep_seconds"));
+        let text = text.replace(
+            "boundaries = \"walls\"\n",
+            if key == "boundaries" { "" } else { "boundaries = \"walls\"\n" },
+        );
+        std::fs::write(&path, text).unwrap();
+        let o = cumulus(&["plan", path.to_str().unwrap()]);
+        assert_clean_failure(&o, &[key]);
+    }
+    std::fs::write(&path, small_scene("")).unwrap();
+    let o = cumulus(&["plan", path.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let line = stdout(&o).lines().find(|l| l.contains("pressure_projection")).unwrap().to_string();
+    assert!(line.contains("skip") && line.contains("not in simulation.effects"), "{line}");
 }

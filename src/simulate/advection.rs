@@ -1,6 +1,7 @@
 //! Semi-Lagrangian advection (Stam 1999): each cell takes the value found by
 //! tracing its velocity one step back, interpolated trilinearly. The
-//! back-trace is clamped to the lattice and the interpolated value to the
+//! back-trace is clamped to the lattice (wrapped round periodic sides:
+//! docs/conventions.md, Boundaries) and the interpolated value to the
 //! range of the 8 cells it came from, so advection is unconditionally stable
 //! and creates no new extrema (no negative water).
 //!
@@ -11,7 +12,7 @@
 
 use rayon::prelude::*;
 
-use super::state::{zero_normal_velocity, Fields};
+use super::state::{zero_normal_velocity, Edge, Fields};
 
 /// A value trilinear interpolation can carry: f32 or a velocity.
 pub trait Lanes: Copy + Send + Sync {
@@ -75,11 +76,12 @@ impl Lanes for [f32; 3] {
 }
 
 /// Carries `field` along `velocity` into `out` (`field` may be the velocity
-/// itself).
-pub fn advect<T: Lanes>(velocity: &[[f32; 3]], field: &[T], out: &mut [T], dims: [usize; 3]) {
-    let [nx, ny, _] = dims;
+/// itself); back-traces leaving the lattice are clamped to it, or wrap
+/// round a periodic axis.
+pub fn advect<T: Lanes>(velocity: &[[f32; 3]], field: &[T], out: &mut [T], edges: [Edge; 3]) {
+    let [nx, ny, _] = edges.map(|e| e.n);
     let slab = nx * ny;
-    let lattice = Lattice::new(dims);
+    let lattice = Lattice::new(edges);
     out.par_chunks_mut(slab).enumerate().for_each(|(z, out)| {
         for y in 0..ny {
             let row = nx * y;
@@ -104,25 +106,40 @@ pub struct Lattice {
     stride: [usize; 3],
     /// Index step to the upper corner (0 on an axis of one cell).
     step: [usize; 3],
+    edges: [Edge; 3],
 }
 
 impl Lattice {
-    pub fn new(dims: [usize; 3]) -> Lattice {
+    pub fn new(edges: [Edge; 3]) -> Lattice {
+        let dims = edges.map(|e| e.n);
         let stride = [1, dims[0], dims[0] * dims[1]];
         Lattice {
             max: dims.map(|n| (n - 1) as f32),
             lo_max: dims.map(|n| n.saturating_sub(2) as i32),
             stride,
             step: std::array::from_fn(|a| if dims[a] > 1 { stride[a] } else { 0 }),
+            edges,
         }
     }
 
-    /// The lookup at `p` (cell coordinates), clamped to the lattice; a
-    /// non-finite coordinate lands on the first cell.
+    /// The lookup at `p` (cell coordinates), clamped to the lattice or
+    /// wrapped round a periodic axis; a non-finite coordinate lands on the
+    /// first cell.
     #[inline(always)]
     pub fn stencil(&self, p: [f32; 3]) -> Stencil {
-        let (mut base, mut t) = (0, [0f32; 3]);
+        let (mut base, mut t, mut step) = (0, [0f32; 3], self.step);
         for a in 0..3 {
+            if self.edges[a].wraps() {
+                let (lo, w) = self.edges[a].wrapped(p[a]);
+                t[a] = w;
+                base += lo * self.stride[a];
+                // From the last cell the upper corner is the first: a step
+                // back (in wrapping arithmetic; 0 on an axis of one cell).
+                if lo + 1 == self.edges[a].n {
+                    step[a] = 0usize.wrapping_sub(lo * self.stride[a]);
+                }
+                continue;
+            }
             // max(NaN, 0) is 0: NaN and -inf land on 0, +inf on the last cell.
             let q = p[a].max(0.0).min(self.max[a]);
             // SAFETY: q is finite and in [0, max], so it fits an i32.
@@ -131,12 +148,13 @@ impl Lattice {
             t[a] = q - lo as f32;
             base += lo as usize * self.stride[a];
         }
-        Stencil { base, step: self.step, t }
+        Stencil { base, step, t }
     }
 }
 
 /// The 8 cells and weights of a trilinear lookup: the lower corner's index,
-/// the index steps to the upper corner and the weights.
+/// the index steps to the upper corner (wrapping arithmetic: a step may
+/// lead back round a periodic axis) and the weights.
 pub struct Stencil {
     base: usize,
     step: [usize; 3],
@@ -151,15 +169,16 @@ impl Stencil {
         let [sx, sy, sz] = self.step;
         let [tx, ty, tz] = self.t;
         let b = self.base;
+        let at = |s: usize| f[b.wrapping_add(s)];
         let c = [
             f[b],
-            f[b + sx],
-            f[b + sy],
-            f[b + sx + sy],
-            f[b + sz],
-            f[b + sx + sz],
-            f[b + sy + sz],
-            f[b + sx + sy + sz],
+            at(sx),
+            at(sy),
+            at(sx.wrapping_add(sy)),
+            at(sz),
+            at(sx.wrapping_add(sz)),
+            at(sy.wrapping_add(sz)),
+            at(sx.wrapping_add(sy).wrapping_add(sz)),
         ];
         let x00 = T::lerp(c[0], c[1], tx);
         let x10 = T::lerp(c[2], c[3], tx);
@@ -174,16 +193,17 @@ impl Stencil {
 
 /// The `advection` effect's step (registered in [`super::effects`]).
 pub fn step(f: &mut Fields) {
+    let edges = f.edges();
     let (st, dims) = (&mut *f.state, f.dims);
     let before = st.total_water(dims);
     // Scalars first, all along the old velocity; the velocity itself last.
     for field in [&mut st.vapor, &mut st.water, &mut st.theta] {
-        advect(&st.velocity, field, f.scratch_scalar, dims);
+        advect(&st.velocity, field, f.scratch_scalar, edges);
         std::mem::swap(field, f.scratch_scalar);
     }
-    advect(&st.velocity, &st.velocity, f.scratch_velocity, dims);
+    advect(&st.velocity, &st.velocity, f.scratch_velocity, edges);
     std::mem::swap(&mut st.velocity, f.scratch_velocity);
-    zero_normal_velocity(&mut st.velocity, dims);
+    zero_normal_velocity(&mut st.velocity, edges);
     // Only advection's own error is corrected: the water budget test checks
     // that everything else conserves.
     st.restore_water(before, dims);
@@ -195,7 +215,7 @@ mod tests {
 
     fn run(vel: &[[f32; 3]], field: &[f32], dims: [usize; 3]) -> Vec<f32> {
         let mut out = vec![0.0; field.len()];
-        advect(vel, field, &mut out, dims);
+        advect(vel, field, &mut out, Edge::walls(dims));
         out
     }
 
@@ -294,5 +314,76 @@ mod tests {
                 assert!((a - b).abs() <= 1e-5 * b.abs().max(1.0), "{dims:?} cell {i}: {a} vs {b}");
             }
         }
+    }
+
+    /// Reference for periodic sides: the corners wrap round x and y, z is clamped.
+    fn naive_periodic(vel: &[[f32; 3]], field: &[f32], dims: [usize; 3]) -> Vec<f32> {
+        let [nx, ny, nz] = dims;
+        let mut out = vec![0.0; field.len()];
+        for n in 0..field.len() {
+            let c = [n % nx, (n / nx) % ny, n / (nx * ny)];
+            let (mut lo, mut hi, mut t) = ([0; 3], [0; 3], [0.0f32; 3]);
+            for a in 0..3 {
+                let p = c[a] as f32 - vel[n][a];
+                let len = dims[a];
+                if a < 2 {
+                    let q = p.rem_euclid(len as f32);
+                    let q = if q >= len as f32 { 0.0 } else { q };
+                    lo[a] = q.floor() as usize;
+                    hi[a] = (lo[a] + 1) % len;
+                    t[a] = q - lo[a] as f32;
+                } else {
+                    let q = p.clamp(0.0, (len - 1) as f32);
+                    lo[a] = q.floor() as usize;
+                    hi[a] = (lo[a] + 1).min(len - 1);
+                    t[a] = q - lo[a] as f32;
+                }
+            }
+            let (mut v, mut min, mut max) = (0.0, f32::INFINITY, f32::NEG_INFINITY);
+            for corner in 0..8 {
+                let pick = |a: usize| if corner >> a & 1 == 1 { (hi[a], t[a]) } else { (lo[a], 1.0 - t[a]) };
+                let ((i, wx), (j, wy), (k, wz)) = (pick(0), pick(1), pick(2));
+                let f = field[i + nx * (j + ny * k)];
+                v += wx * wy * wz * f;
+                min = min.min(f);
+                max = max.max(f);
+            }
+            let _ = nz;
+            out[n] = v.clamp(min, max);
+        }
+        out
+    }
+
+    #[test]
+    fn periodic_sides_wrap_the_back_trace() {
+        use crate::scene::Boundaries;
+        for dims in [[6, 5, 4], [1, 7, 3], [9, 1, 1], [2, 2, 5]] {
+            let n: usize = dims.iter().product();
+            let r = |i: usize, s: usize| ((i * 2654435761 + s * 40503) % 1000) as f32 / 100.0 - 5.0;
+            let vel: Vec<[f32; 3]> = (0..n).map(|i| [r(i, 1), r(i, 2), r(i, 3)]).collect();
+            let field: Vec<f32> = (0..n).map(|i| ((i * 37) % 11) as f32).collect();
+            let mut got = vec![0.0; n];
+            advect(&vel, &field, &mut got, Edge::of(dims, Boundaries::Periodic));
+            let want = naive_periodic(&vel, &field, dims);
+            for (i, (a, b)) in got.iter().zip(&want).enumerate() {
+                assert!((a - b).abs() <= 1e-4 * b.abs().max(1.0), "{dims:?} cell {i}: {a} vs {b}");
+            }
+        }
+        // A blob leaving through +x comes back in at x = 0, whole.
+        let dims = [6, 4, 3];
+        let mut blob = vec![0.0f32; 72];
+        blob[5 + 6 * (1 + 4)] = 1.0;
+        let mut out = vec![0.0; 72];
+        advect(&vec![[1.0, 0.0, 0.0]; 72], &blob, &mut out, Edge::of(dims, Boundaries::Periodic));
+        assert_eq!(out[6 * (1 + 4)], 1.0);
+        assert_eq!(out.iter().sum::<f32>(), 1.0);
+        // Non-finite traces land on the first cell.
+        advect(
+            &vec![[f32::NAN, f32::INFINITY, 0.0]; 72],
+            &blob,
+            &mut out,
+            Edge::of(dims, Boundaries::Periodic),
+        );
+        assert!(out.iter().all(|v| v.is_finite()));
     }
 }

@@ -15,7 +15,7 @@
 
 use super::diffusion::substeps;
 use super::state::Fields;
-use super::{advection, buoyancy, diffusion, phase, velocity, wind};
+use super::{advection, buoyancy, diffusion, phase, projection, velocity, wind};
 use crate::scene::{SimEffect, SimulationSettings as Settings};
 
 /// A variable of the lattice's state, for the plan's dependency analysis.
@@ -177,6 +177,23 @@ pub const REGISTRY: &[Effect] = {
             step: phase::step,
             substeps: one,
         },
+        // Last: the stored and exported velocity, and the next step's
+        // advection, see a divergence-free field.
+        Effect {
+            id: SimEffect::PressureProjection,
+            name: "pressure_projection",
+            reads: &[Velocity],
+            writes: &[Velocity],
+            starts_motion: false,
+            needs_motion: true,
+            coefficients: &[Coefficient {
+                field: "projection_tolerance",
+                metadata: "cml_projection_tolerance",
+                value: |s| s.projection_tolerance,
+            }],
+            step: projection::step,
+            substeps: one,
+        },
     ]
 };
 
@@ -234,7 +251,8 @@ mod tests {
                 "thermal_diffusion",
                 "buoyancy",
                 "wind",
-                "phase_transition"
+                "phase_transition",
+                "pressure_projection"
             ]
         );
         assert_eq!(SimEffect::ALL.map(SimEffect::name), names[..]);
@@ -288,6 +306,7 @@ mod tests {
                 "cml_wind_relaxation",
                 "cml_phase_rate",
                 "cml_latent_heat",
+                "cml_projection_tolerance",
                 "cml_extinction"
             ]
         );

@@ -4,17 +4,19 @@
 //! (g/kg) and potential temperature (°C; see [`atmosphere`]). One step runs
 //! the ground sources and then each effect the plan selected, in the order of
 //! the [`effects`] registry: viscosity & pressure → advection → vapour
-//! diffusion → thermal diffusion → buoyancy → wind → phase transition
-//! (pinned by a test there). An effect that is not selected is not called at all; its
+//! diffusion → thermal diffusion → buoyancy → wind → phase transition →
+//! pressure projection (pinned by a test there). An effect that is not selected is not called at all; its
 //! counter and timer stay at zero.
 //!
 //! Each effect is one operator file holding the operator and its step
 //! ([`state::Fields`] in, the state updated); [`effects`] registers them.
 //!
-//! Boundaries: heat and vapour enter through the bottom layer; every face of
-//! the lattice (ground, top, sides) is a wall with zero normal velocity and
-//! zero flux of heat and water (diffusion's neighbours outside the lattice
-//! are the cell itself; advection's back-trace is clamped inside).
+//! Boundaries: heat and vapour enter through the bottom layer; the ground
+//! and the top are walls with zero normal velocity and zero flux of heat
+//! and water (diffusion's neighbours outside the lattice are the cell
+//! itself; advection's back-trace is clamped inside), and so are the sides
+//! unless `simulation.boundaries` makes them periodic (everything wraps) or
+//! open ([`state::Edge`]; docs/conventions.md, Boundaries).
 //!
 //! Every operator writes each cell from its inputs alone, slabs in parallel,
 //! with sums in a fixed order: results are bit-identical for any number of
@@ -27,6 +29,8 @@ pub mod diffusion;
 pub mod effects;
 pub mod noise;
 pub mod phase;
+pub mod poisson;
+pub mod projection;
 pub mod sources;
 pub mod state;
 pub mod terrain;
@@ -43,6 +47,7 @@ use crate::scene::{Scene, SimEffect};
 use atmosphere::Profile;
 use effects::REGISTRY;
 use sources::GroundSources;
+use state::Edge;
 pub use state::State;
 
 /// How often and how long one effect ran.
@@ -68,6 +73,10 @@ pub struct SimReport {
     pub water_injected: f64,
     pub water_final: f64,
     pub max_cloud_water: f32,
+    /// The pressure projection's residual, iterations and divergence, when
+    /// it ran.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub projection: Option<projection::Report>,
 }
 
 pub struct Simulation {
@@ -79,6 +88,9 @@ pub struct Simulation {
     /// old one, then swaps): 16 B/cell beside the state's 24.
     scratch_velocity: Vec<[f32; 3]>,
     scratch_scalar: Vec<f32>,
+    /// The pressure projection's last pressure and work space (empty unless
+    /// it runs).
+    projection: projection::Projection,
     pub profile: Profile,
     ground: GroundSources,
     /// The selected effects' slots in the registry, in run order.
@@ -104,8 +116,13 @@ impl Simulation {
     pub fn new(scene: &Scene, effects: &[SimEffect]) -> Result<Simulation> {
         let l = &scene.lattice;
         let cells = crate::grid::cell_count(l.size)?;
+        let projection = if effects.contains(&SimEffect::PressureProjection) {
+            projection::Projection::new(state::Edge::of(l.size, scene.simulation.boundaries))
+        } else {
+            projection::Projection::default()
+        };
         check_allocation(
-            cells as u128 * BYTES_PER_CELL as u128,
+            cells as u128 * BYTES_PER_CELL as u128 + projection.floats() as u128 * 4,
             &format!("the simulation state of {:?}", l.size),
         )?;
         let heights = (0..l.size[2]).map(|k| l.origin[2] + l.voxel_size * k as f64);
@@ -127,7 +144,7 @@ impl Simulation {
             l.seed,
         );
         if effects.contains(&SimEffect::Wind) {
-            wind::start(&mut state.velocity, l.size, &profile.wind);
+            wind::start(&mut state.velocity, Edge::of(l.size, scene.simulation.boundaries), &profile.wind);
         }
         let water_initial = state.total_water(l.size);
         let terrain = terrain::Terrain::for_scene(scene)?;
@@ -147,6 +164,7 @@ impl Simulation {
             origin: l.origin,
             scratch_velocity: vec![[0.0; 3]; cells],
             scratch_scalar: vec![0.0; cells],
+            projection,
             state,
             ground: GroundSources::new(
                 &scene.sources,
@@ -184,6 +202,7 @@ impl Simulation {
                 dims,
                 profile: &self.profile,
                 settings: &self.settings,
+                projection: &mut self.projection,
             });
             let timer = &mut self.timers[slot];
             timer.0 += 1;
@@ -243,6 +262,7 @@ impl Simulation {
             water_injected: self.water_injected,
             water_final: self.state.total_water(self.dims),
             max_cloud_water: self.state.water.iter().cloned().fold(0.0, f32::max),
+            projection: self.projection.report(&self.settings),
         }
     }
 

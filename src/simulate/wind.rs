@@ -18,7 +18,7 @@
 
 use rayon::prelude::*;
 
-use super::state::{zero_normal_velocity, Fields};
+use super::state::{zero_normal_velocity, Edge, Fields};
 
 /// Layer `z`'s mean horizontal velocity (summed in f64, in cell order).
 pub fn layer_mean(layer: &[[f32; 3]]) -> [f64; 2] {
@@ -47,12 +47,12 @@ pub fn relax(velocity: &mut [[f32; 3]], dims: [usize; 3], target: &[[f32; 2]], r
 
 /// The lattice's starting velocity: the profile's wind in every cell of
 /// each layer (nothing without a profile).
-pub fn start(velocity: &mut [[f32; 3]], dims: [usize; 3], target: &[[f32; 2]]) {
-    let slab = dims[0] * dims[1];
+pub fn start(velocity: &mut [[f32; 3]], edges: [Edge; 3], target: &[[f32; 2]]) {
+    let slab = edges[0].n * edges[1].n;
     velocity.par_chunks_mut(slab).zip(target).for_each(|(layer, w)| {
         layer.iter_mut().for_each(|v| [v[0], v[1]] = *w);
     });
-    zero_normal_velocity(velocity, dims);
+    zero_normal_velocity(velocity, edges);
 }
 
 /// The `wind` effect's step (registered in [`super::effects`]); nothing
@@ -62,7 +62,8 @@ pub fn step(f: &mut Fields) {
         return;
     }
     relax(&mut f.state.velocity, f.dims, &f.profile.wind, f.settings.wind_relaxation as f32);
-    zero_normal_velocity(&mut f.state.velocity, f.dims);
+    let edges = f.edges();
+    zero_normal_velocity(&mut f.state.velocity, edges);
 }
 
 #[cfg(test)]
@@ -120,7 +121,7 @@ mod tests {
         let dims = [4, 3, 3];
         let target = [[0.3f32, -0.2], [0.0, 0.5], [-0.4, 0.1]];
         let mut v = vec![[0.0f32; 3]; 36];
-        start(&mut v, dims, &target);
+        start(&mut v, Edge::walls(dims), &target);
         for (n, c) in v.iter().enumerate() {
             let (x, y, z) = (n % 4, (n / 4) % 3, n / 12);
             let wall_x = x == 0 || x == 3;
