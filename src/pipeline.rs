@@ -192,6 +192,8 @@ fn products_of(scene: &Scene, effects: &[SimEffect], sim: &Simulation) -> Produc
     for c in crate::simulate::effects::coefficients() {
         m.insert(c.metadata.into(), Meta::Float((c.value)(s)));
     }
+    m.insert("cml_advection_scheme".into(), Meta::String(s.advection_scheme.name().into()));
+    m.insert("cml_advection_trace".into(), Meta::String(s.advection_trace.name().into()));
     m.insert(
         "density_units".into(),
         Meta::String(format!("extinction in 1/world-unit = {} x cloud water in g/kg", s.extinction)),

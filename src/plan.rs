@@ -114,9 +114,13 @@ pub fn human_bytes(b: u64) -> String {
     }
 }
 
-/// f32 values per cell of the simulation state and its scratch fields, plus
-/// one output grid being written.
-const SIM_FLOATS_PER_CELL: u64 = (crate::simulate::BYTES_PER_CELL / 4 + 3) as u64;
+/// f32 values per cell of the simulation state and its scratch fields (for
+/// the effects that run), plus one output grid being written.
+fn sim_floats_per_cell(scene: &Scene, effects: &[Decision]) -> u64 {
+    let running: Vec<SimEffect> =
+        SimEffect::ALL.into_iter().filter(|e| effects.iter().any(|d| d.run && d.name == e.name())).collect();
+    (crate::simulate::bytes_per_cell(&scene.simulation, &running) / 4 + 3) as u64
+}
 
 pub fn make_plan(scene: &Scene) -> Result<Plan> {
     check_output_paths(scene)?;
@@ -237,7 +241,8 @@ pub fn make_plan(scene: &Scene) -> Result<Plan> {
     // Clouds are simulated one after another; each one's grids are kept.
     let cells: u64 = scene.lattice.size.iter().map(|&n| n as u64).product::<u64>();
     let clouds = scene.clouds.len().max(1) as u64;
-    let mut floats_per_cell = if simulate { SIM_FLOATS_PER_CELL } else { 1 };
+    let sim_effects = &stages.iter().find(|s| s.stage == Stage::Simulate).expect("planned above").effects;
+    let mut floats_per_cell = if simulate { sim_floats_per_cell(scene, sim_effects) } else { 1 };
     if wants_light {
         // SH coefficients of up to three light components (twice over while
         // converging), their output grids, and optical depths and density.

@@ -119,6 +119,52 @@ pub enum SimEffect {
     ThermalDiffusion,
     Buoyancy,
     PhaseTransition,
+    VorticityConfinement,
+}
+
+/// How `advection` carries the fields (docs/conventions.md, Advection).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize, Serialize)]
+pub enum AdvectionScheme {
+    /// Stam's one back-step with trilinear interpolation (the paper's).
+    #[default]
+    #[serde(rename = "semi_lagrangian")]
+    SemiLagrangian,
+    /// Selle et al. 2008: a forward and a backward semi-Lagrangian step
+    /// estimate the error, half of it is taken back, and the result is
+    /// clamped to the forward step's 8 source values.
+    #[serde(rename = "maccormack")]
+    MacCormack,
+}
+
+/// How advection traces a cell's departure point (docs/conventions.md,
+/// Advection).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AdvectionTrace {
+    /// x − v(x): one step along the cell's own velocity (the paper's).
+    #[default]
+    Euler,
+    /// x − v(x − v(x)/2): the velocity at the midpoint of that step, second
+    /// order where the flow curves.
+    Midpoint,
+}
+
+impl AdvectionTrace {
+    pub fn name(self) -> &'static str {
+        match self {
+            AdvectionTrace::Euler => "euler",
+            AdvectionTrace::Midpoint => "midpoint",
+        }
+    }
+}
+
+impl AdvectionScheme {
+    pub fn name(self) -> &'static str {
+        match self {
+            AdvectionScheme::SemiLagrangian => "semi_lagrangian",
+            AdvectionScheme::MacCormack => "maccormack",
+        }
+    }
 }
 
 /// The simulation's settings. Coefficients are per step in lattice units
@@ -150,6 +196,12 @@ pub struct SimulationSettings {
     pub latent_heat: f64,
     /// Extinction σt per g/kg of cloud water, in 1/world-unit: `density = extinction · w_l`.
     pub extinction: f64,
+    /// How `advection` carries the fields.
+    pub advection_scheme: AdvectionScheme,
+    /// How `advection` traces a cell back (either scheme).
+    pub advection_trace: AdvectionTrace,
+    /// ε of vorticity confinement (`vorticity_confinement`; 0..=MAX_VORTICITY).
+    pub vorticity: f64,
     /// Split a diffusion coefficient above 1 into stable sub-steps instead of refusing it.
     pub substeps: bool,
     /// Write every k-th step as a numbered file (0: only the last step).
@@ -171,6 +223,9 @@ impl Default for SimulationSettings {
             phase_rate: 0.5,
             latent_heat: 2.5,
             extinction: 0.05,
+            advection_scheme: AdvectionScheme::SemiLagrangian,
+            advection_trace: AdvectionTrace::Euler,
+            vorticity: 0.0,
             substeps: false,
             write_every: 0,
         }
@@ -757,6 +812,11 @@ pub const MAX_ITERATIONS: usize = 100_000;
 /// f32 state finite long enough for the simulation's own check to name
 /// the cell that blows up).
 pub const MAX_COEFFICIENT: f64 = 1e6;
+/// Vorticity confinement's ε (`simulation.vorticity`): past it the force
+/// feeds the vortices it sharpens faster than viscosity and advection damp
+/// them and a run grows without bound (measured; docs/conventions.md,
+/// Vorticity confinement).
+pub const MAX_VORTICITY: f64 = 1.0;
 /// Heat (K) and vapour (g/kg) a bubble adds per step.
 pub const MAX_SOURCE: f64 = 1e3;
 /// σt per g/kg and thresholds on σt (1/world-unit): f32 holds σt up to

@@ -121,6 +121,12 @@ impl Scene {
             upto(key, v, MAX_COEFFICIENT)?;
         }
         upto("simulation.extinction", sim.extinction, MAX_EXTINCTION)?;
+        if !(sim.vorticity.is_finite() && (0.0..=MAX_VORTICITY).contains(&sim.vorticity)) {
+            return err(
+                "simulation.vorticity",
+                format!("must be between 0 and the stability bound {MAX_VORTICITY} of vorticity confinement, got {}", sim.vorticity),
+            );
+        }
         if !(sim.step_seconds.is_finite() && sim.step_seconds >= 1e-6 && sim.step_seconds <= 1e9) {
             return err(
                 "simulation.step_seconds",

@@ -1,17 +1,44 @@
-//! Semi-Lagrangian advection (Stam 1999): each cell takes the value found by
-//! tracing its velocity one step back, interpolated trilinearly. The
-//! back-trace is clamped to the lattice and the interpolated value to the
-//! range of the 8 cells it came from, so advection is unconditionally stable
-//! and creates no new extrema (no negative water).
+//! Advection: every field carried along the velocity, by one of two
+//! schemes (`simulation.advection_scheme`; docs/conventions.md, Advection).
+//!
+//! - **Semi-Lagrangian** (Stam 1999, the paper's and the default): each cell
+//!   takes the value found by tracing its velocity one step back,
+//!   interpolated trilinearly. The back-trace is clamped to the lattice and
+//!   the interpolated value to the range of the 8 cells it came from, so
+//!   advection is unconditionally stable and creates no new extrema (no
+//!   negative water).
+//! - **MacCormack** (Selle et al. 2008): φ̂ = A(φ) is that step, φ̃ = A⁻¹(φ̂)
+//!   carries φ̂ back again (the same step along −v), and half the error
+//!   φ − φ̃ that the round trip shows is taken back: φ̂ + (φ − φ̃)/2. That is
+//!   second order in space, and its numerical diffusion is a small fraction
+//!   of one semi-Lagrangian step's (the tests measure both). The result is
+//!   clamped to the 8 source values of the forward step, the same limiter as
+//!   above, so it keeps the no-new-extrema property and stays stable. Its
+//!   back-trace is the midpoint rule, x − v(x − v(x)/2), for both the forward
+//!   and the backward step: with the one-step (Euler) trace the two are not
+//!   each other's inverse where the flow curves, and the trajectory's own
+//!   first-order error would spoil the second-order correction.
+//!   Semi-Lagrangian keeps the one-step trace, so the paper's scheme and the
+//!   default scene stay what they were.
 //!
 //! Velocity is in cells per step. Each field is carried in its own pass
 //! along the same (old) velocity: the caller then needs one scratch field per
 //! type, not a copy of the whole state, which keeps the simulation's memory
-//! under twice its raw state.
+//! under twice its raw state. MacCormack needs one more field, φ̂, while it
+//! writes the corrected result: [`MACCORMACK_BYTES_PER_CELL`], allocated only
+//! when it runs.
+//!
+//! Every position goes through [`Lattice::stencil`], the one place that
+//! decides what lies outside the lattice (clamped to the walls).
 
 use rayon::prelude::*;
 
 use super::state::{zero_normal_velocity, Fields};
+use crate::scene::{AdvectionScheme, AdvectionTrace as Trace};
+
+/// The extra scratch MacCormack needs: one velocity-sized field (12 B per
+/// cell), which also holds a scalar's φ̂ (its first third).
+pub const MACCORMACK_BYTES_PER_CELL: usize = 12;
 
 /// A value trilinear interpolation can carry: f32 or a velocity.
 pub trait Lanes: Copy + Send + Sync {
@@ -19,6 +46,8 @@ pub trait Lanes: Copy + Send + Sync {
     fn min(a: Self, b: Self) -> Self;
     fn max(a: Self, b: Self) -> Self;
     fn clamp(v: Self, lo: Self, hi: Self) -> Self;
+    /// MacCormack's correction φ̂ + (φ − φ̃)/2.
+    fn correct(hat: Self, phi: Self, tilde: Self) -> Self;
 }
 
 // Plain comparisons rather than f32::min/max: they compile to one minss /
@@ -49,6 +78,10 @@ impl Lanes for f32 {
     fn clamp(v: f32, lo: f32, hi: f32) -> f32 {
         Self::min(Self::max(v, lo), hi)
     }
+    #[inline(always)]
+    fn correct(hat: f32, phi: f32, tilde: f32) -> f32 {
+        hat + 0.5 * (phi - tilde)
+    }
 }
 
 impl Lanes for [f32; 3] {
@@ -72,6 +105,10 @@ impl Lanes for [f32; 3] {
             <f32 as Lanes>::clamp(v[2], lo[2], hi[2]),
         ]
     }
+    #[inline(always)]
+    fn correct(hat: Self, phi: Self, tilde: Self) -> Self {
+        std::array::from_fn(|a| f32::correct(hat[a], phi[a], tilde[a]))
+    }
 }
 
 /// Carries `field` along `velocity` into `out` (`field` may be the velocity
@@ -91,6 +128,64 @@ pub fn advect<T: Lanes>(velocity: &[[f32; 3]], field: &[T], out: &mut [T], dims:
                 xf += 1.0;
             }
         }
+    });
+}
+
+/// Runs `cell(n, x)` for every cell n at lattice position x, slabs in
+/// parallel, into `out[n]`.
+#[inline(always)]
+fn per_cell<T: Send>(out: &mut [T], dims: [usize; 3], cell: impl Fn(usize, [f32; 3]) -> T + Sync) {
+    let [nx, ny, _] = dims;
+    let slab = nx * ny;
+    out.par_chunks_mut(slab).enumerate().for_each(|(z, out)| {
+        for y in 0..ny {
+            let row = nx * y;
+            let mut xf = 0.0f32;
+            for (x, o) in out[row..row + nx].iter_mut().enumerate() {
+                *o = cell(slab * z + row + x, [xf, y as f32, z as f32]);
+                xf += 1.0;
+            }
+        }
+    });
+}
+
+/// One semi-Lagrangian step with the given back-trace (`sign` 1: along the
+/// velocity; −1: against it, the step A⁻¹ of MacCormack).
+pub fn advect_traced<T: Lanes>(
+    velocity: &[[f32; 3]],
+    field: &[T],
+    out: &mut [T],
+    dims: [usize; 3],
+    trace: Trace,
+    sign: f32,
+) {
+    let lattice = Lattice::new(dims);
+    per_cell(out, dims, |n, x| {
+        lattice.stencil(lattice.departure(velocity, x, velocity[n], trace, sign)).sample(field)
+    });
+}
+
+/// MacCormack advection of `field` into `out`; `hat` is scratch (φ̂).
+pub fn maccormack<T: Lanes>(
+    velocity: &[[f32; 3]],
+    field: &[T],
+    hat: &mut [T],
+    out: &mut [T],
+    dims: [usize; 3],
+    trace: Trace,
+) {
+    advect_traced(velocity, field, hat, dims, trace, 1.0);
+    let hat = &*hat;
+    let lattice = Lattice::new(dims);
+    per_cell(out, dims, |n, x| {
+        let v = velocity[n];
+        // φ̃ at x: φ̂ carried back along −v (the same clamped step).
+        let tilde = lattice.stencil(lattice.departure(velocity, x, v, trace, -1.0)).sample(hat);
+        // The forward step's sources again (the same arithmetic as for φ̂):
+        // their range is the limiter.
+        let sources = lattice.stencil(lattice.departure(velocity, x, v, trace, 1.0)).corners(field);
+        let (lo, hi) = Stencil::range(&sources);
+        T::clamp(T::correct(hat[n], field[n], tilde), lo, hi)
     });
 }
 
@@ -133,6 +228,24 @@ impl Lattice {
         }
         Stencil { base, step: self.step, t }
     }
+
+    /// Where the air at `x` (velocity `v` there) was one step ago
+    /// (`sign` 1) or will be one step ahead (`sign` −1), unclamped.
+    #[inline(always)]
+    pub fn departure(
+        &self,
+        velocity: &[[f32; 3]],
+        x: [f32; 3],
+        v: [f32; 3],
+        trace: Trace,
+        sign: f32,
+    ) -> [f32; 3] {
+        let back = |v: [f32; 3]| std::array::from_fn(|a| x[a] - sign * v[a]);
+        match trace {
+            Trace::Euler => back(v),
+            Trace::Midpoint => back(self.stencil(back(v.map(|c| 0.5 * c))).sample(velocity)),
+        }
+    }
 }
 
 /// The 8 cells and weights of a trilinear lookup: the lower corner's index,
@@ -148,10 +261,23 @@ impl Stencil {
     /// extrema: no negative water).
     #[inline(always)]
     pub fn sample<T: Lanes>(&self, f: &[T]) -> T {
-        let [sx, sy, sz] = self.step;
+        let c = self.corners(f);
         let [tx, ty, tz] = self.t;
+        let x00 = T::lerp(c[0], c[1], tx);
+        let x10 = T::lerp(c[2], c[3], tx);
+        let x01 = T::lerp(c[4], c[5], tx);
+        let x11 = T::lerp(c[6], c[7], tx);
+        let v = T::lerp(T::lerp(x00, x10, ty), T::lerp(x01, x11, ty), tz);
+        let (lo, hi) = Self::range(&c);
+        T::clamp(v, lo, hi)
+    }
+
+    /// The 8 source values, x fastest.
+    #[inline(always)]
+    pub fn corners<T: Lanes>(&self, f: &[T]) -> [T; 8] {
+        let [sx, sy, sz] = self.step;
         let b = self.base;
-        let c = [
+        [
             f[b],
             f[b + sx],
             f[b + sy],
@@ -160,15 +286,15 @@ impl Stencil {
             f[b + sx + sz],
             f[b + sy + sz],
             f[b + sx + sy + sz],
-        ];
-        let x00 = T::lerp(c[0], c[1], tx);
-        let x10 = T::lerp(c[2], c[3], tx);
-        let x01 = T::lerp(c[4], c[5], tx);
-        let x11 = T::lerp(c[6], c[7], tx);
-        let v = T::lerp(T::lerp(x00, x10, ty), T::lerp(x01, x11, ty), tz);
+        ]
+    }
+
+    /// The smallest and largest of the corners (per lane).
+    #[inline(always)]
+    pub fn range<T: Lanes>(c: &[T; 8]) -> (T, T) {
         let lo = c.iter().fold(c[0], |m, &x| T::min(m, x));
         let hi = c.iter().fold(c[0], |m, &x| T::max(m, x));
-        T::clamp(v, lo, hi)
+        (lo, hi)
     }
 }
 
@@ -176,12 +302,34 @@ impl Stencil {
 pub fn step(f: &mut Fields) {
     let (st, dims) = (&mut *f.state, f.dims);
     let before = st.total_water(dims);
+    let trace = f.settings.advection_trace;
     // Scalars first, all along the old velocity; the velocity itself last.
-    for field in [&mut st.vapor, &mut st.water, &mut st.theta] {
-        advect(&st.velocity, field, f.scratch_scalar, dims);
-        std::mem::swap(field, f.scratch_scalar);
+    match f.settings.advection_scheme {
+        AdvectionScheme::SemiLagrangian => {
+            for field in [&mut st.vapor, &mut st.water, &mut st.theta] {
+                match trace {
+                    Trace::Euler => advect(&st.velocity, field, f.scratch_scalar, dims),
+                    _ => advect_traced(&st.velocity, field, f.scratch_scalar, dims, trace, 1.0),
+                }
+                std::mem::swap(field, f.scratch_scalar);
+            }
+            match trace {
+                Trace::Euler => advect(&st.velocity, &st.velocity, f.scratch_velocity, dims),
+                _ => advect_traced(&st.velocity, &st.velocity, f.scratch_velocity, dims, trace, 1.0),
+            }
+        }
+        AdvectionScheme::MacCormack => {
+            let hat = &mut *f.scratch_advection;
+            let n = st.velocity.len();
+            assert_eq!(hat.len(), n, "MacCormack's scratch is allocated (Simulation::new)");
+            for field in [&mut st.vapor, &mut st.water, &mut st.theta] {
+                let scalar_hat = &mut hat.as_flattened_mut()[..n];
+                maccormack(&st.velocity, field, scalar_hat, f.scratch_scalar, dims, trace);
+                std::mem::swap(field, f.scratch_scalar);
+            }
+            maccormack(&st.velocity, &st.velocity, hat, f.scratch_velocity, dims, trace);
+        }
     }
-    advect(&st.velocity, &st.velocity, f.scratch_velocity, dims);
     std::mem::swap(&mut st.velocity, f.scratch_velocity);
     zero_normal_velocity(&mut st.velocity, dims);
     // Only advection's own error is corrected: the water budget test checks
@@ -292,6 +440,250 @@ mod tests {
             let want = naive(&vel, &field, dims);
             for (i, (a, b)) in got.iter().zip(&want).enumerate() {
                 assert!((a - b).abs() <= 1e-5 * b.abs().max(1.0), "{dims:?} cell {i}: {a} vs {b}");
+            }
+        }
+    }
+
+    /// A Gaussian of width `sigma` (cells) centred at `c`, sampled on `dims`.
+    fn gaussian(dims: [usize; 3], c: [f32; 3], sigma: f32) -> Vec<f32> {
+        let [nx, ny, nz] = dims;
+        let mut f = Vec::with_capacity(nx * ny * nz);
+        for z in 0..nz {
+            for y in 0..ny {
+                for x in 0..nx {
+                    let p = [x as f32, y as f32, z as f32];
+                    let r2: f32 = (0..3).filter(|&a| dims[a] > 1).map(|a| (p[a] - c[a]).powi(2)).sum();
+                    f.push((-r2 / (2.0 * sigma * sigma)).exp());
+                }
+            }
+        }
+        f
+    }
+
+    /// `steps` steps of a scheme (MacCormack or not) with a back-trace on a
+    /// fixed velocity field.
+    fn carry(
+        vel: &[[f32; 3]],
+        field: &[f32],
+        dims: [usize; 3],
+        steps: usize,
+        mac: bool,
+        trace: Trace,
+    ) -> Vec<f32> {
+        let (mut f, mut hat, mut out) = (field.to_vec(), vec![0.0; field.len()], vec![0.0; field.len()]);
+        for _ in 0..steps {
+            match (mac, trace) {
+                (false, Trace::Euler) => advect(vel, &f, &mut out, dims),
+                (false, _) => advect_traced(vel, &f, &mut out, dims, trace, 1.0),
+                (true, _) => maccormack(vel, &f, &mut hat, &mut out, dims, trace),
+            }
+            std::mem::swap(&mut f, &mut out);
+        }
+        f
+    }
+
+    fn rms(a: &[f32], b: &[f32]) -> f64 {
+        (a.iter().zip(b).map(|(x, y)| ((x - y) as f64).powi(2)).sum::<f64>() / a.len() as f64).sqrt()
+    }
+
+    #[test]
+    fn maccormack_is_more_accurate_than_semi_lagrangian_in_uniform_flow() {
+        // 1D along z (the updraft's axis) and 3D, fractional shifts per step.
+        for (dims, v, c0, sigma, steps) in [
+            ([1, 1, 128], [0.0, 0.0, 0.37], [0.0, 0.0, 30.0], 4.0, 100),
+            ([40, 40, 40], [0.3, 0.2, 0.45], [12.0, 12.0, 12.0], 3.0, 30),
+        ] {
+            let n: usize = dims.iter().product();
+            let vel = vec![v; n];
+            let start = gaussian(dims, c0, sigma);
+            let exact = gaussian(dims, std::array::from_fn(|a| c0[a] + steps as f32 * v[a]), sigma);
+            let sl = rms(&carry(&vel, &start, dims, steps, false, Trace::Euler), &exact);
+            let mac = rms(&carry(&vel, &start, dims, steps, true, Trace::Midpoint), &exact);
+            eprintln!(
+                "{dims:?}: rms error semi-Lagrangian {sl:.3e}, MacCormack {mac:.3e} ({:.1}x)",
+                sl / mac
+            );
+            assert!(mac * 2.5 < sl, "{dims:?}: MacCormack {mac} vs semi-Lagrangian {sl}");
+        }
+    }
+
+    /// The variance a Gaussian blob gains per step (cells²): numerical
+    /// diffusion. Linear interpolation at a fractional shift α mixes each
+    /// cell with its upstream neighbour in the ratio (1 − α) : α, which adds
+    /// exactly α(1 − α) per step; MacCormack's correction cancels the k²
+    /// term of that (its amplification is the exact shift to second order),
+    /// so what is left comes from the limiter clipping its k³ (dispersive)
+    /// error. That error grows with the shift, because the correction is
+    /// added at the cell, not where its sources are: past a cell per step
+    /// MacCormack keeps less of its advantage.
+    #[test]
+    fn numerical_diffusion_per_step_is_measured() {
+        let dims = [1, 1, 400];
+        let sigma = 4.0;
+        let moments = |f: &[f32]| {
+            let m0: f64 = f.iter().map(|&x| x as f64).sum();
+            let m1: f64 = f.iter().enumerate().map(|(i, &x)| i as f64 * x as f64).sum::<f64>() / m0;
+            let m2: f64 =
+                f.iter().enumerate().map(|(i, &x)| (i as f64 - m1).powi(2) * x as f64).sum::<f64>() / m0;
+            (m0, m1, m2)
+        };
+        // The default scene's updrafts in cells per step (median in cloud
+        // 0.36, in updrafts 0.76, the fastest 1.6).
+        for w in [0.1f32, 0.36, 0.5, 0.6, 0.76, 1.0, 1.6, 2.36] {
+            let steps = 100;
+            let vel = vec![[0.0, 0.0, w]; 400];
+            let start = gaussian(dims, [0.0, 0.0, 40.0], sigma);
+            let (_, _, v0) = moments(&start);
+            let growth = |f: &[f32]| (moments(f).2 - v0) / steps as f64;
+            let sl = growth(&carry(&vel, &start, dims, steps, false, Trace::Euler));
+            let mac_f = carry(&vel, &start, dims, steps, true, Trace::Midpoint);
+            let mac = growth(&mac_f);
+            let a = (w - w.floor()) as f64;
+            eprintln!(
+                "w = {w} cells/step: variance growth semi-Lagrangian {sl:.4} (α(1−α) = {:.4}), MacCormack {mac:.5} cells²/step",
+                a * (1.0 - a)
+            );
+            assert!((sl - a * (1.0 - a)).abs() <= 0.01 * a * (1.0 - a) + 1e-4, "w = {w}: {sl}");
+            // Below a cell per step (most of the default's cloud) a
+            // twentieth or less; a third at its fastest updraft, 1.6.
+            let factor = if w < 1.0 {
+                12.0
+            } else if w < 2.0 {
+                3.0
+            } else {
+                1.5
+            };
+            assert!(mac.abs() * factor <= sl, "w = {w}: MacCormack {mac} vs {sl}");
+            // And the blob moved by w per step.
+            let moved = (moments(&mac_f).1 - moments(&start).1) / steps as f64;
+            assert!((moved - w as f64).abs() < 5e-3 * w as f64, "w = {w}: moved {moved} per step");
+        }
+    }
+
+    /// Solid-body rotation, one revolution in 200 steps: the one-step trace
+    /// lands outside the circle every step (at r·√(1 + θ²)), so
+    /// semi-Lagrangian's blob spirals inwards and loses mass (÷(1 + θ²) per
+    /// step); the midpoint trace keeps it on its circle. MacCormack's round
+    /// trip sees the same drift and takes half of it back, which makes even
+    /// its one-step trace second order in a steady flow: the midpoint trace
+    /// gains it little.
+    #[test]
+    fn a_rotating_blob_stays_on_its_circle_with_the_midpoint_trace_or_maccormack() {
+        let (nx, steps) = (64, 200);
+        let dims = [nx, nx, 1];
+        let c = (nx as f32 - 1.0) / 2.0;
+        let turn = 2.0 * std::f32::consts::PI / steps as f32;
+        let vel: Vec<[f32; 3]> = (0..nx * nx)
+            .map(|n| {
+                let (x, y) = ((n % nx) as f32 - c, (n / nx) as f32 - c);
+                [-turn * y, turn * x, 0.0]
+            })
+            .collect();
+        // One revolution brings the blob back where it started.
+        let start = gaussian(dims, [c + 16.0, c, 0.0], 3.0);
+        let run = |mac: bool, trace: Trace| {
+            let f = carry(&vel, &start, dims, steps, mac, trace);
+            let mass: f32 = f.iter().sum();
+            let cx = f.iter().enumerate().map(|(n, v)| v * ((n % nx) as f32 - c)).sum::<f32>() / mass;
+            let cy = f.iter().enumerate().map(|(n, v)| v * ((n / nx) as f32 - c)).sum::<f32>() / mass;
+            let radius = (cx * cx + cy * cy).sqrt();
+            eprintln!(
+                "maccormack {mac}, {trace:?} trace: centroid radius {radius:.3} (16), mass {mass:.2} ({:.2}), rms error {:.3e}",
+                start.iter().sum::<f32>(),
+                rms(&f, &start)
+            );
+            (radius, rms(&f, &start))
+        };
+        let (sl, sl_mid) = (run(false, Trace::Euler), run(false, Trace::Midpoint));
+        let (mac, mac_mid) = (run(true, Trace::Euler), run(true, Trace::Midpoint));
+        assert!(sl.0 < 15.0, "semi-Lagrangian with the one-step trace spirals in: {}", sl.0);
+        assert!((sl_mid.0 - 16.0).abs() < 0.1, "midpoint: {}", sl_mid.0);
+        for (r, e) in [mac, mac_mid] {
+            assert!((r - 16.0).abs() < 0.25, "MacCormack's radius {r}");
+            assert!(e * 1.5 < sl_mid.1, "MacCormack {e} vs semi-Lagrangian {}", sl_mid.1);
+        }
+    }
+
+    /// The limiter: every result lies within its forward step's 8 sources,
+    /// so a step profile gains no over- or undershoot and water never goes
+    /// negative.
+    #[test]
+    fn maccormack_makes_no_new_extrema() {
+        let dims = [17, 13, 11];
+        let n: usize = dims.iter().product();
+        let r = |i: usize, s: usize| ((i * 2654435761 + s * 40503) % 1000) as f32 / 500.0 - 1.0;
+        let vel: Vec<[f32; 3]> = (0..n).map(|i| [1.7 * r(i, 1), 1.3 * r(i, 2), 2.1 * r(i, 3)]).collect();
+        let field: Vec<f32> =
+            (0..n).map(|i| if (i % 17) < 8 { 1.0 } else { 0.0 } + 0.01 * r(i, 4).abs()).collect();
+        let (mut hat, mut out) = (vec![0.0; n], vec![0.0; n]);
+        maccormack(&vel, &field, &mut hat, &mut out, dims, Trace::Midpoint);
+        let lattice = Lattice::new(dims);
+        for z in 0..dims[2] {
+            for y in 0..dims[1] {
+                for x in 0..dims[0] {
+                    let i = x + dims[0] * (y + dims[1] * z);
+                    let p = [x as f32, y as f32, z as f32];
+                    let src = lattice.stencil(lattice.departure(&vel, p, vel[i], Trace::Midpoint, 1.0));
+                    let (lo, hi) = Stencil::range(&src.corners(&field));
+                    assert!(lo <= out[i] && out[i] <= hi, "cell {i}: {} outside {lo}..{hi}", out[i]);
+                }
+            }
+        }
+        // A sharp step carried far: still within [0, 1].
+        let dims = [1, 1, 200];
+        let step: Vec<f32> = (0..200).map(|z| if (40..80).contains(&z) { 1.0 } else { 0.0 }).collect();
+        let moved = carry(&vec![[0.0, 0.0, 0.43]; 200], &step, dims, 150, true, Trace::Midpoint);
+        assert!(moved.iter().all(|v| (0.0..=1.0).contains(v)), "{moved:?}");
+        // ... and it stays sharper than semi-Lagrangian's: fewer cells in the ramp.
+        let ramp = |f: &[f32]| f.iter().filter(|v| **v > 0.05 && **v < 0.95).count();
+        let sl = carry(&vec![[0.0, 0.0, 0.43]; 200], &step, dims, 150, false, Trace::Euler);
+        assert!(
+            ramp(&moved) * 2 < ramp(&sl),
+            "ramp cells: MacCormack {}, semi-Lagrangian {}",
+            ramp(&moved),
+            ramp(&sl)
+        );
+    }
+
+    /// The effect's step with MacCormack: the velocity too, the walls, and
+    /// the water total restored where the flow converges.
+    #[test]
+    fn the_maccormack_step_conserves_water_and_keeps_the_walls() {
+        let dims = [12, 10, 9];
+        let n: usize = dims.iter().product();
+        let settings = crate::scene::SimulationSettings {
+            advection_scheme: AdvectionScheme::MacCormack,
+            ..Default::default()
+        };
+        let profile =
+            super::super::atmosphere::Profile::new(&Default::default(), (0..9).map(|k| 100.0 * k as f64));
+        let mut st = super::super::State::ambient(dims, &profile);
+        // A flow converging on the lattice's centre, and a blob of cloud.
+        let at = |n: usize| [(n % 12) as f32 - 5.5, ((n / 12) % 10) as f32 - 4.5, (n / 120) as f32 - 4.0];
+        st.velocity = (0..n).map(|i| at(i).map(|c| -0.3 * c)).collect();
+        st.water = gaussian(dims, [5.0, 4.0, 4.0], 2.0);
+        let before = st.total_water(dims);
+        let (mut sv, mut ss, mut extra) = (vec![[0.0; 3]; n], vec![0.0; n], vec![[0.0; 3]; n]);
+        for _ in 0..10 {
+            step(&mut Fields {
+                state: &mut st,
+                scratch_velocity: &mut sv,
+                scratch_scalar: &mut ss,
+                scratch_advection: &mut extra,
+                dims,
+                profile: &profile,
+                settings: &settings,
+            });
+        }
+        let after = st.total_water(dims);
+        assert!((after - before).abs() <= 1e-6 * before, "{before} -> {after}");
+        assert!(st.water.iter().chain(&st.vapor).all(|w| *w >= 0.0));
+        for (i, v) in st.velocity.iter().enumerate() {
+            let p = [i % 12, (i / 12) % 10, i / 120];
+            for a in 0..3 {
+                if p[a] == 0 || p[a] + 1 == dims[a] {
+                    assert_eq!(v[a], 0.0, "cell {p:?}: normal velocity on a wall");
+                }
             }
         }
     }

@@ -15,7 +15,7 @@
 
 use super::diffusion::substeps;
 use super::state::Fields;
-use super::{advection, buoyancy, diffusion, phase, velocity};
+use super::{advection, buoyancy, diffusion, phase, velocity, vorticity};
 use crate::scene::{SimEffect, SimulationSettings as Settings};
 
 /// A variable of the lattice's state, for the plan's dependency analysis.
@@ -161,6 +161,21 @@ pub const REGISTRY: &[Effect] = {
             step: phase::step,
             substeps: one,
         },
+        Effect {
+            id: SimEffect::VorticityConfinement,
+            name: "vorticity_confinement",
+            reads: &[Velocity],
+            writes: &[Velocity],
+            starts_motion: false,
+            needs_motion: true,
+            coefficients: &[Coefficient {
+                field: "vorticity",
+                metadata: "cml_vorticity",
+                value: |s| s.vorticity,
+            }],
+            step: vorticity::step,
+            substeps: one,
+        },
     ]
 };
 
@@ -217,7 +232,8 @@ mod tests {
                 "vapor_diffusion",
                 "thermal_diffusion",
                 "buoyancy",
-                "phase_transition"
+                "phase_transition",
+                "vorticity_confinement"
             ]
         );
         assert_eq!(SimEffect::ALL.map(SimEffect::name), names[..]);
@@ -270,6 +286,7 @@ mod tests {
                 "cml_water_weight",
                 "cml_phase_rate",
                 "cml_latent_heat",
+                "cml_vorticity",
                 "cml_extinction"
             ]
         );

@@ -4,8 +4,8 @@
 //! (g/kg) and potential temperature (°C; see [`atmosphere`]). One step runs
 //! the ground sources and then each effect the plan selected, in the order of
 //! the [`effects`] registry: viscosity & pressure → advection → vapour
-//! diffusion → thermal diffusion → buoyancy → phase transition (pinned by a
-//! test there). An effect that is not selected is not called at all; its
+//! diffusion → thermal diffusion → buoyancy → phase transition → vorticity
+//! confinement (pinned by a test there). An effect that is not selected is not called at all; its
 //! counter and timer stay at zero.
 //!
 //! Each effect is one operator file holding the operator and its step
@@ -30,6 +30,7 @@ pub mod sources;
 pub mod state;
 pub mod terrain;
 pub mod velocity;
+pub mod vorticity;
 
 use std::time::{Duration, Instant};
 
@@ -77,6 +78,8 @@ pub struct Simulation {
     /// old one, then swaps): 16 B/cell beside the state's 24.
     scratch_velocity: Vec<[f32; 3]>,
     scratch_scalar: Vec<f32>,
+    /// MacCormack advection's scratch (empty unless it runs).
+    scratch_advection: Vec<[f32; 3]>,
     pub profile: Profile,
     ground: GroundSources,
     /// The selected effects' slots in the registry, in run order.
@@ -96,6 +99,17 @@ pub struct Simulation {
 /// The bytes the state and its scratch fields take per cell.
 pub const BYTES_PER_CELL: usize = (3 + 3 + 3 + 1) * 4;
 
+/// The bytes per cell a simulation running `effects` allocates:
+/// [`BYTES_PER_CELL`], and MacCormack advection's scratch when it runs.
+pub fn bytes_per_cell(settings: &crate::scene::SimulationSettings, effects: &[SimEffect]) -> usize {
+    BYTES_PER_CELL + if maccormack_runs(settings, effects) { advection::MACCORMACK_BYTES_PER_CELL } else { 0 }
+}
+
+fn maccormack_runs(settings: &crate::scene::SimulationSettings, effects: &[SimEffect]) -> bool {
+    effects.contains(&SimEffect::Advection)
+        && settings.advection_scheme == crate::scene::AdvectionScheme::MacCormack
+}
+
 impl Simulation {
     /// A lattice at rest in the scene's atmosphere that will run `effects`
     /// (normally the plan's selection).
@@ -103,7 +117,7 @@ impl Simulation {
         let l = &scene.lattice;
         let cells = crate::grid::cell_count(l.size)?;
         check_allocation(
-            cells as u128 * BYTES_PER_CELL as u128,
+            cells as u128 * bytes_per_cell(&scene.simulation, effects) as u128,
             &format!("the simulation state of {:?}", l.size),
         )?;
         let heights = (0..l.size[2]).map(|k| l.origin[2] + l.voxel_size * k as f64);
@@ -127,6 +141,11 @@ impl Simulation {
             origin: l.origin,
             scratch_velocity: vec![[0.0; 3]; cells],
             scratch_scalar: vec![0.0; cells],
+            scratch_advection: if maccormack_runs(&scene.simulation, effects) {
+                vec![[0.0; 3]; cells]
+            } else {
+                Vec::new()
+            },
             state,
             ground: GroundSources::new(&scene.sources, l.size, l.voxel_size, l.seed, heat_map.as_ref()),
             profile,
@@ -154,6 +173,7 @@ impl Simulation {
                 state: &mut self.state,
                 scratch_velocity: &mut self.scratch_velocity,
                 scratch_scalar: &mut self.scratch_scalar,
+                scratch_advection: &mut self.scratch_advection,
                 dims,
                 profile: &self.profile,
                 settings: &self.settings,

@@ -95,6 +95,8 @@ pub struct Fields<'a> {
     pub state: &'a mut State,
     pub scratch_velocity: &'a mut Vec<[f32; 3]>,
     pub scratch_scalar: &'a mut Vec<f32>,
+    /// MacCormack advection's φ̂ (a cell per cell when it runs, else empty).
+    pub scratch_advection: &'a mut Vec<[f32; 3]>,
     pub dims: [usize; 3],
     /// The ambient atmosphere (buoyancy and phase transition measure against it).
     pub profile: &'a Profile,

@@ -1,0 +1,239 @@
+//! Vorticity confinement (Fedkiw, Stam & Jensen 2001): puts back the swirl
+//! that numerical diffusion takes out of small vortices.
+//!
+//! ω = ∇×v, N = ∇|ω| / (|∇|ω|| + tiny) points towards the vortex cores,
+//! and the force f = ε·h·(N × ω), h = 1 cell, is added to v: it spins up a
+//! vortex around its core, so a thermal rolls up into a turret instead of
+//! smearing out. For a swirl that turns counter-clockwise about +z
+//! (ω_z > 0), N points in towards the axis and N × ω along the flow.
+//!
+//! Derivatives are central differences; at a face of the lattice the
+//! missing neighbour is the cell itself and the difference is one-sided
+//! (divided by the one cell it spans), and on an axis of one cell it is 0.
+//! The force is at most ε·|ω| per step. Past an ε of about 1 it feeds the
+//! vortices faster than anything damps them (measured;
+//! docs/conventions.md, Vorticity confinement); the scene's validation holds
+//! ε to [`crate::scene::MAX_VORTICITY`].
+//!
+//! Two passes, each writing every cell from its inputs alone: |ω| into the
+//! scalar scratch, then v + f into the velocity scratch.
+
+use rayon::prelude::*;
+
+use super::state::{zero_normal_velocity, Fields};
+
+/// Guards N's division where |ω| is flat: far below any gradient that
+/// matters (lattice units, 1/step per cell), and where it applies the force
+/// (at most ε·|ω|) is as small as the vorticity.
+const TINY: f32 = 1e-12;
+
+/// A cell's neighbours along each axis for a central difference: their
+/// indices and 1 / the cells between them.
+struct Neighbours {
+    lo: [usize; 3],
+    hi: [usize; 3],
+    inv: [f32; 3],
+}
+
+impl Neighbours {
+    #[inline(always)]
+    fn of(p: [usize; 3], dims: [usize; 3]) -> Neighbours {
+        let stride = [1, dims[0], dims[0] * dims[1]];
+        let n = p[0] + stride[1] * p[1] + stride[2] * p[2];
+        let (mut lo, mut hi, mut inv) = ([n; 3], [n; 3], [0.0; 3]);
+        for a in 0..3 {
+            let down = p[a] > 0;
+            let up = p[a] + 1 < dims[a];
+            if down {
+                lo[a] -= stride[a];
+            }
+            if up {
+                hi[a] += stride[a];
+            }
+            let span = down as u32 + up as u32;
+            inv[a] = [0.0, 1.0, 0.5][span as usize];
+        }
+        Neighbours { lo, hi, inv }
+    }
+
+    /// ∂f/∂x_a of a value read by `f`.
+    #[inline(always)]
+    fn d(&self, a: usize, f: impl Fn(usize) -> f32) -> f32 {
+        (f(self.hi[a]) - f(self.lo[a])) * self.inv[a]
+    }
+
+    /// ω = ∇×v.
+    #[inline(always)]
+    fn curl(&self, v: &[[f32; 3]]) -> [f32; 3] {
+        let d = |a: usize, c: usize| self.d(a, |n| v[n][c]);
+        [d(1, 2) - d(2, 1), d(2, 0) - d(0, 2), d(0, 1) - d(1, 0)]
+    }
+}
+
+fn norm(v: [f32; 3]) -> f32 {
+    (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
+}
+
+/// Runs `cell(n, position)` for every cell into `out[n]`, slabs in parallel.
+fn per_cell<T: Send>(out: &mut [T], dims: [usize; 3], cell: impl Fn(usize, [usize; 3]) -> T + Sync) {
+    let [nx, ny, _] = dims;
+    let slab = nx * ny;
+    out.par_chunks_mut(slab).enumerate().for_each(|(z, out)| {
+        for (r, o) in out.iter_mut().enumerate() {
+            *o = cell(slab * z + r, [r % nx, r / nx, z]);
+        }
+    });
+}
+
+/// The confinement force ε·(N × ω) at every cell into `force`; `magnitude`
+/// is scratch (|ω|).
+pub fn force(v: &[[f32; 3]], magnitude: &mut [f32], force: &mut [[f32; 3]], dims: [usize; 3], eps: f32) {
+    apply(v, magnitude, force, dims, eps, false);
+}
+
+/// v + ε·(N × ω) into `out`; `magnitude` is scratch (|ω|).
+pub fn confine(v: &[[f32; 3]], magnitude: &mut [f32], out: &mut [[f32; 3]], dims: [usize; 3], eps: f32) {
+    apply(v, magnitude, out, dims, eps, true);
+}
+
+fn apply(v: &[[f32; 3]], magnitude: &mut [f32], out: &mut [[f32; 3]], dims: [usize; 3], eps: f32, add: bool) {
+    per_cell(magnitude, dims, |_, p| norm(Neighbours::of(p, dims).curl(v)));
+    let magnitude = &*magnitude;
+    per_cell(out, dims, |n, p| {
+        let nb = Neighbours::of(p, dims);
+        let g = [0, 1, 2].map(|a| nb.d(a, |m| magnitude[m]));
+        let scale = 1.0 / (norm(g) + TINY);
+        let nn = g.map(|c| c * scale);
+        let w = nb.curl(v);
+        let f = [nn[1] * w[2] - nn[2] * w[1], nn[2] * w[0] - nn[0] * w[2], nn[0] * w[1] - nn[1] * w[0]];
+        let base = if add { v[n] } else { [0.0; 3] };
+        std::array::from_fn(|a| base[a] + eps * f[a])
+    });
+}
+
+/// The `vorticity_confinement` effect's step (registered in [`super::effects`]).
+pub fn step(f: &mut Fields) {
+    let eps = f.settings.vorticity as f32;
+    if eps == 0.0 {
+        return;
+    }
+    let st = &mut *f.state;
+    confine(&st.velocity, f.scratch_scalar, f.scratch_velocity, f.dims, eps);
+    std::mem::swap(&mut st.velocity, f.scratch_velocity);
+    zero_normal_velocity(&mut st.velocity, f.dims);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn index(p: [usize; 3], dims: [usize; 3]) -> usize {
+        p[0] + dims[0] * (p[1] + dims[1] * p[2])
+    }
+
+    fn cells(dims: [usize; 3]) -> impl Iterator<Item = [usize; 3]> {
+        let [nx, ny, nz] = dims;
+        (0..nz).flat_map(move |z| (0..ny).flat_map(move |y| (0..nx).map(move |x| [x, y, z])))
+    }
+
+    fn force_of(v: &[[f32; 3]], dims: [usize; 3], eps: f32) -> Vec<[f32; 3]> {
+        let (mut m, mut f) = (vec![0.0; v.len()], vec![[0.0; 3]; v.len()]);
+        force(v, &mut m, &mut f, dims, eps);
+        f
+    }
+
+    /// A Gaussian (Lamb–Oseen) vortex tube along z: v_θ = Γ/(2πr)·(1 −
+    /// e^(−r²/r₀²)), vorticity ω_z = Γ/(πr₀²)·e^(−r²/r₀²), turning
+    /// counter-clockwise. N points in to the axis, so N × ω points along the
+    /// flow, with magnitude ε·ω_z.
+    #[test]
+    fn a_vortex_tube_is_spun_up_along_its_flow() {
+        let dims = [41, 41, 6];
+        let (c, r0, gamma, eps) = (20.0f32, 5.0f32, 2.0f32, 0.3f32);
+        let v: Vec<[f32; 3]> = cells(dims)
+            .map(|p| {
+                let (x, y) = (p[0] as f32 - c, p[1] as f32 - c);
+                let r2 = x * x + y * y;
+                if r2 == 0.0 {
+                    return [0.0; 3];
+                }
+                let s = gamma / (2.0 * std::f32::consts::PI * r2) * (1.0 - (-r2 / (r0 * r0)).exp());
+                [-s * y, s * x, 0.0]
+            })
+            .collect();
+        let f = force_of(&v, dims, eps);
+        // Out to 1.6 r₀, where ω has fallen to 8% of its peak (further out
+        // the differences of a fast-falling |ω| lose their relative accuracy).
+        let mut checked = 0;
+        for p in cells(dims) {
+            let (x, y) = (p[0] as f32 - c, p[1] as f32 - c);
+            let r = (x * x + y * y).sqrt();
+            if !(1.0..=8.0).contains(&r) {
+                continue;
+            }
+            let fv = f[index(p, dims)];
+            let (theta, radial) = ((-y * fv[0] + x * fv[1]) / r, (x * fv[0] + y * fv[1]) / r);
+            let omega = gamma / (std::f32::consts::PI * r0 * r0) * (-r * r / (r0 * r0)).exp();
+            assert!(theta > 0.0, "at r = {r}: the force turns against the flow ({theta})");
+            assert!(
+                (theta - eps * omega).abs() <= 0.05 * eps * omega,
+                "at r = {r}: {theta} vs ε·ω = {}",
+                eps * omega
+            );
+            assert!(radial.abs() <= 0.05 * theta, "at r = {r}: radial {radial} vs {theta}");
+            assert!(fv[2].abs() <= 1e-6 * theta, "no force along the tube");
+            checked += 1;
+        }
+        assert!(checked > 800, "{checked}");
+    }
+
+    #[test]
+    fn uniform_and_irrotational_flows_feel_no_force() {
+        let dims = [9, 8, 7];
+        let uniform = vec![[0.3, -1.2, 0.7]; 9 * 8 * 7];
+        assert!(force_of(&uniform, dims, 1.0).iter().all(|f| *f == [0.0; 3]));
+        // Potential flows: a strain and the gradient of the harmonic
+        // x²y − y³/3 + z·x (central differences are exact on quadratics,
+        // one-sided ones at the faces only on linear fields).
+        let linear: Vec<[f32; 3]> =
+            cells(dims).map(|p| [0.1 * p[0] as f32, -0.05 * p[1] as f32, -0.05 * p[2] as f32]).collect();
+        assert!(force_of(&linear, dims, 1.0).iter().all(|f| *f == [0.0; 3]));
+        let harmonic: Vec<[f32; 3]> = cells(dims)
+            .map(|p| {
+                let [x, y, z] = p.map(|c| c as f32 - 4.0);
+                [0.01 * (2.0 * x * y + z), 0.01 * (x * x - y * y), 0.01 * x]
+            })
+            .collect();
+        let f = force_of(&harmonic, dims, 1.0);
+        for p in cells(dims) {
+            if (0..3).all(|a| p[a] > 0 && p[a] + 1 < dims[a]) {
+                let m = norm(f[index(p, dims)]);
+                assert!(m <= 1e-7, "{p:?}: {m}");
+            }
+        }
+    }
+
+    #[test]
+    fn confinement_adds_the_force_and_is_thread_count_independent() {
+        let dims = [13, 11, 9];
+        let n = 13 * 11 * 9;
+        let r = |i: usize, s: usize| ((i * 2654435761 + s * 40503) % 1000) as f32 / 500.0 - 1.0;
+        let v: Vec<[f32; 3]> = (0..n).map(|i| [r(i, 1), r(i, 2), r(i, 3)]).collect();
+        let f = force_of(&v, dims, 0.25);
+        let mut m = vec![0.0; n];
+        let mut out = vec![[0.0; 3]; n];
+        let one = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+        one.install(|| confine(&v, &mut m, &mut out, dims, 0.25));
+        for i in 0..n {
+            assert_eq!(out[i], std::array::from_fn(|a| v[i][a] + f[i][a]));
+            assert!(
+                norm(f[i])
+                    <= 0.25 * norm(Neighbours::of([i % 13, (i / 13) % 11, i / 143], dims).curl(&v)) * 1.0001
+            );
+        }
+        let mut out2 = vec![[0.0; 3]; n];
+        let two = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap();
+        two.install(|| confine(&v, &mut m, &mut out2, dims, 0.25));
+        assert_eq!(out, out2);
+    }
+}
