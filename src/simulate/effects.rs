@@ -15,7 +15,7 @@
 
 use super::diffusion::substeps;
 use super::state::Fields;
-use super::{advection, buoyancy, diffusion, phase, projection, velocity, wind};
+use super::{advection, buoyancy, diffusion, phase, projection, velocity, vorticity, wind};
 use crate::scene::{SimEffect, SimulationSettings as Settings};
 
 /// A variable of the lattice's state, for the plan's dependency analysis.
@@ -177,6 +177,21 @@ pub const REGISTRY: &[Effect] = {
             step: phase::step,
             substeps: one,
         },
+        Effect {
+            id: SimEffect::VorticityConfinement,
+            name: "vorticity_confinement",
+            reads: &[Velocity],
+            writes: &[Velocity],
+            starts_motion: false,
+            needs_motion: true,
+            coefficients: &[Coefficient {
+                field: "vorticity",
+                metadata: "cml_vorticity",
+                value: |s| s.vorticity,
+            }],
+            step: vorticity::step,
+            substeps: one,
+        },
         // Last: the stored and exported velocity, and the next step's
         // advection, see a divergence-free field.
         Effect {
@@ -252,6 +267,7 @@ mod tests {
                 "buoyancy",
                 "wind",
                 "phase_transition",
+                "vorticity_confinement",
                 "pressure_projection"
             ]
         );
@@ -306,6 +322,7 @@ mod tests {
                 "cml_wind_relaxation",
                 "cml_phase_rate",
                 "cml_latent_heat",
+                "cml_vorticity",
                 "cml_projection_tolerance",
                 "cml_extinction"
             ]

@@ -5,7 +5,7 @@
 //! the ground sources and then each effect the plan selected, in the order of
 //! the [`effects`] registry: viscosity & pressure → advection → vapour
 //! diffusion → thermal diffusion → buoyancy → wind → phase transition →
-//! pressure projection (pinned by a test there). An effect that is not selected is not called at all; its
+//! vorticity confinement → pressure projection (pinned by a test there). An effect that is not selected is not called at all; its
 //! counter and timer stay at zero.
 //!
 //! Each effect is one operator file holding the operator and its step
@@ -35,6 +35,7 @@ pub mod sources;
 pub mod state;
 pub mod terrain;
 pub mod velocity;
+pub mod vorticity;
 pub mod wind;
 
 use std::time::{Duration, Instant};
@@ -91,6 +92,8 @@ pub struct Simulation {
     /// The pressure projection's last pressure and work space (empty unless
     /// it runs).
     projection: projection::Projection,
+    /// MacCormack advection's scratch (empty unless it runs).
+    scratch_advection: Vec<[f32; 3]>,
     pub profile: Profile,
     ground: GroundSources,
     /// The selected effects' slots in the registry, in run order.
@@ -110,6 +113,21 @@ pub struct Simulation {
 /// The bytes the state and its scratch fields take per cell.
 pub const BYTES_PER_CELL: usize = (3 + 3 + 3 + 1) * 4;
 
+/// The bytes per cell a simulation running `effects` allocates:
+/// [`BYTES_PER_CELL`], MacCormack advection's scratch and the pressure
+/// projection's pressure and solver when they run.
+pub fn bytes_per_cell(settings: &crate::scene::SimulationSettings, effects: &[SimEffect]) -> usize {
+    let mac = if maccormack_runs(settings, effects) { advection::MACCORMACK_BYTES_PER_CELL } else { 0 };
+    let projection =
+        if effects.contains(&SimEffect::PressureProjection) { projection::MAX_BYTES_PER_CELL } else { 0 };
+    BYTES_PER_CELL + mac + projection
+}
+
+fn maccormack_runs(settings: &crate::scene::SimulationSettings, effects: &[SimEffect]) -> bool {
+    effects.contains(&SimEffect::Advection)
+        && settings.advection_scheme == crate::scene::AdvectionScheme::MacCormack
+}
+
 impl Simulation {
     /// A lattice at rest in the scene's atmosphere that will run `effects`
     /// (normally the plan's selection).
@@ -122,7 +140,7 @@ impl Simulation {
             projection::Projection::default()
         };
         check_allocation(
-            cells as u128 * BYTES_PER_CELL as u128 + projection.floats() as u128 * 4,
+            cells as u128 * bytes_per_cell(&scene.simulation, effects) as u128,
             &format!("the simulation state of {:?}", l.size),
         )?;
         let heights = (0..l.size[2]).map(|k| l.origin[2] + l.voxel_size * k as f64);
@@ -165,6 +183,11 @@ impl Simulation {
             scratch_velocity: vec![[0.0; 3]; cells],
             scratch_scalar: vec![0.0; cells],
             projection,
+            scratch_advection: if maccormack_runs(&scene.simulation, effects) {
+                vec![[0.0; 3]; cells]
+            } else {
+                Vec::new()
+            },
             state,
             ground: GroundSources::new(
                 &scene.sources,
@@ -199,6 +222,7 @@ impl Simulation {
                 state: &mut self.state,
                 scratch_velocity: &mut self.scratch_velocity,
                 scratch_scalar: &mut self.scratch_scalar,
+                scratch_advection: &mut self.scratch_advection,
                 dims,
                 profile: &self.profile,
                 settings: &self.settings,

@@ -181,6 +181,11 @@ pub struct Report {
 /// The projection of one lattice: its sub-lattices' solvers, the last
 /// pressure (the next step's warm start) and work space. Empty until the
 /// effect first runs.
+/// A bound on [`Projection::floats`] × 4 per lattice cell (the pressure, one
+/// sub-lattice's right-hand side and solution, and its solver's workspace
+/// with the coarse levels; a test checks it).
+pub const MAX_BYTES_PER_CELL: usize = 12;
+
 #[derive(Default)]
 pub struct Projection {
     edges: Option<[Edge; 3]>,
@@ -402,6 +407,17 @@ mod tests {
 
     fn edges(dims: [usize; 3], kind: Boundaries) -> [Edge; 3] {
         Edge::of(dims, kind)
+    }
+
+    #[test]
+    fn the_memory_bound_holds() {
+        for dims in [[4, 4, 4], [33, 17, 9], [96, 96, 40], [1, 64, 3]] {
+            for kind in [Walls, Periodic, Open] {
+                let floats = Projection::new(edges(dims, kind)).floats();
+                let cells: usize = dims.iter().product();
+                assert!(floats * 4 <= MAX_BYTES_PER_CELL * cells, "{dims:?} {kind:?}: {floats} floats");
+            }
+        }
     }
 
     /// A random velocity with the walls' normal velocity zero.
