@@ -18,6 +18,7 @@
 //!   untrusted files in worker processes under resource limits;
 //! - [`export`]: every file written of a scene's products: its `.vdb` outputs, the glTF
 //!   scene, and raw f32 (with a sidecar) and NumPy `.npy` for `cumulus convert`;
+//! - [`shape`]: `cumulus shape`, measures of how cumulus-like a `.vdb`'s clouds are;
 //! - [`compare`]: `cumulus compare`, the preview beside Cycles renders of the same scene;
 //! - [`convert`]: `cumulus convert`, between `.vdb`, raw and `.npy`;
 //! - [`rng`]: the one seeded random generator (SplitMix64);
@@ -38,5 +39,6 @@ pub mod progress;
 pub mod render;
 pub mod rng;
 pub mod scene;
+pub mod shape;
 pub mod simulate;
 pub mod vdb;

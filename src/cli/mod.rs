@@ -18,6 +18,7 @@ mod light_accuracy;
 mod plan;
 mod render;
 mod run;
+mod shape;
 
 #[derive(Parser)]
 #[command(
@@ -52,6 +53,14 @@ enum Command {
     Compare(compare::Args),
     /// Compare the fast and converged lighting with a Monte Carlo reference on three small clouds
     LightAccuracy(light_accuracy::Args),
+    /// Measure how cumulus-like .vdb clouds are: divergence, downdrafts, flat bases, turrets, a field
+    ///
+    /// For each file: max and mean |div v| of `velocity` in lattice units (1/step); net / gross
+    /// upward flux at the median cloud base; the share of cloudy columns whose base is within
+    /// +-100 m of the median; the box-counting dimension of the side view's outline (tau > 1,
+    /// at least 256 pixels tall); the separate clouds of the top view (tau > 1, 8-connected)
+    /// and their areas. A measure whose grid is missing is reported as absent.
+    Shape(shape::Args),
 }
 
 /// The arguments of the commands that take a scene and nothing else.
@@ -91,6 +100,7 @@ fn dispatch(cli: Cli) -> Result<()> {
         Command::Render(a) => render::run(a),
         Command::Compare(a) => compare::run(&a),
         Command::LightAccuracy(a) => light_accuracy::run(&a),
+        Command::Shape(a) => shape::run(&a),
     }
 }
 

@@ -1,0 +1,433 @@
+//! `cumulus shape` and its measures against shapes whose answers are known:
+//! the box-counting dimension of a disc (1) and of a Koch snowflake
+//! (log 4 / log 3), the divergence of linear fields, the bases of a box and
+//! of a tilted slab, the downdraft ratio of an updraft beside a downdraft,
+//! the clouds of separated spheres, and a real `.vdb` through the command.
+
+mod common;
+
+use std::path::Path;
+
+use common::{assert_clean_failure, cumulus, stderr, stdout};
+use cumulus::grid::{Grid, Meta, Metadata, NamedGrid, ScalarGrid, VectorGrid};
+use cumulus::shape::image::Mask;
+use cumulus::shape::{self, divergence, downdrafts, outline, Inputs, Measure, Options};
+use cumulus::vdb::{self, WriteOptions};
+
+/// Fills a `size`² mask from a closed polygon (pixel centres inside, even–odd rule, scanlines).
+fn rasterise(polygon: &[(f64, f64)], size: usize) -> Mask {
+    let mut data = vec![false; size * size];
+    for r in 0..size {
+        let y = r as f64 + 0.5;
+        let mut xs: Vec<f64> = Vec::new();
+        for n in 0..polygon.len() {
+            let (a, b) = (polygon[n], polygon[(n + 1) % polygon.len()]);
+            if (a.1 <= y) != (b.1 <= y) {
+                xs.push(a.0 + (y - a.1) / (b.1 - a.1) * (b.0 - a.0));
+            }
+        }
+        xs.sort_by(f64::total_cmp);
+        for pair in xs.chunks(2) {
+            let [x0, x1] = [pair[0], pair[1]];
+            for c in 0..size {
+                let x = c as f64 + 0.5;
+                if x >= x0 && x < x1 {
+                    data[c + size * r] = true;
+                }
+            }
+        }
+    }
+    Mask { width: size, height: size, data }
+}
+
+/// The Koch snowflake after `levels` refinements, a triangle of side `side` centred at `centre`.
+fn koch_snowflake(levels: usize, side: f64, centre: (f64, f64)) -> Vec<(f64, f64)> {
+    let r = side / 3f64.sqrt();
+    let mut pts: Vec<(f64, f64)> = (0..3)
+        .map(|n| {
+            let a = std::f64::consts::FRAC_PI_2 - n as f64 * 2.0 * std::f64::consts::PI / 3.0;
+            (centre.0 + r * a.cos(), centre.1 + r * a.sin())
+        })
+        .collect();
+    for _ in 0..levels {
+        let mut next = Vec::with_capacity(pts.len() * 4);
+        for n in 0..pts.len() {
+            let (a, b) = (pts[n], pts[(n + 1) % pts.len()]);
+            let d = ((b.0 - a.0) / 3.0, (b.1 - a.1) / 3.0);
+            let p = (a.0 + d.0, a.1 + d.1);
+            let q = (a.0 + 2.0 * d.0, a.1 + 2.0 * d.1);
+            // The bump points outwards: the vertices run clockwise, so turn d by +60°.
+            let (s, c) = (std::f64::consts::FRAC_PI_3.sin(), std::f64::consts::FRAC_PI_3.cos());
+            let tip = (p.0 + d.0 * c - d.1 * s, p.1 + d.0 * s + d.1 * c);
+            next.extend([a, p, tip, q]);
+        }
+        pts = next;
+    }
+    pts
+}
+
+#[test]
+fn the_outline_of_a_disc_has_dimension_one() {
+    let n = 1024;
+    let polygon: Vec<(f64, f64)> = (0..4096)
+        .map(|k| {
+            let a = k as f64 / 4096.0 * std::f64::consts::TAU;
+            (512.0 + 400.0 * a.cos(), 512.0 + 400.0 * a.sin())
+        })
+        .collect();
+    let disc = rasterise(&polygon, n);
+    let b = outline::dimension(&disc).unwrap();
+    assert_eq!(b.box_sizes, vec![2, 4, 8, 16, 32, 64, 128]);
+    eprintln!("disc: dimension {:.4}, counts {:?}", b.dimension, b.box_counts);
+    assert!((b.dimension - 1.0).abs() <= 0.05, "disc: {b:?}");
+}
+
+#[test]
+fn the_outline_of_a_koch_snowflake_has_dimension_log4_over_log3() {
+    let flake = koch_snowflake(7, 700.0, (512.0, 512.0));
+    let mask = rasterise(&flake, 1024);
+    // The snowflake's area is 8/5 of its triangle's.
+    let triangle = 3f64.sqrt() / 4.0 * 700.0 * 700.0;
+    let area = mask.count() as f64;
+    assert!((area / (1.6 * triangle) - 1.0).abs() < 0.01, "area {area} vs {}", 1.6 * triangle);
+    let b = outline::dimension(&mask).unwrap();
+    let want = 4f64.ln() / 3f64.ln();
+    eprintln!("snowflake: dimension {:.4} (log 4/log 3 = {want:.4}), counts {:?}", b.dimension, b.box_counts);
+    assert!((b.dimension - want).abs() <= 0.06, "snowflake: {:.4} vs {want:.4}: {b:?}", b.dimension);
+}
+
+fn vector_grid(dims: [usize; 3], h: f64, f: impl Fn(usize, usize, usize) -> [f32; 3]) -> VectorGrid {
+    let mut g = Grid::new(dims, h, [0.0; 3]).unwrap();
+    for k in 0..dims[2] {
+        for j in 0..dims[1] {
+            for i in 0..dims[0] {
+                g.set(i, j, k, f(i, j, k));
+            }
+        }
+    }
+    g
+}
+
+fn scalar_grid(
+    dims: [usize; 3],
+    h: f64,
+    origin: [f64; 3],
+    f: impl Fn(usize, usize, usize) -> f32,
+) -> ScalarGrid {
+    let mut g = Grid::new(dims, h, origin).unwrap();
+    for k in 0..dims[2] {
+        for j in 0..dims[1] {
+            for i in 0..dims[0] {
+                g.set(i, j, k, f(i, j, k));
+            }
+        }
+    }
+    g
+}
+
+#[test]
+fn the_divergence_of_linear_fields_is_exact_inside_and_at_the_faces() {
+    let dims = [7, 6, 5];
+    let free = vector_grid(dims, 1.0, |i, j, k| [i as f32, j as f32, -2.0 * k as f32]);
+    let d = divergence::measure(&free, [0; 3], 1.0, divergence::Units::PerStep);
+    assert_eq!((d.max, d.mean, d.cells), (0.0, 0.0, 7 * 6 * 5));
+    let stretch = vector_grid(dims, 1.0, |i, _, _| [i as f32, 0.0, 0.0]);
+    for (i, j, k) in [(0, 0, 0), (3, 2, 1), (6, 5, 4)] {
+        assert_eq!(divergence::divergence_at(&stretch, i, j, k), 1.0);
+    }
+    let d = divergence::measure(&stretch, [0; 3], 1.0, divergence::Units::PerStep);
+    assert_eq!((d.max, d.mean), (1.0, 1.0));
+    // World units per second: v_x = c·x with x = h·i is c per second;
+    // times a step of 4 s, 4c per step. Here c = 0.5 (h = 2, v_x = i).
+    let world = vector_grid(dims, 2.0, |i, _, _| [i as f32, 0.0, 0.0]);
+    let per_step = divergence::measure(&world, [0; 3], 4.0 / 2.0, divergence::Units::PerStep);
+    assert_eq!(per_step.max, 2.0);
+    // A quadratic shows the stencil: central inside ((i+1)² − (i−1)²)/2 = 2i, one-sided at the ends.
+    let square = vector_grid([5, 1, 1], 1.0, |i, _, _| [(i * i) as f32, 0.0, 0.0]);
+    let at: Vec<f64> = (0..5).map(|i| divergence::divergence_at(&square, i, 0, 0)).collect();
+    assert_eq!(at, vec![1.0, 2.0, 4.0, 6.0, 7.0]);
+    let d = divergence::measure(&square, [10, 20, 30], 1.0, divergence::Units::PerStep);
+    assert_eq!(d.max_voxel, [14, 20, 30]);
+}
+
+fn options() -> Options {
+    Options::default()
+}
+
+fn report_of(density: Option<&ScalarGrid>, velocity: Option<&VectorGrid>) -> shape::Report {
+    let inputs = Inputs {
+        density: density.ok_or_else(|| "no density".to_string()),
+        density_origin: [0; 3],
+        velocity: velocity.ok_or_else(|| "no velocity".to_string()),
+        velocity_origin: [0; 3],
+        step: None,
+    };
+    shape::measure(Path::new("memory"), &inputs, &options()).unwrap()
+}
+
+#[test]
+fn a_box_cloud_has_a_flat_base_and_a_tilted_slab_the_share_it_should() {
+    // A box: every cloudy column's base is layer 3.
+    let boxed = scalar_grid([12, 10, 10], 50.0, [0.0, 0.0, 100.0], |i, j, k| {
+        if (2..9).contains(&i) && (3..7).contains(&j) && (3..8).contains(&k) {
+            0.01
+        } else {
+            0.0
+        }
+    });
+    let r = report_of(Some(&boxed), None);
+    let b = r.bases.present().unwrap();
+    assert_eq!((b.cloudy_columns, b.columns), (7 * 4, 120));
+    assert_eq!((b.median_layer, b.median_base, b.share_within), (3, 250.0, 1.0));
+    assert_eq!(r.goals.bases, Some(true));
+    // A slab whose base climbs one layer every 4 columns: bases 0..9, 4·ny columns each.
+    // The lower median of 160 bases is layer 4; ±100 m at 50 m cells is ±2 layers,
+    // layers 2..=6: 5 of 10.
+    let slab = scalar_grid(
+        [40, 4, 20],
+        50.0,
+        [0.0; 3],
+        |i, _, k| if k >= i / 4 && k < i / 4 + 5 { 1.0 } else { 0.0 },
+    );
+    let b = report_of(Some(&slab), None).bases.present().cloned().unwrap();
+    assert_eq!((b.cloudy_columns, b.median_layer, b.lowest_base, b.highest_base), (160, 4, 0.0, 450.0));
+    assert_eq!(b.share_within, 0.5);
+    // A thinner threshold than the haze: σt·h = 0.5 is not cloud at --cell-depth 1.
+    let opts = Options { cell_depth: 1.0, ..options() };
+    assert!(shape::bases::measure(&boxed, 0, opts.cell_depth, 100.0).is_none());
+}
+
+#[test]
+fn the_downdraft_ratio_of_an_updraft_beside_a_downdraft() {
+    // A quarter of the columns rise at 3, the rest sink at 0.5:
+    // net = N(3/4 − 3/8), gross = 3N/4, ratio 1/2. The top layer only rises: 1.
+    let dims = [16, 8, 6];
+    let v = vector_grid(dims, 50.0, |i, _, k| {
+        let w = if k == 5 || i < 4 { 3.0 } else { -0.5 };
+        [0.0, 0.0, w]
+    });
+    let layers = downdrafts::layers(&v, 0);
+    assert_eq!(layers.len(), 6);
+    for l in &layers[..5] {
+        assert_eq!((l.net, l.gross, l.ratio), (3.0 * 32.0 - 0.5 * 96.0, 96.0, Some(0.5)));
+    }
+    assert_eq!(layers[5].ratio, Some(1.0));
+    // The cloud base picks the layer: a cloud from layer 2 up.
+    let cloud = scalar_grid(dims, 50.0, [0.0; 3], |i, j, k| if i > 4 && j > 2 && k >= 2 { 1.0 } else { 0.0 });
+    let r = report_of(Some(&cloud), Some(&v));
+    let d = r.downdrafts.present().unwrap();
+    let at = d.at_base.present().unwrap();
+    assert_eq!((at.layer, at.height, at.ratio), (2, 100.0, Some(0.5)));
+    assert_eq!(r.goals.downdrafts, Some(false));
+    // Without density the per-layer fluxes remain, the base's is absent.
+    let r = report_of(None, Some(&v));
+    let d = r.downdrafts.present().unwrap();
+    assert!(d.at_base.reason().unwrap().contains("no cloud base"), "{:?}", d.at_base);
+    assert_eq!(d.layers.len(), 6);
+    // The divergence is there, in 1/s without a step.
+    assert_eq!(r.divergence.present().unwrap().units, divergence::Units::PerSecond);
+    assert_eq!(r.goals.divergence, None);
+}
+
+#[test]
+fn separated_spheres_are_as_many_clouds_of_their_sizes() {
+    // Spheres of radius r (cells) at integer centres, σt·h = 10 per cell, so every
+    // column that meets a sphere has τ > 1: its footprint is the disc i² + j² ≤ r².
+    let radii = [2usize, 3, 3, 4, 5, 6, 8, 2, 9];
+    let h = 25.0;
+    let (nx, ny, nz) = (200, 40, 24);
+    let centres: Vec<(usize, usize, usize)> =
+        radii.iter().enumerate().map(|(n, _)| (11 + 22 * n, 20, 12)).collect();
+    let density = scalar_grid([nx, ny, nz], h, [0.0; 3], |i, j, k| {
+        let inside = radii.iter().zip(&centres).any(|(&r, &(ci, cj, ck))| {
+            let d2 = |a: usize, b: usize| (a as i64 - b as i64).pow(2);
+            d2(i, ci) + d2(j, cj) + d2(k, ck) <= (r * r) as i64
+        });
+        if inside {
+            (10.0 / h) as f32
+        } else {
+            0.0
+        }
+    });
+    let disc = |r: usize| {
+        let r = r as i64;
+        (-r..=r).flat_map(|a| (-r..=r).map(move |b| (a, b))).filter(|(a, b)| a * a + b * b <= r * r).count()
+    };
+    let mut want: Vec<f64> = radii.iter().map(|&r| disc(r) as f64 * h * h).collect();
+    want.sort_by(|a, b| b.total_cmp(a));
+    let r = report_of(Some(&density), None);
+    let f = r.field.present().unwrap();
+    assert_eq!((f.count, f.connectivity), (radii.len(), 8));
+    assert_eq!(f.areas, want);
+    assert_eq!(f.median, want[radii.len() / 2]);
+    assert_eq!(f.largest_over_median, want[0] / want[radii.len() / 2]);
+    assert_eq!(r.goals.field, Some(true), "9 clouds, the largest {} × the median", f.largest_over_median);
+    // And the side view of nine spheres has turrets of a kind: round, dimension near 1.
+    let t = r.turrets.present().unwrap();
+    eprintln!(
+        "spheres' side view: dimension {:.4}, counts {:?}",
+        t.counting.dimension, t.counting.box_counts
+    );
+    assert!(t.picture[1] >= 256 && t.enlargement == 11, "{t:?}");
+    assert!((t.counting.dimension - 1.0).abs() < 0.15, "{t:?}");
+}
+
+/// A 16×16×12 lattice of 2 m cells: a box cloud over layers 3..8, and
+/// v = (i, 0, w) world units per second with w = 3 in the first four
+/// columns of x and −0.5 elsewhere; a step of 2 s.
+fn write_test_file(path: &Path, density_nan: bool, step: Option<Meta>) {
+    let (dims, h) = ([16, 16, 12], 2.0);
+    let mut density = scalar_grid(dims, h, [0.0; 3], |i, j, k| {
+        if (4..12).contains(&i) && (4..12).contains(&j) && (3..9).contains(&k) {
+            1.0
+        } else {
+            0.0
+        }
+    });
+    if density_nan {
+        density.set(5, 6, 7, f32::NAN);
+    }
+    let velocity = vector_grid(dims, h, |i, _, _| [i as f32, 0.0, if i < 4 { 3.0 } else { -0.5 }]);
+    let mut meta = Metadata::new();
+    meta.insert("lattice_size".into(), Meta::Vec3([16.0, 16.0, 12.0]));
+    if let Some(s) = step {
+        meta.insert("cml_step_seconds".into(), s);
+    }
+    let grids = [NamedGrid::fog("density", density), NamedGrid::vector("velocity", velocity)];
+    let options = WriteOptions { allow_nonfinite: density_nan, ..Default::default() };
+    vdb::write(path, &grids, &meta, &options).unwrap();
+}
+
+#[test]
+fn the_command_measures_a_real_vdb() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("cloud.vdb");
+    write_test_file(&path, false, Some(Meta::Float(2.0)));
+    let o = cumulus(&["shape", "--json", path.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let json: serde_json::Value = serde_json::from_str(&stdout(&o)).unwrap();
+    let r = &json[0];
+    // u = v·step/h = (i, 0, ·): a divergence of 1 per step in every cell of the lattice.
+    assert_eq!(r["step"]["seconds"], 2.0);
+    assert_eq!(r["step"]["source"], "metadata cml_step_seconds");
+    assert_eq!(r["divergence"]["units"], "per_step");
+    assert_eq!(r["divergence"]["max"], 1.0);
+    assert_eq!(r["divergence"]["mean"], 1.0);
+    assert_eq!(r["divergence"]["cells"], 16 * 16 * 12);
+    assert_eq!(r["goals"]["divergence"], false);
+    assert_eq!(r["bases"]["cloudy_columns"], 64);
+    assert_eq!(r["bases"]["median_layer"], 3);
+    assert_eq!(r["bases"]["median_base"], 6.0);
+    assert_eq!(r["bases"]["share_within"], 1.0);
+    // 4 columns of x rise at 3, 12 sink at 0.5: net 6·16, gross 12·16.
+    assert_eq!(r["downdrafts"]["at_base"]["ratio"], 0.5);
+    assert_eq!(r["downdrafts"]["at_base"]["layer"], 3);
+    assert_eq!(r["downdrafts"]["layers"].as_array().unwrap().len(), 12);
+    assert_eq!(r["field"]["count"], 1);
+    assert_eq!(r["field"]["areas"][0], 8.0 * 8.0 * 4.0);
+    // The box's side view: 8 + 2 cells wide, 6 + 2 tall, enlarged 32 times.
+    assert_eq!(r["turrets"]["picture"], serde_json::json!([320, 256]));
+    assert_eq!(r["turrets"]["view"], "-y");
+    let dim = r["turrets"]["dimension"].as_f64().unwrap();
+    eprintln!("box side view: dimension {dim:.4}");
+    assert!((dim - 1.0).abs() < 0.1, "a box's outline: {dim}");
+
+    // The text says the same, and a step from the command line is used only without metadata.
+    let o = cumulus(&["shape", path.to_str().unwrap(), "--step-seconds", "7", "--view", "+x"]);
+    let text = stdout(&o);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(text.contains("max |div v| 1.000e0"), "{text}");
+    assert!(text.contains("from metadata cml_step_seconds"), "{text}");
+    assert!(text.contains("flat bases: 64 of 100 columns"), "{text}");
+    assert!(text.contains("along +x"), "{text}");
+
+    let bare = dir.path().join("bare.vdb");
+    write_test_file(&bare, false, None);
+    let o = cumulus(&["shape", "--json", bare.to_str().unwrap(), "--step-seconds", "4"]);
+    let json: serde_json::Value = serde_json::from_str(&stdout(&o)).unwrap();
+    assert_eq!(json[0]["step"]["source"], "--step-seconds");
+    assert_eq!(json[0]["divergence"]["max"], 2.0);
+    let o = cumulus(&["shape", bare.to_str().unwrap()]);
+    assert!(stdout(&o).contains("1/s (no step length"), "{}", stdout(&o));
+}
+
+#[test]
+fn missing_grids_are_absent_and_bad_inputs_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    // Density alone: the velocity's measures are absent, the rest are there.
+    let only = dir.path().join("only_density.vdb");
+    let d = scalar_grid([8, 8, 8], 1.0, [0.0; 3], |i, _, k| if i > 2 && k > 1 { 5.0 } else { 0.0 });
+    vdb::write(&only, &[NamedGrid::fog("density", d.clone())], &Metadata::new(), &WriteOptions::default())
+        .unwrap();
+    let o = cumulus(&["shape", "--json", only.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let json: serde_json::Value = serde_json::from_str(&stdout(&o)).unwrap();
+    let absent = json[0]["divergence"]["absent"].as_str().unwrap();
+    assert!(absent.contains("no grid 'velocity'") && absent.contains("density"), "{absent}");
+    assert!(json[0]["downdrafts"]["absent"].is_string());
+    assert_eq!(json[0]["bases"]["share_within"], 1.0);
+
+    // Neither grid: an error naming what the file holds.
+    let other = dir.path().join("other.vdb");
+    vdb::write(&other, &[NamedGrid::fog("smoke", d)], &Metadata::new(), &WriteOptions::default()).unwrap();
+    let o = cumulus(&["shape", other.to_str().unwrap()]);
+    assert_clean_failure(&o, &["neither a 'density' nor a 'velocity'", "smoke"]);
+    // ... unless told which grid holds σt.
+    let o = cumulus(&["shape", other.to_str().unwrap(), "--density", "smoke"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+
+    // A NaN voxel is refused with the voxel named.
+    let nan = dir.path().join("nan.vdb");
+    write_test_file(&nan, true, Some(Meta::Float(2.0)));
+    let o = cumulus(&["shape", nan.to_str().unwrap()]);
+    assert_clean_failure(&o, &["grid 'density'", "NaN", "(5, 6, 7)"]);
+
+    // A step length in the metadata that is no length.
+    let bad = dir.path().join("bad_step.vdb");
+    write_test_file(&bad, false, Some(Meta::Float(-1.0)));
+    assert_clean_failure(&cumulus(&["shape", bad.to_str().unwrap()]), &["cml_step_seconds", "-1"]);
+    let bad = dir.path().join("text_step.vdb");
+    write_test_file(&bad, false, Some(Meta::String("5 s".into())));
+    assert_clean_failure(&cumulus(&["shape", bad.to_str().unwrap()]), &["cml_step_seconds", "not a number"]);
+
+    // Options out of range, an unknown view, a missing file.
+    let good = only.to_str().unwrap();
+    assert_clean_failure(&cumulus(&["shape", good, "--step-seconds", "NaN"]), &["--step-seconds"]);
+    assert_clean_failure(&cumulus(&["shape", good, "--step-seconds", "1e12"]), &["--step-seconds"]);
+    assert_clean_failure(&cumulus(&["shape", good, "--cell-depth", "0"]), &["--cell-depth"]);
+    assert_clean_failure(&cumulus(&["shape", good, "--base-tolerance", "inf"]), &["--base-tolerance"]);
+    let o = cumulus(&["shape", good, "--view", "z"]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("a side view is along x, y"), "{}", stderr(&o));
+    let missing = dir.path().join("missing.vdb");
+    assert_clean_failure(&cumulus(&["shape", missing.to_str().unwrap()]), &["missing.vdb"]);
+}
+
+#[test]
+fn shape_has_help() {
+    let o = cumulus(&["shape", "--help"]);
+    assert!(o.status.success());
+    let text = stdout(&o);
+    for word in [
+        "--json",
+        "--step-seconds",
+        "--view",
+        "--cell-depth",
+        "--base-tolerance",
+        "lattice units",
+        "8-connected",
+    ] {
+        assert!(text.contains(word), "help lacks {word}:\n{text}");
+    }
+    let o = cumulus(&["--help"]);
+    assert!(stdout(&o).contains("shape"), "{}", stdout(&o));
+}
+
+#[test]
+fn an_empty_density_leaves_only_what_can_be_measured() {
+    let empty = scalar_grid([4, 4, 4], 1.0, [0.0; 3], |_, _, _| 0.0);
+    let r = report_of(Some(&empty), None);
+    assert!(r.is_empty(), "{:?}", r.absent());
+    assert!(matches!(r.field, Measure::Absent { .. }));
+    assert!(r.bases.reason().unwrap().contains("no column holds cloud"));
+}
