@@ -192,6 +192,9 @@ fn products_of(scene: &Scene, effects: &[SimEffect], sim: &Simulation) -> Produc
     for c in crate::simulate::effects::coefficients() {
         m.insert(c.metadata.into(), Meta::Float((c.value)(s)));
     }
+    // `velocity` is in world units per second; with the step's length a reader
+    // gets back the lattice's cells per step (`cumulus shape`'s divergence).
+    m.insert(crate::shape::file::STEP_KEY.into(), Meta::Float(s.step_seconds));
     m.insert(
         "density_units".into(),
         Meta::String(format!("extinction in 1/world-unit = {} x cloud water in g/kg", s.extinction)),

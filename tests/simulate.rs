@@ -323,6 +323,7 @@ fn every_command_has_help() {
         "light-accuracy",
         "render",
         "compare",
+        "shape",
     ] {
         let o = cumulus(&[cmd, "--help"]);
         assert!(o.status.success() && stdout(&o).contains("Usage"), "{cmd}: {}", stderr(&o));

@@ -2,7 +2,8 @@
 //! writes `velocity` in world units per second (docs/conventions.md, Grid
 //! names); the simulation works in cells per step. The measure reports
 //! |∇·v| in lattice units (1/step: the divergence of the velocity in cells
-//! per step, per cell), which needs the step's length, or in 1/s without it.
+//! per step, per cell), which needs the step's length, or in 1/s without it
+//! (docs/conventions.md, Shape measures).
 
 use serde::Serialize;
 

@@ -27,10 +27,11 @@ pub struct Mask {
     pub data: Vec<bool>,
 }
 
-/// The largest picture a measure draws (pixels): 2^26, 64 MB as a mask. A
-/// side view of a lattice 2^20 cells wide and one cell tall would otherwise
-/// be enlarged 256 times into 2^36 pixels.
-pub const MAX_PIXELS: usize = 1 << 26;
+/// The largest picture a measure draws (pixels): 2^24, 64 MB of f32. A side
+/// view of a lattice 2^20 cells wide and one cell tall would otherwise be
+/// enlarged 256 times into 2^36 pixels; a 1024-cell-wide cloudscape 96
+/// cells tall needs 2^21.
+pub const MAX_PIXELS: usize = 1 << 24;
 
 impl Image {
     pub fn get(&self, c: usize, r: usize) -> f32 {
@@ -158,7 +159,7 @@ mod tests {
     }
 
     #[test]
-    fn bilinear_enlargement_keeps_linear_ramps_and_the_mean_of_pixels() {
+    fn bilinear_enlargement_keeps_linear_ramps_and_extends_the_border_flat() {
         // A ramp in x is reproduced exactly between the outer pixel centres.
         let ramp = Image { width: 4, height: 2, data: vec![0.0, 1.0, 2.0, 3.0, 0.0, 1.0, 2.0, 3.0] };
         let big = resample_bilinear(&ramp, 4).unwrap();

@@ -15,6 +15,8 @@
 //! The goals (issue 14's, from real cumulus) are in [`goals`]. A measure
 //! that cannot be computed (a missing grid, no cloud) is
 //! [`Measure::Absent`] with the reason; [`file`] reads a `.vdb` for them.
+//! What the numbers mean (units, thresholds, connectivity) is in
+//! docs/conventions.md, Shape measures.
 
 use serde::Serialize;
 
@@ -373,7 +375,7 @@ fn turrets(density: &ScalarGrid, view: View) -> anyhow::Result<Measure<Turrets>>
     }
     Ok(Measure::from_option(outline::dimension(&silhouette), || {
         format!(
-            "the side view ({}x{} pixels) is too small for box sides {}..its shorter side/{}",
+            "the side view ({}x{} pixels) is too small for box sides {}..its height/{}",
             picture.width,
             picture.height,
             outline::MIN_BOX,

@@ -5,8 +5,8 @@
 //! - The outline is every inside pixel with an outside 4-neighbour; pixels
 //!   beyond the picture's edge count as outside, so a silhouette cut by the
 //!   edge is closed along it.
-//! - Boxes of side s = 2, 4, 8, … up to an eighth of the picture's shorter
-//!   side tile the plane; N(s) is the number of boxes holding at least one
+//! - Boxes of side s = 2, 4, 8, … up to an eighth of the picture's height
+//!   (a side view is at least 256 rows: boxes up to 32 or more) tile the plane; N(s) is the number of boxes holding at least one
 //!   outline pixel, the least over the tilings shifted by multiples of
 //!   max(1, s/4) pixels along each axis (16 tilings, 4 for s = 2). The
 //!   dimension is defined by the fewest boxes that cover the set; one fixed
@@ -22,7 +22,7 @@ use super::image::Mask;
 
 /// The smallest box side.
 pub const MIN_BOX: usize = 2;
-/// The largest box side is the picture's shorter side divided by this.
+/// The largest box side is the picture's height divided by this.
 pub const MAX_BOX_DIVISOR: usize = 8;
 
 /// The box counts of an outline and the dimension they give.
@@ -56,9 +56,9 @@ pub fn outline(mask: &Mask) -> Mask {
     Mask { width: w, height: h, data }
 }
 
-/// The box sides for a `width`×`height` picture: 2, 4, … ≤ min(width, height)/8.
-pub fn box_sizes(width: usize, height: usize) -> Vec<usize> {
-    let largest = width.min(height) / MAX_BOX_DIVISOR;
+/// The box sides for a picture `height` rows tall: 2, 4, … ≤ height/8.
+pub fn box_sizes(height: usize) -> Vec<usize> {
+    let largest = height / MAX_BOX_DIVISOR;
     std::iter::successors(Some(MIN_BOX), |s| s.checked_mul(2)).take_while(|&s| s <= largest).collect()
 }
 
@@ -116,7 +116,7 @@ pub fn least_boxes(mask: &Mask, s: usize) -> usize {
 /// picture is too small for two box sides or the silhouette is empty.
 pub fn dimension(silhouette: &Mask) -> Option<BoxCounting> {
     let line = outline(silhouette);
-    let sizes = box_sizes(line.width, line.height);
+    let sizes = box_sizes(line.height);
     let outline_pixels = line.count();
     if sizes.len() < 2 || outline_pixels == 0 {
         return None;
@@ -154,23 +154,24 @@ mod tests {
     }
 
     #[test]
-    fn box_sizes_run_in_powers_of_two_to_an_eighth_of_the_shorter_side() {
-        assert_eq!(box_sizes(1024, 1024), vec![2, 4, 8, 16, 32, 64, 128]);
-        assert_eq!(box_sizes(512, 256), vec![2, 4, 8, 16, 32]);
-        assert_eq!(box_sizes(15, 1000), Vec::<usize>::new());
+    fn box_sizes_run_in_powers_of_two_to_an_eighth_of_the_height() {
+        assert_eq!(box_sizes(1024), vec![2, 4, 8, 16, 32, 64, 128]);
+        assert_eq!(box_sizes(256), vec![2, 4, 8, 16, 32]);
+        assert_eq!(box_sizes(276), vec![2, 4, 8, 16, 32]);
+        assert_eq!(box_sizes(15), Vec::<usize>::new());
     }
 
     #[test]
     fn box_counts_of_a_line_and_a_filled_square_give_dimensions_one_and_two() {
         // A filled square's counts grow like 1/s²; one row of pixels like 1/s.
         let filled = mask(256, 256, |_, _| true);
-        let counts: Vec<(f64, f64)> = box_sizes(256, 256)
+        let counts: Vec<(f64, f64)> = box_sizes(256)
             .iter()
             .map(|&s| ((1.0 / s as f64).ln(), (count_boxes(&filled, s) as f64).ln()))
             .collect();
         assert!((slope(&counts) - 2.0).abs() < 1e-12);
         let line = mask(256, 256, |_, r| r == 100);
-        let counts: Vec<(f64, f64)> = box_sizes(256, 256)
+        let counts: Vec<(f64, f64)> = box_sizes(256)
             .iter()
             .map(|&s| ((1.0 / s as f64).ln(), (count_boxes(&line, s) as f64).ln()))
             .collect();
