@@ -202,9 +202,12 @@ fn products_of(scene: &Scene, effects: &[SimEffect], sim: &Simulation) -> Produc
         m.insert(c.metadata.into(), Meta::Float((c.value)(s)));
     }
     // A reader measuring ∇·v must know whether the sides wrap.
-    m.insert("boundaries".into(), Meta::String(s.boundaries.name().into()));
+    m.insert(crate::shape::file::BOUNDARIES_KEY.into(), Meta::String(s.boundaries.name().into()));
     m.insert("cml_advection_scheme".into(), Meta::String(s.advection_scheme.name().into()));
     m.insert("cml_advection_trace".into(), Meta::String(s.advection_trace.name().into()));
+    // `velocity` is in world units per second; with the step's length a reader
+    // gets back the lattice's cells per step (`cumulus shape`'s divergence).
+    m.insert(crate::shape::file::STEP_KEY.into(), Meta::Float(s.step_seconds));
     m.insert(
         "density_units".into(),
         Meta::String(format!("extinction in 1/world-unit = {} x cloud water in g/kg", s.extinction)),

@@ -693,6 +693,7 @@ mod tests {
                 dims,
                 profile: &profile,
                 settings: &settings,
+                projection: &mut Default::default(),
             });
         }
         let after = st.total_water(dims);
