@@ -110,7 +110,7 @@ fn grid_name_that_does_not_exist() {
 fn assert_scene_error(name: &str, from: &str, to: &str, expect: &[&str]) {
     let dir = tempfile::tempdir().unwrap();
     let f = dir.path().join(name);
-    let text = cumulus::scene::DEFAULT_SCENE.replace(from, to);
+    let text = common::PAPER_SCENE.replace(from, to);
     std::fs::write(&f, &text).unwrap();
     let line = format!("line {}", line_of(&text, to));
     let mut expect = expect.to_vec();
@@ -138,7 +138,7 @@ fn lattice_larger_than_memory_is_refused_before_allocating() {
     let dir = tempfile::tempdir().unwrap();
     let f = dir.path().join("huge.toml");
     let text =
-        cumulus::scene::DEFAULT_SCENE.replace("size = [128, 128, 64]", "size = [100000, 100000, 10000]");
+        common::PAPER_SCENE.replace("size = [128, 128, 64]", "size = [100000, 100000, 10000]");
     std::fs::write(&f, text).unwrap();
     for cmd in ["plan", "run"] {
         let o = cumulus(&[cmd, f.to_str().unwrap()]);

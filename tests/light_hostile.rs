@@ -46,7 +46,7 @@ fn an_unconverged_solve_is_an_error_unless_allowed_and_then_recorded() {
     let scene = dir.path().join("scene.toml");
     std::fs::write(
         &scene,
-        cumulus::scene::DEFAULT_SCENE.replace("tolerance = 1e-3", "tolerance = 1e-6\nmax_iterations = 2"),
+        common::PAPER_SCENE.replace("tolerance = 1e-3", "tolerance = 1e-6\nmax_iterations = 2"),
     )
     .unwrap();
     let args =
@@ -68,7 +68,7 @@ fn an_unconverged_solve_is_an_error_unless_allowed_and_then_recorded() {
     // The same through a scene key.
     std::fs::write(
         &scene,
-        cumulus::scene::DEFAULT_SCENE
+        common::PAPER_SCENE
             .replace("tolerance = 1e-3", "tolerance = 1e-6\nmax_iterations = 2\nallow_unconverged = true"),
     )
     .unwrap();

@@ -5,7 +5,7 @@ mod common;
 use common::*;
 use cumulus::grid::{self, Metadata, NamedGrid, ScalarGrid};
 use cumulus::plan::{make_plan, Plan, Stage};
-use cumulus::scene::{LightEffect, Scene, SimEffect, DEFAULT_SCENE};
+use cumulus::scene::{LightEffect, Scene, SimEffect};
 use cumulus::vdb::{self, Region, WriteOptions};
 
 fn plan_of(scene_toml: &str) -> Plan {
@@ -14,7 +14,7 @@ fn plan_of(scene_toml: &str) -> Plan {
 
 /// The default scene with its outputs replaced by `outputs`.
 fn with_outputs(outputs: &str) -> String {
-    let head = &DEFAULT_SCENE[..DEFAULT_SCENE.find("[[output.vdb]]").unwrap()];
+    let head = &PAPER_SCENE[..PAPER_SCENE.find("[[output.vdb]]").unwrap()];
     format!("{head}{outputs}")
 }
 
@@ -25,12 +25,12 @@ fn reason(plan: &Plan, stage: Stage, effect: &str) -> String {
 /// The effects the default scene lists (the paper's CML; the others are
 /// off unless a scene asks for them).
 fn listed() -> Vec<SimEffect> {
-    Scene::parse(DEFAULT_SCENE, ".".into()).unwrap().simulation.effects
+    Scene::parse(&PAPER_SCENE, ".".into()).unwrap().simulation.effects
 }
 
 /// The default scene asking also for SH grids and a preview.
 fn everything() -> String {
-    format!("{DEFAULT_SCENE}\n[[output.vdb]]\npath = \"sh.vdb\"\ngrids = [\"sh\"]\n[[output.preview]]\npath = \"p.png\"\n")
+    format!("{}\n[[output.vdb]]\npath = \"sh.vdb\"\ngrids = [\"sh\"]\n[[output.preview]]\npath = \"p.png\"\n", *PAPER_SCENE)
 }
 
 #[test]
@@ -79,7 +79,7 @@ fn temperature_alone_still_needs_phase_change_and_vapor() {
 
 #[test]
 fn without_buoyancy_nothing_moves() {
-    let text = DEFAULT_SCENE.replace("\"buoyancy\", ", "");
+    let text = PAPER_SCENE.replace("\"buoyancy\", ", "");
     let plan = plan_of(&text);
     assert!(!plan.runs_sim_effect(SimEffect::Advection));
     assert!(!plan.runs_sim_effect(SimEffect::ViscosityPressure));
@@ -90,7 +90,7 @@ fn without_buoyancy_nothing_moves() {
 /// profile's velocity), so advection runs without buoyancy.
 #[test]
 fn a_wind_alone_sets_the_air_in_motion() {
-    let text = DEFAULT_SCENE
+    let text = PAPER_SCENE
         .replace("\"buoyancy\", ", "\"wind\", ")
         .replace("top_humidity = 0.3", "top_humidity = 0.3\nwind = [[0.0, 5.0, 270.0]]");
     let plan = plan_of(&text);
@@ -98,14 +98,14 @@ fn a_wind_alone_sets_the_air_in_motion() {
     assert!(plan.runs_sim_effect(SimEffect::Advection));
     assert!(!plan.runs_sim_effect(SimEffect::Buoyancy));
     // The paper's effects alone run none of the new ones.
-    let plan = plan_of(DEFAULT_SCENE);
+    let plan = plan_of(&PAPER_SCENE);
     assert!(!plan.runs_sim_effect(SimEffect::Wind));
     assert!(reason(&plan, Stage::Simulate, "wind").contains("not in simulation.effects"));
 }
 
 #[test]
 fn lighting_effects_follow_the_scene() {
-    assert!(plan_of(DEFAULT_SCENE).runs(Stage::Light), "the default scene asks for SH grids");
+    assert!(plan_of(&PAPER_SCENE).runs(Stage::Light), "the default scene asks for SH grids");
     let plan = plan_of(&everything().replace("albedo = 0.9", "albedo = 0.0"));
     assert!(!plan.runs_light_effect(LightEffect::ForwardScattering));
     assert!(reason(&plan, Stage::Light, "backward_scattering").contains("albedo is 0"));
@@ -185,4 +185,30 @@ fn a_gltf_scene_alone_has_its_cloud_simulated() {
     let plan = plan_of(&with_outputs(""));
     assert!(!plan.runs(Stage::Export) && !plan.runs(Stage::Simulate));
     assert_eq!(plan.stage(Stage::Export).reason, "no [[output.vdb]] or [output.gltf]");
+}
+
+#[test]
+fn a_scene_of_the_paper_effects_runs_none_of_the_new_ones() {
+    // examples/single_cloud.toml lists only the paper's CML: `cumulus plan`
+    // runs none of the effects beyond it, and no detail stage.
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/examples/single_cloud.toml");
+    let o = cumulus(&["plan", "--json", path]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let j: serde_json::Value = serde_json::from_str(&stdout(&o)).unwrap();
+    let stage = |name: &str| j["stages"].as_array().unwrap().iter().find(|s| s["stage"] == name).unwrap().clone();
+    let sim = stage("simulate");
+    assert_eq!(sim["run"], true, "{sim}");
+    let runs = |e: &str| sim["effects"].as_array().unwrap().iter().find(|d| d["name"] == e).unwrap()["run"].clone();
+    for paper in ["viscosity_pressure", "advection", "vapor_diffusion", "thermal_diffusion", "buoyancy", "phase_transition"] {
+        assert_eq!(runs(paper), true, "{paper}");
+    }
+    for new in ["wind", "vorticity_confinement", "pressure_projection"] {
+        assert_eq!(runs(new), false, "{new} runs on the paper's scene");
+    }
+    assert_eq!(stage("detail")["run"], false);
+    // The scene's settings of the new options are the paper's too.
+    let s = Scene::load(std::path::Path::new(path)).unwrap();
+    assert_eq!(s.simulation.advection_scheme, cumulus::scene::AdvectionScheme::SemiLagrangian);
+    assert_eq!(s.simulation.advection_trace, cumulus::scene::AdvectionTrace::Euler);
+    assert!(s.detail.is_none() && s.atmosphere.wind.is_empty());
 }

@@ -7,14 +7,14 @@ use std::path::Path;
 
 use common::*;
 use cumulus::grid::{self, Meta};
-use cumulus::scene::{Scene, SimEffect, DEFAULT_SCENE};
+use cumulus::scene::{Scene, SimEffect};
 use cumulus::simulate::state::Edge;
 use cumulus::simulate::{diffusion, Simulation};
 use cumulus::vdb::{self, Region};
 
 /// The default scene's physics on a small lattice (same world extent).
 fn small_scene(extra: &str) -> String {
-    let text = DEFAULT_SCENE
+    let text = PAPER_SCENE
         .replace("size = [128, 128, 64]", "size = [32, 32, 16]")
         .replace("voxel_size = 50.0 ", "voxel_size = 200.0")
         .replace("origin = [-3175.0, -3175.0, 25.0]", "origin = [-3100.0, -3100.0, 100.0]");
@@ -566,4 +566,64 @@ fn projection_settings_out_of_range_are_refused_and_the_paper_scene_runs_none_of
     assert!(o.status.success(), "{}", stderr(&o));
     let line = stdout(&o).lines().find(|l| l.contains("pressure_projection")).unwrap().to_string();
     assert!(line.contains("skip") && line.contains("not in simulation.effects"), "{line}");
+}
+
+/// `small_scene` with every effect beyond the paper's: MacCormack advection,
+/// vorticity confinement at `eps`, the projection, periodic sides, a wind
+/// and the turbulent ground.
+fn everything_new(eps: f64) -> String {
+    windy_scene(2.0)
+        .replace(
+            "\"phase_transition\"]",
+            "\"phase_transition\", \"vorticity_confinement\", \"pressure_projection\"]",
+        )
+        .replace(
+            "step_seconds",
+            &format!("boundaries = \"periodic\"\nadvection_scheme = \"maccormack\"\nvorticity = {eps:?}\nstep_seconds"),
+        )
+}
+
+#[test]
+fn confinement_and_maccormack_keep_the_hard_cases_finite_and_water_conserved() {
+    for (case, size) in [
+        ("the strongest stable confinement", "[16, 16, 16]"),
+        ("strong buoyancy", "[16, 16, 16]"),
+        ("a 4^3 lattice", "[4, 4, 4]"),
+        ("saturated air everywhere", "[16, 16, 16]"),
+        ("zero viscosity", "[16, 16, 16]"),
+    ] {
+        let mut text = everything_new(cumulus::scene::MAX_VORTICITY).replace("size = [32, 32, 16]", &format!("size = {size}"));
+        match case {
+            "strong buoyancy" => text = text.replace("buoyancy = 0.02 ", "buoyancy = 0.5 "),
+            "saturated air everywhere" => {
+                text = text
+                    .replace("ground_humidity = 0.8", "ground_humidity = 1.0")
+                    .replace("top_humidity = 0.3", "top_humidity = 1.0")
+            }
+            "zero viscosity" => {
+                text = text.replace("viscosity = 0.2", "viscosity = 0.0").replace("pressure = 0.1 ", "pressure = 0.0 ")
+            }
+            _ => {}
+        }
+        let s = scene(&text);
+        assert!(s.simulation.effects.contains(&SimEffect::VorticityConfinement), "{case}");
+        let run = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            pool.install(|| {
+                let mut sim = Simulation::new(&s, &s.simulation.effects).unwrap();
+                let r = sim.run(150, |_| Ok(())).unwrap_or_else(|e| panic!("{case}: {e:#}"));
+                (r, sim.state)
+            })
+        };
+        let (r, one) = run(1);
+        assert!(
+            one.velocity.iter().flatten().chain(&one.theta).chain(&one.vapor).chain(&one.water).all(|v| v.is_finite()),
+            "{case}: a cell is not finite"
+        );
+        assert!(one.water.iter().chain(&one.vapor).all(|w| *w >= 0.0), "{case}: negative water");
+        let budget = r.water_initial + r.water_injected;
+        assert!((r.water_final - budget).abs() <= 1e-3 * budget.max(1.0), "{case}: water {} of {budget}", r.water_final);
+        assert!(r.projection.expect("the projection ran").worst.divergence <= 1e-3, "{case}");
+        assert!(one == run(2).1, "{case}: 1 and 2 threads differ");
+    }
 }

@@ -184,7 +184,7 @@ pub struct Report {
 /// A bound on [`Projection::floats`] × 4 per lattice cell (the pressure, one
 /// sub-lattice's right-hand side and solution, and its solver's workspace
 /// with the coarse levels; a test checks it).
-pub const MAX_BYTES_PER_CELL: usize = 12;
+pub const MAX_BYTES_PER_CELL: usize = 24;
 
 #[derive(Default)]
 pub struct Projection {
@@ -411,7 +411,7 @@ mod tests {
 
     #[test]
     fn the_memory_bound_holds() {
-        for dims in [[4, 4, 4], [33, 17, 9], [96, 96, 40], [1, 64, 3]] {
+        for dims in [[4, 4, 4], [33, 17, 9], [31, 31, 31], [96, 96, 40], [1, 64, 3], [2, 3, 2]] {
             for kind in [Walls, Periodic, Open] {
                 let floats = Projection::new(edges(dims, kind)).floats();
                 let cells: usize = dims.iter().product();

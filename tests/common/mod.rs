@@ -77,3 +77,10 @@ pub fn small_default_scene(
         .replace("bands = 3", &format!("bands = {bands}"))
         .replace("image = [512, 256]", &format!("image = [{}, {}]", image[0], image[1]))
 }
+
+/// The one-cloud scene of the paper's CML effects (examples/single_cloud.toml,
+/// the built-in scene before the cloudscape) with the built-in scene's
+/// output names: the tests' small scenes are this one cut down.
+pub static PAPER_SCENE: std::sync::LazyLock<String> = std::sync::LazyLock::new(|| {
+    include_str!("../../examples/single_cloud.toml").replace("\"single_cloud.", "\"cumulus_default.")
+});
