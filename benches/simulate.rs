@@ -1,7 +1,14 @@
-//! `cargo bench --bench simulate`: one CML step of the default scene (all six
-//! effects) on n³ lattices, against the memory-bandwidth floor of the same
-//! state measured in the same run. Target (the issue): a 128³ step within 3×
-//! of the floor.
+//! `cargo bench --bench simulate`: one CML step of the paper's scene (its six
+//! effects, examples/single_cloud.toml) on n³ lattices, against the
+//! memory-bandwidth floor of the same state measured in the same run (target:
+//! a 128³ step within 3× of the floor); then the step with every effect
+//! beyond the paper's as the built-in cloudscape sets them (wind, MacCormack,
+//! vorticity confinement, pressure projection), each effect's time beside the
+//! CML step and the memory it adds; the whole incompressible step beside
+//! Blender's Mantaflow smoke solver baking a gas domain of the same
+//! resolution (seconds per frame, from the difference of two bakes, so
+//! Blender's start-up cancels); and the Poisson solver's residual against
+//! its iterations.
 //!
 //! The floor is one copy of every state array (velocity 3 f32, vapour, cloud
 //! water, potential temperature: 6 f32 = 24 bytes per cell) from one buffer
@@ -9,7 +16,7 @@
 //! the same thread pool the operators use: the least work any step that reads
 //! the whole state and writes a new one could do.
 //!
-//! The scene is `Scene::default_scene()` with `lattice.size = [n, n, n]` and
+//! The scene is examples/single_cloud.toml with `lattice.size = [n, n, n]` and
 //! `lattice.voxel_size = 50 m · 128 / n`, so the physical domain (6.4 km
 //! across) stays the same at every size; the lattice stays centred on x = y = 0
 //! with the ground at z = 0. Sources are in world units and scale with it.
@@ -22,7 +29,10 @@
 //!   beyond: larger lattices are timed on a young cloud);
 //! - `CUMULUS_BENCH_REPS` floor copies per size at least (default 11), spread
 //!   over the timed steps (the same number before each step), so the step and
-//!   its floor are measured under the same machine load.
+//!   its floor are measured under the same machine load;
+//! - `CUMULUS_BENCH_PARTS` which parts run (default `cml,new,mantaflow,poisson`);
+//! - `CUMULUS_BENCH_MANTAFLOW` Mantaflow's resolution (default 128) and
+//!   `CUMULUS_BENCH_MANTAFLOW_FRAMES` its two bakes' frame counts (default `2,6`).
 //!
 //! Times per step are medians over the timed steps (each `advance()` timed on
 //! its own); the per-effect split comes from the `SimReport` timers, as the
@@ -132,8 +142,19 @@ impl Floor {
     }
 }
 
+/// The paper's one-cloud scene (its six CML effects).
+const PAPER_SCENE: &str = include_str!("../examples/single_cloud.toml");
+
+fn parts() -> Vec<String> {
+    std::env::var("CUMULUS_BENCH_PARTS")
+        .unwrap_or_else(|_| "cml,new,mantaflow,poisson".into())
+        .split(',')
+        .map(|s| s.trim().to_string())
+        .collect()
+}
+
 fn scene_for(n: usize) -> Scene {
-    let mut scene = Scene::default_scene();
+    let mut scene = Scene::parse(PAPER_SCENE, ".".into()).expect("the paper's scene is valid");
     let vs = 50.0 * 128.0 / n as f64;
     scene.lattice.size = [n, n, n];
     scene.lattice.voxel_size = vs;
@@ -184,7 +205,21 @@ fn effect_seconds(r: &SimReport) -> Vec<(&'static str, f64)> {
     r.effects.iter().map(|e| (e.effect, e.seconds)).collect()
 }
 
+/// `scene_for(n)` with the built-in cloudscape's simulation settings: every
+/// effect beyond the paper's, as it sets them.
+fn new_effects_scene(n: usize) -> Scene {
+    let mut scene = scene_for(n);
+    let cloudscape = Scene::default_scene();
+    scene.simulation = cloudscape.simulation.clone();
+    scene.atmosphere.wind = cloudscape.atmosphere.wind.clone();
+    scene
+}
+
 fn measure(n: usize, reps: usize) -> Measured {
+    measure_scene(n, reps, &scene_for(n))
+}
+
+fn measure_scene(n: usize, reps: usize, scene: &Scene) -> Measured {
     let warmup = env_usize("CUMULUS_BENCH_WARMUP").unwrap_or(if n <= 64 { 50 } else { 3 });
     let steps = env_usize("CUMULUS_BENCH_STEPS").unwrap_or(if n <= 64 {
         20
@@ -195,8 +230,7 @@ fn measure(n: usize, reps: usize) -> Measured {
     });
     let steps = steps.max(1);
     let peak_is_own = reset_peak_rss();
-    let scene = scene_for(n);
-    let mut sim = Simulation::new(&scene, &SimEffect::ALL).expect("the simulation fits in memory");
+    let mut sim = Simulation::new(scene, &scene.simulation.effects).expect("the simulation fits in memory");
     let rss_after_new = vm_bytes("VmRSS:");
 
     let t = Instant::now();
@@ -400,5 +434,150 @@ fn main() {
     } else {
         println!("(128 not among the sizes: no verdict on the 3× target)");
     }
-    println!("total {total_s:.1} s; load average now {}", load_average());
+    let parts = parts();
+    if parts.iter().any(|p| p == "new") {
+        new_effects(&sizes, reps, &results);
+    }
+    if parts.iter().any(|p| p == "mantaflow") {
+        mantaflow(reps, &results);
+    }
+    if parts.iter().any(|p| p == "poisson") {
+        poisson();
+    }
+    println!("total {:.1} s; load average now {}", t0.elapsed().as_secs_f64(), load_average());
+    let _ = total_s;
+}
+
+/// The step with every new effect on, per effect beside the paper's CML step
+/// of the same size (measured above, same run), and its memory.
+fn new_effects(sizes: &[usize], reps: usize, cml: &[Measured]) {
+    println!();
+    println!(
+        "new effects: the cloudscape's settings ({}; advection {}, vorticity {}, sides {}, projection tolerance {} x, <= {} iterations)",
+        Scene::default_scene().simulation.effects.iter().map(|e| e.name()).collect::<Vec<_>>().join(", "),
+        Scene::default_scene().simulation.advection_scheme.name(),
+        Scene::default_scene().simulation.vorticity,
+        Scene::default_scene().simulation.boundaries.name(),
+        Scene::default_scene().simulation.projection_tolerance,
+        Scene::default_scene().simulation.projection_iterations,
+    );
+    println!("| lattice | effect | ms/step | ÷ CML step |");
+    println!("|---|---|---:|---:|");
+    for &n in sizes.iter().filter(|&&n| n <= 128) {
+        let base = cml.iter().find(|m| m.n == n).expect("measured above");
+        let scene = new_effects_scene(n);
+        let m = measure_scene(n, reps, &scene);
+        for (name, ms) in &m.effects {
+            let new = !Scene::parse(PAPER_SCENE, ".".into()).unwrap().simulation.effects.iter().any(|e| e.name() == *name)
+                || *name == "advection";
+            if *ms > 0.0 && new {
+                println!("| {n}³ | {name} | {ms:.2} | {:.2}× |", ms / base.step_ms);
+            }
+        }
+        println!("| {n}³ | CML step (paper's six) | {:.2} | 1× |", base.step_ms);
+        println!(
+            "| {n}³ | whole step, every effect | {:.2} | {:.2}× (floor {:.2} ms: {:.1}×) |",
+            m.step_ms,
+            m.step_ms / base.step_ms,
+            m.floor_ms,
+            m.step_ms / m.floor_ms
+        );
+        let cells = (n * n * n) as f64;
+        let bytes = simulate::bytes_per_cell(&scene.simulation, &scene.simulation.effects);
+        println!(
+            "  {n}³ memory: {bytes} B/cell allocated ({:.1} MiB; the paper's CML {} B/cell, {:.1} MiB; the state alone 24 B/cell); peak RSS {}",
+            mib(bytes as f64 * cells),
+            simulate::BYTES_PER_CELL,
+            mib(simulate::BYTES_PER_CELL as f64 * cells),
+            m.peak_rss.map(|b| format!("{:.1} MiB", mib(b as f64))).unwrap_or_else(|| "?".into())
+        );
+    }
+}
+
+/// Blender's Mantaflow gas solver: seconds per frame at `resolution`, from
+/// two bakes of different lengths, beside cumulus's incompressible step.
+fn mantaflow(reps: usize, cml: &[Measured]) {
+    let res = env_usize("CUMULUS_BENCH_MANTAFLOW").unwrap_or(128);
+    let frames: Vec<usize> = std::env::var("CUMULUS_BENCH_MANTAFLOW_FRAMES")
+        .unwrap_or_else(|_| "2,6".into())
+        .split(',')
+        .map(|s| s.trim().parse().expect("CUMULUS_BENCH_MANTAFLOW_FRAMES: two frame counts"))
+        .collect();
+    assert!(frames.len() == 2 && frames[1] > frames[0], "CUMULUS_BENCH_MANTAFLOW_FRAMES: two increasing counts");
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/scripts/bake_mantaflow.py");
+    let bake = |count: usize| -> Option<f64> {
+        let dir = tempfile::tempdir().ok()?;
+        let t = Instant::now();
+        let o = std::process::Command::new("blender")
+            .args(["-b", "--factory-startup", "--python-exit-code", "1", "--python", script, "--"])
+            .arg(dir.path())
+            .args([res.to_string(), count.to_string()])
+            .output()
+            .ok()?;
+        let s = t.elapsed().as_secs_f64();
+        if !o.status.success() {
+            eprintln!("mantaflow bake failed: {}", String::from_utf8_lossy(&o.stderr));
+            return None;
+        }
+        Some(s)
+    };
+    println!();
+    let (Some(a), Some(b)) = (bake(frames[0]), bake(frames[1])) else {
+        println!("Mantaflow: blender could not bake (is it installed?)");
+        return;
+    };
+    let per_frame = (b - a) / (frames[1] - frames[0]) as f64;
+    let ours = if cml.iter().any(|m| m.n == res) {
+        Some(measure_scene(res, reps, &new_effects_scene(res)).step_ms)
+    } else {
+        None
+    };
+    println!(
+        "Mantaflow gas domain, resolution {res}: bakes of {} and {} frames took {a:.1} and {b:.1} s: {:.2} s per frame",
+        frames[0], frames[1], per_frame
+    );
+    match ours {
+        Some(ms) => println!(
+            "cumulus incompressible step at {res}³ (every new effect): {:.3} s; Mantaflow frame ÷ cumulus step = {:.1}×",
+            ms / 1e3,
+            per_frame / (ms / 1e3)
+        ),
+        None => println!("({res} is not among CUMULUS_BENCH_SIZES: no cumulus step to set beside it)"),
+    }
+}
+
+/// The projection's Poisson solve: the relative residual (max |∇·v| after ÷
+/// before) against conjugate-gradient iterations, from a cold start on a
+/// random velocity (64³, walls and periodic sides).
+fn poisson() {
+    use cumulus::scene::Boundaries;
+    use cumulus::simulate::projection::Projection;
+    use cumulus::simulate::state::Edge;
+    let n = 64;
+    let cells = n * n * n;
+    let mut rng = cumulus::rng::SplitMix64::new(11);
+    let v0: Vec<[f32; 3]> =
+        (0..cells).map(|_| [0; 3].map(|_| (rng.next_f64() * 2.0 - 1.0) as f32)).collect();
+    println!();
+    println!("Poisson solve (projection of a random velocity, {n}³, cold start): relative residual by iterations");
+    println!("| iterations | walls | periodic | ms (walls) |");
+    println!("|---:|---:|---:|---:|");
+    for k in [1, 2, 3, 4, 6, 8, 12, 16] {
+        let mut row = Vec::new();
+        let mut ms = 0.0;
+        for sides in [Boundaries::Walls, Boundaries::Periodic] {
+            let edges = Edge::of([n; 3], sides);
+            let mut v = v0.clone();
+            simulate::state::zero_normal_velocity(&mut v, edges);
+            let mut p = Projection::new(edges);
+            let mut scratch = vec![0.0; cells];
+            let t = Instant::now();
+            let s = p.project(&mut v, &mut scratch, 1e-9, k);
+            if sides == Boundaries::Walls {
+                ms = t.elapsed().as_secs_f64() * 1e3;
+            }
+            row.push(s.residual);
+        }
+        println!("| {k} | {:.2e} | {:.2e} | {ms:.1} |", row[0], row[1]);
+    }
 }

@@ -109,7 +109,7 @@ mod tests {
                 (
                     "output.vdb.0.path".into(),
                     "cumulus_default.vdb".into(),
-                    vec![OutputGrid::Density, OutputGrid::Sh]
+                    vec![OutputGrid::Density, OutputGrid::Sh, OutputGrid::Velocity]
                 ),
                 ("output.gltf.path".into(), "cumulus_default.glb".into(), vec![OutputGrid::Density]),
             ]

@@ -178,7 +178,7 @@ impl Edge {
 /// No flow through a wall: the normal velocity is zero on each face whose
 /// axis has walls (the ground and the top always; the sides unless they
 /// are periodic or open).
-pub(super) fn zero_normal_velocity(v: &mut [[f32; 3]], edges: [Edge; 3]) {
+pub fn zero_normal_velocity(v: &mut [[f32; 3]], edges: [Edge; 3]) {
     let [nx, ny, nz] = edges.map(|e| e.n);
     let walls = edges.map(|e| e.kind == Boundaries::Walls);
     let slab = nx * ny;

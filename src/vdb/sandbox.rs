@@ -556,7 +556,8 @@ fn wait_for(pid: libc::pid_t, deadline: Instant) -> (i32, bool) {
                 let mut status = 0;
                 // SAFETY: as above.
                 unsafe { libc::waitpid(pid, &mut status, 0) };
-                return (status, false);
+                // A stop that comes after the deadline does not hide it.
+                return (status, Instant::now() >= deadline);
             }
         }
         std::thread::sleep(Duration::from_micros(500));

@@ -60,7 +60,7 @@ pub fn files_in(dir: &Path) -> Vec<String> {
     v
 }
 
-/// The default scene on a small lattice with fewer steps, SH bands and
+/// The paper's one-cloud scene on a small lattice with fewer steps, SH bands and
 /// pixels: the whole pipeline in about a second.
 #[allow(dead_code)]
 pub fn small_default_scene(
@@ -70,7 +70,7 @@ pub fn small_default_scene(
     bands: usize,
     image: [usize; 2],
 ) -> String {
-    cumulus::scene::DEFAULT_SCENE
+    PAPER_SCENE
         .replace("size = [128, 128, 64]", &format!("size = [{}, {}, {}]", size[0], size[1], size[2]))
         .replace("voxel_size = 50.0 ", &format!("voxel_size = {voxel_size:?}"))
         .replace("steps = 300", &format!("steps = {steps}"))
