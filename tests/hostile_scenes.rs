@@ -86,10 +86,19 @@ fn plan_and_run(text: &str, dir: &Path) -> Result<(), String> {
 /// defaults spelled out, so that they are tried too.
 fn tiny_scene_with_every_key() -> String {
     let mut text = tiny_scene();
-    // The turbulent ground and the wind (off in the default scene).
-    text = text.replacen("\"buoyancy\", ", "\"buoyancy\", \"wind\", ", 1);
+    // Every effect and option beyond the paper's CML (the scene this is cut
+    // down from lists only the paper's).
+    text = text.replacen("\"buoyancy\", ", "\"buoyancy\", \"wind\", ", 1).replacen(
+        "\"phase_transition\"]",
+        "\"phase_transition\", \"vorticity_confinement\", \"pressure_projection\"]",
+        1,
+    );
     for (table, keys) in [
-        ("[simulation]", "write_every = 1\nwind_relaxation = 0.02"),
+        (
+            "[simulation]",
+            "write_every = 1\nwind_relaxation = 0.02\nvorticity = 0.3\nprojection_tolerance = 1e-4\n\
+             projection_iterations = 50\nboundaries = \"periodic\"\nadvection_scheme = \"maccormack\"",
+        ),
         (
             "[atmosphere]",
             "units_per_km = 1000.0\ndry_lapse_rate = 9.8\nwind = [[0.0, 5.0, 270.0], [1000.0, 10.0, 250.0]]",
@@ -106,12 +115,16 @@ fn tiny_scene_with_every_key() -> String {
         assert!(text.contains(table), "{table}");
         text = text.replacen(table, &format!("{table}\n{keys}"), 1);
     }
-    text
+    text.replacen("[lighting]", "[detail]\nrefine = 2\nbillow = 0.6\nwisp = 0.4\nscale = 1.5\n\n[lighting]", 1)
 }
 
 #[test]
 fn every_number_of_the_default_scene_is_refused_cleanly_or_runs() {
     let base = tiny_scene_with_every_key();
+    let d0 = tempfile::tempdir().unwrap();
+    if let Err(e) = Scene::parse(&base, d0.path().to_path_buf()).and_then(|s| make_plan(&s)) {
+        panic!("the base scene is refused: {e:#}");
+    }
     let cases = variants(&base);
     // The default scene's numbers: lattice, simulation, atmosphere, sources,
     // lighting, sun, sky, ground, camera, render (about 60 of them).

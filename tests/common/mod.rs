@@ -81,6 +81,13 @@ pub fn small_default_scene(
 /// The one-cloud scene of the paper's CML effects (examples/single_cloud.toml,
 /// the built-in scene before the cloudscape) with the built-in scene's
 /// output names: the tests' small scenes are this one cut down.
+/// Its two comment lines and name stand where the built-in scene has its
+/// own, so the line numbers tests expect in errors are the built-in scene's.
 pub static PAPER_SCENE: std::sync::LazyLock<String> = std::sync::LazyLock::new(|| {
-    include_str!("../../examples/single_cloud.toml").replace("\"single_cloud.", "\"cumulus_default.")
+    let file = include_str!("../../examples/single_cloud.toml");
+    let body = &file[file.find("name = \"single_cloud\"").expect("the example's name")..];
+    format!(
+        "# The paper's one-cloud scene, examples/single_cloud.toml, with the\n# built-in scene's name and output names.\n{}",
+        body.replacen("name = \"single_cloud\"", "name = \"default\"", 1).replace("\"single_cloud.", "\"cumulus_default.")
+    )
 });
