@@ -471,7 +471,12 @@ fn new_effects(sizes: &[usize], reps: usize, cml: &[Measured]) {
             let new = !Scene::parse(PAPER_SCENE, ".".into()).unwrap().simulation.effects.iter().any(|e| e.name() == *name)
                 || *name == "advection";
             if *ms > 0.0 && new {
-                println!("| {n}³ | {name} | {ms:.2} | {:.2}× |", ms / base.step_ms);
+                let label = if *name == "advection" {
+                    format!("advection ({})", scene.simulation.advection_scheme.name())
+                } else {
+                    name.to_string()
+                };
+                println!("| {n}³ | {label} | {ms:.2} | {:.2}× |", ms / base.step_ms);
             }
         }
         println!("| {n}³ | CML step (paper's six) | {:.2} | 1× |", base.step_ms);
