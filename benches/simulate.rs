@@ -30,7 +30,8 @@
 //! - `CUMULUS_BENCH_REPS` floor copies per size at least (default 11), spread
 //!   over the timed steps (the same number before each step), so the step and
 //!   its floor are measured under the same machine load;
-//! - `CUMULUS_BENCH_PARTS` which parts run (default `cml,new,mantaflow,poisson`);
+//! - `CUMULUS_BENCH_PARTS` which parts run beside the CML step, which always
+//!   runs as their baseline (default `new,mantaflow,poisson`);
 //! - `CUMULUS_BENCH_MANTAFLOW` Mantaflow's resolution (default 128) and
 //!   `CUMULUS_BENCH_MANTAFLOW_FRAMES` its two bakes' frame counts (default `2,6`).
 //!
@@ -49,7 +50,7 @@ use std::time::Instant;
 mod common;
 
 use common::{load_average, machine, median, mib, reset_peak_rss, vm_bytes};
-use cumulus::scene::{Scene, SimEffect};
+use cumulus::scene::Scene;
 use cumulus::simulate::{self, SimReport, Simulation};
 use rayon::prelude::*;
 
@@ -147,7 +148,7 @@ const PAPER_SCENE: &str = include_str!("../examples/single_cloud.toml");
 
 fn parts() -> Vec<String> {
     std::env::var("CUMULUS_BENCH_PARTS")
-        .unwrap_or_else(|_| "cml,new,mantaflow,poisson".into())
+        .unwrap_or_else(|_| "new,mantaflow,poisson".into())
         .split(',')
         .map(|s| s.trim().to_string())
         .collect()
@@ -308,7 +309,6 @@ fn main() {
 
     let t0 = Instant::now();
     let results: Vec<Measured> = sizes.iter().map(|&n| measure(n, reps)).collect();
-    let total_s = t0.elapsed().as_secs_f64();
 
     // ---- step vs floor ----------------------------------------------------
     println!();
@@ -445,7 +445,6 @@ fn main() {
         poisson();
     }
     println!("total {:.1} s; load average now {}", t0.elapsed().as_secs_f64(), load_average());
-    let _ = total_s;
 }
 
 /// The step with every new effect on, per effect beside the paper's CML step
