@@ -120,6 +120,8 @@ pub enum SimEffect {
     Advection,
     VaporDiffusion,
     ThermalDiffusion,
+    /// Extra mixing of vapour and heat inside the boundary layer.
+    BoundaryLayerMixing,
     Buoyancy,
     /// Nudges each layer's mean horizontal velocity towards `[atmosphere] wind`.
     Wind,
@@ -232,6 +234,10 @@ pub struct SimulationSettings {
     pub advection_trace: AdvectionTrace,
     /// ε of vorticity confinement (`vorticity_confinement`; 0..=MAX_VORTICITY).
     pub vorticity: f64,
+    /// `boundary_layer_mixing`: the diffusion coefficient (0..=1, per step) of
+    /// vapour and heat between the cells below `sources.boundary_layer`, the
+    /// eddies of a convective boundary layer the lattice does not resolve.
+    pub boundary_layer_mixing: f64,
     /// Split a diffusion coefficient above 1 into stable sub-steps instead of refusing it.
     pub substeps: bool,
     /// The `wind` effect: fraction of the gap between each layer's mean
@@ -266,6 +272,7 @@ impl Default for SimulationSettings {
             advection_scheme: AdvectionScheme::SemiLagrangian,
             advection_trace: AdvectionTrace::Euler,
             vorticity: 0.0,
+            boundary_layer_mixing: 0.0,
             substeps: false,
             write_every: 0,
             wind_relaxation: 0.02,

@@ -174,6 +174,7 @@ impl Scene {
             );
         }
         unit("simulation.wind_relaxation", sim.wind_relaxation)?;
+        unit("simulation.boundary_layer_mixing", sim.boundary_layer_mixing)?;
         if atm.wind.len() > MAX_WIND_ROWS {
             return err("atmosphere.wind", format!("at most {MAX_WIND_ROWS} rows, got {}", atm.wind.len()));
         }

@@ -54,6 +54,9 @@ pub struct Profile {
     /// wind profile ([`Profile::with_wind`]).
     pub wind: Vec<[f32; 2]>,
     pub saturation: Saturation,
+    /// The layers whose centres lie below `sources.boundary_layer` (set by
+    /// the simulation; `boundary_layer_mixing` mixes within them).
+    pub boundary_layers: usize,
 }
 
 impl Profile {
@@ -63,7 +66,14 @@ impl Profile {
         let heights: Vec<f64> = heights.collect();
         let (z0, z1) = (heights[0], *heights.last().expect("at least one layer"));
         let mut p =
-            Profile { dry_offset: vec![], theta: vec![], vapor: vec![], wind: vec![], saturation: sat };
+            Profile {
+            dry_offset: vec![],
+            theta: vec![],
+            vapor: vec![],
+            wind: vec![],
+            saturation: sat,
+            boundary_layers: 0,
+        };
         for &z in &heights {
             let (t, dry) = atm.ambient(z);
             let f = if z1 > z0 { (z - z0) / (z1 - z0) } else { 0.0 };

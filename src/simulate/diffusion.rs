@@ -39,6 +39,34 @@ pub fn diffuse(src: &[f32], dst: &mut [f32], edges: [Edge; 3], k: f32) {
     });
 }
 
+/// One step of diffusion confined to the lowest `layers` layers: `u += k·Δu`
+/// where every neighbour past the top of those layers (or past an end) is
+/// the cell itself, so nothing crosses the boundary layer's top and the
+/// total is conserved; the layers above are copied.
+pub fn mix_below(src: &[f32], dst: &mut [f32], edges: [Edge; 3], k: f32, layers: usize) {
+    let [nx, ny, nz] = edges.map(|e| e.n);
+    let layers = layers.min(nz);
+    let slab = nx * ny;
+    if layers == 0 || k == 0.0 {
+        dst.copy_from_slice(src);
+        return;
+    }
+    let below = Edge { n: layers, kind: edges[2].kind };
+    diffuse(&src[..slab * layers], &mut dst[..slab * layers], [edges[0], edges[1], below], k);
+    dst[slab * layers..].copy_from_slice(&src[slab * layers..]);
+}
+
+/// The `boundary_layer_mixing` effect's step (registered in
+/// [`super::effects`]): vapour and potential temperature mixed within the
+/// layers below `sources.boundary_layer`.
+pub fn boundary_layer_step(f: &mut Fields) {
+    let (edges, k, layers) = (f.edges(), f.settings.boundary_layer_mixing as f32, f.profile.boundary_layers);
+    for field in [&mut f.state.vapor, &mut f.state.theta] {
+        mix_below(field, f.scratch_scalar, edges, k, layers);
+        std::mem::swap(field, f.scratch_scalar);
+    }
+}
+
 /// The `vapor_diffusion` effect's step (registered in [`super::effects`]).
 pub fn vapor_step(f: &mut Fields) {
     let edges = f.edges();
@@ -170,6 +198,35 @@ mod tests {
             }
             let total = |v: &[f32]| v.iter().map(|x| *x as f64).sum::<f64>();
             assert!((total(&dst) - total(&src)).abs() < 1e-3, "{dims:?}");
+        }
+    }
+
+    #[test]
+    fn mixing_below_a_height_stays_below_it_and_conserves_the_total() {
+        use crate::scene::Boundaries;
+        let dims = [5, 4, 6];
+        let n: usize = dims.iter().product();
+        let src: Vec<f32> = (0..n).map(|i| ((i * 37) % 13) as f32).collect();
+        for kind in [Boundaries::Walls, Boundaries::Periodic] {
+            let edges = Edge::of(dims, kind);
+            let mut dst = vec![0.0; n];
+            mix_below(&src, &mut dst, edges, 0.5, 3);
+            // The lowest 3 layers are exactly a 5×4×3 lattice diffused alone
+            // (walls at its top), the rest untouched.
+            let slab = 20;
+            let mut want = vec![0.0; slab * 3];
+            diffuse(&src[..slab * 3], &mut want, Edge::of([5, 4, 3], kind), 0.5);
+            assert_eq!(&dst[..slab * 3], &want[..], "{kind:?}");
+            assert_eq!(&dst[slab * 3..], &src[slab * 3..], "{kind:?}");
+            let sum = |v: &[f32]| v.iter().map(|&x| x as f64).sum::<f64>();
+            assert!((sum(&dst) - sum(&src)).abs() < 1e-3, "{kind:?}: the total changes");
+            // No layers, or layers past the top: a copy, or all of it.
+            mix_below(&src, &mut dst, edges, 0.5, 0);
+            assert_eq!(dst, src);
+            mix_below(&src, &mut dst, edges, 0.5, 99);
+            let mut all = vec![0.0; n];
+            diffuse(&src, &mut all, edges, 0.5);
+            assert_eq!(dst, all);
         }
     }
 }
