@@ -88,7 +88,7 @@ fn tiny_scene_with_every_key() -> String {
     let mut text = tiny_scene();
     // Every effect and option beyond the paper's CML (the scene this is cut
     // down from lists only the paper's).
-    text = text.replacen("\"buoyancy\", ", "\"buoyancy\", \"wind\", ", 1).replacen(
+    text = text.replacen("\"buoyancy\", ", "\"boundary_layer_mixing\", \"buoyancy\", \"wind\", ", 1).replacen(
         "\"phase_transition\"]",
         "\"phase_transition\", \"vorticity_confinement\", \"pressure_projection\"]",
         1,
@@ -97,7 +97,8 @@ fn tiny_scene_with_every_key() -> String {
         (
             "[simulation]",
             "write_every = 1\nwind_relaxation = 0.02\nvorticity = 0.3\nprojection_tolerance = 1e-4\n\
-             projection_iterations = 50\nboundaries = \"periodic\"\nadvection_scheme = \"maccormack\"",
+             projection_iterations = 50\nboundaries = \"periodic\"\nadvection_scheme = \"maccormack\"\n\
+             boundary_layer_mixing = 0.5",
         ),
         (
             "[atmosphere]",
