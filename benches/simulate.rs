@@ -467,7 +467,12 @@ fn new_effects(sizes: &[usize], reps: usize, cml: &[Measured]) {
         let scene = new_effects_scene(n);
         let m = measure_scene(n, reps, &scene);
         for (name, ms) in &m.effects {
-            let new = !Scene::parse(PAPER_SCENE, ".".into()).unwrap().simulation.effects.iter().any(|e| e.name() == *name)
+            let new = !Scene::parse(PAPER_SCENE, ".".into())
+                .unwrap()
+                .simulation
+                .effects
+                .iter()
+                .any(|e| e.name() == *name)
                 || *name == "advection";
             if *ms > 0.0 && new {
                 let label = if *name == "advection" {
@@ -507,7 +512,10 @@ fn mantaflow(reps: usize, cml: &[Measured]) {
         .split(',')
         .map(|s| s.trim().parse().expect("CUMULUS_BENCH_MANTAFLOW_FRAMES: two frame counts"))
         .collect();
-    assert!(frames.len() == 2 && frames[1] > frames[0], "CUMULUS_BENCH_MANTAFLOW_FRAMES: two increasing counts");
+    assert!(
+        frames.len() == 2 && frames[1] > frames[0],
+        "CUMULUS_BENCH_MANTAFLOW_FRAMES: two increasing counts"
+    );
     let script = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/scripts/bake_mantaflow.py");
     let bake = |count: usize| -> Option<f64> {
         let dir = tempfile::tempdir().ok()?;
@@ -560,10 +568,11 @@ fn poisson() {
     let n = 64;
     let cells = n * n * n;
     let mut rng = cumulus::rng::SplitMix64::new(11);
-    let v0: Vec<[f32; 3]> =
-        (0..cells).map(|_| [0; 3].map(|_| (rng.next_f64() * 2.0 - 1.0) as f32)).collect();
+    let v0: Vec<[f32; 3]> = (0..cells).map(|_| [0; 3].map(|_| (rng.next_f64() * 2.0 - 1.0) as f32)).collect();
     println!();
-    println!("Poisson solve (projection of a random velocity, {n}³, cold start): relative residual by iterations");
+    println!(
+        "Poisson solve (projection of a random velocity, {n}³, cold start): relative residual by iterations"
+    );
     println!("| iterations | walls | periodic | ms (walls) |");
     println!("|---:|---:|---:|---:|");
     for k in [1, 2, 3, 4, 6, 8, 12, 16] {

@@ -207,7 +207,9 @@ pub fn make_plan(scene: &Scene) -> Result<Plan> {
         stage: Stage::Detail,
         run: detail,
         reason: match &scene.detail {
-            Some(d) if detail => format!("density refined x{} (billow {}, wisp {})", d.refine, d.billow, d.wisp),
+            Some(d) if detail => {
+                format!("density refined x{} (billow {}, wisp {})", d.refine, d.billow, d.wisp)
+            }
             Some(_) => "no output needs the density".into(),
             None => "no [detail]".into(),
         },

@@ -137,8 +137,7 @@ fn scene_with_an_out_of_range_value_names_key_and_line() {
 fn lattice_larger_than_memory_is_refused_before_allocating() {
     let dir = tempfile::tempdir().unwrap();
     let f = dir.path().join("huge.toml");
-    let text =
-        common::PAPER_SCENE.replace("size = [128, 128, 64]", "size = [100000, 100000, 10000]");
+    let text = common::PAPER_SCENE.replace("size = [128, 128, 64]", "size = [100000, 100000, 10000]");
     std::fs::write(&f, text).unwrap();
     for cmd in ["plan", "run"] {
         let o = cumulus(&[cmd, f.to_str().unwrap()]);

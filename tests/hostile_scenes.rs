@@ -88,11 +88,12 @@ fn tiny_scene_with_every_key() -> String {
     let mut text = tiny_scene();
     // Every effect and option beyond the paper's CML (the scene this is cut
     // down from lists only the paper's).
-    text = text.replacen("\"buoyancy\", ", "\"boundary_layer_mixing\", \"buoyancy\", \"wind\", ", 1).replacen(
-        "\"phase_transition\"]",
-        "\"phase_transition\", \"vorticity_confinement\", \"pressure_projection\"]",
-        1,
-    );
+    text =
+        text.replacen("\"buoyancy\", ", "\"boundary_layer_mixing\", \"buoyancy\", \"wind\", ", 1).replacen(
+            "\"phase_transition\"]",
+            "\"phase_transition\", \"vorticity_confinement\", \"pressure_projection\"]",
+            1,
+        );
     for (table, keys) in [
         (
             "[simulation]",
@@ -116,7 +117,11 @@ fn tiny_scene_with_every_key() -> String {
         assert!(text.contains(table), "{table}");
         text = text.replacen(table, &format!("{table}\n{keys}"), 1);
     }
-    text.replacen("[lighting]", "[detail]\nrefine = 2\nbillow = 0.6\nwisp = 0.4\nscale = 1.5\n\n[lighting]", 1)
+    text.replacen(
+        "[lighting]",
+        "[detail]\nrefine = 2\nbillow = 0.6\nwisp = 0.4\nscale = 1.5\n\n[lighting]",
+        1,
+    )
 }
 
 #[test]

@@ -95,7 +95,8 @@ fn modules_form_no_import_circle() {
 fn the_scene_is_data_and_imports_no_stage() {
     let graph = import_graph();
     let scene = graph.get("scene").expect("a scene module");
-    let stages = ["simulate", "detail", "light", "render", "export", "gltf", "glb", "pipeline", "plan", "cli", "vdb"];
+    let stages =
+        ["simulate", "detail", "light", "render", "export", "gltf", "glb", "pipeline", "plan", "cli", "vdb"];
     let found: Vec<&String> = scene.iter().filter(|m| stages.contains(&m.as_str())).collect();
     assert!(found.is_empty(), "scene imports {found:?}");
 }

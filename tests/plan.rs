@@ -30,7 +30,10 @@ fn listed() -> Vec<SimEffect> {
 
 /// The default scene asking also for SH grids and a preview.
 fn everything() -> String {
-    format!("{}\n[[output.vdb]]\npath = \"sh.vdb\"\ngrids = [\"sh\"]\n[[output.preview]]\npath = \"p.png\"\n", *PAPER_SCENE)
+    format!(
+        "{}\n[[output.vdb]]\npath = \"sh.vdb\"\ngrids = [\"sh\"]\n[[output.preview]]\npath = \"p.png\"\n",
+        *PAPER_SCENE
+    )
 }
 
 #[test]
@@ -195,11 +198,20 @@ fn a_scene_of_the_paper_effects_runs_none_of_the_new_ones() {
     let o = cumulus(&["plan", "--json", path]);
     assert!(o.status.success(), "{}", stderr(&o));
     let j: serde_json::Value = serde_json::from_str(&stdout(&o)).unwrap();
-    let stage = |name: &str| j["stages"].as_array().unwrap().iter().find(|s| s["stage"] == name).unwrap().clone();
+    let stage =
+        |name: &str| j["stages"].as_array().unwrap().iter().find(|s| s["stage"] == name).unwrap().clone();
     let sim = stage("simulate");
     assert_eq!(sim["run"], true, "{sim}");
-    let runs = |e: &str| sim["effects"].as_array().unwrap().iter().find(|d| d["name"] == e).unwrap()["run"].clone();
-    for paper in ["viscosity_pressure", "advection", "vapor_diffusion", "thermal_diffusion", "buoyancy", "phase_transition"] {
+    let runs =
+        |e: &str| sim["effects"].as_array().unwrap().iter().find(|d| d["name"] == e).unwrap()["run"].clone();
+    for paper in [
+        "viscosity_pressure",
+        "advection",
+        "vapor_diffusion",
+        "thermal_diffusion",
+        "buoyancy",
+        "phase_transition",
+    ] {
         assert_eq!(runs(paper), true, "{paper}");
     }
     for new in ["wind", "vorticity_confinement", "pressure_projection"] {

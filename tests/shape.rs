@@ -10,8 +10,8 @@ use std::path::Path;
 
 use common::{assert_clean_failure, cumulus, stderr, stdout};
 use cumulus::grid::{Grid, Meta, Metadata, NamedGrid, ScalarGrid, VectorGrid};
-use cumulus::shape::image::Mask;
 use cumulus::shape::divergence::Sides::{self, Faces, Open, Periodic};
+use cumulus::shape::image::Mask;
 use cumulus::shape::{self, divergence, downdrafts, outline, Inputs, Measure, Options};
 use cumulus::vdb::{self, WriteOptions};
 
@@ -165,7 +165,9 @@ fn periodic_sides_wrap_the_stencil_and_open_sides_leave_out_their_cells() {
     assert_eq!(divergence::divergence_at(&up, 2, 2, 0, Periodic), 1.0);
     let open = divergence::measure(&saw, [0; 3], 1.0, divergence::Units::PerStep, Open);
     assert_eq!((open.cells, open.max), (4 * 2 * 3, 1.0));
-    for (value, sides) in [(Some("periodic"), Periodic), (Some("open"), Open), (Some("walls"), Faces), (None, Faces)] {
+    for (value, sides) in
+        [(Some("periodic"), Periodic), (Some("open"), Open), (Some("walls"), Faces), (None, Faces)]
+    {
         assert_eq!(Sides::from_metadata(value), sides);
     }
 }

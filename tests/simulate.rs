@@ -592,7 +592,8 @@ fn confinement_and_maccormack_keep_the_hard_cases_finite_and_water_conserved() {
         ("saturated air everywhere", "[16, 16, 16]"),
         ("zero viscosity", "[16, 16, 16]"),
     ] {
-        let mut text = everything_new(cumulus::scene::MAX_VORTICITY).replace("size = [32, 32, 16]", &format!("size = {size}"));
+        let mut text = everything_new(cumulus::scene::MAX_VORTICITY)
+            .replace("size = [32, 32, 16]", &format!("size = {size}"));
         match case {
             "strong buoyancy" => text = text.replace("buoyancy = 0.02 ", "buoyancy = 0.5 "),
             "saturated air everywhere" => {
@@ -601,7 +602,9 @@ fn confinement_and_maccormack_keep_the_hard_cases_finite_and_water_conserved() {
                     .replace("top_humidity = 0.3", "top_humidity = 1.0")
             }
             "zero viscosity" => {
-                text = text.replace("viscosity = 0.2", "viscosity = 0.0").replace("pressure = 0.1 ", "pressure = 0.0 ")
+                text = text
+                    .replace("viscosity = 0.2", "viscosity = 0.0")
+                    .replace("pressure = 0.1 ", "pressure = 0.0 ")
             }
             _ => {}
         }
@@ -617,12 +620,22 @@ fn confinement_and_maccormack_keep_the_hard_cases_finite_and_water_conserved() {
         };
         let (r, one) = run(1);
         assert!(
-            one.velocity.iter().flatten().chain(&one.theta).chain(&one.vapor).chain(&one.water).all(|v| v.is_finite()),
+            one.velocity
+                .iter()
+                .flatten()
+                .chain(&one.theta)
+                .chain(&one.vapor)
+                .chain(&one.water)
+                .all(|v| v.is_finite()),
             "{case}: a cell is not finite"
         );
         assert!(one.water.iter().chain(&one.vapor).all(|w| *w >= 0.0), "{case}: negative water");
         let budget = r.water_initial + r.water_injected;
-        assert!((r.water_final - budget).abs() <= 1e-3 * budget.max(1.0), "{case}: water {} of {budget}", r.water_final);
+        assert!(
+            (r.water_final - budget).abs() <= 1e-3 * budget.max(1.0),
+            "{case}: water {} of {budget}",
+            r.water_final
+        );
         assert!(r.projection.expect("the projection ran").worst.divergence <= 1e-3, "{case}");
         assert!(one == run(2).1, "{case}: 1 and 2 threads differ");
     }

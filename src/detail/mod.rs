@@ -161,7 +161,9 @@ impl Field<'_> {
             1.0 - noise::fractal(3, q, |o, x| noise::cellular(self.seed.wrapping_add(o as u64), x)).min(1.0);
         let push = self.d.billow * BILLOW_REACH * top * billow;
         let warp = [0u64, 1, 2].map(|a| {
-            noise::fractal(3, q.map(|x| 2.0 * x), |o, x| noise::gradient(self.seed ^ (a * 16 + o as u64 + 101), x))
+            noise::fractal(3, q.map(|x| 2.0 * x), |o, x| {
+                noise::gradient(self.seed ^ (a * 16 + o as u64 + 101), x)
+            })
         });
         let pull = self.d.wisp * WISP_REACH * side;
         let at = [0, 1, 2].map(|a| p[a] - n[a] * push + warp[a] * pull);

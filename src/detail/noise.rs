@@ -62,8 +62,7 @@ pub fn cellular(seed: u64, p: [f64; 3]) -> f64 {
             for dx in -1..=1 {
                 let c = [b[0] + dx, b[1] + dy, b[2] + dz];
                 let mut r = SplitMix64::new(hash(seed ^ 0x5EED_CE11, c));
-                let d2: f64 =
-                    (0..3).map(|a| (c[a] as f64 + r.next_f64() - p[a]).powi(2)).sum();
+                let d2: f64 = (0..3).map(|a| (c[a] as f64 + r.next_f64() - p[a]).powi(2)).sum();
                 nearest = nearest.min(d2);
             }
         }

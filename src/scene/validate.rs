@@ -365,7 +365,10 @@ impl Scene {
                 return err("detail.wisp", format!("must be within 0..=1, got {}", d.wisp));
             }
             if !(0.5..=16.0).contains(&d.scale) {
-                return err("detail.scale", format!("must be within 0.5..=16 lattice cells, got {}", d.scale));
+                return err(
+                    "detail.scale",
+                    format!("must be within 0.5..=16 lattice cells, got {}", d.scale),
+                );
             }
         }
         let r = &self.render;

@@ -65,8 +65,7 @@ impl Profile {
         let sat = Saturation::default();
         let heights: Vec<f64> = heights.collect();
         let (z0, z1) = (heights[0], *heights.last().expect("at least one layer"));
-        let mut p =
-            Profile {
+        let mut p = Profile {
             dry_offset: vec![],
             theta: vec![],
             vapor: vec![],

@@ -151,8 +151,9 @@ impl Simulation {
             scene.simulation.step_seconds,
         );
         let mut profile = profile;
-        profile.boundary_layers =
-            (0..l.size[2]).take_while(|&k| l.origin[2] + l.voxel_size * (k as f64) < scene.sources.boundary_layer).count();
+        profile.boundary_layers = (0..l.size[2])
+            .take_while(|&k| l.origin[2] + l.voxel_size * (k as f64) < scene.sources.boundary_layer)
+            .count();
         let mut state = State::ambient(l.size, &profile);
         // The turbulent ground's start: a perturbed boundary layer and the
         // wind already blowing (each nothing unless the scene asks for it).

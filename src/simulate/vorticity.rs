@@ -227,7 +227,9 @@ mod tests {
             assert_eq!(out[i], std::array::from_fn(|a| v[i][a] + f[i][a]));
             assert!(
                 norm(f[i])
-                    <= 0.25 * norm(Neighbours::of([i % 13, (i / 13) % 11, i / 143], Edge::walls(dims)).curl(&v)) * 1.0001
+                    <= 0.25
+                        * norm(Neighbours::of([i % 13, (i / 13) % 11, i / 143], Edge::walls(dims)).curl(&v))
+                        * 1.0001
             );
         }
         let mut out2 = vec![[0.0; 3]; n];
@@ -246,7 +248,11 @@ mod tests {
         let r = |i: usize, s: usize| ((i * 2654435761 + s * 40503) % 1000) as f32 / 500.0 - 1.0;
         let v: Vec<[f32; 3]> = (0..210).map(|i| [r(i, 1), r(i, 2), r(i, 3)]).collect();
         let shift = |f: &[[f32; 3]], dx: usize, dy: usize| -> Vec<[f32; 3]> {
-            cells(dims).map(|p| f[index([(p[0] + dims[0] - dx) % dims[0], (p[1] + dims[1] - dy) % dims[1], p[2]], dims)]).collect()
+            cells(dims)
+                .map(|p| {
+                    f[index([(p[0] + dims[0] - dx) % dims[0], (p[1] + dims[1] - dy) % dims[1], p[2]], dims)]
+                })
+                .collect()
         };
         let run = |v: &[[f32; 3]]| {
             let (mut m, mut f) = (vec![0.0; 210], vec![[0.0; 3]; 210]);
