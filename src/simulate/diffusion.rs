@@ -98,13 +98,18 @@ fn diffuse_substeps(field: &mut Vec<f32>, scratch: &mut Vec<f32>, edges: [Edge; 
 mod tests {
     use super::*;
 
-    /// Naive reference: the same stencil with explicit index arithmetic.
+    /// Naive reference: the same stencil with explicit index arithmetic;
+    /// past an end the cell itself, or round a periodic side (x and y) the
+    /// opposite one.
     fn naive(src: &[f32], dims: [usize; 3], k: f32) -> Vec<f32> {
+        naive_with(src, dims, k, false)
+    }
+
+    fn naive_with(src: &[f32], dims: [usize; 3], k: f32, periodic: bool) -> Vec<f32> {
         let [nx, ny, nz] = dims;
-        let at = |x: isize, y: isize, z: isize| {
-            let c = |v: isize, n: usize| v.clamp(0, n as isize - 1) as usize;
-            src[c(x, nx) + nx * (c(y, ny) + ny * c(z, nz))]
-        };
+        let c = |v: isize, n: usize| v.clamp(0, n as isize - 1) as usize;
+        let side = |v: isize, n: usize| if periodic { v.rem_euclid(n as isize) as usize } else { c(v, n) };
+        let at = |x: isize, y: isize, z: isize| src[side(x, nx) + nx * (side(y, ny) + ny * c(z, nz))];
         let mut out = vec![0.0; src.len()];
         for z in 0..nz as isize {
             for y in 0..ny as isize {
@@ -176,25 +181,9 @@ mod tests {
             let src: Vec<f32> = (0..n).map(|i| ((i * 37) % 11) as f32).collect();
             let mut dst = vec![0.0; n];
             diffuse(&src, &mut dst, Edge::of(dims, Boundaries::Periodic), 0.7);
-            let at = |x: isize, y: isize, z: isize| {
-                let w = |v: isize, n: usize| v.rem_euclid(n as isize) as usize;
-                src[w(x, nx) + nx * (w(y, ny) + ny * (z.clamp(0, nz as isize - 1) as usize))]
-            };
-            for z in 0..nz as isize {
-                for y in 0..ny as isize {
-                    for x in 0..nx as isize {
-                        let c = at(x, y, z);
-                        let s = at(x - 1, y, z)
-                            + at(x + 1, y, z)
-                            + at(x, y - 1, z)
-                            + at(x, y + 1, z)
-                            + at(x, y, z - 1)
-                            + at(x, y, z + 1);
-                        let want = c + 0.7 * (s / 6.0 - c);
-                        let got = dst[x as usize + nx * (y as usize + ny * z as usize)];
-                        assert!((got - want).abs() <= 1e-5 * want.abs().max(1.0), "{dims:?} ({x}, {y}, {z})");
-                    }
-                }
+            let want = naive_with(&src, dims, 0.7, true);
+            for (i, (got, want)) in dst.iter().zip(&want).enumerate() {
+                assert!((got - want).abs() <= 1e-5 * want.abs().max(1.0), "{dims:?} cell {i}");
             }
             let total = |v: &[f32]| v.iter().map(|x| *x as f64).sum::<f64>();
             assert!((total(&dst) - total(&src)).abs() < 1e-3, "{dims:?}");

@@ -144,13 +144,12 @@ impl Simulation {
             &format!("the simulation state of {:?}", l.size),
         )?;
         let heights = (0..l.size[2]).map(|k| l.origin[2] + l.voxel_size * k as f64);
-        let profile = Profile::new(&scene.atmosphere, heights).with_wind(
+        let mut profile = Profile::new(&scene.atmosphere, heights).with_wind(
             &scene.atmosphere.wind,
             l.origin[2],
             l.voxel_size,
             scene.simulation.step_seconds,
         );
-        let mut profile = profile;
         profile.boundary_layers = (0..l.size[2])
             .take_while(|&k| l.origin[2] + l.voxel_size * (k as f64) < scene.sources.boundary_layer)
             .count();

@@ -124,25 +124,41 @@ mod tests {
         assert!(dst[c][2].abs() < 1e-6);
     }
 
-    #[test]
-    fn interior_and_boundary_paths_agree_with_a_fully_clamped_reference() {
+    /// The 6×5×7 test field through the operator, checked cell by cell
+    /// against `cell` with neighbours past the sides clamped, or wrapped
+    /// round them when `periodic` (z is always clamped).
+    fn check_against_reference(periodic: bool) {
+        use crate::scene::Boundaries;
         let dims = [6, 5, 7];
         let n = 210;
         let src: Vec<[f32; 3]> =
             (0..n).map(|i| [(i % 7) as f32 * 0.3, ((i * 5) % 11) as f32 - 4.0, (i as f32).sin()]).collect();
         let mut dst = vec![[0.0; 3]; n];
-        viscosity_pressure(&src, &mut dst, Edge::walls(dims), 0.3, 0.2);
+        let sides = if periodic { Boundaries::Periodic } else { Boundaries::Walls };
+        viscosity_pressure(&src, &mut dst, Edge::of(dims, sides), 0.3, 0.2);
         let clamp = |v: usize, d: isize, n: usize| (v as isize + d).clamp(0, n as isize - 1) as usize;
+        let side = |v: usize, d: isize, n: usize| {
+            if periodic {
+                (v as isize + d).rem_euclid(n as isize) as usize
+            } else {
+                clamp(v, d, n)
+            }
+        };
         for (i, got) in dst.iter().enumerate() {
             let (x, y, z) = (i % 6, (i / 6) % 5, i / 30);
             let want = cell(
                 &src,
-                |dx, dy, dz| clamp(x, dx, 6) + 6 * (clamp(y, dy, 5) + 5 * clamp(z, dz, 7)),
+                |dx, dy, dz| side(x, dx, 6) + 6 * (side(y, dy, 5) + 5 * clamp(z, dz, 7)),
                 0.3,
                 0.2,
             );
-            assert_eq!(*got, want, "cell ({x}, {y}, {z})");
+            assert_eq!(*got, want, "periodic {periodic}: cell ({x}, {y}, {z})");
         }
+    }
+
+    #[test]
+    fn interior_and_boundary_paths_agree_with_a_fully_clamped_reference() {
+        check_against_reference(false);
     }
 
     #[test]
@@ -180,24 +196,6 @@ mod tests {
 
     #[test]
     fn periodic_sides_take_their_neighbours_from_the_opposite_side() {
-        use crate::scene::Boundaries;
-        let dims = [6, 5, 7];
-        let n = 210;
-        let src: Vec<[f32; 3]> =
-            (0..n).map(|i| [(i % 7) as f32 * 0.3, ((i * 5) % 11) as f32 - 4.0, (i as f32).sin()]).collect();
-        let mut dst = vec![[0.0; 3]; n];
-        viscosity_pressure(&src, &mut dst, Edge::of(dims, Boundaries::Periodic), 0.3, 0.2);
-        let wrap = |v: usize, d: isize, n: usize| (v as isize + d).rem_euclid(n as isize) as usize;
-        let clamp = |v: usize, d: isize, n: usize| (v as isize + d).clamp(0, n as isize - 1) as usize;
-        for (i, got) in dst.iter().enumerate() {
-            let (x, y, z) = (i % 6, (i / 6) % 5, i / 30);
-            let want = cell(
-                &src,
-                |dx, dy, dz| wrap(x, dx, 6) + 6 * (wrap(y, dy, 5) + 5 * clamp(z, dz, 7)),
-                0.3,
-                0.2,
-            );
-            assert_eq!(*got, want, "cell ({x}, {y}, {z})");
-        }
+        check_against_reference(true);
     }
 }
