@@ -50,6 +50,7 @@ LIT_GRID = {
     "beam_component": "sun",
     "albedo": "albedo",
     "phase_g": "phase_g",
+    "delta_m_fraction": "delta_m_fraction",
     "sun_direction": "sun_direction",
     "sun_color": "sun_color",
     # per light component: (its grids' name prefix, its colour's metadata key)
@@ -229,17 +230,29 @@ def baked_material(meta, grids, view, name="cumulus baked light"):
     scatters towards the eye, J(view) as cumulus's src/light/lit_grid.rs
     defines it and its renderers compute it — with the sun's unscattered
     share scattered by the exact Henyey–Greenstein lobe when the file has
-    `sun_transmittance`."""
+    `sun_transmittance`. When the light was solved with δ-M truncation
+    (`delta_m_fraction` f > 0) the medium is the scaled one the light stage
+    lit, as cumulus's renderers draw it (src/light/delta_m.rs): absorption
+    by σt' = (1 − albedo·f)·σt, emission by σs' = albedo·(1 − f)·σt, the
+    lobe of g' = (g − f)/(1 − f) for the coefficients and the beam's exact
+    lobe of g divided by (1 − f)."""
     for key in (LIT_GRID["bands"], LIT_GRID["albedo"], LIT_GRID["phase_g"]):
         if key not in meta:
             raise CumulusError("the file has no '%s' metadata: light it with `cumulus light` first" % key)
     bands = int(meta[LIT_GRID["bands"]])
     g, albedo = float(meta[LIT_GRID["phase_g"]]), float(meta[LIT_GRID["albedo"]])
+    f = float(meta.get(LIT_GRID["delta_m_fraction"], 0.0))
+    if not (0.0 <= f <= abs(g) < 1.0):
+        raise CumulusError("metadata '%s' %g is outside 0..|%s| (%g)"
+                           % (LIT_GRID["delta_m_fraction"], f, LIT_GRID["phase_g"], g))
+    extinction = 1.0 - albedo * f
+    scattering = albedo * (1.0 - f)
+    g_scaled = (g - f) / (1.0 - f)
     d = Vector(view).normalized()
     w = sh_basis(bands, d)
     for l in range(bands):
         for k in range(l * l, (l + 1) * (l + 1)):
-            w[k] *= g ** l
+            w[k] *= g_scaled ** l
     components = str(meta.get(LIT_GRID["components"], LIT_GRID["default_components"])).split()
     mat = bpy.data.materials.new(name)
     mat.use_nodes = True
@@ -282,7 +295,7 @@ def baked_material(meta, grids, view, name="cumulus baked light"):
             # taken out and scattered by the exact lobe instead.
             sun = Vector(meta[LIT_GRID["sun_direction"]]).normalized()
             y_sun = sh_basis(bands, sun)
-            weight = henyey_greenstein(g, sun.dot(d)) - sum(a * b for a, b in zip(w, y_sun))
+            weight = henyey_greenstein(g, sun.dot(d)) / (1.0 - f) - sum(a * b for a, b in zip(w, y_sun))
             total = math("MULTIPLY_ADD", attribute(transmittance), float(weight), total)
         rgb = meta.get(color_key, (1.0, 1.0, 1.0))
         scaled = nodes.new("ShaderNodeVectorMath")
@@ -299,10 +312,10 @@ def baked_material(meta, grids, view, name="cumulus baked light"):
             color_sum = add.outputs[0]
     emission = nodes.new("ShaderNodeEmission")
     links.new(color_sum, emission.inputs["Color"])
-    links.new(math("MULTIPLY", attribute(LIT_GRID["density"]), albedo), emission.inputs["Strength"])
+    links.new(math("MULTIPLY", attribute(LIT_GRID["density"]), scattering), emission.inputs["Strength"])
     absorption = nodes.new("ShaderNodeVolumeAbsorption")
     absorption.inputs["Color"].default_value = (0.0, 0.0, 0.0, 1.0)
-    links.new(attribute(LIT_GRID["density"]), absorption.inputs["Density"])
+    links.new(math("MULTIPLY", attribute(LIT_GRID["density"]), extinction), absorption.inputs["Density"])
     both = nodes.new("ShaderNodeAddShader")
     links.new(emission.outputs[0], both.inputs[0])
     links.new(absorption.outputs[0], both.inputs[1])
@@ -329,13 +342,14 @@ def add_sun(scene, meta):
     return sun
 
 
-def setup_cycles(scene, samples=64, bounces=16):
+def setup_cycles(scene, samples=64, bounces=16, seed=0):
     """Cycles settings for clouds: multiple scattering (volume bounces; the
     default 0 is single scattering only), a fine step, the Standard view."""
     scene.render.engine = "CYCLES"
     c = scene.cycles
     c.device = "CPU"
     c.samples = samples
+    c.seed = seed
     c.use_denoising = False
     c.volume_bounces = bounces
     c.max_bounces = max(c.max_bounces, bounces)
@@ -635,6 +649,7 @@ def main(argv):
     p.add_argument("--size", default="64x64", help="render size WIDTHxHEIGHT")
     p.add_argument("--samples", type=int, default=64)
     p.add_argument("--bounces", type=int, default=16, help="volume bounces (0: single scattering)")
+    p.add_argument("--seed", type=int, default=0, help="Cycles' sampling seed (two seeds measure its noise)")
     p.add_argument("--view", help="add an orthographic camera looking along X,Y,Z that frames the cloud")
     p.add_argument("--background", help="R,G,B (linear) behind everything; for a .vdb also the world's light "
                                          "(default black, or a .glb's preview background)")
@@ -649,7 +664,7 @@ def main(argv):
     view = Vector(numbers(a.view, 3, "--view")) if a.view else None
     if a.vdb.lower().endswith((".glb", ".gltf")):
         camera, sun, clouds, terrains = import_scene_gltf(a.vdb, a.material, a.without_terrain)
-        setup_cycles(bpy.context.scene, a.samples, a.bounces)
+        setup_cycles(bpy.context.scene, a.samples, a.bounces, a.seed)
         scene_world(bpy.context.scene, numbers(a.background, 3, "--background") if a.background else None)
         if a.report:
             with open(a.report, "w") as f:
@@ -659,7 +674,7 @@ def main(argv):
         return
     obj, meta, files = import_cloud(a.vdb, a.sequence, a.material, view)
     sun = add_sun(bpy.context.scene, meta) if a.material == "physical" else None
-    setup_cycles(bpy.context.scene, a.samples, a.bounces)
+    setup_cycles(bpy.context.scene, a.samples, a.bounces, a.seed)
     set_world(bpy.context.scene, numbers(a.background, 3, "--background") if a.background else [0.0, 0.0, 0.0])
     if a.view:
         frame_camera(bpy.context.scene, obj, Vector(numbers(a.view, 3, "--view")))

@@ -4,8 +4,10 @@
 //! preview as linear EXR), then Blender headless twice through the glb —
 //! so Cycles sees exactly the preview's camera and sun — once with the
 //! baked-lighting material (cumulus's own light: what is left is the
-//! Fourier preview's error) and once path-traced with the physical material
-//! (what is left is the lighting's error too). Writes a side-by-side PNG
+//! Fourier preview's error) and twice path-traced with the physical material
+//! and two seeds (what is left is the lighting's error too; the two
+//! path-traced renders' difference is Cycles' own noise, the floor no
+//! comparison with it can go below). Writes a side-by-side PNG
 //! (preview | Cycles baked | Cycles path-traced | difference heat map with
 //! its scale bar below) and the metrics as JSON.
 
@@ -31,13 +33,42 @@ pub struct Metrics {
     pub ssim: f64,
 }
 
+/// Mean radiance over the cloud's pixels (averaged over the channels).
+#[derive(Clone, Debug, Serialize)]
+pub struct Means {
+    pub preview: f64,
+    pub baked: f64,
+    pub path_traced: f64,
+    /// The second path-traced render (another seed).
+    pub path_traced_second: f64,
+    /// The sky behind the cloud (the camera's background).
+    pub background: f64,
+}
+
+/// Samples per pixel of the baked render, at most.
+pub const BAKED_SAMPLES: usize = 32;
+
+/// How Cycles path-traces.
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct Cycles {
+    /// Samples per pixel.
+    pub samples: usize,
+    /// Volume bounces: a thick cloud of albedo near 1 scatters light
+    /// hundreds of times, and a path cut short is light lost.
+    pub bounces: usize,
+}
+
 #[derive(Clone, Debug, Serialize)]
 pub struct CompareReport {
     pub image: [usize; 2],
     pub cloud_pixels: usize,
+    pub cycles: Cycles,
     pub preview_vs_path_traced: Metrics,
     pub preview_vs_baked: Metrics,
     pub baked_vs_path_traced: Metrics,
+    /// The two path-traced renders against each other: Cycles' own noise.
+    pub path_traced_noise: Metrics,
+    pub mean_on_cloud: Means,
     /// Largest |preview − path-traced| (mean over channels): the heat map's
     /// full scale.
     pub heat_map_scale: f64,
@@ -50,7 +81,18 @@ pub struct Times {
     pub pipeline: f64,
     pub preview_frame: f64,
     pub cycles_baked: f64,
-    pub cycles_path_traced: f64,
+    /// Each of the two path-traced renders.
+    pub cycles_path_traced: [f64; 2],
+}
+
+fn mean_on(frame: &Frame, cloud: &[bool]) -> f64 {
+    let (sum, n) = frame
+        .rgb
+        .iter()
+        .zip(cloud)
+        .filter(|(_, c)| **c)
+        .fold((0.0, 0usize), |(s, n), (p, _)| (s + mean(*p), n + 1));
+    sum / n.max(1) as f64
 }
 
 fn metrics(a: &Frame, b: &Frame, cloud: &[bool], exposure: f32) -> Result<Metrics> {
@@ -136,7 +178,7 @@ pub fn compare(
     out_dir: &Path,
     blender_exe: &Path,
     script: &Path,
-    samples: usize,
+    cycles: Cycles,
 ) -> Result<CompareReport> {
     if !script.is_file() {
         bail!("{}: the Blender script is missing (pass --script)", script.display());
@@ -166,9 +208,18 @@ pub fn compare(
     let bg = scene.camera.background;
     let background = format!("{},{},{}", bg[0], bg[1], bg[2]);
     let glb = out_dir.join("compare.glb");
-    let mut times = [0.0; 2];
-    for (i, material) in ["baked", "physical"].iter().enumerate() {
-        let exr = out_dir.join(format!("cycles_{material}.exr"));
+    let mut times = [0.0; 3];
+    // The baked material only emits and absorbs: its noise is the volume
+    // steps' jitter, small at a few samples, and each sample costs every
+    // coefficient's lookup.
+    let baked_samples = cycles.samples.min(BAKED_SAMPLES);
+    let renders = [
+        ("baked", 0, "cycles_baked.exr", baked_samples),
+        ("physical", 0, "cycles_physical.exr", cycles.samples),
+        ("physical", 1, "cycles_physical_seed1.exr", cycles.samples),
+    ];
+    for (i, (material, seed, file, samples)) in renders.iter().enumerate() {
+        let exr = out_dir.join(file);
         let args: Vec<String> = [
             glb.to_str().unwrap_or_default(),
             "--material",
@@ -179,6 +230,10 @@ pub fn compare(
             &size,
             "--samples",
             &samples.to_string(),
+            "--bounces",
+            &cycles.bounces.to_string(),
+            "--seed",
+            &seed.to_string(),
             "--background",
             &background,
             // The light stage's ground is in the glb's surroundings; a
@@ -189,15 +244,17 @@ pub fn compare(
         .map(|s| s.to_string())
         .collect();
         let what = if *material == "baked" { "Cycles baked" } else { "path-traced" };
-        times[i] = blender(blender_exe, script, &args, what, samples)
+        times[i] = blender(blender_exe, script, &args, what, *samples)
             .with_context(|| format!("the Cycles render ({material})"))?;
     }
     let preview = picture::read_exr(&out_dir.join("preview.exr"))?;
     let baked = picture::read_exr(&out_dir.join("cycles_baked.exr"))?;
     let traced = picture::read_exr(&out_dir.join("cycles_physical.exr"))?;
+    let traced_second = picture::read_exr(&out_dir.join("cycles_physical_seed1.exr"))?;
     // The cloud's pixels: where either Cycles render leaves the background.
     let off = |p: [f32; 3]| (0..3).any(|c| (p[c] - bg[c] as f32).abs() > 0.01 * (bg[c] as f32).max(0.01));
     let cloud: Vec<bool> = baked.rgb.iter().zip(&traced.rgb).map(|(a, b)| off(*a) || off(*b)).collect();
+    let background = (bg[0] + bg[1] + bg[2]) / 3.0;
     let heat: Vec<f64> =
         preview.rgb.iter().zip(&traced.rgb).map(|(a, b)| (mean(*a) - mean(*b)).abs()).collect();
     let scale = heat.iter().cloned().fold(0.0, f64::max);
@@ -238,15 +295,24 @@ pub fn compare(
     let report = CompareReport {
         image: [w, h],
         cloud_pixels: cloud.iter().filter(|c| **c).count(),
+        cycles,
         preview_vs_path_traced: metrics(&preview, &traced, &cloud, exposure)?,
         preview_vs_baked: metrics(&preview, &baked, &cloud, exposure)?,
         baked_vs_path_traced: metrics(&baked, &traced, &cloud, exposure)?,
+        path_traced_noise: metrics(&traced_second, &traced, &cloud, exposure)?,
+        mean_on_cloud: Means {
+            preview: mean_on(&preview, &cloud),
+            baked: mean_on(&baked, &cloud),
+            path_traced: mean_on(&traced, &cloud),
+            path_traced_second: mean_on(&traced_second, &cloud),
+            background,
+        },
         heat_map_scale: scale,
         seconds: Times {
             pipeline: pipeline_seconds,
             preview_frame,
             cycles_baked: times[0],
-            cycles_path_traced: times[1],
+            cycles_path_traced: [times[1], times[2]],
         },
         outputs: vec![side, out_dir.join("compare.json")],
     };

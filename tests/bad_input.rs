@@ -130,7 +130,7 @@ fn scene_with_a_negative_lattice_size() {
 
 #[test]
 fn scene_with_an_out_of_range_value_names_key_and_line() {
-    assert_scene_error("albedo.toml", "albedo = 0.9", "albedo = 1.5", &["lighting.albedo", "1.5"]);
+    assert_scene_error("albedo.toml", "albedo = 0.99999", "albedo = 1.5", &["lighting.albedo", "1.5"]);
 }
 
 #[test]

@@ -26,7 +26,7 @@ fn compare_writes_the_side_by_side_picture_and_its_metrics() {
     assert_eq!(png.width(), 4 * 32);
     assert!(png.height() > 16);
     assert!(r["cloud_pixels"].as_u64().unwrap() > 0, "the cloud is in view");
-    for key in ["preview_vs_path_traced", "preview_vs_baked", "baked_vs_path_traced"] {
+    for key in ["preview_vs_path_traced", "preview_vs_baked", "baked_vs_path_traced", "path_traced_noise"] {
         let m = &r[key];
         for k in ["rmse", "relative_rmse", "mean_relative_error_on_cloud"] {
             let v = m[k].as_f64().unwrap();
@@ -40,6 +40,12 @@ fn compare_writes_the_side_by_side_picture_and_its_metrics() {
     // preview than to a blank sky.
     assert!(r["preview_vs_baked"]["relative_rmse"].as_f64().unwrap() < 0.5);
     assert!(r["seconds"]["cycles_baked"].as_f64().unwrap() > 0.0);
+    // Two seeds: two different path-traced renders of the same cloud.
+    let m = &r["mean_on_cloud"];
+    let (a, b) = (m["path_traced"].as_f64().unwrap(), m["path_traced_second"].as_f64().unwrap());
+    assert!(a > 0.0 && b > 0.0 && a != b, "path-traced means {a} and {b}");
+    assert!((a / b - 1.0).abs() < 0.3, "path-traced means {a} and {b} differ by more than noise");
+    assert!(r["path_traced_noise"]["relative_rmse"].as_f64().unwrap() > 0.0);
     assert!(out.join("compare.json").exists());
 }
 

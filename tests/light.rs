@@ -20,6 +20,8 @@ fn settings(mode: LightMode) -> Settings {
         tolerance: 1e-4,
         max_iterations: 400,
         allow_unconverged: false,
+        // The solvers themselves, against references of the same medium.
+        delta_m: false,
         threshold: 0.0,
         sun: Vec3::new(0.3, 0.2, 0.93).normalize(),
         sun_color: [1.0; 3],

@@ -109,7 +109,7 @@ fn a_wind_alone_sets_the_air_in_motion() {
 #[test]
 fn lighting_effects_follow_the_scene() {
     assert!(plan_of(&PAPER_SCENE).runs(Stage::Light), "the default scene asks for SH grids");
-    let plan = plan_of(&everything().replace("albedo = 0.9", "albedo = 0.0"));
+    let plan = plan_of(&everything().replace("albedo = 0.99999", "albedo = 0.0"));
     assert!(!plan.runs_light_effect(LightEffect::ForwardScattering));
     assert!(reason(&plan, Stage::Light, "backward_scattering").contains("albedo is 0"));
     assert!(plan.runs_light_effect(LightEffect::DirectSun));

@@ -46,6 +46,9 @@ pub struct Args {
     /// Converged mode: write a result that did not reach the tolerance (recorded as light_converged = false) instead of failing
     #[arg(long)]
     allow_unconverged: bool,
+    /// Without δ-M truncation of the phase function's forward peak (on by default)
+    #[arg(long)]
+    no_delta_m: bool,
     /// Print JSON instead of text
     #[arg(long)]
     json: bool,
@@ -71,6 +74,9 @@ pub fn run(a: &Args) -> Result<()> {
     }
     if a.allow_unconverged {
         lt.allow_unconverged = true;
+    }
+    if a.no_delta_m {
+        lt.delta_m = false;
     }
     if let Some(v) = &a.sun {
         let [x, y, z] = v[..] else { bail!("--sun takes three numbers X,Y,Z, got {}", v.len()) };

@@ -42,6 +42,8 @@ pub struct AccuracySettings {
     pub g: f32,
     pub sun: Vec3,
     pub seed: u64,
+    /// δ-M truncation in both modes (the reference traces the cloud itself).
+    pub delta_m: bool,
 }
 
 impl Default for AccuracySettings {
@@ -56,6 +58,7 @@ impl Default for AccuracySettings {
             g: 0.6,
             sun: Vec3::new(0.4, -0.3, 0.87).normalize(),
             seed: 1,
+            delta_m: true,
         }
     }
 }
@@ -137,6 +140,7 @@ pub fn run(s: &AccuracySettings) -> Result<Vec<CloudAccuracy>> {
             // The report measures each mode's error against the reference,
             // converged or not.
             allow_unconverged: true,
+            delta_m: s.delta_m,
             threshold: 0.0,
             sun: s.sun,
             sun_color: [1.0; 3],
@@ -181,13 +185,22 @@ pub fn run(s: &AccuracySettings) -> Result<Vec<CloudAccuracy>> {
             let (_, sun) = &lit.components[0];
             let index = |c: &[usize; 3]| c[0] + n * (c[1] + n * c[2]);
             let k = super::sh::coefficient_count(s.bands);
+            // δ-M counts the light scattered into the forward peak as
+            // unscattered: it is in the beam e^{−τ'}, not in the diffuse
+            // fluence, whose share of the cloud's own is e^{−τ'} − e^{−τ}.
+            let truncation = settings.truncation();
             let fluence: Vec<f64> = cells
                 .iter()
-                .map(|c| (4.0 * std::f64::consts::PI).sqrt() * sun.diffuse[k * index(c)] as f64)
+                .map(|c| {
+                    let tau = sun.tau_sun[index(c)] as f64;
+                    let peak = (-tau).exp() - (-tau / truncation.extinction_scale() as f64).exp();
+                    (4.0 * std::f64::consts::PI).sqrt() * sun.diffuse[k * index(c)] as f64 + peak
+                })
                 .collect();
             let mut in_scattered = [0.0; 3];
             for (v, d) in views.iter().enumerate() {
-                let a: Vec<f64> = cells.iter().map(|c| sun.in_scattered(index(c), *d, s.g) as f64).collect();
+                let a: Vec<f64> =
+                    cells.iter().map(|c| sun.in_scattered(index(c), *d, &truncation) as f64).collect();
                 in_scattered[v] = relative_rms(&a, &r_j[v]);
             }
             let iterations = lit.report.components[0].convergence.as_ref().map_or(1, |c| c.iterations);

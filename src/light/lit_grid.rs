@@ -22,21 +22,26 @@
 //! - both are active where σt exceeds the light stage's threshold, 0
 //!   elsewhere; the coefficients follow [`sh::BASIS`] (`sh_basis`).
 //!
-//! The metadata gives `sh_bands`, the medium (`albedo`, `phase_g`), the
+//! The metadata gives `sh_bands`, the medium (`albedo`, `phase_g`: the
+//! cloud's own), the δ-M truncation the light was solved with
+//! (`delta_m`, `delta_m_fraction` f: 0 or absent means none; see
+//! [`delta_m`]: the coefficients and `sun_transmittance` are then those of
+//! the scaled medium σt' = (1 − albedo·f)·σt), the
 //! colours the unit-white components are scaled by (`sun_color`,
 //! `sky_zenith`, `sky_horizon`), `sun_direction` and how the light was made
 //! (`light_*`).
 //!
 //! The light a voxel scatters towards an eye looking along `d`, per unit
-//! albedo·σt and per component, is
-//! `J(d) = ∫ p(ω·d) L_in(ω) dω = Σ_k ĝ_l·c_k·Y_k(d) + T·p(sun·d)`, with `c`
-//! the coefficients without the beam, ĝ_l = g^l (Funk–Hecke) and p the
-//! exact Henyey–Greenstein lobe: [`ViewWeights`].
+//! σs' = albedo'·σt' (the scaled medium's; σs without δ-M) and per component, is
+//! `J(d) = ∫ p(ω·d) L_in(ω) dω = Σ_k ĝ_l·c_k·Y_k(d) + T·p(sun·d)/(1 − f)`, with `c`
+//! the coefficients without the beam, ĝ_l = g'^l (Funk–Hecke, the scaled
+//! lobe) and p the exact Henyey–Greenstein lobe of g: [`ViewWeights`].
 
 use anyhow::{bail, ensure, Context, Result};
 use glam::Vec3;
 
-use super::model::{self, Component};
+use super::delta_m::Truncation;
+use super::model::Component;
 use super::{sh, IncidentLight};
 use crate::grid::ScalarGrid;
 use crate::grid::{GridData, Meta, Metadata, NamedGrid};
@@ -60,6 +65,8 @@ pub mod key {
     pub const SKY_HORIZON: &str = "sky_horizon";
     pub const ALBEDO: &str = "albedo";
     pub const PHASE_G: &str = "phase_g";
+    pub const DELTA_M: &str = "delta_m";
+    pub const DELTA_M_FRACTION: &str = "delta_m_fraction";
     pub const LIGHT_MODE: &str = "light_mode";
     pub const LIGHT_DIRECTIONS: &str = "light_directions";
     pub const LIGHT_ITERATIONS: &str = "light_iterations";
@@ -138,8 +145,8 @@ pub struct DirectSun {
 #[derive(Clone, Debug)]
 pub struct LitGrids {
     pub bands: usize,
-    pub albedo: f32,
-    pub g: f32,
+    /// The cloud's albedo and g, and the δ-M truncation the light was solved with.
+    pub truncation: Truncation,
     /// In `sh_components` order.
     pub lights: Vec<LightVolumes>,
     pub sun: Option<DirectSun>,
@@ -215,7 +222,7 @@ impl LitGrids {
             }
             lights.push(LightVolumes { name: component.name().to_string(), color, coefficients });
         }
-        Ok(LitGrids { bands: s.bands, albedo: s.albedo, g: s.g, lights, sun })
+        Ok(LitGrids { bands: s.bands, truncation: s.truncation(), lights, sun })
     }
 
     /// The grids as they are written: every light's coefficients, the sun's
@@ -296,6 +303,18 @@ impl LitGrids {
         let g = float(meta, key::PHASE_G, source)? as f32;
         ensure!((0.0..=1.0).contains(&albedo), "{source}: {} {albedo} outside 0..=1", key::ALBEDO);
         ensure!(g.abs() < 1.0, "{source}: {} {g} outside (-1, 1)", key::PHASE_G);
+        // Files from other tools (and cumulus before δ-M) have none.
+        let fraction = match meta.get(key::DELTA_M_FRACTION) {
+            None => 0.0,
+            Some(_) => float(meta, key::DELTA_M_FRACTION, source)? as f32,
+        };
+        ensure!(
+            (0.0..1.0).contains(&fraction) && fraction <= g.abs(),
+            "{source}: {} {fraction} outside 0..=|{}| ({g})",
+            key::DELTA_M_FRACTION,
+            key::PHASE_G
+        );
+        let truncation = Truncation { albedo, g, fraction };
         if let Some(n) = sigma_t.data().iter().position(|v| !v.is_finite() || *v < 0.0) {
             let [i, j, k] = sigma_t.coords(n);
             bail!("{source}: density is negative or not finite at voxel ({i}, {j}, {k})");
@@ -317,7 +336,7 @@ impl LitGrids {
             let direction = sun_direction(vec3(meta, key::SUN_DIRECTION, source)?, source)?;
             sun = Some(DirectSun { direction, color: light.color, transmittance: t });
         }
-        Ok(LitGrids { bands, albedo, g, lights, sun })
+        Ok(LitGrids { bands, truncation, lights, sun })
     }
 
     /// The light with the beam taken back out of the sun's coefficients
@@ -377,6 +396,9 @@ pub fn metadata(lighting: &IncidentLight) -> Metadata {
     m.insert(key::SKY_HORIZON.into(), v3(s.sky_horizon));
     m.insert(key::ALBEDO.into(), Meta::Float(s.albedo as f64));
     m.insert(key::PHASE_G.into(), Meta::Float(s.g as f64));
+    let truncation = s.truncation();
+    m.insert(key::DELTA_M.into(), Meta::Bool(truncation.is_on()));
+    m.insert(key::DELTA_M_FRACTION.into(), Meta::Float(truncation.fraction as f64));
     m.insert(key::LIGHT_MODE.into(), Meta::String(s.mode.name().into()));
     m.insert(key::LIGHT_DIRECTIONS.into(), Meta::Int(s.directions as i64));
     let conv = r.components.iter().filter_map(|c| c.convergence.as_ref());
@@ -392,17 +414,19 @@ pub fn metadata(lighting: &IncidentLight) -> Metadata {
 }
 
 /// `ĝ_l·Y_k(d)` for every coefficient k: the weight of coefficient k in
-/// J(d) for an eye looking along the unit vector `d`.
-pub fn coefficient_weights(bands: usize, g: f32, d: Vec3) -> Vec<f32> {
+/// J(d) for an eye looking along the unit vector `d` (ĝ_l = g'^l of the
+/// scaled medium).
+pub fn coefficient_weights(bands: usize, truncation: &Truncation, d: Vec3) -> Vec<f32> {
     let mut y = vec![0.0f32; sh::coefficient_count(bands)];
     sh::eval(bands, d, &mut y);
-    sh::convolve(&mut y, &sh::hg_zonal(g, bands));
+    sh::convolve(&mut y, &sh::hg_zonal(truncation.g(), bands));
     y
 }
 
-/// `p(sun·d)`: the beam's weight in J(d), per unit transmittance.
-pub fn beam_weight(g: f32, sun: Vec3, d: Vec3) -> f32 {
-    model::henyey_greenstein(g, sun.dot(d))
+/// `p(sun·d)/(1 − f)`: the beam's weight in J(d), per unit transmittance
+/// ([`Truncation::beam_weight`]).
+pub fn beam_weight(truncation: &Truncation, sun: Vec3, d: Vec3) -> f32 {
+    truncation.beam_weight(sun, d)
 }
 
 /// The weights of J(d) for one view direction `d` (a unit vector).
@@ -415,10 +439,10 @@ pub struct ViewWeights {
 }
 
 impl ViewWeights {
-    pub fn new(bands: usize, g: f32, sun: Option<Vec3>, d: Vec3) -> ViewWeights {
+    pub fn new(bands: usize, truncation: &Truncation, sun: Option<Vec3>, d: Vec3) -> ViewWeights {
         ViewWeights {
-            coefficients: coefficient_weights(bands, g, d),
-            beam: sun.map(|s| beam_weight(g, s, d)),
+            coefficients: coefficient_weights(bands, truncation, d),
+            beam: sun.map(|s| beam_weight(truncation, s, d)),
         }
     }
 
@@ -445,6 +469,7 @@ pub fn python_table() -> String {
         ("beam_component", BEAM_COMPONENT.name()),
         ("albedo", key::ALBEDO),
         ("phase_g", key::PHASE_G),
+        ("delta_m_fraction", key::DELTA_M_FRACTION),
         ("sun_direction", key::SUN_DIRECTION),
         ("sun_color", key::SUN_COLOR),
     ] {

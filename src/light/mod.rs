@@ -21,6 +21,7 @@
 
 pub mod accuracy;
 pub mod converged;
+pub mod delta_m;
 pub mod fast;
 pub mod lit_grid;
 pub mod model;
@@ -91,14 +92,20 @@ impl Lit {
         }
     }
 
-    /// The phase-weighted incident light `J(x, d)` ([`lit_grid`]) towards an
-    /// eye looking along `d`, with the sun's single scatter exact and the
-    /// rest from SH, clamped at 0 (SH lobes ring).
-    pub fn in_scattered(&self, cell: usize, d: Vec3, g: f32) -> f32 {
+    /// The phase-weighted incident light `J(x, d)` towards an eye looking
+    /// along `d`, per unit σs of the cloud itself: the sun's single scatter
+    /// exact, the rest from SH with the whole truncated phase function
+    /// ([`delta_m::Truncation::phase_zonal`]), clamped at 0 (SH lobes ring).
+    pub fn in_scattered(&self, cell: usize, d: Vec3, truncation: &delta_m::Truncation) -> f32 {
         let k = sh::coefficient_count(self.bands);
-        let weights = lit_grid::ViewWeights::new(self.bands, g, self.sun, d);
-        let t = self.sun.map_or(0.0, |_| (-self.tau_sun[cell]).exp());
-        weights.radiance(&self.diffuse[k * cell..k * (cell + 1)], t).max(0.0)
+        let mut y = vec![0.0f32; k];
+        sh::eval(self.bands, d, &mut y);
+        sh::convolve(&mut y, &truncation.phase_zonal(self.bands));
+        let diffuse: f32 = self.diffuse[k * cell..k * (cell + 1)].iter().zip(&y).map(|(c, y)| c * y).sum();
+        let beam = self
+            .sun
+            .map_or(0.0, |s| (-self.tau_sun[cell]).exp() * model::henyey_greenstein(truncation.g, s.dot(d)));
+        (diffuse + beam).max(0.0)
     }
 }
 
@@ -120,6 +127,8 @@ pub struct Settings {
     /// Converged mode: write a result that did not converge (flagged in the
     /// report and metadata) instead of refusing it.
     pub allow_unconverged: bool,
+    /// δ-M truncation for the SH bands ([`delta_m`]).
+    pub delta_m: bool,
     pub threshold: f32,
     /// Unit vector towards the sun.
     #[serde(serialize_with = "serialize_vec3")]
@@ -159,6 +168,7 @@ impl Settings {
             tolerance: lt.tolerance,
             max_iterations: lt.max_iterations,
             allow_unconverged: lt.allow_unconverged,
+            delta_m: lt.delta_m,
             threshold: lt.threshold as f32,
             sun: Vec3::from(f3(scene.sun.direction)).normalize(),
             sun_color: f3(scene.sun.color).map(|c| c * scene.sun.intensity as f32),
@@ -201,6 +211,11 @@ impl Settings {
             c.extend([Component::SkyZenith, Component::SkyHorizon]);
         }
         c
+    }
+
+    /// The scaling of the medium the SH methods solve ([`delta_m`]).
+    pub fn truncation(&self) -> delta_m::Truncation {
+        delta_m::Truncation::new(self.albedo, self.g, self.bands, self.delta_m)
     }
 
     pub fn environment(&self) -> Environment {
@@ -306,13 +321,17 @@ pub fn light(density: &ScalarGrid, settings: &Settings) -> Result<IncidentLight>
     // leaves the light inside unchanged), and a cloud usually fills a small
     // part of its lattice.
     let window = CloudBox::of(density);
-    let sigma = window.crop(density.data());
+    let mut sigma = window.crop(density.data());
+    // Every method solves the δ-M scaled medium; the beam's transmittance
+    // is then e^{−τ'} too.
+    let truncation = settings.truncation();
+    truncation.scale_extinction(&mut sigma);
     let medium = Medium {
         sigma_t: &sigma,
         dims: window.dims,
         voxel_size: density.voxel_size() as f32,
-        albedo: settings.albedo,
-        g: settings.g,
+        albedo: truncation.albedo(),
+        g: truncation.g(),
     };
     let env = settings.environment();
     let dirs = sh::Quadrature::fibonacci(settings.directions);
@@ -380,7 +399,7 @@ pub fn light(density: &ScalarGrid, settings: &Settings) -> Result<IncidentLight>
     let active: Vec<usize> =
         (0..density.data().len()).filter(|&n| density.data()[n] > settings.threshold).collect();
     let worst_negative_lobe =
-        components.first().map(|(_, lit)| worst_negative_lobe(lit, &active, settings.g)).unwrap_or(0.0);
+        components.first().map(|(_, lit)| worst_negative_lobe(lit, &active, &truncation)).unwrap_or(0.0);
     let report = LightReport {
         dims: density.dims(),
         bands: settings.bands,
@@ -464,13 +483,13 @@ impl CloudBox {
 
 /// min/max of the unclamped in-scattered radiance over 32 view directions,
 /// worst over `cells` (0 when nothing is negative).
-fn worst_negative_lobe(lit: &Lit, cells: &[usize], g: f32) -> f32 {
+fn worst_negative_lobe(lit: &Lit, cells: &[usize], truncation: &delta_m::Truncation) -> f32 {
     use rayon::prelude::*;
     let k = sh::coefficient_count(lit.bands);
     let views: Vec<lit_grid::ViewWeights> = sh::Quadrature::fibonacci(32)
         .directions
         .iter()
-        .map(|&d| lit_grid::ViewWeights::new(lit.bands, g, lit.sun, d))
+        .map(|&d| lit_grid::ViewWeights::new(lit.bands, truncation, lit.sun, d))
         .collect();
     cells
         .par_iter()

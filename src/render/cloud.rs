@@ -1,6 +1,9 @@
 //! A lit cloud as the renderers see it: extinction σt, albedo, phase g and,
 //! per light component, its colour and SH coefficient volumes, read from
-//! the lit-grid format ([`lit_grid`]) with the sun's beam kept apart.
+//! the lit-grid format ([`lit_grid`]) with the sun's beam kept apart. The
+//! medium is the one the light was solved in: δ-M scaled when the file
+//! says so ([`crate::light::delta_m`]), so that the renderers draw the same
+//! medium the light stage lit.
 //!
 //! The light leaving a voxel towards an eye that looks along `d` is
 //! `S(x) = albedo·σt(x)·Σ_c colour_c·J_c(x, d)`, with J as [`lit_grid`]
@@ -17,6 +20,7 @@ use anyhow::{bail, ensure, Context, Result};
 use glam::Vec3;
 
 use crate::grid::{GridData, Metadata, NamedGrid, ScalarGrid};
+use crate::light::delta_m::Truncation;
 use crate::light::lit_grid::{self, LitGrids, Scattered};
 pub use crate::light::lit_grid::{DirectSun, LightVolumes};
 use crate::light::IncidentLight;
@@ -25,10 +29,14 @@ use crate::vdb::{self, Region};
 #[derive(Clone, Debug)]
 pub struct Cloud {
     pub name: String,
-    /// Extinction in 1/world unit; its grid places the cloud in the world.
+    /// Extinction in 1/world unit (σt', δ-M scaled); its grid places the
+    /// cloud in the world.
     pub sigma_t: ScalarGrid,
+    /// The scaled albedo α' and asymmetry g'.
     pub albedo: f32,
     pub g: f32,
+    /// The cloud's own albedo and g, and how they were scaled.
+    pub truncation: Truncation,
     pub bands: usize,
     /// When present, the `sun` light's coefficients hold only its scattered
     /// light, and this its unscattered share.
@@ -53,10 +61,20 @@ impl Cloud {
 
     /// A cloud from its σt grid and its light as written, the sun's beam
     /// then kept apart.
-    pub fn from_lit(name: &str, sigma_t: ScalarGrid, lit: LitGrids) -> Cloud {
-        let (bands, albedo, g) = (lit.bands, lit.albedo, lit.g);
+    pub fn from_lit(name: &str, mut sigma_t: ScalarGrid, lit: LitGrids) -> Cloud {
+        let (bands, truncation) = (lit.bands, lit.truncation);
+        truncation.scale_extinction(sigma_t.data_mut());
         let Scattered { lights, sun } = lit.scattered();
-        Cloud { name: name.to_string(), sigma_t, albedo, g, bands, sun, lights }
+        Cloud {
+            name: name.to_string(),
+            sigma_t,
+            albedo: truncation.albedo(),
+            g: truncation.g(),
+            truncation,
+            bands,
+            sun,
+            lights,
+        }
     }
 
     /// The cloud just lit by the light stage.
@@ -174,14 +192,16 @@ impl Cloud {
     /// the light scattered towards an eye looking along `view`
     /// ([`lit_grid::coefficient_weights`]).
     pub fn phase_weights(&self, view: Vec3) -> Vec<f32> {
-        lit_grid::coefficient_weights(self.bands, self.g, view.normalize())
+        lit_grid::coefficient_weights(self.bands, &self.truncation, view.normalize())
     }
 
     /// The exact phase function's weight of the unscattered sun for an eye
     /// looking along `view` (0 without a separate sun;
     /// [`lit_grid::beam_weight`]).
     pub fn sun_weight(&self, view: Vec3) -> f32 {
-        self.sun.as_ref().map_or(0.0, |s| lit_grid::beam_weight(self.g, s.direction, view.normalize()))
+        self.sun
+            .as_ref()
+            .map_or(0.0, |s| lit_grid::beam_weight(&self.truncation, s.direction, view.normalize()))
     }
 
     /// The mean chord ℓ of the voxels whose σt exceeds `threshold`, the

@@ -29,6 +29,7 @@ use super::camera::Camera;
 use super::cloud::{psi, Cloud};
 use super::picture::Frame;
 use super::spectrum::{smooth_size, LinearCue, Plans, Spectra, View};
+use crate::light::delta_m::Truncation;
 use crate::scene::Interpolation;
 
 /// What stands in for the transmittance to the eye inside a cloud.
@@ -75,7 +76,8 @@ pub struct Prepared {
     /// World box of the lattice (min, max corners).
     pub bounds: (Vec3, Vec3),
     pub bands: usize,
-    pub g: f32,
+    /// The cloud's albedo and g, and their δ-M scaling (the phase weights).
+    pub truncation: Truncation,
     /// Colour of each light component, in volume order.
     pub colors: Vec<[f32; 3]>,
     /// The unscattered sun (direction, colour), the last volume.
@@ -109,7 +111,9 @@ pub fn radiance_bound(cloud: &Cloud) -> [f32; 3] {
     let g = cloud.g.abs() as f64;
     let n = cloud.sigma_t.len();
     let mut bound = [0.0f64; 3];
-    let peak = (1.0 + g) / (4.0 * std::f64::consts::PI * (1.0 - g) * (1.0 - g));
+    // The beam's exact lobe at its peak, per unit σs'.
+    let (g0, f) = (cloud.truncation.g.abs() as f64, cloud.truncation.fraction as f64);
+    let peak = (1.0 + g0) / (4.0 * std::f64::consts::PI * (1.0 - g0) * (1.0 - g0)) / (1.0 - f);
     for x in 0..n {
         if cloud.sigma_t.data()[x] <= 0.0 {
             continue;
@@ -183,7 +187,7 @@ pub fn prepare(cloud: &Cloud, settings: &Settings) -> Result<Prepared> {
         radius,
         bounds: (lo, hi),
         bands: cloud.bands,
-        g: cloud.g,
+        truncation: cloud.truncation,
         colors: cloud.lights.iter().map(|l| l.color).collect(),
         sun: cloud.sun.as_ref().map(|s| (s.direction, s.color)),
         depth: settings.depth,
@@ -212,7 +216,7 @@ impl Prepared {
     fn mix(&self, view: Vec3) -> Vec<Vec<f32>> {
         let weights = crate::light::lit_grid::ViewWeights::new(
             self.bands,
-            self.g,
+            &self.truncation,
             self.sun.map(|(sun, _)| sun),
             view.normalize(),
         );

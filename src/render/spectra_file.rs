@@ -18,6 +18,7 @@ use serde::{Deserialize, Serialize};
 use super::fourier::{Depth, Prepared};
 use super::spectrum::Spectra;
 use crate::grid::check_allocation;
+use crate::light::delta_m::Truncation;
 use crate::output::write_atomically;
 use crate::scene::Interpolation;
 
@@ -37,7 +38,13 @@ struct Header {
     radius: f32,
     bounds: [[f32; 3]; 2],
     bands: usize,
+    /// The cloud's own g, and (files written before δ-M have neither) its
+    /// albedo and δ-M fraction.
     g: f32,
+    #[serde(default = "one")]
+    albedo: f32,
+    #[serde(default)]
+    delta_m_fraction: f32,
     colors: Vec<[f32; 3]>,
     sun: Option<([f32; 3], [f32; 3])>,
     depth: Depth,
@@ -47,6 +54,10 @@ struct Header {
     /// it existed have none: their frames are not clamped).
     #[serde(default)]
     radiance_bound: Option<[f32; 3]>,
+}
+
+fn one() -> f32 {
+    1.0
 }
 
 /// Writes the prepared clouds to `path` (atomically).
@@ -65,7 +76,9 @@ pub fn save(path: &Path, clouds: &[Prepared]) -> Result<()> {
             radius: c.radius,
             bounds: [c.bounds.0.to_array(), c.bounds.1.to_array()],
             bands: c.bands,
-            g: c.g,
+            g: c.truncation.g,
+            albedo: c.truncation.albedo,
+            delta_m_fraction: c.truncation.fraction,
             colors: c.colors.clone(),
             sun: c.sun.map(|(d, c)| (d.to_array(), c)),
             depth: c.depth,
@@ -131,6 +144,17 @@ pub fn load(path: &Path) -> Result<Vec<Prepared>> {
             file(),
             h.name
         );
+        ensure!(
+            h.g.abs() < 1.0
+                && (0.0..=1.0).contains(&h.albedo)
+                && (0.0..=h.g.abs()).contains(&h.delta_m_fraction),
+            "{}: cloud '{}': g {}, albedo {} or delta_m_fraction {} out of range",
+            file(),
+            h.name,
+            h.g,
+            h.albedo,
+            h.delta_m_fraction
+        );
         expected = expected.saturating_add(v.saturating_mul(8));
     }
     ensure!(size == expected, "{}: {size} bytes, but its header describes {expected}", file());
@@ -162,7 +186,7 @@ pub fn load(path: &Path) -> Result<Vec<Prepared>> {
             radius: h.radius,
             bounds: (Vec3::from_array(h.bounds[0]), Vec3::from_array(h.bounds[1])),
             bands: h.bands,
-            g: h.g,
+            truncation: Truncation { albedo: h.albedo, g: h.g, fraction: h.delta_m_fraction },
             colors: h.colors,
             sun: h.sun.map(|(d, c)| (Vec3::from_array(d), c)),
             depth: h.depth,

@@ -532,6 +532,14 @@ pub struct Lighting {
     /// (recorded as `light_converged = false`) instead of refusing it.
     #[serde(default)]
     pub allow_unconverged: bool,
+    /// δ-M truncation of the phase function's forward peak for the SH
+    /// bands (docs/conventions.md, "δ-M truncation").
+    #[serde(default = "default_delta_m")]
+    pub delta_m: bool,
+}
+
+fn default_delta_m() -> bool {
+    true
 }
 
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize, Serialize, clap::ValueEnum)]
@@ -569,7 +577,7 @@ impl Default for Lighting {
         Lighting {
             effects: Vec::new(),
             bands: 3,
-            albedo: 0.9,
+            albedo: 0.99999,
             phase_g: 0.8,
             mode: LightMode::Fast,
             directions: default_directions(),
@@ -577,6 +585,7 @@ impl Default for Lighting {
             max_iterations: default_max_iterations(),
             threshold: default_threshold(),
             allow_unconverged: false,
+            delta_m: default_delta_m(),
         }
     }
 }
