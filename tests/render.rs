@@ -37,6 +37,7 @@ fn blob_cloud(n: usize, origin: Vec3, sigma: f32, s2: f32, albedo: f32) -> Cloud
         sigma_t,
         albedo,
         g: 0.5,
+        truncation: cumulus::light::delta_m::Truncation::none(albedo, 0.5),
         bands: 2,
         sun: None,
         lights: vec![LightVolumes { name: "sun".into(), color: [1.0, 0.9, 0.8], coefficients }],

@@ -166,6 +166,8 @@ fn settings(case: Case, mode: LightMode, max_iterations: usize) -> Settings {
         max_iterations,
         // Measure what it gives; the report says whether it converged.
         allow_unconverged: true,
+        // δ-M as by default (SLAB_NO_DELTA_M set: without, for comparison).
+        delta_m: std::env::var("SLAB_NO_DELTA_M").is_err(),
         threshold: 0.0,
         sun: sun(case.mu0),
         sun_color: [1.0; 3],
@@ -213,8 +215,10 @@ fn measure_with(case: Case, mode: LightMode, layers: usize, width: usize, max_it
     // The beam's optical depth (an albedo-independent check of the set-up):
     // exact overhead; for μ0 = 0.5 the sun's dominant axis is x, and the
     // march interpolates σt across the slab's faces (1e-3 of τ/μ0 at τ 10, 1% at 100).
-    let want = (-(case.tau as f64) / mu0).exp();
-    assert!((t_direct - want).abs() <= 2e-3 * want.max(1e-6), "T_direct {t_direct} vs e^(-τ/μ0) {want}");
+    // With δ-M the beam crosses the scaled slab, τ' = (1 − albedo·f)·τ.
+    let scaled = s.truncation().extinction_scale() as f64;
+    let want = (-(case.tau as f64) * scaled / mu0).exp();
+    assert!((t_direct - want).abs() <= 2e-3 * want.max(1e-6), "T_direct {t_direct} vs e^(-τ'/μ0) {want}");
     let convergence =
         lit.report.components[0].convergence.as_ref().map(|c| (c.iterations, c.estimated_error, c.converged));
     Measured { r, t, t_diffuse, seconds, convergence }

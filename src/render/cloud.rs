@@ -290,6 +290,7 @@ mod tests {
             sigma_t: ScalarGrid::from_vec([n; 3], 1.0, [0.0; 3], data).unwrap(),
             albedo: 1.0,
             g: 0.0,
+            truncation: Truncation::none(1.0, 0.0),
             bands: 1,
             sun: None,
             lights: vec![],

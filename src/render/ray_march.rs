@@ -340,6 +340,7 @@ mod tests {
             sigma_t,
             albedo,
             g,
+            truncation: crate::light::delta_m::Truncation::none(albedo, g),
             bands,
             sun: None,
             lights: lights
