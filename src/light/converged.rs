@@ -1,22 +1,47 @@
 //! The converged mode: multiple scattering iterated until it stops changing.
 //!
-//! Discrete ordinates with an SH source: each iteration marches every sample
-//! direction across the whole grid along its own dominant axis, carrying
-//! radiance with the half-segment rule and adding `albedo·(1 − T)·J` per
-//! half segment, where J is the phase-weighted incident light of the
-//! previous iteration (the sun's single scatter exact, the rest from SH);
-//! the new coefficients are the projection of the marched radiance (eq 19
-//! with every direction marched, none approximated by ξ).
+//! Discrete ordinates with an SH source: each iteration (one *sweep*)
+//! marches every sample direction across the whole grid along its own
+//! dominant axis, carrying radiance with the half-segment rule and adding
+//! `albedo·(1 − T)·J` per half segment, where J is the phase-weighted
+//! incident light of the previous iterate (the sun's single scatter exact,
+//! the rest from SH, clamped at 0); the new coefficients are the projection
+//! of the marched radiance (eq 19 with every direction marched, none
+//! approximated by ξ). Call one sweep `x ↦ F(x)`; the solution is its fixed
+//! point. Iterations are counted in sweeps.
 //!
-//! Plain source iteration converges like the spectral radius ρ (about the
-//! albedo in thick cloud), so at albedo near 1 the change per iteration
-//! badly underestimates the remaining error. The iteration therefore
-//! estimates ρ from successive changes and stops on the estimated error
-//! `change·ρ/(1 − ρ)` (with the slowest ρ seen), not on the change; it starts from the fast mode's
-//! result, and once ρ is steady it jumps ahead by that estimate (Aitken
-//! extrapolation along the slowest mode), which cuts the iterations at
-//! albedo near 1. It reports iterations, the last change and the estimated error,
-//! and says when `max_iterations` stopped it first.
+//! Plain source iteration (`x ← F(x)`, [`Method::Plain`]) converges like the
+//! spectral radius ρ of F, which in thick cloud is about the albedo: at
+//! albedo 0.999 a 1e-3 error takes thousands of sweeps. The default,
+//! [`Method::Accelerated`], needs tens:
+//!
+//! - **Diffusion synthetic acceleration (DSA).** After each sweep the slow
+//!   error, nearly isotropic and smooth, obeys a diffusion equation driven
+//!   by the sweep's change: `−∇·D∇ε + σa·ε = σs·(F(x) − x)₀` on the cloud's
+//!   voxels (cell-centred, 7 points, harmonic-mean face coefficients,
+//!   Marshak vacuum faces towards clear air and the box; `D = 1/(3σt(1 −
+//!   albedo·g))`, `σa = (1 − albedo)·σt`), solved by Jacobi-preconditioned
+//!   conjugate gradients. `G(x) = F(x) + ε` (ε added to the k = 0
+//!   coefficient) has the same fixed point as F, and its spectral radius is
+//!   far below F's.
+//! - **Anderson acceleration** (Walker & Ni 2011; for a linear map it is
+//!   GMRES on `(I − G)x = b`, a Krylov method on the preconditioned sweep)
+//!   on G with the last [`WINDOW`] differences: robust where the diffusion
+//!   discretisation is not consistent with the transport (optically thick
+//!   voxels), and, unlike GMRES, it works on the clamped, slightly nonlinear
+//!   F itself, so the fixed point is exactly plain iteration's.
+//!
+//! The result is always the last sweep's output F(x), whose mean radiance
+//! (k = 0) is non-negative because the sweep marches non-negative radiance;
+//! its error is estimated as `|ε| + |G(x) − x|·ρ/(1 − ρ)` (relative L2 of
+//! k = 0): the diffusion solve's predicted correction plus what the
+//! accelerated iteration has left, contracting at ρ, the largest spectral
+//! radius of G estimated so far from Anderson's history (the eigenvalues of
+//! G restricted to the span of its last steps). Plain iteration estimates ρ
+//! from successive changes and stops on `change·ρ/(1 − ρ)`; it jumps ahead
+//! along its slowest mode once ρ is steady (Aitken extrapolation). Both
+//! report iterations, the last change and the estimated error, and say
+//! when `max_iterations` stopped them first.
 
 use rayon::prelude::*;
 use serde::Serialize;
@@ -26,19 +51,35 @@ use super::sh::{self, Quadrature};
 use super::sweep::March;
 use super::{Effects, Lit};
 
+/// How the converged mode iterates (see the module documentation).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+pub enum Method {
+    /// Source iteration with Aitken jumps: thousands of sweeps near albedo 1.
+    Plain,
+    /// Diffusion-synthetic acceleration with Anderson acceleration on top.
+    #[default]
+    Accelerated,
+}
+
 #[derive(Clone, Debug, Serialize)]
 pub struct Convergence {
+    pub method: Method,
+    /// Sweeps of all directions.
     pub iterations: usize,
-    /// Relative L2 change of the k = 0 coefficient in the last iteration.
+    /// Relative L2 change of the k = 0 coefficient in the last sweep
+    /// (`|F(x) − x| / |F(x)|`).
     pub residual: f64,
-    /// Estimated spectral radius of the iteration.
+    /// Estimated spectral radius of the iteration (plain: of the sweep;
+    /// accelerated: of the diffusion-accelerated sweep G).
     pub rho: f64,
-    /// `residual·ρ_max/(1 − ρ_max)` with the slowest ρ seen: the estimated
-    /// remaining relative error.
+    /// The estimated remaining relative error of the result (k = 0, L2).
     pub estimated_error: f64,
     pub converged: bool,
-    /// How often the iteration jumped ahead along its slowest mode.
+    /// Plain: how often the iteration jumped ahead along its slowest mode.
+    /// Accelerated: how many steps used Anderson's history.
     pub extrapolations: usize,
+    /// Conjugate-gradient iterations of all diffusion solves (accelerated).
+    pub diffusion_iterations: usize,
     /// The change grew instead of shrinking: the iteration was stopped.
     pub diverged: bool,
     /// Why the result is not a converged solution (None when it is).
@@ -57,6 +98,24 @@ const GROWING: usize = 4;
 /// An absolute change this many times the smallest seen is divergence too,
 /// however it got there.
 const BLOW_UP: f64 = 1e3;
+/// Anderson acceleration's history: the last this many steps.
+pub const WINDOW: usize = 6;
+/// The diffusion solve stops at this relative residual (it only has to be
+/// a good preconditioner: Anderson absorbs the rest).
+const DIFFUSION_TOLERANCE: f64 = 1e-3;
+/// Relative changes above this are resolved by f32 arithmetic (well above
+/// its rounding, ~6e-8).
+const RESOLVED: f64 = 1e-5;
+/// The smallest relative error an f32 solve resolves near albedo 1: two
+/// solves of the same fixed point differ by about 1e-6, and the changes of
+/// one stall at rounding (~7e-8, ×ρ/(1 − ρ) and the diffusion's gain).
+/// A tolerance below it is met at it.
+pub const RESOLUTION: f64 = 3e-6;
+const DIFFUSION_MAX_ITERATIONS: usize = 500;
+/// Elements per chunk of the deterministic parallel reductions: the sums
+/// are formed per chunk and added in order, so the result does not depend
+/// on the thread count.
+const CHUNK: usize = 1 << 14;
 
 /// Writes to disjoint cells of one buffer from parallel rows.
 #[derive(Clone, Copy)]
@@ -85,92 +144,123 @@ pub fn light(
     tolerance: f64,
     max_iterations: usize,
 ) -> (Lit, Convergence) {
-    let dims = medium.dims;
-    let cells = medium.sigma_t.len();
-    let k_count = sh::coefficient_count(bands);
-    let h = medium.voxel_size;
-    let scatters = effects.forward_scattering || effects.backward_scattering;
-    let albedo = if scatters { medium.albedo } else { 0.0 };
-    let t_sun: Vec<f32> = start.tau_sun.iter().map(|t| (-t).exp()).collect();
-    let zonal = sh::hg_zonal(medium.g, bands);
-    let sun_lit = start.sun.is_some();
+    light_with(
+        Method::Accelerated,
+        medium,
+        env,
+        component,
+        effects,
+        bands,
+        dirs,
+        start,
+        tolerance,
+        max_iterations,
+    )
+}
 
-    struct Direction {
-        march: March,
-        proj: Vec<f32>,
-        conv: Vec<f32>,
-        sun_phase: f32,
-        background: f32,
-    }
-    let directions: Vec<Direction> = dirs
-        .directions
-        .iter()
-        .zip(&dirs.weights)
-        .map(|(&w, &weight)| {
-            let mut y = vec![0.0f32; k_count];
-            sh::eval(bands, w, &mut y);
-            let mut conv = y.clone();
-            sh::convolve(&mut conv, &zonal);
-            Direction {
-                march: March::new(w, dims, h),
-                proj: y.iter().map(|v| v * weight).collect(),
-                conv,
-                sun_phase: if sun_lit { henyey_greenstein(medium.g, env.sun.dot(w)) } else { 0.0 },
-                background: env.background(component, w),
-            }
-        })
-        .collect();
-
+/// [`light`] with a chosen [`Method`].
+#[allow(clippy::too_many_arguments)]
+pub fn light_with(
+    method: Method,
+    medium: &Medium,
+    env: &Environment,
+    component: Component,
+    effects: &Effects,
+    bands: usize,
+    dirs: &Quadrature,
+    start: Lit,
+    tolerance: f64,
+    max_iterations: usize,
+) -> (Lit, Convergence) {
+    let transport = Transport::new(medium, env, component, effects, bands, dirs, &start);
+    let k_count = transport.k_count;
     // Changes are relative to the solution, but never to less than 1e-6 of
     // the start: in an opaque block light decays towards zero, and its
     // relative change would stay put although the iteration converges.
     let floor: f64 =
         1e-12 * start.diffuse.iter().step_by(k_count).map(|v| (*v as f64) * (*v as f64)).sum::<f64>();
-    let mut old = start.diffuse;
-    let mut new = vec![0.0f32; cells * k_count];
     let mut report = Convergence {
+        method,
         iterations: 0,
         residual: f64::INFINITY,
         rho: 0.0,
         estimated_error: f64::INFINITY,
         converged: false,
         extrapolations: 0,
+        diffusion_iterations: 0,
         diverged: false,
         problem: None,
         usable: true,
     };
+    // One bar per iteration over the directions, on a terminal only.
+    let bar = crate::progress::bar(transport.directions.len() as u64, component.name());
+    let x = start.diffuse.clone();
+    let result = match method {
+        Method::Plain => plain(&transport, x, floor, tolerance, max_iterations, &mut report, &bar),
+        Method::Accelerated => {
+            accelerated(&transport, x, floor, tolerance, max_iterations, &mut report, &bar)
+        }
+    };
+    bar.finish_and_clear();
+    if report.problem.is_none() && !report.converged {
+        report.problem = Some(format!(
+            "did not converge: lighting.max_iterations ({max_iterations}) stopped it above the tolerance"
+        ));
+    }
+    if report.usable {
+        // The sweep marches non-negative radiance, so only a jump ahead
+        // (plain) could make the mean radiance (k = 0) negative.
+        let (mut worst, mut peak, mut at) = (0.0f32, 0.0f32, 0usize);
+        for (c, v) in result.iter().step_by(k_count).enumerate() {
+            if !v.is_finite() {
+                report.problem = Some(format!("produced a non-finite radiance at cell {c}"));
+                report.usable = false;
+                break;
+            }
+            peak = peak.max(*v);
+            if *v < worst {
+                (worst, at) = (*v, c);
+            }
+        }
+        if report.usable && worst < -1e-6 * peak.max(f32::MIN_POSITIVE) {
+            report.converged = false;
+            let p = format!("produced a negative mean radiance ({worst:.3e} at cell {at}, peak {peak:.3e})");
+            report.problem = Some(match report.problem.take() {
+                Some(q) => format!("{q}, and {p}"),
+                None => p,
+            });
+        }
+    }
+    (Lit { diffuse: result, ..start }, report)
+}
+
+/// Source iteration with Aitken jumps along the slowest mode.
+fn plain(
+    transport: &Transport,
+    mut old: Vec<f32>,
+    floor: f64,
+    tolerance: f64,
+    max_iterations: usize,
+    report: &mut Convergence,
+    bar: &indicatif::ProgressBar,
+) -> Vec<f32> {
+    let k_count = transport.k_count;
+    let mut new = vec![0.0f32; old.len()];
     let (mut last_abs, mut min_abs, mut growing) = (f64::NAN, f64::INFINITY, 0usize);
     let mut last_change = f64::NAN;
     // Iterations since the start or the last extrapolation.
     let mut plain = 0usize;
     let mut rho_max = 0.0f64;
-    // One bar per iteration over the directions, on a terminal only.
-    let bar = crate::progress::bar(directions.len() as u64, component.name());
     while report.iterations < max_iterations {
-        new.iter_mut().for_each(|v| *v = 0.0);
-        bar.set_position(0);
-        bar.set_message(format!("{} #{}", component.name(), report.iterations + 1));
-        for d in &directions {
-            bar.inc(1);
-            let source = Source { t_sun: &t_sun, sun_phase: d.sun_phase, conv: &d.conv, coeffs: &old };
-            march_one(medium, &d.march, d.background, albedo, &source, &d.proj, &mut new);
-        }
+        transport.sweep(&old, &mut new, bar, report.iterations + 1);
         report.iterations += 1;
-        let (mut diff, mut norm) = (0.0f64, 0.0f64);
-        for c in 0..cells {
-            let (a, b) = (new[k_count * c] as f64, old[k_count * c] as f64);
-            diff += (a - b) * (a - b);
-            norm += a * a;
-        }
+        let (diff, norm) = change_k0(&new, &old, k_count);
         let norm = norm.max(floor);
         let change = if norm > 0.0 { (diff / norm).sqrt() } else { 0.0 };
         std::mem::swap(&mut old, &mut new);
         plain += 1;
         if !(diff.is_finite() && norm.is_finite()) {
-            report.residual = f64::INFINITY;
-            report.diverged = true;
-            report.problem = Some("diverged: its values overflowed, so it was stopped".into());
-            report.usable = false;
+            overflowed(report);
             break;
         }
         // The absolute change (not relative to the solution, which grows
@@ -183,15 +273,12 @@ pub fn light(
         last_abs = abs;
         if abs > 0.0 && (growing >= GROWING || abs > BLOW_UP * min_abs) {
             report.residual = change;
-            report.diverged = true;
             let how = if growing >= GROWING {
                 format!("grew for {growing} iterations in a row")
             } else {
                 format!("grew to {:.0}x its smallest", abs / min_abs)
             };
-            report.problem =
-                Some(format!("diverged: the change between iterations {how}, so it was stopped"));
-            report.usable = false;
+            diverged(report, &how);
             break;
         }
         let last_rho = report.rho;
@@ -227,37 +314,579 @@ pub fn light(
             plain = 0;
         }
     }
-    bar.finish_and_clear();
-    if report.problem.is_none() && !report.converged {
-        report.problem = Some(format!(
-            "did not converge: lighting.max_iterations ({max_iterations}) stopped it above the tolerance"
-        ));
+    old
+}
+
+fn overflowed(report: &mut Convergence) {
+    report.residual = f64::INFINITY;
+    report.diverged = true;
+    report.problem = Some("diverged: its values overflowed, so it was stopped".into());
+    report.usable = false;
+}
+
+fn diverged(report: &mut Convergence, how: &str) {
+    report.diverged = true;
+    report.problem = Some(format!("diverged: the change between iterations {how}, so it was stopped"));
+    report.usable = false;
+}
+
+/// Σ (a − b)² and Σ a² over the k = 0 coefficients.
+fn change_k0(a: &[f32], b: &[f32], k_count: usize) -> (f64, f64) {
+    let (mut diff, mut norm) = (0.0f64, 0.0f64);
+    for (x, y) in a.iter().step_by(k_count).zip(b.iter().step_by(k_count)) {
+        let (x, y) = (*x as f64, *y as f64);
+        diff += (x - y) * (x - y);
+        norm += x * x;
     }
-    if report.usable {
-        // The iteration marches non-negative radiance, so only a jump ahead
-        // can make the mean radiance (k = 0) negative.
-        let (mut worst, mut peak, mut at) = (0.0f32, 0.0f32, 0usize);
-        for (c, v) in old.iter().step_by(k_count).enumerate() {
-            if !v.is_finite() {
-                report.problem = Some(format!("produced a non-finite radiance at cell {c}"));
-                report.usable = false;
+    (diff, norm)
+}
+
+/// Diffusion-synthetic acceleration with Anderson acceleration on top (see
+/// the module documentation). Returns the last sweep's output.
+fn accelerated(
+    transport: &Transport,
+    mut x: Vec<f32>,
+    floor: f64,
+    tolerance: f64,
+    max_iterations: usize,
+    report: &mut Convergence,
+    bar: &indicatif::ProgressBar,
+) -> Vec<f32> {
+    let k_count = transport.k_count;
+    let n = x.len();
+    let cells = n / k_count;
+    let diffusion = Diffusion::new(transport.medium, transport.albedo);
+    let mut fx = vec![0.0f32; n];
+    // G(x) − x, and the previous x and G(x) − x for the next differences.
+    let mut f = vec![0.0f32; n];
+    let (mut x_prev, mut f_prev, mut fx_prev) = (vec![0.0f32; n], vec![0.0f32; n], vec![0.0f32; n]);
+    let mut history = History::new(WINDOW, n);
+    let mut rhs = vec![0.0f64; cells];
+    let mut eps = vec![0.0f64; cells];
+    let mut scratch = CgScratch::new(cells);
+    let (mut min_abs, mut last_abs, mut growing) = (f64::INFINITY, f64::NAN, 0usize);
+    let mut rho_max = 0.0f64;
+    while report.iterations < max_iterations {
+        transport.sweep(&x, &mut fx, bar, report.iterations + 1);
+        report.iterations += 1;
+        let (diff, norm) = change_k0(&fx, &x, k_count);
+        if !(diff.is_finite() && norm.is_finite()) {
+            overflowed(report);
+            break;
+        }
+        let norm = norm.max(floor);
+        let change = if norm > 0.0 { (diff / norm).sqrt() } else { 0.0 };
+        report.residual = change;
+        // The diffusion correction of the sweep's change.
+        for c in 0..cells {
+            rhs[c] = diffusion.scattering[c] * (fx[k_count * c] as f64 - x[k_count * c] as f64);
+        }
+        report.diffusion_iterations += diffusion.solve(&rhs, &mut eps, &mut scratch);
+        let eps_norm: f64 = eps.iter().map(|e| e * e).sum();
+        // f = G(x) − x = F(x) + ε − x.
+        f.par_chunks_mut(CHUNK * k_count)
+            .zip(fx.par_chunks(CHUNK * k_count))
+            .zip(x.par_chunks(CHUNK * k_count))
+            .enumerate()
+            .for_each(|(i, ((f, fx), x))| {
+                for ((a, b), c) in f.iter_mut().zip(fx).zip(x) {
+                    *a = b - c;
+                }
+                for (j, a) in f.iter_mut().step_by(k_count).enumerate() {
+                    *a += eps[i * CHUNK + j] as f32;
+                }
+            });
+        let f_diff: f64 = f.iter().step_by(k_count).map(|v| (*v as f64) * (*v as f64)).sum();
+        // Divergence: the accelerated change is not monotone, so only a
+        // blow-up or a long growth counts.
+        let abs = diff.sqrt();
+        if report.iterations >= 2 {
+            growing = if abs > last_abs { growing + 1 } else { 0 };
+            min_abs = min_abs.min(abs);
+        }
+        last_abs = abs;
+        if abs > 0.0 && (growing >= 2 * GROWING || abs > BLOW_UP * min_abs) {
+            let how = if growing >= 2 * GROWING {
+                format!("grew for {growing} iterations in a row")
+            } else {
+                format!("grew to {:.0}x its smallest", abs / min_abs)
+            };
+            diverged(report, &how);
+            break;
+        }
+        // The history's newest step.
+        if report.iterations >= 2 {
+            history.push(&x, &x_prev, &f, &f_prev, &fx, &fx_prev);
+        }
+        // Near f32's resolution the differences are rounding noise: ρ is
+        // then no longer measured, and the iteration continues without
+        // Anderson's history (a deterministic map that settles).
+        let resolved = change > RESOLVED;
+        let rho = if resolved { history.spectral_radius(false) } else { 0.0 };
+        if resolved && history.len() >= 2 {
+            rho_max = rho_max.max(rho);
+            // Plain iteration would diverge when the sweep itself gains
+            // energy along some mode (clamped, ringing lobes at albedo 1):
+            // its fixed point is then no sum of scattering orders, and is
+            // refused even though the accelerated iteration may reach it.
+            let rho_sweep = history.spectral_radius(true);
+            if rho_sweep >= 1.0 || rho_max >= 1.0 {
+                diverged(
+                    report,
+                    &format!(
+                        "would grow by {:.3} per iteration along its slowest mode",
+                        rho_sweep.max(rho_max)
+                    ),
+                );
                 break;
             }
-            peak = peak.max(*v);
-            if *v < worst {
-                (worst, at) = (*v, c);
-            }
         }
-        if report.usable && worst < -1e-6 * peak.max(f32::MIN_POSITIVE) {
-            report.converged = false;
-            let p = format!("produced a negative mean radiance ({worst:.3e} at cell {at}, peak {peak:.3e})");
-            report.problem = Some(match report.problem.take() {
-                Some(q) => format!("{q}, and {p}"),
-                None => p,
-            });
+        report.rho = rho_max;
+        report.estimated_error = if change == 0.0 {
+            0.0
+        } else if history.len() >= 2 {
+            ((eps_norm / norm).sqrt() + (f_diff / norm).sqrt() * rho_max / (1.0 - rho_max)).max(change)
+        } else {
+            f64::INFINITY
+        };
+        if report.estimated_error < tolerance.max(RESOLUTION) {
+            report.converged = true;
+            break;
+        }
+        if report.iterations >= max_iterations {
+            break;
+        }
+        // The next x: x + f − (ΔX + ΔF)·γ with γ = argmin |f − ΔF·γ|.
+        x_prev.copy_from_slice(&x);
+        f_prev.copy_from_slice(&f);
+        fx_prev.copy_from_slice(&fx);
+        let gamma = if resolved { history.least_squares(&f) } else { Vec::new() };
+        if !gamma.is_empty() {
+            report.extrapolations += 1;
+        }
+        history.step(&mut x, &f, &gamma);
+    }
+    fx
+}
+
+/// Anderson acceleration's last differences ΔX = x − x_prev and
+/// ΔF = f − f_prev, with their inner products.
+struct History {
+    dx: Vec<Vec<f32>>,
+    df: Vec<Vec<f32>>,
+    /// The sweep's own residual differences Δ(F(x) − x), for F's spectral radius.
+    dd: Vec<Vec<f32>>,
+    /// The order in which the slots were filled, oldest first.
+    order: Vec<usize>,
+    window: usize,
+    /// Inner products by slot: ΔF·ΔF, ΔX·ΔX, ΔX_i·ΔF_j.
+    ff: Vec<Vec<f64>>,
+    xx: Vec<Vec<f64>>,
+    xf: Vec<Vec<f64>>,
+    xd: Vec<Vec<f64>>,
+}
+
+impl History {
+    fn new(window: usize, _n: usize) -> History {
+        History {
+            dx: Vec::new(),
+            df: Vec::new(),
+            dd: Vec::new(),
+            order: Vec::new(),
+            window,
+            ff: vec![vec![0.0; window]; window],
+            xx: vec![vec![0.0; window]; window],
+            xf: vec![vec![0.0; window]; window],
+            xd: vec![vec![0.0; window]; window],
         }
     }
-    (Lit { diffuse: old, ..start }, report)
+
+    fn len(&self) -> usize {
+        self.order.len()
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn push(&mut self, x: &[f32], x_prev: &[f32], f: &[f32], f_prev: &[f32], fx: &[f32], fx_prev: &[f32]) {
+        let slot = if self.dx.len() < self.window {
+            self.dx.push(vec![0.0; x.len()]);
+            self.df.push(vec![0.0; x.len()]);
+            self.dd.push(vec![0.0; x.len()]);
+            self.dx.len() - 1
+        } else {
+            self.order.remove(0)
+        };
+        self.order.retain(|s| *s != slot);
+        self.dx[slot].par_iter_mut().zip(x.par_iter().zip(x_prev)).for_each(|(d, (a, b))| *d = a - b);
+        self.df[slot].par_iter_mut().zip(f.par_iter().zip(f_prev)).for_each(|(d, (a, b))| *d = a - b);
+        // Δ(F(x) − x) = ΔF(x) − ΔX.
+        self.dd[slot]
+            .par_iter_mut()
+            .zip(fx.par_iter().zip(fx_prev))
+            .zip(&self.dx[slot])
+            .for_each(|((d, (a, b)), dx)| *d = (a - b) - dx);
+        self.order.push(slot);
+        for s in 0..self.dx.len() {
+            self.xd[slot][s] = dot(&self.dx[slot], &self.dd[s]);
+            self.xd[s][slot] = dot(&self.dx[s], &self.dd[slot]);
+            let ff = dot(&self.df[slot], &self.df[s]);
+            let xx = dot(&self.dx[slot], &self.dx[s]);
+            (self.ff[slot][s], self.ff[s][slot]) = (ff, ff);
+            (self.xx[slot][s], self.xx[s][slot]) = (xx, xx);
+            self.xf[slot][s] = dot(&self.dx[slot], &self.df[s]);
+            self.xf[s][slot] = dot(&self.dx[s], &self.df[slot]);
+        }
+    }
+
+    /// γ = argmin |f − ΔF·γ| over the history (oldest first), by the normal
+    /// equations in f64, dropping the oldest steps while they are singular.
+    fn least_squares(&self, f: &[f32]) -> Vec<f64> {
+        let rhs: Vec<f64> = self.order.iter().map(|&s| dot(&self.df[s], f)).collect();
+        for skip in 0..self.order.len() {
+            let slots = &self.order[skip..];
+            let a: Vec<Vec<f64>> =
+                slots.iter().map(|&i| slots.iter().map(|&j| self.ff[i][j]).collect()).collect();
+            if let Some(g) = cholesky_solve(&a, &rhs[skip..]) {
+                let mut gamma = vec![0.0; skip];
+                gamma.extend(g);
+                return gamma;
+            }
+        }
+        Vec::new()
+    }
+
+    /// x ← x + f − (ΔX + ΔF)·γ.
+    fn step(&self, x: &mut [f32], f: &[f32], gamma: &[f64]) {
+        let cols: Vec<(&[f32], &[f32], f32)> = self
+            .order
+            .iter()
+            .zip(gamma)
+            .filter(|(_, g)| **g != 0.0)
+            .map(|(&s, &g)| (&self.dx[s][..], &self.df[s][..], g as f32))
+            .collect();
+        x.par_chunks_mut(CHUNK).zip(f.par_chunks(CHUNK)).enumerate().for_each(|(i, (x, f))| {
+            let o = i * CHUNK;
+            for (j, (x, f)) in x.iter_mut().zip(f).enumerate() {
+                let mut v = *x + *f;
+                for (dx, df, g) in &cols {
+                    v -= g * (dx[o + j] + df[o + j]);
+                }
+                *x = v;
+            }
+        });
+    }
+
+    /// The spectral radius of G (or, `of_sweep`, of F) restricted to the history's span: with
+    /// G·ΔX = ΔX + ΔF (exact for a linear G), the least-squares matrix
+    /// M = I + (ΔXᵀΔX)⁻¹ΔXᵀΔF, and ρ(M) = lim |M^(2^s)|^(1/2^s).
+    fn spectral_radius(&self, of_sweep: bool) -> f64 {
+        let slots = &self.order;
+        let cross = if of_sweep { &self.xd } else { &self.xf };
+        let m = slots.len();
+        if m == 0 {
+            return 0.0;
+        }
+        let a: Vec<Vec<f64>> =
+            slots.iter().map(|&i| slots.iter().map(|&j| self.xx[i][j]).collect()).collect();
+        let mut mat = vec![vec![0.0; m]; m];
+        for (col, &j) in slots.iter().enumerate() {
+            let b: Vec<f64> = slots.iter().map(|&i| cross[i][j]).collect();
+            let Some(c) = cholesky_solve(&a, &b) else { return 0.0 };
+            for row in 0..m {
+                mat[row][col] = c[row] + if row == col { 1.0 } else { 0.0 };
+            }
+        }
+        spectral_radius(mat)
+    }
+}
+
+/// ρ(M) by repeated squaring: |M^(2^s)|^(1/2^s), normalised every step.
+fn spectral_radius(mut mat: Vec<Vec<f64>>) -> f64 {
+    let m = mat.len();
+    let mut log = 0.0f64;
+    let mut power = 1.0f64;
+    for _ in 0..40 {
+        let norm = mat.iter().flatten().map(|v| v * v).sum::<f64>().sqrt();
+        if !(norm > 0.0 && norm.is_finite()) {
+            return if norm == 0.0 { 0.0 } else { f64::INFINITY };
+        }
+        mat.iter_mut().flatten().for_each(|v| *v /= norm);
+        log += norm.ln() / power;
+        let mut sq = vec![vec![0.0; m]; m];
+        for i in 0..m {
+            for k in 0..m {
+                let a = mat[i][k];
+                for j in 0..m {
+                    sq[i][j] += a * mat[k][j];
+                }
+            }
+        }
+        mat = sq;
+        power *= 2.0;
+    }
+    let norm = mat.iter().flatten().map(|v| v * v).sum::<f64>().sqrt();
+    if norm > 0.0 {
+        (log + norm.ln() / power).exp()
+    } else {
+        0.0
+    }
+}
+
+/// Solves A·x = b for a symmetric positive definite A; None when it is
+/// not (numerically).
+fn cholesky_solve(a: &[Vec<f64>], b: &[f64]) -> Option<Vec<f64>> {
+    let m = b.len();
+    let mut l = vec![vec![0.0; m]; m];
+    let scale = (0..m).map(|i| a[i][i]).fold(0.0f64, f64::max);
+    for i in 0..m {
+        for j in 0..=i {
+            let mut s = a[i][j];
+            for k in 0..j {
+                s -= l[i][k] * l[j][k];
+            }
+            if i == j {
+                if !(s > 1e-13 * scale) {
+                    return None;
+                }
+                l[i][i] = s.sqrt();
+            } else {
+                l[i][j] = s / l[j][j];
+            }
+        }
+    }
+    let mut y = vec![0.0; m];
+    for i in 0..m {
+        let s: f64 = (0..i).map(|k| l[i][k] * y[k]).sum();
+        y[i] = (b[i] - s) / l[i][i];
+    }
+    let mut x = vec![0.0; m];
+    for i in (0..m).rev() {
+        let s: f64 = (i + 1..m).map(|k| l[k][i] * x[k]).sum();
+        x[i] = (y[i] - s) / l[i][i];
+    }
+    x.iter().all(|v| v.is_finite()).then_some(x)
+}
+
+/// Σ a·b in f64, in fixed chunks summed in order (thread-count independent).
+fn dot(a: &[f32], b: &[f32]) -> f64 {
+    let parts: Vec<f64> = a
+        .par_chunks(CHUNK)
+        .zip(b.par_chunks(CHUNK))
+        .map(|(a, b)| a.iter().zip(b).map(|(x, y)| *x as f64 * *y as f64).sum())
+        .collect();
+    parts.iter().sum()
+}
+
+fn dot64(a: &[f64], b: &[f64]) -> f64 {
+    let parts: Vec<f64> = a
+        .par_chunks(CHUNK)
+        .zip(b.par_chunks(CHUNK))
+        .map(|(a, b)| a.iter().zip(b).map(|(x, y)| x * y).sum())
+        .collect();
+    parts.iter().sum()
+}
+
+/// The diffusion operator of the DSA correction on the medium's voxels
+/// (voxels of σt = 0 carry no light in the sweep and have no unknown).
+struct Diffusion {
+    dims: [usize; 3],
+    /// Per voxel: the diagonal, and the coupling to the + neighbour along
+    /// x, y, z (0 where that neighbour is clear air or outside).
+    diag: Vec<f64>,
+    up: [Vec<f64>; 3],
+    /// Per voxel: σs = albedo·σt.
+    scattering: Vec<f64>,
+}
+
+struct CgScratch {
+    r: Vec<f64>,
+    z: Vec<f64>,
+    p: Vec<f64>,
+    q: Vec<f64>,
+}
+
+impl CgScratch {
+    fn new(n: usize) -> CgScratch {
+        CgScratch { r: vec![0.0; n], z: vec![0.0; n], p: vec![0.0; n], q: vec![0.0; n] }
+    }
+}
+
+impl Diffusion {
+    fn new(medium: &Medium, albedo: f32) -> Diffusion {
+        let dims = medium.dims;
+        let h = medium.voxel_size as f64;
+        let cells = medium.sigma_t.len();
+        let (albedo, g) = (albedo as f64, medium.g as f64);
+        let sigma = |c: usize| medium.sigma_t[c] as f64;
+        // D = 1/(3σt(1 − albedo·g)), capped so that thin voxels stay finite
+        // (their vacuum faces then leak about φ/2, the free-streaming limit).
+        let d: Vec<f64> = (0..cells)
+            .map(|c| {
+                if sigma(c) > 0.0 {
+                    (1.0 / (3.0 * sigma(c) * (1.0 - albedo * g).max(1e-3))).min(1e6 * h)
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        // Marshak vacuum face, per unit area and flux: D/(h/2 + 2D), over h.
+        let vacuum = |dc: f64| dc / (0.5 * h + 2.0 * dc) / h;
+        let mut diag: Vec<f64> =
+            (0..cells).map(|c| if sigma(c) > 0.0 { (1.0 - albedo) * sigma(c) } else { 1.0 }).collect();
+        let mut up = [vec![0.0; cells], vec![0.0; cells], vec![0.0; cells]];
+        let stride = [1, dims[0], dims[0] * dims[1]];
+        for c in 0..cells {
+            if sigma(c) == 0.0 {
+                continue;
+            }
+            let p = [c % dims[0], (c / dims[0]) % dims[1], c / (dims[0] * dims[1])];
+            for a in 0..3 {
+                for dir in [-1isize, 1] {
+                    let inside = if dir < 0 { p[a] > 0 } else { p[a] + 1 < dims[a] };
+                    let nb = inside.then(|| (c as isize + dir * stride[a] as isize) as usize);
+                    match nb.filter(|&nb| sigma(nb) > 0.0) {
+                        Some(nb) => {
+                            let w = 2.0 * d[c] * d[nb] / (h * (d[c] + d[nb])) / h;
+                            diag[c] += w;
+                            if dir > 0 {
+                                up[a][c] = w;
+                            }
+                        }
+                        None => diag[c] += vacuum(d[c]),
+                    }
+                }
+            }
+        }
+        let scattering = (0..cells).map(|c| albedo * sigma(c)).collect();
+        Diffusion { dims, diag, up, scattering }
+    }
+
+    /// y = A·v.
+    fn apply(&self, v: &[f64], y: &mut [f64]) {
+        let stride = [1, self.dims[0], self.dims[0] * self.dims[1]];
+        let n = v.len();
+        y.par_chunks_mut(CHUNK).enumerate().for_each(|(i, y)| {
+            for (j, y) in y.iter_mut().enumerate() {
+                let c = i * CHUNK + j;
+                let mut s = self.diag[c] * v[c];
+                for a in 0..3 {
+                    if c + stride[a] < n {
+                        s -= self.up[a][c] * v[c + stride[a]];
+                    }
+                    if c >= stride[a] {
+                        s -= self.up[a][c - stride[a]] * v[c - stride[a]];
+                    }
+                }
+                *y = s;
+            }
+        });
+    }
+
+    /// Solves A·x = b by Jacobi-preconditioned CG from x = 0; returns the
+    /// iterations.
+    fn solve(&self, b: &[f64], x: &mut [f64], s: &mut CgScratch) -> usize {
+        x.iter_mut().for_each(|v| *v = 0.0);
+        let bb = dot64(b, b);
+        if bb == 0.0 {
+            return 0;
+        }
+        s.r.copy_from_slice(b);
+        for ((z, r), d) in s.z.iter_mut().zip(&s.r).zip(&self.diag) {
+            *z = r / d;
+        }
+        s.p.copy_from_slice(&s.z);
+        let mut rz = dot64(&s.r, &s.z);
+        let target = DIFFUSION_TOLERANCE * DIFFUSION_TOLERANCE * bb;
+        for it in 1..=DIFFUSION_MAX_ITERATIONS {
+            self.apply(&s.p, &mut s.q);
+            let pq = dot64(&s.p, &s.q);
+            if !(pq > 0.0) {
+                return it;
+            }
+            let alpha = rz / pq;
+            x.par_iter_mut().zip(&s.p).for_each(|(x, p)| *x += alpha * p);
+            s.r.par_iter_mut().zip(&s.q).for_each(|(r, q)| *r -= alpha * q);
+            if dot64(&s.r, &s.r) < target {
+                return it;
+            }
+            s.z.par_iter_mut().zip(&s.r).zip(&self.diag).for_each(|((z, r), d)| *z = r / d);
+            let rz_new = dot64(&s.r, &s.z);
+            let beta = rz_new / rz;
+            rz = rz_new;
+            s.p.par_iter_mut().zip(&s.z).for_each(|(p, z)| *p = z + beta * *p);
+        }
+        DIFFUSION_MAX_ITERATIONS
+    }
+}
+
+/// One component's sweep: every direction marched with the SH source of
+/// the previous iterate.
+struct Transport<'a> {
+    medium: &'a Medium<'a>,
+    directions: Vec<Direction>,
+    t_sun: Vec<f32>,
+    albedo: f32,
+    k_count: usize,
+    name: &'static str,
+}
+
+struct Direction {
+    march: March,
+    proj: Vec<f32>,
+    conv: Vec<f32>,
+    sun_phase: f32,
+    background: f32,
+}
+
+impl<'a> Transport<'a> {
+    fn new(
+        medium: &'a Medium<'a>,
+        env: &Environment,
+        component: Component,
+        effects: &Effects,
+        bands: usize,
+        dirs: &Quadrature,
+        start: &Lit,
+    ) -> Transport<'a> {
+        let dims = medium.dims;
+        let k_count = sh::coefficient_count(bands);
+        let h = medium.voxel_size;
+        let scatters = effects.forward_scattering || effects.backward_scattering;
+        let albedo = if scatters { medium.albedo } else { 0.0 };
+        let t_sun: Vec<f32> = start.tau_sun.iter().map(|t| (-t).exp()).collect();
+        let zonal = sh::hg_zonal(medium.g, bands);
+        let sun_lit = start.sun.is_some();
+        let directions = dirs
+            .directions
+            .iter()
+            .zip(&dirs.weights)
+            .map(|(&w, &weight)| {
+                let mut y = vec![0.0f32; k_count];
+                sh::eval(bands, w, &mut y);
+                let mut conv = y.clone();
+                sh::convolve(&mut conv, &zonal);
+                Direction {
+                    march: March::new(w, dims, h),
+                    proj: y.iter().map(|v| v * weight).collect(),
+                    conv,
+                    sun_phase: if sun_lit { henyey_greenstein(medium.g, env.sun.dot(w)) } else { 0.0 },
+                    background: env.background(component, w),
+                }
+            })
+            .collect();
+        Transport { medium, directions, t_sun, albedo, k_count, name: component.name() }
+    }
+
+    /// out = F(coeffs): one sweep of every direction.
+    fn sweep(&self, coeffs: &[f32], out: &mut [f32], bar: &indicatif::ProgressBar, iteration: usize) {
+        out.iter_mut().for_each(|v| *v = 0.0);
+        bar.set_position(0);
+        bar.set_message(format!("{} #{iteration}", self.name));
+        for d in &self.directions {
+            bar.inc(1);
+            let source = Source { t_sun: &self.t_sun, sun_phase: d.sun_phase, conv: &d.conv, coeffs };
+            march_one(self.medium, &d.march, d.background, self.albedo, &source, &d.proj, out);
+        }
+    }
 }
 
 /// The phase-weighted incident light J of the previous iteration, for one
