@@ -195,12 +195,32 @@ pub fn light_with(
     // One bar per iteration over the directions, on a terminal only.
     let bar = crate::progress::bar(transport.directions.len() as u64, component.name());
     let x = start.diffuse.clone();
-    let result = match method {
+    let mut result = match method {
         Method::Plain => plain(&transport, x, floor, tolerance, max_iterations, &mut report, &bar),
         Method::Accelerated => {
             accelerated(&transport, x, floor, tolerance, max_iterations, &mut report, &bar)
         }
     };
+    if method == Method::Accelerated && report.diverged && report.iterations < max_iterations {
+        // The accelerated steps can overshoot where the diffusion
+        // correction is far from the transport (optically very thick
+        // voxels): fall back to plain iteration from the start, which
+        // judges divergence as it always has. Iterations count both.
+        let spent = report.iterations;
+        report.iterations = 0;
+        (report.diverged, report.problem, report.usable, report.rho) = (false, None, true, 0.0);
+        report.method = Method::Plain;
+        result = plain(
+            &transport,
+            start.diffuse.clone(),
+            floor,
+            tolerance,
+            max_iterations - spent,
+            &mut report,
+            &bar,
+        );
+        report.iterations += spent;
+    }
     bar.finish_and_clear();
     if report.problem.is_none() && !report.converged {
         report.problem = Some(format!(
