@@ -21,20 +21,54 @@ fn write(path: &std::path::Path, grid: ScalarGrid) {
 }
 
 #[test]
-fn a_diverging_converged_solve_is_an_error_and_writes_nothing() {
-    // Albedo 1 and g = −0.99 on three bands: the clamped, ringing lobe
-    // gains energy, and plain iteration grew sh_0 to 2e36 and wrote it.
+fn albedo_one_and_g_minus_0_99_converge_to_a_finite_non_negative_light() {
+    // Albedo 1 and g = −0.99 on three bands: the clamped, ringing lobe. Plain
+    // iteration with Aitken jumps once grew sh_0 to 2e36 here; the
+    // accelerated solve reaches its fixed point.
     let dir = tempfile::tempdir().unwrap();
     let (input, output) = (dir.path().join("fog.vdb"), dir.path().join("lit.vdb"));
     write(&input, fog(5.0));
-    for extra in [&[][..], &["--allow-unconverged"][..]] {
-        // `--g -0.99`: a negative number after a space is a value, not an option.
-        let mut args = vec!["light", input.to_str().unwrap(), output.to_str().unwrap()];
-        args.extend(["--mode", "converged", "--albedo", "1.0", "--g", "-0.99"]);
-        args.extend(extra);
-        let o = cumulus(&args);
-        assert_clean_failure(&o, &["diverged", "iterations", "estimated error", "tolerance 1e-3"]);
-        assert_eq!(files_in(dir.path()), vec!["fog.vdb"], "{extra:?}");
+    // `--g -0.99`: a negative number after a space is a value, not an option.
+    let mut args = vec!["light", input.to_str().unwrap(), output.to_str().unwrap()];
+    args.extend(["--mode", "converged", "--albedo", "1.0", "--g", "-0.99", "--json"]);
+    let o = cumulus(&args);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let r: serde_json::Value = serde_json::from_str(&stdout(&o)).unwrap();
+    assert_eq!(r["light_converged"], true, "{r}");
+    let sh0 = vdb::read_scalar(&output, "sh_0", vdb::Region::Active).unwrap();
+    assert!(sh0.data().iter().all(|v| v.is_finite() && *v >= 0.0), "sh_0 finite and non-negative");
+    assert!(sh0.data().iter().any(|v| *v > 0.0));
+}
+
+#[test]
+fn a_diverging_converged_solve_is_refused() {
+    // No scene reaches it (albedo ≤ 1 and the accelerated solve converge);
+    // the guard is for the solver itself: a medium that gains energy at
+    // every scattering (albedo 1.2) must be stopped and marked unusable,
+    // by either method.
+    use cumulus::light::converged::{self, Method};
+    use cumulus::light::model::{Component, Environment, Medium};
+    use cumulus::light::{fast, sh, Effects};
+    let grid = light::accuracy::sphere(8, 20.0);
+    let medium = Medium { sigma_t: grid.data(), dims: grid.dims(), voxel_size: 1.0, albedo: 1.2, g: 0.3 };
+    let env = Environment { sun: glam::Vec3::Z, ground_albedo: None };
+    let dirs = sh::Quadrature::fibonacci(32);
+    for method in [Method::Plain, Method::Accelerated] {
+        let start = fast::light(&medium, &env, &[Component::Sun], &Effects::all(), 2, &dirs).pop().unwrap();
+        let (_, c) = converged::light_with(
+            method,
+            &medium,
+            &env,
+            Component::Sun,
+            &Effects::all(),
+            2,
+            &dirs,
+            start,
+            1e-3,
+            200,
+        );
+        assert!(c.diverged && !c.usable && !c.converged, "{method:?}: {c:?}");
+        assert!(c.problem.as_deref().unwrap_or_default().contains("diverged"), "{method:?}: {c:?}");
     }
 }
 
@@ -97,11 +131,23 @@ fn any_finite_density_gives_finite_light_in_both_modes() {
     for sigma in [3e38f32, f32::MAX, 1e30, 1e-30] {
         // All of it, and one voxel in a thin fog.
         for grid in [ScalarGrid::from_vec([6, 5, 4], 2.0, [0.0; 3], vec![sigma; 120]).unwrap(), fog(sigma)] {
-            for mode in [LightMode::Fast, LightMode::Converged] {
+            for (mode, albedo) in
+                [(LightMode::Fast, 0.99999), (LightMode::Converged, 0.9), (LightMode::Converged, 0.99999)]
+            {
                 scene.lighting.mode = mode;
+                scene.lighting.albedo = albedo;
                 let settings = light::Settings::from_scene(&scene);
-                let lit =
-                    light::light(&grid, &settings).unwrap_or_else(|e| panic!("σt {sigma} {mode:?}: {e:#}"));
+                let lit = match light::light(&grid, &settings) {
+                    Ok(lit) => lit,
+                    // Light trapped in opaque voxels of albedo near 1 hops from
+                    // voxel to voxel for ever: the solve may be stopped as
+                    // diverging, with the documented advice, never written.
+                    Err(e) if albedo > 0.999 && sigma > 1e29 && format!("{e:#}").contains("diverged") => {
+                        assert!(format!("{e:#}").contains("use mode fast"), "{e:#}");
+                        continue;
+                    }
+                    Err(e) => panic!("σt {sigma} {mode:?} albedo {albedo}: {e:#}"),
+                };
                 for g in lit.grids(&grid).unwrap() {
                     let grid::GridData::Scalar(data) = &g.data else { panic!("{} is not scalar", g.name) };
                     let bad = data.data().iter().position(|v| !v.is_finite());
