@@ -8,7 +8,8 @@
 //! with a smooth edge and optical diameter τ = 20 through its centre, voxel
 //! size 1. The settings are every effect (`Effects::all()`: direct sun,
 //! forward and backward scattering, sky, ground — so three components are
-//! solved: sun, sky zenith, sky horizon), albedo 0.9, g 0.6, 64 directions,
+//! solved: sun, sky zenith, sky horizon), albedo 0.99999 and g 0.8 (the
+//! default scene's cloud), δ-M as `CUMULUS_BENCH_DELTA_M` says, 64 directions,
 //! tolerance 1e-3, threshold 0, sun along normalize(0.4, −0.3, 0.87), white
 //! sun, sky zenith (0.1, 0.16, 0.32), horizon (0.3, 0.36, 0.45), ground
 //! albedo 0.3; only `bands` and `mode` vary.
@@ -47,6 +48,10 @@
 //! - `CUMULUS_BENCH_MODES` `fast`, `converged` or both (default `fast,converged`);
 //! - `CUMULUS_BENCH_REPS` fast-mode calls per configuration (default 3);
 //! - `CUMULUS_BENCH_FLOOR_REPS` floor passes per configuration (default 5);
+//! - `CUMULUS_BENCH_DELTA_M` `on` (default) or `off`: δ-M truncation;
+//! - `CUMULUS_BENCH_MC_PATHS` Monte Carlo paths per voxel of the accuracy
+//!   table at the end (`cumulus light-accuracy` at the same albedo and g,
+//!   both modes with and without δ-M; default 512, 0 leaves it out);
 //! - `CUMULUS_BENCH_MAX_ITERATIONS` the converged mode's `max_iterations`
 //!   (default 200, the scene default); a converged run stopped by it is
 //!   marked "NOT converged".
@@ -106,18 +111,31 @@ fn modes() -> Vec<LightMode> {
         .collect()
 }
 
+/// The default scene's cloud.
+const ALBEDO: f32 = 0.99999;
+const G: f32 = 0.8;
+
+fn delta_m() -> bool {
+    match std::env::var("CUMULUS_BENCH_DELTA_M").as_deref() {
+        Err(_) | Ok("on") => true,
+        Ok("off") => false,
+        Ok(other) => panic!("CUMULUS_BENCH_DELTA_M: on or off, not {other}"),
+    }
+}
+
 fn settings(bands: usize, mode: LightMode, max_iterations: usize) -> Settings {
     Settings {
         effects: Effects::all(),
         bands,
-        albedo: 0.9,
-        g: 0.6,
+        albedo: ALBEDO,
+        g: G,
         mode,
         directions: 64,
         tolerance: 1e-3,
         max_iterations,
         // It times the iterations; an unconverged run is still a measurement.
         allow_unconverged: true,
+        delta_m: delta_m(),
         threshold: 0.0,
         sun: Vec3::new(0.4, -0.3, 0.87).normalize(),
         sun_color: [1.0; 3],
@@ -298,10 +316,11 @@ fn main() {
     assert!(!modes.is_empty(), "CUMULUS_BENCH_MODES: at least one mode");
     let (nproc, cpu) = machine();
     println!(
-        "light: sphere(n, tau = 20), all effects (3 components), albedo 0.9, g 0.6, 64 directions, \
+        "light: sphere(n, tau = 20), all effects (3 components), albedo {ALBEDO}, g {G}, delta-M {}, 64 directions, \
          tolerance 1e-3, max_iterations {max_iterations}; n^3 lattices {sizes:?}, bands {bands:?}, \
          modes {:?}; fast = median of {reps} calls, converged = 1 call; floor = median of {floor_reps} \
          parallel allocate+fill passes over bands^2 x 3 x n^3 f32",
+        if delta_m() { "on" } else { "off" },
         modes.iter().map(|m| m.name()).collect::<Vec<_>>()
     );
 
@@ -340,7 +359,6 @@ fn main() {
             }
         }
     }
-    let total_s = t0.elapsed().as_secs_f64();
 
     // ---- machine -----------------------------------------------------------
     println!();
@@ -474,5 +492,46 @@ fn main() {
             if over.is_empty() { String::new() } else { format!(" (over: {})", over.join(", ")) }
         );
     }
-    println!("total {total_s:.1} s; load average now {}", load_average());
+    accuracy_table(env_usize("CUMULUS_BENCH_MC_PATHS", 512));
+    println!("total {:.1} s; load average now {}", t0.elapsed().as_secs_f64(), load_average());
+}
+
+/// Each mode's time and error against the Monte Carlo reference, with and
+/// without δ-M (`cumulus light-accuracy --albedo ALBEDO --g G [--no-delta-m]`).
+fn accuracy_table(paths: usize) {
+    if paths == 0 {
+        return;
+    }
+    println!();
+    println!(
+        "accuracy against Monte Carlo ({paths} paths/voxel; 16³ spheres, sun only, albedo {ALBEDO}, g {G}, 3 bands; \
+         relative RMS error over cloud voxels):"
+    );
+    println!("| cloud | τ across | δ-M | mode | seconds | fluence | J(-sun) | J(across) | J(+sun) |");
+    println!("|---|---:|---|---|---:|---:|---:|---:|---:|");
+    for delta_m in [true, false] {
+        let s = accuracy::AccuracySettings { paths, albedo: ALBEDO, g: G, delta_m, ..Default::default() };
+        let results = accuracy::run(&s).expect("the accuracy run");
+        for c in &results {
+            for m in &c.methods {
+                println!(
+                    "| {} | {} | {} | {} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} |",
+                    c.cloud,
+                    c.optical_diameter,
+                    if delta_m { "on" } else { "off" },
+                    m.mode.name(),
+                    m.seconds,
+                    m.fluence,
+                    m.in_scattered[0],
+                    m.in_scattered[1],
+                    m.in_scattered[2]
+                );
+            }
+        }
+        if delta_m {
+            let noise: Vec<String> =
+                results.iter().map(|c| format!("{} {:.3}", c.cloud, c.reference_noise[0])).collect();
+            println!("(the reference's own relative noise in fluence: {})", noise.join(", "));
+        }
+    }
 }
