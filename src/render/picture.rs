@@ -362,3 +362,82 @@ mod tests {
         assert!(difference(&bad, &reference).unwrap_err().to_string().contains("(1, 1)"));
     }
 }
+
+/// How bright a frame's cloud is against the sky behind it: the median
+/// radiance (mean of the channels) of the pixels whose optical depth
+/// exceeds [`CLOUD_DEPTH`], beside the background's, and the medians of the
+/// cloud's bottom and top quarters of rows (its base and its tops).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct Brightness {
+    pub cloud_pixels: usize,
+    pub median: f64,
+    pub background: f64,
+    /// `median / background`.
+    pub over_background: f64,
+    /// The cloud pixels in the lowest quarter of the cloud's rows.
+    pub base_median: f64,
+    /// The cloud pixels in the highest quarter of the cloud's rows.
+    pub top_median: f64,
+}
+
+/// Optical depth above which a pixel counts as cloud in [`brightness`].
+pub const CLOUD_DEPTH: f32 = 1.0;
+
+/// The [`Brightness`] of `frame` against a sky of radiance `background`;
+/// None when no pixel is cloud. Row 0 is the top of the picture.
+pub fn brightness(frame: &Frame, background: [f32; 3]) -> Option<Brightness> {
+    let luma = |p: [f32; 3]| (p[0] as f64 + p[1] as f64 + p[2] as f64) / 3.0;
+    let cloud: Vec<usize> = (0..frame.rgb.len()).filter(|&i| frame.tau[i] > CLOUD_DEPTH).collect();
+    let (first, last) = (cloud.first()? / frame.width, cloud.last()? / frame.width);
+    let quarter = (last - first + 1).div_ceil(4);
+    let median_of = |rows: std::ops::RangeInclusive<usize>| {
+        let mut v: Vec<f64> = cloud
+            .iter()
+            .filter(|&&i| rows.contains(&(i / frame.width)))
+            .map(|&i| luma(frame.rgb[i]))
+            .collect();
+        v.sort_by(f64::total_cmp);
+        v.get(v.len() / 2).copied().unwrap_or(0.0)
+    };
+    let median = median_of(first..=last);
+    let background = luma(background);
+    Some(Brightness {
+        cloud_pixels: cloud.len(),
+        median,
+        background,
+        over_background: median / background.max(f64::MIN_POSITIVE),
+        base_median: median_of(last + 1 - quarter..=last),
+        top_median: median_of(first..=first + quarter - 1),
+    })
+}
+
+#[cfg(test)]
+mod brightness_tests {
+    use super::*;
+
+    #[test]
+    fn the_cloud_is_what_is_optically_thick_and_its_base_the_bottom_quarter() {
+        // A 4-wide cloud over rows 2..=9 (8 rows: quarters of 2), brighter
+        // towards the top; a thin haze (τ 0.5) elsewhere that does not count.
+        let mut f = Frame::new(6, 12, [0.3; 3]);
+        for r in 0..12 {
+            for c in 0..6 {
+                let i = c + 6 * r;
+                if (2..=9).contains(&r) && (1..=4).contains(&c) {
+                    f.tau[i] = 2.0;
+                    f.rgb[i] = [1.0 - 0.1 * r as f32; 3];
+                } else {
+                    f.tau[i] = 0.5;
+                }
+            }
+        }
+        let b = brightness(&f, [0.3; 3]).unwrap();
+        assert_eq!(b.cloud_pixels, 32);
+        // Medians take the upper middle value: rows 2, 3 hold 0.8 and 0.7,
+        // rows 8, 9 0.2 and 0.1, all eight rows 0.8 down to 0.1.
+        assert!((b.top_median - 0.8).abs() < 1e-6, "{b:?}");
+        assert!((b.base_median - 0.2).abs() < 1e-6, "{b:?}");
+        assert!((b.median - 0.5).abs() < 1e-6 && (b.over_background - 0.5 / 0.3).abs() < 1e-6, "{b:?}");
+        assert_eq!(brightness(&Frame::new(3, 3, [0.3; 3]), [0.3; 3]), None);
+    }
+}

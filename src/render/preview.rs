@@ -72,6 +72,8 @@ pub struct RenderReport {
     pub reference_median_frame_seconds: Option<f64>,
     /// The first frame against the ray-marched reference (exact transmittance).
     pub reference_difference: Option<Difference>,
+    /// The first frame's cloud against the sky behind it.
+    pub brightness: Option<picture::Brightness>,
     pub outputs: Vec<PathBuf>,
 }
 
@@ -106,6 +108,17 @@ impl RenderReport {
         );
         if let Some(t) = self.reference_median_frame_seconds {
             s += &format!("ray-marched reference: median {:.1} ms per frame\n", t * 1e3);
+        }
+        if let Some(b) = &self.brightness {
+            s += &format!(
+                "cloud (tau > {}): median radiance {:.4}, {:.2}x the sky behind it ({:.4}); base {:.4}, tops {:.4}\n",
+                picture::CLOUD_DEPTH,
+                b.median,
+                b.over_background,
+                b.background,
+                b.base_median,
+                b.top_median
+            );
         }
         if let Some(d) = &self.reference_difference {
             s += &format!(
@@ -156,6 +169,7 @@ pub fn write_previews(
     let plans = Plans::default();
     let exposure = scene.render.exposure as f32;
     let (mut times, mut ref_times, mut written) = (Vec::new(), Vec::new(), Vec::new());
+    let mut brightness = None;
     let mut difference = None;
     for out in outputs {
         let path = scene.resolve(&out.path);
@@ -181,6 +195,9 @@ pub fn write_previews(
                     f
                 }
             };
+            if written.is_empty() {
+                brightness = picture::brightness(&frame, start_cam.background);
+            }
             let target = if out.frames > 1 { picture::numbered(&path, i, out.frames) } else { path.clone() };
             picture::write(&target, &frame, exposure)?;
             written.push(target);
@@ -220,6 +237,7 @@ pub fn write_previews(
         median_frame_seconds: median(times),
         reference_median_frame_seconds: (!ref_times.is_empty()).then(|| median(ref_times)),
         reference_difference: difference,
+        brightness,
         outputs: written,
     })
 }
