@@ -167,7 +167,7 @@ fn env_numbers(name: &str, default: &str) -> Vec<usize> {
 }
 
 fn settings(interpolation: Interpolation, padding: usize, premultiply: bool, depth: Depth) -> Settings {
-    Settings { interpolation, padding, premultiply, depth, threshold: THRESHOLD }
+    Settings { interpolation, padding, premultiply, depth, threshold: THRESHOLD, ..Settings::default() }
 }
 
 /// A lit `sphere(n, tau)` as the renderers see it; also the light stage's seconds.

@@ -241,6 +241,154 @@ impl Cloud {
     }
 }
 
+/// Which voxels share a mean chord in ψ ([`Cloud::chord_field`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ChordScope {
+    /// Each connected cloud (26-connected voxels above the threshold) its
+    /// own mean chord; a voxel outside every cloud takes the nearest one's.
+    #[default]
+    Component,
+    /// One mean chord for the whole lattice ([`Cloud::mean_chord`]): what
+    /// ψ used before clouds were told apart.
+    Lattice,
+}
+
+/// The depth ψ assumes at every voxel: the mean chord of the cloud (the
+/// connected component of voxels above the threshold) the voxel belongs to.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ChordField {
+    /// Per voxel of the σt lattice (its order), the chord in world units.
+    pub chords: Vec<f32>,
+    /// Per component (in the order of their first voxel), its voxel count
+    /// and mean chord. Empty when no voxel is above the threshold (then
+    /// every chord is one voxel size, as [`Cloud::mean_chord`]'s).
+    pub components: Vec<(usize, f32)>,
+}
+
+impl ChordField {
+    /// The components' chords weighted by their volume (the lattice's mean
+    /// chord without components), the shortest and the longest.
+    pub fn summary(&self, fallback: f32) -> (f32, f32, f32) {
+        let cells: usize = self.components.iter().map(|c| c.0).sum();
+        if cells == 0 {
+            return (fallback, fallback, fallback);
+        }
+        let mean = self.components.iter().map(|&(n, l)| n as f64 * l as f64).sum::<f64>() / cells as f64;
+        let min = self.components.iter().map(|c| c.1).fold(f32::MAX, f32::min);
+        let max = self.components.iter().map(|c| c.1).fold(0.0, f32::max);
+        // One component: exactly its chord, not a round-trip through f64.
+        let mean = if self.components.len() == 1 { self.components[0].1 } else { mean as f32 };
+        (mean, min, max)
+    }
+}
+
+/// Offsets of the 26 neighbours (dx, dy, dz).
+fn neighbours26() -> impl Iterator<Item = [i64; 3]> {
+    (0..27).filter(|&n| n != 13).map(|n| [n % 3 - 1, (n / 3) % 3 - 1, n / 9 - 1])
+}
+
+const FACES: [[i64; 3]; 6] = [[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]];
+
+impl Cloud {
+    /// The chord ψ uses at each voxel (see [`ChordScope`]). Both renderers
+    /// take their chords from here: the Fourier preview bakes
+    /// `ψ(σt, chord)` into each voxel before the FFT, the ray-marched
+    /// reference's `Occlusion::PsiField` interpolates the field.
+    ///
+    /// Components are 26-connected: the renderers reconstruct σt
+    /// trilinearly, so two voxels above the threshold that touch at an edge
+    /// or a corner are joined by medium along the diagonal; 6-connectivity
+    /// would cut a thin diagonal filament into one-voxel clouds of chord
+    /// ≈ h (ψ ≈ 1, too bright). Each component's chord is 4V/S counted as
+    /// in [`Cloud::mean_chord`], so one component gives exactly the
+    /// lattice-wide chord. A voxel at or below the threshold takes the
+    /// chord of the nearest component (6-connected breadth-first
+    /// distance), so the field is constant around each cloud and a
+    /// trilinear sample of it near a cloud is that cloud's chord.
+    ///
+    /// Labelling is an explicit stack (flood fill, no recursion) and the
+    /// nearest-component pass a breadth-first queue: O(N) time, two u32
+    /// per voxel besides the chords.
+    pub fn chord_field(&self, threshold: f32, scope: ChordScope) -> ChordField {
+        let n = self.sigma_t.len();
+        let h = self.voxel_size();
+        let lattice = |cloud: &Cloud| {
+            let chord = cloud.mean_chord(threshold);
+            let cells = cloud.sigma_t.data().iter().filter(|&&s| s > threshold).count();
+            ChordField {
+                chords: vec![chord; n],
+                components: if cells == 0 { vec![] } else { vec![(cells, chord)] },
+            }
+        };
+        if scope == ChordScope::Lattice || n >= u32::MAX as usize {
+            return lattice(self);
+        }
+        let d = self.sigma_t.dims().map(|x| x as i64);
+        let data = self.sigma_t.data();
+        let index = |c: [i64; 3]| -> Option<usize> {
+            ((0..3).all(|a| (0..d[a]).contains(&c[a]))).then(|| (c[0] + d[0] * (c[1] + d[1] * c[2])) as usize)
+        };
+        let coords = |x: usize| {
+            let x = x as i64;
+            [x % d[0], (x / d[0]) % d[1], x / (d[0] * d[1])]
+        };
+        const NONE: u32 = u32::MAX;
+        let mut label = vec![NONE; n];
+        let mut stack: Vec<u32> = Vec::new();
+        let mut components = Vec::new();
+        for start in 0..n {
+            if label[start] != NONE || !(data[start] > threshold) {
+                continue;
+            }
+            let id = components.len() as u32;
+            label[start] = id;
+            stack.push(start as u32);
+            let (mut cells, mut faces) = (0usize, 0usize);
+            while let Some(x) = stack.pop() {
+                let c = coords(x as usize);
+                cells += 1;
+                for f in FACES {
+                    let y = index([c[0] + f[0], c[1] + f[1], c[2] + f[2]]);
+                    faces += usize::from(!y.is_some_and(|y| data[y] > threshold));
+                }
+                for o in neighbours26() {
+                    if let Some(y) = index([c[0] + o[0], c[1] + o[1], c[2] + o[2]]) {
+                        if label[y] == NONE && data[y] > threshold {
+                            label[y] = id;
+                            stack.push(y as u32);
+                        }
+                    }
+                }
+            }
+            // As mean_chord computes it, so that one component is bit-identical.
+            components.push((cells, 6.0 * cells as f32 / faces as f32 * h));
+        }
+        if components.len() <= 1 {
+            return lattice(self);
+        }
+        // Every other voxel: the nearest component's label, breadth first.
+        let mut queue: Vec<u32> = (0..n as u32).filter(|&x| label[x as usize] != NONE).collect();
+        let mut head = 0;
+        while head < queue.len() {
+            let x = queue[head] as usize;
+            head += 1;
+            let c = coords(x);
+            for f in FACES {
+                if let Some(y) = index([c[0] + f[0], c[1] + f[1], c[2] + f[2]]) {
+                    if label[y] == NONE {
+                        label[y] = label[x];
+                        queue.push(y as u32);
+                    }
+                }
+            }
+        }
+        drop(queue);
+        let chords = label.iter().map(|&l| components[l as usize].1).collect();
+        ChordField { chords, components }
+    }
+}
+
 /// The paper's ψ(η), a stand-in for the transmittance to the eye that
 /// depends on the local σt only: the mean transmittance across a
 /// homogeneous layer of σt and depth `chord`, `(1 − e^{−σt·ℓ})/(σt·ℓ)`.

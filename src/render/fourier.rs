@@ -10,7 +10,9 @@
 //! scattering coefficient `albedo·σt` times the depth substitute (eq 25):
 //!
 //! - [`Depth::Psi`]: the paper's ψ(η), here the mean transmittance across a
-//!   layer of the cloud's mean chord ([`super::cloud::psi`]);
+//!   layer of the mean chord ([`super::cloud::psi`]) of the connected cloud
+//!   the voxel belongs to ([`Cloud::chord_field`]): a lattice holding several
+//!   clouds gives each its own depth;
 //! - [`Depth::Linear`]: Totsuka & Levoy's linear depth cue, 1 at the front of
 //!   the cloud's bounding sphere falling to `1 − strength` at its back,
 //!   applied per frame in frequency space;
@@ -26,7 +28,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::camera::Camera;
-use super::cloud::{psi, Cloud};
+use super::cloud::{psi, ChordScope, Cloud};
 use super::picture::Frame;
 use super::spectrum::{smooth_size, LinearCue, Plans, Spectra, View};
 use crate::light::delta_m::Truncation;
@@ -51,6 +53,8 @@ pub struct Settings {
     pub depth: Depth,
     /// σt above which a voxel counts as cloud (for ψ's mean chord).
     pub threshold: f32,
+    /// One chord per connected cloud, or one for the lattice.
+    pub chords: ChordScope,
 }
 
 impl Default for Settings {
@@ -61,6 +65,7 @@ impl Default for Settings {
             premultiply: false,
             depth: Depth::Psi,
             threshold: 1e-4,
+            chords: ChordScope::Component,
         }
     }
 }
@@ -84,8 +89,13 @@ pub struct Prepared {
     pub sun: Option<(Vec3, [f32; 3])>,
     pub depth: Depth,
     pub interpolation: Interpolation,
-    /// The mean chord ψ assumed (world units).
+    /// The mean chord ψ assumed (world units): the clouds' chords weighted
+    /// by their volume (the one cloud's chord when there is one).
     pub chord: f32,
+    /// How many connected clouds ψ told apart, and their shortest and
+    /// longest chord.
+    pub clouds: usize,
+    pub chord_range: (f32, f32),
     /// Per channel, the most in-scattered radiance the cloud can send out
     /// (see [`radiance_bound`]): frames are clamped to it.
     pub radiance_bound: [f32; 3],
@@ -147,16 +157,20 @@ pub fn prepare(cloud: &Cloud, settings: &Settings) -> Result<Prepared> {
     let k_count = crate::light::sh::coefficient_count(cloud.bands);
     // σt, the SH volumes, and the unscattered sun's last.
     let count = 1 + cloud.lights.len() * k_count + usize::from(cloud.sun.is_some());
-    let chord = cloud.mean_chord(settings.threshold);
+    let field = cloud.chord_field(settings.threshold, settings.chords);
+    let (chord, shortest, longest) = field.summary(cloud.voxel_size());
     let sigma = cloud.sigma_t.data();
     let tau_cap = MAX_VOXEL_TAU / cloud.voxel_size();
     // The capped σt here too: a voxel past the cap is opaque either way,
     // and σs·c of an uncapped σt can overflow f32 (NaN through the FFT).
     let alpha: Vec<f32> = sigma
         .iter()
-        .map(|&s| s.min(tau_cap))
-        .map(|s| cloud.albedo * s * if settings.depth == Depth::Psi { psi(s, chord) } else { 1.0 })
+        .zip(&field.chords)
+        .map(|(&s, &l)| (s.min(tau_cap), l))
+        .map(|(s, l)| cloud.albedo * s * if settings.depth == Depth::Psi { psi(s, l) } else { 1.0 })
         .collect();
+    let clouds = field.components.len();
+    drop(field);
     let premultiply = settings.premultiply.then_some(settings.interpolation);
     let spectra = Spectra::build(
         cloud.sigma_t.dims(),
@@ -193,6 +207,8 @@ pub fn prepare(cloud: &Cloud, settings: &Settings) -> Result<Prepared> {
         depth: settings.depth,
         interpolation: settings.interpolation,
         chord,
+        clouds,
+        chord_range: (shortest, longest),
         radiance_bound: radiance_bound(cloud),
     })
 }

@@ -31,6 +31,7 @@ pub fn settings(scene: &Scene) -> fourier::Settings {
             DepthCue::None => Depth::None,
         },
         threshold: scene.lighting.threshold as f32,
+        chords: Default::default(),
     }
 }
 

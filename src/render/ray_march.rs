@@ -33,7 +33,7 @@ use glam::Vec3;
 use rayon::prelude::*;
 
 use super::camera::{self, Camera};
-use super::cloud::{psi, Cloud};
+use super::cloud::{psi, ChordScope, Cloud};
 use super::picture::Frame;
 use crate::light::sh;
 
@@ -48,6 +48,18 @@ pub enum Occlusion {
     /// exp(−τ_total). A cloud without a chord (the list is short) gets
     /// chord 0, i.e. ψ = 1.
     Psi { chords: Vec<f32> },
+    /// The Fourier preview's `Depth::Psi` as it is: like `Psi`, but each
+    /// point's chord is sampled (trilinearly) from its cloud's chord field
+    /// ([`Cloud::chord_field`] with this threshold and scope), so several
+    /// clouds in one lattice each get their own.
+    PsiField { threshold: f32, scope: ChordScope },
+}
+
+/// The chord ψ uses along a ray through one cloud.
+enum Chord {
+    Fixed(f32),
+    /// Per voxel, sampled like σt.
+    Field(Vec<f32>),
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -75,14 +87,14 @@ struct Prepared {
     lo: Vec3,
     hi: Vec3,
     albedo: f32,
-    chord: f32,
+    chord: Chord,
     /// Per voxel `[σt, q_r, q_g, q_b]` with q = Σ_light colour·Σ_k w_k·c_k;
     /// interleaved so that one sample reads one cache line per corner.
     cells: Vec<[f32; 4]>,
 }
 
 impl Prepared {
-    fn new(cloud: &Cloud, view: Vec3, chord: f32) -> Prepared {
+    fn new(cloud: &Cloud, view: Vec3, chord: Chord) -> Prepared {
         let grid = &cloud.sigma_t;
         let dims = grid.dims();
         let h = cloud.voxel_size();
@@ -182,6 +194,37 @@ impl Prepared {
         }
         out
     }
+
+    /// The chord at `p`: the cloud's one chord, or its field trilinearly
+    /// (the taps [`Prepared::sample`] uses).
+    #[inline]
+    fn chord_at(&self, p: Vec3) -> f32 {
+        let field = match &self.chord {
+            Chord::Fixed(c) => return *c,
+            Chord::Field(f) => f,
+        };
+        let f = (p - self.origin) / self.h;
+        let axis = |a: usize| -> [(usize, f32); 2] {
+            let fl = f[a].floor();
+            let t = f[a] - fl;
+            let i = fl as i64;
+            let n = self.dims[a] as i64;
+            // Clamped rather than zero-padded: the chord is not a density.
+            let tap = |i: i64| i.clamp(0, n - 1) as usize;
+            [(tap(i), 1.0 - t), (tap(i + 1), t)]
+        };
+        let (x, y, z) = (axis(0), axis(1), axis(2));
+        let [nx, ny, _] = self.dims;
+        let mut out = 0.0f32;
+        for &(k, wz) in &z {
+            for &(j, wy) in &y {
+                for &(i, wx) in &x {
+                    out += wx * wy * wz * field[i + nx * (j + ny * k)];
+                }
+            }
+        }
+        out
+    }
 }
 
 /// (1 − e^{−x})/x, the mean transmittance across a step of optical depth x,
@@ -251,7 +294,7 @@ fn march(
                         source[ch] += emit * q[ch] as f64;
                     }
                 } else {
-                    let weight = psi(sig, cloud.chord) as f64 * emit;
+                    let weight = psi(sig, cloud.chord_at(p)) as f64 * emit;
                     for ch in 0..3 {
                         psi_light[ch] += weight * q[ch] as f64;
                     }
@@ -283,15 +326,16 @@ pub fn render(clouds: &[Cloud], camera: &Camera, settings: &Settings) -> Frame {
         // Nothing to march along (or nothing to fill).
         return Frame::new(width, height, background);
     }
-    let (exact, chords): (bool, &[f32]) = match &settings.occlusion {
-        Occlusion::Exact => (true, &[]),
-        Occlusion::Psi { chords } => (false, chords),
+    let exact = settings.occlusion == Occlusion::Exact;
+    let chord = |c: usize, cloud: &Cloud| match &settings.occlusion {
+        Occlusion::Exact => Chord::Fixed(0.0),
+        Occlusion::Psi { chords } => Chord::Fixed(chords.get(c).copied().unwrap_or(0.0)),
+        Occlusion::PsiField { threshold, scope } => {
+            Chord::Field(cloud.chord_field(*threshold, *scope).chords)
+        }
     };
-    let prepared: Vec<Prepared> = clouds
-        .iter()
-        .enumerate()
-        .map(|(c, cloud)| Prepared::new(cloud, dir, chords.get(c).copied().unwrap_or(0.0)))
-        .collect();
+    let prepared: Vec<Prepared> =
+        clouds.iter().enumerate().map(|(c, cloud)| Prepared::new(cloud, dir, chord(c, cloud))).collect();
     let steps_per_voxel = settings.steps_per_voxel.max(1);
     let mut frame = Frame::new(width, height, background);
     frame.rgb.par_chunks_mut(width).zip(frame.tau.par_chunks_mut(width)).enumerate().for_each(

@@ -49,7 +49,16 @@ struct Header {
     sun: Option<([f32; 3], [f32; 3])>,
     depth: Depth,
     interpolation: Interpolation,
+    /// The clouds' mean chord, weighted by volume (files written before
+    /// per-cloud chords: the lattice's one chord).
     chord: f32,
+    /// How many connected clouds ψ gave a chord of their own, and the
+    /// shortest and longest (absent in older files: one cloud of `chord`).
+    /// ψ is baked into the spectra, so nothing per voxel is stored.
+    #[serde(default)]
+    clouds: Option<usize>,
+    #[serde(default)]
+    chord_range: Option<[f32; 2]>,
     /// The in-scattered radiance bound per channel (files written before
     /// it existed have none: their frames are not clamped).
     #[serde(default)]
@@ -84,6 +93,8 @@ pub fn save(path: &Path, clouds: &[Prepared]) -> Result<()> {
             depth: c.depth,
             interpolation: c.interpolation,
             chord: c.chord,
+            clouds: Some(c.clouds),
+            chord_range: Some([c.chord_range.0, c.chord_range.1]),
             radiance_bound: c.radiance_bound.iter().all(|b| b.is_finite()).then_some(c.radiance_bound),
         })
         .collect();
@@ -192,6 +203,8 @@ pub fn load(path: &Path) -> Result<Vec<Prepared>> {
             depth: h.depth,
             interpolation: h.interpolation,
             chord: h.chord,
+            clouds: h.clouds.unwrap_or(1),
+            chord_range: h.chord_range.map_or((h.chord, h.chord), |[a, b]| (a, b)),
             radiance_bound: h.radiance_bound.unwrap_or([f32::INFINITY; 3]),
         });
     }

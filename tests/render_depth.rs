@@ -1,0 +1,184 @@
+//! ψ per cloud: a lattice holding several clouds gives each connected
+//! cloud its own mean chord (`Cloud::chord_field`), in the Fourier preview
+//! and in the ray-marched reference alike.
+
+use cumulus::grid::ScalarGrid;
+use cumulus::light::delta_m::Truncation;
+use cumulus::render::camera::Camera;
+use cumulus::render::cloud::{ChordScope, Cloud, LightVolumes};
+use cumulus::render::fourier::{self, Settings};
+use cumulus::render::picture::Frame;
+use cumulus::render::ray_march::{self, Occlusion};
+use cumulus::render::spectrum::Plans;
+use glam::Vec3;
+
+/// A blob: centre (voxels), radius (voxels) and peak σt.
+type Blob = ([f32; 3], f32, f32);
+
+/// One lattice of `dims` holding the blobs, each a smooth bump
+/// `peak·(1 − r²/R²)²` (zero outside R, so blobs apart stay apart), lit by a
+/// 2-band field that varies across the lattice.
+fn field(dims: [usize; 3], blobs: &[Blob]) -> Cloud {
+    let n = dims[0] * dims[1] * dims[2];
+    let at = |i: usize| {
+        Vec3::new((i % dims[0]) as f32, ((i / dims[0]) % dims[1]) as f32, (i / (dims[0] * dims[1])) as f32)
+    };
+    let grid = |f: &dyn Fn(Vec3) -> f32| {
+        ScalarGrid::from_vec(dims, 1.0, [-5.0, 2.0, 1.0], (0..n).map(|i| f(at(i))).collect()).unwrap()
+    };
+    let sigma_t = grid(&|p| {
+        blobs
+            .iter()
+            .map(|&(c, r, peak)| {
+                let q = (p - Vec3::from_array(c)).length_squared() / (r * r);
+                if q < 1.0 {
+                    peak * (1.0 - q) * (1.0 - q)
+                } else {
+                    0.0
+                }
+            })
+            .sum()
+    });
+    let coefficients = vec![
+        grid(&|p| 1.0 + 0.01 * p.x),
+        grid(&|p| 0.3 - 0.005 * p.z),
+        grid(&|_| 0.4),
+        grid(&|p| 0.2 + 0.005 * p.y),
+    ];
+    Cloud {
+        name: "field".into(),
+        sigma_t,
+        albedo: 0.9,
+        g: 0.5,
+        truncation: Truncation::none(0.9, 0.5),
+        bands: 2,
+        sun: None,
+        lights: vec![LightVolumes { name: "sun".into(), color: [1.0, 0.9, 0.8], coefficients }],
+    }
+}
+
+/// Ten blobs of radius 2.5 to 8 voxels and peak σt 0.3 to 1.2, apart.
+const TEN: [Blob; 10] = [
+    ([8.0, 8.0, 9.0], 7.0, 0.6),
+    ([25.0, 9.0, 8.0], 4.0, 1.2),
+    ([40.0, 10.0, 10.0], 8.0, 0.4),
+    ([10.0, 26.0, 7.0], 3.0, 1.0),
+    ([24.0, 27.0, 11.0], 6.0, 0.8),
+    ([40.0, 30.0, 8.0], 2.5, 1.2),
+    ([8.0, 40.0, 10.0], 5.0, 0.5),
+    ([22.0, 42.0, 8.0], 3.5, 0.9),
+    ([38.0, 42.0, 9.0], 5.5, 0.3),
+    ([30.0, 18.0, 14.0], 2.5, 0.7),
+];
+const DIMS: [usize; 3] = [50, 50, 22];
+
+fn camera(direction: Vec3, cloud: &Cloud, size: usize) -> Camera {
+    let up = if direction.z.abs() > 0.9 { Vec3::Y } else { Vec3::Z };
+    let mut cam = Camera::framing(direction, up, &[cloud.bounds()], None, size, size, 0.0, 0.05);
+    cam.background = [0.2, 0.3, 0.5];
+    cam
+}
+
+fn fourier_frame(cloud: &Cloud, cam: &Camera, settings: &Settings) -> Frame {
+    let prepared = fourier::prepare(cloud, settings).unwrap();
+    fourier::render(std::slice::from_ref(&prepared), cam, &Plans::default())
+}
+
+/// Relative RMS of the radiance difference over the pixels where the
+/// reference's τ is above 0.01 (the clouds).
+fn error(got: &Frame, want: &Frame) -> f64 {
+    let (mut e, mut n) = (0.0f64, 0.0f64);
+    for i in 0..want.rgb.len() {
+        if want.tau[i] > 0.01 {
+            for c in 0..3 {
+                e += ((got.rgb[i][c] - want.rgb[i][c]) as f64).powi(2);
+                n += (want.rgb[i][c] as f64).powi(2);
+            }
+        }
+    }
+    assert!(n > 0.0, "the camera sees the clouds");
+    (e / n).sqrt()
+}
+
+const THRESHOLD: f32 = 1e-3;
+
+fn settings(chords: ChordScope) -> Settings {
+    Settings { threshold: THRESHOLD, chords, ..Settings::default() }
+}
+
+#[test]
+fn the_chord_field_tells_the_clouds_apart() {
+    let cloud = field(DIMS, &TEN);
+    let f = cloud.chord_field(THRESHOLD, ChordScope::Component);
+    assert_eq!(f.components.len(), 10, "{:?}", f.components);
+    let lattice = cloud.mean_chord(THRESHOLD);
+    let (lo, hi) = f.components.iter().fold((f32::MAX, 0.0f32), |(a, b), c| (a.min(c.1), b.max(c.1)));
+    println!("10 clouds: chords {lo:.2}..{hi:.2} voxels, lattice-wide {lattice:.2}");
+    // Each blob's chord grows with its radius (4/3·R for a ball, less for
+    // the smooth bump's threshold surface).
+    let mut by_radius: Vec<(f32, f32)> = TEN
+        .iter()
+        .map(|&(c, r, _)| {
+            let idx = c[0] as usize + DIMS[0] * (c[1] as usize + DIMS[1] * c[2] as usize);
+            (r, f.chords[idx])
+        })
+        .collect();
+    by_radius.sort_by(|a, b| a.0.total_cmp(&b.0));
+    assert!(by_radius.windows(2).all(|w| w[0].1 <= w[1].1 * 1.05), "{by_radius:?}");
+    assert!(lo < lattice && lattice < hi);
+    // Every voxel has a chord, one of the clouds'.
+    assert!(f.chords.iter().all(|l| f.components.iter().any(|c| c.1 == *l)));
+    // The lattice scope is the old single chord everywhere.
+    let one = cloud.chord_field(THRESHOLD, ChordScope::Lattice);
+    assert!(one.chords.iter().all(|&l| l == lattice));
+}
+
+#[test]
+fn per_cloud_psi_is_closer_to_exact_transmittance_on_a_field_of_clouds() {
+    let cloud = field(DIMS, &TEN);
+    let exact = ray_march::Settings { steps_per_voxel: 4, occlusion: Occlusion::Exact };
+    let mut gains = Vec::new();
+    for dir in [Vec3::new(0.6, 0.7, -0.35), Vec3::new(0.05, 0.1, -1.0)] {
+        let cam = camera(dir.normalize(), &cloud, 64);
+        let want = ray_march::render(std::slice::from_ref(&cloud), &cam, &exact);
+        let lattice = error(&fourier_frame(&cloud, &cam, &settings(ChordScope::Lattice)), &want);
+        let component = error(&fourier_frame(&cloud, &cam, &settings(ChordScope::Component)), &want);
+        // The references' own ψ (no Fourier error): what ψ itself costs.
+        let psi = |scope| {
+            let s = ray_march::Settings {
+                steps_per_voxel: 4,
+                occlusion: Occlusion::PsiField { threshold: THRESHOLD, scope },
+            };
+            error(&ray_march::render(std::slice::from_ref(&cloud), &cam, &s), &want)
+        };
+        let (ref_lattice, ref_component) = (psi(ChordScope::Lattice), psi(ChordScope::Component));
+        println!(
+            "10 clouds, view {dir}: relative RMSE against exact: Fourier lattice chord {lattice:.4}, \
+             per cloud {component:.4} ({:.2}x); reference psi lattice {ref_lattice:.4}, per cloud {ref_component:.4}",
+            lattice / component
+        );
+        gains.push((lattice / component, ref_lattice / ref_component));
+    }
+    // Measured (printed): oblique 1.51x (Fourier) and 1.22x (reference), from
+    // above 2.09x and 2.37x. Oblique, the clouds also overlap in the view,
+    // and occlusion between clouds is what ψ cannot give, per cloud or not.
+    let [(oblique, oblique_ref), (above, above_ref)] = gains[..] else { unreachable!() };
+    assert!(oblique > 1.35 && above > 1.8, "Fourier gains {oblique} {above}");
+    assert!(oblique_ref > 1.1 && above_ref > 2.0, "reference gains {oblique_ref} {above_ref}");
+}
+
+#[test]
+fn one_cloud_is_unchanged() {
+    let cloud = field([24, 24, 20], &[([12.0, 11.0, 10.0], 8.0, 0.7)]);
+    assert_eq!(cloud.chord_field(THRESHOLD, ChordScope::Component).components.len(), 1);
+    let cam = camera(Vec3::new(0.6, 0.7, -0.35).normalize(), &cloud, 48);
+    let a = fourier_frame(&cloud, &cam, &settings(ChordScope::Lattice));
+    let b = fourier_frame(&cloud, &cam, &settings(ChordScope::Component));
+    assert!(a.rgb == b.rgb && a.tau == b.tau, "bit for bit");
+    let want = ray_march::render(
+        std::slice::from_ref(&cloud),
+        &cam,
+        &ray_march::Settings { steps_per_voxel: 4, occlusion: Occlusion::Exact },
+    );
+    println!("1 cloud: relative RMSE against exact {:.4} (either scope)", error(&b, &want));
+}
