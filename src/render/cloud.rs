@@ -446,4 +446,60 @@ mod tests {
         let chord = cloud.mean_chord(0.5);
         assert!((chord - 4.0 / 3.0 * r).abs() < 0.05 * 4.0 / 3.0 * r, "{chord}");
     }
+
+    fn cubes(dims: [usize; 3], boxes: &[([usize; 3], [usize; 3])]) -> Cloud {
+        let n = dims.iter().product();
+        let mut data = vec![0.0f32; n];
+        for (lo, hi) in boxes {
+            for k in lo[2]..hi[2] {
+                for j in lo[1]..hi[1] {
+                    for i in lo[0]..hi[0] {
+                        data[i + dims[0] * (j + dims[1] * k)] = 1.0;
+                    }
+                }
+            }
+        }
+        Cloud {
+            name: "cubes".into(),
+            sigma_t: ScalarGrid::from_vec(dims, 2.0, [0.0; 3], data).unwrap(),
+            albedo: 1.0,
+            g: 0.0,
+            truncation: Truncation::none(1.0, 0.0),
+            bands: 1,
+            sun: None,
+            lights: vec![],
+        }
+    }
+
+    #[test]
+    fn chord_field_gives_each_cloud_its_own_chord() {
+        // A 6³ cube (chord 6V/S = 6·216/216 = 6 voxels) and a 2³ one (2
+        // voxels), apart; h = 2.
+        let cloud = cubes([16, 10, 10], &[([1, 1, 1], [7, 7, 7]), ([11, 3, 3], [13, 5, 5])]);
+        let f = cloud.chord_field(0.5, ChordScope::Component);
+        assert_eq!(f.components, vec![(216, 12.0), (8, 4.0)]);
+        let at = |i: usize, j: usize, k: usize| f.chords[i + 16 * (j + 10 * k)];
+        assert_eq!((at(3, 3, 3), at(12, 4, 4)), (12.0, 4.0));
+        // Clear air takes the nearest cloud's chord.
+        assert_eq!((at(0, 0, 0), at(15, 9, 9), at(8, 4, 4), at(10, 4, 4)), (12.0, 4.0, 12.0, 4.0));
+        assert_eq!(f.summary(2.0), ((216.0 * 12.0 + 8.0 * 4.0) / 224.0, 4.0, 12.0));
+        // Touching at one corner only: one cloud (26-connected).
+        let corner = cubes([10, 10, 10], &[([0, 0, 0], [3, 3, 3]), ([3, 3, 3], [5, 5, 5])]);
+        assert_eq!(corner.chord_field(0.5, ChordScope::Component).components.len(), 1);
+        // One cloud, or the lattice scope: the lattice-wide chord everywhere.
+        let one = cubes([9, 9, 9], &[([2, 2, 2], [6, 5, 7])]);
+        let chord = one.mean_chord(0.5);
+        for scope in [ChordScope::Component, ChordScope::Lattice] {
+            assert!(one.chord_field(0.5, scope).chords.iter().all(|&l| l == chord));
+            assert!(cloud
+                .chord_field(0.5, ChordScope::Lattice)
+                .chords
+                .iter()
+                .all(|&l| l == cloud.mean_chord(0.5)));
+        }
+        // Nothing above the threshold: one voxel size, no components.
+        let empty = cubes([3, 3, 3], &[]);
+        let f = empty.chord_field(0.5, ChordScope::Component);
+        assert!(f.components.is_empty() && f.chords.iter().all(|&l| l == 2.0));
+    }
 }
