@@ -232,7 +232,7 @@ fn hard_cases_stay_finite_and_non_negative() {
                     );
                     assert!(coeffs[0] >= 0.0, "{name} {mode:?} {c:?} cell {n}: c00 = {}", coeffs[0]);
                     for d in &views.directions {
-                        let j = l.in_scattered(n, *d, s.g);
+                        let j = l.in_scattered(n, *d, &s.truncation());
                         assert!(j.is_finite() && j >= 0.0, "{name} {mode:?} {c:?} cell {n}: J = {j}");
                     }
                 }

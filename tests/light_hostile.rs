@@ -3,7 +3,7 @@
 
 mod common;
 
-use common::{assert_clean_failure, cumulus, files_in, stderr, stdout};
+use common::{assert_clean_failure, cumulus, stderr, stdout};
 use cumulus::grid::{self, Meta, Metadata, NamedGrid, ScalarGrid};
 use cumulus::light;
 use cumulus::scene::{LightMode, Scene};

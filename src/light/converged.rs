@@ -46,7 +46,7 @@
 use rayon::prelude::*;
 use serde::Serialize;
 
-use super::model::{henyey_greenstein, Component, Environment, Medium};
+use super::model::{Component, Environment, Medium};
 use super::sh::{self, Quadrature};
 use super::sweep::March;
 use super::{Effects, Lit};
@@ -875,11 +875,14 @@ impl<'a> Transport<'a> {
         let t_sun: Vec<f32> = start.tau_sun.iter().map(|t| (-t).exp()).collect();
         let zonal = sh::hg_zonal(medium.g, bands);
         let sun_lit = start.sun.is_some();
+        // The sun's lobe normalised over the directions ([`sh::sun_lobe`]).
+        let lobe = sh::sun_lobe(medium.g, env.sun, dirs);
         let directions = dirs
             .directions
             .iter()
             .zip(&dirs.weights)
-            .map(|(&w, &weight)| {
+            .zip(&lobe)
+            .map(|((&w, &weight), &sun_phase)| {
                 let mut y = vec![0.0f32; k_count];
                 sh::eval(bands, w, &mut y);
                 let mut conv = y.clone();
@@ -888,7 +891,7 @@ impl<'a> Transport<'a> {
                     march: March::new(w, dims, h),
                     proj: y.iter().map(|v| v * weight).collect(),
                     conv,
-                    sun_phase: if sun_lit { henyey_greenstein(medium.g, env.sun.dot(w)) } else { 0.0 },
+                    sun_phase: if sun_lit { sun_phase } else { 0.0 },
                     background: env.background(component, w),
                 }
             })

@@ -11,7 +11,8 @@
 //!   just computed, so each sample carries the upstream sample, attenuated,
 //!   plus the light the upstream voxel scatters into it, `albedo·(1 − T)·J`,
 //!   where J is the phase-weighted incident light (the sun's single scatter
-//!   exactly, the rest from the upstream voxel's SH coefficients).
+//!   from the exact lobe, normalised over the sample directions
+//!   ([`sh::sun_lobe`]), the rest from the upstream voxel's SH coefficients).
 //! - **backward light**, the paper's constant ξ, for the other directions:
 //!   what the background would give through the cloud behind the voxel,
 //!   plus that cloud's back-scatter, estimated as a share of
@@ -26,7 +27,7 @@
 use glam::Vec3;
 use rayon::prelude::*;
 
-use super::model::{henyey_greenstein, Component, Environment, Medium};
+use super::model::{Component, Environment, Medium};
 use super::sh::{self, Quadrature};
 use super::sweep::{optical_depth, Lanes, March, LANES};
 use super::{Effects, Lit};
@@ -116,6 +117,8 @@ pub fn light(
         }
     }
     let per_component = |f: &dyn Fn(usize) -> f32| std::array::from_fn(|c| if c < nc { f(c) } else { 0.0 });
+    // The sun's lobe normalised over the directions ([`sh::sun_lobe`]).
+    let lobe = sh::sun_lobe(medium.g, env.sun, dirs);
     let samples: Vec<Sample> = fwd
         .iter()
         .map(|&j| {
@@ -123,7 +126,7 @@ pub fn light(
             let y = basis(w);
             let mut conv = y.clone();
             sh::convolve(&mut conv, &zonal);
-            let sun_phase = henyey_greenstein(medium.g, env.sun.dot(w));
+            let sun_phase = lobe[j];
             Sample {
                 march: March::new_along(w, sweep.axis, dims, h),
                 proj: y.iter().map(|v| v * dirs.weights[j]).collect(),

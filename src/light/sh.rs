@@ -235,6 +235,22 @@ pub fn project(bands: usize, f: impl Fn(Vec3) -> f32, q: &Quadrature) -> Vec<f32
     acc.into_iter().map(|a| a as f32).collect()
 }
 
+/// The sun's single-scatter lobe at the quadrature's directions: the
+/// Henyey–Greenstein phase `p(g, sun·ω_i)` scaled so that the discrete lobe
+/// integrates to 1 over the rule, `Σ_i weights[i]·lobe[i] = 1`, for this sun
+/// direction. The exact lobe sampled at 64 Fibonacci directions keeps only
+/// part of the scattered energy when it is narrower than their spacing
+/// (0.896 at g 0.85 with the sun overhead); every method that scatters the
+/// sun's beam into sample directions uses this, so the beam's scattering
+/// conserves energy whatever N.
+pub fn sun_lobe(g: f32, sun: Vec3, q: &Quadrature) -> Vec<f32> {
+    let p: Vec<f64> =
+        q.directions.iter().map(|w| super::model::henyey_greenstein(g, sun.dot(*w)) as f64).collect();
+    let sum: f64 = p.iter().zip(&q.weights).map(|(p, w)| p * *w as f64).sum();
+    let scale = if sum > 0.0 && sum.is_finite() { 1.0 / sum } else { 1.0 };
+    p.into_iter().map(|p| (p * scale) as f32).collect()
+}
+
 /// Zonal coefficients z_l = g^l·sqrt((2l+1)/(4π)), l < `bands`, of the Henyey–Greenstein phase
 /// function normalised to 1 over the sphere, p(cos θ) = (1−g²)/(4π(1+g²−2g cos θ)^1.5), with its
 /// axis (the forward direction) along +z. Its Legendre moments are g^l.
@@ -689,5 +705,32 @@ mod tests {
         assert!((eval_sum(&c, d) - want).abs() < 1e-6);
         assert_eq!(coefficient_count(MAX_BANDS), 64);
         assert!(!BASIS.contains('\n') && BASIS.contains("0.282095") && BASIS.contains("0.488603(y, z, x)"));
+    }
+
+    /// The discrete sun lobe integrates to 1 over the rule for any sun and
+    /// g, and only rescales the exact lobe (by 1/0.896 at g 0.85, sun overhead).
+    #[test]
+    fn the_discrete_sun_lobe_integrates_to_one() {
+        let q = Quadrature::fibonacci(64);
+        for g in [0.0f32, 0.3, 0.6, 0.85, 0.95, -0.7] {
+            for sun in [Vec3::Z, Vec3::new(0.866, 0.0, 0.5), Vec3::new(0.4, -0.3, 0.87).normalize(), -Vec3::X]
+            {
+                let lobe = sun_lobe(g, sun, &q);
+                let sum: f64 = lobe.iter().zip(&q.weights).map(|(p, w)| (*p as f64) * *w as f64).sum();
+                assert!((sum - 1.0).abs() < 1e-5, "g {g} sun {sun}: {sum}");
+                let raw: f64 = q
+                    .directions
+                    .iter()
+                    .zip(&q.weights)
+                    .map(|(w, q)| crate::light::model::henyey_greenstein(g, sun.dot(*w)) as f64 * *q as f64)
+                    .sum();
+                let ratio = lobe[0] as f64
+                    / crate::light::model::henyey_greenstein(g, sun.dot(q.directions[0])) as f64;
+                assert!((ratio * raw - 1.0).abs() < 1e-5, "a uniform rescaling");
+                if g == 0.85 && sun == Vec3::Z {
+                    assert!((raw - 0.896).abs() < 0.01, "the exact lobe keeps {raw}");
+                }
+            }
+        }
     }
 }
