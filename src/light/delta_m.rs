@@ -118,7 +118,7 @@ mod tests {
         }
     }
 
-    /// DESIGN.md's figures for g = 0.85: f 0.72, 0.61, 0.52 for 2, 3, 4 bands.
+    /// g = 0.85 (docs/conventions.md, "δ-M truncation"): f 0.72, 0.61, 0.52 for 2, 3, 4 bands.
     #[test]
     fn fractions_for_a_cloud_droplet_lobe() {
         for (bands, want) in [(2, 0.7225f32), (3, 0.614), (4, 0.522)] {
