@@ -204,6 +204,54 @@ fn encode(tmp: &Path, encode: impl FnOnce(&mut BufWriter<File>) -> image::ImageR
     Ok(())
 }
 
+/// How bright a frame's cloud is against the sky behind it: the median
+/// radiance (mean of the channels) of the pixels whose optical depth
+/// exceeds [`CLOUD_DEPTH`], beside the background's, and the medians of the
+/// cloud's bottom and top quarters of rows (its base and its tops).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct Brightness {
+    pub cloud_pixels: usize,
+    pub median: f64,
+    pub background: f64,
+    /// `median / background`.
+    pub over_background: f64,
+    /// The cloud pixels in the lowest quarter of the cloud's rows.
+    pub base_median: f64,
+    /// The cloud pixels in the highest quarter of the cloud's rows.
+    pub top_median: f64,
+}
+
+/// Optical depth above which a pixel counts as cloud in [`brightness`].
+pub const CLOUD_DEPTH: f32 = 1.0;
+
+/// The [`Brightness`] of `frame` against a sky of radiance `background`;
+/// None when no pixel is cloud. Row 0 is the top of the picture.
+pub fn brightness(frame: &Frame, background: [f32; 3]) -> Option<Brightness> {
+    let luma = |p: [f32; 3]| (p[0] as f64 + p[1] as f64 + p[2] as f64) / 3.0;
+    let cloud: Vec<usize> = (0..frame.rgb.len()).filter(|&i| frame.tau[i] > CLOUD_DEPTH).collect();
+    let (first, last) = (cloud.first()? / frame.width, cloud.last()? / frame.width);
+    let quarter = (last - first + 1).div_ceil(4);
+    let median_of = |rows: std::ops::RangeInclusive<usize>| {
+        let mut v: Vec<f64> = cloud
+            .iter()
+            .filter(|&&i| rows.contains(&(i / frame.width)))
+            .map(|&i| luma(frame.rgb[i]))
+            .collect();
+        v.sort_by(f64::total_cmp);
+        v.get(v.len() / 2).copied().unwrap_or(0.0)
+    };
+    let median = median_of(first..=last);
+    let background = luma(background);
+    Some(Brightness {
+        cloud_pixels: cloud.len(),
+        median,
+        background,
+        over_background: median / background.max(f64::MIN_POSITIVE),
+        base_median: median_of(last + 1 - quarter..=last),
+        top_median: median_of(first..=first + quarter - 1),
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -361,59 +409,6 @@ mod tests {
         bad.rgb[8][1] = f32::NAN;
         assert!(difference(&bad, &reference).unwrap_err().to_string().contains("(1, 1)"));
     }
-}
-
-/// How bright a frame's cloud is against the sky behind it: the median
-/// radiance (mean of the channels) of the pixels whose optical depth
-/// exceeds [`CLOUD_DEPTH`], beside the background's, and the medians of the
-/// cloud's bottom and top quarters of rows (its base and its tops).
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
-pub struct Brightness {
-    pub cloud_pixels: usize,
-    pub median: f64,
-    pub background: f64,
-    /// `median / background`.
-    pub over_background: f64,
-    /// The cloud pixels in the lowest quarter of the cloud's rows.
-    pub base_median: f64,
-    /// The cloud pixels in the highest quarter of the cloud's rows.
-    pub top_median: f64,
-}
-
-/// Optical depth above which a pixel counts as cloud in [`brightness`].
-pub const CLOUD_DEPTH: f32 = 1.0;
-
-/// The [`Brightness`] of `frame` against a sky of radiance `background`;
-/// None when no pixel is cloud. Row 0 is the top of the picture.
-pub fn brightness(frame: &Frame, background: [f32; 3]) -> Option<Brightness> {
-    let luma = |p: [f32; 3]| (p[0] as f64 + p[1] as f64 + p[2] as f64) / 3.0;
-    let cloud: Vec<usize> = (0..frame.rgb.len()).filter(|&i| frame.tau[i] > CLOUD_DEPTH).collect();
-    let (first, last) = (cloud.first()? / frame.width, cloud.last()? / frame.width);
-    let quarter = (last - first + 1).div_ceil(4);
-    let median_of = |rows: std::ops::RangeInclusive<usize>| {
-        let mut v: Vec<f64> = cloud
-            .iter()
-            .filter(|&&i| rows.contains(&(i / frame.width)))
-            .map(|&i| luma(frame.rgb[i]))
-            .collect();
-        v.sort_by(f64::total_cmp);
-        v.get(v.len() / 2).copied().unwrap_or(0.0)
-    };
-    let median = median_of(first..=last);
-    let background = luma(background);
-    Some(Brightness {
-        cloud_pixels: cloud.len(),
-        median,
-        background,
-        over_background: median / background.max(f64::MIN_POSITIVE),
-        base_median: median_of(last + 1 - quarter..=last),
-        top_median: median_of(first..=first + quarter - 1),
-    })
-}
-
-#[cfg(test)]
-mod brightness_tests {
-    use super::*;
 
     #[test]
     fn the_cloud_is_what_is_optically_thick_and_its_base_the_bottom_quarter() {
