@@ -227,7 +227,7 @@ pub fn run(s: &AccuracySettings) -> Result<Vec<CloudAccuracy>> {
 pub fn to_text(s: &AccuracySettings, results: &[CloudAccuracy]) -> String {
     let mut t = format!(
         "lighting accuracy against Monte Carlo ({} paths/voxel), {n}³ spheres, sun only, albedo {}, g {}, \
-         {} bands, {} directions\n\
+         {} bands, {} directions, delta-M {}\n\
          relative RMS error over cloud voxels; J views: -sun (lit side), across, +sun (into the sun)\n\n\
          | cloud | τ across | mode | time s | iterations | fluence | J(-sun) | J(across) | J(+sun) |\n\
          |-------|---------:|------|-------:|-----------:|--------:|--------:|----------:|--------:|\n",
@@ -236,6 +236,7 @@ pub fn to_text(s: &AccuracySettings, results: &[CloudAccuracy]) -> String {
         s.g,
         s.bands,
         s.directions,
+        if s.delta_m { "on" } else { "off" },
         n = s.size
     );
     for c in results {
