@@ -433,16 +433,7 @@ mod tests {
                 }
             })
             .collect();
-        let cloud = Cloud {
-            name: "ball".into(),
-            sigma_t: ScalarGrid::from_vec([n; 3], 1.0, [0.0; 3], data).unwrap(),
-            albedo: 1.0,
-            g: 0.0,
-            truncation: Truncation::none(1.0, 0.0),
-            bands: 1,
-            sun: None,
-            lights: vec![],
-        };
+        let cloud = unlit("ball", ScalarGrid::from_vec([n; 3], 1.0, [0.0; 3], data).unwrap());
         let chord = cloud.mean_chord(0.5);
         assert!((chord - 4.0 / 3.0 * r).abs() < 0.05 * 4.0 / 3.0 * r, "{chord}");
     }
@@ -459,9 +450,14 @@ mod tests {
                 }
             }
         }
+        unlit("cubes", ScalarGrid::from_vec(dims, 2.0, [0.0; 3], data).unwrap())
+    }
+
+    /// A cloud of σt `sigma_t` and no light.
+    fn unlit(name: &str, sigma_t: ScalarGrid) -> Cloud {
         Cloud {
-            name: "cubes".into(),
-            sigma_t: ScalarGrid::from_vec(dims, 2.0, [0.0; 3], data).unwrap(),
+            name: name.into(),
+            sigma_t,
             albedo: 1.0,
             g: 0.0,
             truncation: Truncation::none(1.0, 0.0),

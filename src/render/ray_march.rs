@@ -162,16 +162,7 @@ impl Prepared {
     #[inline]
     fn sample(&self, p: Vec3) -> [f32; 4] {
         let f = (p - self.origin) / self.h;
-        // Per axis the two neighbouring centres; one beyond the lattice keeps
-        // a valid index but weight 0, which is the zero padding.
-        let axis = |a: usize| -> [(usize, f32); 2] {
-            let fl = f[a].floor();
-            let t = f[a] - fl;
-            let i = fl as i64;
-            let n = self.dims[a] as i64;
-            let tap = |i: i64, w: f32| if (0..n).contains(&i) { (i as usize, w) } else { (0, 0.0) };
-            [tap(i, 1.0 - t), tap(i + 1, t)]
-        };
+        let axis = |a: usize| taps(f[a], self.dims[a], Edge::Zero);
         let (x, y, z) = (axis(0), axis(1), axis(2));
         let [nx, ny, _] = self.dims;
         let mut out = [0.0f32; 4];
@@ -204,15 +195,8 @@ impl Prepared {
             Chord::Field(f) => f,
         };
         let f = (p - self.origin) / self.h;
-        let axis = |a: usize| -> [(usize, f32); 2] {
-            let fl = f[a].floor();
-            let t = f[a] - fl;
-            let i = fl as i64;
-            let n = self.dims[a] as i64;
-            // Clamped rather than zero-padded: the chord is not a density.
-            let tap = |i: i64| i.clamp(0, n - 1) as usize;
-            [(tap(i), 1.0 - t), (tap(i + 1), t)]
-        };
+        // Clamped rather than zero-padded: the chord is not a density.
+        let axis = |a: usize| taps(f[a], self.dims[a], Edge::Clamp);
         let (x, y, z) = (axis(0), axis(1), axis(2));
         let [nx, ny, _] = self.dims;
         let mut out = 0.0f32;
@@ -225,6 +209,30 @@ impl Prepared {
         }
         out
     }
+}
+
+/// What a trilinear tap beyond the lattice reads.
+#[derive(Clone, Copy)]
+enum Edge {
+    /// Zero: a valid index with weight 0.
+    Zero,
+    /// The nearest voxel inside.
+    Clamp,
+}
+
+/// The two neighbouring voxel centres of index-space coordinate `f` along
+/// an axis of `n` voxels, with their trilinear weights.
+#[inline]
+fn taps(f: f32, n: usize, edge: Edge) -> [(usize, f32); 2] {
+    let fl = f.floor();
+    let t = f - fl;
+    let (i, n) = (fl as i64, n as i64);
+    let tap = |i: i64, w: f32| match edge {
+        Edge::Zero if !(0..n).contains(&i) => (0, 0.0),
+        Edge::Zero => (i as usize, w),
+        Edge::Clamp => (i.clamp(0, n - 1) as usize, w),
+    };
+    [tap(i, 1.0 - t), tap(i + 1, t)]
 }
 
 /// (1 − e^{−x})/x, the mean transmittance across a step of optical depth x,
