@@ -54,7 +54,17 @@ fn a_diverging_converged_solve_is_refused() {
     let env = Environment { sun: glam::Vec3::Z, ground_albedo: None };
     let dirs = sh::Quadrature::fibonacci(32);
     for method in [Method::Plain, Method::Accelerated] {
-        let start = fast::light(&medium, &env, &[Component::Sun], &Effects::all(), 2, &dirs).pop().unwrap();
+        let start = fast::light(
+            fast::Backward::Background,
+            &medium,
+            &env,
+            &[Component::Sun],
+            &Effects::all(),
+            2,
+            &dirs,
+        )
+        .pop()
+        .unwrap();
         let (_, c) = converged::light_with(
             method,
             &medium,

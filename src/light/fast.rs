@@ -15,14 +15,17 @@
 //!   ([`sh::sun_lobe`]), the rest from the upstream voxel's SH coefficients).
 //! - **backward light**, the paper's constant ξ, for the other directions:
 //!   what the background would give through the cloud behind the voxel,
-//!   plus that cloud's back-scatter, estimated as a share of
-//!   `albedo·(1 − e^{−τ_b})` times the voxel's mean forward radiance, where τ_b is the optical depth
-//!   behind the voxel along the sweep axis. In clear air it is exactly the
-//!   background.
+//!   plus what that cloud reflects back: the cloud behind is taken as a
+//!   homogeneous slab of the optical depth τ_b behind the voxel along the
+//!   sweep axis, whose two-stream reflectance ([`TwoStream`]) returns the
+//!   forward samples' irradiance and the sun's beam as isotropic radiance
+//!   over the backward samples. The forward samples re-scatter it
+//!   downstream, so back-scatter reaches the lit side and the sweep's J
+//!   holds multiple scattering. In clear air it is exactly the background.
 //!
-//! One sweep, so light only ever moves downstream: the fast mode misses
-//! light that scatters back towards the sun. The converged mode measures
-//! what that costs.
+//! One sweep: what the slab closure misses (light that leaves the cloud
+//! behind sideways, horizon light entering from the side) the converged
+//! mode measures (README, "Light").
 
 use glam::Vec3;
 use rayon::prelude::*;
@@ -30,6 +33,7 @@ use rayon::prelude::*;
 use super::model::{Component, Environment, Medium};
 use super::sh::{self, Quadrature};
 use super::sweep::{optical_depth, Lanes, March, LANES};
+use super::two_stream::TwoStream;
 use super::{Effects, Lit};
 
 /// Sun, sky zenith and sky horizon.
@@ -40,19 +44,24 @@ pub const MAX_COMPONENTS: usize = 3;
 /// slice grows as 1/cos; 0.2 keeps it within 5 cells.
 const FORWARD_COS: f32 = 0.2;
 
-/// The backward light's scattered part as a share of `albedo·(1 − e^{−τ_b})`
-/// times the mean forward radiance. Chosen against the Monte Carlo
-/// reference (`cumulus light-accuracy --paths 2048`: 16³ spheres of optical
-/// diameter 0.5, 4 and 20, albedo 0.9, g 0.6). Fluence errors
-/// (thin / medium / thick) for shares 0, 0.25, 0.5, 0.75 and 1:
-/// 0.25/0.42/0.65, 0.22/0.30/0.52, 0.20/0.18/0.39, 0.18/0.14/0.30,
-/// 0.16/0.24/0.34; the error of J seen from the sun's side grows past 0.5
-/// (0.39 → 0.63 → 0.93 on the medium sphere), so 0.5 balances the two.
-const BACKWARD_SHARE: f32 = 0.5;
+/// What the backward samples hold besides the background seen through the
+/// cloud behind.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Backward {
+    /// The cloud behind's two-stream reflection: the fast mode.
+    Reflected,
+    /// Nothing more: the sweep's light is then a partial sum of scattering
+    /// orders, from below, the converged mode's start. (From the reflected
+    /// start, which can lie above the solution, the converged mode's
+    /// change-based error estimate came out 25% optimistic in
+    /// tests/light_converged.rs.)
+    Background,
+}
 
 /// Lights every component in one sweep: they share every lookup weight and
 /// transmittance, and differ only in their background and sun terms.
 pub fn light(
+    backward: Backward,
     medium: &Medium,
     env: &Environment,
     components: &[Component],
@@ -88,6 +97,13 @@ pub fn light(
 
     // Behind-the-voxel optical depth, along the sweep axis away from the sun.
     let tau_back = optical_depth(medium.sigma_t, dims, h, -axis_dir);
+    // What that cloud reflects, of diffuse light and of the sun's beam.
+    let sun_axis_cos = env.sun.dot(axis_dir).max(0.0);
+    let slab = TwoStream::new(medium.albedo, medium.g);
+    let reflectance: Vec<[f32; 2]> = tau_back
+        .par_iter()
+        .map(|&t| [slab.diffuse_reflectance(t) as f32, slab.beam_reflectance(t, sun_axis_cos) as f32])
+        .collect();
 
     let basis = |w: Vec3| {
         let mut y = vec![0.0f32; k_count];
@@ -104,6 +120,8 @@ pub fn light(
         march: March,
         proj: Vec<f32>,
         conv: Vec<f32>,
+        axis_weight: f32,
+        back_conv: f32,
         sun_phase: [f32; MAX_COMPONENTS],
         background: [f32; MAX_COMPONENTS],
         clear_j: [f32; MAX_COMPONENTS],
@@ -119,7 +137,7 @@ pub fn light(
     let per_component = |f: &dyn Fn(usize) -> f32| std::array::from_fn(|c| if c < nc { f(c) } else { 0.0 });
     // The sun's lobe normalised over the directions ([`sh::sun_lobe`]).
     let lobe = sh::sun_lobe(medium.g, env.sun, dirs);
-    let samples: Vec<Sample> = fwd
+    let mut samples: Vec<Sample> = fwd
         .iter()
         .map(|&j| {
             let w = dirs.directions[j];
@@ -130,6 +148,8 @@ pub fn light(
             Sample {
                 march: March::new_along(w, sweep.axis, dims, h),
                 proj: y.iter().map(|v| v * dirs.weights[j]).collect(),
+                axis_weight: dirs.weights[j] * w.dot(axis_dir),
+                back_conv: 0.0,
                 sun_phase: per_component(&|c| if sun_lit[c] { sun_phase } else { 0.0 }),
                 background: per_component(&|c| env.background(components[c], w)),
                 clear_j: per_component(&|c| clear[c].iter().zip(&conv).map(|(a, b)| a * b).sum()),
@@ -137,7 +157,6 @@ pub fn light(
             }
         })
         .collect();
-    let fwd_weight: f32 = fwd.iter().map(|&j| dirs.weights[j]).sum();
     // Backward samples enter only through these projections: of each
     // component's background, and of a constant.
     let mut back_bg = vec![vec![0.0f32; k_count]; nc];
@@ -153,6 +172,10 @@ pub fn light(
         }
     }
 
+    // J of a unit radiance over the backward samples, per forward sample.
+    for s in &mut samples {
+        s.back_conv = s.conv.iter().zip(&back_one).map(|(a, b)| a * b).sum();
+    }
     let pad = samples.iter().map(|s| s.march.reach()).max().unwrap_or(0);
     let shape = sweep.shape_with_pad(dims, pad);
     let nf = samples.len();
@@ -182,6 +205,8 @@ pub fn light(
     let per_voxel = nc * k_count;
     let mut slice_coeffs = vec![0.0f32; slab * per_voxel];
     let mut slice_tsun = vec![0.0f32; slab];
+    // Per voxel of the slice and component, the reflected radiance of clear voxels.
+    let mut slice_clear = vec![0.0f32; slab * nc];
     for &ia in &sweep.order {
         for ic in 0..shape.nc {
             for ib in 0..shape.nb {
@@ -216,30 +241,42 @@ pub fn light(
             }
         });
         // Coefficients of this slice's voxels.
-        slice_coeffs.par_chunks_mut(per_voxel * shape.nb).enumerate().for_each(|(ic, row)| {
-            for ib in 0..shape.nb {
-                let n = shape.at(ib, ic);
-                let behind = (-tau_back[sweep.cell(dims, ia, ib, ic)]).exp();
-                for c in 0..nc {
-                    let coeff = &mut row[per_voxel * ib + k_count * c..][..k_count];
-                    coeff.iter_mut().for_each(|v| *v = 0.0);
-                    let mut mean = 0.0;
-                    for ((s, b), &j) in samples.iter().zip(&cur).zip(&fwd) {
-                        let radiance = b[n][l(c)];
-                        mean += radiance * dirs.weights[j];
-                        coeff.iter_mut().zip(&s.proj).for_each(|(v, p)| *v += radiance * p);
-                    }
-                    let scatter = if effects.backward_scattering && nf > 0 {
-                        BACKWARD_SHARE * albedo * (1.0 - behind) * mean / fwd_weight
-                    } else {
-                        0.0
-                    };
-                    for k in 0..k_count {
-                        coeff[k] += behind * back_bg[c][k] + scatter * back_one[k];
+        slice_coeffs
+            .par_chunks_mut(per_voxel * shape.nb)
+            .zip(slice_clear.par_chunks_mut(nc * shape.nb))
+            .enumerate()
+            .for_each(|(ic, (row, clear_row))| {
+                for ib in 0..shape.nb {
+                    let (n, v) = (shape.at(ib, ic), ib + shape.nb * ic);
+                    let cell = sweep.cell(dims, ia, ib, ic);
+                    let behind = (-tau_back[cell]).exp();
+                    for c in 0..nc {
+                        let coeff = &mut row[per_voxel * ib + k_count * c..][..k_count];
+                        coeff.iter_mut().for_each(|v| *v = 0.0);
+                        // The forward samples' irradiance on the cloud behind
+                        // the voxel, which it reflects back as a Lambertian
+                        // surface would: radiance R·E/π on every backward sample.
+                        let mut down = 0.0;
+                        for (s, b) in samples.iter().zip(&cur) {
+                            let radiance = b[n][l(c)];
+                            down += radiance * s.axis_weight;
+                            coeff.iter_mut().zip(&s.proj).for_each(|(v, p)| *v += radiance * p);
+                        }
+                        let scatter =
+                            if backward == Backward::Reflected && effects.backward_scattering && nf > 0 {
+                                let [diffuse, beam] = reflectance[cell];
+                                let sun = if sun_lit[c] { beam * slice_tsun[v] * sun_axis_cos } else { 0.0 };
+                                (diffuse * down + sun) / std::f32::consts::PI
+                            } else {
+                                0.0
+                            };
+                        for k in 0..k_count {
+                            coeff[k] += behind * back_bg[c][k] + scatter * back_one[k];
+                        }
+                        clear_row[nc * ib + c] = if medium.sigma_t[cell] == 0.0 { scatter } else { 0.0 };
                     }
                 }
-            }
-        });
+            });
         // J of this slice for every forward sample, for the next slice.
         cur.par_iter_mut().zip(samples.par_iter()).for_each(|(b, s)| {
             for ic in 0..shape.nc {
@@ -248,7 +285,12 @@ pub fn light(
                     let n = shape.at(ib, ic);
                     for c in 0..nc {
                         let coeff = &slice_coeffs[per_voxel * v + k_count * c..][..k_count];
-                        let diffuse: f32 = coeff.iter().zip(&s.conv).map(|(a, b)| a * b).sum();
+                        // A clear voxel's reflected light stays out of the J
+                        // its downstream neighbour borrows: outside the grid
+                        // the padding has none, and a cloud's light must not
+                        // depend on the clear air around it.
+                        let diffuse: f32 = coeff.iter().zip(&s.conv).map(|(a, b)| a * b).sum::<f32>()
+                            - slice_clear[nc * v + c] * s.back_conv;
                         b[n][jj(c)] = diffuse;
                         b[n][q(c)] = (1.0 - b[n][T]) * (slice_tsun[v] * s.sun_phase[c] + diffuse).max(0.0);
                     }

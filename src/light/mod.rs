@@ -5,6 +5,7 @@
 //! - [`sh`]: the SH toolkit (basis, projection, HG lobes, convolution);
 //! - [`sweep`]: marching light through the grid slice by slice;
 //! - [`fast`]: the paper's one-sweep model (eq 12–19);
+//! - [`two_stream`]: a slab's two-stream reflectance, the fast mode's back-scatter;
 //! - [`converged`]: multiple scattering iterated to a tolerance;
 //! - [`reference`]: a Monte Carlo path tracer of the same model, the
 //!   brute-force reference for tests and the accuracy report;
@@ -28,6 +29,7 @@ pub mod model;
 pub mod monte_carlo;
 pub mod sh;
 pub mod sweep;
+pub mod two_stream;
 
 use std::time::Instant;
 
@@ -339,7 +341,11 @@ pub fn light(density: &ScalarGrid, settings: &Settings) -> Result<IncidentLight>
     let mut reports = Vec::new();
     let wanted = settings.components();
     let t = Instant::now();
-    let swept = fast::light(&medium, &env, &wanted, &settings.effects, settings.bands, &dirs);
+    let backward = match settings.mode {
+        LightMode::Fast => fast::Backward::Reflected,
+        LightMode::Converged => fast::Backward::Background,
+    };
+    let swept = fast::light(backward, &medium, &env, &wanted, &settings.effects, settings.bands, &dirs);
     let sweep_seconds = t.elapsed().as_secs_f64();
     let k = sh::coefficient_count(settings.bands);
     for (component, lit) in wanted.into_iter().zip(swept) {
