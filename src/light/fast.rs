@@ -21,7 +21,9 @@
 //!   forward samples' irradiance and the sun's beam as isotropic radiance
 //!   over the backward samples. The forward samples re-scatter it
 //!   downstream, so back-scatter reaches the lit side and the sweep's J
-//!   holds multiple scattering. In clear air it is exactly the background.
+//!   holds multiple scattering (docs/conventions.md, "Fast lighting's
+//!   back-scatter"). In clear air with no cloud behind it is exactly the
+//!   background.
 //!
 //! One sweep: what the slab closure misses (light that leaves the cloud
 //! behind sideways, horizon light entering from the side) the converged

@@ -3,7 +3,8 @@
 //! planetary atmospheres", J. Atmos. Sci. 37, table 1, eq 14 and 24): the
 //! reflectance of a plane-parallel slab over a black surface, for diffuse
 //! light and for a beam. The fast mode uses it for the light the cloud
-//! behind a voxel sends back ([`super::fast`]).
+//! behind a voxel sends back ([`super::fast`]; docs/conventions.md, "Fast
+//! lighting's back-scatter").
 
 /// A slab's scattering in the Eddington coefficients γ1, γ2 (and γ3 per
 /// beam), from the albedo α and asymmetry g of its medium.
