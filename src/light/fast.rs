@@ -34,7 +34,7 @@ use rayon::prelude::*;
 
 use super::model::{Component, Environment, Medium};
 use super::sh::{self, Quadrature};
-use super::sweep::{optical_depth, Lanes, March, LANES};
+use super::sweep::{optical_depth, sun_optical_depth, Lanes, March, LANES};
 use super::two_stream::TwoStream;
 use super::{Effects, Lit};
 
@@ -82,11 +82,7 @@ pub fn light(
     let k_count = sh::coefficient_count(bands);
     let (albedo, h) = (medium.albedo, medium.voxel_size);
     let sun_lit: Vec<bool> = components.iter().map(|c| *c == Component::Sun && effects.direct_sun).collect();
-    let tau_sun = if sun_lit.contains(&true) {
-        optical_depth(medium.sigma_t, dims, h, env.sun)
-    } else {
-        vec![0.0; cells]
-    };
+    let tau_sun = if sun_lit.contains(&true) { sun_optical_depth(medium, env.sun) } else { vec![0.0; cells] };
 
     // The sweep follows the sun's dominant axis whatever the component, so
     // every component sees the same forward/backward split.

@@ -111,10 +111,15 @@ pub fn trace(
 /// Exact sun transmittance exp(−τ) from the centre of `cell` to the grid's
 /// boundary towards `sun` (normalised here).
 pub fn sun_transmittance(medium: &Medium, sun: Vec3, cell: [usize; 3]) -> f32 {
+    (-optical_depth_to_boundary(medium, sun, cell)).exp() as f32
+}
+
+/// Exact optical depth from the centre of `cell` to the grid's boundary
+/// along `w` (normalised here), through the piecewise-constant voxels.
+pub fn optical_depth_to_boundary(medium: &Medium, w: Vec3, cell: [usize; 3]) -> f64 {
     let grid = Grid::new(medium);
-    let sun = unit(sun, "sun");
     let (p, c) = grid.centre(cell);
-    (-grid.optical_depth(p, c, sun)).exp() as f32
+    grid.optical_depth(p, c, unit(w, "direction"))
 }
 
 /// [`trace`], also returning per voxel how many paths hit the event cap.

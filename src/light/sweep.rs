@@ -16,6 +16,10 @@
 //! its optical depth is `ℓ/2·(σ_up + σ)`.
 
 use glam::Vec3;
+use rayon::prelude::*;
+
+use super::model::Medium;
+use super::monte_carlo;
 
 /// Values marched together per voxel: a transmittance and, for up to three
 /// light components, radiance, emitted light and J.
@@ -199,6 +203,26 @@ pub fn optical_depth(sigma_t: &[f32], dims: [usize; 3], voxel_size: f32, w: Vec3
     tau
 }
 
+/// The optical depth towards the sun per voxel: exact (a 3D DDA through the
+/// piecewise-constant voxels, [`monte_carlo::optical_depth_to_boundary`])
+/// where σt > 0, [`optical_depth`]'s march elsewhere. The march's bilinear
+/// upstream taps overestimate τ where it curves (a cloud's lit edge): on a
+/// τ = 20 sphere its σt-weighted transmittance was 3% low and up to 44% off
+/// in single voxels, and the light looking into the sun (J(+sun) against
+/// Monte Carlo, converged) 0.064 off against 0.026 exact. Clear voxels
+/// scatter nothing, so the march is enough there; the exact walk costs
+/// O(n) per cloud voxel (+12% of the fast mode on a 116³ sphere that fills
+/// 51% of its box).
+pub fn sun_optical_depth(medium: &Medium, sun: Vec3) -> Vec<f32> {
+    let dims = medium.dims;
+    let mut tau = optical_depth(medium.sigma_t, dims, medium.voxel_size, sun);
+    tau.par_iter_mut().enumerate().filter(|(c, _)| medium.sigma_t[*c] > 0.0).for_each(|(c, t)| {
+        let cell = [c % dims[0], (c / dims[0]) % dims[1], c / (dims[0] * dims[1])];
+        *t = (monte_carlo::optical_depth_to_boundary(medium, sun, cell) as f32).min(MAX_TAU);
+    });
+    tau
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -218,6 +242,28 @@ mod tests {
                 let want = 0.3 * 2.0 * (depth as f32 + 0.5);
                 assert!((tau[k] - want).abs() <= 1e-5 * want, "{w:?} cell {p:?}: {} vs {want}", tau[k]);
             }
+        }
+    }
+
+    #[test]
+    fn the_sun_depth_of_cloud_voxels_is_the_chord_to_the_boundary() {
+        // A homogeneous box with clear air in its lower half, an oblique
+        // sun: a cloud voxel's τ is σ times the distance from its centre to
+        // the box's boundary along the sun (the clear half is below, so
+        // that ray never crosses it).
+        let (dims, h, s) = ([7usize, 9, 10], 2.0f32, 0.05f32);
+        let sigma: Vec<f32> = (0..7 * 9 * 10).map(|c| if c / 63 >= 5 { s } else { 0.0 }).collect();
+        let sun = Vec3::new(0.4, -0.3, 0.87).normalize();
+        let medium = Medium { sigma_t: &sigma, dims, voxel_size: h, albedo: 0.9, g: 0.6 };
+        let tau = sun_optical_depth(&medium, sun);
+        for c in (0..sigma.len()).filter(|&c| sigma[c] > 0.0) {
+            let p = [c % 7, (c / 7) % 9, c / 63].map(|v| v as f32 + 0.5);
+            let w = sun.to_array();
+            let dist = (0..3)
+                .map(|a| if w[a] > 0.0 { (dims[a] as f32 - p[a]) / w[a] } else { -p[a] / w[a] })
+                .fold(f32::INFINITY, f32::min);
+            let want = s * h * dist;
+            assert!((tau[c] - want).abs() <= 1e-4 * want, "cell {c}: {} vs {want}", tau[c]);
         }
     }
 
