@@ -119,6 +119,26 @@ fn a_bare_density_is_lit_before_it_is_rendered() {
 }
 
 #[test]
+fn a_relative_output_is_relative_to_the_working_folder_not_the_scene() {
+    let dir = tempfile::tempdir().unwrap();
+    let lit = lit_sphere(dir.path());
+    let (scenes, here) = (dir.path().join("scenes"), dir.path().join("here"));
+    std::fs::create_dir_all(&scenes).unwrap();
+    std::fs::create_dir_all(&here).unwrap();
+    let scene = scenes.join("s.toml");
+    std::fs::write(&scene, stdout(&cumulus(&["scene"]))).unwrap();
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_cumulus"))
+        .current_dir(&here)
+        .args(["render", lit.to_str().unwrap(), "--scene", scene.to_str().unwrap(), "-o", "view.png"])
+        .args(["--size", "32x16"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(here.join("view.png").is_file(), "in the working folder: {:?}", files_in(&here));
+    assert!(!scenes.join("view.png").exists());
+}
+
+#[test]
 fn run_renders_the_preview_of_a_simulated_cloud() {
     let dir = tempfile::tempdir().unwrap();
     let text = common::small_default_scene([32, 32, 16], 200.0, 60, 2, [64, 32]);

@@ -174,8 +174,11 @@ fn render_files(scene: &Scene, request: &Args) -> Result<RenderReport> {
     if let Some(path) = &request.save_spectra {
         spectra_file::save(path, &prepared)?;
     }
-    let output =
-        PreviewOutput { path: request.output.clone(), frames: request.frames, renderer: Renderer::Fourier };
+    // A path on the command line is the user's, relative to where they are,
+    // not to the --scene file's folder (which the scene's own paths are).
+    let path = std::path::absolute(&request.output)
+        .with_context(|| format!("{}: cannot make the output path absolute", request.output.display()))?;
+    let output = PreviewOutput { path, frames: request.frames, renderer: Renderer::Fourier };
     let reference_clouds = if prepared.len() == clouds.len() { &clouds[..] } else { &[] };
     let mut report =
         write_previews(scene, reference_clouds, &prepared, spectra_seconds, &[output], request.reference)?;
