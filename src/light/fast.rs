@@ -55,7 +55,7 @@ pub enum Backward {
     /// Nothing more: the sweep's light is then a partial sum of scattering
     /// orders, from below, the converged mode's start. (From the reflected
     /// start, which can lie above the solution, the converged mode's
-    /// change-based error estimate came out 25% optimistic in
+    /// change-based error estimate came out 23% below the true error in
     /// tests/light_converged.rs.)
     Background,
 }
@@ -97,10 +97,12 @@ pub fn light(
     let tau_back = optical_depth(medium.sigma_t, dims, h, -axis_dir);
     // What that cloud reflects, of diffuse light and of the sun's beam.
     let sun_axis_cos = env.sun.dot(axis_dir).max(0.0);
-    let slab = TwoStream::new(medium.albedo, medium.g);
+    let behind_slab = TwoStream::new(medium.albedo, medium.g);
     let reflectance: Vec<[f32; 2]> = tau_back
         .par_iter()
-        .map(|&t| [slab.diffuse_reflectance(t) as f32, slab.beam_reflectance(t, sun_axis_cos) as f32])
+        .map(|&t| {
+            [behind_slab.diffuse_reflectance(t) as f32, behind_slab.beam_reflectance(t, sun_axis_cos) as f32]
+        })
         .collect();
 
     let basis = |w: Vec3| {
