@@ -1,7 +1,10 @@
 //! Monte Carlo reference: a brute-force path tracer of exactly the transport
 //! model of [`super::model`], the ground truth the fast lighting methods are
 //! measured against in tests and the accuracy report. It favours being
-//! obviously right over being fast.
+//! obviously right over being fast. Its voxel walk also gives the light
+//! stage the sun's exact optical depth ([`super::sweep::sun_optical_depth`]),
+//! so the reference's `t_sun` checks the transport, not that walk (which is
+//! tested on its own against analytic chords in `sweep.rs`).
 //!
 //! **Estimators.** Everything is estimated at voxel centres x.
 //! - `t_sun` (sun component only): exp(−τ) with τ accumulated *exactly* by a
