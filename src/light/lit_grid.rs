@@ -25,7 +25,7 @@
 //! The metadata gives `sh_bands`, the medium (`albedo`, `phase_g`: the
 //! cloud's own), the δ-M truncation the light was solved with
 //! (`delta_m`, `delta_m_fraction` f: 0 or absent means none; see
-//! [`delta_m`]: the coefficients and `sun_transmittance` are then those of
+//! [`super::delta_m`]: the coefficients and `sun_transmittance` are then those of
 //! the scaled medium σt' = (1 − albedo·f)·σt), the
 //! colours the unit-white components are scaled by (`sun_color`,
 //! `sky_zenith`, `sky_horizon`), `sun_direction` and how the light was made

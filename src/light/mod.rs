@@ -12,7 +12,9 @@
 //! - [`accuracy`]: `cumulus light-accuracy`, both modes against the reference;
 //! - [`lit_grid`]: the lit-grid format, the stage's result as grids and
 //!   metadata (and the only code that writes or reads them), and J(d);
-//! - [`command`]: `cumulus light`, a `.vdb` in, its SH grids out.
+//! - [`delta_m`]: the δ-M scaled medium every method and renderer uses.
+//!
+//! `cumulus light` (a `.vdb` in, its SH grids out) is `cli/light.rs`.
 //!
 //! Light is solved per unit-white component (sun, sky zenith weight, sky
 //! horizon weight; see [`model`]) and written as one set of SH grids per

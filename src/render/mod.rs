@@ -12,7 +12,9 @@
 //! - [`picture`]: frames out as tone-mapped PNG or linear EXR;
 //! - [`ssim`]: structural similarity of two frames as they are shown;
 //! - [`spectra_file`]: spectra saved and loaded (`.cuspec`);
-//! - [`command`]: the render stage of `cumulus run` and `cumulus render`.
+//!
+//! `cumulus render` is `cli/render.rs`; the render stage of `cumulus run` is
+//! [`preview`].
 
 pub mod camera;
 pub mod cloud;
