@@ -98,12 +98,21 @@ pub fn light(
     // What that cloud reflects, of diffuse light and of the sun's beam.
     let sun_axis_cos = env.sun.dot(axis_dir).max(0.0);
     let behind_slab = TwoStream::new(medium.albedo, medium.g);
-    let reflectance: Vec<[f32; 2]> = tau_back
-        .par_iter()
-        .map(|&t| {
-            [behind_slab.diffuse_reflectance(t) as f32, behind_slab.beam_reflectance(t, sun_axis_cos) as f32]
-        })
-        .collect();
+    // (Not needed for the converged mode's start, which has no reflection.)
+    let reflect = backward == Backward::Reflected && effects.backward_scattering;
+    let reflectance: Vec<[f32; 2]> = if reflect {
+        tau_back
+            .par_iter()
+            .map(|&t| {
+                [
+                    behind_slab.diffuse_reflectance(t) as f32,
+                    behind_slab.beam_reflectance(t, sun_axis_cos) as f32,
+                ]
+            })
+            .collect()
+    } else {
+        Vec::new()
+    };
 
     let basis = |w: Vec3| {
         let mut y = vec![0.0f32; k_count];
@@ -262,14 +271,13 @@ pub fn light(
                             down += radiance * s.axis_weight;
                             coeff.iter_mut().zip(&s.proj).for_each(|(v, p)| *v += radiance * p);
                         }
-                        let scatter =
-                            if backward == Backward::Reflected && effects.backward_scattering && nf > 0 {
-                                let [diffuse, beam] = reflectance[cell];
-                                let sun = if sun_lit[c] { beam * slice_tsun[v] * sun_axis_cos } else { 0.0 };
-                                (diffuse * down + sun) / std::f32::consts::PI
-                            } else {
-                                0.0
-                            };
+                        let scatter = if reflect && nf > 0 {
+                            let [diffuse, beam] = reflectance[cell];
+                            let sun = if sun_lit[c] { beam * slice_tsun[v] * sun_axis_cos } else { 0.0 };
+                            (diffuse * down + sun) / std::f32::consts::PI
+                        } else {
+                            0.0
+                        };
                         for k in 0..k_count {
                             coeff[k] += behind * back_bg[c][k] + scatter * back_one[k];
                         }
