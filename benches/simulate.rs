@@ -516,7 +516,7 @@ fn mantaflow(reps: usize, cml: &[Measured]) {
         frames.len() == 2 && frames[1] > frames[0],
         "CUMULUS_BENCH_MANTAFLOW_FRAMES: two increasing counts"
     );
-    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/scripts/bake_mantaflow.py");
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/blender/bake_mantaflow.py");
     let bake = |count: usize| -> Option<f64> {
         let dir = tempfile::tempdir().ok()?;
         let t = Instant::now();

@@ -85,7 +85,8 @@ pub struct Times {
     pub cycles_path_traced: [f64; 2],
 }
 
-fn mean_on(frame: &Frame, cloud: &[bool]) -> f64 {
+/// Mean radiance (over the channels) of the pixels `cloud` marks.
+pub fn mean_on(frame: &Frame, cloud: &[bool]) -> f64 {
     let (sum, n) = frame
         .rgb
         .iter()
@@ -117,6 +118,13 @@ fn metrics(a: &Frame, b: &Frame, cloud: &[bool], exposure: f32) -> Result<Metric
 
 fn mean(p: [f32; 3]) -> f64 {
     (p[0] as f64 + p[1] as f64 + p[2] as f64) / 3.0
+}
+
+/// The cloud's pixels: where any of `frames` differs from the background
+/// by more than 1% in a channel.
+pub fn cloud_pixels(frames: &[&Frame], background: [f32; 3]) -> Vec<bool> {
+    let off = |p: [f32; 3]| (0..3).any(|c| (p[c] - background[c]).abs() > 0.01 * background[c].max(0.01));
+    (0..frames[0].rgb.len()).map(|i| frames.iter().any(|f| off(f.rgb[i]))).collect()
 }
 
 /// Runs the Blender script with a progress bar of Cycles' samples (on a
@@ -251,9 +259,7 @@ pub fn compare(
     let baked = picture::read_exr(&out_dir.join("cycles_baked.exr"))?;
     let traced = picture::read_exr(&out_dir.join("cycles_physical.exr"))?;
     let traced_second = picture::read_exr(&out_dir.join("cycles_physical_seed1.exr"))?;
-    // The cloud's pixels: where either Cycles render leaves the background.
-    let off = |p: [f32; 3]| (0..3).any(|c| (p[c] - bg[c] as f32).abs() > 0.01 * (bg[c] as f32).max(0.01));
-    let cloud: Vec<bool> = baked.rgb.iter().zip(&traced.rgb).map(|(a, b)| off(*a) || off(*b)).collect();
+    let cloud = cloud_pixels(&[&baked, &traced], bg.map(|c| c as f32));
     let background = (bg[0] + bg[1] + bg[2]) / 3.0;
     let heat: Vec<f64> =
         preview.rgb.iter().zip(&traced.rgb).map(|(a, b)| (mean(*a) - mean(*b)).abs()).collect();

@@ -20,12 +20,14 @@
 //! - [`export`]: every file written of a scene's products: its `.vdb` outputs, the glTF
 //!   scene, and raw f32 (with a sidecar) and NumPy `.npy` for `cumulus convert`;
 //! - [`shape`]: `cumulus shape`, measures of how cumulus-like a `.vdb`'s clouds are;
+//! - [`accuracy`]: `cumulus accuracy`, what accuracy costs in time: a sweep of every knob and its page;
 //! - [`compare`]: `cumulus compare`, the preview beside Cycles renders of the same scene;
 //! - [`convert`]: `cumulus convert`, between `.vdb`, raw and `.npy`;
 //! - [`rng`]: the one seeded random generator (SplitMix64);
 //! - [`output`]: atomic writes, a run's files committed together, stale temporaries swept;
 //! - [`progress`]: progress bars, on terminals only.
 
+pub mod accuracy;
 pub mod cli;
 pub mod compare;
 pub mod convert;

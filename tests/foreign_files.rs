@@ -12,7 +12,7 @@ use cumulus::vdb::{self, Region};
 
 /// Bakes a 32³ Mantaflow smoke + fire simulation and returns its last frame.
 fn bake_mantaflow(dir: &std::path::Path) -> PathBuf {
-    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/scripts/bake_mantaflow.py");
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/blender/bake_mantaflow.py");
     let o = Command::new("blender")
         .args(["-b", "--factory-startup", "--python-exit-code", "1", "--python", script, "--"])
         .arg(dir)

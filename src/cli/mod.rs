@@ -10,6 +10,7 @@ use clap::{Parser, Subcommand};
 
 use crate::scene::{Scene, DEFAULT_SCENE};
 
+mod accuracy;
 mod compare;
 mod convert;
 mod info;
@@ -51,6 +52,12 @@ enum Command {
     Render(render::Args),
     /// Compare the preview with Cycles (baked light and path-traced) on the same camera and sun
     Compare(compare::Args),
+    /// Measure what accuracy costs in time: every knob on four clouds, the Pareto front, a page
+    ///
+    /// Times each setting per stage and measures its image against the reference (converged
+    /// lighting, ray-marched) and Cycles path-traced; writes the page (default accuracy.md), its plot
+    /// and example images, and its report as JSON. About 20 minutes; --quick about one.
+    Accuracy(accuracy::Args),
     /// Compare the fast and converged lighting with a Monte Carlo reference on three small clouds
     LightAccuracy(light_accuracy::Args),
     /// Measure how cumulus-like .vdb clouds are: divergence, downdrafts, flat bases, turrets, a field
@@ -99,6 +106,7 @@ fn dispatch(cli: Cli) -> Result<()> {
         Command::Light(a) => light::run(&a),
         Command::Render(a) => render::run(a),
         Command::Compare(a) => compare::run(&a),
+        Command::Accuracy(a) => accuracy::run(&a),
         Command::LightAccuracy(a) => light_accuracy::run(&a),
         Command::Shape(a) => shape::run(&a),
     }

@@ -176,10 +176,7 @@ impl Cloud {
 
     /// World box of the voxels (voxel centres ± h/2).
     pub fn bounds(&self) -> (Vec3, Vec3) {
-        let h = self.voxel_size();
-        let o = Vec3::from_array(self.sigma_t.origin().map(|c| c as f32));
-        let d = Vec3::from_array(self.sigma_t.dims().map(|n| n as f32));
-        (o - Vec3::splat(h / 2.0), o + (d - Vec3::splat(0.5)) * h)
+        grid_bounds(&self.sigma_t)
     }
 
     /// World position of voxel `dims/2`, the point spectra rotate about.
@@ -402,6 +399,14 @@ pub fn psi(sigma_t: f32, chord: f32) -> f32 {
     }
 }
 
+/// World box of a grid's voxels (voxel centres ± h/2).
+pub fn grid_bounds(grid: &ScalarGrid) -> (Vec3, Vec3) {
+    let h = grid.voxel_size() as f32;
+    let o = Vec3::from_array(grid.origin().map(|c| c as f32));
+    let d = Vec3::from_array(grid.dims().map(|n| n as f32));
+    (o - Vec3::splat(h / 2.0), o + (d - Vec3::splat(0.5)) * h)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -499,3 +504,4 @@ mod tests {
         assert!(f.components.is_empty() && f.chords.iter().all(|&l| l == 2.0));
     }
 }
+

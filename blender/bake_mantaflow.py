@@ -9,7 +9,7 @@ compression, a vec3s velocity grid, Blender's file metadata, and so on.
 Command line (run from the repository root; tested with Blender 3.4.1):
 
     blender -b --factory-startup --python-exit-code 1 \
-        --python tests/scripts/bake_mantaflow.py -- OUT_DIR [RESOLUTION] [FRAMES]
+        --python blender/bake_mantaflow.py -- OUT_DIR [RESOLUTION] [FRAMES]
 
     RESOLUTION  domain resolution along the longest axis (default 32)
     FRAMES      number of frames to bake, starting at frame 1 (default 4)
