@@ -184,7 +184,7 @@ fn settings(cloud: &TestCloud, quick: bool) -> Vec<Setting> {
     out.push(lit("converged".into(), "lighting mode", light(&converged)));
     for bands in 1..=5 {
         if bands != base_light.bands {
-            out.push(lit(format!("{bands} bands"), "SH bands", light(&|s| s.bands = bands)));
+            out.push(lit(format!("{bands} band{}", if bands == 1 { "" } else { "s" }), "SH bands", light(&|s| s.bands = bands)));
         }
     }
     out.push(lit("δ-M off".into(), "δ-M", light(&|s| s.delta_m = false)));

@@ -163,12 +163,17 @@ pub fn write(report: &Report, images: &[(String, String, String)], plot_path: &s
     let mut spreads: Vec<f64> = report.clouds.iter().flat_map(|c| c.rows.iter().map(|r| r.seconds.spread)).collect();
     spreads.sort_by(f64::total_cmp);
     let at = |q: f64| spreads.get(((spreads.len() as f64 - 1.0) * q).round() as usize).copied().unwrap_or(0.0);
-    let _ = writeln!(
-        out,
-        "The machine is shared: the repeated runs of a setting's slowest stage spread by {:.0}% of their median (median over the settings; 90th percentile {:.0}%). The errors are deterministic: a rerun gives the same figures.",
-        100.0 * at(0.5),
-        100.0 * at(0.9)
-    );
+    if report.repeats < 2 {
+        out.push_str("One run per stage: this run did not measure its timing noise (`--repeats 3` does).");
+    } else {
+        let _ = write!(
+            out,
+            "The machine is shared: the repeated runs of a setting's slowest stage spread by {:.0}% of their median (median over the settings; 90th percentile {:.0}%).",
+            100.0 * at(0.5),
+            100.0 * at(0.9)
+        );
+    }
+    out.push_str(" The errors are deterministic: a rerun gives the same figures.\n");
     if let Some(p) = previous {
         let _ = writeln!(out, "\n{}", against_previous(report, p));
     }
