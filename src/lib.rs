@@ -23,6 +23,8 @@
 //! - [`accuracy`]: `cumulus accuracy`, what accuracy costs in time: a sweep of every knob and its page;
 //! - [`compare`]: `cumulus compare`, the preview beside Cycles renders of the same scene;
 //! - [`convert`]: `cumulus convert`, between `.vdb`, raw and `.npy`;
+//! - [`units`]: a scene's work split into units (clouds, library variants, frames) that run anywhere;
+//! - [`farm`]: `cumulus farm`, the units as Slurm job arrays, and the check of their outputs;
 //! - [`rng`]: the one seeded random generator (SplitMix64);
 //! - [`output`]: atomic writes, a run's files committed together, stale temporaries swept;
 //! - [`progress`]: progress bars, on terminals only.
@@ -30,6 +32,7 @@
 pub mod accuracy;
 pub mod cli;
 pub mod compare;
+pub mod farm;
 pub mod convert;
 pub mod detail;
 pub mod export;
@@ -45,4 +48,5 @@ pub mod rng;
 pub mod scene;
 pub mod shape;
 pub mod simulate;
+pub mod units;
 pub mod vdb;

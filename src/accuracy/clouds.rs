@@ -44,6 +44,9 @@ impl TestCloud {
             &Default::default(),
             &Default::default(),
         )?;
+        // What the pipeline reads back (the file's active box), so that
+        // the sweep and `cumulus compare` light the same grid.
+        self.density = crate::vdb::read_scalar(&path, "density", crate::vdb::Region::Active)?;
         self.scene.input = Some(crate::scene::Input { vdb: path, grid: "density".into() });
         self.scene.lattice.size = self.density.dims();
         self.scene.lattice.voxel_size = self.density.voxel_size();

@@ -12,6 +12,7 @@ use crate::scene::{Scene, DEFAULT_SCENE};
 
 mod accuracy;
 mod compare;
+mod farm;
 mod convert;
 mod info;
 mod light;
@@ -58,6 +59,8 @@ enum Command {
     /// lighting, ray-marched) and Cycles path-traced; writes the page (default accuracy.md), its plot
     /// and example images, and its report as JSON. About 20 minutes; --quick about one.
     Accuracy(accuracy::Args),
+    /// Run a scene's work units as a Slurm job array, and gather and check their outputs
+    Farm(farm::Args),
     /// Compare the fast and converged lighting with a Monte Carlo reference on three small clouds
     LightAccuracy(light_accuracy::Args),
     /// Measure how cumulus-like .vdb clouds are: divergence, downdrafts, flat bases, turrets, a field
@@ -78,6 +81,15 @@ struct SceneArgs {
     /// Print JSON instead of text
     #[arg(long)]
     json: bool,
+    /// run, simulate: run only work unit I (`cumulus plan --units` lists them)
+    #[arg(long, value_name = "I", conflicts_with = "shard")]
+    unit: Option<usize>,
+    /// run, simulate: run the units whose index is I modulo N
+    #[arg(long, value_name = "I/N")]
+    shard: Option<String>,
+    /// plan: list the scene's work units, their outputs and estimates
+    #[arg(long)]
+    units: bool,
 }
 
 /// The program: parses the command line, runs the command, and turns an
@@ -107,6 +119,7 @@ fn dispatch(cli: Cli) -> Result<()> {
         Command::Render(a) => render::run(a),
         Command::Compare(a) => compare::run(&a),
         Command::Accuracy(a) => accuracy::run(&a),
+        Command::Farm(a) => farm::run(&a),
         Command::LightAccuracy(a) => light_accuracy::run(&a),
         Command::Shape(a) => shape::run(&a),
     }

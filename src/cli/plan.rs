@@ -6,7 +6,30 @@ use anyhow::Result;
 use super::{load_scene, print_json, SceneArgs};
 
 pub fn run(a: &SceneArgs) -> Result<()> {
+    if a.unit.is_some() || a.shard.is_some() {
+        anyhow::bail!("--unit and --shard are for run and simulate; plan --units lists the units");
+    }
     let scene = load_scene(&a.scene)?;
+    if a.units {
+        let units = crate::units::units(&scene)?;
+        if a.json {
+            return print_json(&units);
+        }
+        for u in &units {
+            println!(
+                "{:>5}  stage {}  {:<40} {:>9}  ~{:.0} s",
+                u.index,
+                u.stage,
+                u.label(),
+                crate::plan::human_bytes(u.estimated_bytes),
+                u.estimated_seconds
+            );
+            for o in &u.outputs {
+                println!("         {}", o.display());
+            }
+        }
+        return Ok(());
+    }
     let plan = crate::plan::make_plan(&scene)?;
     if a.json {
         print_json(&plan)

@@ -4,12 +4,37 @@
 use anyhow::Result;
 
 use super::{load_scene, print_json, SceneArgs};
+use crate::units::{self, Selection};
 use crate::{pipeline, plan};
 
 pub fn run(a: &SceneArgs, simulate_only: bool) -> Result<()> {
+    if a.units {
+        anyhow::bail!("--units is for plan");
+    }
     let mut scene = load_scene(&a.scene)?;
     if simulate_only {
         scene.simulation_outputs_only();
+    }
+    let selection = match (a.unit, &a.shard) {
+        (Some(i), _) => Selection::One(i),
+        (None, Some(s)) => Selection::parse_shard(s)?,
+        (None, None) => Selection::All,
+    };
+    let chosen = units::select(&scene, selection)?;
+    let whole = units::units(&scene)?.len() == 1 && matches!(selection, Selection::All);
+    if !whole {
+        // Several units (a library, clouds, a sequence's frames) or a slice of them.
+        let reports = units::run_units(&scene, &chosen)?;
+        if a.json {
+            return print_json(&reports);
+        }
+        for r in &reports {
+            println!("{}: {:.1} s", r.unit.label(), r.seconds);
+            for p in &r.unit.outputs {
+                println!("  wrote {}", p.display());
+            }
+        }
+        return Ok(());
     }
     let plan = plan::make_plan(&scene)?;
     if !a.json {

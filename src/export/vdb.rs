@@ -4,7 +4,7 @@
 //! stages recorded of how the grids were made). The bytes are written by
 //! the OpenVDB bridge, [`crate::vdb::write`].
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use anyhow::{bail, Result};
 
@@ -55,9 +55,4 @@ pub fn write(
     Ok(written)
 }
 
-/// `dir/cloud.vdb` and "0007" → `dir/cloud_0007.vdb`.
-pub fn suffixed(path: &Path, suffix: &str) -> PathBuf {
-    let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
-    let ext = path.extension().map(|e| format!(".{}", e.to_string_lossy())).unwrap_or_default();
-    path.with_file_name(format!("{stem}_{suffix}{ext}"))
-}
+pub use crate::scene::suffixed;

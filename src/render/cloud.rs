@@ -88,8 +88,19 @@ impl Cloud {
         Cloud::from_listed_file(path, &vdb::inspect(path, false)?)
     }
 
+    /// [`Cloud::from_file`] over an index box of the file (a dense grid of
+    /// that box, zeros where the file has no active voxels).
+    pub fn from_file_in(path: &Path, region: Region) -> Result<Cloud> {
+        Cloud::read(path, &vdb::inspect(path, false)?, Some(region))
+    }
+
     /// [`Cloud::from_file`] for a file already listed (`info`), saving a read.
     pub fn from_listed_file(path: &Path, info: &vdb::FileInfo) -> Result<Cloud> {
+        Cloud::read(path, info, None)
+    }
+
+    /// The active box of the density, or `region`.
+    fn read(path: &Path, info: &vdb::FileInfo, region: Option<Region>) -> Result<Cloud> {
         let source = path.display().to_string();
         let density_info = info
             .grids
@@ -99,7 +110,7 @@ impl Cloud {
         let Some((lo, hi)) = density_info.bbox else {
             bail!("{source}: grid '{}' has no active voxels", lit_grid::DENSITY)
         };
-        let region = Region::Bounds(lo, hi);
+        let region = region.unwrap_or(Region::Bounds(lo, hi));
         let mut meta = density_info.metadata.clone();
         meta.extend(info.metadata.clone());
         let light_names: Vec<&str> = info

@@ -16,6 +16,7 @@
 //! a `[gltf]` shot's camera, sun and terrain; they live with the glTF
 //! reader, in `gltf/shot.rs`.
 
+pub mod library;
 pub mod stability;
 mod validate;
 
@@ -50,6 +51,8 @@ pub struct Scene {
     /// files (`NAME.vdb` → `NAME_<cloud>.vdb`). Empty: one cloud, `[lattice]`.
     #[serde(default)]
     pub clouds: Vec<CloudPlacement>,
+    /// Many varied clouds from this scene (`library`): asset packs, training sets.
+    pub library: Option<library::Library>,
     /// Detail finer than the lattice, added to the density before it is
     /// lit and exported (the detail stage; absent: none).
     pub detail: Option<Detail>,
@@ -918,6 +921,14 @@ impl Scene {
             self.base_dir.join(path)
         }
     }
+}
+
+/// `dir/cloud.vdb` and "0007" → `dir/cloud_0007.vdb`: the names of a
+/// scene's clouds, library variants and animation frames.
+pub fn suffixed(path: &Path, suffix: &str) -> PathBuf {
+    let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    let ext = path.extension().map(|e| format!(".{}", e.to_string_lossy())).unwrap_or_default();
+    path.with_file_name(format!("{stem}_{suffix}{ext}"))
 }
 
 /// Cells per lattice axis (2^20, as far as f32 positions resolve voxels:

@@ -59,6 +59,12 @@ impl Scene {
             }
             placed(&format!("clouds.{n}.origin"), c.origin, c.size.unwrap_or(l.size), l.voxel_size)?;
         }
+        if let Some(lib) = &self.library {
+            lib.check()?;
+            if !self.clouds.is_empty() {
+                return err("library", "a library varies one cloud: it cannot also hold [[clouds]]".into());
+            }
+        }
         if self.clouds.len() > MAX_CLOUDS {
             return err("clouds", format!("at most {MAX_CLOUDS} clouds, got {}", self.clouds.len()));
         }
