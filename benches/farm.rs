@@ -2,8 +2,8 @@
 //! against `cumulus run` of the same units in one process, same run.
 //!
 //! The library is `examples/library.toml` with `CUMULUS_BENCH_UNITS`
-//! variants (default 8) on a `CUMULUS_BENCH_LATTICE` lattice (default
-//! 64,64,32; cells of the same world size scaled to keep the domain). One
+//! variants (default 8) on a `CUMULUS_BENCH_LATTICE` lattice (default the
+//! example's 64,64,32; cells scaled to keep the domain). One
 //! process runs the units one after another, each using every core
 //! (rayon); Slurm (the private single-node cluster of tests/slurm, as
 //! root) runs one unit per core with one thread each. Printed: units per
@@ -26,12 +26,12 @@ fn main() {
         .map(|s| s.trim().parse().expect("CUMULUS_BENCH_LATTICE is x,y,z"))
         .collect();
     let example = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/examples/library.toml")).unwrap();
-    let scale = 128.0 / lattice[0] as f64;
+    let scale = 64.0 / lattice[0] as f64;
     let scene = example
-        .replace("size = [128, 128, 64]", &format!("size = [{}, {}, {}]", lattice[0], lattice[1], lattice[2]))
-        .replace("voxel_size = 50.0", &format!("voxel_size = {:?}", 50.0 * scale))
-        .replace("origin = [-3175.0, -3175.0, 25.0]", &{
-            let h = 50.0 * scale;
+        .replace("size = [64, 64, 32]", &format!("size = [{}, {}, {}]", lattice[0], lattice[1], lattice[2]))
+        .replace("voxel_size = 80.0", &format!("voxel_size = {:?}", 80.0 * scale))
+        .replace("origin = [-2520.0, -2520.0, 40.0]", &{
+            let h = 80.0 * scale;
             let o = -(lattice[0] as f64 / 2.0 - 0.5) * h;
             format!("origin = [{o:?}, {o:?}, {:?}]", h / 2.0)
         })

@@ -1,7 +1,8 @@
 """Bake a tiny Mantaflow smoke+fire simulation to OpenVDB with Blender, headless.
 
 Why this exists: cumulus reads OpenVDB files, and this script produces a real
-third-party input for its test suite. The file is written by Blender's
+third-party input for its test suite and for `cumulus accuracy` (its cloud
+that cumulus did not make). The file is written by Blender's
 Mantaflow cache (built against the OpenVDB library), not by cumulus, so tests
 on it check that we read what other programs write: half floats, Blosc
 compression, a vec3s velocity grid, Blender's file metadata, and so on.

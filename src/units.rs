@@ -146,16 +146,6 @@ fn run_outputs(scene: &Scene, cloud: Option<&str>) -> Vec<PathBuf> {
     files
 }
 
-/// The scene unit's scene: a sequence's previews are its frames', made by
-/// the frame units.
-fn whole_scene(scene: &Scene) -> Scene {
-    let mut s = scene.clone();
-    if lit_frames(scene) {
-        s.output.preview.clear();
-    }
-    s
-}
-
 /// The sub-scene of cloud `i`: only its own files (the previews and glTF
 /// of all clouds are the compose unit's), its report named after it.
 fn cloud_scene(scene: &Scene, i: usize) -> Scene {
@@ -173,7 +163,7 @@ fn cloud_scene(scene: &Scene, i: usize) -> Scene {
 /// A scene's units, in order: stage 1, then stage 2.
 pub fn units(scene: &Scene) -> Result<Vec<Unit>> {
     let mut list = Vec::new();
-    let mut push = |stage, kind, seed, parameters, outputs, s: &Scene| -> Result<()> {
+    let mut push = |stage, kind, seed, parameters, outputs, s: &Scene, seconds: f64| -> Result<()> {
         let plan = make_plan(s)?;
         list.push(Unit {
             index: list.len(),
@@ -183,37 +173,36 @@ pub fn units(scene: &Scene) -> Result<Vec<Unit>> {
             parameters,
             outputs,
             estimated_bytes: plan.estimated_bytes,
-            estimated_seconds: estimate(s),
+            estimated_seconds: seconds,
         });
         Ok(())
     };
     if let Some(lib) = &scene.library {
         for i in 0..lib.count {
             let v = library::variant(scene, i)?;
-            let parameters = lib
-                .parameters(i)?
+            let parameters = library::parameters(scene, i)?
                 .into_iter()
                 .map(|(k, v)| Ok((k, serde_json::to_value(v)?)))
                 .collect::<Result<_>>()?;
-            push(1, Kind::Variant { variant: i }, Some(v.lattice.seed), parameters, run_outputs(&v, None), &v)?;
+            push(1, Kind::Variant { variant: i }, Some(v.lattice.seed), parameters, run_outputs(&v, None), &v, estimate(&v))?;
         }
         return Ok(list);
     }
     if scene.clouds.is_empty() {
         let seed = scene.input.is_none().then_some(scene.lattice.seed);
-        let s = whole_scene(scene);
-        push(1, Kind::Scene, seed, BTreeMap::new(), run_outputs(&s, None), &s)?;
+        push(1, Kind::Scene, seed, BTreeMap::new(), run_outputs(scene, None), scene, estimate(scene))?;
     } else {
         for (i, (name, s)) in scene.per_cloud().into_iter().enumerate() {
             let name = name.expect("a scene with [[clouds]] names them");
             let sub = cloud_scene(scene, i);
-            push(1, Kind::Cloud { cloud: name.clone() }, Some(s.lattice.seed), BTreeMap::new(), run_outputs(&sub, Some(&name)), &sub)?;
+            push(1, Kind::Cloud { cloud: name.clone() }, Some(s.lattice.seed), BTreeMap::new(), run_outputs(&sub, Some(&name)), &sub, estimate(&sub))?;
         }
         if !scene.output.preview.is_empty() || scene.output.gltf.is_some() {
             composed_density(scene)?;
             let mut outputs = preview_files(scene, None);
             outputs.extend(scene.output.gltf.iter().map(|g| scene.resolve(&g.path)));
-            push(2, Kind::Compose, None, BTreeMap::new(), outputs, scene)?;
+            let lit: f64 = scene.per_cloud().iter().map(|(_, s)| cells(s.lattice.size)).sum();
+            push(2, Kind::Compose, None, BTreeMap::new(), outputs, scene, lit * SECONDS_PER_LIT_VOXEL)?;
         }
     }
     if lit_frames(scene) {
@@ -229,9 +218,9 @@ pub fn units(scene: &Scene) -> Result<Vec<Unit>> {
                 }
             }
             outputs.extend(preview_files(scene, Some(&frame_tag(f))));
-            let mut s = scene.clone();
-            s.simulation.steps = 0;
-            push(2, Kind::Frame { frame: f }, None, BTreeMap::new(), outputs, &s)?;
+            // A frame only lights: no simulation to estimate.
+            let lit: f64 = scene.per_cloud().iter().map(|(_, s)| cells(s.lattice.size)).sum();
+            push(2, Kind::Frame { frame: f }, None, BTreeMap::new(), outputs, scene, lit * SECONDS_PER_LIT_VOXEL)?;
         }
     }
     Ok(list)
@@ -368,7 +357,7 @@ fn frame(scene: &Scene, f: usize) -> Result<()> {
         let info = crate::vdb::inspect(&path, false)
             .with_context(|| format!("frame {f}: {} (run the simulation's unit first)", path.display()))?;
         let names: Vec<&str> = info.grids.iter().map(|g| g.name.as_str()).collect();
-        let mut grids = crate::vdb::read_grids(&path, &names, lattice_region(&s, false))?;
+        let grids = crate::vdb::read_grids(&path, &names, lattice_region(&s, false))?;
         let density = match grids.iter().find(|g| g.name == "density").map(|g| &g.data) {
             Some(crate::grid::GridData::Scalar(d)) => d.clone(),
             _ => bail!("{}: no scalar grid 'density'", path.display()),
@@ -386,7 +375,7 @@ fn frame(scene: &Scene, f: usize) -> Result<()> {
                         let i = grids.iter().position(|n| n.name == other.name()).with_context(|| {
                             format!("output {}: grid '{}' is not in the frame file {}", out.path.display(), other.name(), path.display())
                         })?;
-                        named_grids.push(grids.swap_remove(i));
+                        named_grids.push(grids[i].clone());
                     }
                 }
             }
@@ -411,7 +400,7 @@ pub fn run(scene: &Scene, unit: &Unit) -> Result<UnitReport> {
     let start = Instant::now();
     let pipeline = |s: &Scene| crate::pipeline::run(s, make_plan(s)?).map(Some);
     let run = match &unit.kind {
-        Kind::Scene => pipeline(&whole_scene(scene))?,
+        Kind::Scene => pipeline(scene)?,
         Kind::Variant { variant } => pipeline(&library::variant(scene, *variant)?)?,
         Kind::Cloud { cloud } => {
             let i = scene.clouds.iter().position(|c| &c.name == cloud).expect("the unit names a cloud of the scene");

@@ -16,7 +16,7 @@ use serde_json::Value;
 
 /// The paper's scene cut down (tiny lattice, few steps) with `outputs`.
 fn scene(simulation: &str, outputs: &str, rest: &str) -> String {
-    let body = common::small_default_scene([16, 16, 8], 100.0, 12, 2, [32, 16]);
+    let body = common::small_default_scene([16, 16, 8], 250.0, 40, 2, [32, 16]);
     let body = &body[..body.find("[[output.vdb]]").expect("the scene's outputs")];
     format!("{}\n{outputs}\n{rest}", body.replacen("[simulation]\n", &format!("[simulation]\n{simulation}\n"), 1))
 }
@@ -31,9 +31,9 @@ fn library() -> String {
 
 fn sequence() -> String {
     scene(
-        "write_every = 6",
+        "write_every = 20",
         "[[output.vdb]]\npath = \"frames.vdb\"\ngrids = [\"density\"]\n\n[[output.vdb]]\npath = \"seq.vdb\"\ngrids = [\"density\", \"sh\"]\n\n[[output.preview]]\npath = \"seq.png\"\n",
-        "[[clouds]]\nname = \"west\"\norigin = [-1500.0, -750.0, 50.0]\nseed = 3\n\n[[clouds]]\nname = \"east\"\norigin = [200.0, -750.0, 50.0]\nseed = 4\nsize = [12, 12, 8]\n",
+        "[[clouds]]\nname = \"west\"\norigin = [-4000.0, -2000.0, 125.0]\nseed = 3\n\n[[clouds]]\nname = \"east\"\norigin = [200.0, -2000.0, 125.0]\nseed = 4\nsize = [12, 12, 8]\n",
     )
 }
 
@@ -120,6 +120,9 @@ fn a_library_and_a_sequence_through_slurm_are_identical_to_one_machine_and_a_los
     for s in [&lib, &seq] {
         ok(cumulus(&slurm, &["farm", "gather", s.to_str().unwrap()]));
     }
+    // Real clouds, not empty grids, are compared.
+    let report: Value = serde_json::from_str(&std::fs::read_to_string(farmed.join("lib_v0000.json")).unwrap()).unwrap();
+    assert!(report["simulation"][0]["max_cloud_water"].as_f64().unwrap() > 0.0, "variant 0 grew no cloud");
     let lib_units = units(&slurm, &lib);
     let seq_units = units(&slurm, &seq);
     assert_eq!(lib_units.len(), 4);

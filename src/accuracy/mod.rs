@@ -440,7 +440,9 @@ fn sweep_cloud(
             front: false,
             external: true,
         });
-        images.push((cloud.name.to_string(), "Cycles path-traced".into(), traced));
+        if cloud.name == "default" {
+            images.push((cloud.name.to_string(), format!("Cycles path-traced, {} samples", f.samples), traced));
+        }
         figures = Some(f);
     }
     mark_front(&mut rows);

@@ -107,10 +107,11 @@ impl Cloud {
             .iter()
             .find(|g| g.name == lit_grid::DENSITY)
             .with_context(|| format!("{source}: no grid named '{}'", lit_grid::DENSITY))?;
-        let Some((lo, hi)) = density_info.bbox else {
-            bail!("{source}: grid '{}' has no active voxels", lit_grid::DENSITY)
+        let region = match (region, density_info.bbox) {
+            (Some(r), _) => r,
+            (None, Some((lo, hi))) => Region::Bounds(lo, hi),
+            (None, None) => bail!("{source}: grid '{}' has no active voxels", lit_grid::DENSITY),
         };
-        let region = region.unwrap_or(Region::Bounds(lo, hi));
         let mut meta = density_info.metadata.clone();
         meta.extend(info.metadata.clone());
         let light_names: Vec<&str> = info

@@ -46,8 +46,9 @@ fn key_stream(key: &str) -> u64 {
 }
 
 impl Library {
-    /// The value `key` takes in variant `i`.
-    fn value(&self, key: &str, spec: &toml::Value, i: usize) -> Result<toml::Value> {
+    /// The value `key` takes in variant `i`; `integer` when the scene's
+    /// value there is one.
+    fn value(&self, key: &str, spec: &toml::Value, i: usize, integer: bool) -> Result<toml::Value> {
         let at = || format!("library.vary.\"{key}\"");
         match spec {
             toml::Value::Array(range) => {
@@ -55,27 +56,29 @@ impl Library {
                     bail!("{}: a range is [min, max], got {} values", at(), range.len());
                 };
                 let mut rng = SplitMix64::for_stream(self.seed ^ key_stream(key), i as u64);
-                match (lo, hi) {
-                    (toml::Value::Integer(a), toml::Value::Integer(b)) if a <= b => {
-                        let span = (b - a) as u64 + 1;
-                        Ok(toml::Value::Integer(a + (rng.next_u64() % span) as i64))
+                if integer {
+                    let (Some(a), Some(b)) = (lo.as_integer(), hi.as_integer()) else {
+                        bail!("{}: the scene's value is an integer: give integer ends", at());
+                    };
+                    if a > b {
+                        bail!("{}: min {a} is above max {b}", at());
                     }
-                    _ => {
-                        let num = |v: &toml::Value| match v {
-                            toml::Value::Integer(n) => Some(*n as f64),
-                            toml::Value::Float(x) if x.is_finite() => Some(*x),
-                            _ => None,
-                        };
-                        let (Some(a), Some(b)) = (num(lo), num(hi)) else {
-                            bail!("{}: a range's ends must be finite numbers", at());
-                        };
-                        if a > b {
-                            bail!("{}: min {a} is above max {b}", at());
-                        }
-                        let u = (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
-                        Ok(toml::Value::Float(a + u * (b - a)))
-                    }
+                    let span = (b as i128 - a as i128 + 1) as u128;
+                    return Ok(toml::Value::Integer((a as i128 + (rng.next_u64() as u128 % span) as i128) as i64));
                 }
+                let num = |v: &toml::Value| match v {
+                    toml::Value::Integer(n) => Some(*n as f64),
+                    toml::Value::Float(x) if x.is_finite() => Some(*x),
+                    _ => None,
+                };
+                let (Some(a), Some(b)) = (num(lo), num(hi)) else {
+                    bail!("{}: a range's ends must be finite numbers", at());
+                };
+                if a > b {
+                    bail!("{}: min {a} is above max {b}", at());
+                }
+                let u = (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
+                Ok(toml::Value::Float(a + u * (b - a)))
             }
             toml::Value::Table(t) => {
                 let values = match (t.len(), t.get("values")) {
@@ -89,11 +92,6 @@ impl Library {
             }
             _ => bail!("{}: must be [min, max] or {{ values = [...] }}", at()),
         }
-    }
-
-    /// The values variant `i` sets, by key.
-    pub fn parameters(&self, i: usize) -> Result<BTreeMap<String, toml::Value>> {
-        self.vary.iter().map(|(k, spec)| Ok((k.clone(), self.value(k, spec, i)?))).collect()
     }
 
     /// The bounds serde cannot state, checked when the scene loads.
@@ -113,15 +111,32 @@ impl Library {
     }
 }
 
+fn library_of(scene: &Scene) -> Result<&Library> {
+    scene.library.as_ref().ok_or_else(|| anyhow!("scene '{}' has no [library]", scene.name))
+}
+
+/// The values variant `i` of `scene` sets, by key.
+pub fn parameters(scene: &Scene, i: usize) -> Result<BTreeMap<String, toml::Value>> {
+    let lib = library_of(scene)?;
+    let root = toml::Value::try_from(scene).map_err(|e| anyhow!("{e}"))?;
+    lib.vary
+        .iter()
+        .map(|(key, spec)| {
+            let integer = lookup(&root, key).map_err(|e| anyhow!("library.vary.\"{key}\": {e}"))?.is_integer();
+            Ok((key.clone(), lib.value(key, spec, i, integer)?))
+        })
+        .collect()
+}
+
 /// Variant `i` of a scene with `[library]`: validated like a scene of its
 /// own, its outputs suffixed, without `[library]`.
 pub fn variant(scene: &Scene, i: usize) -> Result<Scene> {
-    let lib = scene.library.as_ref().ok_or_else(|| anyhow!("scene '{}' has no [library]", scene.name))?;
+    let lib = library_of(scene)?;
     if i >= lib.count {
         bail!("variant {i} is out of range: the library has {} (0..={})", lib.count, lib.count - 1);
     }
     let mut value = toml::Value::try_from(scene).map_err(|e| anyhow!("{e}"))?;
-    for (key, v) in lib.parameters(i)? {
+    for (key, v) in parameters(scene, i)? {
         set(&mut value, &key, v).map_err(|e| anyhow!("library.vary.\"{key}\": {e}"))?;
     }
     let mut v: Scene = value.try_into().map_err(|e| anyhow!("variant {i}: {e}"))?;
@@ -137,6 +152,14 @@ pub fn variant(scene: &Scene, i: usize) -> Result<Scene> {
     v.output.gltf.iter_mut().for_each(|o| s(&mut o.path));
     v.name = format!("{}_{tag}", scene.name);
     Ok(v)
+}
+
+/// The value at dotted `key`; a key the scene does not have is an error
+/// (a typo, not a new key).
+fn lookup<'a>(root: &'a toml::Value, key: &str) -> Result<&'a toml::Value> {
+    key.split('.').try_fold(root, |node, part| {
+        node.as_table().and_then(|t| t.get(part)).ok_or_else(|| anyhow!("the scene has no key '{key}' to vary"))
+    })
 }
 
 /// Sets dotted `key` of `root` to `v`; the key must be one the scene has
