@@ -11,7 +11,7 @@ use std::path::Path;
 use std::process::{Command, Output};
 use std::time::Duration;
 
-use common::{assert_clean_failure, stderr, PAPER_SCENE};
+use common::{assert_clean_failure, stderr};
 use serde_json::Value;
 
 /// The paper's scene cut down (tiny lattice, few steps) with `outputs`.
