@@ -255,7 +255,11 @@ fn several_clouds_are_placed_in_world_space_each_in_its_own_file() {
     assert_eq!(w.metadata.get("seed"), Some(&Meta::Int(1)));
     let report: serde_json::Value =
         serde_json::from_slice(&std::fs::read(dir.path().join("cumulus_default.json")).unwrap()).unwrap();
-    assert_eq!(report["simulation"].as_array().unwrap().len(), 2);
+    // One unit per cloud, each simulating its own.
+    let clouds: Vec<&serde_json::Value> =
+        report["units"].as_array().unwrap().iter().filter(|u| u["unit"]["kind"] == "cloud").collect();
+    assert_eq!(clouds.len(), 2);
+    assert!(clouds.iter().all(|u| u["run"]["simulation"].as_array().unwrap().len() == 1));
     assert!(!dir.path().join("cumulus_default.vdb").exists());
 }
 

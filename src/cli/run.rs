@@ -25,6 +25,11 @@ pub fn run(a: &SceneArgs, simulate_only: bool) -> Result<()> {
     if !whole {
         // Several units (a library, clouds, a sequence's frames) or a slice of them.
         let reports = units::run_units(&scene, &chosen)?;
+        if let (Selection::All, Some(r)) = (selection, &scene.output.report) {
+            // The scene's report: every unit's, in order.
+            let json = serde_json::to_string_pretty(&serde_json::json!({ "units": reports }))?;
+            crate::output::write_text(&scene.resolve(&r.path), &json)?;
+        }
         if a.json {
             return print_json(&reports);
         }
