@@ -3,7 +3,9 @@
 //!
 //! The library is `examples/library.toml` with `CUMULUS_BENCH_UNITS`
 //! variants (default 8) on a `CUMULUS_BENCH_LATTICE` lattice (default the
-//! example's 64,64,32; cells scaled to keep the domain). One
+//! example's 64,64,48; cells scaled to keep the domain). With
+//! `CUMULUS_BENCH_KEEP=DIR` the farmed library's contact sheet and manifest
+//! are copied there. One
 //! process runs the units one after another, each using every core
 //! (rayon); Slurm (the private single-node cluster of tests/slurm, as
 //! root) runs one unit per core with one thread each. Printed: units per
@@ -21,21 +23,22 @@ use std::time::{Duration, Instant};
 fn main() {
     let units: usize = std::env::var("CUMULUS_BENCH_UNITS").ok().and_then(|s| s.parse().ok()).unwrap_or(8);
     let lattice: Vec<usize> = std::env::var("CUMULUS_BENCH_LATTICE")
-        .unwrap_or_else(|_| "64,64,32".into())
+        .unwrap_or_else(|_| "64,64,48".into())
         .split(',')
         .map(|s| s.trim().parse().expect("CUMULUS_BENCH_LATTICE is x,y,z"))
         .collect();
     let example = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/examples/library.toml")).unwrap();
     let scale = 64.0 / lattice[0] as f64;
+    assert!(lattice.len() == 3, "CUMULUS_BENCH_LATTICE is x,y,z");
     let scene = example
-        .replace("size = [64, 64, 32]", &format!("size = [{}, {}, {}]", lattice[0], lattice[1], lattice[2]))
-        .replace("voxel_size = 80.0", &format!("voxel_size = {:?}", 80.0 * scale))
-        .replace("origin = [-2520.0, -2520.0, 40.0]", &{
-            let h = 80.0 * scale;
+        .replace("size = [64, 64, 48]", &format!("size = [{}, {}, {}]", lattice[0], lattice[1], lattice[2]))
+        .replace("voxel_size = 60.0", &format!("voxel_size = {:?}", 60.0 * scale))
+        .replace("origin = [-1890.0, -1890.0, 30.0]", &{
+            let h = 60.0 * scale;
             let o = -(lattice[0] as f64 / 2.0 - 0.5) * h;
             format!("origin = [{o:?}, {o:?}, {:?}]", h / 2.0)
         })
-        .replace("count = 64", &format!("count = {units}"));
+        .replace("count = 24", &format!("count = {units}"));
     let root = tempfile::tempdir().unwrap();
     let (one, farmed) = (root.path().join("one"), root.path().join("farmed"));
     for d in [&one, &farmed] {
@@ -58,6 +61,11 @@ fn main() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let farm_seconds = start.elapsed().as_secs_f64();
 
+    if let Ok(keep) = std::env::var("CUMULUS_BENCH_KEEP") {
+        for f in ["library_contact.png", "library.manifest.json"] {
+            std::fs::copy(farmed.join(f), std::path::Path::new(&keep).join(f)).unwrap();
+        }
+    }
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     let per_hour = |s: f64| units as f64 * 3600.0 / s;
     println!(
