@@ -10,6 +10,8 @@
 //! size and content hash), the combined report and a contact sheet of the
 //! previews, and names the units that must run again. The scene's content
 //! hash, recorded at submission, makes gather refuse a scene that changed.
+//! What was checked of Slurm and munge on this machine is in
+//! docs/conventions.md, "Work units and the farm".
 
 use std::path::{Path, PathBuf};
 use std::process::Command;

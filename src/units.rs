@@ -9,7 +9,8 @@
 //! the previews and glTF of a scene of several clouds, composed from the
 //! clouds' files, and each frame of a sequence (`simulation.write_every`),
 //! lit and previewed from the frame files the simulation wrote. A unit's
-//! result depends only on the scene and its index.
+//! result depends only on the scene and its index (docs/conventions.md,
+//! "Work units and the farm").
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;

@@ -154,9 +154,10 @@ fn a_library_and_a_sequence_through_slurm_are_identical_to_one_machine_and_a_los
 
     // A unit whose job is cancelled is named by gather and runs again.
     let lib = cancel.canonicalize().unwrap().join("lib.toml");
-    let out = ok(cumulus(&slurm, &["farm", "slurm", "--submit", "--json", "--cpus", "2", lib.to_str().unwrap()]));
+    let cpus = slurm.cpus.to_string();
+    let out = ok(cumulus(&slurm, &["farm", "slurm", "--submit", "--json", "--cpus", &cpus, lib.to_str().unwrap()]));
     let job = serde_json::from_str::<Value>(&out).unwrap()["jobs"][0].as_str().unwrap().to_string();
-    // Two CPUs a unit: one runs at a time and unit 3 is still pending.
+    // Every CPU to a unit: one runs at a time and unit 3 is still pending.
     let o = slurm.command("scancel").arg(format!("{job}_3")).output().unwrap();
     assert!(o.status.success(), "{}", stderr(&o));
     slurm.wait_idle(Duration::from_secs(600));

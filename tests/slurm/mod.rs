@@ -10,6 +10,8 @@ use std::time::{Duration, Instant};
 
 pub struct Slurm {
     pub dir: PathBuf,
+    /// CPUs of the node: this machine's.
+    pub cpus: usize,
     pub conf: PathBuf,
     munged_pid: PathBuf,
 }
@@ -52,7 +54,13 @@ impl Slurm {
             .arg(format!("--pid-file={}", munged_pid.display()))
             .arg(format!("--log-file={}", dir.join("log/munged.log").display()))
             .arg(format!("--seed-file={}", dir.join("munged.seed").display())));
-        let host = std::fs::read_to_string("/proc/sys/kernel/hostname").unwrap().trim().to_string();
+        // slurmd finds its node by the short host name.
+        let host = std::fs::read_to_string("/proc/sys/kernel/hostname").unwrap().trim().split('.').next().unwrap().to_string();
+        let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
+        // A node configured with more memory than it has is drained.
+        let meminfo = std::fs::read_to_string("/proc/meminfo").unwrap();
+        let kib: u64 = meminfo.lines().find(|l| l.starts_with("MemTotal:")).and_then(|l| l.split_whitespace().nth(1)?.parse().ok()).unwrap();
+        let memory_mb = kib / 1024 * 8 / 10;
         let d = dir.display();
         let conf = dir.join("slurm.conf");
         std::fs::write(
@@ -64,7 +72,7 @@ impl Slurm {
                  SlurmdPidFile={d}/slurmd.pid\nSlurmctldLogFile={d}/log/slurmctld.log\nSlurmdLogFile={d}/log/slurmd.log\n\
                  ProctrackType=proctrack/linuxproc\nTaskPlugin=task/none\nSelectType=select/cons_tres\n\
                  SchedulerType=sched/backfill\nReturnToService=2\nMaxArraySize=100001\n\
-                 NodeName={host} NodeAddr=127.0.0.1 CPUs=2 RealMemory=16000 State=UNKNOWN\n\
+                 NodeName={host} NodeAddr=127.0.0.1 CPUs={cpus} RealMemory={memory_mb} State=UNKNOWN\n\
                  PartitionName=main Nodes=ALL Default=YES MaxTime=INFINITE State=UP\n",
                 free_port(),
                 free_port(),
@@ -72,7 +80,7 @@ impl Slurm {
             ),
         )
         .unwrap();
-        let slurm = Slurm { dir, conf, munged_pid };
+        let slurm = Slurm { dir, cpus, conf, munged_pid };
         run(&mut slurm.command("slurmctld"));
         run(&mut slurm.command("slurmd"));
         slurm.wait_for("the node to come up", Duration::from_secs(60), || {
