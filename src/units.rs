@@ -72,9 +72,10 @@ impl Unit {
     }
 }
 
-/// Seconds per lattice cell and step of the default scene's simulation
-/// (about 60 s for 96×96×48 cells × 240 steps on one of this machine's
-/// cores), and per voxel lit in fast mode (about 4 s for 192×192×96).
+/// Seconds per lattice cell and step of the simulation, and per voxel lit
+/// in fast mode: the built-in scene on this machine's two cores took
+/// 41–68 s for 96×96×48 cells × 240 steps (0.4–0.6 µs) and 1–4 s to light
+/// 192×192×96 voxels. Rough on purpose: the farm asks for 3× the estimate.
 pub const SECONDS_PER_CELL_STEP: f64 = 0.6e-6;
 pub const SECONDS_PER_LIT_VOXEL: f64 = 1.2e-6;
 
@@ -133,7 +134,10 @@ fn preview_files(scene: &Scene, suffix: Option<&str>) -> Vec<PathBuf> {
 /// The files pipeline::run writes for `scene` (one cloud, named `cloud`).
 fn run_outputs(scene: &Scene, cloud: Option<&str>) -> Vec<PathBuf> {
     let mut files = Vec::new();
-    let name = |p: PathBuf| cloud.map_or(p.clone(), |c| suffixed(&p, c));
+    let name = |p: PathBuf| match cloud {
+        Some(c) => suffixed(&p, c),
+        None => p,
+    };
     for out in &scene.output.vdb {
         let path = name(scene.resolve(&out.path));
         if !out.grids.contains(&OutputGrid::Sh) && scene.input.is_none() {
@@ -296,6 +300,12 @@ impl CloudProducts for FileProducts {
     }
 }
 
+/// The light stage's settings as `cumulus run` of `scene` uses them.
+fn light_settings(scene: &Scene) -> Result<crate::light::Settings> {
+    let plan = make_plan(scene)?;
+    Ok(crate::light::Settings::from_scene_running(scene, |e| plan.runs_light_effect(e)))
+}
+
 /// A lit cloud from `path`'s `density` (and its SH grids, or lit again).
 fn lit_cloud(scene: &Scene, path: &std::path::Path, name: &str, region: Region, relight: bool) -> Result<Cloud> {
     if !relight {
@@ -305,9 +315,7 @@ fn lit_cloud(scene: &Scene, path: &std::path::Path, name: &str, region: Region, 
         });
     }
     let density = crate::vdb::read_scalar(path, "density", region)?;
-    let plan = make_plan(scene)?;
-    let settings = crate::light::Settings::from_scene_running(scene, |e| plan.runs_light_effect(e));
-    let lit = crate::light::light(&density, &settings).with_context(|| format!("lighting {}", path.display()))?;
+    let lit = crate::light::light(&density, &light_settings(scene)?).with_context(|| format!("lighting {}", path.display()))?;
     Cloud::from_lighting(name, &density, &lit)
 }
 
@@ -344,8 +352,7 @@ fn compose(scene: &Scene) -> Result<()> {
 fn frame(scene: &Scene, f: usize) -> Result<()> {
     let source = frame_source(scene)?;
     let (_, lit_outputs) = frame_outputs(scene);
-    let plan = make_plan(scene)?;
-    let settings = crate::light::Settings::from_scene_running(scene, |e| plan.runs_light_effect(e));
+    let settings = light_settings(scene)?;
     let files = crate::output::OutputSet::begin();
     let tag = frame_tag(f);
     let mut clouds = Vec::new();
