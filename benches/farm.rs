@@ -27,7 +27,8 @@ fn main() {
         .split(',')
         .map(|s| s.trim().parse().expect("CUMULUS_BENCH_LATTICE is x,y,z"))
         .collect();
-    let example = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/examples/library.toml")).unwrap();
+    let example =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/examples/library.toml")).unwrap();
     let scale = 64.0 / lattice[0] as f64;
     assert!(lattice.len() == 3, "CUMULUS_BENCH_LATTICE is x,y,z");
     let scene = example

@@ -25,7 +25,8 @@ use crate::units::Unit;
 /// FNV-1a (64 bits) of `bytes`, as 16 hex digits: the manifest's content
 /// hash and the scene's (not cryptographic; it detects change, not attack).
 pub fn fnv1a(bytes: &[u8]) -> String {
-    let h = bytes.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ *b as u64).wrapping_mul(0x0100_0000_01b3));
+    let h =
+        bytes.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ *b as u64).wrapping_mul(0x0100_0000_01b3));
     format!("{h:016x}")
 }
 
@@ -111,7 +112,10 @@ pub fn write_scripts(scene_path: &Path, scene: &Scene, units: &[Unit], r: &Resou
         let time = r.time.clone().unwrap_or_else(|| slurm_time((3.0 * seconds).max(600.0)));
         let mem_mb = (bytes as f64 * 1.5 / 1048576.0).ceil() as u64 + 512;
         let mut text = String::from("#!/bin/bash\n");
-        text += &format!("# Written by `cumulus farm slurm {}`: stage {stage} of its work units.\n", scene_path.display());
+        text += &format!(
+            "# Written by `cumulus farm slurm {}`: stage {stage} of its work units.\n",
+            scene_path.display()
+        );
         text += &format!("#SBATCH --job-name=cumulus-{}-{stage}\n", scene.name);
         text += &format!("#SBATCH --array={}\n", array_list(&indices));
         text += &format!("#SBATCH --cpus-per-task={}\n", r.cpus.max(1));
@@ -126,12 +130,19 @@ pub fn write_scripts(scene_path: &Path, scene: &Scene, units: &[Unit], r: &Resou
             text += &format!("#SBATCH --account={a}\n");
         }
         text += "set -euo pipefail\nexport RAYON_NUM_THREADS=\"${SLURM_CPUS_PER_TASK:-1}\"\n";
-        text += &format!("exec {} run {} --unit \"$SLURM_ARRAY_TASK_ID\"\n", exe.display(), scene_path.display());
+        text +=
+            &format!("exec {} run {} --unit \"$SLURM_ARRAY_TASK_ID\"\n", exe.display(), scene_path.display());
         let script = beside(&scene_path, &format!(".stage{stage}.sbatch"));
         crate::output::write_text(&script, &text)?;
         stages.push(Stage { script, units: indices });
     }
-    Ok(Submission { scene: scene_path.clone(), scene_hash: hash_file(&scene_path)?, units: units.len(), stages, jobs: Vec::new() })
+    Ok(Submission {
+        scene: scene_path.clone(),
+        scene_hash: hash_file(&scene_path)?,
+        units: units.len(),
+        stages,
+        jobs: Vec::new(),
+    })
 }
 
 fn sbatch(args: &[String], script: &Path) -> Result<String> {
@@ -155,7 +166,8 @@ pub fn submit(s: &Submission, only: Option<&[usize]>) -> Result<Vec<String>> {
     let mut jobs = Vec::new();
     let mut previous: Option<String> = None;
     for stage in &s.stages {
-        let units: Vec<usize> = stage.units.iter().copied().filter(|u| only.is_none_or(|o| o.contains(u))).collect();
+        let units: Vec<usize> =
+            stage.units.iter().copied().filter(|u| only.is_none_or(|o| o.contains(u))).collect();
         if units.is_empty() {
             continue;
         }
@@ -209,7 +221,9 @@ fn check_file(path: &Path) -> Option<String> {
         "vdb" => match crate::vdb::inspect(path, true) {
             Err(e) => Some(format!("not readable: {e:#}")),
             Ok(info) => info.grids.iter().find_map(|g| match g.stats {
-                Some(s) if s.nonfinite > 0 => Some(format!("grid '{}' has {} non-finite values", g.name, s.nonfinite)),
+                Some(s) if s.nonfinite > 0 => {
+                    Some(format!("grid '{}' has {} non-finite values", g.name, s.nonfinite))
+                }
                 Some(s) if !(s.min.is_finite() && s.max.is_finite()) && g.active_voxels > 0 => {
                     Some(format!("grid '{}' is not finite", g.name))
                 }
@@ -284,7 +298,8 @@ pub fn gather(scene_path: &Path, scene: &Scene, units: &[Unit]) -> Result<Gather
         })
         .filter(|c| !c.problems.is_empty())
         .collect();
-    let mut g = Gathered { units: units.len(), incomplete, manifest: None, report: None, contact_sheet: None };
+    let mut g =
+        Gathered { units: units.len(), incomplete, manifest: None, report: None, contact_sheet: None };
     if !g.incomplete.is_empty() {
         return Ok(g);
     }
@@ -303,8 +318,12 @@ pub fn gather(scene_path: &Path, scene: &Scene, units: &[Unit]) -> Result<Gather
             });
         }
     }
-    let manifest =
-        Manifest { scene: scene_path.to_path_buf(), scene_hash: hash_file(scene_path)?, units: units.len(), files };
+    let manifest = Manifest {
+        scene: scene_path.to_path_buf(),
+        scene_hash: hash_file(scene_path)?,
+        units: units.len(),
+        files,
+    };
     let path = beside(scene_path, ".manifest.json");
     crate::output::write_text(&path, &serde_json::to_string_pretty(&manifest)?)?;
     g.manifest = Some(path);
@@ -316,7 +335,10 @@ pub fn gather(scene_path: &Path, scene: &Scene, units: &[Unit]) -> Result<Gather
         .collect::<Result<_>>()?;
     if !reports.is_empty() {
         let path = beside(scene_path, ".report.json");
-        crate::output::write_text(&path, &serde_json::to_string_pretty(&serde_json::json!({ "units": reports }))?)?;
+        crate::output::write_text(
+            &path,
+            &serde_json::to_string_pretty(&serde_json::json!({ "units": reports }))?,
+        )?;
         g.report = Some(path);
     }
     let previews: Vec<&PathBuf> = units
@@ -353,12 +375,20 @@ fn contact_sheet(previews: &[&PathBuf], path: &Path) -> Result<()> {
     let columns = (images.len() as f64).sqrt().ceil() as u32;
     let rows = (images.len() as u32).div_ceil(columns);
     let cell_h = images.iter().map(|i| i.height()).max().unwrap_or(1);
-    let mut sheet = image::RgbImage::from_pixel(columns * (THUMB + 4), rows * (cell_h + 4), image::Rgb([255, 255, 255]));
+    let mut sheet =
+        image::RgbImage::from_pixel(columns * (THUMB + 4), rows * (cell_h + 4), image::Rgb([255, 255, 255]));
     for (n, img) in images.iter().enumerate() {
         let (c, r) = (n as u32 % columns, n as u32 / columns);
-        image::imageops::overlay(&mut sheet, img, (c * (THUMB + 4) + 2) as i64, (r * (cell_h + 4) + 2) as i64);
+        image::imageops::overlay(
+            &mut sheet,
+            img,
+            (c * (THUMB + 4) + 2) as i64,
+            (r * (cell_h + 4) + 2) as i64,
+        );
     }
-    crate::output::write_atomically(path, |tmp| sheet.save_with_format(tmp, image::ImageFormat::Png).context("encoding PNG"))
+    crate::output::write_atomically(path, |tmp| {
+        sheet.save_with_format(tmp, image::ImageFormat::Png).context("encoding PNG")
+    })
 }
 
 #[cfg(test)]

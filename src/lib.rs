@@ -32,10 +32,10 @@
 pub mod accuracy;
 pub mod cli;
 pub mod compare;
-pub mod farm;
 pub mod convert;
 pub mod detail;
 pub mod export;
+pub mod farm;
 pub mod gltf;
 pub mod grid;
 pub mod light;

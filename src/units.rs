@@ -32,12 +32,18 @@ use crate::vdb::Region;
 pub enum Kind {
     /// The whole scene: it has one cloud.
     Scene,
-    Cloud { cloud: String },
-    Variant { variant: usize },
+    Cloud {
+        cloud: String,
+    },
+    Variant {
+        variant: usize,
+    },
     /// The previews and glTF of a scene of several clouds.
     Compose,
     /// One frame of a sequence: every cloud's frame lit, and its preview.
-    Frame { frame: usize },
+    Frame {
+        frame: usize,
+    },
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -85,7 +91,8 @@ fn cells(size: [usize; 3]) -> f64 {
 
 fn estimate(scene: &Scene) -> f64 {
     let refine = scene.detail.as_ref().map_or(1, |d| d.refine) as f64;
-    let sim = if scene.input.is_some() { 0.0 } else { cells(scene.lattice.size) * scene.simulation.steps as f64 };
+    let sim =
+        if scene.input.is_some() { 0.0 } else { cells(scene.lattice.size) * scene.simulation.steps as f64 };
     sim * SECONDS_PER_CELL_STEP + cells(scene.lattice.size) * refine.powi(3) * SECONDS_PER_LIT_VOXEL
 }
 
@@ -189,7 +196,15 @@ pub fn units(scene: &Scene) -> Result<Vec<Unit>> {
                 .into_iter()
                 .map(|(k, v)| Ok((k, serde_json::to_value(v)?)))
                 .collect::<Result<_>>()?;
-            push(1, Kind::Variant { variant: i }, Some(v.lattice.seed), parameters, run_outputs(&v, None), &v, estimate(&v))?;
+            push(
+                1,
+                Kind::Variant { variant: i },
+                Some(v.lattice.seed),
+                parameters,
+                run_outputs(&v, None),
+                &v,
+                estimate(&v),
+            )?;
         }
         return Ok(list);
     }
@@ -200,7 +215,15 @@ pub fn units(scene: &Scene) -> Result<Vec<Unit>> {
         for (i, (name, s)) in scene.per_cloud().into_iter().enumerate() {
             let name = name.expect("a scene with [[clouds]] names them");
             let sub = cloud_scene(scene, i);
-            push(1, Kind::Cloud { cloud: name.clone() }, Some(s.lattice.seed), BTreeMap::new(), run_outputs(&sub, Some(&name)), &sub, estimate(&sub))?;
+            push(
+                1,
+                Kind::Cloud { cloud: name.clone() },
+                Some(s.lattice.seed),
+                BTreeMap::new(),
+                run_outputs(&sub, Some(&name)),
+                &sub,
+                estimate(&sub),
+            )?;
         }
         if !scene.output.preview.is_empty() || scene.output.gltf.is_some() {
             composed_density(scene)?;
@@ -225,7 +248,15 @@ pub fn units(scene: &Scene) -> Result<Vec<Unit>> {
             outputs.extend(preview_files(scene, Some(&frame_tag(f))));
             // A frame only lights: no simulation to estimate.
             let lit: f64 = scene.per_cloud().iter().map(|(_, s)| cells(s.lattice.size)).sum();
-            push(2, Kind::Frame { frame: f }, None, BTreeMap::new(), outputs, scene, lit * SECONDS_PER_LIT_VOXEL)?;
+            push(
+                2,
+                Kind::Frame { frame: f },
+                None,
+                BTreeMap::new(),
+                outputs,
+                scene,
+                lit * SECONDS_PER_LIT_VOXEL,
+            )?;
         }
     }
     Ok(list)
@@ -307,7 +338,13 @@ fn light_settings(scene: &Scene) -> Result<crate::light::Settings> {
 }
 
 /// A lit cloud from `path`'s `density` (and its SH grids, or lit again).
-fn lit_cloud(scene: &Scene, path: &std::path::Path, name: &str, region: Region, relight: bool) -> Result<Cloud> {
+fn lit_cloud(
+    scene: &Scene,
+    path: &std::path::Path,
+    name: &str,
+    region: Region,
+    relight: bool,
+) -> Result<Cloud> {
     if !relight {
         return Cloud::from_file_in(path, region).map(|mut c| {
             c.name = name.to_string();
@@ -315,7 +352,8 @@ fn lit_cloud(scene: &Scene, path: &std::path::Path, name: &str, region: Region, 
         });
     }
     let density = crate::vdb::read_scalar(path, "density", region)?;
-    let lit = crate::light::light(&density, &light_settings(scene)?).with_context(|| format!("lighting {}", path.display()))?;
+    let lit = crate::light::light(&density, &light_settings(scene)?)
+        .with_context(|| format!("lighting {}", path.display()))?;
     Cloud::from_lighting(name, &density, &lit)
 }
 
@@ -323,7 +361,8 @@ fn render_previews(scene: &Scene, clouds: &[Cloud], outputs: &[PreviewOutput]) -
     if outputs.is_empty() {
         return Ok(());
     }
-    let (prepared, seconds) = crate::render::preview::prepare_all(clouds, &crate::render::preview::settings(scene))?;
+    let (prepared, seconds) =
+        crate::render::preview::prepare_all(clouds, &crate::render::preview::settings(scene))?;
     crate::render::preview::write_previews(scene, clouds, &prepared, seconds, outputs, false)?;
     Ok(())
 }
@@ -338,7 +377,10 @@ fn compose(scene: &Scene) -> Result<()> {
         let path = suffixed(&scene.resolve(&source.path), &name);
         let c = lit_cloud(&s, &path, &name, lattice_region(&s, true), relight)
             .with_context(|| format!("cloud '{name}': {} (run its unit first)", path.display()))?;
-        products.push((Some(name.clone()), FileProducts { density: c.sigma_t.clone(), metadata: Metadata::new() }));
+        products.push((
+            Some(name.clone()),
+            FileProducts { density: c.sigma_t.clone(), metadata: Metadata::new() },
+        ));
         vdbs.push(scene.output.vdb.iter().map(|o| suffixed(&scene.resolve(&o.path), &name)).collect());
         clouds.push(c);
     }
@@ -370,7 +412,8 @@ fn frame(scene: &Scene, f: usize) -> Result<()> {
             Some(crate::grid::GridData::Scalar(d)) => d.clone(),
             _ => bail!("{}: no scalar grid 'density'", path.display()),
         };
-        let lit = crate::light::light(&density, &settings).with_context(|| format!("lighting {}", path.display()))?;
+        let lit = crate::light::light(&density, &settings)
+            .with_context(|| format!("lighting {}", path.display()))?;
         let lit_grids = crate::light::lit_grid::LitGrids::from_lighting(&density, &lit)?;
         let mut meta = info.metadata.clone();
         meta.extend(crate::light::lit_grid::metadata(&lit));
@@ -381,7 +424,12 @@ fn frame(scene: &Scene, f: usize) -> Result<()> {
                     OutputGrid::Sh => named_grids.extend(lit_grids.grids()),
                     other => {
                         let i = grids.iter().position(|n| n.name == other.name()).with_context(|| {
-                            format!("output {}: grid '{}' is not in the frame file {}", out.path.display(), other.name(), path.display())
+                            format!(
+                                "output {}: grid '{}' is not in the frame file {}",
+                                out.path.display(),
+                                other.name(),
+                                path.display()
+                            )
                         })?;
                         named_grids.push(grids[i].clone());
                     }
@@ -411,7 +459,11 @@ pub fn run(scene: &Scene, unit: &Unit) -> Result<UnitReport> {
         Kind::Scene => pipeline(scene)?,
         Kind::Variant { variant } => pipeline(&library::variant(scene, *variant)?)?,
         Kind::Cloud { cloud } => {
-            let i = scene.clouds.iter().position(|c| &c.name == cloud).expect("the unit names a cloud of the scene");
+            let i = scene
+                .clouds
+                .iter()
+                .position(|c| &c.name == cloud)
+                .expect("the unit names a cloud of the scene");
             pipeline(&cloud_scene(scene, i))?
         }
         Kind::Compose => {
@@ -438,7 +490,8 @@ pub enum Selection {
 impl Selection {
     /// `I/N` of `--shard`.
     pub fn parse_shard(text: &str) -> Result<Selection> {
-        let parsed = text.split_once('/').and_then(|(i, n)| Some((i.trim().parse().ok()?, n.trim().parse().ok()?)));
+        let parsed =
+            text.split_once('/').and_then(|(i, n)| Some((i.trim().parse().ok()?, n.trim().parse().ok()?)));
         match parsed {
             Some((i, n)) if n > 0 && i < n => Ok(Selection::Shard(i, n)),
             _ => bail!("--shard must be I/N with 0 <= I < N, got '{text}'"),
@@ -453,7 +506,12 @@ pub fn select(scene: &Scene, selection: Selection) -> Result<Vec<Unit>> {
         Selection::All => Ok(all),
         Selection::One(i) => {
             if i >= all.len() {
-                bail!("unit {i} is out of range: scene '{}' has {} units (0..={})", scene.name, all.len(), all.len() - 1);
+                bail!(
+                    "unit {i} is out of range: scene '{}' has {} units (0..={})",
+                    scene.name,
+                    all.len(),
+                    all.len() - 1
+                );
             }
             Ok(vec![all[i].clone()])
         }
@@ -463,5 +521,8 @@ pub fn select(scene: &Scene, selection: Selection) -> Result<Vec<Unit>> {
 
 /// Runs `units` in order, naming the unit that fails.
 pub fn run_units(scene: &Scene, units: &[Unit]) -> Result<Vec<UnitReport>> {
-    units.iter().map(|u| run(scene, u).with_context(|| format!("scene '{}', {}", scene.name, u.label()))).collect()
+    units
+        .iter()
+        .map(|u| run(scene, u).with_context(|| format!("scene '{}', {}", scene.name, u.label())))
+        .collect()
 }

@@ -34,7 +34,8 @@ fn the_quick_sweep_writes_its_page_and_its_errors_shrink_as_the_accurate_knobs_g
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "cumulus accuracy failed: {stderr}");
     let report: Value = serde_json::from_slice(&out.stdout).expect("--json prints the report");
-    let written: Value = serde_json::from_str(&std::fs::read_to_string(page.with_extension("json")).unwrap()).unwrap();
+    let written: Value =
+        serde_json::from_str(&std::fs::read_to_string(page.with_extension("json")).unwrap()).unwrap();
     assert_eq!(report, written, "the report beside the page is the one printed");
 
     let clouds = report["clouds"].as_array().unwrap();
@@ -69,7 +70,8 @@ fn the_quick_sweep_writes_its_page_and_its_errors_shrink_as_the_accurate_knobs_g
             assert!(e.is_finite() && e >= 0.0, "cloud {}, {}: error {e}", c["name"], r["setting"]);
             assert!(t["total"].as_f64().unwrap() > 0.0 && t["frame"].as_f64().unwrap() > 0.0);
             if r["external"] == false {
-                let sum = ["lighting", "spectra", "frame"].iter().map(|k| t[k].as_f64().unwrap()).sum::<f64>();
+                let sum =
+                    ["lighting", "spectra", "frame"].iter().map(|k| t[k].as_f64().unwrap()).sum::<f64>();
                 assert!((sum - t["total"].as_f64().unwrap()).abs() < 1e-9, "total is the stages' sum");
             }
         }
@@ -90,7 +92,9 @@ fn the_quick_sweep_writes_its_page_and_its_errors_shrink_as_the_accurate_knobs_g
         let fastest = rows(c)
             .into_iter()
             .filter(|r| r["external"] == false)
-            .min_by(|a, b| a["seconds"]["total"].as_f64().unwrap().total_cmp(&b["seconds"]["total"].as_f64().unwrap()))
+            .min_by(|a, b| {
+                a["seconds"]["total"].as_f64().unwrap().total_cmp(&b["seconds"]["total"].as_f64().unwrap())
+            })
             .unwrap();
         assert_eq!(fastest["front"], true, "cloud {}: {}", c["name"], fastest["setting"]);
         assert_eq!(c["uses"].as_array().unwrap().len(), 3);
@@ -102,11 +106,19 @@ fn the_quick_sweep_writes_its_page_and_its_errors_shrink_as_the_accurate_knobs_g
     let cycles = &d["cycles"];
     assert!(cycles["preview_check"].as_f64().unwrap() < 1e-3);
     assert!(cycles["noise"]["relative_rmse"].as_f64().unwrap() > 0.0, "two seeds differ");
-    let traced = rows(d).into_iter().find(|r| r["setting"].as_str().unwrap().starts_with("Cycles path-traced")).unwrap();
+    let traced = rows(d)
+        .into_iter()
+        .find(|r| r["setting"].as_str().unwrap().starts_with("Cycles path-traced"))
+        .unwrap();
     assert!(traced["vs_cycles"]["relative_rmse"].as_f64().unwrap() > 0.0);
     // The reference is nearer Cycles than the baseline is.
     let vs_cycles = |s: &str| row(d, s)["vs_cycles"]["relative_rmse"].as_f64().unwrap();
-    assert!(vs_cycles("reference") < vs_cycles("baseline"), "{} vs {}", vs_cycles("reference"), vs_cycles("baseline"));
+    assert!(
+        vs_cycles("reference") < vs_cycles("baseline"),
+        "{} vs {}",
+        vs_cycles("reference"),
+        vs_cycles("baseline")
+    );
 
     // The page: a table per cloud, the three uses, the plot and the images.
     let text = std::fs::read_to_string(&page).unwrap();

@@ -18,7 +18,10 @@ use serde_json::Value;
 fn scene(simulation: &str, outputs: &str, rest: &str) -> String {
     let body = common::small_default_scene([16, 16, 8], 250.0, 40, 2, [32, 16]);
     let body = &body[..body.find("[[output.vdb]]").expect("the scene's outputs")];
-    format!("{}\n{outputs}\n{rest}", body.replacen("[simulation]\n", &format!("[simulation]\n{simulation}\n"), 1))
+    format!(
+        "{}\n{outputs}\n{rest}",
+        body.replacen("[simulation]\n", &format!("[simulation]\n{simulation}\n"), 1)
+    )
 }
 
 fn library() -> String {
@@ -48,7 +51,8 @@ fn ok(o: Output) -> String {
 
 fn units(slurm: &slurm::Slurm, scene: &Path) -> Vec<Value> {
     let v: Value =
-        serde_json::from_str(&ok(cumulus(slurm, &["plan", "--units", "--json", scene.to_str().unwrap()]))).unwrap();
+        serde_json::from_str(&ok(cumulus(slurm, &["plan", "--units", "--json", scene.to_str().unwrap()])))
+            .unwrap();
     v.as_array().unwrap().clone()
 }
 
@@ -86,7 +90,11 @@ fn assert_same_outputs(units: &[Value], farmed: &Path, local: &Path) -> usize {
                 Some("vdb") => assert_same_vdb(a, &b),
                 // Reports hold times.
                 Some("json") => assert!(b.exists(), "{}", b.display()),
-                _ => assert!(std::fs::read(a).unwrap() == std::fs::read(&b).unwrap(), "{} differs", a.display()),
+                _ => assert!(
+                    std::fs::read(a).unwrap() == std::fs::read(&b).unwrap(),
+                    "{} differs",
+                    a.display()
+                ),
             }
             n += 1;
         }
@@ -98,7 +106,8 @@ fn assert_same_outputs(units: &[Value], farmed: &Path, local: &Path) -> usize {
 fn a_library_and_a_sequence_through_slurm_are_identical_to_one_machine_and_a_lost_unit_is_resubmitted() {
     let root = tempfile::tempdir().unwrap();
     let slurm = slurm::Slurm::start(&root.path().join("slurm"));
-    let (farmed, local, cancel) = (root.path().join("farmed"), root.path().join("local"), root.path().join("cancel"));
+    let (farmed, local, cancel) =
+        (root.path().join("farmed"), root.path().join("local"), root.path().join("cancel"));
     for d in [&farmed, &local, &cancel] {
         std::fs::create_dir_all(d).unwrap();
         std::fs::write(d.join("lib.toml"), library()).unwrap();
@@ -114,14 +123,19 @@ fn a_library_and_a_sequence_through_slurm_are_identical_to_one_machine_and_a_los
     let script = std::fs::read_to_string(farmed.join("seq.stage2.sbatch")).unwrap();
     assert!(script.contains("#SBATCH --array=2-4"), "{script}");
     for s in ["lib.toml", "seq.toml"] {
-        ok(Command::new(env!("CARGO_BIN_EXE_cumulus")).current_dir(&local).args(["run", s]).output().unwrap());
+        ok(Command::new(env!("CARGO_BIN_EXE_cumulus"))
+            .current_dir(&local)
+            .args(["run", s])
+            .output()
+            .unwrap());
     }
     slurm.wait_idle(Duration::from_secs(600));
     for s in [&lib, &seq] {
         ok(cumulus(&slurm, &["farm", "gather", s.to_str().unwrap()]));
     }
     // Real clouds, not empty grids, are compared.
-    let report: Value = serde_json::from_str(&std::fs::read_to_string(farmed.join("lib_v0000.json")).unwrap()).unwrap();
+    let report: Value =
+        serde_json::from_str(&std::fs::read_to_string(farmed.join("lib_v0000.json")).unwrap()).unwrap();
     assert!(report["simulation"][0]["max_cloud_water"].as_f64().unwrap() > 0.0, "variant 0 grew no cloud");
     let lib_units = units(&slurm, &lib);
     let seq_units = units(&slurm, &seq);
@@ -132,10 +146,13 @@ fn a_library_and_a_sequence_through_slurm_are_identical_to_one_machine_and_a_los
         + assert_same_outputs(&seq_units, &farmed, &local.canonicalize().unwrap());
     assert!(compared >= 4 * 3 + 2 * 4 + 1 + 2 * 3, "compared {compared} files");
     // The manifest lists every file with its unit's seed and parameters.
-    let manifest: Value = serde_json::from_str(&std::fs::read_to_string(farmed.join("lib.manifest.json")).unwrap()).unwrap();
+    let manifest: Value =
+        serde_json::from_str(&std::fs::read_to_string(farmed.join("lib.manifest.json")).unwrap()).unwrap();
     let files = manifest["files"].as_array().unwrap();
     assert_eq!(files.len(), 4 * 3);
-    assert!(files.iter().all(|f| f["fnv1a64"].as_str().unwrap().len() == 16 && f["bytes"].as_u64().unwrap() > 0));
+    assert!(files
+        .iter()
+        .all(|f| f["fnv1a64"].as_str().unwrap().len() == 16 && f["bytes"].as_u64().unwrap() > 0));
     assert_eq!(files[3]["seed"], 41);
     assert!(files[3]["parameters"]["sources.heat"].as_f64().is_some());
     assert!(farmed.join("lib_contact.png").exists() && farmed.join("lib.report.json").exists());
@@ -146,22 +163,36 @@ fn a_library_and_a_sequence_through_slurm_are_identical_to_one_machine_and_a_los
     std::fs::write(&damaged, &bytes[..bytes.len() / 2]).unwrap();
     let o = cumulus(&slurm, &["farm", "gather", lib.to_str().unwrap()]);
     assert_clean_failure(&o, &["1 of 4 units are incomplete", "unit 1 (variant 1)"]);
-    assert!(String::from_utf8_lossy(&o.stdout).contains("lib_v0001.vdb: not readable"), "{}", String::from_utf8_lossy(&o.stdout));
-    assert_clean_failure(&cumulus(&slurm, &["run", lib.to_str().unwrap(), "--unit", "4"]), &["unit 4 is out of range", "4 units"]);
+    assert!(
+        String::from_utf8_lossy(&o.stdout).contains("lib_v0001.vdb: not readable"),
+        "{}",
+        String::from_utf8_lossy(&o.stdout)
+    );
+    assert_clean_failure(
+        &cumulus(&slurm, &["run", lib.to_str().unwrap(), "--unit", "4"]),
+        &["unit 4 is out of range", "4 units"],
+    );
     // A scene changed after submission is refused.
     std::fs::write(&lib, library() + "\n# changed\n").unwrap();
-    assert_clean_failure(&cumulus(&slurm, &["farm", "gather", lib.to_str().unwrap()]), &["the scene changed since it was submitted"]);
+    assert_clean_failure(
+        &cumulus(&slurm, &["farm", "gather", lib.to_str().unwrap()]),
+        &["the scene changed since it was submitted"],
+    );
 
     // A unit whose job is cancelled is named by gather and runs again.
     let lib = cancel.canonicalize().unwrap().join("lib.toml");
     let cpus = slurm.cpus.to_string();
-    let out = ok(cumulus(&slurm, &["farm", "slurm", "--submit", "--json", "--cpus", &cpus, lib.to_str().unwrap()]));
+    let out =
+        ok(cumulus(&slurm, &["farm", "slurm", "--submit", "--json", "--cpus", &cpus, lib.to_str().unwrap()]));
     let job = serde_json::from_str::<Value>(&out).unwrap()["jobs"][0].as_str().unwrap().to_string();
     // Every CPU to a unit: one runs at a time and unit 3 is still pending.
     let o = slurm.command("scancel").arg(format!("{job}_3")).output().unwrap();
     assert!(o.status.success(), "{}", stderr(&o));
     slurm.wait_idle(Duration::from_secs(600));
-    assert_clean_failure(&cumulus(&slurm, &["farm", "gather", lib.to_str().unwrap()]), &["1 of 4 units", "unit 3 (variant 3)"]);
+    assert_clean_failure(
+        &cumulus(&slurm, &["farm", "gather", lib.to_str().unwrap()]),
+        &["1 of 4 units", "unit 3 (variant 3)"],
+    );
     ok(cumulus(&slurm, &["farm", "gather", "--resubmit", lib.to_str().unwrap()]));
     slurm.wait_idle(Duration::from_secs(600));
     ok(cumulus(&slurm, &["farm", "gather", lib.to_str().unwrap()]));

@@ -41,7 +41,11 @@ fn shards_together_write_what_one_run_writes() {
     assert_eq!(files.len(), 10, "{files:?}");
     assert_eq!(common::files_in(whole.path()), common::files_in(sharded.path()));
     for f in files.iter().filter(|f| f.ends_with(".png")) {
-        assert_eq!(std::fs::read(whole.path().join(f)).unwrap(), std::fs::read(sharded.path().join(f)).unwrap(), "{f}");
+        assert_eq!(
+            std::fs::read(whole.path().join(f)).unwrap(),
+            std::fs::read(sharded.path().join(f)).unwrap(),
+            "{f}"
+        );
     }
     // Each variant's seed and parameters are its own.
     let u = &units[3];
@@ -54,11 +58,20 @@ fn shards_together_write_what_one_run_writes() {
 fn bad_unit_selections_and_libraries_are_refused() {
     let dir = tempfile::tempdir().unwrap();
     std::fs::write(dir.path().join("lib.toml"), library(3)).unwrap();
-    assert_clean_failure(&run_in(dir.path(), &["run", "lib.toml", "--unit", "3"]), &["unit 3 is out of range", "3 units (0..=2)"]);
-    assert_clean_failure(&run_in(dir.path(), &["run", "lib.toml", "--shard", "2/2"]), &["--shard must be I/N"]);
+    assert_clean_failure(
+        &run_in(dir.path(), &["run", "lib.toml", "--unit", "3"]),
+        &["unit 3 is out of range", "3 units (0..=2)"],
+    );
+    assert_clean_failure(
+        &run_in(dir.path(), &["run", "lib.toml", "--shard", "2/2"]),
+        &["--shard must be I/N"],
+    );
     let bad = library(3).replace("\"sources.vapor\" = [0.15, 0.3]", "\"sources.vapour\" = [0.15, 0.3]");
     std::fs::write(dir.path().join("typo.toml"), bad).unwrap();
-    assert_clean_failure(&run_in(dir.path(), &["plan", "--units", "typo.toml"]), &["sources.vapour", "no key"]);
+    assert_clean_failure(
+        &run_in(dir.path(), &["plan", "--units", "typo.toml"]),
+        &["sources.vapour", "no key"],
+    );
     let both = library(3) + "\n[[clouds]]\nname = \"a\"\norigin = [0.0, 0.0, 0.0]\n";
     std::fs::write(dir.path().join("both.toml"), both).unwrap();
     assert_clean_failure(&run_in(dir.path(), &["plan", "both.toml"]), &["library", "[[clouds]]"]);

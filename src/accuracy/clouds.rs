@@ -72,10 +72,22 @@ pub struct Sizes {
 
 impl Sizes {
     pub fn full() -> Sizes {
-        Sizes { default_divisor: 1, synthetic: 64, mantaflow: (64, 24), image_default: [160, 80], image: [96, 96] }
+        Sizes {
+            default_divisor: 1,
+            synthetic: 64,
+            mantaflow: (64, 24),
+            image_default: [160, 80],
+            image: [96, 96],
+        }
     }
     pub fn quick() -> Sizes {
-        Sizes { default_divisor: 3, synthetic: 24, mantaflow: (24, 10), image_default: [64, 32], image: [40, 40] }
+        Sizes {
+            default_divisor: 3,
+            synthetic: 24,
+            mantaflow: (24, 10),
+            image_default: [64, 32],
+            image: [40, 40],
+        }
     }
 }
 
@@ -206,7 +218,12 @@ pub fn thin(sizes: Sizes) -> TestCloud {
     });
     let g = scale_to_view_depth(g, 2.0);
     let [x, y, z] = g.dims();
-    synthetic("thin", format!("wisps of fractal noise, optical depth ≤ 2 along the view ({x}×{y}×{z})"), g, sizes.image)
+    synthetic(
+        "thin",
+        format!("wisps of fractal noise, optical depth ≤ 2 along the view ({x}×{y}×{z})"),
+        g,
+        sizes.image,
+    )
 }
 
 /// A smooth sphere of optical depth 40 through its centre: light scatters
@@ -218,7 +235,12 @@ pub fn thick(sizes: Sizes) -> TestCloud {
     let data = unit.data().iter().map(|v| v / h as f32).collect();
     let origin = [-(n as f64 - 1.0) * h / 2.0, -(n as f64 - 1.0) * h / 2.0, 600.0];
     let g = ScalarGrid::from_vec([n; 3], h, origin, data).expect("sizes match");
-    synthetic("thick", format!("a smooth sphere of optical depth 40 through its centre ({n}³)"), g, sizes.image)
+    synthetic(
+        "thick",
+        format!("a smooth sphere of optical depth 40 through its centre ({n}³)"),
+        g,
+        sizes.image,
+    )
 }
 
 /// A Mantaflow smoke plume: the `density` grid of `vdb` (another program's
@@ -265,7 +287,9 @@ fn bake_mantaflow(blender: &Path, dir: &Path, (resolution, frames): (usize, usiz
         .arg(dir.join("mantaflow"))
         .args([resolution.to_string(), frames.to_string()])
         .output()
-        .with_context(|| format!("running Blender as '{}' (pass --foreign FILE.vdb or --blender PATH)", blender.display()))?;
+        .with_context(|| {
+            format!("running Blender as '{}' (pass --foreign FILE.vdb or --blender PATH)", blender.display())
+        })?;
     let stdout = String::from_utf8_lossy(&out.stdout);
     match stdout.lines().find_map(|l| l.strip_prefix("BAKED ")) {
         Some(p) if out.status.success() => Ok(PathBuf::from(p.trim())),

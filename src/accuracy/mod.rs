@@ -177,19 +177,39 @@ fn settings(cloud: &TestCloud, quick: bool) -> Vec<Setting> {
         f(&mut s);
         View::Fourier(s)
     };
-    let lit = |name: String, knob, l| Setting { name, knob, light: l, half: false, view: View::Fourier(base_view.clone()) };
-    let seen = |name: &str, knob, v| Setting { name: name.into(), knob, light: base_light.clone(), half: false, view: v };
+    let lit = |name: String, knob, l| Setting {
+        name,
+        knob,
+        light: l,
+        half: false,
+        view: View::Fourier(base_view.clone()),
+    };
+    let seen = |name: &str, knob, v| Setting {
+        name: name.into(),
+        knob,
+        light: base_light.clone(),
+        half: false,
+        view: v,
+    };
     let converged = |s: &mut light::Settings| s.mode = LightMode::Converged;
     let mut out = vec![lit("baseline".into(), "baseline", base_light.clone())];
     out.push(lit("converged".into(), "lighting mode", light(&converged)));
     for bands in 1..=5 {
         if bands != base_light.bands {
-            out.push(lit(format!("{bands} band{}", if bands == 1 { "" } else { "s" }), "SH bands", light(&|s| s.bands = bands)));
+            out.push(lit(
+                format!("{bands} band{}", if bands == 1 { "" } else { "s" }),
+                "SH bands",
+                light(&|s| s.bands = bands),
+            ));
         }
     }
     out.push(lit("δ-M off".into(), "δ-M", light(&|s| s.delta_m = false)));
     for directions in if quick { vec![16] } else { vec![16, 256] } {
-        out.push(lit(format!("{directions} directions"), "sample directions", light(&|s| s.directions = directions)));
+        out.push(lit(
+            format!("{directions} directions"),
+            "sample directions",
+            light(&|s| s.directions = directions),
+        ));
     }
     out.push(Setting { half: true, ..lit("lattice ½".into(), "lattice resolution", base_light.clone()) });
     for i in [Interpolation::Nearest, Interpolation::Trilinear] {
@@ -198,7 +218,11 @@ fn settings(cloud: &TestCloud, quick: bool) -> Vec<Setting> {
     out.push(seen("padding 1", "padding", view(&|s| s.padding = 1)));
     out.push(seen("depth none", "depth term", view(&|s| s.depth = Depth::None)));
     out.push(seen("depth linear", "depth term", view(&|s| s.depth = Depth::Linear { strength: 0.5 })));
-    out.push(seen("ray-marched", "renderer", View::RayMarched(ray_march::Settings::default().steps_per_voxel)));
+    out.push(seen(
+        "ray-marched",
+        "renderer",
+        View::RayMarched(ray_march::Settings::default().steps_per_voxel),
+    ));
     out.push(Setting {
         view: View::RayMarched(ray_march::Settings::default().steps_per_voxel),
         ..lit("converged, ray-marched".into(), "renderer", light(&converged))
@@ -250,7 +274,10 @@ fn spread(t: &[f64]) -> f64 {
 fn error(frame: &Frame, reference: &Frame, cloud: &[bool]) -> Result<Error> {
     let d = picture::difference(frame, reference)?;
     let r = compare::mean_on(reference, cloud);
-    Ok(Error { relative_rmse: d.relative_rmse, mean_on_cloud: (compare::mean_on(frame, cloud) - r) / r.max(1e-12) })
+    Ok(Error {
+        relative_rmse: d.relative_rmse,
+        mean_on_cloud: (compare::mean_on(frame, cloud) - r) / r.max(1e-12),
+    })
 }
 
 /// One measured setting before it is compared: its times and frame.
@@ -288,7 +315,8 @@ fn measure(cloud: &TestCloud, options: &Options, bar: &indicatif::ProgressBar) -
                 fourier::check(f)?;
                 let (prepared, spectra) = timed(options.repeats, || fourier::prepare(c, f))?;
                 let one = std::slice::from_ref(&prepared);
-                let (frame, frames) = timed(options.repeats.max(3), || Ok(fourier::render(one, &camera, &plans)))?;
+                let (frame, frames) =
+                    timed(options.repeats.max(3), || Ok(fourier::render(one, &camera, &plans)))?;
                 (frame, spectra, frames)
             }
             View::RayMarched(steps) => {
@@ -299,7 +327,10 @@ fn measure(cloud: &TestCloud, options: &Options, bar: &indicatif::ProgressBar) -
             }
         };
         let (l, sp, fr) = (median(light_times.clone()), median(spectra.clone()), median(frames.clone()));
-        let worst = [light_times, &spectra, &frames].into_iter().max_by(|a, b| median(a.to_vec()).total_cmp(&median(b.to_vec()))).expect("three");
+        let worst = [light_times, &spectra, &frames]
+            .into_iter()
+            .max_by(|a, b| median(a.to_vec()).total_cmp(&median(b.to_vec())))
+            .expect("three");
         let times = Times { lighting: l, spectra: sp, frame: fr, total: l + sp + fr, spread: spread(worst) };
         out.push(Measured { setting: s, times, frame, unconverged: *unconverged });
         bar.inc(1);
@@ -310,8 +341,11 @@ fn measure(cloud: &TestCloud, options: &Options, bar: &indicatif::ProgressBar) -
 /// Marks the rows no other (non-external) row beats in both total time and
 /// relative RMSE to the reference.
 fn mark_front(rows: &mut [Row]) {
-    let points: Vec<(f64, f64)> =
-        rows.iter().filter(|r| !r.external).map(|r| (r.seconds.total, r.vs_reference.relative_rmse)).collect();
+    let points: Vec<(f64, f64)> = rows
+        .iter()
+        .filter(|r| !r.external)
+        .map(|r| (r.seconds.total, r.vs_reference.relative_rmse))
+        .collect();
     for r in rows.iter_mut().filter(|r| !r.external) {
         let (t, e) = (r.seconds.total, r.vs_reference.relative_rmse);
         r.front = !points.iter().any(|&(t2, e2)| t2 <= t && e2 <= e && (t2 < t || e2 < e));
@@ -347,7 +381,9 @@ fn uses(rows: &[Row]) -> Vec<Use> {
         ),
         pick(
             "look-development",
-            format!("a change of light or cloud seen again: lighting + spectra + frame ≤ {LOOK_DEVELOPMENT:.0} s"),
+            format!(
+                "a change of light or cloud seen again: lighting + spectra + frame ≤ {LOOK_DEVELOPMENT:.0} s"
+            ),
             &|r| r.seconds.total <= LOOK_DEVELOPMENT,
             &|r| r.seconds.total,
         ),
@@ -362,12 +398,18 @@ fn uses(rows: &[Row]) -> Vec<Use> {
 
 /// Cycles on `cloud` with the baseline light: the path-traced frame, the
 /// baked one, and the figures.
-fn cycles(cloud: &TestCloud, options: &Options, c: Cycles, baseline: &Frame) -> Result<(Frame, Frame, CyclesFigures, f64)> {
+fn cycles(
+    cloud: &TestCloud,
+    options: &Options,
+    c: Cycles,
+    baseline: &Frame,
+) -> Result<(Frame, Frame, CyclesFigures, f64)> {
     let dir = options.work.join(format!("cycles_{}", cloud.name));
     let r = compare::compare(&cloud.scene, &dir, &options.blender, &compare::default_script(), c)
         .with_context(|| format!("cloud '{}': Cycles", cloud.name))?;
     let read = |f: &str| picture::read_exr(&dir.join(f));
-    let (traced, baked, preview) = (read("cycles_physical.exr")?, read("cycles_baked.exr")?, read("preview.exr")?);
+    let (traced, baked, preview) =
+        (read("cycles_physical.exr")?, read("cycles_baked.exr")?, read("preview.exr")?);
     let check = picture::difference(&preview, baseline)?.relative_rmse;
     if check > 1e-3 {
         bail!(
@@ -441,7 +483,11 @@ fn sweep_cloud(
             external: true,
         });
         if cloud.name == "default" {
-            images.push((cloud.name.to_string(), format!("Cycles path-traced, {} samples", f.samples), traced));
+            images.push((
+                cloud.name.to_string(),
+                format!("Cycles path-traced, {} samples", f.samples),
+                traced,
+            ));
         }
         figures = Some(f);
     }
@@ -450,7 +496,8 @@ fn sweep_cloud(
     if cloud.name == "default" {
         // Three points of the front: the fastest, look-development's pick, the reference.
         let pick = uses.iter().find(|u| u.name == "look-development").and_then(|u| u.setting.clone());
-        let fastest = rows.iter().filter(|r| r.front).min_by(|a, b| a.seconds.total.total_cmp(&b.seconds.total));
+        let fastest =
+            rows.iter().filter(|r| r.front).min_by(|a, b| a.seconds.total.total_cmp(&b.seconds.total));
         let mut shown: Vec<String> = fastest.map(|r| r.setting.clone()).into_iter().chain(pick).collect();
         shown.push("reference".into());
         shown.dedup();
@@ -475,7 +522,11 @@ fn sweep_cloud(
 pub fn machine() -> String {
     let cpu = std::fs::read_to_string("/proc/cpuinfo")
         .ok()
-        .and_then(|s| s.lines().find(|l| l.starts_with("model name")).map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string()))
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("model name"))
+                .map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string())
+        })
         .unwrap_or_else(|| "unknown CPU".into());
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     let memory = crate::grid::available_memory_bytes() as f64 / (1u64 << 30) as f64;
@@ -487,7 +538,8 @@ pub fn machine() -> String {
 pub fn run(options: &Options, command: &str, images: &mut Vec<(String, String, Frame)>) -> Result<Report> {
     let start = Instant::now();
     if options.work.exists() {
-        std::fs::remove_dir_all(&options.work).with_context(|| format!("emptying {}", options.work.display()))?;
+        std::fs::remove_dir_all(&options.work)
+            .with_context(|| format!("emptying {}", options.work.display()))?;
     }
     std::fs::create_dir_all(&options.work).with_context(|| format!("creating {}", options.work.display()))?;
     let sizes = if options.quick { clouds::Sizes::quick() } else { clouds::Sizes::full() };
@@ -549,7 +601,8 @@ mod tests {
 
     #[test]
     fn each_use_picks_the_most_accurate_setting_within_its_budget() {
-        let rows = vec![row("fast", 0.01, 0.4, false), row("slow", 20.0, 0.05, false), row("mid", 5.0, 0.2, false)];
+        let rows =
+            vec![row("fast", 0.01, 0.4, false), row("slow", 20.0, 0.05, false), row("mid", 5.0, 0.2, false)];
         let u = uses(&rows);
         assert_eq!(u[0].setting.as_deref(), Some("fast"));
         assert_eq!(u[1].setting.as_deref(), Some("mid"));

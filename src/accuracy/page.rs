@@ -4,7 +4,10 @@
 
 use std::fmt::Write;
 
-use super::{plot, CloudReport, Error, Report, REFERENCE_BANDS, REFERENCE_DIRECTIONS, REFERENCE_STEPS, REFERENCE_TOLERANCE, REPEAT_BUDGET};
+use super::{
+    plot, CloudReport, Error, Report, REFERENCE_BANDS, REFERENCE_DIRECTIONS, REFERENCE_STEPS,
+    REFERENCE_TOLERANCE, REPEAT_BUDGET,
+};
 
 fn seconds(s: f64) -> String {
     if s == 0.0 {
@@ -45,7 +48,11 @@ pub fn summary(report: &Report) -> Option<String> {
 
 fn cloud_table(out: &mut String, c: &CloudReport) {
     let [x, y, z] = c.dims;
-    let _ = writeln!(out, "### {}\n\n{}; {x}×{y}×{z} voxels, image {}×{}.", c.name, c.description, c.image[0], c.image[1]);
+    let _ = writeln!(
+        out,
+        "### {}\n\n{}; {x}×{y}×{z} voxels, image {}×{}.",
+        c.name, c.description, c.image[0], c.image[1]
+    );
     if let Some(cy) = &c.cycles {
         let _ = writeln!(
             out,
@@ -84,7 +91,8 @@ pub fn against_previous(now: &Report, before: &Report) -> String {
     for (a, b) in now.clouds.iter().zip(&before.clouds) {
         for (r, s) in a.rows.iter().zip(&b.rows) {
             if r.setting == s.setting {
-                worst_error = worst_error.max((r.vs_reference.relative_rmse - s.vs_reference.relative_rmse).abs());
+                worst_error =
+                    worst_error.max((r.vs_reference.relative_rmse - s.vs_reference.relative_rmse).abs());
                 if s.seconds.total > 0.0 && r.seconds.total > 0.0 {
                     ratios.push((r.seconds.total / s.seconds.total - 1.0).abs());
                 }
@@ -101,7 +109,12 @@ pub fn against_previous(now: &Report, before: &Report) -> String {
 }
 
 /// The page; `images` are (cloud, setting, path relative to the page).
-pub fn write(report: &Report, images: &[(String, String, String)], plot_path: &str, previous: Option<&Report>) -> String {
+pub fn write(
+    report: &Report,
+    images: &[(String, String, String)],
+    plot_path: &str,
+    previous: Option<&Report>,
+) -> String {
     let mut out = String::new();
     out.push_str("# What accuracy costs in time\n\n");
     let _ = writeln!(
@@ -131,7 +144,8 @@ pub fn write(report: &Report, images: &[(String, String, String)], plot_path: &s
                 let u = &c.uses[i];
                 match &u.setting {
                     Some(s) => {
-                        let _ = write!(out, "{s}: {}, rel. RMSE {:.3} | ", seconds(u.seconds), u.relative_rmse);
+                        let _ =
+                            write!(out, "{s}: {}, rel. RMSE {:.3} | ", seconds(u.seconds), u.relative_rmse);
                     }
                     None => out.push_str("nothing fits | "),
                 }
@@ -140,8 +154,12 @@ pub fn write(report: &Report, images: &[(String, String, String)], plot_path: &s
         }
     }
     out.push('\n');
-    let colours: Vec<String> =
-        report.clouds.iter().zip(plot::COLOURS).map(|(c, (colour, _))| format!("{} {colour}", c.name)).collect();
+    let colours: Vec<String> = report
+        .clouds
+        .iter()
+        .zip(plot::COLOURS)
+        .map(|(c, (colour, _))| format!("{} {colour}", c.name))
+        .collect();
     let _ = writeln!(
         out,
         "## Error against time\n\n![relative RMSE against the reference (vertical, log) over total seconds (horizontal, log)]({plot_path})\n\nRelative RMSE against the reference (vertical) over total seconds (horizontal), both on decade axes; {}; large dots are on the front, joined by a line. The reference itself (error 0) is not drawn.\n",
@@ -160,9 +178,11 @@ pub fn write(report: &Report, images: &[(String, String, String)], plot_path: &s
         cloud_table(&mut out, c);
     }
     out.push_str("## Timing noise\n\n");
-    let mut spreads: Vec<f64> = report.clouds.iter().flat_map(|c| c.rows.iter().map(|r| r.seconds.spread)).collect();
+    let mut spreads: Vec<f64> =
+        report.clouds.iter().flat_map(|c| c.rows.iter().map(|r| r.seconds.spread)).collect();
     spreads.sort_by(f64::total_cmp);
-    let at = |q: f64| spreads.get(((spreads.len() as f64 - 1.0) * q).round() as usize).copied().unwrap_or(0.0);
+    let at =
+        |q: f64| spreads.get(((spreads.len() as f64 - 1.0) * q).round() as usize).copied().unwrap_or(0.0);
     if report.repeats < 2 {
         out.push_str("One run per stage: this run did not measure its timing noise (`--repeats 3` does).");
     } else {

@@ -132,8 +132,10 @@ pub fn draw(report: &Report, path: &Path) -> Result<()> {
             }
         }
     }
-    crate::output::write_atomically(path, |tmp| img.save_with_format(tmp, image::ImageFormat::Png).context("encoding PNG"))
-        .with_context(|| format!("writing {}", path.display()))
+    crate::output::write_atomically(path, |tmp| {
+        img.save_with_format(tmp, image::ImageFormat::Png).context("encoding PNG")
+    })
+    .with_context(|| format!("writing {}", path.display()))
 }
 
 #[cfg(test)]

@@ -45,7 +45,8 @@ pub struct Args {
 }
 
 fn folder_beside(page: &Path) -> PathBuf {
-    let stem = page.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "accuracy".into());
+    let stem =
+        page.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "accuracy".into());
     page.with_file_name(stem)
 }
 
@@ -64,8 +65,10 @@ pub fn run(a: &Args) -> Result<()> {
     }
     let previous: Option<Report> = match &a.previous {
         Some(p) => Some(
-            serde_json::from_str(&std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?)
-                .with_context(|| format!("{}: not an accuracy report", p.display()))?,
+            serde_json::from_str(
+                &std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?,
+            )
+            .with_context(|| format!("{}: not an accuracy report", p.display()))?,
         ),
         None => None,
     };
@@ -85,7 +88,9 @@ pub fn run(a: &Args) -> Result<()> {
     let report = result?;
     let folder = folder_beside(&a.page);
     std::fs::create_dir_all(&folder).with_context(|| format!("creating {}", folder.display()))?;
-    let rel = |f: &str| format!("{}/{f}", folder.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default());
+    let rel = |f: &str| {
+        format!("{}/{f}", folder.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default())
+    };
     plot::draw(&report, &folder.join("front.png"))?;
     let mut images = Vec::new();
     for (i, (cloud, setting, frame)) in frames.iter().enumerate() {
@@ -109,7 +114,10 @@ pub fn run(a: &Args) -> Result<()> {
                 "{:<10} {:<18} {}",
                 c.name,
                 u.name,
-                u.setting.as_ref().map_or("nothing fits".into(), |s| format!("{s} ({:.3} s, rel. RMSE {:.3})", u.seconds, u.relative_rmse))
+                u.setting.as_ref().map_or("nothing fits".into(), |s| format!(
+                    "{s} ({:.3} s, rel. RMSE {:.3})",
+                    u.seconds, u.relative_rmse
+                ))
             );
         }
     }

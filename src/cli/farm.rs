@@ -78,7 +78,13 @@ fn slurm(a: &SlurmArgs) -> Result<()> {
         Some(e) => e.clone(),
         None => std::env::current_exe()?,
     };
-    let r = Resources { partition: a.partition.clone(), account: a.account.clone(), time: a.time.clone(), cpus: a.cpus, exe };
+    let r = Resources {
+        partition: a.partition.clone(),
+        account: a.account.clone(),
+        time: a.time.clone(),
+        cpus: a.cpus,
+        exe,
+    };
     let mut s = farm::write_scripts(&a.scene, &scene, &units, &r)?;
     if a.submit {
         s.jobs = farm::submit(&s, None)?;
@@ -105,7 +111,11 @@ fn gather(a: &GatherArgs) -> Result<()> {
     let mut resubmitted = Vec::new();
     if a.resubmit && !g.incomplete.is_empty() {
         let Some(s) = &submission else {
-            bail!("{}: nothing was submitted (no {})", a.scene.display(), farm::beside(&a.scene, ".farm.json").display());
+            bail!(
+                "{}: nothing was submitted (no {})",
+                a.scene.display(),
+                farm::beside(&a.scene, ".farm.json").display()
+            );
         };
         let mut only: Vec<usize> = g.incomplete.iter().map(|u| u.index).collect();
         // A stage-2 unit reads stage 1's files: it runs again after them.

@@ -12,8 +12,8 @@ use crate::scene::{Scene, DEFAULT_SCENE};
 
 mod accuracy;
 mod compare;
-mod farm;
 mod convert;
+mod farm;
 mod info;
 mod light;
 mod light_accuracy;

@@ -21,7 +21,8 @@ pub fn run(a: &SceneArgs, simulate_only: bool) -> Result<()> {
         (None, None) => Selection::All,
     };
     let chosen = units::select(&scene, selection)?;
-    let whole = matches!(selection, Selection::All) && matches!(chosen.as_slice(), [u] if u.kind == units::Kind::Scene);
+    let whole = matches!(selection, Selection::All)
+        && matches!(chosen.as_slice(), [u] if u.kind == units::Kind::Scene);
     if !whole {
         // Several units (a library, clouds, a sequence's frames) or a slice of them.
         let reports = units::run_units(&scene, &chosen)?;

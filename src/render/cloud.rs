@@ -516,4 +516,3 @@ mod tests {
         assert!(f.components.is_empty() && f.chords.iter().all(|&l| l == 2.0));
     }
 }
-

@@ -64,7 +64,9 @@ impl Library {
                         bail!("{}: min {a} is above max {b}", at());
                     }
                     let span = (b as i128 - a as i128 + 1) as u128;
-                    return Ok(toml::Value::Integer((a as i128 + (rng.next_u64() as u128 % span) as i128) as i64));
+                    return Ok(toml::Value::Integer(
+                        (a as i128 + (rng.next_u64() as u128 % span) as i128) as i64,
+                    ));
                 }
                 let num = |v: &toml::Value| match v {
                     toml::Value::Integer(n) => Some(*n as f64),
@@ -100,11 +102,17 @@ impl Library {
             return Err(("library.count".into(), format!("must be 1 to {MAX_VARIANTS}, got {}", self.count)));
         }
         if self.vary.len() > MAX_VARIED {
-            return Err(("library.vary".into(), format!("sets at most {MAX_VARIED} keys, got {}", self.vary.len())));
+            return Err((
+                "library.vary".into(),
+                format!("sets at most {MAX_VARIED} keys, got {}", self.vary.len()),
+            ));
         }
         for key in self.vary.keys() {
             if key.starts_with("library") || key.starts_with("output") || key.starts_with("clouds") {
-                return Err((format!("library.vary.\"{key}\""), "the library, outputs and clouds do not vary".into()));
+                return Err((
+                    format!("library.vary.\"{key}\""),
+                    "the library, outputs and clouds do not vary".into(),
+                ));
             }
         }
         Ok(())
@@ -122,7 +130,8 @@ pub fn parameters(scene: &Scene, i: usize) -> Result<BTreeMap<String, toml::Valu
     lib.vary
         .iter()
         .map(|(key, spec)| {
-            let integer = lookup(&root, key).map_err(|e| anyhow!("library.vary.\"{key}\": {e}"))?.is_integer();
+            let integer =
+                lookup(&root, key).map_err(|e| anyhow!("library.vary.\"{key}\": {e}"))?.is_integer();
             Ok((key.clone(), lib.value(key, spec, i, integer)?))
         })
         .collect()
@@ -158,7 +167,9 @@ pub fn variant(scene: &Scene, i: usize) -> Result<Scene> {
 /// (a typo, not a new key).
 fn lookup<'a>(root: &'a toml::Value, key: &str) -> Result<&'a toml::Value> {
     key.split('.').try_fold(root, |node, part| {
-        node.as_table().and_then(|t| t.get(part)).ok_or_else(|| anyhow!("the scene has no key '{key}' to vary"))
+        node.as_table()
+            .and_then(|t| t.get(part))
+            .ok_or_else(|| anyhow!("the scene has no key '{key}' to vary"))
     })
 }
 
@@ -168,7 +179,8 @@ fn set(root: &mut toml::Value, key: &str, v: toml::Value) -> Result<()> {
     let mut node = root;
     let parts: Vec<&str> = key.split('.').collect();
     for (n, part) in parts.iter().enumerate() {
-        let table = node.as_table_mut().ok_or_else(|| anyhow!("'{}' is not a table", parts[..n].join(".")))?;
+        let table =
+            node.as_table_mut().ok_or_else(|| anyhow!("'{}' is not a table", parts[..n].join(".")))?;
         let entry = table.get_mut(*part).ok_or_else(|| anyhow!("the scene has no key '{key}' to vary"))?;
         if n + 1 == parts.len() {
             let same_kind = match (&*entry, &v) {
@@ -210,7 +222,10 @@ mod tests {
             assert!((4..=9).contains(&v.sources.bubbles));
             assert_eq!(v.atmosphere.inversion_height, [1200.0, 1800.0][i % 2]);
             assert_eq!(v.lattice.seed, 100 + i as u64);
-            assert_eq!(v.output.vdb[0].path, std::path::PathBuf::from(format!("cumulus_default_v{i:04}.vdb")));
+            assert_eq!(
+                v.output.vdb[0].path,
+                std::path::PathBuf::from(format!("cumulus_default_v{i:04}.vdb"))
+            );
             // The same index gives the same variant, whatever ran before.
             assert_eq!(variant(&s, i).unwrap().sources.heat, v.sources.heat);
         }
@@ -224,13 +239,25 @@ mod tests {
         let s = library("");
         assert!(variant(&s, 8).unwrap_err().to_string().contains("out of range"));
         let mut bad = s.clone();
-        bad.library.as_mut().unwrap().vary.insert("sources.heet".into(), toml::Value::Array(vec![1.into(), 2.into()]));
+        bad.library
+            .as_mut()
+            .unwrap()
+            .vary
+            .insert("sources.heet".into(), toml::Value::Array(vec![1.into(), 2.into()]));
         assert!(variant(&bad, 0).unwrap_err().to_string().contains("no key 'sources.heet'"));
         let mut bad = s.clone();
-        bad.library.as_mut().unwrap().vary.insert("name".into(), toml::Value::Array(vec![1.into(), 2.into()]));
+        bad.library
+            .as_mut()
+            .unwrap()
+            .vary
+            .insert("name".into(), toml::Value::Array(vec![1.into(), 2.into()]));
         assert!(variant(&bad, 0).unwrap_err().to_string().contains("is a string"));
         let mut bad = s;
-        bad.library.as_mut().unwrap().vary.insert("sources.heat".into(), toml::Value::Array(vec![5.0.into(), 1.0.into()]));
+        bad.library
+            .as_mut()
+            .unwrap()
+            .vary
+            .insert("sources.heat".into(), toml::Value::Array(vec![5.0.into(), 1.0.into()]));
         assert!(variant(&bad, 0).unwrap_err().to_string().contains("above max"));
     }
 }

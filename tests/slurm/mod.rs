@@ -33,7 +33,10 @@ fn run(cmd: &mut Command) -> std::process::Output {
 
 impl Slurm {
     pub fn start(dir: &Path) -> Slurm {
-        assert!(unsafe { libc::geteuid() } == 0, "the private Slurm runs as root (slurmd starts jobs as their user)");
+        assert!(
+            unsafe { libc::geteuid() } == 0,
+            "the private Slurm runs as root (slurmd starts jobs as their user)"
+        );
         let dir = dir.to_path_buf();
         for d in ["state", "spool", "log"] {
             std::fs::create_dir_all(dir.join(d)).unwrap();
@@ -41,7 +44,9 @@ impl Slurm {
         // Our own munged, so that neither a stale system socket nor a
         // missing /run/munge matters.
         let key = dir.join("munge.key");
-        let bytes: Vec<u8> = (0..1024u32).map(|i| (i.wrapping_mul(2654435761) >> 13) as u8 ^ std::process::id() as u8).collect();
+        let bytes: Vec<u8> = (0..1024u32)
+            .map(|i| (i.wrapping_mul(2654435761) >> 13) as u8 ^ std::process::id() as u8)
+            .collect();
         std::fs::write(&key, bytes).unwrap();
         use std::os::unix::fs::PermissionsExt;
         std::fs::set_permissions(&key, std::fs::Permissions::from_mode(0o400)).unwrap();
@@ -55,11 +60,21 @@ impl Slurm {
             .arg(format!("--log-file={}", dir.join("log/munged.log").display()))
             .arg(format!("--seed-file={}", dir.join("munged.seed").display())));
         // slurmd finds its node by the short host name.
-        let host = std::fs::read_to_string("/proc/sys/kernel/hostname").unwrap().trim().split('.').next().unwrap().to_string();
+        let host = std::fs::read_to_string("/proc/sys/kernel/hostname")
+            .unwrap()
+            .trim()
+            .split('.')
+            .next()
+            .unwrap()
+            .to_string();
         let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
         // A node configured with more memory than it has is drained.
         let meminfo = std::fs::read_to_string("/proc/meminfo").unwrap();
-        let kib: u64 = meminfo.lines().find(|l| l.starts_with("MemTotal:")).and_then(|l| l.split_whitespace().nth(1)?.parse().ok()).unwrap();
+        let kib: u64 = meminfo
+            .lines()
+            .find(|l| l.starts_with("MemTotal:"))
+            .and_then(|l| l.split_whitespace().nth(1)?.parse().ok())
+            .unwrap();
         let memory_mb = kib / 1024 * 8 / 10;
         let d = dir.display();
         let conf = dir.join("slurm.conf");
