@@ -217,7 +217,7 @@ fn check_file(path: &Path) -> Option<String> {
         return Some("empty".into());
     }
     let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("");
-    let problem = match ext {
+    match ext {
         "vdb" => match crate::vdb::inspect(path, true) {
             Err(e) => Some(format!("not readable: {e:#}")),
             Ok(info) => info.grids.iter().find_map(|g| match g.stats {
@@ -237,8 +237,7 @@ fn check_file(path: &Path) -> Option<String> {
             .map(|e| format!("not JSON: {e}")),
         "glb" | "gltf" => gltf::Gltf::open(path).err().map(|e| format!("not glTF: {e}")),
         _ => None,
-    };
-    problem
+    }
 }
 
 /// One unit's state after gathering.
@@ -330,7 +329,7 @@ pub fn gather(scene_path: &Path, scene: &Scene, units: &[Unit]) -> Result<Gather
     // The units' own reports, side by side.
     let reports: Vec<serde_json::Value> = units
         .iter()
-        .flat_map(|u| u.outputs.iter().filter(|p| scene_report(scene, u, p)))
+        .flat_map(|u| u.outputs.iter().filter(|p| is_report(scene, p)))
         .map(|p| Ok(serde_json::from_slice(&std::fs::read(p)?)?))
         .collect::<Result<_>>()?;
     if !reports.is_empty() {
@@ -353,8 +352,8 @@ pub fn gather(scene_path: &Path, scene: &Scene, units: &[Unit]) -> Result<Gather
     Ok(g)
 }
 
-/// Whether `p` is `u`'s report file (the scene's `[output.report]`, named for the unit).
-fn scene_report(scene: &Scene, _u: &Unit, p: &Path) -> bool {
+/// Whether `p` is a unit's report file (the scene's `[output.report]`, named for the unit).
+fn is_report(scene: &Scene, p: &Path) -> bool {
     let Some(r) = &scene.output.report else { return false };
     let stem = r.path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
     p.extension().is_some_and(|e| e == "json")
