@@ -11,6 +11,8 @@
 
 
 #include <openvdb/io/File.h>
+#include <openvdb/io/GridDescriptor.h>
+#include <fstream>
 #include <openvdb/tools/Dense.h>
 #include <openvdb/tools/Prune.h>
 #include <tbb/parallel_for.h>
@@ -92,8 +94,8 @@ rust::Vec<MetaValue> meta_of(const openvdb::MetaMap& map) {
   for (auto it = map.beginMeta(); it != map.endMeta(); ++it) {
     const openvdb::Metadata& v = *it->second;
     MetaValue m;
-    m.key = it->first;
-    m.text = v.str();
+    m.key = rust::String::lossy(it->first);
+    m.text = rust::String::lossy(v.str());
     m.int_value = 0;
     m.float_value = 0;
     m.vec3_value = {0, 0, 0};
@@ -119,7 +121,7 @@ rust::Vec<MetaValue> meta_of(const openvdb::MetaMap& map) {
       if (t == "vec3i") x = static_cast<const openvdb::Vec3IMetadata&>(v).value();
       m.vec3_value = {x[0], x[1], x[2]};
     } else {
-      m.kind = t;  // reported as text
+      m.kind = rust::String::lossy(t);  // reported as text
     }
     out.push_back(std::move(m));
   }
@@ -161,8 +163,8 @@ Stats stats_of(const GridT& grid) {
 // OpenVDB writes as metadata (absent in files written with stats disabled).
 GridHeader header_of(const openvdb::GridBase& grid, bool with_stats, bool metadata_only = false) {
   GridHeader h;
-  h.name = grid.getName();
-  h.value_type = grid.valueType();
+  h.name = rust::String::lossy(grid.getName());
+  h.value_type = rust::String::lossy(grid.valueType());
   h.grid_class = openvdb::GridBase::gridClassToString(grid.getGridClass());
   h.half_float = grid.saveFloatAsHalf();
   CoordBBox box = grid.evalActiveVoxelBoundingBox();
@@ -222,14 +224,147 @@ openvdb::math::Transform::Ptr transform_of(double voxel_size, std::array<double,
   return xf;
 }
 
-std::unique_ptr<openvdb::io::File> open_file(rust::Str path) {
-  init_once();
-  auto file = std::make_unique<openvdb::io::File>(to_std(path));
-  // Delayed loading maps the file and reads leaves later, where a damaged
-  // file could fail outside any try block: read everything up front.
-  file->open(/*delayLoad=*/false);
-  return file;
-}
+// Reads a .vdb the way io::File does (header, descriptors, grids at their
+// offsets), and checks that every read consumed exactly the bytes the
+// descriptors give it: OpenVDB 10 reads past the end of a stream without a
+// word, so a damaged file could read as a different cloud. The frame itself
+// (every length inside the file, each grid ending where the next begins, the
+// last where the file ends) was checked before this worker started
+// (src/vdb/layout.rs); docs/robustness.md, "Exact reads".
+class ExactFile : public openvdb::io::Archive {
+ public:
+  explicit ExactFile(const std::string& path) {
+    init_once();
+    is_.open(path, std::ios_base::in | std::ios_base::binary);
+    if (!is_) throw std::runtime_error("cannot open the file");
+    is_.seekg(0, std::ios_base::end);
+    size_ = is_.tellg();
+    is_.seekg(0);
+    readHeader(is_);
+    expect_ok("the header");
+    stream_meta_ = std::make_shared<openvdb::io::StreamMetadata>();
+    stream_meta_->setSeekable(true);
+    openvdb::io::setStreamMetadataPtr(is_, stream_meta_, /*transfer=*/false);
+    setFormatVersion(is_);
+    setLibraryVersion(is_);
+    setDataCompression(is_);
+    file_meta_.readMeta(is_);
+    expect_ok("the file's metadata");
+    const int32_t count = readGridCount(is_);
+    expect_ok("the grid count");
+    for (int32_t i = 0; i < count; ++i) {
+      openvdb::io::GridDescriptor gd;
+      gd.read(is_);
+      expect_ok("grid " + std::to_string(i + 1) + "'s descriptor");
+      descriptors_.push_back(gd);
+      if (inputHasGridOffsets()) {
+        gd.seekToEnd(is_);
+      } else {
+        // A streamed file: the grids follow their descriptors, without offsets.
+        streamed_.push_back(create(gd));
+        within(i, [&] { Archive::readGrid(streamed_.back(), gd, is_); });
+        expect_ok(label(i));
+      }
+    }
+    if (!inputHasGridOffsets() && std::streamoff(is_.tellg()) != size_)
+      throw std::runtime_error("damaged file: its last grid ends at byte " +
+                               std::to_string(std::streamoff(is_.tellg())) + " but the file has " +
+                               std::to_string(size_) + " bytes");
+  }
+
+  size_t count() const { return descriptors_.size(); }
+  const openvdb::MetaMap& metadata() const { return file_meta_; }
+
+  // Grid i with its tree, or with only its metadata and transform.
+  openvdb::GridBase::Ptr read(size_t i, bool tree) {
+    const openvdb::io::GridDescriptor& gd = descriptors_.at(i);
+    if (!inputHasGridOffsets()) return with_parent(i, streamed_.at(i));
+    openvdb::GridBase::Ptr grid = create(gd);
+    gd.seekToGrid(is_);
+    if (!tree && fileVersion() >= openvdb::OPENVDB_FILE_VERSION_GRID_INSTANCING) {
+      // As io::File::readGridPartial: compression, metadata, transform.
+      within(i, [&] {
+        readGridCompression(is_);
+        grid->readMeta(is_);
+        grid->readTransform(is_);
+      });
+      grid->removeMeta(openvdb::GridBase::META_FILE_DELAYED_LOAD);
+      const std::streamoff at = is_.tellg();
+      if (is_.fail() || at > gd.getBlockPos())
+        throw std::runtime_error(label(i) + ": damaged file: its metadata and transform run past byte " +
+                                 std::to_string(gd.getBlockPos()) + ", where its descriptor puts its leaf buffers");
+      return grid;
+    }
+    within(i, [&] { Archive::readGrid(grid, gd, is_); });
+    const std::streamoff at = is_.tellg();
+    if (is_.fail())
+      throw std::runtime_error(label(i) + ": damaged file: reading it ran past the end of its data (byte " +
+                               std::to_string(gd.getEndPos()) + ")");
+    if (at != gd.getEndPos())
+      throw std::runtime_error(label(i) + ": damaged file: reading it ended at byte " + std::to_string(at) +
+                               " but its descriptor says it ends at byte " + std::to_string(gd.getEndPos()));
+    return tree ? with_parent(i, grid) : grid;
+  }
+
+  // The first grid named `name` in file order (`name[N]` picks the Nth of one name).
+  size_t find(const std::string& name) const {
+    for (size_t i = 0; i < descriptors_.size(); ++i)
+      if (descriptors_[i].gridName() == name || descriptors_[i].uniqueName() == name) return i;
+    std::string names;
+    for (const auto& gd : descriptors_)
+      names += (names.empty() ? "" : ", ") + openvdb::io::GridDescriptor::nameAsString(gd.uniqueName());
+    throw openvdb::KeyError("no grid named '" + name + "' (grids in file: " + (names.empty() ? "none" : names) + ")");
+  }
+
+ private:
+  std::string label(size_t i) const {
+    return "grid '" + openvdb::io::GridDescriptor::nameAsString(descriptors_[i].uniqueName()) + "' (" +
+           std::to_string(i + 1) + " of " + std::to_string(descriptors_.size()) + ")";
+  }
+
+  void expect_ok(const std::string& what) const {
+    if (is_.fail()) throw std::runtime_error("truncated or damaged file: " + what + " runs past the end of the file");
+  }
+
+  // Names the grid in any error OpenVDB raises while reading it.
+  template <typename F>
+  void within(size_t i, F&& f) {
+    try {
+      f();
+    } catch (const std::bad_alloc&) {
+      throw;
+    } catch (const std::exception& e) {
+      throw std::runtime_error(label(i) + ": " + e.what());
+    }
+  }
+
+  openvdb::GridBase::Ptr create(const openvdb::io::GridDescriptor& gd) const {
+    openvdb::GridBase::Ptr grid = openvdb::GridBase::createGrid(gd.gridType());
+    grid->setSaveFloatAsHalf(gd.saveFloatAsHalf());
+    return grid;
+  }
+
+  // An instance shares its parent's tree (io::Archive::connectInstance).
+  openvdb::GridBase::Ptr with_parent(size_t i, openvdb::GridBase::Ptr grid) {
+    const openvdb::io::GridDescriptor& gd = descriptors_[i];
+    if (!gd.isInstance()) return grid;
+    for (size_t p = 0; p < descriptors_.size(); ++p) {
+      if (p != i && descriptors_[p].uniqueName() == gd.instanceParentName() && !descriptors_[p].isInstance()) {
+        grid->setTree(read(p, true)->baseTreePtr());
+        return grid;
+      }
+    }
+    throw std::runtime_error(label(i) + ": damaged file: its instance parent '" +
+                             openvdb::io::GridDescriptor::nameAsString(gd.instanceParentName()) + "' is not in the file");
+  }
+
+  std::ifstream is_;
+  std::streamoff size_ = 0;
+  openvdb::io::StreamMetadata::Ptr stream_meta_;
+  openvdb::MetaMap file_meta_;
+  std::vector<openvdb::io::GridDescriptor> descriptors_;
+  std::vector<openvdb::GridBase::Ptr> streamed_;
+};
 
 inline bool nan_value(float v) { return std::isnan(v); }
 inline bool nan_value(const openvdb::Vec3f& v) { return std::isnan(v[0]) || std::isnan(v[1]) || std::isnan(v[2]); }
@@ -404,36 +539,25 @@ void initialize() { init_once(); }
 
 FileHeader read_file_header(rust::Str path, bool with_stats) {
   return guarded_read([&] {
-  auto file = open_file(path);
-  FileHeader h;
-  h.library_version = std::to_string(file->libraryVersion().first) + "." + std::to_string(file->libraryVersion().second);
-  h.file_version = file->fileVersion();
-  openvdb::MetaMap::Ptr meta = file->getMetadata();
-  h.metadata = meta_of(*meta);
-  // Without statistics only the metadata is needed: trees are not read.
-  // (readGrid by name would miss the second of two grids with one name.)
-  openvdb::GridPtrVecPtr grids = with_stats ? file->getGrids() : file->readAllGridMetadata();
-  for (const auto& g : *grids) h.grids.push_back(header_of(*g, with_stats, !with_stats));
-  file->close();
-  return h;
+    ExactFile file(to_std(path));
+    FileHeader h;
+    h.library_version = std::to_string(file.libraryVersion().first) + "." +
+                        std::to_string(file.libraryVersion().second);
+    h.file_version = file.fileVersion();
+    h.metadata = meta_of(file.metadata());
+    // Without statistics only metadata and transforms are read, not trees.
+    for (size_t i = 0; i < file.count(); ++i)
+      h.grids.push_back(header_of(*file.read(i, with_stats), with_stats, !with_stats));
+    return h;
   });
 }
 
 std::unique_ptr<LoadedGrid> load_grid(rust::Str path, rust::Str name) {
   return guarded_read([&] {
-  auto file = open_file(path);
-  std::string wanted = to_std(name);
-  if (!file->hasGrid(wanted)) {
-    std::string names;
-    for (auto it = file->beginName(); it != file->endName(); ++it)
-      names += (names.empty() ? "" : ", ") + it.gridName();
-    throw openvdb::KeyError("no grid named '" + wanted + "' (grids in file: " +
-                            (names.empty() ? "none" : names) + ")");
-  }
-  auto out = std::make_unique<LoadedGrid>();
-  out->grid = file->readGrid(wanted);
-  file->close();
-  return out;
+    ExactFile file(to_std(path));
+    auto out = std::make_unique<LoadedGrid>();
+    out->grid = file.read(file.find(to_std(name)), true);
+    return out;
   });
 }
 

@@ -26,6 +26,7 @@
 //! - [`units`]: a scene's work split into units (clouds, library variants, frames) that run anywhere;
 //! - [`farm`]: `cumulus farm`, the units as Slurm job arrays, and the check of their outputs;
 //! - [`rng`]: the one seeded random generator (SplitMix64);
+//! - [`messages`]: error lines fit to print (long values cut, large numbers scientific);
 //! - [`output`]: atomic writes, a run's files committed together, stale temporaries swept;
 //! - [`progress`]: progress bars, on terminals only.
 
@@ -39,6 +40,7 @@ pub mod farm;
 pub mod gltf;
 pub mod grid;
 pub mod light;
+pub mod messages;
 pub mod output;
 pub mod pipeline;
 pub mod plan;

@@ -16,6 +16,7 @@ use serde::Serialize;
 
 use crate::grid::{check_allocation, GridClass, GridData, Meta, Metadata, NamedGrid, ScalarGrid, VectorGrid};
 
+pub mod layout;
 mod sandbox;
 mod wire;
 
@@ -222,7 +223,62 @@ pub fn write(path: &Path, grids: &[NamedGrid], file_meta: &Metadata, options: &W
 }
 
 fn path_str(path: &Path) -> Result<&str> {
-    path.to_str().ok_or_else(|| anyhow!("path {} is not valid UTF-8", path.display()))
+    let s = path.to_str().ok_or_else(|| anyhow!("path {} is not valid UTF-8", path.display()))?;
+    // C++ would cut the path at a NUL and write or read another file.
+    if s.contains('\0') {
+        bail!("path {:?} holds a NUL character", s);
+    }
+    Ok(s)
+}
+
+/// OpenVDB's exception text in words a user can act on. Its messages start
+/// with the exception's class (`RuntimeError: ...`); the ones a damaged file
+/// raises name internals (`Map  is not registered`), said here as what they
+/// mean for the file.
+fn openvdb_error(e: cxx::Exception) -> anyhow::Error {
+    anyhow!(translate_openvdb(e.what()))
+}
+
+fn translate_openvdb(what: &str) -> String {
+    // "grid 'x' (1 of 2): " prefixes from the bridge stay in front.
+    let (context, message) = match what.find("): ") {
+        Some(at) if what.starts_with("grid '") => (&what[..at + 3], &what[at + 3..]),
+        _ => ("", what),
+    };
+    const CLASSES: [&str; 10] = [
+        "ArithmeticError: ",
+        "IndexError: ",
+        "IoError: ",
+        "KeyError: ",
+        "LookupError: ",
+        "NotImplementedError: ",
+        "ReferenceError: ",
+        "RuntimeError: ",
+        "TypeError: ",
+        "ValueError: ",
+    ];
+    let bare = CLASSES
+        .iter()
+        .find_map(|c| message.strip_prefix(c).or_else(|| (message.trim() == c.trim_end_matches(": ")).then_some("")))
+        .unwrap_or(message)
+        .trim();
+    let after = |prefix: &str| bare.strip_prefix(prefix).map(str::trim);
+    let said = if let Some(rest) = after("Map ") .filter(|_| bare.ends_with("is not registered")) {
+        let name = rest.trim_end_matches("is not registered").trim();
+        format!("the grid's transform type '{}' is unknown: damaged file", crate::messages::cut(name, 60))
+    } else if let Some(rest) = after("Cannot read grid. Grid type ") {
+        let name = rest.trim_end_matches("is not registered.").trim();
+        format!("grid type '{}' is unknown: damaged file, or a type OpenVDB 10 does not read", crate::messages::cut(name, 60))
+    } else if bare.starts_with("Expected to decompress") || bare.starts_with("Expected to read a") {
+        format!("a compressed block does not hold the bytes it claims ({bare}): damaged file")
+    } else if bare == "not a VDB file" || bare.ends_with(" is not a VDB file") {
+        "not a VDB file".to_string()
+    } else if bare.is_empty() {
+        "OpenVDB could not read it: damaged file".to_string()
+    } else {
+        bare.to_string()
+    };
+    format!("{context}{said}")
 }
 
 /// What a file holds, without loading grids into dense form.
@@ -298,7 +354,7 @@ pub enum Region {
 pub fn read_scalar(path: &Path, name: &str, region: Region) -> Result<ScalarGrid> {
     match read(path, &[name], Kind::Scalar, region)?.pop().map(|g| g.data) {
         Some(GridData::Scalar(g)) => Ok(g),
-        _ => bail!("{}: the reader returned no scalar grid '{name}'", path.display()),
+        _ => bail!("{}: the reader returned no scalar grid '{name}'", crate::messages::cut(&path.display().to_string(), 160)),
     }
 }
 
@@ -306,7 +362,7 @@ pub fn read_scalar(path: &Path, name: &str, region: Region) -> Result<ScalarGrid
 pub fn read_vector(path: &Path, name: &str, region: Region) -> Result<VectorGrid> {
     match read(path, &[name], Kind::Vector, region)?.pop().map(|g| g.data) {
         Some(GridData::Vector(g)) => Ok(g),
-        _ => bail!("{}: the reader returned no vector grid '{name}'", path.display()),
+        _ => bail!("{}: the reader returned no vector grid '{name}'", crate::messages::cut(&path.display().to_string(), 160)),
     }
 }
 
@@ -349,10 +405,10 @@ fn read(path: &Path, names: &[&str], kind: Kind, region: Region) -> Result<Vec<N
 #[doc(hidden)]
 pub fn read_scalar_in_process_unprotected(path: &Path, name: &str) -> Result<ScalarGrid> {
     let grid = LoadedGrid::open(path, name)?;
-    let (min, dims) = grid.dense_box(path, Region::Active)?;
+    let (min, dims) = grid.dense_box(Region::Active)?;
     check_dense_box(&grid.info, dims, 4)?;
-    let mut out = crate::grid::Grid::new(dims, uniform_voxel(&grid.info, path)?, origin_of(&grid.info, min))?;
-    grid.copy(path, false, min, dims, out.data_mut())?;
+    let mut out = crate::grid::Grid::new(dims, uniform_voxel(&grid.info)?, origin_of(&grid.info, min))?;
+    grid.copy(false, min, dims, out.data_mut())?;
     Ok(out)
 }
 
@@ -385,7 +441,7 @@ fn initialize() {
 
 /// What a file holds, read in this process (the reader child's side).
 fn inspect_in_process(path: &Path, with_stats: bool) -> Result<FileInfo> {
-    let h = ffi::read_file_header(path_str(path)?, with_stats).map_err(|e| anyhow!("{}", e.what()))?;
+    let h = ffi::read_file_header(path_str(path)?, with_stats).map_err(openvdb_error)?;
     Ok(FileInfo {
         path: path.to_path_buf(),
         library_version: h.library_version,
@@ -403,15 +459,14 @@ struct LoadedGrid {
 
 impl LoadedGrid {
     fn open(path: &Path, name: &str) -> Result<LoadedGrid> {
-        let grid = ffi::load_grid(path_str(path)?, name)
-            .map_err(|e| anyhow!("{}", e.what()))
-            .with_context(|| format!("reading grid '{name}' of {}", path.display()))?;
+        // The caller names the file and the grid; OpenVDB's message says what is wrong.
+        let grid = ffi::load_grid(path_str(path)?, name).map_err(openvdb_error)?;
         let info = grid_info(&ffi::loaded_header(&grid));
         Ok(LoadedGrid { grid, info })
     }
 
     /// First index and size of the dense box `region` stands for.
-    fn dense_box(&self, path: &Path, region: Region) -> Result<([i32; 3], [usize; 3])> {
+    fn dense_box(&self, region: Region) -> Result<([i32; 3], [usize; 3])> {
         let (min, max) = match region {
             Region::Bounds(min, max) => (min, max),
             // An empty grid loads as one background voxel at the index origin.
@@ -420,41 +475,33 @@ impl LoadedGrid {
         let mut dims = [0usize; 3];
         for a in 0..3 {
             if max[a] < min[a] {
-                bail!("{}: grid '{}': region {min:?}..{max:?} is empty", path.display(), self.info.name);
+                bail!("grid '{}': region {min:?}..{max:?} is empty", self.info.name);
             }
             dims[a] = (max[a] as i64 - min[a] as i64 + 1) as usize;
         }
         Ok((min, dims))
     }
 
-    fn copy(
-        &self,
-        path: &Path,
-        vector: bool,
-        min: [i32; 3],
-        dims: [usize; 3],
-        out: &mut [f32],
-    ) -> Result<()> {
+    fn copy(&self, vector: bool, min: [i32; 3], dims: [usize; 3], out: &mut [f32]) -> Result<()> {
         let dims = dims.map(|d| d as u64);
         if vector {
             ffi::copy_vector(&self.grid, min, dims, out)
         } else {
             ffi::copy_scalar(&self.grid, min, dims, out)
         }
-        .map_err(|e| anyhow!("{}", e.what()))
-        .with_context(|| format!("reading grid '{}' of {}", self.info.name, path.display()))
+        .map_err(openvdb_error)
+        .with_context(|| format!("grid '{}'", self.info.name))
     }
 }
 
-fn uniform_voxel(info: &GridInfo, path: &Path) -> Result<f64> {
+fn uniform_voxel(info: &GridInfo) -> Result<f64> {
     let [x, y, z] = info.voxel_size;
     let m = &info.index_to_world;
     let axis_aligned = (0..3).all(|r| (0..3).all(|c| r == c || m[r][c] == 0.0));
     let uniform = ((x - y).abs() <= 1e-9 * x) && ((x - z).abs() <= 1e-9 * x);
     if !info.linear || !axis_aligned || !uniform {
         bail!(
-            "{}: grid '{}' has a non-uniform, rotated or non-linear transform (voxel size {:?}); cumulus loads grids with cubic axis-aligned voxels",
-            path.display(),
+            "grid '{}' has a non-uniform, rotated or non-linear transform (voxel size {:?}); cumulus loads grids with cubic axis-aligned voxels",
             info.name,
             info.voxel_size
         );
@@ -468,9 +515,12 @@ fn origin_of(info: &GridInfo, index_min: [i32; 3]) -> [f64; 3] {
     [0, 1, 2].map(|a| t[a] + h[a] * index_min[a] as f64)
 }
 
-/// Clear messages for the cases OpenVDB reports obscurely or not at all
-/// (OpenVDB reads a file cut inside its header as one with no grids).
-fn check_readable(path: &Path) -> Result<()> {
+/// Refuses what is not a whole `.vdb` file before any worker reads it: a
+/// folder, FIFO, device or socket (never opened: a FIFO would block), an
+/// empty or special file, and a file whose frame does not add up to its
+/// length ([`layout::check`]: truncated, extended or with lengths that point
+/// outside it).
+fn check_readable(path: &Path) -> Result<layout::Layout> {
     use std::io::Read;
     use std::os::unix::fs::FileTypeExt;
     let meta = std::fs::metadata(path).map_err(|e| anyhow!("cannot open: {e}"))?;
@@ -490,43 +540,18 @@ fn check_readable(path: &Path) -> Result<()> {
         };
         bail!("is {what}, not a .vdb file");
     }
-    let mut head = Vec::with_capacity(MIN_FILE_BYTES);
-    std::fs::File::open(path)
-        .and_then(|f| f.take(MIN_FILE_BYTES as u64).read_to_end(&mut head))
-        .map_err(|e| anyhow!("cannot read: {e}"))?;
     if meta.len() == 0 {
+        let mut head = Vec::new();
+        std::fs::File::open(path)
+            .and_then(|f| f.take(1).read_to_end(&mut head))
+            .map_err(|e| anyhow!("cannot read: {e}"))?;
         if head.is_empty() {
             bail!("file is empty (0 bytes), not a .vdb file");
         }
         bail!("has no size but holds data (a special file such as those in /proc), not a .vdb file");
     }
-    if head.len() < 8 || head[..8] != VDB_MAGIC {
-        bail!("not a VDB file (it does not start with OpenVDB's magic number)");
-    }
-    if head.len() < 12 {
-        bail!("file is truncated ({} bytes, inside the header)", meta.len());
-    }
-    let version = u32::from_le_bytes(head[8..12].try_into().expect("4 bytes"));
-    if !(FIRST_FILE_VERSION..=LAST_FILE_VERSION).contains(&version) {
-        bail!(
-            "unsupported VDB file format version {version} (OpenVDB 10 reads {FIRST_FILE_VERSION} to {LAST_FILE_VERSION}): damaged or from a newer OpenVDB"
-        );
-    }
-    if head.len() < MIN_FILE_BYTES {
-        bail!("file is truncated ({} bytes, inside the header)", meta.len());
-    }
-    Ok(())
+    layout::check(path)
 }
-
-/// OPENVDB_MAGIC (0x56444220) as the little-endian int64 that starts every file.
-const VDB_MAGIC: [u8; 8] = [0x20, 0x42, 0x44, 0x56, 0, 0, 0, 0];
-/// Magic, format version, library major and minor, grid-offsets flag, 36-byte UUID.
-const HEADER_BYTES: usize = 8 + 4 + 4 + 4 + 1 + 36;
-/// The header, then the file's metadata count and grid count (4 bytes each):
-/// OpenVDB reads a file cut before them as one with no grids.
-const MIN_FILE_BYTES: usize = HEADER_BYTES + 4 + 4;
-const FIRST_FILE_VERSION: u32 = 213;
-const LAST_FILE_VERSION: u32 = 224;
 
 fn grid_info(h: &ffi::GridHeader) -> GridInfo {
     let mut m = [[0.0; 4]; 4];

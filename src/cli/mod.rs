@@ -98,7 +98,7 @@ pub fn main() -> ExitCode {
     match dispatch(Cli::parse()) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            eprintln!("error: {}", crate::messages::error_line(&e));
             ExitCode::FAILURE
         }
     }

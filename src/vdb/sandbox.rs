@@ -82,13 +82,13 @@ pub(super) fn load(path: &Path, names: &[&str], kind: Kind, region: Region) -> R
     let request = Request::Load { names: names.iter().map(|n| n.to_string()).collect(), kind, region };
     exchange(path, &request, |r| {
         let count = r.len(names.len() as u64)?;
-        (0..count).map(|_| receive_grid(path, r)).collect()
+        (0..count).map(|_| receive_grid(r)).collect()
     })
 }
 
 /// Reads one grid of a reply: description, box, then exactly as many values
 /// as the box holds, allocated only once the box has passed the checks.
-fn receive_grid(path: &Path, r: &mut WireReader<impl Read>) -> Result<DenseGrid> {
+fn receive_grid(r: &mut WireReader<impl Read>) -> Result<DenseGrid> {
     let info = r.grid_info()?;
     let index_min = r.i32x3()?;
     let dims = r.u64x3()?.map(|d| d as usize);
@@ -96,7 +96,7 @@ fn receive_grid(path: &Path, r: &mut WireReader<impl Read>) -> Result<DenseGrid>
     let bytes_per_cell = if vector { 12 } else { 4 };
     check_dense_box(&info, dims, bytes_per_cell)?;
     let origin = super::origin_of(&info, index_min);
-    let h = super::uniform_voxel(&info, path)?;
+    let h = super::uniform_voxel(&info)?;
     let data = if vector {
         let mut g = Grid::<[f32; 3]>::new(dims, h, origin)?;
         r.f32s(g.data_mut().as_flattened_mut())?;
@@ -283,6 +283,10 @@ fn judge<T>(
     let crashed = || -> String {
         let extra = last_line(stderr_text).map(|l| format!(": {}", printable(l))).unwrap_or_default();
         match status.signal() {
+            Some(libc::SIGXCPU) | Some(libc::SIGKILL) if cpu_capped(limit) => format!(
+                "damaged or unreadable .vdb (reader stopped after {} s of CPU, the hard limit this process inherited: RLIMIT_CPU, `ulimit -t`)",
+                hard_limit(libc::RLIMIT_CPU)
+            ),
             Some(libc::SIGXCPU) => format!(
                 "damaged or unreadable .vdb (reader stopped after {} s of CPU; set {TIMEOUT_ENV} to allow more)",
                 limit.as_secs_f64()
@@ -298,8 +302,13 @@ fn judge<T>(
         Ok(Err(message)) if status.success() => Err(anyhow!(printable(&message))),
         // The parent refused what the worker sent (a box too big for memory).
         Err(e) if e.downcast_ref::<Refused>().is_some() => Err(e),
-        Err(e) if status.success() => {
+        // A reply the parent stopped reading (the worker then dies of SIGPIPE
+        // or is stopped): the parent's own finding is the reason.
+        Err(e) if status.success() || matches!(status.signal(), Some(libc::SIGPIPE | libc::SIGKILL)) => {
             Err(e.context("damaged or unreadable .vdb (malformed reply from the reader)"))
+        }
+        Ok(Ok(_)) if matches!(status.signal(), Some(libc::SIGPIPE | libc::SIGKILL)) || status.success() => {
+            bail!("damaged or unreadable .vdb (malformed reply from the reader: more data than its headers announced)")
         }
         _ => bail!(crashed()),
     }
@@ -568,9 +577,10 @@ fn wait_for(pid: libc::pid_t, deadline: Instant) -> (i32, bool) {
 fn work(request: &[u8], seconds: f64) -> i32 {
     let Ok((path, request)) = WireReader::new(request, 1 << 20).request() else { return 2 };
     let file_bytes = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
-    apply_limits(file_bytes, seconds);
     let mut out = std::io::stdout().lock();
-    let result = answer(&path, &request, &mut out);
+    let result = apply_limits(file_bytes, seconds).and_then(|limits| {
+        answer(&path, &request, &mut out).map_err(|e| explain_limits(e, &limits))
+    });
     let written = match result {
         Ok(()) => Ok(()),
         Err(e) => {
@@ -587,26 +597,102 @@ fn work(request: &[u8], seconds: f64) -> i32 {
     0
 }
 
-/// Caps a worker's CPU time and its address space. The budget is what is in
-/// use now plus 1024x the file's size (Blosc and ZIP rarely expand voxel data
-/// by ~100x), at least 1 GiB, at most what the machine has free, plus room
-/// for the slab of dense data it copies at a time. A corrupted size field then
-/// ends in std::bad_alloc (a clean error) instead of exhausting memory.
-fn apply_limits(file_bytes: u64, seconds: f64) {
+/// An out-of-memory error under an inherited hard limit is the limit's
+/// doing, not the file's: say which.
+fn explain_limits(e: anyhow::Error, limits: &Limits) -> anyhow::Error {
+    let text = format!("{e:#}");
+    if limits.inherited_cap && text.contains("far more memory") {
+        return anyhow!(
+            "reading it needs more than the {} of address space this process may use (an inherited hard RLIMIT_AS, `ulimit -v`, below cumulus's usual budget): raise the limit, or the file is damaged",
+            crate::messages::bytes(limits.address_space)
+        );
+    }
+    e
+}
+
+/// Caps a worker's CPU time and address space within what it inherited. A
+/// process without CAP_SYS_RESOURCE may lower its limits but never raise a
+/// hard one, and a batch scheduler (Slurm) hands its jobs a hard RLIMIT_AS:
+/// so only soft limits are set, each at most the inherited hard limit
+/// (`docs/robustness.md`, "Limits in the worker").
+///
+/// The address-space budget is what is in use now plus 1024x the file's
+/// size (Blosc and ZIP rarely expand voxel data by ~100x), at least 1 GiB,
+/// at most what the machine has free, plus room for the slabs of dense data
+/// it copies. A corrupted size field then ends in std::bad_alloc (a clean
+/// error) instead of exhausting memory. When the hard limit leaves less
+/// than [`min_read_bytes`], the read is refused at once, saying so.
+fn apply_limits(file_bytes: u64, seconds: f64) -> Result<Limits> {
+    let in_use = in_use_bytes();
     let budget = (file_bytes.saturating_mul(1024))
         .max(1 << 30)
         .min(crate::grid::available_memory_bytes().max(1 << 30))
         + 4 * SLAB_BYTES;
-    let cap = in_use_bytes().saturating_add(budget);
-    let cpu = seconds.ceil().max(1.0) as libc::rlim_t;
-    // SAFETY: setrlimit only reads the struct it is given.
-    unsafe {
-        libc::setrlimit(
-            libc::RLIMIT_AS,
-            &libc::rlimit { rlim_cur: cap as libc::rlim_t, rlim_max: libc::RLIM_INFINITY },
+    let wanted = in_use.saturating_add(budget);
+    let hard = hard_limit(libc::RLIMIT_AS);
+    let needed = in_use.saturating_add(min_read_bytes(file_bytes));
+    if hard < needed {
+        bail!(
+            "the reader needs at least {} of address space for a file of this size, but this process inherited a hard limit of {} (RLIMIT_AS, `ulimit -v`; set by the shell or a batch scheduler); raise it",
+            crate::messages::bytes(needed),
+            crate::messages::bytes(hard)
         );
-        libc::setrlimit(libc::RLIMIT_CPU, &libc::rlimit { rlim_cur: cpu, rlim_max: libc::RLIM_INFINITY });
     }
+    let address_space = wanted.min(hard);
+    set_soft_limit(libc::RLIMIT_AS, address_space)?;
+    let cpu_wanted = seconds.ceil().max(1.0) as u64;
+    let cpu_hard = hard_limit(libc::RLIMIT_CPU);
+    // Below the hard limit, so SIGXCPU (a clean message) comes before SIGKILL.
+    let cpu = cpu_wanted.min(cpu_hard.saturating_sub(1).max(1));
+    set_soft_limit(libc::RLIMIT_CPU, cpu)?;
+    Ok(Limits { address_space, inherited_cap: address_space < wanted })
+}
+
+/// Whether the inherited hard CPU limit is below what a worker would get
+/// for `limit` (the worker's own soft limit is then just under it).
+fn cpu_capped(limit: Duration) -> bool {
+    hard_limit(libc::RLIMIT_CPU) < limit.as_secs_f64().ceil().max(1.0) as u64
+}
+
+/// The limits a worker runs under, for its messages.
+struct Limits {
+    address_space: u64,
+    /// The inherited hard limit, not cumulus's budget, set the address space.
+    inherited_cap: bool,
+}
+
+/// The least address space a read gets beyond what the worker already
+/// maps: the slabs of dense data, OpenVDB's working memory, and room for
+/// the file's data to expand 4x.
+pub fn min_read_bytes(file_bytes: u64) -> u64 {
+    4 * SLAB_BYTES + (64 << 20) + file_bytes.saturating_mul(4)
+}
+
+/// The hard limit of `resource` (u64::MAX when unlimited or unknown).
+fn hard_limit(resource: libc::__rlimit_resource_t) -> u64 {
+    let mut r = libc::rlimit { rlim_cur: 0, rlim_max: 0 };
+    // SAFETY: getrlimit writes into the struct it is given.
+    if unsafe { libc::getrlimit(resource, &mut r) } != 0 || r.rlim_max == libc::RLIM_INFINITY {
+        return u64::MAX;
+    }
+    r.rlim_max as u64
+}
+
+/// Sets the soft limit of `resource` to `value` (at most its hard limit),
+/// leaving the hard limit as inherited.
+fn set_soft_limit(resource: libc::__rlimit_resource_t, value: u64) -> Result<()> {
+    let mut r = libc::rlimit { rlim_cur: 0, rlim_max: 0 };
+    // SAFETY: getrlimit and setrlimit only read and write the struct given.
+    unsafe {
+        if libc::getrlimit(resource, &mut r) != 0 {
+            bail!("the reader could not read its resource limits: {}", std::io::Error::last_os_error());
+        }
+        let cur = (value as libc::rlim_t).min(r.rlim_max);
+        if libc::setrlimit(resource, &libc::rlimit { rlim_cur: cur, rlim_max: r.rlim_max }) != 0 {
+            bail!("the reader could not set its resource limits: {}", std::io::Error::last_os_error());
+        }
+    }
+    Ok(())
 }
 
 fn in_use_bytes() -> u64 {
@@ -636,8 +722,7 @@ fn answer(path: &Path, request: &Request, out: &mut impl Write) -> Result<()> {
                     (Kind::Scalar | Kind::Any, _, true) => false,
                     (Kind::Vector | Kind::Any, true, _) => true,
                     _ => bail!(
-                        "{}: grid '{name}' holds {} values, not {}",
-                        path.display(),
+                        "grid '{name}' holds {} values, not {}",
                         grid.info.value_type,
                         match kind {
                             Kind::Scalar => "scalars (float or double)",
@@ -646,7 +731,7 @@ fn answer(path: &Path, request: &Request, out: &mut impl Write) -> Result<()> {
                         }
                     ),
                 };
-                let (min, dims) = grid.dense_box(path, *region)?;
+                let (min, dims) = grid.dense_box(*region)?;
                 check_dense_box(&grid.info, dims, if vector { 12 } else { 4 })?;
                 loaded.push((grid, vector, min, dims));
             }
@@ -661,7 +746,7 @@ fn answer(path: &Path, request: &Request, out: &mut impl Write) -> Result<()> {
                 w.u64x3(dims.map(|d| d as u64));
                 w.bool(*vector);
                 out.write_all(&w.into_bytes())?;
-                send_slabs(path, grid, *vector, *min, *dims, out)?;
+                send_slabs(grid, *vector, *min, *dims, out)?;
             }
         }
     }
@@ -670,7 +755,6 @@ fn answer(path: &Path, request: &Request, out: &mut impl Write) -> Result<()> {
 
 /// Copies the box to dense form a slab of z-layers at a time and sends it.
 fn send_slabs(
-    path: &Path,
     grid: &super::LoadedGrid,
     vector: bool,
     min: [i32; 3],
@@ -686,7 +770,7 @@ fn send_slabs(
         let n = layers.min(dims[2] - z);
         let slab = &mut buffer[..layer * n];
         let slab_min = [min[0], min[1], min[2] + z as i32];
-        grid.copy(path, vector, slab_min, [dims[0], dims[1], n], slab)?;
+        grid.copy(vector, slab_min, [dims[0], dims[1], n], slab)?;
         out.write_all(super::wire::f32_bytes(slab))?;
         z += n;
     }
