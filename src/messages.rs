@@ -80,14 +80,28 @@ pub fn error_line(e: &anyhow::Error) -> String {
     tidy(&parts.join(": "))
 }
 
-/// Control characters to spaces, blanks collapsed, and each over-long word
-/// or digit run made short.
+/// Control characters (but line breaks) to spaces, trailing blanks
+/// dropped, and each over-long word or digit run made short. Spacing inside
+/// a line is kept: toml's errors point at a column with a caret.
 pub fn tidy(text: &str) -> String {
-    text.split(|c: char| c.is_whitespace() || c.is_control())
-        .filter(|w| !w.is_empty())
-        .map(|w| cut(&short_digits(w), MAX_WORD_CHARS))
+    text.lines()
+        .map(|line| {
+            let mut out = String::new();
+            let mut word = String::new();
+            for c in line.chars().map(|c| if c.is_control() { ' ' } else { c }) {
+                if c.is_whitespace() {
+                    out.push_str(&cut(&short_digits(&word), MAX_WORD_CHARS));
+                    word.clear();
+                    out.push(c);
+                } else {
+                    word.push(c);
+                }
+            }
+            out.push_str(&cut(&short_digits(&word), MAX_WORD_CHARS));
+            out.trim_end().to_string()
+        })
         .collect::<Vec<_>>()
-        .join(" ")
+        .join("\n")
 }
 
 /// Runs of 16 or more digits (an f64 printed in full, `1000…0.0`) in

@@ -17,6 +17,9 @@ use anyhow::{anyhow, bail, Context, Result};
 
 /// The start of every temporary file's name.
 pub const TEMP_PREFIX: &str = ".cumulus-tmp-";
+/// The most bytes a temporary's name adds to its target's: the prefix, a
+/// pid (up to 7 digits on Linux), a counter (up to 20) and two dashes.
+pub const TEMP_NAME_EXTRA: usize = TEMP_PREFIX.len() + 7 + 20 + 2;
 
 thread_local! {
     /// Renames waiting for the innermost open [`OutputSet`] on this thread.
@@ -70,17 +73,66 @@ impl OutputSet {
     }
 
     /// Renames every file of the set to its target, in the order written.
+    /// All or none: if one rename fails, the targets already renamed get
+    /// back what they held before (or go, if they were new), and every
+    /// temporary is removed.
     pub fn commit(mut self) -> Result<()> {
         self.open = false;
         let pending = OPEN_SETS.with(|sets| sets.borrow_mut().pop()).unwrap_or_default();
-        let mut pending = pending.into_iter();
-        for (tmp, path) in pending.by_ref() {
-            if let Err(e) = rename(&tmp, &path) {
-                pending.for_each(|(tmp, _)| drop(std::fs::remove_file(tmp)));
-                return Err(e);
+        let mut done: Vec<(&Path, Option<PathBuf>)> = Vec::new();
+        let mut failure = None;
+        for (i, (tmp, path)) in pending.iter().enumerate() {
+            match replace_keeping_old(tmp, path) {
+                Ok(old) => done.push((path, old)),
+                Err(e) => {
+                    failure = Some((i, e));
+                    break;
+                }
             }
         }
-        Ok(())
+        let Some((failed, e)) = failure else {
+            for (_, old) in done {
+                if let Some(old) = old {
+                    let _ = std::fs::remove_file(old);
+                }
+            }
+            return Ok(());
+        };
+        for (path, old) in done.into_iter().rev() {
+            match old {
+                Some(old) => drop(std::fs::rename(old, path)),
+                None => drop(std::fs::remove_file(path)),
+            }
+        }
+        for (tmp, _) in &pending[failed..] {
+            let _ = std::fs::remove_file(tmp);
+        }
+        Err(e)
+    }
+}
+
+/// Renames `tmp` to `path`, first keeping what `path` holds under a
+/// temporary name (a hard link, so that `path` is never missing; a copy
+/// where links are not possible), which is returned for a rollback.
+fn replace_keeping_old(tmp: &Path, path: &Path) -> Result<Option<PathBuf>> {
+    let old = match std::fs::symlink_metadata(path) {
+        Ok(m) if m.is_file() => {
+            let keep = temporary_path(path)?;
+            std::fs::hard_link(path, &keep)
+                .or_else(|_| std::fs::copy(path, &keep).map(drop))
+                .map_err(|e| anyhow!("keeping the old {} for a rollback: {e}", path.display()))?;
+            Some(keep)
+        }
+        _ => None,
+    };
+    match std::fs::rename(tmp, path) {
+        Ok(()) => Ok(old),
+        Err(e) => {
+            if let Some(keep) = old {
+                let _ = std::fs::remove_file(keep);
+            }
+            Err(anyhow!("renaming {} to {}: {e}", tmp.display(), path.display()))
+        }
     }
 }
 
@@ -183,6 +235,28 @@ mod tests {
         }
         let names: Vec<_> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name()).collect();
         assert_eq!(names.len(), 2, "a dropped set removes its temporaries: {names:?}");
+    }
+
+    #[test]
+    fn a_failed_rename_rolls_the_set_back() {
+        let dir = tempfile::tempdir().unwrap();
+        let (a, b, c) = (dir.path().join("a.txt"), dir.path().join("b"), dir.path().join("c.txt"));
+        std::fs::write(&a, "old a").unwrap();
+        // A rename onto a folder that holds a file fails: b's rename will.
+        std::fs::create_dir(&b).unwrap();
+        std::fs::write(b.join("inside"), "x").unwrap();
+        let set = OutputSet::begin();
+        write_text(&a, "new a").unwrap();
+        write_text(&c, "new c").unwrap();
+        write_text(&b, "new b").unwrap();
+        let e = set.commit().unwrap_err();
+        assert!(e.to_string().contains("renaming"), "{e}");
+        assert_eq!(std::fs::read_to_string(&a).unwrap(), "old a", "the old file is back");
+        assert!(!c.exists(), "a new file of the failed set is gone");
+        let mut names: Vec<_> =
+            std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name().into_string().unwrap()).collect();
+        names.sort();
+        assert_eq!(names, ["a.txt", "b"], "no temporary or kept copy is left");
     }
 
     #[test]

@@ -317,20 +317,38 @@ fn check_output_paths(scene: &Scene) -> Result<()> {
         if path.as_os_str().is_empty() {
             bail!("{key}: the path is empty");
         }
+        let text = path.to_str().ok_or_else(|| {
+            anyhow::anyhow!("{key}: {} is not valid UTF-8 (the OpenVDB and glTF writers need UTF-8 paths)", path.display())
+        })?;
+        if let Some(c) = text.chars().find(|c| c.is_control()) {
+            bail!(
+                "{key}: {:?} holds a control character (U+{:04X}); a file name cannot hold NUL, and other control characters are almost always a mistake",
+                crate::messages::cut(text, 80),
+                c as u32
+            );
+        }
         let full = scene.resolve(path);
-        let shown = full.display();
+        let shown = crate::messages::cut(&full.display().to_string(), 160);
         if full.is_dir() || path.to_string_lossy().ends_with('/') {
             bail!("{key}: {shown} is a folder, not a file");
         }
-        if full.file_name().is_none() {
-            bail!("{key}: {shown} names no file");
+        let Some(name) = full.file_name() else { bail!("{key}: {shown} names no file") };
+        // The file is first written under a temporary name (output.rs) that
+        // adds a prefix: both must fit the file system's 255-byte names.
+        if name.len() + crate::output::TEMP_NAME_EXTRA > 255 {
+            bail!(
+                "{key}: the file name is {} bytes long; at most {} fit (255 less the temporary name's prefix)",
+                name.len(),
+                255 - crate::output::TEMP_NAME_EXTRA
+            );
         }
         let parent = match full.parent() {
             Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
             _ => std::path::PathBuf::from("."),
         };
         if !parent.is_dir() {
-            bail!("{key}: {shown}: the folder {} does not exist", parent.display());
+            let what = if parent.exists() { "is not a folder" } else { "does not exist" };
+            bail!("{key}: {shown}: the folder {} {what}", crate::messages::cut(&parent.display().to_string(), 160));
         }
         crate::output::check_writable(&parent).map_err(|e| {
             anyhow::anyhow!("{key}: {shown}: the folder {} is not writable ({e})", parent.display())

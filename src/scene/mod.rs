@@ -16,6 +16,7 @@
 //! a `[gltf]` shot's camera, sun and terrain; they live with the glTF
 //! reader, in `gltf/shot.rs`.
 
+mod exact;
 pub mod library;
 pub mod stability;
 mod validate;
@@ -79,11 +80,12 @@ pub struct Scene {
 #[serde(deny_unknown_fields)]
 pub struct Lattice {
     /// Cells along x, y, z.
+    #[serde(deserialize_with = "exact::array")]
     pub size: [usize; 3],
     /// Edge of one cell in world units (metres in the default scene).
     pub voxel_size: f64,
     /// World position of the centre of cell (0, 0, 0).
-    #[serde(default)]
+    #[serde(default, deserialize_with = "exact::array")]
     pub origin: [f64; 3],
     #[serde(default)]
     pub seed: u64,
@@ -95,8 +97,10 @@ pub struct CloudPlacement {
     /// Used in file names: letters, digits, `-` and `_`.
     pub name: String,
     /// World position of the centre of this cloud's cell (0, 0, 0).
+    #[serde(deserialize_with = "exact::array")]
     pub origin: [f64; 3],
     pub seed: Option<u64>,
+    #[serde(default, deserialize_with = "exact::option")]
     pub size: Option<[usize; 3]>,
 }
 
@@ -312,6 +316,7 @@ pub struct Atmosphere {
     /// interpolated linearly between rows and held beyond them
     /// (docs/conventions.md, Wind). Empty: no wind. Only the `wind` effect
     /// reads it.
+    #[serde(deserialize_with = "exact::rows")]
     pub wind: Vec<[f64; 3]>,
 }
 
@@ -597,8 +602,10 @@ impl Default for Lighting {
 #[serde(deny_unknown_fields)]
 pub struct Sun {
     /// Direction from the scene towards the sun (normalised on use).
+    #[serde(deserialize_with = "exact::array")]
     pub direction: [f64; 3],
     /// Linear RGB colour, multiplied by `intensity` (irradiance, W/m²-like units).
+    #[serde(deserialize_with = "exact::array")]
     pub color: [f64; 3],
     pub intensity: f64,
 }
@@ -613,7 +620,9 @@ impl Default for Sun {
 #[serde(deny_unknown_fields)]
 pub struct Sky {
     /// Radiance at the zenith and at the horizon (linear RGB); equal for a uniform sky.
+    #[serde(deserialize_with = "exact::array")]
     pub zenith: [f64; 3],
+    #[serde(deserialize_with = "exact::array")]
     pub horizon: [f64; 3],
 }
 
@@ -640,19 +649,22 @@ impl Default for Ground {
 #[serde(deny_unknown_fields)]
 pub struct CameraSettings {
     /// Direction the camera looks along (parallel projection).
+    #[serde(deserialize_with = "exact::array")]
     pub direction: [f64; 3],
+    #[serde(deserialize_with = "exact::array")]
     pub up: [f64; 3],
     /// Image size in pixels.
+    #[serde(deserialize_with = "exact::array")]
     pub image: [usize; 2],
     /// Width of the view in world units; 0 frames the lattice.
     #[serde(default)]
     pub width: f64,
     /// A world point the view's central ray passes through; default: the
     /// clouds' centre.
-    #[serde(default)]
+    #[serde(default, deserialize_with = "exact::option")]
     pub centre: Option<[f64; 3]>,
     /// Linear RGB behind the cloud.
-    #[serde(default)]
+    #[serde(default, deserialize_with = "exact::array")]
     pub background: [f64; 3],
 }
 
@@ -877,8 +889,13 @@ impl Scene {
     /// A scene from its TOML text, validated, with `[gltf]` not yet taken
     /// (what [`Scene::parse`] does before it reads the glTF file).
     pub fn from_toml(text: &str, base_dir: PathBuf) -> Result<Scene> {
-        // toml's own errors already name the key, line and column.
-        let mut scene: Scene = toml::from_str(text).map_err(|e| anyhow!("{e}"))?;
+        // toml's own errors point at a line and column; say the key too.
+        let mut scene: Scene = toml::from_str(text).map_err(|e: toml::de::Error| {
+            match e.span().and_then(|span| key_at(text, span.start)) {
+                Some(key) => anyhow!("{}{}", location(text, &key), e.message().trim()),
+                None => anyhow!("{e}"),
+            }
+        })?;
         scene.base_dir = base_dir;
         scene.validate().map_err(|(key, msg)| anyhow!("{}{key}: {msg}", location(text, &key)))?;
         Ok(scene)
@@ -988,6 +1005,53 @@ pub const MAX_SPREAD: f64 = 3.0;
 /// "line N, key K: " for a dotted key path (numbers index arrays of
 /// tables), found through toml_edit's spans: the prefix of an error about
 /// that key of the scene's `text`.
+/// The dotted key (`lattice.size`, `output.vdb.0.path`) of the innermost
+/// value of `text` whose span holds byte `offset`.
+fn key_at(text: &str, offset: usize) -> Option<String> {
+    use toml_edit::{Item, Table, Value};
+    fn in_value(v: &Value, offset: usize, path: &mut Vec<String>) -> bool {
+        if !v.span().is_some_and(|s| s.contains(&offset)) {
+            return false;
+        }
+        if let Value::InlineTable(t) = v {
+            for (k, v) in t.iter() {
+                path.push(k.to_string());
+                if in_value(v, offset, path) {
+                    return true;
+                }
+                path.pop();
+            }
+        }
+        true
+    }
+    fn in_table(t: &Table, offset: usize, path: &mut Vec<String>) -> bool {
+        for (k, item) in t.iter() {
+            path.push(k.to_string());
+            let found = match item {
+                Item::Value(v) => in_value(v, offset, path),
+                Item::Table(t) => in_table(t, offset, path),
+                Item::ArrayOfTables(a) => a.iter().enumerate().any(|(n, t)| {
+                    path.push(n.to_string());
+                    let found = in_table(t, offset, path);
+                    if !found {
+                        path.pop();
+                    }
+                    found
+                }),
+                Item::None => false,
+            };
+            if found {
+                return true;
+            }
+            path.pop();
+        }
+        false
+    }
+    let doc = toml_edit::ImDocument::parse(text).ok()?;
+    let mut path = Vec::new();
+    in_table(doc.as_table(), offset, &mut path).then(|| path.join("."))
+}
+
 pub fn location(text: &str, key: &str) -> String {
     use toml_edit::{Item, Table};
     enum Node<'a> {
