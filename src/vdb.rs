@@ -21,7 +21,7 @@ mod sandbox;
 mod wire;
 
 use sandbox::Kind;
-pub use sandbox::TIMEOUT_ENV;
+pub use sandbox::{stop_server as stop_reader, TIMEOUT_ENV};
 
 #[cxx::bridge(namespace = "cumulus")]
 mod ffi {

@@ -95,7 +95,9 @@ struct SceneArgs {
 /// The program: parses the command line, runs the command, and turns an
 /// error into one line on stderr and exit code 1.
 pub fn main() -> ExitCode {
-    match dispatch(Cli::parse()) {
+    let result = dispatch(Cli::parse());
+    crate::vdb::stop_reader();
+    match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {}", crate::messages::error_line(&e));

@@ -92,7 +92,7 @@ pub fn check_stream(stream: impl Read + Seek, len: u64) -> Result<Layout> {
     let smallest = 4 * 3 + if has_grid_offsets { 24 } else { 0 };
     if count > (len - r.at) / smallest {
         bail!(
-            "damaged file: it claims {} grids, but its {} remaining bytes hold at most {}",
+            "truncated or damaged file: it claims {} grids, but its {} remaining bytes hold at most {}",
             big(count),
             r.len - r.at,
             (len - r.at) / smallest
@@ -201,16 +201,29 @@ impl<R: Read + Seek> Reader<R> {
         self.seek(self.at + n)
     }
 
-    /// Skips `n` bytes that must end by `limit` (a grid's leaf buffers).
+    /// Skips `n` bytes that must end by `limit` (the file's end, or a grid's leaf buffers).
     fn skip_within(&mut self, n: u64, limit: u64, what: &str) -> Result<()> {
         if n > limit.saturating_sub(self.at) {
-            bail!(
-                "damaged file: {what} ({} bytes at byte {}) run past byte {limit}, where the descriptor puts the grid's leaf buffers",
-                big(n),
-                self.at
-            );
+            bail!("{}: {what} ({} bytes at byte {}) runs past {}", self.kind(limit), big(n), self.at, self.place(limit));
         }
         self.skip(n, what)
+    }
+
+    /// What running past `limit` means: a cut file at its end, else damage.
+    fn kind(&self, limit: u64) -> &'static str {
+        if limit == self.len {
+            "truncated or damaged file"
+        } else {
+            "damaged file"
+        }
+    }
+
+    fn place(&self, limit: u64) -> String {
+        if limit == self.len {
+            format!("the end of the file (byte {limit})")
+        } else {
+            format!("byte {limit}, where its descriptor puts the grid's leaf buffers")
+        }
     }
 
     fn seek(&mut self, to: u64) -> Result<()> {
@@ -232,7 +245,7 @@ impl<R: Read + Seek> Reader<R> {
         let n = self.u32(&format!("the length of {what}"))? as u64;
         if n > self.len - self.at {
             bail!(
-                "damaged file: {what} is {} bytes long by its length field, more than the {} bytes left in the file",
+                "truncated or damaged file: {what} is {} bytes long by its length field, more than the {} bytes left in the file",
                 big(n),
                 self.len - self.at
             );
@@ -251,9 +264,11 @@ impl<R: Read + Seek> Reader<R> {
         // Each entry holds at least two string lengths and a size.
         if count > limit.saturating_sub(self.at) / 12 {
             bail!(
-                "damaged file: {owner} claims {} entries, more than its {} bytes can hold",
+                "{}: {owner} claims {} entries, more than the {} bytes before {} can hold",
+                self.kind(limit),
                 big(count),
-                limit.saturating_sub(self.at)
+                limit.saturating_sub(self.at),
+                self.place(limit)
             );
         }
         for i in 0..count {

@@ -158,6 +158,18 @@ fn running_server(slot: &mut Option<Server>) -> Result<&mut Server> {
     Ok(slot.insert(Server { process, socket: ours }))
 }
 
+/// Stops the reader server, if one runs, and waits for it: at the end of a
+/// command, so that the server and its workers are accounted to this
+/// process (a `time` or `wait4` of cumulus then sees the reads' memory and
+/// CPU). The server ends when its socket closes.
+pub fn stop_server() {
+    let mut slot = SERVER.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+    if let Some(Server { mut process, socket }) = slot.take() {
+        drop(socket);
+        let _ = process.wait();
+    }
+}
+
 /// Runs one request in a worker of the reader server and decodes its reply
 /// with `decode`.
 fn exchange<T>(
