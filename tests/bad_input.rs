@@ -315,3 +315,147 @@ fn a_read_past_its_time_limit_is_stopped_cleanly() {
     // The next read, with the default limit, is served normally.
     assert!(cumulus(&["info", good.to_str().unwrap()]).status.success());
 }
+
+/// Runs `cumulus ARGS` (under `prlimit --as=BYTES` when given) and returns
+/// its output with the peak resident memory (KiB) and CPU seconds of the
+/// whole process tree: the reader server is waited at exit, so wait4 sees
+/// every worker it waited for.
+fn run_measured(args: &[&str], address_space: Option<u64>) -> (std::process::Output, i64, f64) {
+    use std::os::unix::process::ExitStatusExt;
+    let exe = env!("CARGO_BIN_EXE_cumulus");
+    let mut c = match address_space {
+        Some(bytes) => {
+            let mut c = std::process::Command::new("prlimit");
+            c.arg(format!("--as={bytes}")).arg(exe);
+            c
+        }
+        None => std::process::Command::new(exe),
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let (out, err) = (dir.path().join("out"), dir.path().join("err"));
+    let child = c
+        .args(args)
+        .stdout(std::fs::File::create(&out).unwrap())
+        .stderr(std::fs::File::create(&err).unwrap())
+        .spawn()
+        .expect("prlimit (util-linux) and cumulus run");
+    let mut status = 0;
+    // SAFETY: an all-zero rusage is valid; wait4 fills it for our own child.
+    let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
+    let r = unsafe { libc::wait4(child.id() as i32, &mut status, 0, &mut usage) };
+    assert_eq!(r, child.id() as i32, "wait4 failed");
+    let seconds = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
+    let o = std::process::Output {
+        status: std::process::ExitStatus::from_raw(status),
+        stdout: std::fs::read(&out).unwrap(),
+        stderr: std::fs::read(&err).unwrap(),
+    };
+    (o, usage.ru_maxrss, seconds(usage.ru_utime) + seconds(usage.ru_stime))
+}
+
+/// A file whose transform's type name claims 4 GiB: OpenVDB allocates and
+/// fills a string of that length before it reads a byte of it. The frame
+/// check leaves the transform to OpenVDB, so it reaches the worker, whose
+/// address-space cap turns it into a clean error at once.
+fn file_asking_for_4_gib(dir: &Path) -> PathBuf {
+    let mut bytes = std::fs::read(good_vdb(dir)).unwrap();
+    let name = b"UniformScaleTranslateMap";
+    let at = bytes.windows(name.len()).position(|w| w == name).expect("cumulus writes a scale-translate map") - 4;
+    assert_eq!(u32::from_le_bytes(bytes[at..at + 4].try_into().unwrap()) as usize, name.len());
+    bytes[at..at + 4].copy_from_slice(&u32::MAX.to_le_bytes());
+    let path = dir.join("asks-4-gib.vdb");
+    std::fs::write(&path, bytes).unwrap();
+    path
+}
+
+/// Under an inherited hard RLIMIT_AS (a batch scheduler's 8 GiB; a process
+/// can lower its limits but not raise a hard one) the worker still caps
+/// itself: the damaged file costs the same memory and time as without it.
+#[test]
+fn an_inherited_hard_address_space_limit_keeps_the_readers_cap() {
+    let dir = tempfile::tempdir().unwrap();
+    let bomb = file_asking_for_4_gib(dir.path());
+    let args = ["info", bomb.to_str().unwrap()];
+    let (free, free_kib, free_cpu) = run_measured(&args, None);
+    let (limited, limited_kib, limited_cpu) = run_measured(&args, Some(8 << 30));
+    println!("without a limit: {free_kib} KiB, {free_cpu:.2} s CPU; under a hard 8 GiB: {limited_kib} KiB, {limited_cpu:.2} s CPU");
+    for o in [&free, &limited] {
+        assert_clean_failure(o, &["asks-4-gib.vdb", "far more memory than a file of its size"]);
+    }
+    // Uncapped, the worker would fill 4 GiB (seconds, gigabytes).
+    assert!(limited_kib < 2 * free_kib + (64 << 10), "peak {limited_kib} KiB under the limit, {free_kib} KiB without");
+    assert!(limited_kib < 1 << 20, "the reader used {limited_kib} KiB: its cap did not hold");
+    assert!(limited_cpu < 3.0 * free_cpu + 0.5, "{limited_cpu:.2} s CPU under the limit, {free_cpu:.2} s without");
+}
+
+/// A hard limit below what any read needs is named as the reason, with the
+/// numbers; one between that and the usual budget is named when a read
+/// runs out of it.
+#[test]
+fn a_hard_address_space_limit_too_small_for_the_reader_is_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let good = good_vdb(dir.path());
+    let (o, _, _) = run_measured(&["info", good.to_str().unwrap()], Some(200 << 20));
+    assert_clean_failure(&o, &["good.vdb", "the reader needs at least", "inherited a hard limit of 200.0 MiB", "RLIMIT_AS"]);
+    let bomb = file_asking_for_4_gib(dir.path());
+    let (o, _, _) = run_measured(&["info", bomb.to_str().unwrap()], Some(500 << 20));
+    assert_clean_failure(&o, &["asks-4-gib.vdb", "an inherited hard RLIMIT_AS"]);
+}
+
+/// `cumulus plan` and `run` on the default scene (made small) with `edit`
+/// applied; returns plan's output and the folder.
+fn plan_edited(dir: &Path, edit: impl Fn(String) -> String) -> std::process::Output {
+    let text = small_default_scene([16, 16, 8], 50.0, 2, 1, [32, 16]);
+    let scene = dir.join("scene.toml");
+    std::fs::write(&scene, edit(text)).unwrap();
+    cumulus(&["plan", scene.to_str().unwrap()])
+}
+
+/// Output paths that cannot be written are refused before any work, naming
+/// the key, and nothing is written under any name.
+#[test]
+fn output_paths_that_cannot_be_written_are_refused_at_plan_time() {
+    let cases: [(&str, &str, &str); 5] = [
+        ("\\u0000x", "output.vdb.0.path", "control character (U+0000)"),
+        ("a\\u001bb.vdb", "output.vdb.0.path", "control character (U+001B)"),
+        ("a-folder", "output.vdb.0.path", "is a folder, not a file"),
+        ("no-such-folder/x.vdb", "output.vdb.0.path", "does not exist"),
+        ("a-file/x.vdb", "output.vdb.0.path", "is not a folder"),
+    ];
+    for (path, key, why) in cases {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::create_dir(dir.path().join("a-folder")).unwrap();
+        std::fs::write(dir.path().join("a-file"), "x").unwrap();
+        let edit = |t: String| t.replacen("path = \"cumulus_default.vdb\"", &format!("path = \"{path}\""), 1);
+        let o = plan_edited(dir.path(), edit);
+        assert_clean_failure(&o, &[key, why]);
+        let scene = dir.path().join("scene.toml");
+        let run = cumulus(&["run", scene.to_str().unwrap()]);
+        assert_clean_failure(&run, &[key, why]);
+        assert_eq!(files_in(dir.path()), ["a-file", "a-folder", "scene.toml"], "{path}: something was written");
+    }
+    // A name too long for the file system once the temporary prefix is added.
+    let dir = tempfile::tempdir().unwrap();
+    let long = format!("{}.vdb", "c".repeat(240));
+    let o = plan_edited(dir.path(), |t| t.replacen("path = \"cumulus_default.vdb\"", &format!("path = \"{long}\""), 1));
+    assert_clean_failure(&o, &["output.vdb.0.path", "244 bytes long"]);
+}
+
+/// Arrays of the wrong length are refused with the key and the length.
+#[test]
+fn arrays_of_the_wrong_length_are_refused_naming_key_and_length() {
+    let cases: [(&str, &str, &str); 4] = [
+        ("size = [16, 16, 8]", "size = [16, 16, 8, 1]", "lattice.size: invalid length 4, expected exactly 3"),
+        ("size = [16, 16, 8]", "size = [16, 16, 8, 1, 1, 1]", "lattice.size: invalid length 6, expected exactly 3"),
+        ("image = [32, 16]", "image = [32, 16, 7]", "camera.image: invalid length 3, expected exactly 2"),
+        ("[sun]\ndirection = [", "[sun]\ndirection = [1, ", "sun.direction: invalid length 4, expected exactly 3"),
+    ];
+    for (from, to, expect) in cases {
+        let dir = tempfile::tempdir().unwrap();
+        let o = plan_edited(dir.path(), |t| {
+            assert!(t.contains(from), "the scene has no {from:?}");
+            t.replacen(from, to, 1)
+        });
+        assert_clean_failure(&o, &["key", expect]);
+    }
+}

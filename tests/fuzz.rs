@@ -14,6 +14,8 @@ mod common;
 
 #[path = "fuzz/campaign.rs"]
 mod campaign;
+#[path = "fuzz/exact.rs"]
+mod exact;
 #[path = "fuzz/harness.rs"]
 mod harness;
 #[path = "fuzz/mutate.rs"]
@@ -123,4 +125,39 @@ fn hostile_scenes_are_accepted_or_refused_cleanly() {
     let mut failures = report(&format!("{} scenes through plan, seed {}", scenes.len(), seed()), &plans);
     failures.extend(report(&format!("{} of them (accepted, made small) through run", runs.len()), &runs));
     assert!(failures.is_empty(), "{} scene runs broke the contract (listed above)", failures.len());
+}
+
+/// A read is exact or refused: over ≥ 2,000 files damaged in ways that
+/// change their length (every 1/64th and every grid and block boundary of
+/// nine files from python3-openvdb, cumulus and vdb_tool, plus deleted and
+/// duplicated chunks), every read that succeeds returns exactly the intact
+/// file's description, voxels and metadata.
+#[test]
+fn length_damage_reads_exactly_as_the_original_or_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let limits = Limits::from_env(30);
+    let mut bases = make_bases(&dir.path().join("bases"), &limits);
+    bases.extend(exact::vdb_tool_bases(&dir.path().join("tool")));
+    let mut rng = SplitMix64::new(seed());
+    let (mut files, mut accepted, mut wrong, mut rows) = (0, 0, Vec::new(), Vec::new());
+    for base in &bases {
+        let (intact, names) = exact::intact_reading(base, &dir.path().join(format!("intact-{}", base.name)));
+        let mutants = exact::length_mutants(base, &bases, 8, &mut rng);
+        let path = dir.path().join(format!("damaged-{}", base.name));
+        let mut reads_accepted = 0;
+        for m in &mutants {
+            let (a, w) = exact::judge(m, &path, &intact, &names);
+            reads_accepted += a;
+            wrong.extend(w);
+        }
+        rows.push(format!("{:<18} {:>7} bytes {:>5} files {:>5} reads accepted", base.name, base.bytes.len(), mutants.len(), reads_accepted));
+        files += mutants.len();
+        accepted += reads_accepted;
+    }
+    println!("{}\n{files} damaged files, {} reads, {accepted} accepted, {} not exact", rows.join("\n"), 2 * files, wrong.len());
+    for w in &wrong {
+        println!("NOT EXACT {w}");
+    }
+    assert!(files >= 2000, "only {files} damaged files");
+    assert!(wrong.is_empty(), "{} damaged files read as a different cloud (listed above)", wrong.len());
 }
