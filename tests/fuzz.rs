@@ -99,10 +99,22 @@ fn damaged_and_hostile_vdb_inputs_fail_cleanly() {
     let bases = make_bases(&dir.path().join("bases"), &limits);
     let mut inputs = mutant_inputs(&dir.path().join("mutants"), &bases, &suite_budget, seed());
     inputs.extend(special_inputs(&dir.path().join("special"), &dir.path().join("bases/fog.vdb")));
+    // A control: an undamaged file, accepted and compared with itself (the
+    // check every accepted length-damaged file goes through).
+    let fog = dir.path().join("bases/fog.vdb");
+    inputs.push(VdbInput {
+        path: fog.clone(),
+        kind: "control".into(),
+        description: "the intact fog.vdb".into(),
+        may_be_valid: true,
+        intact: Some(fog),
+    });
     let verdicts = run_vdb_campaign(&inputs, &dir.path().join("work"), &limits, WORKERS);
     keep_failures(&inputs, &verdicts);
     println!("{}", kind_table(&vdb_kinds(&inputs, &verdicts)));
     let failures = report(&format!("{} inputs, seed {}", inputs.len(), seed()), &verdicts);
+    let control: Vec<&Verdict> = verdicts.iter().filter(|v| v.input.starts_with("the intact fog.vdb")).collect();
+    assert!(control.len() == 4 && control.iter().all(|v| v.outcome == Outcome::AcceptedValid), "{control:?}");
     assert!(
         failures.is_empty(),
         "{} of {} runs broke the contract (listed above)",

@@ -57,7 +57,15 @@ pub struct VdbInput {
     /// Exit 0 is allowed only where the input may still be a valid file
     /// (mutants; a chmod-000 file when running as root).
     pub may_be_valid: bool,
+    /// For damage that changes the file's length (truncated, deleted or
+    /// duplicated chunks): the intact file, whose output an accepted run
+    /// must reproduce exactly (`docs/robustness.md`, "Exact reads").
+    pub intact: Option<PathBuf>,
 }
+
+/// Mutant kinds whose damage changes the file's length: a reader can always
+/// tell, so a success must be the intact file's.
+pub const LENGTH_KINDS: [&str; 3] = ["truncate", "delete", "duplicate"];
 
 /// Mutants that broke the contract in earlier campaigns (seed 12), replayed
 /// on every run. Offsets hold because python3-openvdb writes the same layout
@@ -89,22 +97,20 @@ pub fn mutant_inputs(
     std::fs::create_dir_all(dir).unwrap();
     let mut rng = SplitMix64::new(seed);
     let mut inputs: Vec<VdbInput> = Vec::new();
-    let mut add = |prefix: &str, m: Mutant| {
+    let mut add = |prefix: &str, m: Mutant, intact: Option<PathBuf>| {
         let path = dir.join(format!("{prefix}{:04}-{}.vdb", inputs.len(), m.kind));
         std::fs::write(&path, &m.bytes).unwrap();
-        inputs.push(VdbInput {
-            path,
-            kind: m.kind.to_string(),
-            description: m.description,
-            may_be_valid: true,
-        });
+        let intact = intact.filter(|_| LENGTH_KINDS.contains(&m.kind));
+        inputs.push(VdbInput { path, kind: m.kind.to_string(), description: m.description, may_be_valid: true, intact });
     };
     for m in fixed_mutants(bases) {
-        add("f", m);
+        add("f", m, None);
     }
     for (i, base) in bases.iter().enumerate() {
+        let intact = dir.join(format!("intact-{}", base.name));
+        std::fs::write(&intact, &base.bytes).unwrap();
         for m in mutants(base, bases, &budget_for(i), &mut rng) {
-            add("m", m);
+            add("m", m, Some(intact.clone()));
         }
     }
     inputs
@@ -115,7 +121,7 @@ pub fn special_inputs(dir: &Path, fog: &Path) -> Vec<VdbInput> {
     std::fs::create_dir_all(dir).unwrap();
     let mut v = Vec::new();
     let mut add = |path: PathBuf, description: &str, may_be_valid: bool| {
-        v.push(VdbInput { path, kind: "special".into(), description: description.into(), may_be_valid })
+        v.push(VdbInput { path, kind: "special".into(), description: description.into(), may_be_valid, intact: None })
     };
     add(dir.join("missing.vdb"), "a file that does not exist", false);
     std::fs::write(dir.join("empty.vdb"), b"").unwrap();
@@ -156,19 +162,10 @@ pub fn special_inputs(dir: &Path, fog: &Path) -> Vec<VdbInput> {
     v
 }
 
-/// Runs one `.vdb` command on one input in a fresh output folder `out`, and
-/// judges it. Output `.vdb` files to check with python3-openvdb are returned
-/// (one Python for the whole campaign is much faster than one per run).
-pub fn run_vdb_case(
-    command: &str,
-    input: &VdbInput,
-    out: &Path,
-    logs: &Path,
-    limits: &Limits,
-) -> (Verdict, Option<PathBuf>) {
-    std::fs::create_dir_all(out).unwrap();
-    let inp = input.path.to_str().unwrap();
-    let (args, output): (Vec<String>, Option<&str>) = match command {
+/// The arguments of `command` on input `inp`, writing into folder `out`,
+/// and the name of the file it writes there (none for `info`).
+fn vdb_args(command: &str, inp: &str, out: &Path) -> (Vec<String>, Option<&'static str>) {
+    match command {
         "info" => (vec!["info".into(), "--json".into(), inp.into()], None),
         "convert" => (
             vec!["convert".into(), inp.into(), out.join("out.vdb").to_str().unwrap().into()],
@@ -196,7 +193,22 @@ pub fn run_vdb_case(
             Some("out.png"),
         ),
         _ => unreachable!(),
-    };
+    }
+}
+
+/// Runs one `.vdb` command on one input in a fresh output folder `out`, and
+/// judges it. Output `.vdb` files to check with python3-openvdb are returned
+/// (one Python for the whole campaign is much faster than one per run).
+pub fn run_vdb_case(
+    command: &str,
+    input: &VdbInput,
+    out: &Path,
+    logs: &Path,
+    limits: &Limits,
+) -> (Verdict, Option<PathBuf>) {
+    std::fs::create_dir_all(out).unwrap();
+    let inp = input.path.to_str().unwrap();
+    let (args, output) = vdb_args(command, inp, out);
     let tag = out.file_name().unwrap().to_string_lossy().into_owned();
     let args: Vec<&str> = args.iter().map(String::as_str).collect();
     let f = run_with_timeout(cumulus_command(&args, limits), limits.kill_after, logs, &tag);
@@ -224,6 +236,15 @@ pub fn run_vdb_case(
             _ => unreachable!(),
         },
     };
+    let outcome = match (&outcome, &input.intact) {
+        (Outcome::AcceptedValid, Some(intact)) => {
+            match same_as_intact(command, &f.stdout, output.map(|n| out.join(n)), intact, out, logs, limits) {
+                Ok(()) => outcome,
+                Err(e) => Outcome::Bad(format!("exit 0 on a file of another length, but {e}")),
+            }
+        }
+        _ => outcome,
+    };
     let allowed: Vec<&str> = match (&outcome, output) {
         (Outcome::AcceptedValid, Some(n)) => vec![n],
         (Outcome::Bad(_), Some(n)) => vec![n],
@@ -238,6 +259,54 @@ pub fn run_vdb_case(
         stderr_tail: tail(&f.stderr),
     };
     (verdict, to_python)
+}
+
+/// Runs `command` on the intact file and compares: `info`'s JSON but for
+/// the path, the grids of a `.vdb` output voxel for voxel, a PNG byte for byte.
+fn same_as_intact(
+    command: &str,
+    stdout: &str,
+    output: Option<PathBuf>,
+    intact: &Path,
+    out: &Path,
+    logs: &Path,
+    limits: &Limits,
+) -> Result<(), String> {
+    let twin = out.with_file_name(format!("{}-intact", out.file_name().unwrap().to_string_lossy()));
+    std::fs::create_dir_all(&twin).unwrap();
+    let (args, _) = vdb_args(command, intact.to_str().unwrap(), &twin);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let tag = twin.file_name().unwrap().to_string_lossy().into_owned();
+    let f = run_with_timeout(cumulus_command(&args, limits), limits.kill_after, logs, &tag);
+    let without_paths = |s: &str| -> serde_json::Value {
+        let mut v: serde_json::Value = serde_json::from_str(s).unwrap_or_default();
+        for file in v.as_array_mut().into_iter().flatten() {
+            file.as_object_mut().map(|o| o.remove("path"));
+        }
+        v
+    };
+    let read = |p: &Path| -> Result<Vec<cumulus::grid::NamedGrid>, String> {
+        let info = cumulus::vdb::inspect(p, false).map_err(|e| format!("{e:#}"))?;
+        let names: Vec<&str> = info.grids.iter().map(|g| g.name.as_str()).collect();
+        cumulus::vdb::read_grids(p, &names, cumulus::vdb::Region::Active).map_err(|e| format!("{e:#}"))
+    };
+    let result = if f.status.map(|s| s.success()) != Some(true) {
+        Err(format!("the intact file failed: {}", tail(&f.stderr)))
+    } else if let Some(file) = output {
+        let twin_file = twin.join(file.file_name().unwrap());
+        let same = if file.extension().is_some_and(|e| e == "png") {
+            std::fs::read(&file).ok() == std::fs::read(&twin_file).ok()
+        } else {
+            read(&file)? == read(&twin_file)?
+        };
+        same.then_some(()).ok_or_else(|| "its output differs from the intact file's".to_string())
+    } else if without_paths(stdout) != without_paths(&f.stdout) {
+        Err("info describes another file than the intact one".to_string())
+    } else {
+        Ok(())
+    };
+    let _ = std::fs::remove_dir_all(&twin);
+    result
 }
 
 /// Every command on every input, `workers` at a time; then the accepted
