@@ -16,12 +16,18 @@
 //!   `CUMULUS_FUZZ_READ_TIMEOUT` (default 5 s)
 //! - `CUMULUS_FUZZ_KEEP`: a folder where failing inputs are kept, each with
 //!   its description in a `.txt` beside it
-//! - `CUMULUS_FUZZ_ONLY`: `vdb` or `scenes` to run one half
+//! - `CUMULUS_FUZZ_ONLY`: `vdb`, `exact` or `scenes` to run one part; `exact`
+//!   is the length damage of `tests/fuzz.rs`'s exact-read test (every 1/64th
+//!   and every grid and block boundary of nine files, deleted and duplicated
+//!   chunks) through `info` and `convert`, each accepted run compared with
+//!   the intact file's
 
 #[path = "../tests/fuzz/campaign.rs"]
 mod campaign;
 #[path = "../tests/common/mod.rs"]
 mod common;
+#[path = "../tests/fuzz/exact.rs"]
+mod exact;
 #[path = "../tests/fuzz/harness.rs"]
 mod harness;
 #[path = "../tests/fuzz/mutate.rs"]
@@ -78,6 +84,43 @@ fn main() {
             )
         );
         println!("{}", kind_table(&vdb_kinds(&inputs, &verdicts)));
+        failed += print_failures(&verdicts);
+    }
+
+    if only.is_empty() || only == "exact" {
+        let start = Instant::now();
+        let mut bases = make_bases(&dir.path().join("exact-bases"), &limits);
+        bases.extend(exact::vdb_tool_bases(&dir.path().join("exact-tool")));
+        let mut rng = mutate::SplitMix64::new(seed);
+        let mutants_dir = dir.path().join("exact-mutants");
+        std::fs::create_dir_all(&mutants_dir).unwrap();
+        let mut inputs = Vec::new();
+        for base in &bases {
+            let intact = mutants_dir.join(format!("intact-{}", base.name));
+            std::fs::write(&intact, &base.bytes).unwrap();
+            for m in exact::length_mutants(base, &bases, 8, &mut rng) {
+                let path = mutants_dir.join(format!("{:05}-{}.vdb", inputs.len(), m.kind));
+                std::fs::write(&path, &m.bytes).unwrap();
+                inputs.push(VdbInput {
+                    path,
+                    kind: m.kind.to_string(),
+                    description: m.description,
+                    may_be_valid: true,
+                    intact: Some(intact.clone()),
+                });
+            }
+        }
+        let verdicts = run_commands(&inputs, &["info", "convert"], &dir.path().join("exact-work"), &limits, workers);
+        let title = format!(
+            "{} length-damaged .vdb inputs ({} bases), {:.0} s",
+            inputs.len(),
+            bases.len(),
+            start.elapsed().as_secs_f64()
+        );
+        println!("\n{}", table(&title, &verdicts));
+        let kinds: Vec<(String, &Verdict)> =
+            verdicts.iter().enumerate().map(|(i, v)| (inputs[i / 2].kind.clone(), v)).collect();
+        println!("{}", kind_table(&kinds));
         failed += print_failures(&verdicts);
     }
 

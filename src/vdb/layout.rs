@@ -101,15 +101,15 @@ pub fn check_stream(stream: impl Read + Seek, len: u64) -> Result<Layout> {
     let mut grids: Vec<GridFrame> = Vec::new();
     for i in 0..count {
         let which = |name: &str| format!("grid {} of {count}{}", i + 1, quoted(name));
-        let name = r.string(&format!("grid {} of {count}'s name", i + 1))?;
-        let type_name = r.string(&format!("{}'s type", which(&name)))?;
+        let name = r.string(&format!("the name of grid {} of {count}", i + 1))?;
+        let type_name = r.string(&format!("the type of {}", which(&name)))?;
         if file_version >= GRID_INSTANCING {
-            r.string(&format!("{}'s instance parent", which(&name)))?;
+            r.string(&format!("the instance parent of {}", which(&name)))?;
         }
         let what = which(&name);
-        let grid_pos = r.u64(&format!("{what}'s offsets"))?;
-        let block_pos = r.u64(&format!("{what}'s offsets"))?;
-        let end_pos = r.u64(&format!("{what}'s offsets"))?;
+        let grid_pos = r.u64(&format!("the offsets of {what}"))?;
+        let block_pos = r.u64(&format!("the offsets of {what}"))?;
+        let end_pos = r.u64(&format!("the offsets of {what}"))?;
         if !has_grid_offsets {
             // Streamed files: the grid follows its descriptor; its length is
             // known only once it has been read.
@@ -118,7 +118,7 @@ pub fn check_stream(stream: impl Read + Seek, len: u64) -> Result<Layout> {
         }
         if grid_pos != r.at {
             bail!(
-                "damaged file: {what}'s descriptor ends at byte {} but says its data starts at byte {}",
+                "damaged file: the descriptor of {what} ends at byte {} but says the grid's data starts at byte {}",
                 r.at,
                 big(grid_pos)
             );
@@ -131,15 +131,15 @@ pub fn check_stream(stream: impl Read + Seek, len: u64) -> Result<Layout> {
         }
         if !(grid_pos <= block_pos && block_pos <= end_pos) {
             bail!(
-                "damaged file: {what}'s offsets are out of order (data at byte {grid_pos}, leaf buffers at {}, end at {end_pos})",
+                "damaged file: the offsets of {what} are out of order (data at byte {grid_pos}, leaf buffers at {}, end at {end_pos})",
                 big(block_pos)
             );
         }
         r.seek(grid_pos)?;
         if file_version >= NODE_MASK_COMPRESSION {
-            r.skip_within(4, block_pos, &format!("{what}'s compression flags"))?;
+            r.skip_within(4, block_pos, &format!("the compression flags of {what}"))?;
         }
-        r.metadata(&format!("{what}'s metadata"), block_pos)?;
+        r.metadata(&format!("the metadata of {what}"), block_pos)?;
         r.seek(end_pos)?;
         grids.push(GridFrame { name, type_name, grid_pos, block_pos, end_pos });
     }
@@ -152,12 +152,14 @@ pub fn check_stream(stream: impl Read + Seek, len: u64) -> Result<Layout> {
     Ok(Layout { file_version, has_grid_offsets, grids })
 }
 
-/// `" 'name'"`, or nothing for an empty name.
+/// `" 'name'"`, or nothing for an empty name; a damaged file's name can
+/// hold any bytes, so control characters show as U+FFFD.
 fn quoted(name: &str) -> String {
     if name.is_empty() {
         String::new()
     } else {
-        format!(" '{}'", crate::messages::cut(name, 80))
+        let shown: String = name.chars().map(|c| if c.is_control() { '\u{fffd}' } else { c }).collect();
+        format!(" '{}'", crate::messages::cut(&shown, 80))
     }
 }
 
@@ -273,7 +275,7 @@ impl<R: Read + Seek> Reader<R> {
         }
         for i in 0..count {
             let name = self.string(&format!("entry {} of {owner}", i + 1))?;
-            let entry = format!("{owner}, entry '{}'", crate::messages::cut(&name, 80));
+            let entry = format!("{owner}, entry{}", quoted(&name));
             let type_name = self.string(&format!("the type of {entry}"))?;
             let size = self.u32(&format!("the size of {entry}"))? as u64;
             if let Some(expected) = fixed_size(&type_name) {

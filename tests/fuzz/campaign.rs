@@ -312,12 +312,23 @@ fn same_as_intact(
 /// Every command on every input, `workers` at a time; then the accepted
 /// outputs through python3-openvdb.
 pub fn run_vdb_campaign(inputs: &[VdbInput], work: &Path, limits: &Limits, workers: usize) -> Vec<Verdict> {
+    run_commands(inputs, &VDB_COMMANDS, work, limits, workers)
+}
+
+/// [`run_vdb_campaign`] with only `commands`.
+pub fn run_commands(
+    inputs: &[VdbInput],
+    commands: &[&'static str],
+    work: &Path,
+    limits: &Limits,
+    workers: usize,
+) -> Vec<Verdict> {
     let logs = work.join("logs");
     std::fs::create_dir_all(&logs).unwrap();
     let jobs: Vec<(usize, &VdbInput, &str)> = inputs
         .iter()
         .enumerate()
-        .flat_map(|(i, inp)| VDB_COMMANDS.iter().map(move |c| (i, inp, *c)))
+        .flat_map(|(i, inp)| commands.iter().map(move |c| (i, inp, *c)))
         .collect();
     let results = parallel(jobs, workers, |_, (i, input, command)| {
         let out = work.join(format!("out-{i:04}-{command}"));
