@@ -75,3 +75,44 @@ fn reads_a_mantaflow_bake() {
     assert_eq!(cd.active_voxels, density.active_voxels);
     assert_eq!(cd.stats.unwrap().max, s.max, "half values widen to float exactly");
 }
+
+/// Files written by OpenVDB's own `vdb_tool` (libopenvdb-tools): a ZIP fog
+/// volume, the same grid written to a stream (`io::Stream`: descriptors
+/// without grid offsets, which cumulus reads grid after grid and checks
+/// against the file's end), a half-float level set and a LOD pyramid.
+#[test]
+fn reads_vdb_tool_files_written_to_a_file_and_to_a_stream() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |n: &str| dir.path().join(n).to_str().unwrap().to_string();
+    let tool = |args: &[&str]| {
+        let o = Command::new("vdb_tool").arg("-quiet").args(args).output().expect("vdb_tool (libopenvdb-tools) runs");
+        assert!(o.status.success(), "vdb_tool {args:?}: {}", stderr(&o));
+        o.stdout
+    };
+    let sphere = ["-sphere", "r=1.0", "d=32", "-ls2fog"];
+    tool(&[&sphere[..], &["-write", "codec=zip", &p("zip.vdb")]].concat());
+    std::fs::write(dir.path().join("stream.vdb"), tool(&[&sphere[..], &["-write", "stdout.vdb"]].concat())).unwrap();
+    tool(&["-sphere", "r=1.0", "d=32", "-write", "bits=16", &p("half-ls.vdb")]);
+    tool(&[&sphere[..], &["-multires", "l=3", "-write", &p("lod.vdb")]].concat());
+
+    let zip = vdb::read_scalar(&dir.path().join("zip.vdb"), "ls2fog_sphere", Region::Active).unwrap();
+    let streamed = vdb::read_scalar(&dir.path().join("stream.vdb"), "ls2fog_sphere", Region::Active).unwrap();
+    assert_eq!(zip, streamed, "the streamed file holds the same voxels");
+    assert!(zip.data().iter().any(|v| *v == 1.0) && zip.data().iter().any(|v| *v == 0.0), "a fog sphere");
+
+    let ls = vdb::inspect(&dir.path().join("half-ls.vdb"), true).unwrap();
+    assert!(ls.grids[0].half_float && ls.grids[0].class == GridClass::LevelSet, "{:?}", ls.grids[0]);
+    let lod = vdb::inspect(&dir.path().join("lod.vdb"), true).unwrap();
+    assert_eq!(lod.grids.len(), 3, "three levels");
+    for g in &lod.grids {
+        vdb::read_scalar(&dir.path().join("lod.vdb"), &g.name, Region::Active).unwrap();
+    }
+    // A stream cut anywhere is refused, never read as a smaller cloud.
+    let bytes = std::fs::read(dir.path().join("stream.vdb")).unwrap();
+    for i in 1..16 {
+        let cut = dir.path().join("cut.vdb");
+        std::fs::write(&cut, &bytes[..bytes.len() * i / 16]).unwrap();
+        let e = vdb::read_scalar(&cut, "ls2fog_sphere", Region::Active).expect_err("a cut stream is refused");
+        assert!(format!("{e:#}").contains("cut.vdb"), "{e:#}");
+    }
+}
