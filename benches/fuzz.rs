@@ -110,7 +110,8 @@ fn main() {
                 });
             }
         }
-        let verdicts = run_commands(&inputs, &["info", "convert"], &dir.path().join("exact-work"), &limits, workers);
+        let verdicts =
+            run_commands(&inputs, &["info", "convert"], &dir.path().join("exact-work"), &limits, workers);
         let title = format!(
             "{} length-damaged .vdb inputs ({} bases), {:.0} s",
             inputs.len(),

@@ -253,8 +253,10 @@ mod tests {
         assert!(e.to_string().contains("renaming"), "{e}");
         assert_eq!(std::fs::read_to_string(&a).unwrap(), "old a", "the old file is back");
         assert!(!c.exists(), "a new file of the failed set is gone");
-        let mut names: Vec<_> =
-            std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name().into_string().unwrap()).collect();
+        let mut names: Vec<_> = std::fs::read_dir(dir.path())
+            .unwrap()
+            .map(|e| e.unwrap().file_name().into_string().unwrap())
+            .collect();
         names.sort();
         assert_eq!(names, ["a.txt", "b"], "no temporary or kept copy is left");
     }

@@ -318,7 +318,10 @@ fn check_output_paths(scene: &Scene) -> Result<()> {
             bail!("{key}: the path is empty");
         }
         let text = path.to_str().ok_or_else(|| {
-            anyhow::anyhow!("{key}: {} is not valid UTF-8 (the OpenVDB and glTF writers need UTF-8 paths)", path.display())
+            anyhow::anyhow!(
+                "{key}: {} is not valid UTF-8 (the OpenVDB and glTF writers need UTF-8 paths)",
+                path.display()
+            )
         })?;
         if let Some(c) = text.chars().find(|c| c.is_control()) {
             bail!(
@@ -348,7 +351,10 @@ fn check_output_paths(scene: &Scene) -> Result<()> {
         };
         if !parent.is_dir() {
             let what = if parent.exists() { "is not a folder" } else { "does not exist" };
-            bail!("{key}: {shown}: the folder {} {what}", crate::messages::cut(&parent.display().to_string(), 160));
+            bail!(
+                "{key}: {shown}: the folder {} {what}",
+                crate::messages::cut(&parent.display().to_string(), 160)
+            );
         }
         crate::output::check_writable(&parent).map_err(|e| {
             anyhow::anyhow!("{key}: {shown}: the folder {} is not writable ({e})", parent.display())

@@ -259,16 +259,21 @@ fn translate_openvdb(what: &str) -> String {
     ];
     let bare = CLASSES
         .iter()
-        .find_map(|c| message.strip_prefix(c).or_else(|| (message.trim() == c.trim_end_matches(": ")).then_some("")))
+        .find_map(|c| {
+            message.strip_prefix(c).or_else(|| (message.trim() == c.trim_end_matches(": ")).then_some(""))
+        })
         .unwrap_or(message)
         .trim();
     let after = |prefix: &str| bare.strip_prefix(prefix).map(str::trim);
-    let said = if let Some(rest) = after("Map ") .filter(|_| bare.ends_with("is not registered")) {
+    let said = if let Some(rest) = after("Map ").filter(|_| bare.ends_with("is not registered")) {
         let name = rest.trim_end_matches("is not registered").trim();
         format!("the grid's transform type '{}' is unknown: damaged file", crate::messages::cut(name, 60))
     } else if let Some(rest) = after("Cannot read grid. Grid type ") {
         let name = rest.trim_end_matches("is not registered.").trim();
-        format!("grid type '{}' is unknown: damaged file, or a type OpenVDB 10 does not read", crate::messages::cut(name, 60))
+        format!(
+            "grid type '{}' is unknown: damaged file, or a type OpenVDB 10 does not read",
+            crate::messages::cut(name, 60)
+        )
     } else if bare.starts_with("Expected to decompress") || bare.starts_with("Expected to read a") {
         format!("a compressed block does not hold the bytes it claims ({bare}): damaged file")
     } else if bare == "not a VDB file" || bare.ends_with(" is not a VDB file") {
@@ -354,7 +359,10 @@ pub enum Region {
 pub fn read_scalar(path: &Path, name: &str, region: Region) -> Result<ScalarGrid> {
     match read(path, &[name], Kind::Scalar, region)?.pop().map(|g| g.data) {
         Some(GridData::Scalar(g)) => Ok(g),
-        _ => bail!("{}: the reader returned no scalar grid '{name}'", crate::messages::cut(&path.display().to_string(), 160)),
+        _ => bail!(
+            "{}: the reader returned no scalar grid '{name}'",
+            crate::messages::cut(&path.display().to_string(), 160)
+        ),
     }
 }
 
@@ -362,7 +370,10 @@ pub fn read_scalar(path: &Path, name: &str, region: Region) -> Result<ScalarGrid
 pub fn read_vector(path: &Path, name: &str, region: Region) -> Result<VectorGrid> {
     match read(path, &[name], Kind::Vector, region)?.pop().map(|g| g.data) {
         Some(GridData::Vector(g)) => Ok(g),
-        _ => bail!("{}: the reader returned no vector grid '{name}'", crate::messages::cut(&path.display().to_string(), 160)),
+        _ => bail!(
+            "{}: the reader returned no vector grid '{name}'",
+            crate::messages::cut(&path.display().to_string(), 160)
+        ),
     }
 }
 

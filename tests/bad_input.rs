@@ -360,7 +360,8 @@ fn run_measured(args: &[&str], address_space: Option<u64>) -> (std::process::Out
 fn file_asking_for_4_gib(dir: &Path) -> PathBuf {
     let mut bytes = std::fs::read(good_vdb(dir)).unwrap();
     let name = b"UniformScaleTranslateMap";
-    let at = bytes.windows(name.len()).position(|w| w == name).expect("cumulus writes a scale-translate map") - 4;
+    let at =
+        bytes.windows(name.len()).position(|w| w == name).expect("cumulus writes a scale-translate map") - 4;
     assert_eq!(u32::from_le_bytes(bytes[at..at + 4].try_into().unwrap()) as usize, name.len());
     bytes[at..at + 4].copy_from_slice(&u32::MAX.to_le_bytes());
     let path = dir.join("asks-4-gib.vdb");
@@ -383,9 +384,15 @@ fn an_inherited_hard_address_space_limit_keeps_the_readers_cap() {
         assert_clean_failure(o, &["asks-4-gib.vdb", "far more memory than a file of its size"]);
     }
     // Uncapped, the worker would fill 4 GiB (seconds, gigabytes).
-    assert!(limited_kib < 2 * free_kib + (64 << 10), "peak {limited_kib} KiB under the limit, {free_kib} KiB without");
+    assert!(
+        limited_kib < 2 * free_kib + (64 << 10),
+        "peak {limited_kib} KiB under the limit, {free_kib} KiB without"
+    );
     assert!(limited_kib < 1 << 20, "the reader used {limited_kib} KiB: its cap did not hold");
-    assert!(limited_cpu < 3.0 * free_cpu + 0.5, "{limited_cpu:.2} s CPU under the limit, {free_cpu:.2} s without");
+    assert!(
+        limited_cpu < 3.0 * free_cpu + 0.5,
+        "{limited_cpu:.2} s CPU under the limit, {free_cpu:.2} s without"
+    );
 }
 
 /// A hard limit below what any read needs is named as the reason, with the
@@ -396,7 +403,10 @@ fn a_hard_address_space_limit_too_small_for_the_reader_is_named() {
     let dir = tempfile::tempdir().unwrap();
     let good = good_vdb(dir.path());
     let (o, _, _) = run_measured(&["info", good.to_str().unwrap()], Some(200 << 20));
-    assert_clean_failure(&o, &["good.vdb", "the reader needs at least", "inherited a hard limit of 200.0 MiB", "RLIMIT_AS"]);
+    assert_clean_failure(
+        &o,
+        &["good.vdb", "the reader needs at least", "inherited a hard limit of 200.0 MiB", "RLIMIT_AS"],
+    );
     let bomb = file_asking_for_4_gib(dir.path());
     let (o, _, _) = run_measured(&["info", bomb.to_str().unwrap()], Some(500 << 20));
     assert_clean_failure(&o, &["asks-4-gib.vdb", "an inherited hard RLIMIT_AS"]);
@@ -432,12 +442,18 @@ fn output_paths_that_cannot_be_written_are_refused_at_plan_time() {
         let scene = dir.path().join("scene.toml");
         let run = cumulus(&["run", scene.to_str().unwrap()]);
         assert_clean_failure(&run, &[key, why]);
-        assert_eq!(files_in(dir.path()), ["a-file", "a-folder", "scene.toml"], "{path}: something was written");
+        assert_eq!(
+            files_in(dir.path()),
+            ["a-file", "a-folder", "scene.toml"],
+            "{path}: something was written"
+        );
     }
     // A name too long for the file system once the temporary prefix is added.
     let dir = tempfile::tempdir().unwrap();
     let long = format!("{}.vdb", "c".repeat(240));
-    let o = plan_edited(dir.path(), |t| t.replacen("path = \"cumulus_default.vdb\"", &format!("path = \"{long}\""), 1));
+    let o = plan_edited(dir.path(), |t| {
+        t.replacen("path = \"cumulus_default.vdb\"", &format!("path = \"{long}\""), 1)
+    });
     assert_clean_failure(&o, &["output.vdb.0.path", "244 bytes long"]);
 }
 
@@ -446,9 +462,17 @@ fn output_paths_that_cannot_be_written_are_refused_at_plan_time() {
 fn arrays_of_the_wrong_length_are_refused_naming_key_and_length() {
     let cases: [(&str, &str, &str); 4] = [
         ("size = [16, 16, 8]", "size = [16, 16, 8, 1]", "lattice.size: invalid length 4, expected exactly 3"),
-        ("size = [16, 16, 8]", "size = [16, 16, 8, 1, 1, 1]", "lattice.size: invalid length 6, expected exactly 3"),
+        (
+            "size = [16, 16, 8]",
+            "size = [16, 16, 8, 1, 1, 1]",
+            "lattice.size: invalid length 6, expected exactly 3",
+        ),
         ("image = [32, 16]", "image = [32, 16, 7]", "camera.image: invalid length 3, expected exactly 2"),
-        ("[sun]\ndirection = [", "[sun]\ndirection = [1, ", "sun.direction: invalid length 4, expected exactly 3"),
+        (
+            "[sun]\ndirection = [",
+            "[sun]\ndirection = [1, ",
+            "sun.direction: invalid length 4, expected exactly 3",
+        ),
     ];
     for (from, to, expect) in cases {
         let dir = tempfile::tempdir().unwrap();

@@ -85,20 +85,25 @@ fn reads_vdb_tool_files_written_to_a_file_and_to_a_stream() {
     let dir = tempfile::tempdir().unwrap();
     let p = |n: &str| dir.path().join(n).to_str().unwrap().to_string();
     let tool = |args: &[&str]| {
-        let o = Command::new("vdb_tool").arg("-quiet").args(args).output().expect("vdb_tool (libopenvdb-tools) runs");
+        let o = Command::new("vdb_tool")
+            .arg("-quiet")
+            .args(args)
+            .output()
+            .expect("vdb_tool (libopenvdb-tools) runs");
         assert!(o.status.success(), "vdb_tool {args:?}: {}", stderr(&o));
         o.stdout
     };
     let sphere = ["-sphere", "r=1.0", "d=32", "-ls2fog"];
     tool(&[&sphere[..], &["-write", "codec=zip", &p("zip.vdb")]].concat());
-    std::fs::write(dir.path().join("stream.vdb"), tool(&[&sphere[..], &["-write", "stdout.vdb"]].concat())).unwrap();
+    std::fs::write(dir.path().join("stream.vdb"), tool(&[&sphere[..], &["-write", "stdout.vdb"]].concat()))
+        .unwrap();
     tool(&["-sphere", "r=1.0", "d=32", "-write", "bits=16", &p("half-ls.vdb")]);
     tool(&[&sphere[..], &["-multires", "l=3", "-write", &p("lod.vdb")]].concat());
 
     let zip = vdb::read_scalar(&dir.path().join("zip.vdb"), "ls2fog_sphere", Region::Active).unwrap();
     let streamed = vdb::read_scalar(&dir.path().join("stream.vdb"), "ls2fog_sphere", Region::Active).unwrap();
     assert_eq!(zip, streamed, "the streamed file holds the same voxels");
-    assert!(zip.data().iter().any(|v| *v == 1.0) && zip.data().iter().any(|v| *v == 0.0), "a fog sphere");
+    assert!(zip.data().contains(&1.0) && zip.data().contains(&0.0), "a fog sphere");
 
     let ls = vdb::inspect(&dir.path().join("half-ls.vdb"), true).unwrap();
     assert!(ls.grids[0].half_float && ls.grids[0].class == GridClass::LevelSet, "{:?}", ls.grids[0]);

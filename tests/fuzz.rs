@@ -113,7 +113,8 @@ fn damaged_and_hostile_vdb_inputs_fail_cleanly() {
     keep_failures(&inputs, &verdicts);
     println!("{}", kind_table(&vdb_kinds(&inputs, &verdicts)));
     let failures = report(&format!("{} inputs, seed {}", inputs.len(), seed()), &verdicts);
-    let control: Vec<&Verdict> = verdicts.iter().filter(|v| v.input.starts_with("the intact fog.vdb")).collect();
+    let control: Vec<&Verdict> =
+        verdicts.iter().filter(|v| v.input.starts_with("the intact fog.vdb")).collect();
     assert!(control.len() == 4 && control.iter().all(|v| v.outcome == Outcome::AcceptedValid), "{control:?}");
     assert!(
         failures.is_empty(),
@@ -162,11 +163,22 @@ fn length_damage_reads_exactly_as_the_original_or_is_refused() {
             reads_accepted += a;
             wrong.extend(w);
         }
-        rows.push(format!("{:<18} {:>7} bytes {:>5} files {:>5} reads accepted", base.name, base.bytes.len(), mutants.len(), reads_accepted));
+        rows.push(format!(
+            "{:<18} {:>7} bytes {:>5} files {:>5} reads accepted",
+            base.name,
+            base.bytes.len(),
+            mutants.len(),
+            reads_accepted
+        ));
         files += mutants.len();
         accepted += reads_accepted;
     }
-    println!("{}\n{files} damaged files, {} reads, {accepted} accepted, {} not exact", rows.join("\n"), 2 * files, wrong.len());
+    println!(
+        "{}\n{files} damaged files, {} reads, {accepted} accepted, {} not exact",
+        rows.join("\n"),
+        2 * files,
+        wrong.len()
+    );
     for w in &wrong {
         println!("NOT EXACT {w}");
     }

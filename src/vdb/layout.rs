@@ -206,7 +206,13 @@ impl<R: Read + Seek> Reader<R> {
     /// Skips `n` bytes that must end by `limit` (the file's end, or a grid's leaf buffers).
     fn skip_within(&mut self, n: u64, limit: u64, what: &str) -> Result<()> {
         if n > limit.saturating_sub(self.at) {
-            bail!("{}: {what} ({} bytes at byte {}) runs past {}", self.kind(limit), big(n), self.at, self.place(limit));
+            bail!(
+                "{}: {what} ({} bytes at byte {}) runs past {}",
+                self.kind(limit),
+                big(n),
+                self.at,
+                self.place(limit)
+            );
         }
         self.skip(n, what)
     }

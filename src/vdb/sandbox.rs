@@ -590,9 +590,8 @@ fn work(request: &[u8], seconds: f64) -> i32 {
     let Ok((path, request)) = WireReader::new(request, 1 << 20).request() else { return 2 };
     let file_bytes = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
     let mut out = std::io::stdout().lock();
-    let result = apply_limits(file_bytes, seconds).and_then(|limits| {
-        answer(&path, &request, &mut out).map_err(|e| explain_limits(e, &limits))
-    });
+    let result = apply_limits(file_bytes, seconds)
+        .and_then(|limits| answer(&path, &request, &mut out).map_err(|e| explain_limits(e, &limits)));
     let written = match result {
         Ok(()) => Ok(()),
         Err(e) => {
@@ -676,7 +675,7 @@ struct Limits {
 /// The least address space a read gets beyond what the worker already
 /// maps: the slabs of dense data, OpenVDB's working memory, and room for
 /// the file's data to expand 4x.
-pub fn min_read_bytes(file_bytes: u64) -> u64 {
+fn min_read_bytes(file_bytes: u64) -> u64 {
     4 * SLAB_BYTES + (64 << 20) + file_bytes.saturating_mul(4)
 }
 
@@ -687,7 +686,7 @@ fn hard_limit(resource: libc::__rlimit_resource_t) -> u64 {
     if unsafe { libc::getrlimit(resource, &mut r) } != 0 || r.rlim_max == libc::RLIM_INFINITY {
         return u64::MAX;
     }
-    r.rlim_max as u64
+    r.rlim_max
 }
 
 /// Sets the soft limit of `resource` to `value` (at most its hard limit),

@@ -101,7 +101,13 @@ pub fn mutant_inputs(
         let path = dir.join(format!("{prefix}{:04}-{}.vdb", inputs.len(), m.kind));
         std::fs::write(&path, &m.bytes).unwrap();
         let intact = intact.filter(|_| LENGTH_KINDS.contains(&m.kind));
-        inputs.push(VdbInput { path, kind: m.kind.to_string(), description: m.description, may_be_valid: true, intact });
+        inputs.push(VdbInput {
+            path,
+            kind: m.kind.to_string(),
+            description: m.description,
+            may_be_valid: true,
+            intact,
+        });
     };
     for m in fixed_mutants(bases) {
         add("f", m, None);
@@ -121,7 +127,13 @@ pub fn special_inputs(dir: &Path, fog: &Path) -> Vec<VdbInput> {
     std::fs::create_dir_all(dir).unwrap();
     let mut v = Vec::new();
     let mut add = |path: PathBuf, description: &str, may_be_valid: bool| {
-        v.push(VdbInput { path, kind: "special".into(), description: description.into(), may_be_valid, intact: None })
+        v.push(VdbInput {
+            path,
+            kind: "special".into(),
+            description: description.into(),
+            may_be_valid,
+            intact: None,
+        })
     };
     add(dir.join("missing.vdb"), "a file that does not exist", false);
     std::fs::write(dir.join("empty.vdb"), b"").unwrap();
@@ -325,11 +337,8 @@ pub fn run_commands(
 ) -> Vec<Verdict> {
     let logs = work.join("logs");
     std::fs::create_dir_all(&logs).unwrap();
-    let jobs: Vec<(usize, &VdbInput, &str)> = inputs
-        .iter()
-        .enumerate()
-        .flat_map(|(i, inp)| commands.iter().map(move |c| (i, inp, *c)))
-        .collect();
+    let jobs: Vec<(usize, &VdbInput, &str)> =
+        inputs.iter().enumerate().flat_map(|(i, inp)| commands.iter().map(move |c| (i, inp, *c))).collect();
     let results = parallel(jobs, workers, |_, (i, input, command)| {
         let out = work.join(format!("out-{i:04}-{command}"));
         run_vdb_case(command, input, &out, &logs, limits)

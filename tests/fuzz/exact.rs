@@ -27,7 +27,10 @@ pub struct Reading {
 /// Reads `path` the two ways the commands do: `vdb::inspect` with
 /// statistics (`info`) and `vdb::read_grids` of every grid (`convert`).
 /// Either may fail; each is returned on its own.
-pub fn read_both(path: &Path, names: &[String]) -> (Result<serde_json::Value, String>, Result<Vec<NamedGrid>, String>) {
+pub fn read_both(
+    path: &Path,
+    names: &[String],
+) -> (Result<serde_json::Value, String>, Result<Vec<NamedGrid>, String>) {
     let info = vdb::inspect(path, true)
         .map(|i| {
             let mut v = serde_json::to_value(&i).unwrap();
@@ -57,9 +60,17 @@ pub fn vdb_tool_bases(dir: &Path) -> Vec<Base> {
     };
     let p = |n: &str| dir.join(n).to_str().unwrap().to_string();
     vec![
-        run(&["-sphere", "r=1.0", "d=24", "-ls2fog", "-write", "codec=zip", &p("tool-zip.vdb")], "tool-zip.vdb", false),
+        run(
+            &["-sphere", "r=1.0", "d=24", "-ls2fog", "-write", "codec=zip", &p("tool-zip.vdb")],
+            "tool-zip.vdb",
+            false,
+        ),
         run(&["-sphere", "r=1.0", "d=24", "-ls2fog", "-write", "stdout.vdb"], "tool-stream.vdb", true),
-        run(&["-sphere", "r=1.0", "d=24", "-ls2fog", "-multires", "l=3", "-write", &p("tool-lod.vdb")], "tool-lod.vdb", false),
+        run(
+            &["-sphere", "r=1.0", "d=24", "-ls2fog", "-multires", "l=3", "-write", &p("tool-lod.vdb")],
+            "tool-lod.vdb",
+            false,
+        ),
     ]
 }
 
@@ -79,7 +90,11 @@ pub fn length_mutants(base: &Base, bases: &[Base], extra: usize, rng: &mut Split
         .into_iter()
         .map(|cut| Mutant {
             kind: "truncate",
-            description: format!("{}: truncated to {cut} of {len} bytes ({})", base.name, layout.describe(cut)),
+            description: format!(
+                "{}: truncated to {cut} of {len} bytes ({})",
+                base.name,
+                layout.describe(cut)
+            ),
             bytes: base.bytes[..cut].to_vec(),
         })
         .collect();
@@ -98,7 +113,10 @@ pub fn judge(mutant: &Mutant, path: &Path, intact: &Reading, names: &[String]) -
     if let Ok(info) = info {
         accepted += 1;
         if info != intact.info {
-            wrong.push(format!("inspect returned a different file: {}", first_difference(&info, &intact.info)));
+            wrong.push(format!(
+                "inspect returned a different file: {}",
+                first_difference(&info, &intact.info)
+            ));
         }
     }
     if let Ok(grids) = grids {
@@ -137,7 +155,8 @@ fn first_difference(a: &serde_json::Value, b: &serde_json::Value) -> String {
 /// Reads the intact `base` (written to `path`), which must succeed.
 pub fn intact_reading(base: &Base, path: &PathBuf) -> (Reading, Vec<String>) {
     std::fs::write(path, &base.bytes).unwrap();
-    let info = vdb::inspect(path, true).unwrap_or_else(|e| panic!("{}: the intact file does not read: {e:#}", base.name));
+    let info = vdb::inspect(path, true)
+        .unwrap_or_else(|e| panic!("{}: the intact file does not read: {e:#}", base.name));
     let names: Vec<String> = info.grids.iter().map(|g| g.name.clone()).collect();
     let (info, grids) = read_both(path, &names);
     let reading = Reading {
