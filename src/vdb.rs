@@ -632,3 +632,33 @@ fn from_ffi_meta(meta: &[ffi::MetaValue]) -> Metadata {
         })
         .collect()
 }
+
+#[cfg(test)]
+mod tests {
+    use super::translate_openvdb;
+
+    #[test]
+    fn openvdbs_internal_messages_are_said_as_what_they_mean_for_the_file() {
+        let cases = [
+            ("KeyError: Map  is not registered", "the grid's transform type '' is unknown: damaged file"),
+            (
+                "grid 'density' (1 of 2): KeyError: Map UniformScaleM`p is not registered",
+                "grid 'density' (1 of 2): the grid's transform type 'UniformScaleM`p' is unknown: damaged file",
+            ),
+            (
+                "LookupError: Cannot read grid. Grid type Tree_flot_5_4_3 is not registered.",
+                "grid type 'Tree_flot_5_4_3' is unknown: damaged file, or a type OpenVDB 10 does not read",
+            ),
+            ("LookupError", "OpenVDB could not read it: damaged file"),
+            (
+                "RuntimeError: Expected to decompress 1000 bytes, got -1 bytes",
+                "a compressed block does not hold the bytes it claims (Expected to decompress 1000 bytes, got -1 bytes): damaged file",
+            ),
+            ("IoError: x.vdb is not a VDB file", "not a VDB file"),
+            ("ValueError: something new", "something new"),
+        ];
+        for (openvdb, ours) in cases {
+            assert_eq!(translate_openvdb(openvdb), ours, "{openvdb}");
+        }
+    }
+}

@@ -483,3 +483,37 @@ fn arrays_of_the_wrong_length_are_refused_naming_key_and_length() {
         assert_clean_failure(&o, &["key", expect]);
     }
 }
+
+/// A 5,000-character path is not echoed whole: the error keeps its start
+/// and end around an ellipsis, and stays one readable line.
+#[test]
+fn a_very_long_path_is_cut_in_the_message() {
+    let long = format!("/tmp/{}/cloud.vdb", "d".repeat(5000));
+    let o = cumulus(&["info", &long]);
+    assert_clean_failure(&o, &["/tmp/ddd", "…", "cloud.vdb"]);
+    let err = stderr(&o);
+    assert!(err.len() < 600, "{} bytes of error: {err}", err.len());
+}
+
+/// Under an inherited hard CPU limit (`ulimit -t`) the worker sets its soft
+/// limit just below it, so a file that makes OpenVDB spin is stopped by
+/// SIGXCPU with the inherited limit named, not killed unexplained.
+#[test]
+fn an_inherited_hard_cpu_limit_is_named_when_a_read_reaches_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut bytes = std::fs::read(good_vdb(dir.path())).unwrap();
+    // After the transform (its type name and six Vec3d) come the tree's
+    // buffer count, the root's background and its tile count: 2^32-1 tiles
+    // make OpenVDB loop for minutes, reading nothing from a failed stream.
+    let name = b"UniformScaleTranslateMap";
+    let at = bytes.windows(name.len()).position(|w| w == name).unwrap() + name.len() + 6 * 24 + 4 + 4;
+    assert_eq!(u32::from_le_bytes(bytes[at..at + 4].try_into().unwrap()), 0, "cumulus writes no root tiles");
+    bytes[at..at + 4].copy_from_slice(&u32::MAX.to_le_bytes());
+    let spin = dir.path().join("spins.vdb");
+    std::fs::write(&spin, bytes).unwrap();
+    let o = std::process::Command::new("prlimit")
+        .args(["--cpu=3", env!("CARGO_BIN_EXE_cumulus"), "info", spin.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert_clean_failure(&o, &["spins.vdb", "reader stopped after 3 s of CPU", "RLIMIT_CPU"]);
+}
