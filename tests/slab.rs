@@ -174,6 +174,12 @@ fn settings(case: Case, mode: LightMode, max_iterations: usize) -> Settings {
         sky_zenith: [0.0; 3],
         sky_horizon: [0.0; 3],
         ground_albedo: 0.0,
+        bake: light::path_traced::BakeSettings {
+            noise: std::env::var("SLAB_NOISE").ok().and_then(|v| v.parse().ok()).unwrap_or(0.01),
+            time_budget: 120.0,
+            max_photons: 1 << 26,
+            seed: 7,
+        },
     }
 }
 
@@ -202,12 +208,29 @@ fn measure_with(case: Case, mode: LightMode, layers: usize, width: usize, max_it
     let (above, below) = (cell(nz - 2), cell(1));
     let mu0 = case.mu0 as f64;
     let flux = |c: &[f32]| c[2] as f64 / C1 as f64;
-    let r = -flux(&sun_lit.diffuse[9 * above..9 * above + 9]) / mu0;
-    let t_diffuse = flux(&sun_lit.diffuse[9 * below..9 * below + 9]) / mu0;
+    // The path-traced bake is noisy voxel by voxel: average it over the
+    // slab's central eighth (laterally uniform there, far from the sides).
+    let patch = |k: usize| -> Vec<f32> {
+        let r = if mode == LightMode::PathTraced { (width / 16) as i64 } else { 0 };
+        let mut sum = [0.0f64; 9];
+        let mut n = 0.0;
+        for dy in -r..=r {
+            for dx in -r..=r {
+                let c = (width as i64 / 2 + dx) as usize + width * ((width as i64 / 2 + dy) as usize + width * k);
+                for (s, v) in sum.iter_mut().zip(&sun_lit.diffuse[9 * c..9 * c + 9]) {
+                    *s += *v as f64;
+                }
+                n += 1.0;
+            }
+        }
+        sum.iter().map(|s| (s / n) as f32).collect()
+    };
+    let r = -flux(&patch(nz - 2)) / mu0;
+    let t_diffuse = flux(&patch(1)) / mu0;
+    let t_direct = (-(sun_lit.tau_sun[below] as f64)).exp();
     let mut all = [0.0f32; 9];
     sun_lit.coefficients(below, &mut all);
-    let t = flux(&all) / mu0;
-    let t_direct = (-(sun_lit.tau_sun[below] as f64)).exp();
+    let t = if mode == LightMode::PathTraced { t_diffuse + t_direct } else { flux(&all) / mu0 };
     assert!(
         (t - t_diffuse - t_direct).abs() <= 1e-5 * t.abs().max(1e-3),
         "beam bookkeeping: T {t} vs diffuse {t_diffuse} + direct {t_direct}"
@@ -247,8 +270,8 @@ enum Quantity {
 /// One lighting per case and mode, shared by its R and T tests.
 fn measured(case: Case, mode: LightMode) -> Measured {
     type Cell = Arc<OnceLock<Measured>>;
-    static CACHE: Mutex<Vec<((u32, u32, u32, bool), Cell)>> = Mutex::new(Vec::new());
-    let key = (case.tau.to_bits(), case.albedo.to_bits(), case.mu0.to_bits(), mode == LightMode::Fast);
+    static CACHE: Mutex<Vec<((u32, u32, u32, u8), Cell)>> = Mutex::new(Vec::new());
+    let key = (case.tau.to_bits(), case.albedo.to_bits(), case.mu0.to_bits(), mode as u8);
     let cell = {
         let mut cache = CACHE.lock().unwrap();
         match cache.iter().find(|(k, _)| *k == key) {
@@ -269,7 +292,7 @@ fn check(tau: f32, albedo: f32, mu0: f32, mode: LightMode, q: Quantity) {
     let got = measured(case, mode);
     let tol = match mode {
         LightMode::Fast => 0.10,
-        LightMode::Converged => 0.03,
+        LightMode::Converged | LightMode::PathTraced => 0.03,
     };
     let (er, kr) = error(got.r, want.r);
     let (et, kt) = error(got.t, want.t);
@@ -458,5 +481,23 @@ fn slab_table() {
             if ok { "" } else { " NOT converged" }
         );
         let _ = want.t_diffuse;
+    }
+}
+
+/// The path-traced bake on every slab case, printed (run by hand: minutes).
+#[test]
+#[ignore = "the path-traced table, minutes: run by hand"]
+fn slab_table_path_traced() {
+    // SLAB_TAU=1 runs the cases of one optical thickness.
+    let only: Option<f32> = std::env::var("SLAB_TAU").ok().and_then(|v| v.parse().ok());
+    for case in cases().into_iter().filter(|c| only.is_none_or(|t| t == c.tau)) {
+        let want = reference(case);
+        let got = measure(case, LightMode::PathTraced);
+        let (er, _) = error(got.r, want.r);
+        let (et, _) = error(got.t, want.t);
+        println!(
+            "| {} | {} | {} | R {:.4} ref {:.4} ({:+.1}%) | T {:.4} ref {:.4} ({:+.1}%) | {:.1} s |",
+            case.tau, case.albedo, case.mu0, got.r, want.r, 100.0 * er, got.t, want.t, 100.0 * et, got.seconds
+        );
     }
 }

@@ -147,6 +147,7 @@ pub fn run(s: &AccuracySettings) -> Result<Vec<CloudAccuracy>> {
             sky_zenith: [0.0; 3],
             sky_horizon: [0.0; 3],
             ground_albedo: 0.0,
+            bake: Default::default(),
         };
         let medium = Medium {
             sigma_t: density.data(),
@@ -178,7 +179,7 @@ pub fn run(s: &AccuracySettings) -> Result<Vec<CloudAccuracy>> {
                 noise(r_j[v].clone(), refs.iter().map(|r| r.j_stderr[v] as f64).collect());
         }
         let mut methods = Vec::new();
-        for mode in [LightMode::Fast, LightMode::Converged] {
+        for mode in [LightMode::Fast, LightMode::Converged, LightMode::PathTraced] {
             let t = Instant::now();
             let lit = light(&density, &Settings { mode, ..settings.clone() })?;
             let seconds = t.elapsed().as_secs_f64();

@@ -7,6 +7,7 @@
 //! - [`fast`]: the paper's one-sweep model (eq 12–19);
 //! - [`two_stream`]: a slab's two-stream reflectance, the fast mode's back-scatter;
 //! - [`converged`]: multiple scattering iterated to a tolerance;
+//! - [`path_traced`]: the bake by Monte Carlo light tracing, to a noise target;
 //! - [`reference`]: a Monte Carlo path tracer of the same model, the
 //!   brute-force reference for tests and the accuracy report;
 //! - [`accuracy`]: `cumulus light-accuracy`, both modes against the reference;
@@ -29,6 +30,7 @@ pub mod fast;
 pub mod lit_grid;
 pub mod model;
 pub mod monte_carlo;
+pub mod path_traced;
 pub mod sh;
 pub mod sweep;
 pub mod two_stream;
@@ -143,6 +145,8 @@ pub struct Settings {
     pub sky_zenith: [f32; 3],
     pub sky_horizon: [f32; 3],
     pub ground_albedo: f32,
+    /// Path-traced mode: when the bake stops, and its seed.
+    pub bake: path_traced::BakeSettings,
 }
 
 fn serialize_vec3<S: serde::Serializer>(v: &Vec3, s: S) -> std::result::Result<S::Ok, S::Error> {
@@ -179,6 +183,12 @@ impl Settings {
             sky_zenith: f3(scene.sky.zenith),
             sky_horizon: f3(scene.sky.horizon),
             ground_albedo: scene.ground.albedo as f32,
+            bake: path_traced::BakeSettings {
+                noise: lt.noise,
+                time_budget: lt.time_budget,
+                max_photons: lt.max_photons,
+                seed: scene.lattice.seed,
+            },
         }
     }
 
@@ -241,6 +251,8 @@ pub struct ComponentReport {
     pub component: &'static str,
     pub seconds: f64,
     pub convergence: Option<converged::Convergence>,
+    /// Path-traced mode: photons, events, the noise reached.
+    pub bake: Option<path_traced::BakeReport>,
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -277,6 +289,23 @@ impl LightReport {
             self.seconds
         );
         t += &format!("  sweep        {:.3} s (every component at once)\n", self.sweep_seconds);
+        for c in &self.components {
+            if let Some(b) = &c.bake {
+                t += &format!(
+                    "  {:<12} {:.3} s, {} photons in {} batches, {} events, {} voxel crossings, noise {:.2}% over {} voxels (stopped by {}){}\n",
+                    c.component,
+                    c.seconds,
+                    b.photons,
+                    b.batches,
+                    b.events,
+                    b.crossings,
+                    100.0 * b.noise,
+                    b.noise_voxels,
+                    b.stopped_by,
+                    if b.cut_paths > 0 { format!(", {} paths cut at {} events", b.cut_paths, path_traced::MAX_EVENTS) } else { String::new() }
+                );
+            }
+        }
         for c in self.components.iter().filter(|c| c.convergence.is_some()) {
             t += &format!("  {:<12} {:.3} s", c.component, c.seconds);
             if let Some(v) = &c.convergence {
@@ -343,18 +372,36 @@ pub fn light(density: &ScalarGrid, settings: &Settings) -> Result<IncidentLight>
     let mut reports = Vec::new();
     let wanted = settings.components();
     let t = Instant::now();
-    let backward = match settings.mode {
-        LightMode::Fast => fast::Backward::Reflected,
-        LightMode::Converged => fast::Backward::Background,
+    // The sweep: the fast mode's answer and the converged mode's start; the
+    // path-traced bake needs neither.
+    let swept: Vec<Option<Lit>> = match settings.mode {
+        LightMode::Fast | LightMode::Converged => {
+            let backward = match settings.mode {
+                LightMode::Fast => fast::Backward::Reflected,
+                _ => fast::Backward::Background,
+            };
+            fast::light(backward, &medium, &env, &wanted, &settings.effects, settings.bands, &dirs)
+                .into_iter()
+                .map(Some)
+                .collect()
+        }
+        LightMode::PathTraced => wanted.iter().map(|_| None).collect(),
     };
-    let swept = fast::light(backward, &medium, &env, &wanted, &settings.effects, settings.bands, &dirs);
     let sweep_seconds = t.elapsed().as_secs_f64();
     let k = sh::coefficient_count(settings.bands);
     for (component, lit) in wanted.into_iter().zip(swept) {
         let t = Instant::now();
-        let (lit, convergence) = match settings.mode {
-            LightMode::Fast => (lit, None),
-            LightMode::Converged => {
+        let mut bake = None;
+        let (lit, convergence) = match (settings.mode, lit) {
+            (LightMode::PathTraced, _) => {
+                let (lit, report) =
+                    path_traced::bake(&medium, &env, component, &settings.effects, settings.bands, &settings.bake);
+                bake = Some(report);
+                (lit, None)
+            }
+            (_, None) => unreachable!("the sweep lit every component"),
+            (LightMode::Fast, Some(lit)) => (lit, None),
+            (LightMode::Converged, Some(lit)) => {
                 let (lit, c) = converged::light(
                     &medium,
                     &env,
@@ -399,6 +446,7 @@ pub fn light(density: &ScalarGrid, settings: &Settings) -> Result<IncidentLight>
             component: component.name(),
             seconds: t.elapsed().as_secs_f64(),
             convergence,
+            bake,
         });
         let lit =
             Lit { diffuse: window.uncrop(&lit.diffuse, k), tau_sun: window.uncrop(&lit.tau_sun, 1), ..lit };

@@ -68,10 +68,10 @@ use crate::rng::SplitMix64;
 const TAU_BLACK: f64 = 1000.0;
 /// Russian roulette only after this many events, so that the first few
 /// bounces (most of the energy) are never randomly terminated.
-const RR_START: usize = 4;
+pub(super) const RR_START: usize = 4;
 /// Below this throughput a path survives with probability throughput /
 /// `RR_THRESHOLD` and continues at `RR_THRESHOLD` (unbiased, bounded weights).
-const RR_THRESHOLD: f64 = 0.1;
+pub(super) const RR_THRESHOLD: f64 = 0.1;
 
 /// How much work the reference does.
 #[derive(Clone, Copy, Debug)]
@@ -157,14 +157,14 @@ fn unit(v: Vec3, what: &str) -> Vec3 {
 
 /// The medium's σt in 1/voxel, indexed by signed cells so a DDA step off
 /// the grid is an ordinary bounds check.
-struct Grid<'a> {
+pub(super) struct Grid<'a> {
     sigma_t: &'a [f32],
     dims: [i64; 3],
     h: f64,
 }
 
 impl<'a> Grid<'a> {
-    fn new(m: &Medium<'a>) -> Self {
+    pub(super) fn new(m: &Medium<'a>) -> Self {
         assert_eq!(m.sigma_t.len(), m.dims.iter().product::<usize>(), "reference: sigma_t length vs dims");
         Grid { sigma_t: m.sigma_t, dims: m.dims.map(|d| d as i64), h: m.voxel_size as f64 }
     }
@@ -195,7 +195,21 @@ impl<'a> Grid<'a> {
     /// Amanatides–Woo walk from `p` (in cell `c`, which is authoritative: the
     /// point may sit on a face) along unit `d` until the optical depth
     /// reaches `tau_goal` or the ray leaves the grid.
-    fn fly(&self, p: [f64; 3], mut c: [i64; 3], d: Vec3, tau_goal: f64) -> Flight {
+    pub(super) fn fly(&self, p: [f64; 3], c: [i64; 3], d: Vec3, tau_goal: f64) -> Flight {
+        self.fly_visiting(p, c, d, tau_goal, |_, _| {})
+    }
+
+    /// [`Grid::fly`], telling `visit` each cell crossed and the length (in
+    /// voxels) of the path inside it: the path-traced bake's track-length
+    /// tally ([`super::path_traced`]).
+    pub(super) fn fly_visiting(
+        &self,
+        p: [f64; 3],
+        mut c: [i64; 3],
+        d: Vec3,
+        tau_goal: f64,
+        mut visit: impl FnMut([i64; 3], f64),
+    ) -> Flight {
         let d = [d.x as f64, d.y as f64, d.z as f64];
         let mut step = [0i64; 3];
         let mut t_max = [f64::INFINITY; 3];
@@ -228,8 +242,10 @@ impl<'a> Grid<'a> {
             if tau + dtau >= tau_goal {
                 // sigma > 0 here: tau < tau_goal holds on entry to every cell.
                 let th = t + (tau_goal - tau) / sigma;
+                visit(c, th - t);
                 return Flight::Event { p: [p[0] + d[0] * th, p[1] + d[1] * th, p[2] + d[2] * th], cell: c };
             }
+            visit(c, t_max[a] - t);
             tau += dtau;
             t = t_max[a];
             c[a] += step[a];
@@ -241,7 +257,7 @@ impl<'a> Grid<'a> {
     }
 }
 
-enum Flight {
+pub(super) enum Flight {
     /// Left the grid having crossed optical depth `tau`.
     Escaped { tau: f64 },
     /// The sampled optical depth was reached at `p`, inside `cell`.
@@ -386,7 +402,7 @@ fn hg_cos(g: f64, u: f64) -> f64 {
 }
 
 /// A direction whose cosine with `axis` is HG(g) distributed.
-fn sample_hg(axis: Vec3, g: f32, rng: &mut SplitMix64) -> Vec3 {
+pub(super) fn sample_hg(axis: Vec3, g: f32, rng: &mut SplitMix64) -> Vec3 {
     let cos = hg_cos(g as f64, rng.next_open_f64());
     let sin = (1.0 - cos * cos).max(0.0).sqrt();
     let phi = 2.0 * PI * rng.next_open_f64();
@@ -397,7 +413,7 @@ fn sample_hg(axis: Vec3, g: f32, rng: &mut SplitMix64) -> Vec3 {
 
 /// Orthonormal tangents of unit `n` (Duff et al. 2017), with no
 /// singularity at n = ±z.
-fn frame(n: Vec3) -> (Vec3, Vec3) {
+pub(super) fn frame(n: Vec3) -> (Vec3, Vec3) {
     let sign = 1.0f32.copysign(n.z);
     let a = -1.0 / (sign + n.z);
     let b = n.x * n.y * a;

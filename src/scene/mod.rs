@@ -544,6 +544,16 @@ pub struct Lighting {
     /// bands (docs/conventions.md, "δ-M truncation").
     #[serde(default = "default_delta_m")]
     pub delta_m: bool,
+    /// Path-traced mode: stop at this RMS relative standard error of band 0
+    /// (over the voxels more than one optical depth from the sun)…
+    #[serde(default = "default_noise")]
+    pub noise: f64,
+    /// …or after this many seconds per light component…
+    #[serde(default = "default_time_budget")]
+    pub time_budget: f64,
+    /// …or this many photons per component, whichever comes first.
+    #[serde(default = "default_max_photons")]
+    pub max_photons: u64,
 }
 
 fn default_delta_m() -> bool {
@@ -556,6 +566,9 @@ pub enum LightMode {
     #[default]
     Fast,
     Converged,
+    /// Monte Carlo light tracing to a noise target (`light::path_traced`).
+    #[value(name = "path_traced")]
+    PathTraced,
 }
 
 impl LightMode {
@@ -563,8 +576,19 @@ impl LightMode {
         match self {
             LightMode::Fast => "fast",
             LightMode::Converged => "converged",
+            LightMode::PathTraced => "path_traced",
         }
     }
+}
+
+fn default_noise() -> f64 {
+    0.01
+}
+fn default_time_budget() -> f64 {
+    60.0
+}
+fn default_max_photons() -> u64 {
+    1 << 32
 }
 
 fn default_directions() -> usize {
@@ -594,6 +618,9 @@ impl Default for Lighting {
             threshold: default_threshold(),
             allow_unconverged: false,
             delta_m: default_delta_m(),
+            noise: default_noise(),
+            time_budget: default_time_budget(),
+            max_photons: default_max_photons(),
         }
     }
 }

@@ -297,6 +297,18 @@ impl Scene {
                 format!("must be between 1 and {MAX_ITERATIONS}, got {}", lt.max_iterations),
             );
         }
+        if !(lt.noise >= 1e-4 && lt.noise <= 1.0) {
+            return err("lighting.noise", format!("must be between 1e-4 and 1, got {}", lt.noise));
+        }
+        if !(lt.time_budget > 0.0 && lt.time_budget <= 86400.0) {
+            return err(
+                "lighting.time_budget",
+                format!("must be above 0 and at most 86400 seconds, got {}", lt.time_budget),
+            );
+        }
+        if !(1..=1u64 << 40).contains(&lt.max_photons) {
+            return err("lighting.max_photons", format!("must be between 1 and 2^40, got {}", lt.max_photons));
+        }
         upto("lighting.threshold", lt.threshold, MAX_EXTINCTION)?;
         if let Err(msg) = direction(self.sun.direction) {
             return err("sun.direction", msg);
