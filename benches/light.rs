@@ -142,6 +142,7 @@ fn settings(bands: usize, mode: LightMode, max_iterations: usize) -> Settings {
         sky_zenith: [0.1, 0.16, 0.32],
         sky_horizon: [0.3, 0.36, 0.45],
         ground_albedo: 0.3,
+        bake: Default::default(),
     }
 }
 

@@ -28,6 +28,7 @@ fn settings(mode: LightMode) -> Settings {
         sky_zenith: [0.2; 3],
         sky_horizon: [0.4; 3],
         ground_albedo: 0.3,
+        bake: light::path_traced::BakeSettings::default(),
     }
 }
 
@@ -325,4 +326,144 @@ fn the_converged_modes_error_estimate_is_honest() {
     println!("stopped at {c:?}\ntight {t:?}\nactual error {error:.2e}");
     assert!(c.converged && t.converged);
     assert!(error < 2.0 * c.estimated_error.max(1e-3), "actual {error} vs estimated {}", c.estimated_error);
+}
+
+/// The path-traced bake with a fixed photon count (the noise target set
+/// out of reach), so that it is reproducible and quick.
+fn baked(density: &ScalarGrid, seed: u64, photons: u64, albedo: f32, g: f32) -> IncidentLight {
+    let mut s = settings(LightMode::PathTraced);
+    s.bands = 2;
+    (s.albedo, s.g) = (albedo, g);
+    s.bake = light::path_traced::BakeSettings { noise: 1e-4, time_budget: 120.0, max_photons: photons, seed };
+    light::light(density, &s).unwrap()
+}
+
+fn ball(n: usize, sigma: f32) -> ScalarGrid {
+    let c = (n as f32 - 1.0) / 2.0;
+    grid([n; 3], |i, j, k| {
+        let r = ((i as f32 - c).powi(2) + (j as f32 - c).powi(2) + (k as f32 - c).powi(2)).sqrt();
+        if r <= c - 0.5 { sigma } else { 0.0 }
+    })
+}
+
+/// Integer tallies make the bake's sums exact in any order: one thread and
+/// two give the same bits.
+#[test]
+fn the_path_traced_bake_is_bit_identical_on_one_and_two_threads() {
+    let density = ball(10, 0.8);
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        pool.install(|| baked(&density, 3, 8 * 4096, 0.99, 0.85))
+    };
+    let (one, two) = (run(1), run(2));
+    for ((c1, a), (c2, b)) in one.components.iter().zip(&two.components) {
+        assert_eq!(c1, c2);
+        assert!(a.diffuse == b.diffuse, "{c1:?}: the tallies differ between 1 and 2 threads");
+        assert!(a.diffuse.iter().all(|v| v.is_finite()));
+    }
+    let r = one.report.components[0].bake.as_ref().unwrap();
+    assert_eq!(r.photons, 8 * 4096);
+    assert_eq!(r.stopped_by, "photons");
+}
+
+/// Forward light tracing (the bake) and backward path tracing (the Monte
+/// Carlo reference) estimate the same light of the same medium: the sun's
+/// diffuse fluence, √(4π)·c₀, agrees voxel by voxel within their noise.
+#[test]
+fn the_path_traced_bake_agrees_with_the_backward_monte_carlo_reference() {
+    use cumulus::light::model::Medium;
+    use cumulus::light::monte_carlo::{self, ReferenceSettings};
+    let density = ball(12, 1.0);
+    let photons: u64 = std::env::var("PT_PHOTONS").ok().and_then(|v| v.parse().ok()).unwrap_or(64 * 4096);
+    let lit = baked(&density, 11, photons, 0.99, 0.85);
+    let sun = component(&lit, Component::Sun);
+    let s = settings(LightMode::PathTraced);
+    let medium =
+        Medium { sigma_t: density.data(), dims: density.dims(), voxel_size: 1.0, albedo: 0.99, g: 0.85 };
+    let cells: Vec<[usize; 3]> = [[6, 6, 6], [6, 6, 9], [6, 6, 2], [3, 6, 6], [9, 6, 6], [6, 3, 8]].to_vec();
+    let refs = monte_carlo::trace(
+        &medium,
+        &s.environment(),
+        Component::Sun,
+        &cells,
+        &[],
+        &ReferenceSettings { paths: 20_000, seed: 5, max_events: 100_000 },
+    );
+    let k = sh::coefficient_count(2);
+    let noise = lit.report.components[0].bake.as_ref().unwrap().noise;
+    for (c, r) in cells.iter().zip(&refs) {
+        let n = c[0] + 12 * (c[1] + 12 * c[2]);
+        let baked = (4.0 * std::f32::consts::PI).sqrt() * sun.diffuse[k * n];
+        let sd = (r.fluence_stderr.powi(2) + (3.0 * noise as f32 * baked).powi(2)).sqrt();
+        println!("{c:?}: bake {baked:.4}, reference {:.4} ± {:.4}", r.fluence, r.fluence_stderr);
+        assert!(
+            (baked - r.fluence).abs() <= 3.0 * sd + 0.02 * r.fluence,
+            "{c:?}: bake {baked} vs reference {} ± {} (bake noise {noise:.4})",
+            r.fluence,
+            r.fluence_stderr
+        );
+    }
+}
+
+/// The noise the bake reports is the noise it has: over 8 seeds, each
+/// seed's band 0 departs from the seeds' mean by about the estimate.
+#[test]
+fn the_path_traced_noise_estimate_is_honest_over_seeds() {
+    let density = ball(10, 1.5);
+    let runs: Vec<IncidentLight> = (0..8).map(|seed| baked(&density, 100 + seed, 16 * 4096, 0.99, 0.85)).collect();
+    let k = sh::coefficient_count(2);
+    let cells: Vec<usize> = (0..1000).filter(|&n| density.data()[n] > 0.0).collect();
+    let band0 = |r: &IncidentLight, n: usize| component(r, Component::SkyZenith).diffuse[k * n] as f64;
+    let mut sum_sq = 0.0;
+    let mut count = 0.0;
+    for &n in &cells {
+        let mean = runs.iter().map(|r| band0(r, n)).sum::<f64>() / runs.len() as f64;
+        for r in &runs {
+            sum_sq += ((band0(r, n) - mean) / mean).powi(2) * runs.len() as f64 / (runs.len() - 1) as f64;
+            count += 1.0;
+        }
+    }
+    let actual = (sum_sq / count).sqrt();
+    let estimated: f64 = (runs
+        .iter()
+        .map(|r| r.report.components.iter().find(|c| c.component == "sky_zenith").unwrap().bake.as_ref().unwrap().noise.powi(2))
+        .sum::<f64>()
+        / runs.len() as f64)
+        .sqrt();
+    println!("relative noise of band 0: actual {actual:.4}, estimated {estimated:.4}");
+    // The estimate is taken over the voxels deeper than one optical depth,
+    // the spread here over every cloud voxel: they agree within a factor.
+    assert!(estimated > 0.5 * actual && estimated < 2.0 * actual, "actual {actual}, estimated {estimated}");
+}
+
+/// The hard cases: albedo 1, g ±0.99, σt 1e30, one voxel, an empty grid, a
+/// cloud filling the grid to every face: finite, non-negative band 0, and
+/// no bake past its budget.
+#[test]
+fn the_path_traced_bake_stays_finite_on_the_hard_cases() {
+    let cases: Vec<(&str, ScalarGrid, f32, f32)> = vec![
+        ("albedo 1", ball(8, 2.0), 1.0, 0.85),
+        ("g 0.99", ball(8, 2.0), 0.99, 0.99),
+        ("g -0.99", ball(8, 2.0), 0.99, -0.99),
+        ("sigma 1e30", ball(6, 1e30), 1.0, 0.85),
+        ("one voxel", grid([3; 3], |i, j, k| if (i, j, k) == (1, 1, 1) { 5.0 } else { 0.0 }), 0.99, 0.85),
+        ("empty", grid([4; 3], |_, _, _| 0.0), 0.99, 0.85),
+        ("every face", grid([5; 3], |_, _, _| 3.0), 0.99, 0.85),
+    ];
+    for (what, density, albedo, g) in cases {
+        let mut s = settings(LightMode::PathTraced);
+        s.bands = 2;
+        (s.albedo, s.g) = (albedo, g);
+        s.bake = light::path_traced::BakeSettings { noise: 0.05, time_budget: 2.0, max_photons: 1 << 20, seed: 1 };
+        let t = std::time::Instant::now();
+        let lit = light::light(&density, &s).unwrap_or_else(|e| panic!("{what}: {e:#}"));
+        let seconds = t.elapsed().as_secs_f64();
+        let k = sh::coefficient_count(2);
+        for (c, l) in &lit.components {
+            assert!(l.diffuse.iter().all(|v| v.is_finite()), "{what}, {c:?}: not finite");
+            assert!((0..density.data().len()).all(|n| l.diffuse[k * n] >= 0.0), "{what}, {c:?}: negative band 0");
+        }
+        // Three components, each within its 2 s (and one check of the clock per 64 photons).
+        assert!(seconds < 3.0 * 2.0 + 5.0, "{what}: {seconds:.1} s for a 2 s budget per component");
+    }
 }

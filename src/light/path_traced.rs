@@ -255,6 +255,10 @@ pub fn bake(
         judged = (0..cells).filter(|&c| medium.sigma_t[c] > 0.0).collect();
     }
     let (events, crossings, cut) = (AtomicU64::new(0), AtomicU64::new(0), AtomicU64::new(0));
+    let emitted = AtomicU64::new(0);
+    // Batches look at the clock every 64 photons, so that even paths of
+    // 10⁵ events (opaque voxels) cannot hold the bake past its budget.
+    let deadline = start + std::time::Duration::from_secs_f64(settings.time_budget.clamp(0.0, 1e9));
     let mut report = BakeReport {
         photons: 0,
         batches: 0,
@@ -277,7 +281,7 @@ pub fn bake(
         std::thread::scope(|s| {
             for tally in tallies.iter_mut() {
                 let (next, buckets, grid, sources) = (&next, &buckets, &grid, &sources);
-                let (events, crossings, cut) = (&events, &crossings, &cut);
+                let (events, crossings, cut, emitted) = (&events, &crossings, &cut, &emitted);
                 s.spawn(move || loop {
                     let i = next.fetch_add(1, Ordering::Relaxed);
                     if i >= BUCKETS {
@@ -287,9 +291,15 @@ pub fn bake(
                     let bucket = &buckets[(batch as usize % BUCKETS) * cells..][..cells];
                     let mut rng = SplitMix64::for_stream(settings.seed, batch);
                     let mut walk = Walk { grid, dims, k, bands, tally: tally.as_mut_slice(), bucket, events: 0, crossings: 0, cut: 0 };
-                    for _ in 0..BATCH_PHOTONS {
+                    let mut n = 0;
+                    while n < BATCH_PHOTONS {
+                        if n % 64 == 0 && Instant::now() > deadline {
+                            break;
+                        }
                         walk.photon(sources, env, component, medium, &mut rng);
+                        n += 1;
                     }
+                    emitted.fetch_add(n, Ordering::Relaxed);
                     events.fetch_add(walk.events, Ordering::Relaxed);
                     crossings.fetch_add(walk.crossings, Ordering::Relaxed);
                     cut.fetch_add(walk.cut, Ordering::Relaxed);
@@ -297,7 +307,7 @@ pub fn bake(
             }
         });
         report.batches += BUCKETS as u64;
-        report.photons = report.batches * BATCH_PHOTONS;
+        report.photons = emitted.load(Ordering::Relaxed);
         report.noise = noise(&buckets, cells, &judged);
         let elapsed = start.elapsed().as_secs_f64();
         bar.set_position(((elapsed * 10.0) as u64).min(bar.length().unwrap_or(0)));
