@@ -352,6 +352,10 @@ def setup_cycles(scene, samples=64, bounces=16, seed=0):
     c.seed = seed
     c.use_denoising = False
     c.volume_bounces = bounces
+    # Blender clamps indirect light at 10 by default, which darkens a cloud
+    # lit at irradiance 8 by ~3%: a reference must not clamp.
+    c.sample_clamp_direct = 0.0
+    c.sample_clamp_indirect = 0.0
     c.max_bounces = max(c.max_bounces, bounces)
     c.transparent_max_bounces = max(c.transparent_max_bounces, bounces)
     c.volume_step_rate = 0.25

@@ -368,7 +368,8 @@ fn the_path_traced_bake_is_bit_identical_on_one_and_two_threads() {
 
 /// Forward light tracing (the bake) and backward path tracing (the Monte
 /// Carlo reference) estimate the same light of the same medium: the sun's
-/// diffuse fluence, √(4π)·c₀, agrees voxel by voxel within their noise.
+/// diffuse fluence, √(4π)·c₀, averaged over the cloud's voxels (every
+/// second one per axis), agrees within both estimates' noise + 1%.
 #[test]
 fn the_path_traced_bake_agrees_with_the_backward_monte_carlo_reference() {
     use cumulus::light::model::Medium;
@@ -380,29 +381,39 @@ fn the_path_traced_bake_agrees_with_the_backward_monte_carlo_reference() {
     let s = settings(LightMode::PathTraced);
     let medium =
         Medium { sigma_t: density.data(), dims: density.dims(), voxel_size: 1.0, albedo: 0.99, g: 0.85 };
-    let cells: Vec<[usize; 3]> = [[6, 6, 6], [6, 6, 9], [6, 6, 2], [3, 6, 6], [9, 6, 6], [6, 3, 8]].to_vec();
+    let cells: Vec<[usize; 3]> = (0..12 * 12 * 12)
+        .map(|n| [n % 12, (n / 12) % 12, n / 144])
+        .filter(|c| c.iter().all(|v| v % 2 == 0) && density.data()[c[0] + 12 * (c[1] + 12 * c[2])] > 0.0)
+        .collect();
     let refs = monte_carlo::trace(
         &medium,
         &s.environment(),
         Component::Sun,
         &cells,
         &[],
-        &ReferenceSettings { paths: 20_000, seed: 5, max_events: 100_000 },
+        &ReferenceSettings { paths: 2000, seed: 5, max_events: 100_000 },
     );
     let k = sh::coefficient_count(2);
+    let n = cells.len() as f64;
+    let baked: Vec<f64> = cells
+        .iter()
+        .map(|c| (4.0 * std::f64::consts::PI).sqrt() * sun.diffuse[k * (c[0] + 12 * (c[1] + 12 * c[2]))] as f64)
+        .collect();
+    let mean_baked = baked.iter().sum::<f64>() / n;
+    let mean_ref = refs.iter().map(|r| r.fluence as f64).sum::<f64>() / n;
+    let sd_ref = refs.iter().map(|r| (r.fluence_stderr as f64).powi(2)).sum::<f64>().sqrt() / n;
     let noise = lit.report.components[0].bake.as_ref().unwrap().noise;
-    for (c, r) in cells.iter().zip(&refs) {
-        let n = c[0] + 12 * (c[1] + 12 * c[2]);
-        let baked = (4.0 * std::f32::consts::PI).sqrt() * sun.diffuse[k * n];
-        let sd = (r.fluence_stderr.powi(2) + (3.0 * noise as f32 * baked).powi(2)).sqrt();
-        println!("{c:?}: bake {baked:.4}, reference {:.4} ± {:.4}", r.fluence, r.fluence_stderr);
-        assert!(
-            (baked - r.fluence).abs() <= 3.0 * sd + 0.02 * r.fluence,
-            "{c:?}: bake {baked} vs reference {} ± {} (bake noise {noise:.4})",
-            r.fluence,
-            r.fluence_stderr
-        );
-    }
+    let sd_baked = noise * mean_baked / n.sqrt();
+    println!(
+        "{} voxels: bake {mean_baked:.4} ± {sd_baked:.4}, reference {mean_ref:.4} ± {sd_ref:.4} ({:+.2}%)",
+        cells.len(),
+        100.0 * (mean_baked / mean_ref - 1.0)
+    );
+    let sd = (sd_ref * sd_ref + sd_baked * sd_baked).sqrt();
+    assert!(
+        (mean_baked - mean_ref).abs() <= 3.0 * sd + 0.01 * mean_ref,
+        "bake {mean_baked} vs reference {mean_ref} (σ {sd})"
+    );
 }
 
 /// The noise the bake reports is the noise it has: over 8 seeds, each

@@ -28,9 +28,16 @@ pub struct Args {
     /// SH bands (1..=8)
     #[arg(long)]
     bands: Option<usize>,
-    /// fast (one sweep) or converged (iterated to --tolerance)
+    /// fast (one sweep), converged (iterated to --tolerance) or path_traced
+    /// (Monte Carlo light tracing to --noise or --time-budget)
     #[arg(long, value_enum)]
     mode: Option<LightMode>,
+    /// Path-traced mode: stop at this RMS relative noise of band 0 (e.g. 0.01)
+    #[arg(long)]
+    noise: Option<f64>,
+    /// Path-traced mode: seconds per light component at most
+    #[arg(long)]
+    time_budget: Option<f64>,
     /// Single-scattering albedo
     #[arg(long)]
     albedo: Option<f64>,
@@ -71,6 +78,12 @@ pub fn run(a: &Args) -> Result<()> {
     }
     if let Some(v) = a.tolerance {
         lt.tolerance = v;
+    }
+    if let Some(v) = a.noise {
+        lt.noise = v;
+    }
+    if let Some(v) = a.time_budget {
+        lt.time_budget = v;
     }
     if a.allow_unconverged {
         lt.allow_unconverged = true;

@@ -88,7 +88,7 @@ impl Default for BakeSettings {
 pub struct BakeReport {
     pub photons: u64,
     pub batches: u64,
-    /// Scattering events and voxel crossings (tallied segments).
+    /// Scattering events and voxel crossings (tallied segments, in cloud voxels).
     pub events: u64,
     pub crossings: u64,
     pub seconds: f64,
@@ -394,14 +394,19 @@ impl Walk<'_> {
             sh::eval(self.bands, -d, &mut y[..self.k]);
             let w = throughput * weight * SCALE;
             let goal = -rng.next_open_f64().ln();
-            let (dims, k, tally, bucket) = (self.dims, self.k, &mut *self.tally, self.bucket);
+            let (dims, k, tally, bucket, sigma_t) = (self.dims, self.k, &mut *self.tally, self.bucket, medium.sigma_t);
             let mut crossed = 0u64;
             let flight = self.grid.fly_visiting(p, c, d, goal, |cell, length| {
                 if !tallied {
                     return;
                 }
-                crossed += 1;
                 let n = cell[0] as usize + dims[0] * (cell[1] as usize + dims[1] * cell[2] as usize);
+                // Clear air's light is never used: every renderer weights
+                // it by σs, and the SH grids are written where σt > 0 only.
+                if sigma_t[n] <= 0.0 {
+                    return;
+                }
+                crossed += 1;
                 let s = w * length;
                 for (t, yk) in tally[n * k..(n + 1) * k].iter_mut().zip(&y[..k]) {
                     *t += (s * *yk as f64).round() as i64;
