@@ -342,7 +342,11 @@ fn ball(n: usize, sigma: f32) -> ScalarGrid {
     let c = (n as f32 - 1.0) / 2.0;
     grid([n; 3], |i, j, k| {
         let r = ((i as f32 - c).powi(2) + (j as f32 - c).powi(2) + (k as f32 - c).powi(2)).sqrt();
-        if r <= c - 0.5 { sigma } else { 0.0 }
+        if r <= c - 0.5 {
+            sigma
+        } else {
+            0.0
+        }
     })
 }
 
@@ -397,7 +401,9 @@ fn the_path_traced_bake_agrees_with_the_backward_monte_carlo_reference() {
     let n = cells.len() as f64;
     let baked: Vec<f64> = cells
         .iter()
-        .map(|c| (4.0 * std::f64::consts::PI).sqrt() * sun.diffuse[k * (c[0] + 12 * (c[1] + 12 * c[2]))] as f64)
+        .map(|c| {
+            (4.0 * std::f64::consts::PI).sqrt() * sun.diffuse[k * (c[0] + 12 * (c[1] + 12 * c[2]))] as f64
+        })
         .collect();
     let mean_baked = baked.iter().sum::<f64>() / n;
     let mean_ref = refs.iter().map(|r| r.fluence as f64).sum::<f64>() / n;
@@ -421,7 +427,8 @@ fn the_path_traced_bake_agrees_with_the_backward_monte_carlo_reference() {
 #[test]
 fn the_path_traced_noise_estimate_is_honest_over_seeds() {
     let density = ball(10, 1.5);
-    let runs: Vec<IncidentLight> = (0..8).map(|seed| baked(&density, 100 + seed, 16 * 4096, 0.99, 0.85)).collect();
+    let runs: Vec<IncidentLight> =
+        (0..8).map(|seed| baked(&density, 100 + seed, 16 * 4096, 0.99, 0.85)).collect();
     let k = sh::coefficient_count(2);
     let cells: Vec<usize> = (0..1000).filter(|&n| density.data()[n] > 0.0).collect();
     let band0 = |r: &IncidentLight, n: usize| component(r, Component::SkyZenith).diffuse[k * n] as f64;
@@ -437,7 +444,18 @@ fn the_path_traced_noise_estimate_is_honest_over_seeds() {
     let actual = (sum_sq / count).sqrt();
     let estimated: f64 = (runs
         .iter()
-        .map(|r| r.report.components.iter().find(|c| c.component == "sky_zenith").unwrap().bake.as_ref().unwrap().noise.powi(2))
+        .map(|r| {
+            r.report
+                .components
+                .iter()
+                .find(|c| c.component == "sky_zenith")
+                .unwrap()
+                .bake
+                .as_ref()
+                .unwrap()
+                .noise
+                .powi(2)
+        })
         .sum::<f64>()
         / runs.len() as f64)
         .sqrt();
@@ -465,14 +483,18 @@ fn the_path_traced_bake_stays_finite_on_the_hard_cases() {
         let mut s = settings(LightMode::PathTraced);
         s.bands = 2;
         (s.albedo, s.g) = (albedo, g);
-        s.bake = light::path_traced::BakeSettings { noise: 0.05, time_budget: 2.0, max_photons: 1 << 20, seed: 1 };
+        s.bake =
+            light::path_traced::BakeSettings { noise: 0.05, time_budget: 2.0, max_photons: 1 << 20, seed: 1 };
         let t = std::time::Instant::now();
         let lit = light::light(&density, &s).unwrap_or_else(|e| panic!("{what}: {e:#}"));
         let seconds = t.elapsed().as_secs_f64();
         let k = sh::coefficient_count(2);
         for (c, l) in &lit.components {
             assert!(l.diffuse.iter().all(|v| v.is_finite()), "{what}, {c:?}: not finite");
-            assert!((0..density.data().len()).all(|n| l.diffuse[k * n] >= 0.0), "{what}, {c:?}: negative band 0");
+            assert!(
+                (0..density.data().len()).all(|n| l.diffuse[k * n] >= 0.0),
+                "{what}, {c:?}: negative band 0"
+            );
         }
         // Three components, each within its 2 s (and one check of the clock per 64 photons).
         assert!(seconds < 3.0 * 2.0 + 5.0, "{what}: {seconds:.1} s for a 2 s budget per component");

@@ -216,7 +216,8 @@ fn measure_with(case: Case, mode: LightMode, layers: usize, width: usize, max_it
         let mut n = 0.0;
         for dy in -r..=r {
             for dx in -r..=r {
-                let c = (width as i64 / 2 + dx) as usize + width * ((width as i64 / 2 + dy) as usize + width * k);
+                let c =
+                    (width as i64 / 2 + dx) as usize + width * ((width as i64 / 2 + dy) as usize + width * k);
                 for (s, v) in sum.iter_mut().zip(&sun_lit.diffuse[9 * c..9 * c + 9]) {
                     *s += *v as f64;
                 }
@@ -497,7 +498,16 @@ fn slab_table_path_traced() {
         let (et, _) = error(got.t, want.t);
         println!(
             "| {} | {} | {} | R {:.4} ref {:.4} ({:+.1}%) | T {:.4} ref {:.4} ({:+.1}%) | {:.1} s |",
-            case.tau, case.albedo, case.mu0, got.r, want.r, 100.0 * er, got.t, want.t, 100.0 * et, got.seconds
+            case.tau,
+            case.albedo,
+            case.mu0,
+            got.r,
+            want.r,
+            100.0 * er,
+            got.t,
+            want.t,
+            100.0 * et,
+            got.seconds
         );
     }
 }

@@ -394,8 +394,14 @@ pub fn light(density: &ScalarGrid, settings: &Settings) -> Result<IncidentLight>
         let mut bake = None;
         let (lit, convergence) = match (settings.mode, lit) {
             (LightMode::PathTraced, _) => {
-                let (lit, report) =
-                    path_traced::bake(&medium, &env, component, &settings.effects, settings.bands, &settings.bake);
+                let (lit, report) = path_traced::bake(
+                    &medium,
+                    &env,
+                    component,
+                    &settings.effects,
+                    settings.bands,
+                    &settings.bake,
+                );
                 bake = Some(report);
                 (lit, None)
             }

@@ -102,11 +102,16 @@ pub struct BakeReport {
     pub cut_paths: u64,
 }
 
+/// The sun's beam: the plane's centre, its axes and half-extents (voxel
+/// units), and the travel direction (−sun).
+type Beam = ([f64; 3], Vec3, Vec3, [f64; 2], Vec3);
+/// A photon: start point, its cell, direction, weight, and whether it is
+/// tallied from the start (not the unscattered sun).
+type Photon = ([f64; 3], [i64; 3], Vec3, f64, bool);
+
 /// Where photons come from, and the total power they stand for.
 struct Sources {
-    /// Beam: the plane's centre, its axes and half-extents (voxel units),
-    /// and the travel direction (−sun).
-    beam: Option<([f64; 3], Vec3, Vec3, [f64; 2], Vec3)>,
+    beam: Option<Beam>,
     beam_power: f64,
     background_power: f64,
     dims: [f64; 3],
@@ -137,8 +142,8 @@ impl Sources {
         // photons are shared between the sources, not what they carry).
         let area = 2.0 * (dims[0] * dims[1] + dims[1] * dims[2] + dims[0] * dims[2]);
         let dirs = sh::Quadrature::fibonacci(256);
-        let mean: f64 =
-            dirs.directions.iter().map(|w| env.background(component, *w) as f64).sum::<f64>() / dirs.directions.len() as f64;
+        let mean: f64 = dirs.directions.iter().map(|w| env.background(component, *w) as f64).sum::<f64>()
+            / dirs.directions.len() as f64;
         let background_power = std::f64::consts::PI * area * mean;
         Sources { beam, beam_power, background_power, dims }
     }
@@ -154,16 +159,14 @@ impl Sources {
         env: &Environment,
         component: Component,
         rng: &mut SplitMix64,
-    ) -> Option<([f64; 3], [i64; 3], Vec3, f64, bool)> {
+    ) -> Option<Photon> {
         let p_beam = self.beam_power / self.power();
-        if self.beam.is_some() && rng.next_f64() < p_beam {
-            let (centre, t, b, half, d) = self.beam.expect("checked");
+        if let Some((centre, t, b, half, d)) = self.beam.filter(|_| rng.next_f64() < p_beam) {
             let u = (2.0 * rng.next_f64() - 1.0) * half[0];
             let v = (2.0 * rng.next_f64() - 1.0) * half[1];
             let far = self.dims.iter().map(|x| x * x).sum::<f64>().sqrt();
-            let o: [f64; 3] = std::array::from_fn(|a| {
-                centre[a] + u * t[a] as f64 + v * b[a] as f64 - far * d[a] as f64
-            });
+            let o: [f64; 3] =
+                std::array::from_fn(|a| centre[a] + u * t[a] as f64 + v * b[a] as f64 - far * d[a] as f64);
             let (p, c) = self.enter(o, d)?;
             return Some((p, c, d, self.beam_power / p_beam / self.power(), false));
         }
@@ -250,7 +253,8 @@ pub fn bake(
     let buckets: Vec<AtomicI64> = (0..BUCKETS * cells).map(|_| AtomicI64::new(0)).collect();
     // The noise is judged where light has been scattered: voxels more than
     // one optical depth from the sun (all lit voxels in a thin cloud).
-    let mut judged: Vec<usize> = (0..cells).filter(|&c| medium.sigma_t[c] > 0.0 && tau_sun[c] >= 1.0).collect();
+    let mut judged: Vec<usize> =
+        (0..cells).filter(|&c| medium.sigma_t[c] > 0.0 && tau_sun[c] >= 1.0).collect();
     if judged.is_empty() {
         judged = (0..cells).filter(|&c| medium.sigma_t[c] > 0.0).collect();
     }
@@ -290,7 +294,17 @@ pub fn bake(
                     let batch = first + i as u64;
                     let bucket = &buckets[(batch as usize % BUCKETS) * cells..][..cells];
                     let mut rng = SplitMix64::for_stream(settings.seed, batch);
-                    let mut walk = Walk { grid, dims, k, bands, tally: tally.as_mut_slice(), bucket, events: 0, crossings: 0, cut: 0 };
+                    let mut walk = Walk {
+                        grid,
+                        dims,
+                        k,
+                        bands,
+                        tally: tally.as_mut_slice(),
+                        bucket,
+                        events: 0,
+                        crossings: 0,
+                        cut: 0,
+                    };
                     let mut n = 0;
                     while n < BATCH_PHOTONS {
                         if n % 64 == 0 && Instant::now() > deadline {
@@ -349,7 +363,8 @@ fn noise(buckets: &[AtomicI64], cells: usize, judged: &[usize]) -> f64 {
     let sum: f64 = judged
         .iter()
         .map(|&c| {
-            let x: Vec<f64> = (0..BUCKETS).map(|b| buckets[b * cells + c].load(Ordering::Relaxed) as f64).collect();
+            let x: Vec<f64> =
+                (0..BUCKETS).map(|b| buckets[b * cells + c].load(Ordering::Relaxed) as f64).collect();
             let mean = x.iter().sum::<f64>() / m;
             if mean <= 0.0 {
                 return 1.0;
@@ -383,7 +398,9 @@ impl Walk<'_> {
         medium: &Medium,
         rng: &mut SplitMix64,
     ) {
-        let Some((mut p, mut c, mut d, weight, mut tallied)) = sources.emit(env, component, rng) else { return };
+        let Some((mut p, mut c, mut d, weight, mut tallied)) = sources.emit(env, component, rng) else {
+            return;
+        };
         let (albedo, g) = (medium.albedo as f64, medium.g);
         let mut throughput = 1.0f64;
         let mut y = [0.0f32; 64];
@@ -394,7 +411,8 @@ impl Walk<'_> {
             sh::eval(self.bands, -d, &mut y[..self.k]);
             let w = throughput * weight * SCALE;
             let goal = -rng.next_open_f64().ln();
-            let (dims, k, tally, bucket, sigma_t) = (self.dims, self.k, &mut *self.tally, self.bucket, medium.sigma_t);
+            let (dims, k, tally, bucket, sigma_t) =
+                (self.dims, self.k, &mut *self.tally, self.bucket, medium.sigma_t);
             let mut crossed = 0u64;
             let flight = self.grid.fly_visiting(p, c, d, goal, |cell, length| {
                 if !tallied {

@@ -307,7 +307,10 @@ impl Scene {
             );
         }
         if !(1..=1u64 << 40).contains(&lt.max_photons) {
-            return err("lighting.max_photons", format!("must be between 1 and 2^40, got {}", lt.max_photons));
+            return err(
+                "lighting.max_photons",
+                format!("must be between 1 and 2^40, got {}", lt.max_photons),
+            );
         }
         upto("lighting.threshold", lt.threshold, MAX_EXTINCTION)?;
         if let Err(msg) = direction(self.sun.direction) {
