@@ -374,6 +374,7 @@ fn the_path_traced_bake_is_bit_identical_on_one_and_two_threads() {
 /// Carlo reference) estimate the same light of the same medium: the sun's
 /// diffuse fluence, √(4π)·c₀, averaged over the cloud's voxels (every
 /// second one per axis), agrees within both estimates' noise + 1%.
+/// `PT_PHOTONS` sets the bake's photons (default 64 batches of 4096).
 #[test]
 fn the_path_traced_bake_agrees_with_the_backward_monte_carlo_reference() {
     use cumulus::light::model::Medium;

@@ -44,7 +44,9 @@
 //! measured T must be below 1e-4 / 3e-5. Cases that cannot pass with
 //! today's code are `#[ignore]`d with the value measured; `cargo test
 //! --release --test slab -- --ignored --nocapture slab_table` prints the
-//! whole table.
+//! whole table, and `slab_table_path_traced` the path-traced bake's (its R
+//! and T averaged over the central eighth of the slab; `SLAB_NOISE` sets its
+//! noise target, default 0.01, `SLAB_TAU` one optical thickness only).
 
 use std::process::Command;
 use std::sync::{Arc, Mutex, OnceLock};
