@@ -288,7 +288,9 @@ impl LightReport {
             self.active_voxels,
             self.seconds
         );
-        t += &format!("  sweep        {:.3} s (every component at once)\n", self.sweep_seconds);
+        if self.mode != LightMode::PathTraced {
+            t += &format!("  sweep        {:.3} s (every component at once)\n", self.sweep_seconds);
+        }
         for c in &self.components {
             if let Some(b) = &c.bake {
                 t += &format!(

@@ -154,12 +154,7 @@ impl Sources {
 
     /// A photon: start point, its cell, direction, weight relative to
     /// [`Sources::power`] / N, and whether it is the unscattered sun (not tallied).
-    fn emit(
-        &self,
-        env: &Environment,
-        component: Component,
-        rng: &mut SplitMix64,
-    ) -> Option<Photon> {
+    fn emit(&self, env: &Environment, component: Component, rng: &mut SplitMix64) -> Option<Photon> {
         let p_beam = self.beam_power / self.power();
         if let Some((centre, t, b, half, d)) = self.beam.filter(|_| rng.next_f64() < p_beam) {
             let u = (2.0 * rng.next_f64() - 1.0) * half[0];
