@@ -19,8 +19,10 @@
 //!   `T = e^{−τ}` to the sun, so that a renderer can scatter the beam with
 //!   the exact phase function instead of its few-band projection (which goes
 //!   negative backwards); the reader subtracts `T·Y(sun)` again;
-//! - both are active where σt exceeds the light stage's threshold, 0
-//!   elsewhere; the coefficients follow [`sh::BASIS`] (`sh_basis`).
+//! - both hold the light where σt exceeds the light stage's threshold and,
+//!   one voxel into the air around it, the mean of the cloud voxels each
+//!   air voxel touches ([`Shell`]); 0 elsewhere. The coefficients follow
+//!   [`sh::BASIS`] (`sh_basis`).
 //!
 //! The metadata gives `sh_bands`, the medium (`albedo`, `phase_g`: the
 //! cloud's own), the δ-M truncation the light was solved with
@@ -181,6 +183,71 @@ fn sun_direction(v: [f32; 3], source: &str) -> Result<Vec3> {
     Ok(direction)
 }
 
+/// The voxels of clear air (σt at most the threshold) that touch the cloud,
+/// each with the cloud voxels among its 26 neighbours.
+///
+/// Why: renderers that interpolate grids (Cycles, and most DCC tools) blend
+/// an edge voxel's light with its neighbour's; were the air's light 0 there,
+/// the emission σs·J would fall off as the product of two fading ramps at
+/// every edge, and a baked cloud would read dark. Measured on
+/// `examples/single_cloud.toml` (path-traced light, `docs/accuracy.md`):
+/// Cycles rendering the baked light was −13.7% on the cloud's mean against
+/// Cycles path-traced without the shell, +1.4% with it. cumulus's own
+/// renderers weight the light by σs, which is 0 in the shell.
+pub struct Shell {
+    voxels: Vec<usize>,
+    /// Per shell voxel, its range in `neighbours`.
+    starts: Vec<usize>,
+    neighbours: Vec<usize>,
+}
+
+impl Shell {
+    pub fn of(density: &ScalarGrid, threshold: f32) -> Shell {
+        let [nx, ny, nz] = density.dims();
+        let data = density.data();
+        let cloud = |n: usize| data[n] > threshold;
+        let mut touched = vec![false; data.len()];
+        for (n, _) in data.iter().enumerate().filter(|(n, _)| cloud(*n)) {
+            for_neighbours(density.coords(n), [nx, ny, nz], |m| touched[m] |= !cloud(m));
+        }
+        let (mut voxels, mut starts, mut neighbours) = (Vec::new(), vec![0], Vec::new());
+        for n in (0..data.len()).filter(|&n| touched[n]) {
+            for_neighbours(density.coords(n), [nx, ny, nz], |m| {
+                if cloud(m) {
+                    neighbours.push(m)
+                }
+            });
+            voxels.push(n);
+            starts.push(neighbours.len());
+        }
+        Shell { voxels, starts, neighbours }
+    }
+
+    /// Sets each shell voxel of `values` (on the density's lattice) to the
+    /// mean of its cloud neighbours.
+    pub fn fill(&self, values: &mut [f32]) {
+        for (i, &n) in self.voxels.iter().enumerate() {
+            let around = &self.neighbours[self.starts[i]..self.starts[i + 1]];
+            values[n] = around.iter().map(|&m| values[m]).sum::<f32>() / around.len() as f32;
+        }
+    }
+}
+
+/// Calls `f` with the index of every one of the 26 neighbours of `c` inside `dims`.
+fn for_neighbours(c: [usize; 3], dims: [usize; 3], mut f: impl FnMut(usize)) {
+    for dz in -1i64..=1 {
+        for dy in -1i64..=1 {
+            for dx in -1i64..=1 {
+                let q = [c[0] as i64 + dx, c[1] as i64 + dy, c[2] as i64 + dz];
+                if (dx, dy, dz) == (0, 0, 0) || (0..3).any(|a| q[a] < 0 || q[a] >= dims[a] as i64) {
+                    continue;
+                }
+                f(q[0] as usize + dims[0] * (q[1] as usize + dims[1] * q[2] as usize));
+            }
+        }
+    }
+}
+
 impl LitGrids {
     /// The light stage's result on `density`'s lattice, as it is written.
     pub fn from_lighting(density: &ScalarGrid, lighting: &IncidentLight) -> Result<LitGrids> {
@@ -191,6 +258,7 @@ impl LitGrids {
             |data| ScalarGrid::from_vec(density.dims(), density.voxel_size(), density.origin(), data);
         let mut lights = Vec::new();
         let mut sun = None;
+        let shell = Shell::of(density, s.threshold);
         for (component, lit) in &lighting.components {
             let mut data = vec![vec![0.0f32; cells]; k_count];
             let sun_basis = lit.sun.map_or([0.0f32; 64], |d| beam_basis(lit.bands, d));
@@ -203,6 +271,7 @@ impl LitGrids {
                     }
                 }
             }
+            data.iter_mut().for_each(|d| shell.fill(d));
             let coefficients = data.into_iter().map(on_lattice).collect::<Result<Vec<_>>>()?;
             let color = match component {
                 Component::Sun => s.sun_color,
@@ -210,12 +279,13 @@ impl LitGrids {
                 Component::SkyHorizon => s.sky_horizon,
             };
             if lit.sun.is_some() {
-                let t = density
+                let mut t: Vec<f32> = density
                     .data()
                     .iter()
                     .zip(&lit.tau_sun)
                     .map(|(sigma, tau)| if *sigma > s.threshold { (-tau).exp() } else { 0.0 })
                     .collect();
+                shell.fill(&mut t);
                 // The direction a reader of the written metadata would see.
                 let direction = sun_direction(s.sun.to_array(), "the light settings")?;
                 sun = Some(DirectSun { direction, color, transmittance: on_lattice(t)? });

@@ -8,6 +8,7 @@
 //! - [`two_stream`]: a slab's two-stream reflectance, the fast mode's back-scatter;
 //! - [`converged`]: multiple scattering iterated to a tolerance;
 //! - [`path_traced`]: the bake by Monte Carlo light tracing, to a noise target;
+//! - [`tracking`]: its free flights, crossing empty bricks in one step;
 //! - [`reference`]: a Monte Carlo path tracer of the same model, the
 //!   brute-force reference for tests and the accuracy report;
 //! - [`accuracy`]: `cumulus light-accuracy`, both modes against the reference;
@@ -33,6 +34,7 @@ pub mod monte_carlo;
 pub mod path_traced;
 pub mod sh;
 pub mod sweep;
+pub mod tracking;
 pub mod two_stream;
 
 use std::time::Instant;
@@ -376,6 +378,7 @@ pub fn light(density: &ScalarGrid, settings: &Settings) -> Result<IncidentLight>
     let t = Instant::now();
     // The sweep: the fast mode's answer and the converged mode's start; the
     // path-traced bake needs neither.
+    let mut baked: Vec<Option<(Lit, path_traced::BakeReport)>> = wanted.iter().map(|_| None).collect();
     let swept: Vec<Option<Lit>> = match settings.mode {
         LightMode::Fast | LightMode::Converged => {
             let backward = match settings.mode {
@@ -387,23 +390,45 @@ pub fn light(density: &ScalarGrid, settings: &Settings) -> Result<IncidentLight>
                 .map(Some)
                 .collect()
         }
-        LightMode::PathTraced => wanted.iter().map(|_| None).collect(),
+        LightMode::PathTraced => {
+            // Two bakes: the sun's (its beam), and the sky's components
+            // together (one set of paths, each with both radiances); the
+            // budget is shared, a bake that stops early leaving its time to
+            // the next.
+            let passes: Vec<Vec<usize>> = [
+                (0..wanted.len()).filter(|&i| wanted[i] == Component::Sun).collect::<Vec<_>>(),
+                (0..wanted.len()).filter(|&i| wanted[i] != Component::Sun).collect(),
+            ]
+            .into_iter()
+            .filter(|p| !p.is_empty())
+            .collect();
+            let begun = Instant::now();
+            for (n, pass) in passes.iter().enumerate() {
+                let left = (settings.bake.time_budget - begun.elapsed().as_secs_f64()).max(0.0);
+                let bake = path_traced::BakeSettings {
+                    time_budget: left / (passes.len() - n) as f64,
+                    ..settings.bake
+                };
+                let components: Vec<Component> = pass.iter().map(|&i| wanted[i]).collect();
+                let results =
+                    path_traced::bake(&medium, &env, &components, &settings.effects, settings.bands, &bake);
+                for (&i, result) in pass.iter().zip(results) {
+                    baked[i] = Some(result);
+                }
+            }
+            wanted.iter().map(|_| None).collect()
+        }
     };
     let sweep_seconds = t.elapsed().as_secs_f64();
     let k = sh::coefficient_count(settings.bands);
-    for (component, lit) in wanted.into_iter().zip(swept) {
+    for ((component, lit), baked) in wanted.into_iter().zip(swept).zip(baked) {
         let t = Instant::now();
         let mut bake = None;
+        let mut seconds = None;
         let (lit, convergence) = match (settings.mode, lit) {
             (LightMode::PathTraced, _) => {
-                let (lit, report) = path_traced::bake(
-                    &medium,
-                    &env,
-                    component,
-                    &settings.effects,
-                    settings.bands,
-                    &settings.bake,
-                );
+                let (lit, report) = baked.expect("every component was baked");
+                seconds = Some(report.seconds);
                 bake = Some(report);
                 (lit, None)
             }
@@ -452,7 +477,7 @@ pub fn light(density: &ScalarGrid, settings: &Settings) -> Result<IncidentLight>
         }
         reports.push(ComponentReport {
             component: component.name(),
-            seconds: t.elapsed().as_secs_f64(),
+            seconds: seconds.unwrap_or_else(|| t.elapsed().as_secs_f64()),
             convergence,
             bake,
         });

@@ -157,14 +157,14 @@ fn unit(v: Vec3, what: &str) -> Vec3 {
 
 /// The medium's σt in 1/voxel, indexed by signed cells so a DDA step off
 /// the grid is an ordinary bounds check.
-pub(super) struct Grid<'a> {
+struct Grid<'a> {
     sigma_t: &'a [f32],
     dims: [i64; 3],
     h: f64,
 }
 
 impl<'a> Grid<'a> {
-    pub(super) fn new(m: &Medium<'a>) -> Self {
+    fn new(m: &Medium<'a>) -> Self {
         assert_eq!(m.sigma_t.len(), m.dims.iter().product::<usize>(), "reference: sigma_t length vs dims");
         Grid { sigma_t: m.sigma_t, dims: m.dims.map(|d| d as i64), h: m.voxel_size as f64 }
     }
@@ -195,14 +195,13 @@ impl<'a> Grid<'a> {
     /// Amanatides–Woo walk from `p` (in cell `c`, which is authoritative: the
     /// point may sit on a face) along unit `d` until the optical depth
     /// reaches `tau_goal` or the ray leaves the grid.
-    pub(super) fn fly(&self, p: [f64; 3], c: [i64; 3], d: Vec3, tau_goal: f64) -> Flight {
+    fn fly(&self, p: [f64; 3], c: [i64; 3], d: Vec3, tau_goal: f64) -> Flight {
         self.fly_visiting(p, c, d, tau_goal, |_, _| {})
     }
 
     /// [`Grid::fly`], telling `visit` each cell crossed and the length (in
-    /// voxels) of the path inside it: the path-traced bake's track-length
-    /// tally ([`super::path_traced`]).
-    pub(super) fn fly_visiting(
+    /// voxels) of the path inside it.
+    fn fly_visiting(
         &self,
         p: [f64; 3],
         mut c: [i64; 3],
@@ -257,7 +256,7 @@ impl<'a> Grid<'a> {
     }
 }
 
-pub(super) enum Flight {
+enum Flight {
     /// Left the grid having crossed optical depth `tau`.
     Escaped { tau: f64 },
     /// The sampled optical depth was reached at `p`, inside `cell`.
@@ -384,7 +383,7 @@ impl Stats {
     }
 }
 
-fn sample_sphere(rng: &mut SplitMix64) -> Vec3 {
+pub(super) fn sample_sphere(rng: &mut SplitMix64) -> Vec3 {
     let z = 1.0 - 2.0 * rng.next_open_f64();
     let r = (1.0 - z * z).max(0.0).sqrt();
     let phi = 2.0 * PI * rng.next_open_f64();

@@ -9,21 +9,29 @@
 //! however long it iterates (`docs/accuracy.md`). A Monte Carlo estimate has
 //! no such bias, only noise, which falls as photons are added.
 //!
-//! **Photons.** Each component's light enters the cloud's box from outside:
-//! - the sun (its component only, with the `direct_sun` effect) as a
-//!   collimated beam of unit irradiance, photons spread uniformly over the
-//!   box's shadow on a plane facing the sun;
+//! **Photons, aimed at the clouds.** Each component's light enters the lit
+//! window from outside, and only rays that cross a cloud matter. The clouds'
+//! boxes are the 26-connected groups of occupied bricks of
+//! [`super::tracking`]; seen along a direction of travel d, each box's shadow
+//! on a plane perpendicular to d has a bounding rectangle R_j of area A_j. A
+//! photon picks a rectangle with probability A_j / ΣA and a uniform point x
+//! in it; the density of x is then n(x) / ΣA, where n(x) counts the
+//! rectangles holding x, so its weight ΣA / n(x) keeps the estimate unbiased
+//! where rectangles overlap (one-sample balance heuristic), and every ray
+//! that meets medium starts in some rectangle.
+//! - the sun (its component only, with the `direct_sun` effect): d = −sun,
+//!   unit irradiance, weight ΣA / n(x);
 //! - the background ([`Environment::background`]: sky, and the ground the
-//!   sun or sky lights) through every face of the box, a uniform point on
-//!   the surface and a cosine-weighted direction inward, weighted by the
-//!   radiance it comes from.
+//!   sun or sky lights): a uniform direction ω on the sphere, d = −ω, weight
+//!   4π·L(ω)·ΣA(d) / n(x).
 //!
-//! A photon flies exactly through the voxels (free-flight optical depth
-//! −ln u walked by the reference's DDA), scatters with probability albedo
-//! into an HG(g) direction, and ends by leaving the box or by Russian
-//! roulette: no bounce cap (albedo 0.99999 needs hundreds of bounces). A
-//! path that scatters [`MAX_EVENTS`] times is cut and counted in the report
-//! (only an opaque voxel of σt·h ≫ 1 with albedo 1 gets there).
+//! A photon starts outside the window, flies exactly through the voxels
+//! (free-flight optical depth −ln u, empty bricks crossed in one step by
+//! [`super::tracking`]), scatters with probability albedo into an HG(g)
+//! direction, and ends by leaving the window or by Russian roulette: no
+//! bounce cap (albedo 0.99999 needs hundreds of bounces). A path that
+//! scatters [`MAX_EVENTS`] times is cut and counted in the report (only an
+//! opaque voxel of σt·h ≫ 1 with albedo 1 gets there).
 //!
 //! **Track-length estimator.** Every segment adds length × weight × Y_k(d)
 //! to the voxel it crosses, so each voxel a photon passes gets information,
@@ -35,23 +43,26 @@
 //!
 //! **Batches, noise, reproducibility.** Photons come in batches of
 //! [`BATCH_PHOTONS`], batch b drawing from its own stream
-//! `SplitMix64::for_stream(seed, b)`. Tallies are integers (fixed point,
-//! 2^-24), so their sums are exact and the same in any order: the result is
-//! bit-identical on any number of threads. Batch b also adds its band-0
-//! tally to bucket b mod [`BUCKETS`]; after every [`BUCKETS`] batches the
+//! `SplitMix64::for_stream(seed, b)`. A batch sums its segments in f64 in
+//! its own order, then adds them as integers (fixed point, 2^-24) to its
+//! thread's tallies; integer sums are exact and the same in any order, so
+//! the result is bit-identical on any number of threads. Tallies are kept
+//! for voxels with medium only (memory ~ the SH grids). Batch b also adds
+//! its band-0 tally to bucket b mod [`BUCKETS`]; after every [`BUCKETS`] batches the
 //! spread of the buckets gives each voxel's standard error, and the bake
 //! stops when the RMS relative error of band 0 over the voxels more than one
 //! optical depth from the sun is at most `noise`, or at `max_photons`, or
 //! when `time_budget` seconds have passed, whichever comes first.
 
-use std::sync::atomic::{AtomicI64, AtomicU64, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::time::Instant;
 
 use glam::Vec3;
 use serde::Serialize;
 
 use super::model::{Component, Environment, Medium};
-use super::monte_carlo::{frame, sample_hg, Flight, Grid, RR_START, RR_THRESHOLD};
+use super::monte_carlo::{sample_hg, sample_sphere, RR_START, RR_THRESHOLD};
+use super::tracking::{Flight, Tracker, BRICK};
 use super::{sh, sweep, Effects, Lit};
 use crate::rng::SplitMix64;
 
@@ -100,158 +111,220 @@ pub struct BakeReport {
     pub stopped_by: &'static str,
     /// Paths cut at [`MAX_EVENTS`].
     pub cut_paths: u64,
+    /// The bricks of [`BRICK`]³ voxels photons were aimed at.
+    pub occupied_bricks: usize,
 }
 
-/// The sun's beam: the plane's centre, its axes and half-extents (voxel
-/// units), and the travel direction (−sun).
-type Beam = ([f64; 3], Vec3, Vec3, [f64; 2], Vec3);
-/// A photon: start point, its cell, direction, weight, and whether it is
-/// tallied from the start (not the unscattered sun).
-type Photon = ([f64; 3], [i64; 3], Vec3, f64, bool);
+/// The most components one bake carries (sun, sky zenith, sky horizon).
+const MAX_COMPONENTS: usize = 3;
 
 /// Where photons come from, and the total power they stand for.
 struct Sources {
-    beam: Option<Beam>,
-    beam_power: f64,
+    /// The occupied bricks' lowest cells.
+    bricks: Vec<[i64; 3]>,
+    components: Vec<Component>,
+    /// The sun's beam, when the bake holds the sun and its direct light.
+    sun_power: f64,
     background_power: f64,
     dims: [f64; 3],
 }
 
+/// A photon: start point, its cell, direction, weight per component, and
+/// whether it is tallied from the start (not the unscattered sun).
+type Photon = ([f64; 3], [i64; 3], Vec3, [f64; MAX_COMPONENTS], bool);
+
+/// The area of a brick's shadow on a plane perpendicular to `d`.
+fn shadow_area(d: Vec3) -> f64 {
+    let side = BRICK as f64;
+    side * side * (d.x.abs() + d.y.abs() + d.z.abs()) as f64
+}
+
 impl Sources {
-    fn new(medium: &Medium, env: &Environment, component: Component, effects: &Effects) -> Sources {
-        let dims = medium.dims.map(|d| d as f64);
-        let beam = (component == Component::Sun && effects.direct_sun).then(|| {
-            let d = -env.sun;
-            let (t, b) = frame(d);
-            let centre = dims.map(|x| x / 2.0);
-            let mut half = [0.0f64; 2];
-            for corner in 0..8 {
-                let v = Vec3::new(
-                    (if corner & 1 == 0 { 0.0 } else { dims[0] } - centre[0]) as f32,
-                    (if corner & 2 == 0 { 0.0 } else { dims[1] } - centre[1]) as f32,
-                    (if corner & 4 == 0 { 0.0 } else { dims[2] } - centre[2]) as f32,
-                );
-                half[0] = half[0].max(v.dot(t).abs() as f64);
-                half[1] = half[1].max(v.dot(b).abs() as f64);
-            }
-            (centre, t, b, half, d)
-        });
-        let beam_power = beam.map_or(0.0, |(_, _, _, h, _)| 4.0 * h[0] * h[1]);
-        // The background's power through the box: ∫ L cos over each face,
-        // estimated once from a fixed set of directions (it only sets how
-        // photons are shared between the sources, not what they carry).
-        let area = 2.0 * (dims[0] * dims[1] + dims[1] * dims[2] + dims[0] * dims[2]);
+    fn new(
+        env: &Environment,
+        components: &[Component],
+        effects: &Effects,
+        dims: [usize; 3],
+        bricks: Vec<[i64; 3]>,
+    ) -> Self {
+        let m = bricks.len() as f64;
+        let with_sun = components.contains(&Component::Sun) && effects.direct_sun;
+        let sun_power = if with_sun { m * shadow_area(env.sun) } else { 0.0 };
+        // The background's power, ∫ ΣL_c(ω)·M·A(ω) dω, from a fixed set of
+        // directions: it only shares photons between the sources.
         let dirs = sh::Quadrature::fibonacci(256);
-        let mean: f64 = dirs.directions.iter().map(|w| env.background(component, *w) as f64).sum::<f64>()
+        let background_power = dirs
+            .directions
+            .iter()
+            .map(|w| {
+                let radiance: f64 = components.iter().map(|c| env.background(*c, *w) as f64).sum();
+                4.0 * std::f64::consts::PI * radiance * m * shadow_area(*w)
+            })
+            .sum::<f64>()
             / dirs.directions.len() as f64;
-        let background_power = std::f64::consts::PI * area * mean;
-        Sources { beam, beam_power, background_power, dims }
+        Sources {
+            bricks,
+            components: components.to_vec(),
+            sun_power,
+            background_power,
+            dims: dims.map(|d| d as f64),
+        }
     }
 
     fn power(&self) -> f64 {
-        self.beam_power + self.background_power
+        self.sun_power + self.background_power
     }
 
-    /// A photon: start point, its cell, direction, weight relative to
-    /// [`Sources::power`] / N, and whether it is the unscattered sun (not tallied).
-    fn emit(&self, env: &Environment, component: Component, rng: &mut SplitMix64) -> Option<Photon> {
-        let p_beam = self.beam_power / self.power();
-        if let Some((centre, t, b, half, d)) = self.beam.filter(|_| rng.next_f64() < p_beam) {
-            let u = (2.0 * rng.next_f64() - 1.0) * half[0];
-            let v = (2.0 * rng.next_f64() - 1.0) * half[1];
-            let far = self.dims.iter().map(|x| x * x).sum::<f64>().sqrt();
-            let o: [f64; 3] =
-                std::array::from_fn(|a| centre[a] + u * t[a] as f64 + v * b[a] as f64 - far * d[a] as f64);
-            let (p, c) = self.enter(o, d)?;
-            return Some((p, c, d, self.beam_power / p_beam / self.power(), false));
-        }
-        // The background through a face chosen by area, cosine-weighted inward.
-        let [x, y, z] = self.dims;
-        let faces = [y * z, y * z, x * z, x * z, x * y, x * y];
-        let total: f64 = faces.iter().sum();
-        let mut pick = rng.next_f64() * total;
-        let mut face = 5;
-        for (f, a) in faces.iter().enumerate() {
-            if pick < *a {
-                face = f;
-                break;
+    /// A photon whose weights are relative to [`Sources::power`] / N, or
+    /// `None` for one that brings no light (it still counts in N).
+    fn emit(&self, env: &Environment, tracker: &Tracker, rng: &mut SplitMix64) -> Option<Photon> {
+        let p_sun = self.sun_power / self.power();
+        let mut weights = [0.0f64; MAX_COMPONENTS];
+        let (d, tallied) = if rng.next_f64() < p_sun {
+            let sun =
+                self.components.iter().position(|c| *c == Component::Sun).expect("the beam is the sun's");
+            weights[sun] = 1.0 / p_sun;
+            (-env.sun, false)
+        } else {
+            let w = sample_sphere(rng);
+            let mut any = false;
+            for (c, weight) in self.components.iter().zip(weights.iter_mut()) {
+                let radiance = env.background(*c, w) as f64;
+                *weight = 4.0 * std::f64::consts::PI * radiance / (1.0 - p_sun);
+                any |= radiance > 0.0;
             }
-            pick -= a;
-        }
-        let axis = face / 2;
-        let inward = if face % 2 == 0 { 1.0 } else { -1.0 };
-        let mut p = [rng.next_f64() * x, rng.next_f64() * y, rng.next_f64() * z];
-        p[axis] = if face % 2 == 0 { 0.0 } else { self.dims[axis] };
-        let mut n = Vec3::ZERO;
-        n[axis] = inward as f32;
-        let (t, b) = frame(n);
-        let r = rng.next_f64().sqrt();
-        let phi = 2.0 * std::f64::consts::PI * rng.next_f64();
-        let cos = (1.0 - r * r).max(0.0).sqrt();
-        let d = (n * cos as f32 + t * (r * phi.cos()) as f32 + b * (r * phi.sin()) as f32).normalize();
-        let radiance = env.background(component, -d) as f64;
-        if radiance <= 0.0 {
-            return None;
-        }
-        let weight = std::f64::consts::PI * total * radiance / (1.0 - p_beam) / self.power();
-        Some((p, cell_of(p, self.dims), d, weight, true))
+            if !any {
+                return None;
+            }
+            (-w, true)
+        };
+        // A uniform point of a uniform brick's shadow: a face the ray enters
+        // by, chosen by its projected area, and a uniform point on it.
+        let brick = self.bricks[(rng.next_f64() * self.bricks.len() as f64) as usize % self.bricks.len()];
+        let side = BRICK as f64;
+        let along = d.abs();
+        let pick = rng.next_f64() * (along.x + along.y + along.z) as f64;
+        let axis = if pick < along.x as f64 {
+            0
+        } else if pick < (along.x + along.y) as f64 {
+            1
+        } else {
+            2
+        };
+        let mut x: [f64; 3] = std::array::from_fn(|a| brick[a] as f64 + side * rng.next_f64());
+        x[axis] = brick[axis] as f64 + if d[axis] > 0.0 { 0.0 } else { side };
+        let lines = tracker.occupied_on_line(x, d).max(1) as f64;
+        let area_weight = self.bricks.len() as f64 * shadow_area(d) / lines / self.power();
+        let (p, c) = self.enter(x, d)?;
+        Some((p, c, d, weights.map(|w| w * area_weight), tallied))
     }
 
-    /// Where a ray from `o` along `d` enters the box, if it does.
-    fn enter(&self, o: [f64; 3], d: Vec3) -> Option<([f64; 3], [i64; 3])> {
-        let (mut t0, mut t1) = (0.0f64, f64::INFINITY);
+    /// Where the line through `x` along `d` enters the window, if it does.
+    fn enter(&self, x: [f64; 3], d: Vec3) -> Option<([f64; 3], [i64; 3])> {
+        let (mut t0, mut t1) = (f64::NEG_INFINITY, f64::INFINITY);
         for a in 0..3 {
             let da = d[a] as f64;
             if da == 0.0 {
-                if o[a] < 0.0 || o[a] > self.dims[a] {
+                if x[a] < 0.0 || x[a] > self.dims[a] {
                     return None;
                 }
                 continue;
             }
-            let (ta, tb) = ((0.0 - o[a]) / da, (self.dims[a] - o[a]) / da);
+            let (ta, tb) = ((0.0 - x[a]) / da, (self.dims[a] - x[a]) / da);
             t0 = t0.max(ta.min(tb));
             t1 = t1.min(ta.max(tb));
         }
         if t0 >= t1 {
             return None;
         }
-        let p: [f64; 3] = std::array::from_fn(|a| o[a] + t0 * d[a] as f64);
-        Some((p, cell_of(p, self.dims)))
+        let p: [f64; 3] = std::array::from_fn(|a| x[a] + t0 * d[a] as f64);
+        let cell = std::array::from_fn(|a| (p[a].floor() as i64).clamp(0, self.dims[a] as i64 - 1));
+        Some((p, cell))
     }
 }
 
-fn cell_of(p: [f64; 3], dims: [f64; 3]) -> [i64; 3] {
-    std::array::from_fn(|a| (p[a].floor() as i64).clamp(0, dims[a] as i64 - 1))
+/// One thread's tallies: totals and noise buckets as integers, and the
+/// running batch in f64 with the voxels it touched. A voxel's row holds
+/// `k` coefficients per component; the buckets hold band 0 per component.
+struct Tally {
+    row: usize,
+    components: usize,
+    total: Vec<i64>,
+    buckets: Vec<i64>,
+    batch: Vec<f64>,
+    touched: Vec<u32>,
+    marked: Vec<bool>,
 }
 
-/// Bakes one component's light over `medium` (the lit window). Returns the
-/// [`Lit`] the other modes return (diffuse SH per voxel, the sun's optical
-/// depth) and what the bake did.
+impl Tally {
+    fn new(voxels: usize, k: usize, components: usize) -> Tally {
+        Tally {
+            row: k * components,
+            components,
+            total: vec![0; voxels * k * components],
+            buckets: vec![0; voxels * BUCKETS * components],
+            batch: vec![0.0; voxels * k * components],
+            touched: Vec::new(),
+            marked: vec![false; voxels],
+        }
+    }
+
+    fn voxels(&self) -> usize {
+        self.marked.len()
+    }
+
+    /// Adds the batch to the totals and to `bucket`, and clears it.
+    fn close_batch(&mut self, bucket: usize) {
+        let (voxels, row, k) = (self.voxels(), self.row, self.row / self.components);
+        for &a in &self.touched {
+            let a = a as usize;
+            self.marked[a] = false;
+            for j in 0..row {
+                let q = (self.batch[a * row + j] * SCALE).round() as i64;
+                self.batch[a * row + j] = 0.0;
+                self.total[a * row + j] += q;
+                if j % k == 0 {
+                    self.buckets[((j / k) * BUCKETS + bucket) * voxels + a] += q;
+                }
+            }
+        }
+        self.touched.clear();
+    }
+}
+
+/// Bakes the light of `components` together over `medium` (the lit window):
+/// each photon path carries every component's weight (the sky's two
+/// components see the same directions with different radiances). Returns,
+/// per component, the [`Lit`] the other modes return (diffuse SH per voxel,
+/// the sun's optical depth) and what the bake did; the budget and the noise
+/// target hold for the bake as a whole (every component at the target).
 pub fn bake(
     medium: &Medium,
     env: &Environment,
-    component: Component,
+    components: &[Component],
     effects: &Effects,
     bands: usize,
     settings: &BakeSettings,
-) -> (Lit, BakeReport) {
+) -> Vec<(Lit, BakeReport)> {
+    assert!((1..=MAX_COMPONENTS).contains(&components.len()), "path-traced bake: 1..=3 components");
     let start = Instant::now();
     let cells = medium.sigma_t.len();
     let k = sh::coefficient_count(bands);
-    let with_sun = component == Component::Sun && effects.direct_sun;
+    let nc = components.len();
     let tau_sun = sweep::sun_optical_depth(medium, env.sun);
-    let sources = Sources::new(medium, env, component, effects);
-    let grid = Grid::new(medium);
-    let dims = medium.dims;
+    let tracker = Tracker::new(medium);
+    let sources = Sources::new(env, components, effects, medium.dims, tracker.occupied_bricks());
+    // Tallies only where there is medium: every renderer weights the light
+    // by σs, and the SH grids are written where σt > 0 only.
+    let tallied = &tracker.tallied;
+    let voxels = tallied.len();
     let threads = rayon::current_num_threads().max(1);
-    let mut tallies: Vec<Vec<i64>> = (0..threads).map(|_| vec![0i64; cells * k]).collect();
-    let buckets: Vec<AtomicI64> = (0..BUCKETS * cells).map(|_| AtomicI64::new(0)).collect();
+    let mut tallies: Vec<Tally> = (0..threads).map(|_| Tally::new(voxels, k, nc)).collect();
     // The noise is judged where light has been scattered: voxels more than
     // one optical depth from the sun (all lit voxels in a thin cloud).
-    let mut judged: Vec<usize> =
-        (0..cells).filter(|&c| medium.sigma_t[c] > 0.0 && tau_sun[c] >= 1.0).collect();
+    let mut judged: Vec<usize> = (0..voxels).filter(|&a| tau_sun[tallied[a]] >= 1.0).collect();
     if judged.is_empty() {
-        judged = (0..cells).filter(|&c| medium.sigma_t[c] > 0.0).collect();
+        judged = (0..voxels).collect();
     }
     let (events, crossings, cut) = (AtomicU64::new(0), AtomicU64::new(0), AtomicU64::new(0));
     let emitted = AtomicU64::new(0);
@@ -268,47 +341,44 @@ pub fn bake(
         noise_voxels: judged.len(),
         stopped_by: "photons",
         cut_paths: 0,
+        occupied_bricks: sources.bricks.len(),
     };
+    let mut noises = vec![f64::INFINITY; nc];
     let budget = settings.time_budget.max(0.0);
-    let bar = crate::progress::bar((budget * 10.0).ceil() as u64, &format!("bake {}", component.name()));
+    let names: Vec<&str> = components.iter().map(|c| c.name()).collect();
+    let label = format!("bake {}", names.join("+"));
+    let bar = crate::progress::bar((budget * 10.0).ceil() as u64, &label);
     let nothing = sources.power() <= 0.0 || judged.is_empty();
+    let mut bucket_sums = vec![0i64; voxels * BUCKETS * nc];
     while !nothing {
         // One round: BUCKETS batches, shared out to the threads; every
-        // batch writes integers, so who runs which does not matter.
+        // batch adds integers, so who runs which does not matter.
         let first = report.batches;
         let next = AtomicUsize::new(0);
         std::thread::scope(|s| {
             for tally in tallies.iter_mut() {
-                let (next, buckets, grid, sources) = (&next, &buckets, &grid, &sources);
+                let (next, tracker, sources) = (&next, &tracker, &sources);
                 let (events, crossings, cut, emitted) = (&events, &crossings, &cut, &emitted);
-                s.spawn(move || loop {
-                    let i = next.fetch_add(1, Ordering::Relaxed);
-                    if i >= BUCKETS {
-                        break;
-                    }
-                    let batch = first + i as u64;
-                    let bucket = &buckets[(batch as usize % BUCKETS) * cells..][..cells];
-                    let mut rng = SplitMix64::for_stream(settings.seed, batch);
-                    let mut walk = Walk {
-                        grid,
-                        dims,
-                        k,
-                        bands,
-                        tally: tally.as_mut_slice(),
-                        bucket,
-                        events: 0,
-                        crossings: 0,
-                        cut: 0,
-                    };
-                    let mut n = 0;
-                    while n < BATCH_PHOTONS {
-                        if n % 64 == 0 && Instant::now() > deadline {
+                s.spawn(move || {
+                    let mut walk = Walk { tracker, k, bands, tally, events: 0, crossings: 0, cut: 0 };
+                    loop {
+                        let i = next.fetch_add(1, Ordering::Relaxed);
+                        if i >= BUCKETS {
                             break;
                         }
-                        walk.photon(sources, env, component, medium, &mut rng);
-                        n += 1;
+                        let batch = first + i as u64;
+                        let mut rng = SplitMix64::for_stream(settings.seed, batch);
+                        let mut n = 0;
+                        while n < BATCH_PHOTONS {
+                            if n % 64 == 0 && Instant::now() > deadline {
+                                break;
+                            }
+                            walk.photon(sources, env, medium, &mut rng);
+                            n += 1;
+                        }
+                        walk.tally.close_batch(batch as usize % BUCKETS);
+                        emitted.fetch_add(n, Ordering::Relaxed);
                     }
-                    emitted.fetch_add(n, Ordering::Relaxed);
                     events.fetch_add(walk.events, Ordering::Relaxed);
                     crossings.fetch_add(walk.crossings, Ordering::Relaxed);
                     cut.fetch_add(walk.cut, Ordering::Relaxed);
@@ -317,10 +387,14 @@ pub fn bake(
         });
         report.batches += BUCKETS as u64;
         report.photons = emitted.load(Ordering::Relaxed);
-        report.noise = noise(&buckets, cells, &judged);
+        bucket_sums.iter_mut().enumerate().for_each(|(n, s)| *s = tallies.iter().map(|t| t.buckets[n]).sum());
+        for (c, noise) in noises.iter_mut().enumerate() {
+            *noise = rms_noise(&bucket_sums[c * BUCKETS * voxels..][..BUCKETS * voxels], voxels, &judged);
+        }
+        report.noise = noises.iter().copied().fold(0.0, f64::max);
         let elapsed = start.elapsed().as_secs_f64();
         bar.set_position(((elapsed * 10.0) as u64).min(bar.length().unwrap_or(0)));
-        bar.set_message(format!("bake {} {:.2}%", component.name(), 100.0 * report.noise));
+        bar.set_message(format!("{label} {:.2}%", 100.0 * report.noise));
         if report.noise <= settings.noise {
             report.stopped_by = "noise";
             break;
@@ -336,30 +410,42 @@ pub fn bake(
     }
     bar.finish_and_clear();
     let scale = if report.photons == 0 { 0.0 } else { sources.power() / report.photons as f64 / SCALE };
-    let diffuse: Vec<f32> = (0..cells * k)
-        .map(|n| (tallies.iter().map(|t| t[n] as i128).sum::<i128>() as f64 * scale) as f32)
-        .collect();
     report.events = events.into_inner();
     report.crossings = crossings.into_inner();
     report.cut_paths = cut.into_inner();
     report.seconds = start.elapsed().as_secs_f64();
     if nothing {
-        report.noise = 0.0;
+        noises.iter_mut().for_each(|n| *n = 0.0);
         report.stopped_by = "noise";
     }
-    let tau = if with_sun { tau_sun } else { vec![0.0; cells] };
-    (Lit::new(diffuse, tau, bands, with_sun.then_some(env.sun)), report)
+    components
+        .iter()
+        .enumerate()
+        .map(|(ci, &component)| {
+            let mut diffuse = vec![0.0f32; cells * k];
+            for (a, &c) in tallied.iter().enumerate() {
+                for j in 0..k {
+                    let n = a * k * nc + ci * k + j;
+                    let sum: i128 = tallies.iter().map(|t| t.total[n] as i128).sum();
+                    diffuse[c * k + j] = (sum as f64 * scale) as f32;
+                }
+            }
+            let with_sun = component == Component::Sun && effects.direct_sun;
+            let tau = if with_sun { tau_sun.clone() } else { vec![0.0; cells] };
+            let report = BakeReport { noise: noises[ci], ..report.clone() };
+            (Lit::new(diffuse, tau, bands, with_sun.then_some(env.sun)), report)
+        })
+        .collect()
 }
 
 /// RMS relative standard error of band 0 over `judged`, from the buckets'
 /// spread (a voxel no photon reached counts as 100%).
-fn noise(buckets: &[AtomicI64], cells: usize, judged: &[usize]) -> f64 {
+fn rms_noise(buckets: &[i64], voxels: usize, judged: &[usize]) -> f64 {
     let m = BUCKETS as f64;
     let sum: f64 = judged
         .iter()
-        .map(|&c| {
-            let x: Vec<f64> =
-                (0..BUCKETS).map(|b| buckets[b * cells + c].load(Ordering::Relaxed) as f64).collect();
+        .map(|&a| {
+            let x: [f64; BUCKETS] = std::array::from_fn(|b| buckets[b * voxels + a] as f64);
             let mean = x.iter().sum::<f64>() / m;
             if mean <= 0.0 {
                 return 1.0;
@@ -371,60 +457,55 @@ fn noise(buckets: &[AtomicI64], cells: usize, judged: &[usize]) -> f64 {
     (sum / judged.len() as f64).sqrt()
 }
 
-/// One thread's photons of one batch.
+/// One thread's photons.
 struct Walk<'a> {
-    grid: &'a Grid<'a>,
-    dims: [usize; 3],
+    tracker: &'a Tracker,
     k: usize,
     bands: usize,
-    tally: &'a mut [i64],
-    bucket: &'a [AtomicI64],
+    tally: &'a mut Tally,
     events: u64,
     crossings: u64,
     cut: u64,
 }
 
 impl Walk<'_> {
-    fn photon(
-        &mut self,
-        sources: &Sources,
-        env: &Environment,
-        component: Component,
-        medium: &Medium,
-        rng: &mut SplitMix64,
-    ) {
-        let Some((mut p, mut c, mut d, weight, mut tallied)) = sources.emit(env, component, rng) else {
+    fn photon(&mut self, sources: &Sources, env: &Environment, medium: &Medium, rng: &mut SplitMix64) {
+        let Some((mut p, mut c, mut d, weights, mut tallied)) = sources.emit(env, self.tracker, rng) else {
             return;
         };
         let (albedo, g) = (medium.albedo as f64, medium.g);
         let mut throughput = 1.0f64;
         let mut y = [0.0f32; 64];
         let mut events = 0u32;
+        let (k, nc) = (self.k, sources.components.len());
+        let mut yw = [0.0f64; 64 * MAX_COMPONENTS];
         loop {
             // SH of the incident light are over the direction light comes
             // from (the sky's zenith light has a positive z coefficient).
-            sh::eval(self.bands, -d, &mut y[..self.k]);
-            let w = throughput * weight * SCALE;
+            sh::eval(self.bands, -d, &mut y[..k]);
+            for c in 0..nc {
+                for j in 0..k {
+                    yw[c * k + j] = throughput * weights[c] * y[j] as f64;
+                }
+            }
+            let row = k * nc;
+            let yw = &yw[..row];
             let goal = -rng.next_open_f64().ln();
-            let (dims, k, tally, bucket, sigma_t) =
-                (self.dims, self.k, &mut *self.tally, self.bucket, medium.sigma_t);
+            let tally = &mut *self.tally;
             let mut crossed = 0u64;
-            let flight = self.grid.fly_visiting(p, c, d, goal, |cell, length| {
+            let flight = self.tracker.fly(p, c, d, goal, |a, length| {
                 if !tallied {
                     return;
                 }
-                let n = cell[0] as usize + dims[0] * (cell[1] as usize + dims[1] * cell[2] as usize);
-                // Clear air's light is never used: every renderer weights
-                // it by σs, and the SH grids are written where σt > 0 only.
-                if sigma_t[n] <= 0.0 {
-                    return;
-                }
                 crossed += 1;
-                let s = w * length;
-                for (t, yk) in tally[n * k..(n + 1) * k].iter_mut().zip(&y[..k]) {
-                    *t += (s * *yk as f64).round() as i64;
+                let a = a as usize;
+                if !tally.marked[a] {
+                    tally.marked[a] = true;
+                    tally.touched.push(a as u32);
                 }
-                bucket[n].fetch_add((s * y[0] as f64).round() as i64, Ordering::Relaxed);
+                for (t, w) in tally.batch[a * row..][..row].iter_mut().zip(yw) {
+                    *t += length * w;
+                }
             });
             self.crossings += crossed;
             let Flight::Event { p: q, cell } = flight else { return };

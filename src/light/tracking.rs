@@ -1,0 +1,408 @@
+//! Free flights through a grid that is mostly clear air, for the
+//! path-traced bake ([`super::path_traced`]).
+//!
+//! Why: in a cloud field most of the lit window is air (the default's
+//! window is 2% cloud), and a cell-by-cell walk spends nearly all its time
+//! there. An occupancy map of bricks of [`BRICK`]³ voxels lets a flight cross
+//! an empty brick in one step and walk cell by cell (Amanatides–Woo) only
+//! through bricks that hold medium; the medium itself is the one of
+//! [`super::model`] (σt constant per voxel), so the optical depth a flight
+//! accumulates is exactly the cell-by-cell walk's.
+//!
+//! The same map tells the bake where to aim its photons: at the occupied
+//! bricks, with the count of them a line meets for the photon's weight.
+
+use glam::Vec3;
+
+use super::model::Medium;
+
+/// Voxels per brick side.
+pub const BRICK: usize = 8;
+
+/// Marks a cell without medium, which has no tally.
+pub const NO_TALLY: u32 = u32::MAX;
+const CELLS_PER_BRICK: usize = BRICK * BRICK * BRICK;
+const NO_SLOT: u32 = u32::MAX;
+
+/// The medium in brick order: for each occupied brick, its cells' σt in
+/// 1/voxel and tally numbers, contiguous, so a flight's reads stay in cache.
+pub struct Tracker {
+    dims: [i64; 3],
+    bricks: [i64; 3],
+    /// Per brick: its slot in `cells`, or [`NO_SLOT`] when empty.
+    slots: Vec<u32>,
+    /// Per occupied brick, [`CELLS_PER_BRICK`] cells (x fastest): σt·h and
+    /// the cell's tally number ([`NO_TALLY`] without medium).
+    cells: Vec<(f32, u32)>,
+    /// The grid index of each tally number: the cells with σt > 0, in grid order.
+    pub tallied: Vec<usize>,
+}
+
+/// How a flight ended.
+pub enum Flight {
+    /// Left the grid.
+    Escaped,
+    /// The sampled optical depth was reached at `p`, inside `cell`.
+    Event { p: [f64; 3], cell: [i64; 3] },
+}
+
+impl Tracker {
+    pub fn new(m: &Medium) -> Self {
+        assert_eq!(m.sigma_t.len(), m.dims.iter().product::<usize>(), "tracker: sigma_t length vs dims");
+        let dims = m.dims.map(|d| d as i64);
+        let bricks = m.dims.map(|d| d.div_ceil(BRICK) as i64);
+        let brick_of = |x: usize, y: usize, z: usize| {
+            x / BRICK + bricks[0] as usize * (y / BRICK + bricks[1] as usize * (z / BRICK))
+        };
+        let tallied: Vec<usize> = (0..m.sigma_t.len()).filter(|&n| m.sigma_t[n] > 0.0).collect();
+        let mut slots = vec![NO_SLOT; bricks.iter().product::<i64>() as usize];
+        let (nx, ny) = (m.dims[0], m.dims[1]);
+        for &n in &tallied {
+            slots[brick_of(n % nx, (n / nx) % ny, n / (nx * ny))] = 0;
+        }
+        let mut used = 0u32;
+        for slot in slots.iter_mut().filter(|s| **s != NO_SLOT) {
+            *slot = used;
+            used += 1;
+        }
+        let mut cells = vec![(0.0f32, NO_TALLY); used as usize * CELLS_PER_BRICK];
+        let h = m.voxel_size;
+        for (t, &n) in tallied.iter().enumerate() {
+            let (x, y, z) = (n % nx, (n / nx) % ny, n / (nx * ny));
+            let slot = slots[brick_of(x, y, z)] as usize;
+            let local = x % BRICK + BRICK * (y % BRICK + BRICK * (z % BRICK));
+            cells[slot * CELLS_PER_BRICK + local] = (m.sigma_t[n] * h, t as u32);
+        }
+        Tracker { dims, bricks, slots, cells, tallied }
+    }
+
+    fn brick_index(&self, b: [i64; 3]) -> usize {
+        (b[0] + self.bricks[0] * (b[1] + self.bricks[1] * b[2])) as usize
+    }
+
+    fn slot_at(&self, c: [i64; 3]) -> u32 {
+        self.slots[self.brick_index(c.map(|v| v / BRICK as i64))]
+    }
+
+    fn inside(&self, c: [i64; 3]) -> bool {
+        (0..3).all(|a| c[a] >= 0 && c[a] < self.dims[a])
+    }
+
+    /// The occupied bricks, as their lowest cells, in a fixed order.
+    pub fn occupied_bricks(&self) -> Vec<[i64; 3]> {
+        let [bx, by, _] = self.bricks;
+        let side = BRICK as i64;
+        (0..self.slots.len() as i64)
+            .filter(|&n| self.slots[n as usize] != NO_SLOT)
+            .map(|n| [n % bx * side, (n / bx) % by * side, n / (bx * by) * side])
+            .collect()
+    }
+
+    /// How many occupied bricks (as whole cubes of [`BRICK`]³, also where
+    /// they overhang the grid) the line through `x` along `d` meets.
+    pub fn occupied_on_line(&self, x: [f64; 3], d: Vec3) -> u32 {
+        let side = BRICK as f64;
+        let d = [d.x as f64, d.y as f64, d.z as f64];
+        // Where the line crosses the bricks' box, in brick units.
+        let x = x.map(|v| v / side);
+        let (mut t0, mut t1) = (f64::NEG_INFINITY, f64::INFINITY);
+        for a in 0..3 {
+            if d[a] == 0.0 {
+                if x[a] < 0.0 || x[a] >= self.bricks[a] as f64 {
+                    return 0;
+                }
+                continue;
+            }
+            let (ta, tb) = ((0.0 - x[a]) / d[a], (self.bricks[a] as f64 - x[a]) / d[a]);
+            t0 = t0.max(ta.min(tb));
+            t1 = t1.min(ta.max(tb));
+        }
+        if t0 >= t1 {
+            return 0;
+        }
+        let tm = (t0 + t1) / 2.0;
+        // Walk from the middle of the chord both ways, so the start is
+        // surely inside the box.
+        let mid: [f64; 3] = std::array::from_fn(|a| x[a] + d[a] * tm);
+        let count_from = |sign: f64, skip_first: bool| -> u32 {
+            let mut b: [i64; 3] =
+                std::array::from_fn(|a| (mid[a].floor() as i64).clamp(0, self.bricks[a] - 1));
+            let mut step = [0i64; 3];
+            let mut t_max = [f64::INFINITY; 3];
+            let mut t_delta = [f64::INFINITY; 3];
+            for a in 0..3 {
+                let da = sign * d[a];
+                if da > 0.0 {
+                    step[a] = 1;
+                    t_max[a] = ((b[a] + 1) as f64 - mid[a]) / da;
+                } else if da < 0.0 {
+                    step[a] = -1;
+                    t_max[a] = (b[a] as f64 - mid[a]) / da;
+                }
+                if da != 0.0 {
+                    t_delta[a] = 1.0 / da.abs();
+                }
+            }
+            let mut count = 0;
+            let mut first = true;
+            loop {
+                if !(first && skip_first) && self.slots[self.brick_index(b)] != NO_SLOT {
+                    count += 1;
+                }
+                first = false;
+                let a = if t_max[0] <= t_max[1] && t_max[0] <= t_max[2] {
+                    0
+                } else if t_max[1] <= t_max[2] {
+                    1
+                } else {
+                    2
+                };
+                b[a] += step[a];
+                if b[a] < 0 || b[a] >= self.bricks[a] {
+                    return count;
+                }
+                t_max[a] += t_delta[a];
+            }
+        };
+        count_from(1.0, false) + count_from(-1.0, true)
+    }
+
+    /// A flight from `p` (in cell `c`, which is authoritative: the point may
+    /// sit on a face) along unit `d` until the optical depth reaches
+    /// `tau_goal` (finite) or the grid is left. `visit` is told the tally
+    /// number of every cell with medium crossed and the length (in voxels)
+    /// of the path in it; empty bricks are crossed in one step.
+    pub fn fly(
+        &self,
+        mut p: [f64; 3],
+        mut c: [i64; 3],
+        d: Vec3,
+        tau_goal: f64,
+        mut visit: impl FnMut(u32, f64),
+    ) -> Flight {
+        let d = [d.x as f64, d.y as f64, d.z as f64];
+        let side = BRICK as i64;
+        let mut tau = 0.0f64;
+        loop {
+            // Empty bricks: straight to the face the ray leaves by. Each leap
+            // moves one brick along an axis the ray travels, so it ends.
+            let mut slot = self.slot_at(c);
+            while slot == NO_SLOT {
+                let lo = c.map(|v| v / side * side);
+                let hi: [i64; 3] = std::array::from_fn(|a| (lo[a] + side).min(self.dims[a]));
+                let (mut t_exit, mut axis) = (f64::INFINITY, 0);
+                for a in 0..3 {
+                    let t = if d[a] > 0.0 {
+                        (hi[a] as f64 - p[a]) / d[a]
+                    } else if d[a] < 0.0 {
+                        (lo[a] as f64 - p[a]) / d[a]
+                    } else {
+                        continue;
+                    };
+                    if t < t_exit {
+                        (t_exit, axis) = (t, a);
+                    }
+                }
+                let t_exit = t_exit.max(0.0);
+                p = std::array::from_fn(|a| p[a] + d[a] * t_exit);
+                for a in 0..3 {
+                    c[a] = if a == axis {
+                        if d[a] > 0.0 {
+                            hi[a]
+                        } else {
+                            lo[a] - 1
+                        }
+                    } else {
+                        (p[a].floor() as i64).clamp(lo[a], hi[a] - 1)
+                    };
+                }
+                if !self.inside(c) {
+                    return Flight::Escaped;
+                }
+                slot = self.slot_at(c);
+            }
+            // Cell by cell through occupied bricks, from p.
+            let mut step = [0i64; 3];
+            let mut t_max = [f64::INFINITY; 3];
+            let mut t_delta = [f64::INFINITY; 3];
+            for a in 0..3 {
+                if d[a] > 0.0 {
+                    step[a] = 1;
+                    t_max[a] = ((c[a] + 1) as f64 - p[a]) / d[a];
+                } else if d[a] < 0.0 {
+                    step[a] = -1;
+                    t_max[a] = (c[a] as f64 - p[a]) / d[a];
+                }
+                // A point rounded just outside its cell must not walk backwards.
+                t_max[a] = t_max[a].max(0.0);
+                if d[a] != 0.0 {
+                    t_delta[a] = 1.0 / d[a].abs();
+                }
+            }
+            let mut t = 0.0f64;
+            let mut brick = &self.cells[slot as usize * CELLS_PER_BRICK..][..CELLS_PER_BRICK];
+            loop {
+                let a = if t_max[0] <= t_max[1] && t_max[0] <= t_max[2] {
+                    0
+                } else if t_max[1] <= t_max[2] {
+                    1
+                } else {
+                    2
+                };
+                let local = (c[0] & (side - 1)) + side * ((c[1] & (side - 1)) + side * (c[2] & (side - 1)));
+                let (sigma, tally) = brick[local as usize];
+                let sigma = sigma as f64;
+                let dtau = sigma * (t_max[a] - t);
+                if tau + dtau >= tau_goal {
+                    // sigma > 0 here: tau < tau_goal holds on entry to every cell.
+                    let th = t + (tau_goal - tau) / sigma;
+                    visit(tally, th - t);
+                    return Flight::Event { p: std::array::from_fn(|i| p[i] + d[i] * th), cell: c };
+                }
+                if tally != NO_TALLY {
+                    visit(tally, t_max[a] - t);
+                }
+                tau += dtau;
+                t = t_max[a];
+                c[a] += step[a];
+                if !self.inside(c) {
+                    return Flight::Escaped;
+                }
+                t_max[a] += t_delta[a];
+                let entered_brick = if step[a] > 0 { c[a] % side == 0 } else { c[a] % side == side - 1 };
+                if entered_brick {
+                    slot = self.slot_at(c);
+                    if slot == NO_SLOT {
+                        p = std::array::from_fn(|i| p[i] + d[i] * t);
+                        break;
+                    }
+                    brick = &self.cells[slot as usize * CELLS_PER_BRICK..][..CELLS_PER_BRICK];
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::SplitMix64;
+
+    /// The reference: every cell, no bricks; (cells visited, lengths, end).
+    fn brute(m: &Medium, p0: [f64; 3], d: Vec3, goal: f64) -> (Vec<(usize, f64)>, Option<[f64; 3]>) {
+        // Fine steps along the ray, summing length per cell.
+        let dd = [d.x as f64, d.y as f64, d.z as f64];
+        let dt = 1e-4;
+        let mut out: Vec<(usize, f64)> = Vec::new();
+        let (mut t, mut tau) = (0.0, 0.0);
+        loop {
+            let q: [f64; 3] = std::array::from_fn(|a| p0[a] + dd[a] * (t + dt / 2.0));
+            if (0..3).any(|a| q[a] < 0.0 || q[a] >= m.dims[a] as f64) {
+                return (out, None);
+            }
+            let c = q.map(|v| v.floor() as usize);
+            let n = c[0] + m.dims[0] * (c[1] + m.dims[1] * c[2]);
+            let s = m.sigma_t[n] as f64 * m.voxel_size as f64;
+            if tau + s * dt >= goal {
+                return (out, Some(std::array::from_fn(|a| p0[a] + dd[a] * (t + (goal - tau) / s))));
+            }
+            if m.sigma_t[n] > 0.0 {
+                match out.last_mut() {
+                    Some((last, l)) if *last == n => *l += dt,
+                    _ => out.push((n, dt)),
+                }
+            }
+            tau += s * dt;
+            t += dt;
+        }
+    }
+
+    #[test]
+    fn flights_match_a_fine_march_across_empty_bricks() {
+        // Two blobs 20 cells apart in a 40×24×20 grid: empty bricks between.
+        let dims = [40usize, 24, 20];
+        let mut sigma = vec![0.0f32; dims.iter().product()];
+        let mut rng = SplitMix64::new(7);
+        for z in 0..dims[2] {
+            for y in 0..dims[1] {
+                for x in 0..dims[0] {
+                    let blob = |cx: f64| {
+                        ((x as f64 - cx).powi(2) + (y as f64 - 12.0).powi(2) + (z as f64 - 10.0).powi(2))
+                            < 16.0
+                    };
+                    if blob(6.0) || blob(33.0) {
+                        sigma[x + dims[0] * (y + dims[1] * z)] = 0.05 + 0.1 * rng.next_f64() as f32;
+                    }
+                }
+            }
+        }
+        let m = Medium { sigma_t: &sigma, dims, voxel_size: 1.0, albedo: 1.0, g: 0.0 };
+        let tracker = Tracker::new(&m);
+        assert_eq!(tracker.occupied_bricks().len(), 8, "each blob spans 2×1×2 bricks");
+        for case in 0..40 {
+            let d = Vec3::new(1.0, 0.02 * case as f32 - 0.4, 0.3 - 0.015 * case as f32).normalize();
+            let p = [0.0, 12.0 + 0.1 * case as f64, 10.0 - 0.05 * case as f64];
+            let goal = if case % 2 == 0 { f64::MAX } else { 0.2 + 0.05 * case as f64 };
+            let mut got: Vec<(usize, f64)> = Vec::new();
+            let flight = tracker.fly(p, p.map(|v| v.floor() as i64), d, goal, |t, l| {
+                got.push((tracker.tallied[t as usize], l))
+            });
+            let (want, end) = brute(&m, p, d, goal);
+            let cells =
+                |v: &[(usize, f64)]| v.iter().filter(|(_, l)| *l > 1e-3).map(|(n, _)| *n).collect::<Vec<_>>();
+            assert_eq!(cells(&got), cells(&want), "case {case}: cells crossed");
+            let total = |v: &[(usize, f64)]| v.iter().map(|(_, l)| l).sum::<f64>();
+            assert!((total(&got) - total(&want)).abs() < 1e-2, "case {case}: length in cloud");
+            match (flight, end) {
+                (Flight::Escaped, None) => {}
+                (Flight::Event { p: q, .. }, Some(e)) => {
+                    assert!(
+                        (0..3).all(|a| (q[a] - e[a]).abs() < 1e-2),
+                        "case {case}: event at {q:?}, want {e:?}"
+                    )
+                }
+                _ => panic!("case {case}: the flight and the march end differently"),
+            }
+        }
+    }
+
+    #[test]
+    fn lines_count_the_occupied_bricks_they_meet() {
+        let dims = [30usize, 17, 9];
+        let mut rng = SplitMix64::new(3);
+        let sigma: Vec<f32> = (0..dims.iter().product::<usize>())
+            .map(|_| if rng.next_f64() < 0.002 { 1.0 } else { 0.0 })
+            .collect();
+        let m = Medium { sigma_t: &sigma, dims, voxel_size: 1.0, albedo: 1.0, g: 0.0 };
+        let tracker = Tracker::new(&m);
+        let bricks = tracker.occupied_bricks();
+        assert!(!bricks.is_empty());
+        let side = BRICK as f64;
+        for case in 0..200 {
+            let d = crate::light::monte_carlo::sample_sphere(&mut rng);
+            let x = [rng.next_f64() * 40.0 - 5.0, rng.next_f64() * 30.0 - 5.0, rng.next_f64() * 20.0 - 5.0];
+            // Brute force: slab test of the line against every occupied cube.
+            let want = bricks
+                .iter()
+                .filter(|lo| {
+                    let (mut t0, mut t1) = (f64::NEG_INFINITY, f64::INFINITY);
+                    for a in 0..3 {
+                        let da = d[a] as f64;
+                        let (l, h) = (lo[a] as f64, lo[a] as f64 + side);
+                        if da == 0.0 {
+                            if x[a] < l || x[a] > h {
+                                return false;
+                            }
+                            continue;
+                        }
+                        let (ta, tb) = ((l - x[a]) / da, (h - x[a]) / da);
+                        t0 = t0.max(ta.min(tb));
+                        t1 = t1.min(ta.max(tb));
+                    }
+                    t0 < t1
+                })
+                .count() as u32;
+            assert_eq!(tracker.occupied_on_line(x, d), want, "case {case}: line {x:?} along {d}");
+        }
+    }
+}
