@@ -35,7 +35,7 @@ pub struct Args {
     /// Path-traced mode: stop at this RMS relative noise of band 0 (e.g. 0.01)
     #[arg(long)]
     noise: Option<f64>,
-    /// Path-traced mode: seconds per light component at most
+    /// Path-traced mode: seconds for the whole bake at most
     #[arg(long)]
     time_budget: Option<f64>,
     /// Single-scattering albedo

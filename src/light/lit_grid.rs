@@ -568,6 +568,26 @@ mod tests {
     }
 
     #[test]
+    fn the_shell_holds_the_mean_of_the_cloud_voxels_it_touches() {
+        // Two cloud voxels side by side in a 4×3×3 grid.
+        let mut sigma = vec![0.0f32; 36];
+        let at = |i: usize, j: usize, k: usize| i + 4 * (j + 3 * k);
+        sigma[at(1, 1, 1)] = 1.0;
+        sigma[at(2, 1, 1)] = 2.0;
+        let density = ScalarGrid::from_vec([4, 3, 3], 1.0, [0.0; 3], sigma).unwrap();
+        let mut light = vec![0.0f32; 36];
+        light[at(1, 1, 1)] = 3.0;
+        light[at(2, 1, 1)] = 5.0;
+        Shell::of(&density, 0.0).fill(&mut light);
+        assert_eq!((light[at(1, 1, 1)], light[at(2, 1, 1)]), (3.0, 5.0), "cloud voxels keep their light");
+        assert_eq!(light[at(0, 0, 0)], 3.0, "touches only (1, 1, 1)");
+        assert_eq!(light[at(3, 2, 2)], 5.0, "touches only (2, 1, 1)");
+        assert_eq!(light[at(1, 0, 1)], 4.0, "touches both");
+        // Every voxel of this grid touches the cloud.
+        assert!(light.iter().all(|v| *v > 0.0));
+    }
+
+    #[test]
     fn grid_names_follow_the_component() {
         assert_eq!(coefficient_grid("sun", 3), "sh_3");
         assert_eq!(coefficient_grid("sky_zenith", 0), "sky_zenith_sh_0");

@@ -10,22 +10,23 @@
 //! no such bias, only noise, which falls as photons are added.
 //!
 //! **Photons, aimed at the clouds.** Each component's light enters the lit
-//! window from outside, and only rays that cross a cloud matter. The clouds'
-//! boxes are the 26-connected groups of occupied bricks of
-//! [`super::tracking`]; seen along a direction of travel d, each box's shadow
-//! on a plane perpendicular to d has a bounding rectangle R_j of area A_j. A
-//! photon picks a rectangle with probability A_j / ΣA and a uniform point x
-//! in it; the density of x is then n(x) / ΣA, where n(x) counts the
-//! rectangles holding x, so its weight ΣA / n(x) keeps the estimate unbiased
-//! where rectangles overlap (one-sample balance heuristic), and every ray
-//! that meets medium starts in some rectangle.
+//! window from outside, and only lines that meet medium matter. Along a
+//! direction of travel d, a photon picks one of the M occupied bricks of
+//! [`super::tracking`] uniformly and a uniform point of its shadow (a face
+//! it enters by, chosen by projected area, and a uniform point on it; the
+//! shadow's area is A(d) = [`BRICK`]²·(|dx| + |dy| + |dz|) for every brick).
+//! The point's density is then n / (M·A), n the number of occupied bricks
+//! its line meets, so its weight M·A / n keeps the estimate unbiased where
+//! shadows overlap (one-sample balance heuristic):
 //! - the sun (its component only, with the `direct_sun` effect): d = −sun,
-//!   unit irradiance, weight ΣA / n(x);
+//!   unit irradiance;
 //! - the background ([`Environment::background`]: sky, and the ground the
-//!   sun or sky lights): a uniform direction ω on the sphere, d = −ω, weight
-//!   4π·L(ω)·ΣA(d) / n(x).
+//!   sun or sky lights): a uniform direction ω on the sphere, d = −ω,
+//!   radiance L(ω) (weight ×4π). The sky's components see the same
+//!   directions with different radiances, so [`bake`] carries several
+//!   components on the same paths.
 //!
-//! A photon starts outside the window, flies exactly through the voxels
+//! A photon starts where its line enters the window, flies exactly through the voxels
 //! (free-flight optical depth −ln u, empty bricks crossed in one step by
 //! [`super::tracking`]), scatters with probability albedo into an HG(g)
 //! direction, and ends by leaving the window or by Russian roulette: no
@@ -41,13 +42,14 @@
 //! (its segments before the first scattering are not tallied): as in the
 //! other modes it is the exact delta `e^{−τ_sun}·Y(sun)` of [`super::Lit`].
 //!
-//! **Batches, noise, reproducibility.** Photons come in batches of
-//! [`BATCH_PHOTONS`], batch b drawing from its own stream
+//! **Batches, noise, reproducibility.** Photons come in batches
+//! ([`batch_photons`]), batch b drawing from its own stream
 //! `SplitMix64::for_stream(seed, b)`. A batch sums its segments in f64 in
 //! its own order, then adds them as integers (fixed point, 2^-24) to its
 //! thread's tallies; integer sums are exact and the same in any order, so
 //! the result is bit-identical on any number of threads. Tallies are kept
-//! for voxels with medium only (memory ~ the SH grids). Batch b also adds
+//! for voxels with medium only: 16·k + 64 bytes per such voxel and thread
+//! (k coefficients per component), the SH grids' 4·k. Batch b also adds
 //! its band-0 tally to bucket b mod [`BUCKETS`]; after every [`BUCKETS`] batches the
 //! spread of the buckets gives each voxel's standard error, and the bake
 //! stops when the RMS relative error of band 0 over the voxels more than one
@@ -67,8 +69,17 @@ use super::{sh, sweep, Effects, Lit};
 use crate::rng::SplitMix64;
 
 /// Photons per batch: a batch is the unit of work of a thread and of the
-/// noise estimate's streams.
-pub const BATCH_PHOTONS: u64 = 4096;
+/// noise estimate's streams. At its end it turns its f64 sums into integers,
+/// one per coefficient of each voxel it touched, so on a large cloud a
+/// small batch spends more time there than on its photons (measured: 17% at
+/// 4096 photons on the default cloudscape's 18,000 voxels); a batch is
+/// therefore about 4 photons per voxel with medium, within these bounds.
+pub const BATCH_PHOTONS: [u64; 2] = [4096, 1 << 16];
+
+/// The batch size for a cloud of `voxels` voxels with medium.
+pub fn batch_photons(voxels: usize) -> u64 {
+    (4 * voxels as u64).next_power_of_two().clamp(BATCH_PHOTONS[0], BATCH_PHOTONS[1])
+}
 /// Independent buckets of batches the noise is estimated from.
 pub const BUCKETS: usize = 8;
 /// A path that scatters this often is cut (counted in the report).
@@ -81,14 +92,14 @@ const SCALE: f64 = (1u64 << 24) as f64;
 pub struct BakeSettings {
     /// Target RMS relative standard error of band 0 (e.g. 0.01).
     pub noise: f64,
-    /// Seconds per component at most.
+    /// Seconds for this bake at most.
     pub time_budget: f64,
     pub max_photons: u64,
     pub seed: u64,
 }
 
 impl Default for BakeSettings {
-    /// The scene's defaults: 1% noise, 60 s per component, seed 0.
+    /// The scene's defaults: 1% noise, 60 s, seed 0.
     fn default() -> Self {
         BakeSettings { noise: 0.01, time_budget: 60.0, max_photons: 1 << 32, seed: 0 }
     }
@@ -99,6 +110,8 @@ impl Default for BakeSettings {
 pub struct BakeReport {
     pub photons: u64,
     pub batches: u64,
+    /// Photons per batch ([`batch_photons`]).
+    pub batch_photons: u64,
     /// Scattering events and voxel crossings (tallied segments, in cloud voxels).
     pub events: u64,
     pub crossings: u64,
@@ -334,6 +347,7 @@ pub fn bake(
     let mut report = BakeReport {
         photons: 0,
         batches: 0,
+        batch_photons: 0,
         events: 0,
         crossings: 0,
         seconds: 0.0,
@@ -350,6 +364,8 @@ pub fn bake(
     let bar = crate::progress::bar((budget * 10.0).ceil() as u64, &label);
     let nothing = sources.power() <= 0.0 || judged.is_empty();
     let mut bucket_sums = vec![0i64; voxels * BUCKETS * nc];
+    let batch_size = batch_photons(voxels);
+    report.batch_photons = batch_size;
     while !nothing {
         // One round: BUCKETS batches, shared out to the threads; every
         // batch adds integers, so who runs which does not matter.
@@ -369,7 +385,7 @@ pub fn bake(
                         let batch = first + i as u64;
                         let mut rng = SplitMix64::for_stream(settings.seed, batch);
                         let mut n = 0;
-                        while n < BATCH_PHOTONS {
+                        while n < batch_size {
                             if n % 64 == 0 && Instant::now() > deadline {
                                 break;
                             }

@@ -25,7 +25,10 @@ const CELLS_PER_BRICK: usize = BRICK * BRICK * BRICK;
 const NO_SLOT: u32 = u32::MAX;
 
 /// The medium in brick order: for each occupied brick, its cells' σt in
-/// 1/voxel and tally numbers, contiguous, so a flight's reads stay in cache.
+/// 1/voxel and tally numbers, contiguous, so a flight's reads stay in cache
+/// (a dense layout of the same cells was measured 1.3× slower on the
+/// default cloudscape; leaping the cube of clear cells around a cell, from a
+/// Chebyshev distance map, gave no measurable gain over stepping them).
 pub struct Tracker {
     dims: [i64; 3],
     bricks: [i64; 3],
@@ -318,7 +321,7 @@ mod tests {
     }
 
     #[test]
-    fn flights_match_a_fine_march_across_empty_bricks() {
+    fn flights_match_a_fine_march_across_clear_air() {
         // Two blobs 20 cells apart in a 40×24×20 grid: empty bricks between.
         let dims = [40usize, 24, 20];
         let mut sigma = vec![0.0f32; dims.iter().product()];

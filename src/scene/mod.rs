@@ -548,7 +548,8 @@ pub struct Lighting {
     /// (over the voxels more than one optical depth from the sun)…
     #[serde(default = "default_noise")]
     pub noise: f64,
-    /// …or after this many seconds per light component…
+    /// …or after this many seconds for the whole bake (shared by the sun's
+    /// and the sky's)…
     #[serde(default = "default_time_budget")]
     pub time_budget: f64,
     /// …or this many photons per component, whichever comes first.
