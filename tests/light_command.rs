@@ -62,17 +62,48 @@ print(json.dumps(out))
     let sun = py["meta"]["sun_direction"].as_array().unwrap();
     assert!((sun[2].as_f64().unwrap() - settings.sun.z as f64).abs() < 1e-6);
     assert_eq!(py["grids"]["density"]["active"], density.data().iter().filter(|v| **v > 0.0).count());
+    // The light is active in the cloud and, for renderers that interpolate,
+    // one voxel into the air around it (26-neighbours).
+    let d = density.dims().map(|n| n as i64);
+    let cloud = |c: [i64; 3]| {
+        (0..3).all(|a| c[a] >= 0 && c[a] < d[a])
+            && density.get(c[0] as usize, c[1] as usize, c[2] as usize) > 1e-4
+    };
+    let around = |c: [i64; 3]| {
+        (0..27)
+            .map(move |m| [c[0] + m % 3 - 1, c[1] + (m / 3) % 3 - 1, c[2] + m / 9 - 1])
+            .filter(move |q| *q != c)
+    };
+    let all = (0..d[0] * d[1] * d[2]).map(|n| [n % d[0], (n / d[0]) % d[1], n / (d[0] * d[1])]);
+    let shell: Vec<[i64; 3]> = all.filter(|&c| !cloud(c) && around(c).any(cloud)).collect();
+    assert!(!shell.is_empty());
     for g in &grids {
         let p = &py["grids"][&g.name];
-        assert_eq!(p["active"], active, "{}: only voxels with cloud are active", g.name);
+        assert_eq!(
+            p["active"],
+            active + shell.len(),
+            "{}: the cloud's voxels and the shell are active",
+            g.name
+        );
         let GridData::Scalar(data) = &g.data else { panic!("{} is a float grid", g.name) };
         let want: f64 = data.data().iter().map(|v| *v as f64).sum();
         let got = p["sum"].as_f64().unwrap();
         assert!((got - want).abs() <= 1e-5 * want.abs().max(1.0), "{}: {got} vs {want}", g.name);
     }
-    // sh_0 is the mean incident light: non-negative everywhere it is active.
+    // sh_0 is the mean incident light: non-negative everywhere it is active;
+    // a shell voxel holds the mean of the cloud voxels it touches.
     let GridData::Scalar(sh0) = &grids.iter().find(|g| g.name == "sh_0").unwrap().data else { panic!() };
     assert!(sh0.data().iter().all(|v| *v >= 0.0));
+    let at = |c: [i64; 3]| sh0.get(c[0] as usize, c[1] as usize, c[2] as usize);
+    for &c in shell.iter().step_by(7) {
+        let touched: Vec<f32> = around(c).filter(|q| cloud(*q)).map(at).collect();
+        let mean = touched.iter().sum::<f32>() / touched.len() as f32;
+        assert!(
+            (at(c) - mean).abs() <= 1e-6 * mean.abs().max(1e-3),
+            "shell voxel {c:?}: {} vs {mean}",
+            at(c)
+        );
+    }
     let GridData::Scalar(t) = &grids.iter().find(|g| g.name == "sun_transmittance").unwrap().data else {
         panic!()
     };

@@ -19,9 +19,11 @@
 //!   `T = e^{−τ}` to the sun, so that a renderer can scatter the beam with
 //!   the exact phase function instead of its few-band projection (which goes
 //!   negative backwards); the reader subtracts `T·Y(sun)` again;
-//! - both hold the light where σt exceeds the light stage's threshold and,
-//!   one voxel into the air around it, the mean of the cloud voxels each
-//!   air voxel touches ([`Shell`]); 0 elsewhere. The coefficients follow
+//! - both hold the light where σt exceeds the light stage's threshold
+//!   (`light_threshold`) and, in the file, one voxel into the air around it
+//!   the mean of the cloud voxels each air voxel touches ([`Shell`]); 0
+//!   elsewhere. A reader drops the shell again (it is for renderers that
+//!   interpolate, not part of the light). The coefficients follow
 //!   [`sh::BASIS`] (`sh_basis`).
 //!
 //! The metadata gives `sh_bands`, the medium (`albedo`, `phase_g`: the
@@ -70,6 +72,7 @@ pub mod key {
     pub const DELTA_M: &str = "delta_m";
     pub const DELTA_M_FRACTION: &str = "delta_m_fraction";
     pub const LIGHT_MODE: &str = "light_mode";
+    pub const LIGHT_THRESHOLD: &str = "light_threshold";
     pub const LIGHT_DIRECTIONS: &str = "light_directions";
     pub const LIGHT_ITERATIONS: &str = "light_iterations";
     pub const LIGHT_RESIDUAL: &str = "light_residual";
@@ -152,6 +155,9 @@ pub struct LitGrids {
     /// In `sh_components` order.
     pub lights: Vec<LightVolumes>,
     pub sun: Option<DirectSun>,
+    /// The air around the cloud that the written grids extend the light
+    /// into (None for light read from a file: the reader drops it).
+    pub shell: Option<Shell>,
 }
 
 /// A lit cloud's light as renderers scatter it: the `sun` light's
@@ -190,10 +196,14 @@ fn sun_direction(v: [f32; 3], source: &str) -> Result<Vec3> {
 /// an edge voxel's light with its neighbour's; were the air's light 0 there,
 /// the emission σs·J would fall off as the product of two fading ramps at
 /// every edge, and a baked cloud would read dark. Measured on
-/// `examples/single_cloud.toml` (path-traced light, `docs/accuracy.md`):
-/// Cycles rendering the baked light was −13.7% on the cloud's mean against
-/// Cycles path-traced without the shell, +1.4% with it. cumulus's own
-/// renderers weight the light by σs, which is 0 in the shell.
+/// `examples/single_cloud.toml` (path-traced light, `cumulus compare`):
+/// Cycles rendering the baked light was −13.8% on the cloud's mean against
+/// Cycles path-traced without the shell, +1.6% with it. Only the written
+/// grids hold it: cumulus's own renderers draw the light in memory as the
+/// light stage made it (and a reader drops the shell again), so that the
+/// ray-marched reference keeps rendering the field the Fourier preview
+/// integrates.
+#[derive(Clone, Debug)]
 pub struct Shell {
     voxels: Vec<usize>,
     /// Per shell voxel, its range in `neighbours`.
@@ -271,7 +281,6 @@ impl LitGrids {
                     }
                 }
             }
-            data.iter_mut().for_each(|d| shell.fill(d));
             let coefficients = data.into_iter().map(on_lattice).collect::<Result<Vec<_>>>()?;
             let color = match component {
                 Component::Sun => s.sun_color,
@@ -279,39 +288,45 @@ impl LitGrids {
                 Component::SkyHorizon => s.sky_horizon,
             };
             if lit.sun.is_some() {
-                let mut t: Vec<f32> = density
+                let t: Vec<f32> = density
                     .data()
                     .iter()
                     .zip(&lit.tau_sun)
                     .map(|(sigma, tau)| if *sigma > s.threshold { (-tau).exp() } else { 0.0 })
                     .collect();
-                shell.fill(&mut t);
                 // The direction a reader of the written metadata would see.
                 let direction = sun_direction(s.sun.to_array(), "the light settings")?;
                 sun = Some(DirectSun { direction, color, transmittance: on_lattice(t)? });
             }
             lights.push(LightVolumes { name: component.name().to_string(), color, coefficients });
         }
-        Ok(LitGrids { bands: s.bands, truncation: s.truncation(), lights, sun })
+        Ok(LitGrids { bands: s.bands, truncation: s.truncation(), lights, sun, shell: Some(shell) })
     }
 
     /// The grids as they are written: every light's coefficients, the sun's
-    /// followed by `sun_transmittance`.
+    /// followed by `sun_transmittance`, with the light extended into the
+    /// [`Shell`].
     pub fn grids(&self) -> Vec<NamedGrid> {
         self.clone().into_grids()
     }
 
     /// [`LitGrids::grids`], without copying the volumes.
     pub fn into_grids(self) -> Vec<NamedGrid> {
-        let LitGrids { lights, mut sun, .. } = self;
+        let LitGrids { lights, mut sun, shell, .. } = self;
+        let extend = |mut grid: ScalarGrid| {
+            if let Some(shell) = &shell {
+                shell.fill(grid.data_mut());
+            }
+            grid
+        };
         let mut out = Vec::new();
         for light in lights {
             let beam = if light.name == BEAM_COMPONENT.name() { sun.take() } else { None };
             for (k, c) in light.coefficients.into_iter().enumerate() {
-                out.push(NamedGrid::fog(&coefficient_grid(&light.name, k), c));
+                out.push(NamedGrid::fog(&coefficient_grid(&light.name, k), extend(c)));
             }
             if let Some(sun) = beam {
-                out.push(NamedGrid::fog(SUN_TRANSMITTANCE, sun.transmittance));
+                out.push(NamedGrid::fog(SUN_TRANSMITTANCE, extend(sun.transmittance)));
             }
         }
         out
@@ -406,7 +421,18 @@ impl LitGrids {
             let direction = sun_direction(vec3(meta, key::SUN_DIRECTION, source)?, source)?;
             sun = Some(DirectSun { direction, color: light.color, transmittance: t });
         }
-        Ok(LitGrids { bands, truncation, lights, sun })
+        // The shell is dropped: the light is where σt exceeds the threshold
+        // the file was lit with (files without one have no shell).
+        if let Some(Meta::Float(threshold)) = meta.get(key::LIGHT_THRESHOLD) {
+            let threshold = *threshold as f32;
+            let clear: Vec<usize> = (0..sigma_t.len()).filter(|&n| sigma_t.data()[n] <= threshold).collect();
+            let volumes = lights.iter_mut().flat_map(|l| l.coefficients.iter_mut());
+            for grid in volumes.chain(sun.iter_mut().map(|s| &mut s.transmittance)) {
+                let data = grid.data_mut();
+                clear.iter().for_each(|&n| data[n] = 0.0);
+            }
+        }
+        Ok(LitGrids { bands, truncation, lights, sun, shell: None })
     }
 
     /// The light with the beam taken back out of the sun's coefficients
@@ -471,6 +497,7 @@ pub fn metadata(lighting: &IncidentLight) -> Metadata {
     m.insert(key::DELTA_M_FRACTION.into(), Meta::Float(truncation.fraction as f64));
     m.insert(key::LIGHT_MODE.into(), Meta::String(s.mode.name().into()));
     m.insert(key::LIGHT_DIRECTIONS.into(), Meta::Int(s.directions as i64));
+    m.insert(key::LIGHT_THRESHOLD.into(), Meta::Float(s.threshold as f64));
     let conv = r.components.iter().filter_map(|c| c.convergence.as_ref());
     let iterations = conv.clone().map(|c| c.iterations).max().unwrap_or(0);
     let residual = conv.clone().map(|c| c.residual).fold(0.0, f64::max);
