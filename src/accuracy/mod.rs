@@ -227,12 +227,29 @@ fn settings(cloud: &TestCloud, quick: bool) -> Vec<Setting> {
         view: View::RayMarched(ray_march::Settings::default().steps_per_voxel),
         ..lit("converged, ray-marched".into(), "renderer", light(&converged))
     });
+    // The path-traced bake at noise targets, ray-marched like the converged
+    // row, so the light's own error shows beside its cost.
+    for noise in if quick { vec![0.04] } else { vec![0.04, 0.02] } {
+        let bake = |s: &mut light::Settings| {
+            s.mode = LightMode::PathTraced;
+            s.bake.noise = noise;
+            s.bake.time_budget = PATH_TRACED_BUDGET;
+        };
+        out.push(Setting {
+            view: View::RayMarched(ray_march::Settings::default().steps_per_voxel),
+            ..lit(format!("path-traced {:.0}%, ray-marched", 100.0 * noise), "renderer", light(&bake))
+        });
+    }
     out.push(Setting {
         view: View::RayMarched(REFERENCE_STEPS),
         ..lit("reference".into(), "reference", reference_light(&base_light))
     });
     out
 }
+
+/// Seconds a path-traced row may bake at most (it stops at its noise
+/// target first on every cloud of the page).
+const PATH_TRACED_BUDGET: f64 = 300.0;
 
 fn reference_light(base: &light::Settings) -> light::Settings {
     light::Settings {
