@@ -58,6 +58,7 @@ fn the_quick_sweep_writes_its_page_and_its_errors_shrink_as_the_accurate_knobs_g
         "depth linear",
         "ray-marched",
         "converged, ray-marched",
+        "path-traced 4%, ray-marched",
         "reference",
     ];
     for c in clouds {
