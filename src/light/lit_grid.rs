@@ -425,11 +425,13 @@ impl LitGrids {
         // the file was lit with (files without one have no shell).
         if let Some(Meta::Float(threshold)) = meta.get(key::LIGHT_THRESHOLD) {
             let threshold = *threshold as f32;
-            let clear: Vec<usize> = (0..sigma_t.len()).filter(|&n| sigma_t.data()[n] <= threshold).collect();
             let volumes = lights.iter_mut().flat_map(|l| l.coefficients.iter_mut());
             for grid in volumes.chain(sun.iter_mut().map(|s| &mut s.transmittance)) {
-                let data = grid.data_mut();
-                clear.iter().for_each(|&n| data[n] = 0.0);
+                for (v, sigma) in grid.data_mut().iter_mut().zip(sigma_t.data()) {
+                    if *sigma <= threshold {
+                        *v = 0.0;
+                    }
+                }
             }
         }
         Ok(LitGrids { bands, truncation, lights, sun, shell: None })
