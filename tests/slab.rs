@@ -45,8 +45,11 @@
 //! today's code are `#[ignore]`d with the value measured; `cargo test
 //! --release --test slab -- --ignored --nocapture slab_table` prints the
 //! whole table, and `slab_table_path_traced` the path-traced bake's (its R
-//! and T averaged over the central eighth of the slab; `SLAB_NOISE` sets its
-//! noise target, default 0.01, `SLAB_TAU` one optical thickness only).
+//! and T averaged over the central quarter of a slab 128 cells wide and
+//! 1–4 thick, with standard errors from 16 blocks; `SLAB_NOISE` and
+//! `SLAB_BUDGET` set its noise target and seconds, default 0.03 and 8,
+//! `SLAB_TAU` one optical thickness only). The bake's own tests pass within
+//! 3 standard errors + 1% of the reference, every case.
 
 use std::process::Command;
 use std::sync::{Arc, Mutex, OnceLock};
@@ -134,10 +137,17 @@ fn reference(case: Case) -> Reference {
 }
 
 /// The slab's discretisation: `layers` cells thick, `width` wide.
-fn geometry(case: Case) -> (usize, usize) {
-    match case.tau as u32 {
-        1 => (8, 64),
-        10 => (16, 96),
+fn geometry(case: Case, mode: LightMode) -> (usize, usize) {
+    match (mode, case.tau as u32) {
+        // The bake is exact for any layering, so its slab is few cells thick
+        // and 128 wide: light spreads sideways over the transport length
+        // τ/(1 − g) ≈ 7τ, and a slab 8τ wide (64 cells of τ/8) lost 5% of
+        // the light through its sides.
+        (LightMode::PathTraced, 1) => (1, 128),
+        (LightMode::PathTraced, 10) => (2, 128),
+        (LightMode::PathTraced, _) => (4, 128),
+        (_, 1) => (8, 64),
+        (_, 10) => (16, 96),
         _ => (32, 128),
     }
 }
@@ -146,6 +156,9 @@ fn geometry(case: Case) -> (usize, usize) {
 struct Measured {
     r: f64,
     t: f64,
+    /// The bake's standard errors of R and T (0 for the sweeps).
+    r_sigma: f64,
+    t_sigma: f64,
     t_diffuse: f64,
     seconds: f64,
     /// Converged mode: iterations, estimated error, converged.
@@ -176,9 +189,11 @@ fn settings(case: Case, mode: LightMode, max_iterations: usize) -> Settings {
         sky_zenith: [0.0; 3],
         sky_horizon: [0.0; 3],
         ground_albedo: 0.0,
+        // The tests' bake: 3% noise or 8 s a case (the table in the README
+        // was made with SLAB_NOISE=0.01 SLAB_BUDGET=120).
         bake: light::path_traced::BakeSettings {
-            noise: std::env::var("SLAB_NOISE").ok().and_then(|v| v.parse().ok()).unwrap_or(0.01),
-            time_budget: 120.0,
+            noise: std::env::var("SLAB_NOISE").ok().and_then(|v| v.parse().ok()).unwrap_or(0.03),
+            time_budget: std::env::var("SLAB_BUDGET").ok().and_then(|v| v.parse().ok()).unwrap_or(8.0),
             max_photons: 1 << 26,
             seed: 7,
         },
@@ -209,31 +224,44 @@ fn measure_with(case: Case, mode: LightMode, layers: usize, width: usize, max_it
     let cell = |k: usize| width / 2 + width * (width / 2 + width * k);
     let (above, below) = (cell(nz - 2), cell(1));
     let mu0 = case.mu0 as f64;
-    let flux = |c: &[f32]| c[2] as f64 / C1 as f64;
+    let flux = |c2: f64| c2 / C1 as f64;
     // The path-traced bake is noisy voxel by voxel: average it over the
-    // slab's central eighth (laterally uniform there, far from the sides).
-    let patch = |k: usize| -> Vec<f32> {
-        let r = if mode == LightMode::PathTraced { (width / 16) as i64 } else { 0 };
-        let mut sum = [0.0f64; 9];
-        let mut n = 0.0;
-        for dy in -r..=r {
-            for dx in -r..=r {
-                let c =
-                    (width as i64 / 2 + dx) as usize + width * ((width as i64 / 2 + dy) as usize + width * k);
-                for (s, v) in sum.iter_mut().zip(&sun_lit.diffuse[9 * c..9 * c + 9]) {
-                    *s += *v as f64;
+    // slab's central quarter (laterally uniform there, far from the sides),
+    // in 4×4 blocks whose spread gives the standard error.
+    let blocks = |k: usize| -> Vec<[f64; 9]> {
+        let (side, n) = if mode == LightMode::PathTraced { (width / 8, 4) } else { (1, 1) };
+        let first = width / 2 - side * n / 2;
+        let mut out = Vec::new();
+        for by in 0..n {
+            for bx in 0..n {
+                let mut sum = [0.0f64; 9];
+                for y in 0..side {
+                    for x in 0..side {
+                        let c = first + bx * side + x + width * (first + by * side + y + width * k);
+                        for (s, v) in sum.iter_mut().zip(&sun_lit.diffuse[9 * c..9 * c + 9]) {
+                            *s += *v as f64 / (side * side) as f64;
+                        }
+                    }
                 }
-                n += 1.0;
+                out.push(sum);
             }
         }
-        sum.iter().map(|s| (s / n) as f32).collect()
+        out
     };
-    let r = -flux(&patch(nz - 2)) / mu0;
-    let t_diffuse = flux(&patch(1)) / mu0;
+    let mean_and_error = |k: usize, sign: f64| -> (f64, f64) {
+        let v: Vec<f64> = blocks(k).iter().map(|b| sign * flux(b[2]) / mu0).collect();
+        let n = v.len() as f64;
+        let mean = v.iter().sum::<f64>() / n;
+        let var =
+            if v.len() > 1 { v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0) } else { 0.0 };
+        (mean, (var / n).sqrt())
+    };
+    let (r, r_sigma) = mean_and_error(nz - 2, -1.0);
+    let (t_diffuse, t_sigma) = mean_and_error(1, 1.0);
     let t_direct = (-(sun_lit.tau_sun[below] as f64)).exp();
     let mut all = [0.0f32; 9];
     sun_lit.coefficients(below, &mut all);
-    let t = if mode == LightMode::PathTraced { t_diffuse + t_direct } else { flux(&all) / mu0 };
+    let t = if mode == LightMode::PathTraced { t_diffuse + t_direct } else { flux(all[2] as f64) / mu0 };
     assert!(
         (t - t_diffuse - t_direct).abs() <= 1e-5 * t.abs().max(1e-3),
         "beam bookkeeping: T {t} vs diffuse {t_diffuse} + direct {t_direct}"
@@ -247,11 +275,11 @@ fn measure_with(case: Case, mode: LightMode, layers: usize, width: usize, max_it
     assert!((t_direct - want).abs() <= 2e-3 * want.max(1e-6), "T_direct {t_direct} vs e^(-τ'/μ0) {want}");
     let convergence =
         lit.report.components[0].convergence.as_ref().map(|c| (c.iterations, c.estimated_error, c.converged));
-    Measured { r, t, t_diffuse, seconds, convergence }
+    Measured { r, t, r_sigma, t_sigma, t_diffuse, seconds, convergence }
 }
 
 fn measure(case: Case, mode: LightMode) -> Measured {
-    let (layers, width) = geometry(case);
+    let (layers, width) = geometry(case, mode);
     measure_with(case, mode, layers, width, 400)
 }
 
@@ -306,24 +334,19 @@ fn check(tau: f32, albedo: f32, mu0: f32, mode: LightMode, q: Quantity) {
     if let Some((_, _, converged)) = got.convergence {
         assert!(converged, "{case:?}: the converged mode did not converge: {:?}", got.convergence);
     }
-    match q {
-        Quantity::R => {
-            assert!(
-                er <= tol,
-                "{case:?} {mode:?}: R {} vs reference {} ({kr} error {er:.3} > {tol})",
-                got.r,
-                want.r
-            )
-        }
-        Quantity::T => {
-            assert!(
-                et <= tol,
-                "{case:?} {mode:?}: T {} vs reference {} ({kt} error {et:.3} > {tol})",
-                got.t,
-                want.t
-            )
-        }
-    }
+    // The bake is judged by its own noise: within 3 standard errors + 1%.
+    let within = |got: f64, want: f64, sigma: f64, err: f64| match mode {
+        LightMode::PathTraced => (got - want).abs() <= 3.0 * sigma + 0.01 * want.abs().max(1e-3),
+        _ => err <= tol,
+    };
+    let (name, got_v, want_v, sigma, err, kind) = match q {
+        Quantity::R => ("R", got.r, want.r, got.r_sigma, er, kr),
+        Quantity::T => ("T", got.t, want.t, got.t_sigma, et, kt),
+    };
+    assert!(
+        within(got_v, want_v, sigma, err),
+        "{case:?} {mode:?}: {name} {got_v} ± {sigma:.1e} vs reference {want_v} ({kind} error {err:.3}; limit {tol}, or 3σ + 1% for the bake)"
+    );
 }
 
 /// One test per case, mode and quantity; `ignore` where today's code
@@ -393,6 +416,30 @@ slab!(fast_tau100_a999_mu05_r: 100.0, 0.999, 0.5, Fast, R, "measured R 0.2349 vs
 slab!(fast_tau100_a999_mu05_t: 100.0, 0.999, 0.5, Fast, T, "measured T 0.0062 vs reference 0.0325 (-81.0%; limit 10%)");
 slab!(conv_tau100_a999_mu05_r: 100.0, 0.999, 0.5, Converged, R, "measured R 0.7873 vs reference 0.8462 (-7.0%; limit 3%)");
 slab!(conv_tau100_a999_mu05_t: 100.0, 0.999, 0.5, Converged, T, "measured T 0.0348 vs reference 0.0325 (+7.3%; limit 3%)");
+slab!(bake_tau1_a9_mu1_r: 1.0, 0.9, 1.0, PathTraced, R);
+slab!(bake_tau1_a9_mu1_t: 1.0, 0.9, 1.0, PathTraced, T);
+slab!(bake_tau1_a9_mu05_r: 1.0, 0.9, 0.5, PathTraced, R);
+slab!(bake_tau1_a9_mu05_t: 1.0, 0.9, 0.5, PathTraced, T);
+slab!(bake_tau1_a999_mu1_r: 1.0, 0.999, 1.0, PathTraced, R);
+slab!(bake_tau1_a999_mu1_t: 1.0, 0.999, 1.0, PathTraced, T);
+slab!(bake_tau1_a999_mu05_r: 1.0, 0.999, 0.5, PathTraced, R);
+slab!(bake_tau1_a999_mu05_t: 1.0, 0.999, 0.5, PathTraced, T);
+slab!(bake_tau10_a9_mu1_r: 10.0, 0.9, 1.0, PathTraced, R);
+slab!(bake_tau10_a9_mu1_t: 10.0, 0.9, 1.0, PathTraced, T);
+slab!(bake_tau10_a9_mu05_r: 10.0, 0.9, 0.5, PathTraced, R);
+slab!(bake_tau10_a9_mu05_t: 10.0, 0.9, 0.5, PathTraced, T);
+slab!(bake_tau10_a999_mu1_r: 10.0, 0.999, 1.0, PathTraced, R);
+slab!(bake_tau10_a999_mu1_t: 10.0, 0.999, 1.0, PathTraced, T);
+slab!(bake_tau10_a999_mu05_r: 10.0, 0.999, 0.5, PathTraced, R);
+slab!(bake_tau10_a999_mu05_t: 10.0, 0.999, 0.5, PathTraced, T);
+slab!(bake_tau100_a9_mu1_r: 100.0, 0.9, 1.0, PathTraced, R);
+slab!(bake_tau100_a9_mu1_t: 100.0, 0.9, 1.0, PathTraced, T);
+slab!(bake_tau100_a9_mu05_r: 100.0, 0.9, 0.5, PathTraced, R);
+slab!(bake_tau100_a9_mu05_t: 100.0, 0.9, 0.5, PathTraced, T);
+slab!(bake_tau100_a999_mu1_r: 100.0, 0.999, 1.0, PathTraced, R);
+slab!(bake_tau100_a999_mu1_t: 100.0, 0.999, 1.0, PathTraced, T);
+slab!(bake_tau100_a999_mu05_r: 100.0, 0.999, 0.5, PathTraced, R);
+slab!(bake_tau100_a999_mu05_t: 100.0, 0.999, 0.5, PathTraced, T);
 
 #[test]
 fn the_flux_formula_on_known_fields() {
@@ -446,7 +493,7 @@ fn slab_table() {
     // SLAB_LAYERS / SLAB_WIDTH override the grid (a resolution check).
     let var = |k: &str| std::env::var(k).ok().and_then(|v| v.parse::<usize>().ok());
     for case in cases().into_iter().filter(|c| only.is_none_or(|t| t == c.tau)) {
-        let (layers, width) = geometry(case);
+        let (layers, width) = geometry(case, LightMode::Converged);
         let (layers, width) = (var("SLAB_LAYERS").unwrap_or(layers), var("SLAB_WIDTH").unwrap_or(width));
         let want = reference(case);
         let fast = measure_with(case, LightMode::Fast, layers, width, max_iterations);
@@ -499,17 +546,20 @@ fn slab_table_path_traced() {
         let (er, _) = error(got.r, want.r);
         let (et, _) = error(got.t, want.t);
         println!(
-            "| {} | {} | {} | R {:.4} ref {:.4} ({:+.1}%) | T {:.4} ref {:.4} ({:+.1}%) | {:.1} s |",
+            "| {} | {} | {} | R {:.4} ± {:.4} ref {:.4} ({:+.1}%) | T {:.4} ± {:.4} ref {:.4} ({:+.1}%) | {:.1} s |",
             case.tau,
             case.albedo,
             case.mu0,
             got.r,
+            got.r_sigma,
             want.r,
-            100.0 * er,
+            100.0 * (got.r - want.r) / want.r,
             got.t,
+            got.t_sigma,
             want.t,
-            100.0 * et,
+            100.0 * (got.t - want.t) / want.t,
             got.seconds
         );
+        let _ = (er, et);
     }
 }

@@ -359,8 +359,10 @@ pub fn light(density: &ScalarGrid, settings: &Settings) -> Result<IncidentLight>
     // part of its lattice.
     let window = CloudBox::of(density);
     let mut sigma = window.crop(density.data());
-    // Every method solves the δ-M scaled medium; the beam's transmittance
-    // is then e^{−τ'} too.
+    // The path-traced bake traces the cloud itself (and expresses its
+    // answer in the δ-M split the renderers draw); the sweeps solve the δ-M
+    // scaled medium, whose beam's transmittance is then e^{−τ'} too.
+    let cloud_sigma = (settings.mode == LightMode::PathTraced).then(|| sigma.clone());
     let truncation = settings.truncation();
     truncation.scale_extinction(&mut sigma);
     let medium = Medium {
@@ -410,8 +412,21 @@ pub fn light(density: &ScalarGrid, settings: &Settings) -> Result<IncidentLight>
                     ..settings.bake
                 };
                 let components: Vec<Component> = pass.iter().map(|&i| wanted[i]).collect();
-                let results =
-                    path_traced::bake(&medium, &env, &components, &settings.effects, settings.bands, &bake);
+                let cloud = Medium {
+                    sigma_t: cloud_sigma.as_deref().expect("kept for the bake"),
+                    albedo: settings.albedo,
+                    g: settings.g,
+                    ..medium
+                };
+                let results = path_traced::bake(
+                    &cloud,
+                    &truncation,
+                    &env,
+                    &components,
+                    &settings.effects,
+                    settings.bands,
+                    &bake,
+                );
                 for (&i, result) in pass.iter().zip(results) {
                     baked[i] = Some(result);
                 }

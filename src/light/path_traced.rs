@@ -1,7 +1,17 @@
 //! The path-traced bake: each voxel's incident light as SH coefficients,
-//! estimated by Monte Carlo light tracing through the medium every other
-//! method and renderer uses (the δ-M scaled σt, albedo and g of
-//! [`super::delta_m`], piecewise constant per voxel as in [`super::model`]).
+//! estimated by Monte Carlo light tracing through the cloud itself (its σt,
+//! albedo and the whole Henyey–Greenstein lobe of g, piecewise constant per
+//! voxel as in [`super::model`]) – the transport a path tracer such as
+//! Cycles solves – and handed over in the δ-M split the renderers draw
+//! ([`super::delta_m`]): the coefficients are the voxel's whole light less
+//! the scaled medium's beam e^{−τ'}·Y(sun), which the renderers add back.
+//!
+//! Why the cloud and not the scaled medium the sweeps solve: δ-M keeps only
+//! the lobe's mean cosine, and the scaled medium's own answer is 5–17% off
+//! the exact reflection of a slab of optical depth 1 (the slab test, where
+//! the sweeps and a bake of the scaled medium agree with each other). Traced
+//! through the cloud, the light is exact up to noise, and the split only
+//! decides which part the renderers scatter by the exact lobe.
 //!
 //! Why: the sweeps carry light from slice to slice by interpolation, which
 //! spreads beams sideways through cells of ~1.5 optical depths ("false
@@ -38,9 +48,10 @@
 //! to the voxel it crosses, so each voxel a photon passes gets information,
 //! not only those where it scatters: the volume average over the voxel of
 //! ∫ L(x, ω) Y_k(ω) dω is (Φ / N) Σ ℓ·w·Y_k / V, and with ℓ in voxels and Φ
-//! in voxel² the voxel size cancels. The sun's unscattered beam is left out
-//! (its segments before the first scattering are not tallied): as in the
-//! other modes it is the exact delta `e^{−τ_sun}·Y(sun)` of [`super::Lit`].
+//! in voxel² the voxel size cancels. A photon's first flight, from where it
+//! enters, is tallied by its expectation instead (each cell of the line gets
+//! e^{−τ_in}·(1 − e^{−σℓ})/σ), which is exact for the unscattered light
+//! along that line and adds no noise of its own.
 //!
 //! **Batches, noise, reproducibility.** Photons come in batches
 //! ([`batch_photons`]), batch b drawing from its own stream
@@ -62,6 +73,7 @@ use std::time::Instant;
 use glam::Vec3;
 use serde::Serialize;
 
+use super::delta_m::Truncation;
 use super::model::{Component, Environment, Medium};
 use super::monte_carlo::{sample_hg, sample_sphere, RR_START, RR_THRESHOLD};
 use super::tracking::{Flight, Tracker, BRICK};
@@ -86,6 +98,8 @@ pub const BUCKETS: usize = 8;
 pub const MAX_EVENTS: u32 = 100_000;
 /// Fixed-point scale of the tallies.
 const SCALE: f64 = (1u64 << 24) as f64;
+/// Where the expected-value first flight stops: e^{−40} of the light is left.
+const FIRST_FLIGHT_DEPTH: f64 = 40.0;
 
 /// When the bake stops.
 #[derive(Clone, Copy, Debug, Serialize)]
@@ -142,9 +156,8 @@ struct Sources {
     dims: [f64; 3],
 }
 
-/// A photon: start point, its cell, direction, weight per component, and
-/// whether it is tallied from the start (not the unscattered sun).
-type Photon = ([f64; 3], [i64; 3], Vec3, [f64; MAX_COMPONENTS], bool);
+/// A photon: start point, its cell, direction, weight per component.
+type Photon = ([f64; 3], [i64; 3], Vec3, [f64; MAX_COMPONENTS]);
 
 /// The area of a brick's shadow on a plane perpendicular to `d`.
 fn shadow_area(d: Vec3) -> f64 {
@@ -193,11 +206,11 @@ impl Sources {
     fn emit(&self, env: &Environment, tracker: &Tracker, rng: &mut SplitMix64) -> Option<Photon> {
         let p_sun = self.sun_power / self.power();
         let mut weights = [0.0f64; MAX_COMPONENTS];
-        let (d, tallied) = if rng.next_f64() < p_sun {
+        let d = if rng.next_f64() < p_sun {
             let sun =
                 self.components.iter().position(|c| *c == Component::Sun).expect("the beam is the sun's");
             weights[sun] = 1.0 / p_sun;
-            (-env.sun, false)
+            -env.sun
         } else {
             let w = sample_sphere(rng);
             let mut any = false;
@@ -209,7 +222,7 @@ impl Sources {
             if !any {
                 return None;
             }
-            (-w, true)
+            -w
         };
         // A uniform point of a uniform brick's shadow: a face the ray enters
         // by, chosen by its projected area, and a uniform point on it.
@@ -229,7 +242,7 @@ impl Sources {
         let lines = tracker.occupied_on_line(x, d).max(1) as f64;
         let area_weight = self.bricks.len() as f64 * shadow_area(d) / lines / self.power();
         let (p, c) = self.enter(x, d)?;
-        Some((p, c, d, weights.map(|w| w * area_weight), tallied))
+        Some((p, c, d, weights.map(|w| w * area_weight)))
     }
 
     /// Where the line through `x` along `d` enters the window, if it does.
@@ -313,6 +326,7 @@ impl Tally {
 /// target hold for the bake as a whole (every component at the target).
 pub fn bake(
     medium: &Medium,
+    truncation: &Truncation,
     env: &Environment,
     components: &[Component],
     effects: &Effects,
@@ -324,7 +338,11 @@ pub fn bake(
     let cells = medium.sigma_t.len();
     let k = sh::coefficient_count(bands);
     let nc = components.len();
-    let tau_sun = sweep::sun_optical_depth(medium, env.sun);
+    // The beam the renderers draw is the scaled medium's, e^{−τ'}; σt' is
+    // σt times one factor, so τ' is τ times it.
+    let scale = truncation.extinction_scale();
+    let tau_sun: Vec<f32> =
+        sweep::sun_optical_depth(medium, env.sun).into_iter().map(|t| t * scale).collect();
     let tracker = Tracker::new(medium);
     let sources = Sources::new(env, components, effects, medium.dims, tracker.occupied_bricks());
     // Tallies only where there is medium: every renderer weights the light
@@ -425,7 +443,7 @@ pub fn bake(
         }
     }
     bar.finish_and_clear();
-    let scale = if report.photons == 0 { 0.0 } else { sources.power() / report.photons as f64 / SCALE };
+    let per_unit = if report.photons == 0 { 0.0 } else { sources.power() / report.photons as f64 / SCALE };
     report.events = events.into_inner();
     report.crossings = crossings.into_inner();
     report.cut_paths = cut.into_inner();
@@ -438,15 +456,23 @@ pub fn bake(
         .iter()
         .enumerate()
         .map(|(ci, &component)| {
+            let with_sun = component == Component::Sun && effects.direct_sun;
+            // The tallies hold the whole light, the sun's unscattered beam
+            // included; the δ-M beam e^{−τ'}·Y(sun) is taken out, since the
+            // renderers add it back (and scatter it by the exact lobe).
+            let mut y_sun = [0.0f32; 64];
+            if with_sun {
+                sh::eval(bands, env.sun, &mut y_sun[..k]);
+            }
             let mut diffuse = vec![0.0f32; cells * k];
             for (a, &c) in tallied.iter().enumerate() {
+                let beam = if with_sun { (-tau_sun[c] as f64).exp() } else { 0.0 };
                 for j in 0..k {
                     let n = a * k * nc + ci * k + j;
                     let sum: i128 = tallies.iter().map(|t| t.total[n] as i128).sum();
-                    diffuse[c * k + j] = (sum as f64 * scale) as f32;
+                    diffuse[c * k + j] = (sum as f64 * per_unit - beam * y_sun[j] as f64) as f32;
                 }
             }
-            let with_sun = component == Component::Sun && effects.direct_sun;
             let tau = if with_sun { tau_sun.clone() } else { vec![0.0; cells] };
             let report = BakeReport { noise: noises[ci], ..report.clone() };
             (Lit::new(diffuse, tau, bands, with_sun.then_some(env.sun)), report)
@@ -485,16 +511,56 @@ struct Walk<'a> {
 }
 
 impl Walk<'_> {
+    /// Adds `weights` × Y(−d) to the row of every voxel the line from `p`
+    /// crosses, times the expected length of the unscattered flight in it:
+    /// ∫ e^{−τ(s)} ds over its chord, e^{−τ_in}·(1 − e^{−σℓ})/σ. This
+    /// is the track-length estimator's expectation over the flight's
+    /// length, so the first flight adds no noise of its own. The line is
+    /// followed until its optical depth reaches [`FIRST_FLIGHT_DEPTH`].
+    fn first_flight(&mut self, p: [f64; 3], c: [i64; 3], d: Vec3, weights: &[f64]) {
+        let (k, row) = (self.k, weights.len() * self.k);
+        let mut y = [0.0f32; 64];
+        sh::eval(self.bands, -d, &mut y[..k]);
+        let mut yw = [0.0f64; 64 * MAX_COMPONENTS];
+        for (c, w) in weights.iter().enumerate() {
+            for j in 0..k {
+                yw[c * k + j] = w * y[j] as f64;
+            }
+        }
+        let yw = &yw[..row];
+        let tally = &mut *self.tally;
+        let mut tau = 0.0f64;
+        let mut crossed = 0u64;
+        self.tracker.fly(p, c, d, FIRST_FLIGHT_DEPTH, |a, length, sigma| {
+            crossed += 1;
+            let x = sigma * length;
+            let expected =
+                (-tau).exp() * if x > 1e-6 { -(-x).exp_m1() / sigma } else { length * (1.0 - x / 2.0) };
+            tau += x;
+            let a = a as usize;
+            if !tally.marked[a] {
+                tally.marked[a] = true;
+                tally.touched.push(a as u32);
+            }
+            for (t, w) in tally.batch[a * row..][..row].iter_mut().zip(yw) {
+                *t += expected * w;
+            }
+        });
+        self.crossings += crossed;
+    }
+
     fn photon(&mut self, sources: &Sources, env: &Environment, medium: &Medium, rng: &mut SplitMix64) {
-        let Some((mut p, mut c, mut d, weights, mut tallied)) = sources.emit(env, self.tracker, rng) else {
+        let Some((mut p, mut c, mut d, weights)) = sources.emit(env, self.tracker, rng) else {
             return;
         };
+        let (k, nc) = (self.k, sources.components.len());
+        self.first_flight(p, c, d, &weights[..nc]);
         let (albedo, g) = (medium.albedo as f64, medium.g);
         let mut throughput = 1.0f64;
         let mut y = [0.0f32; 64];
         let mut events = 0u32;
-        let (k, nc) = (self.k, sources.components.len());
         let mut yw = [0.0f64; 64 * MAX_COMPONENTS];
+        let mut first = true;
         loop {
             // SH of the incident light are over the direction light comes
             // from (the sky's zenith light has a positive z coefficient).
@@ -509,8 +575,9 @@ impl Walk<'_> {
             let goal = -rng.next_open_f64().ln();
             let tally = &mut *self.tally;
             let mut crossed = 0u64;
-            let flight = self.tracker.fly(p, c, d, goal, |a, length| {
-                if !tallied {
+            let flight = self.tracker.fly(p, c, d, goal, |a, length, _| {
+                // The first flight was tallied by its expectation.
+                if first {
                     return;
                 }
                 crossed += 1;
@@ -539,7 +606,7 @@ impl Walk<'_> {
                 throughput = RR_THRESHOLD;
             }
             d = sample_hg(d, g, rng);
-            (p, c, tallied) = (q, cell, true);
+            (p, c, first) = (q, cell, false);
         }
     }
 }

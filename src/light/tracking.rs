@@ -173,15 +173,15 @@ impl Tracker {
     /// A flight from `p` (in cell `c`, which is authoritative: the point may
     /// sit on a face) along unit `d` until the optical depth reaches
     /// `tau_goal` (finite) or the grid is left. `visit` is told the tally
-    /// number of every cell with medium crossed and the length (in voxels)
-    /// of the path in it; empty bricks are crossed in one step.
+    /// number of every cell with medium crossed, the length (in voxels) of
+    /// the path in it and its σt·h; empty bricks are crossed in one step.
     pub fn fly(
         &self,
         mut p: [f64; 3],
         mut c: [i64; 3],
         d: Vec3,
         tau_goal: f64,
-        mut visit: impl FnMut(u32, f64),
+        mut visit: impl FnMut(u32, f64, f64),
     ) -> Flight {
         let d = [d.x as f64, d.y as f64, d.z as f64];
         let side = BRICK as i64;
@@ -259,11 +259,11 @@ impl Tracker {
                 if tau + dtau >= tau_goal {
                     // sigma > 0 here: tau < tau_goal holds on entry to every cell.
                     let th = t + (tau_goal - tau) / sigma;
-                    visit(tally, th - t);
+                    visit(tally, th - t, sigma);
                     return Flight::Event { p: std::array::from_fn(|i| p[i] + d[i] * th), cell: c };
                 }
                 if tally != NO_TALLY {
-                    visit(tally, t_max[a] - t);
+                    visit(tally, t_max[a] - t, sigma);
                 }
                 tau += dtau;
                 t = t_max[a];
@@ -347,8 +347,10 @@ mod tests {
             let p = [0.0, 12.0 + 0.1 * case as f64, 10.0 - 0.05 * case as f64];
             let goal = if case % 2 == 0 { f64::MAX } else { 0.2 + 0.05 * case as f64 };
             let mut got: Vec<(usize, f64)> = Vec::new();
-            let flight = tracker.fly(p, p.map(|v| v.floor() as i64), d, goal, |t, l| {
-                got.push((tracker.tallied[t as usize], l))
+            let flight = tracker.fly(p, p.map(|v| v.floor() as i64), d, goal, |t, l, s| {
+                let n = tracker.tallied[t as usize];
+                assert_eq!(s, (m.sigma_t[n] * m.voxel_size) as f64, "σt·h of cell {n}");
+                got.push((n, l))
             });
             let (want, end) = brute(&m, p, d, goal);
             let cells =
