@@ -7,7 +7,9 @@
 //! Fourier preview's error) and twice path-traced with the physical material
 //! and two seeds (what is left is the lighting's error too; the two
 //! path-traced renders' difference is Cycles' own noise, the floor no
-//! comparison with it can go below). Writes a side-by-side PNG
+//! comparison with it can go below). cumulus's ray-marched reference of the
+//! same light is rendered too (`ray_marched.exr`): it draws the SH light
+//! as cumulus defines it, without Cycles' interpolation. Writes a side-by-side PNG
 //! (preview | Cycles baked | Cycles path-traced | difference heat map with
 //! its scale bar below) and the metrics as JSON.
 
@@ -19,7 +21,7 @@ use anyhow::{bail, Context, Result};
 use serde::Serialize;
 
 use crate::render::picture::{self, Frame};
-use crate::scene::{OutputGrid, PreviewOutput, ReportOutput, Scene, VdbOutput};
+use crate::scene::{OutputGrid, PreviewOutput, Renderer, ReportOutput, Scene, VdbOutput};
 
 #[derive(Clone, Debug, Serialize)]
 pub struct Metrics {
@@ -37,6 +39,8 @@ pub struct Metrics {
 #[derive(Clone, Debug, Serialize)]
 pub struct Means {
     pub preview: f64,
+    /// cumulus's ray-marched reference renderer with the baked light.
+    pub ray_marched: f64,
     pub baked: f64,
     pub path_traced: f64,
     /// The second path-traced render (another seed).
@@ -66,6 +70,9 @@ pub struct CompareReport {
     pub preview_vs_path_traced: Metrics,
     pub preview_vs_baked: Metrics,
     pub baked_vs_path_traced: Metrics,
+    /// cumulus's ray-marched reference (exact transmittance, the baked
+    /// light) against Cycles path-traced.
+    pub ray_marched_vs_path_traced: Metrics,
     /// The two path-traced renders against each other: Cycles' own noise.
     pub path_traced_noise: Metrics,
     pub mean_on_cloud: Means,
@@ -202,8 +209,10 @@ pub fn compare(
         grids: vec![OutputGrid::Density, OutputGrid::Sh],
         half: false,
     }];
-    scene.output.preview =
-        vec![PreviewOutput { path: at("preview.exr"), frames: 1, renderer: Default::default() }];
+    scene.output.preview = vec![
+        PreviewOutput { path: at("preview.exr"), frames: 1, renderer: Renderer::Fourier },
+        PreviewOutput { path: at("ray_marched.exr"), frames: 1, renderer: Renderer::Reference },
+    ];
     scene.output.gltf = Some(ReportOutput { path: at("compare.glb") });
     scene.output.report = None;
     let start = Instant::now();
@@ -256,6 +265,7 @@ pub fn compare(
             .with_context(|| format!("the Cycles render ({material})"))?;
     }
     let preview = picture::read_exr(&out_dir.join("preview.exr"))?;
+    let ray_marched = picture::read_exr(&out_dir.join("ray_marched.exr"))?;
     let baked = picture::read_exr(&out_dir.join("cycles_baked.exr"))?;
     let traced = picture::read_exr(&out_dir.join("cycles_physical.exr"))?;
     let traced_second = picture::read_exr(&out_dir.join("cycles_physical_seed1.exr"))?;
@@ -305,9 +315,11 @@ pub fn compare(
         preview_vs_path_traced: metrics(&preview, &traced, &cloud, exposure)?,
         preview_vs_baked: metrics(&preview, &baked, &cloud, exposure)?,
         baked_vs_path_traced: metrics(&baked, &traced, &cloud, exposure)?,
+        ray_marched_vs_path_traced: metrics(&ray_marched, &traced, &cloud, exposure)?,
         path_traced_noise: metrics(&traced_second, &traced, &cloud, exposure)?,
         mean_on_cloud: Means {
             preview: mean_on(&preview, &cloud),
+            ray_marched: mean_on(&ray_marched, &cloud),
             baked: mean_on(&baked, &cloud),
             path_traced: mean_on(&traced, &cloud),
             path_traced_second: mean_on(&traced_second, &cloud),

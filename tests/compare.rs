@@ -26,7 +26,13 @@ fn compare_writes_the_side_by_side_picture_and_its_metrics() {
     assert_eq!(png.width(), 4 * 32);
     assert!(png.height() > 16);
     assert!(r["cloud_pixels"].as_u64().unwrap() > 0, "the cloud is in view");
-    for key in ["preview_vs_path_traced", "preview_vs_baked", "baked_vs_path_traced", "path_traced_noise"] {
+    for key in [
+        "preview_vs_path_traced",
+        "preview_vs_baked",
+        "baked_vs_path_traced",
+        "ray_marched_vs_path_traced",
+        "path_traced_noise",
+    ] {
         let m = &r[key];
         for k in ["rmse", "relative_rmse", "mean_relative_error_on_cloud"] {
             let v = m[k].as_f64().unwrap();

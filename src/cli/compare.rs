@@ -43,6 +43,7 @@ pub fn run(a: &Args) -> Result<()> {
         ("preview vs Cycles path-traced", &r.preview_vs_path_traced),
         ("preview vs Cycles baked", &r.preview_vs_baked),
         ("Cycles baked vs path-traced", &r.baked_vs_path_traced),
+        ("ray-marched vs path-traced", &r.ray_marched_vs_path_traced),
         ("path-traced vs path-traced", &r.path_traced_noise),
     ] {
         println!(
@@ -52,9 +53,11 @@ pub fn run(a: &Args) -> Result<()> {
     }
     let m = &r.mean_on_cloud;
     println!(
-        "mean on the cloud: preview {:.4} ({:+.1}%), baked {:.4} ({:+.1}%), path-traced {:.4} and {:.4} (two seeds); the sky behind {:.4}",
+        "mean on the cloud: preview {:.4} ({:+.1}%), ray-marched {:.4} ({:+.1}%), baked {:.4} ({:+.1}%), path-traced {:.4} and {:.4} (two seeds); the sky behind {:.4}",
         m.preview,
         100.0 * (m.preview / m.path_traced - 1.0),
+        m.ray_marched,
+        100.0 * (m.ray_marched / m.path_traced - 1.0),
         m.baked,
         100.0 * (m.baked / m.path_traced - 1.0),
         m.path_traced,

@@ -296,7 +296,7 @@ impl LightReport {
         for c in &self.components {
             if let Some(b) = &c.bake {
                 t += &format!(
-                    "  {:<12} {:.3} s, {} photons in {} batches, {} events, {} voxel crossings, noise {:.2}% over {} voxels (stopped by {}){}\n",
+                    "  {:<12} {:.3} s, {} photons in {} batches, {} events, {} voxel crossings, noise {:.2}% over {} voxels (median {:.2}%, 90th percentile {:.2}%; stopped by {}){}\n",
                     c.component,
                     c.seconds,
                     b.photons,
@@ -305,6 +305,8 @@ impl LightReport {
                     b.crossings,
                     100.0 * b.noise,
                     b.noise_voxels,
+                    100.0 * b.noise_median,
+                    100.0 * b.noise_p90,
                     b.stopped_by,
                     if b.cut_paths > 0 { format!(", {} paths cut at {} events", b.cut_paths, path_traced::MAX_EVENTS) } else { String::new() }
                 );

@@ -134,6 +134,10 @@ pub struct BakeReport {
     /// voxels it is taken over.
     pub noise: f64,
     pub noise_voxels: usize,
+    /// The median and the 90th percentile of those voxels' relative errors
+    /// (of the component whose RMS is `noise`): how even the noise is.
+    pub noise_median: f64,
+    pub noise_p90: f64,
     /// "noise", "photons" or "time".
     pub stopped_by: &'static str,
     /// Paths cut at [`MAX_EVENTS`].
@@ -371,6 +375,8 @@ pub fn bake(
         seconds: 0.0,
         noise: f64::INFINITY,
         noise_voxels: judged.len(),
+        noise_median: 0.0,
+        noise_p90: 0.0,
         stopped_by: "photons",
         cut_paths: 0,
         occupied_bricks: sources.bricks.len(),
@@ -448,6 +454,14 @@ pub fn bake(
     report.crossings = crossings.into_inner();
     report.cut_paths = cut.into_inner();
     report.seconds = start.elapsed().as_secs_f64();
+    if !nothing {
+        let worst = (0..nc).max_by(|&a, &b| noises[a].total_cmp(&noises[b])).unwrap_or(0);
+        let mut errors =
+            voxel_noise(&bucket_sums[worst * BUCKETS * voxels..][..BUCKETS * voxels], voxels, &judged);
+        errors.sort_by(f64::total_cmp);
+        let at = |q: f64| errors[((errors.len() - 1) as f64 * q).round() as usize];
+        (report.noise_median, report.noise_p90) = (at(0.5), at(0.9));
+    }
     if nothing {
         noises.iter_mut().for_each(|n| *n = 0.0);
         report.stopped_by = "noise";
@@ -483,8 +497,14 @@ pub fn bake(
 /// RMS relative standard error of band 0 over `judged`, from the buckets'
 /// spread (a voxel no photon reached counts as 100%).
 fn rms_noise(buckets: &[i64], voxels: usize, judged: &[usize]) -> f64 {
+    let errors = voxel_noise(buckets, voxels, judged);
+    (errors.iter().map(|e| e * e).sum::<f64>() / judged.len() as f64).sqrt()
+}
+
+/// Each judged voxel's relative standard error of band 0.
+fn voxel_noise(buckets: &[i64], voxels: usize, judged: &[usize]) -> Vec<f64> {
     let m = BUCKETS as f64;
-    let sum: f64 = judged
+    judged
         .iter()
         .map(|&a| {
             let x: [f64; BUCKETS] = std::array::from_fn(|b| buckets[b * voxels + a] as f64);
@@ -493,10 +513,9 @@ fn rms_noise(buckets: &[i64], voxels: usize, judged: &[usize]) -> f64 {
                 return 1.0;
             }
             let var = x.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / (m - 1.0);
-            var / m / (mean * mean)
+            (var / m).sqrt() / mean
         })
-        .sum();
-    (sum / judged.len() as f64).sqrt()
+        .collect()
 }
 
 /// One thread's photons.

@@ -15,8 +15,8 @@
 //! - [`Occlusion::Exact`] uses the true transmittance; the difference to
 //!   `Psi` is what ψ itself costs.
 //!
-//! The field is the one the Fourier projection integrates: trilinear between
-//! voxel centres and zero outside the lattice (zero padding, not clamping,
+//! The field is the one the Fourier projection integrates: σt and the source
+//! σs·J (the product per voxel) each trilinear between voxel centres, and zero outside the lattice (zero padding, not clamping,
 //! since the padded FFT cube is zero there). Its support is therefore the
 //! voxel centres ± h, half a voxel wider than [`Cloud::bounds`] on every
 //! side; marching only `bounds()` would drop h·σ/8 of optical depth at each
@@ -88,8 +88,12 @@ struct Prepared {
     hi: Vec3,
     albedo: f32,
     chord: Chord,
-    /// Per voxel `[σt, q_r, q_g, q_b]` with q = Σ_light colour·Σ_k w_k·c_k;
-    /// interleaved so that one sample reads one cache line per corner.
+    /// Per voxel `[σt, σt·q_r, σt·q_g, σt·q_b]` with q = Σ_light
+    /// colour·Σ_k w_k·c_k: the source is interpolated as the product the
+    /// Fourier projection holds per voxel, not as σt and q apart (whose
+    /// product fades the light at every edge twice: −15% on the default
+    /// cloudscape against Cycles). Interleaved so that one sample reads one
+    /// cache line per corner.
     cells: Vec<[f32; 4]>,
 }
 
@@ -142,7 +146,7 @@ impl Prepared {
                         q[ch] += color[ch] * radiance;
                     }
                 }
-                [sigma, q[0], q[1], q[2]]
+                [sigma, sigma * q[0], sigma * q[1], sigma * q[2]]
             })
             .collect();
         Prepared {
@@ -291,20 +295,20 @@ fn march(
                     continue;
                 }
                 let cloud = &clouds[c];
-                let [sig, q @ ..] = cloud.sample(p);
+                let [sig, sq @ ..] = cloud.sample(p);
                 if sig == 0.0 {
                     continue;
                 }
-                let emit = (cloud.albedo * sig) as f64;
+                let albedo = cloud.albedo as f64;
                 sigma += sig as f64;
                 if exact {
                     for ch in 0..3 {
-                        source[ch] += emit * q[ch] as f64;
+                        source[ch] += albedo * sq[ch] as f64;
                     }
                 } else {
-                    let weight = psi(sig, cloud.chord_at(p)) as f64 * emit;
+                    let weight = psi(sig, cloud.chord_at(p)) as f64 * albedo;
                     for ch in 0..3 {
-                        psi_light[ch] += weight * q[ch] as f64;
+                        psi_light[ch] += weight * sq[ch] as f64;
                     }
                 }
             }
@@ -439,8 +443,9 @@ mod tests {
         }
     }
 
-    /// ∫ weight(σ(x), τ(x))·albedo·σ(x)·Y00·c0(x) dx through the box, for
-    /// σ and c0 following [`profile`]: midpoint rule, 200 000 steps.
+    /// ∫ weight(σ(x), τ(x))·albedo·(σ·c0)(x)·Y00 dx through the box, for σ
+    /// and the product σ·c0 each following [`profile`]: midpoint rule,
+    /// 200 000 steps.
     fn along_axis(
         n: usize,
         h: f64,
@@ -455,7 +460,7 @@ mod tests {
         (0..steps)
             .map(|i| {
                 let (p, integral) = profile(a + (i as f64 + 0.5) * dx, n, h);
-                weight(sigma * p, sigma * integral) * albedo * sigma * p * Y00 * c0 * p * dx
+                weight(sigma * p, sigma * integral) * albedo * sigma * p * Y00 * c0 * dx
             })
             .sum()
     }
@@ -475,9 +480,10 @@ mod tests {
         let (dims, h, sigma, c0, albedo) = ([8, 6, 7], 0.5, 0.6f32, 2.0f32, 0.8f32);
         let background = [0.2, 0.3, 0.4];
         let cloud = homogeneous(dims, h, [0.3, -1.0, 2.0], sigma, c0, albedo);
-        // The midpoint rule is exact for τ (step ends fall on the kinks) but
-        // not for S ∝ σ·c0, quadratic on the edge ramps: there it is second
-        // order, so the error is measured at two step counts.
+        // Step ends fall on the kinks, and σ and S ∝ σ·c0 are linear between
+        // them: the midpoint rule is exact for τ, and for the light its error
+        // is second order in the ramps' optical depth, 2e-7 here at 4 and at
+        // 16 steps per voxel.
         let errors = [4, 16].map(|steps_per_voxel| {
             let (mut worst_tau, mut worst_light) = (0.0f64, 0.0f64);
             for (dir, up, axis) in axis_views() {
@@ -507,8 +513,7 @@ mod tests {
         });
         let [(tau4, light4), (tau16, light16)] = errors;
         assert!(tau4.max(tau16) < 1e-5, "tau {tau4} {tau16}");
-        assert!(light16 < 1e-3, "radiance {light16}");
-        assert!(light4 < 4e-3 && light16 < light4 / 8.0, "radiance not second order: {light4} → {light16}");
+        assert!(light4.max(light16) < 1e-5, "radiance {light4} {light16}");
     }
 
     #[test]

@@ -4,6 +4,7 @@ for several g and SH band counts, with and without δ-M.
 
     /usr/bin/python3 tests/scripts/sphere_table.py CUMULUS OUT_DIR [--samples N] [--size N]
         [--g 0.6,0.8,0.9] [--bands 2,3,4,5] [--no-delta-m]
+        [--mode converged|path_traced] [--noise 0.01] [--time-budget 30]
 
 Writes the sphere (the profile of cumulus's light::accuracy::sphere: radius
 0.4·n, σt ∝ 1 − d²/r², 20 across the centre) with python3-openvdb, one scene
@@ -44,7 +45,9 @@ effects = ["direct_sun", "forward_scattering", "backward_scattering"]
 bands = {bands}
 albedo = {albedo}
 phase_g = {g}
-mode = "converged"
+mode = "{mode}"
+noise = {noise}
+time_budget = {time_budget}
 tolerance = 1e-3
 max_iterations = 400
 delta_m = {delta_m}
@@ -76,12 +79,16 @@ def main():
     p.add_argument("--g", default="0.6,0.8,0.9")
     p.add_argument("--bands", default="2,3,4,5")
     p.add_argument("--no-delta-m", action="store_true")
+    p.add_argument("--mode", default="converged", choices=["converged", "path_traced", "fast"])
+    p.add_argument("--noise", type=float, default=0.01, help="the path-traced bake's noise target")
+    p.add_argument("--time-budget", type=float, default=30.0, help="the path-traced bake's seconds")
     a = p.parse_args()
     os.makedirs(a.out, exist_ok=True)
     grid = vdb.FloatGrid()
     grid.copyFromArray(sphere(a.size, 20.0))
     grid.name = "density"
     vdb.write(os.path.join(a.out, "sphere.vdb"), grids=[grid])
+    print("mode %s" % a.mode)
     print("| g | SH bands | δ-M | baked | Cycles path-traced (two seeds) | baked ÷ Cycles | Cycles ÷ Cycles |")
     print("|---:|---:|---|---:|---:|---:|---:|")
     for g in a.g.split(","):
@@ -90,6 +97,7 @@ def main():
             scene = os.path.join(a.out, name + ".toml")
             with open(scene, "w") as f:
                 f.write(SCENE.format(n=a.size, bands=bands, albedo=a.albedo, g=g, image=a.image,
+                                     mode=a.mode, noise=a.noise, time_budget=a.time_budget,
                                      delta_m="false" if a.no_delta_m else "true"))
             r = subprocess.run([a.cumulus, "compare", scene, "-o", os.path.join(a.out, name),
                                 "--samples", str(a.samples), "--json"], capture_output=True, text=True)
