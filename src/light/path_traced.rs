@@ -144,6 +144,10 @@ pub struct BakeReport {
     pub cut_paths: u64,
     /// The bricks of [`BRICK`]³ voxels photons were aimed at.
     pub occupied_bricks: usize,
+    /// Per cell of the lit window, the standard error of this component's
+    /// band-0 coefficient (0 without medium), from the buckets' spread.
+    #[serde(skip)]
+    pub standard_error: Vec<f32>,
 }
 
 /// The most components one bake carries (sun, sky zenith, sky horizon).
@@ -380,6 +384,7 @@ pub fn bake(
         stopped_by: "photons",
         cut_paths: 0,
         occupied_bricks: sources.bricks.len(),
+        standard_error: Vec::new(),
     };
     let mut noises = vec![f64::INFINITY; nc];
     let budget = settings.time_budget.max(0.0);
@@ -488,7 +493,16 @@ pub fn bake(
                 }
             }
             let tau = if with_sun { tau_sun.clone() } else { vec![0.0; cells] };
-            let report = BakeReport { noise: noises[ci], ..report.clone() };
+            // Var(total) = BUCKETS × the buckets' sample variance.
+            let buckets = &bucket_sums[ci * BUCKETS * voxels..][..BUCKETS * voxels];
+            let mut standard_error = vec![0.0f32; cells];
+            for (a, &c) in tallied.iter().enumerate() {
+                let x: [f64; BUCKETS] = std::array::from_fn(|b| buckets[b * voxels + a] as f64);
+                let mean = x.iter().sum::<f64>() / BUCKETS as f64;
+                let var = x.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (BUCKETS - 1) as f64;
+                standard_error[c] = ((BUCKETS as f64 * var).sqrt() * per_unit) as f32;
+            }
+            let report = BakeReport { noise: noises[ci], standard_error, ..report.clone() };
             (Lit::new(diffuse, tau, bands, with_sun.then_some(env.sun)), report)
         })
         .collect()
@@ -627,5 +641,58 @@ impl Walk<'_> {
             d = sample_hg(d, g, rng);
             (p, c, first) = (q, cell, false);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The honesty check: over 10 seeds, each seed's band 0 lies
+    /// within 2 of its estimated standard errors of the truth (the other
+    /// nine seeds' mean, whose own error is counted) in ≥ 90% of voxels.
+    /// With σ from 8 buckets the deviation over σ is Student-t with 7
+    /// degrees of freedom, P(|t| ≤ 2) = 0.914.
+    #[test]
+    fn the_estimated_standard_error_covers_the_true_error() {
+        let n = 12usize;
+        let c = (n as f32 - 1.0) / 2.0;
+        let sigma: Vec<f32> = (0..n * n * n)
+            .map(|i| {
+                let p =
+                    Vec3::new((i % n) as f32, ((i / n) % n) as f32, (i / (n * n)) as f32) - Vec3::splat(c);
+                if p.length() <= c - 0.5 {
+                    1.2
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        let medium = Medium { sigma_t: &sigma, dims: [n; 3], voxel_size: 1.0, albedo: 0.99, g: 0.85 };
+        let env = Environment { sun: Vec3::new(0.4, -0.3, 0.87).normalize(), ground_albedo: Some(0.3) };
+        let truncation = Truncation::new(0.99, 0.85, 2, true);
+        let effects = Effects::all();
+        let runs: Vec<Vec<(Lit, BakeReport)>> = (0..10)
+            .map(|seed| {
+                let settings = BakeSettings { noise: 0.0, time_budget: 60.0, max_photons: 8 * 8192, seed };
+                bake(&medium, &truncation, &env, &[Component::Sun], &effects, 2, &settings)
+            })
+            .collect();
+        let k = sh::coefficient_count(2);
+        let (mut inside, mut count) = (0usize, 0usize);
+        for cell in (0..sigma.len()).filter(|&i| sigma[i] > 0.0) {
+            let values: Vec<f64> = runs.iter().map(|r| r[0].0.diffuse[cell * k] as f64).collect();
+            for (i, r) in runs.iter().enumerate() {
+                let others = (values.iter().sum::<f64>() - values[i]) / 9.0;
+                let error = r[0].1.standard_error[cell] as f64;
+                assert!(error > 0.0, "cell {cell}: no error estimate");
+                inside +=
+                    usize::from((values[i] - others).abs() <= 2.0 * error * (1.0f64 + 1.0 / 9.0).sqrt());
+                count += 1;
+            }
+        }
+        let share = inside as f64 / count as f64;
+        println!("within 2 estimated standard errors: {:.3} of {count}", share);
+        assert!(share >= 0.90, "only {share:.3} of the voxels' errors within 2σ");
     }
 }
