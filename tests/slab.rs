@@ -221,8 +221,8 @@ fn measure_with(case: Case, mode: LightMode, layers: usize, width: usize, max_it
     let lit = light::light(&density, &s).unwrap();
     let seconds = start.elapsed().as_secs_f64();
     let sun_lit = &lit.components.iter().find(|(c, _)| *c == Component::Sun).expect("the sun is lit").1;
-    let cell = |k: usize| width / 2 + width * (width / 2 + width * k);
-    let (above, below) = (cell(nz - 2), cell(1));
+    // The centre column's lowest measuring voxel, for the beam.
+    let below = width / 2 + width * (width / 2 + width);
     let mu0 = case.mu0 as f64;
     let flux = |c2: f64| c2 / C1 as f64;
     // The path-traced bake is noisy voxel by voxel: average it over the
