@@ -307,6 +307,18 @@ impl Tally {
         self.marked.len()
     }
 
+    /// Adds `amount` × `row` to voxel `a`'s row of the running batch.
+    #[inline]
+    fn add(&mut self, a: usize, amount: f64, row: &[f64]) {
+        if !self.marked[a] {
+            self.marked[a] = true;
+            self.touched.push(a as u32);
+        }
+        for (t, w) in self.batch[a * row.len()..][..row.len()].iter_mut().zip(row) {
+            *t += amount * w;
+        }
+    }
+
     /// Adds the batch to the totals and to `bucket`, and clears it.
     fn close_batch(&mut self, bucket: usize) {
         let (voxels, row, k) = (self.voxels(), self.row, self.row / self.components);
@@ -551,16 +563,8 @@ impl Walk<'_> {
     /// length, so the first flight adds no noise of its own. The line is
     /// followed until its optical depth reaches [`FIRST_FLIGHT_DEPTH`].
     fn first_flight(&mut self, p: [f64; 3], c: [i64; 3], d: Vec3, weights: &[f64]) {
-        let (k, row) = (self.k, weights.len() * self.k);
-        let mut y = [0.0f32; 64];
-        sh::eval(self.bands, -d, &mut y[..k]);
         let mut yw = [0.0f64; 64 * MAX_COMPONENTS];
-        for (c, w) in weights.iter().enumerate() {
-            for j in 0..k {
-                yw[c * k + j] = w * y[j] as f64;
-            }
-        }
-        let yw = &yw[..row];
+        let yw = self.weighted_basis(d, weights, 1.0, &mut yw);
         let tally = &mut *self.tally;
         let mut tau = 0.0f64;
         let mut crossed = 0u64;
@@ -570,41 +574,40 @@ impl Walk<'_> {
             let expected =
                 (-tau).exp() * if x > 1e-6 { -(-x).exp_m1() / sigma } else { length * (1.0 - x / 2.0) };
             tau += x;
-            let a = a as usize;
-            if !tally.marked[a] {
-                tally.marked[a] = true;
-                tally.touched.push(a as u32);
-            }
-            for (t, w) in tally.batch[a * row..][..row].iter_mut().zip(yw) {
-                *t += expected * w;
-            }
+            tally.add(a as usize, expected, yw);
         });
         self.crossings += crossed;
+    }
+
+    /// `scale` × each component's weight × Y_k(−d), component by component:
+    /// what a unit length of flight along `d` adds to a voxel's row. SH of
+    /// the incident light are over the direction light comes from (the
+    /// sky's zenith light has a positive z coefficient).
+    fn weighted_basis<'b>(&self, d: Vec3, weights: &[f64], scale: f64, out: &'b mut [f64]) -> &'b [f64] {
+        let k = self.k;
+        let mut y = [0.0f32; 64];
+        sh::eval(self.bands, -d, &mut y[..k]);
+        for (c, w) in weights.iter().enumerate() {
+            for j in 0..k {
+                out[c * k + j] = scale * w * y[j] as f64;
+            }
+        }
+        &out[..k * weights.len()]
     }
 
     fn photon(&mut self, sources: &Sources, env: &Environment, medium: &Medium, rng: &mut SplitMix64) {
         let Some((mut p, mut c, mut d, weights)) = sources.emit(env, self.tracker, rng) else {
             return;
         };
-        let (k, nc) = (self.k, sources.components.len());
-        self.first_flight(p, c, d, &weights[..nc]);
+        let weights = &weights[..sources.components.len()];
+        self.first_flight(p, c, d, weights);
         let (albedo, g) = (medium.albedo as f64, medium.g);
         let mut throughput = 1.0f64;
-        let mut y = [0.0f32; 64];
         let mut events = 0u32;
         let mut yw = [0.0f64; 64 * MAX_COMPONENTS];
         let mut first = true;
         loop {
-            // SH of the incident light are over the direction light comes
-            // from (the sky's zenith light has a positive z coefficient).
-            sh::eval(self.bands, -d, &mut y[..k]);
-            for c in 0..nc {
-                for j in 0..k {
-                    yw[c * k + j] = throughput * weights[c] * y[j] as f64;
-                }
-            }
-            let row = k * nc;
-            let yw = &yw[..row];
+            let yw = self.weighted_basis(d, weights, throughput, &mut yw);
             let goal = -rng.next_open_f64().ln();
             let tally = &mut *self.tally;
             let mut crossed = 0u64;
@@ -614,14 +617,7 @@ impl Walk<'_> {
                     return;
                 }
                 crossed += 1;
-                let a = a as usize;
-                if !tally.marked[a] {
-                    tally.marked[a] = true;
-                    tally.touched.push(a as u32);
-                }
-                for (t, w) in tally.batch[a * row..][..row].iter_mut().zip(yw) {
-                    *t += length * w;
-                }
+                tally.add(a as usize, length, yw);
             });
             self.crossings += crossed;
             let Flight::Event { p: q, cell } = flight else { return };
