@@ -76,7 +76,7 @@ use serde::Serialize;
 use super::delta_m::Truncation;
 use super::model::{Component, Environment, Medium};
 use super::monte_carlo::{sample_hg, sample_sphere, RR_START, RR_THRESHOLD};
-use super::tracking::{Flight, Tracker, BRICK};
+use super::tracking::{Flight, Tracker};
 use super::{sh, sweep, Effects, Lit};
 use crate::rng::SplitMix64;
 
@@ -92,14 +92,16 @@ pub const BATCH_PHOTONS: [u64; 2] = [4096, 1 << 16];
 pub fn batch_photons(voxels: usize) -> u64 {
     (4 * voxels as u64).next_power_of_two().clamp(BATCH_PHOTONS[0], BATCH_PHOTONS[1])
 }
+/// The golden ratio's fractional part: photon n of a batch takes
+/// frac(shift + n·φ) for its source and cell, which spreads every prefix of
+/// a batch evenly over them (and is uniform for a uniform shift).
+const GOLDEN: f64 = 0.618_033_988_749_894_9;
 /// Independent buckets of batches the noise is estimated from.
 pub const BUCKETS: usize = 8;
 /// A path that scatters this often is cut (counted in the report).
 pub const MAX_EVENTS: u32 = 100_000;
 /// Fixed-point scale of the tallies.
 const SCALE: f64 = (1u64 << 24) as f64;
-/// Where the expected-value first flight stops: e^{−40} of the light is left.
-const FIRST_FLIGHT_DEPTH: f64 = 40.0;
 
 /// When the bake stops.
 #[derive(Clone, Copy, Debug, Serialize)]
@@ -155,22 +157,24 @@ const MAX_COMPONENTS: usize = 3;
 
 /// Where photons come from, and the total power they stand for.
 struct Sources {
-    /// The occupied bricks' lowest cells.
-    bricks: Vec<[i64; 3]>,
+    /// The cells with medium.
+    cells: Vec<[i64; 3]>,
     components: Vec<Component>,
     /// The sun's beam, when the bake holds the sun and its direct light.
     sun_power: f64,
     background_power: f64,
+    /// The share of the background's photons that come from the sky above
+    /// (the rest from the ground below).
+    p_sky: f64,
     dims: [f64; 3],
 }
 
 /// A photon: start point, its cell, direction, weight per component.
 type Photon = ([f64; 3], [i64; 3], Vec3, [f64; MAX_COMPONENTS]);
 
-/// The area of a brick's shadow on a plane perpendicular to `d`.
+/// The area of a cell's shadow on a plane perpendicular to `d`.
 fn shadow_area(d: Vec3) -> f64 {
-    let side = BRICK as f64;
-    side * side * (d.x.abs() + d.y.abs() + d.z.abs()) as f64
+    (d.x.abs() + d.y.abs() + d.z.abs()) as f64
 }
 
 impl Sources {
@@ -179,28 +183,29 @@ impl Sources {
         components: &[Component],
         effects: &Effects,
         dims: [usize; 3],
-        bricks: Vec<[i64; 3]>,
+        cells: Vec<[i64; 3]>,
     ) -> Self {
-        let m = bricks.len() as f64;
+        let m = cells.len() as f64;
         let with_sun = components.contains(&Component::Sun) && effects.direct_sun;
         let sun_power = if with_sun { m * shadow_area(env.sun) } else { 0.0 };
-        // The background's power, ∫ ΣL_c(ω)·M·A(ω) dω, from a fixed set of
-        // directions: it only shares photons between the sources.
+        // The background's power, ∫ ΣL_c(ω)·N·A(ω) dω, over the sky above
+        // and the ground below, from a fixed set of directions: it only
+        // shares photons between the sources and the two hemispheres.
         let dirs = sh::Quadrature::fibonacci(256);
-        let background_power = dirs
-            .directions
-            .iter()
-            .map(|w| {
-                let radiance: f64 = components.iter().map(|c| env.background(*c, *w) as f64).sum();
-                4.0 * std::f64::consts::PI * radiance * m * shadow_area(*w)
-            })
-            .sum::<f64>()
-            / dirs.directions.len() as f64;
+        let mut hemisphere_power = [0.0f64; 2];
+        for w in &dirs.directions {
+            let radiance: f64 = components.iter().map(|c| env.background(*c, *w) as f64).sum();
+            hemisphere_power[usize::from(w.z <= 0.0)] +=
+                4.0 * std::f64::consts::PI * radiance * m * shadow_area(*w) / dirs.directions.len() as f64;
+        }
+        let background_power = hemisphere_power[0] + hemisphere_power[1];
+        let p_sky = if background_power > 0.0 { hemisphere_power[0] / background_power } else { 0.5 };
         Sources {
-            bricks,
+            cells,
             components: components.to_vec(),
             sun_power,
             background_power,
+            p_sky,
             dims: dims.map(|d| d as f64),
         }
     }
@@ -211,20 +216,27 @@ impl Sources {
 
     /// A photon whose weights are relative to [`Sources::power`] / N, or
     /// `None` for one that brings no light (it still counts in N).
-    fn emit(&self, env: &Environment, tracker: &Tracker, rng: &mut SplitMix64) -> Option<Photon> {
+    fn emit(&self, env: &Environment, x: f64, rng: &mut SplitMix64) -> Option<Photon> {
         let p_sun = self.sun_power / self.power();
         let mut weights = [0.0f64; MAX_COMPONENTS];
-        let d = if rng.next_f64() < p_sun {
+        let sun_photon = x < p_sun;
+        // x picks the source and the cell: uniform in its range either way.
+        let x = if sun_photon { x / p_sun } else { (x - p_sun) / (1.0 - p_sun) };
+        let d = if sun_photon {
             let sun =
                 self.components.iter().position(|c| *c == Component::Sun).expect("the beam is the sun's");
             weights[sun] = 1.0 / p_sun;
             -env.sun
         } else {
+            // A hemisphere by its power, a uniform direction in it.
             let w = sample_sphere(rng);
+            let from_sky = rng.next_f64() < self.p_sky;
+            let w = if (w.z > 0.0) == from_sky { w } else { Vec3::new(w.x, w.y, -w.z) };
+            let pdf = if from_sky { self.p_sky } else { 1.0 - self.p_sky } / (2.0 * std::f64::consts::PI);
             let mut any = false;
             for (c, weight) in self.components.iter().zip(weights.iter_mut()) {
                 let radiance = env.background(*c, w) as f64;
-                *weight = 4.0 * std::f64::consts::PI * radiance / (1.0 - p_sun);
+                *weight = radiance / pdf / (1.0 - p_sun);
                 any |= radiance > 0.0;
             }
             if !any {
@@ -232,10 +244,11 @@ impl Sources {
             }
             -w
         };
-        // A uniform point of a uniform brick's shadow: a face the ray enters
-        // by, chosen by its projected area, and a uniform point on it.
-        let brick = self.bricks[(rng.next_f64() * self.bricks.len() as f64) as usize % self.bricks.len()];
-        let side = BRICK as f64;
+        // A uniform point of a uniform cell's shadow: a face the ray enters
+        // by, chosen by its projected area, and a uniform point on it. The
+        // line's density is then n / (N·A), n the cells with medium it
+        // crosses (counted on its first flight, which divides by n).
+        let cell = self.cells[(x * self.cells.len() as f64) as usize % self.cells.len()];
         let along = d.abs();
         let pick = rng.next_f64() * (along.x + along.y + along.z) as f64;
         let axis = if pick < along.x as f64 {
@@ -245,10 +258,9 @@ impl Sources {
         } else {
             2
         };
-        let mut x: [f64; 3] = std::array::from_fn(|a| brick[a] as f64 + side * rng.next_f64());
-        x[axis] = brick[axis] as f64 + if d[axis] > 0.0 { 0.0 } else { side };
-        let lines = tracker.occupied_on_line(x, d).max(1) as f64;
-        let area_weight = self.bricks.len() as f64 * shadow_area(d) / lines / self.power();
+        let mut x: [f64; 3] = std::array::from_fn(|a| cell[a] as f64 + rng.next_f64());
+        x[axis] = cell[axis] as f64 + if d[axis] > 0.0 { 0.0 } else { 1.0 };
+        let area_weight = self.cells.len() as f64 * shadow_area(d) / self.power();
         let (p, c) = self.enter(x, d)?;
         Some((p, c, d, weights.map(|w| w * area_weight)))
     }
@@ -285,7 +297,7 @@ struct Tally {
     components: usize,
     total: Vec<i64>,
     buckets: Vec<i64>,
-    batch: Vec<f64>,
+    batch: Vec<f32>,
     touched: Vec<u32>,
     marked: Vec<bool>,
 }
@@ -297,7 +309,7 @@ impl Tally {
             components,
             total: vec![0; voxels * k * components],
             buckets: vec![0; voxels * BUCKETS * components],
-            batch: vec![0.0; voxels * k * components],
+            batch: vec![0.0f32; voxels * k * components],
             touched: Vec::new(),
             marked: vec![false; voxels],
         }
@@ -309,11 +321,12 @@ impl Tally {
 
     /// Adds `amount` × `row` to voxel `a`'s row of the running batch.
     #[inline]
-    fn add(&mut self, a: usize, amount: f64, row: &[f64]) {
+    fn add(&mut self, a: usize, amount: f64, row: &[f32]) {
         if !self.marked[a] {
             self.marked[a] = true;
             self.touched.push(a as u32);
         }
+        let amount = amount as f32;
         for (t, w) in self.batch[a * row.len()..][..row.len()].iter_mut().zip(row) {
             *t += amount * w;
         }
@@ -326,7 +339,7 @@ impl Tally {
             let a = a as usize;
             self.marked[a] = false;
             for j in 0..row {
-                let q = (self.batch[a * row + j] * SCALE).round() as i64;
+                let q = (self.batch[a * row + j] as f64 * SCALE).round() as i64;
                 self.batch[a * row + j] = 0.0;
                 self.total[a * row + j] += q;
                 if j % k == 0 {
@@ -364,7 +377,8 @@ pub fn bake(
     let tau_sun: Vec<f32> =
         sweep::sun_optical_depth(medium, env.sun).into_iter().map(|t| t * scale).collect();
     let tracker = Tracker::new(medium);
-    let sources = Sources::new(env, components, effects, medium.dims, tracker.occupied_bricks());
+    let with_medium = (0..tracker.tallied.len() as u32).map(|t| tracker.cell_of(t)).collect();
+    let sources = Sources::new(env, components, effects, medium.dims, with_medium);
     // Tallies only where there is medium: every renderer weights the light
     // by σs, and the SH grids are written where σt > 0 only.
     let tallied = &tracker.tallied;
@@ -395,7 +409,7 @@ pub fn bake(
         noise_p90: 0.0,
         stopped_by: "photons",
         cut_paths: 0,
-        occupied_bricks: sources.bricks.len(),
+        occupied_bricks: tracker.occupied_bricks().len(),
         standard_error: Vec::new(),
     };
     let mut noises = vec![f64::INFINITY; nc];
@@ -417,7 +431,8 @@ pub fn bake(
                 let (next, tracker, sources) = (&next, &tracker, &sources);
                 let (events, crossings, cut, emitted) = (&events, &crossings, &cut, &emitted);
                 s.spawn(move || {
-                    let mut walk = Walk { tracker, k, bands, tally, events: 0, crossings: 0, cut: 0 };
+                    let mut walk =
+                        Walk { tracker, k, bands, tally, events: 0, crossings: 0, cut: 0, line: Vec::new() };
                     loop {
                         let i = next.fetch_add(1, Ordering::Relaxed);
                         if i >= BUCKETS {
@@ -425,12 +440,13 @@ pub fn bake(
                         }
                         let batch = first + i as u64;
                         let mut rng = SplitMix64::for_stream(settings.seed, batch);
+                        let shift = rng.next_f64();
                         let mut n = 0;
                         while n < batch_size {
                             if n % 64 == 0 && Instant::now() > deadline {
                                 break;
                             }
-                            walk.photon(sources, env, medium, &mut rng);
+                            walk.photon(sources, env, medium, (shift + n as f64 * GOLDEN).fract(), &mut rng);
                             n += 1;
                         }
                         walk.tally.close_batch(batch as usize % BUCKETS);
@@ -553,74 +569,120 @@ struct Walk<'a> {
     events: u64,
     crossings: u64,
     cut: u64,
+    /// The first flight's cells with medium: tally, length, σt·h, entry.
+    line: Vec<(u32, f64, f64, f64)>,
 }
 
 impl Walk<'_> {
-    /// Adds `weights` × Y(−d) to the row of every voxel the line from `p`
-    /// crosses, times the expected length of the unscattered flight in it:
-    /// ∫ e^{−τ(s)} ds over its chord, e^{−τ_in}·(1 − e^{−σℓ})/σ. This
-    /// is the track-length estimator's expectation over the flight's
-    /// length, so the first flight adds no noise of its own. The line is
-    /// followed until its optical depth reaches [`FIRST_FLIGHT_DEPTH`].
-    fn first_flight(&mut self, p: [f64; 3], c: [i64; 3], d: Vec3, weights: &[f64]) {
-        let mut yw = [0.0f64; 64 * MAX_COMPONENTS];
+    /// A photon's first flight, from where its line enters the window:
+    /// every cell with medium on the line gets the expected length of the
+    /// unscattered flight in it, e^{−τ_in}·(1 − e^{−σℓ})/σ (the track-length
+    /// estimator's expectation over the flight's length, so it adds no
+    /// noise of its own). `weights` are divided by n, the cells the line
+    /// crosses ([`Sources::emit`]). Returns the weights and where the
+    /// flight scatters, drawn along the same line.
+    fn first_flight(
+        &mut self,
+        p: [f64; 3],
+        c: [i64; 3],
+        d: Vec3,
+        weights: &mut [f64],
+        rng: &mut SplitMix64,
+    ) -> Option<([f64; 3], [i64; 3])> {
+        let mut line = std::mem::take(&mut self.line);
+        line.clear();
+        self.tracker.fly(p, c, d, f64::MAX, |a, length, sigma, entry| line.push((a, length, sigma, entry)));
+        self.crossings += line.len() as u64;
+        let n = line.len().max(1) as f64;
+        weights.iter_mut().for_each(|w| *w /= n);
+        let mut yw = [0.0f32; 64 * MAX_COMPONENTS];
         let yw = self.weighted_basis(d, weights, 1.0, &mut yw);
-        let tally = &mut *self.tally;
-        let mut tau = 0.0f64;
-        let mut crossed = 0u64;
-        self.tracker.fly(p, c, d, FIRST_FLIGHT_DEPTH, |a, length, sigma| {
-            crossed += 1;
+        let (mut tau, mut transmittance) = (0.0f64, 1.0f64);
+        for &(a, length, sigma, _) in &line {
             let x = sigma * length;
-            let expected =
-                (-tau).exp() * if x > 1e-6 { -(-x).exp_m1() / sigma } else { length * (1.0 - x / 2.0) };
+            let absorbed = -(-x).exp_m1();
+            let expected = transmittance * if x > 1e-6 { absorbed / sigma } else { length * (1.0 - x / 2.0) };
             tau += x;
-            tally.add(a as usize, expected, yw);
+            transmittance *= 1.0 - absorbed;
+            self.tally.add(a as usize, expected, yw);
+        }
+        let goal = -rng.next_open_f64().ln();
+        let mut event = None;
+        if goal < tau {
+            tau = 0.0;
+            for &(a, length, sigma, entry) in &line {
+                let out = tau + sigma * length;
+                if goal <= out {
+                    let t = entry + ((goal - tau) / sigma).min(length);
+                    let cell = self.tracker.cell_of(a);
+                    event = Some((std::array::from_fn(|i| p[i] + d[i] as f64 * t), cell));
+                    break;
+                }
+                tau = out;
+            }
+        }
+        self.line = line;
+        event
+    }
+
+    /// A scattered flight from `p` (in cell `c`) along `d`, its track
+    /// tallied with `yw`; where it scatters next, if it does.
+    fn flight(
+        &mut self,
+        p: [f64; 3],
+        c: [i64; 3],
+        d: Vec3,
+        yw: &[f32],
+        rng: &mut SplitMix64,
+    ) -> Option<([f64; 3], [i64; 3])> {
+        let goal = -rng.next_open_f64().ln();
+        let tally = &mut *self.tally;
+        let mut crossed = 0u64;
+        let flight = self.tracker.fly(p, c, d, goal, |a, length, _, _| {
+            crossed += 1;
+            tally.add(a as usize, length, yw);
         });
         self.crossings += crossed;
+        match flight {
+            Flight::Event { p, cell } => Some((p, cell)),
+            Flight::Escaped => None,
+        }
     }
 
     /// `scale` × each component's weight × Y_k(−d), component by component:
     /// what a unit length of flight along `d` adds to a voxel's row. SH of
     /// the incident light are over the direction light comes from (the
     /// sky's zenith light has a positive z coefficient).
-    fn weighted_basis<'b>(&self, d: Vec3, weights: &[f64], scale: f64, out: &'b mut [f64]) -> &'b [f64] {
+    fn weighted_basis<'b>(&self, d: Vec3, weights: &[f64], scale: f64, out: &'b mut [f32]) -> &'b [f32] {
         let k = self.k;
         let mut y = [0.0f32; 64];
         sh::eval(self.bands, -d, &mut y[..k]);
         for (c, w) in weights.iter().enumerate() {
             for j in 0..k {
-                out[c * k + j] = scale * w * y[j] as f64;
+                out[c * k + j] = (scale * w * y[j] as f64) as f32;
             }
         }
         &out[..k * weights.len()]
     }
 
-    fn photon(&mut self, sources: &Sources, env: &Environment, medium: &Medium, rng: &mut SplitMix64) {
-        let Some((mut p, mut c, mut d, weights)) = sources.emit(env, self.tracker, rng) else {
+    fn photon(
+        &mut self,
+        sources: &Sources,
+        env: &Environment,
+        medium: &Medium,
+        x: f64,
+        rng: &mut SplitMix64,
+    ) {
+        let Some((p, c, mut d, mut weights)) = sources.emit(env, x, rng) else {
             return;
         };
-        let weights = &weights[..sources.components.len()];
-        self.first_flight(p, c, d, weights);
+        let weights = &mut weights[..sources.components.len()];
+        let Some((mut p, mut c)) = self.first_flight(p, c, d, weights, rng) else { return };
         let (albedo, g) = (medium.albedo as f64, medium.g);
         let mut throughput = 1.0f64;
         let mut events = 0u32;
-        let mut yw = [0.0f64; 64 * MAX_COMPONENTS];
-        let mut first = true;
+        let mut yw = [0.0f32; 64 * MAX_COMPONENTS];
         loop {
-            let yw = self.weighted_basis(d, weights, throughput, &mut yw);
-            let goal = -rng.next_open_f64().ln();
-            let tally = &mut *self.tally;
-            let mut crossed = 0u64;
-            let flight = self.tracker.fly(p, c, d, goal, |a, length, _| {
-                // The first flight was tallied by its expectation.
-                if first {
-                    return;
-                }
-                crossed += 1;
-                tally.add(a as usize, length, yw);
-            });
-            self.crossings += crossed;
-            let Flight::Event { p: q, cell } = flight else { return };
             events += 1;
             self.events += 1;
             if events >= MAX_EVENTS {
@@ -635,7 +697,9 @@ impl Walk<'_> {
                 throughput = RR_THRESHOLD;
             }
             d = sample_hg(d, g, rng);
-            (p, c, first) = (q, cell, false);
+            let yw = self.weighted_basis(d, weights, throughput, &mut yw);
+            let Some((q, cell)) = self.flight(p, c, d, yw, rng) else { return };
+            (p, c) = (q, cell);
         }
     }
 }

@@ -23,6 +23,8 @@ pub const BRICK: usize = 8;
 pub const NO_TALLY: u32 = u32::MAX;
 const CELLS_PER_BRICK: usize = BRICK * BRICK * BRICK;
 const NO_SLOT: u32 = u32::MAX;
+/// The largest leap, in bricks either way of the current one.
+const MAX_CLEAR: i64 = 64;
 
 /// The medium in brick order: for each occupied brick, its cells' σt in
 /// 1/voxel and tally numbers, contiguous, so a flight's reads stay in cache
@@ -37,6 +39,11 @@ pub struct Tracker {
     /// Per occupied brick, [`CELLS_PER_BRICK`] cells (x fastest): σt·h and
     /// the cell's tally number ([`NO_TALLY`] without medium).
     cells: Vec<(f32, u32)>,
+    /// Per brick, the Chebyshev distance in bricks to the nearest occupied
+    /// one (0 for an occupied brick; at most [`MAX_CLEAR`]).
+    clear: Vec<u8>,
+    /// Per occupied brick, a bit per cell: set where there is medium.
+    masks: Vec<[u64; CELLS_PER_BRICK / 64]>,
     /// The grid index of each tally number: the cells with σt > 0, in grid order.
     pub tallied: Vec<usize>,
 }
@@ -69,14 +76,37 @@ impl Tracker {
             used += 1;
         }
         let mut cells = vec![(0.0f32, NO_TALLY); used as usize * CELLS_PER_BRICK];
+        let mut masks = vec![[0u64; CELLS_PER_BRICK / 64]; used as usize];
         let h = m.voxel_size;
         for (t, &n) in tallied.iter().enumerate() {
             let (x, y, z) = (n % nx, (n / nx) % ny, n / (nx * ny));
             let slot = slots[brick_of(x, y, z)] as usize;
             let local = x % BRICK + BRICK * (y % BRICK + BRICK * (z % BRICK));
             cells[slot * CELLS_PER_BRICK + local] = (m.sigma_t[n] * h, t as u32);
+            masks[slot][local / 64] |= 1 << (local % 64);
         }
-        Tracker { dims, bricks, slots, cells, tallied }
+        let occupied: Vec<[i64; 3]> = (0..slots.len() as i64)
+            .filter(|&n| slots[n as usize] != NO_SLOT)
+            .map(|n| [n % bricks[0], (n / bricks[0]) % bricks[1], n / (bricks[0] * bricks[1])])
+            .collect();
+        let clear = (0..slots.len() as i64)
+            .map(|n| {
+                let b = [n % bricks[0], (n / bricks[0]) % bricks[1], n / (bricks[0] * bricks[1])];
+                let nearest = occupied
+                    .iter()
+                    .map(|o| (0..3).map(|a| (o[a] - b[a]).abs()).max().unwrap_or(0))
+                    .min()
+                    .unwrap_or(MAX_CLEAR);
+                nearest.min(MAX_CLEAR) as u8
+            })
+            .collect();
+        Tracker { dims, bricks, slots, clear, cells, masks, tallied }
+    }
+
+    pub fn cell_of(&self, t: u32) -> [i64; 3] {
+        let n = self.tallied[t as usize] as i64;
+        let [nx, ny, _] = self.dims;
+        [n % nx, (n / nx) % ny, n / (nx * ny)]
     }
 
     fn brick_index(&self, b: [i64; 3]) -> usize {
@@ -181,18 +211,21 @@ impl Tracker {
         mut c: [i64; 3],
         d: Vec3,
         tau_goal: f64,
-        mut visit: impl FnMut(u32, f64, f64),
+        mut visit: impl FnMut(u32, f64, f64, f64),
     ) -> Flight {
         let d = [d.x as f64, d.y as f64, d.z as f64];
         let side = BRICK as i64;
         let mut tau = 0.0f64;
+        let mut base = 0.0f64;
         loop {
             // Empty bricks: straight to the face the ray leaves by. Each leap
             // moves one brick along an axis the ray travels, so it ends.
             let mut slot = self.slot_at(c);
             while slot == NO_SLOT {
-                let lo = c.map(|v| v / side * side);
-                let hi: [i64; 3] = std::array::from_fn(|a| (lo[a] + side).min(self.dims[a]));
+                // The cube of bricks within r − 1 of this one is clear.
+                let r = self.clear[self.brick_index(c.map(|v| v / side))] as i64;
+                let lo = c.map(|v| (v / side - (r - 1)) * side);
+                let hi: [i64; 3] = std::array::from_fn(|a| ((c[a] / side + r) * side).min(self.dims[a]));
                 let (mut t_exit, mut axis) = (f64::INFINITY, 0);
                 for a in 0..3 {
                     let t = if d[a] > 0.0 {
@@ -208,6 +241,7 @@ impl Tracker {
                 }
                 let t_exit = t_exit.max(0.0);
                 p = std::array::from_fn(|a| p[a] + d[a] * t_exit);
+                base += t_exit;
                 for a in 0..3 {
                     c[a] = if a == axis {
                         if d[a] > 0.0 {
@@ -244,6 +278,7 @@ impl Tracker {
             }
             let mut t = 0.0f64;
             let mut brick = &self.cells[slot as usize * CELLS_PER_BRICK..][..CELLS_PER_BRICK];
+            let mut mask = &self.masks[slot as usize];
             loop {
                 let a = if t_max[0] <= t_max[1] && t_max[0] <= t_max[2] {
                     0
@@ -252,20 +287,23 @@ impl Tracker {
                 } else {
                     2
                 };
-                let local = (c[0] & (side - 1)) + side * ((c[1] & (side - 1)) + side * (c[2] & (side - 1)));
-                let (sigma, tally) = brick[local as usize];
-                let sigma = sigma as f64;
-                let dtau = sigma * (t_max[a] - t);
-                if tau + dtau >= tau_goal {
-                    // sigma > 0 here: tau < tau_goal holds on entry to every cell.
-                    let th = t + (tau_goal - tau) / sigma;
-                    visit(tally, th - t, sigma);
-                    return Flight::Event { p: std::array::from_fn(|i| p[i] + d[i] * th), cell: c };
+                let local = ((c[0] & (side - 1)) + side * ((c[1] & (side - 1)) + side * (c[2] & (side - 1))))
+                    as usize;
+                // Most cells of an occupied brick are clear: the mask, which
+                // stays in cache, spares them the read of the cell itself.
+                if mask[local / 64] >> (local % 64) & 1 != 0 {
+                    let (sigma, tally) = brick[local];
+                    let sigma = sigma as f64;
+                    let dtau = sigma * (t_max[a] - t);
+                    if tau + dtau >= tau_goal {
+                        // sigma > 0 here: tau < tau_goal holds on entry to every cell.
+                        let th = t + (tau_goal - tau) / sigma;
+                        visit(tally, th - t, sigma, base + t);
+                        return Flight::Event { p: std::array::from_fn(|i| p[i] + d[i] * th), cell: c };
+                    }
+                    visit(tally, t_max[a] - t, sigma, base + t);
+                    tau += dtau;
                 }
-                if tally != NO_TALLY {
-                    visit(tally, t_max[a] - t, sigma);
-                }
-                tau += dtau;
                 t = t_max[a];
                 c[a] += step[a];
                 if !self.inside(c) {
@@ -277,9 +315,11 @@ impl Tracker {
                     slot = self.slot_at(c);
                     if slot == NO_SLOT {
                         p = std::array::from_fn(|i| p[i] + d[i] * t);
+                        base += t;
                         break;
                     }
                     brick = &self.cells[slot as usize * CELLS_PER_BRICK..][..CELLS_PER_BRICK];
+                    mask = &self.masks[slot as usize];
                 }
             }
         }
@@ -347,7 +387,7 @@ mod tests {
             let p = [0.0, 12.0 + 0.1 * case as f64, 10.0 - 0.05 * case as f64];
             let goal = if case % 2 == 0 { f64::MAX } else { 0.2 + 0.05 * case as f64 };
             let mut got: Vec<(usize, f64)> = Vec::new();
-            let flight = tracker.fly(p, p.map(|v| v.floor() as i64), d, goal, |t, l, s| {
+            let flight = tracker.fly(p, p.map(|v| v.floor() as i64), d, goal, |t, l, s, _| {
                 let n = tracker.tallied[t as usize];
                 assert_eq!(s, (m.sigma_t[n] * m.voxel_size) as f64, "σt·h of cell {n}");
                 got.push((n, l))
