@@ -403,10 +403,12 @@ fn hg_cos(g: f64, u: f64) -> f64 {
 /// A direction whose cosine with `axis` is HG(g) distributed.
 pub(super) fn sample_hg(axis: Vec3, g: f32, rng: &mut SplitMix64) -> Vec3 {
     let cos = hg_cos(g as f64, rng.next_open_f64());
-    let sin = (1.0 - cos * cos).max(0.0).sqrt();
-    let phi = 2.0 * PI * rng.next_open_f64();
+    let sin = (1.0 - cos * cos).max(0.0).sqrt() as f32;
+    // The azimuth in f32: the direction is f32, and f64 sin_cos was a
+    // tenth of the path-traced bake's time in a thick cloud.
+    let (phi_sin, phi_cos) = (2.0 * std::f32::consts::PI * rng.next_open_f64() as f32).sin_cos();
     let (t, b) = frame(axis);
-    let lateral = t * (sin * phi.cos()) as f32 + b * (sin * phi.sin()) as f32;
+    let lateral = t * (sin * phi_cos) + b * (sin * phi_sin);
     (axis * cos as f32 + lateral).normalize()
 }
 
