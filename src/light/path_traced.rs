@@ -19,26 +19,30 @@
 //! however long it iterates (`docs/accuracy.md`). A Monte Carlo estimate has
 //! no such bias, only noise, which falls as photons are added.
 //!
-//! **Photons, aimed at the clouds.** Each component's light enters the lit
+//! **Photons, aimed at the medium.** Each component's light enters the lit
 //! window from outside, and only lines that meet medium matter. Along a
-//! direction of travel d, a photon picks one of the M occupied bricks of
-//! [`super::tracking`] uniformly and a uniform point of its shadow (a face
-//! it enters by, chosen by projected area, and a uniform point on it; the
-//! shadow's area is A(d) = [`BRICK`]²·(|dx| + |dy| + |dz|) for every brick).
-//! The point's density is then n / (M·A), n the number of occupied bricks
-//! its line meets, so its weight M·A / n keeps the estimate unbiased where
-//! shadows overlap (one-sample balance heuristic):
+//! direction of travel d, a photon picks one of the N cells with medium
+//! uniformly and a uniform point of its shadow (a face it enters by, chosen
+//! by projected area, and a uniform point on it; the shadow's area is
+//! A(d) = |dx| + |dy| + |dz|). The line's density is then n / (N·A), n the
+//! cells with medium it crosses (its first flight counts them), so its
+//! weight N·A / n keeps the estimate unbiased where shadows overlap
+//! (one-sample balance heuristic). Photon i of a batch takes
+//! frac(shift + i·φ) for its source and cell ([`GOLDEN`]), so each batch
+//! spreads its photons evenly over them:
 //! - the sun (its component only, with the `direct_sun` effect): d = −sun,
 //!   unit irradiance;
-//! - the background ([`Environment::background`]: sky, and the ground the
-//!   sun or sky lights): a uniform direction ω on the sphere, d = −ω,
-//!   radiance L(ω) (weight ×4π). The sky's components see the same
-//!   directions with different radiances, so [`bake`] carries several
-//!   components on the same paths.
+//! - the background ([`Environment::background`]: sky above, and below it
+//!   the ground the sun or sky lights): a hemisphere chosen by its power and
+//!   a uniform direction ω in it, d = −ω, radiance L(ω) over the
+//!   direction's density (the sun's background is its ground light only, so
+//!   none of its photons look at the black sky). The sky's components see
+//!   the same directions with different radiances, so [`bake`] carries
+//!   several components on the same paths.
 //!
 //! A photon starts where its line enters the window, flies exactly through the voxels
-//! (free-flight optical depth −ln u, empty bricks crossed in one step by
-//! [`super::tracking`]), scatters with probability albedo into an HG(g)
+//! (free-flight optical depth −ln u; [`super::tracking`] crosses clear bricks
+//! in one step and clear cells of occupied ones without reading them), scatters with probability albedo into an HG(g)
 //! direction, and ends by leaving the window or by Russian roulette: no
 //! bounce cap (albedo 0.99999 needs hundreds of bounces). A path that
 //! scatters [`MAX_EVENTS`] times is cut and counted in the report (only an
@@ -51,16 +55,20 @@
 //! in voxel² the voxel size cancels. A photon's first flight, from where it
 //! enters, is tallied by its expectation instead (each cell of the line gets
 //! e^{−τ_in}·(1 − e^{−σℓ})/σ), which is exact for the unscattered light
-//! along that line and adds no noise of its own.
+//! along that line and adds no noise of its own; the point it scatters at
+//! is drawn on the same line. (Tallying later flights by their expectation
+//! too, to optical depth 1, 3 or 40, was measured: the noise at equal
+//! photons fell 0–3% and the time rose 7–80%; the noise is in where paths
+//! go, not in how far each flight reaches.)
 //!
 //! **Batches, noise, reproducibility.** Photons come in batches
 //! ([`batch_photons`]), batch b drawing from its own stream
-//! `SplitMix64::for_stream(seed, b)`. A batch sums its segments in f64 in
+//! `SplitMix64::for_stream(seed, b)`. A batch sums its segments in f32 in
 //! its own order, then adds them as integers (fixed point, 2^-24) to its
 //! thread's tallies; integer sums are exact and the same in any order, so
 //! the result is bit-identical on any number of threads. Tallies are kept
-//! for voxels with medium only: 16·k + 64 bytes per such voxel and thread
-//! (k coefficients per component), the SH grids' 4·k. Batch b also adds
+//! for voxels with medium only: 12·k + 64 bytes per such voxel, component
+//! and thread (k coefficients), the SH grids' 4·k. Batch b also adds
 //! its band-0 tally to bucket b mod [`BUCKETS`]; after every [`BUCKETS`] batches the
 //! spread of the buckets gives each voxel's standard error, and the bake
 //! stops when the RMS relative error of band 0 over the voxels more than one
@@ -144,8 +152,6 @@ pub struct BakeReport {
     pub stopped_by: &'static str,
     /// Paths cut at [`MAX_EVENTS`].
     pub cut_paths: u64,
-    /// The bricks of [`BRICK`]³ voxels photons were aimed at.
-    pub occupied_bricks: usize,
     /// Per cell of the lit window, the standard error of this component's
     /// band-0 coefficient (0 without medium), from the buckets' spread.
     #[serde(skip)]
@@ -409,7 +415,6 @@ pub fn bake(
         noise_p90: 0.0,
         stopped_by: "photons",
         cut_paths: 0,
-        occupied_bricks: tracker.occupied_bricks().len(),
         standard_error: Vec::new(),
     };
     let mut noises = vec![f64::INFINITY; nc];

@@ -4,13 +4,17 @@
 //! Why: in a cloud field most of the lit window is air (the default's
 //! window is 2% cloud), and a cell-by-cell walk spends nearly all its time
 //! there. An occupancy map of bricks of [`BRICK`]³ voxels lets a flight cross
-//! an empty brick in one step and walk cell by cell (Amanatides–Woo) only
-//! through bricks that hold medium; the medium itself is the one of
-//! [`super::model`] (σt constant per voxel), so the optical depth a flight
-//! accumulates is exactly the cell-by-cell walk's.
+//! clear space a cube of clear bricks at a time (the Chebyshev distance to
+//! the nearest occupied brick says how large a cube) and walk cell by cell
+//! (Amanatides–Woo) only through bricks that hold medium, where a bit per
+//! cell spares the clear cells the read of the cell itself. The medium is
+//! the one of [`super::model`] (σt constant per voxel), so the optical
+//! depth a flight accumulates is exactly the cell-by-cell walk's.
 //!
-//! The same map tells the bake where to aim its photons: at the occupied
-//! bricks, with the count of them a line meets for the photon's weight.
+//! Measured on the default cloudscape's bake (paired runs): the leaps by
+//! clear distance 1.07–1.1×, the bit mask 1.05×; clipping each brick's
+//! walk to the box of its medium was 1.1× slower (the walk restarts at
+//! every brick), as were bricks of 4³ and 2³ (more leaps).
 
 use glam::Vec3;
 
@@ -85,21 +89,38 @@ impl Tracker {
             cells[slot * CELLS_PER_BRICK + local] = (m.sigma_t[n] * h, t as u32);
             masks[slot][local / 64] |= 1 << (local % 64);
         }
-        let occupied: Vec<[i64; 3]> = (0..slots.len() as i64)
-            .filter(|&n| slots[n as usize] != NO_SLOT)
-            .map(|n| [n % bricks[0], (n / bricks[0]) % bricks[1], n / (bricks[0] * bricks[1])])
-            .collect();
-        let clear = (0..slots.len() as i64)
-            .map(|n| {
-                let b = [n % bricks[0], (n / bricks[0]) % bricks[1], n / (bricks[0] * bricks[1])];
-                let nearest = occupied
-                    .iter()
-                    .map(|o| (0..3).map(|a| (o[a] - b[a]).abs()).max().unwrap_or(0))
-                    .min()
-                    .unwrap_or(MAX_CLEAR);
-                nearest.min(MAX_CLEAR) as u8
-            })
-            .collect();
+        // Chebyshev distance is the hop count of a 26-connected breadth-first
+        // search from the occupied bricks.
+        let mut clear = vec![u8::MAX; slots.len()];
+        let mut queue = std::collections::VecDeque::new();
+        for (n, slot) in slots.iter().enumerate() {
+            if *slot != NO_SLOT {
+                clear[n] = 0;
+                queue.push_back(n);
+            }
+        }
+        let [bx, by, bz] = bricks;
+        while let Some(n) = queue.pop_front() {
+            let next = clear[n].saturating_add(1).min(MAX_CLEAR as u8);
+            let b = [n as i64 % bx, (n as i64 / bx) % by, n as i64 / (bx * by)];
+            for dz in -1..=1 {
+                for dy in -1..=1 {
+                    for dx in -1..=1 {
+                        let o = [b[0] + dx, b[1] + dy, b[2] + dz];
+                        if o[0] < 0 || o[1] < 0 || o[2] < 0 || o[0] >= bx || o[1] >= by || o[2] >= bz {
+                            continue;
+                        }
+                        let m = (o[0] + bx * (o[1] + by * o[2])) as usize;
+                        if clear[m] == u8::MAX {
+                            clear[m] = next;
+                            queue.push_back(m);
+                        }
+                    }
+                }
+            }
+        }
+        // No occupied brick at all: any leap is clear.
+        clear.iter_mut().filter(|c| **c == u8::MAX).for_each(|c| *c = MAX_CLEAR as u8);
         Tracker { dims, bricks, slots, clear, cells, masks, tallied }
     }
 
@@ -129,75 +150,6 @@ impl Tracker {
             .filter(|&n| self.slots[n as usize] != NO_SLOT)
             .map(|n| [n % bx * side, (n / bx) % by * side, n / (bx * by) * side])
             .collect()
-    }
-
-    /// How many occupied bricks (as whole cubes of [`BRICK`]³, also where
-    /// they overhang the grid) the line through `x` along `d` meets.
-    pub fn occupied_on_line(&self, x: [f64; 3], d: Vec3) -> u32 {
-        let side = BRICK as f64;
-        let d = [d.x as f64, d.y as f64, d.z as f64];
-        // Where the line crosses the bricks' box, in brick units.
-        let x = x.map(|v| v / side);
-        let (mut t0, mut t1) = (f64::NEG_INFINITY, f64::INFINITY);
-        for a in 0..3 {
-            if d[a] == 0.0 {
-                if x[a] < 0.0 || x[a] >= self.bricks[a] as f64 {
-                    return 0;
-                }
-                continue;
-            }
-            let (ta, tb) = ((0.0 - x[a]) / d[a], (self.bricks[a] as f64 - x[a]) / d[a]);
-            t0 = t0.max(ta.min(tb));
-            t1 = t1.min(ta.max(tb));
-        }
-        if t0 >= t1 {
-            return 0;
-        }
-        let tm = (t0 + t1) / 2.0;
-        // Walk from the middle of the chord both ways, so the start is
-        // surely inside the box.
-        let mid: [f64; 3] = std::array::from_fn(|a| x[a] + d[a] * tm);
-        let count_from = |sign: f64, skip_first: bool| -> u32 {
-            let mut b: [i64; 3] =
-                std::array::from_fn(|a| (mid[a].floor() as i64).clamp(0, self.bricks[a] - 1));
-            let mut step = [0i64; 3];
-            let mut t_max = [f64::INFINITY; 3];
-            let mut t_delta = [f64::INFINITY; 3];
-            for a in 0..3 {
-                let da = sign * d[a];
-                if da > 0.0 {
-                    step[a] = 1;
-                    t_max[a] = ((b[a] + 1) as f64 - mid[a]) / da;
-                } else if da < 0.0 {
-                    step[a] = -1;
-                    t_max[a] = (b[a] as f64 - mid[a]) / da;
-                }
-                if da != 0.0 {
-                    t_delta[a] = 1.0 / da.abs();
-                }
-            }
-            let mut count = 0;
-            let mut first = true;
-            loop {
-                if !(first && skip_first) && self.slots[self.brick_index(b)] != NO_SLOT {
-                    count += 1;
-                }
-                first = false;
-                let a = if t_max[0] <= t_max[1] && t_max[0] <= t_max[2] {
-                    0
-                } else if t_max[1] <= t_max[2] {
-                    1
-                } else {
-                    2
-                };
-                b[a] += step[a];
-                if b[a] < 0 || b[a] >= self.bricks[a] {
-                    return count;
-                }
-                t_max[a] += t_delta[a];
-            }
-        };
-        count_from(1.0, false) + count_from(-1.0, true)
     }
 
     /// A flight from `p` (in cell `c`, which is authoritative: the point may
@@ -408,46 +360,6 @@ mod tests {
                 }
                 _ => panic!("case {case}: the flight and the march end differently"),
             }
-        }
-    }
-
-    #[test]
-    fn lines_count_the_occupied_bricks_they_meet() {
-        let dims = [30usize, 17, 9];
-        let mut rng = SplitMix64::new(3);
-        let sigma: Vec<f32> = (0..dims.iter().product::<usize>())
-            .map(|_| if rng.next_f64() < 0.002 { 1.0 } else { 0.0 })
-            .collect();
-        let m = Medium { sigma_t: &sigma, dims, voxel_size: 1.0, albedo: 1.0, g: 0.0 };
-        let tracker = Tracker::new(&m);
-        let bricks = tracker.occupied_bricks();
-        assert!(!bricks.is_empty());
-        let side = BRICK as f64;
-        for case in 0..200 {
-            let d = crate::light::monte_carlo::sample_sphere(&mut rng);
-            let x = [rng.next_f64() * 40.0 - 5.0, rng.next_f64() * 30.0 - 5.0, rng.next_f64() * 20.0 - 5.0];
-            // Brute force: slab test of the line against every occupied cube.
-            let want = bricks
-                .iter()
-                .filter(|lo| {
-                    let (mut t0, mut t1) = (f64::NEG_INFINITY, f64::INFINITY);
-                    for a in 0..3 {
-                        let da = d[a] as f64;
-                        let (l, h) = (lo[a] as f64, lo[a] as f64 + side);
-                        if da == 0.0 {
-                            if x[a] < l || x[a] > h {
-                                return false;
-                            }
-                            continue;
-                        }
-                        let (ta, tb) = ((l - x[a]) / da, (h - x[a]) / da);
-                        t0 = t0.max(ta.min(tb));
-                        t1 = t1.min(ta.max(tb));
-                    }
-                    t0 < t1
-                })
-                .count() as u32;
-            assert_eq!(tracker.occupied_on_line(x, d), want, "case {case}: line {x:?} along {d}");
         }
     }
 }
