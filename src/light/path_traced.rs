@@ -89,8 +89,8 @@ use super::{sh, sweep, Effects, Lit};
 use crate::rng::SplitMix64;
 
 /// Photons per batch: a batch is the unit of work of a thread and of the
-/// noise estimate's streams. At its end it turns its f64 sums into integers,
-/// one per coefficient of each voxel it touched, so on a large cloud a
+/// noise estimate's streams. At its end it turns its f32 sums into integers,
+/// one per coefficient of each voxel, so on a large cloud a
 /// small batch spends more time there than on its photons (measured: 17% at
 /// 4096 photons on the default cloudscape's 18,000 voxels); a batch is
 /// therefore about 4 photons per voxel with medium, within these bounds.
@@ -296,7 +296,7 @@ impl Sources {
 }
 
 /// One thread's tallies: totals and noise buckets as integers, and the
-/// running batch in f64 with the voxels it touched. A voxel's row holds
+/// running batch in f32. A voxel's row holds
 /// `k` coefficients per component; the buckets hold band 0 per component.
 struct Tally {
     row: usize,
@@ -304,8 +304,7 @@ struct Tally {
     total: Vec<i64>,
     buckets: Vec<i64>,
     batch: Vec<f32>,
-    touched: Vec<u32>,
-    marked: Vec<bool>,
+    voxels: usize,
 }
 
 impl Tally {
@@ -316,34 +315,25 @@ impl Tally {
             total: vec![0; voxels * k * components],
             buckets: vec![0; voxels * BUCKETS * components],
             batch: vec![0.0f32; voxels * k * components],
-            touched: Vec::new(),
-            marked: vec![false; voxels],
+            voxels,
         }
-    }
-
-    fn voxels(&self) -> usize {
-        self.marked.len()
     }
 
     /// Adds `amount` × `row` to voxel `a`'s row of the running batch.
     #[inline]
     fn add(&mut self, a: usize, amount: f64, row: &[f32]) {
-        if !self.marked[a] {
-            self.marked[a] = true;
-            self.touched.push(a as u32);
-        }
         let amount = amount as f32;
         for (t, w) in self.batch[a * row.len()..][..row.len()].iter_mut().zip(row) {
             *t += amount * w;
         }
     }
 
-    /// Adds the batch to the totals and to `bucket`, and clears it.
+    /// Adds the batch to the totals and to `bucket`, and clears it. Every
+    /// voxel is visited: a batch holds about 4 photons per voxel, so most
+    /// are touched, and keeping a list of them cost more per crossing.
     fn close_batch(&mut self, bucket: usize) {
-        let (voxels, row, k) = (self.voxels(), self.row, self.row / self.components);
-        for &a in &self.touched {
-            let a = a as usize;
-            self.marked[a] = false;
+        let (voxels, row, k) = (self.voxels, self.row, self.row / self.components);
+        for a in 0..voxels {
             for j in 0..row {
                 let q = (self.batch[a * row + j] as f64 * SCALE).round() as i64;
                 self.batch[a * row + j] = 0.0;
@@ -353,7 +343,6 @@ impl Tally {
                 }
             }
         }
-        self.touched.clear();
     }
 }
 

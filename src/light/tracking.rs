@@ -166,6 +166,8 @@ impl Tracker {
         mut visit: impl FnMut(u32, f64, f64, f64),
     ) -> Flight {
         let d = [d.x as f64, d.y as f64, d.z as f64];
+        // Divisions once per flight (used only along axes the ray moves on).
+        let inv = d.map(|v| 1.0 / v);
         let side = BRICK as i64;
         let mut tau = 0.0f64;
         let mut base = 0.0f64;
@@ -181,9 +183,9 @@ impl Tracker {
                 let (mut t_exit, mut axis) = (f64::INFINITY, 0);
                 for a in 0..3 {
                     let t = if d[a] > 0.0 {
-                        (hi[a] as f64 - p[a]) / d[a]
+                        (hi[a] as f64 - p[a]) * inv[a]
                     } else if d[a] < 0.0 {
-                        (lo[a] as f64 - p[a]) / d[a]
+                        (lo[a] as f64 - p[a]) * inv[a]
                     } else {
                         continue;
                     };
@@ -217,15 +219,15 @@ impl Tracker {
             for a in 0..3 {
                 if d[a] > 0.0 {
                     step[a] = 1;
-                    t_max[a] = ((c[a] + 1) as f64 - p[a]) / d[a];
+                    t_max[a] = ((c[a] + 1) as f64 - p[a]) * inv[a];
                 } else if d[a] < 0.0 {
                     step[a] = -1;
-                    t_max[a] = (c[a] as f64 - p[a]) / d[a];
+                    t_max[a] = (c[a] as f64 - p[a]) * inv[a];
                 }
                 // A point rounded just outside its cell must not walk backwards.
                 t_max[a] = t_max[a].max(0.0);
                 if d[a] != 0.0 {
-                    t_delta[a] = 1.0 / d[a].abs();
+                    t_delta[a] = inv[a].abs();
                 }
             }
             let mut t = 0.0f64;
