@@ -40,13 +40,14 @@
 //!   the same directions with different radiances, so [`bake`] carries
 //!   several components on the same paths.
 //!
-//! A photon starts where its line enters the window, flies exactly through the voxels
-//! (free-flight optical depth −ln u; [`super::tracking`] crosses clear bricks
-//! in one step and clear cells of occupied ones without reading them), scatters with probability albedo into an HG(g)
-//! direction, and ends by leaving the window or by Russian roulette: no
-//! bounce cap (albedo 0.99999 needs hundreds of bounces). A path that
-//! scatters [`MAX_EVENTS`] times is cut and counted in the report (only an
-//! opaque voxel of σt·h ≫ 1 with albedo 1 gets there).
+//! A photon starts where its line enters the window, flies exactly through
+//! the voxels (free-flight optical depth −ln u; [`super::tracking`] crosses
+//! clear bricks a cube at a time and clear cells of occupied ones without
+//! reading them), scatters with probability albedo into an HG(g) direction,
+//! and ends by leaving the window or by Russian roulette: no bounce cap
+//! (albedo 0.99999 needs hundreds of bounces). A path that scatters
+//! [`MAX_EVENTS`] times is cut and counted in the report (only an opaque
+//! voxel of σt·h ≫ 1 with albedo 1 gets there).
 //!
 //! **Track-length estimator.** Every segment adds length × weight × Y_k(d)
 //! to the voxel it crosses, so each voxel a photon passes gets information,
@@ -572,9 +573,9 @@ impl Walk<'_> {
     /// every cell with medium on the line gets the expected length of the
     /// unscattered flight in it, e^{−τ_in}·(1 − e^{−σℓ})/σ (the track-length
     /// estimator's expectation over the flight's length, so it adds no
-    /// noise of its own). `weights` are divided by n, the cells the line
-    /// crosses ([`Sources::emit`]). Returns the weights and where the
-    /// flight scatters, drawn along the same line.
+    /// noise of its own). Divides `weights` by n, the cells with medium the
+    /// line crosses ([`Sources::emit`]), and returns where the flight
+    /// scatters, drawn along the same line.
     fn first_flight(
         &mut self,
         p: [f64; 3],
