@@ -88,6 +88,45 @@ fn a_voxel_in_empty_space_sees_only_the_sun_the_sky_and_the_ground() {
     }
 }
 
+/// The bake's sources, one by one: a voxel of negligible density in clear
+/// air gets the sun's beam and every component's background (the ground
+/// below, the sky above) by photons alone, each drawn from its hemisphere
+/// by power: band 0 agrees with the exact projection within 4 estimated
+/// standard errors + 0.5%, and every coefficient within 2.5% of band 0
+/// (the higher ones have no error estimate of their own; over seeds 3–8
+/// at this noise the worst is 1.14%). A factor 2 in the sky's or the
+/// ground's weight would put band 0 20–70% off (their shares of it).
+#[test]
+fn the_path_traced_bake_of_a_voxel_in_clear_air_sees_the_sun_the_sky_and_the_ground() {
+    let mut s = settings(LightMode::PathTraced);
+    s.bake =
+        light::path_traced::BakeSettings { noise: 0.0025, time_budget: 60.0, max_photons: 1 << 26, seed: 3 };
+    let env = s.environment();
+    let density = grid([5, 5, 5], |i, j, k| if (i, j, k) == (2, 2, 2) { 1e-9 } else { 0.0 });
+    let lit = light::light(&density, &s).unwrap();
+    let cell = 2 + 5 * (2 + 5 * 2);
+    for (n, c) in [Component::Sun, Component::SkyZenith, Component::SkyHorizon].into_iter().enumerate() {
+        let got = coefficients(component(&lit, c), cell);
+        let mut want = sh::project(s.bands, |w| env.background(c, w), &sh::Quadrature::exact(200));
+        if c == Component::Sun {
+            let mut y = vec![0.0; 9];
+            sh::eval(3, s.sun, &mut y);
+            want.iter_mut().zip(&y).for_each(|(a, b)| *a += b);
+        }
+        let noise = lit.report.components[n].bake.as_ref().unwrap().noise;
+        assert!(noise <= 0.0025, "{c:?}: noise {noise}");
+        let band0 = want[0] as f64;
+        assert!(
+            (got[0] as f64 - band0).abs() <= (4.0 * noise + 0.005) * band0,
+            "{c:?} band 0: {} vs exact {band0} (noise {noise})",
+            got[0]
+        );
+        for (k, (a, b)) in got.iter().zip(&want).enumerate() {
+            assert!(((a - b) as f64).abs() <= 0.025 * band0, "{c:?} sh_{k}: {a} vs exact {b}");
+        }
+    }
+}
+
 #[test]
 fn transmittance_through_a_slab_is_exp_minus_tau() {
     // Albedo 0: the sun component is its beam alone, sh_0 = T·Y00.
