@@ -416,64 +416,84 @@ pub fn bake(
     let mut bucket_sums = vec![0i64; voxels * BUCKETS * nc];
     let batch_size = batch_photons(voxels);
     report.batch_photons = batch_size;
-    while !nothing {
-        // One round: BUCKETS batches, shared out to the threads; every
-        // batch adds integers, so who runs which does not matter.
-        let first = report.batches;
-        let next = AtomicUsize::new(0);
-        std::thread::scope(|s| {
-            for tally in tallies.iter_mut() {
-                let (next, tracker, sources) = (&next, &tracker, &sources);
-                let (events, crossings, cut, emitted) = (&events, &crossings, &cut, &emitted);
-                s.spawn(move || {
-                    let mut walk =
-                        Walk { tracker, k, bands, tally, events: 0, crossings: 0, cut: 0, line: Vec::new() };
-                    loop {
-                        let i = next.fetch_add(1, Ordering::Relaxed);
-                        if i >= BUCKETS {
-                            break;
-                        }
-                        let batch = first + i as u64;
-                        let mut rng = SplitMix64::for_stream(settings.seed, batch);
-                        let shift = rng.next_f64();
-                        let mut n = 0;
-                        while n < batch_size {
-                            if n % 64 == 0 && Instant::now() > deadline {
+    // Rounds until the noise target, the photons or the time is reached.
+    if !nothing {
+        loop {
+            // One round: BUCKETS batches, shared out to the threads; every
+            // batch adds integers, so who runs which does not matter.
+            let first = report.batches;
+            let next = AtomicUsize::new(0);
+            std::thread::scope(|s| {
+                for tally in tallies.iter_mut() {
+                    let (next, tracker, sources) = (&next, &tracker, &sources);
+                    let (events, crossings, cut, emitted) = (&events, &crossings, &cut, &emitted);
+                    s.spawn(move || {
+                        let mut walk = Walk {
+                            tracker,
+                            k,
+                            bands,
+                            tally,
+                            events: 0,
+                            crossings: 0,
+                            cut: 0,
+                            line: Vec::new(),
+                        };
+                        loop {
+                            let i = next.fetch_add(1, Ordering::Relaxed);
+                            if i >= BUCKETS {
                                 break;
                             }
-                            walk.photon(sources, env, medium, (shift + n as f64 * GOLDEN).fract(), &mut rng);
-                            n += 1;
+                            let batch = first + i as u64;
+                            let mut rng = SplitMix64::for_stream(settings.seed, batch);
+                            let shift = rng.next_f64();
+                            let mut n = 0;
+                            while n < batch_size {
+                                if n % 64 == 0 && Instant::now() > deadline {
+                                    break;
+                                }
+                                walk.photon(
+                                    sources,
+                                    env,
+                                    medium,
+                                    (shift + n as f64 * GOLDEN).fract(),
+                                    &mut rng,
+                                );
+                                n += 1;
+                            }
+                            walk.tally.close_batch(batch as usize % BUCKETS);
+                            emitted.fetch_add(n, Ordering::Relaxed);
                         }
-                        walk.tally.close_batch(batch as usize % BUCKETS);
-                        emitted.fetch_add(n, Ordering::Relaxed);
-                    }
-                    events.fetch_add(walk.events, Ordering::Relaxed);
-                    crossings.fetch_add(walk.crossings, Ordering::Relaxed);
-                    cut.fetch_add(walk.cut, Ordering::Relaxed);
-                });
+                        events.fetch_add(walk.events, Ordering::Relaxed);
+                        crossings.fetch_add(walk.crossings, Ordering::Relaxed);
+                        cut.fetch_add(walk.cut, Ordering::Relaxed);
+                    });
+                }
+            });
+            report.batches += BUCKETS as u64;
+            report.photons = emitted.load(Ordering::Relaxed);
+            bucket_sums
+                .iter_mut()
+                .enumerate()
+                .for_each(|(n, s)| *s = tallies.iter().map(|t| t.buckets[n]).sum());
+            for (c, noise) in noises.iter_mut().enumerate() {
+                *noise = rms_noise(&bucket_sums[c * BUCKETS * voxels..][..BUCKETS * voxels], voxels, &judged);
             }
-        });
-        report.batches += BUCKETS as u64;
-        report.photons = emitted.load(Ordering::Relaxed);
-        bucket_sums.iter_mut().enumerate().for_each(|(n, s)| *s = tallies.iter().map(|t| t.buckets[n]).sum());
-        for (c, noise) in noises.iter_mut().enumerate() {
-            *noise = rms_noise(&bucket_sums[c * BUCKETS * voxels..][..BUCKETS * voxels], voxels, &judged);
-        }
-        report.noise = noises.iter().copied().fold(0.0, f64::max);
-        let elapsed = start.elapsed().as_secs_f64();
-        bar.set_position(((elapsed * 10.0) as u64).min(bar.length().unwrap_or(0)));
-        bar.set_message(format!("{label} {:.2}%", 100.0 * report.noise));
-        if report.noise <= settings.noise {
-            report.stopped_by = "noise";
-            break;
-        }
-        if report.photons >= settings.max_photons {
-            report.stopped_by = "photons";
-            break;
-        }
-        if elapsed >= budget {
-            report.stopped_by = "time";
-            break;
+            report.noise = noises.iter().copied().fold(0.0, f64::max);
+            let elapsed = start.elapsed().as_secs_f64();
+            bar.set_position(((elapsed * 10.0) as u64).min(bar.length().unwrap_or(0)));
+            bar.set_message(format!("{label} {:.2}%", 100.0 * report.noise));
+            if report.noise <= settings.noise {
+                report.stopped_by = "noise";
+                break;
+            }
+            if report.photons >= settings.max_photons {
+                report.stopped_by = "photons";
+                break;
+            }
+            if elapsed >= budget {
+                report.stopped_by = "time";
+                break;
+            }
         }
     }
     bar.finish_and_clear();

@@ -143,7 +143,8 @@ impl Tracker {
     }
 
     /// The occupied bricks, as their lowest cells, in a fixed order.
-    pub fn occupied_bricks(&self) -> Vec<[i64; 3]> {
+    #[cfg(test)]
+    fn occupied_bricks(&self) -> Vec<[i64; 3]> {
         let [bx, by, _] = self.bricks;
         let side = BRICK as i64;
         (0..self.slots.len() as i64)
