@@ -612,29 +612,21 @@ impl Walk<'_> {
         weights.iter_mut().for_each(|w| *w /= n);
         let mut yw = [0.0f32; 64 * MAX_COMPONENTS];
         let yw = self.weighted_basis(d, weights, 1.0, &mut yw);
+        // The scattering point is drawn now and found on the same pass.
+        let goal = -rng.next_open_f64().ln();
+        let mut event = None;
         let (mut tau, mut transmittance) = (0.0f64, 1.0f64);
-        for &(a, length, sigma, _) in &line {
+        for &(a, length, sigma, entry) in &line {
             let x = sigma * length;
             let absorbed = -(-x).exp_m1();
             let expected = transmittance * if x > 1e-6 { absorbed / sigma } else { length * (1.0 - x / 2.0) };
+            if event.is_none() && goal <= tau + x {
+                let t = entry + ((goal - tau) / sigma).min(length);
+                event = Some((std::array::from_fn(|i| p[i] + d[i] as f64 * t), self.tracker.cell_of(a)));
+            }
             tau += x;
             transmittance *= 1.0 - absorbed;
             self.tally.add(a as usize, expected, yw);
-        }
-        let goal = -rng.next_open_f64().ln();
-        let mut event = None;
-        if goal < tau {
-            tau = 0.0;
-            for &(a, length, sigma, entry) in &line {
-                let out = tau + sigma * length;
-                if goal <= out {
-                    let t = entry + ((goal - tau) / sigma).min(length);
-                    let cell = self.tracker.cell_of(a);
-                    event = Some((std::array::from_fn(|i| p[i] + d[i] as f64 * t), cell));
-                    break;
-                }
-                tau = out;
-            }
         }
         self.line = line;
         event

@@ -124,6 +124,7 @@ impl Tracker {
         Tracker { dims, bricks, slots, clear, cells, masks, tallied }
     }
 
+    /// The cell of tally number `t`.
     pub fn cell_of(&self, t: u32) -> [i64; 3] {
         let n = self.tallied[t as usize] as i64;
         let [nx, ny, _] = self.dims;
@@ -157,7 +158,8 @@ impl Tracker {
     /// sit on a face) along unit `d` until the optical depth reaches
     /// `tau_goal` (finite) or the grid is left. `visit` is told the tally
     /// number of every cell with medium crossed, the length (in voxels) of
-    /// the path in it and its σt·h; empty bricks are crossed in one step.
+    /// the path in it, its σt·h and the distance from `p` to where the path
+    /// enters it; clear space is crossed a cube of clear bricks at a time.
     pub fn fly(
         &self,
         mut p: [f64; 3],
@@ -171,10 +173,12 @@ impl Tracker {
         let inv = d.map(|v| 1.0 / v);
         let side = BRICK as i64;
         let mut tau = 0.0f64;
+        // The distance from the start to the local origin `p`.
         let mut base = 0.0f64;
         loop {
-            // Empty bricks: straight to the face the ray leaves by. Each leap
-            // moves one brick along an axis the ray travels, so it ends.
+            // Clear bricks: straight to the face the ray leaves the cube of
+            // clear bricks around this one by. Each leap moves at least one
+            // brick along an axis the ray travels, so the flight ends.
             let mut slot = self.slot_at(c);
             while slot == NO_SLOT {
                 // The cube of bricks within r − 1 of this one is clear.
