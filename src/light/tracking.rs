@@ -23,33 +23,56 @@ use super::model::Medium;
 /// Voxels per brick side.
 pub const BRICK: usize = 8;
 
-/// Marks a cell without medium, which has no tally.
-pub const NO_TALLY: u32 = u32::MAX;
 const CELLS_PER_BRICK: usize = BRICK * BRICK * BRICK;
 const NO_SLOT: u32 = u32::MAX;
 /// The largest leap, in bricks either way of the current one.
 const MAX_CLEAR: i64 = 64;
 
-/// The medium in brick order: for each occupied brick, its cells' σt in
-/// 1/voxel and tally numbers, contiguous, so a flight's reads stay in cache
-/// (a dense layout of the same cells was measured 1.3× slower on the
-/// default cloudscape; leaping the cube of clear cells around a cell, from a
-/// Chebyshev distance map, gave no measurable gain over stepping them).
+/// The medium in brick order: per occupied brick a bit per cell (set where
+/// there is medium) and the tally number of its first cell with medium; the
+/// cells with medium are numbered brick by brick, so a cell's number is its
+/// brick's first plus the count of set bits before it, and its σt is one
+/// read of a compact array that stays in cache (the default cloudscape's is
+/// 72 KB). Numbering by brick also keeps a flight's tallies close together.
 pub struct Tracker {
+    /// The grid's size in cells, and rounded up to whole bricks: the cells
+    /// past the grid are clear, and a line that leaves the grid never comes
+    /// back into it, so a flight need only look for the padded grid's edge,
+    /// which it can meet only where it enters a brick.
     dims: [i64; 3],
+    padded: [i64; 3],
     bricks: [i64; 3],
-    /// Per brick: its slot in `cells`, or [`NO_SLOT`] when empty.
+    /// Per brick: its slot in `occupied`, or [`NO_SLOT`] when empty.
     slots: Vec<u32>,
-    /// Per occupied brick, [`CELLS_PER_BRICK`] cells (x fastest): σt·h and
-    /// the cell's tally number ([`NO_TALLY`] without medium).
-    cells: Vec<(f32, u32)>,
+    occupied: Vec<Brick>,
+    /// Per tally number, the cell's σt·h.
+    sigma: Vec<f32>,
     /// Per brick, the Chebyshev distance in bricks to the nearest occupied
     /// one (0 for an occupied brick; at most [`MAX_CLEAR`]).
     clear: Vec<u8>,
-    /// Per occupied brick, a bit per cell: set where there is medium.
-    masks: Vec<[u64; CELLS_PER_BRICK / 64]>,
-    /// The grid index of each tally number: the cells with σt > 0, in grid order.
+    /// The grid index of each tally number: the cells with σt > 0, brick by brick.
     pub tallied: Vec<usize>,
+}
+
+/// An occupied brick's cells (x fastest): a bit per cell with medium, the
+/// set bits before each word, and the tally number of its first such cell.
+#[derive(Clone, Copy)]
+struct Brick {
+    mask: [u64; WORDS],
+    before: [u16; WORDS],
+    first: u32,
+}
+
+const WORDS: usize = CELLS_PER_BRICK / 64;
+
+impl Brick {
+    /// The tally number of local cell `local`, if it holds medium.
+    #[inline(always)]
+    fn tally(&self, local: usize) -> Option<u32> {
+        let (word, bit) = (self.mask[local / 64], local % 64);
+        (word >> bit & 1 != 0)
+            .then(|| self.first + self.before[local / 64] as u32 + (word & ((1u64 << bit) - 1)).count_ones())
+    }
 }
 
 /// How a flight ended.
@@ -65,30 +88,35 @@ impl Tracker {
         assert_eq!(m.sigma_t.len(), m.dims.iter().product::<usize>(), "tracker: sigma_t length vs dims");
         let dims = m.dims.map(|d| d as i64);
         let bricks = m.dims.map(|d| d.div_ceil(BRICK) as i64);
-        let brick_of = |x: usize, y: usize, z: usize| {
-            x / BRICK + bricks[0] as usize * (y / BRICK + bricks[1] as usize * (z / BRICK))
-        };
-        let tallied: Vec<usize> = (0..m.sigma_t.len()).filter(|&n| m.sigma_t[n] > 0.0).collect();
-        let mut slots = vec![NO_SLOT; bricks.iter().product::<i64>() as usize];
+        let padded = bricks.map(|b| b * BRICK as i64);
         let (nx, ny) = (m.dims[0], m.dims[1]);
-        for &n in &tallied {
-            slots[brick_of(n % nx, (n / nx) % ny, n / (nx * ny))] = 0;
-        }
-        let mut used = 0u32;
-        for slot in slots.iter_mut().filter(|s| **s != NO_SLOT) {
-            *slot = used;
-            used += 1;
-        }
-        let mut cells = vec![(0.0f32, NO_TALLY); used as usize * CELLS_PER_BRICK];
-        let mut masks = vec![[0u64; CELLS_PER_BRICK / 64]; used as usize];
-        let h = m.voxel_size;
-        for (t, &n) in tallied.iter().enumerate() {
+        let brick_of = |n: usize| {
             let (x, y, z) = (n % nx, (n / nx) % ny, n / (nx * ny));
-            let slot = slots[brick_of(x, y, z)] as usize;
-            let local = x % BRICK + BRICK * (y % BRICK + BRICK * (z % BRICK));
-            cells[slot * CELLS_PER_BRICK + local] = (m.sigma_t[n] * h, t as u32);
-            masks[slot][local / 64] |= 1 << (local % 64);
+            let b = x / BRICK + bricks[0] as usize * (y / BRICK + bricks[1] as usize * (z / BRICK));
+            (b, x % BRICK + BRICK * (y % BRICK + BRICK * (z % BRICK)))
+        };
+        // The cells with medium, brick by brick and in local order within one.
+        let mut tallied: Vec<usize> = (0..m.sigma_t.len()).filter(|&n| m.sigma_t[n] > 0.0).collect();
+        tallied.sort_by_key(|&n| brick_of(n));
+        let mut slots = vec![NO_SLOT; bricks.iter().product::<i64>() as usize];
+        let mut occupied: Vec<Brick> = Vec::new();
+        for (t, &n) in tallied.iter().enumerate() {
+            let (b, local) = brick_of(n);
+            if slots[b] == NO_SLOT {
+                slots[b] = occupied.len() as u32;
+                occupied.push(Brick { mask: [0; WORDS], before: [0; WORDS], first: t as u32 });
+            }
+            occupied[slots[b] as usize].mask[local / 64] |= 1 << (local % 64);
         }
+        for brick in &mut occupied {
+            let mut count = 0u16;
+            for w in 0..WORDS {
+                brick.before[w] = count;
+                count += brick.mask[w].count_ones() as u16;
+            }
+        }
+        let h = m.voxel_size;
+        let sigma = tallied.iter().map(|&n| m.sigma_t[n] * h).collect();
         // Chebyshev distance is the hop count of a 26-connected breadth-first
         // search from the occupied bricks.
         let mut clear = vec![u8::MAX; slots.len()];
@@ -121,7 +149,7 @@ impl Tracker {
         }
         // No occupied brick at all: any leap is clear.
         clear.iter_mut().filter(|c| **c == u8::MAX).for_each(|c| *c = MAX_CLEAR as u8);
-        Tracker { dims, bricks, slots, clear, cells, masks, tallied }
+        Tracker { dims, padded, bricks, slots, occupied, sigma, clear, tallied }
     }
 
     /// The cell of tally number `t`.
@@ -135,12 +163,8 @@ impl Tracker {
         (b[0] + self.bricks[0] * (b[1] + self.bricks[1] * b[2])) as usize
     }
 
-    fn slot_at(&self, c: [i64; 3]) -> u32 {
-        self.slots[self.brick_index(c.map(|v| v / BRICK as i64))]
-    }
-
-    fn inside(&self, c: [i64; 3]) -> bool {
-        (0..3).all(|a| c[a] >= 0 && c[a] < self.dims[a])
+    fn inside_padded(&self, c: [i64; 3]) -> bool {
+        (0..3).all(|a| c[a] >= 0 && c[a] < self.padded[a])
     }
 
     /// The occupied bricks, as their lowest cells, in a fixed order.
@@ -171,6 +195,16 @@ impl Tracker {
         let d = [d.x as f64, d.y as f64, d.z as f64];
         // Divisions once per flight (used only along axes the ray moves on).
         let inv = d.map(|v| 1.0 / v);
+        let step = d.map(|v| {
+            if v > 0.0 {
+                1i64
+            } else if v < 0.0 {
+                -1
+            } else {
+                0
+            }
+        });
+        let t_delta = inv.map(f64::abs);
         let side = BRICK as i64;
         let mut tau = 0.0f64;
         // The distance from the start to the local origin `p`.
@@ -179,20 +213,19 @@ impl Tracker {
             // Clear bricks: straight to the face the ray leaves the cube of
             // clear bricks around this one by. Each leap moves at least one
             // brick along an axis the ray travels, so the flight ends.
-            let mut slot = self.slot_at(c);
+            let mut b = c.map(|v| v.div_euclid(side));
+            let mut slot = self.slots[self.brick_index(b)];
             while slot == NO_SLOT {
                 // The cube of bricks within r − 1 of this one is clear.
-                let r = self.clear[self.brick_index(c.map(|v| v / side))] as i64;
-                let lo = c.map(|v| (v / side - (r - 1)) * side);
-                let hi: [i64; 3] = std::array::from_fn(|a| ((c[a] / side + r) * side).min(self.dims[a]));
+                let r = self.clear[self.brick_index(b)] as i64;
+                let lo = b.map(|v| (v - (r - 1)) * side);
+                let hi: [i64; 3] = std::array::from_fn(|a| ((b[a] + r) * side).min(self.padded[a]));
                 let (mut t_exit, mut axis) = (f64::INFINITY, 0);
                 for a in 0..3 {
-                    let t = if d[a] > 0.0 {
-                        (hi[a] as f64 - p[a]) * inv[a]
-                    } else if d[a] < 0.0 {
-                        (lo[a] as f64 - p[a]) * inv[a]
-                    } else {
-                        continue;
+                    let t = match step[a] {
+                        1 => (hi[a] as f64 - p[a]) * inv[a],
+                        -1 => (lo[a] as f64 - p[a]) * inv[a],
+                        _ => continue,
                     };
                     if t < t_exit {
                         (t_exit, axis) = (t, a);
@@ -203,7 +236,7 @@ impl Tracker {
                 base += t_exit;
                 for a in 0..3 {
                     c[a] = if a == axis {
-                        if d[a] > 0.0 {
+                        if step[a] > 0 {
                             hi[a]
                         } else {
                             lo[a] - 1
@@ -212,73 +245,79 @@ impl Tracker {
                         (p[a].floor() as i64).clamp(lo[a], hi[a] - 1)
                     };
                 }
-                if !self.inside(c) {
+                if !self.inside_padded(c) {
                     return Flight::Escaped;
                 }
-                slot = self.slot_at(c);
+                b = c.map(|v| v.div_euclid(side));
+                slot = self.slots[self.brick_index(b)];
             }
-            // Cell by cell through occupied bricks, from p.
-            let mut step = [0i64; 3];
-            let mut t_max = [f64::INFINITY; 3];
-            let mut t_delta = [f64::INFINITY; 3];
-            for a in 0..3 {
-                if d[a] > 0.0 {
-                    step[a] = 1;
-                    t_max[a] = ((c[a] + 1) as f64 - p[a]) * inv[a];
-                } else if d[a] < 0.0 {
-                    step[a] = -1;
-                    t_max[a] = (c[a] as f64 - p[a]) * inv[a];
-                }
+            // Cell by cell through occupied bricks, from p (Amanatides–Woo),
+            // each axis's state in its own variable so that it stays in a
+            // register.
+            let t_max = std::array::from_fn::<f64, 3, _>(|a| match step[a] {
                 // A point rounded just outside its cell must not walk backwards.
-                t_max[a] = t_max[a].max(0.0);
-                if d[a] != 0.0 {
-                    t_delta[a] = inv[a].abs();
-                }
-            }
+                1 => (((c[a] + 1) as f64 - p[a]) * inv[a]).max(0.0),
+                -1 => ((c[a] as f64 - p[a]) * inv[a]).max(0.0),
+                _ => f64::INFINITY,
+            });
+            let [mut tx, mut ty, mut tz] = t_max;
+            let [mut lx, mut ly, mut lz] = c.map(|v| v & (side - 1));
             let mut t = 0.0f64;
-            let mut brick = &self.cells[slot as usize * CELLS_PER_BRICK..][..CELLS_PER_BRICK];
-            let mut mask = &self.masks[slot as usize];
+            let mut brick = &self.occupied[slot as usize];
             loop {
-                let a = if t_max[0] <= t_max[1] && t_max[0] <= t_max[2] {
-                    0
-                } else if t_max[1] <= t_max[2] {
-                    1
-                } else {
-                    2
-                };
-                let local = ((c[0] & (side - 1)) + side * ((c[1] & (side - 1)) + side * (c[2] & (side - 1))))
-                    as usize;
-                // Most cells of an occupied brick are clear: the mask, which
-                // stays in cache, spares them the read of the cell itself.
-                if mask[local / 64] >> (local % 64) & 1 != 0 {
-                    let (sigma, tally) = brick[local];
-                    let sigma = sigma as f64;
-                    let dtau = sigma * (t_max[a] - t);
+                let local = (lx + side * (ly + side * lz)) as usize;
+                let t_next = tx.min(ty).min(tz);
+                if let Some(tally) = brick.tally(local) {
+                    let sigma = self.sigma[tally as usize] as f64;
+                    let dtau = sigma * (t_next - t);
                     if tau + dtau >= tau_goal {
                         // sigma > 0 here: tau < tau_goal holds on entry to every cell.
                         let th = t + (tau_goal - tau) / sigma;
                         visit(tally, th - t, sigma, base + t);
-                        return Flight::Event { p: std::array::from_fn(|i| p[i] + d[i] * th), cell: c };
+                        let cell = std::array::from_fn(|a| b[a] * side + [lx, ly, lz][a]);
+                        return Flight::Event { p: std::array::from_fn(|i| p[i] + d[i] * th), cell };
                     }
-                    visit(tally, t_max[a] - t, sigma, base + t);
+                    visit(tally, t_next - t, sigma, base + t);
                     tau += dtau;
                 }
-                t = t_max[a];
-                c[a] += step[a];
-                if !self.inside(c) {
-                    return Flight::Escaped;
-                }
-                t_max[a] += t_delta[a];
-                let entered_brick = if step[a] > 0 { c[a] % side == 0 } else { c[a] % side == side - 1 };
-                if entered_brick {
-                    slot = self.slot_at(c);
+                t = t_next;
+                // Step along the axis whose face comes first; leaving the
+                // brick is the local coordinate running off 0..BRICK.
+                let left = if tx <= ty && tx <= tz {
+                    tx += t_delta[0];
+                    lx += step[0];
+                    (lx as u64 >= side as u64).then(|| {
+                        lx &= side - 1;
+                        0
+                    })
+                } else if ty <= tz {
+                    ty += t_delta[1];
+                    ly += step[1];
+                    (ly as u64 >= side as u64).then(|| {
+                        ly &= side - 1;
+                        1
+                    })
+                } else {
+                    tz += t_delta[2];
+                    lz += step[2];
+                    (lz as u64 >= side as u64).then(|| {
+                        lz &= side - 1;
+                        2
+                    })
+                };
+                if let Some(a) = left {
+                    b[a] += step[a];
+                    if b[a] < 0 || b[a] >= self.bricks[a] {
+                        return Flight::Escaped;
+                    }
+                    slot = self.slots[self.brick_index(b)];
                     if slot == NO_SLOT {
                         p = std::array::from_fn(|i| p[i] + d[i] * t);
                         base += t;
+                        c = std::array::from_fn(|i| b[i] * side + [lx, ly, lz][i]);
                         break;
                     }
-                    brick = &self.cells[slot as usize * CELLS_PER_BRICK..][..CELLS_PER_BRICK];
-                    mask = &self.masks[slot as usize];
+                    brick = &self.occupied[slot as usize];
                 }
             }
         }
