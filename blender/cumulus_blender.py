@@ -234,8 +234,8 @@ def baked_material(meta, grids, view, name="cumulus baked light"):
     (`delta_m_fraction` f > 0) the medium is the scaled one the light stage
     lit, as cumulus's renderers draw it (src/light/delta_m.rs): absorption
     by σt' = (1 − albedo·f)·σt, emission by σs' = albedo·(1 − f)·σt, the
-    lobe of g' = (g − f)/(1 − f) for the coefficients and the beam's exact
-    lobe of g divided by (1 − f)."""
+    moments (g^l − f)/(1 − f) of δ-M's scaled lobe for the coefficients and
+    the beam's exact lobe of g divided by (1 − f)."""
     for key in (LIT_GRID["bands"], LIT_GRID["albedo"], LIT_GRID["phase_g"]):
         if key not in meta:
             raise CumulusError("the file has no '%s' metadata: light it with `cumulus light` first" % key)
@@ -247,12 +247,11 @@ def baked_material(meta, grids, view, name="cumulus baked light"):
                            % (LIT_GRID["delta_m_fraction"], f, LIT_GRID["phase_g"], g))
     extinction = 1.0 - albedo * f
     scattering = albedo * (1.0 - f)
-    g_scaled = (g - f) / (1.0 - f)
     d = Vector(view).normalized()
     w = sh_basis(bands, d)
     for l in range(bands):
         for k in range(l * l, (l + 1) * (l + 1)):
-            w[k] *= g_scaled ** l
+            w[k] *= (g ** l - f) / (1.0 - f)
     components = str(meta.get(LIT_GRID["components"], LIT_GRID["default_components"])).split()
     mat = bpy.data.materials.new(name)
     mat.use_nodes = True

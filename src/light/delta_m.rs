@@ -26,7 +26,6 @@
 use glam::Vec3;
 
 use super::model::henyey_greenstein;
-use super::sh;
 
 /// The scaling of one medium (albedo α, asymmetry g) for L SH bands.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -77,15 +76,29 @@ impl Truncation {
         henyey_greenstein(self.g, sun.dot(d)) / (1.0 - self.fraction)
     }
 
+    /// The Legendre moments χ'_l = (g^l − f)/(1 − f), l < `bands`, by which
+    /// the renderers scatter the SH light towards the eye, per unit σs':
+    /// δ-M's own scaled phase function (Wiscombe 1977), which keeps the
+    /// first `bands` moments of the cloud's lobe less the moved peak, so the
+    /// light of every band kept is scattered as the cloud scatters it (the
+    /// peak is the smaller σt' along the ray to the eye). HG(g') has the
+    /// same χ'_1 = g' but larger higher moments (g'^2 = 0.40 against χ'_2 =
+    /// 0.30 at g 0.9 and 3 bands), which over-weights the light's band 2.
+    pub fn moments(&self, bands: usize) -> Vec<f32> {
+        let (g, f) = (self.g as f64, self.fraction as f64);
+        (0..bands).map(|l| ((g.powi(l as i32) - f) / (1.0 - f)) as f32).collect()
+    }
+
     /// The zonal kernel of the whole truncated phase function, the moved
-    /// peak `f·δ` plus `(1 − f)·HG(g')` (per unit σs of the cloud): J of the
-    /// δ-M light at a point, to set beside J of the cloud itself. (The
-    /// renderers leave the peak out and draw it as the smaller σt' along
-    /// the ray to the eye instead.)
+    /// peak `f·δ` plus `(1 − f)` times the scaled lobe of [`Self::moments`]
+    /// (per unit σs of the cloud): J of the δ-M light at a point, to set
+    /// beside J of the cloud itself. Its moments f + (g^l − f) = g^l are the
+    /// cloud's own lobe's, l < `bands`. (The renderers leave the peak out and
+    /// draw it as the smaller σt' along the ray to the eye instead.)
     pub fn phase_zonal(&self, bands: usize) -> Vec<f32> {
         let f = self.fraction;
         let delta = |l: usize| ((2 * l + 1) as f64 / (4.0 * std::f64::consts::PI)).sqrt() as f32;
-        sh::hg_zonal(self.g(), bands).iter().enumerate().map(|(l, h)| f * delta(l) + (1.0 - f) * h).collect()
+        self.moments(bands).iter().enumerate().map(|(l, m)| (f + (1.0 - f) * m) * delta(l)).collect()
     }
 
     /// Scales σt in place to σt'.
@@ -116,6 +129,31 @@ mod tests {
             assert!((s * a + f * 0.9 - 0.9).abs() < 1e-6);
             assert!((s * (1.0 - a) - 0.1).abs() < 1e-6);
         }
+    }
+
+    /// δ-M's scaled lobe plus the moved peak is the cloud's lobe in every
+    /// band kept (f + (1 − f)·χ'_l = g^l), its mean cosine is g', and without
+    /// δ-M it is the cloud's lobe, g^l.
+    #[test]
+    fn the_scaled_lobe_keeps_every_moment_of_the_bands_kept() {
+        for (g, bands) in [(0.9f32, 3usize), (0.85, 2), (0.6, 5), (0.9, 4)] {
+            let t = Truncation::new(1.0, g, bands, true);
+            let (f, m) = (t.fraction as f64, t.moments(bands));
+            assert_eq!(m.len(), bands);
+            assert!((m[0] - 1.0).abs() < 1e-6 && (m[1] - t.g()).abs() < 1e-5, "g {g} L {bands}: {m:?}");
+            for (l, &m) in m.iter().enumerate() {
+                let whole = f + (1.0 - f) * m as f64;
+                assert!((whole - (g as f64).powi(l as i32)).abs() < 1e-5, "g {g} L {bands} l {l}: {whole}");
+            }
+            let off = Truncation::new(1.0, g, bands, false).moments(bands);
+            assert!(off
+                .iter()
+                .enumerate()
+                .all(|(l, &m)| (m as f64 - (g as f64).powi(l as i32)).abs() < 1e-6));
+        }
+        // The case the drawing was changed for: χ'_2 = 0.299, g'² = 0.399.
+        let t = Truncation::new(1.0, 0.9, 3, true);
+        assert!((t.moments(3)[2] - 0.299).abs() < 1e-3 && (t.g().powi(2) - 0.399).abs() < 1e-3);
     }
 
     /// g = 0.85 (docs/conventions.md, "δ-M truncation"): f 0.72, 0.61, 0.52 for 2, 3, 4 bands.

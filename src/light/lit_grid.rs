@@ -38,8 +38,9 @@
 //! The light a voxel scatters towards an eye looking along `d`, per unit
 //! σs' = albedo'·σt' (the scaled medium's; σs without δ-M) and per component, is
 //! `J(d) = ∫ p(ω·d) L_in(ω) dω = Σ_k ĝ_l·c_k·Y_k(d) + T·p(sun·d)/(1 − f)`, with `c`
-//! the coefficients without the beam, ĝ_l = g'^l (Funk–Hecke, the scaled
-//! lobe) and p the exact Henyey–Greenstein lobe of g: [`ViewWeights`].
+//! the coefficients without the beam, ĝ_l = (g^l − f)/(1 − f) (Funk–Hecke
+//! with the moments of δ-M's scaled lobe, [`Truncation::moments`]; g^l
+//! without δ-M) and p the exact Henyey–Greenstein lobe of g: [`ViewWeights`].
 
 use anyhow::{bail, ensure, Context, Result};
 use glam::Vec3;
@@ -512,13 +513,15 @@ pub fn metadata(lighting: &IncidentLight) -> Metadata {
     m
 }
 
-/// `ĝ_l·Y_k(d)` for every coefficient k: the weight of coefficient k in
-/// J(d) for an eye looking along the unit vector `d` (ĝ_l = g'^l of the
-/// scaled medium).
+/// `χ'_l·Y_k(d)` for every coefficient k: the weight of coefficient k in
+/// J(d) for an eye looking along the unit vector `d` (χ'_l the moments of
+/// δ-M's scaled phase function, [`Truncation::moments`]).
 pub fn coefficient_weights(bands: usize, truncation: &Truncation, d: Vec3) -> Vec<f32> {
     let mut y = vec![0.0f32; sh::coefficient_count(bands)];
     sh::eval(bands, d, &mut y);
-    sh::convolve(&mut y, &sh::hg_zonal(truncation.g(), bands));
+    for (l, m) in truncation.moments(bands).into_iter().enumerate() {
+        y[l * l..(l + 1) * (l + 1)].iter_mut().for_each(|c| *c *= m);
+    }
     y
 }
 

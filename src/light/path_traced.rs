@@ -75,6 +75,19 @@
 //! stops when the RMS relative error of band 0 over the voxels more than one
 //! optical depth from the sun is at most `noise`, or at `max_photons`, or
 //! when `time_budget` seconds have passed, whichever comes first.
+//!
+//! **Where the time and the noise are** (the default cloudscape, 3 bands):
+//! a photon costs ~3 µs on a core – half of it the first flight (the whole
+//! line walked to count n), half the scattered paths (7 events, 88 cell
+//! steps, 34 tallied crossings) – and the noise is about a quarter the
+//! line's (the first flight's tallies and which line a path starts on) and
+//! three quarters the scattered paths'. Measured and not kept, because
+//! noise² × seconds did not fall: M scattering points drawn on each first
+//! line (M = 2, 3, 4: the line's share of the noise stays); a weight window
+//! from the first round's light (split where a path is heavier than its
+//! voxel's light calls for, roulette where lighter: equal tracks per voxel);
+//! the cell, the face point and the sky direction from one 3-D Kronecker
+//! sequence instead of the cell alone.
 
 use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::time::Instant;

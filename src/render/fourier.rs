@@ -113,12 +113,13 @@ pub const MAX_VOXEL_TAU: f32 = 64.0;
 /// however dense the cloud, it cannot exceed this. The Fourier preview has
 /// no occlusion and can (X-ray sums through dense voxels), so its frames
 /// are clamped to it. J is bounded per voxel over all directions with the
-/// addition theorem, `|Σ_m g^l·Y_lm(d)·c_lm| ≤ |g|^l·√((2l+1)/4π)·‖c_l‖`,
+/// addition theorem, `|Σ_m χ_l·Y_lm(d)·c_lm| ≤ |χ_l|·√((2l+1)/4π)·‖c_l‖`
+/// (χ_l the drawing's moments, [`crate::light::delta_m::Truncation::moments`]),
 /// and the unscattered sun by the HG lobe's peak; the bound is loose, so
 /// ordinary clouds stay well under it and are not changed.
 pub fn radiance_bound(cloud: &Cloud) -> [f32; 3] {
     let bands = cloud.bands;
-    let g = cloud.g.abs() as f64;
+    let moments = cloud.truncation.moments(bands);
     let n = cloud.sigma_t.len();
     let mut bound = [0.0f64; 3];
     // The beam's exact lobe at its peak, per unit σs'.
@@ -135,7 +136,7 @@ pub fn radiance_bound(cloud: &Cloud) -> [f32; 3] {
                 let norm: f64 = (l * l..(l + 1) * (l + 1))
                     .map(|k| (light.coefficients[k].data()[x] as f64).powi(2))
                     .sum();
-                d += g.powi(l as i32)
+                d += moments[l].abs() as f64
                     * ((2 * l + 1) as f64 / (4.0 * std::f64::consts::PI)).sqrt()
                     * norm.sqrt();
             }
