@@ -13,9 +13,11 @@
 //!   moved peak plus (1 − f)·g');
 //! - the light stage solves the scaled medium (the sun's beam too, whose
 //!   transmittance is then e^{−τ'}), and the renderers draw it (σt' for the
-//!   transmittance to the eye, σs' and g' for the scattered light), so the
-//!   light stage, the Fourier preview, the ray-marched reference and the
-//!   Blender baked material agree;
+//!   transmittance to the eye, σs' and δ-M's own scaled lobe,
+//!   [`Truncation::moments`], for the scattered light), so the Fourier
+//!   preview, the ray-marched reference and the Blender baked material
+//!   agree (the sweeps scatter by HG(g'), whose first two moments are the
+//!   same);
 //! - the sun's single scattering towards the eye stays exact: the beam is
 //!   scattered by the exact HG lobe of g with σs, which per unit σs' is
 //!   `p_HG(g, sun·d)/(1 − f)` ([`Truncation::beam_weight`]).
