@@ -118,8 +118,7 @@ pub const MAX_VOXEL_TAU: f32 = 64.0;
 /// and the unscattered sun by the HG lobe's peak; the bound is loose, so
 /// ordinary clouds stay well under it and are not changed.
 pub fn radiance_bound(cloud: &Cloud) -> [f32; 3] {
-    let bands = cloud.bands;
-    let moments = cloud.truncation.moments(bands);
+    let moments = cloud.truncation.moments(cloud.bands);
     let n = cloud.sigma_t.len();
     let mut bound = [0.0f64; 3];
     // The beam's exact lobe at its peak, per unit σs'.
@@ -132,11 +131,11 @@ pub fn radiance_bound(cloud: &Cloud) -> [f32; 3] {
         let mut j = [0.0f64; 3];
         for light in &cloud.lights {
             let mut d = 0.0f64;
-            for l in 0..bands {
+            for (l, moment) in moments.iter().enumerate() {
                 let norm: f64 = (l * l..(l + 1) * (l + 1))
                     .map(|k| (light.coefficients[k].data()[x] as f64).powi(2))
                     .sum();
-                d += moments[l].abs() as f64
+                d += moment.abs() as f64
                     * ((2 * l + 1) as f64 / (4.0 * std::f64::consts::PI)).sqrt()
                     * norm.sqrt();
             }
