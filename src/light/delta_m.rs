@@ -28,6 +28,7 @@
 use glam::Vec3;
 
 use super::model::henyey_greenstein;
+use super::sh;
 
 /// The scaling of one medium (albedo α, asymmetry g) for L SH bands.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -95,12 +96,11 @@ impl Truncation {
     /// peak `f·δ` plus `(1 − f)` times the scaled lobe of [`Self::moments`]
     /// (per unit σs of the cloud): J of the δ-M light at a point, to set
     /// beside J of the cloud itself. Its moments f + (g^l − f) = g^l are the
-    /// cloud's own lobe's, l < `bands`. (The renderers leave the peak out and
-    /// draw it as the smaller σt' along the ray to the eye instead.)
+    /// cloud's own lobe's in every band kept, so it is that lobe. (The
+    /// renderers leave the peak out and draw it as the smaller σt' along the
+    /// ray to the eye instead.)
     pub fn phase_zonal(&self, bands: usize) -> Vec<f32> {
-        let f = self.fraction;
-        let delta = |l: usize| ((2 * l + 1) as f64 / (4.0 * std::f64::consts::PI)).sqrt() as f32;
-        self.moments(bands).iter().enumerate().map(|(l, m)| (f + (1.0 - f) * m) * delta(l)).collect()
+        sh::hg_zonal(self.g, bands)
     }
 
     /// Scales σt in place to σt'.
