@@ -597,8 +597,8 @@ struct Walk<'a> {
     events: u64,
     crossings: u64,
     cut: u64,
-    /// The first flight's cells with medium: tally, length, σt·h, entry.
-    line: Vec<(u32, f64, f64, f64)>,
+    /// The first flight's cells with medium: tally, expected length.
+    line: Vec<(u32, f64)>,
 }
 
 impl Walk<'_> {
@@ -617,28 +617,33 @@ impl Walk<'_> {
         weights: &mut [f64],
         rng: &mut SplitMix64,
     ) -> Option<([f64; 3], [i64; 3])> {
+        // One pass: each cell's expected length and where the flight
+        // scatters (drawn now); the weights wait for n.
+        let goal = -rng.next_open_f64().ln();
         let mut line = std::mem::take(&mut self.line);
         line.clear();
-        self.tracker.fly(p, c, d, f64::MAX, |a, length, sigma, entry| line.push((a, length, sigma, entry)));
+        let mut event = None;
+        let (mut tau, mut transmittance) = (0.0f64, 1.0f64);
+        let tracker = self.tracker;
+        tracker.fly(p, c, d, f64::MAX, |a, length, sigma, entry| {
+            let x = sigma * length;
+            let through = (-x).exp();
+            let expected =
+                transmittance * if x > 1e-6 { (1.0 - through) / sigma } else { length * (1.0 - x / 2.0) };
+            if event.is_none() && goal <= tau + x {
+                let t = entry + ((goal - tau) / sigma).min(length);
+                event = Some((std::array::from_fn(|i| p[i] + d[i] as f64 * t), tracker.cell_of(a)));
+            }
+            tau += x;
+            transmittance *= through;
+            line.push((a, expected));
+        });
         self.crossings += line.len() as u64;
         let n = line.len().max(1) as f64;
         weights.iter_mut().for_each(|w| *w /= n);
         let mut yw = [0.0f32; 64 * MAX_COMPONENTS];
         let yw = self.weighted_basis(d, weights, 1.0, &mut yw);
-        // The scattering point is drawn now and found on the same pass.
-        let goal = -rng.next_open_f64().ln();
-        let mut event = None;
-        let (mut tau, mut transmittance) = (0.0f64, 1.0f64);
-        for &(a, length, sigma, entry) in &line {
-            let x = sigma * length;
-            let absorbed = -(-x).exp_m1();
-            let expected = transmittance * if x > 1e-6 { absorbed / sigma } else { length * (1.0 - x / 2.0) };
-            if event.is_none() && goal <= tau + x {
-                let t = entry + ((goal - tau) / sigma).min(length);
-                event = Some((std::array::from_fn(|i| p[i] + d[i] as f64 * t), self.tracker.cell_of(a)));
-            }
-            tau += x;
-            transmittance *= 1.0 - absorbed;
+        for &(a, expected) in &line {
             self.tally.add(a as usize, expected, yw);
         }
         self.line = line;
