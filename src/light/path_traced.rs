@@ -683,8 +683,9 @@ impl Walk<'_> {
         let mut y = [0.0f32; 64];
         sh::eval(self.bands, -d, &mut y[..k]);
         for (c, w) in weights.iter().enumerate() {
+            let w = (scale * w) as f32;
             for j in 0..k {
-                out[c * k + j] = (scale * w * y[j] as f64) as f32;
+                out[c * k + j] = w * y[j];
             }
         }
         &out[..k * weights.len()]

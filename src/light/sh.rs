@@ -104,6 +104,26 @@ pub fn eval(bands: usize, w: Vec3, out: &mut [f32]) {
     let bands = bands.min(MAX_BANDS);
     let out = &mut out[..bands * bands];
     let (x, y, z) = (w.x, w.y, w.z);
+    if bands == 3 {
+        // The scenes' band count, written out (the path-traced bake
+        // evaluates it at every scattering event) in the recurrence's own
+        // operations, so that its values are the same to the bit.
+        let y10 = REC.a[1][0] * (z * REC.diag[0]);
+        let y21 = REC.a[2][1] * (z * REC.diag[1]);
+        let (c2, s2) = (x * x - y * y, x * y + y * x);
+        out.copy_from_slice(&[
+            REC.diag[0],
+            REC.diag[1] * y,
+            y10,
+            REC.diag[1] * x,
+            REC.diag[2] * s2,
+            y21 * y,
+            REC.a[2][0] * (z * y10 - REC.b[2][0] * REC.diag[0]),
+            y21 * x,
+            REC.diag[2] * c2,
+        ]);
+        return;
+    }
     // (c, s) = (Re, Im) of (x + iy)^m = sin^mθ·(cos mφ, sin mφ).
     let (mut c, mut s) = (1.0f32, 0.0f32);
     for m in 0..bands {
@@ -416,6 +436,20 @@ mod tests {
                 (Vec3::new((r * phi.cos()) as f32, (r * phi.sin()) as f32, z as f32), wz)
             })
         })
+    }
+
+    #[test]
+    fn three_bands_written_out_match_the_recurrence() {
+        let mut rng = crate::rng::SplitMix64::new(5);
+        for _ in 0..1000 {
+            let w = crate::light::monte_carlo::sample_sphere(&mut rng);
+            let (mut fast, mut general) = ([0.0f32; 9], [0.0f32; 16]);
+            eval(3, w, &mut fast);
+            eval(4, w, &mut general);
+            for k in 0..9 {
+                assert!((fast[k] - general[k]).abs() < 1e-6, "Y_{k}({w}): {} vs {}", fast[k], general[k]);
+            }
+        }
     }
 
     #[test]
