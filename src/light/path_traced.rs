@@ -76,18 +76,40 @@
 //! optical depth from the sun is at most `noise`, or at `max_photons`, or
 //! when `time_budget` seconds have passed, whichever comes first.
 //!
-//! **Where the time and the noise are** (the default cloudscape, 3 bands):
-//! a photon costs ~3 µs on a core – half of it the first flight (the whole
-//! line walked to count n), half the scattered paths (7 events, 88 cell
-//! steps, 34 tallied crossings) – and the noise is about a quarter the
-//! line's (the first flight's tallies and which line a path starts on) and
-//! three quarters the scattered paths'. Measured and not kept, because
-//! noise² × seconds did not fall: M scattering points drawn on each first
-//! line (M = 2, 3, 4: the line's share of the noise stays); a weight window
-//! from the first round's light (split where a path is heavier than its
-//! voxel's light calls for, roulette where lighter: equal tracks per voxel);
-//! the cell, the face point and the sky direction from one 3-D Kronecker
-//! sequence instead of the cell alone.
+//! **Where the time and the noise are** (the default cloudscape, 3 bands,
+//! counted on one thread for the sun's bake): a photon costs ~3 µs on a
+//! core – half of it the first flight (the whole line walked to count n: 52
+//! cell steps and 3 leaps, 16 cells with medium), half the scattered path
+//! (7 events, 37 cell steps, 18 tallied crossings) – and the noise is about
+//! a quarter the line's (the first flight's tallies and which line a path
+//! starts on) and three quarters the scattered paths'. The noise is even
+//! across the judged voxels (median 2.6%, 90th percentile 4.1% at an RMS of
+//! 2.9%), so no voxel is starved: what a percent costs is paths × the cost
+//! of one. Measured and not kept, because noise² × seconds did not fall
+//! (or fell too little to pay for its code):
+//! - M scattering points drawn on each first line (M = 2, 3, 4: the line's
+//!   share of the noise stays);
+//! - a weight window from the first round's light (split where a path is
+//!   heavier than its voxel's light calls for, roulette where lighter:
+//!   equal tracks per voxel);
+//! - the cell, the face point and the sky direction from one 3-D Kronecker
+//!   sequence instead of the cell alone;
+//! - lines uniform over the medium's shadow instead of ∝ n (a face through
+//!   which light enters the medium, chosen by projected area, kept only if
+//!   nothing lies upstream of it; the walk then stops at the scattering
+//!   point): 1.7× the variance per line, as lines through much medium start
+//!   the long paths that light the cloud's inside – so n, and the whole
+//!   line, stay;
+//! - lines ∝ Σ q over their cells instead of n, q = σt, 1 + τ_sun or
+//!   √(1 + τ_sun): the noise per photon 0.99–1.6× and each photon dearer;
+//! - the sun's beam as a randomly shifted lattice of lines with M ≈ κ·n
+//!   paths each (each line walked once, its first events stratified in
+//!   depth): 1.14× on the sun's bake (the ground's photons, a third of it,
+//!   and the scattered paths unchanged);
+//! - the sun's and the sky's components in one bake (the ground's photons
+//!   shared): no gain, as the tally rows triple;
+//! - the share of the sun's beam in the sun's bake other than its power
+//!   (0.5, 0.85 against 0.67), and the cell walk without branches (slower).
 
 use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::time::Instant;
