@@ -110,6 +110,9 @@ fn main() {
                 100.0 * noise,
                 wall / median(&seconds)
             );
+            if let Some(b) = lit.report.components.iter().find_map(|c| c.bake.as_ref()) {
+                line += &format!(", {} {:.2}%", b.noise_of.name(), 100.0 * b.light_noise);
+            }
             let mut seen = std::collections::BTreeSet::new();
             for c in &lit.report.components {
                 let Some(b) = &c.bake else { continue };

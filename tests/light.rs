@@ -99,8 +99,13 @@ fn a_voxel_in_empty_space_sees_only_the_sun_the_sky_and_the_ground() {
 #[test]
 fn the_path_traced_bake_of_a_voxel_in_clear_air_sees_the_sun_the_sky_and_the_ground() {
     let mut s = settings(LightMode::PathTraced);
-    s.bake =
-        light::path_traced::BakeSettings { noise: 0.0025, time_budget: 60.0, max_photons: 1 << 26, seed: 3 };
+    s.bake = light::path_traced::BakeSettings {
+        noise: 0.0025,
+        time_budget: 60.0,
+        max_photons: 1 << 26,
+        seed: 3,
+        of: light::path_traced::NoiseOf::Components,
+    };
     let env = s.environment();
     let density = grid([5, 5, 5], |i, j, k| if (i, j, k) == (2, 2, 2) { 1e-9 } else { 0.0 });
     let lit = light::light(&density, &s).unwrap();
@@ -373,7 +378,13 @@ fn baked(density: &ScalarGrid, seed: u64, photons: u64, albedo: f32, g: f32) -> 
     let mut s = settings(LightMode::PathTraced);
     s.bands = 2;
     (s.albedo, s.g) = (albedo, g);
-    s.bake = light::path_traced::BakeSettings { noise: 1e-4, time_budget: 120.0, max_photons: photons, seed };
+    s.bake = light::path_traced::BakeSettings {
+        noise: 1e-4,
+        time_budget: 120.0,
+        max_photons: photons,
+        seed,
+        ..Default::default()
+    };
     light::light(density, &s).unwrap()
 }
 
@@ -523,8 +534,13 @@ fn the_path_traced_bake_stays_finite_on_the_hard_cases() {
         let mut s = settings(LightMode::PathTraced);
         s.bands = 2;
         (s.albedo, s.g) = (albedo, g);
-        s.bake =
-            light::path_traced::BakeSettings { noise: 0.05, time_budget: 2.0, max_photons: 1 << 20, seed: 1 };
+        s.bake = light::path_traced::BakeSettings {
+            noise: 0.05,
+            time_budget: 2.0,
+            max_photons: 1 << 20,
+            seed: 1,
+            ..Default::default()
+        };
         let t = std::time::Instant::now();
         let lit = light::light(&density, &s).unwrap_or_else(|e| panic!("{what}: {e:#}"));
         let seconds = t.elapsed().as_secs_f64();

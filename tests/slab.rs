@@ -196,6 +196,7 @@ fn settings(case: Case, mode: LightMode, max_iterations: usize) -> Settings {
             time_budget: std::env::var("SLAB_BUDGET").ok().and_then(|v| v.parse().ok()).unwrap_or(8.0),
             max_photons: 1 << 26,
             seed: 7,
+            ..Default::default()
         },
     }
 }

@@ -8,7 +8,7 @@ use anyhow::{anyhow, bail, Context, Result};
 use super::{load_scene, print_json};
 use crate::grid::NamedGrid;
 use crate::light::{self, lit_grid, LightReport, Settings};
-use crate::scene::LightMode;
+use crate::scene::{LightMode, NoiseOf};
 use crate::vdb::{self, Region, WriteOptions};
 
 // Numeric options take negative values as written (`--g -0.99`).
@@ -35,6 +35,10 @@ pub struct Args {
     /// Path-traced mode: stop at this RMS relative noise of band 0 (e.g. 0.01)
     #[arg(long)]
     noise: Option<f64>,
+    /// Path-traced mode: judge --noise on the light as the scene colours it
+    /// (light, the default) or on each light component alone (components)
+    #[arg(long, value_enum)]
+    noise_of: Option<NoiseOf>,
     /// Path-traced mode: seconds for the whole bake at most
     #[arg(long)]
     time_budget: Option<f64>,
@@ -81,6 +85,9 @@ pub fn run(a: &Args) -> Result<()> {
     }
     if let Some(v) = a.noise {
         lt.noise = v;
+    }
+    if let Some(v) = a.noise_of {
+        lt.noise_of = v;
     }
     if let Some(v) = a.time_budget {
         lt.time_budget = v;

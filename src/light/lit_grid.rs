@@ -79,6 +79,10 @@ pub mod key {
     pub const LIGHT_RESIDUAL: &str = "light_residual";
     pub const LIGHT_CONVERGED: &str = "light_converged";
     pub const LIGHT_WORST_NEGATIVE_LOBE: &str = "light_worst_negative_lobe";
+    /// Path-traced mode: the noise the bake stopped at, what it was judged
+    /// on, and per component `light_<component>_{photons,events,seconds,noise}`.
+    pub const LIGHT_NOISE: &str = "light_noise";
+    pub const LIGHT_NOISE_OF: &str = "light_noise_of";
 }
 
 /// Every component a file can hold.
@@ -510,6 +514,16 @@ pub fn metadata(lighting: &IncidentLight) -> Metadata {
         m.insert(key::LIGHT_CONVERGED.into(), Meta::Bool(c));
     }
     m.insert(key::LIGHT_WORST_NEGATIVE_LOBE.into(), Meta::Float(r.worst_negative_lobe as f64));
+    for c in &r.components {
+        let Some(b) = &c.bake else { continue };
+        m.insert(key::LIGHT_NOISE.into(), Meta::Float(b.light_noise));
+        m.insert(key::LIGHT_NOISE_OF.into(), Meta::String(b.noise_of.name().into()));
+        let name = |what: &str| format!("light_{}_{what}", c.component);
+        m.insert(name("photons"), Meta::Int(b.photons as i64));
+        m.insert(name("events"), Meta::Int(b.events as i64));
+        m.insert(name("seconds"), Meta::Float(b.seconds));
+        m.insert(name("noise"), Meta::Float(b.noise));
+    }
     m
 }
 

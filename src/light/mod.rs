@@ -190,7 +190,17 @@ impl Settings {
                 time_budget: lt.time_budget,
                 max_photons: lt.max_photons,
                 seed: scene.lattice.seed,
+                of: lt.noise_of,
             },
+        }
+    }
+
+    /// The linear RGB a component's unit-white light is scaled by.
+    pub fn color(&self, component: Component) -> [f32; 3] {
+        match component {
+            Component::Sun => self.sun_color,
+            Component::SkyZenith => self.sky_zenith,
+            Component::SkyHorizon => self.sky_horizon,
         }
     }
 
@@ -202,11 +212,7 @@ impl Settings {
         let env = self.environment();
         let mut ground = [0.0f32; 3];
         for c in self.components() {
-            let colour = match c {
-                Component::Sun => self.sun_color,
-                Component::SkyZenith => self.sky_zenith,
-                Component::SkyHorizon => self.sky_horizon,
-            };
+            let colour = self.color(c);
             let radiance = env.background(c, -Vec3::Z);
             for (g, k) in ground.iter_mut().zip(colour) {
                 *g += k * radiance;
@@ -293,10 +299,21 @@ impl LightReport {
         if self.mode != LightMode::PathTraced {
             t += &format!("  sweep        {:.3} s (every component at once)\n", self.sweep_seconds);
         }
+        if let Some(b) = self.components.iter().find_map(|c| c.bake.as_ref()) {
+            t += &format!(
+                "  noise of the {} {:.2}% (RMS over {} voxels more than one optical depth from the sun; median {:.2}%, 90th percentile {:.2}%), stopped by {}\n",
+                if b.noise_of == path_traced::NoiseOf::Light { "light in the scene's colours" } else { "worst component" },
+                100.0 * b.light_noise,
+                b.noise_voxels,
+                100.0 * b.noise_median,
+                100.0 * b.noise_p90,
+                b.stopped_by
+            );
+        }
         for c in &self.components {
             if let Some(b) = &c.bake {
                 t += &format!(
-                    "  {:<12} {:.3} s, {} photons in {} batches, {} events, {} voxel crossings, noise {:.2}% over {} voxels (median {:.2}%, 90th percentile {:.2}%; stopped by {}){}\n",
+                    "  {:<12} {:.3} s, {} photons in {} batches, {} events, {} voxel crossings, its own noise {:.2}%{}\n",
                     c.component,
                     c.seconds,
                     b.photons,
@@ -304,10 +321,6 @@ impl LightReport {
                     b.events,
                     b.crossings,
                     100.0 * b.noise,
-                    b.noise_voxels,
-                    100.0 * b.noise_median,
-                    100.0 * b.noise_p90,
-                    b.stopped_by,
                     if b.cut_paths > 0 { format!(", {} paths cut at {} events", b.cut_paths, path_traced::MAX_EVENTS) } else { String::new() }
                 );
             }
@@ -395,43 +408,25 @@ pub fn light(density: &ScalarGrid, settings: &Settings) -> Result<IncidentLight>
                 .collect()
         }
         LightMode::PathTraced => {
-            // Two bakes: the sun's (its beam), and the sky's components
-            // together (one set of paths, each with both radiances); the
-            // budget is shared, a bake that stops early leaving its time to
-            // the next.
-            let passes: Vec<Vec<usize>> = [
-                (0..wanted.len()).filter(|&i| wanted[i] == Component::Sun).collect::<Vec<_>>(),
-                (0..wanted.len()).filter(|&i| wanted[i] != Component::Sun).collect(),
-            ]
-            .into_iter()
-            .filter(|p| !p.is_empty())
-            .collect();
-            let begun = Instant::now();
-            for (n, pass) in passes.iter().enumerate() {
-                let left = (settings.bake.time_budget - begun.elapsed().as_secs_f64()).max(0.0);
-                let bake = path_traced::BakeSettings {
-                    time_budget: left / (passes.len() - n) as f64,
-                    ..settings.bake
-                };
-                let components: Vec<Component> = pass.iter().map(|&i| wanted[i]).collect();
-                let cloud = Medium {
-                    sigma_t: cloud_sigma.as_deref().expect("kept for the bake"),
-                    albedo: settings.albedo,
-                    g: settings.g,
-                    ..medium
-                };
-                let results = path_traced::bake(
-                    &cloud,
-                    &truncation,
-                    &env,
-                    &components,
-                    &settings.effects,
-                    settings.bands,
-                    &bake,
-                );
-                for (&i, result) in pass.iter().zip(results) {
-                    baked[i] = Some(result);
-                }
+            let cloud = Medium {
+                sigma_t: cloud_sigma.as_deref().expect("kept for the bake"),
+                albedo: settings.albedo,
+                g: settings.g,
+                ..medium
+            };
+            let colors: Vec<[f32; 3]> = wanted.iter().map(|&c| settings.color(c)).collect();
+            let results = path_traced::bake(
+                &cloud,
+                &truncation,
+                &env,
+                &wanted,
+                &colors,
+                &settings.effects,
+                settings.bands,
+                &settings.bake,
+            );
+            for (slot, result) in baked.iter_mut().zip(results) {
+                *slot = Some(result);
             }
             wanted.iter().map(|_| None).collect()
         }

@@ -128,7 +128,7 @@
 //! (1.03×, paired): the time is in the walk and the events.
 
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use glam::Vec3;
 use serde::Serialize;
@@ -139,6 +139,7 @@ use super::monte_carlo::{sample_hg, sample_sphere, RR_START, RR_THRESHOLD};
 use super::tracking::{Flight, Tracker};
 use super::{sh, sweep, Effects, Lit};
 use crate::rng::SplitMix64;
+pub use crate::scene::NoiseOf;
 
 /// Photons per batch: a batch is the unit of work of a thread and of the
 /// noise estimate's streams. At its end it turns its f32 sums into integers,
@@ -172,12 +173,14 @@ pub struct BakeSettings {
     pub time_budget: f64,
     pub max_photons: u64,
     pub seed: u64,
+    /// What `noise` is judged on.
+    pub of: NoiseOf,
 }
 
 impl Default for BakeSettings {
     /// The scene's defaults: 1% noise, 60 s, seed 0.
     fn default() -> Self {
-        BakeSettings { noise: 0.01, time_budget: 60.0, max_photons: 1 << 32, seed: 0 }
+        BakeSettings { noise: 0.01, time_budget: 60.0, max_photons: 1 << 32, seed: 0, of: NoiseOf::Light }
     }
 }
 
@@ -192,12 +195,16 @@ pub struct BakeReport {
     pub events: u64,
     pub crossings: u64,
     pub seconds: f64,
-    /// The estimated RMS relative standard error of band 0 reached, and the
-    /// voxels it is taken over.
+    /// This component's estimated RMS relative standard error of band 0,
+    /// over the judged voxels.
     pub noise: f64,
+    /// The noise the target was judged on (the light's or the worst
+    /// component's, as `noise_of` says), and the voxels it is taken over.
+    pub light_noise: f64,
+    pub noise_of: NoiseOf,
     pub noise_voxels: usize,
     /// The median and the 90th percentile of those voxels' relative errors
-    /// (of the component whose RMS is `noise`): how even the noise is.
+    /// (of what `light_noise` is the RMS of): how even the noise is.
     pub noise_median: f64,
     pub noise_p90: f64,
     /// "noise", "photons" or "time".
@@ -400,196 +407,434 @@ impl Tally {
     }
 }
 
-/// Bakes the light of `components` together over `medium` (the lit window):
-/// each photon path carries every component's weight (the sky's two
-/// components see the same directions with different radiances). Returns,
+/// The judged noise and what each pass adds to it.
+struct Judgement {
+    /// The RMS relative standard error the target is judged on.
+    noise: f64,
+    /// Per judged voxel, the relative standard error that RMS is taken of.
+    errors: Vec<f64>,
+    /// Per pass, how much another second of it lowers the noise (the pass
+    /// with the most gets the next round).
+    priority: Vec<f64>,
+}
+
+/// Bakes the light of `components` over `medium` (the lit window), each
+/// with its colour (linear RGB: the sun's colour × intensity, the sky's
+/// colours), which weights the components where the noise is judged on the
+/// light as the scene colours it ([`NoiseOf::Light`]).
+///
+/// Two passes: the sun's (its beam), and the sky's components together
+/// (one set of paths, each carrying both radiances). They run a round at a
+/// time, each round going to the pass that lowers the judged noise most per
+/// second, until the target, the photons or the time is reached. Returns,
 /// per component, the [`Lit`] the other modes return (diffuse SH per voxel,
-/// the sun's optical depth) and what the bake did; the budget and the noise
-/// target hold for the bake as a whole (every component at the target).
+/// the sun's optical depth) and what its pass did.
+#[allow(clippy::too_many_arguments)]
 pub fn bake(
     medium: &Medium,
     truncation: &Truncation,
     env: &Environment,
     components: &[Component],
+    colors: &[[f32; 3]],
     effects: &Effects,
     bands: usize,
     settings: &BakeSettings,
 ) -> Vec<(Lit, BakeReport)> {
-    assert!((1..=MAX_COMPONENTS).contains(&components.len()), "path-traced bake: 1..=3 components");
+    assert_eq!(components.len(), colors.len(), "path-traced bake: a colour per component");
     let start = Instant::now();
-    let cells = medium.sigma_t.len();
-    let k = sh::coefficient_count(bands);
-    let nc = components.len();
+    let deadline = start + Duration::from_secs_f64(settings.time_budget.clamp(0.0, 1e9));
     // The beam the renderers draw is the scaled medium's, e^{−τ'}; σt' is
     // σt times one factor, so τ' is τ times it.
     let scale = truncation.extinction_scale();
     let tau_sun: Vec<f32> =
         sweep::sun_optical_depth(medium, env.sun).into_iter().map(|t| t * scale).collect();
     let tracker = Tracker::new(medium);
-    let with_medium = (0..tracker.tallied.len() as u32).map(|t| tracker.cell_of(t)).collect();
-    let sources = Sources::new(env, components, effects, medium.dims, with_medium);
     // Tallies only where there is medium: every renderer weights the light
     // by σs, and the SH grids are written where σt > 0 only.
-    let tallied = &tracker.tallied;
-    let voxels = tallied.len();
-    let threads = rayon::current_num_threads().max(1);
-    let mut tallies: Vec<Tally> = (0..threads).map(|_| Tally::new(voxels, k, nc)).collect();
+    let voxels = tracker.tallied.len();
     // The noise is judged where light has been scattered: voxels more than
     // one optical depth from the sun (all lit voxels in a thin cloud).
-    let mut judged: Vec<usize> = (0..voxels).filter(|&a| tau_sun[tallied[a]] >= 1.0).collect();
+    let mut judged: Vec<usize> = (0..voxels).filter(|&a| tau_sun[tracker.tallied[a]] >= 1.0).collect();
     if judged.is_empty() {
         judged = (0..voxels).collect();
     }
-    let (events, crossings, cut) = (AtomicU64::new(0), AtomicU64::new(0), AtomicU64::new(0));
-    let emitted = AtomicU64::new(0);
-    // Batches look at the clock every 64 photons, so that even paths of
-    // 10⁵ events (opaque voxels) cannot hold the bake past its budget.
-    let deadline = start + std::time::Duration::from_secs_f64(settings.time_budget.clamp(0.0, 1e9));
-    let mut report = BakeReport {
-        photons: 0,
-        batches: 0,
-        batch_photons: 0,
-        events: 0,
-        crossings: 0,
-        seconds: 0.0,
-        noise: f64::INFINITY,
-        noise_voxels: judged.len(),
-        noise_median: 0.0,
-        noise_p90: 0.0,
-        stopped_by: "photons",
-        cut_paths: 0,
-        standard_error: Vec::new(),
-    };
-    let mut noises = vec![f64::INFINITY; nc];
-    let budget = settings.time_budget.max(0.0);
+    let groups: Vec<Vec<usize>> = [
+        (0..components.len()).filter(|&i| components[i] == Component::Sun).collect::<Vec<_>>(),
+        (0..components.len()).filter(|&i| components[i] != Component::Sun).collect(),
+    ]
+    .into_iter()
+    .filter(|g| !g.is_empty())
+    .collect();
+    let cells: Vec<[i64; 3]> = (0..voxels as u32).map(|t| tracker.cell_of(t)).collect();
+    let k = sh::coefficient_count(bands);
+    let mut passes: Vec<Pass> = groups
+        .iter()
+        .enumerate()
+        .map(|(n, group)| {
+            let members: Vec<Component> = group.iter().map(|&i| components[i]).collect();
+            let sources = Sources::new(env, &members, effects, medium.dims, cells.clone());
+            let colors = group.iter().map(|&i| colors[i]).collect();
+            Pass::new(n, sources, colors, voxels, k)
+        })
+        .collect();
     let names: Vec<&str> = components.iter().map(|c| c.name()).collect();
     let label = format!("bake {}", names.join("+"));
+    let budget = settings.time_budget.max(0.0);
     let bar = crate::progress::bar((budget * 10.0).ceil() as u64, &label);
-    let nothing = sources.power() <= 0.0 || judged.is_empty();
-    let mut bucket_sums = vec![0i64; voxels * BUCKETS * nc];
     let batch_size = batch_photons(voxels);
-    report.batch_photons = batch_size;
-    // Rounds until the noise target, the photons or the time is reached.
+    let job = Job {
+        tracker: &tracker,
+        env,
+        medium,
+        bands,
+        batch_photons: batch_size,
+        seed: settings.seed,
+        deadline,
+    };
+    let nothing = voxels == 0 || passes.iter().all(|p| p.sources.power() <= 0.0);
+    let mut judgement = Judgement { noise: 0.0, errors: vec![0.0; judged.len()], priority: Vec::new() };
+    let mut stopped_by = "noise";
     if !nothing {
+        for pass in passes.iter_mut().filter(|p| p.sources.power() > 0.0) {
+            pass.round(&job);
+        }
         loop {
-            // One round: BUCKETS batches, shared out to the threads; every
-            // batch adds integers, so who runs which does not matter.
-            let first = report.batches;
-            let next = AtomicUsize::new(0);
-            std::thread::scope(|s| {
-                for tally in tallies.iter_mut() {
-                    let (next, tracker, sources) = (&next, &tracker, &sources);
-                    let (events, crossings, cut, emitted) = (&events, &crossings, &cut, &emitted);
-                    s.spawn(move || {
-                        let mut walk = Walk {
-                            tracker,
-                            k,
-                            bands,
-                            tally,
-                            events: 0,
-                            crossings: 0,
-                            cut: 0,
-                            line: Vec::new(),
-                        };
-                        loop {
-                            let i = next.fetch_add(1, Ordering::Relaxed);
-                            if i >= BUCKETS {
-                                break;
-                            }
-                            let batch = first + i as u64;
-                            let mut rng = SplitMix64::for_stream(settings.seed, batch);
-                            let shift = rng.next_f64();
-                            let job = Batch { sources, env, medium, shift, photons: batch_size, deadline };
-                            let n = walk.photons(&job, &mut rng);
-                            walk.tally.close_batch(batch as usize % BUCKETS);
-                            emitted.fetch_add(n, Ordering::Relaxed);
-                        }
-                        events.fetch_add(walk.events, Ordering::Relaxed);
-                        crossings.fetch_add(walk.crossings, Ordering::Relaxed);
-                        cut.fetch_add(walk.cut, Ordering::Relaxed);
-                    });
-                }
-            });
-            report.batches += BUCKETS as u64;
-            report.photons = emitted.load(Ordering::Relaxed);
-            bucket_sums
-                .iter_mut()
-                .enumerate()
-                .for_each(|(n, s)| *s = tallies.iter().map(|t| t.buckets[n]).sum());
-            for (c, noise) in noises.iter_mut().enumerate() {
-                *noise = rms_noise(&bucket_sums[c * BUCKETS * voxels..][..BUCKETS * voxels], voxels, &judged);
+            for pass in &mut passes {
+                pass.judge(voxels, &judged);
             }
-            report.noise = noises.iter().copied().fold(0.0, f64::max);
+            judgement = match settings.of {
+                NoiseOf::Light => judge_light(&passes, voxels, &judged),
+                NoiseOf::Components => judge_components(&passes, voxels, &judged),
+            };
             let elapsed = start.elapsed().as_secs_f64();
             bar.set_position(((elapsed * 10.0) as u64).min(bar.length().unwrap_or(0)));
-            bar.set_message(format!("{label} {:.2}%", 100.0 * report.noise));
-            if report.noise <= settings.noise {
-                report.stopped_by = "noise";
-                break;
-            }
-            if report.photons >= settings.max_photons {
-                report.stopped_by = "photons";
+            bar.set_message(format!("{label} {:.2}%", 100.0 * judgement.noise));
+            if judgement.noise <= settings.noise {
                 break;
             }
             if elapsed >= budget {
-                report.stopped_by = "time";
+                stopped_by = "time";
                 break;
             }
+            let next = (0..passes.len())
+                .filter(|&p| passes[p].sources.power() > 0.0 && passes[p].photons < settings.max_photons)
+                .max_by(|&a, &b| judgement.priority[a].total_cmp(&judgement.priority[b]));
+            let Some(next) = next else {
+                stopped_by = "photons";
+                break;
+            };
+            passes[next].round(&job);
         }
     }
     bar.finish_and_clear();
-    let per_unit = if report.photons == 0 { 0.0 } else { sources.power() / report.photons as f64 / SCALE };
-    report.events = events.into_inner();
-    report.crossings = crossings.into_inner();
-    report.cut_paths = cut.into_inner();
-    report.seconds = start.elapsed().as_secs_f64();
-    if !nothing {
-        let worst = (0..nc).max_by(|&a, &b| noises[a].total_cmp(&noises[b])).unwrap_or(0);
-        let mut errors =
-            voxel_noise(&bucket_sums[worst * BUCKETS * voxels..][..BUCKETS * voxels], voxels, &judged);
-        errors.sort_by(f64::total_cmp);
-        let at = |q: f64| errors[((errors.len() - 1) as f64 * q).round() as usize];
-        (report.noise_median, report.noise_p90) = (at(0.5), at(0.9));
+    let mut errors = judgement.errors.clone();
+    errors.sort_by(f64::total_cmp);
+    let at = |q: f64| {
+        if errors.is_empty() {
+            0.0
+        } else {
+            errors[((errors.len() - 1) as f64 * q).round() as usize]
+        }
+    };
+    let summary = BakeReport {
+        photons: 0,
+        batches: 0,
+        batch_photons: batch_size,
+        events: 0,
+        crossings: 0,
+        seconds: 0.0,
+        noise: 0.0,
+        light_noise: judgement.noise,
+        noise_of: settings.of,
+        noise_voxels: judged.len(),
+        noise_median: at(0.5),
+        noise_p90: at(0.9),
+        stopped_by,
+        cut_paths: 0,
+        standard_error: Vec::new(),
+    };
+    let mut out: Vec<Option<(Lit, BakeReport)>> = components.iter().map(|_| None).collect();
+    for (pass, group) in passes.iter().zip(&groups) {
+        for (ci, &i) in group.iter().enumerate() {
+            out[i] = Some(pass.result(
+                ci,
+                &tracker,
+                &tau_sun,
+                env,
+                effects,
+                bands,
+                medium.sigma_t.len(),
+                &summary,
+            ));
+        }
     }
-    if nothing {
-        noises.iter_mut().for_each(|n| *n = 0.0);
-        report.stopped_by = "noise";
+    out.into_iter().map(|r| r.expect("every component is in a pass")).collect()
+}
+
+/// What every batch of a bake shares.
+struct Job<'a> {
+    tracker: &'a Tracker,
+    env: &'a Environment,
+    medium: &'a Medium<'a>,
+    bands: usize,
+    batch_photons: u64,
+    seed: u64,
+    deadline: Instant,
+}
+
+/// The components that share photon paths, and what their photons have
+/// tallied so far.
+struct Pass {
+    /// Which pass of the bake: its batches draw from their own streams.
+    index: usize,
+    sources: Sources,
+    colors: Vec<[f32; 3]>,
+    /// One per thread.
+    tallies: Vec<Tally>,
+    /// The threads' buckets summed: per component, bucket and voxel, band 0.
+    buckets: Vec<i64>,
+    photons: u64,
+    batches: u64,
+    events: u64,
+    crossings: u64,
+    cut: u64,
+    seconds: f64,
+    /// Each component's own RMS relative error over the judged voxels.
+    noises: Vec<f64>,
+}
+
+impl Pass {
+    fn new(index: usize, sources: Sources, colors: Vec<[f32; 3]>, voxels: usize, k: usize) -> Pass {
+        let nc = colors.len();
+        let threads = rayon::current_num_threads().max(1);
+        Pass {
+            index,
+            sources,
+            colors,
+            tallies: (0..threads).map(|_| Tally::new(voxels, k, nc)).collect(),
+            buckets: vec![0; voxels * BUCKETS * nc],
+            photons: 0,
+            batches: 0,
+            events: 0,
+            crossings: 0,
+            cut: 0,
+            seconds: 0.0,
+            noises: vec![0.0; nc],
+        }
     }
-    components
-        .iter()
-        .enumerate()
-        .map(|(ci, &component)| {
-            let with_sun = component == Component::Sun && effects.direct_sun;
-            // The tallies hold the whole light, the sun's unscattered beam
-            // included; the δ-M beam e^{−τ'}·Y(sun) is taken out, since the
-            // renderers add it back (and scatter it by the exact lobe).
-            let mut y_sun = [0.0f32; 64];
-            if with_sun {
-                sh::eval(bands, env.sun, &mut y_sun[..k]);
+
+    /// Each tally unit's light: the power per photon, in fixed point.
+    fn per_unit(&self) -> f64 {
+        if self.photons == 0 {
+            0.0
+        } else {
+            self.sources.power() / self.photons as f64 / SCALE
+        }
+    }
+
+    /// One round: [`BUCKETS`] batches, shared out to the threads; every
+    /// batch adds integers, so who runs which does not matter.
+    fn round(&mut self, job: &Job) {
+        let begun = Instant::now();
+        let first = self.batches;
+        let next = AtomicUsize::new(0);
+        let (events, crossings, cut, emitted) =
+            (AtomicU64::new(0), AtomicU64::new(0), AtomicU64::new(0), AtomicU64::new(0));
+        let k = sh::coefficient_count(job.bands);
+        let (sources, stream) = (&self.sources, (self.index as u64) << 48);
+        std::thread::scope(|s| {
+            for tally in self.tallies.iter_mut() {
+                let (next, events, crossings, cut, emitted) = (&next, &events, &crossings, &cut, &emitted);
+                s.spawn(move || {
+                    let mut walk = Walk {
+                        tracker: job.tracker,
+                        k,
+                        bands: job.bands,
+                        tally,
+                        events: 0,
+                        crossings: 0,
+                        cut: 0,
+                        line: Vec::new(),
+                    };
+                    loop {
+                        let i = next.fetch_add(1, Ordering::Relaxed);
+                        if i >= BUCKETS {
+                            break;
+                        }
+                        let batch = first + i as u64;
+                        let mut rng = SplitMix64::for_stream(job.seed, stream + batch);
+                        let shift = rng.next_f64();
+                        let work = Batch {
+                            sources,
+                            env: job.env,
+                            medium: job.medium,
+                            shift,
+                            photons: job.batch_photons,
+                            deadline: job.deadline,
+                        };
+                        let n = walk.photons(&work, &mut rng);
+                        walk.tally.close_batch(batch as usize % BUCKETS);
+                        emitted.fetch_add(n, Ordering::Relaxed);
+                    }
+                    events.fetch_add(walk.events, Ordering::Relaxed);
+                    crossings.fetch_add(walk.crossings, Ordering::Relaxed);
+                    cut.fetch_add(walk.cut, Ordering::Relaxed);
+                });
             }
-            let mut diffuse = vec![0.0f32; cells * k];
-            for (a, &c) in tallied.iter().enumerate() {
-                let beam = if with_sun { (-tau_sun[c] as f64).exp() } else { 0.0 };
-                for j in 0..k {
-                    let n = a * k * nc + ci * k + j;
-                    let sum: i128 = tallies.iter().map(|t| t.total[n] as i128).sum();
-                    diffuse[c * k + j] = (sum as f64 * per_unit - beam * y_sun[j] as f64) as f32;
+        });
+        self.batches += BUCKETS as u64;
+        self.photons += emitted.into_inner();
+        self.events += events.into_inner();
+        self.crossings += crossings.into_inner();
+        self.cut += cut.into_inner();
+        let tallies = &self.tallies;
+        self.buckets
+            .iter_mut()
+            .enumerate()
+            .for_each(|(n, s)| *s = tallies.iter().map(|t| t.buckets[n]).sum());
+        self.seconds += begun.elapsed().as_secs_f64();
+    }
+
+    /// Component `c`'s buckets: per bucket and voxel.
+    fn component_buckets(&self, c: usize, voxels: usize) -> &[i64] {
+        &self.buckets[c * BUCKETS * voxels..][..BUCKETS * voxels]
+    }
+
+    /// Each component's own noise over `judged`.
+    fn judge(&mut self, voxels: usize, judged: &[usize]) {
+        for c in 0..self.colors.len() {
+            self.noises[c] = if self.sources.power() > 0.0 {
+                rms_noise(self.component_buckets(c, voxels), voxels, judged)
+            } else {
+                0.0
+            };
+        }
+    }
+
+    /// Component `ci`'s light and report.
+    #[allow(clippy::too_many_arguments)]
+    fn result(
+        &self,
+        ci: usize,
+        tracker: &Tracker,
+        tau_sun: &[f32],
+        env: &Environment,
+        effects: &Effects,
+        bands: usize,
+        cells: usize,
+        summary: &BakeReport,
+    ) -> (Lit, BakeReport) {
+        let component = self.sources.components[ci];
+        let (k, nc, voxels) = (sh::coefficient_count(bands), self.colors.len(), tracker.tallied.len());
+        let per_unit = self.per_unit();
+        let with_sun = component == Component::Sun && effects.direct_sun;
+        // The tallies hold the whole light, the sun's unscattered beam
+        // included; the δ-M beam e^{−τ'}·Y(sun) is taken out, since the
+        // renderers add it back (and scatter it by the exact lobe).
+        let mut y_sun = [0.0f32; 64];
+        if with_sun {
+            sh::eval(bands, env.sun, &mut y_sun[..k]);
+        }
+        let mut diffuse = vec![0.0f32; cells * k];
+        for (a, &c) in tracker.tallied.iter().enumerate() {
+            let beam = if with_sun { (-tau_sun[c] as f64).exp() } else { 0.0 };
+            for j in 0..k {
+                let n = a * k * nc + ci * k + j;
+                let sum: i128 = self.tallies.iter().map(|t| t.total[n] as i128).sum();
+                diffuse[c * k + j] = (sum as f64 * per_unit - beam * y_sun[j] as f64) as f32;
+            }
+        }
+        let tau = if with_sun { tau_sun.to_vec() } else { vec![0.0; cells] };
+        // Var(total) = BUCKETS × the buckets' sample variance.
+        let buckets = self.component_buckets(ci, voxels);
+        let mut standard_error = vec![0.0f32; cells];
+        for (a, &c) in tracker.tallied.iter().enumerate() {
+            let x: [f64; BUCKETS] = std::array::from_fn(|b| buckets[b * voxels + a] as f64);
+            standard_error[c] = ((BUCKETS as f64 * sample_variance(&x)).sqrt() * per_unit) as f32;
+        }
+        let report = BakeReport {
+            photons: self.photons,
+            batches: self.batches,
+            events: self.events,
+            crossings: self.crossings,
+            seconds: self.seconds,
+            noise: self.noises[ci],
+            cut_paths: self.cut,
+            standard_error,
+            ..summary.clone()
+        };
+        (Lit::new(diffuse, tau, bands, with_sun.then_some(env.sun)), report)
+    }
+}
+
+/// The buckets' sample variance.
+fn sample_variance(x: &[f64; BUCKETS]) -> f64 {
+    let mean = x.iter().sum::<f64>() / BUCKETS as f64;
+    x.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / (BUCKETS - 1) as f64
+}
+
+/// [`NoiseOf::Components`]: the worst component's noise; the next round
+/// goes to the pass whose worst component is the noisiest.
+fn judge_components(passes: &[Pass], voxels: usize, judged: &[usize]) -> Judgement {
+    let worst = |p: &Pass| p.noises.iter().copied().fold(0.0, f64::max);
+    let priority: Vec<f64> = passes.iter().map(worst).collect();
+    let p = (0..passes.len()).max_by(|&a, &b| priority[a].total_cmp(&priority[b])).unwrap_or(0);
+    let c = (0..passes[p].noises.len()).max_by(|&a, &b| passes[p].noises[a].total_cmp(&passes[p].noises[b]));
+    let errors = voxel_noise(passes[p].component_buckets(c.unwrap_or(0), voxels), voxels, judged);
+    Judgement { noise: priority[p], errors, priority }
+}
+
+/// [`NoiseOf::Light`]: per voxel and colour channel, the relative error of
+/// the light the scene colours, Σ colour × component (the passes'
+/// estimates are independent, so their variances add; the components of
+/// one pass share its paths, so its variance is that of their coloured
+/// sum); the RMS over the voxels of the worst channel. A pass's priority is
+/// its share of that channel's squared error per second it has run, the
+/// rate at which another second of it lowers the error (its variance falls
+/// as 1/time): giving each round to the highest spends the time where it
+/// buys the most.
+fn judge_light(passes: &[Pass], voxels: usize, judged: &[usize]) -> Judgement {
+    let mut worst = Judgement { noise: -1.0, errors: Vec::new(), priority: vec![0.0; passes.len()] };
+    for ch in 0..3 {
+        if passes.iter().all(|p| p.colors.iter().all(|c| c[ch] == 0.0)) {
+            continue;
+        }
+        let mut share = vec![0.0f64; passes.len()];
+        let errors: Vec<f64> = judged
+            .iter()
+            .map(|&a| {
+                let (mut mean, mut var) = (0.0f64, vec![0.0f64; passes.len()]);
+                for (n, p) in passes.iter().enumerate() {
+                    let u = p.per_unit();
+                    let x: [f64; BUCKETS] = std::array::from_fn(|b| {
+                        (0..p.colors.len())
+                            .map(|c| {
+                                p.colors[c][ch] as f64 * p.component_buckets(c, voxels)[b * voxels + a] as f64
+                            })
+                            .sum()
+                    });
+                    mean += u * x.iter().sum::<f64>();
+                    var[n] = u * u * BUCKETS as f64 * sample_variance(&x);
                 }
-            }
-            let tau = if with_sun { tau_sun.clone() } else { vec![0.0; cells] };
-            // Var(total) = BUCKETS × the buckets' sample variance.
-            let buckets = &bucket_sums[ci * BUCKETS * voxels..][..BUCKETS * voxels];
-            let mut standard_error = vec![0.0f32; cells];
-            for (a, &c) in tallied.iter().enumerate() {
-                let x: [f64; BUCKETS] = std::array::from_fn(|b| buckets[b * voxels + a] as f64);
-                let mean = x.iter().sum::<f64>() / BUCKETS as f64;
-                let var = x.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (BUCKETS - 1) as f64;
-                standard_error[c] = ((BUCKETS as f64 * var).sqrt() * per_unit) as f32;
-            }
-            let report = BakeReport { noise: noises[ci], standard_error, ..report.clone() };
-            (Lit::new(diffuse, tau, bands, with_sun.then_some(env.sun)), report)
-        })
-        .collect()
+                if mean <= 0.0 {
+                    // No light yet: every pass may still bring some.
+                    share.iter_mut().for_each(|s| *s += 1.0);
+                    return 1.0;
+                }
+                for (s, v) in share.iter_mut().zip(&var) {
+                    *s += v / (mean * mean);
+                }
+                (var.iter().sum::<f64>()).sqrt() / mean
+            })
+            .collect();
+        let noise = (errors.iter().map(|e| e * e).sum::<f64>() / errors.len().max(1) as f64).sqrt();
+        if noise > worst.noise {
+            let priority = share.iter().zip(passes).map(|(s, p)| s / p.seconds.max(1e-9)).collect();
+            worst = Judgement { noise, errors, priority };
+        }
+    }
+    worst.noise = worst.noise.max(0.0);
+    worst
 }
 
 /// RMS relative standard error of band 0 over `judged`, from the buckets'
@@ -829,10 +1074,25 @@ mod tests {
         let medium = Medium { sigma_t: &sigma, dims: [n; 3], voxel_size: 1.0, albedo: 0.99, g: 0.7 };
         let env = Environment { sun: Vec3::new(0.3, 0.2, 0.93).normalize(), ground_albedo: Some(0.3) };
         let truncation = Truncation::new(0.99, 0.7, 3, true);
-        let settings = BakeSettings { noise: 0.0, time_budget: 60.0, max_photons: 8 * 4096, seed: 3 };
+        let settings = BakeSettings {
+            noise: 0.0,
+            time_budget: 60.0,
+            max_photons: 8 * 4096,
+            seed: 3,
+            of: NoiseOf::Light,
+        };
         let run = |baseline: bool| {
             BASELINE_ONLY.store(baseline, Ordering::Relaxed);
-            let r = bake(&medium, &truncation, &env, &[Component::Sun], &Effects::all(), 3, &settings);
+            let r = bake(
+                &medium,
+                &truncation,
+                &env,
+                &[Component::Sun],
+                &[[1.0; 3]],
+                &Effects::all(),
+                3,
+                &settings,
+            );
             BASELINE_ONLY.store(false, Ordering::Relaxed);
             r.into_iter().next().expect("one component").0.diffuse
         };
@@ -840,6 +1100,84 @@ mod tests {
         assert!(fast.iter().any(|&v| v != 0.0), "the bake lit nothing");
         let same = fast.iter().zip(&baseline).all(|(a, b)| a.to_bits() == b.to_bits());
         assert!(same, "the two builds of the photon loop differ");
+    }
+
+    /// Judged on the light as the scene colours it, the bake spends its
+    /// photons where the light is: a dim sky gets fewer rounds than the
+    /// sun, and the noise it reports for the coloured sum is the spread of
+    /// that sum over seeds (within the factor 8 buckets allow).
+    #[test]
+    fn the_noise_of_the_coloured_light_is_honest_and_the_dim_sky_gets_fewer_photons() {
+        let n = 10usize;
+        let c = (n as f32 - 1.0) / 2.0;
+        let sigma: Vec<f32> = (0..n * n * n)
+            .map(|i| {
+                let p =
+                    Vec3::new((i % n) as f32, ((i / n) % n) as f32, (i / (n * n)) as f32) - Vec3::splat(c);
+                if p.length() <= c - 0.5 {
+                    1.0
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        let medium = Medium { sigma_t: &sigma, dims: [n; 3], voxel_size: 1.0, albedo: 0.99, g: 0.85 };
+        let env = Environment { sun: Vec3::new(0.4, -0.3, 0.87).normalize(), ground_albedo: Some(0.3) };
+        let truncation = Truncation::new(0.99, 0.85, 2, true);
+        let components = [Component::Sun, Component::SkyZenith, Component::SkyHorizon];
+        let colors = [[8.0; 3], [0.1; 3], [0.3; 3]];
+        let runs: Vec<Vec<(Lit, BakeReport)>> = (0..6)
+            .map(|seed| {
+                let settings = BakeSettings {
+                    noise: 0.02,
+                    time_budget: 60.0,
+                    max_photons: 1 << 24,
+                    seed,
+                    of: NoiseOf::Light,
+                };
+                bake(&medium, &truncation, &env, &components, &colors, &Effects::all(), 2, &settings)
+            })
+            .collect();
+        let k = sh::coefficient_count(2);
+        for r in &runs {
+            assert_eq!(r[0].1.stopped_by, "noise");
+            assert!(r[0].1.light_noise <= 0.02);
+            assert!(
+                r[1].1.photons < r[0].1.photons,
+                "sky {} photons, sun {}",
+                r[1].1.photons,
+                r[0].1.photons
+            );
+        }
+        // The light as the renderers see it: the beam added back to the sun's.
+        let tau = &runs[0][0].0.tau_sun;
+        let y0 = 0.5 / std::f64::consts::PI.sqrt();
+        let light = |r: &[(Lit, BakeReport)], cell: usize| -> f64 {
+            let beam = (-(tau[cell] as f64)).exp() * y0;
+            (0..3)
+                .map(|i| {
+                    colors[i][0] as f64 * (r[i].0.diffuse[cell * k] as f64 + if i == 0 { beam } else { 0.0 })
+                })
+                .sum()
+        };
+        let judged: Vec<usize> = (0..sigma.len()).filter(|&i| sigma[i] > 0.0 && tau[i] >= 1.0).collect();
+        let (mut sum_sq, mut count) = (0.0, 0.0);
+        for &cell in &judged {
+            let values: Vec<f64> = runs.iter().map(|r| light(r, cell)).collect();
+            let mean = values.iter().sum::<f64>() / values.len() as f64;
+            for v in &values {
+                sum_sq += ((v - mean) / mean).powi(2) * values.len() as f64 / (values.len() - 1) as f64;
+                count += 1.0;
+            }
+        }
+        let actual = (sum_sq / count).sqrt();
+        let estimated =
+            (runs.iter().map(|r| r[0].1.light_noise.powi(2)).sum::<f64>() / runs.len() as f64).sqrt();
+        println!("noise of the coloured light: actual {actual:.4}, estimated {estimated:.4}");
+        assert!(
+            estimated > 0.7 * actual && estimated < 1.4 * actual,
+            "actual {actual}, estimated {estimated}"
+        );
     }
 
     /// The honesty check: over 10 seeds, each seed's band 0 lies
@@ -868,8 +1206,14 @@ mod tests {
         let effects = Effects::all();
         let runs: Vec<Vec<(Lit, BakeReport)>> = (0..10)
             .map(|seed| {
-                let settings = BakeSettings { noise: 0.0, time_budget: 60.0, max_photons: 8 * 8192, seed };
-                bake(&medium, &truncation, &env, &[Component::Sun], &effects, 2, &settings)
+                let settings = BakeSettings {
+                    noise: 0.0,
+                    time_budget: 60.0,
+                    max_photons: 8 * 8192,
+                    seed,
+                    of: NoiseOf::Light,
+                };
+                bake(&medium, &truncation, &env, &[Component::Sun], &[[1.0; 3]], &effects, 2, &settings)
             })
             .collect();
         let k = sh::coefficient_count(2);

@@ -548,6 +548,11 @@ pub struct Lighting {
     /// (over the voxels more than one optical depth from the sun)…
     #[serde(default = "default_noise")]
     pub noise: f64,
+    /// …of the light as the scene colours it (`light`), or of every
+    /// component on its own (`components`: for files whose sun and sky
+    /// will be recoloured a lot)…
+    #[serde(default)]
+    pub noise_of: NoiseOf,
     /// …or after this many seconds for the whole bake (shared by the sun's
     /// and the sky's)…
     #[serde(default = "default_time_budget")]
@@ -578,6 +583,26 @@ impl LightMode {
             LightMode::Fast => "fast",
             LightMode::Converged => "converged",
             LightMode::PathTraced => "path_traced",
+        }
+    }
+}
+
+/// What `lighting.noise` is judged on.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize, Serialize, clap::ValueEnum)]
+#[serde(rename_all = "snake_case")]
+pub enum NoiseOf {
+    /// The voxel's light in the scene's colours (sun + sky, worst RGB channel).
+    #[default]
+    Light,
+    /// Each light component's own (sun, sky zenith, sky horizon).
+    Components,
+}
+
+impl NoiseOf {
+    pub fn name(self) -> &'static str {
+        match self {
+            NoiseOf::Light => "light",
+            NoiseOf::Components => "components",
         }
     }
 }
@@ -620,6 +645,7 @@ impl Default for Lighting {
             allow_unconverged: false,
             delta_m: default_delta_m(),
             noise: default_noise(),
+            noise_of: NoiseOf::Light,
             time_budget: default_time_budget(),
             max_photons: default_max_photons(),
         }
