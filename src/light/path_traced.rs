@@ -76,6 +76,19 @@
 //! optical depth from the sun is at most `noise`, or at `max_photons`, or
 //! when `time_budget` seconds have passed, whichever comes first.
 //!
+//! **Two passes, one target.** The sun's beam and the sky's components
+//! light the cloud on different paths, so they are baked in two passes
+//! with streams of their own, a round of [`BUCKETS`] batches at a time.
+//! The target is judged on the light as the scene colours it (Σ colour ×
+//! component, the worst RGB channel: what a render shows) unless
+//! `noise_of = components`; the passes' variances add, and each round goes
+//! to the pass with the most squared error per second spent, which is
+//! where a second removes the most (docs/conventions.md, "Path-traced
+//! bake"). On the default cloudscape, whose sun is 76–87% of the light,
+//! this took 1% from 68.9 s (every component at 1%) to 30.8 s (the sun at
+//! 1.1%, the sky at 2.6%), and two seeds' coloured light differed by
+//! 1.39% RMS, √2 × the 0.98% each reported.
+//!
 //! **Where the time and the noise are** (the default cloudscape, 3 bands,
 //! counted on one thread for the sun's bake): a photon costs ~3 µs on a
 //! core – half of it the first flight (the whole line walked to count n: 52
