@@ -138,7 +138,19 @@
 //! paths per tally), blockwise or trilinear between the blocks, it read
 //! 2.7% and 4.3% low in the clouds' inner voxels, whose σt·h is several
 //! optical depths. With the tallies' adds removed the bake took as long
-//! (1.03×, paired): the time is in the walk and the events.
+//! (1.03×, paired): the time is in the walk and the events, and the
+//! profile of the photon loop is flat. Also measured and not kept (paired,
+//! 2²¹ photons of the sun, where two runs of one build differ by up to
+//! ±10% and their median by ~4%): flights that end in their first cell
+//! (37% of them) done without the walk's set-up (1.05–1.08× slower: the
+//! other 63% pay the look), the first flight's visitor reduced to a push
+//! so that it is compiled into the walk (1.00×), the azimuth from a point
+//! of the unit disk instead of sin_cos (1.00×), e^{−x} as an inline
+//! polynomial instead of libm's (1.07× slower: its chain of dependent
+//! multiply-adds is longer than the call). The noise does not depend on
+//! the depth (1.00%, 0.99%, 0.95%, 0.98% and 1.11% RMS for τ' in 0.25–0.5,
+//! 1–2, 2–4, 4–8 and over 8, two seeds at 1%), so which voxels are judged
+//! does not change the cost.
 
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
