@@ -364,7 +364,7 @@ fn fig11(sizes: &[usize], counts: &[usize], frames: usize, budget: f64, t0: Inst
             let mut times = Vec::new();
             let prepared: Vec<Prepared> = clouds
                 .iter()
-                .map(|c| {
+                .flat_map(|c| {
                     let t = Instant::now();
                     let p = fourier::prepare(c, &s).expect("spectra");
                     times.push(t.elapsed().as_secs_f64());
@@ -688,7 +688,7 @@ fn frame_part(sizes: &[usize], orbit_frames: usize, floor_reps: usize, vdb_runs:
             let prepared = fourier::prepare(&cloud, &s).expect("spectra");
             let prepare_seconds = t.elapsed().as_secs_f64();
             let plans = Plans::default();
-            let one = std::slice::from_ref(&prepared);
+            let one = &prepared[..];
             timed_frame(one, &camera::orbit(&cam, 0, orbit_frames), &plans);
             let times: Vec<f64> = (0..orbit_frames)
                 .map(|i| timed_frame(one, &camera::orbit(&cam, i, orbit_frames), &plans))
@@ -700,13 +700,13 @@ fn frame_part(sizes: &[usize], orbit_frames: usize, floor_reps: usize, vdb_runs:
                     .expect("png");
             }
             let (frame_lo, frame_hi) = min_max(&times);
-            let side = patch_side(&prepared, &cam);
+            let side = patch_side(&prepared[0], &cam);
             let floor = fft_floor(side, floor_reps);
             eprintln!(
                 "  frame {n}^3 {}: spectra {:.2} s, {:.0} MiB; frame {} ms (floor {} ms, side {side}); {:.0} s so far",
                 interp.name(),
                 prepare_seconds,
-                mib(prepared.spectra.bytes() as f64),
+                mib(prepared.iter().map(|p| p.spectra.bytes()).sum::<usize>() as f64),
                 ms(median(&times)),
                 ms(floor),
                 t0.elapsed().as_secs_f64()
@@ -714,7 +714,7 @@ fn frame_part(sizes: &[usize], orbit_frames: usize, floor_reps: usize, vdb_runs:
             interps.push(FrameInterp {
                 interpolation: interp,
                 prepare_seconds,
-                bytes: prepared.spectra.bytes(),
+                bytes: prepared.iter().map(|p| p.spectra.bytes()).sum(),
                 peak_rss,
                 peak_is_own,
                 rss_before,
@@ -723,7 +723,7 @@ fn frame_part(sizes: &[usize], orbit_frames: usize, floor_reps: usize, vdb_runs:
                 frame_hi,
                 side,
                 floor,
-                spectra_n: prepared.spectra.n,
+                spectra_n: prepared[0].spectra.n,
             });
         }
         let t = Instant::now();
@@ -909,10 +909,10 @@ fn error_part(n: usize, t0: Instant) {
         let prepared = fourier::prepare(&cloud, &s).expect("spectra");
         let prepare = t.elapsed().as_secs_f64();
         if s.depth == Depth::Psi {
-            chord_used = Some(prepared.chord);
+            chord_used = Some(prepared[0].chord);
         }
         let plans = Plans::default();
-        let one = std::slice::from_ref(&prepared);
+        let one = &prepared[..];
         let image = fourier::render(one, &cam, &plans);
         let times: Vec<f64> = (0..10).map(|_| timed_frame(one, &cam, &plans)).collect();
         let vs_psi = (s.depth == Depth::Psi)
@@ -936,7 +936,7 @@ fn error_part(n: usize, t0: Instant) {
             vs_exact,
             frame: median(&times),
             prepare,
-            bytes: prepared.spectra.bytes(),
+            bytes: prepared.iter().map(|p| p.spectra.bytes()).sum(),
         });
     }
 

@@ -195,7 +195,7 @@ fn every_stage(
     // can send towards any eye (`fourier::radiance_bound`, albedo × max J,
     // which counts the beam at the phase function's peak). That clamp over
     // the background is its documented bound.
-    let clamp = prepared.radiance_bound.iter().cloned().fold(0.0, f32::max);
+    let clamp = prepared.iter().flat_map(|p| p.radiance_bound).fold(0.0, f32::max);
     ensure!(clamp.is_finite(), "{case}: the preview's radiance bound is {clamp}");
     let plans = Plans::default();
     let mut views = Vec::new();
@@ -209,7 +209,7 @@ fn every_stage(
         let bound = physical_bound(scene, settings, &camera);
         let background = camera.background.iter().cloned().fold(0.0, f32::max);
         let fourier_bound = background + clamp;
-        let fourier = fourier::render(std::slice::from_ref(&prepared), &camera, &plans);
+        let fourier = fourier::render(&prepared, &camera, &plans);
         check_frame(&format!("{what}: Fourier preview"), &fourier, fourier_bound)?;
         let reference =
             ray_march::render(std::slice::from_ref(&cloud), &camera, &ray_march::Settings::default());

@@ -52,7 +52,7 @@ fn camera(direction: Vec3, clouds: &[&Cloud], size: usize) -> Camera {
 }
 
 fn fourier_frame(clouds: &[&Cloud], cam: &Camera, settings: &Settings) -> Frame {
-    let prepared: Vec<_> = clouds.iter().map(|c| fourier::prepare(c, settings).unwrap()).collect();
+    let prepared: Vec<_> = clouds.iter().flat_map(|c| fourier::prepare(c, settings).unwrap()).collect();
     fourier::render(&prepared, cam, &Plans::default())
 }
 

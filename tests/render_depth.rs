@@ -81,7 +81,7 @@ fn camera(direction: Vec3, cloud: &Cloud, size: usize) -> Camera {
 
 fn fourier_frame(cloud: &Cloud, cam: &Camera, settings: &Settings) -> Frame {
     let prepared = fourier::prepare(cloud, settings).unwrap();
-    fourier::render(std::slice::from_ref(&prepared), cam, &Plans::default())
+    fourier::render(&prepared, cam, &Plans::default())
 }
 
 /// Relative RMS of the radiance difference over the pixels where the
@@ -181,4 +181,81 @@ fn one_cloud_is_unchanged() {
         &ray_march::Settings { steps_per_voxel: 4, occlusion: Occlusion::Exact },
     );
     println!("1 cloud: relative RMSE against exact {:.4} (either scope)", error(&b, &want));
+}
+
+/// The Fourier settings of a cut: each connected cloud apart, `slabs` across x.
+fn cut(slabs: usize) -> Settings {
+    Settings { per_cloud: true, slabs, slab_axis: 0, ..settings(ChordScope::Component) }
+}
+
+const EXACT: ray_march::Settings = ray_march::Settings { steps_per_voxel: 4, occlusion: Occlusion::Exact };
+
+/// Two clouds, the nearer hiding half of the farther: composited per cloud,
+/// the preview is as far from the exact image as each cloud alone is from
+/// its own (only the in-cloud term is left); summed in one volume, the far
+/// cloud shines through the near one.
+#[test]
+fn a_cloud_behind_another_is_hidden_as_the_reference_hides_it() {
+    let dims = [44, 30, 22];
+    let blobs = [([10.0, 13.0, 11.0], 7.0, 1.0), ([32.0, 17.0, 11.0], 7.0, 0.8)];
+    let both = field(dims, &blobs);
+    let cam = camera(Vec3::new(1.0, 0.08, -0.05).normalize(), &both, 64);
+    let reference = |c: &Cloud| ray_march::render(std::slice::from_ref(c), &cam, &EXACT);
+    let want = reference(&both);
+    let summed = error(&fourier_frame(&both, &cam, &settings(ChordScope::Component)), &want);
+    let composited = error(&fourier_frame(&both, &cam, &cut(1)), &want);
+    let alone: Vec<f64> = (0..2)
+        .map(|i| {
+            let one = field(dims, &blobs[i..=i]);
+            error(&fourier_frame(&one, &cam, &cut(1)), &reference(&one))
+        })
+        .collect();
+    let in_cloud = alone.iter().copied().fold(0.0, f64::max);
+    println!("two clouds in depth: summed {summed:.4}, composited {composited:.4}, each alone {alone:.4?}");
+    assert!(composited <= 1.2 * in_cloud + 0.01, "composited {composited} vs alone {in_cloud}");
+    assert!(summed > 1.5 * composited, "summed {summed} vs composited {composited}");
+}
+
+/// Slabs across the view: the error falls towards the exact image as K
+/// grows, on one thick cloud.
+#[test]
+fn slabs_converge_towards_the_reference() {
+    let cloud = field([40, 30, 26], &[([20.0, 15.0, 13.0], 12.0, 0.8)]);
+    let cam = camera(Vec3::new(1.0, 0.1, -0.1).normalize(), &cloud, 64);
+    let want = ray_march::render(std::slice::from_ref(&cloud), &cam, &EXACT);
+    let errors: Vec<f64> =
+        [1, 2, 4, 8, 16].iter().map(|&k| error(&fourier_frame(&cloud, &cam, &cut(k)), &want)).collect();
+    println!("one thick cloud, K = 1, 2, 4, 8, 16: {errors:.4?}");
+    // Measured (printed): 0.135, 0.177, 0.042, 0.008, 0.004. Two halves of
+    // a ball are further from ψ's homogeneous layer than the ball is; from
+    // two slabs on, each doubling cuts the error.
+    assert!(errors[1..].windows(2).all(|w| w[1] < 0.6 * w[0]), "{errors:?}");
+    assert!(errors[3] < 0.1 * errors[0], "{errors:?}");
+}
+
+/// A thin cloud (τ ≪ 1, so occlusion is nearly nil) cut into slabs renders
+/// as it does whole, pixel for pixel, in a view oblique to the cuts: the
+/// pieces' emission sums to the whole's, and no seam shows where a cut
+/// crosses the image.
+#[test]
+fn a_cloud_cut_into_slabs_shows_no_seam() {
+    let mut cloud = field([40, 30, 26], &[([20.0, 15.0, 13.0], 12.0, 1e-4)]);
+    // Bright enough to see, thin enough not to hide itself.
+    cloud.lights[0].coefficients.iter_mut().for_each(|g| g.data_mut().iter_mut().for_each(|v| *v *= 1e3));
+    let cam = camera(Vec3::new(0.8, 0.45, -0.4).normalize(), &cloud, 64);
+    let whole = fourier_frame(&cloud, &cam, &settings(ChordScope::Component));
+    let cut4 = fourier_frame(&cloud, &cam, &cut(4));
+    let peak = whole.rgb.iter().flatten().fold(0.0f32, |a, &v| a.max(v - 0.5));
+    let worst = whole
+        .rgb
+        .iter()
+        .zip(&cut4.rgb)
+        .flat_map(|(a, b)| (0..3).map(move |c| (a[c] - b[c]).abs()))
+        .fold(0.0f32, f32::max);
+    println!("thin cloud, whole against 4 slabs: largest difference {worst:.2e} of a peak {peak:.3}");
+    assert!(peak > 0.05, "the cloud shows ({peak})");
+    // Measured: 1.3% of the peak, the slices' interpolation of pieces whose
+    // spectra cover different boxes; a seam of σt or light lost or doubled
+    // at a cut would be a quarter of the cloud's depth there.
+    assert!(worst < 0.02 * peak, "largest difference {worst} against a peak {peak}");
 }

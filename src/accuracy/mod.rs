@@ -218,6 +218,28 @@ fn settings(cloud: &TestCloud, quick: bool) -> Vec<Setting> {
     out.push(seen("padding 1", "padding", view(&|s| s.padding = 1)));
     out.push(seen("depth none", "depth term", view(&|s| s.depth = Depth::None)));
     out.push(seen("depth linear", "depth term", view(&|s| s.depth = Depth::Linear { strength: 0.5 })));
+    // Depth by compositing: one volume (the paper's method), then K slabs
+    // per connected cloud.
+    out.push(seen(
+        "one volume",
+        "depth compositing",
+        view(&|s| {
+            s.per_cloud = false;
+            s.slabs = 1;
+        }),
+    ));
+    for k in if quick { vec![] } else { vec![1, 2, 4, 8, 16] } {
+        if k != base_view.slabs || !base_view.per_cloud {
+            out.push(seen(
+                &format!("{k} slab{} per cloud", if k == 1 { "" } else { "s" }),
+                "depth compositing",
+                view(&|s| {
+                    s.per_cloud = true;
+                    s.slabs = k;
+                }),
+            ));
+        }
+    }
     out.push(seen(
         "ray-marched",
         "renderer",
@@ -331,9 +353,8 @@ fn measure(cloud: &TestCloud, options: &Options, bar: &indicatif::ProgressBar) -
             View::Fourier(f) => {
                 fourier::check(f)?;
                 let (prepared, spectra) = timed(options.repeats, || fourier::prepare(c, f))?;
-                let one = std::slice::from_ref(&prepared);
                 let (frame, frames) =
-                    timed(options.repeats.max(3), || Ok(fourier::render(one, &camera, &plans)))?;
+                    timed(options.repeats.max(3), || Ok(fourier::render(&prepared, &camera, &plans)))?;
                 (frame, spectra, frames)
             }
             View::RayMarched(steps) => {

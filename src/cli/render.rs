@@ -47,6 +47,12 @@ pub struct Args {
     /// Multiply radiance by this before tone mapping (PNG)
     #[arg(long)]
     exposure: Option<f64>,
+    /// Slabs per cloud across the axis nearest the view, composited in depth (1: the paper's method)
+    #[arg(long)]
+    slabs: Option<usize>,
+    /// One volume for the whole file instead of spectra per connected cloud composited in depth
+    #[arg(long)]
+    no_per_cloud: bool,
     /// Frames of an orbit about the vertical axis (numbered files)
     #[arg(long, default_value_t = 1)]
     frames: usize,
@@ -90,6 +96,12 @@ pub fn run(a: Args) -> Result<()> {
     }
     if let Some(e) = a.exposure {
         r.exposure = e;
+    }
+    if let Some(k) = a.slabs {
+        r.slabs = k;
+    }
+    if a.no_per_cloud {
+        r.per_cloud = false;
     }
     scene.validate_values().map_err(|e| anyhow!("{e:#}").context("command-line render options"))?;
     let report = render_files(&scene, &a)?;
@@ -164,6 +176,7 @@ fn render_files(scene: &Scene, request: &Args) -> Result<RenderReport> {
     if !clouds.is_empty() && !prepared.is_empty() && request.reference {
         bail!("the reference needs every cloud as a .vdb; do not mix them with .cuspec inputs");
     }
+    let loaded = !prepared.is_empty();
     let (mut built, _) = prepare_all(&clouds, &settings)?;
     prepared.append(&mut built);
     for p in &mut prepared {
@@ -179,7 +192,7 @@ fn render_files(scene: &Scene, request: &Args) -> Result<RenderReport> {
     let path = std::path::absolute(&request.output)
         .with_context(|| format!("{}: cannot make the output path absolute", request.output.display()))?;
     let output = PreviewOutput { path, frames: request.frames, renderer: Renderer::Fourier };
-    let reference_clouds = if prepared.len() == clouds.len() { &clouds[..] } else { &[] };
+    let reference_clouds = if loaded { &[] } else { &clouds[..] };
     let mut report =
         write_previews(scene, reference_clouds, &prepared, spectra_seconds, &[output], request.reference)?;
     if let Some(path) = &request.save_spectra {

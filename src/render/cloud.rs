@@ -157,6 +157,12 @@ impl Cloud {
         }
         let lo = [0, 1, 2].map(|a| lo[a].saturating_sub(1));
         let hi = [0, 1, 2].map(|a| (hi[a] + 1).min(d[a] - 1));
+        self.crop_box(lo, hi)
+    }
+
+    /// The cloud within the index box `lo..=hi` (inside its grid), every
+    /// grid cut to it.
+    pub fn crop_box(&self, lo: [usize; 3], hi: [usize; 3]) -> Cloud {
         let dims = [0, 1, 2].map(|a| hi[a] - lo[a] + 1);
         let cut = |g: &ScalarGrid| {
             let mut data = Vec::with_capacity(dims.iter().product());
@@ -333,6 +339,23 @@ impl Cloud {
         if scope == ChordScope::Lattice || n >= u32::MAX as usize {
             return lattice(self);
         }
+        let (mut label, counts) = self.components(threshold);
+        let components: Vec<(usize, f32)> =
+            counts.iter().map(|&(cells, faces)| (cells, 6.0 * cells as f32 / faces as f32 * h)).collect();
+        if components.len() <= 1 {
+            return lattice(self);
+        }
+        self.spread_labels(&mut label);
+        let chords = label.iter().map(|&l| components[l as usize].1).collect();
+        ChordField { chords, components }
+    }
+
+    /// The 26-connected clouds of voxels with σt above `threshold`: each
+    /// voxel's label ([`NO_LABEL`] for the others) and per cloud its voxel
+    /// count and its faces towards voxels that are not cloud. An explicit
+    /// stack (flood fill, no recursion): O(N) time.
+    pub fn components(&self, threshold: f32) -> (Vec<u32>, Vec<(usize, usize)>) {
+        let n = self.sigma_t.len();
         let d = self.sigma_t.dims().map(|x| x as i64);
         let data = self.sigma_t.data();
         let index = |c: [i64; 3]| -> Option<usize> {
@@ -342,12 +365,11 @@ impl Cloud {
             let x = x as i64;
             [x % d[0], (x / d[0]) % d[1], x / (d[0] * d[1])]
         };
-        const NONE: u32 = u32::MAX;
-        let mut label = vec![NONE; n];
+        let mut label = vec![NO_LABEL; n];
         let mut stack: Vec<u32> = Vec::new();
         let mut components = Vec::new();
         for start in 0..n {
-            if label[start] != NONE || !(data[start] > threshold) {
+            if label[start] != NO_LABEL || !(data[start] > threshold) {
                 continue;
             }
             let id = components.len() as u32;
@@ -363,40 +385,46 @@ impl Cloud {
                 }
                 for o in neighbours26() {
                     if let Some(y) = index([c[0] + o[0], c[1] + o[1], c[2] + o[2]]) {
-                        if label[y] == NONE && data[y] > threshold {
+                        if label[y] == NO_LABEL && data[y] > threshold {
                             label[y] = id;
                             stack.push(y as u32);
                         }
                     }
                 }
             }
-            // As mean_chord computes it, so that one component is bit-identical.
-            components.push((cells, 6.0 * cells as f32 / faces as f32 * h));
+            components.push((cells, faces));
         }
-        if components.len() <= 1 {
-            return lattice(self);
-        }
-        // Every other voxel: the nearest component's label, breadth first.
-        let mut queue: Vec<u32> = (0..n as u32).filter(|&x| label[x as usize] != NONE).collect();
+        (label, components)
+    }
+
+    /// Gives every unlabelled voxel the label of the nearest labelled one
+    /// (6-connected breadth-first distance; nothing changes without any).
+    pub fn spread_labels(&self, label: &mut [u32]) {
+        let d = self.sigma_t.dims().map(|x| x as i64);
+        let index = |c: [i64; 3]| -> Option<usize> {
+            ((0..3).all(|a| (0..d[a]).contains(&c[a]))).then(|| (c[0] + d[0] * (c[1] + d[1] * c[2])) as usize)
+        };
+        let mut queue: Vec<u32> =
+            (0..label.len() as u32).filter(|&x| label[x as usize] != NO_LABEL).collect();
         let mut head = 0;
         while head < queue.len() {
-            let x = queue[head] as usize;
+            let x = queue[head] as i64;
             head += 1;
-            let c = coords(x);
+            let c = [x % d[0], (x / d[0]) % d[1], x / (d[0] * d[1])];
             for f in FACES {
                 if let Some(y) = index([c[0] + f[0], c[1] + f[1], c[2] + f[2]]) {
-                    if label[y] == NONE {
-                        label[y] = label[x];
+                    if label[y] == NO_LABEL {
+                        label[y] = label[x as usize];
                         queue.push(y as u32);
                     }
                 }
             }
         }
-        drop(queue);
-        let chords = label.iter().map(|&l| components[l as usize].1).collect();
-        ChordField { chords, components }
     }
 }
+
+/// The label of a voxel in no cloud ([`Cloud::components`]).
+pub const NO_LABEL: u32 = u32::MAX;
 
 /// The paper's ψ(η), a stand-in for the transmittance to the eye that
 /// depends on the local σt only: the mean transmittance across a

@@ -30,6 +30,7 @@ use serde::{Deserialize, Serialize};
 use super::camera::Camera;
 use super::cloud::{psi, ChordScope, Cloud};
 use super::picture::Frame;
+use super::pieces::{pieces, Cut};
 use super::spectrum::{smooth_size, LinearCue, Plans, Spectra, View};
 use crate::light::delta_m::Truncation;
 use crate::scene::Interpolation;
@@ -55,6 +56,12 @@ pub struct Settings {
     pub threshold: f32,
     /// One chord per connected cloud, or one for the lattice.
     pub chords: ChordScope,
+    /// Each connected cloud its own spectra, composited in depth order
+    /// ([`super::pieces`]).
+    pub per_cloud: bool,
+    /// Slabs per cloud across `slab_axis` (1: the paper's method).
+    pub slabs: usize,
+    pub slab_axis: usize,
 }
 
 impl Default for Settings {
@@ -66,6 +73,9 @@ impl Default for Settings {
             depth: Depth::Psi,
             threshold: 1e-4,
             chords: ChordScope::Component,
+            per_cloud: false,
+            slabs: 1,
+            slab_axis: 0,
         }
     }
 }
@@ -111,8 +121,9 @@ pub const MAX_VOXEL_TAU: f32 = 64.0;
 /// channel: `albedo·max_x J(x, ·)`. In the model the renderers share, light
 /// leaving the cloud along a ray is `∫ T·σs·J ds ≤ albedo·max J·(1 − T)`:
 /// however dense the cloud, it cannot exceed this. The Fourier preview has
-/// no occlusion and can (X-ray sums through dense voxels), so its frames
-/// are clamped to it. J is bounded per voxel over all directions with the
+/// no occlusion and can (X-ray sums through dense voxels), so each piece's
+/// light is clamped to `B·(1 − e^{−τ})` of its own optical depth τ there:
+/// composited along a ray, pieces then send at most `B·(1 − e^{−τ_all})`. J is bounded per voxel over all directions with the
 /// addition theorem, `|Σ_m χ_l·Y_lm(d)·c_lm| ≤ |χ_l|·√((2l+1)/4π)·‖c_l‖`
 /// (χ_l the drawing's moments, [`crate::light::delta_m::Truncation::moments`]),
 /// and the unscattered sun by the HG lobe's peak; the bound is loose, so
@@ -150,14 +161,35 @@ pub fn radiance_bound(cloud: &Cloud) -> [f32; 3] {
     bound.map(|b| ((cloud.albedo as f64 * b) as f32).min(f32::MAX))
 }
 
-/// Builds a cloud's spectra (the one-off O(N³ log N) step).
-pub fn prepare(cloud: &Cloud, settings: &Settings) -> Result<Prepared> {
+/// Builds the spectra of a cloud's pieces (the one-off O(N³ log N) step):
+/// one for the cloud, or one per connected cloud and slab
+/// ([`super::pieces`]).
+pub fn prepare(cloud: &Cloud, settings: &Settings) -> Result<Vec<Prepared>> {
     // Every voxel with any σt stays: the threshold is for the mean chord only.
-    let cloud = &cloud.cropped(0.0);
+    let cloud = cloud.cropped(0.0);
+    let cut = Cut {
+        per_cloud: settings.per_cloud,
+        slabs: settings.slabs,
+        axis: settings.slab_axis,
+        threshold: settings.threshold,
+    };
+    pieces(&cloud, &cut).iter().map(|piece| prepare_piece(piece, settings)).collect()
+}
+
+/// The spectra of one piece.
+fn prepare_piece(cloud: &Cloud, settings: &Settings) -> Result<Prepared> {
     let k_count = crate::light::sh::coefficient_count(cloud.bands);
     // σt, the SH volumes, and the unscattered sun's last.
     let count = 1 + cloud.lights.len() * k_count + usize::from(cloud.sun.is_some());
-    let field = cloud.chord_field(settings.threshold, settings.chords);
+    let mut field = cloud.chord_field(settings.threshold, settings.chords);
+    if settings.slabs > 1 {
+        // Inside a slab the light to the eye crosses at most the slab (the
+        // slabs in front are composited exactly): a thin slab's chord 4V/S
+        // is twice its thickness, and would darken it twice over.
+        let thickness = cloud.sigma_t.dims()[settings.slab_axis.min(2)] as f32 * cloud.voxel_size();
+        field.chords.iter_mut().for_each(|l| *l = l.min(thickness));
+        field.components.iter_mut().for_each(|c| c.1 = c.1.min(thickness));
+    }
     let (chord, shortest, longest) = field.summary(cloud.voxel_size());
     let sigma = cloud.sigma_t.data();
     let tau_cap = MAX_VOXEL_TAU / cloud.voxel_size();
@@ -223,7 +255,9 @@ struct Patch {
     height: usize,
     /// In-scattered red, green, blue and τ.
     cells: Vec<[f32; 4]>,
-    depth: f32,
+    /// The piece's world box: pixels order their pieces by where their
+    /// rays enter it.
+    bounds: (Vec3, Vec3),
 }
 
 impl Prepared {
@@ -366,40 +400,79 @@ impl Prepared {
                 // Slices ring (SH lobes, truncated spectra): no light or
                 // optical depth below zero reaches the frame.
                 let mut v = lookup(fj0 + x as f32 * p / ps, fb).map(|v| v.max(0.0));
-                (0..3).for_each(|ch| v[ch] = v[ch].min(self.radiance_bound[ch]));
+                // At most what a layer of this optical depth can send,
+                // B·(1 − e^{−τ}) (see `radiance_bound`), so that pieces
+                // composited along a ray stay within B + the background.
+                let most = -(-v[3]).exp_m1();
+                (0..3).for_each(|ch| v[ch] = v[ch].min(self.radiance_bound[ch] * most));
                 row[(x - x0) as usize] = v;
             }
         });
-        Patch { x0, row0, width, height, cells, depth: rel.dot(camera.direction) }
+        Patch { x0, row0, width, height, cells, bounds: self.bounds }
     }
 }
 
-/// Renders the prepared clouds through `camera`: farthest cloud first,
-/// each over what lies behind it, `L ← S_i + exp(−τ_i)·L`, starting from
-/// the background — the same as `Σ_i T_<i·S_i + T_all·background`, but only
-/// the pixels a cloud covers are touched.
+/// Renders the prepared clouds through `camera`. Each pixel composites the
+/// pieces its ray meets, farthest first, each over what lies behind it,
+/// `L ← S_i + exp(−τ_i)·L`, starting from the background; a piece's depth
+/// along the ray is where the ray enters its box (the pieces' boxes are
+/// disjoint, so a ray crosses them one after another, [`super::pieces`]).
 pub fn render(clouds: &[Prepared], camera: &Camera, plans: &Plans) -> Frame {
-    let mut patches: Vec<Patch> = clouds.par_iter().map(|c| c.render(camera, plans)).collect();
-    patches.sort_by(|a, b| b.depth.total_cmp(&a.depth));
-    let w = camera.width;
+    let patches: Vec<Patch> = clouds.par_iter().map(|c| c.render(camera, plans)).collect();
+    let (w, p) = (camera.width, camera.pixel);
     let mut frame = Frame::new(w, camera.height, camera.background);
-    for patch in &patches {
-        for py in 0..patch.height {
-            let start = patch.x0 as usize + w * (patch.row0 as usize + py);
-            let cells = &patch.cells[patch.width * py..patch.width * (py + 1)];
-            for (i, c) in (start..start + patch.width).zip(cells) {
+    let d = camera.direction;
+    let inv = Vec3::new(1.0 / d.x, 1.0 / d.y, 1.0 / d.z);
+    frame.rgb.par_chunks_mut(w).zip(frame.tau.par_chunks_mut(w)).enumerate().for_each(|(row, (rgb, tau))| {
+        let covering: Vec<&Patch> =
+            patches.iter().filter(|q| (q.row0..q.row0 + q.height as i64).contains(&(row as i64))).collect();
+        if covering.is_empty() {
+            return;
+        }
+        let up = (camera.height as f32 / 2.0 - 0.5 - row as f32) * p;
+        let mut hits: Vec<(f32, [f32; 4])> = Vec::with_capacity(covering.len());
+        for x in 0..w {
+            hits.clear();
+            let origin =
+                camera.centre + camera.right * ((x as f32 + 0.5 - w as f32 / 2.0) * p) + camera.up * up;
+            for q in &covering {
+                let col = x as i64 - q.x0;
+                if col < 0 || col >= q.width as i64 {
+                    continue;
+                }
+                let c = q.cells[q.width * (row - q.row0 as usize) + col as usize];
                 if c[3] == 0.0 && c[0] == 0.0 && c[1] == 0.0 && c[2] == 0.0 {
                     continue;
                 }
+                hits.push((entry(q.bounds, origin, inv), c));
+            }
+            // Farthest first; ties (a ray that grazes) in the pieces' order.
+            hits.sort_by(|a, b| b.0.total_cmp(&a.0));
+            for (_, c) in &hits {
                 let t = (-c[3]).exp();
                 for ch in 0..3 {
-                    frame.rgb[i][ch] = c[ch] + t * frame.rgb[i][ch];
+                    rgb[x][ch] = c[ch] + t * rgb[x][ch];
                 }
-                frame.tau[i] += c[3];
+                tau[x] += c[3];
             }
         }
-    }
+    });
     frame
+}
+
+/// Where the ray `origin + t·d` (`inv` = 1/d per axis) enters the box:
+/// the largest of the slabs' near crossings (a ray that misses the box, as
+/// a pixel its interpolated footprint reaches may, gets the same formula's
+/// value, which still orders it by its nearest point).
+fn entry((lo, hi): (Vec3, Vec3), origin: Vec3, inv: Vec3) -> f32 {
+    let mut t = f32::NEG_INFINITY;
+    for a in 0..3 {
+        if inv[a].is_finite() {
+            let (t0, t1) = ((lo[a] - origin[a]) * inv[a], (hi[a] - origin[a]) * inv[a]);
+            t = t.max(t0.min(t1));
+        }
+    }
+    t
 }
 
 /// Checks settings that come from the command line or a scene.

@@ -7,6 +7,8 @@
 //!   slice and one inverse 2D FFT;
 //! - [`fourier`]: the Fourier renderer — spectra once, then per frame one
 //!   SH-weighted slice and two inverse 2D FFTs, clouds composited in depth;
+//! - [`pieces`]: a cloud cut into connected clouds and slabs, which the
+//!   Fourier renderer composites along each pixel's ray;
 //! - [`reference`]: a ray-marched renderer of the same model with exact
 //!   transmittance, the brute force the Fourier renderer is measured by;
 //! - [`picture`]: frames out as tone-mapped PNG or linear EXR;
@@ -20,6 +22,7 @@ pub mod camera;
 pub mod cloud;
 pub mod fourier;
 pub mod picture;
+pub mod pieces;
 pub mod preview;
 pub mod ray_march;
 pub mod spectra_file;

@@ -144,6 +144,9 @@ pub struct Difference {
     pub relative_rmse: f64,
     /// The largest |a − reference|.
     pub max_abs: f64,
+    /// The mean radiance over the pixels where the reference's τ exceeds
+    /// 0.01 (the cloud), relative to the reference's: −0.05 is 5% dark.
+    pub mean_on_cloud: f64,
 }
 
 /// The [`Difference`] of `a` from `reference` (accumulated in f64). Frames of
@@ -161,7 +164,12 @@ pub fn difference(a: &Frame, reference: &Frame) -> Result<Difference> {
     dimensions(a)?;
     dimensions(reference)?;
     let (mut sum_sq, mut ref_sq, mut max_abs) = (0.0f64, 0.0f64, 0.0f64);
+    let (mut cloud_a, mut cloud_ref) = (0.0f64, 0.0f64);
     for (i, (p, q)) in a.rgb.iter().zip(&reference.rgb).enumerate() {
+        if reference.tau[i] > 0.01 {
+            cloud_a += p.iter().map(|&v| v as f64).sum::<f64>();
+            cloud_ref += q.iter().map(|&v| v as f64).sum::<f64>();
+        }
         for (c, (&x, &r)) in p.iter().zip(q).enumerate() {
             if !x.is_finite() || !r.is_finite() {
                 bail!(
@@ -179,7 +187,8 @@ pub fn difference(a: &Frame, reference: &Frame) -> Result<Difference> {
     let n = (3 * a.rgb.len()).max(1) as f64;
     let (rmse, ref_rms) = ((sum_sq / n).sqrt(), (ref_sq / n).sqrt());
     let relative_rmse = if rmse == 0.0 { 0.0 } else { rmse / ref_rms };
-    Ok(Difference { rmse, relative_rmse, max_abs })
+    let mean_on_cloud = if cloud_ref > 0.0 { cloud_a / cloud_ref - 1.0 } else { 0.0 };
+    Ok(Difference { rmse, relative_rmse, max_abs, mean_on_cloud })
 }
 
 /// The frame's size as image dimensions, checking that its data matches.
@@ -388,7 +397,7 @@ mod tests {
         reference.rgb[34] = [0.5, 0.25, 0.125]; // keep 1e30 out of the sums
         assert_eq!(
             difference(&reference, &reference).unwrap(),
-            Difference { rmse: 0.0, relative_rmse: 0.0, max_abs: 0.0 }
+            Difference { rmse: 0.0, relative_rmse: 0.0, max_abs: 0.0, mean_on_cloud: 0.0 }
         );
 
         let s = 2.0f32; // exact in f32, so a = 2·r holds bit for bit

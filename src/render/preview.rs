@@ -32,6 +32,9 @@ pub fn settings(scene: &Scene) -> fourier::Settings {
         },
         threshold: scene.lighting.threshold as f32,
         chords: Default::default(),
+        per_cloud: r.per_cloud,
+        slabs: r.slabs,
+        slab_axis: super::pieces::axis_nearest(Vec3::from_array(scene.camera.direction.map(|c| c as f32))),
     }
 }
 
@@ -76,24 +79,42 @@ pub struct RenderReport {
     /// The first frame's cloud against the sky behind it.
     pub brightness: Option<picture::Brightness>,
     pub outputs: Vec<PathBuf>,
+    /// The process's peak resident memory so far (Linux's VmHWM), bytes.
+    pub peak_memory: Option<u64>,
+}
+
+/// The process's peak resident memory (VmHWM in /proc/self/status), where
+/// the system reports it.
+fn peak_memory() -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    Some(line.split_whitespace().nth(1)?.parse::<u64>().ok()? * 1024)
 }
 
 impl RenderReport {
     pub fn to_text(&self) -> String {
         let mut s = String::new();
-        for c in &self.spectra {
-            s += &format!(
-                "spectra {}: {}x{}x{} in a {}x{}x{} box, {} volumes, {:.1} MiB\n",
-                c.cloud,
-                c.dims[0],
-                c.dims[1],
-                c.dims[2],
-                c.box_size[0],
-                c.box_size[1],
-                c.box_size[2],
-                c.volumes,
-                c.bytes as f64 / (1 << 20) as f64
-            );
+        // One line per file; its pieces (connected clouds and slabs) summed.
+        let mut names: Vec<&str> = self.spectra.iter().map(|c| c.cloud.as_str()).collect();
+        names.dedup();
+        for name in names {
+            let pieces: Vec<&SpectraReport> = self.spectra.iter().filter(|c| c.cloud == name).collect();
+            let bytes: usize = pieces.iter().map(|c| c.bytes).sum();
+            let mib = bytes as f64 / (1 << 20) as f64;
+            if let [c] = pieces[..] {
+                let ([x, y, z], [bx, by, bz]) = (c.dims, c.box_size);
+                s += &format!(
+                    "spectra {name}: {x}x{y}x{z} in a {bx}x{by}x{bz} box, {} volumes, {mib:.1} MiB\n",
+                    c.volumes
+                );
+            } else {
+                let voxels: usize = pieces.iter().map(|c| c.dims.iter().product::<usize>()).sum();
+                s += &format!(
+                    "spectra {name}: {} pieces (connected clouds x slabs) of {voxels} voxels in all, {} volumes each, {mib:.1} MiB\n",
+                    pieces.len(),
+                    pieces[0].volumes
+                );
+            }
         }
         s += &format!(
             "spectra {:.3} s; {} frame(s) of {}x{}: first {:.2} ms, median {:.2} ms ({} interpolation, padding {}{})\n",
@@ -107,6 +128,13 @@ impl RenderReport {
             self.settings.padding,
             if self.settings.premultiply { ", premultiplied" } else { "" }
         );
+        let spectra_mib = self.spectra.iter().map(|c| c.bytes).sum::<usize>() as f64 / (1 << 20) as f64;
+        if let Some(peak) = self.peak_memory {
+            s += &format!(
+                "memory: spectra {spectra_mib:.1} MiB, peak of the process {:.1} MiB\n",
+                peak as f64 / (1 << 20) as f64
+            );
+        }
         if let Some(t) = self.reference_median_frame_seconds {
             s += &format!("ray-marched reference: median {:.1} ms per frame\n", t * 1e3);
         }
@@ -123,8 +151,8 @@ impl RenderReport {
         }
         if let Some(d) = &self.reference_difference {
             s += &format!(
-                "against the reference: RMSE {:.4}, relative RMSE {:.4}, max |difference| {:.4}\n",
-                d.rmse, d.relative_rmse, d.max_abs
+                "against the reference: RMSE {:.4}, relative RMSE {:.4}, max |difference| {:.4}, mean on the cloud {:+.1}%\n",
+                d.rmse, d.relative_rmse, d.max_abs, 100.0 * d.mean_on_cloud
             );
         }
         s
@@ -147,7 +175,10 @@ pub fn prepare_all(clouds: &[Cloud], settings: &fourier::Settings) -> Result<(Ve
     let prepared = clouds
         .iter()
         .map(|c| fourier::prepare(c, settings).with_context(|| format!("spectra of cloud '{}'", c.name)))
-        .collect::<Result<Vec<_>>>()?;
+        .collect::<Result<Vec<_>>>()?
+        .into_iter()
+        .flatten()
+        .collect();
     Ok((prepared, start.elapsed().as_secs_f64()))
 }
 
@@ -240,5 +271,6 @@ pub fn write_previews(
         reference_difference: difference,
         brightness,
         outputs: written,
+        peak_memory: peak_memory(),
     })
 }

@@ -900,6 +900,24 @@ pub struct Render {
     /// PNG only: linear radiance is multiplied by this before tone mapping.
     #[serde(default = "default_exposure")]
     pub exposure: f64,
+    /// Each connected cloud its own spectra, composited along each pixel's
+    /// ray so that nearer clouds hide farther ones exactly.
+    #[serde(default = "default_per_cloud")]
+    pub per_cloud: bool,
+    /// Slabs per cloud across the axis nearest the view, composited the
+    /// same way (1: the paper's method, one volume per cloud).
+    #[serde(default = "default_slabs")]
+    pub slabs: usize,
+}
+
+/// `render.slabs` at most.
+pub const MAX_SLABS: usize = 64;
+
+fn default_per_cloud() -> bool {
+    true
+}
+fn default_slabs() -> usize {
+    8
 }
 
 fn default_interpolation() -> Interpolation {
@@ -921,6 +939,8 @@ impl Default for Render {
             interpolation: default_interpolation(),
             padding: default_padding(),
             premultiply: false,
+            per_cloud: default_per_cloud(),
+            slabs: default_slabs(),
             depth: DepthCue::Psi,
             cue_strength: default_cue_strength(),
             exposure: default_exposure(),

@@ -393,6 +393,9 @@ impl Scene {
             }
         }
         let r = &self.render;
+        if !(1..=MAX_SLABS).contains(&r.slabs) {
+            return err("render.slabs", format!("must be between 1 and {}, got {}", MAX_SLABS, r.slabs));
+        }
         if !(1..=2).contains(&r.padding) {
             return err("render.padding", format!("must be 1 or 2, got {}", r.padding));
         }
