@@ -1127,25 +1127,29 @@ mod tests {
         assert!(same, "the two builds of the photon loop differ");
     }
 
+    /// An n³ lattice holding a ball of σt `value` (voxels within n/2 − 1 of the centre).
+    fn ball(n: usize, value: f32) -> Vec<f32> {
+        let c = (n as f32 - 1.0) / 2.0;
+        (0..n * n * n)
+            .map(|i| {
+                let p =
+                    Vec3::new((i % n) as f32, ((i / n) % n) as f32, (i / (n * n)) as f32) - Vec3::splat(c);
+                if p.length() <= c - 0.5 {
+                    value
+                } else {
+                    0.0
+                }
+            })
+            .collect()
+    }
+
     /// Judged on the light as the scene colours it, the bake spends its
     /// photons where the light is: a dim sky gets fewer rounds than the
     /// sun, and the noise it reports for the coloured sum is the spread of
     /// that sum over seeds (within the factor 8 buckets allow).
     #[test]
     fn the_noise_of_the_coloured_light_is_honest_and_the_dim_sky_gets_fewer_photons() {
-        let n = 10usize;
-        let c = (n as f32 - 1.0) / 2.0;
-        let sigma: Vec<f32> = (0..n * n * n)
-            .map(|i| {
-                let p =
-                    Vec3::new((i % n) as f32, ((i / n) % n) as f32, (i / (n * n)) as f32) - Vec3::splat(c);
-                if p.length() <= c - 0.5 {
-                    1.0
-                } else {
-                    0.0
-                }
-            })
-            .collect();
+        let (n, sigma) = (10, ball(10, 1.0));
         let medium = Medium { sigma_t: &sigma, dims: [n; 3], voxel_size: 1.0, albedo: 0.99, g: 0.85 };
         let env = Environment { sun: Vec3::new(0.4, -0.3, 0.87).normalize(), ground_albedo: Some(0.3) };
         let truncation = Truncation::new(0.99, 0.85, 2, true);
@@ -1212,19 +1216,7 @@ mod tests {
     /// degrees of freedom, P(|t| ≤ 2) = 0.914.
     #[test]
     fn the_estimated_standard_error_covers_the_true_error() {
-        let n = 12usize;
-        let c = (n as f32 - 1.0) / 2.0;
-        let sigma: Vec<f32> = (0..n * n * n)
-            .map(|i| {
-                let p =
-                    Vec3::new((i % n) as f32, ((i / n) % n) as f32, (i / (n * n)) as f32) - Vec3::splat(c);
-                if p.length() <= c - 0.5 {
-                    1.2
-                } else {
-                    0.0
-                }
-            })
-            .collect();
+        let (n, sigma) = (12, ball(12, 1.2));
         let medium = Medium { sigma_t: &sigma, dims: [n; 3], voxel_size: 1.0, albedo: 0.99, g: 0.85 };
         let env = Environment { sun: Vec3::new(0.4, -0.3, 0.87).normalize(), ground_albedo: Some(0.3) };
         let truncation = Truncation::new(0.99, 0.85, 2, true);

@@ -18,9 +18,11 @@
 //!   applied per frame in frequency space;
 //! - [`Depth::None`]: pure X-ray emission.
 //!
-//! None of these is occlusion: the method sums along each ray. Several
-//! clouds are rendered one by one into images of their own footprint and
-//! composited nearest first, so nearer clouds do hide farther ones.
+//! None of these is occlusion: the method sums along each ray. Occlusion
+//! comes from cutting: each piece of [`super::pieces`] (a connected cloud,
+//! or a slab of one) is rendered into an image of its own footprint, and
+//! every pixel composites its pieces along its ray, so nearer clouds, and
+//! the near side of a cloud, hide what lies behind them.
 
 use anyhow::{ensure, Result};
 use glam::Vec3;
@@ -123,8 +125,8 @@ pub const MAX_VOXEL_TAU: f32 = 64.0;
 /// however dense the cloud, it cannot exceed this. The Fourier preview has
 /// no occlusion and can (X-ray sums through dense voxels), so each piece's
 /// light is clamped to `B·(1 − e^{−τ})` of its own optical depth τ there:
-/// composited along a ray, pieces then send at most `B·(1 − e^{−τ_all})`. J is bounded per voxel over all directions with the
-/// addition theorem, `|Σ_m χ_l·Y_lm(d)·c_lm| ≤ |χ_l|·√((2l+1)/4π)·‖c_l‖`
+/// composited along a ray, pieces then send at most `B·(1 − e^{−τ_all})`.
+/// J is bounded per voxel over all directions with the addition theorem, `|Σ_m χ_l·Y_lm(d)·c_lm| ≤ |χ_l|·√((2l+1)/4π)·‖c_l‖`
 /// (χ_l the drawing's moments, [`crate::light::delta_m::Truncation::moments`]),
 /// and the unscattered sun by the HG lobe's peak; the bound is loose, so
 /// ordinary clouds stay well under it and are not changed.
