@@ -28,6 +28,8 @@
 use super::cloud::{Cloud, NO_LABEL};
 use crate::scene::MAX_SLABS;
 
+/// Connected clouds at most before merging; past it the lattice is one group.
+pub const MAX_CLOUDS: usize = 16 * MAX_GROUPS;
 /// Voxels between two pieces' boxes below which they are one group.
 pub const MARGIN: usize = 2;
 /// Groups of clouds at most; past it the lattice is one group (each piece
@@ -78,7 +80,8 @@ fn near(a: &IndexBox, b: &IndexBox) -> bool {
 
 /// The boxes of the groups of clouds, disjoint and apart by more than
 /// [`MARGIN`]; one box of the whole cloud when `per_cloud` is off, there
-/// are more than [`MAX_GROUPS`], or nothing is cloud.
+/// are more than [`MAX_CLOUDS`] clouds or [`MAX_GROUPS`] groups, or
+/// nothing is cloud.
 fn group_boxes(cloud: &Cloud, cut: &Cut) -> Vec<IndexBox> {
     let dims = cloud.sigma_t.dims();
     let whole = ([0; 3], dims.map(|d| d - 1));
@@ -86,7 +89,9 @@ fn group_boxes(cloud: &Cloud, cut: &Cut) -> Vec<IndexBox> {
         return vec![whole];
     }
     let (mut label, counts) = cloud.components(cut.threshold);
-    if counts.len() <= 1 {
+    // Merging compares boxes pairwise: a speckled file's 10⁵ one-voxel
+    // clouds would take hours.
+    if counts.len() <= 1 || counts.len() > MAX_CLOUDS {
         return vec![whole];
     }
     cloud.spread_labels(&mut label);
