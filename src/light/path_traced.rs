@@ -242,6 +242,8 @@ pub struct BakeReport {
     pub standard_error: Vec<f32>,
 }
 
+/// Passes a bake runs at most: the sun's and the sky's.
+const MAX_PASSES: usize = 2;
 /// The most components one bake carries (sun, sky zenith, sky horizon).
 const MAX_COMPONENTS: usize = 3;
 
@@ -819,6 +821,7 @@ fn judge_components(passes: &[Pass], voxels: usize, judged: &[usize]) -> Judgeme
 /// as 1/time): giving each round to the highest spends the time where it
 /// buys the most.
 fn judge_light(passes: &[Pass], voxels: usize, judged: &[usize]) -> Judgement {
+    assert!(passes.len() <= MAX_PASSES, "the bake has the sun's pass and the sky's");
     let mut worst = Judgement { noise: -1.0, errors: Vec::new(), priority: vec![0.0; passes.len()] };
     for ch in 0..3 {
         if passes.iter().all(|p| p.colors.iter().all(|c| c[ch] == 0.0)) {
@@ -828,7 +831,7 @@ fn judge_light(passes: &[Pass], voxels: usize, judged: &[usize]) -> Judgement {
         let errors: Vec<f64> = judged
             .iter()
             .map(|&a| {
-                let (mut mean, mut var) = (0.0f64, vec![0.0f64; passes.len()]);
+                let (mut mean, mut var) = (0.0f64, [0.0f64; MAX_PASSES]);
                 for (n, p) in passes.iter().enumerate() {
                     let u = p.per_unit();
                     let x: [f64; BUCKETS] = std::array::from_fn(|b| {

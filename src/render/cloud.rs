@@ -188,6 +188,21 @@ impl Cloud {
         }
     }
 
+    /// A cloud of σt `sigma_t` and no light, for tests of the medium alone.
+    #[cfg(test)]
+    pub(crate) fn unlit(name: &str, sigma_t: ScalarGrid) -> Cloud {
+        Cloud {
+            name: name.into(),
+            sigma_t,
+            albedo: 1.0,
+            g: 0.0,
+            truncation: Truncation::none(1.0, 0.0),
+            bands: 1,
+            sun: None,
+            lights: vec![],
+        }
+    }
+
     pub fn voxel_size(&self) -> f32 {
         self.sigma_t.voxel_size() as f32
     }
@@ -478,7 +493,7 @@ mod tests {
                 }
             })
             .collect();
-        let cloud = unlit("ball", ScalarGrid::from_vec([n; 3], 1.0, [0.0; 3], data).unwrap());
+        let cloud = Cloud::unlit("ball", ScalarGrid::from_vec([n; 3], 1.0, [0.0; 3], data).unwrap());
         let chord = cloud.mean_chord(0.5);
         assert!((chord - 4.0 / 3.0 * r).abs() < 0.05 * 4.0 / 3.0 * r, "{chord}");
     }
@@ -495,21 +510,7 @@ mod tests {
                 }
             }
         }
-        unlit("cubes", ScalarGrid::from_vec(dims, 2.0, [0.0; 3], data).unwrap())
-    }
-
-    /// A cloud of σt `sigma_t` and no light.
-    fn unlit(name: &str, sigma_t: ScalarGrid) -> Cloud {
-        Cloud {
-            name: name.into(),
-            sigma_t,
-            albedo: 1.0,
-            g: 0.0,
-            truncation: Truncation::none(1.0, 0.0),
-            bands: 1,
-            sun: None,
-            lights: vec![],
-        }
+        Cloud::unlit("cubes", ScalarGrid::from_vec(dims, 2.0, [0.0; 3], data).unwrap())
     }
 
     #[test]

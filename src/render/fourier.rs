@@ -169,6 +169,10 @@ pub fn radiance_bound(cloud: &Cloud) -> [f32; 3] {
 pub fn prepare(cloud: &Cloud, settings: &Settings) -> Result<Vec<Prepared>> {
     // Every voxel with any σt stays: the threshold is for the mean chord only.
     let cloud = cloud.cropped(0.0);
+    if !settings.per_cloud && settings.slabs <= 1 {
+        // The paper's one volume: no copy of the cropped cloud to cut.
+        return Ok(vec![prepare_piece(&cloud, settings)?]);
+    }
     let cut = Cut {
         per_cloud: settings.per_cloud,
         slabs: settings.slabs,

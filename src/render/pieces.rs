@@ -160,7 +160,6 @@ pub fn pieces(cloud: &Cloud, cut: &Cut) -> Vec<Cloud> {
 mod tests {
     use super::*;
     use crate::grid::ScalarGrid;
-    use crate::light::delta_m::Truncation;
 
     fn cloud(dims: [usize; 3], boxes: &[IndexBox]) -> Cloud {
         let mut data = vec![0.0f32; dims.iter().product()];
@@ -173,16 +172,7 @@ mod tests {
                 }
             }
         }
-        Cloud {
-            name: "boxes".into(),
-            sigma_t: ScalarGrid::from_vec(dims, 1.0, [0.0; 3], data).unwrap(),
-            albedo: 1.0,
-            g: 0.0,
-            truncation: Truncation::none(1.0, 0.0),
-            bands: 1,
-            sun: None,
-            lights: vec![],
-        }
+        Cloud::unlit("boxes", ScalarGrid::from_vec(dims, 1.0, [0.0; 3], data).unwrap())
     }
 
     /// The pieces hold every voxel of the cloud exactly once.
