@@ -30,7 +30,7 @@ use crate::render::fourier::{self, Depth};
 use crate::render::picture::{self, Frame};
 use crate::render::ray_march;
 use crate::render::spectrum::Plans;
-use crate::scene::{Interpolation, LightMode};
+use crate::scene::{Interpolation, LightMode, Precision};
 use clouds::TestCloud;
 
 /// What a run measures and how hard.
@@ -216,6 +216,15 @@ fn settings(cloud: &TestCloud, quick: bool) -> Vec<Setting> {
         out.push(seen(i.name(), "interpolation", view(&|s| s.interpolation = i)));
     }
     out.push(seen("padding 1", "padding", view(&|s| s.padding = 1)));
+    let other = match base_view.precision {
+        Precision::Half => Precision::Full,
+        Precision::Full => Precision::Half,
+    };
+    out.push(seen(
+        &format!("{} precision", if other == Precision::Full { "full" } else { "half" }),
+        "spectra storage",
+        view(&|s| s.precision = other),
+    ));
     out.push(seen("depth none", "depth term", view(&|s| s.depth = Depth::None)));
     out.push(seen("depth linear", "depth term", view(&|s| s.depth = Depth::Linear { strength: 0.5 })));
     // Depth by compositing: one volume (the paper's method), then K slabs

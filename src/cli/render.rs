@@ -50,6 +50,9 @@ pub struct Args {
     /// Slabs per cloud across the axis nearest the view, composited in depth (1: the paper's method)
     #[arg(long)]
     slabs: Option<usize>,
+    /// Storage of the spectra: half (bfloat16) or full (f32, twice the memory)
+    #[arg(long, value_enum)]
+    spectra: Option<crate::scene::Precision>,
     /// One volume for the whole file instead of spectra per connected cloud composited in depth
     #[arg(long)]
     no_per_cloud: bool,
@@ -102,6 +105,9 @@ pub fn run(a: Args) -> Result<()> {
     }
     if a.no_per_cloud {
         r.per_cloud = false;
+    }
+    if let Some(p) = a.spectra {
+        r.spectra = p;
     }
     scene.validate_values().map_err(|e| anyhow!("{e:#}").context("command-line render options"))?;
     let report = render_files(&scene, &a)?;

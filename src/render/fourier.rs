@@ -35,7 +35,7 @@ use super::picture::Frame;
 use super::pieces::{pieces, Cut};
 use super::spectrum::{smooth_size, LinearCue, Plans, Spectra, View};
 use crate::light::delta_m::Truncation;
-use crate::scene::Interpolation;
+use crate::scene::{Interpolation, Precision};
 
 /// What stands in for the transmittance to the eye inside a cloud.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -64,6 +64,8 @@ pub struct Settings {
     /// Slabs per cloud across `slab_axis` (1: the paper's method).
     pub slabs: usize,
     pub slab_axis: usize,
+    /// Storage of the spectra.
+    pub precision: Precision,
 }
 
 impl Default for Settings {
@@ -78,6 +80,7 @@ impl Default for Settings {
             per_cloud: false,
             slabs: 1,
             slab_axis: 0,
+            precision: Precision::Full,
         }
     }
 }
@@ -216,7 +219,8 @@ fn prepare_piece(cloud: &Cloud, settings: &Settings) -> Result<Prepared> {
         count,
         settings.padding,
         premultiply,
-        |s, out| {
+        settings.precision,
+        |s, out: &mut [f32]| {
             if s == 0 {
                 out.iter_mut().zip(sigma).for_each(|(o, s)| *o = s.min(tau_cap));
             } else if s == count - 1 && cloud.sun.is_some() {

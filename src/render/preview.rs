@@ -34,6 +34,7 @@ pub fn settings(scene: &Scene) -> fourier::Settings {
         chords: Default::default(),
         per_cloud: r.per_cloud,
         slabs: r.slabs,
+        precision: r.spectra,
         slab_axis: super::pieces::axis_nearest(Vec3::from_array(scene.camera.direction.map(|c| c as f32))),
     }
 }

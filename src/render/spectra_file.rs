@@ -4,7 +4,8 @@
 //! Layout: the 16-byte magic `CUMULUS-SPECTRA\0`, a little-endian u32
 //! version, a u64 header length, the header (JSON: one entry per cloud,
 //! everything a frame needs but the data), then each cloud's spectra as
-//! little-endian f32 (re, im) pairs in [`Spectra`]'s order. Lengths are
+//! little-endian (re, im) pairs in [`Spectra`]'s order: f32, or bfloat16
+//! when the header says `precision: "half"`. Lengths are
 //! checked against the header before anything is allocated.
 
 use std::io::{BufReader, BufWriter, Read, Write};
@@ -16,11 +17,11 @@ use rustfft::num_complex::Complex32;
 use serde::{Deserialize, Serialize};
 
 use super::fourier::{Depth, Prepared};
-use super::spectrum::Spectra;
+use super::spectrum::{HalfComplex, Spectra, Values};
 use crate::grid::check_allocation;
 use crate::light::delta_m::Truncation;
 use crate::output::write_atomically;
-use crate::scene::Interpolation;
+use crate::scene::{Interpolation, Precision};
 
 const MAGIC: &[u8; 16] = b"CUMULUS-SPECTRA\0";
 const VERSION: u32 = 1;
@@ -63,6 +64,13 @@ struct Header {
     /// it existed have none: their frames are not clamped).
     #[serde(default)]
     radiance_bound: Option<[f32; 3]>,
+    /// How the values are stored (files written before half precision: f32).
+    #[serde(default = "full")]
+    precision: Precision,
+}
+
+fn full() -> Precision {
+    Precision::Full
 }
 
 fn one() -> f32 {
@@ -96,6 +104,7 @@ pub fn save(path: &Path, clouds: &[Prepared]) -> Result<()> {
             clouds: Some(c.clouds),
             chord_range: Some([c.chord_range.0, c.chord_range.1]),
             radiance_bound: c.radiance_bound.iter().all(|b| b.is_finite()).then_some(c.radiance_bound),
+            precision: c.spectra.data.precision(),
         })
         .collect();
     let header = serde_json::to_vec(&headers)?;
@@ -106,9 +115,18 @@ pub fn save(path: &Path, clouds: &[Prepared]) -> Result<()> {
         w.write_all(&(header.len() as u64).to_le_bytes())?;
         w.write_all(&header)?;
         for c in clouds {
-            for v in &c.spectra.data {
-                w.write_all(&v.re.to_le_bytes())?;
-                w.write_all(&v.im.to_le_bytes())?;
+            match &c.spectra.data {
+                Values::Full(values) => {
+                    for v in values {
+                        w.write_all(&v.re.to_le_bytes())?;
+                        w.write_all(&v.im.to_le_bytes())?;
+                    }
+                }
+                Values::Half(values) => {
+                    for v in values {
+                        w.write_all(&v.0.to_le_bytes())?;
+                    }
+                }
             }
         }
         w.flush()?;
@@ -166,19 +184,31 @@ pub fn load(path: &Path) -> Result<Vec<Prepared>> {
             h.albedo,
             h.delta_m_fraction
         );
-        expected = expected.saturating_add(v.saturating_mul(8));
+        expected = expected.saturating_add(v.saturating_mul(h.precision.bytes() as u64));
     }
     ensure!(size == expected, "{}: {size} bytes, but its header describes {expected}", file());
     let mut out = Vec::new();
     for h in headers {
         let v = values(&h).expect("checked above") as usize;
-        check_allocation(v as u128 * 8, &format!("the spectra of cloud '{}'", h.name))?;
-        let mut bytes = vec![0u8; v * 8];
+        let bytes_per_value = h.precision.bytes();
+        check_allocation((v * bytes_per_value) as u128, &format!("the spectra of cloud '{}'", h.name))?;
+        let mut bytes = vec![0u8; v * bytes_per_value];
         r.read_exact(&mut bytes)
             .with_context(|| format!("{}: cloud '{}': truncated data", file(), h.name))?;
-        let f = |i: usize| f32::from_le_bytes(bytes[i..i + 4].try_into().expect("4 bytes"));
-        let data: Vec<Complex32> = (0..v).map(|i| Complex32::new(f(8 * i), f(8 * i + 4))).collect();
-        if let Some(i) = data.iter().position(|c| !c.re.is_finite() || !c.im.is_finite()) {
+        let word = |i: usize| u32::from_le_bytes(bytes[i..i + 4].try_into().expect("4 bytes"));
+        let data = match h.precision {
+            Precision::Full => Values::Full(
+                (0..v)
+                    .map(|i| Complex32::new(f32::from_bits(word(8 * i)), f32::from_bits(word(8 * i + 4))))
+                    .collect(),
+            ),
+            Precision::Half => Values::Half((0..v).map(|i| HalfComplex(word(4 * i))).collect()),
+        };
+        drop(bytes);
+        if let Some(i) = (0..v).position(|i| {
+            let c = data.get(i);
+            !c.re.is_finite() || !c.im.is_finite()
+        }) {
             bail!("{}: cloud '{}': value {i} is not finite", file(), h.name);
         }
         let spectra = Spectra {

@@ -18,6 +18,14 @@
 //!   Fourier preview): the border of an unpadded volume darkens to
 //!   sinc²(½) ≈ 0.405 with trilinear taps.
 //!   Dividing the volume by K̂ before the FFT cancels that for one kernel.
+//! - **Half precision.** With [`Precision::Half`] each value is kept as two
+//!   bfloat16 (f32's sign, exponent and top 7 mantissa bits, rounded to
+//!   nearest even): half the memory, f32's range (a spectrum spans many
+//!   decades from its DC term down, which IEEE half's 5-bit exponent would
+//!   clip), and a relative error of at most 2⁻⁸ per value (~0.16% RMS). By
+//!   Parseval, independent errors of ε RMS per value make an image error of
+//!   about ε times the image's own RMS: 0.1–0.2% (measured in the tests),
+//!   under an 8-bit PNG's step of 0.4%.
 //! - **Band limit.** Frequencies outside the box's Nyquist cube are zero:
 //!   the image is the projection of the band-limited volume, and a slice
 //!   finer than the voxels (zoomed in) interpolates instead of aliasing.
@@ -35,7 +43,7 @@ use rustfft::num_complex::Complex32;
 use rustfft::{Fft, FftPlanner};
 
 use crate::grid::check_allocation;
-use crate::scene::Interpolation;
+use crate::scene::{Interpolation, Precision};
 
 // The kernels of the scene's `render.interpolation` setting.
 impl Interpolation {
@@ -127,6 +135,95 @@ pub fn smooth_size(n: usize) -> usize {
         .expect("smooth sizes are unbounded")
 }
 
+/// A complex value as two bfloat16 (real in the low half).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[repr(transparent)]
+pub struct HalfComplex(pub u32);
+
+/// f32 → bfloat16 bits, rounded to nearest even (finite values only: the
+/// volumes are finite and capped, so their spectra are).
+fn bf16(x: f32) -> u32 {
+    let b = x.to_bits();
+    (b + 0x7FFF + ((b >> 16) & 1)) >> 16
+}
+
+impl HalfComplex {
+    pub fn new(c: Complex32) -> HalfComplex {
+        HalfComplex(bf16(c.re) | (bf16(c.im) << 16))
+    }
+}
+
+/// A stored spectrum value.
+pub trait Stored: Copy + Send + Sync {
+    fn get(self) -> Complex32;
+    fn put(c: Complex32) -> Self;
+}
+
+impl Stored for Complex32 {
+    #[inline]
+    fn get(self) -> Complex32 {
+        self
+    }
+    fn put(c: Complex32) -> Self {
+        c
+    }
+}
+
+impl Stored for HalfComplex {
+    #[inline]
+    fn get(self) -> Complex32 {
+        Complex32::new(f32::from_bits(self.0 << 16), f32::from_bits(self.0 & 0xFFFF_0000))
+    }
+    fn put(c: Complex32) -> Self {
+        HalfComplex::new(c)
+    }
+}
+
+/// The stored values of a [`Spectra`].
+#[derive(Clone, Debug)]
+pub enum Values {
+    Full(Vec<Complex32>),
+    Half(Vec<HalfComplex>),
+}
+
+impl Values {
+    pub fn len(&self) -> usize {
+        match self {
+            Values::Full(v) => v.len(),
+            Values::Half(v) => v.len(),
+        }
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    pub fn precision(&self) -> Precision {
+        match self {
+            Values::Full(_) => Precision::Full,
+            Values::Half(_) => Precision::Half,
+        }
+    }
+
+    /// Value `i`, as f32.
+    pub fn get(&self, i: usize) -> Complex32 {
+        match self {
+            Values::Full(v) => v[i],
+            Values::Half(v) => v[i].get(),
+        }
+    }
+}
+
+impl Precision {
+    /// Bytes per stored complex value.
+    pub fn bytes(self) -> usize {
+        match self {
+            Precision::Full => 8,
+            Precision::Half => 4,
+        }
+    }
+}
+
 /// The half spectra of `count` real volumes of one size, interleaved.
 #[derive(Clone, Debug)]
 pub struct Spectra {
@@ -140,7 +237,7 @@ pub struct Spectra {
     /// The kernel whose roll-off the volumes were divided by, if any.
     pub premultiplied: Option<Interpolation>,
     /// `[(x + (n₀/2+1)·(y + n₁·z))·count + s]`, x ≥ 0, y and z wrapped.
-    pub(crate) data: Vec<Complex32>,
+    pub(crate) data: Values,
 }
 
 /// A raw pointer that may cross threads; every use writes disjoint indices.
@@ -148,6 +245,34 @@ pub struct Spectra {
 struct Shared(*mut Complex32);
 unsafe impl Send for Shared {}
 unsafe impl Sync for Shared {}
+
+/// Stores volumes `pair` (and `pair + 1` when `second`) of one transform
+/// of `a + i·b`: `A(k) = (Z(k) + Z*(−k))/2`, `B(k) = (Z(k) − Z*(−k))/(2i)`.
+fn separate<T: Stored>(
+    work: &[Complex32],
+    n: [usize; 3],
+    count: usize,
+    pair: usize,
+    second: bool,
+    data: &mut [T],
+) {
+    let half = n[0] / 2 + 1;
+    let neg = |x: usize, m: usize| (m - x) % m;
+    let planes = half * n[1] * count;
+    data.par_chunks_mut(planes).enumerate().for_each(|(z, plane)| {
+        for y in 0..n[1] {
+            for x in 0..half {
+                let zk = work[x + n[0] * (y + n[1] * z)];
+                let zm = work[neg(x, n[0]) + n[0] * (neg(y, n[1]) + n[1] * neg(z, n[2]))].conj();
+                let at = (x + half * y) * count + pair;
+                plane[at] = T::put((zk + zm) * 0.5);
+                if second {
+                    plane[at + 1] = T::put((zk - zm) * Complex32::new(0.0, -0.5));
+                }
+            }
+        }
+    });
+}
 
 /// In-place complex 3D FFT of an `n` box (x fastest).
 fn fft_3d(data: &mut [Complex32], n: [usize; 3], inverse: bool) {
@@ -201,6 +326,7 @@ impl Spectra {
         count: usize,
         padding: usize,
         premultiply: Option<Interpolation>,
+        precision: Precision,
         fill: impl Fn(usize, &mut [f32]) + Sync,
     ) -> Result<Spectra> {
         ensure!((1..=2).contains(&padding), "padding must be 1 or 2, got {padding}");
@@ -210,7 +336,7 @@ impl Spectra {
         let box_cells = n[0] * n[1] * n[2];
         let stored = half * n[1] * n[2] * count;
         check_allocation(
-            (stored as u128 + box_cells as u128) * 8,
+            stored as u128 * precision.bytes() as u128 + box_cells as u128 * 8,
             &format!("{count} spectra of a {}x{}x{} box", n[0], n[1], n[2]),
         )?;
         // Spatial weights: the shift puts voxel dims/2 at index 0; the
@@ -228,7 +354,10 @@ impl Spectra {
                 .collect()
         });
         let cells = dims[0] * dims[1] * dims[2];
-        let mut data = vec![Complex32::default(); stored];
+        let mut data = match precision {
+            Precision::Full => Values::Full(vec![Complex32::default(); stored]),
+            Precision::Half => Values::Half(vec![HalfComplex::default(); stored]),
+        };
         let mut work = vec![Complex32::default(); box_cells];
         let (mut re, mut im) = (vec![0.0f32; cells], vec![0.0f32; cells]);
         for pair in (0..count).step_by(2) {
@@ -251,34 +380,17 @@ impl Spectra {
                 }
             }
             fft_3d(&mut work, n, false);
-            // Separate a and b: A(k) = (Z(k) + Z*(−k))/2, B(k) = (Z(k) − Z*(−k))/(2i).
-            let neg = |x: usize, m: usize| (m - x) % m;
-            let ptr = Shared(data.as_mut_ptr());
-            let work = &work;
-            (0..n[2]).into_par_iter().for_each(|z| {
-                let ptr = ptr;
-                for y in 0..n[1] {
-                    for x in 0..half {
-                        let zk = work[x + n[0] * (y + n[1] * z)];
-                        let zm = work[neg(x, n[0]) + n[0] * (neg(y, n[1]) + n[1] * neg(z, n[2]))].conj();
-                        let at = (x + half * (y + n[1] * z)) * count + pair;
-                        // SAFETY: plane z writes only its own frequencies.
-                        unsafe {
-                            *ptr.0.add(at) = (zk + zm) * 0.5;
-                            if second {
-                                *ptr.0.add(at + 1) = (zk - zm) * Complex32::new(0.0, -0.5);
-                            }
-                        }
-                    }
-                }
-            });
+            match &mut data {
+                Values::Full(d) => separate(&work, n, count, pair, second, d),
+                Values::Half(d) => separate(&work, n, count, pair, second, d),
+            }
         }
         Ok(Spectra { dims, n, count, voxel_size, padding, premultiplied: premultiply, data })
     }
 
     /// Bytes the spectra occupy.
     pub fn bytes(&self) -> usize {
-        self.data.len() * std::mem::size_of::<Complex32>()
+        self.data.len() * self.data.precision().bytes()
     }
 
     /// Every volume's spectrum at fractional frequency `k` (in samples) into
@@ -314,32 +426,60 @@ impl Spectra {
             let z = wrap(bz + t as i64, n[2]);
             zs[t] = (z, (n[2] - z) % n[2]);
         }
-        let count = self.count;
-        for c in 0..taps {
-            for b in 0..taps {
-                let wbc = wy[b] * wz[c];
-                if wbc == 0.0 {
-                    continue;
-                }
-                for a in 0..taps {
-                    let w = wx[a] * wbc;
-                    if w == 0.0 {
-                        continue;
-                    }
-                    let (x, flip) = xs[a];
-                    let (y, z) = if flip { (ys[b].1, zs[c].1) } else { (ys[b].0, zs[c].0) };
-                    let at = (x + half * (y + n[1] * z)) * count;
-                    let target = if flip { &mut *scratch } else { &mut *out };
-                    for (acc, v) in target.iter_mut().zip(&self.data[at..at + count]) {
-                        *acc += v * w;
-                    }
-                }
+        match &self.data {
+            Values::Full(d) => {
+                accumulate(d, n, self.count, taps, (&xs, &ys, &zs), (&wx, &wy, &wz), out, scratch)
+            }
+            Values::Half(d) => {
+                accumulate(d, n, self.count, taps, (&xs, &ys, &zs), (&wx, &wy, &wz), out, scratch)
             }
         }
         for (o, s) in out.iter_mut().zip(scratch.iter()) {
             *o += s.conj();
         }
         true
+    }
+}
+
+/// A slice sample's taps per axis: the stored index and whether it is
+/// mirrored (x), the stored index and its mirror (y, z).
+type Taps<'a> = (&'a [(usize, bool); 4], &'a [(usize, usize); 4], &'a [(usize, usize); 4]);
+
+/// Sums every volume's weighted tap values into `out`; taps past `n₀/2` in
+/// x read `F(−k)` and go to `scratch`, which the caller conjugates.
+#[allow(clippy::too_many_arguments)]
+#[inline]
+fn accumulate<T: Stored>(
+    data: &[T],
+    n: [usize; 3],
+    count: usize,
+    taps: usize,
+    (xs, ys, zs): Taps,
+    (wx, wy, wz): (&[f32; 4], &[f32; 4], &[f32; 4]),
+    out: &mut [Complex32],
+    scratch: &mut [Complex32],
+) {
+    let half = n[0] / 2 + 1;
+    for c in 0..taps {
+        for b in 0..taps {
+            let wbc = wy[b] * wz[c];
+            if wbc == 0.0 {
+                continue;
+            }
+            for a in 0..taps {
+                let w = wx[a] * wbc;
+                if w == 0.0 {
+                    continue;
+                }
+                let (x, flip) = xs[a];
+                let (y, z) = if flip { (ys[b].1, zs[c].1) } else { (ys[b].0, zs[c].0) };
+                let at = (x + half * (y + n[1] * z)) * count;
+                let target = if flip { &mut *scratch } else { &mut *out };
+                for (acc, v) in target.iter_mut().zip(&data[at..at + count]) {
+                    *acc += v.get() * w;
+                }
+            }
+        }
     }
 }
 
@@ -555,11 +695,64 @@ mod tests {
     use crate::grid::ScalarGrid;
 
     fn spectra_of(vols: &[&ScalarGrid], padding: usize, premultiply: Option<Interpolation>) -> Spectra {
+        stored(vols, padding, premultiply, Precision::Full)
+    }
+
+    fn stored(
+        vols: &[&ScalarGrid],
+        padding: usize,
+        premultiply: Option<Interpolation>,
+        precision: Precision,
+    ) -> Spectra {
         let d = vols[0].dims();
-        Spectra::build(d, vols[0].voxel_size() as f32, vols.len(), padding, premultiply, |s, out| {
-            out.copy_from_slice(vols[s].data())
-        })
+        Spectra::build(
+            d,
+            vols[0].voxel_size() as f32,
+            vols.len(),
+            padding,
+            premultiply,
+            precision,
+            |s, out| out.copy_from_slice(vols[s].data()),
+        )
         .unwrap()
+    }
+
+    #[test]
+    fn bfloat16_rounds_to_nearest_even_and_keeps_f32s_range() {
+        for x in [1.0f32, -3.5, 2f32.powi(-100), 3.0 * 2f32.powi(120), 0.0, -0.0] {
+            assert_eq!(HalfComplex::new(Complex32::new(x, -x)).get(), Complex32::new(x, -x), "{x} is exact");
+        }
+        // 1 + 2⁻⁸ lies halfway between 1 and 1 + 2⁻⁷: it goes to the even one (1).
+        let halfway = 1.0 + 2f32.powi(-8);
+        assert_eq!(HalfComplex::new(Complex32::new(halfway, 0.0)).get().re, 1.0);
+        let x = 1.0 + 3.0 * 2f32.powi(-8);
+        assert_eq!(HalfComplex::new(Complex32::new(x, 0.0)).get().re, 1.0 + 2f32.powi(-6));
+        for i in 0..1000 {
+            let x = (i as f32 * 0.7297).sin() * 10f32.powi(i % 40 - 20);
+            let y = HalfComplex::new(Complex32::new(0.0, x)).get().im;
+            assert!((y - x).abs() <= x.abs() * 2f32.powi(-8), "{x} → {y}");
+        }
+    }
+
+    #[test]
+    fn half_precision_images_are_within_three_parts_in_a_thousand_of_full() {
+        let (a, b) = (blob(24, 12.0), volume([24, 24, 24]));
+        let (full, half) =
+            (stored(&[&a, &b], 2, None, Precision::Full), stored(&[&a, &b], 2, None, Precision::Half));
+        assert_eq!(half.bytes() * 2, full.bytes());
+        let (u, v) = (Vec3::new(0.6, 0.8, 0.0), Vec3::new(-0.32, 0.24, 0.9165).normalize());
+        let v = (v - u * u.dot(v)).normalize();
+        let plans = Plans::default();
+        let mix = [vec![1.0, 0.0], vec![0.0, 1.0], vec![0.7, -0.4]];
+        let (f, h) = [&full, &half]
+            .map(|s| s.project(&view(u, v, 64, 64, 0.8), &mix, Interpolation::Tricubic, None, &plans))
+            .into();
+        for (o, (x, y)) in f.images.iter().zip(&h.images).enumerate() {
+            let rms = (x.iter().map(|v| v * v).sum::<f32>() / x.len() as f32).sqrt();
+            let diff = (x.iter().zip(y).map(|(p, q)| (p - q).powi(2)).sum::<f32>() / x.len() as f32).sqrt();
+            // Parseval: ~0.16% RMS per value, about the same share of the image.
+            assert!(diff <= 3e-3 * rms, "output {o}: RMS difference {diff}, image RMS {rms}");
+        }
     }
 
     fn volume(dims: [usize; 3]) -> ScalarGrid {

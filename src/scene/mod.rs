@@ -833,6 +833,18 @@ pub enum Interpolation {
     Tricubic,
 }
 
+/// How the preview's spectra are stored (`render.spectra`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "snake_case")]
+pub enum Precision {
+    /// bfloat16 (f32's upper 16 bits, rounded): half the memory, at most
+    /// 2⁻⁸ relative error per value (docs/conventions.md, Fourier preview).
+    #[default]
+    Half,
+    /// f32.
+    Full,
+}
+
 impl Interpolation {
     pub const ALL: [Interpolation; 3] =
         [Interpolation::Nearest, Interpolation::Trilinear, Interpolation::Tricubic];
@@ -908,6 +920,9 @@ pub struct Render {
     /// same way (1: the paper's method, one volume per cloud).
     #[serde(default = "default_slabs")]
     pub slabs: usize,
+    /// Storage of the spectra.
+    #[serde(default)]
+    pub spectra: Precision,
 }
 
 /// `render.slabs` at most.
@@ -941,6 +956,7 @@ impl Default for Render {
             premultiply: false,
             per_cloud: default_per_cloud(),
             slabs: default_slabs(),
+            spectra: Precision::Half,
             depth: DepthCue::Psi,
             cue_strength: default_cue_strength(),
             exposure: default_exposure(),
