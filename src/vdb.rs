@@ -389,23 +389,40 @@ pub fn read_grids(path: &Path, names: &[&str], region: Region) -> Result<Vec<Nam
     read(path, names, Kind::Any, region)
 }
 
+/// Loads several grids of one file over each of several regions with one
+/// read of the file: one list of grids per region, in order. Sparse files
+/// read this way hold only the boxes asked for, not their common bounding
+/// box.
+pub fn read_grids_over(path: &Path, names: &[&str], regions: &[Region]) -> Result<Vec<Vec<NamedGrid>>> {
+    read_over(path, names, Kind::Any, regions)
+}
+
 fn read(path: &Path, names: &[&str], kind: Kind, region: Region) -> Result<Vec<NamedGrid>> {
+    Ok(read_over(path, names, kind, &[region])?.pop().unwrap_or_default())
+}
+
+fn read_over(path: &Path, names: &[&str], kind: Kind, regions: &[Region]) -> Result<Vec<Vec<NamedGrid>>> {
     let ctx = || match names {
         [one] => format!("reading grid '{one}' of {}", path.display()),
         _ => format!("reading {}", path.display()),
     };
     check_readable(path).with_context(ctx)?;
-    let grids = sandbox::load(path, names, kind, region).with_context(ctx)?;
-    Ok(grids
+    let per_region = sandbox::load(path, names, kind, regions).with_context(ctx)?;
+    Ok(per_region
         .into_iter()
-        .map(|g| NamedGrid {
-            name: g.info.name,
-            class: g.info.class,
-            data: g.data,
-            background: g.info.background as f32,
-            metadata: g.info.metadata.into_iter().filter(|(k, _)| !is_reserved_key(k)).collect(),
-            half_float: g.info.half_float,
-            index_origin: g.index_min,
+        .map(|grids| {
+            grids
+                .into_iter()
+                .map(|g| NamedGrid {
+                    name: g.info.name,
+                    class: g.info.class,
+                    data: g.data,
+                    background: g.info.background as f32,
+                    metadata: g.info.metadata.into_iter().filter(|(k, _)| !is_reserved_key(k)).collect(),
+                    half_float: g.info.half_float,
+                    index_origin: g.index_min,
+                })
+                .collect()
         })
         .collect())
 }

@@ -126,12 +126,18 @@ fn is_spectra(path: &Path) -> bool {
     path.extension().is_some_and(|e| e.eq_ignore_ascii_case("cuspec"))
 }
 
-/// Loads a `.vdb` as a lit cloud, lighting it with the scene's lighting
+/// Loads a `.vdb` as lit clouds, lighting it with the scene's lighting
 /// first when it has a density but no SH grids (a file from another tool).
-fn load_cloud(path: &Path, scene: &Scene) -> Result<Cloud> {
+/// With `render.per_cloud` each group of clouds is read over its own box
+/// ([`crate::render::pieces::read_groups`]).
+fn load_clouds(path: &Path, scene: &Scene) -> Result<Vec<Cloud>> {
     let info = crate::vdb::inspect(path, false)?;
     if info.grids.iter().any(|g| crate::light::lit_grid::is_coefficient_grid(&g.name)) {
-        return Cloud::from_listed_file(path, &info);
+        return if scene.render.per_cloud {
+            crate::render::pieces::read_groups(path, &info, settings(scene).threshold)
+        } else {
+            Ok(vec![Cloud::from_listed_file(path, &info)?])
+        };
     }
     let Some(d) = info.grids.iter().find(|g| g.name == "density") else {
         let names: Vec<&str> = info.grids.iter().map(|g| g.name.as_str()).collect();
@@ -153,7 +159,7 @@ fn load_cloud(path: &Path, scene: &Scene) -> Result<Cloud> {
     let lit = crate::light::light(&density, &crate::light::Settings::from_scene(scene))
         .with_context(|| format!("lighting {}", path.display()))?;
     let name = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
-    Cloud::from_lighting(&name, &density, &lit)
+    Ok(vec![Cloud::from_lighting(&name, &density, &lit)?])
 }
 
 /// `cumulus render`: every input is one cloud (a lit `.vdb`, or all the
@@ -176,7 +182,7 @@ fn render_files(scene: &Scene, request: &Args) -> Result<RenderReport> {
         if is_spectra(input) {
             prepared.extend(spectra_file::load(input)?);
         } else {
-            clouds.push(load_cloud(input, scene)?);
+            clouds.extend(load_clouds(input, scene)?);
         }
     }
     if !clouds.is_empty() && !prepared.is_empty() && request.reference {

@@ -389,22 +389,7 @@ impl LitGrids {
             }
             lights.push(LightVolumes { name, color, coefficients });
         }
-        let albedo = float(meta, key::ALBEDO, source)? as f32;
-        let g = float(meta, key::PHASE_G, source)? as f32;
-        ensure!((0.0..=1.0).contains(&albedo), "{source}: {} {albedo} outside 0..=1", key::ALBEDO);
-        ensure!(g.abs() < 1.0, "{source}: {} {g} outside (-1, 1)", key::PHASE_G);
-        // Files from other tools (and cumulus before δ-M) have none.
-        let fraction = match meta.get(key::DELTA_M_FRACTION) {
-            None => 0.0,
-            Some(_) => float(meta, key::DELTA_M_FRACTION, source)? as f32,
-        };
-        ensure!(
-            (0.0..1.0).contains(&fraction) && fraction <= g.abs(),
-            "{source}: {} {fraction} outside 0..=|{}| ({g})",
-            key::DELTA_M_FRACTION,
-            key::PHASE_G
-        );
-        let truncation = Truncation { albedo, g, fraction };
+        let truncation = truncation_of(meta, source)?;
         if let Some(n) = sigma_t.data().iter().position(|v| !v.is_finite() || *v < 0.0) {
             let [i, j, k] = sigma_t.coords(n);
             bail!("{source}: density is negative or not finite at voxel ({i}, {j}, {k})");
@@ -525,6 +510,27 @@ pub fn metadata(lighting: &IncidentLight) -> Metadata {
         m.insert(name("noise"), Meta::Float(b.noise));
     }
     m
+}
+
+/// The cloud's albedo, g and δ-M fraction, from a lit file's metadata
+/// (files from other tools, and cumulus before δ-M, have no fraction).
+pub fn truncation_of(meta: &Metadata, source: &str) -> Result<Truncation> {
+    let albedo = float(meta, key::ALBEDO, source)? as f32;
+    let g = float(meta, key::PHASE_G, source)? as f32;
+    ensure!((0.0..=1.0).contains(&albedo), "{source}: {} {albedo} outside 0..=1", key::ALBEDO);
+    ensure!(g.abs() < 1.0, "{source}: {} {g} outside (-1, 1)", key::PHASE_G);
+    // Files from other tools (and cumulus before δ-M) have none.
+    let fraction = match meta.get(key::DELTA_M_FRACTION) {
+        None => 0.0,
+        Some(_) => float(meta, key::DELTA_M_FRACTION, source)? as f32,
+    };
+    ensure!(
+        (0.0..1.0).contains(&fraction) && fraction <= g.abs(),
+        "{source}: {} {fraction} outside 0..=|{}| ({g})",
+        key::DELTA_M_FRACTION,
+        key::PHASE_G
+    );
+    Ok(Truncation { albedo, g, fraction })
 }
 
 /// `χ'_l·Y_k(d)` for every coefficient k: the weight of coefficient k in

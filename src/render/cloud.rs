@@ -26,6 +26,21 @@ pub use crate::light::lit_grid::{DirectSun, LightVolumes};
 use crate::light::IncidentLight;
 use crate::vdb::{self, Region};
 
+/// The file's `density` grid, which every lit cloud has.
+pub fn density_info<'a>(info: &'a vdb::FileInfo, source: &str) -> Result<&'a vdb::GridInfo> {
+    info.grids
+        .iter()
+        .find(|g| g.name == lit_grid::DENSITY)
+        .with_context(|| format!("{source}: no grid named '{}'", lit_grid::DENSITY))
+}
+
+/// The density grid's metadata with the file's over it: the lighting's.
+pub fn metadata(info: &vdb::FileInfo, source: &str) -> Result<Metadata> {
+    let mut meta = density_info(info, source)?.metadata.clone();
+    meta.extend(info.metadata.clone());
+    Ok(meta)
+}
+
 #[derive(Clone, Debug)]
 pub struct Cloud {
     pub name: String,
@@ -102,18 +117,20 @@ impl Cloud {
     /// The active box of the density, or `region`.
     fn read(path: &Path, info: &vdb::FileInfo, region: Option<Region>) -> Result<Cloud> {
         let source = path.display().to_string();
-        let density_info = info
-            .grids
-            .iter()
-            .find(|g| g.name == lit_grid::DENSITY)
-            .with_context(|| format!("{source}: no grid named '{}'", lit_grid::DENSITY))?;
-        let region = match (region, density_info.bbox) {
+        let region = match (region, density_info(info, &source)?.bbox) {
             (Some(r), _) => r,
             (None, Some((lo, hi))) => Region::Bounds(lo, hi),
             (None, None) => bail!("{source}: grid '{}' has no active voxels", lit_grid::DENSITY),
         };
-        let mut meta = density_info.metadata.clone();
-        meta.extend(info.metadata.clone());
+        let mut clouds = Cloud::read_over(path, info, &[region])?;
+        Ok(clouds.pop().expect("one cloud per region"))
+    }
+
+    /// The lit cloud of the file over each of `regions` (index boxes), with
+    /// one read of the file: one cloud per region, in order.
+    pub fn read_over(path: &Path, info: &vdb::FileInfo, regions: &[Region]) -> Result<Vec<Cloud>> {
+        let source = path.display().to_string();
+        let meta = metadata(info, &source)?;
         let light_names: Vec<&str> = info
             .grids
             .iter()
@@ -124,23 +141,34 @@ impl Cloud {
             !light_names.is_empty(),
             "{source}: no sh_* grids; light the file with `cumulus light` first"
         );
-        // One read of the file for all of them.
         let mut names = vec![lit_grid::DENSITY];
         names.extend(&light_names);
-        let mut loaded = vdb::read_grids(path, &names, region)?.into_iter();
-        let Some(GridData::Scalar(sigma_t)) = loaded.next().map(|g| g.data) else {
-            bail!("{source}: grid '{}' holds vectors; a lit cloud needs a scalar density", lit_grid::DENSITY)
-        };
-        let grids: Vec<NamedGrid> = loaded.map(|g| NamedGrid { metadata: Default::default(), ..g }).collect();
-        ensure!(!grids.is_empty(), "{source}: no sh_* grids; light the file with `cumulus light` first");
         let name = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
-        Cloud::from_grids(&name, sigma_t, grids, &meta, &source)
+        vdb::read_grids_over(path, &names, regions)?
+            .into_iter()
+            .map(|grids| {
+                let mut loaded = grids.into_iter();
+                let Some(GridData::Scalar(sigma_t)) = loaded.next().map(|g| g.data) else {
+                    bail!(
+                        "{source}: grid '{}' holds vectors; a lit cloud needs a scalar density",
+                        lit_grid::DENSITY
+                    )
+                };
+                let grids: Vec<NamedGrid> =
+                    loaded.map(|g| NamedGrid { metadata: Default::default(), ..g }).collect();
+                ensure!(
+                    !grids.is_empty(),
+                    "{source}: no sh_* grids; light the file with `cumulus light` first"
+                );
+                Cloud::from_grids(&name, sigma_t, grids, &meta, &source)
+            })
+            .collect()
     }
 
     /// The cloud cut down to the voxels with σt above `threshold` plus one
     /// voxel of clear air around them: what the spectra need to cover (a
     /// lattice is mostly clear air). An empty cloud keeps one voxel.
-    pub fn cropped(&self, threshold: f32) -> Cloud {
+    pub fn cropped(&self, threshold: f32) -> std::borrow::Cow<'_, Cloud> {
         let d = self.sigma_t.dims();
         let (mut lo, mut hi) = ([usize::MAX; 3], [0usize; 3]);
         for (n, v) in self.sigma_t.data().iter().enumerate() {
@@ -157,7 +185,11 @@ impl Cloud {
         }
         let lo = [0, 1, 2].map(|a| lo[a].saturating_sub(1));
         let hi = [0, 1, 2].map(|a| (hi[a] + 1).min(d[a] - 1));
-        self.crop_box(lo, hi)
+        if lo == [0; 3] && hi == d.map(|x| x - 1) {
+            // Already tight (a cloud read over its own box): no copy.
+            return std::borrow::Cow::Borrowed(self);
+        }
+        std::borrow::Cow::Owned(self.crop_box(lo, hi))
     }
 
     /// The cloud within the index box `lo..=hi` (inside its grid), every
@@ -177,19 +209,28 @@ impl Cloud {
         };
         Cloud {
             sigma_t: cut(&self.sigma_t),
-            sun: self.sun.as_ref().map(|s| DirectSun { transmittance: cut(&s.transmittance), ..s.clone() }),
+            // Field by field: `..s.clone()` would copy every grid first.
+            sun: self.sun.as_ref().map(|s| DirectSun {
+                direction: s.direction,
+                color: s.color,
+                transmittance: cut(&s.transmittance),
+            }),
             lights: self
                 .lights
                 .iter()
-                .map(|l| LightVolumes { coefficients: l.coefficients.iter().map(cut).collect(), ..l.clone() })
+                .map(|l| LightVolumes {
+                    name: l.name.clone(),
+                    color: l.color,
+                    coefficients: l.coefficients.iter().map(cut).collect(),
+                })
                 .collect(),
             name: self.name.clone(),
             ..*self
         }
     }
 
-    /// A cloud of σt `sigma_t` and no light, for tests of the medium alone.
-    #[cfg(test)]
+    /// A cloud of σt `sigma_t` and no light: the medium alone (to find its
+    /// clouds before reading their light, and for tests).
     pub(crate) fn unlit(name: &str, sigma_t: ScalarGrid) -> Cloud {
         Cloud {
             name: name.into(),
@@ -419,18 +460,19 @@ impl Cloud {
         let index = |c: [i64; 3]| -> Option<usize> {
             ((0..3).all(|a| (0..d[a]).contains(&c[a]))).then(|| (c[0] + d[0] * (c[1] + d[1] * c[2])) as usize)
         };
-        let mut queue: Vec<u32> =
+        // Breadth first, popping from the front: the queue holds the front
+        // of the spread, not every voxel it has passed (a sparse lattice is
+        // mostly clear air).
+        let mut queue: std::collections::VecDeque<u32> =
             (0..label.len() as u32).filter(|&x| label[x as usize] != NO_LABEL).collect();
-        let mut head = 0;
-        while head < queue.len() {
-            let x = queue[head] as i64;
-            head += 1;
+        while let Some(x) = queue.pop_front() {
+            let x = x as i64;
             let c = [x % d[0], (x / d[0]) % d[1], x / (d[0] * d[1])];
             for f in FACES {
                 if let Some(y) = index([c[0] + f[0], c[1] + f[1], c[2] + f[2]]) {
                     if label[y] == NO_LABEL {
                         label[y] = label[x as usize];
-                        queue.push(y as u32);
+                        queue.push_back(y as u32);
                     }
                 }
             }

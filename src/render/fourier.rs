@@ -32,8 +32,8 @@ use serde::{Deserialize, Serialize};
 use super::camera::Camera;
 use super::cloud::{psi, ChordScope, Cloud};
 use super::picture::Frame;
-use super::pieces::{pieces, Cut};
-use super::spectrum::{smooth_size, LinearCue, Plans, Spectra, View};
+use super::pieces::{piece_boxes, Cut};
+use super::spectrum::{padded_size, smooth_size, LinearCue, Plans, Spectra, View};
 use crate::light::delta_m::Truncation;
 use crate::scene::{Interpolation, Precision};
 
@@ -116,6 +116,18 @@ pub struct Prepared {
     pub radiance_bound: [f32; 3],
 }
 
+/// Zero padding of a slab's spectra across the slab axis (along it, the
+/// scene's `padding`). The copies of the volume that padding pushes away
+/// are seen through the slice; along the slab axis, the axis nearest the
+/// view, they fall onto the slab's own footprint, but across it they fall
+/// beside it, where the footprint mask drops them, so less padding does:
+/// on the default cloudscape, 1.5 across against 2 changed the preview's
+/// relative RMSE against its ray-marched reference from 0.0765 to 0.0764
+/// (view along +y) and 0.101 to 0.099 (oblique), with 56% of the memory;
+/// 1 across showed faint ghosts in the oblique view (docs/conventions.md,
+/// Fourier preview).
+pub const PADDING_ACROSS_SLABS: f32 = 1.5;
+
 /// Optical depth per voxel the σt volume is capped at. Past it the
 /// background behind the voxel is black anyway (e^{−64} ≈ 1e−28), and
 /// the cap keeps τ comparable to the light sharing its inverse FFT
@@ -182,7 +194,11 @@ pub fn prepare(cloud: &Cloud, settings: &Settings) -> Result<Vec<Prepared>> {
         axis: settings.slab_axis,
         threshold: settings.threshold,
     };
-    pieces(&cloud, &cut).iter().map(|piece| prepare_piece(piece, settings)).collect()
+    // One piece copied at a time: a big cloud is not held twice over.
+    piece_boxes(&cloud, &cut)
+        .into_iter()
+        .map(|(l, h)| prepare_piece(&cloud.crop_box(l, h), settings))
+        .collect()
 }
 
 /// The spectra of one piece.
@@ -213,8 +229,17 @@ fn prepare_piece(cloud: &Cloud, settings: &Settings) -> Result<Prepared> {
     let clouds = field.components.len();
     drop(field);
     let premultiply = settings.premultiply.then_some(settings.interpolation);
-    let spectra = Spectra::build(
+    let mut padding = [settings.padding as f32; 3];
+    if settings.slabs > 1 {
+        for (a, p) in padding.iter_mut().enumerate() {
+            if a != settings.slab_axis {
+                *p = p.min(PADDING_ACROSS_SLABS);
+            }
+        }
+    }
+    let spectra = Spectra::build_in(
         cloud.sigma_t.dims(),
+        padded_size(cloud.sigma_t.dims(), padding),
         cloud.voxel_size(),
         count,
         settings.padding,

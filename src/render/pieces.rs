@@ -25,8 +25,14 @@
 //! The contract and the measured errors: docs/conventions.md, "Fourier
 //! preview".
 
-use super::cloud::{Cloud, NO_LABEL};
+use std::path::Path;
+
+use anyhow::{bail, Result};
+
+use super::cloud::{self, Cloud, NO_LABEL};
+use crate::light::lit_grid::{self, truncation_of};
 use crate::scene::MAX_SLABS;
+use crate::vdb::{self, Region};
 
 /// Connected clouds at most before merging; past it the lattice is one group.
 pub const MAX_CLOUDS: usize = 16 * MAX_GROUPS;
@@ -67,7 +73,7 @@ pub fn axis_nearest(view: glam::Vec3) -> usize {
 }
 
 /// An inclusive index box.
-type IndexBox = ([usize; 3], [usize; 3]);
+pub type IndexBox = ([usize; 3], [usize; 3]);
 
 fn union(a: IndexBox, b: IndexBox) -> IndexBox {
     (std::array::from_fn(|i| a.0[i].min(b.0[i])), std::array::from_fn(|i| a.1[i].max(b.1[i])))
@@ -79,16 +85,14 @@ fn near(a: &IndexBox, b: &IndexBox) -> bool {
 }
 
 /// The boxes of the groups of clouds, disjoint and apart by more than
-/// [`MARGIN`]; one box of the whole cloud when `per_cloud` is off, there
-/// are more than [`MAX_CLOUDS`] clouds or [`MAX_GROUPS`] groups, or
-/// nothing is cloud.
-fn group_boxes(cloud: &Cloud, cut: &Cut) -> Vec<IndexBox> {
+/// [`MARGIN`]; one box of the whole cloud when there are more than
+/// [`MAX_CLOUDS`] clouds or [`MAX_GROUPS`] groups, or nothing is cloud.
+/// A box holds every voxel with σt > 0 of its clouds (faint ones join the
+/// nearest cloud, [`Cloud::spread_labels`]).
+pub fn group_boxes(cloud: &Cloud, threshold: f32) -> Vec<IndexBox> {
     let dims = cloud.sigma_t.dims();
     let whole = ([0; 3], dims.map(|d| d - 1));
-    if !cut.per_cloud {
-        return vec![whole];
-    }
-    let (mut label, counts) = cloud.components(cut.threshold);
+    let (mut label, counts) = cloud.components(threshold);
     // Merging compares boxes pairwise: a speckled file's 10⁵ one-voxel
     // clouds would take hours.
     if counts.len() <= 1 || counts.len() > MAX_CLOUDS {
@@ -132,28 +136,70 @@ fn group_boxes(cloud: &Cloud, cut: &Cut) -> Vec<IndexBox> {
     boxes
 }
 
-/// The pieces of `cloud` (already cropped to its medium), in a fixed order.
-pub fn pieces(cloud: &Cloud, cut: &Cut) -> Vec<Cloud> {
+/// The clouds of a lit `.vdb`, each group of [`group_boxes`] read over its
+/// own box: a sparse file's far-apart puffs cost the puffs' boxes in
+/// memory, not the box around them all. The density alone is read over
+/// its whole active box first, to find them; it is checked there, so that
+/// a bad voxel outside every group is still reported.
+pub fn read_groups(path: &Path, info: &vdb::FileInfo, threshold: f32) -> Result<Vec<Cloud>> {
+    let source = path.display().to_string();
+    let Some((lo, hi)) = cloud::density_info(info, &source)?.bbox else {
+        bail!("{source}: grid '{}' has no active voxels", lit_grid::DENSITY)
+    };
+    let mut sigma_t = vdb::read_scalar(path, lit_grid::DENSITY, Region::Bounds(lo, hi))?;
+    if let Some(n) = sigma_t.data().iter().position(|v| !v.is_finite() || *v < 0.0) {
+        let [i, j, k] = sigma_t.coords(n);
+        bail!("{source}: density is negative or not finite at voxel ({i}, {j}, {k})");
+    }
+    // The groups the render will cut: on σt as the spectra see it (δ-M scaled).
+    truncation_of(&cloud::metadata(info, &source)?, &source)?.scale_extinction(sigma_t.data_mut());
+    let regions: Vec<Region> = group_boxes(&Cloud::unlit("density", sigma_t), threshold)
+        .into_iter()
+        .map(|(l, h)| {
+            let at = |b: [usize; 3]| std::array::from_fn(|a| lo[a] + b[a] as i32);
+            Region::Bounds(at(l), at(h))
+        })
+        .collect();
+    Cloud::read_over(path, info, &regions)
+}
+
+/// The index boxes of the pieces of `cloud` (already cropped to its
+/// medium), in a fixed order; each holds some σt. A cut that leaves no
+/// piece gives the whole cloud.
+pub fn piece_boxes(cloud: &Cloud, cut: &Cut) -> Vec<IndexBox> {
     let slabs = cut.slabs.clamp(1, MAX_SLABS);
     let a = cut.axis.min(2);
+    let g = &cloud.sigma_t;
+    let whole = ([0; 3], g.dims().map(|d| d - 1));
+    let groups = if cut.per_cloud { group_boxes(cloud, cut.threshold) } else { vec![whole] };
+    let holds_medium = |(l, h): &IndexBox| {
+        (l[2]..=h[2]).any(|k| {
+            (l[1]..=h[1])
+                .any(|j| g.data()[g.index(l[0], j, k)..=g.index(h[0], j, k)].iter().any(|&v| v > 0.0))
+        })
+    };
     let mut out = Vec::new();
-    for (lo, hi) in group_boxes(cloud, cut) {
+    for (lo, hi) in groups {
         let extent = hi[a] - lo[a] + 1;
         let k = slabs.min(extent);
         for s in 0..k {
             let (mut l, mut h) = (lo, hi);
             l[a] = lo[a] + s * extent / k;
             h[a] = lo[a] + (s + 1) * extent / k - 1;
-            let piece = cloud.crop_box(l, h);
-            if piece.sigma_t.data().iter().any(|&v| v > 0.0) {
-                out.push(piece);
+            if holds_medium(&(l, h)) {
+                out.push((l, h));
             }
         }
     }
     if out.is_empty() {
-        out.push(cloud.clone());
+        out.push(whole);
     }
     out
+}
+
+/// The pieces themselves (each a copy of its box).
+pub fn pieces(cloud: &Cloud, cut: &Cut) -> Vec<Cloud> {
+    piece_boxes(cloud, cut).into_iter().map(|(l, h)| cloud.crop_box(l, h)).collect()
 }
 
 #[cfg(test)]

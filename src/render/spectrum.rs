@@ -119,6 +119,12 @@ impl Interpolation {
     }
 }
 
+/// The padded box of a volume of `dims`: per axis the smooth size of
+/// `padding·dims`.
+pub fn padded_size(dims: [usize; 3], padding: [f32; 3]) -> [usize; 3] {
+    std::array::from_fn(|a| smooth_size((padding[a] * dims[a] as f32).ceil() as usize))
+}
+
 /// The smallest size ≥ `n` whose only prime factors are 2, 3 and 5 (fast
 /// FFTs; other factors fall back to much slower algorithms).
 pub fn smooth_size(n: usize) -> usize {
@@ -330,8 +336,25 @@ impl Spectra {
         fill: impl Fn(usize, &mut [f32]) + Sync,
     ) -> Result<Spectra> {
         ensure!((1..=2).contains(&padding), "padding must be 1 or 2, got {padding}");
+        let n = padded_size(dims, [padding as f32; 3]);
+        Spectra::build_in(dims, n, voxel_size, count, padding, premultiply, precision, fill)
+    }
+
+    /// [`Spectra::build`] into a box of `n` (at least `dims`, each
+    /// [`smooth_size`]), recorded as `padding`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn build_in(
+        dims: [usize; 3],
+        n: [usize; 3],
+        voxel_size: f32,
+        count: usize,
+        padding: usize,
+        premultiply: Option<Interpolation>,
+        precision: Precision,
+        fill: impl Fn(usize, &mut [f32]) + Sync,
+    ) -> Result<Spectra> {
         ensure!(count >= 1, "no volumes to transform");
-        let n = dims.map(|d| smooth_size(padding * d));
+        ensure!((0..3).all(|a| n[a] >= dims[a]), "a box of {n:?} cannot hold {dims:?} voxels");
         let half = n[0] / 2 + 1;
         let box_cells = n[0] * n[1] * n[2];
         let stored = half * n[1] * n[2] * count;

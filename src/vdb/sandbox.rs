@@ -49,13 +49,17 @@ pub(super) enum Request {
     Inspect {
         with_stats: bool,
     },
-    /// Load these grids densely over `region`; `kind` says which types are acceptable.
+    /// Load these grids densely over each of `regions`; `kind` says which
+    /// types are acceptable.
     Load {
         names: Vec<String>,
         kind: Kind,
-        region: Region,
+        regions: Vec<Region>,
     },
 }
+
+/// Regions one load may ask for.
+pub(super) const MAX_REGIONS: usize = 4096;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub(super) enum Kind {
@@ -78,11 +82,28 @@ pub(super) fn inspect(path: &Path, with_stats: bool) -> Result<FileInfo> {
     Ok(info)
 }
 
-pub(super) fn load(path: &Path, names: &[&str], kind: Kind, region: Region) -> Result<Vec<DenseGrid>> {
-    let request = Request::Load { names: names.iter().map(|n| n.to_string()).collect(), kind, region };
+/// The grids `names` over each region: one list per region, in order.
+pub(super) fn load(
+    path: &Path,
+    names: &[&str],
+    kind: Kind,
+    regions: &[Region],
+) -> Result<Vec<Vec<DenseGrid>>> {
+    if regions.len() > MAX_REGIONS {
+        bail!("{} regions in one read, at most {MAX_REGIONS}", regions.len());
+    }
+    let request = Request::Load {
+        names: names.iter().map(|n| n.to_string()).collect(),
+        kind,
+        regions: regions.to_vec(),
+    };
     exchange(path, &request, |r| {
-        let count = r.len(names.len() as u64)?;
-        (0..count).map(|_| receive_grid(r)).collect()
+        (0..regions.len())
+            .map(|_| {
+                let count = r.len(names.len() as u64)?;
+                (0..count).map(|_| receive_grid(r)).collect()
+            })
+            .collect()
     })
 }
 
@@ -723,10 +744,11 @@ fn answer(path: &Path, request: &Request, out: &mut impl Write) -> Result<()> {
             w.file_info(&info);
             out.write_all(&w.into_bytes())?;
         }
-        Request::Load { names, kind, region } => {
-            // Load every grid before answering, so that an error in any of
-            // them is a clean refusal rather than a reply cut short.
-            let mut loaded = Vec::new();
+        Request::Load { names, kind, regions } => {
+            // Load every grid and check every box before answering, so that
+            // an error in any of them is a clean refusal rather than a reply
+            // cut short.
+            let mut grids = Vec::new();
             for name in names {
                 let grid = super::LoadedGrid::open(path, name)?;
                 let vector = match (kind, grid.info.is_vector(), grid.info.is_scalar()) {
@@ -742,22 +764,34 @@ fn answer(path: &Path, request: &Request, out: &mut impl Write) -> Result<()> {
                         }
                     ),
                 };
-                let (min, dims) = grid.dense_box(*region)?;
-                check_dense_box(&grid.info, dims, if vector { 12 } else { 4 })?;
-                loaded.push((grid, vector, min, dims));
+                grids.push((grid, vector));
+            }
+            let mut boxes = Vec::new();
+            for region in regions {
+                let mut per_grid = Vec::new();
+                for (grid, vector) in &grids {
+                    let (min, dims) = grid.dense_box(*region)?;
+                    check_dense_box(&grid.info, dims, if *vector { 12 } else { 4 })?;
+                    per_grid.push((min, dims));
+                }
+                boxes.push(per_grid);
             }
             let mut w = WireWriter::default();
             w.ok();
-            w.len(loaded.len());
             out.write_all(&w.into_bytes())?;
-            for (grid, vector, min, dims) in &loaded {
+            for per_grid in &boxes {
                 let mut w = WireWriter::default();
-                w.grid_info(&grid.info);
-                w.i32x3(*min);
-                w.u64x3(dims.map(|d| d as u64));
-                w.bool(*vector);
+                w.len(grids.len());
                 out.write_all(&w.into_bytes())?;
-                send_slabs(grid, *vector, *min, *dims, out)?;
+                for ((grid, vector), (min, dims)) in grids.iter().zip(per_grid) {
+                    let mut w = WireWriter::default();
+                    w.grid_info(&grid.info);
+                    w.i32x3(*min);
+                    w.u64x3(dims.map(|d| d as u64));
+                    w.bool(*vector);
+                    out.write_all(&w.into_bytes())?;
+                    send_slabs(grid, *vector, *min, *dims, out)?;
+                }
             }
         }
     }

@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{anyhow, bail, Result};
 
-use super::sandbox::{Kind, Request};
+use super::sandbox::{Kind, Request, MAX_REGIONS};
 use super::{FileInfo, GridInfo, Region, ValueStats};
 use crate::grid::{GridClass, Meta, Metadata};
 
@@ -99,7 +99,7 @@ impl WireWriter {
                 self.u8(0);
                 self.bool(*with_stats);
             }
-            Request::Load { names, kind, region } => {
+            Request::Load { names, kind, regions } => {
                 self.u8(1);
                 self.len(names.len());
                 names.iter().for_each(|n| self.str(n));
@@ -108,12 +108,15 @@ impl WireWriter {
                     Kind::Vector => 1,
                     Kind::Any => 2,
                 });
-                match region {
-                    Region::Active => self.u8(0),
-                    Region::Bounds(min, max) => {
-                        self.u8(1);
-                        self.i32x3(*min);
-                        self.i32x3(*max);
+                self.len(regions.len());
+                for region in regions {
+                    match region {
+                        Region::Active => self.u8(0),
+                        Region::Bounds(min, max) => {
+                            self.u8(1);
+                            self.i32x3(*min);
+                            self.i32x3(*max);
+                        }
                     }
                 }
             }
@@ -318,11 +321,16 @@ impl<R: Read> WireReader<R> {
                     1 => Kind::Vector,
                     _ => Kind::Any,
                 };
-                let region = match self.u8()? {
-                    0 => Region::Active,
-                    _ => Region::Bounds(self.i32x3()?, self.i32x3()?),
-                };
-                Request::Load { names, kind, region }
+                let count = self.len(MAX_REGIONS as u64)?;
+                let regions = (0..count)
+                    .map(|_| {
+                        Ok(match self.u8()? {
+                            0 => Region::Active,
+                            _ => Region::Bounds(self.i32x3()?, self.i32x3()?),
+                        })
+                    })
+                    .collect::<Result<_>>()?;
+                Request::Load { names, kind, regions }
             }
             op => bail!("unknown request {op}"),
         };
@@ -494,15 +502,15 @@ mod tests {
             &Request::Load {
                 names: vec!["density".into(), "sh_0".into()],
                 kind: Kind::Any,
-                region: Region::Bounds([-1, 2, 3], [4, 5, 6]),
+                regions: vec![Region::Bounds([-1, 2, 3], [4, 5, 6]), Region::Active],
             },
         );
         let bytes = w.into_bytes();
         let (p, r) = WireReader::new(&bytes[..], 1 << 20).request().unwrap();
         assert_eq!(p, path);
-        let Request::Load { names, kind, region } = r else { panic!("not a load") };
+        let Request::Load { names, kind, regions } = r else { panic!("not a load") };
         assert_eq!(names, ["density", "sh_0"]);
         assert_eq!(kind, Kind::Any);
-        assert_eq!(region, Region::Bounds([-1, 2, 3], [4, 5, 6]));
+        assert_eq!(regions, [Region::Bounds([-1, 2, 3], [4, 5, 6]), Region::Active]);
     }
 }
