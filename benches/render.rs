@@ -1,7 +1,7 @@
 //! `cargo bench --bench render`: the Fourier preview renderer (section 6 of
-//! the paper) in three parts, each printed as markdown tables. Select parts
-//! with `CUMULUS_BENCH_PARTS=fig11,frame,error` (default: all three, in that
-//! order). Nothing is asserted; targets are printed as MEETS / MISSES.
+//! the paper) in four parts, each printed as markdown tables. Select parts
+//! with `CUMULUS_BENCH_PARTS=fig11,frame,error,memory` (default: all four, in
+//! that order). Nothing is asserted; targets are printed as MEETS / MISSES.
 //!
 //! Every cloud is a test sphere, `light::accuracy::sphere(n, tau)` (radius
 //! 0.4·n, a smooth (1 − r²/R²) edge, optical diameter τ through its centre,
@@ -50,6 +50,12 @@
 //! at 25–50 fps, which would have made 2000 frames of every cell ~12 min.
 //! The spectra build time per cloud is the median over the ten clouds of
 //! `fourier::prepare` (crop, ψ, 29 volumes → 15 complex 3D FFTs).
+//! Everything above is the paper's method (one volume per cloud, "K = 1").
+//! The same path and clouds are then rendered, 1 and 10 clouds, at the
+//! default scene's preview settings (`preview::settings(&Scene::
+//! default_scene())`: per cloud, 8 slabs across the axis nearest the path's
+//! first view, half-precision spectra), in a table of their own; those cells
+//! are shortened like any other.
 //!
 //! **frame — frame time at 64³, 128³, 256³ with 512² images**
 //! (`CUMULUS_BENCH_FRAME_SIZES`, default 64, 128, 256). One lit `sphere(n,
@@ -104,6 +110,20 @@
 //! tricubic, padding 2, no premultiplication, against Exact only:
 //! `Depth::Linear { strength: 0.5 }` and `Depth::None`.
 //!
+//! **memory — peak memory of `cumulus render`** on three lit files: the
+//! default cloudscape (`cumulus run` in a temp dir, or the file named by
+//! `CUMULUS_BENCH_DEFAULT_VDB`), four puffs (`sphere(17, 6)`) far apart in a
+//! `CUMULUS_BENCH_MEMORY_SPARSE`³ lattice (default 256) and one
+//! `sphere(CUMULUS_BENCH_MEMORY_SINGLE, 8)` (default 256); the last two
+//! written as a density `.vdb` and lit by `cumulus light`. Each is rendered
+//! by the `cumulus` binary (`render FILE -o out.png --json`) at the default
+//! scene's settings and as the paper's one volume in f32 (`--no-per-cloud
+//! --slabs 1 --spectra full`); the peak is the report's `peak_memory` (the
+//! process's VmHWM at its end). Target: ≤ 4 × the dense f32 size of the
+//! clouds' boxes (the pieces' voxels × every grid the render reads) +
+//! 150 MB. About 3 min, most of it lighting the 256³ files and the default
+//! run.
+//!
 //! Environment (besides those named above): `CUMULUS_BENCH_COUNTS` the
 //! fig11 cloud counts (1..=10); `CUMULUS_BENCH_FRAMES` the fly-through's
 //! length (e.g. 200 for a quick run); `CUMULUS_BENCH_KEEP=dir` writes the
@@ -126,6 +146,7 @@ use cumulus::render::fourier::{self, Depth, Prepared, Settings};
 use cumulus::render::picture::{self, Frame};
 use cumulus::render::ray_march::{self, Occlusion};
 use cumulus::render::spectrum::{inverse_2d, smooth_size, Plans};
+use cumulus::render::{pieces, preview};
 use cumulus::scene::{Interpolation, Scene};
 use cumulus::vdb::{self, WriteOptions};
 use glam::Vec3;
@@ -305,6 +326,8 @@ fn always_full(n: usize, interp: Interpolation, k: usize) -> bool {
 
 struct Fig11 {
     n: usize,
+    /// [`PAPER_METHOD`] or [`DEFAULT_METHOD`].
+    method: &'static str,
     interpolation: Interpolation,
     count: usize,
     /// Frames rendered: every `stride`-th of the path.
@@ -326,8 +349,17 @@ struct Fig11Size {
     spectra_n: [usize; 3],
 }
 
+/// The fig11 experiment's two methods: the paper's (one volume per cloud,
+/// as the issue's ≥ 300 fps target is stated) and the default scene's
+/// preview settings (8 slabs per cloud, half-precision spectra).
+const PAPER_METHOD: &str = "K = 1";
+const DEFAULT_METHOD: &str = "default, K = 8";
+const METHODS: [&str; 2] = [PAPER_METHOD, DEFAULT_METHOD];
+
 fn fig11(sizes: &[usize], counts: &[usize], frames: usize, budget: f64, t0: Instant) {
     let interps = [Interpolation::Trilinear, Interpolation::Tricubic];
+    // (lattice, interpolation, pieces per cloud, median build seconds per cloud)
+    let mut default_pieces: Vec<(usize, Interpolation, usize, f64)> = Vec::new();
     let mut results: Vec<Fig11> = Vec::new();
     let mut per_size: Vec<Fig11Size> = Vec::new();
     for &n in sizes {
@@ -359,8 +391,15 @@ fn fig11(sizes: &[usize], counts: &[usize], frames: usize, budget: f64, t0: Inst
             patch: 0,
             spectra_n: [0; 3],
         };
-        for &interp in &interps {
-            let s = settings(interp, 1, false, Depth::Psi);
+        for (&interp, method) in interps.iter().flat_map(|i| METHODS.iter().map(move |m| (i, *m))) {
+            let s = match method {
+                PAPER_METHOD => settings(interp, 1, false, Depth::Psi),
+                _ => Settings {
+                    interpolation: interp,
+                    slab_axis: pieces::axis_nearest(start.direction),
+                    ..preview::settings(&Scene::default_scene())
+                },
+            };
             let mut times = Vec::new();
             let prepared: Vec<Prepared> = clouds
                 .iter()
@@ -371,18 +410,27 @@ fn fig11(sizes: &[usize], counts: &[usize], frames: usize, budget: f64, t0: Inst
                     p
                 })
                 .collect();
-            size.prepare.push((interp, median(&times)));
-            size.spectra_bytes = prepared[0].spectra.bytes();
-            size.patch = patch_side(&prepared[0], &start);
-            size.spectra_n = prepared[0].spectra.n;
+            if method != PAPER_METHOD {
+                default_pieces.push((n, interp, prepared.len() / clouds.len(), median(&times)));
+            } else {
+                size.prepare.push((interp, median(&times)));
+                size.spectra_bytes = prepared[0].spectra.bytes();
+                size.patch = patch_side(&prepared[0], &start);
+                size.spectra_n = prepared[0].spectra.n;
+            }
+            // Each cloud's pieces are together, in cloud order.
+            let per = prepared.len() / clouds.len();
             for &k in counts {
-                let scene = &prepared[..k];
+                if method != PAPER_METHOD && k != 1 && k != 10 {
+                    continue;
+                }
+                let scene = &prepared[..k * per];
                 let plans = Plans::default();
                 let path = |i: usize| camera::fly_through(&start, target, drift, i, frames);
                 // Warm-up, then (for cells that may be shortened) a probe of
                 // 8 frames spread over the path, neither counted.
                 sink(&fourier::render(scene, &path(0), &plans));
-                let stride = if budget > 0.0 && !always_full(n, interp, k) {
+                let stride = if budget > 0.0 && (method != PAPER_METHOD || !always_full(n, interp, k)) {
                     let probe: Vec<f64> =
                         (0..8).map(|j| timed_frame(scene, &path(j * frames / 8), &plans)).collect();
                     ((median(&probe) * frames as f64 / budget).ceil() as usize).max(1)
@@ -399,13 +447,14 @@ fn fig11(sizes: &[usize], counts: &[usize], frames: usize, budget: f64, t0: Inst
                 let fps = rendered as f64 / seconds;
                 let which = if stride == 1 { "all".to_string() } else { format!("every {stride}th") };
                 eprintln!(
-                    "  fig11 {n}^3 {} {k} clouds: {rendered} frames ({which} of {frames}) in {seconds:.2} s = {fps:.0} \
-                     fps; {:.0} s so far",
+                    "  fig11 {n}^3 {} ({method}) {k} clouds: {rendered} frames ({which} of {frames}) in {seconds:.2} s = \
+                     {fps:.0} fps; {:.0} s so far",
                     interp.name(),
                     t0.elapsed().as_secs_f64()
                 );
                 results.push(Fig11 {
                     n,
+                    method,
                     interpolation: interp,
                     count: k,
                     frames: rendered,
@@ -435,7 +484,9 @@ fn fig11(sizes: &[usize], counts: &[usize], frames: usize, budget: f64, t0: Inst
         for interp in interps {
             print!("| {n}³ | {} |", interp.name());
             for &k in counts {
-                match results.iter().find(|r| r.n == n && r.interpolation == interp && r.count == k) {
+                match results.iter().find(|r| {
+                    r.method == PAPER_METHOD && r.n == n && r.interpolation == interp && r.count == k
+                }) {
                     Some(r) => print!(" {:.0}{} |", r.fps, if r.stride > 1 { "†" } else { "" }),
                     None => print!(" – |"),
                 }
@@ -449,7 +500,7 @@ fn fig11(sizes: &[usize], counts: &[usize], frames: usize, budget: f64, t0: Inst
     );
     let short: Vec<String> = results
         .iter()
-        .filter(|r| r.stride > 1)
+        .filter(|r| r.stride > 1 && r.method == PAPER_METHOD)
         .map(|r| format!("{}³ {} {}: {} frames", r.n, r.interpolation.name(), r.count, r.frames))
         .collect();
     if short.is_empty() {
@@ -469,13 +520,46 @@ fn fig11(sizes: &[usize], counts: &[usize], frames: usize, budget: f64, t0: Inst
     println!("|---------|---------------|-------:|----------:|---------:|-------------:|");
     for (n, name, k, fps) in PAPER {
         let interp = if name == "trilinear" { Interpolation::Trilinear } else { Interpolation::Tricubic };
-        let ours = results.iter().find(|r| r.n == n && r.interpolation == interp && r.count == k);
+        let ours = results
+            .iter()
+            .find(|r| r.method == PAPER_METHOD && r.n == n && r.interpolation == interp && r.count == k);
         let label = if name == "trilinear" { name.to_string() } else { format!("{name} (ours: tricubic)") };
         match ours {
             Some(r) => println!("| {n}³ | {label} | {k} | {fps:.0} | {:.0} | {:.1}× |", r.fps, r.fps / fps),
             None => println!("| {n}³ | {label} | {k} | {fps:.0} | – | – |"),
         }
     }
+    println!();
+    println!(
+        "At the default scene's preview settings ({DEFAULT_METHOD}: per cloud, 8 slabs across the axis nearest the \
+         path's first view, padding 2 along it and 1.5 across, half-precision spectra), same path and clouds:"
+    );
+    println!();
+    println!("| lattice | interpolation | pieces per cloud | build per cloud ms | 1 cloud fps | 10 clouds fps | 10 clouds vs K = 1 |");
+    println!("|---------|---------------|-----:|-----:|-----:|-----:|-----:|");
+    for &(n, interp, per, build) in &default_pieces {
+        let fps = |m: &str, k: usize| {
+            results
+                .iter()
+                .find(|r| r.method == m && r.n == n && r.interpolation == interp && r.count == k)
+                .map(|r| r.fps)
+        };
+        let cell = |v: Option<f64>| v.map_or("–".to_string(), |f| format!("{f:.0}"));
+        let ratio = match (fps(DEFAULT_METHOD, 10), fps(PAPER_METHOD, 10)) {
+            (Some(a), Some(b)) => format!("{:.2}×", a / b),
+            _ => "–".into(),
+        };
+        println!(
+            "| {n}³ | {} | {per} | {} | {} | {} | {ratio} |",
+            interp.name(),
+            ms(build),
+            cell(fps(DEFAULT_METHOD, 1)),
+            cell(fps(DEFAULT_METHOD, 10))
+        );
+    }
+    println!(
+        "(these cells render every s-th frame of the path when the whole path would take over the budget, as † above)"
+    );
     println!();
     println!("| lattice | light stage s | spectra box | spectra per cloud | build per cloud trilinear / tricubic ms | pixel | patch side |");
     println!("|---------|-------------:|-------------|------------------:|------:|------:|------:|");
@@ -501,7 +585,7 @@ fn fig11(sizes: &[usize], counts: &[usize], frames: usize, budget: f64, t0: Inst
          the fly-through (voxel size 1); patch side = the inverse FFTs' size per cloud)"
     );
     println!();
-    match results.iter().find(|r| r.n == 32 && r.interpolation == Interpolation::Trilinear && r.count == 10) {
+    match results.iter().find(|r| r.method == PAPER_METHOD && r.n == 32 && r.interpolation == Interpolation::Trilinear && r.count == 10) {
         Some(r) => println!(
             "fig11 target: 32³ × 10 clouds trilinear at {:.0} fps ({:.2} ms/frame) — {} the ≥ {TARGET_FIG11_FPS:.0} fps \
              target ({:.1}× the paper's 20 fps)",
@@ -512,6 +596,168 @@ fn fig11(sizes: &[usize], counts: &[usize], frames: usize, budget: f64, t0: Inst
         ),
         None => println!("(32³ × 10 clouds trilinear not among the configurations: no verdict on the 300 fps target)"),
     }
+}
+
+// ---- memory ------------------------------------------------------------------
+
+/// One `cumulus render --json` run: what its report says.
+struct RenderRun {
+    pieces: usize,
+    /// Voxels of all pieces' boxes (they partition the clouds' boxes).
+    voxels: usize,
+    volumes: usize,
+    spectra_bytes: u64,
+    peak: u64,
+    spectra_seconds: f64,
+    frame_seconds: f64,
+}
+
+fn render_run(file: &std::path::Path, out: &std::path::Path, extra: &[&str]) -> Result<RenderRun, String> {
+    let output = Command::new(env!("CARGO_BIN_EXE_cumulus"))
+        .arg("render")
+        .arg(file)
+        .arg("-o")
+        .arg(out)
+        .args(extra)
+        .arg("--json")
+        .output()
+        .map_err(|e| format!("cannot run cumulus: {e}"))?;
+    if !output.status.success() {
+        return Err(format!("cumulus render {extra:?} failed: {}", String::from_utf8_lossy(&output.stderr)));
+    }
+    let v: serde_json::Value =
+        serde_json::from_slice(&output.stdout).map_err(|e| format!("cumulus render --json: {e}"))?;
+    let spectra = v["spectra"].as_array().ok_or("no spectra in the report")?;
+    let number = |x: &serde_json::Value| x.as_f64().unwrap_or(f64::NAN);
+    Ok(RenderRun {
+        pieces: spectra.len(),
+        voxels: spectra
+            .iter()
+            .map(|p| {
+                p["dims"]
+                    .as_array()
+                    .map_or(0, |d| d.iter().map(|x| x.as_u64().unwrap_or(0) as usize).product())
+            })
+            .sum(),
+        volumes: spectra.first().and_then(|p| p["volumes"].as_u64()).unwrap_or(0) as usize,
+        spectra_bytes: spectra.iter().map(|p| p["bytes"].as_u64().unwrap_or(0)).sum(),
+        peak: v["peak_memory"].as_u64().ok_or("no peak_memory in the report")?,
+        spectra_seconds: number(&v["spectra_seconds"]),
+        frame_seconds: number(&v["median_frame_seconds"]),
+    })
+}
+
+/// Runs `cumulus` with `args` in `dir`, panicking with its error output.
+fn cumulus_in(dir: &std::path::Path, args: &[&str]) {
+    let out = Command::new(env!("CARGO_BIN_EXE_cumulus"))
+        .current_dir(dir)
+        .args(args)
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run cumulus: {e}"));
+    assert!(out.status.success(), "cumulus {args:?} failed: {}", String::from_utf8_lossy(&out.stderr));
+}
+
+/// A density `.vdb` of `grid` lit by `cumulus light` (the default scene's
+/// lighting): the lit file's path.
+fn lit_file(dir: &std::path::Path, name: &str, grid: ScalarGrid) -> std::path::PathBuf {
+    let density = dir.join(format!("{name}.vdb"));
+    vdb::write(&density, &[NamedGrid::fog("density", grid)], &Metadata::new(), &WriteOptions::default())
+        .expect("the density writes");
+    let lit = dir.join(format!("{name}_lit.vdb"));
+    cumulus_in(dir, &["light", &density.display().to_string(), &lit.display().to_string()]);
+    lit
+}
+
+/// Puffs of `sphere(17, 6)` at four far corners of an `n`³ lattice.
+fn puffs(n: usize) -> ScalarGrid {
+    let puff = accuracy::sphere(17, 6.0);
+    let mut data = vec![0.0f32; n * n * n];
+    let at = [[0.08, 0.08, 0.08], [0.9, 0.12, 0.16], [0.16, 0.86, 0.78], [0.86, 0.9, 0.9]];
+    for c in at {
+        let o = c.map(|f: f64| ((f * n as f64) as usize).clamp(0, n - 17));
+        for k in 0..17 {
+            for j in 0..17 {
+                for i in 0..17 {
+                    data[(o[0] + i) + n * ((o[1] + j) + n * (o[2] + k))] = puff.data()[puff.index(i, j, k)];
+                }
+            }
+        }
+    }
+    ScalarGrid::from_vec([n; 3], 1.0, [0.0; 3], data).expect("a cube")
+}
+
+fn memory_part(single: usize, sparse: usize, t0: Instant) {
+    let dir = tempfile::tempdir().expect("a temp dir");
+    let d = dir.path();
+    let mut files: Vec<(String, std::path::PathBuf)> = Vec::new();
+    let default = match std::env::var_os("CUMULUS_BENCH_DEFAULT_VDB") {
+        Some(p) => std::path::PathBuf::from(p),
+        None => {
+            eprintln!("  memory: running the default scene ({:.0} s so far)", t0.elapsed().as_secs_f64());
+            cumulus_in(d, &["run"]);
+            d.join("cumulus_default.vdb")
+        }
+    };
+    files.push(("the default cloudscape (`cumulus run`)".into(), default));
+    eprintln!("  memory: lighting the puffs ({:.0} s so far)", t0.elapsed().as_secs_f64());
+    files.push((
+        format!("4 puffs of 17³ far apart in a {sparse}³ lattice"),
+        lit_file(d, "puffs", puffs(sparse)),
+    ));
+    eprintln!("  memory: lighting the single cloud ({:.0} s so far)", t0.elapsed().as_secs_f64());
+    files.push((
+        format!("one cloud, sphere({single}, 8)"),
+        lit_file(d, "single", accuracy::sphere(single, 8.0)),
+    ));
+    println!();
+    println!(
+        "### memory — peak of `cumulus render FILE -o out.png --json` (the process's VmHWM, its own report)"
+    );
+    println!();
+    println!(
+        "| file | size | clouds' boxes | dense f32 of the boxes | target | default: pieces, spectra, peak | \
+         spectra s / frame ms | meets | one volume, f32: spectra, peak | spectra s / frame ms |"
+    );
+    println!("|---|---:|---:|---:|---:|---|---:|:-:|---|---:|");
+    for (what, file) in &files {
+        let size = std::fs::metadata(file).map(|m| m.len()).unwrap_or(0);
+        let now = render_run(file, &d.join("now.png"), &[]);
+        let paper =
+            render_run(file, &d.join("paper.png"), &["--no-per-cloud", "--slabs", "1", "--spectra", "full"]);
+        eprintln!("  memory: {what} rendered ({:.0} s so far)", t0.elapsed().as_secs_f64());
+        let (Ok(now), Ok(paper)) = (&now, &paper) else {
+            println!("| {what} | – | {:?} | {:?} |", now.as_ref().err(), paper.as_ref().err());
+            continue;
+        };
+        // Every grid the render reads, densely over the clouds' boxes.
+        let dense = (now.voxels * now.volumes * 4) as f64;
+        let target = 4.0 * dense + 150e6;
+        println!(
+            "| {what} | {:.1} MB | {} voxels | {:.1} MB ({} grids) | {:.0} MB | {} pieces, {:.1} MiB, **{:.1} MiB** | {:.2} / {} | {} | {:.1} MiB, {:.1} MiB | {:.2} / {} |",
+            size as f64 / 1e6,
+            now.voxels,
+            dense / 1e6,
+            now.volumes,
+            target / 1e6,
+            now.pieces,
+            mib(now.spectra_bytes as f64),
+            mib(now.peak as f64),
+            now.spectra_seconds,
+            ms(now.frame_seconds),
+            if (now.peak as f64) <= target { "MEETS" } else { "MISSES" },
+            mib(paper.spectra_bytes as f64),
+            mib(paper.peak as f64),
+            paper.spectra_seconds,
+            ms(paper.frame_seconds),
+        );
+    }
+    println!(
+        "(target: the issue's 4 × the dense f32 size of the clouds' boxes + 150 MB, the boxes' voxels times every grid \
+         the render reads (density, the SH grids, the sun's transmittance); default = the default scene's [render]: \
+         per cloud, 8 slabs, padding 2 along the slab axis and 1.5 across, half-precision spectra; one volume = \
+         `--no-per-cloud --slabs 1 --spectra full`, the paper's method; both read by the same cumulus, lit by \
+         `cumulus light` with the default scene's lighting; one 512×256 frame)"
+    );
 }
 
 // ---- frame -------------------------------------------------------------------
@@ -980,11 +1226,11 @@ fn error_part(n: usize, t0: Instant) {
 
 fn main() {
     // `cargo bench` passes `--bench`; a filter argument has nothing to select here.
-    let parts = env_list("CUMULUS_BENCH_PARTS", "fig11,frame,error");
+    let parts = env_list("CUMULUS_BENCH_PARTS", "fig11,frame,error,memory");
     for p in &parts {
         assert!(
-            ["fig11", "frame", "error"].contains(&p.as_str()),
-            "CUMULUS_BENCH_PARTS: {p:?} is not fig11, frame or error"
+            ["fig11", "frame", "error", "memory"].contains(&p.as_str()),
+            "CUMULUS_BENCH_PARTS: {p:?} is not fig11, frame, error or memory"
         );
     }
     let sizes = env_numbers("CUMULUS_BENCH_SIZES", "8,16,32");
@@ -1023,6 +1269,11 @@ fn main() {
             "fig11" => fig11(&sizes, &counts, frames, budget, t0),
             "frame" => frame_part(&frame_sizes, orbit_frames, floor_reps, vdb_runs, t0),
             "error" => error_part(error_size, t0),
+            "memory" => memory_part(
+                env_usize("CUMULUS_BENCH_MEMORY_SINGLE", 256),
+                env_usize("CUMULUS_BENCH_MEMORY_SPARSE", 256),
+                t0,
+            ),
             _ => unreachable!(),
         }
         println!();

@@ -118,7 +118,7 @@ impl RenderReport {
             }
         }
         s += &format!(
-            "spectra {:.3} s; {} frame(s) of {}x{}: first {:.2} ms, median {:.2} ms ({} interpolation, padding {}{})\n",
+            "spectra {:.3} s; {} frame(s) of {}x{}: first {:.2} ms, median {:.2} ms ({} interpolation, padding {}{}{}, {} precision)\n",
             self.spectra_seconds,
             self.frames,
             self.image[0],
@@ -127,7 +127,16 @@ impl RenderReport {
             self.median_frame_seconds * 1e3,
             self.settings.interpolation.name(),
             self.settings.padding,
-            if self.settings.premultiply { ", premultiplied" } else { "" }
+            if self.settings.slabs > 1 {
+                format!(" ({} across slabs)", (self.settings.padding as f32).min(fourier::PADDING_ACROSS_SLABS))
+            } else {
+                String::new()
+            },
+            if self.settings.premultiply { ", premultiplied" } else { "" },
+            match self.settings.precision {
+                crate::scene::Precision::Half => "half",
+                crate::scene::Precision::Full => "full",
+            }
         );
         let spectra_mib = self.spectra.iter().map(|c| c.bytes).sum::<usize>() as f64 / (1 << 20) as f64;
         if let Some(peak) = self.peak_memory {
