@@ -68,10 +68,9 @@
 //! Fourier frame time: median over the 10 frames of `camera::orbit(&start,
 //! i, 10)` (`CUMULUS_BENCH_ORBIT_FRAMES`), after one warm-up frame; (c) the
 //! floor: the two inverse 2D FFTs a frame cannot avoid, `spectrum::
-//! inverse_2d` on a side × side buffer twice, side = `smooth_size(ceil(2 ·
-//! radius / ps) + 2)` with ps = max(pixel, voxel size) and radius the
-//! prepared (cropped) lattice's bounding-sphere radius, exactly as
-//! `Prepared::render` sizes its patch, with rustfft inverse plans made
+//! inverse_2d` on a w × h buffer twice, the patch `Prepared::patch_size`
+//! gives (the projected box of the prepared, cropped lattice at ps =
+//! max(pixel, voxel size), smooth sizes), with rustfft inverse plans made
 //! beforehand; each sample refills the buffer (untimed) and times both
 //! transforms; median of 20 (`CUMULUS_BENCH_FLOOR_REPS`). These run on one
 //! thread, as the renderer runs its FFTs. Per size, once: (d) the
@@ -145,7 +144,7 @@ use cumulus::render::cloud::Cloud;
 use cumulus::render::fourier::{self, Depth, Prepared, Settings};
 use cumulus::render::picture::{self, Frame};
 use cumulus::render::ray_march::{self, Occlusion};
-use cumulus::render::spectrum::{inverse_2d, smooth_size, Plans};
+use cumulus::render::spectrum::{inverse_2d, Plans};
 use cumulus::render::{pieces, preview};
 use cumulus::scene::{Interpolation, Scene};
 use cumulus::vdb::{self, WriteOptions};
@@ -277,16 +276,16 @@ fn timed_frame(prepared: &[Prepared], cam: &Camera, plans: &Plans) -> f64 {
     s
 }
 
-/// The patch side `Prepared::render` uses (copied from it).
-fn patch_side(p: &Prepared, cam: &Camera) -> usize {
-    let ps = cam.pixel.max(p.spectra.voxel_size);
-    smooth_size((2.0 * p.radius / ps).ceil() as usize + 2)
+/// The patch `Prepared::render` uses, width × height (`Prepared::patch_size`).
+fn patch_side(p: &Prepared, cam: &Camera) -> [usize; 2] {
+    p.patch_size(cam)
 }
 
-/// Median seconds of two inverse 2D FFTs of `side × side`, over `reps` samples.
-fn fft_floor(side: usize, reps: usize) -> f64 {
-    let plan = FftPlanner::<f32>::new().plan_fft_inverse(side);
-    let source: Vec<Complex32> = (0..side * side)
+/// Median seconds of two inverse 2D FFTs of `w × h`, over `reps` samples.
+fn fft_floor([w, h]: [usize; 2], reps: usize) -> f64 {
+    let mut planner = FftPlanner::<f32>::new();
+    let (fw, fh) = (planner.plan_fft_inverse(w), planner.plan_fft_inverse(h));
+    let source: Vec<Complex32> = (0..w * h)
         .map(|i| Complex32::new(((i * 7919) % 13) as f32 * 0.1, ((i * 31) % 7) as f32 * 0.1))
         .collect();
     let (mut a, mut b) = (source.clone(), source.clone());
@@ -295,10 +294,10 @@ fn fft_floor(side: usize, reps: usize) -> f64 {
         a.copy_from_slice(&source);
         b.copy_from_slice(&source);
         let t = Instant::now();
-        inverse_2d(&mut a, side, side, &*plan, &*plan);
-        inverse_2d(&mut b, side, side, &*plan, &*plan);
+        inverse_2d(&mut a, w, h, &*fw, &*fh);
+        inverse_2d(&mut b, w, h, &*fw, &*fh);
         samples.push(t.elapsed().as_secs_f64());
-        std::hint::black_box((&a[side], &b[side]));
+        std::hint::black_box((&a[w], &b[w]));
     }
     median(&samples)
 }
@@ -345,7 +344,7 @@ struct Fig11Size {
     prepare: Vec<(Interpolation, f64)>,
     spectra_bytes: usize,
     pixel: f32,
-    patch: usize,
+    patch: [usize; 2],
     spectra_n: [usize; 3],
 }
 
@@ -388,7 +387,7 @@ fn fig11(sizes: &[usize], counts: &[usize], frames: usize, budget: f64, t0: Inst
             prepare: Vec::new(),
             spectra_bytes: 0,
             pixel: start.pixel,
-            patch: 0,
+            patch: [0; 2],
             spectra_n: [0; 3],
         };
         for (&interp, method) in interps.iter().flat_map(|i| METHODS.iter().map(move |m| (i, *m))) {
@@ -576,7 +575,7 @@ fn fig11(sizes: &[usize], counts: &[usize], frames: usize, budget: f64, t0: Inst
             mib(s.spectra_bytes as f64),
             build.join(" / "),
             s.pixel,
-            s.patch
+            format!("{}×{}", s.patch[0], s.patch[1])
         );
     }
     println!(
@@ -772,7 +771,7 @@ struct FrameInterp {
     frame: f64,
     frame_lo: f64,
     frame_hi: f64,
-    side: usize,
+    side: [usize; 2],
     floor: f64,
     spectra_n: [usize; 3],
 }
@@ -949,7 +948,7 @@ fn frame_part(sizes: &[usize], orbit_frames: usize, floor_reps: usize, vdb_runs:
             let side = patch_side(&prepared[0], &cam);
             let floor = fft_floor(side, floor_reps);
             eprintln!(
-                "  frame {n}^3 {}: spectra {:.2} s, {:.0} MiB; frame {} ms (floor {} ms, side {side}); {:.0} s so far",
+                "  frame {n}^3 {}: spectra {:.2} s, {:.0} MiB; frame {} ms (floor {} ms, patch {side:?}); {:.0} s so far",
                 interp.name(),
                 prepare_seconds,
                 mib(prepared.iter().map(|p| p.spectra.bytes()).sum::<usize>() as f64),
@@ -1022,7 +1021,7 @@ fn frame_part(sizes: &[usize], orbit_frames: usize, floor_reps: usize, vdb_runs:
                 None => ("failed".into(), "–".into()),
             };
             println!(
-                "| {}³ | {} | {:.2} | {:.0} | {} | {} | {} ({}²) | {:.1}× | {} | {:.0}× | {} | {} |",
+                "| {}³ | {} | {:.2} | {:.0} | {} | {} | {} ({}×{}) | {:.1}× | {} | {:.0}× | {} | {} |",
                 r.n,
                 i.interpolation.name(),
                 i.prepare_seconds,
@@ -1030,7 +1029,8 @@ fn frame_part(sizes: &[usize], orbit_frames: usize, floor_reps: usize, vdb_runs:
                 rss,
                 ms(i.frame),
                 ms(i.floor),
-                i.side,
+                i.side[0],
+                i.side[1],
                 i.frame / i.floor,
                 ms(r.reference),
                 r.reference / i.frame,

@@ -324,6 +324,21 @@ impl Prepared {
         mix
     }
 
+    /// The patch's samples along the camera's right and up. The periodic
+    /// image must hold the piece's whole footprint, or it wraps: the
+    /// projection of its box about `centre`, plus a sample each side. The
+    /// box, not its bounding sphere: a slab seen face on has a footprint far
+    /// narrower than its sphere, and the slice's cost is the patch's area.
+    pub fn patch_size(&self, camera: &Camera) -> [usize; 2] {
+        let ps = camera.pixel.max(self.spectra.voxel_size);
+        let (lo, hi) = self.bounds;
+        let half = |axis: Vec3| {
+            let (a, b) = ((lo - self.centre) * axis, (hi - self.centre) * axis);
+            a.abs().max(b.abs()).dot(Vec3::ONE)
+        };
+        [camera.right, camera.up].map(|axis| smooth_size((2.0 * half(axis) / ps).ceil() as usize + 2))
+    }
+
     fn render(&self, camera: &Camera, plans: &Plans) -> Patch {
         let p = camera.pixel;
         // Never finer than the voxels: zoomed in, the slice would be mostly
@@ -331,8 +346,7 @@ impl Prepared {
         // rendered at the voxel size and interpolated (bilinearly, as a
         // projection of trilinear voxels would be) into the frame.
         let ps = p.max(self.spectra.voxel_size);
-        // The periodic image must hold the whole footprint, or it wraps.
-        let side = smooth_size((2.0 * self.radius / ps).ceil() as usize + 2);
+        let [sw, sh] = self.patch_size(camera);
         let rel = self.centre - camera.centre;
         // The cloud's centre in frame pixels (continuous; pixel centres at
         // integers), and its nearest pixel centre.
@@ -342,7 +356,7 @@ impl Prepared {
         // At frame resolution the shift theorem puts samples exactly on
         // pixel centres; at voxel resolution the samples are interpolated.
         let shift = if ps == p { [(x_cont - xr) * p, (rr - row_cont) * p] } else { [0.0, 0.0] };
-        let view = View { u: camera.right, v: camera.up, width: side, height: side, pixel: ps, shift };
+        let view = View { u: camera.right, v: camera.up, width: sw, height: sh, pixel: ps, shift };
         // u × v points at the eye: s = +R is the sphere's front.
         let cue = match self.depth {
             Depth::Linear { strength } => Some(LinearCue {
@@ -355,7 +369,7 @@ impl Prepared {
         let proj = self.spectra.project(&view, &self.mix(camera.direction), self.interpolation, cue, plans);
         // The four images interleaved: one bilinear lookup reads all four.
         let images: Vec<[f32; 4]> =
-            (0..side * side).map(|i| [0, 1, 2, 3].map(|o| proj.images[o][i])).collect();
+            (0..sw * sh).map(|i| [0, 1, 2, 3].map(|o| proj.images[o][i])).collect();
         let lookup = |fj: f32, fb: f32| -> [f32; 4] {
             let (j0, b0) = (fj.floor(), fb.floor());
             let (tj, tb) = (fj - j0, fb - b0);
@@ -367,8 +381,8 @@ impl Prepared {
                 (1, 1, tj * tb),
             ] {
                 let (j, b) = (j0 as i64 + dj, b0 as i64 + db);
-                if j >= 0 && b >= 0 && (j as usize) < side && (b as usize) < side {
-                    let v = images[j as usize + side * b as usize];
+                if j >= 0 && b >= 0 && (j as usize) < sw && (b as usize) < sh {
+                    let v = images[j as usize + sw * b as usize];
                     (0..4).for_each(|o| out[o] += w * v[o]);
                 }
             }
@@ -425,12 +439,12 @@ impl Prepared {
             let up = (camera.height as f32 / 2.0 - 0.5 - frow) * p;
             // Along a row only the offset along `right` changes: the patch
             // row is fixed and its column moves p/ps per pixel.
-            let fb = ((camera.centre - self.centre).dot(camera.up) + up + shift[1]) / ps + (side / 2) as f32;
+            let fb = ((camera.centre - self.centre).dot(camera.up) + up + shift[1]) / ps + (sh / 2) as f32;
             let fj0 = ((camera.centre - self.centre).dot(camera.right)
                 + shift[0]
                 + (0.5 - camera.width as f32 / 2.0) * p)
                 / ps
-                + (side / 2) as f32;
+                + (sw / 2) as f32;
             for x in a..=b {
                 // Slices ring (SH lobes, truncated spectra): no light or
                 // optical depth below zero reaches the frame.
@@ -438,8 +452,14 @@ impl Prepared {
                 // At most what a layer of this optical depth can send,
                 // B·(1 − e^{−τ}) (see `radiance_bound`), so that pieces
                 // composited along a ray stay within B + the background.
-                let most = -(-v[3]).exp_m1();
-                (0..3).for_each(|ch| v[ch] = v[ch].min(self.radiance_bound[ch] * most));
+                // τ/(1 + τ) ≤ 1 − e^{−τ}: below it no channel is clamped,
+                // and the exponential is not needed (it was 6% of a frame).
+                let b = &self.radiance_bound;
+                let low = v[3] / (1.0 + v[3]);
+                if (0..3).any(|ch| v[ch] > b[ch] * low) {
+                    let most = -(-v[3]).exp_m1();
+                    (0..3).for_each(|ch| v[ch] = v[ch].min(b[ch] * most));
+                }
                 row[(x - x0) as usize] = v;
             }
         });
