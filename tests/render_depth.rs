@@ -254,8 +254,50 @@ fn a_cloud_cut_into_slabs_shows_no_seam() {
         .fold(0.0f32, f32::max);
     println!("thin cloud, whole against 4 slabs: largest difference {worst:.2e} of a peak {peak:.3}");
     assert!(peak > 0.05, "the cloud shows ({peak})");
-    // Measured: 1.3% of the peak, the slices' interpolation of pieces whose
-    // spectra cover different boxes; a seam of σt or light lost or doubled
-    // at a cut would be a quarter of the cloud's depth there.
+    // Measured: 1.9% of the peak (1.3% before the slabs' padding across
+    // fell from 2 to 1.5), the slices' interpolation of pieces whose spectra
+    // cover different boxes; a seam of σt or light lost or doubled at a cut
+    // would be a quarter of the cloud's depth there.
     assert!(worst < 0.02 * peak, "largest difference {worst} against a peak {peak}");
+}
+
+/// An orbit that turns from the scene camera's axis to another gets its
+/// slabs cut across the axis it now looks along (seen edge on, a slab's ψ
+/// spans its thickness instead of the depth the view crosses): the frame
+/// equals a render of spectra cut for that axis, and is closer to the
+/// exact image than the scene axis's cut would be.
+#[test]
+fn an_orbit_recuts_the_slabs_for_the_axis_it_looks_along() {
+    use cumulus::render::{camera, picture, preview};
+    use cumulus::scene::{PreviewOutput, Renderer, Scene};
+    let cloud = field([40, 30, 26], &[([20.0, 15.0, 13.0], 12.0, 0.8)]);
+    let mut scene = Scene::default_scene();
+    scene.camera.direction = [0.0, 1.0, 0.0];
+    scene.camera.image = [64, 64];
+    scene.render.per_cloud = true;
+    scene.render.slabs = 8;
+    let along_y = preview::settings(&scene);
+    assert_eq!(along_y.slab_axis, 1);
+    let clouds = [cloud];
+    let (prepared, _) = preview::prepare_all(&clouds, &along_y).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("orbit.exr");
+    let outputs = [PreviewOutput { path: path.clone(), frames: 4, renderer: Renderer::Fourier }];
+    let report = preview::write_previews(&scene, &clouds, &prepared, 0.0, &outputs, false).unwrap();
+    assert_eq!(report.recut_axes, vec![0], "frames 1 and 3 look along ±x");
+    let side = picture::read_exr(&picture::numbered(&path, 1, 4)).unwrap();
+    let cam = camera::orbit(&preview::scene_camera(&scene, &[clouds[0].bounds()]), 1, 4);
+    let along_x = Settings { slab_axis: 0, ..along_y };
+    let want = fourier_frame(&clouds[0], &cam, &along_x);
+    let worst = side
+        .rgb
+        .iter()
+        .zip(&want.rgb)
+        .flat_map(|(a, b)| (0..3).map(move |c| (a[c] - b[c]).abs()))
+        .fold(0.0f32, f32::max);
+    assert!(worst < 1e-5, "the frame is the render of slabs across x (largest difference {worst})");
+    let exact = ray_march::render(&clouds, &cam, &EXACT);
+    let (recut, kept) = (error(&want, &exact), error(&fourier_frame(&clouds[0], &cam, &along_y), &exact));
+    println!("side view of an orbit: slabs across x {recut:.4}, across y (seen edge on) {kept:.4}");
+    assert!(recut < 0.5 * kept, "recut {recut} vs kept {kept}");
 }

@@ -128,6 +128,11 @@ pub struct Prepared {
 /// Fourier preview).
 pub const PADDING_ACROSS_SLABS: f32 = 1.5;
 
+/// How far, in voxels, a piece's field reaches past its box (`bounds`, the
+/// voxel centres ± h/2): trilinear between centres, it is zero only from
+/// the centres ± h on.
+const SUPPORT_SPILL: f32 = 0.5;
+
 /// Optical depth per voxel the σt volume is capped at. Past it the
 /// background behind the voxel is black anyway (e^{−64} ≈ 1e−28), and
 /// the cap keeps τ comparable to the light sharing its inverse FFT
@@ -326,12 +331,14 @@ impl Prepared {
 
     /// The patch's samples along the camera's right and up. The periodic
     /// image must hold the piece's whole footprint, or it wraps: the
-    /// projection of its box about `centre`, plus a sample each side. The
+    /// projection of its field's support about `centre`, plus a sample each
+    /// side. The
     /// box, not its bounding sphere: a slab seen face on has a footprint far
     /// narrower than its sphere, and the slice's cost is the patch's area.
     pub fn patch_size(&self, camera: &Camera) -> [usize; 2] {
         let ps = camera.pixel.max(self.spectra.voxel_size);
-        let (lo, hi) = self.bounds;
+        let spill = Vec3::splat(SUPPORT_SPILL * self.spectra.voxel_size);
+        let (lo, hi) = (self.bounds.0 - spill, self.bounds.1 + spill);
         let half = |axis: Vec3| {
             let (a, b) = ((lo - self.centre) * axis, (hi - self.centre) * axis);
             a.abs().max(b.abs()).dot(Vec3::ONE)
@@ -368,8 +375,7 @@ impl Prepared {
         };
         let proj = self.spectra.project(&view, &self.mix(camera.direction), self.interpolation, cue, plans);
         // The four images interleaved: one bilinear lookup reads all four.
-        let images: Vec<[f32; 4]> =
-            (0..sw * sh).map(|i| [0, 1, 2, 3].map(|o| proj.images[o][i])).collect();
+        let images: Vec<[f32; 4]> = (0..sw * sh).map(|i| [0, 1, 2, 3].map(|o| proj.images[o][i])).collect();
         let lookup = |fj: f32, fb: f32| -> [f32; 4] {
             let (j0, b0) = (fj.floor(), fb.floor());
             let (tj, tb) = (fj - j0, fb - b0);
@@ -388,12 +394,18 @@ impl Prepared {
             }
             out
         };
-        // The footprint: the pixels whose ray crosses the lattice's box (the
-        // spectra hold a periodic volume: outside its own footprint, a slice
-        // shows its neighbouring copies). The box projects to a convex
+        // The footprint: the pixels whose ray crosses the support of the
+        // piece's field (the spectra hold a periodic volume: outside its
+        // own footprint, a slice shows its neighbouring copies). The field
+        // is trilinear between voxel centres, so its support is the box of
+        // the centres ± h, half a voxel wider than `bounds` each side: a
+        // mask at `bounds` would drop the half voxel of light and optical
+        // depth that spills over each cut between two slabs, a dark seam
+        // wherever a cut is seen edge on. The box projects to a convex
         // polygon, so each row's pixels are one run, between the outermost
         // crossings of the row with the box's 12 projected edges.
-        let (lo, hi) = self.bounds;
+        let spill = Vec3::splat(SUPPORT_SPILL * self.spectra.voxel_size);
+        let (lo, hi) = (self.bounds.0 - spill, self.bounds.1 + spill);
         let corner = |c: usize| {
             let q = Vec3::new(
                 if c & 1 == 0 { lo.x } else { hi.x },

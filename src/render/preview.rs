@@ -64,6 +64,10 @@ pub struct SpectraReport {
 #[derive(Clone, Debug, Serialize)]
 pub struct RenderReport {
     pub settings: fourier::Settings,
+    /// Axes an orbit's frames looked along other than the scene camera's,
+    /// whose slabs were cut for them, and the seconds that took.
+    pub recut_axes: Vec<usize>,
+    pub recut_seconds: f64,
     pub spectra: Vec<SpectraReport>,
     /// Building (or loading) all spectra.
     pub spectra_seconds: f64,
@@ -145,6 +149,14 @@ impl RenderReport {
                 peak as f64 / (1 << 20) as f64
             );
         }
+        if !self.recut_axes.is_empty() {
+            let names: Vec<&str> = self.recut_axes.iter().map(|&a| ["x", "y", "z"][a.min(2)]).collect();
+            s += &format!(
+                "orbit: slabs also cut across {} for the frames looking along it ({:.3} s)\n",
+                names.join(" and "),
+                self.recut_seconds
+            );
+        }
         if let Some(t) = self.reference_median_frame_seconds {
             s += &format!("ray-marched reference: median {:.1} ms per frame\n", t * 1e3);
         }
@@ -210,6 +222,14 @@ pub fn write_previews(
     let start_cam = scene_camera(scene, &boxes);
     let plans = Plans::default();
     let exposure = scene.render.exposure as f32;
+    // Slabs are cut across the axis nearest the scene camera's view. An
+    // orbit that turns to look along another axis would see them edge on
+    // (a slab's ψ then spans its thickness, not the depth the view crosses),
+    // so it gets spectra cut across that axis, built from the clouds the
+    // first time a frame needs them (saved spectra keep their own cut).
+    let render_settings = settings(scene);
+    let mut recut: [Option<Vec<Prepared>>; 3] = Default::default();
+    let mut recut_seconds = 0.0;
     let (mut times, mut ref_times, mut written) = (Vec::new(), Vec::new(), Vec::new());
     let mut brightness = None;
     let mut difference = None;
@@ -219,8 +239,23 @@ pub fn write_previews(
             let cam = camera::orbit(&start_cam, i, out.frames);
             let frame = match out.renderer {
                 Renderer::Fourier => {
+                    let axis = super::pieces::axis_nearest(cam.direction);
+                    let pieces = if render_settings.slabs > 1
+                        && axis != render_settings.slab_axis
+                        && !clouds.is_empty()
+                    {
+                        if recut[axis].is_none() {
+                            let s = fourier::Settings { slab_axis: axis, ..render_settings };
+                            let (p, seconds) = prepare_all(clouds, &s)?;
+                            recut[axis] = Some(p);
+                            recut_seconds += seconds;
+                        }
+                        recut[axis].as_deref().expect("just built")
+                    } else {
+                        prepared
+                    };
                     let t = Instant::now();
-                    let f = fourier::render(prepared, &cam, &plans);
+                    let f = fourier::render(pieces, &cam, &plans);
                     times.push(t.elapsed().as_secs_f64());
                     f
                 }
@@ -261,7 +296,9 @@ pub fn write_previews(
     }
     let first = times.first().copied().unwrap_or(0.0);
     Ok(RenderReport {
-        settings: settings(scene),
+        settings: render_settings,
+        recut_axes: (0..3).filter(|&a| recut[a].is_some()).collect(),
+        recut_seconds,
         spectra: prepared
             .iter()
             .map(|p| SpectraReport {
