@@ -215,3 +215,64 @@ fn bad_render_inputs_get_clear_errors_and_no_output() {
     assert!(!dir.path().join("out.png").exists() && !dir.path().join("out.jpg").exists());
     assert!(files_in(dir.path()).iter().all(|f| !f.contains(".tmp")), "{:?}", files_in(dir.path()));
 }
+
+/// A file of two clouds far apart is read cloud by cloud, each over its own
+/// box (`pieces::read_groups`), and renders exactly as the whole file read
+/// over its bounding box does: a sparse file costs its clouds, not the air
+/// between them.
+#[test]
+fn a_sparse_file_is_read_cloud_by_cloud_and_renders_as_a_whole() {
+    use cumulus::render::camera::Camera;
+    use cumulus::render::cloud::Cloud;
+    use cumulus::render::fourier::{self, Settings};
+    use cumulus::render::pieces;
+    use cumulus::render::spectrum::Plans;
+    let dir = tempfile::tempdir().unwrap();
+    let ball = accuracy::sphere(12, 6.0);
+    let (n, gap) = ([48usize, 14, 14], 34usize);
+    let mut data = vec![0.0f32; n.iter().product()];
+    for x0 in [1, gap] {
+        for k in 0..12 {
+            for j in 0..12 {
+                for i in 0..12 {
+                    data[(x0 + i) + n[0] * ((1 + j) + n[1] * (1 + k))] = ball.data()[ball.index(i, j, k)];
+                }
+            }
+        }
+    }
+    let (bare, lit) = (dir.path().join("two.vdb"), dir.path().join("two_lit.vdb"));
+    write_density(&bare, grid::ScalarGrid::from_vec(n, 1.0, [0.0; 3], data).unwrap(), "density");
+    let o = cumulus(&["light", bare.to_str().unwrap(), lit.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let info = vdb::inspect(&lit, false).unwrap();
+    let groups = pieces::read_groups(&lit, &info, 1e-4).unwrap();
+    assert_eq!(groups.len(), 2, "two clouds apart");
+    let whole = Cloud::from_file(&lit).unwrap();
+    let voxels = |c: &Cloud| c.sigma_t.dims().iter().product::<usize>();
+    assert!(groups.iter().map(voxels).sum::<usize>() * 3 < voxels(&whole), "each read over its own box");
+    let settings =
+        Settings { per_cloud: true, slabs: 4, slab_axis: 1, threshold: 1e-4, ..Settings::default() };
+    let mut cam = Camera::framing(
+        glam::Vec3::new(0.2, 1.0, -0.3).normalize(),
+        glam::Vec3::Z,
+        &[whole.bounds()],
+        None,
+        96,
+        48,
+        0.0,
+        0.05,
+    );
+    cam.background = [0.3, 0.4, 0.5];
+    let render = |clouds: &[Cloud]| {
+        let prepared: Vec<_> = clouds.iter().flat_map(|c| fourier::prepare(c, &settings).unwrap()).collect();
+        fourier::render(&prepared, &cam, &Plans::default())
+    };
+    let (a, b) = (render(&groups), render(std::slice::from_ref(&whole)));
+    let worst = a
+        .rgb
+        .iter()
+        .zip(&b.rgb)
+        .flat_map(|(p, q)| (0..3).map(move |c| (p[c] - q[c]).abs()))
+        .fold(0.0f32, f32::max);
+    assert!(worst < 1e-5, "read by groups against whole: largest difference {worst}");
+}

@@ -332,9 +332,9 @@ impl Prepared {
     /// The patch's samples along the camera's right and up. The periodic
     /// image must hold the piece's whole footprint, or it wraps: the
     /// projection of its field's support about `centre`, plus a sample each
-    /// side. The
-    /// box, not its bounding sphere: a slab seen face on has a footprint far
-    /// narrower than its sphere, and the slice's cost is the patch's area.
+    /// side. The box, not its bounding sphere: a slab seen face on has a
+    /// footprint far narrower than its sphere, and the slice's cost is the
+    /// patch's area.
     pub fn patch_size(&self, camera: &Camera) -> [usize; 2] {
         let ps = camera.pixel.max(self.spectra.voxel_size);
         let spill = Vec3::splat(SUPPORT_SPILL * self.spectra.voxel_size);
