@@ -565,7 +565,7 @@ fn fig11(sizes: &[usize], counts: &[usize], frames: usize, budget: f64, t0: Inst
     for s in &per_size {
         let build: Vec<String> = s.prepare.iter().map(|(_, t)| ms(*t)).collect();
         println!(
-            "| {}³ | {:.2} | {}×{}×{} (half: {}) | {:.2} MiB | {} | {:.3} | {} |",
+            "| {}³ | {:.2} | {}×{}×{} (half: {}) | {:.2} MiB | {} | {:.3} | {}×{} |",
             s.n,
             s.light_seconds,
             s.spectra_n[0],
@@ -575,7 +575,8 @@ fn fig11(sizes: &[usize], counts: &[usize], frames: usize, budget: f64, t0: Inst
             mib(s.spectra_bytes as f64),
             build.join(" / "),
             s.pixel,
-            format!("{}×{}", s.patch[0], s.patch[1])
+            s.patch[0],
+            s.patch[1]
         );
     }
     println!(

@@ -54,6 +54,7 @@ fn the_quick_sweep_writes_its_page_and_its_errors_shrink_as_the_accurate_knobs_g
         "nearest",
         "trilinear",
         "padding 1",
+        "full precision",
         "depth none",
         "depth linear",
         "one volume",

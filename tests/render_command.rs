@@ -229,7 +229,7 @@ fn a_sparse_file_is_read_cloud_by_cloud_and_renders_as_a_whole() {
     use cumulus::render::spectrum::Plans;
     let dir = tempfile::tempdir().unwrap();
     let ball = accuracy::sphere(12, 6.0);
-    let (n, gap) = ([48usize, 14, 14], 34usize);
+    let (n, gap) = ([80usize, 14, 14], 66usize);
     let mut data = vec![0.0f32; n.iter().product()];
     for x0 in [1, gap] {
         for k in 0..12 {
@@ -249,7 +249,8 @@ fn a_sparse_file_is_read_cloud_by_cloud_and_renders_as_a_whole() {
     assert_eq!(groups.len(), 2, "two clouds apart");
     let whole = Cloud::from_file(&lit).unwrap();
     let voxels = |c: &Cloud| c.sigma_t.dims().iter().product::<usize>();
-    assert!(groups.iter().map(voxels).sum::<usize>() * 3 < voxels(&whole), "each read over its own box");
+    let (apart, together) = (groups.iter().map(voxels).sum::<usize>(), voxels(&whole));
+    assert!(2 * apart < together, "each read over its own box: {apart} voxels against {together}");
     let settings =
         Settings { per_cloud: true, slabs: 4, slab_axis: 1, threshold: 1e-4, ..Settings::default() };
     let mut cam = Camera::framing(

@@ -128,6 +128,12 @@ pub struct Prepared {
 /// Fourier preview).
 pub const PADDING_ACROSS_SLABS: f32 = 1.5;
 
+/// Voxels of zero padding across slabs at least (at most the scene's
+/// `padding`): a small box padded by half its size has too coarse a
+/// spectrum for the slice's taps (a one-voxel cloud's optical depth fell
+/// from above 46 to 39 with 1.5 × 3 voxels), and padding it costs nothing.
+const MARGIN_ACROSS_SLABS: usize = 8;
+
 /// How far, in voxels, a piece's field reaches past its box (`bounds`, the
 /// voxel centres ± h/2): trilinear between centres, it is zero only from
 /// the centres ± h on.
@@ -234,17 +240,19 @@ fn prepare_piece(cloud: &Cloud, settings: &Settings) -> Result<Prepared> {
     let clouds = field.components.len();
     drop(field);
     let premultiply = settings.premultiply.then_some(settings.interpolation);
+    let dims = cloud.sigma_t.dims();
     let mut padding = [settings.padding as f32; 3];
     if settings.slabs > 1 {
         for (a, p) in padding.iter_mut().enumerate() {
             if a != settings.slab_axis {
-                *p = p.min(PADDING_ACROSS_SLABS);
+                let at_least = (dims[a] + MARGIN_ACROSS_SLABS) as f32 / dims[a] as f32;
+                *p = p.min(PADDING_ACROSS_SLABS.max(at_least));
             }
         }
     }
-    let spectra = Spectra::build_in(
-        cloud.sigma_t.dims(),
-        padded_size(cloud.sigma_t.dims(), padding),
+    let spectra = Spectra::build(
+        dims,
+        padded_size(dims, padding),
         cloud.voxel_size(),
         count,
         settings.padding,

@@ -323,27 +323,13 @@ fn fft_3d(data: &mut [Complex32], n: [usize; 3], inverse: bool) {
 }
 
 impl Spectra {
-    /// The spectra of `count` volumes of `dims`, where `fill(s, out)` writes
-    /// volume `s` into `out` (x fastest). Volumes are produced two at a time
-    /// so that a cloud's volumes never need to exist all at once.
-    pub fn build(
-        dims: [usize; 3],
-        voxel_size: f32,
-        count: usize,
-        padding: usize,
-        premultiply: Option<Interpolation>,
-        precision: Precision,
-        fill: impl Fn(usize, &mut [f32]) + Sync,
-    ) -> Result<Spectra> {
-        ensure!((1..=2).contains(&padding), "padding must be 1 or 2, got {padding}");
-        let n = padded_size(dims, [padding as f32; 3]);
-        Spectra::build_in(dims, n, voxel_size, count, padding, premultiply, precision, fill)
-    }
-
-    /// [`Spectra::build`] into a box of `n` (at least `dims`, each
-    /// [`smooth_size`]), recorded as `padding`.
+    /// The spectra of `count` volumes of `dims` zero-padded into a box of
+    /// `n` voxels (at least `dims`; [`padded_size`] gives it for a padding,
+    /// recorded as `padding`), where `fill(s, out)` writes volume `s` into
+    /// `out` (x fastest). Volumes are produced two at a time so that a
+    /// cloud's volumes never need to exist all at once.
     #[allow(clippy::too_many_arguments)]
-    pub fn build_in(
+    pub fn build(
         dims: [usize; 3],
         n: [usize; 3],
         voxel_size: f32,
@@ -730,12 +716,13 @@ mod tests {
         let d = vols[0].dims();
         Spectra::build(
             d,
+            padded_size(d, [padding as f32; 3]),
             vols[0].voxel_size() as f32,
             vols.len(),
             padding,
             premultiply,
             precision,
-            |s, out| out.copy_from_slice(vols[s].data()),
+            |s, out: &mut [f32]| out.copy_from_slice(vols[s].data()),
         )
         .unwrap()
     }
