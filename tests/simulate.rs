@@ -335,6 +335,16 @@ fn every_command_has_help() {
         let o = cumulus(&[cmd, "--help"]);
         assert!(o.status.success() && stdout(&o).contains("Usage"), "{cmd}: {}", stderr(&o));
     }
+    // Each lists only its own flags, and every positional argument says what it is.
+    for (cmd, own, not) in
+        [("run", "--shard", "--units"), ("simulate", "--unit ", "--units"), ("plan", "--units", "--shard")]
+    {
+        let help = stdout(&cumulus(&[cmd, "--help"]));
+        let lists = |flag: &str| help.lines().any(|l| l.trim_start().starts_with(flag));
+        assert!(lists(own) && !lists(not), "{cmd} --help:\n{help}");
+    }
+    let info = stdout(&cumulus(&["info", "--help"]));
+    assert!(info.contains("<FILES>...  ."), "info --help:\n{info}");
 }
 
 /// `small_scene` with the turbulent ground and a westerly wind that grows

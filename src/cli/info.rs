@@ -11,6 +11,7 @@ use crate::vdb::{self, FileInfo};
 
 #[derive(clap::Args)]
 pub struct Args {
+    /// .vdb files to describe
     #[arg(required = true)]
     files: Vec<PathBuf>,
     /// Print JSON instead of text

@@ -36,11 +36,11 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     /// Run the whole pipeline of a scene (the built-in default scene without SCENE)
-    Run(SceneArgs),
+    Run(RunArgs),
     /// Run only the simulation of a scene: its outputs without SH grids and previews
-    Simulate(SceneArgs),
+    Simulate(RunArgs),
     /// Print the stages and effects a scene will run, and why others are skipped
-    Plan(SceneArgs),
+    Plan(PlanArgs),
     /// Print the built-in default scene (a starting point for your own)
     Scene,
     /// Describe .vdb files: grids, types, bounding boxes, statistics, metadata
@@ -73,7 +73,7 @@ enum Command {
     Shape(shape::Args),
 }
 
-/// The arguments of the commands that take a scene and nothing else.
+/// The scene a command works on, and its output format (run, simulate, plan).
 #[derive(clap::Args)]
 struct SceneArgs {
     /// Scene file (TOML); the built-in default scene when omitted
@@ -81,13 +81,27 @@ struct SceneArgs {
     /// Print JSON instead of text
     #[arg(long)]
     json: bool,
-    /// run, simulate: run only work unit I (`cumulus plan --units` lists them)
+}
+
+/// `run` and `simulate`: a scene, and which of its work units.
+#[derive(clap::Args)]
+struct RunArgs {
+    #[command(flatten)]
+    scene: SceneArgs,
+    /// Run only work unit I (`cumulus plan --units` lists them)
     #[arg(long, value_name = "I", conflicts_with = "shard")]
     unit: Option<usize>,
-    /// run, simulate: run the units whose index is I modulo N
+    /// Run the units whose index is I modulo N
     #[arg(long, value_name = "I/N")]
     shard: Option<String>,
-    /// plan: list the scene's work units, their outputs and estimates
+}
+
+/// `plan`: a scene, its stages or its work units.
+#[derive(clap::Args)]
+struct PlanArgs {
+    #[command(flatten)]
+    scene: SceneArgs,
+    /// List the scene's work units, their outputs and estimates
     #[arg(long)]
     units: bool,
 }

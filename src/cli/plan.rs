@@ -3,16 +3,13 @@
 
 use anyhow::Result;
 
-use super::{load_scene, print_json, SceneArgs};
+use super::{load_scene, print_json, PlanArgs};
 
-pub fn run(a: &SceneArgs) -> Result<()> {
-    if a.unit.is_some() || a.shard.is_some() {
-        anyhow::bail!("--unit and --shard are for run and simulate; plan --units lists the units");
-    }
-    let scene = load_scene(&a.scene)?;
+pub fn run(a: &PlanArgs) -> Result<()> {
+    let scene = load_scene(&a.scene.scene)?;
     if a.units {
         let units = crate::units::units(&scene)?;
-        if a.json {
+        if a.scene.json {
             return print_json(&units);
         }
         for u in &units {
@@ -31,7 +28,7 @@ pub fn run(a: &SceneArgs) -> Result<()> {
         return Ok(());
     }
     let plan = crate::plan::make_plan(&scene)?;
-    if a.json {
+    if a.scene.json {
         print_json(&plan)
     } else {
         print!("{}", plan.to_text());

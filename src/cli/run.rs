@@ -3,15 +3,12 @@
 
 use anyhow::Result;
 
-use super::{load_scene, print_json, SceneArgs};
+use super::{load_scene, print_json, RunArgs};
 use crate::units::{self, Selection};
 use crate::{pipeline, plan};
 
-pub fn run(a: &SceneArgs, simulate_only: bool) -> Result<()> {
-    if a.units {
-        anyhow::bail!("--units is for plan");
-    }
-    let mut scene = load_scene(&a.scene)?;
+pub fn run(a: &RunArgs, simulate_only: bool) -> Result<()> {
+    let mut scene = load_scene(&a.scene.scene)?;
     if simulate_only {
         scene.simulation_outputs_only();
     }
@@ -31,7 +28,7 @@ pub fn run(a: &SceneArgs, simulate_only: bool) -> Result<()> {
             let json = serde_json::to_string_pretty(&serde_json::json!({ "units": reports }))?;
             crate::output::write_text(&scene.resolve(&r.path), &json)?;
         }
-        if a.json {
+        if a.scene.json {
             return print_json(&reports);
         }
         for r in &reports {
@@ -43,11 +40,11 @@ pub fn run(a: &SceneArgs, simulate_only: bool) -> Result<()> {
         return Ok(());
     }
     let plan = plan::make_plan(&scene)?;
-    if !a.json {
+    if !a.scene.json {
         eprint!("{}", plan.to_text());
     }
     let report = pipeline::run(&scene, plan)?;
-    if a.json {
+    if a.scene.json {
         return print_json(&report);
     }
     for t in &report.times {
