@@ -47,6 +47,8 @@ pub struct ConvertOptions {
     pub tolerance: f32,
     /// Resample every grid to this voxel size.
     pub voxel_size: Option<f64>,
+    /// Or by this factor of its resolution (0.5: half the voxels per axis).
+    pub resample: Option<f64>,
     pub allow_nonfinite: bool,
     /// Allow the output to be the input file.
     pub overwrite_input: bool,
@@ -66,6 +68,7 @@ impl Default for ConvertOptions {
             compression: Compression::Blosc,
             tolerance: 0.0,
             voxel_size: None,
+            resample: None,
             allow_nonfinite: false,
             overwrite_input: false,
             sidecar: SidecarFormat::Json,
@@ -99,7 +102,8 @@ pub fn convert(input: &Path, output: &Path, opt: &ConvertOptions) -> Result<Conv
     // A raw file and its sidecar appear together, or neither.
     let files = crate::output::OutputSet::begin();
     for g in &mut grids {
-        if let Some(h) = opt.voxel_size {
+        let h = opt.voxel_size.or(opt.resample.map(|f| g.data.voxel_size() / f));
+        if let Some(h) = h {
             g.data = match &g.data {
                 GridData::Scalar(s) => GridData::Scalar(s.resample(h)?),
                 GridData::Vector(v) => GridData::Vector(v.resample(h)?),

@@ -146,6 +146,29 @@ fn voxel_size_change_resamples_in_world_space() {
     }
 }
 
+/// `--resample 0.5` halves the resolution whatever the file's voxel size
+/// (the README's example); a factor out of range is refused.
+#[test]
+fn resample_is_relative_to_each_grids_voxel_size() {
+    let dir = tempfile::tempdir().unwrap();
+    let (src, density) = source(dir.path());
+    let out = dir.path().join("half.vdb");
+    ok(&["convert", s(&src), s(&out), "--grid", "density", "--resample", "0.5"]);
+    let r = vdb::read_scalar(&out, "density", Region::Active).unwrap();
+    assert_eq!(r.voxel_size(), 2.0 * density.voxel_size());
+    assert_eq!(r.dims(), [6, 5, 4]);
+    for n in 0..r.len() {
+        let [i, j, k] = r.coords(n).map(|c| c as f32 * 2.0);
+        let want = 1.0 + 0.5 * i + 0.25 * j + 2.0 * k;
+        assert!((r.data()[n] - want).abs() < 1e-4, "{} vs {want}", r.data()[n]);
+    }
+    for bad in ["0", "100", "nan"] {
+        let o = cumulus(&["convert", s(&src), s(&dir.path().join("bad.vdb")), "--resample", bad]);
+        assert!(!o.status.success() && stderr(&o).contains("--resample"), "{bad}: {}", stderr(&o));
+        assert!(!dir.path().join("bad.vdb").exists());
+    }
+}
+
 #[test]
 fn raw_round_trip_with_json_and_toml_sidecars() {
     let dir = tempfile::tempdir().unwrap();

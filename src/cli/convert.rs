@@ -36,9 +36,12 @@ pub struct Args {
     /// Make values within this distance of the background inactive (sparser output)
     #[arg(long, value_name = "TOLERANCE", default_value_t = 0.0)]
     prune: f32,
-    /// Resample to this voxel size (trilinear; same world-space box)
-    #[arg(long, value_name = "SIZE")]
+    /// Resample to this voxel size in world units (trilinear; same world-space box)
+    #[arg(long, value_name = "SIZE", conflicts_with = "resample")]
     voxel_size: Option<f64>,
+    /// Resample by this factor of the resolution: 0.5 halves the voxels per axis, 2 doubles them
+    #[arg(long, value_name = "FACTOR")]
+    resample: Option<f64>,
     /// Keep NaN and Inf values instead of refusing them
     #[arg(long)]
     allow_nonfinite: bool,
@@ -67,6 +70,11 @@ pub fn run(a: Args) -> Result<()> {
                 .ok_or_else(|| anyhow!("--rename {r:?}: expected OLD=NEW"))
         })
         .collect::<Result<Vec<_>>>()?;
+    if let Some(f) = a.resample {
+        if !(f.is_finite() && (1.0 / 64.0..=8.0).contains(&f)) {
+            bail!("--resample {f}: expected a factor between 1/64 and 8 (0.5 halves the voxels per axis)");
+        }
+    }
     if !(a.npy_voxel_size.is_finite() && a.npy_voxel_size > 0.0) {
         bail!("--npy-voxel-size must be positive");
     }
@@ -84,6 +92,7 @@ pub fn run(a: Args) -> Result<()> {
         compression: a.compression,
         tolerance: a.prune,
         voxel_size: a.voxel_size,
+        resample: a.resample,
         allow_nonfinite: a.allow_nonfinite,
         overwrite_input: a.overwrite_input,
         sidecar: a.sidecar,
