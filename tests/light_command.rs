@@ -187,3 +187,61 @@ fn bad_inputs_get_clear_errors_and_no_output() {
         files_in(dir.path())
     );
 }
+
+/// `cumulus light` keeps the input's other grids (a simulation's velocity
+/// for motion blur, its temperature): pyopenvdb reads them back from the lit
+/// file with the same values; `--drop` leaves one out; a stale light of the
+/// input is replaced, not kept.
+#[test]
+fn light_keeps_the_inputs_other_grids_unless_dropped() {
+    let dir = tempfile::tempdir().unwrap();
+    let (input, lit, lean) =
+        (dir.path().join("sim.vdb"), dir.path().join("lit.vdb"), dir.path().join("lean.vdb"));
+    let density = accuracy::sphere(10, 4.0);
+    let mut temperature = density.clone();
+    temperature.data_mut().iter_mut().enumerate().for_each(|(n, v)| *v = 280.0 + (n % 7) as f32);
+    let mut velocity = grid::VectorGrid::new(density.dims(), 1.0, [0.0; 3]).unwrap();
+    velocity.data_mut().iter_mut().enumerate().for_each(|(n, v)| *v = [n as f32 * 0.01, -1.0, 2.5]);
+    let grids = [
+        NamedGrid::fog("density", density),
+        NamedGrid::fog("temperature", temperature.clone()),
+        NamedGrid::vector("velocity", velocity.clone()),
+        NamedGrid::fog("sh_0", ScalarGrid::new([2, 2, 2], 1.0, [0.0; 3]).unwrap()),
+    ];
+    vdb::write(&input, &grids, &Metadata::new(), &WriteOptions::default()).unwrap();
+    let o = cumulus(&["light", input.to_str().unwrap(), lit.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stdout(&o).contains("kept from the input: temperature, velocity"), "{}", stdout(&o));
+    let script = r#"
+import sys, json, numpy as np, pyopenvdb as vdb
+grids, meta = vdb.readAll(sys.argv[1])
+out = {"names": sorted(g.name for g in grids)}
+for g in grids:
+    if g.name in ("temperature", "velocity"):
+        lo, hi = g.evalActiveVoxelBoundingBox()
+        shape = (3,) if g.name == "velocity" else ()
+        a = np.zeros(tuple(h - l + 1 for l, h in zip(lo, hi)) + shape, np.float32)
+        g.copyToArray(a, ijk=lo)
+        out[g.name] = {"lo": list(lo), "sum": float(a.astype(np.float64).sum())}
+print(json.dumps(out))
+"#;
+    let py: serde_json::Value = serde_json::from_str(&python(script, &[lit.to_str().unwrap()])).unwrap();
+    let names: Vec<&str> = py["names"].as_array().unwrap().iter().map(|n| n.as_str().unwrap()).collect();
+    assert!(names.contains(&"temperature") && names.contains(&"velocity"), "{names:?}");
+    assert_eq!(names.iter().filter(|n| n.contains("sh_")).count(), 27, "the new light only: {names:?}");
+    let sum = |v: &[f32]| v.iter().map(|&x| x as f64).sum::<f64>();
+    let t_sum = py["temperature"]["sum"].as_f64().unwrap();
+    assert!((t_sum - sum(temperature.data())).abs() < 1e-6 * t_sum, "temperature {t_sum}");
+    let v_sum = py["velocity"]["sum"].as_f64().unwrap();
+    let want = sum(velocity.data().as_flattened());
+    assert!((v_sum - want).abs() < 1e-5 * want.abs(), "velocity {v_sum} against {want}");
+    let o = cumulus(&["light", input.to_str().unwrap(), lean.to_str().unwrap(), "--drop", "velocity"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let names: Vec<String> = vdb::inspect(&lean, false).unwrap().grids.into_iter().map(|g| g.name).collect();
+    assert!(
+        names.contains(&"temperature".to_string()) && !names.contains(&"velocity".to_string()),
+        "{names:?}"
+    );
+    let o = cumulus(&["light", input.to_str().unwrap(), lean.to_str().unwrap(), "--drop", "nope"]);
+    assert!(!o.status.success() && stderr(&o).contains("--drop nope"), "{}", stderr(&o));
+}

@@ -60,6 +60,10 @@ pub struct Args {
     /// Without δ-M truncation of the phase function's forward peak (on by default)
     #[arg(long)]
     no_delta_m: bool,
+    /// Leave this grid of the input out of the output (repeat for several; the output
+    /// otherwise keeps every other float and vec3 grid, e.g. velocity and temperature)
+    #[arg(long, value_name = "NAME")]
+    drop: Vec<String>,
     /// Print JSON instead of text
     #[arg(long)]
     json: bool,
@@ -104,20 +108,33 @@ pub fn run(a: &Args) -> Result<()> {
     }
     scene.validate_values().map_err(|e| anyhow!("{e:#}").context("command-line lighting options"))?;
     let settings = light::Settings::from_scene(&scene);
-    let report = light_file(&a.input, &a.output, &a.grid, &settings)?;
+    let (report, kept) = light_file(&a.input, &a.output, &a.grid, &a.drop, &settings)?;
     if a.json {
         print_json(&report)?;
     } else {
         print!("{}", report.to_text());
+        if !kept.is_empty() {
+            println!("kept from the input: {}", kept.join(", "));
+        }
         println!("wrote {}", a.output.display());
     }
     Ok(())
 }
 
 /// Reads grid `grid` of `input` as σt, lights it and writes `output`: the
-/// input's density (renamed `density`), every SH grid and the metadata of
-/// both the input file and the lighting.
-fn light_file(input: &Path, output: &Path, grid: &str, settings: &Settings) -> Result<LightReport> {
+/// input's density (renamed `density`), every SH grid, the input's other
+/// float and vec3 grids but those in `drop` (velocity for motion blur,
+/// temperature for fire: a lit file is still the simulation's), and the
+/// metadata of both the input file and the lighting. Light grids already in
+/// the input belong to an older light and are left out. Returns the report
+/// and the names of the grids kept.
+fn light_file(
+    input: &Path,
+    output: &Path,
+    grid: &str,
+    drop: &[String],
+    settings: &Settings,
+) -> Result<(LightReport, Vec<String>)> {
     if input == output || (output.exists() && same_file(input, output)) {
         bail!("{}: the output would replace the input; write to another file", output.display());
     }
@@ -133,16 +150,29 @@ fn light_file(input: &Path, output: &Path, grid: &str, settings: &Settings) -> R
             found.value_type
         );
     }
+    if let Some(d) = drop.iter().find(|d| !header.grids.iter().any(|g| &g.name == *d)) {
+        bail!("--drop {d}: {} has no grid of that name", input.display());
+    }
+    let others: Vec<&str> = header
+        .grids
+        .iter()
+        .filter(|g| g.name != grid && g.name != lit_grid::DENSITY && !lit_grid::is_light_grid(&g.name))
+        .filter(|g| !drop.contains(&g.name) && (g.is_scalar() || g.is_vector()))
+        .map(|g| g.name.as_str())
+        .collect();
     let density = vdb::read_scalar(input, grid, Region::Active)?;
     let lit =
         light::light(&density, settings).with_context(|| format!("{}: grid '{grid}'", input.display()))?;
     let mut grids = vec![NamedGrid::fog(lit_grid::DENSITY, density.clone())];
     grids.extend(lit_grid::LitGrids::from_lighting(&density, &lit)?.into_grids());
+    if !others.is_empty() {
+        grids.extend(vdb::read_grids(input, &others, Region::Active)?);
+    }
     let mut metadata = header.metadata.clone();
     metadata.retain(|k, _| !vdb::is_reserved_key(k));
     metadata.extend(lit_grid::metadata(&lit));
     vdb::write(output, &grids, &metadata, &WriteOptions::default())?;
-    Ok(lit.report)
+    Ok((lit.report, others.into_iter().map(String::from).collect()))
 }
 
 fn same_file(a: &Path, b: &Path) -> bool {
