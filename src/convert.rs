@@ -141,7 +141,14 @@ pub fn convert(input: &Path, output: &Path, opt: &ConvertOptions) -> Result<Conv
             if out_format == Format::Raw {
                 raw::write_raw(output, &g.name, &g.data, opt.sidecar)?;
             } else {
+                // The sidecar keeps what the .npy cannot: name, place, class.
                 npy::write_npy(output, &g.data)?;
+                let sidecar = raw::Sidecar {
+                    class: Some(g.class),
+                    index_origin: Some(g.index_origin),
+                    ..raw::Sidecar::for_npy(&g.name, &g.data)
+                };
+                raw::write_sidecar(output, &sidecar, opt.sidecar)?;
             }
             g.half_float = false;
         }
@@ -221,7 +228,10 @@ fn read_input(input: &Path, format: Format, opt: &ConvertOptions) -> Result<(Vec
                 Some((path, s)) => {
                     let data = npy::read_npy(input, s.voxel_size, s.origin)?;
                     s.check_matches(&data).with_context(|| format!("sidecar {}", path.display()))?;
-                    plain_grid(s.grid, data)
+                    let mut g = plain_grid(s.grid, data);
+                    g.class = s.class.unwrap_or(g.class);
+                    g.index_origin = s.index_origin.unwrap_or_default();
+                    g
                 }
                 None => {
                     plain_grid("density".into(), npy::read_npy(input, opt.npy_voxel_size, opt.npy_origin)?)

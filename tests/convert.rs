@@ -215,3 +215,33 @@ fn npy_round_trip_scalar_and_vector() {
     );
     assert_eq!(out.trim(), "(4, 4, 4, 3) [1.0, 1.0, -2.0]");
 }
+
+/// `.vdb` → `.npy` → `.vdb` gives the same grids back: name, class, index
+/// box, transform and values, for a scalar and a vector grid. The `.npy`
+/// carries the values; its sidecar the rest.
+#[test]
+fn npy_round_trip_is_exact_through_its_sidecar() {
+    let dir = tempfile::tempdir().unwrap();
+    let (src, _) = source(dir.path());
+    let before = vdb::inspect(&src, false).unwrap();
+    for name in ["density", "velocity"] {
+        let npy = dir.path().join(format!("{name}.npy"));
+        let back = dir.path().join(format!("{name}_back.vdb"));
+        ok(&["convert", s(&src), s(&npy), "--grid", name]);
+        assert!(PathBuf::from(format!("{}.json", npy.display())).exists(), "the sidecar beside {name}.npy");
+        ok(&["convert", s(&npy), s(&back)]);
+        let after = vdb::inspect(&back, false).unwrap();
+        let (a, b) = (before.grids.iter().find(|g| g.name == name).unwrap(), &after.grids[0]);
+        assert_eq!(
+            (&b.name, b.class, &b.value_type, b.bbox, b.voxel_size, b.index_to_world),
+            (&a.name, a.class, &a.value_type, a.bbox, a.voxel_size, a.index_to_world),
+            "{name}"
+        );
+        let (x, y) = (
+            vdb::read_grid(&src, name, Region::Active).unwrap(),
+            vdb::read_grid(&back, name, Region::Active).unwrap(),
+        );
+        assert_eq!(x.data, y.data, "{name}'s values");
+        assert_eq!(x.index_origin, y.index_origin, "{name}'s index box");
+    }
+}

@@ -20,7 +20,7 @@ use anyhow::{anyhow, ensure, Context, Result};
 use serde::{Deserialize, Serialize};
 
 use super::dense::{components, new_grid, read_floats, values, values_mut, write_f32le, LeFloat};
-use crate::grid::{cell_count, GridData};
+use crate::grid::{cell_count, GridClass, GridData};
 use crate::output::write_atomically;
 
 /// What a data file beside it holds, and where it sits in the world.
@@ -41,6 +41,13 @@ pub struct Sidecar {
     /// Required for raw files; absent beside a `.npy`.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub dtype: Option<Dtype>,
+    /// The `.vdb` grid's class (`fog_volume`, `level_set`, …) and the index
+    /// of its voxel (0, 0, 0), so that `.vdb` → `.npy` → `.vdb` gives the
+    /// same grid back; absent, a scalar is a fog volume at index 0.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub class: Option<GridClass>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub index_origin: Option<[i32; 3]>,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -89,6 +96,8 @@ impl Sidecar {
             grid: name.to_string(),
             layout: None,
             dtype: None,
+            class: None,
+            index_origin: None,
         }
     }
 
@@ -122,6 +131,11 @@ impl Sidecar {
             "\"origin\" must be finite, got {:?}",
             self.origin
         );
+        if let Some(o) = self.index_origin {
+            // OpenVDB's coordinates are i32: the last voxel must have one too.
+            let fits = (0..3).all(|a| (o[a] as i64 + self.dims[a] as i64) < (1 << 30) && o[a] > -(1 << 30));
+            ensure!(fits, "\"index_origin\" {o:?} puts the grid's voxels past OpenVDB's coordinate range");
+        }
         Ok(())
     }
 }

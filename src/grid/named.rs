@@ -28,7 +28,7 @@ pub enum Meta {
 pub type Metadata = BTreeMap<String, Meta>;
 
 /// OpenVDB's grid classes (how a reader should interpret the values).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum GridClass {
     FogVolume,
