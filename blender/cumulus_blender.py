@@ -662,6 +662,10 @@ def main(argv):
     p.add_argument("--without-terrain", action="store_true",
                    help="leave a .glb's terrain out (its surroundings already hold cumulus's ground)")
     a = p.parse_args(argv)
+    if a.render and not a.render.lower().endswith(".exr"):
+        # Blender would write an EXR under the name anyway (quick.png -> quick.exr).
+        raise CumulusError("--render %s: the render is linear float RGB, written as OpenEXR: name it .exr"
+                           % a.render)
     for o in list(bpy.data.objects):
         bpy.data.objects.remove(o)
     view = Vector(numbers(a.view, 3, "--view")) if a.view else None

@@ -146,6 +146,9 @@ fn bad_inputs_fail_with_a_message_and_a_non_zero_exit() {
         );
     }
     check(blender(&[&p("gap_0001.vdb"), "--sequence"]), &["gap", "after frame 2"]);
+    // The output's name says its format: a PNG name is refused, not written as EXR.
+    check(blender(&[&p("gap_0001.vdb"), "--render", &p("quick.png")]), &["--render", "quick.png", ".exr"]);
+    assert!(!dir.path().join("quick.png").exists() && !dir.path().join("quick.exr").exists());
 }
 
 #[test]
