@@ -367,9 +367,11 @@ def setup_cycles(scene, samples=64, bounces=16, seed=0):
 
 
 def import_cloud(path, sequence=False, material="physical", view=None):
-    """Everything File > Import does: the object, its material, Cycles.
-    `material` is "physical" (Cycles scatters) or "baked" (cumulus's light,
-    for a camera looking along `view`)."""
+    """The object and its material, and nothing else of the user's scene
+    (render settings are `setup_cycles`, the sun `add_sun`: File > Import
+    offers both, the headless command does both). `material` is "physical"
+    (Cycles scatters) or "baked" (cumulus's light, for a camera looking
+    along `view`)."""
     obj, meta, files = load_volume(path, sequence)
     if material == "baked":
         if view is None:
@@ -378,7 +380,6 @@ def import_cloud(path, sequence=False, material="physical", view=None):
         obj.data.materials.append(baked_material(meta, grids, view))
     else:
         obj.data.materials.append(physical_material(meta))
-    setup_cycles(bpy.context.scene)
     return obj, meta, files
 
 
@@ -591,10 +592,21 @@ try:
         filter_glob: StringProperty(default="*.vdb", options={"HIDDEN"})
         sequence: BoolProperty(name="Sequence", description="Import the numbered files as an animation",
                                default=False)
+        sun: BoolProperty(name="Sun", description="Add the file's sun (direction, colour and irradiance "
+                          "from its metadata)", default=True)
+        render_settings: BoolProperty(
+            name="Cycles settings for clouds",
+            description="Switch to Cycles with the settings cumulus compares against (volume bounces, "
+                        "no clamping, box filter, Standard view); off, the scene's render settings stay",
+            default=False)
 
         def execute(self, context):
             try:
-                import_cloud(self.filepath, self.sequence)
+                obj, meta, files = import_cloud(self.filepath, self.sequence)
+                if self.sun:
+                    add_sun(context.scene, meta)
+                if self.render_settings:
+                    setup_cycles(context.scene)
             except CumulusError as e:
                 self.report({"ERROR"}, str(e))
                 return {"CANCELLED"}

@@ -444,8 +444,22 @@ bpy.ops.preferences.addon_install(filepath=script)
 bpy.ops.preferences.addon_enable(module="cumulus_blender")
 for o in list(bpy.data.objects):
     bpy.data.objects.remove(o)
+# A user's scene with its own render settings: the import must leave them.
+# (Blender 3.4's factory settings, which the import used to overwrite.)
+sc = bpy.context.scene
+sc.render.engine = "BLENDER_EEVEE"
+sc.cycles.samples = 4096
+sc.cycles.filter_width = 1.5
+sc.view_settings.view_transform = "Filmic"
+def settings():
+    return [sc.render.engine, sc.cycles.samples, sc.cycles.filter_width, sc.view_settings.view_transform]
+before = settings()
 r = {"cloud": sorted(bpy.ops.import_scene.cumulus_cloud(filepath=vdb))}
+r["settings"] = [before, settings()]
+r["suns"] = [o.name for o in sc.objects if o.type == "LIGHT" and o.data.type == "SUN"]
 r["volumes"] = [o.name for o in bpy.context.scene.objects if o.type == "VOLUME"]
+bpy.ops.import_scene.cumulus_cloud(filepath=vdb, sun=False, render_settings=True)
+r["asked"] = settings()
 try:
     bpy.ops.import_scene.cumulus_cloud(filepath=missing)
     r["missing"] = None
@@ -485,6 +499,10 @@ fn the_add_on_installs_and_its_import_operators_work() {
     assert!(o.status.success(), "{}\n{}", common::stdout(&o), stderr(&o));
     let r: serde_json::Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
     assert_eq!(r["cloud"], serde_json::json!(["FINISHED"]), "{r}");
+    assert_eq!(r["settings"][0], r["settings"][1], "the import changed the scene's render settings: {r}");
+    assert_eq!(r["suns"].as_array().unwrap().len(), 1, "File > Import adds the file's sun: {r}");
+    assert_eq!(r["asked"][0], "CYCLES", "asked, it sets up Cycles: {r}");
+    assert_eq!(r["asked"][3], "Standard", "{r}");
     assert_eq!(r["volumes"].as_array().unwrap().len(), 1, "{r}");
     let missing = r["missing"].as_str().unwrap_or_else(|| panic!("no error for a missing file: {r}"));
     assert!(missing.contains("nowhere.vdb"), "the error does not name the file: {missing}");
