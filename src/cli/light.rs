@@ -166,7 +166,9 @@ fn light_file(
     let mut grids = vec![NamedGrid::fog(lit_grid::DENSITY, density.clone())];
     grids.extend(lit_grid::LitGrids::from_lighting(&density, &lit)?.into_grids());
     if !others.is_empty() {
-        grids.extend(vdb::read_grids(input, &others, Region::Active)?);
+        let kept = vdb::read_grids(input, &others, Region::Active)
+            .with_context(|| format!("keeping {} (leave a grid out with --drop NAME)", others.join(", ")))?;
+        grids.extend(kept);
     }
     let mut metadata = header.metadata.clone();
     metadata.retain(|k, _| !vdb::is_reserved_key(k));
