@@ -276,11 +276,6 @@ fn timed_frame(prepared: &[Prepared], cam: &Camera, plans: &Plans) -> f64 {
     s
 }
 
-/// The patch `Prepared::render` uses, width × height (`Prepared::patch_size`).
-fn patch_side(p: &Prepared, cam: &Camera) -> [usize; 2] {
-    p.patch_size(cam)
-}
-
 /// Median seconds of two inverse 2D FFTs of `w × h`, over `reps` samples.
 fn fft_floor([w, h]: [usize; 2], reps: usize) -> f64 {
     let mut planner = FftPlanner::<f32>::new();
@@ -414,7 +409,7 @@ fn fig11(sizes: &[usize], counts: &[usize], frames: usize, budget: f64, t0: Inst
             } else {
                 size.prepare.push((interp, median(&times)));
                 size.spectra_bytes = prepared[0].spectra.bytes();
-                size.patch = patch_side(&prepared[0], &start);
+                size.patch = prepared[0].patch_size(&start);
                 size.spectra_n = prepared[0].spectra.n;
             }
             // Each cloud's pieces are together, in cloud order.
@@ -946,7 +941,7 @@ fn frame_part(sizes: &[usize], orbit_frames: usize, floor_reps: usize, vdb_runs:
                     .expect("png");
             }
             let (frame_lo, frame_hi) = min_max(&times);
-            let side = patch_side(&prepared[0], &cam);
+            let side = prepared[0].patch_size(&cam);
             let floor = fft_floor(side, floor_reps);
             eprintln!(
                 "  frame {n}^3 {}: spectra {:.2} s, {:.0} MiB; frame {} ms (floor {} ms, patch {side:?}); {:.0} s so far",

@@ -31,6 +31,16 @@ fn source(dir: &Path) -> (PathBuf, ScalarGrid) {
     (path, d)
 }
 
+/// `source`'s field is linear in position, so trilinear resampling
+/// reproduces it: voxel (i, j, k) of `r` sits at source voxel `step`·(i, j, k).
+fn assert_linear_source(r: &ScalarGrid, step: f32) {
+    for n in 0..r.len() {
+        let [i, j, k] = r.coords(n).map(|c| c as f32 * step);
+        let want = 1.0 + 0.5 * i + 0.25 * j + 2.0 * k;
+        assert!((r.data()[n] - want).abs() < 1e-4, "{} vs {want}", r.data()[n]);
+    }
+}
+
 fn ok(args: &[&str]) -> String {
     let o = cumulus(args);
     assert!(o.status.success(), "cumulus {args:?} failed:\n{}", stderr(&o));
@@ -138,12 +148,7 @@ fn voxel_size_change_resamples_in_world_space() {
     assert_eq!(r.voxel_size(), 1.5);
     assert_eq!(r.origin(), density.origin());
     assert_eq!(r.dims(), [4, 4, 3]);
-    // The field is linear in position, so trilinear resampling reproduces it.
-    for n in 0..r.len() {
-        let [i, j, k] = r.coords(n).map(|c| c as f32 * 3.0);
-        let want = 1.0 + 0.5 * i + 0.25 * j + 2.0 * k;
-        assert!((r.data()[n] - want).abs() < 1e-4, "{} vs {want}", r.data()[n]);
-    }
+    assert_linear_source(&r, 3.0);
 }
 
 /// `--resample 0.5` halves the resolution whatever the file's voxel size
@@ -157,11 +162,7 @@ fn resample_is_relative_to_each_grids_voxel_size() {
     let r = vdb::read_scalar(&out, "density", Region::Active).unwrap();
     assert_eq!(r.voxel_size(), 2.0 * density.voxel_size());
     assert_eq!(r.dims(), [6, 5, 4]);
-    for n in 0..r.len() {
-        let [i, j, k] = r.coords(n).map(|c| c as f32 * 2.0);
-        let want = 1.0 + 0.5 * i + 0.25 * j + 2.0 * k;
-        assert!((r.data()[n] - want).abs() < 1e-4, "{} vs {want}", r.data()[n]);
-    }
+    assert_linear_source(&r, 2.0);
     for bad in ["0", "100", "nan"] {
         let o = cumulus(&["convert", s(&src), s(&dir.path().join("bad.vdb")), "--resample", bad]);
         assert!(!o.status.success() && stderr(&o).contains("--resample"), "{bad}: {}", stderr(&o));

@@ -77,12 +77,7 @@ fn render_writes_frames_spectra_and_an_orbit() {
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let again = picture::read_exr(&dir.path().join("again.exr")).unwrap();
-    let worst = frame
-        .rgb
-        .iter()
-        .zip(&again.rgb)
-        .flat_map(|(a, b)| (0..3).map(move |c| (a[c] - b[c]).abs()))
-        .fold(0.0, f32::max);
+    let worst = picture::difference(&frame, &again).unwrap().max_abs as f32;
     assert!(worst < 1e-6, "saved spectra differ by {worst}");
 
     // An orbit: numbered frames, each from its own side.
@@ -269,11 +264,6 @@ fn a_sparse_file_is_read_cloud_by_cloud_and_renders_as_a_whole() {
         fourier::render(&prepared, &cam, &Plans::default())
     };
     let (a, b) = (render(&groups), render(std::slice::from_ref(&whole)));
-    let worst = a
-        .rgb
-        .iter()
-        .zip(&b.rgb)
-        .flat_map(|(p, q)| (0..3).map(move |c| (p[c] - q[c]).abs()))
-        .fold(0.0f32, f32::max);
+    let worst = picture::difference(&a, &b).unwrap().max_abs as f32;
     assert!(worst < 1e-5, "read by groups against whole: largest difference {worst}");
 }

@@ -7,7 +7,7 @@ use cumulus::light::delta_m::Truncation;
 use cumulus::render::camera::Camera;
 use cumulus::render::cloud::{ChordScope, Cloud, LightVolumes};
 use cumulus::render::fourier::{self, Settings};
-use cumulus::render::picture::Frame;
+use cumulus::render::picture::{self, Frame};
 use cumulus::render::ray_march::{self, Occlusion};
 use cumulus::render::spectrum::Plans;
 use glam::Vec3;
@@ -246,12 +246,7 @@ fn a_cloud_cut_into_slabs_shows_no_seam() {
     let whole = fourier_frame(&cloud, &cam, &settings(ChordScope::Component));
     let cut4 = fourier_frame(&cloud, &cam, &cut(4));
     let peak = whole.rgb.iter().flatten().fold(0.0f32, |a, &v| a.max(v - 0.5));
-    let worst = whole
-        .rgb
-        .iter()
-        .zip(&cut4.rgb)
-        .flat_map(|(a, b)| (0..3).map(move |c| (a[c] - b[c]).abs()))
-        .fold(0.0f32, f32::max);
+    let worst = picture::difference(&whole, &cut4).unwrap().max_abs as f32;
     println!("thin cloud, whole against 4 slabs: largest difference {worst:.2e} of a peak {peak:.3}");
     assert!(peak > 0.05, "the cloud shows ({peak})");
     // Measured: 1.9% of the peak (1.3% before the slabs' padding across
@@ -268,7 +263,7 @@ fn a_cloud_cut_into_slabs_shows_no_seam() {
 /// exact image than the scene axis's cut would be.
 #[test]
 fn an_orbit_recuts_the_slabs_for_the_axis_it_looks_along() {
-    use cumulus::render::{camera, picture, preview};
+    use cumulus::render::{camera, preview};
     use cumulus::scene::{PreviewOutput, Renderer, Scene};
     let cloud = field([40, 30, 26], &[([20.0, 15.0, 13.0], 12.0, 0.8)]);
     let mut scene = Scene::default_scene();
@@ -289,12 +284,7 @@ fn an_orbit_recuts_the_slabs_for_the_axis_it_looks_along() {
     let cam = camera::orbit(&preview::scene_camera(&scene, &[clouds[0].bounds()]), 1, 4);
     let along_x = Settings { slab_axis: 0, ..along_y };
     let want = fourier_frame(&clouds[0], &cam, &along_x);
-    let worst = side
-        .rgb
-        .iter()
-        .zip(&want.rgb)
-        .flat_map(|(a, b)| (0..3).map(move |c| (a[c] - b[c]).abs()))
-        .fold(0.0f32, f32::max);
+    let worst = picture::difference(&side, &want).unwrap().max_abs as f32;
     assert!(worst < 1e-5, "the frame is the render of slabs across x (largest difference {worst})");
     let exact = ray_march::render(&clouds, &cam, &EXACT);
     let (recut, kept) = (error(&want, &exact), error(&fourier_frame(&clouds[0], &cam, &along_y), &exact));

@@ -337,6 +337,13 @@ impl Prepared {
         mix
     }
 
+    /// The world box where the piece's field is not zero: trilinear between
+    /// voxel centres, it reaches half a voxel past `bounds` on every side.
+    fn support(&self) -> (Vec3, Vec3) {
+        let spill = Vec3::splat(SUPPORT_SPILL * self.spectra.voxel_size);
+        (self.bounds.0 - spill, self.bounds.1 + spill)
+    }
+
     /// The patch's samples along the camera's right and up. The periodic
     /// image must hold the piece's whole footprint, or it wraps: the
     /// projection of its field's support about `centre`, plus a sample each
@@ -345,8 +352,7 @@ impl Prepared {
     /// patch's area.
     pub fn patch_size(&self, camera: &Camera) -> [usize; 2] {
         let ps = camera.pixel.max(self.spectra.voxel_size);
-        let spill = Vec3::splat(SUPPORT_SPILL * self.spectra.voxel_size);
-        let (lo, hi) = (self.bounds.0 - spill, self.bounds.1 + spill);
+        let (lo, hi) = self.support();
         let half = |axis: Vec3| {
             let (a, b) = ((lo - self.centre) * axis, (hi - self.centre) * axis);
             a.abs().max(b.abs()).dot(Vec3::ONE)
@@ -412,8 +418,7 @@ impl Prepared {
         // wherever a cut is seen edge on. The box projects to a convex
         // polygon, so each row's pixels are one run, between the outermost
         // crossings of the row with the box's 12 projected edges.
-        let spill = Vec3::splat(SUPPORT_SPILL * self.spectra.voxel_size);
-        let (lo, hi) = (self.bounds.0 - spill, self.bounds.1 + spill);
+        let (lo, hi) = self.support();
         let corner = |c: usize| {
             let q = Vec3::new(
                 if c & 1 == 0 { lo.x } else { hi.x },

@@ -197,8 +197,10 @@ pub fn piece_boxes(cloud: &Cloud, cut: &Cut) -> Vec<IndexBox> {
     out
 }
 
-/// The pieces themselves (each a copy of its box).
-pub fn pieces(cloud: &Cloud, cut: &Cut) -> Vec<Cloud> {
+/// The pieces themselves (each a copy of its box; the renderer copies one
+/// at a time from [`piece_boxes`]).
+#[cfg(test)]
+fn pieces(cloud: &Cloud, cut: &Cut) -> Vec<Cloud> {
     piece_boxes(cloud, cut).into_iter().map(|(l, h)| cloud.crop_box(l, h)).collect()
 }
 
