@@ -120,8 +120,8 @@
 //! --slabs 1 --spectra full`); the peak is the report's `peak_memory` (the
 //! process's VmHWM at its end). Target: ≤ 4 × the dense f32 size of the
 //! clouds' boxes (the pieces' voxels × every grid the render reads) +
-//! 150 MB. About 4 min, most of it lighting the 256³ files, their one-volume
-//! renders and the default run.
+//! 150 MB. About 3 min given `CUMULUS_BENCH_DEFAULT_VDB` (lighting the 256³
+//! files and their one-volume renders), plus the default run without it.
 //!
 //! Environment (besides those named above): `CUMULUS_BENCH_COUNTS` the
 //! fig11 cloud counts (1..=10); `CUMULUS_BENCH_FRAMES` the fly-through's
