@@ -1,14 +1,15 @@
-//! Compiles the C++ side of the OpenVDB bridge (cpp/) against Debian's libopenvdb-dev.
+//! Compiles the C++ side of the OpenVDB bridge (cpp/) against Debian's libopenvdb-dev and libnanovdb-dev.
 
 fn main() {
     let header = std::path::Path::new("/usr/include/openvdb/openvdb.h");
+    let nanovdb = std::path::Path::new("/usr/include/nanovdb/util/OpenToNanoVDB.h");
     let boost = std::path::Path::new("/usr/include/boost/version.hpp");
-    if !header.exists() || !boost.exists() {
+    if !header.exists() || !boost.exists() || !nanovdb.exists() {
         eprintln!(
             "\n\ncumulus needs the OpenVDB and Boost headers to build.\n\
-             Install them with:  sudo apt-get install -y libopenvdb-dev libboost-dev\n\n"
+             Install them with:  sudo apt-get install -y libopenvdb-dev libboost-dev libnanovdb-dev\n\n"
         );
-        panic!("OpenVDB development files not found (libopenvdb-dev, libboost-dev)");
+        panic!("OpenVDB development files not found (libopenvdb-dev, libboost-dev, libnanovdb-dev)");
     }
     cxx_build::bridge("src/vdb.rs")
         .file("cpp/vdb_bridge.cc")

@@ -15,6 +15,8 @@
 #include <fstream>
 #include <openvdb/tools/Dense.h>
 #include <openvdb/tools/Prune.h>
+#include <nanovdb/util/IO.h>
+#include <nanovdb/util/OpenToNanoVDB.h>
 #include <tbb/parallel_for.h>
 #include <algorithm>
 
@@ -533,6 +535,44 @@ void write_file(const VdbWriter& writer, rust::Str path, uint32_t compression,
   file.setCompression(compression);
   file.write(writer.grids, file_meta);
   file.close();
+}
+
+// Grids as NanoVDB (one handle per grid, in order); encodings[i] is 0 for
+// 32-bit floats, 1 for NanoVDB's 16-bit quantisation (Fp16) and 2 for its
+// 8-bit one (Fp8), each block scaled between its own min and max. Vector
+// grids stay 32-bit (NanoVDB quantises only floats).
+void write_nanovdb_file(const VdbWriter& writer, rust::Str path, rust::Slice<const uint8_t> encodings) {
+  init_once();
+  if (encodings.size() != writer.grids.size())
+    throw std::invalid_argument("one encoding per grid expected");
+  std::vector<nanovdb::GridHandle<nanovdb::HostBuffer>> handles;
+  for (size_t i = 0; i < writer.grids.size(); ++i) {
+    const auto& base = writer.grids[i];
+    if (auto g = openvdb::GridBase::grid<openvdb::FloatGrid>(base)) {
+      switch (encodings[i]) {
+        case 0: handles.push_back(nanovdb::openToNanoVDB(*g)); break;
+        case 1:
+          handles.push_back(nanovdb::openToNanoVDB<nanovdb::HostBuffer, openvdb::FloatTree, nanovdb::Fp16>(*g));
+          break;
+        case 2:
+          handles.push_back(nanovdb::openToNanoVDB<nanovdb::HostBuffer, openvdb::FloatTree, nanovdb::Fp8>(*g));
+          break;
+        default: throw std::invalid_argument("grid '" + base->getName() + "': unknown encoding");
+      }
+    } else if (auto g = openvdb::GridBase::grid<openvdb::Vec3SGrid>(base)) {
+      if (encodings[i] != 0)
+        throw std::invalid_argument("grid '" + base->getName() + "': NanoVDB quantises only float grids");
+      handles.push_back(nanovdb::openToNanoVDB(*g));
+    } else {
+      throw std::invalid_argument("grid '" + base->getName() + "': no NanoVDB form for " + base->valueType());
+    }
+  }
+  std::ofstream os(to_std(path), std::ios::out | std::ios::binary | std::ios::trunc);
+  if (!os.is_open()) throw std::runtime_error("cannot open the file for writing");
+  nanovdb::io::writeGrids<nanovdb::HostBuffer, std::vector>(os, handles, nanovdb::io::Codec::NONE);
+  os.close();
+  // writeGrids does not check the stream: a full disk would pass silently.
+  if (os.fail()) throw std::runtime_error("writing failed (disk full?)");
 }
 
 void initialize() { init_once(); }

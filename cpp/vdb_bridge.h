@@ -45,6 +45,8 @@ uint64_t add_vector_grid(VdbWriter& writer, rust::Str name, rust::Str grid_class
 void write_file(const VdbWriter& writer, rust::Str path, uint32_t compression,
                 rust::Slice<const MetaValue> meta);
 
+void write_nanovdb_file(const VdbWriter& writer, rust::Str path, rust::Slice<const uint8_t> encodings);
+
 void initialize();
 
 FileHeader read_file_header(rust::Str path, bool with_stats);

@@ -12,13 +12,15 @@ use serde::Serialize;
 
 use crate::export::{npy, raw, raw::SidecarFormat};
 use crate::grid::{GridClass, GridData, Metadata, NamedGrid};
-use crate::vdb::{self, Compression, Region, WriteOptions};
+use crate::vdb::{self, Compression, NanoValues, Region, WriteOptions};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Format {
     Vdb,
     Raw,
     Npy,
+    /// NanoVDB, written only.
+    Nvdb,
 }
 
 impl Format {
@@ -27,7 +29,10 @@ impl Format {
             Some("vdb") => Ok(Format::Vdb),
             Some("raw") => Ok(Format::Raw),
             Some("npy") => Ok(Format::Npy),
-            _ => bail!("{}: unknown format (the extension must be .vdb, .raw or .npy)", path.display()),
+            Some("nvdb") => Ok(Format::Nvdb),
+            _ => {
+                bail!("{}: unknown format (the extension must be .vdb, .nvdb, .raw or .npy)", path.display())
+            }
         }
     }
 }
@@ -56,6 +61,9 @@ pub struct ConvertOptions {
     /// Voxel size and origin for `.npy` input without a sidecar.
     pub npy_voxel_size: f64,
     pub npy_origin: [f64; 3],
+    /// How a `.nvdb` output stores float grids, and per grid by name.
+    pub nano_values: NanoValues,
+    pub nano_grid_values: Vec<(String, NanoValues)>,
 }
 
 impl Default for ConvertOptions {
@@ -74,6 +82,8 @@ impl Default for ConvertOptions {
             sidecar: SidecarFormat::Json,
             npy_voxel_size: 1.0,
             npy_origin: [0.0; 3],
+            nano_values: NanoValues::Float,
+            nano_grid_values: vec![],
         }
     }
 }
@@ -95,6 +105,12 @@ pub struct ConvertSummary {
 
 pub fn convert(input: &Path, output: &Path, opt: &ConvertOptions) -> Result<ConvertSummary> {
     let in_format = Format::of(input)?;
+    if in_format == Format::Nvdb {
+        bail!(
+            "{}: cumulus writes NanoVDB but does not read it (nanovdb_convert IN.nvdb OUT.vdb makes a .vdb of it)",
+            input.display()
+        );
+    }
     let out_format = Format::of(output)?;
     refuse_overwriting_input(input, output, opt.overwrite_input)?;
 
@@ -128,7 +144,38 @@ pub fn convert(input: &Path, output: &Path, opt: &ConvertOptions) -> Result<Conv
             };
             vdb::write(output, &grids, &file_meta, &options)?;
         }
+        Format::Nvdb => {
+            for (name, _) in &opt.nano_grid_values {
+                if !grids.iter().any(|g| g.name == *name) {
+                    bail!("--values {name}=…: no grid '{name}' is converted");
+                }
+            }
+            let values: Vec<NanoValues> = grids
+                .iter()
+                .map(|g| {
+                    let named = opt.nano_grid_values.iter().find(|(n, _)| *n == g.name).map(|(_, v)| *v);
+                    match (&g.data, named) {
+                        (_, Some(v)) => v,
+                        (GridData::Scalar(_), None) if opt.half == Some(true) => NanoValues::Fp16,
+                        (GridData::Scalar(_), None) => opt.nano_values,
+                        (GridData::Vector(_), None) => NanoValues::Float,
+                    }
+                })
+                .collect();
+            let options = WriteOptions {
+                tolerance: opt.tolerance,
+                allow_nonfinite: opt.allow_nonfinite,
+                ..Default::default()
+            };
+            vdb::write_nanovdb(output, &grids, &values, &options)?;
+            for (g, v) in grids.iter_mut().zip(&values) {
+                g.half_float = *v == NanoValues::Fp16;
+            }
+        }
         Format::Raw | Format::Npy => {
+            if !opt.nano_grid_values.is_empty() {
+                bail!("--values applies only to a .nvdb output");
+            }
             let [g] = grids.as_mut_slice() else {
                 let names: Vec<_> = grids.iter().map(|g| g.name.as_str()).collect();
                 bail!(
@@ -239,6 +286,7 @@ fn read_input(input: &Path, format: Format, opt: &ConvertOptions) -> Result<(Vec
             };
             grids.push(grid);
         }
+        Format::Nvdb => bail!("{}: cumulus does not read NanoVDB", input.display()),
     }
     if grids.is_empty() {
         bail!("{}: no grid left to convert", input.display());

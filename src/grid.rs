@@ -11,9 +11,10 @@
 
 use anyhow::{bail, ensure, Result};
 
+pub mod frame;
 mod named;
 
-pub use named::{GridClass, GridData, Meta, Metadata, NamedGrid};
+pub use named::{GridClass, GridData, Meta, Metadata, NamedGrid, NanoValues};
 
 /// One grid of cells of type `T` (`f32` for scalars, `[f32; 3]` for vectors).
 #[derive(Clone, Debug, PartialEq)]

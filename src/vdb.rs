@@ -11,9 +11,10 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{anyhow, bail, Context, Result};
+use anyhow::{anyhow, bail, ensure, Context, Result};
 use serde::Serialize;
 
+pub use crate::grid::NanoValues;
 use crate::grid::{check_allocation, GridClass, GridData, Meta, Metadata, NamedGrid, ScalarGrid, VectorGrid};
 
 pub mod layout;
@@ -103,6 +104,7 @@ mod ffi {
             meta: &[MetaValue],
         ) -> Result<u64>;
         fn write_file(writer: &VdbWriter, path: &str, compression: u32, meta: &[MetaValue]) -> Result<()>;
+        fn write_nanovdb_file(writer: &VdbWriter, path: &str, encodings: &[u8]) -> Result<()>;
 
         /// Registers OpenVDB's types (idempotent); the reader server calls
         /// it once so that its forked workers start with it done.
@@ -167,6 +169,42 @@ impl Default for WriteOptions {
 /// Writes `grids` and file metadata `file_meta` into one `.vdb` at `path`.
 pub fn write(path: &Path, grids: &[NamedGrid], file_meta: &Metadata, options: &WriteOptions) -> Result<()> {
     let ctx = || format!("writing {}", path.display());
+    let writer = sparse_grids(grids, options).with_context(ctx)?;
+    let meta = to_ffi_meta(file_meta);
+    crate::output::write_atomically(path, |tmp| {
+        ffi::write_file(&writer, path_str(tmp)?, options.compression.flags(), &meta)
+            .map_err(|e| anyhow!("{}", e.what()))
+    })
+    .with_context(ctx)
+}
+
+/// Writes `grids` into one NanoVDB file (`.nvdb`) at `path`, grid `i` stored
+/// as `values[i]` (vector grids only as floats). NanoVDB has no file or grid
+/// metadata beyond name, class and transform, so `metadata` is not written.
+pub fn write_nanovdb(
+    path: &Path,
+    grids: &[NamedGrid],
+    values: &[NanoValues],
+    options: &WriteOptions,
+) -> Result<()> {
+    let ctx = || format!("writing {}", path.display());
+    ensure!(values.len() == grids.len(), "one NanoVDB encoding per grid expected");
+    for (g, v) in grids.iter().zip(values) {
+        if matches!(g.data, GridData::Vector(_)) && *v != NanoValues::Float {
+            return Err(anyhow!("grid '{}': NanoVDB quantises only scalar grids; store it as float", g.name))
+                .with_context(ctx);
+        }
+    }
+    let writer = sparse_grids(grids, options).with_context(ctx)?;
+    let codes: Vec<u8> = values.iter().map(|v| *v as u8).collect();
+    crate::output::write_atomically(path, |tmp| {
+        ffi::write_nanovdb_file(&writer, path_str(tmp)?, &codes).map_err(|e| anyhow!("{}", e.what()))
+    })
+    .with_context(ctx)
+}
+
+/// The OpenVDB form of `grids`: sparse trees, transforms, metadata.
+fn sparse_grids(grids: &[NamedGrid], options: &WriteOptions) -> Result<cxx::UniquePtr<ffi::VdbWriter>> {
     let mut writer = ffi::new_writer();
     for g in grids {
         let meta = to_ffi_meta(&g.metadata);
@@ -208,18 +246,12 @@ pub fn write(path: &Path, grids: &[NamedGrid], file_meta: &Metadata, options: &W
                 &meta,
             ),
         }
-        .map_err(|e| anyhow!("grid '{}': {}", g.name, e.what()))
-        .with_context(ctx)?;
+        .map_err(|e| anyhow!("grid '{}': {}", g.name, e.what()))?;
         if first_nonfinite != u64::MAX && !options.allow_nonfinite {
-            g.check_finite().with_context(ctx)?;
+            g.check_finite()?;
         }
     }
-    let meta = to_ffi_meta(file_meta);
-    crate::output::write_atomically(path, |tmp| {
-        ffi::write_file(&writer, path_str(tmp)?, options.compression.flags(), &meta)
-            .map_err(|e| anyhow!("{}", e.what()))
-    })
-    .with_context(ctx)
+    Ok(writer)
 }
 
 fn path_str(path: &Path) -> Result<&str> {

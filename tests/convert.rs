@@ -246,3 +246,55 @@ fn npy_round_trip_is_exact_through_its_sidecar() {
         assert_eq!(x.index_origin, y.index_origin, "{name}'s index box");
     }
 }
+
+/// `.vdb` → `.nvdb` at each of NanoVDB's encodings, checked by NanoVDB's
+/// own tools: `nanovdb_validate` passes every grid, `nanovdb_print` names
+/// each grid's value type, and `nanovdb_convert` back to `.vdb` gives values
+/// (read by pyopenvdb) within the bound each encoding has: exact for float,
+/// (max − min)/65535 for Fp16 and (max − min)/255 for Fp8 (half of one
+/// quantisation step of a block, whose range is at most the grid's).
+#[test]
+fn nanovdb_export_is_valid_and_keeps_values() {
+    let dir = tempfile::tempdir().unwrap();
+    let (src, _) = source(dir.path());
+    let nvdb = dir.path().join("out.nvdb");
+    ok(&["convert", s(&src), s(&nvdb), "--values", "fp16", "--values", "density=fp8"]);
+    let validated = run_tool("nanovdb_validate", &["-v", s(&nvdb)]);
+    for name in ["density", "heat", "velocity"] {
+        assert!(validated.contains(&format!("\"{name}\": passed")), "{name} not validated:\n{validated}");
+    }
+    let printed = run_tool("nanovdb_print", &[s(&nvdb)]);
+    let type_of = |name: &str| {
+        let line = printed.lines().find(|l| l.split_whitespace().nth(1) == Some(name)).unwrap_or_else(|| {
+            panic!("nanovdb_print lists no {name}:\n{printed}");
+        });
+        line.split_whitespace().nth(2).unwrap().to_string()
+    };
+    assert_eq!(type_of("density"), "Float8");
+    assert_eq!(type_of("heat"), "Float16");
+    assert_eq!(type_of("velocity"), "Vec3f");
+    let back = dir.path().join("back.vdb");
+    run_tool("nanovdb_convert", &["-f", s(&nvdb), s(&back)]);
+    let report = python(
+        r#"
+import sys, numpy as np, pyopenvdb as vdb
+src, back = sys.argv[1], sys.argv[2]
+for name, steps in [("density", 255), ("heat", 65535), ("velocity", 0)]:
+    a, b = vdb.read(src, name), vdb.read(back, name)
+    lo, hi = a.evalActiveVoxelBoundingBox()
+    assert b.evalActiveVoxelBoundingBox() == (lo, hi), name
+    assert a.transform.indexToWorld((1, 2, 3)) == b.transform.indexToWorld((1, 2, 3)), name
+    shape = tuple(h - l + 1 for l, h in zip(lo, hi)) + ((3,) if name == "velocity" else ())
+    x, y = np.zeros(shape, np.float32), np.zeros(shape, np.float32)
+    a.copyToArray(x, ijk=lo); b.copyToArray(y, ijk=lo)
+    bound = (x.max() - x.min()) / steps if steps else 0.0
+    err = float(np.abs(x - y).max())
+    assert err <= bound * 1.0001, (name, err, bound)
+    print(name, err, bound)
+"#,
+        &[s(&src), s(&back)],
+    );
+    assert_eq!(report.lines().count(), 3, "{report}");
+    // NanoVDB is written, not read: a .nvdb input is refused with a way out.
+    assert_clean_failure(&cumulus(&["convert", s(&nvdb), s(&back)]), &["out.nvdb", "nanovdb_convert"]);
+}

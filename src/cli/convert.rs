@@ -7,13 +7,14 @@ use anyhow::{anyhow, bail, Result};
 use super::print_json;
 use crate::convert::{self, ConvertOptions};
 use crate::export::raw::SidecarFormat;
-use crate::vdb::Compression;
+use crate::vdb::{Compression, NanoValues};
+use clap::ValueEnum;
 
 #[derive(clap::Args)]
 pub struct Args {
     /// Input file (.vdb, .raw with its sidecar, or .npy)
     input: PathBuf,
-    /// Output file (.vdb, .raw or .npy)
+    /// Output file (.vdb, .nvdb for NanoVDB, .raw or .npy)
     output: PathBuf,
     /// Keep only this grid (repeat for several)
     #[arg(long = "grid", value_name = "NAME")]
@@ -42,6 +43,10 @@ pub struct Args {
     /// Resample by this factor of the resolution: 0.5 halves the voxels per axis, 2 doubles them
     #[arg(long, value_name = "FACTOR")]
     resample: Option<f64>,
+    /// How a .nvdb stores float grids: float (exact), fp16 or fp8 (quantised
+    /// per 8³ block); NAME=KIND for one grid (repeat)
+    #[arg(long = "values", value_name = "[NAME=]KIND")]
+    values: Vec<String>,
     /// Keep NaN and Inf values instead of refusing them
     #[arg(long)]
     allow_nonfinite: bool,
@@ -78,6 +83,23 @@ pub fn run(a: Args) -> Result<()> {
     if !(a.npy_voxel_size.is_finite() && a.npy_voxel_size > 0.0) {
         bail!("--npy-voxel-size must be positive");
     }
+    let mut nano_values = NanoValues::Float;
+    let mut nano_grid_values = Vec::new();
+    for v in &a.values {
+        let (name, kind) = match v.split_once('=') {
+            Some((n, k)) if !n.is_empty() => (Some(n), k),
+            _ => (None, v.as_str()),
+        };
+        let kind = NanoValues::from_str(kind, true)
+            .map_err(|_| anyhow!("--values {v:?}: expected float, fp16 or fp8, optionally after NAME="))?;
+        match name {
+            Some(n) => nano_grid_values.push((n.to_string(), kind)),
+            None => nano_values = kind,
+        }
+    }
+    if !a.values.is_empty() && !a.output.extension().is_some_and(|e| e.eq_ignore_ascii_case("nvdb")) {
+        bail!("--values applies only to a .nvdb output, not {}", a.output.display());
+    }
     let opt = ConvertOptions {
         grids: a.grids,
         drop: a.drop,
@@ -98,6 +120,8 @@ pub fn run(a: Args) -> Result<()> {
         sidecar: a.sidecar,
         npy_voxel_size: a.npy_voxel_size,
         npy_origin: [0.0; 3],
+        nano_values,
+        nano_grid_values,
     };
     let summary = convert::convert(&a.input, &a.output, &opt)?;
     if a.json {

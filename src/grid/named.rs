@@ -57,6 +57,21 @@ impl GridClass {
     }
 }
 
+/// How NanoVDB stores a float grid's values (docs/engines.md, NanoVDB):
+/// what [`crate::vdb::write_nanovdb`] writes.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, serde::Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "snake_case")]
+pub enum NanoValues {
+    /// 32-bit floats, exact.
+    #[default]
+    Float,
+    /// NanoVDB's 16-bit quantisation (Fp16): each 8³ block between its own
+    /// min and max, error at most (max − min)/65535 / 2.
+    Fp16,
+    /// NanoVDB's 8-bit quantisation (Fp8): error at most (max − min)/255 / 2 per block.
+    Fp8,
+}
+
 #[derive(Clone, Debug, PartialEq)]
 pub enum GridData {
     Scalar(ScalarGrid),
