@@ -204,11 +204,7 @@ pub fn compare(
     let mut scene = scene.clone();
     scene.clouds.truncate(1);
     let at = |name: &str| out_dir.join(name);
-    scene.output.vdb = vec![VdbOutput {
-        path: at("compare.vdb"),
-        grids: vec![OutputGrid::Density, OutputGrid::Sh],
-        half: false,
-    }];
+    scene.output.vdb = vec![VdbOutput::new(at("compare.vdb"), vec![OutputGrid::Density, OutputGrid::Sh])];
     scene.output.preview = vec![
         PreviewOutput { path: at("preview.exr"), frames: 1, renderer: Renderer::Fourier },
         PreviewOutput { path: at("ray_marched.exr"), frames: 1, renderer: Renderer::Reference },

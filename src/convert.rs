@@ -11,7 +11,9 @@ use anyhow::{bail, Context, Result};
 use serde::Serialize;
 
 use crate::export::{npy, raw, raw::SidecarFormat};
+use crate::grid::frame::{Frame, FrameChoice, Units};
 use crate::grid::{GridClass, GridData, Metadata, NamedGrid};
+use crate::light::lit_grid::DENSITY;
 use crate::vdb::{self, Compression, NanoValues, Region, WriteOptions};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -64,6 +66,10 @@ pub struct ConvertOptions {
     /// How a `.nvdb` output stores float grids, and per grid by name.
     pub nano_values: NanoValues,
     pub nano_grid_values: Vec<(String, NanoValues)>,
+    /// The input's axes, units and density scale (the rest from its metadata).
+    pub input_frame: FrameChoice,
+    /// The output's axes and units.
+    pub output_frame: Frame,
 }
 
 impl Default for ConvertOptions {
@@ -84,6 +90,8 @@ impl Default for ConvertOptions {
             npy_origin: [0.0; 3],
             nano_values: NanoValues::Float,
             nano_grid_values: vec![],
+            input_frame: FrameChoice::default(),
+            output_frame: Frame::CUMULUS,
         }
     }
 }
@@ -114,7 +122,16 @@ pub fn convert(input: &Path, output: &Path, opt: &ConvertOptions) -> Result<Conv
     let out_format = Format::of(output)?;
     refuse_overwriting_input(input, output, opt.overwrite_input)?;
 
-    let (mut grids, file_meta) = read_input(input, in_format, opt)?;
+    let (grids, mut file_meta) = read_input(input, in_format, opt)?;
+    // Through cumulus's frame: resampling and NaN checks see metres, Z-up.
+    let frame = opt.input_frame.resolve(&file_meta).with_context(|| input.display().to_string())?;
+    let mut grids = grids
+        .into_iter()
+        .map(|g| {
+            let density = g.name == DENSITY;
+            frame.to_cumulus(g, density)
+        })
+        .collect::<Result<Vec<_>>>()?;
     // A raw file and its sidecar appear together, or neither.
     let files = crate::output::OutputSet::begin();
     for g in &mut grids {
@@ -131,6 +148,16 @@ pub fn convert(input: &Path, output: &Path, opt: &ConvertOptions) -> Result<Conv
         }
     }
 
+    if !opt.output_frame.is_cumulus() {
+        grids = grids
+            .into_iter()
+            .map(|g| {
+                let density = g.name == DENSITY;
+                opt.output_frame.from_cumulus(g, density)
+            })
+            .collect::<Result<Vec<_>>>()?;
+    }
+    opt.output_frame.record(&mut file_meta);
     match out_format {
         Format::Vdb => {
             for g in &mut grids {
@@ -190,9 +217,12 @@ pub fn convert(input: &Path, output: &Path, opt: &ConvertOptions) -> Result<Conv
             } else {
                 // The sidecar keeps what the .npy cannot: name, place, class.
                 npy::write_npy(output, &g.data)?;
+                let recorded = !opt.output_frame.is_cumulus();
                 let sidecar = raw::Sidecar {
                     class: Some(g.class),
                     index_origin: Some(g.index_origin),
+                    up: recorded.then_some(opt.output_frame.up),
+                    units: recorded.then_some(opt.output_frame.units),
                     ..raw::Sidecar::for_npy(&g.name, &g.data)
                 };
                 raw::write_sidecar(output, &sidecar, opt.sidecar)?;
@@ -278,6 +308,13 @@ fn read_input(input: &Path, format: Format, opt: &ConvertOptions) -> Result<(Vec
                     let mut g = plain_grid(s.grid, data);
                     g.class = s.class.unwrap_or(g.class);
                     g.index_origin = s.index_origin.unwrap_or_default();
+                    // Recorded as a .vdb records it, so the frame resolves alike.
+                    let frame = Frame {
+                        up: s.up.unwrap_or_default(),
+                        units: s.units.unwrap_or(Units::METRES),
+                        density_scale: 1.0,
+                    };
+                    frame.record(&mut file_meta);
                     g
                 }
                 None => {

@@ -92,7 +92,13 @@ pub fn run(scene: &Scene, plan: Plan) -> Result<RunReport> {
             Stage::Load => {
                 let input = scene.input.as_ref().expect("the plan loads only with an [input]");
                 let path = scene.resolve(&input.vdb);
-                let density = vdb::read_scalar(&path, &input.grid, Region::Active)?;
+                // Stood upright in metres from the file's frame.
+                let header = vdb::inspect(&path, false)?;
+                let frame = input.frame().resolve(&header.metadata).context("input")?;
+                let density = frame.to_cumulus(vdb::read_grid(&path, &input.grid, Region::Active)?, true)?;
+                let crate::grid::GridData::Scalar(density) = density.data else {
+                    bail!("{}: grid '{}' is not a scalar grid", path.display(), input.grid);
+                };
                 if let Some([i, j, k]) =
                     density.data().iter().position(|v| !v.is_finite()).map(|n| density.coords(n))
                 {

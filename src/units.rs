@@ -265,7 +265,8 @@ pub fn units(scene: &Scene) -> Result<Vec<Unit>> {
 /// The output whose files compose reads each cloud's light from: density
 /// and SH grids in full floats (or density alone, relit).
 fn composed_density(scene: &Scene) -> Result<&VdbOutput> {
-    let full = |o: &&VdbOutput| !o.half && o.grids.contains(&OutputGrid::Density);
+    // Read back as cumulus wrote it: full floats, Z-up, metres.
+    let full = |o: &&VdbOutput| !o.half && o.frame().is_cumulus() && o.grids.contains(&OutputGrid::Density);
     scene
         .output
         .vdb
@@ -275,7 +276,7 @@ fn composed_density(scene: &Scene) -> Result<&VdbOutput> {
         .or_else(|| scene.output.vdb.iter().find(full))
         .with_context(|| {
             format!(
-                "scene '{}': the previews and glTF of several clouds are made from each cloud's .vdb; add an [[output.vdb]] with grids = [\"density\", \"sh\"] and half = false",
+                "scene '{}': the previews and glTF of several clouds are made from each cloud's .vdb; add an [[output.vdb]] with grids = [\"density\", \"sh\"] and half = false (Z-up, metres)",
                 scene.name
             )
         })
@@ -284,7 +285,7 @@ fn composed_density(scene: &Scene) -> Result<&VdbOutput> {
 /// The sequence output whose frames hold the density a frame unit lights.
 fn frame_source(scene: &Scene) -> Result<&VdbOutput> {
     let (sim, _) = frame_outputs(scene);
-    sim.into_iter().find(|o| o.grids.contains(&OutputGrid::Density) && !o.half).with_context(|| {
+    sim.into_iter().find(|o| o.grids.contains(&OutputGrid::Density) && !o.half && o.frame().is_cumulus()).with_context(|| {
         format!(
             "scene '{}': a sequence is lit and previewed frame by frame from the density the simulation writes; add an [[output.vdb]] with grids = [\"density\"] (no \"sh\", half = false)",
             scene.name

@@ -240,7 +240,7 @@ fn a_sparse_file_is_read_cloud_by_cloud_and_renders_as_a_whole() {
     let o = cumulus(&["light", bare.to_str().unwrap(), lit.to_str().unwrap()]);
     assert!(o.status.success(), "{}", stderr(&o));
     let info = vdb::inspect(&lit, false).unwrap();
-    let groups = pieces::read_groups(&lit, &info, 1e-4).unwrap();
+    let groups = pieces::read_groups(&lit, &info, 1e-4, &Default::default()).unwrap();
     assert_eq!(groups.len(), 2, "two clouds apart");
     let whole = Cloud::from_file(&lit).unwrap();
     let voxels = |c: &Cloud| c.sigma_t.dims().iter().product::<usize>();

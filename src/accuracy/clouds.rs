@@ -47,7 +47,7 @@ impl TestCloud {
         // What the pipeline reads back (the file's active box), so that
         // the sweep and `cumulus compare` light the same grid.
         self.density = crate::vdb::read_scalar(&path, "density", crate::vdb::Region::Active)?;
-        self.scene.input = Some(crate::scene::Input { vdb: path, grid: "density".into() });
+        self.scene.input = Some(crate::scene::Input::new(path, "density"));
         self.scene.lattice.size = self.density.dims();
         self.scene.lattice.voxel_size = self.density.voxel_size();
         self.scene.lattice.origin = self.density.origin();
@@ -121,7 +121,7 @@ fn simulate_default(divisor: usize, dir: &Path, tag: &str) -> Result<ScalarGrid>
     l.voxel_size *= divisor as f64;
     l.origin = corner.map(|c| c + 0.5 * l.voxel_size);
     let path = dir.join(format!("default_{tag}.vdb"));
-    s.output.vdb = vec![VdbOutput { path: path.clone(), grids: vec![OutputGrid::Density], half: false }];
+    s.output.vdb = vec![VdbOutput::new(path.clone(), vec![OutputGrid::Density])];
     let plan = crate::plan::make_plan(&s)?;
     crate::pipeline::run(&s, plan).context("simulating the default scene")?;
     crate::vdb::read_scalar(&path, "density", crate::vdb::Region::Active)

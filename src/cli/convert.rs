@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use anyhow::{anyhow, bail, Result};
 
-use super::print_json;
+use super::{print_json, InputFrameArgs, OutputFrameArgs};
 use crate::convert::{self, ConvertOptions};
 use crate::export::raw::SidecarFormat;
 use crate::vdb::{Compression, NanoValues};
@@ -59,6 +59,10 @@ pub struct Args {
     /// Voxel size of .npy input that has no sidecar
     #[arg(long, default_value_t = 1.0)]
     npy_voxel_size: f64,
+    #[command(flatten)]
+    input_frame: InputFrameArgs,
+    #[command(flatten)]
+    output_frame: OutputFrameArgs,
     /// Print JSON instead of text
     #[arg(long)]
     json: bool,
@@ -122,6 +126,8 @@ pub fn run(a: Args) -> Result<()> {
         npy_origin: [0.0; 3],
         nano_values,
         nano_grid_values,
+        input_frame: a.input_frame.choice(),
+        output_frame: a.output_frame.frame(),
     };
     let summary = convert::convert(&a.input, &a.output, &opt)?;
     if a.json {

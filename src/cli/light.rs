@@ -5,8 +5,9 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{anyhow, bail, Context, Result};
 
-use super::{load_scene, print_json};
-use crate::grid::NamedGrid;
+use super::{load_scene, print_json, InputFrameArgs, OutputFrameArgs};
+use crate::grid::frame::Frame;
+use crate::grid::{GridData, NamedGrid};
 use crate::light::{self, lit_grid, LightReport, Settings};
 use crate::scene::{LightMode, NoiseOf};
 use crate::vdb::{self, Region, WriteOptions};
@@ -64,6 +65,10 @@ pub struct Args {
     /// otherwise keeps every other float and vec3 grid, e.g. velocity and temperature)
     #[arg(long, value_name = "NAME")]
     drop: Vec<String>,
+    #[command(flatten)]
+    input_frame: InputFrameArgs,
+    #[command(flatten)]
+    output_frame: OutputFrameArgs,
     /// Print JSON instead of text
     #[arg(long)]
     json: bool,
@@ -108,7 +113,8 @@ pub fn run(a: &Args) -> Result<()> {
     }
     scene.validate_values().map_err(|e| anyhow!("{e:#}").context("command-line lighting options"))?;
     let settings = light::Settings::from_scene(&scene);
-    let (report, kept) = light_file(&a.input, &a.output, &a.grid, &a.drop, &settings)?;
+    let frames = (a.input_frame, a.output_frame.frame());
+    let (report, kept) = light_file(&a.input, &a.output, &a.grid, &a.drop, frames, &settings)?;
     if a.json {
         print_json(&report)?;
     } else {
@@ -126,13 +132,16 @@ pub fn run(a: &Args) -> Result<()> {
 /// float and vec3 grids but those in `drop` (velocity for motion blur,
 /// temperature for fire: a lit file is still the simulation's), and the
 /// metadata of both the input file and the lighting. Light grids already in
-/// the input belong to an older light and are left out. Returns the report
-/// and the names of the grids kept.
+/// the input belong to an older light and are left out. The input is read in
+/// its frame and lit upright; the output is written in `frames.1` (its SH
+/// coefficients keep cumulus's Z-up directions, docs/engines.md). Returns
+/// the report and the names of the grids kept.
 fn light_file(
     input: &Path,
     output: &Path,
     grid: &str,
     drop: &[String],
+    (input_frame, output_frame): (InputFrameArgs, Frame),
     settings: &Settings,
 ) -> Result<(LightReport, Vec<String>)> {
     if input == output || (output.exists() && same_file(input, output)) {
@@ -160,7 +169,11 @@ fn light_file(
         .filter(|g| !drop.contains(&g.name) && (g.is_scalar() || g.is_vector()))
         .map(|g| g.name.as_str())
         .collect();
-    let density = vdb::read_scalar(input, grid, Region::Active)?;
+    let frame = input_frame.frame(&header.metadata).with_context(|| input.display().to_string())?;
+    let density = vdb::read_grid(input, grid, Region::Active)?;
+    let GridData::Scalar(density) = frame.to_cumulus(density, true)?.data else {
+        bail!("{}: grid '{grid}' is not a scalar grid", input.display());
+    };
     let lit =
         light::light(&density, settings).with_context(|| format!("{}: grid '{grid}'", input.display()))?;
     let mut grids = vec![NamedGrid::fog(lit_grid::DENSITY, density.clone())];
@@ -168,11 +181,21 @@ fn light_file(
     if !others.is_empty() {
         let kept = vdb::read_grids(input, &others, Region::Active)
             .with_context(|| format!("keeping {} (leave a grid out with --drop NAME)", others.join(", ")))?;
-        grids.extend(kept);
+        for g in kept {
+            grids.push(frame.to_cumulus(g, false)?);
+        }
     }
+    let grids = grids
+        .into_iter()
+        .map(|g| {
+            let density = g.name == lit_grid::DENSITY;
+            output_frame.from_cumulus(g, density)
+        })
+        .collect::<Result<Vec<_>>>()?;
     let mut metadata = header.metadata.clone();
     metadata.retain(|k, _| !vdb::is_reserved_key(k));
     metadata.extend(lit_grid::metadata(&lit));
+    output_frame.record(&mut metadata);
     vdb::write(output, &grids, &metadata, &WriteOptions::default())?;
     Ok((lit.report, others.into_iter().map(String::from).collect()))
 }

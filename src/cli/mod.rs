@@ -8,6 +8,8 @@ use std::process::ExitCode;
 use anyhow::Result;
 use clap::{Parser, Subcommand};
 
+use crate::grid::frame::{Frame, FrameChoice, Units, Up};
+use crate::grid::Metadata;
 use crate::scene::{Scene, DEFAULT_SCENE};
 
 mod accuracy;
@@ -104,6 +106,53 @@ struct PlanArgs {
     /// List the scene's work units, their outputs and estimates
     #[arg(long)]
     units: bool,
+}
+
+/// How an input file's axes, units and densities differ from cumulus's
+/// (`grid::frame`); without these, what the file's metadata records, else
+/// cumulus's own (Z-up, metres, σt).
+#[derive(clap::Args, Clone, Copy)]
+struct InputFrameArgs {
+    /// Up axis of the input file (y: Houdini, Maya, Unity, glTF); it is stood upright
+    #[arg(long, value_enum, value_name = "AXIS")]
+    up: Option<Up>,
+    /// Length of the input's world unit: m, cm, mm, km, ft, in or metres per unit
+    #[arg(long, value_name = "UNITS")]
+    units: Option<Units>,
+    /// Multiply the input's density by this to get σt per input unit (a 0–1 fog has no unit)
+    #[arg(long, value_name = "FACTOR")]
+    density_scale: Option<f64>,
+}
+
+impl InputFrameArgs {
+    fn choice(&self) -> FrameChoice {
+        FrameChoice { up: self.up, units: self.units, density_scale: self.density_scale }
+    }
+    fn frame(&self, file_meta: &Metadata) -> Result<Frame> {
+        self.choice().resolve(file_meta)
+    }
+}
+
+/// The axes and units an output `.vdb` is written in (`grid::frame`).
+#[derive(clap::Args, Clone, Copy)]
+struct OutputFrameArgs {
+    /// Up axis of the output (y for Houdini, Maya, Unity); default z, cumulus's and Blender's
+    #[arg(long, value_enum, value_name = "AXIS")]
+    out_up: Option<Up>,
+    /// World unit of the output: m (default), cm (Unreal), mm, km, ft, in or metres per unit;
+    /// densities are rescaled so that optical depths stay the same
+    #[arg(long, value_name = "UNITS")]
+    out_units: Option<Units>,
+}
+
+impl OutputFrameArgs {
+    fn frame(&self) -> Frame {
+        Frame {
+            up: self.out_up.unwrap_or_default(),
+            units: self.out_units.unwrap_or(Units::METRES),
+            density_scale: 1.0,
+        }
+    }
 }
 
 /// The program: parses the command line, runs the command, and turns an

@@ -6,7 +6,9 @@ use std::time::Instant;
 
 use anyhow::{anyhow, bail, Context, Result};
 
-use super::{load_scene, print_json};
+use super::{load_scene, print_json, InputFrameArgs};
+use crate::grid::frame::FrameChoice;
+use crate::grid::GridData;
 use crate::render::cloud::Cloud;
 use crate::render::preview::{prepare_all, settings, write_previews, RenderReport};
 use crate::render::spectra_file;
@@ -56,6 +58,8 @@ pub struct Args {
     /// One volume for the whole file instead of spectra per connected cloud composited in depth
     #[arg(long)]
     no_per_cloud: bool,
+    #[command(flatten)]
+    input_frame: InputFrameArgs,
     /// Frames of an orbit about the vertical axis (numbered files)
     #[arg(long, default_value_t = 1)]
     frames: usize,
@@ -130,13 +134,15 @@ fn is_spectra(path: &Path) -> bool {
 /// first when it has a density but no SH grids (a file from another tool).
 /// With `render.per_cloud` each group of clouds is read over its own box
 /// ([`crate::render::pieces::read_groups`]).
-fn load_clouds(path: &Path, scene: &Scene) -> Result<Vec<Cloud>> {
+/// The file is stood in cumulus's frame from its own (`frame`, else what it
+/// records) before it is lit or rendered.
+fn load_clouds(path: &Path, scene: &Scene, frame: &FrameChoice) -> Result<Vec<Cloud>> {
     let info = crate::vdb::inspect(path, false)?;
     if info.grids.iter().any(|g| crate::light::lit_grid::is_coefficient_grid(&g.name)) {
         return if scene.render.per_cloud {
-            crate::render::pieces::read_groups(path, &info, settings(scene).threshold)
+            crate::render::pieces::read_groups(path, &info, settings(scene).threshold, frame)
         } else {
-            Ok(vec![Cloud::from_listed_file(path, &info)?])
+            Ok(vec![Cloud::from_listed_file_in(path, &info, frame)?])
         };
     }
     let Some(d) = info.grids.iter().find(|g| g.name == "density") else {
@@ -151,7 +157,11 @@ fn load_clouds(path: &Path, scene: &Scene) -> Result<Vec<Cloud>> {
         );
     }
     eprintln!("{}: no SH grids; lighting it with the scene's [lighting] first", path.display());
-    let density = crate::vdb::read_scalar(path, "density", crate::vdb::Region::Active)?;
+    let density = crate::vdb::read_grid(path, "density", crate::vdb::Region::Active)?;
+    let frame = frame.resolve(&info.metadata).with_context(|| path.display().to_string())?;
+    let GridData::Scalar(density) = frame.to_cumulus(density, true)?.data else {
+        bail!("{}: grid 'density' is not a scalar grid", path.display());
+    };
     if let Some(n) = density.data().iter().position(|v| !v.is_finite() || *v < 0.0) {
         let [i, j, k] = density.coords(n);
         bail!("{}: density is negative or not finite at voxel ({i}, {j}, {k})", path.display());
@@ -182,7 +192,7 @@ fn render_files(scene: &Scene, request: &Args) -> Result<RenderReport> {
         if is_spectra(input) {
             prepared.extend(spectra_file::load(input)?);
         } else {
-            clouds.extend(load_clouds(input, scene)?);
+            clouds.extend(load_clouds(input, scene, &request.input_frame.choice())?);
         }
     }
     if !clouds.is_empty() && !prepared.is_empty() && request.reference {

@@ -6,7 +6,7 @@ use std::path::PathBuf;
 
 use anyhow::Result;
 
-use super::print_json;
+use super::{print_json, InputFrameArgs};
 use crate::shape::{self, divergence::Units, goals, Measure, Options, Report, View};
 
 #[derive(clap::Args)]
@@ -36,6 +36,8 @@ pub struct Args {
     /// The side view's axis: x, y, +x, -x, +y or -y
     #[arg(long, value_name = "AXIS", default_value = "-y", allow_hyphen_values = true)]
     view: View,
+    #[command(flatten)]
+    input_frame: InputFrameArgs,
 }
 
 pub fn run(a: &Args) -> Result<()> {
@@ -46,6 +48,7 @@ pub fn run(a: &Args) -> Result<()> {
         cell_depth: a.cell_depth,
         base_tolerance: a.base_tolerance,
         view: a.view,
+        frame: a.input_frame.choice(),
     };
     options.check()?;
     let reports = a.files.iter().map(|f| shape::measure_file(f, &options)).collect::<Result<Vec<_>>>()?;

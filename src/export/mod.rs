@@ -60,12 +60,17 @@ pub struct Output<'a> {
 }
 
 /// The scene tables that ask for export outputs, for messages.
-pub const TABLES: [&str; 2] = ["[[output.vdb]]", "[output.gltf]"];
+pub const TABLES: [&str; 3] = ["[[output.vdb]]", "[[output.nvdb]]", "[output.gltf]"];
 
 /// Every export output of `scene`, in the order [`write()`] writes them.
 pub fn outputs(scene: &Scene) -> Vec<Output<'_>> {
     let vdb = scene.output.vdb.iter().enumerate().map(|(n, o)| Output {
         key: format!("output.vdb.{n}.path"),
+        path: &o.path,
+        grids: o.grids.clone(),
+    });
+    let nvdb = scene.output.nvdb.iter().enumerate().map(|(n, o)| Output {
+        key: format!("output.nvdb.{n}.path"),
         path: &o.path,
         grids: o.grids.clone(),
     });
@@ -75,7 +80,7 @@ pub fn outputs(scene: &Scene) -> Vec<Output<'_>> {
         path: &o.path,
         grids: vec![OutputGrid::Density],
     });
-    vdb.chain(gltf).collect()
+    vdb.chain(nvdb).chain(gltf).collect()
 }
 
 /// The export stage: each cloud's `.vdb` outputs, then the glTF scene.

@@ -20,6 +20,7 @@ use anyhow::{anyhow, ensure, Context, Result};
 use serde::{Deserialize, Serialize};
 
 use super::dense::{components, new_grid, read_floats, values, values_mut, write_f32le, LeFloat};
+use crate::grid::frame::{Units, Up};
 use crate::grid::{cell_count, GridClass, GridData};
 use crate::output::write_atomically;
 
@@ -48,6 +49,13 @@ pub struct Sidecar {
     pub class: Option<GridClass>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub index_origin: Option<[i32; 3]>,
+    /// The axes and unit the voxel size and origin are in, when not
+    /// cumulus's (Z-up, metres): what a `.vdb` records as file metadata
+    /// (`grid::frame`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub up: Option<Up>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub units: Option<Units>,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -98,6 +106,8 @@ impl Sidecar {
             dtype: None,
             class: None,
             index_origin: None,
+            up: None,
+            units: None,
         }
     }
 

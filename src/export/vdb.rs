@@ -1,4 +1,5 @@
-//! A scene's `.vdb` outputs (`[[output.vdb]]`): which grids go into which
+//! A scene's `.vdb` and NanoVDB outputs (`[[output.vdb]]`,
+//! `[[output.nvdb]]`), each in the axes and units it asks for: which grids go into which
 //! file, the file names of several clouds and of animation frames, and the
 //! file metadata every output carries (`scene`, `creator`, and what the
 //! stages recorded of how the grids were made). The bytes are written by
@@ -9,7 +10,8 @@ use std::path::PathBuf;
 use anyhow::{bail, Result};
 
 use super::CloudProducts;
-use crate::grid::Meta;
+use crate::grid::{GridData, Meta, NanoValues};
+use crate::light::lit_grid;
 use crate::scene::Scene;
 use crate::vdb::WriteOptions;
 
@@ -25,31 +27,61 @@ pub fn write(
     frame: Option<usize>,
 ) -> Result<Vec<PathBuf>> {
     let mut written = Vec::new();
-    for out in &scene.output.vdb {
-        let grids = out.grids.iter().map(|g| products.grids(*g)).collect::<Result<Vec<_>>>()?;
+    let files = scene.output.vdb.iter().map(|o| (&o.path, &o.grids[..], o.frame(), Some(o)));
+    let nano = scene.output.nvdb.iter().map(|o| (&o.path, &o.grids[..], o.frame(), None));
+    for (n, (path, wanted, axes, vdb_out)) in files.chain(nano).enumerate() {
+        let grids = wanted.iter().map(|g| products.grids(*g)).collect::<Result<Vec<_>>>()?;
         if frame.is_some() && grids.iter().any(Option::is_none) {
             continue;
         }
         let mut named = Vec::new();
-        for (g, grid) in out.grids.iter().zip(grids) {
+        for (g, grid) in wanted.iter().zip(grids) {
             match grid {
                 Some(grid) => named.extend(grid),
-                None => {
-                    bail!("output {}: no stage of this run produced grid '{}'", out.path.display(), g.name())
-                }
+                None => bail!("output {}: no stage of this run produced grid '{}'", path.display(), g.name()),
             }
         }
+        let named = named
+            .into_iter()
+            .map(|g| {
+                let density = g.name == lit_grid::DENSITY;
+                axes.from_cumulus(g, density)
+            })
+            .collect::<Result<Vec<_>>>()?;
         let mut meta = products.metadata().clone();
         meta.insert("scene".into(), Meta::String(scene.name.clone()));
         meta.insert("creator".into(), Meta::String(format!("cumulus {}", env!("CARGO_PKG_VERSION"))));
-        let mut path = scene.resolve(&out.path);
+        axes.record(&mut meta);
+        let mut path = scene.resolve(path);
         if let Some(name) = cloud {
             path = suffixed(&path, name);
         }
         if let Some(n) = frame {
             path = suffixed(&path, &format!("{n:04}"));
         }
-        crate::vdb::write(&path, &named, &meta, &WriteOptions { half: out.half, ..Default::default() })?;
+        match vdb_out {
+            Some(out) => crate::vdb::write(
+                &path,
+                &named,
+                &meta,
+                &WriteOptions { half: out.half, ..Default::default() },
+            )?,
+            None => {
+                let out = &scene.output.nvdb[n - scene.output.vdb.len()];
+                if let Some(name) = out.grid_values.keys().find(|k| !named.iter().any(|g| g.name == **k)) {
+                    bail!("output.nvdb grid_values: no grid '{name}' goes into {}", path.display());
+                }
+                let values: Vec<NanoValues> = named
+                    .iter()
+                    .map(|g| match (&g.data, out.grid_values.get(&g.name)) {
+                        (_, Some(v)) => *v,
+                        (GridData::Scalar(_), None) => out.values,
+                        (GridData::Vector(_), None) => NanoValues::Float,
+                    })
+                    .collect();
+                crate::vdb::write_nanovdb(&path, &named, &values, &WriteOptions::default())?
+            }
+        }
         written.push(path);
     }
     Ok(written)

@@ -99,12 +99,28 @@ impl<'de> Deserialize<'de> for Units {
 pub const DENSITY_SCALE_RANGE: (f64, f64) = (1e-6, 1e6);
 
 /// How a file's axes, units and densities relate to cumulus's.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct Frame {
     pub up: Up,
     pub units: Units,
     /// σt per file unit of length = `density_scale` × the file's density.
     pub density_scale: f64,
+}
+
+/// What a user says of a file's frame; what is left unsaid comes from the
+/// file's metadata ([`Frame::of_file`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct FrameChoice {
+    pub up: Option<Up>,
+    pub units: Option<Units>,
+    pub density_scale: Option<f64>,
+}
+
+impl FrameChoice {
+    pub fn resolve(&self, file_meta: &Metadata) -> Result<Frame> {
+        Frame::of_file(self.up, self.units, self.density_scale, file_meta)
+    }
 }
 
 /// File metadata keys recording the frame a file was written in.
@@ -161,8 +177,15 @@ impl Frame {
         *self == Frame::CUMULUS
     }
 
-    /// The file metadata that records this frame, for a file written in it.
+    /// Records this frame in the metadata of a file written in it (cumulus's
+    /// own is recorded by leaving the keys out, so a record copied from an
+    /// input in another frame does not stay).
     pub fn record(&self, meta: &mut Metadata) {
+        meta.remove(UP_KEY);
+        meta.remove(UNITS_KEY);
+        if self.is_cumulus() {
+            return;
+        }
         meta.insert(UP_KEY.into(), Meta::String(if self.up == Up::Y { "y" } else { "z" }.into()));
         meta.insert(UNITS_KEY.into(), Meta::Float(self.units.metres));
     }

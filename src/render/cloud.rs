@@ -19,6 +19,7 @@ use std::path::Path;
 use anyhow::{bail, ensure, Context, Result};
 use glam::Vec3;
 
+use crate::grid::frame::FrameChoice;
 use crate::grid::{GridData, Metadata, NamedGrid, ScalarGrid};
 use crate::light::delta_m::Truncation;
 use crate::light::lit_grid::{self, LitGrids, Scattered};
@@ -106,31 +107,44 @@ impl Cloud {
     /// [`Cloud::from_file`] over an index box of the file (a dense grid of
     /// that box, zeros where the file has no active voxels).
     pub fn from_file_in(path: &Path, region: Region) -> Result<Cloud> {
-        Cloud::read(path, &vdb::inspect(path, false)?, Some(region))
+        Cloud::read(path, &vdb::inspect(path, false)?, Some(region), &FrameChoice::default())
     }
 
-    /// [`Cloud::from_file`] for a file already listed (`info`), saving a read.
+    /// [`Cloud::from_file`] for a file already listed (`info`), saving a read;
+    /// in the frame the file records (`grid::frame`).
     pub fn from_listed_file(path: &Path, info: &vdb::FileInfo) -> Result<Cloud> {
-        Cloud::read(path, info, None)
+        Cloud::read(path, info, None, &FrameChoice::default())
+    }
+
+    /// [`Cloud::from_listed_file`] in the frame `frame` chooses.
+    pub fn from_listed_file_in(path: &Path, info: &vdb::FileInfo, frame: &FrameChoice) -> Result<Cloud> {
+        Cloud::read(path, info, None, frame)
     }
 
     /// The active box of the density, or `region`.
-    fn read(path: &Path, info: &vdb::FileInfo, region: Option<Region>) -> Result<Cloud> {
+    fn read(path: &Path, info: &vdb::FileInfo, region: Option<Region>, frame: &FrameChoice) -> Result<Cloud> {
         let source = path.display().to_string();
         let region = match (region, density_info(info, &source)?.bbox) {
             (Some(r), _) => r,
             (None, Some((lo, hi))) => Region::Bounds(lo, hi),
             (None, None) => bail!("{source}: grid '{}' has no active voxels", lit_grid::DENSITY),
         };
-        let mut clouds = Cloud::read_over(path, info, &[region])?;
+        let mut clouds = Cloud::read_over(path, info, &[region], frame)?;
         Ok(clouds.pop().expect("one cloud per region"))
     }
 
-    /// The lit cloud of the file over each of `regions` (index boxes), with
-    /// one read of the file: one cloud per region, in order.
-    pub fn read_over(path: &Path, info: &vdb::FileInfo, regions: &[Region]) -> Result<Vec<Cloud>> {
+    /// The lit cloud of the file over each of `regions` (index boxes of the
+    /// file), with one read of the file: one cloud per region, in order,
+    /// each stood in cumulus's frame from the file's (`frame`).
+    pub fn read_over(
+        path: &Path,
+        info: &vdb::FileInfo,
+        regions: &[Region],
+        frame: &FrameChoice,
+    ) -> Result<Vec<Cloud>> {
         let source = path.display().to_string();
         let meta = metadata(info, &source)?;
+        let frame = frame.resolve(&info.metadata).with_context(|| source.clone())?;
         let light_names: Vec<&str> = info
             .grids
             .iter()
@@ -147,6 +161,13 @@ impl Cloud {
         vdb::read_grids_over(path, &names, regions)?
             .into_iter()
             .map(|grids| {
+                let grids = grids
+                    .into_iter()
+                    .map(|g| {
+                        let density = g.name == lit_grid::DENSITY;
+                        frame.to_cumulus(g, density)
+                    })
+                    .collect::<Result<Vec<_>>>()?;
                 let mut loaded = grids.into_iter();
                 let Some(GridData::Scalar(sigma_t)) = loaded.next().map(|g| g.data) else {
                     bail!(

@@ -30,6 +30,7 @@ use std::path::Path;
 use anyhow::{bail, Result};
 
 use super::cloud::{self, Cloud, NO_LABEL};
+use crate::grid::frame::FrameChoice;
 use crate::light::lit_grid::{self, truncation_of};
 use crate::scene::MAX_SLABS;
 use crate::vdb::{self, Region};
@@ -141,7 +142,12 @@ pub fn group_boxes(cloud: &Cloud, threshold: f32) -> Vec<IndexBox> {
 /// memory, not the box around them all. The density alone is read over
 /// its whole active box first, to find them; it is checked there, so that
 /// a bad voxel outside every group is still reported.
-pub fn read_groups(path: &Path, info: &vdb::FileInfo, threshold: f32) -> Result<Vec<Cloud>> {
+pub fn read_groups(
+    path: &Path,
+    info: &vdb::FileInfo,
+    threshold: f32,
+    frame: &FrameChoice,
+) -> Result<Vec<Cloud>> {
     let source = path.display().to_string();
     let Some((lo, hi)) = cloud::density_info(info, &source)?.bbox else {
         bail!("{source}: grid '{}' has no active voxels", lit_grid::DENSITY)
@@ -151,8 +157,12 @@ pub fn read_groups(path: &Path, info: &vdb::FileInfo, threshold: f32) -> Result<
         let [i, j, k] = sigma_t.coords(n);
         bail!("{source}: density is negative or not finite at voxel ({i}, {j}, {k})");
     }
-    // The groups the render will cut: on σt as the spectra see it (δ-M scaled).
+    // The groups the render will cut: on σt as the spectra see it (δ-M
+    // scaled, per metre).
     truncation_of(&cloud::metadata(info, &source)?, &source)?.scale_extinction(sigma_t.data_mut());
+    let f = frame.resolve(&info.metadata)?;
+    let per_metre = (f.density_scale / f.units.metres) as f32;
+    sigma_t.data_mut().iter_mut().for_each(|v| *v *= per_metre);
     let regions: Vec<Region> = group_boxes(&Cloud::unlit("density", sigma_t), threshold)
         .into_iter()
         .map(|(l, h)| {
@@ -160,7 +170,8 @@ pub fn read_groups(path: &Path, info: &vdb::FileInfo, threshold: f32) -> Result<
             Region::Bounds(at(l), at(h))
         })
         .collect();
-    Cloud::read_over(path, info, &regions)
+    // Grouping is the same in any frame: the boxes are the file's.
+    Cloud::read_over(path, info, &regions, frame)
 }
 
 /// The index boxes of the pieces of `cloud` (already cropped to its

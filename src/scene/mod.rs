@@ -21,10 +21,14 @@ pub mod library;
 pub mod stability;
 mod validate;
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use anyhow::{anyhow, Result};
 use serde::{Deserialize, Serialize};
+
+use crate::grid::frame::{Frame, FrameChoice, Units, Up};
+use crate::grid::NanoValues;
 
 /// The built-in scene (`cumulus run` with no argument; `cumulus scene` prints it).
 pub const DEFAULT_SCENE: &str = include_str!("default.toml");
@@ -110,6 +114,24 @@ pub struct Input {
     pub vdb: PathBuf,
     #[serde(default = "default_density_name")]
     pub grid: String,
+    /// The file's up axis (`y` for Houdini's, Maya's, Unity's files); it is
+    /// stood upright. Absent: what the file records, else `z`.
+    pub up: Option<Up>,
+    /// The file's world unit (`m`, `cm`, … or metres per unit). Absent:
+    /// what the file records, else metres.
+    pub units: Option<Units>,
+    /// σt per file unit = `density_scale` × the file's density (for 0–1 fogs).
+    pub density_scale: Option<f64>,
+}
+
+impl Input {
+    /// Grid `grid` of `vdb` in the frame the file records.
+    pub fn new(vdb: PathBuf, grid: &str) -> Input {
+        Input { vdb, grid: grid.into(), up: None, units: None, density_scale: None }
+    }
+    pub fn frame(&self) -> FrameChoice {
+        FrameChoice { up: self.up, units: self.units, density_scale: self.density_scale }
+    }
 }
 
 fn default_density_name() -> String {
@@ -764,6 +786,9 @@ impl OutputGrid {
 pub struct Outputs {
     #[serde(default)]
     pub vdb: Vec<VdbOutput>,
+    /// NanoVDB files of the same grids.
+    #[serde(default)]
+    pub nvdb: Vec<NvdbOutput>,
     #[serde(default)]
     pub preview: Vec<PreviewOutput>,
     pub report: Option<ReportOutput>,
@@ -778,6 +803,52 @@ pub struct VdbOutput {
     pub grids: Vec<OutputGrid>,
     #[serde(default)]
     pub half: bool,
+    /// The file's up axis (`y` for Houdini, Maya, Unity); default `z`.
+    #[serde(default)]
+    pub up: Up,
+    /// The file's world unit (`cm` for Unreal); densities are rescaled so
+    /// that optical depths stay the same. Default metres.
+    #[serde(default = "metres")]
+    pub units: Units,
+}
+
+/// A NanoVDB file (`[[output.nvdb]]`): the grids of a `.vdb` output, for
+/// GPU renderers and engines (docs/engines.md).
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct NvdbOutput {
+    pub path: PathBuf,
+    pub grids: Vec<OutputGrid>,
+    /// How scalar grids are stored: `float`, `fp16` or `fp8`.
+    #[serde(default)]
+    pub values: NanoValues,
+    /// Per grid by name, over `values` (e.g. `density = "fp8"`).
+    #[serde(default)]
+    pub grid_values: BTreeMap<String, NanoValues>,
+    #[serde(default)]
+    pub up: Up,
+    #[serde(default = "metres")]
+    pub units: Units,
+}
+
+fn metres() -> Units {
+    Units::METRES
+}
+
+impl VdbOutput {
+    /// A Z-up, metre file of `grids`.
+    pub fn new(path: PathBuf, grids: Vec<OutputGrid>) -> VdbOutput {
+        VdbOutput { path, grids, half: false, up: Up::Z, units: Units::METRES }
+    }
+    pub fn frame(&self) -> Frame {
+        Frame { up: self.up, units: self.units, density_scale: 1.0 }
+    }
+}
+
+impl NvdbOutput {
+    pub fn frame(&self) -> Frame {
+        Frame { up: self.up, units: self.units, density_scale: 1.0 }
+    }
 }
 
 #[derive(Clone, Debug, Deserialize, Serialize)]
@@ -1018,6 +1089,10 @@ impl Scene {
             out.grids.retain(|g| *g != OutputGrid::Sh);
         }
         self.output.vdb.retain(|o| !o.grids.is_empty());
+        for out in &mut self.output.nvdb {
+            out.grids.retain(|g| *g != OutputGrid::Sh);
+        }
+        self.output.nvdb.retain(|o| !o.grids.is_empty());
     }
 
     /// A scene path resolved against the scene's folder.

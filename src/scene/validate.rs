@@ -360,6 +360,17 @@ impl Scene {
                 return err(&format!("output.vdb.{n}.grids"), "lists no grid".into());
             }
         }
+        for (n, out) in self.output.nvdb.iter().enumerate() {
+            if out.grids.is_empty() {
+                return err(&format!("output.nvdb.{n}.grids"), "lists no grid".into());
+            }
+            if !out.path.extension().is_some_and(|e| e.eq_ignore_ascii_case("nvdb")) {
+                return err(
+                    &format!("output.nvdb.{n}.path"),
+                    format!("must end in .nvdb, got {:?}", out.path),
+                );
+            }
+        }
         for (n, out) in self.output.preview.iter().enumerate() {
             let ext = out.path.extension().and_then(|e| e.to_str()).unwrap_or("");
             if !matches!(ext, "png" | "exr") {

@@ -50,15 +50,17 @@ pub fn measure_file(path: &Path, options: &Options) -> Result<Report> {
         );
     }
     let missing = |name: &str| format!("no grid '{name}' (the file's grids: {})", names());
+    // Measured upright in metres: the file stood in cumulus's frame.
+    let frame = options.frame.resolve(&info.metadata).with_context(|| path.display().to_string())?;
     let density = match density_info {
         None => Err(missing(&options.density)),
         Some(g) if !g.is_scalar() => Err(format!("grid '{}' is {}, not a scalar grid", g.name, g.value_type)),
-        Some(g) => Ok(read_checked(path, g, padded_active_box(g))?),
+        Some(g) => Ok(frame.to_cumulus(read_checked(path, g, padded_active_box(g))?, true)?),
     };
     let velocity = match velocity_info {
         None => Err(missing(&options.velocity)),
         Some(g) if !g.is_vector() => Err(format!("grid '{}' is {}, not a vector grid", g.name, g.value_type)),
-        Some(g) => Ok(read_checked(path, g, lattice_box(&info.metadata, g))?),
+        Some(g) => Ok(frame.to_cumulus(read_checked(path, g, lattice_box(&info.metadata, g))?, false)?),
     };
     let step = match info.metadata.get(STEP_KEY) {
         Some(m) => {

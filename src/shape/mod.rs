@@ -20,6 +20,7 @@
 
 use serde::Serialize;
 
+use crate::grid::frame::FrameChoice;
 use crate::grid::{ScalarGrid, VectorGrid};
 
 pub mod bases;
@@ -149,6 +150,8 @@ pub struct Options {
     /// Flat bases: world units either side of the median.
     pub base_tolerance: f64,
     pub view: View,
+    /// The file's axes, units and density scale (the rest from its metadata).
+    pub frame: FrameChoice,
 }
 
 impl Default for Options {
@@ -159,6 +162,7 @@ impl Default for Options {
             step_seconds: None,
             cell_depth: bases::DEFAULT_CELL_DEPTH,
             base_tolerance: DEFAULT_BASE_TOLERANCE,
+            frame: FrameChoice::default(),
             view: View::default(),
         }
     }
