@@ -298,3 +298,57 @@ for name, steps in [("density", 255), ("heat", 65535), ("velocity", 0)]:
     // NanoVDB is written, not read: a .nvdb input is refused with a way out.
     assert_clean_failure(&cumulus(&["convert", s(&nvdb), s(&back)]), &["out.nvdb", "nanovdb_convert"]);
 }
+
+/// `--out-up y --out-units cm` writes what a Y-up, centimetre tool expects,
+/// checked by pyopenvdb on its own terms: voxel size ×100, every voxel of
+/// the file at (x, z, −y)·100 of its cumulus position (an axis-aligned
+/// transform, no resampling), densities per cm (÷100), velocities turned
+/// and in cm/s. Read back without flags, the file's recorded frame stands
+/// it up again.
+#[test]
+fn y_up_centimetre_export_reads_back_in_pyopenvdb_as_expected() {
+    let dir = tempfile::tempdir().unwrap();
+    let (src, density) = source(dir.path());
+    let out = dir.path().join("houdini_cm.vdb");
+    ok(&["convert", s(&src), s(&out), "--out-up", "y", "--out-units", "cm"]);
+    let report = python(
+        r#"
+import sys, numpy as np, pyopenvdb as vdb
+grids, meta = vdb.readAll(sys.argv[1])
+assert meta["cumulus_up"] == "y" and abs(meta["cumulus_metres_per_unit"] - 0.01) < 1e-12, meta
+g = {x.name: x for x in grids}
+d, v = g["density"], g["velocity"]
+assert d.transform.voxelSize() == (50.0, 50.0, 50.0), d.transform.voxelSize()
+n = 0
+for item in d.citerOnValues():
+    (i, j, k), value = item.min, item.value
+    x, y, z = d.transform.indexToWorld((i, j, k))
+    # Back in cumulus's frame (metres, Z-up): (x, -z, y) / 100.
+    cx, cy, cz = x / 100, -z / 100, y / 100
+    # The source's density is linear in its voxel coordinates (origin (1, -2, 3), h 0.5).
+    ci, cj, ck = (cx - 1) / 0.5, (cy + 2) / 0.5, (cz - 3) / 0.5
+    for c in (ci, cj, ck):
+        assert abs(c - round(c)) < 1e-6, (ci, cj, ck)
+    want = (1 + 0.5 * ci + 0.25 * cj + 2 * ck) / 100
+    assert abs(value - want) < 1e-6 * max(1, want), (value, want)
+    n += 1
+assert n == 12 * 10 * 8, n
+# The source's velocity at cumulus voxel n is (n, 1, -2) m/s: in the file (x, z, -y) cm/s.
+for item in v.citerOnValues():
+    vx, vy, vz = item.value
+    assert abs(vy - -200) < 1e-3 and abs(vz - -100) < 1e-3, item.value
+print(n)
+"#,
+        &[s(&out)],
+    );
+    assert_eq!(report.trim(), "960");
+    let back = dir.path().join("back.vdb");
+    ok(&["convert", s(&out), s(&back)]);
+    let g = vdb::read_scalar(&back, "density", Region::Active).unwrap();
+    assert_eq!(g.dims(), density.dims());
+    assert!((g.voxel_size() - 0.5).abs() < 1e-12);
+    assert!((0..3).all(|a| (g.origin()[a] - density.origin()[a]).abs() < 1e-9), "{:?}", g.origin());
+    for (a, b) in g.data().iter().zip(density.data()) {
+        assert!((a - b).abs() <= 1e-6 * b.abs(), "{a} vs {b}");
+    }
+}

@@ -267,3 +267,80 @@ fn a_sparse_file_is_read_cloud_by_cloud_and_renders_as_a_whole() {
     let worst = picture::difference(&a, &b).unwrap().max_abs as f32;
     assert!(worst < 1e-5, "read by groups against whole: largest difference {worst}");
 }
+
+/// A Y-up cloud made by an independent writer (pyopenvdb, as Houdini
+/// writes one): a wide flat base low in y and a narrow column above it.
+/// `--up y` stands it up: in a side view the wide rows are at the bottom
+/// of the picture, and `light --up y` lights the column's top more than the
+/// base's underside. Without `--up y` the same file lies on its side.
+#[test]
+fn a_y_up_file_renders_and_lights_upright_with_up_y() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("yup.vdb");
+    common::python(
+        r#"
+import sys, numpy as np, pyopenvdb as vdb
+n, c = 32, 15.5
+a = np.zeros((n, 28, n), np.float32)   # [x, y, z], y up
+for i in range(n):
+    for k in range(n):
+        r = ((i - c) ** 2 + (k - c) ** 2) ** 0.5
+        if r < 14: a[i, 0:4, k] = 0.3
+        if r < 4: a[i, 4:24, k] = 0.3
+g = vdb.FloatGrid(); g.name = "density"; g.gridClass = vdb.GridClass.FOG_VOLUME
+g.copyFromArray(a, ijk=(0, 0, 0))
+g.transform = vdb.createLinearTransform(voxelSize=10.0)
+vdb.write(sys.argv[1], grids=[g])
+"#,
+        &[file.to_str().unwrap()],
+    );
+    // Rows of the picture covered by cloud: pixels unlike the sky at the corner.
+    let widths = |png: &std::path::Path| -> Vec<usize> {
+        let img = image::open(png).unwrap().to_rgb8();
+        let sky = *img.get_pixel(0, 0);
+        let differs = |p: &image::Rgb<u8>| (0..3).any(|c| (p[c] as i32 - sky[c] as i32).abs() > 12);
+        (0..img.height())
+            .map(|y| (0..img.width()).filter(|&x| differs(img.get_pixel(x, y))).count())
+            .collect()
+    };
+    let render = |name: &str, up: &[&str]| {
+        let out = dir.path().join(name);
+        let mut args = vec!["render", file.to_str().unwrap(), "-o", out.to_str().unwrap()];
+        args.extend(["--direction", "0,1,0", "--size", "160x120"]);
+        args.extend(up);
+        let o = cumulus(&args);
+        assert!(o.status.success(), "{}", stderr(&o));
+        widths(&out)
+    };
+    // The widest row of the cloud's upper and lower thirds.
+    let thirds = |w: &[usize]| {
+        let rows: Vec<usize> = (0..w.len()).filter(|&y| w[y] > 0).collect();
+        let (top, bottom) = (rows[0], rows[rows.len() - 1]);
+        let third = (bottom - top) / 3;
+        let widest = |a: usize, b: usize| *w[a..=b].iter().max().unwrap();
+        (widest(top, top + third), widest(bottom - third, bottom))
+    };
+    let (upper, lower) = thirds(&render("upright.png", &["--up", "y"]));
+    assert!(lower > 2 * upper, "upright: the base ({lower} px) is below the narrow column ({upper} px)");
+    let (upper, lower) = thirds(&render("lying.png", &[]));
+    assert!(lower < 2 * upper, "without --up y the file lies on its side: {upper} and {lower} px");
+
+    // Lit upright, the sun (from above) reaches the column's top, not the base's underside.
+    let lit = dir.path().join("lit.vdb");
+    let o = cumulus(&["light", file.to_str().unwrap(), lit.to_str().unwrap(), "--up", "y"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let d = vdb::read_scalar(&lit, "density", vdb::Region::Active).unwrap();
+    assert_eq!(d.dims(), [28, 28, 24], "stood up: the file's 24 cells of y are z");
+    let t = vdb::read_scalar(&lit, "sun_transmittance", vdb::Region::Active).unwrap();
+    assert_eq!(t.dims(), d.dims());
+    let layer_mean = |k: usize| {
+        let cells: Vec<f32> = (0..28 * 28)
+            .filter(|n| d.get(n % 28, n / 28, k) > 0.0)
+            .map(|n| t.get(n % 28, n / 28, k))
+            .collect();
+        cells.iter().sum::<f32>() / cells.len() as f32
+    };
+    let (top, underside) = (layer_mean(23), layer_mean(0));
+    // One voxel is τ 3 thick: a top voxel's centre sees the sun through about τ 1.5.
+    assert!(top > 0.1 && underside < 0.1 * top, "sun transmittance: top {top}, underside {underside}");
+}
