@@ -245,3 +245,98 @@ print(json.dumps(out))
     let o = cumulus(&["light", input.to_str().unwrap(), lean.to_str().unwrap(), "--drop", "nope"]);
     assert!(!o.status.success() && stderr(&o).contains("--drop nope"), "{}", stderr(&o));
 }
+
+/// `cumulus pack` puts a lit cloud's light into 8 channels whose J(d),
+/// evaluated here from the packed file by docs/engines.md's formula,
+/// reproduces the renderers' J(d) of the SH grids (every band, the beam
+/// with the exact lobe) within the page's 2% RMS; it agrees with the figure
+/// the command reports, and the direction term earns its channels (without
+/// it the error is larger).
+#[test]
+fn packed_light_reproduces_the_sh_light_within_the_stated_error() {
+    use cumulus::light::lit_grid::{LitGrids, ViewWeights};
+    let dir = tempfile::tempdir().unwrap();
+    let (bare, lit, packed) =
+        (dir.path().join("bare.vdb"), dir.path().join("lit.vdb"), dir.path().join("p.vdb"));
+    write_density(&bare, accuracy::sphere(20, 8.0), "density");
+    let o = cumulus(&["light", bare.to_str().unwrap(), lit.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = cumulus(&["pack", lit.to_str().unwrap(), packed.to_str().unwrap(), "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let report: serde_json::Value = serde_json::from_str(&stdout(&o)).unwrap();
+    assert_eq!(report["channels"], 8);
+
+    // The SH light as the renderers read it.
+    let info = vdb::inspect(&lit, false).unwrap();
+    let names: Vec<&str> = info.grids.iter().map(|g| g.name.as_str()).collect();
+    let mut grids = vdb::read_grids(&lit, &names, vdb::Region::Active).unwrap();
+    let at = grids.iter().position(|g| g.name == "density").unwrap();
+    let GridData::Scalar(sigma_t) = grids.remove(at).data else { panic!() };
+    let mut meta = info.grids[at].metadata.clone();
+    meta.extend(info.metadata.clone());
+    let light = LitGrids::read(&sigma_t, grids, &meta, "lit").unwrap();
+    let (bands, truncation) = (light.bands, light.truncation);
+    let scattered = light.scattered();
+    let sun = scattered.sun.as_ref().unwrap();
+
+    // The packed channels, and the formula's constants from the packed file's metadata.
+    let p = vdb::inspect(&packed, false).unwrap();
+    let float = |k: &str| match p.metadata.get(k) {
+        Some(grid::Meta::Float(v)) => *v as f32,
+        other => panic!("{k}: {other:?}"),
+    };
+    let vec3 = |k: &str| match p.metadata.get(k) {
+        Some(grid::Meta::Vec3(v)) => v.map(|c| c as f32),
+        other => panic!("{k}: {other:?}"),
+    };
+    let (g, f, sun_dir, sun_color) =
+        (float("phase_g"), float("delta_m_fraction"), vec3("sun_direction"), vec3("sun_color"));
+    // The packed grids start at the lit density's first voxel, index 0.
+    let last = sigma_t.dims().map(|n| n as i32 - 1);
+    let read = |name: &str| vdb::read_grid(&packed, name, vdb::Region::Bounds([0; 3], last)).unwrap().data;
+    let (GridData::Vector(color), GridData::Vector(direction), GridData::Scalar(t)) =
+        (read("scatter_color"), read("scatter_direction"), read("sun_transmittance"))
+    else {
+        panic!("packed grid types")
+    };
+    assert_eq!(color.dims(), sigma_t.dims());
+    let hg =
+        |cos: f32| (1.0 - g * g) / (4.0 * std::f32::consts::PI * (1.0 + g * g - 2.0 * g * cos).powf(1.5));
+
+    let error = |with_direction: bool| {
+        let (mut diff, mut total) = (0.0f64, 0.0f64);
+        for d in cumulus::export::engine::fibonacci_sphere(64) {
+            let weights = ViewWeights::new(bands, &truncation, Some(sun.direction), d);
+            let cos = sun_dir[0] * d.x + sun_dir[1] * d.y + sun_dir[2] * d.z;
+            for n in 0..sigma_t.len() {
+                let s = color.data()[n];
+                if s == [0.0; 3] {
+                    continue;
+                }
+                let w = if with_direction { direction.data()[n] } else { [0.0; 3] };
+                let beam = t.data()[n] * hg(cos) / (1.0 - f);
+                for ch in 0..3 {
+                    let exact: f32 = scattered
+                        .lights
+                        .iter()
+                        .map(|l| {
+                            let c: Vec<f32> = l.coefficients.iter().map(|g| g.data()[n]).collect();
+                            l.color[ch] * weights.radiance(&c, 0.0)
+                        })
+                        .sum::<f32>()
+                        + sun.color[ch] * sun.transmittance.data()[n] * weights.beam.unwrap();
+                    let packed = s[ch] * (1.0 + w[0] * d.x + w[1] * d.y + w[2] * d.z) + sun_color[ch] * beam;
+                    diff += ((packed - exact) as f64).powi(2);
+                    total += (exact as f64).powi(2);
+                }
+            }
+        }
+        (diff / total).sqrt()
+    };
+    let (with, without) = (error(true), error(false));
+    eprintln!("packed J(d): {:.2}% RMS, {:.2}% without the direction term", 100.0 * with, 100.0 * without);
+    assert!(with <= 0.02, "packed J(d) is {:.2}% RMS off the SH light", 100.0 * with);
+    assert!(without > 1.5 * with, "the direction term helps: {with} with, {without} without");
+    let reported = report["packing_error"].as_f64().unwrap();
+    assert!((reported - with).abs() < 1e-3, "reported {reported}, measured {with}");
+}

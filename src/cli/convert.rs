@@ -4,11 +4,10 @@ use std::path::PathBuf;
 
 use anyhow::{anyhow, bail, Result};
 
-use super::{print_json, InputFrameArgs, OutputFrameArgs};
+use super::{parse_nano_values, print_json, InputFrameArgs, OutputFrameArgs};
 use crate::convert::{self, ConvertOptions};
 use crate::export::raw::SidecarFormat;
-use crate::vdb::{Compression, NanoValues};
-use clap::ValueEnum;
+use crate::vdb::Compression;
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -87,20 +86,7 @@ pub fn run(a: Args) -> Result<()> {
     if !(a.npy_voxel_size.is_finite() && a.npy_voxel_size > 0.0) {
         bail!("--npy-voxel-size must be positive");
     }
-    let mut nano_values = NanoValues::Float;
-    let mut nano_grid_values = Vec::new();
-    for v in &a.values {
-        let (name, kind) = match v.split_once('=') {
-            Some((n, k)) if !n.is_empty() => (Some(n), k),
-            _ => (None, v.as_str()),
-        };
-        let kind = NanoValues::from_str(kind, true)
-            .map_err(|_| anyhow!("--values {v:?}: expected float, fp16 or fp8, optionally after NAME="))?;
-        match name {
-            Some(n) => nano_grid_values.push((n.to_string(), kind)),
-            None => nano_values = kind,
-        }
-    }
+    let (nano_values, nano_grid_values) = parse_nano_values(&a.values)?;
     if !a.values.is_empty() && !a.output.extension().is_some_and(|e| e.eq_ignore_ascii_case("nvdb")) {
         bail!("--values applies only to a .nvdb output, not {}", a.output.display());
     }

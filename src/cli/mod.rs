@@ -9,7 +9,7 @@ use anyhow::Result;
 use clap::{Parser, Subcommand};
 
 use crate::grid::frame::{Frame, FrameChoice, Units, Up};
-use crate::grid::Metadata;
+use crate::grid::{Metadata, NanoValues};
 use crate::scene::{Scene, DEFAULT_SCENE};
 
 mod accuracy;
@@ -19,6 +19,7 @@ mod farm;
 mod info;
 mod light;
 mod light_accuracy;
+mod pack;
 mod plan;
 mod render;
 mod run;
@@ -51,6 +52,8 @@ enum Command {
     Convert(convert::Args),
     /// Light a density grid: write it with per-voxel SH incident light (sh_<k> grids)
     Light(light::Args),
+    /// Pack a lit .vdb's light into 8 channels for game engines (Unreal SVT) and renderers
+    Pack(pack::Args),
     /// Render previews of lit .vdb files (or saved .cuspec spectra) with the Fourier method
     Render(render::Args),
     /// Compare the preview with Cycles (baked light and path-traced) on the same camera and sun
@@ -155,6 +158,27 @@ impl OutputFrameArgs {
     }
 }
 
+/// `--values [NAME=]KIND` (repeated): how a `.nvdb` stores float grids, by
+/// default and per grid.
+fn parse_nano_values(values: &[String]) -> Result<(NanoValues, Vec<(String, NanoValues)>)> {
+    let mut default = NanoValues::Float;
+    let mut named = Vec::new();
+    for v in values {
+        let (name, kind) = match v.split_once('=') {
+            Some((n, k)) if !n.is_empty() => (Some(n), k),
+            _ => (None, v.as_str()),
+        };
+        let kind = <NanoValues as clap::ValueEnum>::from_str(kind, true).map_err(|_| {
+            anyhow::anyhow!("--values {v:?}: expected float, fp16 or fp8, optionally after NAME=")
+        })?;
+        match name {
+            Some(n) => named.push((n.to_string(), kind)),
+            None => default = kind,
+        }
+    }
+    Ok((default, named))
+}
+
 /// The program: parses the command line, runs the command, and turns an
 /// error into one line on stderr and exit code 1.
 pub fn main() -> ExitCode {
@@ -181,6 +205,7 @@ fn dispatch(cli: Cli) -> Result<()> {
         Command::Info(a) => info::run(&a),
         Command::Convert(a) => convert::run(a),
         Command::Light(a) => light::run(&a),
+        Command::Pack(a) => pack::run(&a),
         Command::Render(a) => render::run(a),
         Command::Compare(a) => compare::run(&a),
         Command::Accuracy(a) => accuracy::run(&a),

@@ -20,6 +20,7 @@
 //! A new format is a file here, its entry in [`outputs`] and [`write()`], and
 //! its table in the scene's `[output]`.
 
+pub mod engine;
 pub mod gltf;
 pub mod npy;
 pub mod raw;

@@ -16,10 +16,11 @@
 //! every reader takes (some engines' importers ignore rotations).
 //!
 //! Values change where they carry a length: a density (σt per unit length)
-//! is divided by the metres per unit, a level set (a distance) and a vector
-//! grid (a velocity, in length per second) multiplied by it; vectors are
-//! rotated with the grid. Colour vectors (`Cd`, `color`, `colour`) are left
-//! as they are; every other scalar (temperature, the SH light) keeps its value.
+//! is divided by the metres per unit, a level set (a distance) and a
+//! velocity (`velocity`, `vel`, `v`, or a staggered grid: length per
+//! second) multiplied by it. Vectors are rotated with the grid, except
+//! colours (`Cd`, `color`, `colour`, `*_color`), which keep their values as
+//! every other scalar does (temperature, the SH light).
 
 use std::fmt;
 use std::str::FromStr;
@@ -222,7 +223,7 @@ impl Frame {
         } else {
             1.0
         };
-        let colour = matches!(g.name.as_str(), "Cd" | "color" | "colour");
+        let kind = VectorKind::of(&g);
         g.data = match g.data {
             GridData::Scalar(grid) => {
                 let mut out = if rotate { turned(&grid, to_cumulus)? } else { grid.clone() };
@@ -233,16 +234,15 @@ impl Frame {
             }
             GridData::Vector(grid) => {
                 let mut out = if rotate { turned(&grid, to_cumulus)? } else { grid.clone() };
-                if !colour {
+                if kind != VectorKind::Colour {
+                    let scale = if kind == VectorKind::Velocity { s } else { 1.0 };
                     for v in out.data_mut() {
-                        let r = if !rotate {
-                            *v
-                        } else if to_cumulus {
-                            [v[0], -v[2], v[1]]
+                        let r = if rotate {
+                            self.turn([v[0], v[1], v[2]].map(f64::from), to_cumulus)
                         } else {
-                            [v[0], v[2], -v[1]]
+                            v.map(f64::from)
                         };
-                        *v = r.map(|c| (c as f64 * s) as f32);
+                        *v = r.map(|c| (c * scale) as f32);
                     }
                 }
                 GridData::Vector(placed(out, &grid, s, rotate, to_cumulus)?)
@@ -259,11 +259,52 @@ impl Frame {
         Ok(g)
     }
 
+    /// A direction (unit-free vector) in cumulus's frame, in the file's.
+    pub fn direction_from_cumulus(&self, d: [f64; 3]) -> [f64; 3] {
+        if self.up == Up::Y {
+            self.turn(d, false)
+        } else {
+            d
+        }
+    }
+
+    /// +90° about x (file to cumulus), or back.
+    fn turn(&self, v: [f64; 3], to_cumulus: bool) -> [f64; 3] {
+        if to_cumulus {
+            [v[0], -v[2], v[1]]
+        } else {
+            [v[0], v[2], -v[1]]
+        }
+    }
+
     /// A world position in the file's frame, in cumulus's.
     pub fn point_to_cumulus(&self, p: [f64; 3]) -> [f64; 3] {
         let s = self.units.metres;
         let r = if self.up == Up::Y { [p[0], -p[2], p[1]] } else { p };
         r.map(|c| c * s)
+    }
+}
+
+/// What a vector grid's values are, judged by its name and class.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum VectorKind {
+    Colour,
+    /// Length per second: turned and scaled.
+    Velocity,
+    /// Anything else (a direction): turned only.
+    Direction,
+}
+
+impl VectorKind {
+    fn of(g: &NamedGrid) -> VectorKind {
+        let n = g.name.as_str();
+        if matches!(n, "Cd" | "color" | "colour") || n.ends_with("_color") {
+            VectorKind::Colour
+        } else if matches!(n, "velocity" | "vel" | "v") || g.class == GridClass::Staggered {
+            VectorKind::Velocity
+        } else {
+            VectorKind::Direction
+        }
     }
 }
 
@@ -367,9 +408,16 @@ mod tests {
     fn velocities_turn_and_scale() {
         let v = Grid::from_vec([1, 1, 1], 1.0, [0.0; 3], vec![[1.0f32, 2.0, 3.0]]).unwrap();
         let frame = Frame { up: Up::Y, units: "km".parse().unwrap(), density_scale: 1.0 };
-        let c = frame.to_cumulus(NamedGrid::vector("vel", v), false).unwrap();
+        let c = frame.to_cumulus(NamedGrid::vector("vel", v.clone()), false).unwrap();
         let GridData::Vector(g) = &c.data else { unreachable!() };
         assert_eq!(g.data()[0], [1000.0, -3000.0, 2000.0]);
+        // A direction turns without scaling; a colour does neither.
+        let c = frame.to_cumulus(NamedGrid::vector("normal", v.clone()), false).unwrap();
+        let GridData::Vector(g) = &c.data else { unreachable!() };
+        assert_eq!(g.data()[0], [1.0, -3.0, 2.0]);
+        let c = frame.to_cumulus(NamedGrid::vector("Cd", v), false).unwrap();
+        let GridData::Vector(g) = &c.data else { unreachable!() };
+        assert_eq!(g.data()[0], [1.0, 2.0, 3.0]);
     }
 
     #[test]
