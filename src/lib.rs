@@ -14,15 +14,17 @@
 //!   lit-grid format that carries it (`light::lit_grid`);
 //! - [`render`]: the previews: Fourier volume rendering (section 6) and a ray-marched reference;
 //! - [`gltf`]: reading glTF: axes, the node walk, and a scene's `[gltf]` shot (camera, sun);
-//! - [`grid`]: dense grids, the in-memory form of every volume, and named grids with metadata;
+//! - [`grid`]: dense grids, the in-memory form of every volume, named grids with metadata,
+//!   and other tools' axes and units (`grid::frame`, docs/engines.md);
 //! - [`vdb`]: the OpenVDB bridge, the only module touching C++ (`cpp/`); it reads
 //!   untrusted files in worker processes under resource limits;
-//! - [`export`]: every file written of a scene's products: its `.vdb` outputs, the glTF
-//!   scene, and raw f32 (with a sidecar) and NumPy `.npy` for `cumulus convert`;
+//! - [`export`]: every file written of a scene's products: its `.vdb` and NanoVDB outputs, the
+//!   glTF scene, raw f32 (with a sidecar) and NumPy `.npy` for `cumulus convert`, and the
+//!   light packed for engines (`cumulus pack`);
 //! - [`shape`]: `cumulus shape`, measures of how cumulus-like a `.vdb`'s clouds are;
 //! - [`accuracy`]: `cumulus accuracy`, what accuracy costs in time: a sweep of every knob and its page;
 //! - [`compare`]: `cumulus compare`, the preview beside Cycles renders of the same scene;
-//! - [`convert`]: `cumulus convert`, between `.vdb`, raw and `.npy`;
+//! - [`convert`]: `cumulus convert`, between `.vdb`, raw and `.npy`, and to NanoVDB;
 //! - [`units`]: a scene's work split into units (clouds, library variants, frames) that run anywhere;
 //! - [`farm`]: `cumulus farm`, the units as Slurm job arrays, and the check of their outputs;
 //! - [`rng`]: the one seeded random generator (SplitMix64);
