@@ -28,6 +28,7 @@ bl_info = {
 }
 
 import json
+import math
 import os
 import re
 import struct
@@ -35,7 +36,7 @@ import sys
 import traceback
 
 import bpy
-from mathutils import Vector
+from mathutils import Matrix, Vector
 
 # The names of cumulus's lit-grid format (grids and metadata keys). cumulus's
 # src/light/lit_grid.rs owns the format and generates this table
@@ -366,13 +367,34 @@ def setup_cycles(scene, samples=64, bounces=16, seed=0):
     scene.view_settings.look = "None"
 
 
-def import_cloud(path, sequence=False, material="physical", view=None):
+def stand_upright(obj, meta, up="auto"):
+    """Stands a Y-up file (Houdini, Maya, Unity) upright in Blender's Z-up
+    world with the rotation Blender's own importers apply, +90 degrees about
+    X (file (x, y, z) is Blender (x, -z, y)), and scales a file that
+    records its unit (cumulus_metres_per_unit) to metres. `up` is "y", "z",
+    or "auto": what the file's metadata records (cumulus_up), else Z. See
+    docs/engines.md, Axes and units."""
+    if up == "auto":
+        up = str(meta.get("cumulus_up", "z")).lower()
+    if up not in ("y", "z"):
+        raise CumulusError("up axis %r: expected y or z" % up)
+    scale = float(meta.get("cumulus_metres_per_unit", 1.0))
+    if not (1e-3 <= scale <= 1e6):
+        raise CumulusError("cumulus_metres_per_unit %r: expected 1e-3 to 1e6" % scale)
+    turn = Matrix.Rotation(math.pi / 2, 4, "X") if up == "y" else Matrix.Identity(4)
+    # The half-voxel offset load_volume set is in the file's axes: it turns too.
+    obj.matrix_world = turn @ Matrix.Scale(scale, 4) @ Matrix.Translation(obj.location)
+    return up
+
+
+def import_cloud(path, sequence=False, material="physical", view=None, up="auto"):
     """The object and its material, and nothing else of the user's scene
     (render settings are `setup_cycles`, the sun `add_sun`: File > Import
     offers both, the headless command does both). `material` is "physical"
     (Cycles scatters) or "baked" (cumulus's light, for a camera looking
-    along `view`)."""
+    along `view`). A Y-up file is stood upright (`stand_upright`)."""
     obj, meta, files = load_volume(path, sequence)
+    stand_upright(obj, meta, up)
     if material == "baked":
         if view is None:
             raise CumulusError("%s: the baked light needs the view direction (--view)" % path)
@@ -413,6 +435,7 @@ def describe(obj, meta, files, sun=None):
         "index_to_object": [list(row) for row in m],
         "voxel_size": [m.col[i].to_3d().length for i in range(3)],
         "location": list(obj.location),
+        "matrix_world": [list(row) for row in obj.matrix_world],
         "material": {
             "name": mat.name,
             "color": list(pv.inputs["Color"].default_value)[:3],
@@ -594,6 +617,12 @@ try:
                                default=False)
         sun: BoolProperty(name="Sun", description="Add the file's sun (direction, colour and irradiance "
                           "from its metadata)", default=True)
+        up: EnumProperty(
+            name="Up axis",
+            items=[("auto", "From the file", "Y when the file records cumulus_up = y, else Z"),
+                   ("y", "Y up", "Houdini, Maya, Unity: rotate +90 degrees about X, as Blender's importers do"),
+                   ("z", "Z up", "Blender, cumulus, Unreal: as it is")],
+            default="auto")
         render_settings: BoolProperty(
             name="Cycles settings for clouds",
             description="Switch to Cycles with the settings cumulus compares against (volume bounces, "
@@ -602,7 +631,7 @@ try:
 
         def execute(self, context):
             try:
-                obj, meta, files = import_cloud(self.filepath, self.sequence)
+                obj, meta, files = import_cloud(self.filepath, self.sequence, up=self.up)
                 if self.sun:
                     add_sun(context.scene, meta)
                 if self.render_settings:
@@ -671,6 +700,9 @@ def main(argv):
     p.add_argument("--material", choices=["physical", "baked"], default="physical",
                    help="physical: Principled Volume from the file's medium; baked: cumulus's SH light "
                         "(needs --view, or the camera of a .glb)")
+    p.add_argument("--up", choices=["auto", "y", "z"], default="auto",
+                   help="the file's up axis: y stands a Houdini/Maya file upright (+90 degrees about X); "
+                        "auto: what the file records, else z")
     p.add_argument("--without-terrain", action="store_true",
                    help="leave a .glb's terrain out (its surroundings already hold cumulus's ground)")
     a = p.parse_args(argv)
@@ -691,7 +723,7 @@ def main(argv):
         if a.render:
             render_still(a.render, a.size)
         return
-    obj, meta, files = import_cloud(a.vdb, a.sequence, a.material, view)
+    obj, meta, files = import_cloud(a.vdb, a.sequence, a.material, view, a.up)
     sun = add_sun(bpy.context.scene, meta) if a.material == "physical" else None
     setup_cycles(bpy.context.scene, a.samples, a.bounces, a.seed)
     set_world(bpy.context.scene, numbers(a.background, 3, "--background") if a.background else [0.0, 0.0, 0.0])

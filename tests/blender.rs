@@ -590,3 +590,63 @@ fn cycles_lights_the_ground_with_the_sun_sky_and_ground_light_cumulus_assumes() 
         }
     }
 }
+
+/// A file cumulus wrote for Houdini and Unreal (`--out-up y --out-units
+/// cm`) imports into Blender where the cloud was: the add-on reads the
+/// frame the file records, turns it +90° about X as Blender's own
+/// importers turn Y-up files, and scales it back to metres. Every corner
+/// voxel lands on its cumulus position. Told `--up z`, the same file lies
+/// on its side.
+#[test]
+fn a_y_up_centimetre_export_stands_upright_in_blender_at_its_size() {
+    let dir = tempfile::tempdir().unwrap();
+    let (src, out) = (dir.path().join("cloud.vdb"), dir.path().join("houdini_cm.vdb"));
+    let (dims, h, o) = ([4usize, 5, 6], 0.5, [1.0, -2.0, 3.0]);
+    let density = ScalarGrid::from_vec(dims, h, o, vec![0.3; 120]).unwrap();
+    write(&src, vec![NamedGrid::fog("density", density)], medium_meta(0.85, 0.6));
+    let o_ = common::cumulus(&[
+        "convert",
+        src.to_str().unwrap(),
+        out.to_str().unwrap(),
+        "--out-up",
+        "y",
+        "--out-units",
+        "cm",
+    ]);
+    assert!(o_.status.success(), "{}", stderr(&o_));
+    let (lo, hi) = vdb::inspect(&out, false).unwrap().grids[0].bbox.unwrap();
+    // Blender's world position of voxel ijk's centre (its cells span ijk..ijk+1).
+    let corners = |r: &serde_json::Value| -> Vec<glam::DVec3> {
+        let m = |key: &str| {
+            let rows: Vec<Vec<f64>> = serde_json::from_value(r[key].clone()).unwrap();
+            glam::DMat4::from_cols_array_2d(&std::array::from_fn(|c| std::array::from_fn(|row| rows[row][c])))
+        };
+        let to_world = m("matrix_world") * m("index_to_object");
+        (0..8)
+            .map(|n| {
+                let ijk = glam::DVec3::from_array(std::array::from_fn(|a| {
+                    (if n >> a & 1 == 0 { lo[a] } else { hi[a] }) as f64 + 0.5
+                }));
+                to_world.transform_point3(ijk)
+            })
+            .collect()
+    };
+    let bounds = |p: &[glam::DVec3]| {
+        (
+            p.iter().fold(glam::DVec3::INFINITY, |a, b| a.min(*b)),
+            p.iter().fold(glam::DVec3::NEG_INFINITY, |a, b| a.max(*b)),
+        )
+    };
+    let want = (
+        glam::DVec3::from_array(o),
+        glam::DVec3::from_array(std::array::from_fn(|a| o[a] + h * (dims[a] - 1) as f64)),
+    );
+    let (a, b) = bounds(&corners(&blender_report(dir.path(), &[out.to_str().unwrap()])));
+    assert!(
+        (a - want.0).abs().max_element() < 1e-4 && (b - want.1).abs().max_element() < 1e-4,
+        "upright: {a}..{b}, want {:?}",
+        want
+    );
+    let (a, b) = bounds(&corners(&blender_report(dir.path(), &[out.to_str().unwrap(), "--up", "z"])));
+    assert!((b - a - (want.1 - want.0)).abs().max_element() > 0.1, "told z, it lies on its side: {a}..{b}");
+}
