@@ -46,3 +46,110 @@ fn the_second_command_is_the_one_ci_runs() {
     let last = ci.lines().map(str::trim).filter(|l| !l.is_empty() && !l.starts_with('#')).last().unwrap();
     assert_eq!(commands[1], last);
 }
+
+/// The command lines of the README's "### Examples" block, continuation
+/// lines joined, comments dropped.
+fn example_commands() -> Vec<String> {
+    let readme = read("README.md");
+    let section = &readme[readme.find("### Examples").expect("README has examples")..];
+    let block = section.split("```sh").nth(1).and_then(|b| b.split("```").next()).expect("a sh block");
+    let mut commands: Vec<String> = Vec::new();
+    let mut open = false;
+    for line in block.lines().map(str::trim) {
+        let line = line.split(" # ").next().unwrap().trim();
+        if line.is_empty() || line.starts_with('#') {
+            continue;
+        }
+        let (text, continues) = match line.strip_suffix('\\') {
+            Some(t) => (t.trim(), true),
+            None => (line, false),
+        };
+        if open {
+            let last = commands.last_mut().unwrap();
+            last.push(' ');
+            last.push_str(text);
+        } else {
+            commands.push(text.to_string());
+        }
+        open = continues;
+    }
+    commands
+}
+
+/// Every example of the README runs as written, in order, with bash in a
+/// folder holding the `smoke.vdb` (a 0–1 fog density with a velocity, as
+/// Mantaflow writes) and the Y-up `houdini.vdb` they start from. The one
+/// edit the README leaves to the reader ("edit, then") makes the default
+/// scene's lattice smaller (a third of the cells per axis, three times the
+/// cell size, a sixth of the steps) so that the test takes seconds; the
+/// outputs are still the default scene's, lit and with their wind.
+#[test]
+fn the_readme_examples_run_as_written() {
+    use cumulus::grid::{Metadata, NamedGrid, ScalarGrid, VectorGrid};
+    use cumulus::vdb::{self, WriteOptions};
+    let dir = tempfile::tempdir().unwrap();
+    let at = |name: &str| dir.path().join(name);
+    let n = 16;
+    let mut smoke = cumulus::light::accuracy::sphere(n, 1.0);
+    let max = smoke.data().iter().cloned().fold(0.0f32, f32::max);
+    smoke.data_mut().iter_mut().for_each(|v| *v /= max);
+    let wind = VectorGrid::from_vec([n; 3], 1.0, [0.0; 3], vec![[0.5, 0.0, 1.0]; n * n * n]).unwrap();
+    let grids = [NamedGrid::fog("density", smoke), NamedGrid::vector("velocity", wind)];
+    vdb::write(&at("smoke.vdb"), &grids, &Metadata::new(), &WriteOptions::default()).unwrap();
+    // Y-up: a wide base at low y, a narrow column above it.
+    let mut tower = ScalarGrid::new([20, 24, 20], 10.0, [0.0; 3]).unwrap();
+    for idx in 0..tower.len() {
+        let [i, j, k] = tower.coords(idx);
+        let r = ((i as f32 - 9.5).powi(2) + (k as f32 - 9.5).powi(2)).sqrt();
+        if (j < 4 && r < 9.0) || r < 3.0 {
+            tower.data_mut()[idx] = 0.3;
+        }
+    }
+    vdb::write(
+        &at("houdini.vdb"),
+        &[NamedGrid::fog("density", tower)],
+        &Metadata::new(),
+        &WriteOptions::default(),
+    )
+    .unwrap();
+
+    let bin = std::path::Path::new(env!("CARGO_BIN_EXE_cumulus")).parent().unwrap();
+    let path = format!("{}:{}", bin.display(), std::env::var("PATH").unwrap_or_default());
+    let commands = example_commands();
+    assert!(commands.len() >= 15, "{commands:?}");
+    for command in &commands {
+        // pipefail: `cumulus info --json … | jq` fails when cumulus does.
+        let o = std::process::Command::new("bash")
+            .args(["-e", "-o", "pipefail", "-c", command])
+            .current_dir(dir.path())
+            .env("PATH", &path)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(o.status.success(), "README example failed: {command}\n{err}");
+        if command.starts_with("cumulus scene > my.toml") {
+            let scene = std::fs::read_to_string(at("my.toml")).unwrap();
+            let edited = scene
+                .replacen("size = [96, 96, 48]", "size = [32, 32, 16]", 1)
+                .replacen("voxel_size = 60.0", "voxel_size = 180.0", 1)
+                .replacen("steps = 240", "steps = 40", 1)
+                .replacen("image = [512, 256]", "image = [128, 64]", 1);
+            assert_ne!(edited, scene, "the edit finds the default scene's lattice");
+            std::fs::write(at("my.toml"), edited).unwrap();
+        }
+    }
+    for out in [
+        "report.json",
+        "cumulus_default.vdb",
+        "lit_0003.png",
+        "coarse.vdb",
+        "density.npy.json",
+        "back.vdb",
+        "houdini_lit.vdb",
+        "for_unreal.vdb",
+        "cloud.nvdb",
+        "engine.vdb",
+    ] {
+        assert!(at(out).exists(), "the examples write {out}");
+    }
+}
