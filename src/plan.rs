@@ -248,7 +248,8 @@ pub fn make_plan(scene: &Scene) -> Result<Plan> {
         stage: Stage::Export,
         run: !exports.is_empty(),
         reason: if exports.is_empty() {
-            format!("no {}", crate::export::TABLES.join(" or "))
+            let t = crate::export::TABLES;
+            format!("no {} or {}", t[..t.len() - 1].join(", "), t[t.len() - 1])
         } else {
             exports.iter().map(|o| o.path.display().to_string()).collect::<Vec<_>>().join(", ")
         },

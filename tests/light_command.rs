@@ -139,6 +139,8 @@ fn bad_inputs_get_clear_errors_and_no_output() {
     let out = p("out.vdb");
     // A missing file.
     assert_clean_failure(&cumulus(&["light", &p("missing.vdb"), &out]), &["missing.vdb"]);
+    // An output that is not a .vdb.
+    assert_clean_failure(&cumulus(&["light", &p("missing.vdb"), &p("out.npy")]), &["out.npy", ".vdb"]);
     // No density grid.
     write_density(&dir.path().join("temp.vdb"), accuracy::sphere(4, 1.0), "temperature");
     assert_clean_failure(

@@ -187,7 +187,7 @@ fn a_gltf_scene_alone_has_its_cloud_simulated() {
     assert_eq!(plan.stage(Stage::Export).reason, "s.glb");
     let plan = plan_of(&with_outputs(""));
     assert!(!plan.runs(Stage::Export) && !plan.runs(Stage::Simulate));
-    assert_eq!(plan.stage(Stage::Export).reason, "no [[output.vdb]] or [output.gltf]");
+    assert_eq!(plan.stage(Stage::Export).reason, "no [[output.vdb]], [[output.nvdb]] or [output.gltf]");
 }
 
 #[test]

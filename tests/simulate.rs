@@ -331,6 +331,7 @@ fn every_command_has_help() {
         "render",
         "compare",
         "shape",
+        "pack",
     ] {
         let o = cumulus(&[cmd, "--help"]);
         assert!(o.status.success() && stdout(&o).contains("Usage"), "{cmd}: {}", stderr(&o));
@@ -344,7 +345,9 @@ fn every_command_has_help() {
         assert!(lists(own) && !lists(not), "{cmd} --help:\n{help}");
     }
     let info = stdout(&cumulus(&["info", "--help"]));
-    assert!(info.contains("<FILES>...  ."), "info --help:\n{info}");
+    let described =
+        info.split("<FILES>...").nth(2).is_some_and(|after| after.trim_start().starts_with(".vdb files"));
+    assert!(described, "info --help:\n{info}");
 }
 
 /// `small_scene` with the turbulent ground and a westerly wind that grows
@@ -653,4 +656,44 @@ fn confinement_and_maccormack_keep_the_hard_cases_finite_and_water_conserved() {
         assert!(r.projection.expect("the projection ran").worst.divergence <= 1e-3, "{case}");
         assert!(one == run(2).1, "{case}: 1 and 2 threads differ");
     }
+}
+
+/// A scene's `[[output.nvdb]]` writes NanoVDB (an 8-bit density here) that
+/// NanoVDB's own validator passes, and an `[[output.vdb]]` with `up = "y"`
+/// and `units = "cm"` writes the density turned and in centimetres, with
+/// the frame recorded for the way back.
+#[test]
+fn scene_outputs_write_nanovdb_and_other_axes_and_units() {
+    let dir = tempfile::tempdir().unwrap();
+    let outputs = "[[output.nvdb]]\npath = \"cloud.nvdb\"\ngrids = [\"density\", \"sh\"]\nvalues = \"fp16\"\n\
+                   grid_values = { density = \"fp8\" }\n\n\
+                   [[output.vdb]]\npath = \"houdini.vdb\"\ngrids = [\"density\"]\nup = \"y\"\nunits = \"cm\"\n";
+    let text = small_scene(outputs).replace("steps = 300", "steps = 30");
+    let path = dir.path().join("scene.toml");
+    std::fs::write(&path, &text).unwrap();
+    let o = cumulus(&["run", path.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let nvdb = dir.path().join("cloud.nvdb");
+    let validated = common::run_tool("nanovdb_validate", &["-v", nvdb.to_str().unwrap()]);
+    assert!(
+        validated.contains("\"density\": passed") && validated.contains("\"sh_0\": passed"),
+        "{validated}"
+    );
+    let printed = common::run_tool("nanovdb_print", &[nvdb.to_str().unwrap()]);
+    let type_of = |name: &str| {
+        printed
+            .lines()
+            .find(|l| l.split_whitespace().nth(1) == Some(name))
+            .and_then(|l| l.split_whitespace().nth(2))
+    };
+    assert_eq!((type_of("density"), type_of("sh_0")), (Some("Float8"), Some("Float16")), "{printed}");
+
+    let (cumulus_file, houdini) = (dir.path().join("cumulus_default.vdb"), dir.path().join("houdini.vdb"));
+    let (a, b) = (vdb::inspect(&cumulus_file, false).unwrap(), vdb::inspect(&houdini, false).unwrap());
+    assert_eq!(b.metadata.get("cumulus_up"), Some(&grid::Meta::String("y".into())));
+    let (ga, gb) = (&a.grids[0], &b.grids[0]);
+    assert!((gb.voxel_size[0] - 100.0 * ga.voxel_size[0]).abs() < 1e-9);
+    let size = |g: &vdb::GridInfo| g.bbox.map(|(lo, hi)| [0, 1, 2].map(|i| hi[i] - lo[i]));
+    let (sa, sb) = (size(ga).unwrap(), size(gb).unwrap());
+    assert_eq!([sb[0], sb[1], sb[2]], [sa[0], sa[2], sa[1]], "z is the file's y");
 }

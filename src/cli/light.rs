@@ -144,6 +144,12 @@ fn light_file(
     (input_frame, output_frame): (InputFrameArgs, Frame),
     settings: &Settings,
 ) -> Result<(LightReport, Vec<String>)> {
+    if !output.extension().is_some_and(|e| e.eq_ignore_ascii_case("vdb")) {
+        bail!(
+            "{}: the output is a .vdb; name it so (cumulus convert makes other formats of it)",
+            output.display()
+        );
+    }
     if input == output || (output.exists() && same_file(input, output)) {
         bail!("{}: the output would replace the input; write to another file", output.display());
     }
