@@ -125,13 +125,7 @@ pub fn convert(input: &Path, output: &Path, opt: &ConvertOptions) -> Result<Conv
     let (grids, mut file_meta) = read_input(input, in_format, opt)?;
     // Through cumulus's frame: resampling and NaN checks see metres, Z-up.
     let frame = opt.input_frame.resolve(&file_meta).with_context(|| input.display().to_string())?;
-    let mut grids = grids
-        .into_iter()
-        .map(|g| {
-            let density = g.name == DENSITY;
-            frame.to_cumulus(g, density)
-        })
-        .collect::<Result<Vec<_>>>()?;
+    let mut grids = frame.all_to_cumulus(grids, DENSITY)?;
     // A raw file and its sidecar appear together, or neither.
     let files = crate::output::OutputSet::begin();
     for g in &mut grids {
@@ -149,13 +143,7 @@ pub fn convert(input: &Path, output: &Path, opt: &ConvertOptions) -> Result<Conv
     }
 
     if !opt.output_frame.is_cumulus() {
-        grids = grids
-            .into_iter()
-            .map(|g| {
-                let density = g.name == DENSITY;
-                opt.output_frame.from_cumulus(g, density)
-            })
-            .collect::<Result<Vec<_>>>()?;
+        grids = opt.output_frame.all_from_cumulus(grids, DENSITY)?;
     }
     opt.output_frame.record(&mut file_meta);
     match out_format {

@@ -191,13 +191,7 @@ fn light_file(
             grids.push(frame.to_cumulus(g, false)?);
         }
     }
-    let grids = grids
-        .into_iter()
-        .map(|g| {
-            let density = g.name == lit_grid::DENSITY;
-            output_frame.from_cumulus(g, density)
-        })
-        .collect::<Result<Vec<_>>>()?;
+    let grids = output_frame.all_from_cumulus(grids, lit_grid::DENSITY)?;
     let mut metadata = header.metadata.clone();
     metadata.retain(|k, _| !vdb::is_reserved_key(k));
     metadata.extend(lit_grid::metadata(&lit));

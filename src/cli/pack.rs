@@ -64,13 +64,8 @@ pub fn run(a: &Args) -> Result<()> {
         bail!("{source}: no sh_* grids; light the file with `cumulus light` first");
     }
     let frame = a.input_frame.frame(&info.metadata).with_context(|| source.clone())?;
-    let mut grids = vdb::read_grids(&a.input, &names, Region::Bounds(lo, hi))?
-        .into_iter()
-        .map(|g| {
-            let density = g.name == lit_grid::DENSITY;
-            frame.to_cumulus(g, density)
-        })
-        .collect::<Result<Vec<_>>>()?;
+    let mut grids = frame
+        .all_to_cumulus(vdb::read_grids(&a.input, &names, Region::Bounds(lo, hi))?, lit_grid::DENSITY)?;
     let GridData::Scalar(sigma_t) = grids.remove(0).data else {
         bail!("{source}: grid 'density' is not a scalar grid")
     };

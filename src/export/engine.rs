@@ -197,13 +197,7 @@ impl Packed {
     /// them, the frame recorded.
     pub fn in_frame(self, frame: &Frame) -> Result<Packed> {
         let Packed { grids, mut metadata } = self;
-        let grids = grids
-            .into_iter()
-            .map(|g| {
-                let density = g.name == EXTINCTION;
-                frame.from_cumulus(g, density)
-            })
-            .collect::<Result<Vec<_>>>()?;
+        let grids = frame.all_from_cumulus(grids, EXTINCTION)?;
         if let Some(Meta::Vec3(d)) = metadata.get(key::SUN_DIRECTION) {
             let turned = frame.direction_from_cumulus(*d);
             metadata.insert(key::SUN_DIRECTION.into(), Meta::Vec3(turned));

@@ -41,13 +41,7 @@ pub fn write(
                 None => bail!("output {}: no stage of this run produced grid '{}'", path.display(), g.name()),
             }
         }
-        let named = named
-            .into_iter()
-            .map(|g| {
-                let density = g.name == lit_grid::DENSITY;
-                axes.from_cumulus(g, density)
-            })
-            .collect::<Result<Vec<_>>>()?;
+        let named = axes.all_from_cumulus(named, lit_grid::DENSITY)?;
         let mut meta = products.metadata().clone();
         meta.insert("scene".into(), Meta::String(scene.name.clone()));
         meta.insert("creator".into(), Meta::String(format!("cumulus {}", env!("CARGO_PKG_VERSION"))));

@@ -203,6 +203,28 @@ impl Frame {
         self.convert(g, density, 1.0 / self.density_scale, false)
     }
 
+    /// [`Frame::to_cumulus`] of every grid; the one named `density` is the density.
+    pub fn all_to_cumulus(&self, grids: Vec<NamedGrid>, density: &str) -> Result<Vec<NamedGrid>> {
+        grids
+            .into_iter()
+            .map(|g| {
+                let is_density = g.name == density;
+                self.to_cumulus(g, is_density)
+            })
+            .collect()
+    }
+
+    /// [`Frame::from_cumulus`] of every grid; the one named `density` is the density.
+    pub fn all_from_cumulus(&self, grids: Vec<NamedGrid>, density: &str) -> Result<Vec<NamedGrid>> {
+        grids
+            .into_iter()
+            .map(|g| {
+                let is_density = g.name == density;
+                self.from_cumulus(g, is_density)
+            })
+            .collect()
+    }
+
     fn convert(
         &self,
         mut g: NamedGrid,

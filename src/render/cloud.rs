@@ -161,13 +161,7 @@ impl Cloud {
         vdb::read_grids_over(path, &names, regions)?
             .into_iter()
             .map(|grids| {
-                let grids = grids
-                    .into_iter()
-                    .map(|g| {
-                        let density = g.name == lit_grid::DENSITY;
-                        frame.to_cumulus(g, density)
-                    })
-                    .collect::<Result<Vec<_>>>()?;
+                let grids = frame.all_to_cumulus(grids, lit_grid::DENSITY)?;
                 let mut loaded = grids.into_iter();
                 let Some(GridData::Scalar(sigma_t)) = loaded.next().map(|g| g.data) else {
                     bail!(
