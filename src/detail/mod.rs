@@ -10,14 +10,15 @@
 //!   in rounded cauliflower lobes;
 //! - **wisps** at the sides: the lookup is pushed along a vector of gradient
 //!   noise and the thin edge is eroded by it, so edges fray into wisps;
-//! - the **base**, where the normal points down, is left as the lattice made
-//!   it: the flat base is the condensation level's, not noise.
+//! - the **base**, where the normal points down, gets no noise: it is made
+//!   flat and sharp at each cloud's condensation level ([`base`]).
 //!
 //! Only the edge (density below the cloud's typical density) changes; the
 //! core keeps the lattice's values. The lighting and the preview then work
 //! on the refined grid; the other grids (vapour, temperature, velocity)
 //! keep the lattice's cells.
 
+pub mod base;
 pub mod noise;
 
 use anyhow::Result;
@@ -61,6 +62,9 @@ pub fn refine(density: &ScalarGrid, d: &Detail, seed: u64, sun: [f64; 3]) -> Res
         bar.inc(1);
     });
     bar.finish_and_clear();
+    if d.flat_base {
+        base::flatten(&mut out, r, base::CELL_DEPTH);
+    }
     Ok(out)
 }
 
@@ -71,6 +75,7 @@ pub fn metadata(d: &Detail) -> Metadata {
     m.insert("detail_billow".into(), Meta::Float(d.billow));
     m.insert("detail_wisp".into(), Meta::Float(d.wisp));
     m.insert("detail_scale".into(), Meta::Float(d.scale));
+    m.insert("detail_flat_base".into(), Meta::Bool(d.flat_base));
     m
 }
 
@@ -182,7 +187,7 @@ mod tests {
     use super::*;
 
     fn settings(billow: f64, wisp: f64) -> Detail {
-        Detail { refine: 2, billow, wisp, scale: 1.5 }
+        Detail { refine: 2, billow, wisp, scale: 1.5, flat_base: false }
     }
 
     /// A ball of density 1 (smooth edge) on a 16³ lattice.

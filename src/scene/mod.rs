@@ -945,6 +945,14 @@ pub struct Detail {
     /// The billows' size in lattice cells (0.5..=16).
     #[serde(default = "default_detail_scale")]
     pub scale: f64,
+    /// Flat, sharp bases at each cloud's condensation level, fragments
+    /// below it evaporated (`detail::base`).
+    #[serde(default = "default_flat_base")]
+    pub flat_base: bool,
+}
+
+fn default_flat_base() -> bool {
+    true
 }
 
 fn default_refine() -> usize {

@@ -1,0 +1,165 @@
+//! Flat bases at the condensation level (docs/conventions.md, Detail
+//! beyond the lattice).
+//!
+//! Air rising from the same surface layer saturates at one height, the
+//! lifting condensation level, so a cumulus's base is flat and sharp: below
+//! it the air is clear, above it the updraft is cloud (Lawrence 2005:
+//! z_LCL ≈ 125 m per kelvin of dew-point depression, the same for every
+//! parcel of one mixed layer). The lattice resolves that level only to a
+//! cell and leaves fragments of haze below it. Here the level is taken
+//! from the clouds' lowest dense layer: a low percentile of the columns'
+//! bases on the fine grid, the field's for every cloud whose own lies
+//! within reach of it (one mixed layer), the cloud's own otherwise. Then:
+//!
+//! - every voxel of the cloud's columns below the level evaporates;
+//! - a column whose cloud starts a little above the level (within
+//!   [`FILL_CELLS`] lattice cells, under at least a cell of cloud)
+//!   condenses down to it: the cloud's median density at those
+//!   columns' bases fills the gap, as the updraft beneath would;
+//! - columns whose cloud starts higher (an overhanging flank) keep it.
+//!
+//! A cloud is a connected patch (8-neighbours) of cloudy columns in the top
+//! view, as `cumulus shape` counts them.
+
+use crate::grid::ScalarGrid;
+
+/// A voxel holds cloud when σt·h exceeds this: the threshold of `cumulus
+/// shape`'s flat-base measure (`shape::bases::DEFAULT_CELL_DEPTH`), so that
+/// the bases made here are the ones it measures.
+pub const CELL_DEPTH: f64 = 0.01;
+
+/// How far above its cloud's level a column's base may lie and still be
+/// filled down to it, in lattice cells.
+pub const FILL_CELLS: f64 = 5.0;
+/// The percentile of a cloud's column bases taken as its level.
+pub const LEVEL_PERCENTILE: f64 = 0.25;
+
+/// Flattens the bases of the clouds of `g` (σt on the fine grid, `refine`
+/// fine voxels per lattice cell); a voxel holds cloud when σt·h exceeds
+/// `cell_depth` (the shape measure's threshold).
+pub fn flatten(g: &mut ScalarGrid, refine: usize, cell_depth: f64) {
+    let [nx, ny, nz] = g.dims();
+    let threshold = (cell_depth / g.voxel_size()) as f32;
+    let bases: Vec<Option<usize>> =
+        (0..nx * ny).map(|c| (0..nz).find(|&k| g.data()[c + nx * ny * k] > threshold)).collect();
+    let fill = (FILL_CELLS * refine as f64).round() as usize;
+    let percentile = |mut levels: Vec<usize>| {
+        let n = ((levels.len() - 1) as f64 * LEVEL_PERCENTILE) as usize;
+        *levels.select_nth_unstable(n).1
+    };
+    let all: Vec<usize> = bases.iter().flatten().copied().collect();
+    if all.is_empty() {
+        return;
+    }
+    // One mixed layer has one condensation level: a cloud whose own level
+    // lies within reach of the field's takes the field's.
+    let field = percentile(all);
+    for cloud in patches(&bases, nx, ny) {
+        let own = percentile(cloud.iter().filter_map(|&c| bases[c]).collect());
+        let level = if own.abs_diff(field) <= fill { field } else { own };
+        // Evaporate below the level; find where each column's cloud starts above it.
+        let starts: Vec<(usize, usize)> = cloud
+            .iter()
+            .filter_map(|&c| {
+                let data = g.data_mut();
+                for k in 0..level.min(nz) {
+                    data[c + nx * ny * k] = 0.0;
+                }
+                let base = (level..nz).find(|&k| data[c + nx * ny * k] > threshold)?;
+                // A gap is filled only under a lattice cell or more of
+                // cloud: a wisp of haze above the level is not the top of an
+                // updraft, and filling under it would draw a pillar.
+                let depth = (base..nz).filter(|&k| data[c + nx * ny * k] > threshold).count();
+                let gap = base - level;
+                (gap > 0 && gap <= fill && depth >= refine).then_some((c, base))
+            })
+            .collect();
+        if starts.is_empty() {
+            continue;
+        }
+        // The gaps condense to one density per cloud, the median at the
+        // columns' bases: copying each column's own base value down would
+        // draw vertical streaks under the cloud.
+        let mut at_base: Vec<f32> = starts.iter().map(|&(c, b)| g.data()[c + nx * ny * b]).collect();
+        let m = at_base.len() / 2;
+        let fill_value = *at_base.select_nth_unstable_by(m, |a, b| a.total_cmp(b)).1;
+        let data = g.data_mut();
+        for (c, base) in starts {
+            for k in level..base {
+                data[c + nx * ny * k] = fill_value;
+            }
+        }
+    }
+}
+
+/// The 8-connected patches of columns with a base, each a list of column
+/// indices (x fastest), in a fixed order.
+fn patches(bases: &[Option<usize>], nx: usize, ny: usize) -> Vec<Vec<usize>> {
+    let mut label = vec![usize::MAX; bases.len()];
+    let mut out = Vec::new();
+    for start in 0..bases.len() {
+        if bases[start].is_none() || label[start] != usize::MAX {
+            continue;
+        }
+        let id = out.len();
+        let mut patch = vec![start];
+        label[start] = id;
+        let mut next = 0;
+        while next < patch.len() {
+            let c = patch[next];
+            next += 1;
+            let (i, j) = ((c % nx) as isize, (c / nx) as isize);
+            for dj in -1..=1 {
+                for di in -1..=1 {
+                    let (a, b) = (i + di, j + dj);
+                    if a < 0 || b < 0 || a >= nx as isize || b >= ny as isize {
+                        continue;
+                    }
+                    let d = a as usize + nx * b as usize;
+                    if bases[d].is_some() && label[d] == usize::MAX {
+                        label[d] = id;
+                        patch.push(d);
+                    }
+                }
+            }
+        }
+        out.push(patch);
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A cloud over a 10×10 patch whose base steps between layers 4 and 7,
+    /// with a fragment hanging down to layer 1 in one column: flattened,
+    /// every column but the overhanging flank starts at one layer, and the
+    /// fragment is gone.
+    #[test]
+    fn a_ragged_base_becomes_flat_and_fragments_below_evaporate() {
+        let mut g = ScalarGrid::new([12, 12, 20], 10.0, [0.0; 3]).unwrap();
+        let base = |i: usize, j: usize| 4 + (i * 7 + j * 3) % 4;
+        for j in 1..11 {
+            for i in 1..11 {
+                let b = if (i, j) == (10, 10) { 15 } else { base(i, j) };
+                for k in b..18 {
+                    g.set(i, j, k, 0.05);
+                }
+            }
+        }
+        g.set(5, 5, 1, 0.02);
+        flatten(&mut g, 2, 0.01);
+        let bases: Vec<usize> = (1..11)
+            .flat_map(|j| (1..11).map(move |i| (i, j)))
+            .filter(|&(i, j)| (i, j) != (10, 10))
+            .map(|(i, j)| (0..20).find(|&k| g.get(i, j, k) * 10.0 > 0.01).unwrap())
+            .collect();
+        let level = bases[0];
+        assert!(bases.iter().all(|&b| b == level), "flat: {bases:?}");
+        assert!((4..=5).contains(&level), "at the cloud's low percentile: {level}");
+        assert_eq!(g.get(5, 5, 1), 0.0, "the fragment below evaporated");
+        // The flank 11 layers up (past FILL_CELLS) keeps its base.
+        assert_eq!((0..20).find(|&k| g.get(10, 10, k) > 0.0), Some(15));
+    }
+}
