@@ -34,7 +34,7 @@
 
 use rayon::prelude::*;
 
-use super::state::{zero_normal_velocity, Edge, Fields};
+use super::state::{zero_normal_velocity, Edge, Fields, State};
 use crate::scene::{AdvectionScheme, AdvectionTrace as Trace};
 
 /// The extra scratch MacCormack needs: one velocity-sized field (12 B per
@@ -49,6 +49,17 @@ pub trait Lanes: Copy + Send + Sync {
     fn clamp(v: Self, lo: Self, hi: Self) -> Self;
     /// MacCormack's correction φ̂ + (φ − φ̃)/2.
     fn correct(hat: Self, phi: Self, tilde: Self) -> Self;
+    /// [`Stencil::sample`]; a type may do it with vector instructions, lane
+    /// by lane in the same order, so the result is the same bit for bit.
+    #[inline(always)]
+    fn sample(s: &Stencil, f: &[Self]) -> Self {
+        s.sample_lanes(f)
+    }
+    /// The range of [`Stencil::corners`] (the limiter), as [`Self::sample`].
+    #[inline(always)]
+    fn corner_range(s: &Stencil, f: &[Self]) -> (Self, Self) {
+        Stencil::range(&s.corners(f))
+    }
 }
 
 // Plain comparisons rather than f32::min/max: they compile to one minss /
@@ -109,6 +120,92 @@ impl Lanes for [f32; 3] {
     #[inline(always)]
     fn correct(hat: Self, phi: Self, tilde: Self) -> Self {
         std::array::from_fn(|a| f32::correct(hat[a], phi[a], tilde[a]))
+    }
+    // Three lanes in one SSE register (x86_64 always has SSE2): the 8
+    // corners' lerps, minima and maxima are then one instruction each
+    // instead of three. The compiler does not find this by itself.
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    fn sample(s: &Stencil, f: &[Self]) -> Self {
+        sse::sample(s, f)
+    }
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    fn corner_range(s: &Stencil, f: &[Self]) -> (Self, Self) {
+        sse::corner_range(s, f)
+    }
+}
+
+/// Three-lane trilinear lookups with SSE: each operation is the scalar
+/// code's (a + (b − a)·t, `a < b ? a : b`, ...), in the same order, on all
+/// lanes at once; minps/maxps pick their operands exactly as the scalar
+/// comparisons do, so the results are bit-identical to the scalar path.
+#[cfg(target_arch = "x86_64")]
+mod sse {
+    use super::Stencil;
+    use std::arch::x86_64::*;
+
+    /// `[a, b, c, 0]` from one cell, without reading past it (the last
+    /// cell of a field may end its allocation).
+    #[inline(always)]
+    fn load(c: &[f32; 3]) -> __m128 {
+        let p = c.as_ptr();
+        // SAFETY: p points at three f32; the loads read the first two and
+        // the third.
+        unsafe {
+            let lo = _mm_castpd_ps(_mm_load_sd(p as *const f64));
+            let hi = _mm_load_ss(p.add(2));
+            _mm_movelh_ps(lo, hi)
+        }
+    }
+
+    #[inline(always)]
+    fn store(v: __m128) -> [f32; 3] {
+        let mut o = [0f32; 4];
+        // SAFETY: o holds four f32.
+        unsafe { _mm_storeu_ps(o.as_mut_ptr(), v) };
+        [o[0], o[1], o[2]]
+    }
+
+    #[inline(always)]
+    fn corners(s: &Stencil, f: &[[f32; 3]]) -> [__m128; 8] {
+        s.corner_indices().map(|i| load(&f[i]))
+    }
+
+    #[inline(always)]
+    fn range(c: &[__m128; 8]) -> (__m128, __m128) {
+        // SAFETY: SSE is part of x86_64.
+        unsafe {
+            let (mut lo, mut hi) = (c[0], c[0]);
+            for &x in c {
+                lo = _mm_min_ps(lo, x);
+                hi = _mm_max_ps(hi, x);
+            }
+            (lo, hi)
+        }
+    }
+
+    #[inline(always)]
+    pub fn sample(s: &Stencil, f: &[[f32; 3]]) -> [f32; 3] {
+        let c = corners(s, f);
+        // SAFETY: SSE is part of x86_64.
+        unsafe {
+            let lerp = |a: __m128, b: __m128, t: __m128| _mm_add_ps(a, _mm_mul_ps(_mm_sub_ps(b, a), t));
+            let [tx, ty, tz] = s.t.map(|t| _mm_set1_ps(t));
+            let x00 = lerp(c[0], c[1], tx);
+            let x10 = lerp(c[2], c[3], tx);
+            let x01 = lerp(c[4], c[5], tx);
+            let x11 = lerp(c[6], c[7], tx);
+            let v = lerp(lerp(x00, x10, ty), lerp(x01, x11, ty), tz);
+            let (lo, hi) = range(&c);
+            store(_mm_min_ps(_mm_max_ps(v, lo), hi))
+        }
+    }
+
+    #[inline(always)]
+    pub fn corner_range(s: &Stencil, f: &[[f32; 3]]) -> ([f32; 3], [f32; 3]) {
+        let (lo, hi) = range(&corners(s, f));
+        (store(lo), store(hi))
     }
 }
 
@@ -179,15 +276,66 @@ pub fn maccormack<T: Lanes>(
     advect_traced(velocity, field, hat, edges, trace, 1.0);
     let hat = &*hat;
     let lattice = Lattice::new(edges);
-    per_cell(out, edges.map(|e| e.n), |n, x| {
-        let v = velocity[n];
-        // φ̃ at x: φ̂ carried back along −v (the same clamped step).
-        let tilde = lattice.stencil(lattice.departure(velocity, x, v, trace, -1.0)).sample(hat);
-        // The forward step's sources again (the same arithmetic as for φ̂):
-        // their range is the limiter.
-        let sources = lattice.stencil(lattice.departure(velocity, x, v, trace, 1.0)).corners(field);
-        let (lo, hi) = Stencil::range(&sources);
-        T::clamp(T::correct(hat[n], field[n], tilde), lo, hi)
+    per_cell(out, edges.map(|e| e.n), |n, x| corrected(&lattice, velocity, field, hat, n, x, trace));
+}
+
+/// MacCormack's result at cell n (position x), given φ̂ = `hat` everywhere.
+#[inline(always)]
+fn corrected<T: Lanes>(
+    lattice: &Lattice,
+    velocity: &[[f32; 3]],
+    field: &[T],
+    hat: &[T],
+    n: usize,
+    x: [f32; 3],
+    trace: Trace,
+) -> T {
+    let v = velocity[n];
+    // φ̃ at x: φ̂ carried back along −v (the same clamped step).
+    let tilde = lattice.stencil(lattice.departure(velocity, x, v, trace, -1.0)).sample(hat);
+    // The forward step's sources again (the same arithmetic as for φ̂):
+    // their range is the limiter.
+    let (lo, hi) = T::corner_range(&lattice.stencil(lattice.departure(velocity, x, v, trace, 1.0)), field);
+    T::clamp(T::correct(hat[n], field[n], tilde), lo, hi)
+}
+
+/// [`per_cell`] for a cell function giving three scalars, written to three
+/// separate fields: the scalars are traced together (one back-trace per
+/// cell for all three) but live in the state as fields of their own.
+#[inline(always)]
+fn per_cell_split(
+    outs: [&mut [f32]; 3],
+    dims: [usize; 3],
+    cell: impl Fn(usize, [f32; 3]) -> [f32; 3] + Sync,
+) {
+    let [nx, ny, _] = dims;
+    let slab = nx * ny;
+    let [a, b, c] = outs;
+    a.par_chunks_mut(slab).zip(b.par_chunks_mut(slab)).zip(c.par_chunks_mut(slab)).enumerate().for_each(
+        |(z, ((a, b), c))| {
+            for y in 0..ny {
+                let row = nx * y;
+                let mut xf = 0.0f32;
+                for i in row..row + nx {
+                    let v = cell(slab * z + i, [xf, y as f32, z as f32]);
+                    a[i] = v[0];
+                    b[i] = v[1];
+                    c[i] = v[2];
+                    xf += 1.0;
+                }
+            }
+        },
+    );
+}
+
+/// Three scalar fields side by side in one (`[a, b, c]` per cell), so one
+/// stencil's 8 loads fetch all three.
+fn interleave(a: &[f32], b: &[f32], c: &[f32], out: &mut [[f32; 3]]) {
+    out.par_chunks_mut(4096).enumerate().for_each(|(k, out)| {
+        let from = 4096 * k;
+        for (i, o) in out.iter_mut().enumerate() {
+            *o = [a[from + i], b[from + i], c[from + i]];
+        }
     });
 }
 
@@ -279,6 +427,12 @@ impl Stencil {
     /// extrema: no negative water).
     #[inline(always)]
     pub fn sample<T: Lanes>(&self, f: &[T]) -> T {
+        T::sample(self, f)
+    }
+
+    /// [`Self::sample`] lane by lane.
+    #[inline(always)]
+    fn sample_lanes<T: Lanes>(&self, f: &[T]) -> T {
         let c = self.corners(f);
         let [tx, ty, tz] = self.t;
         let x00 = T::lerp(c[0], c[1], tx);
@@ -293,11 +447,17 @@ impl Stencil {
     /// The 8 source values, x fastest.
     #[inline(always)]
     pub fn corners<T: Lanes>(&self, f: &[T]) -> [T; 8] {
+        self.corner_indices().map(|i| f[i])
+    }
+
+    /// The 8 source cells, x fastest.
+    #[inline(always)]
+    fn corner_indices(&self) -> [usize; 8] {
         let [sx, sy, sz] = self.step;
         let b = self.base;
-        let at = |s: usize| f[b.wrapping_add(s)];
+        let at = |s: usize| b.wrapping_add(s);
         [
-            f[b],
+            b,
             at(sx),
             at(sy),
             at(sx.wrapping_add(sy)),
@@ -324,30 +484,44 @@ pub fn step(f: &mut Fields) {
     let before = st.total_water(dims);
     let trace = f.settings.advection_trace;
     // Scalars first, all along the old velocity; the velocity itself last.
+    // The three scalars are carried as one three-lane field (a copy
+    // interleaved into the velocity's scratch): each cell's back-trace and
+    // stencil are then worked out once for all three rather than once per
+    // field, and the lanes' arithmetic is each scalar's own, so the result
+    // is the same bit for bit as carrying them one by one. The results go
+    // straight back into the state's fields, which the interleaved copy
+    // frees.
+    let State { velocity, vapor, water, theta } = &mut *st;
+    let velocity: &[[f32; 3]] = velocity;
+    let lattice = Lattice::new(edges);
+    let scalars = &mut *f.scratch_velocity;
+    interleave(vapor, water, theta, scalars);
+    let scalars = &*scalars;
     match f.settings.advection_scheme {
         AdvectionScheme::SemiLagrangian => {
-            for field in [&mut st.vapor, &mut st.water, &mut st.theta] {
-                match trace {
-                    Trace::Euler => advect(&st.velocity, field, f.scratch_scalar, edges),
-                    _ => advect_traced(&st.velocity, field, f.scratch_scalar, edges, trace, 1.0),
-                }
-                std::mem::swap(field, f.scratch_scalar);
-            }
+            per_cell_split([vapor, water, theta], dims, |n, x| {
+                let v = velocity[n];
+                let p = match trace {
+                    // As `advect` writes it: x − v.
+                    Trace::Euler => [x[0] - v[0], x[1] - v[1], x[2] - v[2]],
+                    _ => lattice.departure(velocity, x, v, trace, 1.0),
+                };
+                lattice.stencil(p).sample(scalars)
+            });
             match trace {
-                Trace::Euler => advect(&st.velocity, &st.velocity, f.scratch_velocity, edges),
-                _ => advect_traced(&st.velocity, &st.velocity, f.scratch_velocity, edges, trace, 1.0),
+                Trace::Euler => advect(velocity, velocity, f.scratch_velocity, edges),
+                _ => advect_traced(velocity, velocity, f.scratch_velocity, edges, trace, 1.0),
             }
         }
         AdvectionScheme::MacCormack => {
             let hat = &mut *f.scratch_advection;
-            let n = st.velocity.len();
-            assert_eq!(hat.len(), n, "MacCormack's scratch is allocated (Simulation::new)");
-            for field in [&mut st.vapor, &mut st.water, &mut st.theta] {
-                let scalar_hat = &mut hat.as_flattened_mut()[..n];
-                maccormack(&st.velocity, field, scalar_hat, f.scratch_scalar, edges, trace);
-                std::mem::swap(field, f.scratch_scalar);
-            }
-            maccormack(&st.velocity, &st.velocity, hat, f.scratch_velocity, edges, trace);
+            assert_eq!(hat.len(), velocity.len(), "MacCormack's scratch is allocated (Simulation::new)");
+            advect_traced(velocity, scalars, hat, edges, trace, 1.0);
+            let scalar_hat = &*hat;
+            per_cell_split([vapor, water, theta], dims, |n, x| {
+                corrected(&lattice, velocity, scalars, scalar_hat, n, x, trace)
+            });
+            maccormack(velocity, velocity, hat, f.scratch_velocity, edges, trace);
         }
     }
     std::mem::swap(&mut st.velocity, f.scratch_velocity);

@@ -165,7 +165,20 @@ impl Edge {
     #[inline(always)]
     pub fn wrapped(self, p: f32) -> (usize, f32) {
         let n = self.n as f32;
-        let q = p.rem_euclid(n);
+        // A back-trace rarely leaves by more than one lap: there the lap is
+        // added or taken off directly, which is what rem_euclid's fmod
+        // gives too (exactly: p − n is exact for n ≤ p < 2n, and fmod of
+        // −n < p < 0 is p itself, to which rem_euclid adds n), at a
+        // fraction of a library call's cost.
+        let q = if (0.0..n).contains(&p) {
+            p
+        } else if p < 0.0 && p > -n {
+            p + n
+        } else if p >= n && p < 2.0 * n {
+            p - n
+        } else {
+            p.rem_euclid(n)
+        };
         // rem_euclid of a tiny negative p rounds to n itself: that is 0.
         if !(q >= 0.0 && q < n) {
             return (0, 0.0);
