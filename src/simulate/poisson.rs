@@ -183,6 +183,98 @@ impl Level {
         }
     }
 
+    /// One damped Jacobi sweep of slab `k`: [`Self::slab`]'s K·x and
+    /// diagonal, then `x + ω·(g − K·x)/diag`, written into `out`. Between
+    /// a row's two end cells (whose neighbours may wrap) the neighbours are
+    /// i ± 1 and every per-axis number is a contiguous load, so there four
+    /// cells go at once in SSE registers, each lane doing the scalar
+    /// code's operations in its order: the same result bit for bit, at a
+    /// fraction of the time of the sweep that dominates the projection.
+    fn jacobi_slab(&self, x: &[f32], g: &[f32], k: usize, out: &mut [f32]) {
+        let [nx, ny, _] = self.dims;
+        let [ax, ay, az] = &self.axes;
+        let slab = nx * ny;
+        let (zb, za) = (az.before[k], az.after[k]);
+        let (czb, cza) = az.conductances(k);
+        let (wz, sz) = (az.weight[k], az.sink[k]);
+        for j in 0..ny {
+            let (yb, ya) = (ay.before[j], ay.after[j]);
+            let (cyb, cya) = ay.conductances(j);
+            let (wy, sy) = (ay.weight[j], ay.sink[j]);
+            let row = nx * j + slab * k;
+            let (row_yb, row_ya) = (nx * yb + slab * k, nx * ya + slab * k);
+            let (row_zb, row_za) = (nx * j + slab * zb, nx * j + slab * za);
+            let tx = wy * wz;
+            let (p_row, p_yb, p_ya) = (&x[row..row + nx], &x[row_yb..row_yb + nx], &x[row_ya..row_ya + nx]);
+            let (p_zb, p_za) = (&x[row_zb..row_zb + nx], &x[row_za..row_za + nx]);
+            let g_row = &g[row..row + nx];
+            let o_row = &mut out[nx * j..nx * j + nx];
+            let cell = |i: usize, ib: usize, ia: usize, cxb: f32| -> f32 {
+                let cxa = ax.face[i];
+                let (wx, sx) = (ax.weight[i], ax.sink[i]);
+                let c = p_row[i];
+                let kx = cxb * (c - p_row[ib]) + cxa * (c - p_row[ia]) + sx * c;
+                let ky = cyb * (c - p_yb[i]) + cya * (c - p_ya[i]) + sy * c;
+                let kz = czb * (c - p_zb[i]) + cza * (c - p_za[i]) + sz * c;
+                let kp = tx * kx + wx * (wz * ky + wy * kz);
+                let diag = tx * (cxb + cxa + sx) + wx * (wz * (cyb + cya + sy) + wy * (czb + cza + sz));
+                if diag > 0.0 {
+                    c + OMEGA * (g_row[i] - kp) / diag
+                } else {
+                    c
+                }
+            };
+            o_row[0] = cell(0, ax.before[0], ax.after[0], ax.face[ax.before[0]]);
+            if nx == 1 {
+                continue;
+            }
+            let mut i = 1;
+            #[cfg(target_arch = "x86_64")]
+            {
+                use std::arch::x86_64::*;
+                let yz = wz * (cyb + cya + sy) + wy * (czb + cza + sz);
+                while i + 4 < nx {
+                    // Every slice below is checked to hold the 4 (or 6)
+                    // values the loads read.
+                    let (l, c6) = (&p_row[i - 1..i + 5], &p_row[i..i + 4]);
+                    let (yb4, ya4, zb4, za4) =
+                        (&p_yb[i..i + 4], &p_ya[i..i + 4], &p_zb[i..i + 4], &p_za[i..i + 4]);
+                    let (fb, fa) = (&ax.face[i - 1..i + 3], &ax.face[i..i + 4]);
+                    let (w4, s4, g4) = (&ax.weight[i..i + 4], &ax.sink[i..i + 4], &g_row[i..i + 4]);
+                    let o4 = &mut o_row[i..i + 4];
+                    // SAFETY: SSE is part of x86_64; each unaligned load or
+                    // store stays within its slice (length 4, or 6 for l).
+                    unsafe {
+                        let ld = |s: &[f32]| _mm_loadu_ps(s.as_ptr());
+                        let b = _mm_set1_ps;
+                        let (m, sub, add) = (_mm_mul_ps, _mm_sub_ps, _mm_add_ps);
+                        let c = ld(c6);
+                        let (pl, pr) = (ld(l), _mm_loadu_ps(l.as_ptr().add(2)));
+                        let (cxb, cxa, wx, sx) = (ld(fb), ld(fa), ld(w4), ld(s4));
+                        let kx = add(add(m(cxb, sub(c, pl)), m(cxa, sub(c, pr))), m(sx, c));
+                        let ky =
+                            add(add(m(b(cyb), sub(c, ld(yb4))), m(b(cya), sub(c, ld(ya4)))), m(b(sy), c));
+                        let kz =
+                            add(add(m(b(czb), sub(c, ld(zb4))), m(b(cza), sub(c, ld(za4)))), m(b(sz), c));
+                        let kp = add(m(b(tx), kx), m(wx, add(m(b(wz), ky), m(b(wy), kz))));
+                        let diag = add(m(b(tx), add(add(cxb, cxa), sx)), m(wx, b(yz)));
+                        let step = _mm_div_ps(m(b(OMEGA), sub(ld(g4), kp)), diag);
+                        let new = add(c, step);
+                        let keep = _mm_cmpgt_ps(diag, _mm_setzero_ps());
+                        let v = _mm_or_ps(_mm_and_ps(keep, new), _mm_andnot_ps(keep, c));
+                        _mm_storeu_ps(o4.as_mut_ptr(), v);
+                    }
+                    i += 4;
+                }
+            }
+            while i + 1 < nx {
+                o_row[i] = cell(i, i - 1, i + 1, ax.face[i - 1]);
+                i += 1;
+            }
+            o_row[nx - 1] = cell(nx - 1, ax.before[nx - 1], ax.after[nx - 1], ax.face[ax.before[nx - 1]]);
+        }
+    }
+
     /// The cell weight of cell n.
     #[inline(always)]
     fn weight(&self, n: usize) -> f32 {
@@ -451,12 +543,7 @@ impl Solver {
 /// One damped Jacobi sweep of K·x = g (x updated through the scratch t).
 fn jacobi(lv: &Level, g: &[f32], x: &mut Vec<f32>, t: &mut Vec<f32>) {
     let slab = lv.dims[0] * lv.dims[1];
-    over_slabs(t, slab, |k, out| {
-        lv.slab(x, k, |m, kx, diag| {
-            let n = m + slab * k;
-            out[m] = if diag > 0.0 { x[n] + OMEGA * (g[n] - kx) / diag } else { x[n] };
-        })
-    });
+    over_slabs(t, slab, |k, out| lv.jacobi_slab(x, g, k, out));
     std::mem::swap(x, t);
 }
 
