@@ -169,7 +169,7 @@ impl Level {
             let (row_yb, row_ya) = (nx * yb + slab * k, nx * ya + slab * k);
             let (row_zb, row_za) = (nx * j + slab * zb, nx * j + slab * za);
             let tx = wy * wz;
-            for i in 0..nx {
+            let cell = |i: usize, emit: &mut dyn FnMut(usize, f32, f32)| {
                 let (cxb, cxa) = ax.conductances(i);
                 let (wx, sx) = (ax.weight[i], ax.sink[i]);
                 let c = p[row + i];
@@ -179,6 +179,56 @@ impl Level {
                 let kp = tx * kx + wx * (wz * ky + wy * kz);
                 let diag = tx * (cxb + cxa + sx) + wx * (wz * (cyb + cya + sy) + wy * (czb + cza + sz));
                 emit(nx * j + i, kp, diag);
+            };
+            let mut i = 0;
+            // As in `jacobi_slab`: between the row's end cells four cells'
+            // K·p and diagonal at once, lane by lane the scalar code's
+            // operations in its order, then emitted one by one in order.
+            #[cfg(target_arch = "x86_64")]
+            if nx > 1 {
+                use std::arch::x86_64::*;
+                cell(0, &mut emit);
+                i = 1;
+                let yz = wz * (cyb + cya + sy) + wy * (czb + cza + sz);
+                let (p_row, p_yb, p_ya) =
+                    (&p[row..row + nx], &p[row_yb..row_yb + nx], &p[row_ya..row_ya + nx]);
+                let (p_zb, p_za) = (&p[row_zb..row_zb + nx], &p[row_za..row_za + nx]);
+                while i + 4 < nx {
+                    let (l, c4) = (&p_row[i - 1..i + 5], &p_row[i..i + 4]);
+                    let (yb4, ya4, zb4, za4) =
+                        (&p_yb[i..i + 4], &p_ya[i..i + 4], &p_zb[i..i + 4], &p_za[i..i + 4]);
+                    let (fb, fa) = (&ax.face[i - 1..i + 3], &ax.face[i..i + 4]);
+                    let (w4, s4) = (&ax.weight[i..i + 4], &ax.sink[i..i + 4]);
+                    let (mut kp4, mut diag4) = ([0f32; 4], [0f32; 4]);
+                    // SAFETY: SSE is part of x86_64; each unaligned load or
+                    // store stays within its slice or array (length 4, or 6
+                    // for l).
+                    unsafe {
+                        let ld = |s: &[f32]| _mm_loadu_ps(s.as_ptr());
+                        let b = _mm_set1_ps;
+                        let (m, sub, add) = (_mm_mul_ps, _mm_sub_ps, _mm_add_ps);
+                        let c = ld(c4);
+                        let (pl, pr) = (ld(l), _mm_loadu_ps(l.as_ptr().add(2)));
+                        let (cxb, cxa, wx, sx) = (ld(fb), ld(fa), ld(w4), ld(s4));
+                        let kx = add(add(m(cxb, sub(c, pl)), m(cxa, sub(c, pr))), m(sx, c));
+                        let ky =
+                            add(add(m(b(cyb), sub(c, ld(yb4))), m(b(cya), sub(c, ld(ya4)))), m(b(sy), c));
+                        let kz =
+                            add(add(m(b(czb), sub(c, ld(zb4))), m(b(cza), sub(c, ld(za4)))), m(b(sz), c));
+                        let kp = add(m(b(tx), kx), m(wx, add(m(b(wz), ky), m(b(wy), kz))));
+                        let diag = add(m(b(tx), add(add(cxb, cxa), sx)), m(wx, b(yz)));
+                        _mm_storeu_ps(kp4.as_mut_ptr(), kp);
+                        _mm_storeu_ps(diag4.as_mut_ptr(), diag);
+                    }
+                    for a in 0..4 {
+                        emit(nx * j + i + a, kp4[a], diag4[a]);
+                    }
+                    i += 4;
+                }
+            }
+            while i < nx {
+                cell(i, &mut emit);
+                i += 1;
             }
         }
     }
