@@ -31,8 +31,10 @@ pub const CELL_DEPTH: f64 = 0.01;
 /// How far above its cloud's level a column's base may lie and still be
 /// filled down to it, in lattice cells.
 pub const FILL_CELLS: f64 = 5.0;
-/// The percentile of a cloud's column bases taken as its level.
-pub const LEVEL_PERCENTILE: f64 = 0.25;
+/// The percentile of the column bases taken as the level: low, because
+/// the lattice's bases spread upwards from the true level (cells whose air
+/// saturated late), not below it.
+pub const LEVEL_PERCENTILE: f64 = 0.4;
 
 /// Flattens the bases of the clouds of `g` (σt on the fine grid, `refine`
 /// fine voxels per lattice cell); a voxel holds cloud when σt·h exceeds
@@ -133,17 +135,18 @@ mod tests {
     use super::*;
 
     /// A cloud over a 10×10 patch whose base steps between layers 4 and 7,
+    /// one overhanging column starting at 19,
     /// with a fragment hanging down to layer 1 in one column: flattened,
     /// every column but the overhanging flank starts at one layer, and the
     /// fragment is gone.
     #[test]
     fn a_ragged_base_becomes_flat_and_fragments_below_evaporate() {
-        let mut g = ScalarGrid::new([12, 12, 20], 10.0, [0.0; 3]).unwrap();
+        let mut g = ScalarGrid::new([12, 12, 24], 10.0, [0.0; 3]).unwrap();
         let base = |i: usize, j: usize| 4 + (i * 7 + j * 3) % 4;
         for j in 1..11 {
             for i in 1..11 {
-                let b = if (i, j) == (10, 10) { 15 } else { base(i, j) };
-                for k in b..18 {
+                let b = if (i, j) == (10, 10) { 19 } else { base(i, j) };
+                for k in b..22 {
                     g.set(i, j, k, 0.05);
                 }
             }
@@ -153,13 +156,13 @@ mod tests {
         let bases: Vec<usize> = (1..11)
             .flat_map(|j| (1..11).map(move |i| (i, j)))
             .filter(|&(i, j)| (i, j) != (10, 10))
-            .map(|(i, j)| (0..20).find(|&k| g.get(i, j, k) * 10.0 > 0.01).unwrap())
+            .map(|(i, j)| (0..24).find(|&k| g.get(i, j, k) * 10.0 > 0.01).unwrap())
             .collect();
         let level = bases[0];
         assert!(bases.iter().all(|&b| b == level), "flat: {bases:?}");
-        assert!((4..=5).contains(&level), "at the cloud's low percentile: {level}");
+        assert!((4..=6).contains(&level), "at the cloud's low percentile: {level}");
         assert_eq!(g.get(5, 5, 1), 0.0, "the fragment below evaporated");
-        // The flank 11 layers up (past FILL_CELLS) keeps its base.
-        assert_eq!((0..20).find(|&k| g.get(10, 10, k) > 0.0), Some(15));
+        // The flank 13 or more layers up (past FILL_CELLS) keeps its base.
+        assert_eq!((0..24).find(|&k| g.get(10, 10, k) > 0.0), Some(19));
     }
 }
