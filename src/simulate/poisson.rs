@@ -189,34 +189,20 @@ impl Level {
                 use std::arch::x86_64::*;
                 cell(0, &mut emit);
                 i = 1;
-                let yz = wz * (cyb + cya + sy) + wy * (czb + cza + sz);
-                let (p_row, p_yb, p_ya) =
-                    (&p[row..row + nx], &p[row_yb..row_yb + nx], &p[row_ya..row_ya + nx]);
-                let (p_zb, p_za) = (&p[row_zb..row_zb + nx], &p[row_za..row_za + nx]);
+                let rows = Rows {
+                    p: &p[row..row + nx],
+                    yb: &p[row_yb..row_yb + nx],
+                    ya: &p[row_ya..row_ya + nx],
+                    zb: &p[row_zb..row_zb + nx],
+                    za: &p[row_za..row_za + nx],
+                };
+                let yz = YzCoefficients { cyb, cya, sy, czb, cza, sz, wy, wz };
                 while i + 4 < nx {
-                    let (l, c4) = (&p_row[i - 1..i + 5], &p_row[i..i + 4]);
-                    let (yb4, ya4, zb4, za4) =
-                        (&p_yb[i..i + 4], &p_ya[i..i + 4], &p_zb[i..i + 4], &p_za[i..i + 4]);
-                    let (fb, fa) = (&ax.face[i - 1..i + 3], &ax.face[i..i + 4]);
-                    let (w4, s4) = (&ax.weight[i..i + 4], &ax.sink[i..i + 4]);
                     let (mut kp4, mut diag4) = ([0f32; 4], [0f32; 4]);
-                    // SAFETY: SSE is part of x86_64; each unaligned load or
-                    // store stays within its slice or array (length 4, or 6
-                    // for l).
+                    // SAFETY: SSE is part of x86_64; the stores write arrays
+                    // of 4.
                     unsafe {
-                        let ld = |s: &[f32]| _mm_loadu_ps(s.as_ptr());
-                        let b = _mm_set1_ps;
-                        let (m, sub, add) = (_mm_mul_ps, _mm_sub_ps, _mm_add_ps);
-                        let c = ld(c4);
-                        let (pl, pr) = (ld(l), _mm_loadu_ps(l.as_ptr().add(2)));
-                        let (cxb, cxa, wx, sx) = (ld(fb), ld(fa), ld(w4), ld(s4));
-                        let kx = add(add(m(cxb, sub(c, pl)), m(cxa, sub(c, pr))), m(sx, c));
-                        let ky =
-                            add(add(m(b(cyb), sub(c, ld(yb4))), m(b(cya), sub(c, ld(ya4)))), m(b(sy), c));
-                        let kz =
-                            add(add(m(b(czb), sub(c, ld(zb4))), m(b(cza), sub(c, ld(za4)))), m(b(sz), c));
-                        let kp = add(m(b(tx), kx), m(wx, add(m(b(wz), ky), m(b(wy), kz))));
-                        let diag = add(m(b(tx), add(add(cxb, cxa), sx)), m(wx, b(yz)));
+                        let (kp, diag) = kp_diag4(ax, &rows, &yz, i);
                         _mm_storeu_ps(kp4.as_mut_ptr(), kp);
                         _mm_storeu_ps(diag4.as_mut_ptr(), diag);
                     }
@@ -282,34 +268,20 @@ impl Level {
             #[cfg(target_arch = "x86_64")]
             {
                 use std::arch::x86_64::*;
-                let yz = wz * (cyb + cya + sy) + wy * (czb + cza + sz);
+                let rows = Rows { p: p_row, yb: p_yb, ya: p_ya, zb: p_zb, za: p_za };
+                let yz = YzCoefficients { cyb, cya, sy, czb, cza, sz, wy, wz };
                 while i + 4 < nx {
-                    // Every slice below is checked to hold the 4 (or 6)
-                    // values the loads read.
-                    let (l, c6) = (&p_row[i - 1..i + 5], &p_row[i..i + 4]);
-                    let (yb4, ya4, zb4, za4) =
-                        (&p_yb[i..i + 4], &p_ya[i..i + 4], &p_zb[i..i + 4], &p_za[i..i + 4]);
-                    let (fb, fa) = (&ax.face[i - 1..i + 3], &ax.face[i..i + 4]);
-                    let (w4, s4, g4) = (&ax.weight[i..i + 4], &ax.sink[i..i + 4], &g_row[i..i + 4]);
-                    let o4 = &mut o_row[i..i + 4];
-                    // SAFETY: SSE is part of x86_64; each unaligned load or
-                    // store stays within its slice (length 4, or 6 for l).
+                    let (g4, o4) = (&g_row[i..i + 4], &mut o_row[i..i + 4]);
+                    // SAFETY: SSE is part of x86_64; the load and the store
+                    // stay within their slices of 4.
                     unsafe {
-                        let ld = |s: &[f32]| _mm_loadu_ps(s.as_ptr());
-                        let b = _mm_set1_ps;
-                        let (m, sub, add) = (_mm_mul_ps, _mm_sub_ps, _mm_add_ps);
-                        let c = ld(c6);
-                        let (pl, pr) = (ld(l), _mm_loadu_ps(l.as_ptr().add(2)));
-                        let (cxb, cxa, wx, sx) = (ld(fb), ld(fa), ld(w4), ld(s4));
-                        let kx = add(add(m(cxb, sub(c, pl)), m(cxa, sub(c, pr))), m(sx, c));
-                        let ky =
-                            add(add(m(b(cyb), sub(c, ld(yb4))), m(b(cya), sub(c, ld(ya4)))), m(b(sy), c));
-                        let kz =
-                            add(add(m(b(czb), sub(c, ld(zb4))), m(b(cza), sub(c, ld(za4)))), m(b(sz), c));
-                        let kp = add(m(b(tx), kx), m(wx, add(m(b(wz), ky), m(b(wy), kz))));
-                        let diag = add(m(b(tx), add(add(cxb, cxa), sx)), m(wx, b(yz)));
-                        let step = _mm_div_ps(m(b(OMEGA), sub(ld(g4), kp)), diag);
-                        let new = add(c, step);
+                        let (kp, diag) = kp_diag4(ax, &rows, &yz, i);
+                        let c = _mm_loadu_ps(p_row[i..i + 4].as_ptr());
+                        let step = _mm_div_ps(
+                            _mm_mul_ps(_mm_set1_ps(OMEGA), _mm_sub_ps(_mm_loadu_ps(g4.as_ptr()), kp)),
+                            diag,
+                        );
+                        let new = _mm_add_ps(c, step);
                         let keep = _mm_cmpgt_ps(diag, _mm_setzero_ps());
                         let v = _mm_or_ps(_mm_and_ps(keep, new), _mm_andnot_ps(keep, c));
                         _mm_storeu_ps(o4.as_mut_ptr(), v);
@@ -332,6 +304,70 @@ impl Level {
         let [ax, ay, az] = &self.axes;
         ax.weight[n % nx] * ay.weight[(n / nx) % ny] * az.weight[n / (nx * ny)]
     }
+}
+
+/// A row's five neighbour rows: its own values (x ± 1 within it) and the
+/// rows before and after it in y and z.
+#[cfg(target_arch = "x86_64")]
+struct Rows<'a> {
+    p: &'a [f32],
+    yb: &'a [f32],
+    ya: &'a [f32],
+    zb: &'a [f32],
+    za: &'a [f32],
+}
+
+/// The y and z conductances, sinks and weights, one number each for a row.
+#[cfg(target_arch = "x86_64")]
+#[derive(Clone, Copy)]
+struct YzCoefficients {
+    cyb: f32,
+    cya: f32,
+    sy: f32,
+    czb: f32,
+    cza: f32,
+    sz: f32,
+    wy: f32,
+    wz: f32,
+}
+
+/// K·p and the diagonal of cells i..i+4 of a row, 0 < i and i + 4 < nx (so
+/// the neighbours in x are i ± 1 and every per-axis number is a contiguous
+/// load), each lane doing the scalar code's operations in its order: the
+/// same result bit for bit as [`Level::slab`]'s `cell`.
+///
+/// # Safety
+/// The CPU has SSE (every x86_64 does). Every load is of a slice checked
+/// to hold the 4 (or 6) values it reads.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+unsafe fn kp_diag4(
+    ax: &Axis,
+    rows: &Rows,
+    yz: &YzCoefficients,
+    i: usize,
+) -> (std::arch::x86_64::__m128, std::arch::x86_64::__m128) {
+    use std::arch::x86_64::*;
+    let YzCoefficients { cyb, cya, sy, czb, cza, sz, wy, wz } = *yz;
+    let (l, c4) = (&rows.p[i - 1..i + 5], &rows.p[i..i + 4]);
+    let (yb4, ya4, zb4, za4) =
+        (&rows.yb[i..i + 4], &rows.ya[i..i + 4], &rows.zb[i..i + 4], &rows.za[i..i + 4]);
+    let (fb, fa) = (&ax.face[i - 1..i + 3], &ax.face[i..i + 4]);
+    let (w4, s4) = (&ax.weight[i..i + 4], &ax.sink[i..i + 4]);
+    let ld = |s: &[f32]| _mm_loadu_ps(s.as_ptr());
+    let b = _mm_set1_ps;
+    let (m, sub, add) = (_mm_mul_ps, _mm_sub_ps, _mm_add_ps);
+    let tx = wy * wz;
+    let c = ld(c4);
+    let (pl, pr) = (ld(l), _mm_loadu_ps(l.as_ptr().add(2)));
+    let (cxb, cxa, wx, sx) = (ld(fb), ld(fa), ld(w4), ld(s4));
+    let kx = add(add(m(cxb, sub(c, pl)), m(cxa, sub(c, pr))), m(sx, c));
+    let ky = add(add(m(b(cyb), sub(c, ld(yb4))), m(b(cya), sub(c, ld(ya4)))), m(b(sy), c));
+    let kz = add(add(m(b(czb), sub(c, ld(zb4))), m(b(cza), sub(c, ld(za4)))), m(b(sz), c));
+    let kp = add(m(b(tx), kx), m(wx, add(m(b(wz), ky), m(b(wy), kz))));
+    let yz_diag = wz * (cyb + cya + sy) + wy * (czb + cza + sz);
+    let diag = add(m(b(tx), add(add(cxb, cxa), sx)), m(wx, b(yz_diag)));
+    (kp, diag)
 }
 
 /// Runs `f(k, slab)` over the slabs of `out`, in parallel when the level is
@@ -873,6 +909,55 @@ pub(crate) mod tests {
         let again = s.solve(&mut ws, &f, &mut p, 1e-4, 100);
         assert_eq!(again.iterations, 0);
         assert!(again.initial_residual <= 1e-4);
+    }
+
+    /// K·p and the diagonal of one cell, scalar, from the per-axis arrays:
+    /// what the four-lane code must give bit for bit.
+    fn scalar_kp_diag(l: &Level, p: &[f32], [i, j, k]: [usize; 3]) -> (f32, f32) {
+        let [nx, ny, _] = l.dims;
+        let [ax, ay, az] = &l.axes;
+        let at = |i: usize, j: usize, k: usize| p[i + nx * (j + ny * k)];
+        let c = at(i, j, k);
+        let ((cxb, cxa), (cyb, cya), (czb, cza)) =
+            (ax.conductances(i), ay.conductances(j), az.conductances(k));
+        let (sx, sy, sz) = (ax.sink[i], ay.sink[j], az.sink[k]);
+        let (wx, wy, wz) = (ax.weight[i], ay.weight[j], az.weight[k]);
+        let kx = cxb * (c - at(ax.before[i], j, k)) + cxa * (c - at(ax.after[i], j, k)) + sx * c;
+        let ky = cyb * (c - at(i, ay.before[j], k)) + cya * (c - at(i, ay.after[j], k)) + sy * c;
+        let kz = czb * (c - at(i, j, az.before[k])) + cza * (c - at(i, j, az.after[k])) + sz * c;
+        let kp = wy * wz * kx + wx * (wz * ky + wy * kz);
+        let diag = wy * wz * (cxb + cxa + sx) + wx * (wz * (cyb + cya + sy) + wy * (czb + cza + sz));
+        (kp, diag)
+    }
+
+    #[test]
+    fn the_four_lane_operator_and_sweep_equal_the_scalar_formula_bit_for_bit() {
+        for ends in [
+            [Ends::Periodic, Ends::Both(Mirror, Closed), Ends::Both(Zero, Antisymmetric)],
+            [Ends::Both(Mirror, Zero), Ends::Periodic, Ends::Periodic],
+        ] {
+            for nx in [5, 6, 9, 13] {
+                let dims = [nx, 3, 4];
+                let s = Solver::new(dims, ends);
+                let level = &s.levels[0];
+                let n = dims.iter().product();
+                let (p, g) = (noise(n, 3), noise(n, 4));
+                let mut out = vec![0.0f32; nx * 3];
+                for k in 0..dims[2] {
+                    level.slab(&p, k, |m, kp, diag| {
+                        let want = scalar_kp_diag(level, &p, [m % nx, m / nx, k]);
+                        assert_eq!((kp.to_bits(), diag.to_bits()), (want.0.to_bits(), want.1.to_bits()));
+                    });
+                    level.jacobi_slab(&p, &g, k, &mut out);
+                    for (m, o) in out.iter().enumerate() {
+                        let c = m + nx * 3 * k;
+                        let (kp, diag) = scalar_kp_diag(level, &p, [m % nx, m / nx, k]);
+                        let want = if diag > 0.0 { p[c] + OMEGA * (g[c] - kp) / diag } else { p[c] };
+                        assert_eq!(o.to_bits(), want.to_bits(), "cell {m} of slab {k}, nx {nx}");
+                    }
+                }
+            }
+        }
     }
 
     #[test]
