@@ -77,8 +77,8 @@ fn the_outline_of_a_disc_has_dimension_one() {
         })
         .collect();
     let disc = rasterise(&polygon, n);
-    let b = outline::dimension(&disc).unwrap();
-    assert_eq!(b.box_sizes, vec![2, 4, 8, 16, 32, 64, 128]);
+    let b = outline::dimension(&disc, 2).unwrap();
+    assert_eq!(b.box_sizes, vec![2, 4, 8, 16, 32, 64, 128, 256]);
     eprintln!("disc: dimension {:.4}, counts {:?}", b.dimension, b.box_counts);
     assert!((b.dimension - 1.0).abs() <= 0.05, "disc: {b:?}");
 }
@@ -91,7 +91,7 @@ fn the_outline_of_a_koch_snowflake_has_dimension_log4_over_log3() {
     let triangle = 3f64.sqrt() / 4.0 * 700.0 * 700.0;
     let area = mask.count() as f64;
     assert!((area / (1.6 * triangle) - 1.0).abs() < 0.01, "area {area} vs {}", 1.6 * triangle);
-    let b = outline::dimension(&mask).unwrap();
+    let b = outline::dimension(&mask, 2).unwrap();
     let want = 4f64.ln() / 3f64.ln();
     eprintln!("snowflake: dimension {:.4} (log 4/log 3 = {want:.4}), counts {:?}", b.dimension, b.box_counts);
     assert!((b.dimension - want).abs() <= 0.06, "snowflake: {:.4} vs {want:.4}: {b:?}", b.dimension);

@@ -75,6 +75,9 @@ pub fn metadata(d: &Detail) -> Metadata {
     m.insert("detail_billow".into(), Meta::Float(d.billow));
     m.insert("detail_wisp".into(), Meta::Float(d.wisp));
     m.insert("detail_scale".into(), Meta::Float(d.scale));
+    m.insert("detail_octaves".into(), Meta::Int(d.octaves as i64));
+    m.insert("detail_gain".into(), Meta::Float(d.gain));
+    m.insert("detail_lacunarity".into(), Meta::Float(d.lacunarity));
     m.insert("detail_flat_base".into(), Meta::Bool(d.flat_base));
     m
 }
@@ -151,6 +154,13 @@ impl Field<'_> {
         (l > 1e-6).then(|| g.map(|c| c / l))
     }
 
+    /// `detail.octaves` of `noise` from `detail.scale` lattice cells down,
+    /// their amplitudes summing to 1.
+    fn fractal(&self, p: [f64; 3], noise: impl Fn(usize, [f64; 3]) -> f64) -> f64 {
+        let d = self.d;
+        noise::octave_sum(d.octaves, d.gain, d.lacunarity, p, noise) / noise::amplitude_sum(d.octaves, d.gain)
+    }
+
     /// The refined density at lattice index position `p`.
     fn at(&self, p: [f64; 3]) -> f32 {
         let Some(n) = self.normal(p) else {
@@ -163,12 +173,10 @@ impl Field<'_> {
         let top = smoothstep(-0.1, 0.6, up);
         let side = (1.0 - top) * (1.0 - smoothstep(0.2, 0.7, -n[2]));
         let billow =
-            1.0 - noise::fractal(3, q, |o, x| noise::cellular(self.seed.wrapping_add(o as u64), x)).min(1.0);
+            1.0 - self.fractal(q, |o, x| noise::cellular(self.seed.wrapping_add(o as u64), x)).min(1.0);
         let push = self.d.billow * BILLOW_REACH * top * billow;
         let warp = [0u64, 1, 2].map(|a| {
-            noise::fractal(3, q.map(|x| 2.0 * x), |o, x| {
-                noise::gradient(self.seed ^ (a * 16 + o as u64 + 101), x)
-            })
+            self.fractal(q.map(|x| 2.0 * x), |o, x| noise::gradient(self.seed ^ (a * 16 + o as u64 + 101), x))
         });
         let pull = self.d.wisp * WISP_REACH * side;
         let at = [0, 1, 2].map(|a| p[a] - n[a] * push + warp[a] * pull);
@@ -187,7 +195,16 @@ mod tests {
     use super::*;
 
     fn settings(billow: f64, wisp: f64) -> Detail {
-        Detail { refine: 2, billow, wisp, scale: 1.5, flat_base: false }
+        Detail {
+            refine: 2,
+            billow,
+            wisp,
+            scale: 1.5,
+            octaves: 3,
+            gain: 0.5,
+            lacunarity: 2.0,
+            flat_base: false,
+        }
     }
 
     /// A ball of density 1 (smooth edge) on a 16³ lattice.

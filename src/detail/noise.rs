@@ -70,17 +70,29 @@ pub fn cellular(seed: u64, p: [f64; 3]) -> f64 {
     nearest.sqrt()
 }
 
-/// `octaves` of `noise`, each twice the frequency and half the amplitude of
-/// the last, normalised so the amplitudes sum to 1.
-pub fn fractal(octaves: usize, p: [f64; 3], noise: impl Fn(usize, [f64; 3]) -> f64) -> f64 {
-    let (mut sum, mut norm, mut amp, mut freq) = (0.0, 0.0, 1.0, 1.0);
+/// `octaves` of `noise`, each `lacunarity` times the frequency and `gain`
+/// times the amplitude of the last (the first has amplitude 1). A gain of
+/// lacunarity^(−H) makes a fractal sum with Hurst exponent H over the
+/// octaves' range.
+pub fn octave_sum(
+    octaves: usize,
+    gain: f64,
+    lacunarity: f64,
+    p: [f64; 3],
+    noise: impl Fn(usize, [f64; 3]) -> f64,
+) -> f64 {
+    let (mut sum, mut amp, mut freq) = (0.0, 1.0, 1.0);
     for o in 0..octaves {
         sum += amp * noise(o, p.map(|x| x * freq));
-        norm += amp;
-        amp *= 0.5;
-        freq *= 2.0;
+        amp *= gain;
+        freq *= lacunarity;
     }
-    sum / norm
+    sum
+}
+
+/// The amplitudes of `octaves` octaves of `gain` summed: 1 + gain + ….
+pub fn amplitude_sum(octaves: usize, gain: f64) -> f64 {
+    (0..octaves).map(|o| gain.powi(o as i32)).sum()
 }
 
 #[cfg(test)]
@@ -137,8 +149,10 @@ mod tests {
     }
 
     #[test]
-    fn fractal_sums_octaves_with_halving_weights() {
-        let v = fractal(3, [1.0, 2.0, 3.0], |o, _| o as f64);
-        assert!((v - (0.0 + 0.5 + 0.25 * 2.0) / 1.75).abs() < 1e-12);
+    fn octave_sum_weighs_octaves_by_their_gains_and_frequencies() {
+        let v = octave_sum(3, 0.5, 2.0, [1.0, 2.0, 3.0], |o, _| o as f64);
+        assert!((v - (0.0 + 0.5 + 0.25 * 2.0)).abs() < 1e-12);
+        let f = octave_sum(3, 0.8, 3.0, [1.0, 2.0, 3.0], |_, p| p[0]);
+        assert!((f - (1.0 + 0.8 * 3.0 + 0.64 * 9.0)).abs() < 1e-12);
     }
 }

@@ -942,13 +942,35 @@ pub struct Detail {
     /// 0..=1: how much the sides fray into wisps.
     #[serde(default = "default_wisp")]
     pub wisp: f64,
-    /// The billows' size in lattice cells (0.5..=16).
+    /// The largest octave's size in lattice cells (0.5..=16).
     #[serde(default = "default_detail_scale")]
     pub scale: f64,
+    /// Each octave's amplitude over the last (0.3..=0.95): octaves whose
+    /// amplitude falls by `gain` as their frequency rises by `lacunarity`
+    /// sum to a field of Hurst exponent H = −ln gain / ln lacunarity
+    /// (0.79 and 2: H = 1/3, Kolmogorov's), rougher as the gain rises.
+    #[serde(default = "default_gain")]
+    pub gain: f64,
+    /// Each octave's frequency over the last (1.5..=3).
+    #[serde(default = "default_lacunarity")]
+    pub lacunarity: f64,
+    /// Octaves of noise (1..=8), from `scale` down.
+    #[serde(default = "default_octaves")]
+    pub octaves: usize,
     /// Flat, sharp bases at each cloud's condensation level, fragments
     /// below it evaporated (`detail::base`).
     #[serde(default = "default_flat_base")]
     pub flat_base: bool,
+}
+
+fn default_gain() -> f64 {
+    0.5
+}
+fn default_octaves() -> usize {
+    3
+}
+fn default_lacunarity() -> f64 {
+    2.0
 }
 
 fn default_flat_base() -> bool {

@@ -402,6 +402,15 @@ impl Scene {
                     format!("must be within 0.5..=16 lattice cells, got {}", d.scale),
                 );
             }
+            if !(0.3..=0.95).contains(&d.gain) {
+                return err("detail.gain", format!("must be within 0.3..=0.95, got {}", d.gain));
+            }
+            if !(1.5..=3.0).contains(&d.lacunarity) {
+                return err("detail.lacunarity", format!("must be within 1.5..=3, got {}", d.lacunarity));
+            }
+            if !(1..=8).contains(&d.octaves) {
+                return err("detail.octaves", format!("must be 1 to 8, got {}", d.octaves));
+            }
         }
         let r = &self.render;
         if !(1..=MAX_SLABS).contains(&r.slabs) {

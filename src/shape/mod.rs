@@ -381,12 +381,12 @@ fn turrets(density: &ScalarGrid, view: View) -> anyhow::Result<Measure<Turrets>>
             "the side view along {view} has no pixel with τ > {SILHOUETTE_DEPTH}"
         )));
     }
-    Ok(Measure::from_option(outline::dimension(&silhouette), || {
+    Ok(Measure::from_option(outline::dimension(&silhouette, factor), || {
         format!(
-            "the side view ({}x{} pixels) is too small for box sides {}..its height/{}",
+            "the side view ({}x{} pixels, {} per voxel) is too small for box sides of a voxel..its height/{}",
             picture.width,
             picture.height,
-            outline::MIN_BOX,
+            factor,
             outline::MAX_BOX_DIVISOR
         )
     })

@@ -5,8 +5,13 @@
 //! - The outline is every inside pixel with an outside 4-neighbour; pixels
 //!   beyond the picture's edge count as outside, so a silhouette cut by the
 //!   edge is closed along it.
-//! - Boxes of side s = 2, 4, 8, … up to an eighth of the picture's height
-//!   (a side view is at least 256 rows: boxes up to 32 or more) tile the plane; N(s) is the number of boxes holding at least one
+//! - Boxes of side s = v, 2v, 4v, … up to a quarter of the picture's
+//!   height tile the plane, where v is the pixels per voxel of the density
+//!   (the side view's enlargement; at least 2). Below a voxel the outline
+//!   is the bilinear interpolation's, smooth by construction: boxes
+//!   smaller than a voxel measure the interpolation, not the cloud, and
+//!   pulled the old count (boxes from 2 pixels on a ×7 picture) towards 1.
+//!   N(s) is the number of boxes holding at least one
 //!   outline pixel, the least over the tilings shifted by multiples of
 //!   max(1, s/4) pixels along each axis (16 tilings, 4 for s = 2). The
 //!   dimension is defined by the fewest boxes that cover the set; one fixed
@@ -23,7 +28,7 @@ use super::image::Mask;
 /// The smallest box side.
 pub const MIN_BOX: usize = 2;
 /// The largest box side is the picture's height divided by this.
-pub const MAX_BOX_DIVISOR: usize = 8;
+pub const MAX_BOX_DIVISOR: usize = 4;
 
 /// The box counts of an outline and the dimension they give.
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -56,10 +61,13 @@ pub fn outline(mask: &Mask) -> Mask {
     Mask { width: w, height: h, data }
 }
 
-/// The box sides for a picture `height` rows tall: 2, 4, … ≤ height/8.
-pub fn box_sizes(height: usize) -> Vec<usize> {
+/// The box sides for a picture `height` rows tall whose data has one value
+/// per `smallest` pixels: smallest (at least 2), twice that, … ≤ height/4.
+pub fn box_sizes(height: usize, smallest: usize) -> Vec<usize> {
     let largest = height / MAX_BOX_DIVISOR;
-    std::iter::successors(Some(MIN_BOX), |s| s.checked_mul(2)).take_while(|&s| s <= largest).collect()
+    std::iter::successors(Some(smallest.max(MIN_BOX)), |s| s.checked_mul(2))
+        .take_while(|&s| s <= largest)
+        .collect()
 }
 
 /// The inside pixels of `mask` as (column, row).
@@ -112,11 +120,12 @@ pub fn least_boxes(mask: &Mask, s: usize) -> usize {
         .unwrap_or(0)
 }
 
-/// The box-counting dimension of the outline of `silhouette`; None when the
-/// picture is too small for two box sides or the silhouette is empty.
-pub fn dimension(silhouette: &Mask) -> Option<BoxCounting> {
+/// The box-counting dimension of the outline of `silhouette`, with boxes
+/// from `smallest` pixels up; None when the picture is too small for two
+/// box sides or the silhouette is empty.
+pub fn dimension(silhouette: &Mask, smallest: usize) -> Option<BoxCounting> {
     let line = outline(silhouette);
-    let sizes = box_sizes(line.height);
+    let sizes = box_sizes(line.height, smallest);
     let outline_pixels = line.count();
     if sizes.len() < 2 || outline_pixels == 0 {
         return None;
@@ -154,24 +163,24 @@ mod tests {
     }
 
     #[test]
-    fn box_sizes_run_in_powers_of_two_to_an_eighth_of_the_height() {
-        assert_eq!(box_sizes(1024), vec![2, 4, 8, 16, 32, 64, 128]);
-        assert_eq!(box_sizes(256), vec![2, 4, 8, 16, 32]);
-        assert_eq!(box_sizes(276), vec![2, 4, 8, 16, 32]);
-        assert_eq!(box_sizes(15), Vec::<usize>::new());
+    fn box_sizes_run_in_powers_of_two_from_a_voxel_to_a_quarter_of_the_height() {
+        assert_eq!(box_sizes(1024, 2), vec![2, 4, 8, 16, 32, 64, 128, 256]);
+        assert_eq!(box_sizes(256, 1), vec![2, 4, 8, 16, 32, 64]);
+        assert_eq!(box_sizes(266, 7), vec![7, 14, 28, 56]);
+        assert_eq!(box_sizes(7, 2), Vec::<usize>::new());
     }
 
     #[test]
     fn box_counts_of_a_line_and_a_filled_square_give_dimensions_one_and_two() {
         // A filled square's counts grow like 1/s²; one row of pixels like 1/s.
         let filled = mask(256, 256, |_, _| true);
-        let counts: Vec<(f64, f64)> = box_sizes(256)
+        let counts: Vec<(f64, f64)> = box_sizes(256, 2)
             .iter()
             .map(|&s| ((1.0 / s as f64).ln(), (count_boxes(&filled, s) as f64).ln()))
             .collect();
         assert!((slope(&counts) - 2.0).abs() < 1e-12);
         let line = mask(256, 256, |_, r| r == 100);
-        let counts: Vec<(f64, f64)> = box_sizes(256)
+        let counts: Vec<(f64, f64)> = box_sizes(256, 2)
             .iter()
             .map(|&s| ((1.0 / s as f64).ln(), (count_boxes(&line, s) as f64).ln()))
             .collect();
@@ -186,7 +195,8 @@ mod tests {
 
     #[test]
     fn an_empty_or_tiny_picture_has_no_dimension() {
-        assert!(dimension(&mask(256, 256, |_, _| false)).is_none());
-        assert!(dimension(&mask(16, 16, |_, _| true)).is_none());
+        assert!(dimension(&mask(256, 256, |_, _| false), 2).is_none());
+        assert!(dimension(&mask(12, 12, |_, _| true), 2).is_none());
+        assert!(dimension(&mask(256, 256, |_, _| true), 40).is_none());
     }
 }

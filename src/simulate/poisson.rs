@@ -513,12 +513,21 @@ impl Solver {
                 for (pv, dv) in p.iter_mut().zip(d.iter()) {
                     *pv += alpha * dv;
                 }
+                // r −= α·q with the weights taken per axis (not per cell
+                // from its index: three integer divisions a cell cost more
+                // than the rest of the pass).
+                let [nx, ny, _] = fine.dims;
+                let [ax, ay, az] = &fine.axes;
                 let worst: Vec<f32> = over_slabs(r, slab, |k, out| {
                     let mut worst = 0.0f32;
-                    for (m, rv) in out.iter_mut().enumerate() {
-                        let n = m + slab * k;
-                        *rv -= alpha * q[n];
-                        worst = worst.max((*rv / fine.weight(n)).abs());
+                    let (q, wz) = (&q[slab * k..slab * (k + 1)], az.weight[k]);
+                    for j in 0..ny {
+                        let wy = ay.weight[j];
+                        let (out, q) = (&mut out[nx * j..nx * (j + 1)], &q[nx * j..nx * (j + 1)]);
+                        for ((rv, qv), wx) in out.iter_mut().zip(q).zip(&ax.weight) {
+                            *rv -= alpha * qv;
+                            worst = worst.max((*rv / (wx * wy * wz)).abs());
+                        }
                     }
                     worst
                 });
