@@ -189,6 +189,9 @@ fn sizes_counts_and_tiny_voxels_are_refused_by_the_plan_with_key_and_line() {
         ("origin = [-3175.0, -3175.0, 25.0]", "origin = [1e300, 0.0, 0.0]", "key lattice.origin"),
         ("direction = [0.4, -0.3, 0.87]", "direction = [1e300, 0.0, 1.0]", "key sun.direction"),
         ("intensity = 8.0", "intensity = 1e300", "key sun.intensity"),
+        ("[lighting]", "[detail]\ngain = 2.0\n\n[lighting]", "key detail.gain"),
+        ("[lighting]", "[detail]\noctaves = 100\n\n[lighting]", "key detail.octaves"),
+        ("[lighting]", "[detail]\nlacunarity = 0.0\n\n[lighting]", "key detail.lacunarity"),
     ] {
         assert!(base.contains(from), "{from}");
         let o = plan_file(dir.path(), &base.replacen(from, to, 1));
