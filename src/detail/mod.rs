@@ -31,6 +31,9 @@ use crate::scene::Detail;
 const BILLOW_REACH: f64 = 1.5;
 /// How far (lattice cells) a wisp may pull the edge sideways.
 const WISP_REACH: f64 = 1.0;
+/// How far (lattice cells) along each axis a voxel looks for its cloud's
+/// peak density, against which `detail.sharpen` measures the edge.
+const PEAK_REACH: usize = 3;
 
 /// The refined density: `refine`× finer along each axis, covering the same
 /// box (the first fine voxel centred on the first lattice voxel).
@@ -46,7 +49,8 @@ pub fn refine(density: &ScalarGrid, d: &Detail, seed: u64, sun: [f64; 3]) -> Res
         return Ok(out);
     }
     let near = near_cloud(density);
-    let field = Field { density, reference, sun: normalised(sun), d, seed };
+    let peak = (d.sharpen > 0.0).then(|| local_peak(density, PEAK_REACH));
+    let field = Field { density, peak: peak.as_ref(), reference, sun: normalised(sun), d, seed };
     let [nx, ny, _] = dims;
     let bar = crate::progress::bar(dims[2] as u64, "detail");
     out.data_mut().par_chunks_mut(nx * ny).enumerate().for_each(|(k, slab)| {
@@ -78,6 +82,7 @@ pub fn metadata(d: &Detail) -> Metadata {
     m.insert("detail_octaves".into(), Meta::Int(d.octaves as i64));
     m.insert("detail_gain".into(), Meta::Float(d.gain));
     m.insert("detail_lacunarity".into(), Meta::Float(d.lacunarity));
+    m.insert("detail_sharpen".into(), Meta::Float(d.sharpen));
     m.insert("detail_flat_base".into(), Meta::Bool(d.flat_base));
     m
 }
@@ -114,6 +119,26 @@ fn near_cloud(g: &ScalarGrid) -> Vec<bool> {
     near
 }
 
+/// The largest density within `reach` cells along each axis (a box
+/// neighbourhood, one axis at a time): each cloud's own peak near it.
+fn local_peak(g: &ScalarGrid, reach: usize) -> ScalarGrid {
+    let dims = g.dims();
+    let stride = [1, dims[0], dims[0] * dims[1]];
+    let mut v: Vec<f32> = g.data().to_vec();
+    for a in 0..3 {
+        let was = v.clone();
+        for (m, out) in v.iter_mut().enumerate() {
+            let c = g.coords(m)[a];
+            let (lo, hi) = (c.saturating_sub(reach), (c + reach).min(dims[a] - 1));
+            let start = m - c * stride[a];
+            *out = (lo..=hi).map(|x| was[start + x * stride[a]]).fold(0.0, f32::max);
+        }
+    }
+    let mut out = g.clone();
+    out.data_mut().copy_from_slice(&v);
+    out
+}
+
 fn normalised(v: [f64; 3]) -> [f64; 3] {
     let l = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
     if l > 0.0 {
@@ -130,6 +155,8 @@ fn smoothstep(lo: f64, hi: f64, x: f64) -> f64 {
 
 struct Field<'a> {
     density: &'a ScalarGrid,
+    /// The local peak density, when the edge is sharpened.
+    peak: Option<&'a ScalarGrid>,
     reference: f32,
     sun: [f64; 3],
     d: &'a Detail,
@@ -185,7 +212,18 @@ impl Field<'_> {
         let edge = 1.0 - smoothstep(0.0, 1.0, u);
         let wisp = 0.5 + 0.5 * warp[0];
         let erosion = (edge * (self.d.billow * top * (1.0 - billow) + self.d.wisp * side * wisp)).min(0.9);
-        let v = ((u - erosion) / (1.0 - erosion)).max(0.0);
+        let mut v = ((u - erosion) / (1.0 - erosion)).max(0.0);
+        // A sharp edge: density that is a small share of its own cloud's
+        // peak (not of the whole field's, which would erase small clouds)
+        // fades out, so the silhouette follows the billows' surface rather
+        // than a haze integrated along the view.
+        if let Some(peak) = self.peak {
+            let pk = peak.sample(p) as f64 / self.reference as f64;
+            if pk > 0.0 {
+                let t = self.d.sharpen;
+                v *= smoothstep(0.5 * t, 1.5 * t, u / pk);
+            }
+        }
         (v * self.reference as f64) as f32
     }
 }
@@ -202,6 +240,7 @@ mod tests {
             scale: 1.5,
             octaves: 3,
             gain: 0.5,
+            sharpen: 0.0,
             lacunarity: 2.0,
             flat_base: false,
         }
@@ -234,6 +273,56 @@ mod tests {
             let want = g.sample([i, j, k].map(|c| c as f64 / 2.0));
             assert!((fine.data()[n] - want).abs() < 1e-6, "voxel ({i}, {j}, {k})");
         }
+    }
+
+    #[test]
+    fn a_sharpened_edge_fades_density_below_a_share_of_its_clouds_peak() {
+        let g = ball();
+        let d = Detail { sharpen: 0.3, ..settings(0.0, 0.0) };
+        let fine = refine(&g, &d, 1, [0.0, 0.0, 1.0]).unwrap();
+        // Every voxel with density lies within 3 cells of the ball's core
+        // (density 1), so its cloud's peak is 1 and the factor is
+        // smoothstep(0.15, 0.45, u) of the trilinear density u.
+        let mut faded = 0;
+        for n in 0..fine.len() {
+            let [i, j, k] = fine.coords(n);
+            let u = g.sample([i, j, k].map(|c| c as f64 / 2.0)) as f64;
+            let want = u * smoothstep(0.15, 0.45, u);
+            assert!(
+                (fine.data()[n] as f64 - want).abs() < 1e-6,
+                "voxel ({i}, {j}, {k}): {} vs {want}",
+                fine.data()[n]
+            );
+            faded += (u > 0.0 && u < 0.15) as usize;
+        }
+        assert!(faded > 100, "{faded} voxels of the thin edge faded out");
+    }
+
+    #[test]
+    fn a_faint_cloud_far_from_a_dense_one_keeps_its_core() {
+        // A dense ball and, 9 cells away, a faint one a tenth as dense.
+        let mut g = ScalarGrid::new([24, 12, 12], 10.0, [0.0; 3]).unwrap();
+        for (centre, density) in [(5.5, 1.0), (16.5, 0.1)] {
+            for k in 0..12 {
+                for j in 0..12 {
+                    for i in 0..24 {
+                        let r = [i as f64 - centre, j as f64 - 5.5, k as f64 - 5.5];
+                        let d = (r[0] * r[0] + r[1] * r[1] + r[2] * r[2]).sqrt();
+                        let v = density * (1.0 - smoothstep(2.0, 4.0, d));
+                        g.set(i, j, k, g.get(i, j, k).max(v as f32));
+                    }
+                }
+            }
+        }
+        let fine = refine(&g, &Detail { sharpen: 0.3, ..settings(0.0, 0.0) }, 1, [0.0, 0.0, 1.0]).unwrap();
+        // The faint ball's centre (lattice (16.5, 5.5, 5.5): fine (33, 11, 11)).
+        let core = g.sample([16.5, 5.5, 5.5]);
+        assert!(core > 0.09);
+        assert_eq!(fine.get(33, 11, 11), core, "its own peak: its core is whole");
+        // Its rim, 3.5 cells out at about 0.16 of its peak, fades out.
+        let rim = g.sample([20.0, 5.5, 5.5]);
+        assert!(rim > 0.0 && rim < 0.2 * core, "rim {rim}");
+        assert!(fine.get(40, 11, 11) < 0.01 * rim, "the rim fades: {}", fine.get(40, 11, 11));
     }
 
     #[test]

@@ -957,6 +957,12 @@ pub struct Detail {
     /// Octaves of noise (1..=8), from `scale` down.
     #[serde(default = "default_octaves")]
     pub octaves: usize,
+    /// 0..=0.8: a sharp edge. Density below about this share of its own
+    /// cloud's peak (the densest lattice cell within 3 cells) fades out,
+    /// smoothly from half of it to 1.5 times it; 0 keeps the edge as the
+    /// lattice made it.
+    #[serde(default)]
+    pub sharpen: f64,
     /// Flat, sharp bases at each cloud's condensation level, fragments
     /// below it evaporated (`detail::base`).
     #[serde(default = "default_flat_base")]

@@ -408,6 +408,9 @@ impl Scene {
             if !(1.5..=3.0).contains(&d.lacunarity) {
                 return err("detail.lacunarity", format!("must be within 1.5..=3, got {}", d.lacunarity));
             }
+            if !(0.0..=0.8).contains(&d.sharpen) {
+                return err("detail.sharpen", format!("must be within 0..=0.8, got {}", d.sharpen));
+            }
             if !(1..=8).contains(&d.octaves) {
                 return err("detail.octaves", format!("must be 1 to 8, got {}", d.octaves));
             }
