@@ -192,6 +192,7 @@ fn sizes_counts_and_tiny_voxels_are_refused_by_the_plan_with_key_and_line() {
         ("[lighting]", "[detail]\ngain = 2.0\n\n[lighting]", "key detail.gain"),
         ("[lighting]", "[detail]\noctaves = 100\n\n[lighting]", "key detail.octaves"),
         ("[lighting]", "[detail]\nlacunarity = 0.0\n\n[lighting]", "key detail.lacunarity"),
+        ("[lighting]", "[detail]\nsharpen = 5.0\n\n[lighting]", "key detail.sharpen"),
     ] {
         assert!(base.contains(from), "{from}");
         let o = plan_file(dir.path(), &base.replacen(from, to, 1));
