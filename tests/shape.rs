@@ -97,6 +97,31 @@ fn the_outline_of_a_koch_snowflake_has_dimension_log4_over_log3() {
     assert!((b.dimension - want).abs() <= 0.06, "snowflake: {:.4} vs {want:.4}: {b:?}", b.dimension);
 }
 
+/// A snowflake drawn one value per pixel at 128 pixels and enlarged ×8
+/// bilinearly, as the side view is: counted from one original pixel up it
+/// keeps its dimension; counted from 2 pixels of the enlargement, the
+/// interpolation's smooth curve below a pixel pulls it down.
+#[test]
+fn boxes_from_one_voxel_up_see_through_the_enlargement() {
+    let flake = koch_snowflake(5, 88.0, (64.0, 64.0));
+    let small = rasterise(&flake, 128);
+    let values = cumulus::shape::image::Image {
+        width: small.width,
+        height: small.height,
+        data: small.data.iter().map(|&b| if b { 1.0 } else { 0.0 }).collect(),
+    };
+    let big = cumulus::shape::image::resample_bilinear(&values, 8).unwrap().above(0.5);
+    let want = 4f64.ln() / 3f64.ln();
+    let from_voxel = outline::dimension(&big, 8).unwrap();
+    let from_two = outline::dimension(&big, 2).unwrap();
+    eprintln!(
+        "enlarged snowflake: {:.4} from a voxel ({:?}), {:.4} from 2 pixels ({:?})",
+        from_voxel.dimension, from_voxel.box_sizes, from_two.dimension, from_two.box_sizes
+    );
+    assert!((from_voxel.dimension - want).abs() <= 0.08, "{from_voxel:?}");
+    assert!(from_two.dimension < from_voxel.dimension - 0.05, "{from_two:?} vs {from_voxel:?}");
+}
+
 fn vector_grid(dims: [usize; 3], h: f64, f: impl Fn(usize, usize, usize) -> [f32; 3]) -> VectorGrid {
     let mut g = Grid::new(dims, h, [0.0; 3]).unwrap();
     for k in 0..dims[2] {
