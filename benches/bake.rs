@@ -37,7 +37,7 @@ fn env_list(name: &str, default: &str) -> Vec<String> {
 fn simulated(scene: &Scene, dir: &Path) -> cumulus::grid::ScalarGrid {
     let mut scene = scene.clone();
     let path = dir.join("density.vdb");
-    scene.output.vdb = vec![VdbOutput { path: path.clone(), grids: vec![OutputGrid::Density], half: false }];
+    scene.output.vdb = vec![VdbOutput::new(path.clone(), vec![OutputGrid::Density])];
     scene.output.preview.clear();
     scene.output.gltf = None;
     scene.output.report = None;
