@@ -11,7 +11,12 @@
 //! - **wisps** at the sides: the lookup is pushed along a vector of gradient
 //!   noise and the thin edge is eroded by it, so edges fray into wisps;
 //! - the **base**, where the normal points down, gets no noise: it is made
-//!   flat and sharp at each cloud's condensation level ([`base`]).
+//!   flat and sharp at each cloud's condensation level ([`base`]);
+//! - with `sharpen`, the **edge** is made sharp: density that is a small
+//!   share of its own cloud's peak fades out.
+//!
+//! The noise is `octaves` octaves from `scale` lattice cells down, each
+//! `lacunarity` times finer and `gain` times weaker than the last.
 //!
 //! Only the edge (density below the cloud's typical density) changes; the
 //! core keeps the lattice's values. The lighting and the preview then work
