@@ -151,33 +151,46 @@ impl Level {
         self.dims.iter().product()
     }
 
+    /// Row `j` of slab `k`: the five rows of `p` its stencil reads and its
+    /// y and z coefficients.
+    #[inline(always)]
+    fn row<'a>(&self, p: &'a [f32], j: usize, k: usize) -> (Rows<'a>, YzCoefficients) {
+        let [nx, ny, _] = self.dims;
+        let [_, ay, az] = &self.axes;
+        let slab = nx * ny;
+        let (yb, ya, zb, za) = (ay.before[j], ay.after[j], az.before[k], az.after[k]);
+        let ((cyb, cya), (czb, cza)) = (ay.conductances(j), az.conductances(k));
+        let at = |r: usize| &p[r..r + nx];
+        let rows = Rows {
+            p: at(nx * j + slab * k),
+            yb: at(nx * yb + slab * k),
+            ya: at(nx * ya + slab * k),
+            zb: at(nx * j + slab * zb),
+            za: at(nx * j + slab * za),
+        };
+        let yz = YzCoefficients {
+            cyb,
+            cya,
+            sy: ay.sink[j],
+            czb,
+            cza,
+            sz: az.sink[k],
+            wy: ay.weight[j],
+            wz: az.weight[k],
+        };
+        (rows, yz)
+    }
+
     /// Calls `emit(n, (K·p)_n, K_nn)` for every cell of slab `k` (K = −Δ in
     /// conservative form); `n` counts from the slab's start.
     #[inline(always)]
     fn slab(&self, p: &[f32], k: usize, mut emit: impl FnMut(usize, f32, f32)) {
         let [nx, ny, _] = self.dims;
-        let [ax, ay, az] = &self.axes;
-        let slab = nx * ny;
-        let (zb, za) = (az.before[k], az.after[k]);
-        let (czb, cza) = az.conductances(k);
-        let (wz, sz) = (az.weight[k], az.sink[k]);
+        let ax = &self.axes[0];
         for j in 0..ny {
-            let (yb, ya) = (ay.before[j], ay.after[j]);
-            let (cyb, cya) = ay.conductances(j);
-            let (wy, sy) = (ay.weight[j], ay.sink[j]);
-            let row = nx * j + slab * k;
-            let (row_yb, row_ya) = (nx * yb + slab * k, nx * ya + slab * k);
-            let (row_zb, row_za) = (nx * j + slab * zb, nx * j + slab * za);
-            let tx = wy * wz;
+            let (rows, yz) = self.row(p, j, k);
             let cell = |i: usize, emit: &mut dyn FnMut(usize, f32, f32)| {
-                let (cxb, cxa) = ax.conductances(i);
-                let (wx, sx) = (ax.weight[i], ax.sink[i]);
-                let c = p[row + i];
-                let kx = cxb * (c - p[row + ax.before[i]]) + cxa * (c - p[row + ax.after[i]]) + sx * c;
-                let ky = cyb * (c - p[row_yb + i]) + cya * (c - p[row_ya + i]) + sy * c;
-                let kz = czb * (c - p[row_zb + i]) + cza * (c - p[row_za + i]) + sz * c;
-                let kp = tx * kx + wx * (wz * ky + wy * kz);
-                let diag = tx * (cxb + cxa + sx) + wx * (wz * (cyb + cya + sy) + wy * (czb + cza + sz));
+                let (kp, diag) = kp_diag1(ax, &rows, &yz, i, ax.before[i], ax.after[i]);
                 emit(nx * j + i, kp, diag);
             };
             let mut i = 0;
@@ -189,14 +202,6 @@ impl Level {
                 use std::arch::x86_64::*;
                 cell(0, &mut emit);
                 i = 1;
-                let rows = Rows {
-                    p: &p[row..row + nx],
-                    yb: &p[row_yb..row_yb + nx],
-                    ya: &p[row_ya..row_ya + nx],
-                    zb: &p[row_zb..row_zb + nx],
-                    za: &p[row_za..row_za + nx],
-                };
-                let yz = YzCoefficients { cyb, cya, sy, czb, cza, sz, wy, wz };
                 while i + 4 < nx {
                     let (mut kp4, mut diag4) = ([0f32; 4], [0f32; 4]);
                     // SAFETY: SSE is part of x86_64; the stores write arrays
@@ -228,39 +233,22 @@ impl Level {
     /// fraction of the time of the sweep that dominates the projection.
     fn jacobi_slab(&self, x: &[f32], g: &[f32], k: usize, out: &mut [f32]) {
         let [nx, ny, _] = self.dims;
-        let [ax, ay, az] = &self.axes;
+        let ax = &self.axes[0];
         let slab = nx * ny;
-        let (zb, za) = (az.before[k], az.after[k]);
-        let (czb, cza) = az.conductances(k);
-        let (wz, sz) = (az.weight[k], az.sink[k]);
         for j in 0..ny {
-            let (yb, ya) = (ay.before[j], ay.after[j]);
-            let (cyb, cya) = ay.conductances(j);
-            let (wy, sy) = (ay.weight[j], ay.sink[j]);
-            let row = nx * j + slab * k;
-            let (row_yb, row_ya) = (nx * yb + slab * k, nx * ya + slab * k);
-            let (row_zb, row_za) = (nx * j + slab * zb, nx * j + slab * za);
-            let tx = wy * wz;
-            let (p_row, p_yb, p_ya) = (&x[row..row + nx], &x[row_yb..row_yb + nx], &x[row_ya..row_ya + nx]);
-            let (p_zb, p_za) = (&x[row_zb..row_zb + nx], &x[row_za..row_za + nx]);
-            let g_row = &g[row..row + nx];
+            let (rows, yz) = self.row(x, j, k);
+            let g_row = &g[nx * j + slab * k..nx * j + slab * k + nx];
             let o_row = &mut out[nx * j..nx * j + nx];
-            let cell = |i: usize, ib: usize, ia: usize, cxb: f32| -> f32 {
-                let cxa = ax.face[i];
-                let (wx, sx) = (ax.weight[i], ax.sink[i]);
-                let c = p_row[i];
-                let kx = cxb * (c - p_row[ib]) + cxa * (c - p_row[ia]) + sx * c;
-                let ky = cyb * (c - p_yb[i]) + cya * (c - p_ya[i]) + sy * c;
-                let kz = czb * (c - p_zb[i]) + cza * (c - p_za[i]) + sz * c;
-                let kp = tx * kx + wx * (wz * ky + wy * kz);
-                let diag = tx * (cxb + cxa + sx) + wx * (wz * (cyb + cya + sy) + wy * (czb + cza + sz));
+            let cell = |i: usize, ib: usize, ia: usize| -> f32 {
+                let (kp, diag) = kp_diag1(ax, &rows, &yz, i, ib, ia);
+                let c = rows.p[i];
                 if diag > 0.0 {
                     c + OMEGA * (g_row[i] - kp) / diag
                 } else {
                     c
                 }
             };
-            o_row[0] = cell(0, ax.before[0], ax.after[0], ax.face[ax.before[0]]);
+            o_row[0] = cell(0, ax.before[0], ax.after[0]);
             if nx == 1 {
                 continue;
             }
@@ -268,15 +256,13 @@ impl Level {
             #[cfg(target_arch = "x86_64")]
             {
                 use std::arch::x86_64::*;
-                let rows = Rows { p: p_row, yb: p_yb, ya: p_ya, zb: p_zb, za: p_za };
-                let yz = YzCoefficients { cyb, cya, sy, czb, cza, sz, wy, wz };
                 while i + 4 < nx {
                     let (g4, o4) = (&g_row[i..i + 4], &mut o_row[i..i + 4]);
                     // SAFETY: SSE is part of x86_64; the load and the store
                     // stay within their slices of 4.
                     unsafe {
                         let (kp, diag) = kp_diag4(ax, &rows, &yz, i);
-                        let c = _mm_loadu_ps(p_row[i..i + 4].as_ptr());
+                        let c = _mm_loadu_ps(rows.p[i..i + 4].as_ptr());
                         let step = _mm_div_ps(
                             _mm_mul_ps(_mm_set1_ps(OMEGA), _mm_sub_ps(_mm_loadu_ps(g4.as_ptr()), kp)),
                             diag,
@@ -290,10 +276,10 @@ impl Level {
                 }
             }
             while i + 1 < nx {
-                o_row[i] = cell(i, i - 1, i + 1, ax.face[i - 1]);
+                o_row[i] = cell(i, i - 1, i + 1);
                 i += 1;
             }
-            o_row[nx - 1] = cell(nx - 1, ax.before[nx - 1], ax.after[nx - 1], ax.face[ax.before[nx - 1]]);
+            o_row[nx - 1] = cell(nx - 1, ax.before[nx - 1], ax.after[nx - 1]);
         }
     }
 
@@ -308,7 +294,6 @@ impl Level {
 
 /// A row's five neighbour rows: its own values (x ± 1 within it) and the
 /// rows before and after it in y and z.
-#[cfg(target_arch = "x86_64")]
 struct Rows<'a> {
     p: &'a [f32],
     yb: &'a [f32],
@@ -318,7 +303,6 @@ struct Rows<'a> {
 }
 
 /// The y and z conductances, sinks and weights, one number each for a row.
-#[cfg(target_arch = "x86_64")]
 #[derive(Clone, Copy)]
 struct YzCoefficients {
     cyb: f32,
@@ -331,10 +315,28 @@ struct YzCoefficients {
     wz: f32,
 }
 
+/// K·p and the diagonal of cell i of a row whose x neighbours are `ib`
+/// and `ia` (i ± 1 inside; the wrap or any index with conductance 0 at
+/// the ends).
+#[inline(always)]
+fn kp_diag1(ax: &Axis, rows: &Rows, yz: &YzCoefficients, i: usize, ib: usize, ia: usize) -> (f32, f32) {
+    let YzCoefficients { cyb, cya, sy, czb, cza, sz, wy, wz } = *yz;
+    let (cxb, cxa) = ax.conductances(i);
+    let (wx, sx) = (ax.weight[i], ax.sink[i]);
+    let tx = wy * wz;
+    let c = rows.p[i];
+    let kx = cxb * (c - rows.p[ib]) + cxa * (c - rows.p[ia]) + sx * c;
+    let ky = cyb * (c - rows.yb[i]) + cya * (c - rows.ya[i]) + sy * c;
+    let kz = czb * (c - rows.zb[i]) + cza * (c - rows.za[i]) + sz * c;
+    let kp = tx * kx + wx * (wz * ky + wy * kz);
+    let diag = tx * (cxb + cxa + sx) + wx * (wz * (cyb + cya + sy) + wy * (czb + cza + sz));
+    (kp, diag)
+}
+
 /// K·p and the diagonal of cells i..i+4 of a row, 0 < i and i + 4 < nx (so
 /// the neighbours in x are i ± 1 and every per-axis number is a contiguous
 /// load), each lane doing the scalar code's operations in its order: the
-/// same result bit for bit as [`Level::slab`]'s `cell`.
+/// same result bit for bit as [`kp_diag1`].
 ///
 /// # Safety
 /// The CPU has SSE (every x86_64 does). Every load is of a slice checked
