@@ -55,7 +55,8 @@ pub fn refine(density: &ScalarGrid, d: &Detail, seed: u64, sun: [f64; 3]) -> Res
     }
     let near = near_cloud(density);
     let peak = (d.sharpen > 0.0).then(|| local_peak(density, PEAK_REACH));
-    let field = Field { density, peak: peak.as_ref(), reference, sun: normalised(sun), d, seed };
+    let norm = noise::amplitude_sum(d.octaves, d.gain);
+    let field = Field { density, peak: peak.as_ref(), reference, sun: normalised(sun), d, norm, seed };
     let [nx, ny, _] = dims;
     let bar = crate::progress::bar(dims[2] as u64, "detail");
     out.data_mut().par_chunks_mut(nx * ny).enumerate().for_each(|(k, slab)| {
@@ -165,6 +166,8 @@ struct Field<'a> {
     reference: f32,
     sun: [f64; 3],
     d: &'a Detail,
+    /// The octaves' amplitudes summed, which [`Field::fractal`] divides by.
+    norm: f64,
     seed: u64,
 }
 
@@ -190,7 +193,7 @@ impl Field<'_> {
     /// their amplitudes summing to 1.
     fn fractal(&self, p: [f64; 3], noise: impl Fn(usize, [f64; 3]) -> f64) -> f64 {
         let d = self.d;
-        noise::octave_sum(d.octaves, d.gain, d.lacunarity, p, noise) / noise::amplitude_sum(d.octaves, d.gain)
+        noise::octave_sum(d.octaves, d.gain, d.lacunarity, p, noise) / self.norm
     }
 
     /// The refined density at lattice index position `p`.
