@@ -22,24 +22,41 @@
 //!   Semi-Lagrangian keeps the one-step trace, so the paper's scheme and the
 //!   default scene stay what they were.
 //!
-//! Velocity is in cells per step. Each field is carried in its own pass
-//! along the same (old) velocity: the caller then needs one scratch field per
-//! type, not a copy of the whole state, which keeps the simulation's memory
-//! under twice its raw state. MacCormack needs one more field, φ̂, while it
-//! writes the corrected result: [`MACCORMACK_BYTES_PER_CELL`], allocated only
-//! when it runs.
+//! Velocity is in cells per step. Every field is carried along the same
+//! (old) velocity. Semi-Lagrangian carries the scalars in one pass and the
+//! velocity in another, with one scratch field per type. MacCormack carries
+//! the whole state in one pass each way, each cell's stencils worked out
+//! once for all six lanes; its φ̂ and the forward departure points are
+//! [`MACCORMACK_BYTES_PER_CELL`] more, allocated only when it runs
+//! (docs/conventions.md, Advection).
 //!
 //! Every position goes through [`Lattice::stencil`], the one place that
 //! decides what lies outside the lattice (clamped to the walls).
 
 use rayon::prelude::*;
 
-use super::state::{zero_normal_velocity, Edge, Fields, State};
+use super::state::{zero_normal_velocity, Edge, Fields, MacCormackScratch, Six, State};
 use crate::scene::{AdvectionScheme, AdvectionTrace as Trace};
 
-/// The extra scratch MacCormack needs: one velocity-sized field (12 B per
-/// cell), which also holds a scalar's φ̂ (its first third).
-pub const MACCORMACK_BYTES_PER_CELL: usize = 12;
+/// The extra scratch MacCormack needs: φ̂ of the whole state (24 B per
+/// cell) and the new velocity (12 B) while the old one is still read.
+pub const MACCORMACK_BYTES_PER_CELL: usize = 36;
+
+impl Six {
+    #[inline(always)]
+    pub fn join(a: [f32; 3], b: [f32; 3]) -> Six {
+        Six([a[0], a[1], a[2], b[0], b[1], b[2]])
+    }
+    #[inline(always)]
+    pub fn split(self) -> [[f32; 3]; 2] {
+        let s = self.0;
+        [[s[0], s[1], s[2]], [s[3], s[4], s[5]]]
+    }
+    #[inline(always)]
+    fn lanes(a: Six, b: Six, op: impl Fn(f32, f32) -> f32) -> Six {
+        Six(std::array::from_fn(|i| op(a.0[i], b.0[i])))
+    }
+}
 
 /// A value trilinear interpolation can carry: f32 or a velocity.
 pub trait Lanes: Copy + Send + Sync {
@@ -136,6 +153,34 @@ impl Lanes for [f32; 3] {
     }
 }
 
+impl Lanes for Six {
+    #[inline(always)]
+    fn lerp(a: Self, b: Self, t: f32) -> Self {
+        Six::lanes(a, b, |a, b| f32::lerp(a, b, t))
+    }
+    #[inline(always)]
+    fn min(a: Self, b: Self) -> Self {
+        Six::lanes(a, b, <f32 as Lanes>::min)
+    }
+    #[inline(always)]
+    fn max(a: Self, b: Self) -> Self {
+        Six::lanes(a, b, <f32 as Lanes>::max)
+    }
+    #[inline(always)]
+    fn clamp(v: Self, lo: Self, hi: Self) -> Self {
+        Six(std::array::from_fn(|i| <f32 as Lanes>::clamp(v.0[i], lo.0[i], hi.0[i])))
+    }
+    #[inline(always)]
+    fn correct(hat: Self, phi: Self, tilde: Self) -> Self {
+        Six(std::array::from_fn(|i| f32::correct(hat.0[i], phi.0[i], tilde.0[i])))
+    }
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    fn sample(s: &Stencil, f: &[Self]) -> Self {
+        sse::sample_six(s, f)
+    }
+}
+
 /// Three-lane trilinear lookups with SSE: each operation is the scalar
 /// code's (a + (b − a)·t, `a < b ? a : b`, ...), in the same order, on all
 /// lanes at once; minps/maxps pick their operands exactly as the scalar
@@ -185,21 +230,47 @@ mod sse {
         }
     }
 
+    /// The clamped trilinear value from the 8 corners.
     #[inline(always)]
-    pub fn sample(s: &Stencil, f: &[[f32; 3]]) -> [f32; 3] {
-        let c = corners(s, f);
+    fn interpolate(c: &[__m128; 8], t: [f32; 3]) -> __m128 {
         // SAFETY: SSE is part of x86_64.
         unsafe {
             let lerp = |a: __m128, b: __m128, t: __m128| _mm_add_ps(a, _mm_mul_ps(_mm_sub_ps(b, a), t));
-            let [tx, ty, tz] = s.t.map(|t| _mm_set1_ps(t));
+            let [tx, ty, tz] = t.map(|t| _mm_set1_ps(t));
             let x00 = lerp(c[0], c[1], tx);
             let x10 = lerp(c[2], c[3], tx);
             let x01 = lerp(c[4], c[5], tx);
             let x11 = lerp(c[6], c[7], tx);
             let v = lerp(lerp(x00, x10, ty), lerp(x01, x11, ty), tz);
-            let (lo, hi) = range(&c);
-            store(_mm_min_ps(_mm_max_ps(v, lo), hi))
+            let (lo, hi) = range(c);
+            _mm_min_ps(_mm_max_ps(v, lo), hi)
         }
+    }
+
+    #[inline(always)]
+    pub fn sample(s: &Stencil, f: &[[f32; 3]]) -> [f32; 3] {
+        store(interpolate(&corners(s, f), s.t))
+    }
+
+    /// Six lanes as two overlapping four-lane halves (lanes 0–3 and 2–5):
+    /// the lanes both hold are worked out twice by the same arithmetic, so
+    /// either copy is the right value.
+    #[inline(always)]
+    pub fn sample_six(s: &Stencil, f: &[super::Six]) -> super::Six {
+        let idx = s.corner_indices();
+        // SAFETY: each load reads four of the six f32 of one cell.
+        let half = |from: usize| {
+            let c = idx.map(|i| unsafe { _mm_loadu_ps(f[i].0.as_ptr().add(from)) });
+            interpolate(&c, s.t)
+        };
+        let (lo, hi) = (half(0), half(2));
+        let mut o = [0f32; 6];
+        // SAFETY: o holds six f32; the stores write lanes 0–3 and 2–5.
+        unsafe {
+            _mm_storeu_ps(o.as_mut_ptr(), lo);
+            _mm_storeu_ps(o.as_mut_ptr().add(2), hi);
+        }
+        super::Six(o)
     }
 
     #[inline(always)]
@@ -326,6 +397,42 @@ fn per_cell_split(
             }
         },
     );
+}
+
+/// Calls `cell(i, x)` for every cell of slab `z` in order: i from the
+/// slab's start, x its lattice position.
+#[inline(always)]
+fn for_each_cell(dims: [usize; 3], z: usize, mut cell: impl FnMut(usize, [f32; 3])) {
+    let [nx, ny, _] = dims;
+    for y in 0..ny {
+        let mut xf = 0.0f32;
+        for i in nx * y..nx * (y + 1) {
+            cell(i, [xf, y as f32, z as f32]);
+            xf += 1.0;
+        }
+    }
+}
+
+/// [`per_cell`] for a cell function giving the velocity and the three
+/// scalars, written to `velocity` and to three separate fields; the cell
+/// function is also given what `velocity` held for the cell before.
+#[inline(always)]
+fn per_cell_state(
+    velocity: &mut [[f32; 3]],
+    scalars: [&mut [f32]; 3],
+    dims: [usize; 3],
+    cell: impl Fn(usize, [f32; 3], [f32; 3]) -> ([f32; 3], [f32; 3]) + Sync,
+) {
+    let slab = dims[0] * dims[1];
+    let [a, b, c] = scalars;
+    let outs = velocity.par_chunks_mut(slab).zip(a.par_chunks_mut(slab)).zip(b.par_chunks_mut(slab));
+    outs.zip(c.par_chunks_mut(slab)).enumerate().for_each(|(z, (((v, a), b), c))| {
+        for_each_cell(dims, z, |i, x| {
+            let (u, s) = cell(slab * z + i, x, v[i]);
+            v[i] = u;
+            [a[i], b[i], c[i]] = s;
+        })
+    });
 }
 
 /// Three scalar fields side by side in one (`[a, b, c]` per cell), so one
@@ -514,14 +621,40 @@ pub fn step(f: &mut Fields) {
             }
         }
         AdvectionScheme::MacCormack => {
-            let hat = &mut *f.scratch_advection;
+            let MacCormackScratch { hat, velocity: out } = &mut *f.scratch_advection;
             assert_eq!(hat.len(), velocity.len(), "MacCormack's scratch is allocated (Simulation::new)");
-            advect_traced(velocity, scalars, hat, edges, trace, 1.0);
-            let scalar_hat = &*hat;
-            per_cell_split([vapor, water, theta], dims, |n, x| {
-                corrected(&lattice, velocity, scalars, scalar_hat, n, x, trace)
+            // The whole state in one pass each way: one forward stencil per
+            // cell gives φ̂ of all six lanes, then one backward stencil (and
+            // the forward one again, for the limiter) the corrected result.
+            // The forward departure points wait in `out` for the limiter,
+            // each cell overwriting its own with its result.
+            hat.par_chunks_mut(dims[0] * dims[1])
+                .zip(out.par_chunks_mut(dims[0] * dims[1]))
+                .enumerate()
+                .for_each(|(z, (hat, out))| {
+                    for_each_cell(dims, z, |i, x| {
+                        let n = i + dims[0] * dims[1] * z;
+                        let p = lattice.departure(velocity, x, velocity[n], trace, 1.0);
+                        let s = lattice.stencil(p);
+                        hat[i] = Six::join(s.sample(velocity), s.sample(scalars));
+                        out[i] = p;
+                    })
+                });
+            let hat = &*hat;
+            per_cell_state(out, [vapor, water, theta], dims, |n, x, forward| {
+                let v = velocity[n];
+                let tilde = lattice.stencil(lattice.departure(velocity, x, v, trace, -1.0)).sample(hat);
+                let forward = lattice.stencil(forward);
+                let (vlo, vhi) = <[f32; 3]>::corner_range(&forward, velocity);
+                let (slo, shi) = <[f32; 3]>::corner_range(&forward, scalars);
+                let [hv, hs] = hat[n].split();
+                let [tv, ts] = tilde.split();
+                (
+                    Lanes::clamp(Lanes::correct(hv, v, tv), vlo, vhi),
+                    Lanes::clamp(Lanes::correct(hs, scalars[n], ts), slo, shi),
+                )
             });
-            maccormack(velocity, velocity, hat, f.scratch_velocity, edges, trace);
+            std::mem::swap(f.scratch_velocity, out);
         }
     }
     std::mem::swap(&mut st.velocity, f.scratch_velocity);
@@ -857,7 +990,7 @@ mod tests {
         st.velocity = (0..n).map(|i| at(i).map(|c| -0.3 * c)).collect();
         st.water = gaussian(dims, [5.0, 4.0, 4.0], 2.0);
         let before = st.total_water(dims);
-        let (mut sv, mut ss, mut extra) = (vec![[0.0; 3]; n], vec![0.0; n], vec![[0.0; 3]; n]);
+        let (mut sv, mut ss, mut extra) = (vec![[0.0; 3]; n], vec![0.0; n], MacCormackScratch::new(n));
         for _ in 0..10 {
             step(&mut Fields {
                 state: &mut st,

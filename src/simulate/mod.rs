@@ -93,7 +93,7 @@ pub struct Simulation {
     /// it runs).
     projection: projection::Projection,
     /// MacCormack advection's scratch (empty unless it runs).
-    scratch_advection: Vec<[f32; 3]>,
+    scratch_advection: state::MacCormackScratch,
     pub profile: Profile,
     ground: GroundSources,
     /// The selected effects' slots in the registry, in run order.
@@ -187,9 +187,9 @@ impl Simulation {
             scratch_scalar: vec![0.0; cells],
             projection,
             scratch_advection: if maccormack_runs(&scene.simulation, effects) {
-                vec![[0.0; 3]; cells]
+                state::MacCormackScratch::new(cells)
             } else {
-                Vec::new()
+                Default::default()
             },
             state,
             ground: GroundSources::new(

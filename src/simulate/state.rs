@@ -89,6 +89,25 @@ impl State {
     }
 }
 
+/// MacCormack's scratch: empty unless it runs, then a cell per cell.
+#[derive(Default)]
+pub struct MacCormackScratch {
+    pub hat: Vec<Six>,
+    pub velocity: Vec<[f32; 3]>,
+}
+
+impl MacCormackScratch {
+    pub fn new(cells: usize) -> MacCormackScratch {
+        MacCormackScratch { hat: vec![Six::default(); cells], velocity: vec![[0.0; 3]; cells] }
+    }
+}
+
+/// One cell's velocity and its three scalars side by side, so that one
+/// stencil's eight loads fetch all six lanes.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[repr(C)]
+pub struct Six(pub [f32; 6]);
+
 /// What one step of one effect works on. Each operator writes a new field
 /// from the old one into the scratch field of its type, then swaps the two:
 /// 16 B/cell of scratch beside the state's 24.
@@ -96,8 +115,9 @@ pub struct Fields<'a> {
     pub state: &'a mut State,
     pub scratch_velocity: &'a mut Vec<[f32; 3]>,
     pub scratch_scalar: &'a mut Vec<f32>,
-    /// MacCormack advection's φ̂ (a cell per cell when it runs, else empty).
-    pub scratch_advection: &'a mut Vec<[f32; 3]>,
+    /// MacCormack advection's scratch (a cell per cell when it runs, else
+    /// empty).
+    pub scratch_advection: &'a mut MacCormackScratch,
     pub dims: [usize; 3],
     /// The ambient atmosphere (buoyancy and phase transition measure against it).
     pub profile: &'a Profile,
