@@ -126,13 +126,6 @@ impl Taps {
                 .collect(),
         }
     }
-
-    #[inline(always)]
-    fn apply(&self, i: usize, value: impl Fn(usize) -> f32) -> f32 {
-        let (b, sb) = self.before[i];
-        let (a, sa) = self.after[i];
-        0.5 * (sa * value(a) - sb * value(b))
-    }
 }
 
 /// One sub-lattice: its cells along each axis and its solver.
@@ -256,30 +249,44 @@ impl Projection {
         !(e.kind == Boundaries::Open && e.n > 1 && (i == 0 || i + 1 == e.n))
     }
 
+    /// The cells of axis a whose divergence is constrained: all but the
+    /// ends of an open axis.
+    fn constrained_range(&self, a: usize) -> std::ops::Range<usize> {
+        let n = self.edges.unwrap()[a].n;
+        (0..n).find(|&i| self.constrained(a, i)).unwrap_or(n)
+            ..(0..n).rfind(|&i| self.constrained(a, i)).map_or(0, |i| i + 1)
+    }
+
     /// ∇·v into `out`; returns max |∇·v| over the constrained cells and
-    /// max |v| (a component).
+    /// max |v| (a component). Row by row: a row's y and z taps are four
+    /// whole rows.
     fn divergence(&self, v: &[[f32; 3]], out: &mut [f32]) -> (f32, f32) {
         let [nx, ny, _] = self.dims();
         let slab = nx * ny;
         let [tx, ty, tz] = [&self.div_taps[0], &self.div_taps[1], &self.div_taps[2]];
+        let (cx, cy, cz) = (self.constrained_range(0), self.constrained_range(1), self.constrained_range(2));
+        let row = |y: usize, z: usize| &v[nx * (y + ny * z)..nx * (y + ny * z) + nx];
         let per_slab: Vec<(f32, f32)> = out
             .par_chunks_mut(slab)
             .enumerate()
             .map(|(k, out)| {
                 let (mut worst, mut largest) = (0.0f32, 0.0f32);
-                let kz = self.constrained(2, k);
+                let ((zb, szb), (za, sza)) = (tz.before[k], tz.after[k]);
                 for j in 0..ny {
-                    let kyz = kz && self.constrained(1, j);
+                    let ((yb, syb), (ya, sya)) = (ty.before[j], ty.after[j]);
+                    let (c, yb, ya, zb, za) = (row(j, k), row(yb, k), row(ya, k), row(j, zb), row(j, za));
+                    let o = &mut out[nx * j..nx * j + nx];
+                    let yz = cz.contains(&k) && cy.contains(&j);
                     for i in 0..nx {
-                        let at = |x: usize, y: usize, z: usize| x + nx * (y + ny * z);
-                        let d = tx.apply(i, |x| v[at(x, j, k)][0])
-                            + ty.apply(j, |y| v[at(i, y, k)][1])
-                            + tz.apply(k, |z| v[at(i, j, z)][2]);
-                        out[i + nx * j] = d;
-                        if kyz && self.constrained(0, i) {
+                        let ((b, sb), (a, sa)) = (tx.before[i], tx.after[i]);
+                        let d = 0.5 * (sa * c[a][0] - sb * c[b][0])
+                            + 0.5 * (sya * ya[i][1] - syb * yb[i][1])
+                            + 0.5 * (sza * za[i][2] - szb * zb[i][2]);
+                        o[i] = d;
+                        if yz && cx.contains(&i) {
                             worst = worst.max(d.abs());
                         }
-                        let c = v[at(i, j, k)];
+                        let c = c[i];
                         largest = largest.max(c[0].abs()).max(c[1].abs()).max(c[2].abs());
                     }
                 }
@@ -289,20 +296,23 @@ impl Projection {
         per_slab.into_iter().fold((0.0, 0.0), |(a, b), (c, d)| (a.max(c), b.max(d)))
     }
 
-    /// v −= ∇p.
+    /// v −= ∇p, row by row as [`Self::divergence`].
     fn correct(&self, v: &mut [[f32; 3]]) {
         let [nx, ny, _] = self.dims();
         let slab = nx * ny;
         let p = &self.pressure;
         let [tx, ty, tz] = [&self.grad_taps[0], &self.grad_taps[1], &self.grad_taps[2]];
+        let row = |y: usize, z: usize| &p[nx * (y + ny * z)..nx * (y + ny * z) + nx];
         v.par_chunks_mut(slab).enumerate().for_each(|(k, out)| {
+            let ((zb, szb), (za, sza)) = (tz.before[k], tz.after[k]);
             for j in 0..ny {
-                for i in 0..nx {
-                    let at = |x: usize, y: usize, z: usize| x + nx * (y + ny * z);
-                    let c = &mut out[i + nx * j];
-                    c[0] -= tx.apply(i, |x| p[at(x, j, k)]);
-                    c[1] -= ty.apply(j, |y| p[at(i, y, k)]);
-                    c[2] -= tz.apply(k, |z| p[at(i, j, z)]);
+                let ((yb, syb), (ya, sya)) = (ty.before[j], ty.after[j]);
+                let (c, yb, ya, zb, za) = (row(j, k), row(yb, k), row(ya, k), row(j, zb), row(j, za));
+                for (i, o) in out[nx * j..nx * j + nx].iter_mut().enumerate() {
+                    let ((b, sb), (a, sa)) = (tx.before[i], tx.after[i]);
+                    o[0] -= 0.5 * (sa * c[a] - sb * c[b]);
+                    o[1] -= 0.5 * (sya * ya[i] - syb * yb[i]);
+                    o[2] -= 0.5 * (sza * za[i] - szb * zb[i]);
                 }
             }
         });

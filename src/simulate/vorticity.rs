@@ -16,8 +16,8 @@
 //! docs/conventions.md, Vorticity confinement); the scene's validation holds
 //! ε to [`crate::scene::MAX_VORTICITY`].
 //!
-//! Two passes, each writing every cell from its inputs alone: |ω| into the
-//! scalar scratch, then v + f into the velocity scratch.
+//! Two passes, each writing every cell from its inputs alone: ω into the
+//! velocity scratch and |ω| into the scalar scratch, then v + f over ω.
 
 use rayon::prelude::*;
 
@@ -71,13 +71,20 @@ fn norm(v: [f32; 3]) -> f32 {
     (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
 }
 
-/// Runs `cell(n, position)` for every cell into `out[n]`, slabs in parallel.
-fn per_cell<T: Send>(out: &mut [T], dims: [usize; 3], cell: impl Fn(usize, [usize; 3]) -> T + Sync) {
+/// Runs `cell(n, position, out[n])` for every cell n and writes its
+/// result into `out[n]`, slabs in parallel, rows in order.
+fn per_cell<T: Send + Copy>(
+    out: &mut [T],
+    dims: [usize; 3],
+    cell: impl Fn(usize, [usize; 3], T) -> T + Sync,
+) {
     let [nx, ny, _] = dims;
     let slab = nx * ny;
     out.par_chunks_mut(slab).enumerate().for_each(|(z, out)| {
-        for (r, o) in out.iter_mut().enumerate() {
-            *o = cell(slab * z + r, [r % nx, r / nx, z]);
+        for (y, row) in out.chunks_mut(nx).enumerate() {
+            for (x, o) in row.iter_mut().enumerate() {
+                *o = cell(slab * z + nx * y + x, [x, y, z], *o);
+            }
         }
     });
 }
@@ -95,14 +102,25 @@ pub fn confine(v: &[[f32; 3]], magnitude: &mut [f32], out: &mut [[f32; 3]], edge
 
 fn apply(v: &[[f32; 3]], magnitude: &mut [f32], out: &mut [[f32; 3]], edges: [Edge; 3], eps: f32, add: bool) {
     let dims = edges.map(|e| e.n);
-    per_cell(magnitude, dims, |_, p| norm(Neighbours::of(p, edges).curl(v)));
+    // ω waits in `out` for the second pass, each cell overwriting its own.
+    out.par_chunks_mut(dims[0] * dims[1])
+        .zip(magnitude.par_chunks_mut(dims[0] * dims[1]))
+        .enumerate()
+        .for_each(|(z, (out, magnitude))| {
+            let rows = out.chunks_mut(dims[0]).zip(magnitude.chunks_mut(dims[0]));
+            for (y, (out, magnitude)) in rows.enumerate() {
+                for (x, (o, m)) in out.iter_mut().zip(magnitude).enumerate() {
+                    *o = Neighbours::of([x, y, z], edges).curl(v);
+                    *m = norm(*o);
+                }
+            }
+        });
     let magnitude = &*magnitude;
-    per_cell(out, dims, |n, p| {
+    per_cell(out, dims, |n, p, w| {
         let nb = Neighbours::of(p, edges);
         let g = [0, 1, 2].map(|a| nb.d(a, |m| magnitude[m]));
         let scale = 1.0 / (norm(g) + TINY);
         let nn = g.map(|c| c * scale);
-        let w = nb.curl(v);
         let f = [nn[1] * w[2] - nn[2] * w[1], nn[2] * w[0] - nn[0] * w[2], nn[0] * w[1] - nn[1] * w[0]];
         let base = if add { v[n] } else { [0.0; 3] };
         std::array::from_fn(|a| base[a] + eps * f[a])
