@@ -283,6 +283,28 @@ impl Level {
         }
     }
 
+    /// [`Self::jacobi_slab`] from x = 0: the diagonal alone (the same
+    /// arithmetic as [`kp_diag1`]'s, per row), and the same update with
+    /// x = K·x = 0, so the result is the same bit for bit.
+    fn first_jacobi_slab(&self, g: &[f32], k: usize, out: &mut [f32]) {
+        let [nx, ny, _] = self.dims;
+        let [ax, ay, az] = &self.axes;
+        let slab = nx * ny;
+        let ((czb, cza), sz, wz) = (az.conductances(k), az.sink[k], az.weight[k]);
+        for j in 0..ny {
+            let ((cyb, cya), sy, wy) = (ay.conductances(j), ay.sink[j], ay.weight[j]);
+            let tx = wy * wz;
+            let yz_diag = wz * (cyb + cya + sy) + wy * (czb + cza + sz);
+            let g_row = &g[nx * j + slab * k..nx * j + slab * k + nx];
+            for (i, o) in out[nx * j..nx * j + nx].iter_mut().enumerate() {
+                let (cxb, cxa) = ax.conductances(i);
+                let diag = tx * (cxb + cxa + ax.sink[i]) + ax.weight[i] * yz_diag;
+                let (c, kp) = (0.0f32, 0.0f32);
+                *o = if diag > 0.0 { c + OMEGA * (g_row[i] - kp) / diag } else { c };
+            }
+        }
+    }
+
     /// The cell weight of cell n.
     #[inline(always)]
     fn weight(&self, n: usize) -> f32 {
@@ -512,9 +534,7 @@ impl Solver {
                     break;
                 }
                 let alpha = (rho / dq) as f32;
-                for (pv, dv) in p.iter_mut().zip(d.iter()) {
-                    *pv += alpha * dv;
-                }
+                zip_update(p, d, |pv, dv| pv + alpha * dv);
                 // r −= α·q with the weights taken per axis (not per cell
                 // from its index: three integer divisions a cell cost more
                 // than the rest of the pass).
@@ -542,9 +562,7 @@ impl Solver {
                 let rho_next = dot(r, z);
                 let beta = (rho_next / rho) as f32;
                 rho = rho_next;
-                for (dv, zv) in d.iter_mut().zip(z.iter()) {
-                    *dv = zv + beta * *dv;
-                }
+                zip_update(d, z, |dv, zv| zv + beta * dv);
             }
             stats.residual = residual;
         }
@@ -616,9 +634,9 @@ impl Solver {
             });
             return;
         }
-        // The first sweep from x = 0 is x = ω·g/diag.
-        x.fill(0.0);
-        for _ in 0..SWEEPS {
+        // The first sweep from x = 0 is x = ω·g/diag: no K·x to work out.
+        over_slabs(x, slab, |k, out| lv.first_jacobi_slab(g, k, out));
+        for _ in 1..SWEEPS {
             jacobi(lv, g, x, t);
         }
         // Residual, summed over blocks into the coarser level.
@@ -691,6 +709,17 @@ fn prolong_add(fd: [usize; 3], fine: &mut [f32], cd: [usize; 3], coarse: &[f32])
             for i in 0..fd[0] {
                 out[i + fd[0] * j] += coarse[row + block(i, fd[0])];
             }
+        }
+    });
+}
+
+/// y[n] = f(y[n], x[n]) for every n, chunks in parallel (each element
+/// alone: the same bits on any number of threads).
+fn zip_update(y: &mut [f32], x: &[f32], f: impl Fn(f32, f32) -> f32 + Sync) {
+    const CHUNK: usize = 1 << 14;
+    y.par_chunks_mut(CHUNK).zip(x.par_chunks(CHUNK)).for_each(|(y, x)| {
+        for (yv, xv) in y.iter_mut().zip(x) {
+            *yv = f(*yv, *xv);
         }
     });
 }
