@@ -53,6 +53,30 @@ impl Neighbours {
         Neighbours { lo, hi, inv }
     }
 
+    /// The neighbours of every cell of row (y, z) in order, `cell(x, n,
+    /// neighbours)`: between the row's ends they are the first cell's y and
+    /// z neighbours moved along by x, and x ± 1 (the same indices and
+    /// weights [`Self::of`] gives, without its per-axis tests).
+    #[inline(always)]
+    fn row(y: usize, z: usize, edges: [Edge; 3], mut cell: impl FnMut(usize, usize, &Neighbours)) {
+        let nx = edges[0].n;
+        let first = Neighbours::of([0, y, z], edges);
+        let n0 = nx * (y + edges[1].n * z);
+        cell(0, n0, &first);
+        for x in 1..nx.saturating_sub(1) {
+            let n = n0 + x;
+            let nb = Neighbours {
+                lo: [n - 1, first.lo[1] + x, first.lo[2] + x],
+                hi: [n + 1, first.hi[1] + x, first.hi[2] + x],
+                inv: [0.5, first.inv[1], first.inv[2]],
+            };
+            cell(x, n, &nb);
+        }
+        if nx > 1 {
+            cell(nx - 1, n0 + nx - 1, &Neighbours::of([nx - 1, y, z], edges));
+        }
+    }
+
     /// ∂f/∂x_a of a value read by `f`.
     #[inline(always)]
     fn d(&self, a: usize, f: impl Fn(usize) -> f32) -> f32 {
@@ -71,24 +95,6 @@ fn norm(v: [f32; 3]) -> f32 {
     (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
 }
 
-/// Runs `cell(n, position, out[n])` for every cell n and writes its
-/// result into `out[n]`, slabs in parallel, rows in order.
-fn per_cell<T: Send + Copy>(
-    out: &mut [T],
-    dims: [usize; 3],
-    cell: impl Fn(usize, [usize; 3], T) -> T + Sync,
-) {
-    let [nx, ny, _] = dims;
-    let slab = nx * ny;
-    out.par_chunks_mut(slab).enumerate().for_each(|(z, out)| {
-        for (y, row) in out.chunks_mut(nx).enumerate() {
-            for (x, o) in row.iter_mut().enumerate() {
-                *o = cell(slab * z + nx * y + x, [x, y, z], *o);
-            }
-        }
-    });
-}
-
 /// The confinement force ε·(N × ω) at every cell into `force`; `magnitude`
 /// is scratch (|ω|).
 pub fn force(v: &[[f32; 3]], magnitude: &mut [f32], force: &mut [[f32; 3]], edges: [Edge; 3], eps: f32) {
@@ -103,28 +109,44 @@ pub fn confine(v: &[[f32; 3]], magnitude: &mut [f32], out: &mut [[f32; 3]], edge
 fn apply(v: &[[f32; 3]], magnitude: &mut [f32], out: &mut [[f32; 3]], edges: [Edge; 3], eps: f32, add: bool) {
     let dims = edges.map(|e| e.n);
     // ω waits in `out` for the second pass, each cell overwriting its own.
-    out.par_chunks_mut(dims[0] * dims[1])
-        .zip(magnitude.par_chunks_mut(dims[0] * dims[1]))
-        .enumerate()
-        .for_each(|(z, (out, magnitude))| {
-            let rows = out.chunks_mut(dims[0]).zip(magnitude.chunks_mut(dims[0]));
-            for (y, (out, magnitude)) in rows.enumerate() {
-                for (x, (o, m)) in out.iter_mut().zip(magnitude).enumerate() {
-                    *o = Neighbours::of([x, y, z], edges).curl(v);
-                    *m = norm(*o);
-                }
+    let [nx, ny, _] = dims;
+    out.par_chunks_mut(nx * ny).zip(magnitude.par_chunks_mut(nx * ny)).enumerate().for_each(
+        |(z, (out, magnitude))| {
+            for y in 0..ny {
+                let (out, magnitude) = (&mut out[nx * y..nx * (y + 1)], &mut magnitude[nx * y..nx * (y + 1)]);
+                Neighbours::row(y, z, edges, |x, _, nb| {
+                    out[x] = nb.curl(v);
+                    magnitude[x] = norm(out[x]);
+                });
             }
-        });
+        },
+    );
     let magnitude = &*magnitude;
-    per_cell(out, dims, |n, p, w| {
-        let nb = Neighbours::of(p, edges);
-        let g = [0, 1, 2].map(|a| nb.d(a, |m| magnitude[m]));
-        let scale = 1.0 / (norm(g) + TINY);
-        let nn = g.map(|c| c * scale);
-        let f = [nn[1] * w[2] - nn[2] * w[1], nn[2] * w[0] - nn[0] * w[2], nn[0] * w[1] - nn[1] * w[0]];
-        let base = if add { v[n] } else { [0.0; 3] };
-        std::array::from_fn(|a| base[a] + eps * f[a])
+    out.par_chunks_mut(nx * ny).enumerate().for_each(|(z, out)| {
+        for y in 0..ny {
+            let out = &mut out[nx * y..nx * (y + 1)];
+            Neighbours::row(y, z, edges, |x, n, nb| out[x] = confined(v, magnitude, n, nb, out[x], eps, add));
+        }
     });
+}
+
+/// v + ε·(N × ω) at cell n (or the force alone, without `add`), given ω there.
+#[inline(always)]
+fn confined(
+    v: &[[f32; 3]],
+    magnitude: &[f32],
+    n: usize,
+    nb: &Neighbours,
+    w: [f32; 3],
+    eps: f32,
+    add: bool,
+) -> [f32; 3] {
+    let g = [0, 1, 2].map(|a| nb.d(a, |m| magnitude[m]));
+    let scale = 1.0 / (norm(g) + TINY);
+    let nn = g.map(|c| c * scale);
+    let f = [nn[1] * w[2] - nn[2] * w[1], nn[2] * w[0] - nn[0] * w[2], nn[0] * w[1] - nn[1] * w[0]];
+    let base = if add { v[n] } else { [0.0; 3] };
+    std::array::from_fn(|a| base[a] + eps * f[a])
 }
 
 /// The `vorticity_confinement` effect's step (registered in [`super::effects`]).
