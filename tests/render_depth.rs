@@ -226,11 +226,12 @@ fn slabs_converge_towards_the_reference() {
     let errors: Vec<f64> =
         [1, 2, 4, 8, 16].iter().map(|&k| error(&fourier_frame(&cloud, &cam, &cut(k)), &want)).collect();
     println!("one thick cloud, K = 1, 2, 4, 8, 16: {errors:.4?}");
-    // Measured (printed): 0.135, 0.177, 0.042, 0.008, 0.004. Two halves of
-    // a ball are further from ψ's homogeneous layer than the ball is; from
-    // two slabs on, each doubling cuts the error.
-    assert!(errors[1..].windows(2).all(|w| w[1] < 0.6 * w[0]), "{errors:?}");
-    assert!(errors[3] < 0.1 * errors[0], "{errors:?}");
+    // Measured (printed): 0.133, 0.026, 0.015, 0.008, 0.005. With ψ of a
+    // chord (at most the slab) it was 0.135, 0.177, 0.042, 0.008, 0.004:
+    // two halves of a ball were further from a homogeneous layer of one
+    // chord than the ball was; ψ of each run's own depth is not.
+    assert!(errors.windows(2).all(|w| w[1] < 0.8 * w[0]), "{errors:?}");
+    assert!(errors[1] < 0.3 * errors[0] && errors[3] < 0.1 * errors[0], "{errors:?}");
 }
 
 /// A thin cloud (τ ≪ 1, so occlusion is nearly nil) cut into slabs renders
@@ -290,4 +291,51 @@ fn an_orbit_recuts_the_slabs_for_the_axis_it_looks_along() {
     let (recut, kept) = (error(&want, &exact), error(&fourier_frame(&clouds[0], &cam, &along_y), &exact));
     println!("side view of an orbit: slabs across x {recut:.4}, across y (seen edge on) {kept:.4}");
     assert!(recut < 0.5 * kept, "recut {recut} vs kept {kept}");
+}
+
+/// Σ(got − want) ÷ Σ want over the reference's cloud pixels (τ > 0.01).
+fn mean_difference(got: &Frame, want: &Frame) -> f64 {
+    let (mut d, mut n) = (0.0f64, 0.0f64);
+    for i in 0..want.rgb.len() {
+        if want.tau[i] > 0.01 {
+            for c in 0..3 {
+                d += (got.rgb[i][c] - want.rgb[i][c]) as f64;
+                n += want.rgb[i][c] as f64;
+            }
+        }
+    }
+    d / n
+}
+
+/// In slabs, ψ takes the optical depth of the run of cloud through each
+/// voxel along the slab axis: a view along it then sums the light each run
+/// sends out, however σt varies along the run. On a sharp-edged, dense
+/// ball (where the light to the eye depends most on the depth ψ assumes),
+/// that is closer to the exact image than ψ of a mean chord.
+#[test]
+fn in_slabs_psi_of_each_run_matches_a_sharp_dense_cloud() {
+    let dims = [30, 26, 24];
+    let mut cloud = field(dims, &[]);
+    let c = Vec3::new(15.0, 12.5, 11.5);
+    let data = cloud.sigma_t.data_mut();
+    for (i, s) in data.iter_mut().enumerate() {
+        let p = Vec3::new((i % 30) as f32, ((i / 30) % 26) as f32, (i / 780) as f32);
+        // Denser towards +x: σt varies along the view.
+        *s = if (p - c).length() < 8.0 { 0.8 + 0.1 * (p.x - c.x) } else { 0.0 };
+    }
+    let cam = camera(Vec3::new(1.0, 0.03, -0.02).normalize(), &cloud, 64);
+    let want = ray_march::render(std::slice::from_ref(&cloud), &cam, &EXACT);
+    let run = fourier_frame(&cloud, &cam, &cut(4));
+    let chord = fourier_frame(&cloud, &cam, &Settings { chords: ChordScope::Lattice, ..cut(4) });
+    let (e_run, e_chord) = (error(&run, &want), error(&chord, &want));
+    let (m_run, m_chord) = (mean_difference(&run, &want), mean_difference(&chord, &want));
+    println!(
+        "sharp dense ball, 4 slabs along the view: relative RMSE run {e_run:.4}, chord {e_chord:.4}; \
+         mean on the cloud run {m_run:+.4}, chord {m_chord:+.4}"
+    );
+    // Measured (printed): RMSE 0.099 against 0.210, mean −4.2% against
+    // −15.7% (the chord is the one cloud's 4V/S, at most a slab, as every
+    // scope gave before).
+    assert!(e_run < 0.6 * e_chord, "RMSE run {e_run} vs chord {e_chord}");
+    assert!(m_run.abs() < 0.07 && m_run.abs() < 0.5 * m_chord.abs(), "mean run {m_run} vs chord {m_chord}");
 }

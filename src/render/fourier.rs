@@ -212,31 +212,68 @@ pub fn prepare(cloud: &Cloud, settings: &Settings) -> Result<Vec<Prepared>> {
         .collect()
 }
 
+/// Per voxel, the optical depth along the slab axis of the run of cloud
+/// voxels (σt above the threshold) through it: ψ of it, the mean
+/// transmittance across that run, weights every voxel of the run, so a
+/// view along the axis sums exactly the light the run sends out,
+/// `Σ σ_i·h·ψ(τ) = 1 − e^{−τ}`, however σt varies along it. A voxel at or
+/// below the threshold takes its own optical depth (ψ ≈ 1).
+/// docs/conventions.md, Fourier preview.
+fn run_depths(sigma: &[f32], cloud: &Cloud, settings: &Settings) -> Vec<f32> {
+    let dims = cloud.sigma_t.dims();
+    let h = cloud.voxel_size();
+    let axis = settings.slab_axis.min(2);
+    let stride = [1, dims[0], dims[0] * dims[1]];
+    let [u, v] = [0, 1, 2].map(|a| (a + axis + 1) % 3)[..2] else { unreachable!() };
+    let mut out: Vec<f32> = sigma.iter().map(|s| s * h).collect();
+    let cloudy = |s: f32| s > settings.threshold;
+    for a in 0..dims[u] {
+        for b in 0..dims[v] {
+            let line = |k: usize| a * stride[u] + b * stride[v] + k * stride[axis];
+            let mut k = 0;
+            while k < dims[axis] {
+                let end = (k..dims[axis]).find(|&e| !cloudy(sigma[line(e)])).unwrap_or(dims[axis]);
+                let tau: f32 = (k..end).map(|e| sigma[line(e)] * h).sum();
+                (k..end).for_each(|e| out[line(e)] = tau);
+                k = end + 1;
+            }
+        }
+    }
+    out
+}
+
 /// The spectra of one piece.
 fn prepare_piece(cloud: &Cloud, settings: &Settings) -> Result<Prepared> {
     let k_count = crate::light::sh::coefficient_count(cloud.bands);
     // σt, the SH volumes, and the unscattered sun's last.
     let count = 1 + cloud.lights.len() * k_count + usize::from(cloud.sun.is_some());
     let mut field = cloud.chord_field(settings.threshold, settings.chords);
-    if settings.slabs > 1 {
+    let sigma = cloud.sigma_t.data();
+    let tau_cap = MAX_VOXEL_TAU / cloud.voxel_size();
+    // The capped σt here too: a voxel past the cap is opaque either way,
+    // and σs·c of an uncapped σt can overflow f32 (NaN through the FFT).
+    let capped = || sigma.iter().map(|&s| s.min(tau_cap));
+    // ψ's argument per voxel: the optical depth of the layer it stands for.
+    let depth: Vec<f32> = if settings.slabs > 1 {
         // Inside a slab the light to the eye crosses at most the slab (the
         // slabs in front are composited exactly): a thin slab's chord 4V/S
         // is twice its thickness, and would darken it twice over.
         let thickness = cloud.sigma_t.dims()[settings.slab_axis.min(2)] as f32 * cloud.voxel_size();
         field.chords.iter_mut().for_each(|l| *l = l.min(thickness));
         field.components.iter_mut().for_each(|c| c.1 = c.1.min(thickness));
-    }
+        match settings.chords {
+            ChordScope::Component => run_depths(&capped().collect::<Vec<_>>(), cloud, settings),
+            ChordScope::Lattice => capped().zip(&field.chords).map(|(s, l)| s * l).collect(),
+        }
+    } else {
+        capped().zip(&field.chords).map(|(s, l)| s * l).collect()
+    };
     let (chord, shortest, longest) = field.summary(cloud.voxel_size());
-    let sigma = cloud.sigma_t.data();
-    let tau_cap = MAX_VOXEL_TAU / cloud.voxel_size();
-    // The capped σt here too: a voxel past the cap is opaque either way,
-    // and σs·c of an uncapped σt can overflow f32 (NaN through the FFT).
-    let alpha: Vec<f32> = sigma
-        .iter()
-        .zip(&field.chords)
-        .map(|(&s, &l)| (s.min(tau_cap), l))
-        .map(|(s, l)| cloud.albedo * s * if settings.depth == Depth::Psi { psi(s, l) } else { 1.0 })
+    let alpha: Vec<f32> = capped()
+        .zip(&depth)
+        .map(|(s, &eta)| cloud.albedo * s * if settings.depth == Depth::Psi { psi(eta, 1.0) } else { 1.0 })
         .collect();
+    drop(depth);
     let clouds = field.components.len();
     drop(field);
     let premultiply = settings.premultiply.then_some(settings.interpolation);
