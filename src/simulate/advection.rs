@@ -624,10 +624,9 @@ pub fn step(f: &mut Fields) {
             let MacCormackScratch { hat, velocity: out } = &mut *f.scratch_advection;
             assert_eq!(hat.len(), velocity.len(), "MacCormack's scratch is allocated (Simulation::new)");
             // The whole state in one pass each way: one forward stencil per
-            // cell gives φ̂ of all six lanes, then one backward stencil (and
-            // the forward one again, for the limiter) the corrected result.
-            // The forward departure points wait in `out` for the limiter,
-            // each cell overwriting its own with its result.
+            // cell gives φ̂ of all six lanes, then one backward stencil the
+            // corrected result. The forward departure points wait in `out`
+            // for the limiter, each cell overwriting its own with its result.
             hat.par_chunks_mut(dims[0] * dims[1])
                 .zip(out.par_chunks_mut(dims[0] * dims[1]))
                 .enumerate()
@@ -1013,6 +1012,68 @@ mod tests {
                     assert_eq!(v[a], 0.0, "cell {p:?}: normal velocity on a wall");
                 }
             }
+        }
+    }
+
+    /// The effect's MacCormack step, which carries all six lanes at once,
+    /// gives bit for bit what [`maccormack`] gives field by field (then the
+    /// walls and the water total, as the step does), on walls and on
+    /// periodic sides.
+    #[test]
+    fn the_fused_maccormack_step_equals_field_by_field_maccormack() {
+        let dims = [11, 9, 8];
+        let n: usize = dims.iter().product();
+        let profile =
+            super::super::atmosphere::Profile::new(&Default::default(), (0..8).map(|k| 100.0 * k as f64));
+        let noise = |seed: u64, scale: f32| -> Vec<f32> {
+            crate::simulate::poisson::tests::noise(n, seed).iter().map(|v| scale * v.abs()).collect()
+        };
+        for sides in [crate::scene::Boundaries::Walls, crate::scene::Boundaries::Periodic] {
+            let settings = crate::scene::SimulationSettings {
+                advection_scheme: AdvectionScheme::MacCormack,
+                advection_trace: Trace::Midpoint,
+                boundaries: sides,
+                ..Default::default()
+            };
+            let edges = Edge::of(dims, sides);
+            let mut st = super::super::State::ambient(dims, &profile);
+            let (vx, vy, vz) = (noise(1, 1.5), noise(2, 1.5), noise(3, 1.0));
+            st.velocity = (0..n).map(|i| [vx[i] - 0.7, 0.8 - vy[i], vz[i] - 0.5]).collect();
+            zero_normal_velocity(&mut st.velocity, edges);
+            (st.vapor, st.water, st.theta) = (noise(4, 8.0), noise(5, 2.0), noise(6, 300.0));
+            let mut want = st.clone();
+            let before = want.total_water(dims);
+            let v = want.velocity.clone();
+            let (mut hat, mut out) = (vec![0.0f32; n], vec![0.0f32; n]);
+            for field in [&mut want.vapor, &mut want.water, &mut want.theta] {
+                maccormack(&v, field, &mut hat, &mut out, edges, Trace::Midpoint);
+                field.copy_from_slice(&out);
+            }
+            let (mut vhat, mut vout) = (vec![[0.0f32; 3]; n], vec![[0.0f32; 3]; n]);
+            maccormack(&v, &v, &mut vhat, &mut vout, edges, Trace::Midpoint);
+            want.velocity = vout;
+            zero_normal_velocity(&mut want.velocity, edges);
+            want.restore_water(before, dims);
+            let (mut sv, mut ss, mut extra) = (vec![[0.0; 3]; n], vec![0.0; n], MacCormackScratch::new(n));
+            step(&mut Fields {
+                state: &mut st,
+                scratch_velocity: &mut sv,
+                scratch_scalar: &mut ss,
+                scratch_advection: &mut extra,
+                dims,
+                profile: &profile,
+                settings: &settings,
+                projection: &mut Default::default(),
+            });
+            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&st.vapor), bits(&want.vapor), "{sides:?}: vapour");
+            assert_eq!(bits(&st.water), bits(&want.water), "{sides:?}: cloud water");
+            assert_eq!(bits(&st.theta), bits(&want.theta), "{sides:?}: θ");
+            assert_eq!(
+                bits(st.velocity.as_flattened()),
+                bits(want.velocity.as_flattened()),
+                "{sides:?}: velocity"
+            );
         }
     }
 
