@@ -26,7 +26,7 @@
 //! (old) velocity. Semi-Lagrangian carries the scalars in one pass and the
 //! velocity in another, with one scratch field per type. MacCormack carries
 //! the whole state in one pass each way, each cell's stencils worked out
-//! once for all six lanes; its φ̂ and the forward departure points are
+//! once for all six lanes; its copy of the state and φ̂ are
 //! [`MACCORMACK_BYTES_PER_CELL`] more, allocated only when it runs
 //! (docs/conventions.md, Advection).
 //!
@@ -38,9 +38,9 @@ use rayon::prelude::*;
 use super::state::{zero_normal_velocity, Edge, Fields, MacCormackScratch, Six, State};
 use crate::scene::{AdvectionScheme, AdvectionTrace as Trace};
 
-/// The extra scratch MacCormack needs: φ̂ of the whole state (24 B per
-/// cell) and the new velocity (12 B) while the old one is still read.
-pub const MACCORMACK_BYTES_PER_CELL: usize = 36;
+/// The extra scratch MacCormack needs: a copy of the whole state and its
+/// φ̂, six lanes each (24 B per cell each).
+pub const MACCORMACK_BYTES_PER_CELL: usize = 48;
 
 impl Six {
     #[inline(always)]
@@ -56,6 +56,40 @@ impl Six {
     fn lanes(a: Six, b: Six, op: impl Fn(f32, f32) -> f32) -> Six {
         Six(std::array::from_fn(|i| op(a.0[i], b.0[i])))
     }
+}
+
+/// A field a back-trace can read the velocity from: the velocity itself, or
+/// the whole state side by side (its first three lanes).
+pub trait Velocities: Sync {
+    fn velocity_at(&self, s: &Stencil) -> [f32; 3];
+}
+
+impl Velocities for [[f32; 3]] {
+    #[inline(always)]
+    fn velocity_at(&self, s: &Stencil) -> [f32; 3] {
+        s.sample(self)
+    }
+}
+
+impl Velocities for [Six] {
+    #[inline(always)]
+    fn velocity_at(&self, s: &Stencil) -> [f32; 3] {
+        #[cfg(target_arch = "x86_64")]
+        return sse::sample_six_velocity(s, self);
+        #[cfg(not(target_arch = "x86_64"))]
+        return s.sample(self).split()[0];
+    }
+}
+
+/// The velocity and the three scalars side by side, into `out`.
+fn join_state(velocity: &[[f32; 3]], [a, b, c]: [&mut [f32]; 3], out: &mut [Six]) {
+    out.par_chunks_mut(4096).enumerate().for_each(|(k, out)| {
+        let from = 4096 * k;
+        for (i, o) in out.iter_mut().enumerate() {
+            let n = from + i;
+            *o = Six::join(velocity[n], [a[n], b[n], c[n]]);
+        }
+    });
 }
 
 /// A value trilinear interpolation can carry: f32 or a velocity.
@@ -179,6 +213,11 @@ impl Lanes for Six {
     fn sample(s: &Stencil, f: &[Self]) -> Self {
         sse::sample_six(s, f)
     }
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    fn corner_range(s: &Stencil, f: &[Self]) -> (Self, Self) {
+        sse::corner_range_six(s, f)
+    }
 }
 
 /// Three-lane trilinear lookups with SSE: each operation is the scalar
@@ -252,18 +291,18 @@ mod sse {
         store(interpolate(&corners(s, f), s.t))
     }
 
-    /// Six lanes as two overlapping four-lane halves (lanes 0–3 and 2–5):
+    /// The corners of lanes `from..from + 4` of a six-lane field.
+    #[inline(always)]
+    fn corners_six(s: &Stencil, f: &[super::Six], from: usize) -> [__m128; 8] {
+        // SAFETY: each load reads four of the six f32 of one cell (from ≤ 2).
+        s.corner_indices().map(|i| unsafe { _mm_loadu_ps(f[i].0.as_ptr().add(from)) })
+    }
+
+    /// Six lanes from two overlapping four-lane halves (lanes 0–3 and 2–5):
     /// the lanes both hold are worked out twice by the same arithmetic, so
     /// either copy is the right value.
     #[inline(always)]
-    pub fn sample_six(s: &Stencil, f: &[super::Six]) -> super::Six {
-        let idx = s.corner_indices();
-        // SAFETY: each load reads four of the six f32 of one cell.
-        let half = |from: usize| {
-            let c = idx.map(|i| unsafe { _mm_loadu_ps(f[i].0.as_ptr().add(from)) });
-            interpolate(&c, s.t)
-        };
-        let (lo, hi) = (half(0), half(2));
+    fn six(lo: __m128, hi: __m128) -> super::Six {
         let mut o = [0f32; 6];
         // SAFETY: o holds six f32; the stores write lanes 0–3 and 2–5.
         unsafe {
@@ -271,6 +310,25 @@ mod sse {
             _mm_storeu_ps(o.as_mut_ptr().add(2), hi);
         }
         super::Six(o)
+    }
+
+    #[inline(always)]
+    pub fn sample_six(s: &Stencil, f: &[super::Six]) -> super::Six {
+        six(interpolate(&corners_six(s, f, 0), s.t), interpolate(&corners_six(s, f, 2), s.t))
+    }
+
+    /// The first three lanes (the velocity) of [`sample_six`]: lane 3 of
+    /// the half is a scalar's, computed and thrown away.
+    #[inline(always)]
+    pub fn sample_six_velocity(s: &Stencil, f: &[super::Six]) -> [f32; 3] {
+        store(interpolate(&corners_six(s, f, 0), s.t))
+    }
+
+    #[inline(always)]
+    pub fn corner_range_six(s: &Stencil, f: &[super::Six]) -> (super::Six, super::Six) {
+        let (lo0, hi0) = range(&corners_six(s, f, 0));
+        let (lo2, hi2) = range(&corners_six(s, f, 2));
+        (six(lo0, lo2), six(hi0, hi2))
     }
 
     #[inline(always)]
@@ -504,9 +562,9 @@ impl Lattice {
     /// Where the air at `x` (velocity `v` there) was one step ago
     /// (`sign` 1) or will be one step ahead (`sign` −1), unclamped.
     #[inline(always)]
-    pub fn departure(
+    pub fn departure<V: Velocities + ?Sized>(
         &self,
-        velocity: &[[f32; 3]],
+        velocity: &V,
         x: [f32; 3],
         v: [f32; 3],
         trace: Trace,
@@ -515,7 +573,7 @@ impl Lattice {
         let back = |v: [f32; 3]| std::array::from_fn(|a| x[a] - sign * v[a]);
         match trace {
             Trace::Euler => back(v),
-            Trace::Midpoint => back(self.stencil(back(v.map(|c| 0.5 * c))).sample(velocity)),
+            Trace::Midpoint => back(velocity.velocity_at(&self.stencil(back(v.map(|c| 0.5 * c))))),
         }
     }
 }
@@ -590,22 +648,21 @@ pub fn step(f: &mut Fields) {
     let (st, dims) = (&mut *f.state, f.dims);
     let before = st.total_water(dims);
     let trace = f.settings.advection_trace;
-    // Scalars first, all along the old velocity; the velocity itself last.
-    // The three scalars are carried as one three-lane field (a copy
-    // interleaved into the velocity's scratch): each cell's back-trace and
-    // stencil are then worked out once for all three rather than once per
-    // field, and the lanes' arithmetic is each scalar's own, so the result
-    // is the same bit for bit as carrying them one by one. The results go
-    // straight back into the state's fields, which the interleaved copy
-    // frees.
-    let State { velocity, vapor, water, theta } = &mut *st;
-    let velocity: &[[f32; 3]] = velocity;
     let lattice = Lattice::new(edges);
-    let scalars = &mut *f.scratch_velocity;
-    interleave(vapor, water, theta, scalars);
-    let scalars = &*scalars;
+    // Every field along the old velocity. The scalars (or, with MacCormack,
+    // the scalars and the velocity) are carried as one field of lanes side
+    // by side, a copy of the state: each cell's back-trace and stencil are
+    // then worked out once for all of them rather than once per field, and
+    // each lane's arithmetic is its field's own, so the result is the same
+    // bit for bit as carrying them one by one. The results go straight back
+    // into the state's fields, which the copy frees.
+    let State { velocity, vapor, water, theta } = &mut *st;
     match f.settings.advection_scheme {
         AdvectionScheme::SemiLagrangian => {
+            let velocity: &[[f32; 3]] = velocity;
+            let scalars = &mut *f.scratch_velocity;
+            interleave(vapor, water, theta, scalars);
+            let scalars = &*scalars;
             per_cell_split([vapor, water, theta], dims, |n, x| {
                 let v = velocity[n];
                 let p = match trace {
@@ -619,44 +676,37 @@ pub fn step(f: &mut Fields) {
                 Trace::Euler => advect(velocity, velocity, f.scratch_velocity, edges),
                 _ => advect_traced(velocity, velocity, f.scratch_velocity, edges, trace, 1.0),
             }
+            std::mem::swap(&mut st.velocity, f.scratch_velocity);
         }
         AdvectionScheme::MacCormack => {
-            let MacCormackScratch { hat, velocity: out } = &mut *f.scratch_advection;
+            let MacCormackScratch { hat, state: old } = &mut *f.scratch_advection;
             assert_eq!(hat.len(), velocity.len(), "MacCormack's scratch is allocated (Simulation::new)");
-            // The whole state in one pass each way: one forward stencil per
-            // cell gives φ̂ of all six lanes, then one backward stencil the
-            // corrected result. The forward departure points wait in `out`
-            // for the limiter, each cell overwriting its own with its result.
-            hat.par_chunks_mut(dims[0] * dims[1])
-                .zip(out.par_chunks_mut(dims[0] * dims[1]))
-                .enumerate()
-                .for_each(|(z, (hat, out))| {
+            join_state(velocity, [vapor, water, theta], old);
+            let old: &[Six] = old;
+            // One pass each way: one forward stencil per cell gives φ̂ of all
+            // six lanes, then one backward stencil the corrected result. The
+            // forward departure points wait in the state's velocity for the
+            // limiter, each cell overwriting its own with its result.
+            let slab = dims[0] * dims[1];
+            hat.par_chunks_mut(slab).zip(velocity.par_chunks_mut(slab)).enumerate().for_each(
+                |(z, (hat, points))| {
                     for_each_cell(dims, z, |i, x| {
-                        let n = i + dims[0] * dims[1] * z;
-                        let p = lattice.departure(velocity, x, velocity[n], trace, 1.0);
-                        let s = lattice.stencil(p);
-                        hat[i] = Six::join(s.sample(velocity), s.sample(scalars));
-                        out[i] = p;
+                        let p = lattice.departure(old, x, old[i + slab * z].split()[0], trace, 1.0);
+                        hat[i] = lattice.stencil(p).sample(old);
+                        points[i] = p;
                     })
-                });
+                },
+            );
             let hat = &*hat;
-            per_cell_state(out, [vapor, water, theta], dims, |n, x, forward| {
-                let v = velocity[n];
-                let tilde = lattice.stencil(lattice.departure(velocity, x, v, trace, -1.0)).sample(hat);
-                let forward = lattice.stencil(forward);
-                let (vlo, vhi) = <[f32; 3]>::corner_range(&forward, velocity);
-                let (slo, shi) = <[f32; 3]>::corner_range(&forward, scalars);
-                let [hv, hs] = hat[n].split();
-                let [tv, ts] = tilde.split();
-                (
-                    Lanes::clamp(Lanes::correct(hv, v, tv), vlo, vhi),
-                    Lanes::clamp(Lanes::correct(hs, scalars[n], ts), slo, shi),
-                )
+            per_cell_state(velocity, [vapor, water, theta], dims, |n, x, forward| {
+                let v = old[n].split()[0];
+                let tilde = lattice.stencil(lattice.departure(old, x, v, trace, -1.0)).sample(hat);
+                let (lo, hi) = Six::corner_range(&lattice.stencil(forward), old);
+                let [v, s] = Six::clamp(Six::correct(hat[n], old[n], tilde), lo, hi).split();
+                (v, s)
             });
-            std::mem::swap(f.scratch_velocity, out);
         }
     }
-    std::mem::swap(&mut st.velocity, f.scratch_velocity);
     zero_normal_velocity(&mut st.velocity, edges);
     // Only advection's own error is corrected: the water budget test checks
     // that everything else conserves.
@@ -949,7 +999,8 @@ mod tests {
                 for x in 0..dims[0] {
                     let i = x + dims[0] * (y + dims[1] * z);
                     let p = [x as f32, y as f32, z as f32];
-                    let src = lattice.stencil(lattice.departure(&vel, p, vel[i], Trace::Midpoint, 1.0));
+                    let src =
+                        lattice.stencil(lattice.departure(vel.as_slice(), p, vel[i], Trace::Midpoint, 1.0));
                     let (lo, hi) = Stencil::range(&src.corners(&field));
                     assert!(lo <= out[i] && out[i] <= hi, "cell {i}: {} outside {lo}..{hi}", out[i]);
                 }

@@ -92,13 +92,15 @@ impl State {
 /// MacCormack's scratch: empty unless it runs, then a cell per cell.
 #[derive(Default)]
 pub struct MacCormackScratch {
+    /// φ̂ of the whole state.
     pub hat: Vec<Six>,
-    pub velocity: Vec<[f32; 3]>,
+    /// The state before the step.
+    pub state: Vec<Six>,
 }
 
 impl MacCormackScratch {
     pub fn new(cells: usize) -> MacCormackScratch {
-        MacCormackScratch { hat: vec![Six::default(); cells], velocity: vec![[0.0; 3]; cells] }
+        MacCormackScratch { hat: vec![Six::default(); cells], state: vec![Six::default(); cells] }
     }
 }
 
