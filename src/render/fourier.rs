@@ -224,7 +224,7 @@ fn run_depths(sigma: &[f32], cloud: &Cloud, settings: &Settings) -> Vec<f32> {
     let h = cloud.voxel_size();
     let axis = settings.slab_axis.min(2);
     let stride = [1, dims[0], dims[0] * dims[1]];
-    let [u, v] = [0, 1, 2].map(|a| (a + axis + 1) % 3)[..2] else { unreachable!() };
+    let (u, v) = ((axis + 1) % 3, (axis + 2) % 3);
     let mut out: Vec<f32> = sigma.iter().map(|s| s * h).collect();
     let cloudy = |s: f32| s > settings.threshold;
     for a in 0..dims[u] {
