@@ -253,18 +253,18 @@ fn prepare_piece(cloud: &Cloud, settings: &Settings) -> Result<Prepared> {
     // The capped σt here too: a voxel past the cap is opaque either way,
     // and σs·c of an uncapped σt can overflow f32 (NaN through the FFT).
     let capped = || sigma.iter().map(|&s| s.min(tau_cap));
-    // ψ's argument per voxel: the optical depth of the layer it stands for.
-    let depth: Vec<f32> = if settings.slabs > 1 {
+    if settings.slabs > 1 {
         // Inside a slab the light to the eye crosses at most the slab (the
         // slabs in front are composited exactly): a thin slab's chord 4V/S
         // is twice its thickness, and would darken it twice over.
         let thickness = cloud.sigma_t.dims()[settings.slab_axis.min(2)] as f32 * cloud.voxel_size();
         field.chords.iter_mut().for_each(|l| *l = l.min(thickness));
         field.components.iter_mut().for_each(|c| c.1 = c.1.min(thickness));
-        match settings.chords {
-            ChordScope::Component => run_depths(&capped().collect::<Vec<_>>(), cloud, settings),
-            ChordScope::Lattice => capped().zip(&field.chords).map(|(s, l)| s * l).collect(),
-        }
+    }
+    // ψ's argument per voxel: the optical depth of the layer it stands for,
+    // in slabs each voxel's run along the slab axis.
+    let depth: Vec<f32> = if settings.slabs > 1 && settings.chords == ChordScope::Component {
+        run_depths(&capped().collect::<Vec<_>>(), cloud, settings)
     } else {
         capped().zip(&field.chords).map(|(s, l)| s * l).collect()
     };
