@@ -159,7 +159,6 @@ impl Level {
         let [_, ay, az] = &self.axes;
         let slab = nx * ny;
         let (yb, ya, zb, za) = (ay.before[j], ay.after[j], az.before[k], az.after[k]);
-        let ((cyb, cya), (czb, cza)) = (ay.conductances(j), az.conductances(k));
         let at = |r: usize| &p[r..r + nx];
         let rows = Rows {
             p: at(nx * j + slab * k),
@@ -168,7 +167,15 @@ impl Level {
             zb: at(nx * j + slab * zb),
             za: at(nx * j + slab * za),
         };
-        let yz = YzCoefficients {
+        (rows, self.yz(j, k))
+    }
+
+    /// Row `j` of slab `k`'s y and z coefficients.
+    #[inline(always)]
+    fn yz(&self, j: usize, k: usize) -> YzCoefficients {
+        let [_, ay, az] = &self.axes;
+        let ((cyb, cya), (czb, cza)) = (ay.conductances(j), az.conductances(k));
+        YzCoefficients {
             cyb,
             cya,
             sy: ay.sink[j],
@@ -177,8 +184,7 @@ impl Level {
             sz: az.sink[k],
             wy: ay.weight[j],
             wz: az.weight[k],
-        };
-        (rows, yz)
+        }
     }
 
     /// Calls `emit(n, (K·p)_n, K_nn)` for every cell of slab `k` (K = −Δ in
@@ -288,13 +294,11 @@ impl Level {
     /// x = K·x = 0, so the result is the same bit for bit.
     fn first_jacobi_slab(&self, g: &[f32], k: usize, out: &mut [f32]) {
         let [nx, ny, _] = self.dims;
-        let [ax, ay, az] = &self.axes;
+        let ax = &self.axes[0];
         let slab = nx * ny;
-        let ((czb, cza), sz, wz) = (az.conductances(k), az.sink[k], az.weight[k]);
         for j in 0..ny {
-            let ((cyb, cya), sy, wy) = (ay.conductances(j), ay.sink[j], ay.weight[j]);
-            let tx = wy * wz;
-            let yz_diag = wz * (cyb + cya + sy) + wy * (czb + cza + sz);
+            let yz = self.yz(j, k);
+            let (tx, yz_diag) = (yz.wy * yz.wz, yz.diag());
             let g_row = &g[nx * j + slab * k..nx * j + slab * k + nx];
             for (i, o) in out[nx * j..nx * j + nx].iter_mut().enumerate() {
                 let (cxb, cxa) = ax.conductances(i);
@@ -337,6 +341,14 @@ struct YzCoefficients {
     wz: f32,
 }
 
+impl YzCoefficients {
+    /// The y and z part of the diagonal, before the cell's x weight.
+    #[inline(always)]
+    fn diag(&self) -> f32 {
+        self.wz * (self.cyb + self.cya + self.sy) + self.wy * (self.czb + self.cza + self.sz)
+    }
+}
+
 /// K·p and the diagonal of cell i of a row whose x neighbours are `ib`
 /// and `ia` (i ± 1 inside; the wrap or any index with conductance 0 at
 /// the ends).
@@ -351,7 +363,7 @@ fn kp_diag1(ax: &Axis, rows: &Rows, yz: &YzCoefficients, i: usize, ib: usize, ia
     let ky = cyb * (c - rows.yb[i]) + cya * (c - rows.ya[i]) + sy * c;
     let kz = czb * (c - rows.zb[i]) + cza * (c - rows.za[i]) + sz * c;
     let kp = tx * kx + wx * (wz * ky + wy * kz);
-    let diag = tx * (cxb + cxa + sx) + wx * (wz * (cyb + cya + sy) + wy * (czb + cza + sz));
+    let diag = tx * (cxb + cxa + sx) + wx * yz.diag();
     (kp, diag)
 }
 
@@ -389,8 +401,7 @@ unsafe fn kp_diag4(
     let ky = add(add(m(b(cyb), sub(c, ld(yb4))), m(b(cya), sub(c, ld(ya4)))), m(b(sy), c));
     let kz = add(add(m(b(czb), sub(c, ld(zb4))), m(b(cza), sub(c, ld(za4)))), m(b(sz), c));
     let kp = add(m(b(tx), kx), m(wx, add(m(b(wz), ky), m(b(wy), kz))));
-    let yz_diag = wz * (cyb + cya + sy) + wy * (czb + cza + sz);
-    let diag = add(m(b(tx), add(add(cxb, cxa), sx)), m(wx, b(yz_diag)));
+    let diag = add(m(b(tx), add(add(cxb, cxa), sx)), m(wx, b(yz.diag())));
     (kp, diag)
 }
 
