@@ -479,3 +479,68 @@ fn an_empty_density_leaves_only_what_can_be_measured() {
     assert!(matches!(r.field, Measure::Absent { .. }));
     assert!(r.bases.reason().unwrap().contains("no column holds cloud"));
 }
+
+/// Least-squares slope of ln N against ln(1/s) over the box sides up to `largest`.
+fn slope_up_to(b: &outline::BoxCounting, largest: f64) -> f64 {
+    let points: Vec<(f64, f64)> = (b.box_sizes.iter().zip(&b.box_counts))
+        .filter(|(s, _)| **s as f64 <= largest)
+        .map(|(&s, &n)| ((1.0 / s as f64).ln(), (n as f64).ln()))
+        .collect();
+    let mean = |f: fn(&(f64, f64)) -> f64| points.iter().map(f).sum::<f64>() / points.len() as f64;
+    let (mx, my) = (mean(|p| p.0), mean(|p| p.1));
+    let cov: f64 = points.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum();
+    cov / points.iter().map(|p| (p.0 - mx).powi(2)).sum::<f64>()
+}
+
+/// The outline of a sphere's slice displaced by the detail stage's fractal
+/// noise (`detail.octaves` of gradient noise, `detail.gain` per octave,
+/// lacunarity 2) has the dimension (3 − H)/2 of a level set of a field with
+/// Hurst exponent H = −log2(gain) (Kondev & Henley 1995): 1.33 at gain 0.79,
+/// 1.25 at 0.71. It holds where the noise, not the sphere, decides the level
+/// set – displacements of about 0.4 of the largest octave (docs/conventions.md,
+/// Detail beyond the lattice) – and for boxes within the octaves' sizes. Two
+/// refinements: the largest octave 32 and 64 pixels across, its octaves down
+/// to one pixel; the mean over four seeds.
+#[test]
+fn a_sphere_displaced_by_fractal_noise_has_the_outline_dimension_its_gain_predicts() {
+    use cumulus::detail::noise;
+    use rayon::prelude::*;
+    let n = 512usize;
+    let mut by_gain = Vec::new();
+    for gain in [0.79f64, 0.71] {
+        let predicted = (3.0 + gain.ln() / 2f64.ln()) / 2.0;
+        for octave_pixels in [32.0f64, 64.0] {
+            let octaves = (octave_pixels as f64).log2() as usize;
+            let norm = noise::amplitude_sum(octaves, gain);
+            let fractal = |x: f64, y: f64, seed: u64| {
+                let p = [x / octave_pixels, y / octave_pixels, 0.37];
+                noise::octave_sum(octaves, gain, 2.0, p, |o, q| noise::gradient(seed + o as u64, q)) / norm
+            };
+            // The displacement's RMS, in units of the largest octave: 0.4.
+            let rms = ((0..4096).map(|m| fractal((m % 64) as f64 * 8.0, (m / 64) as f64 * 8.0, 1).powi(2)).sum::<f64>()
+                / 4096.0)
+                .sqrt();
+            let (centre, radius) = (n as f64 / 2.0, 0.3 * n as f64);
+            let dims: Vec<f64> = (2..6u64)
+                .map(|seed| {
+                    let data = (0..n * n)
+                        .into_par_iter()
+                        .map(|m| {
+                            let (x, y) = ((m % n) as f64, (m / n) as f64);
+                            let r = ((x - centre).powi(2) + (y - centre).powi(2)).sqrt();
+                            (radius - r) / octave_pixels + 0.4 / rms * fractal(x, y, seed) > 0.0
+                        })
+                        .collect();
+                    let b = outline::dimension(&Mask { width: n, height: n, data }, 1).unwrap();
+                    slope_up_to(&b, octave_pixels / 2.0)
+                })
+                .collect();
+            let mean = dims.iter().sum::<f64>() / dims.len() as f64;
+            println!("gain {gain}, largest octave {octave_pixels} px: D {dims:.3?}, mean {mean:.3}, predicted {predicted:.3}");
+            assert!((mean - predicted).abs() <= 0.05, "gain {gain}, {octave_pixels} px: {mean:.3} vs {predicted:.3}");
+            by_gain.push(mean);
+        }
+    }
+    // The gain, not chance, sets it: the rougher noise measures rougher at both refinements.
+    assert!(by_gain[0] > by_gain[2] + 0.03 && by_gain[1] > by_gain[3] + 0.03, "{by_gain:?}");
+}
