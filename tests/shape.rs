@@ -517,7 +517,9 @@ fn a_sphere_displaced_by_fractal_noise_has_the_outline_dimension_its_gain_predic
                 noise::octave_sum(octaves, gain, 2.0, p, |o, q| noise::gradient(seed + o as u64, q)) / norm
             };
             // The displacement's RMS, in units of the largest octave: 0.4.
-            let rms = ((0..4096).map(|m| fractal((m % 64) as f64 * 8.0, (m / 64) as f64 * 8.0, 1).powi(2)).sum::<f64>()
+            let rms = ((0..4096)
+                .map(|m| fractal((m % 64) as f64 * 8.0, (m / 64) as f64 * 8.0, 1).powi(2))
+                .sum::<f64>()
                 / 4096.0)
                 .sqrt();
             let (centre, radius) = (n as f64 / 2.0, 0.3 * n as f64);
@@ -537,7 +539,10 @@ fn a_sphere_displaced_by_fractal_noise_has_the_outline_dimension_its_gain_predic
                 .collect();
             let mean = dims.iter().sum::<f64>() / dims.len() as f64;
             println!("gain {gain}, largest octave {octave_pixels} px: D {dims:.3?}, mean {mean:.3}, predicted {predicted:.3}");
-            assert!((mean - predicted).abs() <= 0.05, "gain {gain}, {octave_pixels} px: {mean:.3} vs {predicted:.3}");
+            assert!(
+                (mean - predicted).abs() <= 0.05,
+                "gain {gain}, {octave_pixels} px: {mean:.3} vs {predicted:.3}"
+            );
             by_gain.push(mean);
         }
     }

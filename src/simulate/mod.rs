@@ -32,6 +32,7 @@ pub mod phase;
 pub mod poisson;
 pub mod projection;
 pub mod sources;
+pub mod spectral;
 pub mod state;
 pub mod terrain;
 pub mod velocity;

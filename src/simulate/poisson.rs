@@ -435,6 +435,9 @@ pub struct Solver {
     levels: Vec<Level>,
     /// No fixed p = 0 anywhere: the solution is defined up to a constant.
     singular: bool,
+    /// A box periodic along x and y is solved directly instead
+    /// ([`super::spectral`]); the hierarchy then only measures residuals.
+    direct: Option<super::spectral::Direct>,
 }
 
 /// Work vectors, reusable across solvers (they grow to the largest).
@@ -445,12 +448,17 @@ pub struct Workspace {
     q: Vec<f32>,
     /// Per level: right-hand side, correction, scratch.
     levels: Vec<[Vec<f32>; 3]>,
+    direct: super::spectral::Workspace,
 }
 
 impl Workspace {
     /// f32 values this workspace holds.
     pub fn len(&self) -> usize {
-        self.r.len() + self.d.len() + self.q.len() + self.levels.iter().flatten().map(Vec::len).sum::<usize>()
+        self.r.len()
+            + self.d.len()
+            + self.q.len()
+            + self.levels.iter().flatten().map(Vec::len).sum::<usize>()
+            + self.direct.len()
     }
 
     pub fn is_empty(&self) -> bool {
@@ -465,6 +473,19 @@ const SWEEPS: usize = 2;
 
 impl Solver {
     pub fn new(dims: [usize; 3], ends: [Ends; 3]) -> Solver {
+        let mut s = Solver::multigrid(dims, ends);
+        if ends[0] == Ends::Periodic && ends[1] == Ends::Periodic && ends[2] != Ends::Periodic {
+            let z = &s.levels[0].axes[2];
+            let (below, above) = (0..dims[2]).map(|k| z.conductances(k)).unzip();
+            let z = super::spectral::ZAxis { weight: z.weight.clone(), below, above, sink: z.sink.clone() };
+            s.direct = Some(super::spectral::Direct::new(dims, z));
+        }
+        s
+    }
+
+    /// The solver that always iterates (conjugate gradients, multigrid
+    /// preconditioner), whatever the ends.
+    pub fn multigrid(dims: [usize; 3], ends: [Ends; 3]) -> Solver {
         assert!(dims.iter().all(|&n| n > 0), "a box of at least one cell");
         let axes: [Axis; 3] = std::array::from_fn(|a| Axis::new(dims[a], ends[a]));
         let singular = axes.iter().all(|a| a.sink.iter().all(|s| *s == 0.0));
@@ -474,7 +495,7 @@ impl Solver {
             let axes: [Axis; 3] = std::array::from_fn(|a| l.axes[a].coarsen());
             levels.push(Level { dims: std::array::from_fn(|a| axes[a].len()), axes });
         }
-        Solver { levels, singular }
+        Solver { levels, singular, direct: None }
     }
 
     pub fn dims(&self) -> [usize; 3] {
@@ -488,6 +509,11 @@ impl Solver {
 
     /// f32 values a workspace for this solver holds.
     pub fn workspace_len(&self) -> usize {
+        if self.direct.is_some() {
+            // The right-hand side in `r`, the residual pass's `q`, the
+            // transforms' buffers.
+            return 2 * self.cells() + super::spectral::workspace_len(self.cells());
+        }
         5 * self.cells() + self.levels[1..].iter().map(|l| 3 * l.cells()).sum::<usize>()
     }
 
@@ -509,6 +535,9 @@ impl Solver {
         let slab = fine.dims[0] * fine.dims[1];
         let mean_f = if self.singular { self.weighted_mean(f) } else { 0.0 };
         // r = g − K·p with g = −W·(f − mean): the conservative form of f − Δp.
+        if self.direct.is_some() {
+            return self.solve_directly(ws, f, mean_f, p, max_iterations);
+        }
         let guess: &[f32] = p;
         let worst: Vec<f32> = over_slabs(&mut ws.r, slab, |k, out| {
             let mut worst = 0.0f32;
@@ -577,6 +606,56 @@ impl Solver {
             }
             stats.residual = residual;
         }
+        self.finish(p, stats)
+    }
+
+    /// The direct solve of a box periodic across ([`super::spectral`]): it
+    /// needs no warm start, so none is measured; one iteration unless
+    /// `max_iterations` is 0 (then `p` is left as it is), and the residual
+    /// it leaves.
+    fn solve_directly(
+        &self,
+        ws: &mut Workspace,
+        f: &[f32],
+        mean_f: f32,
+        p: &mut [f32],
+        max_iterations: usize,
+    ) -> Stats {
+        let fine = &self.levels[0];
+        let slab = fine.dims[0] * fine.dims[1];
+        let direct = self.direct.as_ref().expect("a direct solver");
+        // g = −W·(f − mean) into r, what K·p must equal; max |f − mean| is
+        // the residual of p = 0, where a direct solve in effect starts.
+        let worst: Vec<f32> = over_slabs(&mut ws.r, slab, |k, out| {
+            let mut worst = 0.0f32;
+            for (m, o) in out.iter_mut().enumerate() {
+                let n = m + slab * k;
+                *o = -fine.weight(n) * (f[n] - mean_f);
+                worst = worst.max((f[n] - mean_f).abs());
+            }
+            worst
+        });
+        let initial_residual = worst.into_iter().fold(0.0, f32::max);
+        let iterations = (max_iterations > 0) as usize;
+        if iterations > 0 {
+            direct.solve(&mut ws.direct, &ws.r, p);
+        }
+        let (g, p_now): (&[f32], &[f32]) = (&ws.r, p);
+        let worst: Vec<f32> = over_slabs(&mut ws.q, slab, |k, _| {
+            let mut worst = 0.0f32;
+            fine.slab(p_now, k, |m, kp, _| {
+                let n = m + slab * k;
+                worst = worst.max(((g[n] - kp) / fine.weight(n)).abs());
+            });
+            worst
+        });
+        let residual = worst.into_iter().fold(0.0, f32::max);
+        let stats = Stats { iterations, initial_residual, residual };
+        self.finish(p, stats)
+    }
+
+    /// A singular problem's solution with weighted mean 0.
+    fn finish(&self, p: &mut [f32], stats: Stats) -> Stats {
         if self.singular {
             let mean = self.weighted_mean(p);
             p.iter_mut().for_each(|v| *v -= mean);
@@ -605,6 +684,12 @@ impl Solver {
 
     fn prepare(&self, ws: &mut Workspace) {
         let n = self.cells();
+        if self.direct.is_some() {
+            // r for the right-hand side, q as the residual pass's output.
+            ws.r.resize(n, 0.0);
+            ws.q.resize(n, 0.0);
+            return;
+        }
         for v in [&mut ws.r, &mut ws.d, &mut ws.q] {
             v.resize(n, 0.0);
         }
@@ -880,6 +965,9 @@ pub(crate) mod tests {
         ([1, 1, 1], [Ends::Both(Closed, Closed); 3]),
         ([1, 1, 1], [Ends::Both(Zero, Antisymmetric); 3]),
         ([4, 4, 4], [Ends::Periodic; 3]),
+        ([8, 6, 5], [Ends::Periodic, Ends::Periodic, Ends::Both(Zero, Antisymmetric)]),
+        ([1, 4, 6], [Ends::Periodic, Ends::Periodic, Ends::Both(Mirror, Mirror)]),
+        ([3, 2, 1], [Ends::Periodic, Ends::Periodic, Ends::Both(Closed, Closed)]),
     ];
 
     #[test]
@@ -905,6 +993,30 @@ pub(crate) mod tests {
         }
     }
 
+    /// The cases periodic along x and y (and not z) are solved directly:
+    /// the dense comparison above checks that solve; here, that it is the
+    /// one taken, in one step, to rounding.
+    #[test]
+    fn boxes_periodic_across_are_solved_directly_in_one_step() {
+        let mut direct = 0;
+        for (case, &(dims, ends)) in CASES.iter().enumerate() {
+            let s = Solver::new(dims, ends);
+            let across = ends[0] == Ends::Periodic && ends[1] == Ends::Periodic && ends[2] != Ends::Periodic;
+            assert_eq!(s.direct.is_some(), across, "case {case}");
+            if !across {
+                continue;
+            }
+            direct += 1;
+            let n: usize = dims.iter().product();
+            let f = noise(n, case as u64 + 20);
+            let (p, stats) = solve(dims, ends, &f, 1e-6, 100);
+            assert_eq!(stats.iterations, 1, "case {case}: {stats:?}");
+            assert!(stats.residual <= 1e-6 * stats.initial_residual.max(1.0), "case {case}: {stats:?}");
+            assert!(p.iter().all(|v| v.is_finite()));
+        }
+        assert!(direct >= 4, "{direct} direct cases");
+    }
+
     #[test]
     fn a_singular_problem_returns_weighted_mean_zero_and_ignores_the_rhs_mean() {
         let dims = [6, 5, 4];
@@ -920,7 +1032,7 @@ pub(crate) mod tests {
 
     /// Residual after k iterations from zero, for k = 0..=count.
     fn history(dims: [usize; 3], ends: [Ends; 3], f: &[f32], count: usize) -> Vec<f32> {
-        let s = Solver::new(dims, ends);
+        let s = Solver::multigrid(dims, ends);
         let mut ws = Workspace::default();
         (0..=count)
             .map(|k| {

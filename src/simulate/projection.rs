@@ -748,7 +748,8 @@ mod tests {
 
     #[test]
     fn the_last_pressure_is_the_next_warm_start() {
-        let e = edges([20, 18, 12], Periodic);
+        // Walls: the sub-lattices iterate (periodic sides are solved at once).
+        let e = edges([20, 18, 12], Walls);
         let v = random_velocity(e, 8);
         let mut proj = Projection::new(e);
         let mut scratch = vec![0.0; v.len()];
