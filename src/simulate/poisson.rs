@@ -1,7 +1,8 @@
 //! A Poisson solver on a box of cells: Δp = f with the 7-point Laplacian in
 //! sum form (`Σ_axes p(+1) + p(−1) − 2p`, no 1/6), solved by conjugate
 //! gradients preconditioned with one multigrid V-cycle per iteration
-//! (docs/conventions.md, Pressure projection).
+//! (docs/conventions.md, Pressure projection) – or, for a box periodic
+//! along x and y, directly ([`super::spectral`]).
 //!
 //! Each end of an axis says what stands in for the missing neighbour
 //! ([`End`]), or the axis is periodic. Written in conservative form —
@@ -534,10 +535,10 @@ impl Solver {
         let fine = &self.levels[0];
         let slab = fine.dims[0] * fine.dims[1];
         let mean_f = if self.singular { self.weighted_mean(f) } else { 0.0 };
-        // r = g − K·p with g = −W·(f − mean): the conservative form of f − Δp.
         if self.direct.is_some() {
             return self.solve_directly(ws, f, mean_f, p, max_iterations);
         }
+        // r = g − K·p with g = −W·(f − mean): the conservative form of f − Δp.
         let guess: &[f32] = p;
         let worst: Vec<f32> = over_slabs(&mut ws.r, slab, |k, out| {
             let mut worst = 0.0f32;
