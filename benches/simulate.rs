@@ -460,8 +460,8 @@ fn new_effects(sizes: &[usize], reps: usize, cml: &[Measured]) {
         Scene::default_scene().simulation.projection_tolerance,
         Scene::default_scene().simulation.projection_iterations,
     );
-    println!("| lattice | effect | ms/step | ÷ CML step |");
-    println!("|---|---|---:|---:|");
+    println!("| lattice | effect | ms/step | ÷ CML step | ÷ floor |");
+    println!("|---|---|---:|---:|---:|");
     for &n in sizes.iter().filter(|&&n| n <= 128) {
         let base = cml.iter().find(|m| m.n == n).expect("measured above");
         let scene = new_effects_scene(n);
@@ -480,16 +480,24 @@ fn new_effects(sizes: &[usize], reps: usize, cml: &[Measured]) {
                 } else {
                     name.to_string()
                 };
-                println!("| {n}³ | {label} | {ms:.2} | {:.2}× |", ms / base.step_ms);
+                println!(
+                    "| {n}³ | {label} | {ms:.2} | {:.2}× | {:.1}× |",
+                    ms / base.step_ms,
+                    ms / m.floor_ms
+                );
             }
         }
-        println!("| {n}³ | CML step (paper's six) | {:.2} | 1× |", base.step_ms);
         println!(
-            "| {n}³ | whole step, every effect | {:.2} | {:.2}× (floor {:.2} ms: {:.1}×) |",
+            "| {n}³ | CML step (paper's six) | {:.2} | 1× | {:.1}× |",
+            base.step_ms,
+            base.step_ms / base.floor_ms
+        );
+        println!(
+            "| {n}³ | whole step, every effect | {:.2} | {:.2}× | {:.1}× (floor {:.2} ms) |",
             m.step_ms,
             m.step_ms / base.step_ms,
-            m.floor_ms,
-            m.step_ms / m.floor_ms
+            m.step_ms / m.floor_ms,
+            m.floor_ms
         );
         let cells = (n * n * n) as f64;
         let bytes = simulate::bytes_per_cell(&scene.simulation, &scene.simulation.effects);
