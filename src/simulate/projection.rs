@@ -128,23 +128,6 @@ impl Taps {
     }
 }
 
-/// Cells 0..n of a row in order, `cell(i, inside)`: `inside` is false for
-/// the first and the last (a constant in each call, so the loop between
-/// them compiles for inner cells alone).
-#[inline(always)]
-fn for_row(n: usize, mut cell: impl FnMut(usize, bool)) {
-    if n == 0 {
-        return;
-    }
-    cell(0, false);
-    for i in 1..n.saturating_sub(1) {
-        cell(i, true);
-    }
-    if n > 1 {
-        cell(n - 1, false);
-    }
-}
-
 /// One sub-lattice: its cells along each axis and its solver.
 struct Problem {
     cells: [Vec<usize>; 3],
@@ -294,7 +277,8 @@ impl Projection {
                     let (c, yb, ya, zb, za) = (row(j, k), row(yb, k), row(ya, k), row(j, zb), row(j, za));
                     let o = &mut out[nx * j..nx * j + nx];
                     let yz = cz.contains(&k) && cy.contains(&j);
-                    let mut cell = |i: usize, (b, sb): (usize, f32), (a, sa): (usize, f32)| {
+                    for i in 0..nx {
+                        let ((b, sb), (a, sa)) = (tx.before[i], tx.after[i]);
                         let d = 0.5 * (sa * c[a][0] - sb * c[b][0])
                             + 0.5 * (sya * ya[i][1] - syb * yb[i][1])
                             + 0.5 * (sza * za[i][2] - szb * zb[i][2]);
@@ -304,16 +288,7 @@ impl Projection {
                         }
                         let c = c[i];
                         largest = largest.max(c[0].abs()).max(c[1].abs()).max(c[2].abs());
-                    };
-                    // Inside the row the taps are i ± 1 with sign 1 (as
-                    // `Taps::new` makes them): constants, not loads.
-                    for_row(nx, |i, inside| {
-                        if inside {
-                            cell(i, (i - 1, 1.0), (i + 1, 1.0))
-                        } else {
-                            cell(i, tx.before[i], tx.after[i])
-                        }
-                    });
+                    }
                 }
                 (worst, largest)
             })
@@ -333,20 +308,12 @@ impl Projection {
             for j in 0..ny {
                 let ((yb, syb), (ya, sya)) = (ty.before[j], ty.after[j]);
                 let (c, yb, ya, zb, za) = (row(j, k), row(yb, k), row(ya, k), row(j, zb), row(j, za));
-                let out = &mut out[nx * j..nx * j + nx];
-                let mut cell = |i: usize, (b, sb): (usize, f32), (a, sa): (usize, f32)| {
-                    let o = &mut out[i];
+                for (i, o) in out[nx * j..nx * j + nx].iter_mut().enumerate() {
+                    let ((b, sb), (a, sa)) = (tx.before[i], tx.after[i]);
                     o[0] -= 0.5 * (sa * c[a] - sb * c[b]);
                     o[1] -= 0.5 * (sya * ya[i] - syb * yb[i]);
                     o[2] -= 0.5 * (sza * za[i] - szb * zb[i]);
-                };
-                for_row(nx, |i, inside| {
-                    if inside {
-                        cell(i, (i - 1, 1.0), (i + 1, 1.0))
-                    } else {
-                        cell(i, tx.before[i], tx.after[i])
-                    }
-                });
+                }
             }
         });
     }
