@@ -717,6 +717,27 @@ pub fn step(f: &mut Fields) {
 mod tests {
     use super::*;
 
+    /// One `advection` step of `st` with fresh scratch.
+    fn run_step(
+        st: &mut State,
+        dims: [usize; 3],
+        profile: &super::super::atmosphere::Profile,
+        settings: &crate::scene::SimulationSettings,
+    ) {
+        let n = dims.iter().product();
+        let (mut sv, mut ss, mut extra) = (vec![[0.0; 3]; n], vec![0.0; n], MacCormackScratch::new(n));
+        step(&mut Fields {
+            state: st,
+            scratch_velocity: &mut sv,
+            scratch_scalar: &mut ss,
+            scratch_advection: &mut extra,
+            dims,
+            profile,
+            settings,
+            projection: &mut Default::default(),
+        });
+    }
+
     fn run(vel: &[[f32; 3]], field: &[f32], dims: [usize; 3]) -> Vec<f32> {
         let mut out = vec![0.0; field.len()];
         advect(vel, field, &mut out, Edge::walls(dims));
@@ -1040,18 +1061,8 @@ mod tests {
         st.velocity = (0..n).map(|i| at(i).map(|c| -0.3 * c)).collect();
         st.water = gaussian(dims, [5.0, 4.0, 4.0], 2.0);
         let before = st.total_water(dims);
-        let (mut sv, mut ss, mut extra) = (vec![[0.0; 3]; n], vec![0.0; n], MacCormackScratch::new(n));
         for _ in 0..10 {
-            step(&mut Fields {
-                state: &mut st,
-                scratch_velocity: &mut sv,
-                scratch_scalar: &mut ss,
-                scratch_advection: &mut extra,
-                dims,
-                profile: &profile,
-                settings: &settings,
-                projection: &mut Default::default(),
-            });
+            run_step(&mut st, dims, &profile, &settings);
         }
         let after = st.total_water(dims);
         assert!((after - before).abs() <= 1e-6 * before, "{before} -> {after}");
@@ -1105,17 +1116,7 @@ mod tests {
             want.velocity = vout;
             zero_normal_velocity(&mut want.velocity, edges);
             want.restore_water(before, dims);
-            let (mut sv, mut ss, mut extra) = (vec![[0.0; 3]; n], vec![0.0; n], MacCormackScratch::new(n));
-            step(&mut Fields {
-                state: &mut st,
-                scratch_velocity: &mut sv,
-                scratch_scalar: &mut ss,
-                scratch_advection: &mut extra,
-                dims,
-                profile: &profile,
-                settings: &settings,
-                projection: &mut Default::default(),
-            });
+            run_step(&mut st, dims, &profile, &settings);
             let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
             assert_eq!(bits(&st.vapor), bits(&want.vapor), "{sides:?}: vapour");
             assert_eq!(bits(&st.water), bits(&want.water), "{sides:?}: cloud water");
