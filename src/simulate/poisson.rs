@@ -625,13 +625,18 @@ impl Solver {
         let fine = &self.levels[0];
         let slab = fine.dims[0] * fine.dims[1];
         let direct = self.direct.as_ref().expect("a direct solver");
+        // Periodic along x and y, the weights are 1 there: a cell's weight
+        // is its layer's (the same bits as `Level::weight`, 1·1·w_z, without
+        // its divisions).
+        let wz = &fine.axes[2].weight;
+        debug_assert!(fine.axes[..2].iter().all(|a| a.weight.iter().all(|w| *w == 1.0)));
         // g = −W·(f − mean) into r, what K·p must equal; max |f − mean| is
         // the residual of p = 0, where a direct solve in effect starts.
         let worst: Vec<f32> = over_slabs(&mut ws.r, slab, |k, out| {
             let mut worst = 0.0f32;
             for (m, o) in out.iter_mut().enumerate() {
                 let n = m + slab * k;
-                *o = -fine.weight(n) * (f[n] - mean_f);
+                *o = -wz[k] * (f[n] - mean_f);
                 worst = worst.max((f[n] - mean_f).abs());
             }
             worst
@@ -646,7 +651,7 @@ impl Solver {
             let mut worst = 0.0f32;
             fine.slab(p_now, k, |m, kp, _| {
                 let n = m + slab * k;
-                worst = worst.max(((g[n] - kp) / fine.weight(n)).abs());
+                worst = worst.max(((g[n] - kp) / wz[k]).abs());
             });
             worst
         });
