@@ -480,16 +480,13 @@ fn an_empty_density_leaves_only_what_can_be_measured() {
     assert!(r.bases.reason().unwrap().contains("no column holds cloud"));
 }
 
-/// Least-squares slope of ln N against ln(1/s) over the box sides up to `largest`.
+/// [`outline::slope`] of ln N against ln(1/s) over the box sides up to `largest`.
 fn slope_up_to(b: &outline::BoxCounting, largest: f64) -> f64 {
     let points: Vec<(f64, f64)> = (b.box_sizes.iter().zip(&b.box_counts))
         .filter(|(s, _)| **s as f64 <= largest)
         .map(|(&s, &n)| ((1.0 / s as f64).ln(), (n as f64).ln()))
         .collect();
-    let mean = |f: fn(&(f64, f64)) -> f64| points.iter().map(f).sum::<f64>() / points.len() as f64;
-    let (mx, my) = (mean(|p| p.0), mean(|p| p.1));
-    let cov: f64 = points.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum();
-    cov / points.iter().map(|p| (p.0 - mx).powi(2)).sum::<f64>()
+    outline::slope(&points)
 }
 
 /// The outline of a sphere's slice displaced by the detail stage's fractal
