@@ -15,9 +15,9 @@
 //! singular; it is solved with its first cell pinned to 0 and the caller
 //! removes the weighted mean.
 //!
-//! FFTs (rustfft) work on whole layers and lines, each independent of the
-//! others, layers and lines in parallel: results are bit-identical for any
-//! number of threads.
+//! The FFTs (rustfft) work on whole layers, the tridiagonal solves on
+//! fixed chunks of a layer's modes, each independent of the others and in
+//! parallel: results are bit-identical for any number of threads.
 
 use std::sync::Arc;
 
