@@ -98,9 +98,11 @@ fn the_outline_of_a_koch_snowflake_has_dimension_log4_over_log3() {
 }
 
 /// A snowflake drawn one value per pixel at 128 pixels and enlarged ×8
-/// bilinearly, as the side view is: counted from one original pixel up it
-/// keeps its dimension; counted from 2 pixels of the enlargement, the
-/// interpolation's smooth curve below a pixel pulls it down.
+/// bilinearly: counted from one original pixel up it keeps its dimension;
+/// counted from 2 pixels of the enlargement, the interpolation's smooth
+/// curve below a pixel pulls it down. (A binary raster holds edges down to
+/// a pixel; a smooth field sampled at voxels does not, which is why the
+/// side view counts from two voxels: the test after the sphere's.)
 #[test]
 fn boxes_from_one_voxel_up_see_through_the_enlargement() {
     let flake = koch_snowflake(5, 88.0, (64.0, 64.0));
@@ -373,12 +375,13 @@ fn the_command_measures_a_real_vdb() {
     assert_eq!(r["downdrafts"]["layers"].as_array().unwrap().len(), 12);
     assert_eq!(r["field"]["count"], 1);
     assert_eq!(r["field"]["areas"][0], 8.0 * 8.0 * 4.0);
-    // The box's side view: 8 + 2 cells wide, 6 + 2 tall, enlarged 32 times.
-    assert_eq!(r["turrets"]["picture"], serde_json::json!([320, 256]));
-    assert_eq!(r["turrets"]["view"], "-y");
-    let dim = r["turrets"]["dimension"].as_f64().unwrap();
-    eprintln!("box side view: dimension {dim:.4}");
-    assert!((dim - 1.0).abs() < 0.1, "a box's outline: {dim}");
+    // The box's side view is 8 + 2 cells wide and 6 + 2 tall: boxes of 2
+    // voxels and up to a quarter of its height leave one side, no slope.
+    let absent = r["turrets"]["absent"].as_str().unwrap();
+    assert!(
+        absent.contains("along -y (320x256 pixels, 32 per voxel)") && absent.contains("two voxels"),
+        "{absent}"
+    );
 
     // The text says the same, and a step from the command line is used only without metadata.
     let o = cumulus(&["shape", path.to_str().unwrap(), "--step-seconds", "7", "--view", "+x"]);
@@ -545,4 +548,62 @@ fn a_sphere_displaced_by_fractal_noise_has_the_outline_dimension_its_gain_predic
     }
     // The gain, not chance, sets it: the rougher noise measures rougher at both refinements.
     assert!(by_gain[0] > by_gain[2] + 0.03 && by_gain[1] > by_gain[3] + 0.03, "{by_gain:?}");
+}
+
+/// A sampled field cannot hold an outline rougher than its samples: below
+/// about two voxels the outline of τ > 1 is the bilinear interpolation's,
+/// smooth by construction, and boxes that small pull the dimension towards
+/// 1 (docs/conventions.md, Turrets). The same fractal sphere as above
+/// (gain 0.79, largest octave 64 pixels), measured exactly at every pixel
+/// and sampled at voxels of 4 pixels then enlarged as `cumulus shape` does:
+/// from two voxels up the sampled outline measures what the exact one
+/// does; from one voxel up it measures far smoother.
+#[test]
+fn below_two_voxels_a_sampled_outline_measures_smooth() {
+    use cumulus::detail::noise;
+    use cumulus::shape::image::{resample_bilinear, Image};
+    use rayon::prelude::*;
+    let (n, voxel, gain, octave_pixels) = (512usize, 4usize, 0.79f64, 64.0f64);
+    // Octaves down to two voxels, the finest a grid of these voxels holds.
+    let octaves = (octave_pixels / (2 * voxel) as f64).log2() as usize + 1;
+    let norm = noise::amplitude_sum(octaves, gain);
+    let (centre, radius) = (n as f64 / 2.0, 0.3 * n as f64);
+    let field = |x: f64, y: f64, seed: u64| {
+        let p = [x / octave_pixels, y / octave_pixels, 0.37];
+        let f = noise::octave_sum(octaves, gain, 2.0, p, |o, q| noise::gradient(seed + o as u64, q)) / norm;
+        let r = ((x - centre).powi(2) + (y - centre).powi(2)).sqrt();
+        // RMS displacement about 0.4 of the largest octave, as above.
+        (radius - r) / octave_pixels + 2.4 * f
+    };
+    let slope = |b: &outline::BoxCounting, lo: usize, hi: usize| {
+        let points: Vec<(f64, f64)> = (b.box_sizes.iter().zip(&b.box_counts))
+            .filter(|(s, _)| (lo..=hi).contains(*s))
+            .map(|(&s, &c)| ((1.0 / s as f64).ln(), (c as f64).ln()))
+            .collect();
+        outline::slope(&points)
+    };
+    let (mut exact, mut from_two, mut from_one) = (0.0, 0.0, 0.0);
+    let seeds = 2..6u64;
+    for seed in seeds.clone() {
+        let data =
+            (0..n * n).into_par_iter().map(|m| field((m % n) as f64, (m / n) as f64, seed) > 0.0).collect();
+        let b = outline::dimension(&Mask { width: n, height: n, data }, 1).unwrap();
+        exact += slope(&b, 2 * voxel, 8 * voxel);
+        let v = n / voxel;
+        let at = |c: usize| (c * voxel) as f64 + (voxel as f64 - 1.0) / 2.0;
+        let samples = Image {
+            width: v,
+            height: v,
+            data: (0..v * v).map(|m| field(at(m % v), at(m / v), seed) as f32).collect(),
+        };
+        let picture = resample_bilinear(&samples, voxel).unwrap();
+        let b = outline::dimension(&picture.above(0.0), voxel).unwrap();
+        from_two += slope(&b, 2 * voxel, 8 * voxel);
+        from_one += slope(&b, voxel, 4 * voxel);
+    }
+    let k = seeds.count() as f64;
+    let (exact, from_two, from_one) = (exact / k, from_two / k, from_one / k);
+    println!("exact {exact:.3}, sampled from two voxels {from_two:.3}, from one {from_one:.3}");
+    assert!((from_two - exact).abs() <= 0.05, "from two voxels {from_two:.3} vs exact {exact:.3}");
+    assert!(from_one < exact - 0.1, "from one voxel {from_one:.3} vs exact {exact:.3}");
 }

@@ -381,9 +381,10 @@ fn turrets(density: &ScalarGrid, view: View) -> anyhow::Result<Measure<Turrets>>
             "the side view along {view} has no pixel with τ > {SILHOUETTE_DEPTH}"
         )));
     }
-    Ok(Measure::from_option(outline::dimension(&silhouette, factor), || {
+    let smallest = outline::SMALLEST_BOX_VOXELS * factor;
+    Ok(Measure::from_option(outline::dimension(&silhouette, smallest), || {
         format!(
-            "the side view ({}x{} pixels, {} per voxel) is too small for box sides of a voxel..its height/{}",
+            "the side view along {view} ({}x{} pixels, {} per voxel) is too small for box sides of two voxels..its height/{}",
             picture.width,
             picture.height,
             factor,

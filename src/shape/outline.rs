@@ -5,12 +5,15 @@
 //! - The outline is every inside pixel with an outside 4-neighbour; pixels
 //!   beyond the picture's edge count as outside, so a silhouette cut by the
 //!   edge is closed along it.
-//! - Boxes of side s = v, 2v, 4v, … up to a quarter of the picture's
+//! - Boxes of side s = 2v, 4v, 8v, … up to a quarter of the picture's
 //!   height tile the plane, where v is the pixels per voxel of the density
-//!   (the side view's enlargement; at least 2). Below a voxel the outline
-//!   is the bilinear interpolation's, smooth by construction: boxes
-//!   smaller than a voxel measure the interpolation, not the cloud, and
-//!   pulled the old count (boxes from 2 pixels on a ×7 picture) towards 1.
+//!   (the side view's enlargement). A sampled field holds no detail finer
+//!   than about two voxels: below that the outline is the bilinear
+//!   interpolation's, smooth by construction, and small boxes measure the
+//!   interpolation, not the cloud. On a fractal outline sampled at voxels
+//!   of 4 pixels (`tests/shape.rs`, `below_two_voxels_…`), boxes from one
+//!   voxel read 0.16 below the exact outline's dimension, from two voxels
+//!   0.05 below.
 //!   N(s) is the number of boxes holding at least one
 //!   outline pixel, the least over the tilings shifted by multiples of
 //!   max(1, s/4) pixels along each axis (16 tilings, 4 for s = 2). The
@@ -25,8 +28,10 @@ use serde::Serialize;
 
 use super::image::Mask;
 
-/// The smallest box side.
+/// The smallest box side, in pixels.
 pub const MIN_BOX: usize = 2;
+/// The smallest box side of a side view, in voxels of the density.
+pub const SMALLEST_BOX_VOXELS: usize = 2;
 /// The largest box side is the picture's height divided by this.
 pub const MAX_BOX_DIVISOR: usize = 4;
 
