@@ -43,11 +43,46 @@
 //! Memory: the state's raw size (24 B/cell), what `Simulation` allocates
 //! (`simulate::BYTES_PER_CELL`: the state and its scratch fields) and the
 //! process's peak RSS (VmHWM, reset per size through /proc/self/clear_refs),
-//! read after the warm-up steps and before the floor's buffers exist.
+//! read after the warm-up steps and before the floor's buffers exist; and
+//! the heap allocations the timed steps make (a counting global allocator).
 
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicUsize, Ordering::Relaxed};
 use std::time::Instant;
 
 mod common;
+
+/// Counts the heap allocations the timed steps make (every thread's), so
+/// the report can show that a step allocates nothing once warm.
+struct Counting;
+
+static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+static ALLOCATED_BYTES: AtomicUsize = AtomicUsize::new(0);
+
+// SAFETY: forwards every call to the system allocator unchanged.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Relaxed);
+        ALLOCATED_BYTES.fetch_add(layout.size(), Relaxed);
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Relaxed);
+        ALLOCATED_BYTES.fetch_add(layout.size(), Relaxed);
+        unsafe { System.alloc_zeroed(layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Relaxed);
+        ALLOCATED_BYTES.fetch_add(new_size, Relaxed);
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+}
+
+#[global_allocator]
+static ALLOCATOR: Counting = Counting;
 
 use common::{load_average, machine, median, mib, reset_peak_rss, vm_bytes};
 use cumulus::scene::Scene;
@@ -185,6 +220,9 @@ struct Measured {
     peak_is_own: bool,
     max_cloud_water: f32,
     simulated_steps: usize,
+    /// Heap allocations per timed step, and their bytes.
+    allocations: f64,
+    allocated_bytes: f64,
 }
 
 impl Measured {
@@ -245,11 +283,15 @@ fn measure_scene(n: usize, reps: usize, scene: &Scene) -> Measured {
     let mut floor = Floor::new(n);
     let per_step = reps.div_ceil(steps);
     let mut step_times = Vec::with_capacity(steps);
+    let (mut allocations, mut allocated_bytes) = (0, 0);
     for i in 0..steps {
         floor.time(per_step);
+        let (a0, b0) = (ALLOCATIONS.load(Relaxed), ALLOCATED_BYTES.load(Relaxed));
         let t = Instant::now();
         sim.advance().expect("timed step");
         let ms = t.elapsed().as_secs_f64() * 1e3;
+        allocations += ALLOCATIONS.load(Relaxed) - a0;
+        allocated_bytes += ALLOCATED_BYTES.load(Relaxed) - b0;
         eprintln!("  {n}^3: step {} (timed {}/{steps}): {ms:.1} ms", sim.step, i + 1);
         step_times.push(ms);
     }
@@ -287,6 +329,8 @@ fn measure_scene(n: usize, reps: usize, scene: &Scene) -> Measured {
         peak_is_own,
         max_cloud_water,
         simulated_steps,
+        allocations: allocations as f64 / steps as f64,
+        allocated_bytes: allocated_bytes as f64 / steps as f64,
     }
 }
 
@@ -502,11 +546,13 @@ fn new_effects(sizes: &[usize], reps: usize, cml: &[Measured]) {
         let cells = (n * n * n) as f64;
         let bytes = simulate::bytes_per_cell(&scene.simulation, &scene.simulation.effects);
         println!(
-            "  {n}³ memory: {bytes} B/cell allocated ({:.1} MiB; the paper's CML {} B/cell, {:.1} MiB; the state alone 24 B/cell); peak RSS {}",
+            "  {n}³ memory: {bytes} B/cell allocated ({:.1} MiB; the paper's CML {} B/cell, {:.1} MiB; the state alone 24 B/cell); peak RSS {}; per timed step {:.1} heap allocations, {:.1} KiB",
             mib(bytes as f64 * cells),
             simulate::BYTES_PER_CELL,
             mib(simulate::BYTES_PER_CELL as f64 * cells),
-            m.peak_rss.map(|b| format!("{:.1} MiB", mib(b as f64))).unwrap_or_else(|| "?".into())
+            m.peak_rss.map(|b| format!("{:.1} MiB", mib(b as f64))).unwrap_or_else(|| "?".into()),
+            m.allocations,
+            m.allocated_bytes / 1024.0
         );
     }
 }

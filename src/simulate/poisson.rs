@@ -510,10 +510,10 @@ impl Solver {
 
     /// f32 values a workspace for this solver holds.
     pub fn workspace_len(&self) -> usize {
-        if self.direct.is_some() {
+        if let Some(direct) = &self.direct {
             // The right-hand side in `r`, the residual pass's `q`, the
             // transforms' buffers.
-            return 2 * self.cells() + super::spectral::workspace_len(self.cells());
+            return 2 * self.cells() + direct.workspace_len();
         }
         5 * self.cells() + self.levels[1..].iter().map(|l| 3 * l.cells()).sum::<usize>()
     }

@@ -131,6 +131,8 @@ impl Taps {
 /// One sub-lattice: its cells along each axis and its solver.
 struct Problem {
     cells: [Vec<usize>; 3],
+    /// Per layer of the lattice, the sub-lattice's layer there (or none).
+    layer_of: Vec<Option<usize>>,
     solver: Solver,
 }
 
@@ -205,7 +207,12 @@ impl Projection {
                 for x in &axes[0] {
                     let cells = [x.cells.clone(), y.cells.clone(), z.cells.clone()];
                     let dims = [x.cells.len(), y.cells.len(), z.cells.len()];
-                    problems.push(Problem { cells, solver: Solver::new(dims, [x.ends, y.ends, z.ends]) });
+                    let mut layer_of = vec![None; edges[2].n];
+                    for (c, &k) in z.cells.iter().enumerate() {
+                        layer_of[k] = Some(c);
+                    }
+                    let solver = Solver::new(dims, [x.ends, y.ends, z.ends]);
+                    problems.push(Problem { cells, layer_of, solver });
                 }
             }
         }
@@ -266,8 +273,7 @@ impl Projection {
         let [tx, ty, tz] = [&self.div_taps[0], &self.div_taps[1], &self.div_taps[2]];
         let (cx, cy, cz) = (self.constrained_range(0), self.constrained_range(1), self.constrained_range(2));
         let row = |y: usize, z: usize| &v[nx * (y + ny * z)..nx * (y + ny * z) + nx];
-        let per_slab: Vec<(f32, f32)> = out
-            .par_chunks_mut(slab)
+        out.par_chunks_mut(slab)
             .enumerate()
             .map(|(k, out)| {
                 let (mut worst, mut largest) = (0.0f32, 0.0f32);
@@ -292,8 +298,8 @@ impl Projection {
                 }
                 (worst, largest)
             })
-            .collect();
-        per_slab.into_iter().fold((0.0, 0.0), |(a, b), (c, d)| (a.max(c), b.max(d)))
+            // max is exact and ignores order: the same for any threads.
+            .reduce(|| (0.0, 0.0), |(a, b), (c, d)| (a.max(c), b.max(d)))
     }
 
     /// v −= ∇p, row by row as [`Self::divergence`].
@@ -365,13 +371,9 @@ impl Projection {
                 stats.iterations = stats.iterations.max(s.iterations);
                 stats.residual = stats.residual.max(s.residual / (4.0 * before));
                 // Scatter p back, slab by slab of the lattice.
-                let mut slot = vec![usize::MAX; dims[2]];
-                for (c, &z) in zs.iter().enumerate() {
-                    slot[z] = c;
-                }
                 let sub = &self.p;
-                self.pressure.par_chunks_mut(nx * ny).enumerate().for_each(|(z, out)| {
-                    if let Some(&c) = slot.get(z).filter(|c| **c != usize::MAX) {
+                self.pressure.par_chunks_mut(nx * ny).zip(&pr.layer_of).for_each(|(out, layer)| {
+                    if let Some(c) = *layer {
                         for (b, &y) in ys.iter().enumerate() {
                             for (a, &x) in xs.iter().enumerate() {
                                 out[x + nx * y] = sub[a + mx * (b + my * c)];

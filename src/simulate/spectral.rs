@@ -45,6 +45,10 @@ pub struct Direct {
     inverse: [Arc<dyn Fft<f32>>; 2],
     /// No fixed p = 0 anywhere: mode (0, 0) is defined up to a constant.
     singular: bool,
+    /// The largest scratch the plans ask for: none for the lengths whose
+    /// FFTs are butterflies (powers of two and small factors), so a solve
+    /// then allocates none.
+    fft_len: usize,
 }
 
 /// Work vectors, reused from solve to solve.
@@ -54,22 +58,19 @@ pub struct Workspace {
     layers: Vec<Complex32>,
     /// The Thomas algorithm's modified upper diagonal, laid out as `layers`.
     upper: Vec<f32>,
+    /// Each layer in row order on its way to and from Fourier space.
+    rows: Vec<Complex32>,
 }
 
 impl Workspace {
     /// f32 values this workspace holds.
     pub fn len(&self) -> usize {
-        2 * self.layers.len() + self.upper.len()
+        2 * (self.layers.len() + self.rows.len()) + self.upper.len()
     }
 
     pub fn is_empty(&self) -> bool {
         self.len() == 0
     }
-}
-
-/// f32 values of a [`Workspace`] for a box of `cells` cells.
-pub fn workspace_len(cells: usize) -> usize {
-    3 * cells
 }
 
 impl Direct {
@@ -80,14 +81,15 @@ impl Direct {
         let lambda = (0..nx * ny).map(|m| (eigen(nx, m / ny) + eigen(ny, m % ny)) as f32).collect();
         let mut planner = FftPlanner::<f32>::new();
         let singular = z.sink.iter().all(|s| *s == 0.0);
-        Direct {
-            dims,
-            lambda,
-            forward: [planner.plan_fft_forward(nx), planner.plan_fft_forward(ny)],
-            inverse: [planner.plan_fft_inverse(nx), planner.plan_fft_inverse(ny)],
-            z,
-            singular,
-        }
+        let forward = [planner.plan_fft_forward(nx), planner.plan_fft_forward(ny)];
+        let inverse = [planner.plan_fft_inverse(nx), planner.plan_fft_inverse(ny)];
+        let fft_len = forward.iter().chain(&inverse).map(|p| p.get_inplace_scratch_len()).max().unwrap_or(0);
+        Direct { dims, lambda, forward, inverse, z, singular, fft_len }
+    }
+
+    /// f32 values of a [`Workspace`] for this box.
+    pub fn workspace_len(&self) -> usize {
+        5 * self.dims.iter().product::<usize>()
     }
 
     /// Solves K·p = g exactly (to rounding) into `p`.
@@ -98,23 +100,25 @@ impl Direct {
         assert!(g.len() == cells && p.len() == cells);
         ws.layers.resize(cells, Complex32::default());
         ws.upper.resize(cells, 0.0);
+        ws.rows.resize(cells, Complex32::default());
+        // Per task (an empty Vec, no allocation, for most lengths).
+        let scratch = || vec![Complex32::default(); self.fft_len];
         // Each layer to Fourier space: rows along x, then (transposed) along y.
         let (fx, fy) = (&self.forward[0], &self.forward[1]);
-        ws.layers.par_chunks_mut(layer).zip(g.par_chunks(layer)).for_each_init(
-            || Scratch::new(layer, &[fx, fy]),
-            |s, (out, g)| {
-                s.rows.iter_mut().zip(g).for_each(|(c, v)| *c = Complex32::new(*v, 0.0));
-                fx.process_with_scratch(&mut s.rows, &mut s.fft);
-                transpose(&s.rows, out, nx, ny);
-                fy.process_with_scratch(out, &mut s.fft);
-            },
-        );
+        let Workspace { layers, upper, rows } = ws;
+        let tasks = layers.par_chunks_mut(layer).zip(g.par_chunks(layer)).zip(rows.par_chunks_mut(layer));
+        tasks.for_each_init(scratch, |fft, ((out, g), rows)| {
+            rows.iter_mut().zip(g).for_each(|(c, v)| *c = Complex32::new(*v, 0.0));
+            fx.process_with_scratch(rows, fft);
+            transpose(rows, out, nx, ny);
+            fy.process_with_scratch(out, fft);
+        });
         // Each mode's line along z, solved for many modes at once (a layer
         // holds every mode): the modes in fixed chunks, in parallel.
         let chunk = layer.div_ceil(MODE_CHUNKS);
         let mut parts: Vec<Vec<(&mut [Complex32], &mut [f32])>> =
-            (0..layer.div_ceil(chunk)).map(|_| Vec::new()).collect();
-        for (x, u) in ws.layers.chunks_mut(layer).zip(ws.upper.chunks_mut(layer)) {
+            (0..layer.div_ceil(chunk)).map(|_| Vec::with_capacity(nz)).collect();
+        for (x, u) in layers.chunks_mut(layer).zip(upper.chunks_mut(layer)) {
             for (part, xu) in parts.iter_mut().zip(x.chunks_mut(chunk).zip(u.chunks_mut(chunk))) {
                 part.push(xu);
             }
@@ -123,15 +127,13 @@ impl Direct {
         // And back: along y, transposed back, along x; the real part over nx·ny.
         let (ix, iy) = (&self.inverse[0], &self.inverse[1]);
         let scale = 1.0 / layer as f32;
-        ws.layers.par_chunks_mut(layer).zip(p.par_chunks_mut(layer)).for_each_init(
-            || Scratch::new(layer, &[ix, iy]),
-            |s, (modes, p)| {
-                iy.process_with_scratch(modes, &mut s.fft);
-                transpose(modes, &mut s.rows, ny, nx);
-                ix.process_with_scratch(&mut s.rows, &mut s.fft);
-                p.iter_mut().zip(&s.rows).for_each(|(v, c)| *v = c.re * scale);
-            },
-        );
+        let tasks = layers.par_chunks_mut(layer).zip(p.par_chunks_mut(layer)).zip(rows.par_chunks_mut(layer));
+        tasks.for_each_init(scratch, |fft, ((modes, p), rows)| {
+            iy.process_with_scratch(modes, fft);
+            transpose(modes, rows, ny, nx);
+            ix.process_with_scratch(rows, fft);
+            p.iter_mut().zip(rows.iter()).for_each(|(v, c)| *v = c.re * scale);
+        });
     }
 
     /// (K_z + λ·W_z)·x = d along z for the modes `first..` that `layers`
@@ -182,19 +184,6 @@ impl Direct {
 /// The modes of a layer fall into this many chunks, solved in parallel
 /// (fixed, so the work per chunk never depends on the threads).
 const MODE_CHUNKS: usize = 16;
-
-/// One task's buffers: a layer in row order and the FFT's scratch.
-struct Scratch {
-    rows: Vec<Complex32>,
-    fft: Vec<Complex32>,
-}
-
-impl Scratch {
-    fn new(layer: usize, plans: &[&Arc<dyn Fft<f32>>]) -> Scratch {
-        let fft = plans.iter().map(|p| p.get_inplace_scratch_len()).max().unwrap_or(0);
-        Scratch { rows: vec![Complex32::default(); layer], fft: vec![Complex32::default(); fft] }
-    }
-}
 
 /// `a` (rows of `width`, `height` of them) transposed into `out`.
 fn transpose(a: &[Complex32], out: &mut [Complex32], width: usize, height: usize) {
