@@ -45,9 +45,8 @@ pub struct Direct {
     inverse: [Arc<dyn Fft<f32>>; 2],
     /// No fixed p = 0 anywhere: mode (0, 0) is defined up to a constant.
     singular: bool,
-    /// The largest scratch the plans ask for: none for the lengths whose
-    /// FFTs are butterflies (powers of two and small factors), so a solve
-    /// then allocates none.
+    /// The largest scratch the plans ask for: none for many lengths (64,
+    /// the bench's, among them), and then a solve allocates none for it.
     fft_len: usize,
 }
 
@@ -101,7 +100,7 @@ impl Direct {
         ws.layers.resize(cells, Complex32::default());
         ws.upper.resize(cells, 0.0);
         ws.rows.resize(cells, Complex32::default());
-        // Per task (an empty Vec, no allocation, for most lengths).
+        // Per task (an empty Vec, no allocation, where no scratch is asked).
         let scratch = || vec![Complex32::default(); self.fft_len];
         // Each layer to Fourier space: rows along x, then (transposed) along y.
         let (fx, fy) = (&self.forward[0], &self.forward[1]);
