@@ -508,6 +508,12 @@ impl Solver {
         self.levels[0].cells()
     }
 
+    /// Whether [`Self::solve`] with `max_iterations` starts from the `p`
+    /// it is given; a direct solve overwrites it.
+    pub fn reads_guess(&self, max_iterations: usize) -> bool {
+        self.direct.is_none() || max_iterations == 0
+    }
+
     /// f32 values a workspace for this solver holds.
     pub fn workspace_len(&self) -> usize {
         if let Some(direct) = &self.direct {

@@ -354,15 +354,19 @@ impl Projection {
                 let n = pr.solver.cells();
                 self.f.resize(n, 0.0);
                 self.p.resize(n, 0.0);
-                // Gather: f = 4·∇·v* (the sub-lattice's spacing is 2) and the warm start.
+                // Gather: f = 4·∇·v* (the sub-lattice's spacing is 2) and,
+                // if the solver starts from it, the warm start.
                 let (div, pressure) = (&*scratch, &self.pressure);
+                let guess = pr.solver.reads_guess(max_iterations);
                 self.f.par_chunks_mut(mx * my).zip(self.p.par_chunks_mut(mx * my)).enumerate().for_each(
                     |(c, (f, p))| {
                         for (b, &y) in ys.iter().enumerate() {
                             for (a, &x) in xs.iter().enumerate() {
                                 let from = x + nx * (y + ny * zs[c]);
                                 f[a + mx * b] = 4.0 * div[from];
-                                p[a + mx * b] = pressure[from];
+                                if guess {
+                                    p[a + mx * b] = pressure[from];
+                                }
                             }
                         }
                     },
