@@ -13,10 +13,14 @@
 //!
 //! - every voxel of the cloud's columns below the level evaporates;
 //! - a column whose cloud starts a little above the level (within
-//!   [`FILL_CELLS`] lattice cells, under at least a cell of cloud)
-//!   condenses down to it: the cloud's median density at those
-//!   columns' bases fills the gap, as the updraft beneath would;
-//! - columns whose cloud starts higher (an overhanging flank) keep it.
+//!   [`FILL_CELLS`] lattice cells, under at least a cell of cloud) and that
+//!   joins the cloud's flat base (through neighbouring columns that reach
+//!   the level or are filled) condenses down to it: the cloud's median
+//!   density at those columns' bases fills the gap, as the updraft beneath
+//!   would;
+//! - columns whose cloud starts higher (an overhanging flank), and columns
+//!   cut off from the flat base by clear ones (a wisp or a detached turret:
+//!   filled, each would hang a pillar of haze down to the level), keep it.
 //!
 //! A cloud is a connected patch (8-neighbours) of cloudy columns in the top
 //! view, as `cumulus shape` counts them.
@@ -76,6 +80,9 @@ pub fn flatten(g: &mut ScalarGrid, refine: usize, cell_depth: f64) {
                 (gap > 0 && gap <= fill && depth >= refine).then_some((c, base))
             })
             .collect();
+        let starts = joined_to_base(starts, &cloud, nx, ny, |c| {
+            level < nz && g.data()[c + nx * ny * level] > threshold
+        });
         if starts.is_empty() {
             continue;
         }
@@ -94,6 +101,49 @@ pub fn flatten(g: &mut ScalarGrid, refine: usize, cell_depth: f64) {
     }
 }
 
+/// The columns of `starts` (column, base) that join the cloud's flat base:
+/// reached from a column with cloud at the level (`at_level`) through
+/// neighbouring columns (8-connected) that are themselves at the level or
+/// filled, in the order of `starts`.
+fn joined_to_base(
+    starts: Vec<(usize, usize)>,
+    cloud: &[usize],
+    nx: usize,
+    ny: usize,
+    at_level: impl Fn(usize) -> bool,
+) -> Vec<(usize, usize)> {
+    let mut candidate = vec![false; nx * ny];
+    for &(c, _) in &starts {
+        candidate[c] = true;
+    }
+    let mut reached = vec![false; nx * ny];
+    let mut queue: Vec<usize> = cloud.iter().copied().filter(|&c| at_level(c)).collect();
+    for &c in &queue {
+        reached[c] = true;
+    }
+    let mut next = 0;
+    while next < queue.len() {
+        let c = queue[next];
+        next += 1;
+        for d in neighbours(c, nx, ny) {
+            if candidate[d] && !reached[d] {
+                reached[d] = true;
+                queue.push(d);
+            }
+        }
+    }
+    starts.into_iter().filter(|&(c, _)| reached[c]).collect()
+}
+
+/// The up to 8 columns around column `c` (x fastest) within the grid.
+fn neighbours(c: usize, nx: usize, ny: usize) -> impl Iterator<Item = usize> {
+    let (i, j) = ((c % nx) as isize, (c / nx) as isize);
+    (-1..=1)
+        .flat_map(move |dj| (-1..=1).map(move |di| (i + di, j + dj)))
+        .filter(move |&(a, b)| (a, b) != (i, j) && a >= 0 && b >= 0 && a < nx as isize && b < ny as isize)
+        .map(move |(a, b)| a as usize + nx * b as usize)
+}
+
 /// The 8-connected patches of columns with a base, each a list of column
 /// indices (x fastest), in a fixed order.
 fn patches(bases: &[Option<usize>], nx: usize, ny: usize) -> Vec<Vec<usize>> {
@@ -110,18 +160,10 @@ fn patches(bases: &[Option<usize>], nx: usize, ny: usize) -> Vec<Vec<usize>> {
         while next < patch.len() {
             let c = patch[next];
             next += 1;
-            let (i, j) = ((c % nx) as isize, (c / nx) as isize);
-            for dj in -1..=1 {
-                for di in -1..=1 {
-                    let (a, b) = (i + di, j + dj);
-                    if a < 0 || b < 0 || a >= nx as isize || b >= ny as isize {
-                        continue;
-                    }
-                    let d = a as usize + nx * b as usize;
-                    if bases[d].is_some() && label[d] == usize::MAX {
-                        label[d] = id;
-                        patch.push(d);
-                    }
+            for d in neighbours(c, nx, ny) {
+                if bases[d].is_some() && label[d] == usize::MAX {
+                    label[d] = id;
+                    patch.push(d);
                 }
             }
         }
@@ -164,5 +206,36 @@ mod tests {
         assert_eq!(g.get(5, 5, 1), 0.0, "the fragment below evaporated");
         // The flank 13 or more layers up (past FILL_CELLS) keeps its base.
         assert_eq!((0..24).find(|&k| g.get(10, 10, k) > 0.0), Some(19));
+    }
+
+    /// A cloud whose flat core reaches the level, a row of flank columns
+    /// starting a little above it beside the core, and beyond an
+    /// overhanging flank a wisp a little above the level: the flank next to
+    /// the core is filled down to the level, the wisp cut off from it keeps
+    /// its base (filled, it would hang a pillar under itself).
+    #[test]
+    fn only_columns_joined_to_the_flat_base_are_filled() {
+        let mut g = ScalarGrid::new([16, 16, 24], 10.0, [0.0; 3]).unwrap();
+        let mut column = |i: usize, j: usize, from: usize, to: usize| {
+            for k in from..to {
+                g.set(i, j, k, 0.05);
+            }
+        };
+        for j in 2..7 {
+            for i in 2..7 {
+                column(i, j, 4, 20);
+            }
+            column(7, j, 8, 20); // beside the core, 4 layers up
+        }
+        column(8, 4, 18, 21); // an overhang, 14 layers up: past FILL_CELLS
+        column(9, 4, 8, 12); // a wisp beyond it, 4 layers up
+        flatten(&mut g, 2, 0.01);
+        let base = |i: usize, j: usize| (0..24).find(|&k| g.get(i, j, k) > 0.0);
+        assert_eq!(base(4, 4), Some(4), "the core sets the level");
+        for j in 2..7 {
+            assert_eq!(base(7, j), Some(4), "the flank beside the core is filled ({j})");
+        }
+        assert_eq!(base(8, 4), Some(18), "the overhang keeps its base");
+        assert_eq!(base(9, 4), Some(8), "the wisp cut off from the base is not filled");
     }
 }
