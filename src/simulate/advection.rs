@@ -338,6 +338,123 @@ mod sse {
     }
 }
 
+/// MacCormack's passes with the six lanes in one 8-lane AVX register (two
+/// lanes unused): each operation is [`sse`]'s, lane for lane, so the bits
+/// are the same (a test compares them); only the instruction count halves.
+/// x86_64 CPUs without AVX, and other architectures, run the SSE or
+/// portable code ([`available`]). `unsafe` only for the masked loads and
+/// the stores, and for calling AVX code where AVX was detected.
+mod avx {
+    /// Whether this CPU runs AVX code (cached by the standard library).
+    pub fn available() -> bool {
+        #[cfg(target_arch = "x86_64")]
+        return std::is_x86_feature_detected!("avx");
+        #[cfg(not(target_arch = "x86_64"))]
+        return false;
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    pub use imp::*;
+
+    #[cfg(target_arch = "x86_64")]
+    mod imp {
+        use super::super::{Lattice, Six, Stencil, Trace};
+        use std::arch::x86_64::*;
+
+        /// The six lanes of a cell, lanes 6 and 7 zero: a masked load reads
+        /// nothing past the cell (the last cell may end its allocation).
+        #[target_feature(enable = "avx")]
+        #[inline]
+        fn load(c: &Six) -> __m256 {
+            let mask = _mm256_setr_epi32(-1, -1, -1, -1, -1, -1, 0, 0);
+            // SAFETY: the mask reads the cell's six f32 only.
+            unsafe { _mm256_maskload_ps(c.0.as_ptr(), mask) }
+        }
+
+        #[target_feature(enable = "avx")]
+        #[inline]
+        fn store(v: __m256) -> Six {
+            let mut o = [0f32; 8];
+            // SAFETY: o holds eight f32.
+            unsafe { _mm256_storeu_ps(o.as_mut_ptr(), v) };
+            Six([o[0], o[1], o[2], o[3], o[4], o[5]])
+        }
+
+        #[target_feature(enable = "avx")]
+        #[inline]
+        fn corners(s: &Stencil, f: &[Six]) -> [__m256; 8] {
+            s.corner_indices().map(|i| load(&f[i]))
+        }
+
+        /// As `sse::range`.
+        #[target_feature(enable = "avx")]
+        #[inline]
+        fn range(c: &[__m256; 8]) -> (__m256, __m256) {
+            let (mut lo, mut hi) = (c[0], c[0]);
+            for &x in c {
+                lo = _mm256_min_ps(lo, x);
+                hi = _mm256_max_ps(hi, x);
+            }
+            (lo, hi)
+        }
+
+        /// As `sse::interpolate`.
+        #[target_feature(enable = "avx")]
+        #[inline]
+        fn sample(s: &Stencil, f: &[Six]) -> __m256 {
+            let c = corners(s, f);
+            let lerp =
+                |a: __m256, b: __m256, t: __m256| _mm256_add_ps(a, _mm256_mul_ps(_mm256_sub_ps(b, a), t));
+            let [tx, ty, tz] = s.t.map(|t| _mm256_set1_ps(t));
+            let x00 = lerp(c[0], c[1], tx);
+            let x10 = lerp(c[2], c[3], tx);
+            let x01 = lerp(c[4], c[5], tx);
+            let x11 = lerp(c[6], c[7], tx);
+            let v = lerp(lerp(x00, x10, ty), lerp(x01, x11, ty), tz);
+            let (lo, hi) = range(&c);
+            _mm256_min_ps(_mm256_max_ps(v, lo), hi)
+        }
+
+        /// [`super::super::forward_slab`] in AVX.
+        #[target_feature(enable = "avx")]
+        pub fn forward_slab(
+            lattice: &Lattice,
+            old: &[Six],
+            dims: [usize; 3],
+            z: usize,
+            trace: Trace,
+            hat: &mut [Six],
+            points: &mut [[f32; 3]],
+        ) {
+            super::super::forward_slab(lattice, old, dims, z, trace, hat, points, |s, f| store(sample(s, f)));
+        }
+
+        /// [`super::super::backward_slab`] in AVX: φ̂ + (φ − φ̃)/2 (as
+        /// `f32::correct`) clamped to the forward corners' range (as
+        /// `Six::clamp`: max, then min).
+        #[target_feature(enable = "avx")]
+        #[allow(clippy::too_many_arguments)]
+        pub fn backward_slab(
+            lattice: &Lattice,
+            old: &[Six],
+            hat: &[Six],
+            dims: [usize; 3],
+            z: usize,
+            trace: Trace,
+            out: (&mut [[f32; 3]], [&mut [f32]; 3]),
+        ) {
+            super::super::backward_slab(lattice, old, dims, z, trace, hat, out, |tilde, forward, n| {
+                let tilde = sample(tilde, hat);
+                let (lo, hi) = range(&corners(forward, old));
+                let half = _mm256_set1_ps(0.5);
+                let v =
+                    _mm256_add_ps(load(&hat[n]), _mm256_mul_ps(half, _mm256_sub_ps(load(&old[n]), tilde)));
+                store(_mm256_min_ps(_mm256_max_ps(v, lo), hi))
+            });
+        }
+    }
+}
+
 /// Carries `field` along `velocity` into `out` (`field` may be the velocity
 /// itself); back-traces leaving the lattice are clamped to it, or wrap
 /// round a periodic axis.
@@ -469,28 +586,6 @@ fn for_each_cell(dims: [usize; 3], z: usize, mut cell: impl FnMut(usize, [f32; 3
             xf += 1.0;
         }
     }
-}
-
-/// [`per_cell`] for a cell function giving the velocity and the three
-/// scalars, written to `velocity` and to three separate fields; the cell
-/// function is also given what `velocity` held for the cell before.
-#[inline(always)]
-fn per_cell_state(
-    velocity: &mut [[f32; 3]],
-    scalars: [&mut [f32]; 3],
-    dims: [usize; 3],
-    cell: impl Fn(usize, [f32; 3], [f32; 3]) -> ([f32; 3], [f32; 3]) + Sync,
-) {
-    let slab = dims[0] * dims[1];
-    let [a, b, c] = scalars;
-    let outs = velocity.par_chunks_mut(slab).zip(a.par_chunks_mut(slab)).zip(b.par_chunks_mut(slab));
-    outs.zip(c.par_chunks_mut(slab)).enumerate().for_each(|(z, (((v, a), b), c))| {
-        for_each_cell(dims, z, |i, x| {
-            let (u, s) = cell(slab * z + i, x, v[i]);
-            v[i] = u;
-            [a[i], b[i], c[i]] = s;
-        })
-    });
 }
 
 /// Three scalar fields side by side in one (`[a, b, c]` per cell), so one
@@ -642,6 +737,142 @@ impl Stencil {
     }
 }
 
+/// MacCormack's two passes over the whole state (`old`, six lanes per
+/// cell), the result into `velocity` and the three scalars; `hat` is
+/// scratch (φ̂). One pass each way: one forward stencil per cell gives φ̂ of
+/// all six lanes, then one backward stencil the corrected result. The
+/// forward departure points wait in `velocity` for the limiter, each cell
+/// overwriting its own with its result.
+///
+/// With `use_avx` (only where the CPU has AVX) the six lanes' arithmetic
+/// runs in one 8-lane AVX register instead of two overlapping 4-lane SSE
+/// halves: the same operations in the same order on every lane, so the
+/// same bits, with half the instructions. Measured at 128³ (the bench's
+/// whole step, alternating runs, with [`prefetch_ahead`] in both): the
+/// advection took 0.4–0.7× the time it takes without AVX. Without the
+/// prefetching AVX alone gained nothing: the passes were waiting on loads.
+#[allow(clippy::too_many_arguments)]
+fn maccormack_state(
+    lattice: &Lattice,
+    old: &[Six],
+    hat: &mut [Six],
+    velocity: &mut [[f32; 3]],
+    [a, b, c]: [&mut [f32]; 3],
+    dims: [usize; 3],
+    trace: Trace,
+    use_avx: bool,
+) {
+    let slab = dims[0] * dims[1];
+    hat.par_chunks_mut(slab).zip(velocity.par_chunks_mut(slab)).enumerate().for_each(|(z, (hat, points))| {
+        if use_avx {
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: `use_avx` is only set where the CPU has AVX.
+            unsafe {
+                avx::forward_slab(lattice, old, dims, z, trace, hat, points)
+            };
+            #[cfg(not(target_arch = "x86_64"))]
+            unreachable!("AVX is x86_64's");
+        } else {
+            forward_slab(lattice, old, dims, z, trace, hat, points, |s, f| Six::sample(s, f));
+        }
+    });
+    let hat = &*hat;
+    let outs = velocity.par_chunks_mut(slab).zip(a.par_chunks_mut(slab)).zip(b.par_chunks_mut(slab));
+    outs.zip(c.par_chunks_mut(slab)).enumerate().for_each(|(z, (((v, a), b), c))| {
+        let out = (v, [a, b, c]);
+        if use_avx {
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: as above.
+            unsafe {
+                avx::backward_slab(lattice, old, hat, dims, z, trace, out)
+            };
+            #[cfg(not(target_arch = "x86_64"))]
+            unreachable!("AVX is x86_64's");
+        } else {
+            backward_slab(lattice, old, dims, z, trace, hat, out, |tilde, forward, n| {
+                let tilde = tilde.sample(hat);
+                let (lo, hi) = Six::corner_range(forward, old);
+                Six::clamp(Six::correct(hat[n], old[n], tilde), lo, hi)
+            });
+        }
+    });
+}
+
+/// Asks for the cells two rows on from cell n, in its layer and the next:
+/// the rows the stencils of the next row will reach first (at small
+/// velocities). Without it the passes wait on those loads (measured: the
+/// samples pile up behind the corner loads), as the rows were last read a
+/// whole layer ago and the many rows read at once defeat the hardware's own
+/// prefetching.
+#[inline(always)]
+fn prefetch_ahead(f: &[Six], n: usize, dims: [usize; 3]) {
+    #[cfg(target_arch = "x86_64")]
+    for ahead in [n + 2 * dims[0], n + 2 * dims[0] + dims[0] * dims[1]] {
+        if ahead < f.len() {
+            // SAFETY: a prefetch is only a hint (it reads nothing into the
+            // program and cannot fault), of a cell inside the slice.
+            unsafe {
+                use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
+                _mm_prefetch::<_MM_HINT_T0>(f.as_ptr().add(ahead) as *const i8)
+            };
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = (f, n, dims);
+}
+
+/// MacCormack's forward pass over slab `z`: φ̂ into `hat`, the departure
+/// points into `points`; `sample` is [`Stencil::sample`] of `old`.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn forward_slab(
+    lattice: &Lattice,
+    old: &[Six],
+    dims: [usize; 3],
+    z: usize,
+    trace: Trace,
+    hat: &mut [Six],
+    points: &mut [[f32; 3]],
+    sample: impl Fn(&Stencil, &[Six]) -> Six,
+) {
+    let slab = dims[0] * dims[1];
+    for_each_cell(dims, z, |i, x| {
+        prefetch_ahead(old, slab * z + i, dims);
+        let p = lattice.departure(old, x, old[i + slab * z].split()[0], trace, 1.0);
+        hat[i] = sample(&lattice.stencil(p), old);
+        points[i] = p;
+    })
+}
+
+/// MacCormack's backward pass over slab `z`: `velocity` holds the forward
+/// points, and it and `[a, b, c]` receive the result; `cell(tilde,
+/// forward, n)` is cell n's limited, corrected six lanes from the backward
+/// stencil (φ̃ is its sample of φ̂) and the forward one (the limiter's
+/// range).
+#[inline(always)]
+fn backward_slab(
+    lattice: &Lattice,
+    old: &[Six],
+    dims: [usize; 3],
+    z: usize,
+    trace: Trace,
+    hat: &[Six],
+    (velocity, [a, b, c]): (&mut [[f32; 3]], [&mut [f32]; 3]),
+    cell: impl Fn(&Stencil, &Stencil, usize) -> Six,
+) {
+    let slab = dims[0] * dims[1];
+    for_each_cell(dims, z, |i, x| {
+        let n = slab * z + i;
+        prefetch_ahead(old, n, dims);
+        prefetch_ahead(hat, n, dims);
+        let v = old[n].split()[0];
+        let tilde = lattice.stencil(lattice.departure(old, x, v, trace, -1.0));
+        let [u, s] = cell(&tilde, &lattice.stencil(velocity[i]), n).split();
+        velocity[i] = u;
+        [a[i], b[i], c[i]] = s;
+    })
+}
+
 /// The `advection` effect's step (registered in [`super::effects`]).
 pub fn step(f: &mut Fields) {
     let edges = f.edges();
@@ -683,28 +914,16 @@ pub fn step(f: &mut Fields) {
             assert_eq!(hat.len(), velocity.len(), "MacCormack's scratch is allocated (Simulation::new)");
             join_state(velocity, [vapor, water, theta], old);
             let old: &[Six] = old;
-            // One pass each way: one forward stencil per cell gives φ̂ of all
-            // six lanes, then one backward stencil the corrected result. The
-            // forward departure points wait in the state's velocity for the
-            // limiter, each cell overwriting its own with its result.
-            let slab = dims[0] * dims[1];
-            hat.par_chunks_mut(slab).zip(velocity.par_chunks_mut(slab)).enumerate().for_each(
-                |(z, (hat, points))| {
-                    for_each_cell(dims, z, |i, x| {
-                        let p = lattice.departure(old, x, old[i + slab * z].split()[0], trace, 1.0);
-                        hat[i] = lattice.stencil(p).sample(old);
-                        points[i] = p;
-                    })
-                },
+            maccormack_state(
+                &lattice,
+                old,
+                hat,
+                velocity,
+                [vapor, water, theta],
+                dims,
+                trace,
+                avx::available(),
             );
-            let hat = &*hat;
-            per_cell_state(velocity, [vapor, water, theta], dims, |n, x, forward| {
-                let v = old[n].split()[0];
-                let tilde = lattice.stencil(lattice.departure(old, x, v, trace, -1.0)).sample(hat);
-                let (lo, hi) = Six::corner_range(&lattice.stencil(forward), old);
-                let [v, s] = Six::clamp(Six::correct(hat[n], old[n], tilde), lo, hi).split();
-                (v, s)
-            });
         }
     }
     zero_normal_velocity(&mut st.velocity, edges);
@@ -1126,6 +1345,48 @@ mod tests {
                 bits(want.velocity.as_flattened()),
                 "{sides:?}: velocity"
             );
+        }
+    }
+
+    /// MacCormack's passes give the same bits with AVX as with SSE (or the
+    /// portable code), for both traces, on walls and periodic sides.
+    #[test]
+    fn maccormack_with_avx_equals_without() {
+        if !avx::available() {
+            eprintln!("no AVX on this CPU: nothing to compare");
+            return;
+        }
+        let dims = [13, 10, 7];
+        let n: usize = dims.iter().product();
+        let r = crate::simulate::poisson::tests::noise(6 * n, 9);
+        let old: Vec<Six> = (0..n)
+            .map(|i| {
+                let c = |k: usize| r[6 * i + k];
+                Six([2.0 * c(0), 1.5 * c(1) - 0.3, c(2), 8.0 * c(3).abs(), c(4).abs(), 300.0 + c(5)])
+            })
+            .collect();
+        for sides in [crate::scene::Boundaries::Walls, crate::scene::Boundaries::Periodic] {
+            for trace in [Trace::Euler, Trace::Midpoint] {
+                let lattice = Lattice::new(Edge::of(dims, sides));
+                let run = |use_avx: bool| {
+                    let (mut hat, mut v) = (vec![Six::default(); n], vec![[0.0f32; 3]; n]);
+                    let (mut a, mut b, mut c) = (vec![0.0f32; n], vec![0.0f32; n], vec![0.0f32; n]);
+                    maccormack_state(
+                        &lattice,
+                        &old,
+                        &mut hat,
+                        &mut v,
+                        [&mut a, &mut b, &mut c],
+                        dims,
+                        trace,
+                        use_avx,
+                    );
+                    let mut bits: Vec<u32> = v.as_flattened().iter().map(|x| x.to_bits()).collect();
+                    bits.extend([a, b, c].iter().flatten().map(|x| x.to_bits()));
+                    bits
+                };
+                assert_eq!(run(true), run(false), "{sides:?}, {trace:?}");
+            }
         }
     }
 
