@@ -23,17 +23,21 @@ pub fn diffuse(src: &[f32], dst: &mut [f32], edges: [Edge; 3], k: f32) {
             let row = nx * y + slab * z;
             let (row_ym, row_yp) = (nx * ym + slab * z, nx * yp + slab * z);
             let (row_zm, row_zp) = (nx * y + slab * zm, nx * y + slab * zp);
-            for x in 0..nx {
-                let (xm, xp) = (ex.step(x, -1), ex.step(x, 1));
-                let c = src[row + x];
-                // Sum in a fixed order so the result is independent of threads.
-                let sum = src[row + xm]
-                    + src[row + xp]
-                    + src[row_ym + x]
-                    + src[row_yp + x]
-                    + src[row_zm + x]
-                    + src[row_zp + x];
-                out[nx * y + x] = c + k * (sum * (1.0 / 6.0) - c);
+            let [c, ym, yp, zm, zp] = [row, row_ym, row_yp, row_zm, row_zp].map(|r| &src[r..r + nx]);
+            let out = &mut out[nx * y..nx * (y + 1)];
+            // Sum in a fixed order so the result is independent of threads.
+            let cell = |x: usize, xm: usize, xp: usize| {
+                let sum = c[xm] + c[xp] + ym[x] + yp[x] + zm[x] + zp[x];
+                c[x] + k * (sum * (1.0 / 6.0) - c[x])
+            };
+            // The row's end cells take their x neighbours from the edge;
+            // between them they are x ± 1, a loop the compiler vectorises
+            // (the same operations per cell: the same bits).
+            for x in [0, nx - 1] {
+                out[x] = cell(x, ex.step(x, -1), ex.step(x, 1));
+            }
+            for x in 1..nx.saturating_sub(1) {
+                out[x] = cell(x, x - 1, x + 1);
             }
         }
     });
