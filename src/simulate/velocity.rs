@@ -23,35 +23,68 @@ use super::state::{zero_normal_velocity, Edge, Fields};
 /// One step of the operator; past an end the neighbour is as `edges` say.
 pub fn viscosity_pressure(src: &[[f32; 3]], dst: &mut [[f32; 3]], edges: [Edge; 3], kv: f32, kp: f32) {
     let [ex, ey, ez] = edges;
-    let [nx, ny, nz] = edges.map(|e| e.n);
+    let [nx, ny, _] = edges.map(|e| e.n);
     let slab = nx * ny;
     dst.par_chunks_mut(slab).enumerate().for_each(|(z, out)| {
-        let inner_z = z > 0 && z + 1 < nz;
         for y in 0..ny {
-            let inner_yz = inner_z && y > 0 && y + 1 < ny;
-            for x in 0..nx {
-                let v = if inner_yz && x > 0 && x + 1 < nx {
-                    // Interior: neighbours by offset (the common case, and
-                    // the same arithmetic as the clamped path below).
-                    let n = (x + nx * y + slab * z) as isize;
-                    let (sy, sz) = (nx as isize, slab as isize);
-                    cell(src, |dx, dy, dz| (n + dx + dy * sy + dz * sz) as usize, kv, kp)
-                } else {
-                    cell(
-                        src,
-                        |dx, dy, dz| ex.step(x, dx) + nx * (ey.step(y, dy) + ny * ez.step(z, dz)),
-                        kv,
-                        kp,
-                    )
-                };
-                out[nx * y + x] = v;
+            // The 9 rows around (y, z), r[dy + 1][dz + 1], past an end as
+            // the edges say; along x the neighbours are x ± 1 but at the
+            // row's ends.
+            let row = |dy: isize, dz: isize| {
+                let from = nx * ey.step(y, dy) + slab * ez.step(z, dz);
+                &src[from..from + nx]
+            };
+            let r = [-1, 0, 1].map(|dy| [-1, 0, 1].map(|dz| row(dy, dz)));
+            let out = &mut out[nx * y..nx * (y + 1)];
+            for x in [0, nx - 1] {
+                out[x] = cell_in_rows(&r, x, ex.step(x, -1), ex.step(x, 1), kv, kp);
+            }
+            for x in 1..nx.saturating_sub(1) {
+                out[x] = cell_in_rows(&r, x, x - 1, x + 1, kv, kp);
             }
         }
     });
 }
 
-/// One cell of the operator; `at(dx, dy, dz)` is the index of a neighbour.
+/// [`cell`] at x of a row, its neighbours read from the 9 rows around it
+/// (`r[dy + 1][dz + 1]`) at x and its neighbours `xm` and `xp`: the same
+/// operations in the same order (a test compares the bits), with every
+/// load a row slice's, where the general form's index closures cost more
+/// than the arithmetic.
 #[inline(always)]
+fn cell_in_rows(r: &[[&[[f32; 3]]; 3]; 3], x: usize, xm: usize, xp: usize, kv: f32, kp: f32) -> [f32; 3] {
+    let mid = r[1][1];
+    let c = mid[x];
+    let n = [mid[xm], mid[xp], r[0][1][x], r[2][1][x], r[1][0][x], r[1][2][x]];
+    let mut v = c;
+    for a in 0..3 {
+        let sum = n[0][a] + n[1][a] + n[2][a] + n[3][a] + n[4][a] + n[5][a];
+        v[a] += kv * (sum * (1.0 / 6.0) - c[a]);
+    }
+    if kp != 0.0 {
+        // `cell`'s cross(a, b): ¼ of f(+a, +b) − f(+a, −b) − f(−a, +b) +
+        // f(−a, −b), f the neighbour's component b.
+        let q = |f: [f32; 4]| 0.25 * (f[0] - f[1] - f[2] + f[3]);
+        let (y0, y2, z0, z2) = (r[0][1], r[2][1], r[1][0], r[1][2]);
+        let cross_xy = q([y2[xp][1], y0[xp][1], y2[xm][1], y0[xm][1]]);
+        let cross_xz = q([z2[xp][2], z0[xp][2], z2[xm][2], z0[xm][2]]);
+        let cross_yx = q([y2[xp][0], y2[xm][0], y0[xp][0], y0[xm][0]]);
+        let cross_yz = q([r[2][2][x][2], r[2][0][x][2], r[0][2][x][2], r[0][0][x][2]]);
+        let cross_zx = q([z2[xp][0], z2[xm][0], z0[xp][0], z0[xm][0]]);
+        let cross_zy = q([r[2][2][x][1], r[0][2][x][1], r[2][0][x][1], r[0][0][x][1]]);
+        let gx = n[1][0] - 2.0 * c[0] + n[0][0] + cross_xy + cross_xz;
+        let gy = n[3][1] - 2.0 * c[1] + n[2][1] + cross_yx + cross_yz;
+        let gz = n[5][2] - 2.0 * c[2] + n[4][2] + cross_zx + cross_zy;
+        v[0] += kp * gx;
+        v[1] += kp * gy;
+        v[2] += kp * gz;
+    }
+    v
+}
+
+/// One cell of the operator; `at(dx, dy, dz)` is the index of a neighbour:
+/// its definition, which [`cell_in_rows`] is checked against.
+#[cfg(test)]
 fn cell(src: &[[f32; 3]], at: impl Fn(isize, isize, isize) -> usize, kv: f32, kp: f32) -> [f32; 3] {
     let get = |dx: isize, dy: isize, dz: isize| src[at(dx, dy, dz)];
     let c = get(0, 0, 0);
