@@ -30,6 +30,7 @@ const TINY: f32 = 1e-12;
 
 /// A cell's neighbours along each axis for a central difference: their
 /// indices and 1 / the cells between them.
+#[derive(Clone, Copy)]
 struct Neighbours {
     lo: [usize; 3],
     hi: [usize; 3],
@@ -62,18 +63,23 @@ impl Neighbours {
         let nx = edges[0].n;
         let first = Neighbours::of([0, y, z], edges);
         let n0 = nx * (y + edges[1].n * z);
-        cell(0, n0, &first);
-        for x in 1..nx.saturating_sub(1) {
+        // One call of `cell` in the loop, so that the compiler inlines it
+        // (called from three places it kept it apart, a call per cell with
+        // the neighbours through memory).
+        for x in 0..nx {
             let n = n0 + x;
-            let nb = Neighbours {
-                lo: [n - 1, first.lo[1] + x, first.lo[2] + x],
-                hi: [n + 1, first.hi[1] + x, first.hi[2] + x],
-                inv: [0.5, first.inv[1], first.inv[2]],
+            let nb = if x == 0 {
+                first
+            } else if x + 1 == nx {
+                Neighbours::of([nx - 1, y, z], edges)
+            } else {
+                Neighbours {
+                    lo: [n - 1, first.lo[1] + x, first.lo[2] + x],
+                    hi: [n + 1, first.hi[1] + x, first.hi[2] + x],
+                    inv: [0.5, first.inv[1], first.inv[2]],
+                }
             };
             cell(x, n, &nb);
-        }
-        if nx > 1 {
-            cell(nx - 1, n0 + nx - 1, &Neighbours::of([nx - 1, y, z], edges));
         }
     }
 
