@@ -65,9 +65,19 @@ pub fn mix_below(src: &[f32], dst: &mut [f32], edges: [Edge; 3], k: f32, layers:
 /// layers below `sources.boundary_layer`.
 pub fn boundary_layer_step(f: &mut Fields) {
     let (edges, k, layers) = (f.edges(), f.settings.boundary_layer_mixing as f32, f.profile.boundary_layers);
+    let layers = layers.min(edges[2].n);
+    if layers == 0 || k == 0.0 {
+        return;
+    }
+    // What `mix_below` and a swap give, with only the mixed layers copied
+    // back instead of the untouched ones above them copied over (most of
+    // the field).
+    let below = edges[0].n * edges[1].n * layers;
+    let under = [edges[0], edges[1], Edge { n: layers, kind: edges[2].kind }];
     for field in [&mut f.state.vapor, &mut f.state.theta] {
-        mix_below(field, f.scratch_scalar, edges, k, layers);
-        std::mem::swap(field, f.scratch_scalar);
+        let scratch = &mut f.scratch_scalar[..below];
+        diffuse(&field[..below], scratch, under, k);
+        field[..below].copy_from_slice(scratch);
     }
 }
 
@@ -191,6 +201,44 @@ mod tests {
             }
             let total = |v: &[f32]| v.iter().map(|x| *x as f64).sum::<f64>();
             assert!((total(&dst) - total(&src)).abs() < 1e-3, "{dims:?}");
+        }
+    }
+
+    /// The effect's step is `mix_below` of vapour and θ, bit for bit.
+    #[test]
+    fn the_boundary_layer_step_is_mix_below() {
+        use crate::simulate::{atmosphere::Profile, state::MacCormackScratch, State};
+        let dims = [6, 5, 7];
+        let n: usize = dims.iter().product();
+        for (layers, sides) in [(3, crate::scene::Boundaries::Periodic), (9, crate::scene::Boundaries::Walls)]
+        {
+            let mut profile = Profile::new(&Default::default(), (0..7).map(|k| 100.0 * k as f64));
+            profile.boundary_layers = layers;
+            let settings = crate::scene::SimulationSettings {
+                boundary_layer_mixing: 0.4,
+                boundaries: sides,
+                ..Default::default()
+            };
+            let mut st = State::ambient(dims, &profile);
+            st.vapor = (0..n).map(|i| ((i * 37) % 13) as f32).collect();
+            st.theta = (0..n).map(|i| ((i * 11) % 17) as f32 + 280.0).collect();
+            let edges = Edge::of(dims, sides);
+            let (mut vapor, mut theta) = (vec![0.0; n], vec![0.0; n]);
+            mix_below(&st.vapor, &mut vapor, edges, 0.4, layers);
+            mix_below(&st.theta, &mut theta, edges, 0.4, layers);
+            boundary_layer_step(&mut Fields {
+                state: &mut st,
+                scratch_velocity: &mut vec![[0.0; 3]; n],
+                scratch_scalar: &mut vec![0.0; n],
+                scratch_advection: &mut MacCormackScratch::default(),
+                dims,
+                profile: &profile,
+                settings: &settings,
+                projection: &mut Default::default(),
+            });
+            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&st.vapor), bits(&vapor), "{sides:?}");
+            assert_eq!(bits(&st.theta), bits(&theta), "{sides:?}");
         }
     }
 
