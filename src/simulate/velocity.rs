@@ -46,11 +46,11 @@ pub fn viscosity_pressure(src: &[[f32; 3]], dst: &mut [[f32; 3]], edges: [Edge; 
     });
 }
 
-/// [`cell`] at x of a row, its neighbours read from the 9 rows around it
-/// (`r[dy + 1][dz + 1]`) at x and its neighbours `xm` and `xp`: the same
-/// operations in the same order (a test compares the bits), with every
-/// load a row slice's, where the general form's index closures cost more
-/// than the arithmetic.
+/// `cell` (the definition, in the tests) at x of a row, its neighbours read
+/// from the 9 rows around it (`r[dy + 1][dz + 1]`) at x and its neighbours
+/// `xm` and `xp`: the same operations in the same order (a test compares
+/// the bits), with every load a row slice's, where the general form's index
+/// closures cost more than the arithmetic.
 #[inline(always)]
 fn cell_in_rows(r: &[[&[[f32; 3]]; 3]; 3], x: usize, xm: usize, xp: usize, kv: f32, kp: f32) -> [f32; 3] {
     let mid = r[1][1];
@@ -83,7 +83,7 @@ fn cell_in_rows(r: &[[&[[f32; 3]]; 3]; 3], x: usize, xm: usize, xp: usize, kv: f
 }
 
 /// One cell of the operator; `at(dx, dy, dz)` is the index of a neighbour:
-/// its definition, which [`cell_in_rows`] is checked against.
+/// its definition, which `cell_in_rows` is checked against.
 #[cfg(test)]
 fn cell(src: &[[f32; 3]], at: impl Fn(isize, isize, isize) -> usize, kv: f32, kp: f32) -> [f32; 3] {
     let get = |dx: isize, dy: isize, dz: isize| src[at(dx, dy, dz)];
