@@ -7,7 +7,8 @@
 //! CML step and the memory it adds; the whole incompressible step beside
 //! Blender's Mantaflow smoke solver baking a gas domain of the same
 //! resolution (seconds per frame, from the difference of two bakes, so
-//! Blender's start-up cancels); and the Poisson solver's residual against
+//! Blender's start-up cancels; and per solver step, from bakes with 1 and 3
+//! fixed steps per frame); and the Poisson solver's residual against
 //! its iterations.
 //!
 //! The floor is one copy of every state array (velocity 3 f32, vapour, cloud
@@ -558,7 +559,8 @@ fn new_effects(sizes: &[usize], reps: usize, cml: &[Measured]) {
 }
 
 /// Blender's Mantaflow gas solver: seconds per frame at `resolution`, from
-/// two bakes of different lengths, beside cumulus's incompressible step.
+/// two bakes of different lengths, and per solver step, beside cumulus's
+/// incompressible step.
 fn mantaflow(reps: usize, cml: &[Measured]) {
     let res = env_usize("CUMULUS_BENCH_MANTAFLOW").unwrap_or(128);
     let frames: Vec<usize> = std::env::var("CUMULUS_BENCH_MANTAFLOW_FRAMES")
@@ -571,13 +573,15 @@ fn mantaflow(reps: usize, cml: &[Measured]) {
         "CUMULUS_BENCH_MANTAFLOW_FRAMES: two increasing counts"
     );
     let script = concat!(env!("CARGO_MANIFEST_DIR"), "/blender/bake_mantaflow.py");
-    let bake = |count: usize| -> Option<f64> {
+    // `steps`: solver steps per frame, fixed; None leaves Blender's adaptive choice.
+    let bake = |count: usize, steps: Option<usize>| -> Option<f64> {
         let dir = tempfile::tempdir().ok()?;
         let t = Instant::now();
         let o = std::process::Command::new("blender")
             .args(["-b", "--factory-startup", "--python-exit-code", "1", "--python", script, "--"])
             .arg(dir.path())
             .args([res.to_string(), count.to_string()])
+            .args(steps.map(|s| s.to_string()))
             .output()
             .ok()?;
         let s = t.elapsed().as_secs_f64();
@@ -588,11 +592,20 @@ fn mantaflow(reps: usize, cml: &[Measured]) {
         Some(s)
     };
     println!();
-    let (Some(a), Some(b)) = (bake(frames[0]), bake(frames[1])) else {
+    let per_frame_of = |steps: Option<usize>| -> Option<(f64, f64, f64)> {
+        let (a, b) = (bake(frames[0], steps)?, bake(frames[1], steps)?);
+        Some((a, b, (b - a) / (frames[1] - frames[0]) as f64))
+    };
+    let Some((a, b, per_frame)) = per_frame_of(None) else {
         println!("Mantaflow: blender could not bake (is it installed?)");
         return;
     };
-    let per_frame = (b - a) / (frames[1] - frames[0]) as f64;
+    // One solver step: the growth of a frame's cost from 1 to 3 fixed steps
+    // per frame, halved (the frame's own overhead – cache, emitter – cancels).
+    let per_step = match (per_frame_of(Some(1)), per_frame_of(Some(3))) {
+        (Some((_, _, one)), Some((_, _, three))) => Some(((three - one) / 2.0, one, three)),
+        _ => None,
+    };
     let ours = if cml.iter().any(|m| m.n == res) {
         Some(measure_scene(res, reps, &new_effects_scene(res)).step_ms)
     } else {
@@ -602,12 +615,22 @@ fn mantaflow(reps: usize, cml: &[Measured]) {
         "Mantaflow gas domain, resolution {res}: bakes of {} and {} frames took {a:.1} and {b:.1} s: {:.2} s per frame",
         frames[0], frames[1], per_frame
     );
+    if let Some((step, one, three)) = per_step {
+        println!(
+            "Mantaflow with 1 and 3 fixed solver steps per frame: {one:.2} and {three:.2} s per frame: {step:.2} s per solver step"
+        );
+    }
     match ours {
-        Some(ms) => println!(
-            "cumulus incompressible step at {res}³ (every new effect): {:.3} s; Mantaflow frame ÷ cumulus step = {:.1}×",
-            ms / 1e3,
-            per_frame / (ms / 1e3)
-        ),
+        Some(ms) => {
+            println!(
+                "cumulus incompressible step at {res}³ (every new effect): {:.3} s; Mantaflow frame ÷ cumulus step = {:.1}×",
+                ms / 1e3,
+                per_frame / (ms / 1e3)
+            );
+            if let Some((step, _, _)) = per_step {
+                println!("Mantaflow solver step ÷ cumulus step = {:.1}×", step / (ms / 1e3));
+            }
+        }
         None => println!("({res} is not among CUMULUS_BENCH_SIZES: no cumulus step to set beside it)"),
     }
 }

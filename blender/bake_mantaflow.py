@@ -10,10 +10,14 @@ compression, a vec3s velocity grid, Blender's file metadata, and so on.
 Command line (run from the repository root; tested with Blender 3.4.1):
 
     blender -b --factory-startup --python-exit-code 1 \
-        --python blender/bake_mantaflow.py -- OUT_DIR [RESOLUTION] [FRAMES]
+        --python blender/bake_mantaflow.py -- OUT_DIR [RESOLUTION] [FRAMES] [STEPS]
 
     RESOLUTION  domain resolution along the longest axis (default 32)
     FRAMES      number of frames to bake, starting at frame 1 (default 4)
+    STEPS       solver steps per frame, fixed (timesteps_min = timesteps_max;
+                default Blender's 1-4 chosen by the CFL condition). The
+                simulate bench bakes with 1 and 3 to time one solver step:
+                a frame's cost grows by the same amount with each step.
 
 On success this line is printed on stdout, among Blender's own output (grep
 for '^BAKED '):
@@ -39,18 +43,19 @@ import bpy
 
 def parse_args():
     argv = sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else []
-    if not 1 <= len(argv) <= 3:
+    if not 1 <= len(argv) <= 4:
         raise SystemExit("usage: blender -b --factory-startup --python-exit-code 1 "
-                         "--python bake_mantaflow.py -- OUT_DIR [RESOLUTION] [FRAMES]")
+                         "--python bake_mantaflow.py -- OUT_DIR [RESOLUTION] [FRAMES] [STEPS]")
     out_dir = os.path.abspath(argv[0])
     resolution = int(argv[1]) if len(argv) > 1 else 32
     frames = int(argv[2]) if len(argv) > 2 else 4
-    if resolution < 4 or frames < 1:
-        raise ValueError("RESOLUTION must be >= 4 and FRAMES >= 1")
-    return out_dir, resolution, frames
+    steps = int(argv[3]) if len(argv) > 3 else None
+    if resolution < 4 or frames < 1 or (steps is not None and not 1 <= steps <= 100):
+        raise ValueError("RESOLUTION must be >= 4, FRAMES >= 1 and STEPS 1..100")
+    return out_dir, resolution, frames, steps
 
 
-def build_scene(out_dir, resolution, frames):
+def build_scene(out_dir, resolution, frames, steps=None):
     # Factory startup has a Camera, a Cube and a Light: start from nothing.
     for obj in list(bpy.data.objects):
         bpy.data.objects.remove(obj, do_unlink=True)
@@ -93,6 +98,11 @@ def build_scene(out_dir, resolution, frames):
     d.openvdb_data_depth = "16"         # half floats ('32' = full)
     d.openvdb_cache_compress_type = "BLOSC"
     d.use_noise = False                 # no high-res noise pass: keep it fast
+    if steps is not None:
+        # Each bound clamps the other, so max, min, then max again.
+        d.timesteps_max = steps
+        d.timesteps_min = steps
+        d.timesteps_max = steps
 
     bpy.context.view_layer.objects.active = domain
     domain.select_set(True)
@@ -100,9 +110,9 @@ def build_scene(out_dir, resolution, frames):
 
 
 def main():
-    out_dir, resolution, frames = parse_args()
+    out_dir, resolution, frames, steps = parse_args()
     os.makedirs(out_dir, exist_ok=True)
-    domain = build_scene(out_dir, resolution, frames)
+    domain = build_scene(out_dir, resolution, frames, steps)
 
     # From Python the operator runs its exec() path, which bakes synchronously.
     with bpy.context.temp_override(object=domain, active_object=domain):
