@@ -117,22 +117,34 @@ fn joined_to_base(
         candidate[c] = true;
     }
     let mut reached = vec![false; nx * ny];
-    let mut queue: Vec<usize> = cloud.iter().copied().filter(|&c| at_level(c)).collect();
-    for &c in &queue {
+    let seeds: Vec<usize> = cloud.iter().copied().filter(|&c| at_level(c)).collect();
+    for &c in &seeds {
         reached[c] = true;
     }
+    flood(seeds, nx, ny, |d| {
+        let take = candidate[d] && !reached[d];
+        reached[d] |= take;
+        take
+    });
+    starts.into_iter().filter(|&(c, _)| reached[c]).collect()
+}
+
+/// Breadth-first growth from `seeds` over 8-connected columns: each
+/// neighbour for which `take` says yes (and marks it taken) joins, in a
+/// fixed order. Returns the seeds and every column that joined.
+fn flood(seeds: Vec<usize>, nx: usize, ny: usize, mut take: impl FnMut(usize) -> bool) -> Vec<usize> {
+    let mut queue = seeds;
     let mut next = 0;
     while next < queue.len() {
         let c = queue[next];
         next += 1;
         for d in neighbours(c, nx, ny) {
-            if candidate[d] && !reached[d] {
-                reached[d] = true;
+            if take(d) {
                 queue.push(d);
             }
         }
     }
-    starts.into_iter().filter(|&(c, _)| reached[c]).collect()
+    queue
 }
 
 /// The up to 8 columns around column `c` (x fastest) within the grid.
@@ -154,20 +166,14 @@ fn patches(bases: &[Option<usize>], nx: usize, ny: usize) -> Vec<Vec<usize>> {
             continue;
         }
         let id = out.len();
-        let mut patch = vec![start];
         label[start] = id;
-        let mut next = 0;
-        while next < patch.len() {
-            let c = patch[next];
-            next += 1;
-            for d in neighbours(c, nx, ny) {
-                if bases[d].is_some() && label[d] == usize::MAX {
-                    label[d] = id;
-                    patch.push(d);
-                }
+        out.push(flood(vec![start], nx, ny, |d| {
+            let take = bases[d].is_some() && label[d] == usize::MAX;
+            if take {
+                label[d] = id;
             }
-        }
-        out.push(patch);
+            take
+        }));
     }
     out
 }
