@@ -508,18 +508,16 @@ impl Solver {
         self.levels[0].cells()
     }
 
-    /// Whether [`Self::solve`] with `max_iterations` starts from the `p`
-    /// it is given; a direct solve overwrites it.
-    pub fn reads_guess(&self, max_iterations: usize) -> bool {
-        self.direct.is_none() || max_iterations == 0
+    /// Whether this solver solves directly (one step, no warm start).
+    pub fn is_direct(&self) -> bool {
+        self.direct.is_some()
     }
 
     /// f32 values a workspace for this solver holds.
     pub fn workspace_len(&self) -> usize {
         if let Some(direct) = &self.direct {
-            // The right-hand side in `r`, the residual pass's `q`, the
-            // transforms' buffers.
-            return 2 * self.cells() + direct.workspace_len();
+            // The residual pass's `q`, the transforms' buffers.
+            return self.cells() + direct.workspace_len();
         }
         5 * self.cells() + self.levels[1..].iter().map(|l| 3 * l.cells()).sum::<usize>()
     }
@@ -540,10 +538,10 @@ impl Solver {
         self.prepare(ws);
         let fine = &self.levels[0];
         let slab = fine.dims[0] * fine.dims[1];
-        let mean_f = if self.singular { self.weighted_mean(f) } else { 0.0 };
         if self.direct.is_some() {
-            return self.solve_directly(ws, f, mean_f, p, max_iterations);
+            return self.solve_directly(ws, f, p, max_iterations);
         }
+        let mean_f = if self.singular { self.weighted_mean(f) } else { 0.0 };
         // r = g − K·p with g = −W·(f − mean): the conservative form of f − Δp.
         let guess: &[f32] = p;
         let worst: Vec<f32> = over_slabs(&mut ws.r, slab, |k, out| {
@@ -618,52 +616,55 @@ impl Solver {
 
     /// The direct solve of a box periodic across ([`super::spectral`]): it
     /// needs no warm start, so none is measured; one iteration unless
-    /// `max_iterations` is 0 (then `p` is left as it is), and the residual
-    /// it leaves.
-    fn solve_directly(
+    /// `max_iterations` is 0 (then `p` is left as it is, but for its mean),
+    /// and the residual it leaves.
+    fn solve_directly(&self, ws: &mut Workspace, f: &[f32], p: &mut [f32], max_iterations: usize) -> Stats {
+        let direct = self.direct.as_ref().expect("a direct solver");
+        if max_iterations > 0 {
+            let [(mean_f, initial_residual), _] = direct.solve(&mut ws.direct, f, p, None);
+            let residual = self.direct_residual(ws, f, mean_f, p);
+            return Stats { iterations: 1, initial_residual, residual };
+        }
+        let mean_f = if self.singular { self.weighted_mean(f) } else { 0.0 };
+        let initial_residual = f.iter().fold(0.0f32, |w, v| w.max((v - mean_f).abs()));
+        let residual = self.direct_residual(ws, f, mean_f, p);
+        self.finish(p, Stats { iterations: 0, initial_residual, residual })
+    }
+
+    /// Direct solves of two boxes of this solver's shape at once, as
+    /// [`super::spectral::Direct::solve`] pairs them; false (and nothing
+    /// done) if this solver iterates. The residual left is not measured: it
+    /// is rounding, and the pressure projection measures the divergence it
+    /// leaves, which is the same quantity.
+    pub fn solve_two_directly(
         &self,
         ws: &mut Workspace,
-        f: &[f32],
-        mean_f: f32,
-        p: &mut [f32],
-        max_iterations: usize,
-    ) -> Stats {
+        [f1, f2]: [&[f32]; 2],
+        [p1, p2]: [&mut [f32]; 2],
+    ) -> bool {
+        let Some(direct) = &self.direct else { return false };
+        direct.solve(&mut ws.direct, f1, p1, Some((f2, p2)));
+        true
+    }
+
+    /// max |f − f̄ − Δp| of a periodic-across box (weights 1 along x and y:
+    /// a cell's weight is its layer's, 1·1·w_z, without `Level::weight`'s
+    /// divisions).
+    fn direct_residual(&self, ws: &mut Workspace, f: &[f32], mean_f: f32, p: &[f32]) -> f32 {
         let fine = &self.levels[0];
         let slab = fine.dims[0] * fine.dims[1];
-        let direct = self.direct.as_ref().expect("a direct solver");
-        // Periodic along x and y, the weights are 1 there: a cell's weight
-        // is its layer's (the same bits as `Level::weight`, 1·1·w_z, without
-        // its divisions).
         let wz = &fine.axes[2].weight;
         debug_assert!(fine.axes[..2].iter().all(|a| a.weight.iter().all(|w| *w == 1.0)));
-        // g = −W·(f − mean) into r, what K·p must equal; max |f − mean| is
-        // the residual of p = 0, where a direct solve in effect starts.
-        let worst: Vec<f32> = over_slabs(&mut ws.r, slab, |k, out| {
-            let mut worst = 0.0f32;
-            for (m, o) in out.iter_mut().enumerate() {
-                let n = m + slab * k;
-                *o = -wz[k] * (f[n] - mean_f);
-                worst = worst.max((f[n] - mean_f).abs());
-            }
-            worst
-        });
-        let initial_residual = worst.into_iter().fold(0.0, f32::max);
-        let iterations = (max_iterations > 0) as usize;
-        if iterations > 0 {
-            direct.solve(&mut ws.direct, &ws.r, p);
-        }
-        let (g, p_now): (&[f32], &[f32]) = (&ws.r, p);
         let worst: Vec<f32> = over_slabs(&mut ws.q, slab, |k, _| {
             let mut worst = 0.0f32;
-            fine.slab(p_now, k, |m, kp, _| {
+            fine.slab(p, k, |m, kp, _| {
                 let n = m + slab * k;
-                worst = worst.max(((g[n] - kp) / wz[k]).abs());
+                let g = -wz[k] * (f[n] - mean_f);
+                worst = worst.max(((g - kp) / wz[k]).abs());
             });
             worst
         });
-        let residual = worst.into_iter().fold(0.0, f32::max);
-        let stats = Stats { iterations, initial_residual, residual };
-        self.finish(p, stats)
+        worst.into_iter().fold(0.0, f32::max)
     }
 
     /// A singular problem's solution with weighted mean 0.
@@ -697,8 +698,7 @@ impl Solver {
     fn prepare(&self, ws: &mut Workspace) {
         let n = self.cells();
         if self.direct.is_some() {
-            // r for the right-hand side, q as the residual pass's output.
-            ws.r.resize(n, 0.0);
+            // q as the residual pass's output.
             ws.q.resize(n, 0.0);
             return;
         }
@@ -1027,6 +1027,46 @@ pub(crate) mod tests {
             assert!(p.iter().all(|v| v.is_finite()));
         }
         assert!(direct >= 4, "{direct} direct cases");
+    }
+
+    /// Two boxes solved together (the real and imaginary parts of one
+    /// transform) give what each gives alone, to rounding, and p of
+    /// weighted mean 0 where the box is singular.
+    #[test]
+    fn two_boxes_solved_together_equal_each_solved_alone() {
+        let mut direct = 0;
+        for (case, &(dims, ends)) in CASES.iter().enumerate() {
+            let s = Solver::new(dims, ends);
+            if !s.is_direct() {
+                continue;
+            }
+            direct += 1;
+            let n: usize = dims.iter().product();
+            let (f1, f2) = (
+                noise(n, case as u64 + 40),
+                noise(n, case as u64 + 60).iter().map(|v| 30.0 * v + 2.0).collect::<Vec<_>>(),
+            );
+            let alone = |f: &[f32]| solve(dims, ends, f, 1e-6, 1).0;
+            let (want1, want2) = (alone(&f1), alone(&f2));
+            let (mut p1, mut p2) = (vec![0.0; n], vec![0.0; n]);
+            assert!(s.solve_two_directly(&mut Workspace::default(), [&f1, &f2], [&mut p1, &mut p2]));
+            for (got, want) in [(&p1, &want1), (&p2, &want2)] {
+                let scale = want.iter().fold(1e-3f32, |m, v| m.max(v.abs()));
+                let worst = got.iter().zip(want).fold(0.0f32, |m, (a, b)| m.max((a - b).abs()));
+                assert!(worst <= 1e-5 * scale, "case {case} {dims:?} {ends:?}: {worst} of {scale}");
+                if s.singular {
+                    assert!(
+                        s.weighted_mean(got).abs() <= 1e-6 * scale,
+                        "case {case}: mean {}",
+                        s.weighted_mean(got)
+                    );
+                }
+            }
+        }
+        assert!(direct >= 4, "{direct} direct cases");
+        let walls = Solver::new([4, 4, 4], [Ends::Both(Mirror, Mirror); 3]);
+        let (f, mut p1, mut p2) = (vec![1.0; 64], vec![0.0; 64], vec![0.0; 64]);
+        assert!(!walls.solve_two_directly(&mut Workspace::default(), [&f, &f], [&mut p1, &mut p2]));
     }
 
     #[test]

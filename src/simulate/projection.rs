@@ -133,6 +133,7 @@ struct Problem {
     cells: [Vec<usize>; 3],
     /// Per layer of the lattice, the sub-lattice's layer there (or none).
     layer_of: Vec<Option<usize>>,
+    ends: [Ends; 3],
     solver: Solver,
 }
 
@@ -176,21 +177,26 @@ pub struct Report {
 /// The projection of one lattice: its sub-lattices' solvers, the last
 /// pressure (the next step's warm start) and work space. Empty until the
 /// effect first runs.
-/// A bound on [`Projection::floats`] × 4 per lattice cell (the pressure, one
-/// sub-lattice's right-hand side and solution, and its solver's workspace
-/// with the coarse levels; a test checks it).
-pub const MAX_BYTES_PER_CELL: usize = 24;
+/// A bound on [`Projection::floats`] × 4 per lattice cell (the pressure,
+/// every sub-lattice's right-hand side and solution, and the largest one's
+/// solver workspace with the coarse levels; a test checks it).
+pub const MAX_BYTES_PER_CELL: usize = 28;
 
 #[derive(Default)]
 pub struct Projection {
     edges: Option<[Edge; 3]>,
+    /// Sub-lattices, those through one z line of the lattice together.
     problems: Vec<Problem>,
+    /// How many sub-lattices share one z line.
+    per_z_line: usize,
     div_taps: Vec<Taps>,
     grad_taps: Vec<Taps>,
     /// p per cell (0 on open faces).
     pressure: Vec<f32>,
-    f: Vec<f32>,
-    p: Vec<f32>,
+    /// Per sub-lattice, its right-hand side and pressure (kept from step
+    /// to step: the warm start of a solver that iterates).
+    f: Vec<Vec<f32>>,
+    p: Vec<Vec<f32>>,
     ws: Workspace,
     steps: u64,
     last: StepStats,
@@ -212,13 +218,14 @@ impl Projection {
                         layer_of[k] = Some(c);
                     }
                     let solver = Solver::new(dims, [x.ends, y.ends, z.ends]);
-                    problems.push(Problem { cells, layer_of, solver });
+                    problems.push(Problem { cells, layer_of, ends: [x.ends, y.ends, z.ends], solver });
                 }
             }
         }
         Projection {
             edges: Some(edges),
             problems,
+            per_z_line: axes[0].len() * axes[1].len(),
             div_taps: edges.iter().map(|e| Taps::divergence(*e)).collect(),
             grad_taps: edges.iter().map(|e| Taps::gradient(*e)).collect(),
             ..Default::default()
@@ -228,9 +235,9 @@ impl Projection {
     /// f32 values the projection allocates when it runs.
     pub fn floats(&self) -> usize {
         let cells: usize = self.edges.map_or(0, |e| e.iter().map(|e| e.n).product());
-        let largest = self.problems.iter().map(|p| p.solver.cells()).max().unwrap_or(0);
+        let sub: usize = self.problems.iter().map(|p| p.solver.cells()).sum();
         let ws = self.problems.iter().map(|p| p.solver.workspace_len()).max().unwrap_or(0);
-        cells + 2 * largest + ws
+        cells + 2 * sub + ws
     }
 
     /// The report, once the projection has run.
@@ -339,6 +346,60 @@ impl Projection {
         });
     }
 
+    /// Each sub-lattice's f = 4·∇·v* (its spacing is 2) from the divergence
+    /// `div`, layer by layer of the lattice: the sub-lattices through one
+    /// layer gathered together, so each layer is read from memory once.
+    fn gather(&mut self, div: &[f32]) {
+        let [nx, ny, _] = self.dims();
+        let per_line = self.per_z_line;
+        for (group, f) in self.problems.chunks(per_line).zip(self.f.chunks_mut(per_line)) {
+            let zs = &group[0].cells[2];
+            let mut layers: Vec<Vec<&mut [f32]>> =
+                (0..zs.len()).map(|_| Vec::with_capacity(per_line)).collect();
+            for (pr, f) in group.iter().zip(f.iter_mut()) {
+                let [mx, my, _] = pr.solver.dims();
+                for (l, f) in layers.iter_mut().zip(f.chunks_mut(mx * my)) {
+                    l.push(f);
+                }
+            }
+            layers.into_par_iter().zip(zs.par_iter()).for_each(|(mut outs, &z)| {
+                for (pr, f) in group.iter().zip(outs.iter_mut()) {
+                    let [xs, ys, _] = &pr.cells;
+                    let mx = xs.len();
+                    for (b, &y) in ys.iter().enumerate() {
+                        let row = &div[nx * (y + ny * z)..nx * (y + ny * z + 1)];
+                        for (o, &x) in f[mx * b..mx * (b + 1)].iter_mut().zip(xs) {
+                            *o = 4.0 * row[x];
+                        }
+                    }
+                }
+            });
+        }
+    }
+
+    /// Every sub-lattice's p back into the lattice's pressure, slab by slab.
+    fn scatter(&mut self) {
+        let [nx, ny, _] = self.dims();
+        let per_line = self.per_z_line;
+        let (problems, subs) = (&self.problems, &self.p);
+        self.pressure.par_chunks_mut(nx * ny).enumerate().for_each(|(k, out)| {
+            for (group, subs) in problems.chunks(per_line).zip(subs.chunks(per_line)) {
+                let Some(c) = group[0].layer_of[k] else { continue };
+                for (pr, sub) in group.iter().zip(subs) {
+                    let [xs, ys, _] = &pr.cells;
+                    let [mx, my, _] = pr.solver.dims();
+                    for (b, &y) in ys.iter().enumerate() {
+                        let from = &sub[mx * (b + my * c)..mx * (b + 1 + my * c)];
+                        let row = &mut out[nx * y..nx * (y + 1)];
+                        for (&v, &x) in from.iter().zip(xs) {
+                            row[x] = v;
+                        }
+                    }
+                }
+            }
+        });
+    }
+
     /// Projects `v` (whose wall cells already hold zero normal velocity);
     /// `scratch` holds the divergence on the way.
     pub fn project(
@@ -348,63 +409,58 @@ impl Projection {
         tolerance: f64,
         max_iterations: usize,
     ) -> StepStats {
-        let dims = self.dims();
-        let [nx, ny, _] = dims;
-        let cells: usize = dims.iter().product();
+        let cells: usize = self.dims().iter().product();
         assert!(v.len() == cells && scratch.len() == cells);
         self.pressure.resize(cells, 0.0);
         let (before, largest) = self.divergence(v, scratch);
         let mut stats = StepStats { divergence_before: before, ..Default::default() };
+        if self.f.len() != self.problems.len() {
+            let zeros = |pr: &Problem| vec![0.0; pr.solver.cells()];
+            self.f = self.problems.iter().map(zeros).collect();
+            self.p = self.problems.iter().map(zeros).collect();
+        }
         if before == 0.0 {
             // Divergence-free already: p = 0 is the solution.
             self.pressure.fill(0.0);
+            self.p.iter_mut().for_each(|p| p.fill(0.0));
         } else {
             // Below f32's resolution of the velocity a residual is noise.
             let floor = 8.0 * f32::EPSILON * largest;
             let target = (tolerance as f32 * before).max(floor);
-            let mut problems = std::mem::take(&mut self.problems);
-            for pr in &problems {
-                let [xs, ys, zs] = &pr.cells;
-                let [mx, my, _] = pr.solver.dims();
-                let n = pr.solver.cells();
-                self.f.resize(n, 0.0);
-                self.p.resize(n, 0.0);
-                // Gather: f = 4·∇·v* (the sub-lattice's spacing is 2) and,
-                // if the solver starts from it, the warm start.
-                let (div, pressure) = (&*scratch, &self.pressure);
-                let guess = pr.solver.reads_guess(max_iterations);
-                self.f.par_chunks_mut(mx * my).zip(self.p.par_chunks_mut(mx * my)).enumerate().for_each(
-                    |(c, (f, p))| {
-                        for (b, &y) in ys.iter().enumerate() {
-                            for (a, &x) in xs.iter().enumerate() {
-                                let from = x + nx * (y + ny * zs[c]);
-                                f[a + mx * b] = 4.0 * div[from];
-                                if guess {
-                                    p[a + mx * b] = pressure[from];
-                                }
-                            }
-                        }
-                    },
-                );
-                let s = pr.solver.solve(&mut self.ws, &self.f, &mut self.p, 4.0 * target, max_iterations);
+            self.gather(scratch);
+            let mut i = 0;
+            while i < self.problems.len() {
+                let solver = &self.problems[i].solver;
+                // Two sub-lattices of one shape solved directly go through
+                // together (the real and imaginary parts of one solve).
+                let pair = i + 1 < self.problems.len()
+                    && self.problems[i].ends == self.problems[i + 1].ends
+                    && solver.dims() == self.problems[i + 1].solver.dims();
+                if pair {
+                    let [p1, p2] = &mut self.p[i..i + 2] else { unreachable!() };
+                    let fs = [&self.f[i][..], &self.f[i + 1][..]];
+                    // Exact to rounding; the residual is the divergence
+                    // left, measured below.
+                    if solver.solve_two_directly(&mut self.ws, fs, [p1, p2]) {
+                        stats.iterations = stats.iterations.max(1);
+                        i += 2;
+                        continue;
+                    }
+                }
+                let s = solver.solve(&mut self.ws, &self.f[i], &mut self.p[i], 4.0 * target, max_iterations);
                 stats.iterations = stats.iterations.max(s.iterations);
                 stats.residual = stats.residual.max(s.residual / (4.0 * before));
-                // Scatter p back, slab by slab of the lattice.
-                let sub = &self.p;
-                self.pressure.par_chunks_mut(nx * ny).zip(&pr.layer_of).for_each(|(out, layer)| {
-                    if let Some(c) = *layer {
-                        for (b, &y) in ys.iter().enumerate() {
-                            for (a, &x) in xs.iter().enumerate() {
-                                out[x + nx * y] = sub[a + mx * (b + my * c)];
-                            }
-                        }
-                    }
-                });
+                i += 1;
             }
-            std::mem::swap(&mut self.problems, &mut problems);
+            self.scatter();
             self.correct(v);
         }
         stats.divergence = self.divergence(v, scratch).0;
+        if before > 0.0 && self.problems.iter().any(|p| p.solver.is_direct()) {
+            // A direct solve's residual (f − Δp on its sub-lattice) is
+            // 4·∇·v after the correction, cell for cell.
+            stats.residual = stats.residual.max(stats.divergence / before);
+        }
         self.steps += 1;
         self.last = stats;
         self.worst = if self.steps == 1 { stats } else { self.worst.worst(stats) };

@@ -91,27 +91,88 @@ impl Direct {
         5 * self.dims.iter().product::<usize>()
     }
 
-    /// Solves K·p = g exactly (to rounding) into `p`.
-    pub fn solve(&self, ws: &mut Workspace, g: &[f32], p: &mut [f32]) {
+    /// Solves K·p = −W·(f − f̄) exactly (to rounding) into `p`, where f̄ is
+    /// f's weighted mean if the box is singular (0 otherwise), and then
+    /// gives p weighted mean 0 if it is; likewise `second`, if given, in
+    /// the same pass. Two boxes go through at once as the real and
+    /// imaginary parts of one complex problem: K is real, so the two do not
+    /// mix, and the transforms and line solves are shared. Returns each
+    /// problem's f̄ and max |f − f̄| (the residual of p = 0).
+    ///
+    /// Both means are taken in Fourier space: a layer's mode (0, 0) is its
+    /// sum. f̄ comes from the layers' sums (in f64, while the layers are
+    /// read), and mode (0, 0) of the right-hand side is then set to −w·(sum
+    /// − nx·ny·f̄) exactly; p's weighted mean is taken off mode (0, 0) before
+    /// the inverse transform. Neither needs a pass of its own.
+    pub fn solve(
+        &self,
+        ws: &mut Workspace,
+        f: &[f32],
+        p: &mut [f32],
+        second: Option<(&[f32], &mut [f32])>,
+    ) -> [(f32, f32); 2] {
         let [nx, ny, nz] = self.dims;
         let layer = nx * ny;
         let cells = layer * nz;
-        assert!(g.len() == cells && p.len() == cells);
+        let (f2, mut p2) = match second {
+            Some((f2, p2)) => (Some(f2), Some(p2)),
+            None => (None, None),
+        };
+        assert!(f.len() == cells && p.len() == cells);
+        assert!(f2.is_none_or(|f| f.len() == cells) && p2.as_ref().is_none_or(|p| p.len() == cells));
         ws.layers.resize(cells, Complex32::default());
         ws.upper.resize(cells, 0.0);
         ws.rows.resize(cells, Complex32::default());
         // Per task (an empty Vec, no allocation, where no scratch is asked).
         let scratch = || vec![Complex32::default(); self.fft_len];
-        // Each layer to Fourier space: rows along x, then (transposed) along y.
+        // Each layer to Fourier space: rows along x, then (transposed) along
+        // y; on the way, each problem's layer sum (f64) and range.
         let (fx, fy) = (&self.forward[0], &self.forward[1]);
         let Workspace { layers, upper, rows } = ws;
-        let tasks = layers.par_chunks_mut(layer).zip(g.par_chunks(layer)).zip(rows.par_chunks_mut(layer));
-        tasks.for_each_init(scratch, |fft, ((out, g), rows)| {
-            rows.iter_mut().zip(g).for_each(|(c, v)| *c = Complex32::new(*v, 0.0));
-            fx.process_with_scratch(rows, fft);
-            transpose(rows, out, nx, ny);
-            fy.process_with_scratch(out, fft);
-        });
+        let wz = &self.z.weight;
+        let tasks = layers.par_chunks_mut(layer).zip(rows.par_chunks_mut(layer)).enumerate();
+        let sums: Vec<[LayerSum; 2]> = tasks
+            .map_init(scratch, |fft, (k, (out, rows))| {
+                let a = &f[layer * k..layer * (k + 1)];
+                let mut sum = [LayerSum::default(); 2];
+                let w = wz[k];
+                match f2 {
+                    Some(f2) => {
+                        let b = &f2[layer * k..layer * (k + 1)];
+                        for ((c, &u), &v) in rows.iter_mut().zip(a).zip(b) {
+                            *c = Complex32::new(-w * u, -w * v);
+                            sum[0].add(u);
+                            sum[1].add(v);
+                        }
+                    }
+                    None => {
+                        for (c, &u) in rows.iter_mut().zip(a) {
+                            *c = Complex32::new(-w * u, 0.0);
+                            sum[0].add(u);
+                        }
+                    }
+                }
+                fx.process_with_scratch(rows, fft);
+                transpose(rows, out, nx, ny);
+                fy.process_with_scratch(out, fft);
+                sum
+            })
+            .collect();
+        // f̄ = Σ w·sum / (nx·ny·Σ w), and mode (0, 0) of each layer the exact
+        // −w·(sum − nx·ny·f̄).
+        let total_weight: f64 = wz.iter().map(|&w| w as f64).sum();
+        let mean = |i: usize| {
+            if !self.singular {
+                return 0.0;
+            }
+            let s: f64 = sums.iter().zip(wz).map(|(s, &w)| w as f64 * s[i].sum).sum();
+            s / (layer as f64 * total_weight)
+        };
+        let means = [mean(0), mean(1)];
+        for (k, s) in sums.iter().enumerate() {
+            let zero = |i: usize| (-(wz[k] as f64) * (s[i].sum - layer as f64 * means[i])) as f32;
+            layers[layer * k] = Complex32::new(zero(0), if f2.is_some() { zero(1) } else { 0.0 });
+        }
         // Each mode's line along z, solved for many modes at once (a layer
         // holds every mode): the modes in fixed chunks, in parallel.
         let chunk = layer.div_ceil(MODE_CHUNKS);
@@ -123,16 +184,56 @@ impl Direct {
             }
         }
         parts.into_par_iter().enumerate().for_each(|(c, mut lines)| self.thomas(chunk * c, &mut lines));
-        // And back: along y, transposed back, along x; the real part over nx·ny.
+        if self.singular {
+            // A layer's p sums to its mode (0, 0) (the inverse transform is
+            // scaled by 1/(nx·ny) below): p's weighted mean off every layer.
+            let (mut re, mut im) = (0.0f64, 0.0f64);
+            for (k, &w) in wz.iter().enumerate() {
+                re += w as f64 * layers[layer * k].re as f64;
+                im += w as f64 * layers[layer * k].im as f64;
+            }
+            let shift = Complex32::new((re / total_weight) as f32, (im / total_weight) as f32);
+            for k in 0..nz {
+                layers[layer * k] -= shift;
+            }
+        }
+        // And back: along y, transposed back, along x; the real (and
+        // imaginary) part over nx·ny.
         let (ix, iy) = (&self.inverse[0], &self.inverse[1]);
         let scale = 1.0 / layer as f32;
-        let tasks = layers.par_chunks_mut(layer).zip(p.par_chunks_mut(layer)).zip(rows.par_chunks_mut(layer));
-        tasks.for_each_init(scratch, |fft, ((modes, p), rows)| {
+        let second_out = p2.as_deref_mut().map(|p| p.par_chunks_mut(layer));
+        let inverse = |fft: &mut Vec<Complex32>, modes: &mut [Complex32], rows: &mut [Complex32]| {
             iy.process_with_scratch(modes, fft);
             transpose(modes, rows, ny, nx);
             ix.process_with_scratch(rows, fft);
-            p.iter_mut().zip(rows.iter()).for_each(|(v, c)| *v = c.re * scale);
-        });
+        };
+        let tasks = layers.par_chunks_mut(layer).zip(rows.par_chunks_mut(layer)).zip(p.par_chunks_mut(layer));
+        match second_out {
+            Some(p2) => tasks.zip(p2).for_each_init(scratch, |fft, (((modes, rows), p), p2)| {
+                inverse(fft, modes, rows);
+                for ((a, b), c) in p.iter_mut().zip(p2.iter_mut()).zip(rows.iter()) {
+                    (*a, *b) = (c.re * scale, c.im * scale);
+                }
+            }),
+            None => tasks.for_each_init(scratch, |fft, ((modes, rows), p)| {
+                inverse(fft, modes, rows);
+                p.iter_mut().zip(rows.iter()).for_each(|(v, c)| *v = c.re * scale);
+            }),
+        }
+        let worst = |i: usize| {
+            let (lo, hi) = sums
+                .iter()
+                .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), s| (lo.min(s[i].min), hi.max(s[i].max)));
+            let m = means[i] as f32;
+            // max |f − f̄| is at f's largest or smallest value (rounding is
+            // monotonic, so these are the same bits as a pass over f).
+            if lo > hi {
+                0.0
+            } else {
+                (hi - m).max(m - lo)
+            }
+        };
+        [(means[0] as f32, worst(0)), (means[1] as f32, if f2.is_some() { worst(1) } else { 0.0 })]
     }
 
     /// (K_z + λ·W_z)·x = d along z for the modes `first..` that `layers`
@@ -177,6 +278,29 @@ impl Direct {
                 x[m] -= next[m] * upper[m];
             }
         }
+    }
+}
+
+/// One layer's sum (f64) and range, of one problem.
+#[derive(Clone, Copy)]
+struct LayerSum {
+    sum: f64,
+    min: f32,
+    max: f32,
+}
+
+impl Default for LayerSum {
+    fn default() -> LayerSum {
+        LayerSum { sum: 0.0, min: f32::INFINITY, max: f32::NEG_INFINITY }
+    }
+}
+
+impl LayerSum {
+    #[inline(always)]
+    fn add(&mut self, v: f32) {
+        self.sum += v as f64;
+        self.min = self.min.min(v);
+        self.max = self.max.max(v);
     }
 }
 
