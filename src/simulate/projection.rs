@@ -31,6 +31,23 @@ use super::poisson::{End, Ends, Solver, Workspace};
 use super::state::{zero_normal_velocity, Edge, Fields};
 use crate::scene::Boundaries;
 
+/// max |x| over `xs` (0 for none; a NaN is passed over, as by f32::max):
+/// eight running maxima, which the compiler keeps in one vector register,
+/// instead of one long chain of dependent ones (max ignores order, so the
+/// value is the same).
+fn largest_abs(xs: &[f32]) -> f32 {
+    let mut m = [0.0f32; 8];
+    let chunks = xs.chunks_exact(8);
+    let rest = chunks.remainder();
+    for c in chunks {
+        for l in 0..8 {
+            let x = c[l].abs();
+            m[l] = if x > m[l] { x } else { m[l] };
+        }
+    }
+    rest.iter().chain(&m).fold(0.0f32, |m, x| if x.abs() > m { x.abs() } else { m })
+}
+
 /// One decoupled line of an axis: every other cell, or a periodic ring.
 struct Line {
     cells: Vec<usize>,
@@ -273,52 +290,41 @@ impl Projection {
 
     /// ∇·v into `out`; returns max |∇·v| over the constrained cells and
     /// max |v| (a component). Row by row: a row's y and z taps are four
-    /// whole rows.
+    /// whole rows, and inside the row (x ± 1, signs 1) the arithmetic is
+    /// the taps' without them (× 1 is exact), in loops the compiler
+    /// vectorises.
     fn divergence(&self, v: &[[f32; 3]], out: &mut [f32]) -> (f32, f32) {
         let [nx, ny, _] = self.dims();
         let slab = nx * ny;
         let [tx, ty, tz] = [&self.div_taps[0], &self.div_taps[1], &self.div_taps[2]];
         let (cx, cy, cz) = (self.constrained_range(0), self.constrained_range(1), self.constrained_range(2));
         let row = |y: usize, z: usize| &v[nx * (y + ny * z)..nx * (y + ny * z) + nx];
-        // The maxima: `m = if x > m { x } else { m }` is `m.max(x)` for the
-        // m ≥ 0 here (a NaN x leaves m, as f32::max does) in one maxss
-        // instead of four instructions, and as a max does not depend on the
-        // order it is taken in, one running maximum per velocity component
-        // gives the same value without one long chain of dependent maxima
-        // (measured: that chain was a third of the projection's divergence
-        // passes).
-        let up = |m: &mut f32, x: f32| {
-            if x > *m {
-                *m = x;
-            }
-        };
         out.par_chunks_mut(slab)
             .enumerate()
             .map(|(k, out)| {
-                let (mut worst, mut largest) = (0.0f32, [0.0f32; 3]);
+                let (mut worst, mut largest) = (0.0f32, 0.0f32);
                 let ((zb, szb), (za, sza)) = (tz.before[k], tz.after[k]);
                 for j in 0..ny {
                     let ((yb, syb), (ya, sya)) = (ty.before[j], ty.after[j]);
                     let (c, yb, ya, zb, za) = (row(j, k), row(yb, k), row(ya, k), row(j, zb), row(j, za));
                     let o = &mut out[nx * j..nx * j + nx];
-                    let yz = cz.contains(&k) && cy.contains(&j);
-                    for i in 0..nx {
+                    // (x + y) + z, in this order.
+                    let d = |x: f32, i: usize| {
+                        x + 0.5 * (sya * ya[i][1] - syb * yb[i][1]) + 0.5 * (sza * za[i][2] - szb * zb[i][2])
+                    };
+                    for i in 1..nx.saturating_sub(1) {
+                        o[i] = d(0.5 * (c[i + 1][0] - c[i - 1][0]), i);
+                    }
+                    for i in [0, nx - 1] {
                         let ((b, sb), (a, sa)) = (tx.before[i], tx.after[i]);
-                        let d = 0.5 * (sa * c[a][0] - sb * c[b][0])
-                            + 0.5 * (sya * ya[i][1] - syb * yb[i][1])
-                            + 0.5 * (sza * za[i][2] - szb * zb[i][2]);
-                        o[i] = d;
-                        if yz && cx.contains(&i) {
-                            up(&mut worst, d.abs());
-                        }
+                        o[i] = d(0.5 * (sa * c[a][0] - sb * c[b][0]), i);
                     }
-                    for v in c {
-                        for a in 0..3 {
-                            up(&mut largest[a], v[a].abs());
-                        }
+                    if cz.contains(&k) && cy.contains(&j) && !cx.is_empty() {
+                        worst = worst.max(largest_abs(&o[cx.clone()]));
                     }
+                    largest = largest.max(largest_abs(c.as_flattened()));
                 }
-                (worst, largest[0].max(largest[1]).max(largest[2]))
+                (worst, largest)
             })
             // max is exact and ignores order: the same for any threads.
             .reduce(|| (0.0, 0.0), |(a, b), (c, d)| (a.max(c), b.max(d)))
@@ -336,11 +342,20 @@ impl Projection {
             for j in 0..ny {
                 let ((yb, syb), (ya, sya)) = (ty.before[j], ty.after[j]);
                 let (c, yb, ya, zb, za) = (row(j, k), row(yb, k), row(ya, k), row(j, zb), row(j, za));
-                for (i, o) in out[nx * j..nx * j + nx].iter_mut().enumerate() {
-                    let ((b, sb), (a, sa)) = (tx.before[i], tx.after[i]);
-                    o[0] -= 0.5 * (sa * c[a] - sb * c[b]);
+                let out = &mut out[nx * j..nx * j + nx];
+                let yz = |o: &mut [f32; 3], i: usize| {
                     o[1] -= 0.5 * (sya * ya[i] - syb * yb[i]);
                     o[2] -= 0.5 * (sza * za[i] - szb * zb[i]);
+                };
+                for i in 1..nx.saturating_sub(1) {
+                    out[i][0] -= 0.5 * (c[i + 1] - c[i - 1]);
+                    yz(&mut out[i], i);
+                }
+                // The ends (one cell if the row has one: `-=` only once).
+                for i in std::iter::once(0).chain((nx > 1).then_some(nx - 1)) {
+                    let ((b, sb), (a, sa)) = (tx.before[i], tx.after[i]);
+                    out[i][0] -= 0.5 * (sa * c[a] - sb * c[b]);
+                    yz(&mut out[i], i);
                 }
             }
         });
