@@ -54,35 +54,6 @@ impl Neighbours {
         Neighbours { lo, hi, inv }
     }
 
-    /// The neighbours of every cell of row (y, z) in order, `cell(x, n,
-    /// neighbours)`: between the row's ends they are the first cell's y and
-    /// z neighbours moved along by x, and x ± 1 (the same indices and
-    /// weights [`Self::of`] gives, without its per-axis tests).
-    #[inline(always)]
-    fn row(y: usize, z: usize, edges: [Edge; 3], mut cell: impl FnMut(usize, usize, &Neighbours)) {
-        let nx = edges[0].n;
-        let first = Neighbours::of([0, y, z], edges);
-        let n0 = nx * (y + edges[1].n * z);
-        // One call of `cell` in the loop, so that the compiler inlines it
-        // (called from three places it kept it apart, a call per cell with
-        // the neighbours through memory).
-        for x in 0..nx {
-            let n = n0 + x;
-            let nb = if x == 0 {
-                first
-            } else if x + 1 == nx {
-                Neighbours::of([nx - 1, y, z], edges)
-            } else {
-                Neighbours {
-                    lo: [n - 1, first.lo[1] + x, first.lo[2] + x],
-                    hi: [n + 1, first.hi[1] + x, first.hi[2] + x],
-                    inv: [0.5, first.inv[1], first.inv[2]],
-                }
-            };
-            cell(x, n, &nb);
-        }
-    }
-
     /// ∂f/∂x_a of a value read by `f`.
     #[inline(always)]
     fn d(&self, a: usize, f: impl Fn(usize) -> f32) -> f32 {
@@ -120,10 +91,16 @@ fn apply(v: &[[f32; 3]], magnitude: &mut [f32], out: &mut [[f32; 3]], edges: [Ed
         |(z, (out, magnitude))| {
             for y in 0..ny {
                 let (out, magnitude) = (&mut out[nx * y..nx * (y + 1)], &mut magnitude[nx * y..nx * (y + 1)]);
-                Neighbours::row(y, z, edges, |x, _, nb| {
-                    out[x] = nb.curl(v);
+                let rows = Rows::of(v, y, z, edges);
+                for x in 1..nx.saturating_sub(1) {
+                    let d = |a: usize, c: usize| rows.d(a, x, |r, i| r[i][c]);
+                    out[x] = [d(1, 2) - d(2, 1), d(2, 0) - d(0, 2), d(0, 1) - d(1, 0)];
                     magnitude[x] = norm(out[x]);
-                });
+                }
+                for x in std::iter::once(0).chain((nx > 1).then_some(nx - 1)) {
+                    out[x] = Neighbours::of([x, y, z], edges).curl(v);
+                    magnitude[x] = norm(out[x]);
+                }
             }
         },
     );
@@ -131,27 +108,62 @@ fn apply(v: &[[f32; 3]], magnitude: &mut [f32], out: &mut [[f32; 3]], edges: [Ed
     out.par_chunks_mut(nx * ny).enumerate().for_each(|(z, out)| {
         for y in 0..ny {
             let out = &mut out[nx * y..nx * (y + 1)];
-            Neighbours::row(y, z, edges, |x, n, nb| out[x] = confined(v, magnitude, n, nb, out[x], eps, add));
+            let rows = Rows::of(magnitude, y, z, edges);
+            let n0 = nx * (y + ny * z);
+            for x in 1..nx.saturating_sub(1) {
+                let g = [0, 1, 2].map(|a| rows.d(a, x, |r, i| r[i]));
+                out[x] = confined(g, if add { v[n0 + x] } else { [0.0; 3] }, out[x], eps);
+            }
+            for x in std::iter::once(0).chain((nx > 1).then_some(nx - 1)) {
+                let nb = Neighbours::of([x, y, z], edges);
+                let g = [0, 1, 2].map(|a| nb.d(a, |m| magnitude[m]));
+                out[x] = confined(g, if add { v[n0 + x] } else { [0.0; 3] }, out[x], eps);
+            }
         }
     });
 }
 
-/// v + ε·(N × ω) at cell n (or the force alone, without `add`), given ω there.
+/// The rows a central difference reads inside row (y, z), between its
+/// ends: the row itself (x ± 1, spacing 2) and the rows beside it along y
+/// and z, with 1 / the cells between them – [`Neighbours::of`]'s indices
+/// and weights, in whole rows the compiler can vectorise over.
+struct Rows<'a, T> {
+    row: &'a [T],
+    lo: [&'a [T]; 2],
+    hi: [&'a [T]; 2],
+    inv: [f32; 2],
+}
+
+impl<'a, T> Rows<'a, T> {
+    #[inline(always)]
+    fn of(f: &'a [T], y: usize, z: usize, edges: [Edge; 3]) -> Rows<'a, T> {
+        let nx = edges[0].n;
+        let nb = Neighbours::of([0, y, z], edges);
+        let row = |start: usize| &f[start..start + nx];
+        Rows {
+            row: row(nx * (y + edges[1].n * z)),
+            lo: [row(nb.lo[1]), row(nb.lo[2])],
+            hi: [row(nb.hi[1]), row(nb.hi[2])],
+            inv: [nb.inv[1], nb.inv[2]],
+        }
+    }
+
+    /// ∂/∂x_a at x (not an end of the row) of the value `get(row, x)`.
+    #[inline(always)]
+    fn d(&self, a: usize, x: usize, get: impl Fn(&[T], usize) -> f32) -> f32 {
+        match a {
+            0 => (get(self.row, x + 1) - get(self.row, x - 1)) * 0.5,
+            _ => (get(self.hi[a - 1], x) - get(self.lo[a - 1], x)) * self.inv[a - 1],
+        }
+    }
+}
+
+/// base + ε·(N × ω), N = g / |g| (g = ∇|ω|), given ω = `w`.
 #[inline(always)]
-fn confined(
-    v: &[[f32; 3]],
-    magnitude: &[f32],
-    n: usize,
-    nb: &Neighbours,
-    w: [f32; 3],
-    eps: f32,
-    add: bool,
-) -> [f32; 3] {
-    let g = [0, 1, 2].map(|a| nb.d(a, |m| magnitude[m]));
+fn confined(g: [f32; 3], base: [f32; 3], w: [f32; 3], eps: f32) -> [f32; 3] {
     let scale = 1.0 / (norm(g) + TINY);
     let nn = g.map(|c| c * scale);
     let f = [nn[1] * w[2] - nn[2] * w[1], nn[2] * w[0] - nn[0] * w[2], nn[0] * w[1] - nn[1] * w[0]];
-    let base = if add { v[n] } else { [0.0; 3] };
     std::array::from_fn(|a| base[a] + eps * f[a])
 }
 
