@@ -114,10 +114,7 @@ impl Direct {
         let [nx, ny, nz] = self.dims;
         let layer = nx * ny;
         let cells = layer * nz;
-        let (f2, mut p2) = match second {
-            Some((f2, p2)) => (Some(f2), Some(p2)),
-            None => (None, None),
-        };
+        let (f2, p2) = second.unzip();
         assert!(f.len() == cells && p.len() == cells);
         assert!(f2.is_none_or(|f| f.len() == cells) && p2.as_ref().is_none_or(|p| p.len() == cells));
         ws.layers.resize(cells, Complex32::default());
@@ -201,7 +198,7 @@ impl Direct {
         // imaginary) part over nx·ny.
         let (ix, iy) = (&self.inverse[0], &self.inverse[1]);
         let scale = 1.0 / layer as f32;
-        let second_out = p2.as_deref_mut().map(|p| p.par_chunks_mut(layer));
+        let second_out = p2.map(|p| p.par_chunks_mut(layer));
         let inverse = |fft: &mut Vec<Complex32>, modes: &mut [Complex32], rows: &mut [Complex32]| {
             iy.process_with_scratch(modes, fft);
             transpose(modes, rows, ny, nx);
