@@ -13,7 +13,7 @@
 //!
 //! - every voxel of the cloud's columns below the level evaporates;
 //! - a column whose cloud starts a little above the level (within
-//!   [`FILL_CELLS`] lattice cells, under at least a cell of cloud) and that
+//!   [`FILL_METRES`], under at least a cell of cloud) and that
 //!   joins the cloud's flat base (through neighbouring columns that reach
 //!   the level or are filled) condenses down to it: the cloud's median
 //!   density at those columns' bases fills the gap, as the updraft beneath
@@ -33,8 +33,11 @@ use crate::grid::ScalarGrid;
 pub const CELL_DEPTH: f64 = 0.01;
 
 /// How far above its cloud's level a column's base may lie and still be
-/// filled down to it, in lattice cells.
-pub const FILL_CELLS: f64 = 5.0;
+/// filled down to it, and how near the field's level a cloud's own must
+/// lie to take the field's (one mixed layer): a height, 5 cells of the
+/// default's 60 m lattice, so that the rule means the same air at any cell
+/// size.
+pub const FILL_METRES: f64 = 300.0;
 /// The percentile of the column bases taken as the level: low, because
 /// the lattice's bases spread upwards from the true level (cells whose air
 /// saturated late), not below it.
@@ -48,7 +51,7 @@ pub fn flatten(g: &mut ScalarGrid, refine: usize, cell_depth: f64) {
     let threshold = (cell_depth / g.voxel_size()) as f32;
     let bases: Vec<Option<usize>> =
         (0..nx * ny).map(|c| (0..nz).find(|&k| g.data()[c + nx * ny * k] > threshold)).collect();
-    let fill = (FILL_CELLS * refine as f64).round() as usize;
+    let fill = (FILL_METRES / g.voxel_size()).round() as usize;
     let percentile = |mut levels: Vec<usize>| {
         let n = ((levels.len() - 1) as f64 * LEVEL_PERCENTILE) as usize;
         *levels.select_nth_unstable(n).1
@@ -189,7 +192,7 @@ mod tests {
     /// fragment is gone.
     #[test]
     fn a_ragged_base_becomes_flat_and_fragments_below_evaporate() {
-        let mut g = ScalarGrid::new([12, 12, 24], 10.0, [0.0; 3]).unwrap();
+        let mut g = ScalarGrid::new([12, 12, 24], 30.0, [0.0; 3]).unwrap();
         let base = |i: usize, j: usize| 4 + (i * 7 + j * 3) % 4;
         for j in 1..11 {
             for i in 1..11 {
@@ -204,13 +207,14 @@ mod tests {
         let bases: Vec<usize> = (1..11)
             .flat_map(|j| (1..11).map(move |i| (i, j)))
             .filter(|&(i, j)| (i, j) != (10, 10))
-            .map(|(i, j)| (0..24).find(|&k| g.get(i, j, k) * 10.0 > 0.01).unwrap())
+            .map(|(i, j)| (0..24).find(|&k| g.get(i, j, k) * 30.0 > 0.01).unwrap())
             .collect();
         let level = bases[0];
         assert!(bases.iter().all(|&b| b == level), "flat: {bases:?}");
         assert!((4..=6).contains(&level), "at the cloud's low percentile: {level}");
         assert_eq!(g.get(5, 5, 1), 0.0, "the fragment below evaporated");
-        // The flank 13 or more layers up (past FILL_CELLS) keeps its base.
+        // The flank 13 or more layers up (past FILL_METRES, 10 voxels of
+        // 30 m) keeps its base.
         assert_eq!((0..24).find(|&k| g.get(10, 10, k) > 0.0), Some(19));
     }
 
@@ -221,7 +225,7 @@ mod tests {
     /// its base (filled, it would hang a pillar under itself).
     #[test]
     fn only_columns_joined_to_the_flat_base_are_filled() {
-        let mut g = ScalarGrid::new([16, 16, 24], 10.0, [0.0; 3]).unwrap();
+        let mut g = ScalarGrid::new([16, 16, 24], 30.0, [0.0; 3]).unwrap();
         let mut column = |i: usize, j: usize, from: usize, to: usize| {
             for k in from..to {
                 g.set(i, j, k, 0.05);
@@ -233,7 +237,7 @@ mod tests {
             }
             column(7, j, 8, 20); // beside the core, 4 layers up
         }
-        column(8, 4, 18, 21); // an overhang, 14 layers up: past FILL_CELLS
+        column(8, 4, 18, 21); // an overhang, 14 layers up: past FILL_METRES
         column(9, 4, 8, 12); // a wisp beyond it, 4 layers up
         flatten(&mut g, 2, 0.01);
         let base = |i: usize, j: usize| (0..24).find(|&k| g.get(i, j, k) > 0.0);
