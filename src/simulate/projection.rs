@@ -447,8 +447,10 @@ impl Projection {
             while i < self.problems.len() {
                 let solver = &self.problems[i].solver;
                 // Two sub-lattices of one shape solved directly go through
-                // together (the real and imaginary parts of one solve).
-                let pair = i + 1 < self.problems.len()
+                // together (the real and imaginary parts of one solve);
+                // with no iterations allowed, each is left as it is.
+                let pair = max_iterations > 0
+                    && i + 1 < self.problems.len()
                     && self.problems[i].ends == self.problems[i + 1].ends
                     && solver.dims() == self.problems[i + 1].solver.dims();
                 if pair {
