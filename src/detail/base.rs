@@ -17,7 +17,8 @@
 //!   joins the cloud's flat base (through neighbouring columns that reach
 //!   the level or are filled) condenses down to it: the cloud's median
 //!   density at those columns' bases fills the gap, as the updraft beneath
-//!   would;
+//!   would; near the cloud's edge the fill stops short of the level, so the
+//!   base rounds up into the sides instead of hanging a curtain;
 //! - columns whose cloud starts higher (an overhanging flank), and columns
 //!   cut off from the flat base by clear ones (a wisp or a detached turret:
 //!   filled, each would hang a pillar of haze down to the level), keep it.
@@ -95,13 +96,65 @@ pub fn flatten(g: &mut ScalarGrid, refine: usize, cell_depth: f64) {
         let mut at_base: Vec<f32> = starts.iter().map(|&(c, b)| g.data()[c + nx * ny * b]).collect();
         let m = at_base.len() / 2;
         let fill_value = *at_base.select_nth_unstable_by(m, |a, b| a.total_cmp(b)).1;
+        let rise = edge_rise(&cloud, nx, ny, g.voxel_size());
         let data = g.data_mut();
         for (c, base) in starts {
-            for k in level..base {
+            for k in level + rise[c]..base {
                 data[c + nx * ny * k] = fill_value;
             }
         }
     }
+}
+
+/// Per column (indexed by column, 0 outside `cloud`), how many voxels
+/// above the level a filled base stays: within [`FILL_METRES`] of clear air
+/// in the top view the base curves up along a quarter circle of that
+/// radius, as a cumulus's base rounds into its sides, instead of ending in
+/// a vertical wall of filled haze (a curtain, in the side view). The
+/// distance is counted in 8-connected steps to the nearest column outside
+/// the cloud, the edge column half a voxel from clear air.
+fn edge_rise(cloud: &[usize], nx: usize, ny: usize, h: f64) -> Vec<usize> {
+    let mut steps = vec![usize::MAX; nx * ny];
+    for &c in cloud {
+        steps[c] = usize::MAX - 1;
+    }
+    let edge: Vec<usize> = cloud
+        .iter()
+        .copied()
+        .filter(|&c| {
+            neighbours(c, nx, ny).count() < 8 || neighbours(c, nx, ny).any(|d| steps[d] == usize::MAX)
+        })
+        .collect();
+    for &c in &edge {
+        steps[c] = 0;
+    }
+    let mut queue = edge;
+    let mut next = 0;
+    while next < queue.len() {
+        let c = queue[next];
+        next += 1;
+        for d in neighbours(c, nx, ny) {
+            if steps[d] == usize::MAX - 1 {
+                steps[d] = steps[c] + 1;
+                queue.push(d);
+            }
+        }
+    }
+    let r = FILL_METRES;
+    steps
+        .iter()
+        .map(|&n| {
+            if n >= usize::MAX - 1 {
+                return 0;
+            }
+            let e = (n as f64 + 0.5) * h;
+            if e >= r {
+                0
+            } else {
+                ((r - (r * r - (r - e) * (r - e)).sqrt()) / h).floor() as usize
+            }
+        })
+        .collect()
 }
 
 /// The columns of `starts` (column, base) that join the cloud's flat base:
@@ -185,18 +238,31 @@ fn patches(bases: &[Option<usize>], nx: usize, ny: usize) -> Vec<Vec<usize>> {
 mod tests {
     use super::*;
 
-    /// A cloud over a 10×10 patch whose base steps between layers 4 and 7,
-    /// one overhanging column starting at 19,
-    /// with a fragment hanging down to layer 1 in one column: flattened,
-    /// every column but the overhanging flank starts at one layer, and the
-    /// fragment is gone.
+    /// The base of `g`'s column (i, j): its first voxel with cloud.
+    fn base_of(g: &ScalarGrid, i: usize, j: usize) -> Option<usize> {
+        (0..g.dims()[2]).find(|&k| g.get(i, j, k) * g.voxel_size() as f32 > 0.01)
+    }
+
+    /// Steps (8-connected) from column (i, j) of the square patch
+    /// `lo..hi` × `lo..hi` to the nearest column outside it.
+    fn steps_to_edge(i: usize, j: usize, lo: usize, hi: usize) -> usize {
+        [i - lo, hi - 1 - i, j - lo, hi - 1 - j].into_iter().min().unwrap()
+    }
+
+    /// A cloud over a 42×42 patch of 30 m columns whose base steps between
+    /// layers 4 and 7, one overhanging column starting at 19, with a
+    /// fragment hanging down to layer 1 in one column: flattened, every
+    /// column at least FILL_METRES from clear air (but the overhanging
+    /// flank) starts at one layer, the ones nearer stay at or above it, and
+    /// the fragment is gone.
     #[test]
     fn a_ragged_base_becomes_flat_and_fragments_below_evaporate() {
-        let mut g = ScalarGrid::new([12, 12, 24], 30.0, [0.0; 3]).unwrap();
+        let (lo, hi) = (1, 43);
+        let mut g = ScalarGrid::new([44, 44, 24], 30.0, [0.0; 3]).unwrap();
         let base = |i: usize, j: usize| 4 + (i * 7 + j * 3) % 4;
-        for j in 1..11 {
-            for i in 1..11 {
-                let b = if (i, j) == (10, 10) { 19 } else { base(i, j) };
+        for j in lo..hi {
+            for i in lo..hi {
+                let b = if (i, j) == (30, 30) { 19 } else { base(i, j) };
                 for k in b..22 {
                     g.set(i, j, k, 0.05);
                 }
@@ -204,48 +270,90 @@ mod tests {
         }
         g.set(5, 5, 1, 0.02);
         flatten(&mut g, 2, 0.01);
-        let bases: Vec<usize> = (1..11)
-            .flat_map(|j| (1..11).map(move |i| (i, j)))
-            .filter(|&(i, j)| (i, j) != (10, 10))
-            .map(|(i, j)| (0..24).find(|&k| g.get(i, j, k) * 30.0 > 0.01).unwrap())
+        let columns = || (lo..hi).flat_map(|j| (lo..hi).map(move |i| (i, j))).filter(|&c| c != (30, 30));
+        let inner: Vec<usize> = columns()
+            .filter(|&(i, j)| steps_to_edge(i, j, lo, hi) >= 10)
+            .map(|(i, j)| base_of(&g, i, j).unwrap())
             .collect();
-        let level = bases[0];
-        assert!(bases.iter().all(|&b| b == level), "flat: {bases:?}");
+        let level = inner[0];
+        assert!(inner.iter().all(|&b| b == level), "flat: {inner:?}");
         assert!((4..=6).contains(&level), "at the cloud's low percentile: {level}");
+        for (i, j) in columns() {
+            let b = base_of(&g, i, j).unwrap();
+            assert!(b >= level && b <= base(i, j).max(level), "({i}, {j}) starts at {b}");
+        }
         assert_eq!(g.get(5, 5, 1), 0.0, "the fragment below evaporated");
         // The flank 13 or more layers up (past FILL_METRES, 10 voxels of
         // 30 m) keeps its base.
-        assert_eq!((0..24).find(|&k| g.get(10, 10, k) > 0.0), Some(19));
+        assert_eq!((0..24).find(|&k| g.get(30, 30, k) > 0.0), Some(19));
     }
 
-    /// A cloud whose flat core reaches the level, a row of flank columns
+    /// A cloud whose core reaches layer 4 and whose flank, 8 layers up
+    /// (240 m, within FILL_METRES), runs out to clear air: the flank's
+    /// filled base follows a quarter circle of radius FILL_METRES up to its
+    /// edge, within a voxel, so the side view shows a rounded base, not a
+    /// wall of haze down to the level.
+    #[test]
+    fn a_filled_base_rounds_up_at_the_cloud_edge() {
+        let (lo, hi, h) = (1, 45, 30.0);
+        let mut g = ScalarGrid::new([46, 46, 24], h, [0.0; 3]).unwrap();
+        for j in lo..hi {
+            for i in lo..hi {
+                for k in if i < 20 { 4 } else { 12 }..22 {
+                    g.set(i, j, k, 0.05);
+                }
+            }
+        }
+        flatten(&mut g, 2, 0.01);
+        let j = 22;
+        assert_eq!(base_of(&g, 10, j), Some(4), "the core sets the level");
+        let mut last = 4;
+        for i in 20..hi {
+            let b = base_of(&g, i, j).unwrap();
+            let e = (steps_to_edge(i, j, lo, hi) as f64 + 0.5) * h;
+            let r = FILL_METRES;
+            let circle = if e >= r { 0.0 } else { r - (r * r - (r - e).powi(2)).sqrt() };
+            let want = (4.0 + circle / h).min(12.0);
+            assert!((b as f64 - want).abs() <= 1.0, "column {i}: base {b}, the quarter circle {want:.1}");
+            assert!(b >= last, "the base only rises towards the edge ({i}: {b} after {last})");
+            last = b;
+        }
+        assert!(last >= 4 + 6, "the edge column's base stays well above the level: {last}");
+    }
+
+    /// A cloud whose flat core reaches the level, a band of flank columns
     /// starting a little above it beside the core, and beyond an
     /// overhanging flank a wisp a little above the level: the flank next to
-    /// the core is filled down to the level, the wisp cut off from it keeps
-    /// its base (filled, it would hang a pillar under itself).
+    /// the core is filled down to the level (away from the cloud's edge),
+    /// the wisp cut off from it keeps its base (filled, it would hang a
+    /// pillar under itself).
     #[test]
     fn only_columns_joined_to_the_flat_base_are_filled() {
-        let mut g = ScalarGrid::new([16, 16, 24], 30.0, [0.0; 3]).unwrap();
+        let mut g = ScalarGrid::new([40, 40, 24], 30.0, [0.0; 3]).unwrap();
         let mut column = |i: usize, j: usize, from: usize, to: usize| {
             for k in from..to {
                 g.set(i, j, k, 0.05);
             }
         };
-        for j in 2..7 {
-            for i in 2..7 {
+        for j in 2..38 {
+            for i in 2..20 {
                 column(i, j, 4, 20);
             }
-            column(7, j, 8, 20); // beside the core, 4 layers up
+            for i in 20..34 {
+                column(i, j, 8, 20); // beside the core, 4 layers up
+            }
         }
-        column(8, 4, 18, 21); // an overhang, 14 layers up: past FILL_METRES
-        column(9, 4, 8, 12); // a wisp beyond it, 4 layers up
+        column(34, 20, 18, 21); // an overhang, 14 layers up: past FILL_METRES
+        column(35, 20, 8, 12); // a wisp beyond it, 4 layers up
         flatten(&mut g, 2, 0.01);
         let base = |i: usize, j: usize| (0..24).find(|&k| g.get(i, j, k) > 0.0);
-        assert_eq!(base(4, 4), Some(4), "the core sets the level");
-        for j in 2..7 {
-            assert_eq!(base(7, j), Some(4), "the flank beside the core is filled ({j})");
+        assert_eq!(base(10, 20), Some(4), "the core sets the level");
+        for j in 12..28 {
+            for i in 20..23 {
+                assert_eq!(base(i, j), Some(4), "the flank beside the core is filled ({i}, {j})");
+            }
         }
-        assert_eq!(base(8, 4), Some(18), "the overhang keeps its base");
-        assert_eq!(base(9, 4), Some(8), "the wisp cut off from the base is not filled");
+        assert_eq!(base(34, 20), Some(18), "the overhang keeps its base");
+        assert_eq!(base(35, 20), Some(8), "the wisp cut off from the base is not filled");
     }
 }
