@@ -79,9 +79,10 @@ impl Unit {
 }
 
 /// Seconds per lattice cell and step of the simulation, and per voxel lit
-/// in fast mode: the built-in scene on this machine's two cores took
-/// 41–68 s for 96×96×48 cells × 240 steps (0.4–0.6 µs) and 1–4 s to light
-/// 192×192×96 voxels. Rough on purpose: the farm asks for 3× the estimate.
+/// in fast mode, generous: the built-in scene on this machine's two cores
+/// took 25–66 s for 144×144×72 cells × 240 steps (0.07–0.18 µs; 0.4–0.6 µs
+/// before the step got faster) and 2–3 s to light 287×287×143 voxels
+/// (0.2 µs). Rough on purpose: the farm asks for 3× the estimate.
 pub const SECONDS_PER_CELL_STEP: f64 = 0.6e-6;
 pub const SECONDS_PER_LIT_VOXEL: f64 = 1.2e-6;
 

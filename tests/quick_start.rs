@@ -130,8 +130,8 @@ fn the_readme_examples_run_as_written() {
         if command.starts_with("cumulus scene > my.toml") {
             let scene = std::fs::read_to_string(at("my.toml")).unwrap();
             let edited = scene
-                .replacen("size = [96, 96, 48]", "size = [32, 32, 16]", 1)
-                .replacen("voxel_size = 60.0", "voxel_size = 180.0", 1)
+                .replacen("size = [144, 144, 72]", "size = [32, 32, 16]", 1)
+                .replacen("voxel_size = 40.0", "voxel_size = 180.0", 1)
                 .replacen("steps = 240", "steps = 40", 1)
                 .replacen("image = [512, 256]", "image = [128, 64]", 1);
             assert_ne!(edited, scene, "the edit finds the default scene's lattice");

@@ -35,8 +35,9 @@ pub const CELL_DEPTH: f64 = 0.01;
 
 /// How far above its cloud's level a column's base may lie and still be
 /// filled down to it, and how near the field's level a cloud's own must
-/// lie to take the field's (one mixed layer): a height, 5 cells of the
-/// default's 60 m lattice, so that the rule means the same air at any cell
+/// lie to take the field's (one mixed layer), and the radius over which a
+/// filled base rounds up at the cloud's edge: a height (7.5 cells of the
+/// default's 40 m lattice), so that the rule means the same air at any cell
 /// size.
 pub const FILL_METRES: f64 = 300.0;
 /// The percentile of the column bases taken as the level: low, because
