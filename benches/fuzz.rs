@@ -1,5 +1,5 @@
 //! The long fuzz campaign (`cargo bench --bench fuzz`, release build): the
-//! same mutation engine and contract as `tests/fuzz.rs`, with more inputs.
+//! same mutation engine and contract as `tests/slow/fuzz.rs`, with more inputs.
 //! Prints, per command, the tries, clean errors, accepted-valid outputs,
 //! signals, panics, hangs, runs that left files behind and other breaches;
 //! the same for scenes; then every failure with the input's description.
@@ -17,7 +17,7 @@
 //! - `CUMULUS_FUZZ_KEEP`: a folder where failing inputs are kept, each with
 //!   its description in a `.txt` beside it
 //! - `CUMULUS_FUZZ_ONLY`: `vdb`, `exact` or `scenes` to run one part; `exact`
-//!   is the length damage of `tests/fuzz.rs`'s exact-read test (every 1/64th
+//!   is the length damage of `tests/slow/fuzz.rs`'s exact-read test (every 1/64th
 //!   and every grid and block boundary of nine files, deleted and duplicated
 //!   chunks) through `info` and `convert`, each accepted run compared with
 //!   the intact file's

@@ -56,7 +56,7 @@ pub enum Backward {
     /// orders, from below, the converged mode's start. (From the reflected
     /// start, which can lie above the solution, the converged mode's
     /// change-based error estimate came out 23% below the true error in
-    /// tests/light_converged.rs.)
+    /// tests/fast/light_converged.rs.)
     Background,
 }
 

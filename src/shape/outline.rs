@@ -11,7 +11,7 @@
 //!   than about two voxels: below that the outline is the bilinear
 //!   interpolation's, smooth by construction, and small boxes measure the
 //!   interpolation, not the cloud. On a fractal outline sampled at voxels
-//!   of 4 pixels (`tests/shape.rs`, `below_two_voxels_…`), boxes from one
+//!   of 4 pixels (`tests/fast/shape.rs`, `below_two_voxels_…`), boxes from one
 //!   voxel read 0.16 below the exact outline's dimension, from two voxels
 //!   0.05 below.
 //!   N(s) is the number of boxes holding at least one

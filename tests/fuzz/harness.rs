@@ -1,5 +1,5 @@
 //! Runs cumulus on hostile inputs and judges each run against the contract
-//! (shared by `tests/fuzz.rs` and `benches/fuzz.rs`):
+//! (shared by `tests/slow/fuzz.rs` and `benches/fuzz.rs`):
 //!
 //! - exit status 1 with a line on stderr that starts with `error:` and names
 //!   the input's path: a clean error;

@@ -1,4 +1,4 @@
-//! The mutation engine for damaged `.vdb` files, shared by `tests/fuzz.rs`
+//! The mutation engine for damaged `.vdb` files, shared by `tests/slow/fuzz.rs`
 //! (a short run in the suite) and `benches/fuzz.rs` (a longer campaign).
 //!
 //! It knows enough of the OpenVDB file layout (header, metadata, grid

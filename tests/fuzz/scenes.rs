@@ -2,7 +2,7 @@
 //! toml_edit where the result is still TOML (wrong types, out-of-range and
 //! non-finite numbers, huge lattices and counts, deleted and unknown keys)
 //! and on the text where it is not (duplicate keys, invalid UTF-8, deep
-//! nesting, truncation). Shared by `tests/fuzz.rs` and `benches/fuzz.rs`.
+//! nesting, truncation). Shared by `tests/slow/fuzz.rs` and `benches/fuzz.rs`.
 #![allow(dead_code)]
 
 use toml_edit::{value, Array, DocumentMut, InlineTable, Item, Table, Value};

@@ -4,8 +4,8 @@
 //! `cumulus run` on one machine; a cancelled unit, a damaged output, a
 //! changed scene and a unit out of range each get an error naming them.
 
-mod common;
-mod slurm;
+use crate::common;
+use crate::slurm;
 
 use std::path::Path;
 use std::process::{Command, Output};

@@ -1,11 +1,9 @@
 //! Bad inputs through the real binary: each must give a clear error naming
 //! the file, key or grid, exit code 1 (no panic, no abort) and no output file.
 
-mod common;
+use crate::common;
+use crate::mutate;
 #[allow(dead_code)]
-#[path = "fuzz/mutate.rs"]
-mod mutate;
-
 use std::path::{Path, PathBuf};
 
 use common::*;

@@ -43,7 +43,7 @@
 //! albedo 0.9, ≈ 7e-11) absolute 1e-3·(10 or 3)% instead, i.e. the
 //! measured T must be below 1e-4 / 3e-5. Cases that cannot pass with
 //! today's code are `#[ignore]`d with the value measured; `cargo test
-//! --release --test slab -- --ignored --nocapture slab_table` prints the
+//! --release slow::slab -- --ignored --nocapture slab_table` prints the
 //! whole table, and `slab_table_path_traced` the path-traced bake's (its R
 //! and T averaged over the central quarter of a slab 128 cells wide and
 //! 1–4 thick, with standard errors from 16 blocks; `SLAB_NOISE` and
@@ -482,7 +482,7 @@ fn the_flux_formula_on_known_fields() {
 /// Prints every case's R and T: reference, fast, converged, errors and the
 /// lighting time. Slow (the converged mode at albedo 0.999 runs to its
 /// iteration cap); run by hand:
-/// `cargo test --release --test slab -- --ignored --nocapture slab_table`.
+/// `cargo test --release slow::slab -- --ignored --nocapture slab_table`.
 #[test]
 #[ignore = "the whole table, minutes: run by hand"]
 fn slab_table() {

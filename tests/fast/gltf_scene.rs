@@ -1,9 +1,9 @@
 //! A glTF scene given to cumulus (`[gltf]`): the scene `.glb` cumulus
 //! writes, read back, reproduces the same preview; bad files and
 //! contradictions are clear errors. (A shot made in Blender is in
-//! `tests/blender.rs`.)
+//! `tests/slow/blender.rs`.)
 
-mod common;
+use crate::common;
 
 use common::{assert_clean_failure, cumulus, stderr};
 use cumulus::render::picture;

@@ -1,4 +1,4 @@
-//! The fuzz harness, short run for the suite (`cargo test --test fuzz`):
+//! The fuzz harness, short run for the suite (`cargo test slow::fuzz`):
 //! damaged and hostile `.vdb` inputs through every command that reads one
 //! (`info`, `convert`, `light`, `render`), and hostile scenes through
 //! `cumulus plan` and (a sample of the accepted ones, made small) `cumulus
@@ -10,18 +10,7 @@
 //! (passed to cumulus as `CUMULUS_READ_TIMEOUT`; default 5) and
 //! `CUMULUS_FUZZ_KEEP` (a folder to keep failing inputs in).
 
-mod common;
-
-#[path = "fuzz/campaign.rs"]
-mod campaign;
-#[path = "fuzz/exact.rs"]
-mod exact;
-#[path = "fuzz/harness.rs"]
-mod harness;
-#[path = "fuzz/mutate.rs"]
-mod mutate;
-#[path = "fuzz/scenes.rs"]
-mod scenes;
+use crate::{campaign, exact, harness, mutate};
 
 use campaign::*;
 use harness::*;

@@ -1,7 +1,7 @@
 //! `blender/cumulus_blender.py` in real Blender, headless: what it imports,
 //! the medium Cycles renders from it, and its errors.
 
-mod common;
+use crate::common;
 
 use std::path::Path;
 use std::process::{Command, Output};

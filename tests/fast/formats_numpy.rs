@@ -2,7 +2,7 @@
 //! loads what cumulus writes, and cumulus reads what NumPy saves in C and
 //! Fortran order, as f4 and f8, in format versions 1.0 to 3.0.
 
-mod common;
+use crate::common;
 
 use std::path::Path;
 

@@ -1,7 +1,7 @@
 //! Lighting that does not converge, extreme and non-finite densities, and
 //! the preview of an extreme density.
 
-mod common;
+use crate::common;
 
 use common::{assert_clean_failure, cumulus, stderr, stdout};
 use cumulus::grid::{self, Meta, Metadata, NamedGrid, ScalarGrid};

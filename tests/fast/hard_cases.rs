@@ -5,7 +5,7 @@
 //! must come out finite, non-negative where it is a radiance or an amount,
 //! and bounded, or be refused with an error that names the problem.
 
-mod common;
+use crate::common;
 
 use anyhow::{ensure, Context, Result};
 use cumulus::grid::{GridData, NamedGrid, ScalarGrid};

@@ -1,7 +1,7 @@
 //! `cumulus light` and the light stage of `cumulus run`, end to end through
 //! real `.vdb` files read back by python3-openvdb and `vdb_print`.
 
-mod common;
+use crate::common;
 
 use common::{assert_clean_failure, cumulus, files_in, python, run_tool, stderr, stdout};
 use cumulus::grid::{self, GridData, Metadata, NamedGrid, ScalarGrid};

@@ -1,7 +1,7 @@
 //! Scenes with hostile numbers and output paths: every one is refused by
 //! `cumulus plan` with the key named, or runs; none panics or aborts.
 
-mod common;
+use crate::common;
 
 use std::path::Path;
 

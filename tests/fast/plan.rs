@@ -1,6 +1,6 @@
 //! The plan: stages and effects run only when an output needs them.
 
-mod common;
+use crate::common;
 
 use common::*;
 use cumulus::grid::{self, Metadata, NamedGrid, ScalarGrid};

@@ -1,7 +1,7 @@
 //! The simulate stage end to end: effect selection, stability bounds, hard
 //! cases, determinism across thread counts, and the written grids.
 
-mod common;
+use crate::common;
 
 use std::path::Path;
 

@@ -1,7 +1,7 @@
 //! Files written by other programs: a smoke simulation baked by real Blender
 //! Mantaflow (headless, made by the test itself).
 
-mod common;
+use crate::common;
 
 use std::path::PathBuf;
 use std::process::Command;

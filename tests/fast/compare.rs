@@ -1,7 +1,7 @@
 //! `cumulus compare` end to end: the pipeline, Blender headless twice, the
 //! side-by-side picture and its metrics.
 
-mod common;
+use crate::common;
 
 use common::{assert_clean_failure, cumulus, stderr, stdout};
 

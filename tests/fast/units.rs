@@ -2,7 +2,7 @@
 //! over every I gives the files of one `run`, and bad selections are
 //! refused naming what is wrong.
 
-mod common;
+use crate::common;
 
 use std::path::Path;
 use std::process::Command;

@@ -1,7 +1,7 @@
 //! `cumulus render` and the preview stage of `cumulus run`, end to end:
 //! real `.vdb` files in, PNG / EXR / `.cuspec` out.
 
-mod common;
+use crate::common;
 
 use common::{assert_clean_failure, cumulus, files_in, stderr, stdout};
 use cumulus::grid::{self, Metadata, NamedGrid};

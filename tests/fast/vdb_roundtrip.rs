@@ -1,7 +1,7 @@
 //! Round trips through real OpenVDB, checked by cumulus itself and by
 //! independent readers (python3-openvdb, vdb_print).
 
-mod common;
+use crate::common;
 
 use common::*;
 use cumulus::grid::{GridClass, Meta, Metadata, NamedGrid, ScalarGrid, VectorGrid};

@@ -15,12 +15,8 @@
 //!
 //! `CUMULUS_KILL_TRIES` (default 12) and `CUMULUS_FUZZ_SEED` change the tries.
 
-mod common;
-
-#[path = "fuzz/harness.rs"]
-mod harness;
-#[path = "fuzz/mutate.rs"]
-mod mutate;
+use crate::common;
+use crate::{harness, mutate};
 
 use std::path::{Path, PathBuf};
 use std::process::Stdio;

@@ -4,7 +4,7 @@
 //! of a tilted slab, the downdraft ratio of an updraft beside a downdraft,
 //! the clouds of separated spheres, and a real `.vdb` through the command.
 
-mod common;
+use crate::common;
 
 use std::path::Path;
 

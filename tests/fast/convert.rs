@@ -1,6 +1,6 @@
 //! `cumulus convert` end to end, through the real binary and real OpenVDB.
 
-mod common;
+use crate::common;
 
 use std::path::{Path, PathBuf};
 
