@@ -5,6 +5,7 @@
 //! back. World positions are kept, and so are index coordinates, unless the
 //! grid is resampled to another voxel size (then they start at its first voxel).
 
+use crate::grid::names;
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
@@ -305,9 +306,10 @@ fn read_input(input: &Path, format: Format, opt: &ConvertOptions) -> Result<(Vec
                     frame.record(&mut file_meta);
                     g
                 }
-                None => {
-                    plain_grid("density".into(), npy::read_npy(input, opt.npy_voxel_size, opt.npy_origin)?)
-                }
+                None => plain_grid(
+                    names::DENSITY.into(),
+                    npy::read_npy(input, opt.npy_voxel_size, opt.npy_origin)?,
+                ),
             };
             grids.push(grid);
         }

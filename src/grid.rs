@@ -13,6 +13,7 @@ use anyhow::{bail, ensure, Result};
 
 pub mod frame;
 mod named;
+pub mod names;
 
 pub use named::{GridClass, GridData, Meta, Metadata, NamedGrid, NanoValues};
 

@@ -27,7 +27,8 @@
 //! - [`convert`]: `cumulus convert`, between `.vdb`, raw and `.npy`, and to NanoVDB;
 //! - [`units`]: a scene's work split into units (clouds, library variants, frames) that run anywhere;
 //! - [`farm`]: `cumulus farm`, the units as Slurm job arrays, and the check of their outputs;
-//! - [`rng`]: the one seeded random generator (SplitMix64);
+//! - [`rng`]: the one seeded random generator (SplitMix64); [`noise`] the
+//!   seeded value, gradient and cellular noise of the simulation and the detail;
 //! - [`messages`]: error lines fit to print (long values cut, large numbers scientific);
 //! - [`output`]: atomic writes, a run's files committed together, stale temporaries swept;
 //! - [`progress`]: progress bars, on terminals only.
@@ -43,6 +44,7 @@ pub mod gltf;
 pub mod grid;
 pub mod light;
 pub mod messages;
+pub mod noise;
 pub mod output;
 pub mod pipeline;
 pub mod plan;

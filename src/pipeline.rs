@@ -1,5 +1,6 @@
 //! `cumulus run`: the stages of the plan, in order, each timed.
 
+use crate::grid::names;
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -52,12 +53,12 @@ impl crate::export::CloudProducts for Products {
     fn grids(&self, g: OutputGrid) -> Result<Option<Vec<NamedGrid>>> {
         let one = |g: Option<NamedGrid>| g.map(|g| vec![g]);
         Ok(match g {
-            OutputGrid::Density => one(self.density.clone().map(|d| NamedGrid::fog("density", d))),
-            OutputGrid::Vapor => one(self.vapor.clone().map(|d| NamedGrid::fog("vapor", d))),
+            OutputGrid::Density => one(self.density.clone().map(|d| NamedGrid::fog(names::DENSITY, d))),
+            OutputGrid::Vapor => one(self.vapor.clone().map(|d| NamedGrid::fog(names::VAPOR, d))),
             OutputGrid::Temperature => {
-                one(self.temperature.clone().map(|d| NamedGrid::fog("temperature", d)))
+                one(self.temperature.clone().map(|d| NamedGrid::fog(names::TEMPERATURE, d)))
             }
-            OutputGrid::Velocity => one(self.velocity.clone().map(|v| NamedGrid::vector("velocity", v))),
+            OutputGrid::Velocity => one(self.velocity.clone().map(|v| NamedGrid::vector(names::VELOCITY, v))),
             OutputGrid::Sh => self.lighting.as_ref().map(|l| l.grids()),
         })
     }

@@ -12,6 +12,7 @@
 //! result depends only on the scene and its index (docs/conventions.md,
 //! "Work units and the farm").
 
+use crate::grid::names;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::time::Instant;
@@ -353,7 +354,7 @@ fn lit_cloud(
             c
         });
     }
-    let density = crate::vdb::read_scalar(path, "density", region)?;
+    let density = crate::vdb::read_scalar(path, names::DENSITY, region)?;
     let lit = crate::light::light(&density, &light_settings(scene)?)
         .with_context(|| format!("lighting {}", path.display()))?;
     Cloud::from_lighting(name, &density, &lit)
@@ -410,7 +411,7 @@ fn frame(scene: &Scene, f: usize) -> Result<()> {
             .with_context(|| format!("frame {f}: {} (run the simulation's unit first)", path.display()))?;
         let names: Vec<&str> = info.grids.iter().map(|g| g.name.as_str()).collect();
         let grids = crate::vdb::read_grids(&path, &names, lattice_region(&s, false))?;
-        let density = match grids.iter().find(|g| g.name == "density").map(|g| &g.data) {
+        let density = match grids.iter().find(|g| g.name == names::DENSITY).map(|g| &g.data) {
             Some(crate::grid::GridData::Scalar(d)) => d.clone(),
             _ => bail!("{}: no scalar grid 'density'", path.display()),
         };

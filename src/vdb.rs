@@ -21,8 +21,8 @@ pub mod layout;
 mod sandbox;
 mod wire;
 
-use sandbox::Kind;
 pub use sandbox::{stop_server as stop_reader, TIMEOUT_ENV};
+use wire::Kind;
 
 #[cxx::bridge(namespace = "cumulus")]
 mod ffi {

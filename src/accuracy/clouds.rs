@@ -6,15 +6,16 @@
 //! with a camera pinned to the full-resolution cloud so every setting (and
 //! Cycles) sees exactly the same view.
 
+use crate::grid::names;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use anyhow::{bail, Context, Result};
 
 use crate::grid::ScalarGrid;
+use crate::noise::Fbm;
 use crate::render::camera::Camera;
 use crate::scene::{OutputGrid, Scene, VdbOutput};
-use crate::simulate::noise::Fbm;
 
 /// One cloud of the sweep.
 pub struct TestCloud {
@@ -40,14 +41,14 @@ impl TestCloud {
         let path = dir.join(format!("{}_density.vdb", self.name));
         crate::vdb::write(
             &path,
-            &[crate::grid::NamedGrid::fog("density", self.density.clone())],
+            &[crate::grid::NamedGrid::fog(names::DENSITY, self.density.clone())],
             &Default::default(),
             &Default::default(),
         )?;
         // What the pipeline reads back (the file's active box), so that
         // the sweep and `cumulus compare` light the same grid.
-        self.density = crate::vdb::read_scalar(&path, "density", crate::vdb::Region::Active)?;
-        self.scene.input = Some(crate::scene::Input::new(path, "density"));
+        self.density = crate::vdb::read_scalar(&path, names::DENSITY, crate::vdb::Region::Active)?;
+        self.scene.input = Some(crate::scene::Input::new(path, names::DENSITY));
         self.scene.lattice.size = self.density.dims();
         self.scene.lattice.voxel_size = self.density.voxel_size();
         self.scene.lattice.origin = self.density.origin();
@@ -124,7 +125,7 @@ fn simulate_default(divisor: usize, dir: &Path, tag: &str) -> Result<ScalarGrid>
     s.output.vdb = vec![VdbOutput::new(path.clone(), vec![OutputGrid::Density])];
     let plan = crate::plan::make_plan(&s)?;
     crate::pipeline::run(&s, plan).context("simulating the default scene")?;
-    crate::vdb::read_scalar(&path, "density", crate::vdb::Region::Active)
+    crate::vdb::read_scalar(&path, names::DENSITY, crate::vdb::Region::Active)
 }
 
 /// The default scene's field of cumulus.
@@ -251,7 +252,7 @@ pub fn mantaflow(sizes: Sizes, vdb: Option<&Path>, blender: &Path, dir: &Path) -
         Some(p) => p.to_path_buf(),
         None => bake_mantaflow(blender, dir, sizes.mantaflow)?,
     };
-    let g = crate::vdb::read_scalar(&path, "density", crate::vdb::Region::Active)
+    let g = crate::vdb::read_scalar(&path, names::DENSITY, crate::vdb::Region::Active)
         .with_context(|| format!("{}: reading the foreign smoke", path.display()))?;
     if g.data().iter().all(|v| *v <= 0.0) {
         bail!("{}: grid 'density' is empty", path.display());

@@ -1,6 +1,7 @@
 //! `cumulus light IN.vdb OUT.vdb`: lights the density grid of any `.vdb`
 //! with the scene's lighting, adjusted by the options.
 
+use crate::grid::names;
 use std::path::{Path, PathBuf};
 
 use anyhow::{anyhow, bail, Context, Result};
@@ -24,7 +25,7 @@ pub struct Args {
     #[arg(long)]
     scene: Option<PathBuf>,
     /// Name of the density grid in the input
-    #[arg(long, default_value = "density")]
+    #[arg(long, default_value = names::DENSITY)]
     grid: String,
     /// SH bands (1..=8)
     #[arg(long)]

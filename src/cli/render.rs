@@ -1,6 +1,7 @@
 //! `cumulus render`: previews of lit `.vdb` files (or saved spectra) with
 //! the scene's camera and render settings, adjusted by the options.
 
+use crate::grid::names;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -145,7 +146,7 @@ fn load_clouds(path: &Path, scene: &Scene, frame: &FrameChoice) -> Result<Vec<Cl
             Ok(vec![Cloud::from_listed_file_in(path, &info, frame)?])
         };
     }
-    let Some(d) = info.grids.iter().find(|g| g.name == "density") else {
+    let Some(d) = info.grids.iter().find(|g| g.name == names::DENSITY) else {
         let names: Vec<&str> = info.grids.iter().map(|g| g.name.as_str()).collect();
         bail!("{}: no grid named 'density' (it has: {})", path.display(), names.join(", "));
     };
@@ -157,7 +158,7 @@ fn load_clouds(path: &Path, scene: &Scene, frame: &FrameChoice) -> Result<Vec<Cl
         );
     }
     eprintln!("{}: no SH grids; lighting it with the scene's [lighting] first", path.display());
-    let density = crate::vdb::read_grid(path, "density", crate::vdb::Region::Active)?;
+    let density = crate::vdb::read_grid(path, names::DENSITY, crate::vdb::Region::Active)?;
     let frame = frame.resolve(&info.metadata).with_context(|| path.display().to_string())?;
     let GridData::Scalar(density) = frame.to_cumulus(density, true)?.data else {
         bail!("{}: grid 'density' is not a scalar grid", path.display());

@@ -1,6 +1,7 @@
 //! `cumulus shape`: the shape measures of `.vdb` files (divergence,
 //! downdrafts, flat bases, turrets, a field of clouds), as text or JSON.
 
+use crate::grid::names;
 use std::fmt::Write;
 use std::path::PathBuf;
 
@@ -18,10 +19,10 @@ pub struct Args {
     #[arg(long)]
     json: bool,
     /// The grid holding σt (1/world-unit)
-    #[arg(long, value_name = "NAME", default_value = "density")]
+    #[arg(long, value_name = "NAME", default_value = names::DENSITY)]
     density: String,
     /// The velocity grid (world units per second)
-    #[arg(long, value_name = "NAME", default_value = "velocity")]
+    #[arg(long, value_name = "NAME", default_value = names::VELOCITY)]
     velocity: String,
     /// Length of a simulation step, for files without cml_step_seconds metadata; without
     /// either the divergence is in 1/s

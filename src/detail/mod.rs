@@ -24,12 +24,12 @@
 //! keep the lattice's cells.
 
 pub mod base;
-pub mod noise;
 
 use anyhow::Result;
 use rayon::prelude::*;
 
 use crate::grid::{check_allocation, Meta, Metadata, ScalarGrid};
+use crate::noise;
 use crate::scene::Detail;
 
 /// How far (lattice cells) a billow may push the surface out.

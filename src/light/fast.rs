@@ -27,7 +27,7 @@
 //!
 //! One sweep: what the slab closure misses (light that leaves the cloud
 //! behind sideways, horizon light entering from the side) the converged
-//! mode measures (README, "Light").
+//! mode measures (docs/lighting.md).
 
 use glam::Vec3;
 use rayon::prelude::*;

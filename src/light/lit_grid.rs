@@ -52,7 +52,7 @@ use crate::grid::ScalarGrid;
 use crate::grid::{GridData, Meta, Metadata, NamedGrid};
 
 /// The σt grid (1/world unit) every lit file holds.
-pub const DENSITY: &str = "density";
+pub const DENSITY: &str = crate::grid::names::DENSITY;
 /// `e^{−τ}` to the sun per voxel.
 pub const SUN_TRANSMITTANCE: &str = "sun_transmittance";
 /// What the name of every coefficient grid contains: `<prefix>sh_<k>`.

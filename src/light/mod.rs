@@ -33,6 +33,7 @@ pub mod model;
 pub mod monte_carlo;
 pub mod path_traced;
 pub mod sh;
+pub mod sun_depth;
 pub mod sweep;
 pub mod tracking;
 pub mod two_stream;

@@ -19,7 +19,7 @@ use glam::Vec3;
 use rayon::prelude::*;
 
 use super::model::Medium;
-use super::monte_carlo;
+use super::sun_depth;
 
 /// Values marched together per voxel: a transmittance and, for up to three
 /// light components, radiance, emitted light and J.
@@ -204,7 +204,7 @@ pub fn optical_depth(sigma_t: &[f32], dims: [usize; 3], voxel_size: f32, w: Vec3
 }
 
 /// The optical depth towards the sun per voxel: exact (a 3D DDA through the
-/// piecewise-constant voxels, [`monte_carlo::optical_depth_to_boundary`])
+/// piecewise-constant voxels, [`sun_depth::to_boundary`])
 /// where σt > 0, [`optical_depth`]'s march elsewhere. The march's bilinear
 /// upstream taps overestimate τ where it curves (a cloud's lit edge): on a
 /// τ = 20 sphere its σt-weighted transmittance was 3% low and up to 44% off
@@ -218,7 +218,7 @@ pub fn sun_optical_depth(medium: &Medium, sun: Vec3) -> Vec<f32> {
     let mut tau = optical_depth(medium.sigma_t, dims, medium.voxel_size, sun);
     tau.par_iter_mut().enumerate().filter(|(c, _)| medium.sigma_t[*c] > 0.0).for_each(|(c, t)| {
         let cell = [c % dims[0], (c / dims[0]) % dims[1], c / (dims[0] * dims[1])];
-        *t = (monte_carlo::optical_depth_to_boundary(medium, sun, cell) as f32).min(MAX_TAU);
+        *t = (sun_depth::to_boundary(medium.sigma_t, dims, medium.voxel_size, sun, cell) as f32).min(MAX_TAU);
     });
     tau
 }

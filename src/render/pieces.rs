@@ -25,6 +25,7 @@
 //! The contract and the measured errors: docs/conventions.md, "Fourier
 //! preview".
 
+use crate::grid::names;
 use std::path::Path;
 
 use anyhow::{bail, Result};
@@ -163,7 +164,7 @@ pub fn read_groups(
     let f = frame.resolve(&info.metadata)?;
     let per_metre = (f.density_scale / f.units.metres) as f32;
     sigma_t.data_mut().iter_mut().for_each(|v| *v *= per_metre);
-    let regions: Vec<Region> = group_boxes(&Cloud::unlit("density", sigma_t), threshold)
+    let regions: Vec<Region> = group_boxes(&Cloud::unlit(names::DENSITY, sigma_t), threshold)
         .into_iter()
         .map(|(l, h)| {
             let at = |b: [usize; 3]| std::array::from_fn(|a| lo[a] + b[a] as i32);

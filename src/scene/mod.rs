@@ -21,6 +21,7 @@ pub mod library;
 pub mod stability;
 mod validate;
 
+use crate::grid::names;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -135,7 +136,7 @@ impl Input {
 }
 
 fn default_density_name() -> String {
-    "density".into()
+    names::DENSITY.into()
 }
 
 /// The names `simulation.effects` may list: the paper's CML effects
@@ -772,10 +773,10 @@ pub enum OutputGrid {
 impl OutputGrid {
     pub fn name(self) -> &'static str {
         match self {
-            OutputGrid::Density => "density",
-            OutputGrid::Vapor => "vapor",
-            OutputGrid::Temperature => "temperature",
-            OutputGrid::Velocity => "velocity",
+            OutputGrid::Density => names::DENSITY,
+            OutputGrid::Vapor => names::VAPOR,
+            OutputGrid::Temperature => names::TEMPERATURE,
+            OutputGrid::Velocity => names::VELOCITY,
             OutputGrid::Sh => "sh",
         }
     }

@@ -18,6 +18,7 @@
 //! What the numbers mean (units, thresholds, connectivity) is in
 //! docs/conventions.md, Shape measures.
 
+use crate::grid::names;
 use serde::Serialize;
 
 use crate::grid::frame::FrameChoice;
@@ -157,8 +158,8 @@ pub struct Options {
 impl Default for Options {
     fn default() -> Self {
         Options {
-            density: "density".into(),
-            velocity: "velocity".into(),
+            density: names::DENSITY.into(),
+            velocity: names::VELOCITY.into(),
             step_seconds: None,
             cell_depth: bases::DEFAULT_CELL_DEPTH,
             base_tolerance: DEFAULT_BASE_TOLERANCE,

@@ -16,6 +16,7 @@
 use super::diffusion::substeps;
 use super::state::Fields;
 use super::{advection, buoyancy, diffusion, phase, projection, velocity, vorticity, wind};
+use crate::grid::names;
 use crate::scene::{SimEffect, SimulationSettings as Settings};
 
 /// A variable of the lattice's state, for the plan's dependency analysis.
@@ -30,10 +31,10 @@ pub enum Var {
 impl Var {
     pub fn name(self) -> &'static str {
         match self {
-            Var::Velocity => "velocity",
-            Var::Vapor => "vapor",
+            Var::Velocity => names::VELOCITY,
+            Var::Vapor => names::VAPOR,
             Var::CloudWater => "cloud water",
-            Var::Energy => "temperature",
+            Var::Energy => names::TEMPERATURE,
         }
     }
 }

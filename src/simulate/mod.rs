@@ -27,7 +27,6 @@ pub mod atmosphere;
 pub mod buoyancy;
 pub mod diffusion;
 pub mod effects;
-pub mod noise;
 pub mod phase;
 pub mod poisson;
 pub mod projection;

@@ -19,8 +19,8 @@
 
 use rayon::prelude::*;
 
-use super::noise::Fbm;
 use super::terrain::Terrain;
+use crate::noise::Fbm;
 use crate::rng::SplitMix64;
 use crate::scene::Sources;
 

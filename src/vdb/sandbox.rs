@@ -29,7 +29,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{anyhow, bail, Context, Result};
 
-use super::wire::{Refused, WireReader, WireWriter};
+use super::wire::{Kind, Refused, Request, WireReader, WireWriter, MAX_REGIONS};
 use super::{check_dense_box, FileInfo, GridInfo, Region};
 use crate::grid::{Grid, GridData};
 
@@ -43,30 +43,6 @@ const MAX_HEADER_BYTES: u64 = 256 << 20;
 /// z-layers a worker copies to dense form at a time: its memory stays the
 /// tree plus one slab, whatever the grid's size.
 const SLAB_BYTES: u64 = 32 << 20;
-
-/// What a worker is asked to do.
-pub(super) enum Request {
-    Inspect {
-        with_stats: bool,
-    },
-    /// Load these grids densely over each of `regions`; `kind` says which
-    /// types are acceptable.
-    Load {
-        names: Vec<String>,
-        kind: Kind,
-        regions: Vec<Region>,
-    },
-}
-
-/// Regions one load may ask for.
-pub(super) const MAX_REGIONS: usize = 4096;
-
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub(super) enum Kind {
-    Scalar,
-    Vector,
-    Any,
-}
 
 /// A grid as a worker hands it over: its description, the index of its
 /// first dense voxel and the dense data.

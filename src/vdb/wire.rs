@@ -10,11 +10,34 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{anyhow, bail, Result};
 
-use super::sandbox::{Kind, Request, MAX_REGIONS};
 use super::{FileInfo, GridInfo, Region, ValueStats};
 use crate::grid::{GridClass, Meta, Metadata};
 
 const MAGIC: &[u8; 4] = b"CVR1";
+
+/// What a worker is asked to do.
+pub(super) enum Request {
+    Inspect {
+        with_stats: bool,
+    },
+    /// Load these grids densely over each of `regions`; `kind` says which
+    /// types are acceptable.
+    Load {
+        names: Vec<String>,
+        kind: Kind,
+        regions: Vec<Region>,
+    },
+}
+
+/// Regions one load may ask for.
+pub(super) const MAX_REGIONS: usize = 4096;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(super) enum Kind {
+    Scalar,
+    Vector,
+    Any,
+}
 
 /// An error the parent raised about what the child sent (a box too large
 /// for memory), as opposed to a failure of the child.

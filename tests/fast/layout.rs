@@ -1,5 +1,5 @@
 //! The shape of the source tree: the modules form no import circle, the
-//! scene is data that imports no stage, the README's "Layout" names every
+//! scene is data that imports no stage, docs/architecture.md's "Layout" names every
 //! source file, and the code cites documents that are in the repository.
 
 use std::collections::{BTreeMap, BTreeSet};
@@ -102,8 +102,8 @@ fn the_scene_is_data_and_imports_no_stage() {
 }
 
 #[test]
-fn the_readme_layout_names_every_source_file() {
-    let readme = std::fs::read_to_string(Path::new(ROOT).join("README.md")).unwrap();
+fn the_architecture_page_names_every_source_file() {
+    let readme = std::fs::read_to_string(Path::new(ROOT).join("docs/architecture.md")).unwrap();
     let start = readme.find("## Layout").expect("a Layout section");
     let end = readme[start + 3..].find("\n## ").map_or(readme.len(), |n| start + 3 + n);
     let layout = &readme[start..end];
@@ -122,13 +122,16 @@ fn the_readme_layout_names_every_source_file() {
             missing.push(rel);
         }
     }
-    assert!(missing.is_empty(), "README's Layout does not name {missing:?}");
+    assert!(missing.is_empty(), "docs/architecture.md's Layout does not name {missing:?}");
     // And every file it names exists.
     for quoted in layout.split('`').skip(1).step_by(2) {
         if quoted.ends_with(".rs") && quoted.contains('/') {
             let path = Path::new(ROOT).join(quoted);
             let in_src = Path::new(ROOT).join("src").join(quoted);
-            assert!(path.exists() || in_src.exists(), "README's Layout names {quoted}, which does not exist");
+            assert!(
+                path.exists() || in_src.exists(),
+                "docs/architecture.md's Layout names {quoted}, which does not exist"
+            );
         }
     }
 }

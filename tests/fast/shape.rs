@@ -503,7 +503,7 @@ fn slope_up_to(b: &outline::BoxCounting, largest: f64) -> f64 {
 /// to one pixel; the mean over four seeds.
 #[test]
 fn a_sphere_displaced_by_fractal_noise_has_the_outline_dimension_its_gain_predicts() {
-    use cumulus::detail::noise;
+    use cumulus::noise;
     use rayon::prelude::*;
     let n = 512usize;
     let mut by_gain = Vec::new();
@@ -560,7 +560,7 @@ fn a_sphere_displaced_by_fractal_noise_has_the_outline_dimension_its_gain_predic
 /// does; from one voxel up it measures far smoother.
 #[test]
 fn below_two_voxels_a_sampled_outline_measures_smooth() {
-    use cumulus::detail::noise;
+    use cumulus::noise;
     use cumulus::shape::image::{resample_bilinear, Image};
     use rayon::prelude::*;
     let (n, voxel, gain, octave_pixels) = (512usize, 4usize, 0.79f64, 64.0f64);

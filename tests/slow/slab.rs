@@ -189,7 +189,7 @@ fn settings(case: Case, mode: LightMode, max_iterations: usize) -> Settings {
         sky_zenith: [0.0; 3],
         sky_horizon: [0.0; 3],
         ground_albedo: 0.0,
-        // The tests' bake: 3% noise or 8 s a case (the table in the README
+        // The tests' bake: 3% noise or 8 s a case (the table in docs/lighting.md
         // was made with SLAB_NOISE=0.01 SLAB_BUDGET=120).
         bake: light::path_traced::BakeSettings {
             noise: std::env::var("SLAB_NOISE").ok().and_then(|v| v.parse().ok()).unwrap_or(0.03),
