@@ -16,6 +16,10 @@ fn main() {
         .std("c++17")
         .flag_if_supported("-Wno-deprecated-declarations")
         .opt_level(2)
+        // OpenVDB's templates make gigabytes of C++ debug info and most of
+        // the bridge's compile time; a read that crashes is the sandboxed
+        // worker's, reported as an error, not debugged here.
+        .debug(false)
         .compile("cumulus_vdb");
     for lib in ["openvdb", "tbb", "Imath-3_1"] {
         println!("cargo:rustc-link-lib={lib}");
