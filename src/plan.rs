@@ -279,11 +279,7 @@ pub fn make_plan(scene: &Scene) -> Result<Plan> {
         floats_per_cell += fine;
     }
     if wants_light {
-        // SH coefficients of up to three light components (twice over while
-        // converging), their output grids, and optical depths and density.
-        let coeffs = 3 * (scene.lighting.bands * scene.lighting.bands) as u64;
-        let converging = u64::from(scene.lighting.mode == crate::scene::LightMode::Converged);
-        floats_per_cell += (coeffs * (2 + converging) + 4) * fine;
+        floats_per_cell += crate::light::floats_per_voxel(&scene.lighting) * fine;
     }
     let estimated_bytes = cells.saturating_mul(floats_per_cell * 4 + (clouds - 1) * 24);
     if load.is_none() {

@@ -438,9 +438,13 @@ fn frame(scene: &Scene, f: usize) -> Result<()> {
                     }
                 }
             }
-            let target = named(&out.path);
-            let options = crate::vdb::WriteOptions { half: out.half, ..Default::default() };
-            crate::vdb::write(&target, &named_grids, &meta, &options)?;
+            crate::export::vdb::write_in_frame(
+                &named(&out.path),
+                named_grids,
+                meta.clone(),
+                &out.frame(),
+                out.half,
+            )?;
         }
         clouds.push(Cloud::from_lit(name.as_deref().unwrap_or(&scene.name), density, lit_grids));
     }

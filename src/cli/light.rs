@@ -11,7 +11,7 @@ use crate::grid::frame::Frame;
 use crate::grid::{GridData, NamedGrid};
 use crate::light::{self, lit_grid, LightReport, Settings};
 use crate::scene::{LightMode, NoiseOf};
-use crate::vdb::{self, Region, WriteOptions};
+use crate::vdb::{self, Region};
 
 // Numeric options take negative values as written (`--g -0.99`).
 #[derive(clap::Args)]
@@ -192,12 +192,10 @@ fn light_file(
             grids.push(frame.to_cumulus(g, false)?);
         }
     }
-    let grids = output_frame.all_from_cumulus(grids, lit_grid::DENSITY)?;
     let mut metadata = header.metadata.clone();
     metadata.retain(|k, _| !vdb::is_reserved_key(k));
     metadata.extend(lit_grid::metadata(&lit));
-    output_frame.record(&mut metadata);
-    vdb::write(output, &grids, &metadata, &WriteOptions::default())?;
+    crate::export::vdb::write_in_frame(output, grids, metadata, &output_frame, false)?;
     Ok((lit.report, others.into_iter().map(String::from).collect()))
 }
 

@@ -5,12 +5,13 @@
 //! stages recorded of how the grids were made). The bytes are written by
 //! the OpenVDB bridge, [`crate::vdb::write`].
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Result};
 
 use super::CloudProducts;
-use crate::grid::{GridData, Meta, NanoValues};
+use crate::grid::frame::Frame;
+use crate::grid::{GridData, Meta, Metadata, NamedGrid, NanoValues};
 use crate::light::lit_grid;
 use crate::scene::Scene;
 use crate::vdb::WriteOptions;
@@ -41,11 +42,9 @@ pub fn write(
                 None => bail!("output {}: no stage of this run produced grid '{}'", path.display(), g.name()),
             }
         }
-        let named = axes.all_from_cumulus(named, lit_grid::DENSITY)?;
         let mut meta = products.metadata().clone();
         meta.insert("scene".into(), Meta::String(scene.name.clone()));
         meta.insert("creator".into(), Meta::String(format!("cumulus {}", env!("CARGO_PKG_VERSION"))));
-        axes.record(&mut meta);
         let mut path = scene.resolve(path);
         if let Some(name) = cloud {
             path = suffixed(&path, name);
@@ -54,13 +53,9 @@ pub fn write(
             path = suffixed(&path, &format!("{n:04}"));
         }
         match vdb_out {
-            Some(out) => crate::vdb::write(
-                &path,
-                &named,
-                &meta,
-                &WriteOptions { half: out.half, ..Default::default() },
-            )?,
+            Some(out) => write_in_frame(&path, named, meta, &out.frame(), out.half)?,
             None => {
+                let named = axes.all_from_cumulus(named, lit_grid::DENSITY)?;
                 let out = &scene.output.nvdb[n - scene.output.vdb.len()];
                 if let Some(name) = out.grid_values.keys().find(|k| !named.iter().any(|g| g.name == **k)) {
                     bail!("output.nvdb grid_values: no grid '{name}' goes into {}", path.display());
@@ -79,6 +74,23 @@ pub fn write(
         written.push(path);
     }
     Ok(written)
+}
+
+/// Writes `grids` (in cumulus's axes and units) with `meta` to `path`
+/// turned and scaled to `frame` (recorded in the metadata), in half floats
+/// if `half`. The one writer of lit and simulated `.vdb` files: a scene's
+/// outputs, a sequence's frames lit one at a time (`units`) and `cumulus
+/// light`'s file.
+pub fn write_in_frame(
+    path: &Path,
+    grids: Vec<NamedGrid>,
+    mut meta: Metadata,
+    frame: &Frame,
+    half: bool,
+) -> Result<()> {
+    let grids = frame.all_from_cumulus(grids, lit_grid::DENSITY)?;
+    frame.record(&mut meta);
+    crate::vdb::write(path, &grids, &meta, &WriteOptions { half, ..Default::default() })
 }
 
 pub use crate::scene::suffixed;

@@ -358,6 +358,16 @@ pub struct IncidentLight {
     pub settings: Settings,
 }
 
+/// The floats the light stage holds per voxel of the density it lights,
+/// for the plan's memory estimate: SH coefficients of up to three light
+/// components (twice over while converging), their output grids, and
+/// optical depths and the density.
+pub fn floats_per_voxel(lighting: &crate::scene::Lighting) -> u64 {
+    let coeffs = 3 * (lighting.bands * lighting.bands) as u64;
+    let converging = u64::from(lighting.mode == LightMode::Converged);
+    coeffs * (2 + converging) + 4
+}
+
 /// Lights `density` (σt in 1/world-unit).
 pub fn light(density: &ScalarGrid, settings: &Settings) -> Result<IncidentLight> {
     ensure!((1..=sh::MAX_BANDS).contains(&settings.bands), "SH bands must be 1..=8, got {}", settings.bands);
