@@ -499,11 +499,11 @@ fn new_effects(sizes: &[usize], reps: usize, cml: &[Measured]) {
     println!(
         "new effects: the cloudscape's settings ({}; advection {}, vorticity {}, sides {}, projection tolerance {} x, <= {} iterations)",
         Scene::default_scene().simulation.effects.iter().map(|e| e.name()).collect::<Vec<_>>().join(", "),
-        Scene::default_scene().simulation.advection_scheme.name(),
-        Scene::default_scene().simulation.vorticity,
+        Scene::default_scene().simulation.effect.advection.advection_scheme.name(),
+        Scene::default_scene().simulation.effect.vorticity_confinement.vorticity,
         Scene::default_scene().simulation.boundaries.name(),
-        Scene::default_scene().simulation.projection_tolerance,
-        Scene::default_scene().simulation.projection_iterations,
+        Scene::default_scene().simulation.effect.pressure_projection.projection_tolerance,
+        Scene::default_scene().simulation.effect.pressure_projection.projection_iterations,
     );
     println!("| lattice | effect | ms/step | ÷ CML step | ÷ floor |");
     println!("|---|---|---:|---:|---:|");
@@ -521,7 +521,7 @@ fn new_effects(sizes: &[usize], reps: usize, cml: &[Measured]) {
                 || *name == "advection";
             if *ms > 0.0 && new {
                 let label = if *name == "advection" {
-                    format!("advection ({})", scene.simulation.advection_scheme.name())
+                    format!("advection ({})", scene.simulation.effect.advection.advection_scheme.name())
                 } else {
                     name.to_string()
                 };

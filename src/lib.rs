@@ -43,6 +43,7 @@ pub mod farm;
 pub mod gltf;
 pub mod grid;
 pub mod light;
+pub mod lit_file;
 pub mod messages;
 pub mod noise;
 pub mod output;

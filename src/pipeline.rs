@@ -13,7 +13,7 @@ use crate::render::{self, cloud::Cloud};
 use crate::scene::{LightEffect, OutputGrid, Scene, SimEffect};
 use crate::simulate::terrain::Terrain;
 use crate::simulate::{SimReport, Simulation};
-use crate::vdb::{self, Region};
+use crate::vdb;
 
 #[derive(Clone, Debug, Serialize)]
 pub struct StageTime {
@@ -96,15 +96,7 @@ pub fn run(scene: &Scene, plan: Plan) -> Result<RunReport> {
                 // Stood upright in metres from the file's frame.
                 let header = vdb::inspect(&path, false)?;
                 let frame = input.frame().resolve(&header.metadata).context("input")?;
-                let density = frame.to_cumulus(vdb::read_grid(&path, &input.grid, Region::Active)?, true)?;
-                let crate::grid::GridData::Scalar(density) = density.data else {
-                    bail!("{}: grid '{}' is not a scalar grid", path.display(), input.grid);
-                };
-                if let Some([i, j, k]) =
-                    density.data().iter().position(|v| !v.is_finite()).map(|n| density.coords(n))
-                {
-                    bail!("{}: grid '{}' is not finite at voxel ({i}, {j}, {k})", path.display(), input.grid);
-                }
+                let density = crate::lit_file::read_density(&path, &header, &input.grid, &frame)?;
                 clouds.push((None, Products { density: Some(density), ..Products::default() }));
             }
             Stage::Simulate => {
@@ -210,8 +202,8 @@ fn products_of(scene: &Scene, effects: &[SimEffect], sim: &Simulation) -> Produc
     }
     // A reader measuring ∇·v must know whether the sides wrap.
     m.insert(crate::shape::file::BOUNDARIES_KEY.into(), Meta::String(s.boundaries.name().into()));
-    m.insert("cml_advection_scheme".into(), Meta::String(s.advection_scheme.name().into()));
-    m.insert("cml_advection_trace".into(), Meta::String(s.advection_trace.name().into()));
+    m.insert("cml_advection_scheme".into(), Meta::String(s.effect.advection.advection_scheme.name().into()));
+    m.insert("cml_advection_trace".into(), Meta::String(s.effect.advection.advection_trace.name().into()));
     // `velocity` is in world units per second; with the step's length a reader
     // gets back the lattice's cells per step (`cumulus shape`'s divergence).
     m.insert(crate::shape::file::STEP_KEY.into(), Meta::Float(s.step_seconds));

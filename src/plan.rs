@@ -419,41 +419,20 @@ fn plan_sim_effects(scene: &Scene, simulate: bool, mut needed: BTreeSet<Var>) ->
 }
 
 fn plan_light_effects(scene: &Scene, light: bool) -> Vec<Decision> {
-    let enabled: BTreeSet<LightEffect> = scene.lighting.effects.iter().copied().collect();
-    let sun = enabled.contains(&LightEffect::DirectSun)
-        && scene.sun.intensity > 0.0
-        && scene.sun.color.iter().any(|c| *c > 0.0);
-    let sky = enabled.contains(&LightEffect::Sky)
-        && scene.sky.zenith.iter().chain(&scene.sky.horizon).any(|c| *c > 0.0);
-    LightEffect::ALL
+    crate::light::effects::REGISTRY
         .iter()
-        .map(|&e| {
+        .map(|effect| {
             let (run, reason) = if !light {
                 (false, "the light stage does not run".to_string())
-            } else if !enabled.contains(&e) {
+            } else if !scene.lighting.effects.contains(&effect.id) {
                 (false, "not in lighting.effects".into())
             } else {
-                match e {
-                    LightEffect::DirectSun if !sun => {
-                        (false, "the sun is black (sun.intensity or sun.color is 0)".into())
-                    }
-                    LightEffect::Sky if !sky => (false, "the sky is black".into()),
-                    LightEffect::ForwardScattering | LightEffect::BackwardScattering
-                        if scene.lighting.albedo == 0.0 =>
-                    {
-                        (false, "lighting.albedo is 0: nothing scatters".into())
-                    }
-                    LightEffect::ForwardScattering | LightEffect::BackwardScattering if !sun && !sky => {
-                        (false, "no sun or sky light to scatter".into())
-                    }
-                    LightEffect::Ground if scene.ground.albedo == 0.0 => (false, "ground.albedo is 0".into()),
-                    LightEffect::Ground if !sun && !sky => {
-                        (false, "no sun or sky light reaches the ground".into())
-                    }
-                    _ => (true, "enabled and needed".into()),
+                match (effect.idle)(scene) {
+                    Some(why) => (false, why.into()),
+                    None => (true, "enabled and needed".into()),
                 }
             };
-            Decision { name: e.name(), run, reason }
+            Decision { name: effect.name, run, reason }
         })
         .collect()
 }

@@ -411,10 +411,10 @@ fn frame(scene: &Scene, f: usize) -> Result<()> {
             .with_context(|| format!("frame {f}: {} (run the simulation's unit first)", path.display()))?;
         let names: Vec<&str> = info.grids.iter().map(|g| g.name.as_str()).collect();
         let grids = crate::vdb::read_grids(&path, &names, lattice_region(&s, false))?;
-        let density = match grids.iter().find(|g| g.name == names::DENSITY).map(|g| &g.data) {
-            Some(crate::grid::GridData::Scalar(d)) => d.clone(),
-            _ => bail!("{}: no scalar grid 'density'", path.display()),
+        let Some(density) = grids.iter().find(|g| g.name == names::DENSITY) else {
+            bail!("{}: no grid named 'density' (it has: {})", path.display(), names.join(", "));
         };
+        let density = crate::lit_file::density_of(&path, density.clone())?;
         let lit = crate::light::light(&density, &settings)
             .with_context(|| format!("lighting {}", path.display()))?;
         let lit_grids = crate::light::lit_grid::LitGrids::from_lighting(&density, &lit)?;

@@ -8,7 +8,6 @@ use anyhow::{anyhow, bail, Context, Result};
 
 use super::{load_scene, print_json, InputFrameArgs, OutputFrameArgs};
 use crate::grid::frame::Frame;
-use crate::grid::{GridData, NamedGrid};
 use crate::light::{self, lit_grid, LightReport, Settings};
 use crate::scene::{LightMode, NoiseOf};
 use crate::vdb::{self, Region};
@@ -155,17 +154,7 @@ fn light_file(
         bail!("{}: the output would replace the input; write to another file", output.display());
     }
     let header = vdb::inspect(input, false)?;
-    let Some(found) = header.grids.iter().find(|g| g.name == grid) else {
-        let names: Vec<&str> = header.grids.iter().map(|g| g.name.as_str()).collect();
-        bail!("{}: no grid named '{grid}' (it has: {})", input.display(), names.join(", "));
-    };
-    if found.value_type != "float" && found.value_type != "double" {
-        bail!(
-            "{}: grid '{grid}' holds {} values; lighting needs a scalar density",
-            input.display(),
-            found.value_type
-        );
-    }
+    crate::lit_file::find(input, &header, grid)?;
     if let Some(d) = drop.iter().find(|d| !header.grids.iter().any(|g| &g.name == *d)) {
         bail!("--drop {d}: {} has no grid of that name", input.display());
     }
@@ -177,14 +166,10 @@ fn light_file(
         .map(|g| g.name.as_str())
         .collect();
     let frame = input_frame.frame(&header.metadata).with_context(|| input.display().to_string())?;
-    let density = vdb::read_grid(input, grid, Region::Active)?;
-    let GridData::Scalar(density) = frame.to_cumulus(density, true)?.data else {
-        bail!("{}: grid '{grid}' is not a scalar grid", input.display());
-    };
+    let density = crate::lit_file::read_density(input, &header, grid, &frame)?;
     let lit =
         light::light(&density, settings).with_context(|| format!("{}: grid '{grid}'", input.display()))?;
-    let mut grids = vec![NamedGrid::fog(lit_grid::DENSITY, density.clone())];
-    grids.extend(lit_grid::LitGrids::from_lighting(&density, &lit)?.into_grids());
+    let mut grids = crate::lit_file::grids(&density, &lit)?;
     if !others.is_empty() {
         let kept = vdb::read_grids(input, &others, Region::Active)
             .with_context(|| format!("keeping {} (leave a grid out with --drop NAME)", others.join(", ")))?;

@@ -9,7 +9,6 @@ use anyhow::{anyhow, bail, Context, Result};
 
 use super::{load_scene, print_json, InputFrameArgs};
 use crate::grid::frame::FrameChoice;
-use crate::grid::GridData;
 use crate::render::cloud::Cloud;
 use crate::render::preview::{prepare_all, settings, write_previews, RenderReport};
 use crate::render::spectra_file;
@@ -146,27 +145,10 @@ fn load_clouds(path: &Path, scene: &Scene, frame: &FrameChoice) -> Result<Vec<Cl
             Ok(vec![Cloud::from_listed_file_in(path, &info, frame)?])
         };
     }
-    let Some(d) = info.grids.iter().find(|g| g.name == names::DENSITY) else {
-        let names: Vec<&str> = info.grids.iter().map(|g| g.name.as_str()).collect();
-        bail!("{}: no grid named 'density' (it has: {})", path.display(), names.join(", "));
-    };
-    if !d.is_scalar() {
-        bail!(
-            "{}: grid 'density' holds {} values; rendering needs a scalar density",
-            path.display(),
-            d.value_type
-        );
-    }
+    crate::lit_file::find(path, &info, names::DENSITY)?;
     eprintln!("{}: no SH grids; lighting it with the scene's [lighting] first", path.display());
-    let density = crate::vdb::read_grid(path, names::DENSITY, crate::vdb::Region::Active)?;
     let frame = frame.resolve(&info.metadata).with_context(|| path.display().to_string())?;
-    let GridData::Scalar(density) = frame.to_cumulus(density, true)?.data else {
-        bail!("{}: grid 'density' is not a scalar grid", path.display());
-    };
-    if let Some(n) = density.data().iter().position(|v| !v.is_finite() || *v < 0.0) {
-        let [i, j, k] = density.coords(n);
-        bail!("{}: density is negative or not finite at voxel ({i}, {j}, {k})", path.display());
-    }
+    let density = crate::lit_file::read_density(path, &info, names::DENSITY, &frame)?;
     let lit = crate::light::light(&density, &crate::light::Settings::from_scene(scene))
         .with_context(|| format!("lighting {}", path.display()))?;
     let name = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();

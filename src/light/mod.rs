@@ -14,7 +14,8 @@
 //! - [`accuracy`]: `cumulus light-accuracy`, both modes against the reference;
 //! - [`lit_grid`]: the lit-grid format, the stage's result as grids and
 //!   metadata (and the only code that writes or reads them), and J(d);
-//! - [`delta_m`]: the δ-M scaled medium every method and renderer uses.
+//! - [`delta_m`]: the δ-M scaled medium every method and renderer uses;
+//! - [`effects`]: the registry of lighting effects (names, when each is idle).
 //!
 //! `cumulus light` (a `.vdb` in, its SH grids out) is `cli/light.rs`.
 //!
@@ -27,6 +28,7 @@
 pub mod accuracy;
 pub mod converged;
 pub mod delta_m;
+pub mod effects;
 pub mod fast;
 pub mod lit_grid;
 pub mod model;
@@ -46,33 +48,8 @@ use serde::Serialize;
 
 use crate::grid::{Metadata, NamedGrid, ScalarGrid};
 use crate::scene::{LightEffect, LightMode, Scene};
+pub use effects::Effects;
 use model::{Component, Environment, Medium};
-
-/// Which lighting effects run.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
-pub struct Effects {
-    pub direct_sun: bool,
-    pub forward_scattering: bool,
-    pub backward_scattering: bool,
-    pub sky: bool,
-    pub ground: bool,
-}
-
-impl Effects {
-    pub fn from_list(list: &[LightEffect]) -> Effects {
-        let has = |e| list.contains(&e);
-        Effects {
-            direct_sun: has(LightEffect::DirectSun),
-            forward_scattering: has(LightEffect::ForwardScattering),
-            backward_scattering: has(LightEffect::BackwardScattering),
-            sky: has(LightEffect::Sky),
-            ground: has(LightEffect::Ground),
-        }
-    }
-    pub fn all() -> Effects {
-        Effects::from_list(&LightEffect::ALL)
-    }
-}
 
 /// One component's light: the diffuse SH coefficients per voxel
 /// (`[cell][k]`, everything but the unscattered sun) and the optical depth

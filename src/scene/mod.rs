@@ -16,6 +16,7 @@
 //! a `[gltf]` shot's camera, sun and terrain; they live with the glTF
 //! reader, in `gltf/shot.rs`.
 
+pub mod effects;
 mod exact;
 pub mod library;
 pub mod stability;
@@ -30,6 +31,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::grid::frame::{Frame, FrameChoice, Units, Up};
 use crate::grid::NanoValues;
+pub use effects::{AdvectionScheme, AdvectionTrace, MAX_PROJECTION_ITERATIONS, MAX_SUBSTEPS, MAX_VORTICITY};
 
 /// The built-in scene (`cumulus run` with no argument; `cumulus scene` prints it).
 pub const DEFAULT_SCENE: &str = include_str!("default.toml");
@@ -184,104 +186,38 @@ impl Boundaries {
     }
 }
 
-/// How `advection` carries the fields (docs/conventions.md, Advection).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize, Serialize)]
-pub enum AdvectionScheme {
-    /// Stam's one back-step with trilinear interpolation (the paper's).
-    #[default]
-    #[serde(rename = "semi_lagrangian")]
-    SemiLagrangian,
-    /// Selle et al. 2008: a forward and a backward semi-Lagrangian step
-    /// estimate the error, half of it is taken back, and the result is
-    /// clamped to the forward step's 8 source values.
-    #[serde(rename = "maccormack")]
-    MacCormack,
-}
-
-/// How advection traces a cell's departure point (docs/conventions.md,
-/// Advection).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize, Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum AdvectionTrace {
-    /// x − v(x): one step along the cell's own velocity (the paper's).
-    #[default]
-    Euler,
-    /// x − v(x − v(x)/2): the velocity at the midpoint of that step, second
-    /// order where the flow curves.
-    Midpoint,
-}
-
-impl AdvectionTrace {
-    pub fn name(self) -> &'static str {
-        match self {
-            AdvectionTrace::Euler => "euler",
-            AdvectionTrace::Midpoint => "midpoint",
-        }
-    }
-}
-
-impl AdvectionScheme {
-    pub fn name(self) -> &'static str {
-        match self {
-            AdvectionScheme::SemiLagrangian => "semi_lagrangian",
-            AdvectionScheme::MacCormack => "maccormack",
-        }
-    }
-}
-
-/// The simulation's settings. Coefficients are per step in lattice units
-/// (velocity in cells per step); their stability bounds are checked when
-/// the scene is read.
+/// The simulation's settings: the run's own keys here, each effect's
+/// coefficients in its file of [`effects`] (flattened, so `[simulation]`
+/// is one table). Coefficients are per step in lattice units (velocity in
+/// cells per step); their stability bounds are checked when the scene is
+/// read.
 #[derive(Clone, Debug, Deserialize, Serialize)]
-#[serde(deny_unknown_fields, default)]
+#[serde(default)]
 pub struct SimulationSettings {
     pub steps: usize,
     pub effects: Vec<SimEffect>,
     /// Seconds one step stands for (only to write velocity in world units per second).
     pub step_seconds: f64,
-    /// k_v of eq 2 (0..=1).
-    pub viscosity: f64,
-    /// k_p of eq 2; its bound depends on k_v (von Neumann analysis, see simulate/velocity.rs).
-    pub pressure: f64,
-    /// k_wv of eq 4 (0..=1, or more with `substeps`).
-    pub vapor_diffusion: f64,
-    /// k_E of eq 5 (0..=1, or more with `substeps`).
-    pub thermal_diffusion: f64,
-    /// Upward acceleration per kelvin of potential-temperature excess over the
-    /// ambient profile (cells/step²/K).
-    pub buoyancy: f64,
-    /// Downward acceleration per g/kg of cloud water (its weight).
-    pub water_weight: f64,
-    /// Fraction of the distance to saturation closed per step (0..=1).
-    pub phase_rate: f64,
-    /// Warming per g/kg of vapour condensed (K per g/kg; L/c_p ≈ 2.5).
-    pub latent_heat: f64,
     /// Extinction σt per g/kg of cloud water, in 1/world-unit: `density = extinction · w_l`.
     pub extinction: f64,
-    /// How `advection` carries the fields.
-    pub advection_scheme: AdvectionScheme,
-    /// How `advection` traces a cell back (either scheme).
-    pub advection_trace: AdvectionTrace,
-    /// ε of vorticity confinement (`vorticity_confinement`; 0..=MAX_VORTICITY).
-    pub vorticity: f64,
-    /// `boundary_layer_mixing`: the diffusion coefficient (0..=1, per step) of
-    /// vapour and heat between the cells below `sources.boundary_layer`, the
-    /// eddies of a convective boundary layer the lattice does not resolve.
-    pub boundary_layer_mixing: f64,
-    /// Split a diffusion coefficient above 1 into stable sub-steps instead of refusing it.
-    pub substeps: bool,
-    /// The `wind` effect: fraction of the gap between each layer's mean
-    /// horizontal velocity and `[atmosphere] wind` closed per step (0..=1, 1/steps).
-    pub wind_relaxation: f64,
     /// Write every k-th step as a numbered file (0: only the last step).
     pub write_every: usize,
     /// The lattice's side faces (the ground and the top are walls).
     pub boundaries: Boundaries,
-    /// `pressure_projection` stops when max |∇·v| is below this fraction
-    /// of its value before the projection...
-    pub projection_tolerance: f64,
-    /// ...or after this many iterations.
-    pub projection_iterations: usize,
+    /// Each effect's coefficients.
+    #[serde(flatten)]
+    pub effect: effects::Effects,
+    /// The table's keys (the effects' too): those no part reads are refused
+    /// by the checks with the list of known ones (`deny_unknown_fields`
+    /// does not work beside `flatten`).
+    #[serde(flatten, skip_serializing)]
+    pub unknown: BTreeMap<String, toml::Value>,
+}
+
+impl SimulationSettings {
+    /// The keys of `[simulation]` that are the run's own, not an effect's.
+    pub const KEYS: [&'static str; 6] =
+        ["steps", "effects", "step_seconds", "extinction", "write_every", "boundaries"];
 }
 
 impl Default for SimulationSettings {
@@ -290,25 +226,11 @@ impl Default for SimulationSettings {
             steps: 0,
             effects: Vec::new(),
             step_seconds: 5.0,
-            viscosity: 0.2,
-            pressure: 0.1,
-            vapor_diffusion: 0.05,
-            thermal_diffusion: 0.05,
-            buoyancy: 0.02,
-            water_weight: 0.005,
-            phase_rate: 0.5,
-            latent_heat: 2.5,
             extinction: 0.05,
-            advection_scheme: AdvectionScheme::SemiLagrangian,
-            advection_trace: AdvectionTrace::Euler,
-            vorticity: 0.0,
-            boundary_layer_mixing: 0.0,
-            substeps: false,
             write_every: 0,
-            wind_relaxation: 0.02,
             boundaries: Boundaries::Walls,
-            projection_tolerance: 1e-4,
-            projection_iterations: 100,
+            effect: effects::Effects::default(),
+            unknown: BTreeMap::new(),
         }
     }
 }
@@ -502,7 +424,9 @@ fn default_elevation_gain() -> f64 {
     1.0
 }
 
-/// The lighting effects of section 5 plus sky and ground light.
+/// The lighting effects of section 5 plus sky and ground light: the words
+/// `lighting.effects` may use (`ALL` and `name()` are the registry's,
+/// `light/effects.rs`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Deserialize, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum LightEffect {
@@ -511,25 +435,6 @@ pub enum LightEffect {
     BackwardScattering,
     Sky,
     Ground,
-}
-
-impl LightEffect {
-    pub const ALL: [LightEffect; 5] = [
-        LightEffect::DirectSun,
-        LightEffect::ForwardScattering,
-        LightEffect::BackwardScattering,
-        LightEffect::Sky,
-        LightEffect::Ground,
-    ];
-    pub fn name(self) -> &'static str {
-        match self {
-            LightEffect::DirectSun => "direct_sun",
-            LightEffect::ForwardScattering => "forward_scattering",
-            LightEffect::BackwardScattering => "backward_scattering",
-            LightEffect::Sky => "sky",
-            LightEffect::Ground => "ground",
-        }
-    }
 }
 
 /// `[lighting]` as the file says it. The light stage reads it, with
@@ -1089,13 +994,21 @@ impl Scene {
     pub fn from_toml(text: &str, base_dir: PathBuf) -> Result<Scene> {
         // toml's own errors point at a line and column; say the key too.
         let mut scene: Scene = toml::from_str(text).map_err(|e: toml::de::Error| {
-            match e.span().and_then(|span| key_at(text, span.start)) {
-                Some(key) => anyhow!("{}{}", location(text, &key), e.message().trim()),
-                None => anyhow!("{e}"),
+            // serde reads `[simulation]`'s flattened keys from a copy
+            // without their places: find the key by reading them one by one.
+            let key = e.span().and_then(|span| key_at(text, span.start));
+            let culprit = match key.as_deref() {
+                None | Some("simulation") => simulation_culprit(text),
+                _ => None,
+            };
+            match (culprit, key) {
+                (Some((key, msg)), _) => anyhow!("{}{msg}", location(text, &key)),
+                (None, Some(key)) => anyhow!("{}{}", location(text, &key), e.message().trim()),
+                (None, None) => anyhow!("{e}"),
             }
         })?;
         scene.base_dir = base_dir;
-        scene.validate().map_err(|(key, msg)| anyhow!("{}{key}: {msg}", location(text, &key)))?;
+        scene.validate().map_err(|(key, msg)| anyhow!("{}{msg}", location(text, &key)))?;
         Ok(scene)
     }
 
@@ -1142,6 +1055,18 @@ impl Scene {
     }
 }
 
+/// The first key of `[simulation]` whose value alone does not read, and
+/// why.
+fn simulation_culprit(text: &str) -> Option<(String, String)> {
+    let doc: toml::Table = toml::from_str(text).ok()?;
+    let table = doc.get("simulation")?.as_table()?;
+    table.iter().find_map(|(k, v)| {
+        let alone = toml::Table::from_iter([(k.clone(), v.clone())]);
+        let err = SimulationSettings::deserialize(toml::Value::Table(alone)).err()?;
+        Some((format!("simulation.{k}"), err.message().trim().to_string()))
+    })
+}
+
 /// `dir/cloud.vdb` and "0007" → `dir/cloud_0007.vdb`: the names of a
 /// scene's clouds, library variants and animation frames.
 pub fn suffixed(path: &Path, suffix: &str) -> PathBuf {
@@ -1165,26 +1090,16 @@ pub const MAX_CLOUDS: usize = 1024;
 pub const MAX_STEPS: usize = 100_000;
 /// Numbered files one output may write (`simulation.write_every`).
 pub const MAX_FILES: usize = 10_000;
-/// Diffusion sub-steps per step with `simulation.substeps`.
-pub const MAX_SUBSTEPS: usize = 100;
 /// Ground bubbles: each one touches up to its disc's cells every step.
 pub const MAX_BUBBLES: usize = 10_000;
 /// Frames of one preview orbit (one minute at 60 fps).
 pub const MAX_FRAMES: usize = 3600;
 pub const MAX_IMAGE_SIDE: usize = 16384;
 pub const MAX_ITERATIONS: usize = 100_000;
-/// Iterations of the pressure projection per step (each a multigrid
-/// V-cycle; a converging solve takes a few).
-pub const MAX_PROJECTION_ITERATIONS: usize = 1000;
 /// Per-step CML coefficients (stable ones are below 1; this only keeps the
 /// f32 state finite long enough for the simulation's own check to name
 /// the cell that blows up).
 pub const MAX_COEFFICIENT: f64 = 1e6;
-/// Vorticity confinement's ε (`simulation.vorticity`): past it the force
-/// feeds the vortices it sharpens faster than viscosity and advection damp
-/// them and a run grows without bound (measured; docs/conventions.md,
-/// Vorticity confinement).
-pub const MAX_VORTICITY: f64 = 1.0;
 /// Heat (K) and vapour (g/kg) a bubble adds per step.
 pub const MAX_SOURCE: f64 = 1e3;
 /// σt per g/kg and thresholds on σt (1/world-unit): f32 holds σt up to

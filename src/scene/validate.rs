@@ -105,65 +105,22 @@ impl Scene {
                 ),
             );
         }
-        unit("simulation.viscosity", sim.viscosity)?;
-        unit("simulation.phase_rate", sim.phase_rate)?;
-        for (key, v) in [
-            ("simulation.vapor_diffusion", sim.vapor_diffusion),
-            ("simulation.thermal_diffusion", sim.thermal_diffusion),
-        ] {
-            if sim.substeps {
-                // One sub-step per unit of the coefficient: this bounds the time.
-                upto(key, v, MAX_SUBSTEPS as f64)?;
-            } else if !(0.0..=1.0).contains(&v) {
-                return err(key, format!("{v} is past the stability bound 1 of explicit diffusion (set simulation.substeps = true to split it into stable sub-steps)"));
-            }
+        // `unknown` also holds the effects' keys: serde's nested flatten
+        // hands each struct a copy of the table.
+        let known: Vec<&str> = SimulationSettings::KEYS.into_iter().chain(effects::Effects::keys()).collect();
+        if let Some(key) = sim.unknown.keys().find(|k| !known.contains(&k.as_str())) {
+            return err(
+                &format!("simulation.{key}"),
+                format!("unknown field `{key}`, expected one of {}", known.join(", ")),
+            );
         }
-        for (key, v) in [
-            ("simulation.pressure", sim.pressure),
-            ("simulation.buoyancy", sim.buoyancy),
-            ("simulation.water_weight", sim.water_weight),
-            ("simulation.latent_heat", sim.latent_heat),
-        ] {
-            upto(key, v, MAX_COEFFICIENT)?;
-        }
+        effects::Check::check(&sim.effect)?;
         upto("simulation.extinction", sim.extinction, MAX_EXTINCTION)?;
-        if !(sim.projection_tolerance >= 1e-9 && sim.projection_tolerance < 1.0) {
-            return err(
-                "simulation.projection_tolerance",
-                format!("must be at least 1e-9 and below 1, got {}", sim.projection_tolerance),
-            );
-        }
-        if !(1..=MAX_PROJECTION_ITERATIONS).contains(&sim.projection_iterations) {
-            return err(
-                "simulation.projection_iterations",
-                format!(
-                    "must be between 1 and {MAX_PROJECTION_ITERATIONS}, got {}",
-                    sim.projection_iterations
-                ),
-            );
-        }
-        if !(sim.vorticity.is_finite() && (0.0..=MAX_VORTICITY).contains(&sim.vorticity)) {
-            return err(
-                "simulation.vorticity",
-                format!("must be between 0 and the stability bound {MAX_VORTICITY} of vorticity confinement, got {}", sim.vorticity),
-            );
-        }
         if !(sim.step_seconds.is_finite() && sim.step_seconds >= 1e-6 && sim.step_seconds <= 1e9) {
             return err(
                 "simulation.step_seconds",
                 format!("must be between 1e-6 and 1e9, got {}", sim.step_seconds),
             );
-        }
-        // One amplification scan decides; the bound (a bisection of 30 scans,
-        // 0.15 s unoptimised) is only worked out for the message.
-        if sim.pressure > 0.0 && stability::max_amplification(sim.viscosity, sim.pressure) > 1.0 + 1e-9 {
-            let bound = stability::max_stable_pressure(sim.viscosity);
-            {
-                return err(
-                    "simulation.pressure",
-                    format!("{} is past the stability bound {bound:.4} for viscosity = {} (von Neumann analysis of eq 2)", sim.pressure, sim.viscosity),
-                );
-            }
         }
         let atm = &self.atmosphere;
         unit("atmosphere.ground_humidity", atm.ground_humidity)?;
@@ -179,8 +136,6 @@ impl Scene {
                 format!("must be between 1e-6 and 1e12, got {}", atm.units_per_km),
             );
         }
-        unit("simulation.wind_relaxation", sim.wind_relaxation)?;
-        unit("simulation.boundary_layer_mixing", sim.boundary_layer_mixing)?;
         if atm.wind.len() > MAX_WIND_ROWS {
             return err("atmosphere.wind", format!("at most {MAX_WIND_ROWS} rows, got {}", atm.wind.len()));
         }

@@ -35,12 +35,32 @@
 
 use rayon::prelude::*;
 
-use super::state::{zero_normal_velocity, Edge, Fields, MacCormackScratch, Six, State};
+use super::state::{workspace, zero_normal_velocity, Edge, Fields, State};
 use crate::scene::{AdvectionScheme, AdvectionTrace as Trace};
 
 /// The extra scratch MacCormack needs: a copy of the whole state and its
 /// φ̂, six lanes each (24 B per cell each).
 pub const MACCORMACK_BYTES_PER_CELL: usize = 48;
+
+/// MacCormack's scratch (the effect's work space), a cell per cell.
+pub struct MacCormackScratch {
+    /// φ̂ of the whole state.
+    pub hat: Vec<Six>,
+    /// The state before the step.
+    pub state: Vec<Six>,
+}
+
+impl MacCormackScratch {
+    pub fn new(cells: usize) -> MacCormackScratch {
+        MacCormackScratch { hat: vec![Six::default(); cells], state: vec![Six::default(); cells] }
+    }
+}
+
+/// One cell's velocity and its three scalars side by side, so that one
+/// stencil's eight loads fetch all six lanes.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[repr(C)]
+pub struct Six(pub [f32; 6]);
 
 impl Six {
     #[inline(always)]
@@ -878,7 +898,7 @@ pub fn step(f: &mut Fields) {
     let edges = f.edges();
     let (st, dims) = (&mut *f.state, f.dims);
     let before = st.total_water(dims);
-    let trace = f.settings.advection_trace;
+    let trace = f.settings.effect.advection.advection_trace;
     let lattice = Lattice::new(edges);
     // Every field along the old velocity. The scalars (or, with MacCormack,
     // the scalars and the velocity) are carried as one field of lanes side
@@ -888,7 +908,7 @@ pub fn step(f: &mut Fields) {
     // bit for bit as carrying them one by one. The results go straight back
     // into the state's fields, which the copy frees.
     let State { velocity, vapor, water, theta } = &mut *st;
-    match f.settings.advection_scheme {
+    match f.settings.effect.advection.advection_scheme {
         AdvectionScheme::SemiLagrangian => {
             let velocity: &[[f32; 3]] = velocity;
             let scalars = &mut *f.scratch_velocity;
@@ -910,8 +930,9 @@ pub fn step(f: &mut Fields) {
             std::mem::swap(&mut st.velocity, f.scratch_velocity);
         }
         AdvectionScheme::MacCormack => {
-            let MacCormackScratch { hat, state: old } = &mut *f.scratch_advection;
-            assert_eq!(hat.len(), velocity.len(), "MacCormack's scratch is allocated (Simulation::new)");
+            let cells = velocity.len();
+            let MacCormackScratch { hat, state: old } =
+                workspace(f.workspace, || MacCormackScratch::new(cells));
             join_state(velocity, [vapor, water, theta], old);
             let old: &[Six] = old;
             maccormack_state(
@@ -944,16 +965,15 @@ mod tests {
         settings: &crate::scene::SimulationSettings,
     ) {
         let n = dims.iter().product();
-        let (mut sv, mut ss, mut extra) = (vec![[0.0; 3]; n], vec![0.0; n], MacCormackScratch::new(n));
+        let (mut sv, mut ss) = (vec![[0.0; 3]; n], vec![0.0; n]);
         step(&mut Fields {
             state: st,
             scratch_velocity: &mut sv,
             scratch_scalar: &mut ss,
-            scratch_advection: &mut extra,
             dims,
             profile,
             settings,
-            projection: &mut Default::default(),
+            workspace: &mut None,
         });
     }
 
@@ -1268,10 +1288,8 @@ mod tests {
     fn the_maccormack_step_conserves_water_and_keeps_the_walls() {
         let dims = [12, 10, 9];
         let n: usize = dims.iter().product();
-        let settings = crate::scene::SimulationSettings {
-            advection_scheme: AdvectionScheme::MacCormack,
-            ..Default::default()
-        };
+        let mut settings = crate::scene::SimulationSettings::default();
+        settings.effect.advection.advection_scheme = AdvectionScheme::MacCormack;
         let profile =
             super::super::atmosphere::Profile::new(&Default::default(), (0..9).map(|k| 100.0 * k as f64));
         let mut st = super::super::State::ambient(dims, &profile);
@@ -1310,11 +1328,10 @@ mod tests {
             crate::simulate::poisson::tests::noise(n, seed).iter().map(|v| scale * v.abs()).collect()
         };
         for sides in [crate::scene::Boundaries::Walls, crate::scene::Boundaries::Periodic] {
-            let settings = crate::scene::SimulationSettings {
+            let mut settings = crate::scene::SimulationSettings { boundaries: sides, ..Default::default() };
+            settings.effect.advection = crate::scene::effects::Advection {
                 advection_scheme: AdvectionScheme::MacCormack,
                 advection_trace: Trace::Midpoint,
-                boundaries: sides,
-                ..Default::default()
             };
             let edges = Edge::of(dims, sides);
             let mut st = super::super::State::ambient(dims, &profile);

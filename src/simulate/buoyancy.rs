@@ -40,8 +40,8 @@ pub fn step(f: &mut Fields) {
         &st.water,
         f.dims,
         &f.profile.theta,
-        s.buoyancy as f32,
-        s.water_weight as f32,
+        s.effect.buoyancy.buoyancy as f32,
+        s.effect.buoyancy.water_weight as f32,
     );
     zero_normal_velocity(&mut st.velocity, edges);
 }

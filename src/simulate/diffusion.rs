@@ -64,7 +64,11 @@ pub fn mix_below(src: &[f32], dst: &mut [f32], edges: [Edge; 3], k: f32, layers:
 /// [`super::effects`]): vapour and potential temperature mixed within the
 /// layers below `sources.boundary_layer`.
 pub fn boundary_layer_step(f: &mut Fields) {
-    let (edges, k, layers) = (f.edges(), f.settings.boundary_layer_mixing as f32, f.profile.boundary_layers);
+    let (edges, k, layers) = (
+        f.edges(),
+        f.settings.effect.boundary_layer_mixing.boundary_layer_mixing as f32,
+        f.profile.boundary_layers,
+    );
     let layers = layers.min(edges[2].n);
     if layers == 0 || k == 0.0 {
         return;
@@ -84,13 +88,23 @@ pub fn boundary_layer_step(f: &mut Fields) {
 /// The `vapor_diffusion` effect's step (registered in [`super::effects`]).
 pub fn vapor_step(f: &mut Fields) {
     let edges = f.edges();
-    diffuse_substeps(&mut f.state.vapor, f.scratch_scalar, edges, f.settings.vapor_diffusion);
+    diffuse_substeps(
+        &mut f.state.vapor,
+        f.scratch_scalar,
+        edges,
+        f.settings.effect.diffusion.vapor_diffusion,
+    );
 }
 
 /// The `thermal_diffusion` effect's step (registered in [`super::effects`]).
 pub fn thermal_step(f: &mut Fields) {
     let edges = f.edges();
-    diffuse_substeps(&mut f.state.theta, f.scratch_scalar, edges, f.settings.thermal_diffusion);
+    diffuse_substeps(
+        &mut f.state.theta,
+        f.scratch_scalar,
+        edges,
+        f.settings.effect.diffusion.thermal_diffusion,
+    );
 }
 
 /// A coefficient `k` as ⌈k⌉ sub-steps (at least one) of `k/⌈k⌉` each: past
@@ -207,18 +221,15 @@ mod tests {
     /// The effect's step is `mix_below` of vapour and θ, bit for bit.
     #[test]
     fn the_boundary_layer_step_is_mix_below() {
-        use crate::simulate::{atmosphere::Profile, state::MacCormackScratch, State};
+        use crate::simulate::{atmosphere::Profile, State};
         let dims = [6, 5, 7];
         let n: usize = dims.iter().product();
         for (layers, sides) in [(3, crate::scene::Boundaries::Periodic), (9, crate::scene::Boundaries::Walls)]
         {
             let mut profile = Profile::new(&Default::default(), (0..7).map(|k| 100.0 * k as f64));
             profile.boundary_layers = layers;
-            let settings = crate::scene::SimulationSettings {
-                boundary_layer_mixing: 0.4,
-                boundaries: sides,
-                ..Default::default()
-            };
+            let mut settings = crate::scene::SimulationSettings { boundaries: sides, ..Default::default() };
+            settings.effect.boundary_layer_mixing.boundary_layer_mixing = 0.4;
             let mut st = State::ambient(dims, &profile);
             st.vapor = (0..n).map(|i| ((i * 37) % 13) as f32).collect();
             st.theta = (0..n).map(|i| ((i * 11) % 17) as f32 + 280.0).collect();
@@ -230,11 +241,10 @@ mod tests {
                 state: &mut st,
                 scratch_velocity: &mut vec![[0.0; 3]; n],
                 scratch_scalar: &mut vec![0.0; n],
-                scratch_advection: &mut MacCormackScratch::default(),
                 dims,
                 profile: &profile,
                 settings: &settings,
-                projection: &mut Default::default(),
+                workspace: &mut None,
             });
             let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
             assert_eq!(bits(&st.vapor), bits(&vapor), "{sides:?}");

@@ -17,7 +17,7 @@ use super::diffusion::substeps;
 use super::state::Fields;
 use super::{advection, buoyancy, diffusion, phase, projection, velocity, vorticity, wind};
 use crate::grid::names;
-use crate::scene::{SimEffect, SimulationSettings as Settings};
+use crate::scene::{AdvectionScheme, SimEffect, SimulationSettings as Settings};
 
 /// A variable of the lattice's state, for the plan's dependency analysis.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
@@ -65,10 +65,17 @@ pub struct Effect {
     pub step: fn(&mut Fields),
     /// Passes of the operator one step makes (reported).
     pub substeps: fn(&Settings) -> usize,
+    /// The most bytes per lattice cell its work space takes (`Fields::workspace`;
+    /// the plan's memory estimate).
+    pub bytes_per_cell: fn(&Settings) -> usize,
 }
 
 const fn one(_: &Settings) -> usize {
     1
+}
+
+const fn none(_: &Settings) -> usize {
+    0
 }
 
 /// Every effect, in run order.
@@ -83,11 +90,20 @@ pub const REGISTRY: &[Effect] = {
             starts_motion: false,
             needs_motion: true,
             coefficients: &[
-                Coefficient { field: "viscosity", metadata: "cml_viscosity", value: |s| s.viscosity },
-                Coefficient { field: "pressure", metadata: "cml_pressure", value: |s| s.pressure },
+                Coefficient {
+                    field: "viscosity",
+                    metadata: "cml_viscosity",
+                    value: |s| s.effect.viscosity_pressure.viscosity,
+                },
+                Coefficient {
+                    field: "pressure",
+                    metadata: "cml_pressure",
+                    value: |s| s.effect.viscosity_pressure.pressure,
+                },
             ],
             step: velocity::step,
             substeps: one,
+            bytes_per_cell: none,
         },
         Effect {
             id: SimEffect::Advection,
@@ -99,6 +115,10 @@ pub const REGISTRY: &[Effect] = {
             coefficients: &[],
             step: advection::step,
             substeps: one,
+            bytes_per_cell: |s| match s.effect.advection.advection_scheme {
+                AdvectionScheme::MacCormack => advection::MACCORMACK_BYTES_PER_CELL,
+                AdvectionScheme::SemiLagrangian => 0,
+            },
         },
         Effect {
             id: SimEffect::VaporDiffusion,
@@ -110,10 +130,11 @@ pub const REGISTRY: &[Effect] = {
             coefficients: &[Coefficient {
                 field: "vapor_diffusion",
                 metadata: "cml_vapor_diffusion",
-                value: |s| s.vapor_diffusion,
+                value: |s| s.effect.diffusion.vapor_diffusion,
             }],
             step: diffusion::vapor_step,
-            substeps: |s| substeps(s.vapor_diffusion).0,
+            substeps: |s| substeps(s.effect.diffusion.vapor_diffusion).0,
+            bytes_per_cell: none,
         },
         Effect {
             id: SimEffect::ThermalDiffusion,
@@ -125,10 +146,11 @@ pub const REGISTRY: &[Effect] = {
             coefficients: &[Coefficient {
                 field: "thermal_diffusion",
                 metadata: "cml_thermal_diffusion",
-                value: |s| s.thermal_diffusion,
+                value: |s| s.effect.diffusion.thermal_diffusion,
             }],
             step: diffusion::thermal_step,
-            substeps: |s| substeps(s.thermal_diffusion).0,
+            substeps: |s| substeps(s.effect.diffusion.thermal_diffusion).0,
+            bytes_per_cell: none,
         },
         Effect {
             id: SimEffect::BoundaryLayerMixing,
@@ -140,10 +162,11 @@ pub const REGISTRY: &[Effect] = {
             coefficients: &[Coefficient {
                 field: "boundary_layer_mixing",
                 metadata: "cml_boundary_layer_mixing",
-                value: |s| s.boundary_layer_mixing,
+                value: |s| s.effect.boundary_layer_mixing.boundary_layer_mixing,
             }],
             step: diffusion::boundary_layer_step,
             substeps: one,
+            bytes_per_cell: none,
         },
         Effect {
             id: SimEffect::Buoyancy,
@@ -153,15 +176,20 @@ pub const REGISTRY: &[Effect] = {
             starts_motion: true,
             needs_motion: false,
             coefficients: &[
-                Coefficient { field: "buoyancy", metadata: "cml_buoyancy", value: |s| s.buoyancy },
+                Coefficient {
+                    field: "buoyancy",
+                    metadata: "cml_buoyancy",
+                    value: |s| s.effect.buoyancy.buoyancy,
+                },
                 Coefficient {
                     field: "water_weight",
                     metadata: "cml_water_weight",
-                    value: |s| s.water_weight,
+                    value: |s| s.effect.buoyancy.water_weight,
                 },
             ],
             step: buoyancy::step,
             substeps: one,
+            bytes_per_cell: none,
         },
         Effect {
             id: SimEffect::Wind,
@@ -174,10 +202,11 @@ pub const REGISTRY: &[Effect] = {
             coefficients: &[Coefficient {
                 field: "wind_relaxation",
                 metadata: "cml_wind_relaxation",
-                value: |s| s.wind_relaxation,
+                value: |s| s.effect.wind.wind_relaxation,
             }],
             step: wind::step,
             substeps: one,
+            bytes_per_cell: none,
         },
         Effect {
             id: SimEffect::PhaseTransition,
@@ -187,11 +216,20 @@ pub const REGISTRY: &[Effect] = {
             starts_motion: false,
             needs_motion: false,
             coefficients: &[
-                Coefficient { field: "phase_rate", metadata: "cml_phase_rate", value: |s| s.phase_rate },
-                Coefficient { field: "latent_heat", metadata: "cml_latent_heat", value: |s| s.latent_heat },
+                Coefficient {
+                    field: "phase_rate",
+                    metadata: "cml_phase_rate",
+                    value: |s| s.effect.phase_transition.phase_rate,
+                },
+                Coefficient {
+                    field: "latent_heat",
+                    metadata: "cml_latent_heat",
+                    value: |s| s.effect.phase_transition.latent_heat,
+                },
             ],
             step: phase::step,
             substeps: one,
+            bytes_per_cell: none,
         },
         Effect {
             id: SimEffect::VorticityConfinement,
@@ -203,10 +241,11 @@ pub const REGISTRY: &[Effect] = {
             coefficients: &[Coefficient {
                 field: "vorticity",
                 metadata: "cml_vorticity",
-                value: |s| s.vorticity,
+                value: |s| s.effect.vorticity_confinement.vorticity,
             }],
             step: vorticity::step,
             substeps: one,
+            bytes_per_cell: none,
         },
         // Last: the stored and exported velocity, and the next step's
         // advection, see a divergence-free field.
@@ -220,10 +259,11 @@ pub const REGISTRY: &[Effect] = {
             coefficients: &[Coefficient {
                 field: "projection_tolerance",
                 metadata: "cml_projection_tolerance",
-                value: |s| s.projection_tolerance,
+                value: |s| s.effect.pressure_projection.projection_tolerance,
             }],
             step: projection::step,
             substeps: one,
+            bytes_per_cell: |_| projection::MAX_BYTES_PER_CELL,
         },
     ]
 };

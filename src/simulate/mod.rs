@@ -89,11 +89,9 @@ pub struct Simulation {
     /// old one, then swaps): 16 B/cell beside the state's 24.
     scratch_velocity: Vec<[f32; 3]>,
     scratch_scalar: Vec<f32>,
-    /// The pressure projection's last pressure and work space (empty unless
-    /// it runs).
-    projection: projection::Projection,
-    /// MacCormack advection's scratch (empty unless it runs).
-    scratch_advection: state::MacCormackScratch,
+    /// Each registered effect's own work space, by slot (None until it
+    /// first runs).
+    workspaces: Vec<Option<state::Workspace>>,
     pub profile: Profile,
     ground: GroundSources,
     /// The selected effects' slots in the registry, in run order.
@@ -114,18 +112,14 @@ pub struct Simulation {
 pub const BYTES_PER_CELL: usize = (3 + 3 + 3 + 1) * 4;
 
 /// The bytes per cell a simulation running `effects` allocates:
-/// [`BYTES_PER_CELL`], MacCormack advection's scratch and the pressure
-/// projection's pressure and solver when they run.
+/// [`BYTES_PER_CELL`] and each effect's work space.
 pub fn bytes_per_cell(settings: &crate::scene::SimulationSettings, effects: &[SimEffect]) -> usize {
-    let mac = if maccormack_runs(settings, effects) { advection::MACCORMACK_BYTES_PER_CELL } else { 0 };
-    let projection =
-        if effects.contains(&SimEffect::PressureProjection) { projection::MAX_BYTES_PER_CELL } else { 0 };
-    BYTES_PER_CELL + mac + projection
-}
-
-fn maccormack_runs(settings: &crate::scene::SimulationSettings, effects: &[SimEffect]) -> bool {
-    effects.contains(&SimEffect::Advection)
-        && settings.advection_scheme == crate::scene::AdvectionScheme::MacCormack
+    BYTES_PER_CELL
+        + REGISTRY
+            .iter()
+            .filter(|e| effects.contains(&e.id))
+            .map(|e| (e.bytes_per_cell)(settings))
+            .sum::<usize>()
 }
 
 impl Simulation {
@@ -134,11 +128,6 @@ impl Simulation {
     pub fn new(scene: &Scene, effects: &[SimEffect]) -> Result<Simulation> {
         let l = &scene.lattice;
         let cells = crate::grid::cell_count(l.size)?;
-        let projection = if effects.contains(&SimEffect::PressureProjection) {
-            projection::Projection::new(state::Edge::of(l.size, scene.simulation.boundaries))
-        } else {
-            projection::Projection::default()
-        };
         check_allocation(
             cells as u128 * bytes_per_cell(&scene.simulation, effects) as u128,
             &format!("the simulation state of {:?}", l.size),
@@ -185,12 +174,7 @@ impl Simulation {
             origin: l.origin,
             scratch_velocity: vec![[0.0; 3]; cells],
             scratch_scalar: vec![0.0; cells],
-            projection,
-            scratch_advection: if maccormack_runs(&scene.simulation, effects) {
-                state::MacCormackScratch::new(cells)
-            } else {
-                Default::default()
-            },
+            workspaces: (0..REGISTRY.len()).map(|_| None).collect(),
             state,
             ground: GroundSources::new(
                 &scene.sources,
@@ -225,11 +209,10 @@ impl Simulation {
                 state: &mut self.state,
                 scratch_velocity: &mut self.scratch_velocity,
                 scratch_scalar: &mut self.scratch_scalar,
-                scratch_advection: &mut self.scratch_advection,
                 dims,
                 profile: &self.profile,
                 settings: &self.settings,
-                projection: &mut self.projection,
+                workspace: &mut self.workspaces[slot],
             });
             let timer = &mut self.timers[slot];
             timer.0 += 1;
@@ -289,7 +272,11 @@ impl Simulation {
             water_injected: self.water_injected,
             water_final: self.state.total_water(self.dims),
             max_cloud_water: self.state.water.iter().cloned().fold(0.0, f32::max),
-            projection: self.projection.report(&self.settings),
+            projection: REGISTRY
+                .iter()
+                .position(|e| e.id == SimEffect::PressureProjection)
+                .and_then(|slot| self.workspaces[slot].as_ref()?.downcast_ref::<projection::Projection>())
+                .and_then(|p| p.report(&self.settings)),
         }
     }
 

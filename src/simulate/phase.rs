@@ -64,8 +64,8 @@ pub fn step(f: &mut Fields) {
         f.dims,
         &p.dry_offset,
         p.saturation,
-        s.phase_rate as f32,
-        s.latent_heat as f32,
+        s.effect.phase_transition.phase_rate as f32,
+        s.effect.phase_transition.latent_heat as f32,
     );
 }
 

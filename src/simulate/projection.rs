@@ -28,7 +28,7 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use super::poisson::{End, Ends, Solver, Workspace};
-use super::state::{zero_normal_velocity, Edge, Fields};
+use super::state::{workspace, zero_normal_velocity, Edge, Fields};
 use crate::scene::Boundaries;
 
 /// max |x| over `xs` (0 for none; a NaN is passed over, as by f32::max):
@@ -261,8 +261,8 @@ impl Projection {
     pub fn report(&self, s: &crate::scene::SimulationSettings) -> Option<Report> {
         (self.steps > 0).then(|| Report {
             boundaries: s.boundaries.name(),
-            tolerance: s.projection_tolerance,
-            max_iterations: s.projection_iterations,
+            tolerance: s.effect.pressure_projection.projection_tolerance,
+            max_iterations: s.effect.pressure_projection.projection_iterations,
             steps: self.steps,
             last: self.last,
             worst: self.worst,
@@ -489,17 +489,18 @@ impl Projection {
 /// [`super::effects`]).
 pub fn step(f: &mut Fields) {
     let edges = f.edges();
-    if f.projection.edges != Some(edges) {
-        *f.projection = Projection::new(edges);
+    let projection = workspace(f.workspace, || Projection::new(edges));
+    if projection.edges != Some(edges) {
+        *projection = Projection::new(edges);
     }
     // The stencil takes the walls' normal velocity as zero.
     zero_normal_velocity(&mut f.state.velocity, edges);
     let s = f.settings;
-    f.projection.project(
+    projection.project(
         &mut f.state.velocity,
         f.scratch_scalar,
-        s.projection_tolerance,
-        s.projection_iterations,
+        s.effect.pressure_projection.projection_tolerance,
+        s.effect.pressure_projection.projection_iterations,
     );
 }
 

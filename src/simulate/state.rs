@@ -1,7 +1,7 @@
 //! The lattice's state, and the fields an effect's step works on.
 //!
 //! Every effect reads and writes only through [`Fields`]: the state, one
-//! scratch field per type, and the inputs that do not change during a run.
+//! scratch field per type, the effect's own work space, and the inputs that do not change during a run.
 
 use rayon::prelude::*;
 
@@ -89,26 +89,20 @@ impl State {
     }
 }
 
-/// MacCormack's scratch: empty unless it runs, then a cell per cell.
-#[derive(Default)]
-pub struct MacCormackScratch {
-    /// φ̂ of the whole state.
-    pub hat: Vec<Six>,
-    /// The state before the step.
-    pub state: Vec<Six>,
-}
+/// An effect's own work space, kept between steps in the effect's slot
+/// (e.g. the pressure projection's last pressure, MacCormack's scratch):
+/// the effect makes it at its first step ([`workspace`]), the plan counts
+/// it through the effect's `bytes_per_cell` (`simulate/effects.rs`).
+pub type Workspace = Box<dyn std::any::Any + Send>;
 
-impl MacCormackScratch {
-    pub fn new(cells: usize) -> MacCormackScratch {
-        MacCormackScratch { hat: vec![Six::default(); cells], state: vec![Six::default(); cells] }
+/// The running effect's work space of type `T`, made by `make` at its first
+/// step (or when the one there is of another type).
+pub fn workspace<T: Send + 'static>(slot: &mut Option<Workspace>, make: impl FnOnce() -> T) -> &mut T {
+    if !slot.as_ref().is_some_and(|w| w.is::<T>()) {
+        *slot = Some(Box::new(make()));
     }
+    slot.as_mut().and_then(|w| w.downcast_mut()).expect("made above")
 }
-
-/// One cell's velocity and its three scalars side by side, so that one
-/// stencil's eight loads fetch all six lanes.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-#[repr(C)]
-pub struct Six(pub [f32; 6]);
 
 /// What one step of one effect works on. Each operator writes a new field
 /// from the old one into the scratch field of its type, then swaps the two:
@@ -117,17 +111,13 @@ pub struct Fields<'a> {
     pub state: &'a mut State,
     pub scratch_velocity: &'a mut Vec<[f32; 3]>,
     pub scratch_scalar: &'a mut Vec<f32>,
-    /// MacCormack advection's scratch (a cell per cell when it runs, else
-    /// empty).
-    pub scratch_advection: &'a mut MacCormackScratch,
     pub dims: [usize; 3],
     /// The ambient atmosphere (buoyancy and phase transition measure against it).
     pub profile: &'a Profile,
     /// The scene's coefficients.
     pub settings: &'a crate::scene::SimulationSettings,
-    /// The pressure projection's last pressure (its warm start) and work
-    /// space; empty unless `pressure_projection` runs.
-    pub projection: &'a mut super::projection::Projection,
+    /// The running effect's own work space ([`workspace`]).
+    pub workspace: &'a mut Option<Workspace>,
 }
 
 impl Fields<'_> {

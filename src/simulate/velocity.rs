@@ -118,7 +118,13 @@ fn cell(src: &[[f32; 3]], at: impl Fn(isize, isize, isize) -> usize, kv: f32, kp
 /// The `viscosity_pressure` effect's step (registered in [`super::effects`]).
 pub fn step(f: &mut Fields) {
     let (s, edges) = (f.settings, f.edges());
-    viscosity_pressure(&f.state.velocity, f.scratch_velocity, edges, s.viscosity as f32, s.pressure as f32);
+    viscosity_pressure(
+        &f.state.velocity,
+        f.scratch_velocity,
+        edges,
+        s.effect.viscosity_pressure.viscosity as f32,
+        s.effect.viscosity_pressure.pressure as f32,
+    );
     std::mem::swap(&mut f.state.velocity, f.scratch_velocity);
     zero_normal_velocity(&mut f.state.velocity, edges);
 }

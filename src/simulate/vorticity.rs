@@ -169,7 +169,7 @@ fn confined(g: [f32; 3], base: [f32; 3], w: [f32; 3], eps: f32) -> [f32; 3] {
 
 /// The `vorticity_confinement` effect's step (registered in [`super::effects`]).
 pub fn step(f: &mut Fields) {
-    let eps = f.settings.vorticity as f32;
+    let eps = f.settings.effect.vorticity_confinement.vorticity as f32;
     if eps == 0.0 {
         return;
     }

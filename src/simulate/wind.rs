@@ -61,7 +61,7 @@ pub fn step(f: &mut Fields) {
     if f.profile.wind.is_empty() {
         return;
     }
-    relax(&mut f.state.velocity, f.dims, &f.profile.wind, f.settings.wind_relaxation as f32);
+    relax(&mut f.state.velocity, f.dims, &f.profile.wind, f.settings.effect.wind.wind_relaxation as f32);
     let edges = f.edges();
     zero_normal_velocity(&mut f.state.velocity, edges);
 }

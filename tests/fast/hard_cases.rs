@@ -612,7 +612,7 @@ fn simulate_bounded(case: &str, scene: &Scene, steps: usize) -> Result<()> {
     // lie inside this envelope; a blow-up leaves it within a few steps.
     let steps_f = steps as f32;
     let water = fold(&sim.profile.vapor, f32::max, 0.0) + steps_f * src.vapor as f32;
-    let latent = sim_s.latent_heat as f32 * water;
+    let latent = sim_s.effect.phase_transition.latent_heat as f32 * water;
     let (lo, hi) = (theta_lo - latent, theta_hi + steps_f * src.heat as f32 + latent);
     // Buoyancy accelerates by at most `buoyancy` per K of excess over the
     // ambient air and the water's weight by `water_weight` per g/kg, each
@@ -620,7 +620,8 @@ fn simulate_bounded(case: &str, scene: &Scene, steps: usize) -> Result<()> {
     // (the von Neumann bound) and advection moves velocity without making
     // new extremes, so the speed stays below the sum of the kicks. The
     // factor 4 is the margin for vorticity confinement, which adds ε·|ω|.
-    let kick = sim_s.buoyancy as f32 * (hi - theta_lo) + sim_s.water_weight as f32 * water;
+    let kick = sim_s.effect.buoyancy.buoyancy as f32 * (hi - theta_lo)
+        + sim_s.effect.buoyancy.water_weight as f32 * water;
     let max_speed = 4.0 * steps_f * kick;
     let mut fastest = 0.0f32;
     sim.run(steps, |sim| {
@@ -674,7 +675,10 @@ fn zero_viscosity_simulates_finite_and_bounded() -> Result<()> {
     // Nothing damps the flow: no viscosity and no pressure term, advection
     // and buoyancy alone.
     let mut scene = lattice_scene([16, 16, 16]);
-    (scene.simulation.viscosity, scene.simulation.pressure) = (0.0, 0.0);
+    (
+        scene.simulation.effect.viscosity_pressure.viscosity,
+        scene.simulation.effect.viscosity_pressure.pressure,
+    ) = (0.0, 0.0);
     simulate_bounded("zero viscosity", &scene, 150)?;
     Ok(())
 }
@@ -691,10 +695,18 @@ fn at_the_bounds(kv: f64) -> Scene {
     // viscosity (docs/conventions.md, Stability of the lattice), vorticity
     // confinement up to MAX_VORTICITY, the relaxations and the phase rate up
     // to 1 (the whole gap closed in one step).
-    s.viscosity = kv;
-    s.pressure = cumulus::scene::stability::max_stable_pressure(kv);
-    (s.vapor_diffusion, s.thermal_diffusion, s.phase_rate) = (1.0, 1.0, 1.0);
-    (s.vorticity, s.boundary_layer_mixing, s.wind_relaxation) = (MAX_VORTICITY, 1.0, 1.0);
+    s.effect.viscosity_pressure.viscosity = kv;
+    s.effect.viscosity_pressure.pressure = cumulus::scene::stability::max_stable_pressure(kv);
+    (
+        s.effect.diffusion.vapor_diffusion,
+        s.effect.diffusion.thermal_diffusion,
+        s.effect.phase_transition.phase_rate,
+    ) = (1.0, 1.0, 1.0);
+    (
+        s.effect.vorticity_confinement.vorticity,
+        s.effect.boundary_layer_mixing.boundary_layer_mixing,
+        s.effect.wind.wind_relaxation,
+    ) = (MAX_VORTICITY, 1.0, 1.0);
     s.effects.extend([
         SimEffect::BoundaryLayerMixing,
         SimEffect::Wind,
@@ -711,12 +723,16 @@ fn every_coefficient_at_its_stability_bound_simulates_finite_and_bounded() -> Re
     // the default 0.2, 0 at 1): both ends and the default.
     for kv in [0.0, 0.2, 1.0] {
         let scene = at_the_bounds(kv);
-        let case = format!("viscosity {kv}, pressure {} and every other bound", scene.simulation.pressure);
+        let case = format!(
+            "viscosity {kv}, pressure {} and every other bound",
+            scene.simulation.effect.viscosity_pressure.pressure
+        );
         simulate_bounded(&case, &scene, 150)?;
         // Past the pressure bound the scene is refused, naming the key and
         // the bound.
         let mut past = scene.clone();
-        past.simulation.pressure = (past.simulation.pressure * 1.02).max(0.01);
+        past.simulation.effect.viscosity_pressure.pressure =
+            (past.simulation.effect.viscosity_pressure.pressure * 1.02).max(0.01);
         let e = past
             .validate_values()
             .err()

@@ -220,7 +220,10 @@ fn a_scene_of_the_paper_effects_runs_none_of_the_new_ones() {
     assert_eq!(stage("detail")["run"], false);
     // The scene's settings of the new options are the paper's too.
     let s = Scene::load(std::path::Path::new(path)).unwrap();
-    assert_eq!(s.simulation.advection_scheme, cumulus::scene::AdvectionScheme::SemiLagrangian);
-    assert_eq!(s.simulation.advection_trace, cumulus::scene::AdvectionTrace::Euler);
+    assert_eq!(
+        s.simulation.effect.advection.advection_scheme,
+        cumulus::scene::AdvectionScheme::SemiLagrangian
+    );
+    assert_eq!(s.simulation.effect.advection.advection_trace, cumulus::scene::AdvectionTrace::Euler);
     assert!(s.detail.is_none() && s.atmosphere.wind.is_empty());
 }
