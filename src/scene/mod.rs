@@ -9,6 +9,8 @@
 //!
 //! - here: the types, their defaults, parsing ([`Scene::from_toml`]) and the
 //!   bounds every value is held to (the `MAX_*` constants);
+//! - [`effects`]: each simulation effect's keys, defaults and bounds, one
+//!   file per effect, flattened into `[simulation]`;
 //! - [`validate`](Scene::validate_values): the range checks;
 //! - [`stability`]: the CML's stability bounds the checks rely on.
 //!

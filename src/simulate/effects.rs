@@ -8,10 +8,10 @@
 //! metadata under their keys.
 //!
 //! A new effect is its operator file (the operator and a
-//! `step(&mut Fields)`) plus one entry here; the scene only adds its name to
-//! `scene::SimEffect` (the words a scene file may use) and a field to
-//! `scene::SimulationSettings` for each new coefficient, with its bound. The order
-//! (and so [`SimEffect::ALL`]) is this list's, not the enum's.
+//! `step(&mut Fields)`), its settings file in `scene/effects/` (keys,
+//! defaults, bounds) and one entry here, with its word in
+//! `scene::SimEffect` (README, "Adding an effect"). The order (and so
+//! [`SimEffect::ALL`]) is this list's, not the enum's.
 
 use super::diffusion::substeps;
 use super::state::Fields;

@@ -3,13 +3,14 @@
 //! Each cell holds velocity (cells per step), water vapour and cloud water
 //! (g/kg) and potential temperature (°C; see [`atmosphere`]). One step runs
 //! the ground sources and then each effect the plan selected, in the order of
-//! the [`effects`] registry: viscosity & pressure → advection → vapour
-//! diffusion → thermal diffusion → buoyancy → wind → phase transition →
-//! vorticity confinement → pressure projection (pinned by a test there). An effect that is not selected is not called at all; its
-//! counter and timer stay at zero.
+//! the [`effects`] registry (pinned by a test there; `cumulus plan` lists
+//! it). An effect that is not selected is not called at all; its counter
+//! and timer stay at zero.
 //!
 //! Each effect is one operator file holding the operator and its step
-//! ([`state::Fields`] in, the state updated); [`effects`] registers them.
+//! ([`state::Fields`] in, the state updated; its own memory in its
+//! work-space slot, [`state::workspace`]); [`effects`] registers them; its
+//! settings are its file in `scene/effects/` (README, "Adding an effect").
 //!
 //! Boundaries: heat and vapour enter through the bottom layer; the ground
 //! and the top are walls with zero normal velocity and zero flux of heat
