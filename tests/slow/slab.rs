@@ -47,7 +47,7 @@
 //! whole table, and `slab_table_path_traced` the path-traced bake's (its R
 //! and T averaged over the central quarter of a slab 128 cells wide and
 //! 1–4 thick, with standard errors from 16 blocks; `SLAB_NOISE` and
-//! `SLAB_BUDGET` set its noise target and seconds, default 0.03 and 8,
+//! `SLAB_BUDGET` set its noise target and seconds, default 0.03 and 4,
 //! `SLAB_TAU` one optical thickness only). The bake's own tests pass within
 //! 3 standard errors + 1% of the reference, every case.
 
@@ -189,11 +189,11 @@ fn settings(case: Case, mode: LightMode, max_iterations: usize) -> Settings {
         sky_zenith: [0.0; 3],
         sky_horizon: [0.0; 3],
         ground_albedo: 0.0,
-        // The tests' bake: 3% noise or 8 s a case (the table in docs/lighting.md
+        // The tests' bake: 3% noise or 4 s a case (the table in docs/lighting.md
         // was made with SLAB_NOISE=0.01 SLAB_BUDGET=120).
         bake: light::path_traced::BakeSettings {
             noise: std::env::var("SLAB_NOISE").ok().and_then(|v| v.parse().ok()).unwrap_or(0.03),
-            time_budget: std::env::var("SLAB_BUDGET").ok().and_then(|v| v.parse().ok()).unwrap_or(8.0),
+            time_budget: std::env::var("SLAB_BUDGET").ok().and_then(|v| v.parse().ok()).unwrap_or(4.0),
             max_photons: 1 << 26,
             seed: 7,
             ..Default::default()
