@@ -15,7 +15,10 @@ fn main() {
         .file("cpp/vdb_bridge.cc")
         .std("c++17")
         .flag_if_supported("-Wno-deprecated-declarations")
-        .opt_level(2)
+        // Release builds optimise the bridge fully; the tests' builds at 1,
+        // a third less compile time for the glue and templates it
+        // instantiates (the library itself is Debian's, optimised).
+        .opt_level(if std::env::var("PROFILE").as_deref() == Ok("release") { 2 } else { 1 })
         // OpenVDB's templates make gigabytes of C++ debug info and most of
         // the bridge's compile time; a read that crashes is the sandboxed
         // worker's, reported as an error, not debugged here.
