@@ -37,10 +37,10 @@
 use std::sync::Arc;
 
 use anyhow::{ensure, Result};
+use cumulus_fft::{Fft, Planner};
 use glam::Vec3;
 use rayon::prelude::*;
 use rustfft::num_complex::Complex32;
-use rustfft::{Fft, FftPlanner};
 
 use crate::grid::check_allocation;
 use crate::scene::{Interpolation, Precision};
@@ -282,12 +282,12 @@ fn separate<T: Stored>(
 
 /// In-place complex 3D FFT of an `n` box (x fastest).
 fn fft_3d(data: &mut [Complex32], n: [usize; 3], inverse: bool) {
-    let mut planner = FftPlanner::<f32>::new();
-    let plan = |len: usize, p: &mut FftPlanner<f32>| {
+    let mut planner = Planner::new();
+    let plan = |len: usize, p: &mut Planner| {
         if inverse {
-            p.plan_fft_inverse(len)
+            p.inverse(len)
         } else {
-            p.plan_fft_forward(len)
+            p.forward(len)
         }
     };
     // x: lines are contiguous.
@@ -528,7 +528,7 @@ pub struct Plans {
 impl Plans {
     fn get(&self, len: usize) -> Arc<dyn Fft<f32>> {
         let mut plans = self.plans.lock().expect("no panics while planning");
-        plans.entry(len).or_insert_with(|| FftPlanner::new().plan_fft_inverse(len)).clone()
+        plans.entry(len).or_insert_with(|| Planner::new().inverse(len)).clone()
     }
 }
 

@@ -21,9 +21,9 @@
 
 use std::sync::Arc;
 
+use cumulus_fft::{Fft, Planner};
 use rayon::prelude::*;
 use rustfft::num_complex::Complex32;
-use rustfft::{Fft, FftPlanner};
 
 /// The z axis of the box: per cell its weight, its conductances to the
 /// cells below and above (0 past an end) and its coupling to a fixed p = 0.
@@ -78,10 +78,10 @@ impl Direct {
         assert!(nx > 0 && ny > 0 && nz > 0 && z.weight.len() == nz);
         let eigen = |n: usize, k: usize| 2.0 - 2.0 * (2.0 * std::f64::consts::PI * k as f64 / n as f64).cos();
         let lambda = (0..nx * ny).map(|m| (eigen(nx, m / ny) + eigen(ny, m % ny)) as f32).collect();
-        let mut planner = FftPlanner::<f32>::new();
+        let mut planner = Planner::new();
         let singular = z.sink.iter().all(|s| *s == 0.0);
-        let forward = [planner.plan_fft_forward(nx), planner.plan_fft_forward(ny)];
-        let inverse = [planner.plan_fft_inverse(nx), planner.plan_fft_inverse(ny)];
+        let forward = [planner.forward(nx), planner.forward(ny)];
+        let inverse = [planner.inverse(nx), planner.inverse(ny)];
         let fft_len = forward.iter().chain(&inverse).map(|p| p.get_inplace_scratch_len()).max().unwrap_or(0);
         Direct { dims, lambda, forward, inverse, z, singular, fft_len }
     }
