@@ -126,12 +126,9 @@ mod tests {
     /// Every word a scene may use has one entry, under the same name.
     #[test]
     fn every_effect_is_registered() {
-        let err = serde_json::from_str::<LightEffect>("\"no such effect\"").unwrap_err().to_string();
-        let (_, list) = err.split_once("expected one of").expect("serde lists the variants");
-        let variants: Vec<&str> = list.split('`').skip(1).step_by(2).collect();
-        assert_eq!(variants.len(), REGISTRY.len(), "{err}");
-        for v in variants {
-            let e: LightEffect = serde_json::from_str(&format!("\"{v}\"")).unwrap();
+        let words = crate::scene::words::<LightEffect>();
+        assert_eq!(words.len(), REGISTRY.len());
+        for (v, e) in words {
             let entries: Vec<_> = REGISTRY.iter().filter(|r| r.id == e).collect();
             assert_eq!(entries.len(), 1, "{v} has one entry");
             assert_eq!(entries[0].name, v, "the registry's name is the scene's");

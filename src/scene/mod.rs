@@ -1057,6 +1057,19 @@ impl Scene {
     }
 }
 
+/// Every word a unit-variant enum of the scene accepts, with its value, as
+/// serde lists them (the registries' tests hold their names against these).
+#[cfg(test)]
+pub(crate) fn words<T: serde::de::DeserializeOwned>() -> Vec<(String, T)> {
+    let err = serde_json::from_str::<T>("\"no such word\"").err().expect("not a word").to_string();
+    let (_, list) = err.split_once("expected one of").expect("serde lists the variants");
+    list.split('`')
+        .skip(1)
+        .step_by(2)
+        .map(|w| (w.to_string(), serde_json::from_str(&format!("\"{w}\"")).expect("a listed word reads")))
+        .collect()
+}
+
 /// The first key of `[simulation]` whose value alone does not read, and
 /// why.
 fn simulation_culprit(text: &str) -> Option<(String, String)> {
