@@ -42,6 +42,7 @@ mod fast {
     mod light_command;
     mod light_converged;
     mod light_hostile;
+    mod light_sparse;
     mod plan;
     mod quick_start;
     mod render;

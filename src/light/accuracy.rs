@@ -193,9 +193,10 @@ pub fn run(s: &AccuracySettings) -> Result<Vec<CloudAccuracy>> {
             let fluence: Vec<f64> = cells
                 .iter()
                 .map(|c| {
-                    let tau = sun.tau_sun[index(c)] as f64;
+                    let tau = sun.tau(index(c)) as f64;
                     let peak = (-tau).exp() - (-tau / truncation.extinction_scale() as f64).exp();
-                    (4.0 * std::f64::consts::PI).sqrt() * sun.diffuse[k * index(c)] as f64 + peak
+                    let k0 = sun.slot(index(c)).map_or(0.0, |s| sun.diffuse[k * s]);
+                    (4.0 * std::f64::consts::PI).sqrt() * k0 as f64 + peak
                 })
                 .collect();
             let mut in_scattered = [0.0; 3];

@@ -277,12 +277,16 @@ impl LitGrids {
         for (component, lit) in &lighting.components {
             let mut data = vec![vec![0.0f32; cells]; k_count];
             let sun_basis = lit.sun.map_or([0.0f32; 64], |d| beam_basis(lit.bands, d));
-            for (n, sigma) in density.data().iter().enumerate() {
-                if *sigma > s.threshold {
+            let mut t = vec![0.0f32; if lit.sun.is_some() { cells } else { 0 }];
+            for (n, slot) in lit.held() {
+                if density.data()[n] > s.threshold {
                     // As `add_beam`, with the sun's basis computed once.
-                    let t = if lit.sun.is_some() { (-lit.tau_sun[n]).exp() } else { 0.0 };
+                    let tn = if lit.sun.is_some() { (-lit.tau_sun[slot]).exp() } else { 0.0 };
                     for (k, d) in data.iter_mut().enumerate() {
-                        d[n] = lit.diffuse[k_count * n + k] + t * sun_basis[k];
+                        d[n] = lit.diffuse[k_count * slot + k] + tn * sun_basis[k];
+                    }
+                    if let Some(v) = t.get_mut(n) {
+                        *v = tn;
                     }
                 }
             }
@@ -293,12 +297,6 @@ impl LitGrids {
                 Component::SkyHorizon => s.sky_horizon,
             };
             if lit.sun.is_some() {
-                let t: Vec<f32> = density
-                    .data()
-                    .iter()
-                    .zip(&lit.tau_sun)
-                    .map(|(sigma, tau)| if *sigma > s.threshold { (-tau).exp() } else { 0.0 })
-                    .collect();
                 // The direction a reader of the written metadata would see.
                 let direction = sun_direction(s.sun.to_array(), "the light settings")?;
                 sun = Some(DirectSun { direction, color, transmittance: on_lattice(t)? });

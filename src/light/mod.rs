@@ -52,8 +52,9 @@ pub use effects::Effects;
 use model::{Component, Environment, Medium};
 
 /// One component's light: the diffuse SH coefficients per voxel
-/// (`[cell][k]`, everything but the unscattered sun) and the optical depth
-/// to the sun (for the sun's own delta, `T_sun·Y(sun)`).
+/// (`[voxel][k]`, everything but the unscattered sun) and the optical depth
+/// to the sun (for the sun's own delta, `T_sun·Y(sun)`), for every voxel of
+/// its grid or for the voxels `voxels` lists.
 #[derive(Clone, Debug)]
 pub struct Lit {
     pub diffuse: Vec<f32>,
@@ -61,20 +62,63 @@ pub struct Lit {
     pub bands: usize,
     /// The sun's direction when this component holds the direct sun.
     pub sun: Option<Vec3>,
+    /// The cells held, ascending (None: every cell of the grid). The light
+    /// stage's result holds the voxels with medium: the light of clear air
+    /// is never drawn (it scatters nothing) and never written.
+    pub voxels: Option<Vec<usize>>,
 }
 
 impl Lit {
+    /// Light held for every cell of its grid.
     pub fn new(diffuse: Vec<f32>, tau_sun: Vec<f32>, bands: usize, sun: Option<Vec3>) -> Lit {
-        Lit { diffuse, tau_sun, bands, sun }
+        Lit { diffuse, tau_sun, bands, sun, voxels: None }
+    }
+
+    /// Where `cell`'s values are held, if they are.
+    #[inline]
+    pub fn slot(&self, cell: usize) -> Option<usize> {
+        match &self.voxels {
+            None => (cell < self.tau_sun.len()).then_some(cell),
+            Some(v) => v.binary_search(&cell).ok(),
+        }
+    }
+
+    /// Every held cell with its slot, in order.
+    pub fn held(&self) -> impl Iterator<Item = (usize, usize)> + '_ {
+        let all = self.voxels.is_none().then(|| 0..self.tau_sun.len());
+        let listed = self.voxels.iter().flat_map(|v| v.iter().copied().enumerate().map(|(s, c)| (c, s)));
+        all.into_iter().flatten().map(|c| (c, c)).chain(listed)
+    }
+
+    /// The optical depth to the sun at `cell` (infinite where no light is
+    /// held: no medium there, so nothing it would light).
+    pub fn tau(&self, cell: usize) -> f32 {
+        self.slot(cell).map_or(f32::INFINITY, |s| self.tau_sun[s])
+    }
+
+    /// This light on every one of `cells` cells (0 where none is held).
+    pub fn to_dense(&self, cells: usize) -> Lit {
+        let Some(voxels) = &self.voxels else { return self.clone() };
+        let k = sh::coefficient_count(self.bands);
+        let (mut diffuse, mut tau_sun) = (vec![0.0; k * cells], vec![0.0; cells]);
+        for (s, &c) in voxels.iter().enumerate() {
+            diffuse[k * c..k * (c + 1)].copy_from_slice(&self.diffuse[k * s..k * (s + 1)]);
+            tau_sun[c] = self.tau_sun[s];
+        }
+        Lit { diffuse, tau_sun, bands: self.bands, sun: self.sun, voxels: None }
     }
 
     /// All of the incident light's coefficients at `cell`: the diffuse
-    /// ones plus the projected sun delta.
+    /// ones plus the projected sun delta (0 where none is held).
     pub fn coefficients(&self, cell: usize, out: &mut [f32]) {
         let k = sh::coefficient_count(self.bands);
-        out[..k].copy_from_slice(&self.diffuse[k * cell..k * (cell + 1)]);
+        let Some(slot) = self.slot(cell) else {
+            out[..k].fill(0.0);
+            return;
+        };
+        out[..k].copy_from_slice(&self.diffuse[k * slot..k * (slot + 1)]);
         if let Some(sun) = self.sun {
-            lit_grid::add_beam(&mut out[..k], self.bands, sun, (-self.tau_sun[cell]).exp());
+            lit_grid::add_beam(&mut out[..k], self.bands, sun, (-self.tau_sun[slot]).exp());
         }
     }
 
@@ -84,13 +128,14 @@ impl Lit {
     /// ([`delta_m::Truncation::phase_zonal`]), clamped at 0 (SH lobes ring).
     pub fn in_scattered(&self, cell: usize, d: Vec3, truncation: &delta_m::Truncation) -> f32 {
         let k = sh::coefficient_count(self.bands);
+        let Some(slot) = self.slot(cell) else { return 0.0 };
         let mut y = vec![0.0f32; k];
         sh::eval(self.bands, d, &mut y);
         sh::convolve(&mut y, &truncation.phase_zonal(self.bands));
-        let diffuse: f32 = self.diffuse[k * cell..k * (cell + 1)].iter().zip(&y).map(|(c, y)| c * y).sum();
+        let diffuse: f32 = self.diffuse[k * slot..k * (slot + 1)].iter().zip(&y).map(|(c, y)| c * y).sum();
         let beam = self
             .sun
-            .map_or(0.0, |s| (-self.tau_sun[cell]).exp() * model::henyey_greenstein(truncation.g, s.dot(d)));
+            .map_or(0.0, |s| (-self.tau_sun[slot]).exp() * model::henyey_greenstein(truncation.g, s.dot(d)));
         (diffuse + beam).max(0.0)
     }
 }
@@ -375,6 +420,8 @@ pub fn light(density: &ScalarGrid, settings: &Settings) -> Result<IncidentLight>
         albedo: truncation.albedo(),
         g: truncation.g(),
     };
+    // The voxels whose light is kept: those with medium.
+    let held: Vec<usize> = sigma.iter().enumerate().filter(|(_, s)| **s > 0.0).map(|(c, _)| c).collect();
     let env = settings.environment();
     let dirs = sh::Quadrature::fibonacci(settings.directions);
     let mut components = Vec::new();
@@ -435,6 +482,7 @@ pub fn light(density: &ScalarGrid, settings: &Settings) -> Result<IncidentLight>
             (_, None) => unreachable!("the sweep lit every component"),
             (LightMode::Fast, Some(lit)) => (lit, None),
             (LightMode::Converged, Some(lit)) => {
+                let lit = lit.to_dense(sigma.len());
                 let (lit, c) = converged::light(
                     &medium,
                     &env,
@@ -467,8 +515,10 @@ pub fn light(density: &ScalarGrid, settings: &Settings) -> Result<IncidentLight>
         };
         // Every method keeps its arithmetic finite for finite input; a
         // non-finite value here is a bug, refused before anything is written.
+        let lit = window.place(lit, &held);
         if let Some(n) = lit.diffuse.iter().position(|v| !v.is_finite()) {
-            let [i, j, k] = window.coords(n / k);
+            let cell = lit.voxels.as_ref().map_or(n / k, |v| v[n / k]);
+            let [i, j, k] = density.coords(cell);
             anyhow::bail!(
                 "internal error: the {} light's SH coefficient {} is not finite at voxel ({i}, {j}, {k})",
                 component.name(),
@@ -481,8 +531,6 @@ pub fn light(density: &ScalarGrid, settings: &Settings) -> Result<IncidentLight>
             convergence,
             bake,
         });
-        let lit =
-            Lit { diffuse: window.uncrop(&lit.diffuse, k), tau_sun: window.uncrop(&lit.tau_sun, 1), ..lit };
         components.push((component, lit));
     }
     let active: Vec<usize> =
@@ -553,20 +601,25 @@ impl CloudBox {
         out
     }
 
-    /// `per` values per cell of the box, placed in the full grid (zeros
-    /// outside).
-    fn uncrop(&self, data: &[f32], per: usize) -> Vec<f32> {
-        let [nx, ny, nz] = self.dims;
-        let mut out = vec![0.0; per * self.full.iter().product::<usize>()];
-        for k in 0..nz {
-            for j in 0..ny {
-                let src = per * nx * (j + ny * k);
-                let dst =
-                    per * (self.lo[0] + self.full[0] * ((j + self.lo[1]) + self.full[1] * (k + self.lo[2])));
-                out[dst..dst + per * nx].copy_from_slice(&data[src..src + per * nx]);
-            }
-        }
-        out
+    /// A light on the box as the full grid's, holding the box's cells
+    /// `held` (ascending): the cells a sparse light holds already, the ones
+    /// taken from a dense one.
+    fn place(&self, lit: Lit, held: &[usize]) -> Lit {
+        let k = sh::coefficient_count(lit.bands);
+        let lit = match lit.voxels {
+            Some(_) => lit,
+            None => Lit {
+                diffuse: held.iter().flat_map(|&c| lit.diffuse[k * c..k * (c + 1)].iter().copied()).collect(),
+                tau_sun: held.iter().map(|&c| lit.tau_sun[c]).collect(),
+                voxels: Some(held.to_vec()),
+                ..lit
+            },
+        };
+        let to_grid = |c: usize| {
+            let [i, j, k] = self.coords(c);
+            i + self.full[0] * (j + self.full[1] * k)
+        };
+        Lit { voxels: lit.voxels.as_ref().map(|v| v.iter().map(|&c| to_grid(c)).collect()), ..lit }
     }
 }
 
@@ -582,9 +635,10 @@ fn worst_negative_lobe(lit: &Lit, cells: &[usize], truncation: &delta_m::Truncat
         .collect();
     cells
         .par_iter()
-        .map(|&cell| {
-            let c = &lit.diffuse[k * cell..k * (cell + 1)];
-            let t = (-lit.tau_sun[cell]).exp();
+        .filter_map(|&cell| lit.slot(cell))
+        .map(|slot| {
+            let c = &lit.diffuse[k * slot..k * (slot + 1)];
+            let t = (-lit.tau_sun[slot]).exp();
             let (mut lo, mut hi) = (f32::INFINITY, f32::NEG_INFINITY);
             for view in &views {
                 let v = view.radiance(c, t);

@@ -318,7 +318,7 @@ fn a_single_voxel_of_extinction_1e6_is_opaque_and_finite() -> Result<()> {
         // between the voxel's centre and the sun.
         for (c, l) in &s.lit.components {
             if l.sun.is_some() {
-                let t = (-l.tau_sun[centre]).exp();
+                let t = (-l.tau(centre)).exp();
                 ensure!(t < 1e-30, "{}: transmittance to the sun at the voxel is {t}", c.name());
             }
         }

@@ -239,7 +239,8 @@ fn measure_with(case: Case, mode: LightMode, layers: usize, width: usize, max_it
                 for y in 0..side {
                     for x in 0..side {
                         let c = first + bx * side + x + width * (first + by * side + y + width * k);
-                        for (s, v) in sum.iter_mut().zip(&sun_lit.diffuse[9 * c..9 * c + 9]) {
+                        let slot = sun_lit.slot(c).expect("the measuring layers hold light");
+                        for (s, v) in sum.iter_mut().zip(&sun_lit.diffuse[9 * slot..9 * slot + 9]) {
                             *s += *v as f64 / (side * side) as f64;
                         }
                     }
@@ -259,7 +260,7 @@ fn measure_with(case: Case, mode: LightMode, layers: usize, width: usize, max_it
     };
     let (r, r_sigma) = mean_and_error(nz - 2, -1.0);
     let (t_diffuse, t_sigma) = mean_and_error(1, 1.0);
-    let t_direct = (-(sun_lit.tau_sun[below] as f64)).exp();
+    let t_direct = (-(sun_lit.tau(below) as f64)).exp();
     let mut all = [0.0f32; 9];
     sun_lit.coefficients(below, &mut all);
     let t = if mode == LightMode::PathTraced { t_diffuse + t_direct } else { flux(all[2] as f64) / mu0 };
