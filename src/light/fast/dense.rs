@@ -5,13 +5,17 @@
 
 use rayon::prelude::*;
 
-use super::Sweep;
+use super::{with_coefficient_count, Sweep};
 use crate::light::sweep::{Lanes, LANES};
 
 /// Per component, the coefficients of every voxel (`[cell][k]`).
 pub fn sweep(sw: &Sweep) -> Vec<Vec<f32>> {
+    with_coefficient_count!(sw.k_count, sweep_k(sw))
+}
+
+fn sweep_k<const K: usize>(sw: &Sweep) -> Vec<Vec<f32>> {
     let medium = sw.medium;
-    let (dims, nc, k_count) = (medium.dims, sw.nc, sw.k_count);
+    let (dims, nc, k_count) = (medium.dims, sw.nc, K);
     let cells = medium.sigma_t.len();
     let albedo = medium.albedo;
     let (march, shape, samples) = (&sw.march, sw.shape, &sw.samples);
@@ -85,9 +89,11 @@ pub fn sweep(sw: &Sweep) -> Vec<Vec<f32>> {
                 for ib in 0..shape.nb {
                     let (n, v) = (shape.at(ib, ic), ib + shape.nb * ic);
                     let cell = march.cell(dims, ia, ib, ic);
+                    let behind = sw.behind(cell);
                     for c in 0..nc {
-                        let coeff = &mut row[per_voxel * ib + k_count * c..][..k_count];
-                        let scatter = sw.coefficients(c, cell, slice_tsun[v], |i| cur[i][n][l(c)], coeff);
+                        let coeff = (&mut row[per_voxel * ib + K * c..][..K]).try_into().expect("K");
+                        let scatter =
+                            sw.coefficients::<K>(c, &behind, slice_tsun[v], |i| cur[i][n][l(c)], coeff);
                         clear_row[nc * ib + c] = if medium.sigma_t[cell] == 0.0 { scatter } else { 0.0 };
                     }
                 }
@@ -99,13 +105,12 @@ pub fn sweep(sw: &Sweep) -> Vec<Vec<f32>> {
                     let v = ib + shape.nb * ic;
                     let n = shape.at(ib, ic);
                     for c in 0..nc {
-                        let coeff = &slice_coeffs[per_voxel * v + k_count * c..][..k_count];
+                        let coeff = slice_coeffs[per_voxel * v + K * c..][..K].try_into().expect("K");
                         // A clear voxel's reflected light stays out of the J
                         // its downstream neighbour borrows: outside the grid
                         // the padding has none, and a cloud's light must not
                         // depend on the clear air around it.
-                        let diffuse: f32 = coeff.iter().zip(&s.conv).map(|(a, b)| a * b).sum::<f32>()
-                            - slice_clear[nc * v + c] * s.back_conv;
+                        let diffuse = Sweep::diffuse_j::<K>(s, coeff, slice_clear[nc * v + c]);
                         b[n][jj(c)] = diffuse;
                         b[n][q(c)] = (1.0 - b[n][T]) * (slice_tsun[v] * s.sun_phase[c] + diffuse).max(0.0);
                     }

@@ -93,6 +93,31 @@ pub struct Sample {
 /// Everything both kernels share: the sweep's axis and slices, its forward
 /// samples, the backward samples' projections, and the optical depths to
 /// the sun and behind each voxel.
+/// What lies behind a voxel ([`Sweep::behind`]).
+pub struct Behind {
+    pub transmittance: f32,
+    pub reflectance: [f32; 2],
+}
+
+/// Calls `$f::<K>(args)` with `K` the coefficient count `$k` of 1–8 SH
+/// bands, so the kernels' loops over coefficients have a fixed length.
+macro_rules! with_coefficient_count {
+    ($k:expr, $f:ident($($arg:expr),*)) => {
+        match $k {
+            1 => $f::<1>($($arg),*),
+            4 => $f::<4>($($arg),*),
+            9 => $f::<9>($($arg),*),
+            16 => $f::<16>($($arg),*),
+            25 => $f::<25>($($arg),*),
+            36 => $f::<36>($($arg),*),
+            49 => $f::<49>($($arg),*),
+            64 => $f::<64>($($arg),*),
+            k => unreachable!("{k} is no SH coefficient count"),
+        }
+    };
+}
+pub(crate) use with_coefficient_count;
+
 pub struct Sweep<'a> {
     pub medium: &'a Medium<'a>,
     pub nc: usize,
@@ -224,31 +249,36 @@ impl<'a> Sweep<'a> {
         }
     }
 
-    /// What the cloud behind `cell` reflects, of diffuse light and of the
-    /// sun's beam.
+    /// What lies behind `cell`: its transmittance to the far side, and the
+    /// reflectance of the cloud there for diffuse light and for the sun's beam.
     #[inline]
-    pub fn reflectance(&self, cell: usize) -> [f32; 2] {
+    pub fn behind(&self, cell: usize) -> Behind {
         let t = self.tau_back[cell];
-        [
-            self.behind_slab.diffuse_reflectance(t) as f32,
-            self.behind_slab.beam_reflectance(t, self.sun_axis_cos) as f32,
-        ]
+        let reflectance = if self.reflect {
+            [
+                self.behind_slab.diffuse_reflectance(t) as f32,
+                self.behind_slab.beam_reflectance(t, self.sun_axis_cos) as f32,
+            ]
+        } else {
+            [0.0; 2]
+        };
+        Behind { transmittance: (-t).exp(), reflectance }
     }
 
     /// The coefficients of one voxel and component from its forward
     /// samples' radiance (`radiance(s)`): their projection, the background
     /// seen through the cloud behind and what that cloud reflects. Returns
     /// the reflected radiance (the isotropic part over the backward samples).
-    #[inline]
-    pub fn coefficients(
+    #[inline(always)]
+    pub fn coefficients<const K: usize>(
         &self,
         c: usize,
-        cell: usize,
+        behind: &Behind,
         t_sun: f32,
         radiance: impl Fn(usize) -> f32,
-        coeff: &mut [f32],
+        coeff: &mut [f32; K],
     ) -> f32 {
-        coeff.iter_mut().for_each(|v| *v = 0.0);
+        *coeff = [0.0; K];
         // The forward samples' irradiance on the cloud behind the voxel,
         // which it reflects back as a Lambertian surface would: radiance
         // R·E/π on every backward sample.
@@ -256,20 +286,36 @@ impl<'a> Sweep<'a> {
         for (i, s) in self.samples.iter().enumerate() {
             let r = radiance(i);
             down += r * s.axis_weight;
-            coeff.iter_mut().zip(&s.proj).for_each(|(v, p)| *v += r * p);
+            let proj: &[f32; K] = s.proj[..].try_into().expect("K coefficients");
+            for k in 0..K {
+                coeff[k] += r * proj[k];
+            }
         }
-        let behind = (-self.tau_back[cell]).exp();
         let scatter = if self.reflect && !self.samples.is_empty() {
-            let [diffuse, beam] = self.reflectance(cell);
+            let [diffuse, beam] = behind.reflectance;
             let sun = if self.sun_lit[c] { beam * t_sun * self.sun_axis_cos } else { 0.0 };
             (diffuse * down + sun) / std::f32::consts::PI
         } else {
             0.0
         };
-        for k in 0..self.k_count {
-            coeff[k] += behind * self.back_bg[c][k] + scatter * self.back_one[k];
+        let (back_bg, back_one): (&[f32; K], &[f32; K]) =
+            (self.back_bg[c][..].try_into().expect("K"), self.back_one[..].try_into().expect("K"));
+        for k in 0..K {
+            coeff[k] += behind.transmittance * back_bg[k] + scatter * back_one[k];
         }
         scatter
+    }
+
+    /// A forward sample's diffuse J from a voxel's coefficients, less the
+    /// reflected radiance of a clear voxel (`clear`).
+    #[inline(always)]
+    pub fn diffuse_j<const K: usize>(s: &Sample, coeff: &[f32; K], clear: f32) -> f32 {
+        let conv: &[f32; K] = s.conv[..].try_into().expect("K");
+        let mut d = coeff[0] * conv[0];
+        for k in 1..K {
+            d += coeff[k] * conv[k];
+        }
+        d - clear * s.back_conv
     }
 
     /// The result per component, holding `coeffs` at the medium's voxels.

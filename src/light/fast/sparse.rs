@@ -24,14 +24,16 @@
 
 use rayon::prelude::*;
 
-use super::Sweep;
+use super::{with_coefficient_count, Behind, Sample, Sweep};
 
-/// Tile side, in voxels of a slice.
-pub const TILE: usize = 8;
+/// Tile size in voxels of a slice: along its rows (b), which the march
+/// reads as contiguous runs, and across them (c).
+pub const TILE_B: usize = 16;
+pub const TILE_C: usize = 8;
 
 /// One forward sample's slice: its lanes (T, then per component L, Q =
-/// (1 − T)·J and J, each a padded slice) and which tiles differ from the
-/// background.
+/// (1 − T)·J and J, each a padded slice) and which tiles may differ from
+/// the background.
 struct Slice {
     lanes: Vec<f32>,
     dirty: Vec<bool>,
@@ -40,16 +42,19 @@ struct Slice {
 /// Per component, the coefficients of the voxels `voxels` lists (sorted
 /// cells of the medium), in that order.
 pub fn sweep(sw: &Sweep, voxels: &[usize]) -> Vec<Vec<f32>> {
+    with_coefficient_count!(sw.k_count, sweep_k(sw, voxels))
+}
+
+fn sweep_k<const K: usize>(sw: &Sweep, voxels: &[usize]) -> Vec<Vec<f32>> {
     let medium = sw.medium;
-    let (dims, nc, k_count) = (medium.dims, sw.nc, sw.k_count);
-    let albedo = medium.albedo;
+    let (dims, nc) = (medium.dims, sw.nc);
     let (march, shape, samples) = (&sw.march, sw.shape, &sw.samples);
     let len = shape.len;
     let (l, q, jj) = (|c: usize| 1 + c, |c: usize| 1 + nc + c, |c: usize| 1 + 2 * nc + c);
     let lanes = 1 + 3 * nc;
-    let (tiles_b, tiles_c) = (shape.nb.div_ceil(TILE), shape.nc.div_ceil(TILE));
+    let (tiles_b, tiles_c) = (shape.nb.div_ceil(TILE_B), shape.nc.div_ceil(TILE_C));
     let tiles = tiles_b * tiles_c;
-    let fresh = |s: &super::Sample| {
+    let fresh = |s: &Sample| {
         let mut v = vec![0.0f32; lanes * len];
         v[..len].fill(1.0);
         for c in 0..nc {
@@ -60,18 +65,15 @@ pub fn sweep(sw: &Sweep, voxels: &[usize]) -> Vec<Vec<f32>> {
     };
     let mut prev: Vec<Slice> = samples.iter().map(fresh).collect();
     let mut cur: Vec<Slice> = samples.iter().map(fresh).collect();
-    // Per sample, its taps as offsets in a padded slice.
-    let taps: Vec<[(isize, f32); 4]> =
-        samples.iter().map(|s| s.march.taps.map(|(db, dc, w)| (db + dc * shape.width as isize, w))).collect();
     // Every in-slice offset through which a voxel reads the slice before.
     let mut reads: Vec<(isize, isize)> =
         samples.iter().flat_map(|s| s.march.taps.iter().map(|t| (t.0, t.1))).collect();
     reads.sort_unstable();
     reads.dedup();
 
-    let mut out = vec![vec![0.0f32; voxels.len() * k_count]; nc];
+    let mut out = vec![vec![0.0f32; voxels.len() * K]; nc];
     let slab = shape.nb * shape.nc;
-    let per_voxel = nc * k_count;
+    let per_voxel = nc * K;
     // Per slice: σt, and the cloud's voxels and tiles; of the next slice too.
     let gather = |ia: usize, sigma: &mut Vec<f32>, cloud: &mut Vec<usize>, tiles_with: &mut Vec<bool>| {
         cloud.clear();
@@ -82,7 +84,7 @@ pub fn sweep(sw: &Sweep, voxels: &[usize]) -> Vec<Vec<f32>> {
                 sigma[v] = medium.sigma_t[march.cell(dims, ia, ib, ic)];
                 if sigma[v] > 0.0 {
                     cloud.push(v);
-                    tiles_with[ib / TILE + tiles_b * (ic / TILE)] = true;
+                    tiles_with[ib / TILE_B + tiles_b * (ic / TILE_C)] = true;
                 }
             }
         }
@@ -93,10 +95,12 @@ pub fn sweep(sw: &Sweep, voxels: &[usize]) -> Vec<Vec<f32>> {
     if let Some(&first) = march.order.first() {
         gather(first, &mut next_sigma, &mut next_cloud, &mut next_cloud_tiles);
     }
-    // The voxels of this slice whose coefficients are formed (marked, and listed).
+    // The voxels of this slice whose coefficients are formed (marked, and
+    // listed: the voxels with medium first).
     let mut needed = vec![false; slab];
     let mut need: Vec<usize> = Vec::new();
     let mut slice_tsun = vec![0.0f32; slab];
+    let mut behind: Vec<Behind> = Vec::new();
     let mut slice_coeffs: Vec<f32> = Vec::new();
     let mut slice_clear: Vec<f32> = Vec::new();
     for (pos, &ia) in march.order.iter().enumerate() {
@@ -107,8 +111,6 @@ pub fn sweep(sw: &Sweep, voxels: &[usize]) -> Vec<Vec<f32>> {
             Some(&next) => gather(next, &mut next_sigma, &mut next_cloud, &mut next_cloud_tiles),
             None => next_cloud.clear(),
         }
-        // This slice's voxels with medium, and those the next slice's
-        // voxels with medium read.
         need.clear();
         need.extend_from_slice(&cloud);
         for &v in &cloud {
@@ -129,90 +131,52 @@ pub fn sweep(sw: &Sweep, voxels: &[usize]) -> Vec<Vec<f32>> {
         }
         for &v in &need {
             needed[v] = false;
-            let (ib, ic) = (v % shape.nb, v / shape.nb);
-            slice_tsun[v] = (-sw.tau_sun[march.cell(dims, ia, ib, ic)]).exp();
+        }
+        let cell_of = |v: usize| march.cell(dims, ia, v % shape.nb, v / shape.nb);
+        behind.clear();
+        behind.par_extend(need.par_iter().map(|&v| sw.behind(cell_of(v))));
+        for &v in &need {
+            slice_tsun[v] = (-sw.tau_sun[cell_of(v)]).exp();
         }
 
         // March each forward sample through the tiles that can differ.
-        cur.par_iter_mut().zip(prev.par_iter()).zip(samples.par_iter().zip(&taps)).for_each(
-            |((cur, prev), (s, taps))| {
-                let half = 0.5 * s.march.step;
-                let (db, dc) = (s.march.taps[0].0, s.march.taps[0].1);
-                for tc in 0..tiles_c {
-                    let (c0, c1) = (tc * TILE, ((tc + 1) * TILE).min(shape.nc));
-                    for tb in 0..tiles_b {
-                        let (b0, b1) = (tb * TILE, ((tb + 1) * TILE).min(shape.nb));
-                        let t = tb + tiles_b * tc;
-                        // The tiles of the slice before that this one's taps read.
-                        let span = |lo: usize, hi: usize, d: isize, n: usize, count: usize| {
-                            let a = (lo as isize + d).clamp(0, n as isize - 1) as usize / TILE;
-                            let b = (hi as isize + d).clamp(0, n as isize - 1) as usize / TILE;
-                            (a, b.min(count - 1))
-                        };
-                        let (pb0, pb1) = span(b0, b1, db, shape.nb, tiles_b);
-                        let (pc0, pc1) = span(c0, c1, dc, shape.nc, tiles_c);
-                        let upstream_differs =
-                            (pc0..=pc1).any(|y| (pb0..=pb1).any(|x| prev.dirty[x + tiles_b * y]));
-                        if !(cloud_tiles[t] || upstream_differs) {
-                            if cur.dirty[t] {
-                                for ic in c0..c1 {
-                                    for ib in b0..b1 {
-                                        let n = shape.at(ib, ic);
-                                        cur.lanes[n] = 1.0;
-                                        for c in 0..nc {
-                                            cur.lanes[l(c) * len + n] = s.background[c];
-                                            cur.lanes[q(c) * len + n] = 0.0;
-                                        }
-                                    }
-                                }
-                                cur.dirty[t] = false;
-                            }
-                            continue;
+        cur.par_iter_mut().zip(prev.par_iter()).zip(samples.par_iter()).for_each(|((cur, prev), s)| {
+            let (db, dc) = (s.march.taps[0].0, s.march.taps[0].1);
+            // The tiles of the slice before that cells lo..hi read.
+            let span = |lo: usize, hi: usize, d: isize, n: usize, tile: usize| {
+                let clamp = |x: isize| x.clamp(0, n as isize - 1) as usize / tile;
+                (clamp(lo as isize + d), clamp(hi as isize + d))
+            };
+            for tc in 0..tiles_c {
+                let (c0, c1) = (tc * TILE_C, ((tc + 1) * TILE_C).min(shape.nc));
+                let (pc0, pc1) = span(c0, c1, dc, shape.nc, TILE_C);
+                for tb in 0..tiles_b {
+                    let (b0, b1) = (tb * TILE_B, ((tb + 1) * TILE_B).min(shape.nb));
+                    let t = tb + tiles_b * tc;
+                    let (pb0, pb1) = span(b0, b1, db, shape.nb, TILE_B);
+                    let upstream_differs =
+                        (pc0..=pc1).any(|y| (pb0..=pb1).any(|x| prev.dirty[x + tiles_b * y]));
+                    if cloud_tiles[t] || upstream_differs {
+                        for ic in c0..c1 {
+                            march_row(sw, s, prev, &mut cur.lanes, ic, b0, b1, &sigma, &slice_tsun);
                         }
                         cur.dirty[t] = true;
-                        let up = |lane: usize, n: usize| {
-                            let p = &prev.lanes[lane * len..][..len];
-                            let mut v = 0.0;
-                            for &(o, w) in taps {
-                                v += w * p[(n as isize + o) as usize];
-                            }
-                            v
-                        };
+                    } else if cur.dirty[t] {
+                        // Back to the background, as it was before the
+                        // light that differed two slices ago.
                         for ic in c0..c1 {
-                            for ib in b0..b1 {
-                                let n = shape.at(ib, ic);
-                                let v = ib + shape.nb * ic;
-                                let sigma = sigma[v];
-                                let t_up = up(0, n);
-                                if sigma == 0.0 {
-                                    // Clear air: T = 1 and nothing emitted,
-                                    // so L = T_up·L_up + albedo·Q_up.
-                                    cur.lanes[n] = 1.0;
-                                    for c in 0..nc {
-                                        let q_up = if sw.forward_scattering { up(q(c), n) } else { 0.0 };
-                                        cur.lanes[l(c) * len + n] = t_up * up(l(c), n) + albedo * q_up;
-                                        cur.lanes[q(c) * len + n] = 0.0;
-                                    }
-                                    continue;
-                                }
-                                let t_here = (-half * sigma).exp();
-                                let t_sun = slice_tsun[v];
-                                cur.lanes[n] = t_here;
-                                for c in 0..nc {
-                                    let (q_up, j_here) = if sw.forward_scattering {
-                                        (up(q(c), n), (t_sun * s.sun_phase[c] + up(jj(c), n)).max(0.0))
-                                    } else {
-                                        (0.0, 0.0)
-                                    };
-                                    cur.lanes[l(c) * len + n] = t_here * (t_up * up(l(c), n) + albedo * q_up)
-                                        + (1.0 - t_here) * albedo * j_here;
-                                }
+                            let n = shape.at(b0, ic);
+                            cur.lanes[n..n + b1 - b0].fill(1.0);
+                            for c in 0..nc {
+                                cur.lanes[l(c) * len + n..][..b1 - b0].fill(s.background[c]);
+                                cur.lanes[q(c) * len + n..][..b1 - b0].fill(0.0);
                             }
                         }
+                        cur.dirty[t] = false;
                     }
                 }
-            },
-        );
+            }
+        });
 
         // Coefficients of the needed voxels.
         slice_coeffs.resize(need.len() * per_voxel, 0.0);
@@ -221,29 +185,28 @@ pub fn sweep(sw: &Sweep, voxels: &[usize]) -> Vec<Vec<f32>> {
         slice_coeffs
             .par_chunks_mut(CHUNK * per_voxel)
             .zip(slice_clear.par_chunks_mut(CHUNK * nc))
-            .zip(need.par_chunks(CHUNK))
-            .for_each(|((coeffs, clear), need)| {
-                for (i, &v) in need.iter().enumerate() {
-                    let (ib, ic) = (v % shape.nb, v / shape.nb);
-                    let n = shape.at(ib, ic);
-                    let cell = march.cell(dims, ia, ib, ic);
+            .zip(need.par_chunks(CHUNK).zip(behind.par_chunks(CHUNK)))
+            .for_each(|((coeffs, clear), (need, behind))| {
+                for (i, (&v, behind)) in need.iter().zip(behind).enumerate() {
+                    let n = shape.at(v % shape.nb, v / shape.nb);
                     for c in 0..nc {
-                        let coeff = &mut coeffs[per_voxel * i + k_count * c..][..k_count];
-                        let scatter =
-                            sw.coefficients(c, cell, slice_tsun[v], |s| cur[s].lanes[l(c) * len + n], coeff);
+                        let coeff = (&mut coeffs[per_voxel * i + K * c..][..K]).try_into().expect("K");
+                        let radiance = |s: usize| cur[s].lanes[l(c) * len + n];
+                        let scatter = sw.coefficients::<K>(c, behind, slice_tsun[v], radiance, coeff);
                         clear[nc * i + c] = if sigma[v] == 0.0 { scatter } else { 0.0 };
                     }
                 }
             });
-        // J and emission of the needed voxels for every forward sample, for the next slice.
+        // J and emission of the needed voxels for every forward sample, for
+        // the next slice. A clear voxel's reflected light stays out of the J
+        // its downstream neighbour borrows (as in the dense kernel).
         cur.par_iter_mut().zip(samples.par_iter()).for_each(|(b, s)| {
             for (i, &v) in need.iter().enumerate() {
                 let n = shape.at(v % shape.nb, v / shape.nb);
                 let t = b.lanes[n];
                 for c in 0..nc {
-                    let coeff = &slice_coeffs[per_voxel * i + k_count * c..][..k_count];
-                    let diffuse: f32 = coeff.iter().zip(&s.conv).map(|(a, b)| a * b).sum::<f32>()
-                        - slice_clear[nc * i + c] * s.back_conv;
+                    let coeff = slice_coeffs[per_voxel * i + K * c..][..K].try_into().expect("K");
+                    let diffuse = Sweep::diffuse_j::<K>(s, coeff, slice_clear[nc * i + c]);
                     b.lanes[jj(c) * len + n] = diffuse;
                     b.lanes[q(c) * len + n] = (1.0 - t) * (slice_tsun[v] * s.sun_phase[c] + diffuse).max(0.0);
                 }
@@ -251,14 +214,74 @@ pub fn sweep(sw: &Sweep, voxels: &[usize]) -> Vec<Vec<f32>> {
         });
         // The result: the voxels with medium, listed first in `need`.
         for (i, &v) in need[..cloud.len()].iter().enumerate() {
-            let cell = march.cell(dims, ia, v % shape.nb, v / shape.nb);
-            let slot = voxels.binary_search(&cell).expect("every voxel with medium is listed");
+            let slot = voxels.binary_search(&cell_of(v)).expect("every voxel with medium is listed");
             for (c, out) in out.iter_mut().enumerate() {
-                out[k_count * slot..][..k_count]
-                    .copy_from_slice(&slice_coeffs[per_voxel * i + k_count * c..][..k_count]);
+                out[K * slot..][..K].copy_from_slice(&slice_coeffs[per_voxel * i + K * c..][..K]);
             }
         }
         std::mem::swap(&mut prev, &mut cur);
     }
     out
+}
+
+/// Marches one forward sample through cells b0..b1 of row `ic`: the dense
+/// kernel's expressions for every cell, evaluated as runs over the row so
+/// that they vectorise (clear air has T = 1, where the emission term is 0
+/// and Q is 0; the needed voxels' Q is formed after their coefficients).
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn march_row(
+    sw: &Sweep,
+    s: &Sample,
+    prev: &Slice,
+    cur: &mut [f32],
+    ic: usize,
+    b0: usize,
+    b1: usize,
+    sigma: &[f32],
+    slice_tsun: &[f32],
+) {
+    let (shape, nc, albedo) = (sw.shape, sw.nc, sw.medium.albedo);
+    let len = shape.len;
+    let w = b1 - b0;
+    let n0 = shape.at(b0, ic);
+    let v0 = b0 + shape.nb * ic;
+    let (sigma, t_sun) = (&sigma[v0..v0 + w], &slice_tsun[v0..v0 + w]);
+    let half = 0.5 * s.march.step;
+    let mut t_here = [1.0f32; TILE_B];
+    for x in 0..w {
+        if sigma[x] != 0.0 {
+            t_here[x] = (-half * sigma[x]).exp();
+        }
+    }
+    let taps = s.march.taps.map(|(db, dc, wt)| ((n0 as isize + db + dc * shape.width as isize) as usize, wt));
+    let upstream = |lane: usize, out: &mut [f32; TILE_B]| {
+        let p = &prev.lanes[lane * len..(lane + 1) * len];
+        let rows = taps.map(|(m, _)| &p[m..m + w]);
+        let [w0, w1, w2, w3] = taps.map(|t| t.1);
+        for x in 0..w {
+            out[x] = w0 * rows[0][x] + w1 * rows[1][x] + w2 * rows[2][x] + w3 * rows[3][x];
+        }
+    };
+    let forward = if sw.forward_scattering { 1.0 } else { 0.0 };
+    let (mut t_up, mut l_up, mut q_up, mut j_up) =
+        ([0.0; TILE_B], [0.0; TILE_B], [0.0; TILE_B], [0.0; TILE_B]);
+    upstream(0, &mut t_up);
+    cur[n0..n0 + w].copy_from_slice(&t_here[..w]);
+    for c in 0..nc {
+        upstream(1 + c, &mut l_up);
+        upstream(1 + nc + c, &mut q_up);
+        upstream(1 + 2 * nc + c, &mut j_up);
+        let phase = s.sun_phase[c];
+        let l_out = &mut cur[(1 + c) * len + n0..][..w];
+        for x in 0..w {
+            // As the dense kernel: the voxel's own J is not known yet in one
+            // sweep; its sun single scatter is exact, the upstream voxel's
+            // diffuse part stands in for the rest.
+            let q = forward * q_up[x];
+            let j = forward * (t_sun[x] * phase + j_up[x]).max(0.0);
+            l_out[x] = t_here[x] * (t_up[x] * l_up[x] + albedo * q) + (1.0 - t_here[x]) * albedo * j;
+        }
+        cur[(1 + nc + c) * len + n0..][..w].fill(0.0);
+    }
 }
