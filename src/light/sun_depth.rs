@@ -3,12 +3,11 @@
 //! sweep takes as each cloud voxel's depth towards the sun.
 //!
 //! The Monte Carlo reference (`monte_carlo.rs`) that the sweep is checked
-//! against walks the same voxels with its own Amanatides–Woo stepping, so
-//! this walk is written apart from it and differently: the planes a ray
-//! crosses along each axis are an arithmetic sequence in the ray's
-//! parameter, the three sequences are merged in order, and each interval
-//! between two crossings is charged to the voxel holding its midpoint. No
-//! cell index is stepped, so an error of one would not be the other's.
+//! against walks the same voxels with its own Amanatides–Woo stepping.
+//! This module's walk steps voxels too (it is most of the fast mode's
+//! time otherwise), written apart from the reference; [`merged_walk`],
+//! which steps no cell index, checks both, so an error of one would not
+//! be the other's.
 
 use glam::Vec3;
 
@@ -20,7 +19,58 @@ const BLACK: f64 = 1000.0;
 /// `dims` grid of σt (per world unit, voxels of `voxel_size`) along the
 /// unit vector `w`; once past [`BLACK`] the walk stops, so a deeper
 /// voxel reads somewhat over it.
+///
+/// The walk steps from voxel to voxel (the crossing next ahead is the
+/// nearest of the three axes' next planes); [`merged_walk`] is the
+/// module's first walk, slower (a floor per axis per interval) and kept as
+/// this one's check.
 pub fn to_boundary(sigma_t: &[f32], dims: [usize; 3], voxel_size: f32, w: Vec3, cell: [usize; 3]) -> f64 {
+    let d = [w.x as f64, w.y as f64, w.z as f64];
+    let h = voxel_size as f64;
+    let stride = [1, dims[0] as isize, (dims[0] * dims[1]) as isize];
+    let (mut first, mut gap, mut step) = ([f64::INFINITY; 3], [f64::INFINITY; 3], [0isize; 3]);
+    for a in 0..3 {
+        if d[a] != 0.0 {
+            gap[a] = 1.0 / d[a].abs();
+            first[a] = 0.5 * gap[a];
+            step[a] = if d[a] > 0.0 { 1 } else { -1 };
+        }
+    }
+    let mut at = cell.map(|c| c as isize);
+    let mut index = (cell[0] + dims[0] * (cell[1] + dims[1] * cell[2])) as isize;
+    let mut next = first;
+    let mut crossed = [0u32; 3];
+    let (mut t0, mut tau) = (0.0f64, 0.0f64);
+    loop {
+        let a = if next[0] <= next[1] {
+            if next[0] <= next[2] {
+                0
+            } else {
+                2
+            }
+        } else if next[1] <= next[2] {
+            1
+        } else {
+            2
+        };
+        let t1 = next[a];
+        tau += sigma_t[index as usize] as f64 * h * (t1 - t0);
+        at[a] += step[a];
+        if tau > BLACK || !(0..dims[a] as isize).contains(&at[a]) {
+            return tau;
+        }
+        index += step[a] * stride[a];
+        crossed[a] += 1;
+        next[a] = first[a] + crossed[a] as f64 * gap[a];
+        t0 = t1;
+    }
+}
+
+/// [`to_boundary`] by another walk: the planes a ray crosses along each
+/// axis are an arithmetic sequence in the ray's parameter, the three
+/// sequences are merged in order, and each interval between two crossings
+/// is charged to the voxel holding its midpoint. No cell index is stepped.
+pub fn merged_walk(sigma_t: &[f32], dims: [usize; 3], voxel_size: f32, w: Vec3, cell: [usize; 3]) -> f64 {
     let p = cell.map(|c| c as f64 + 0.5);
     let d = [w.x as f64, w.y as f64, w.z as f64];
     let h = voxel_size as f64;
@@ -78,8 +128,10 @@ mod tests {
                 let cell = [1, 2, 3];
                 let ahead = if sign > 0.0 { dims[a] - 1 - cell[a] } else { cell[a] };
                 let want = 0.3 * 2.0 * (ahead as f64 + 0.5);
-                let got = to_boundary(&sigma, dims, 2.0, w, cell);
-                assert!((got - want).abs() < 1e-6, "axis {a} sign {sign}: {got} against {want}");
+                for got in [to_boundary(&sigma, dims, 2.0, w, cell), merged_walk(&sigma, dims, 2.0, w, cell)]
+                {
+                    assert!((got - want).abs() < 1e-6, "axis {a} sign {sign}: {got} against {want}");
+                }
             }
         }
     }
@@ -109,11 +161,15 @@ mod tests {
         for w in dirs.into_iter().map(|w| w.normalize()) {
             for cell in [[0, 0, 0], [3, 4, 2], [6, 8, 4], [2, 7, 1]] {
                 let want = monte_carlo::optical_depth_to_boundary(&medium, w, cell);
-                let got = to_boundary(&sigma, dims, 1.5, w, cell);
-                assert!(
-                    (got - want).abs() <= 1e-6 * want.max(1.0),
-                    "{w:?} from {cell:?}: {got} against {want}"
-                );
+                for (name, walk) in
+                    [("stepped", to_boundary as fn(_, _, _, _, _) -> f64), ("merged", merged_walk)]
+                {
+                    let got = walk(&sigma, dims, 1.5, w, cell);
+                    assert!(
+                        (got - want).abs() <= 1e-6 * want.max(1.0),
+                        "{name} walk, {w:?} from {cell:?}: {got} against {want}"
+                    );
+                }
             }
         }
     }

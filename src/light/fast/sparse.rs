@@ -49,7 +49,7 @@ fn sweep_k<const K: usize>(sw: &Sweep, voxels: &[usize]) -> Vec<Vec<f32>> {
     let medium = sw.medium;
     let (dims, nc) = (medium.dims, sw.nc);
     let (march, shape, samples) = (&sw.march, sw.shape, &sw.samples);
-    let len = shape.len;
+    let len = lane_len(&shape);
     let (l, q, jj) = (|c: usize| 1 + c, |c: usize| 1 + nc + c, |c: usize| 1 + 2 * nc + c);
     let lanes = 1 + 3 * nc;
     let (tiles_b, tiles_c) = (shape.nb.div_ceil(TILE_B), shape.nc.div_ceil(TILE_C));
@@ -224,6 +224,12 @@ fn sweep_k<const K: usize>(sw: &Sweep, voxels: &[usize]) -> Vec<Vec<f32>> {
     out
 }
 
+/// A lane's length: a padded slice, and room for a whole tile row read
+/// past its end (the march reads [`TILE_B`] cells whatever the tile's width).
+fn lane_len(shape: &crate::light::sweep::SliceShape) -> usize {
+    shape.len + TILE_B
+}
+
 /// Marches one forward sample through cells b0..b1 of row `ic`: the dense
 /// kernel's expressions for every cell, evaluated as runs over the row so
 /// that they vectorise (clear air has T = 1, where the emission term is 0
@@ -242,25 +248,30 @@ fn march_row(
     slice_tsun: &[f32],
 ) {
     let (shape, nc, albedo) = (sw.shape, sw.nc, sw.medium.albedo);
-    let len = shape.len;
+    let len = lane_len(&shape);
     let w = b1 - b0;
     let n0 = shape.at(b0, ic);
     let v0 = b0 + shape.nb * ic;
-    let (sigma, t_sun) = (&sigma[v0..v0 + w], &slice_tsun[v0..v0 + w]);
     let half = 0.5 * s.march.step;
-    let mut t_here = [1.0f32; TILE_B];
+    let (mut t_here, mut t_sun) = ([1.0f32; TILE_B], [0.0f32; TILE_B]);
     for x in 0..w {
-        if sigma[x] != 0.0 {
-            t_here[x] = (-half * sigma[x]).exp();
+        let sigma = sigma[v0 + x];
+        if sigma != 0.0 {
+            t_here[x] = (-half * sigma).exp();
         }
+        t_sun[x] = slice_tsun[v0 + x];
     }
     let taps = s.march.taps.map(|(db, dc, wt)| ((n0 as isize + db + dc * shape.width as isize) as usize, wt));
+    // A whole tile row of each tap, whatever the tile's width: fixed-length
+    // runs the compiler vectorises.
     let upstream = |lane: usize, out: &mut [f32; TILE_B]| {
         let p = &prev.lanes[lane * len..(lane + 1) * len];
-        let rows = taps.map(|(m, _)| &p[m..m + w]);
+        let row =
+            |i: usize| -> &[f32; TILE_B] { p[taps[i].0..taps[i].0 + TILE_B].try_into().expect("a tile row") };
+        let (r0, r1, r2, r3) = (row(0), row(1), row(2), row(3));
         let [w0, w1, w2, w3] = taps.map(|t| t.1);
-        for x in 0..w {
-            out[x] = w0 * rows[0][x] + w1 * rows[1][x] + w2 * rows[2][x] + w3 * rows[3][x];
+        for x in 0..TILE_B {
+            out[x] = w0 * r0[x] + w1 * r1[x] + w2 * r2[x] + w3 * r3[x];
         }
     };
     let forward = if sw.forward_scattering { 1.0 } else { 0.0 };
@@ -273,8 +284,8 @@ fn march_row(
         upstream(1 + nc + c, &mut q_up);
         upstream(1 + 2 * nc + c, &mut j_up);
         let phase = s.sun_phase[c];
-        let l_out = &mut cur[(1 + c) * len + n0..][..w];
-        for x in 0..w {
+        let mut l_out = [0.0f32; TILE_B];
+        for x in 0..TILE_B {
             // As the dense kernel: the voxel's own J is not known yet in one
             // sweep; its sun single scatter is exact, the upstream voxel's
             // diffuse part stands in for the rest.
@@ -282,6 +293,7 @@ fn march_row(
             let j = forward * (t_sun[x] * phase + j_up[x]).max(0.0);
             l_out[x] = t_here[x] * (t_up[x] * l_up[x] + albedo * q) + (1.0 - t_here[x]) * albedo * j;
         }
+        cur[(1 + c) * len + n0..][..w].copy_from_slice(&l_out[..w]);
         cur[(1 + nc + c) * len + n0..][..w].fill(0.0);
     }
 }
