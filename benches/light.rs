@@ -170,6 +170,9 @@ struct ComponentResult {
     converged: Option<bool>,
     /// The converged iteration's last change and estimated spectral radius.
     residual_rho: Option<(f64, f64)>,
+    /// Its seconds in the transport sweeps and in the diffusion solves,
+    /// and the solves' conjugate-gradient iterations.
+    solve: Option<(f64, f64, usize)>,
 }
 
 struct Measured {
@@ -273,6 +276,10 @@ fn measure(
             estimated_error: c.convergence.as_ref().map(|v| v.estimated_error),
             converged: c.convergence.as_ref().map(|v| v.converged),
             residual_rho: c.convergence.as_ref().map(|v| (v.residual, v.rho)),
+            solve: c
+                .convergence
+                .as_ref()
+                .map(|v| (v.sweep_seconds, v.diffusion_seconds, v.diffusion_iterations)),
         })
         .collect();
     let (seconds_lo, seconds_hi) = min_max(&walls);
@@ -350,6 +357,18 @@ fn main() {
                 );
                 if mode == LightMode::Converged {
                     line += &format!("; iterations {}, est. error {}", m.iterations(), m.errors());
+                    line += &format!(
+                        "; per accelerated sweep: transport {}, diffusion solve {} (CG iterations {})",
+                        m.joined(
+                            |c| c.solve.zip(c.iterations),
+                            |((s, _, _), i)| format!("{:.3} s", s / i as f64)
+                        ),
+                        m.joined(
+                            |c| c.solve.zip(c.iterations),
+                            |((_, d, _), i)| format!("{:.3} s", d / i as f64)
+                        ),
+                        m.joined(|c| c.solve, |(_, _, n)| n.to_string()),
+                    );
                 }
                 eprintln!(
                     "{line}); configuration took {:.1} s, {:.0} s so far",

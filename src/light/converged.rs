@@ -20,8 +20,9 @@
 //!   by the sweep's change: `−∇·D∇ε + σa·ε = σs·(F(x) − x)₀` on the cloud's
 //!   voxels (cell-centred, 7 points, harmonic-mean face coefficients,
 //!   Marshak vacuum faces towards clear air and the box; `D = 1/(3σt(1 −
-//!   albedo·g))`, `σa = (1 − albedo)·σt`), solved by Jacobi-preconditioned
-//!   conjugate gradients. `G(x) = F(x) + ε` (ε added to the k = 0
+//!   albedo·g))`, `σa = (1 − albedo)·σt`), solved by conjugate gradients with a
+//!   multigrid preconditioner ([`super::diffusion`]), to a tolerance that
+//!   tightens as the iteration converges. `G(x) = F(x) + ε` (ε added to the k = 0
 //!   coefficient) has the same fixed point as F, and its spectral radius is
 //!   far below F's.
 //! - **Anderson acceleration** (Walker & Ni 2011; for a linear map it is
@@ -46,6 +47,7 @@
 use rayon::prelude::*;
 use serde::Serialize;
 
+use super::diffusion::Diffusion;
 use super::model::{Component, Environment, Medium};
 use super::sh::{self, Quadrature};
 use super::sweep::March;
@@ -80,6 +82,9 @@ pub struct Convergence {
     pub extrapolations: usize,
     /// Conjugate-gradient iterations of all diffusion solves (accelerated).
     pub diffusion_iterations: usize,
+    /// Seconds spent in the sweeps and in the diffusion solves.
+    pub sweep_seconds: f64,
+    pub diffusion_seconds: f64,
     /// The change grew instead of shrinking: the iteration was stopped.
     pub diverged: bool,
     /// Why the result is not a converged solution (None when it is).
@@ -111,7 +116,6 @@ const RESOLVED: f64 = 1e-5;
 /// one stall at rounding (~7e-8, ×ρ/(1 − ρ) and the diffusion's gain).
 /// A tolerance below it is met at it.
 pub const RESOLUTION: f64 = 3e-6;
-const DIFFUSION_MAX_ITERATIONS: usize = 500;
 /// Elements per chunk of the deterministic parallel reductions: the sums
 /// are formed per chunk and added in order, so the result does not depend
 /// on the thread count.
@@ -188,6 +192,8 @@ pub fn light_with(
         converged: false,
         extrapolations: 0,
         diffusion_iterations: 0,
+        sweep_seconds: 0.0,
+        diffusion_seconds: 0.0,
         diverged: false,
         problem: None,
         usable: true,
@@ -272,7 +278,9 @@ fn plain(
     let mut plain = 0usize;
     let mut rho_max = 0.0f64;
     while report.iterations < max_iterations {
+        let t = std::time::Instant::now();
         transport.sweep(&old, &mut new, bar, report.iterations + 1);
+        report.sweep_seconds += t.elapsed().as_secs_f64();
         report.iterations += 1;
         let (diff, norm) = change_k0(&new, &old, k_count);
         let norm = norm.max(floor);
@@ -383,11 +391,13 @@ fn accelerated(
     let mut history = History::new(WINDOW, n);
     let mut rhs = vec![0.0f64; cells];
     let mut eps = vec![0.0f64; cells];
-    let mut scratch = CgScratch::new(cells);
+    let mut scratch = diffusion.scratch();
     let (mut min_abs, mut last_abs, mut growing) = (f64::INFINITY, f64::NAN, 0usize);
     let mut rho_max = 0.0f64;
     while report.iterations < max_iterations {
+        let t = std::time::Instant::now();
         transport.sweep(&x, &mut fx, bar, report.iterations + 1);
+        report.sweep_seconds += t.elapsed().as_secs_f64();
         report.iterations += 1;
         let (diff, norm) = change_k0(&fx, &x, k_count);
         if !(diff.is_finite() && norm.is_finite()) {
@@ -401,7 +411,13 @@ fn accelerated(
         for c in 0..cells {
             rhs[c] = diffusion.scattering[c] * (fx[k_count * c] as f64 - x[k_count * c] as f64);
         }
-        report.diffusion_iterations += diffusion.solve(&rhs, &mut eps, &mut scratch);
+        // Solved as accurately as the iteration needs: a relative error δ
+        // in ε leaves about δ·change for the next steps, so far from the
+        // solution a loose solve does (inexact Newton's forcing term).
+        let inner = (0.1 * change).clamp(DIFFUSION_TOLERANCE, 0.1);
+        let t = std::time::Instant::now();
+        report.diffusion_iterations += diffusion.solve(&rhs, &mut eps, inner, &mut scratch);
+        report.diffusion_seconds += t.elapsed().as_secs_f64();
         let eps_norm: f64 = eps.iter().map(|e| e * e).sum();
         // f = G(x) − x = F(x) + ε − x.
         f.par_chunks_mut(CHUNK * k_count)
@@ -694,148 +710,6 @@ fn dot(a: &[f32], b: &[f32]) -> f64 {
         .map(|(a, b)| a.iter().zip(b).map(|(x, y)| *x as f64 * *y as f64).sum())
         .collect();
     parts.iter().sum()
-}
-
-fn dot64(a: &[f64], b: &[f64]) -> f64 {
-    let parts: Vec<f64> = a
-        .par_chunks(CHUNK)
-        .zip(b.par_chunks(CHUNK))
-        .map(|(a, b)| a.iter().zip(b).map(|(x, y)| x * y).sum())
-        .collect();
-    parts.iter().sum()
-}
-
-/// The diffusion operator of the DSA correction on the medium's voxels
-/// (voxels of σt = 0 carry no light in the sweep and have no unknown).
-struct Diffusion {
-    dims: [usize; 3],
-    /// Per voxel: the diagonal, and the coupling to the + neighbour along
-    /// x, y, z (0 where that neighbour is clear air or outside).
-    diag: Vec<f64>,
-    up: [Vec<f64>; 3],
-    /// Per voxel: σs = albedo·σt.
-    scattering: Vec<f64>,
-}
-
-struct CgScratch {
-    r: Vec<f64>,
-    z: Vec<f64>,
-    p: Vec<f64>,
-    q: Vec<f64>,
-}
-
-impl CgScratch {
-    fn new(n: usize) -> CgScratch {
-        CgScratch { r: vec![0.0; n], z: vec![0.0; n], p: vec![0.0; n], q: vec![0.0; n] }
-    }
-}
-
-impl Diffusion {
-    fn new(medium: &Medium, albedo: f32) -> Diffusion {
-        let dims = medium.dims;
-        let h = medium.voxel_size as f64;
-        let cells = medium.sigma_t.len();
-        let (albedo, g) = (albedo as f64, medium.g as f64);
-        let sigma = |c: usize| medium.sigma_t[c] as f64;
-        // D = 1/(3σt(1 − albedo·g)), capped so that thin voxels stay finite
-        // (their vacuum faces then leak about φ/2, the free-streaming limit).
-        let d: Vec<f64> = (0..cells)
-            .map(|c| {
-                if sigma(c) > 0.0 {
-                    (1.0 / (3.0 * sigma(c) * (1.0 - albedo * g).max(1e-3))).min(1e6 * h)
-                } else {
-                    0.0
-                }
-            })
-            .collect();
-        // Marshak vacuum face, per unit area and flux: D/(h/2 + 2D), over h.
-        let vacuum = |dc: f64| dc / (0.5 * h + 2.0 * dc) / h;
-        let mut diag: Vec<f64> =
-            (0..cells).map(|c| if sigma(c) > 0.0 { (1.0 - albedo) * sigma(c) } else { 1.0 }).collect();
-        let mut up = [vec![0.0; cells], vec![0.0; cells], vec![0.0; cells]];
-        let stride = [1, dims[0], dims[0] * dims[1]];
-        for c in 0..cells {
-            if sigma(c) == 0.0 {
-                continue;
-            }
-            let p = [c % dims[0], (c / dims[0]) % dims[1], c / (dims[0] * dims[1])];
-            for a in 0..3 {
-                for dir in [-1isize, 1] {
-                    let inside = if dir < 0 { p[a] > 0 } else { p[a] + 1 < dims[a] };
-                    let nb = inside.then(|| (c as isize + dir * stride[a] as isize) as usize);
-                    match nb.filter(|&nb| sigma(nb) > 0.0) {
-                        Some(nb) => {
-                            let w = 2.0 * d[c] * d[nb] / (h * (d[c] + d[nb])) / h;
-                            diag[c] += w;
-                            if dir > 0 {
-                                up[a][c] = w;
-                            }
-                        }
-                        None => diag[c] += vacuum(d[c]),
-                    }
-                }
-            }
-        }
-        let scattering = (0..cells).map(|c| albedo * sigma(c)).collect();
-        Diffusion { dims, diag, up, scattering }
-    }
-
-    /// y = A·v.
-    fn apply(&self, v: &[f64], y: &mut [f64]) {
-        let stride = [1, self.dims[0], self.dims[0] * self.dims[1]];
-        let n = v.len();
-        y.par_chunks_mut(CHUNK).enumerate().for_each(|(i, y)| {
-            for (j, y) in y.iter_mut().enumerate() {
-                let c = i * CHUNK + j;
-                let mut s = self.diag[c] * v[c];
-                for a in 0..3 {
-                    if c + stride[a] < n {
-                        s -= self.up[a][c] * v[c + stride[a]];
-                    }
-                    if c >= stride[a] {
-                        s -= self.up[a][c - stride[a]] * v[c - stride[a]];
-                    }
-                }
-                *y = s;
-            }
-        });
-    }
-
-    /// Solves A·x = b by Jacobi-preconditioned CG from x = 0; returns the
-    /// iterations.
-    fn solve(&self, b: &[f64], x: &mut [f64], s: &mut CgScratch) -> usize {
-        x.iter_mut().for_each(|v| *v = 0.0);
-        let bb = dot64(b, b);
-        if bb == 0.0 {
-            return 0;
-        }
-        s.r.copy_from_slice(b);
-        for ((z, r), d) in s.z.iter_mut().zip(&s.r).zip(&self.diag) {
-            *z = r / d;
-        }
-        s.p.copy_from_slice(&s.z);
-        let mut rz = dot64(&s.r, &s.z);
-        let target = DIFFUSION_TOLERANCE * DIFFUSION_TOLERANCE * bb;
-        for it in 1..=DIFFUSION_MAX_ITERATIONS {
-            self.apply(&s.p, &mut s.q);
-            let pq = dot64(&s.p, &s.q);
-            if !(pq > 0.0) {
-                return it;
-            }
-            let alpha = rz / pq;
-            x.par_iter_mut().zip(&s.p).for_each(|(x, p)| *x += alpha * p);
-            s.r.par_iter_mut().zip(&s.q).for_each(|(r, q)| *r -= alpha * q);
-            if dot64(&s.r, &s.r) < target {
-                return it;
-            }
-            s.z.par_iter_mut().zip(&s.r).zip(&self.diag).for_each(|((z, r), d)| *z = r / d);
-            let rz_new = dot64(&s.r, &s.z);
-            let beta = rz_new / rz;
-            rz = rz_new;
-            s.p.par_iter_mut().zip(&s.z).for_each(|(p, z)| *p = z + beta * *p);
-        }
-        DIFFUSION_MAX_ITERATIONS
-    }
 }
 
 /// One component's sweep: every direction marched with the SH source of

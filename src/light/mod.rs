@@ -7,6 +7,7 @@
 //! - [`fast`]: the paper's one-sweep model (eq 12–19);
 //! - [`two_stream`]: a slab's two-stream reflectance, the fast mode's back-scatter;
 //! - [`converged`]: multiple scattering iterated to a tolerance;
+//! - [`diffusion`]: its diffusion correction, solved by multigrid-preconditioned CG;
 //! - [`path_traced`]: the bake by Monte Carlo light tracing, to a noise target;
 //! - [`tracking`]: its free flights, crossing empty bricks in one step;
 //! - [`reference`]: a Monte Carlo path tracer of the same model, the
@@ -28,6 +29,7 @@
 pub mod accuracy;
 pub mod converged;
 pub mod delta_m;
+pub mod diffusion;
 pub mod effects;
 pub mod fast;
 pub mod lit_grid;
