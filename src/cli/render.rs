@@ -63,6 +63,10 @@ pub struct Args {
     /// Frames of an orbit about the vertical axis (numbered files)
     #[arg(long, default_value_t = 1)]
     frames: usize,
+    /// What orbits across the frames: the camera, or the sun (each frame
+    /// relit from the density with the scene's [lighting]; .vdb inputs only)
+    #[arg(long, value_enum, default_value_t = Orbit::Camera)]
+    orbit: Orbit,
     /// Also ray-march the first frame (exact transmittance), write it as NAME_reference.EXT and report the difference
     #[arg(long)]
     reference: bool,
@@ -72,6 +76,13 @@ pub struct Args {
     /// Print JSON instead of text
     #[arg(long)]
     json: bool,
+}
+
+/// What turns about the vertical axis across `--frames`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Orbit {
+    Camera,
+    Sun,
 }
 
 pub fn run(a: Args) -> Result<()> {
@@ -165,6 +176,9 @@ fn render_files(scene: &Scene, request: &Args) -> Result<RenderReport> {
     if !(1..=crate::scene::MAX_FRAMES).contains(&request.frames) {
         bail!("--frames must be 1..={}, got {}", crate::scene::MAX_FRAMES, request.frames);
     }
+    if request.orbit == Orbit::Sun {
+        return render_sun_orbit(scene, request);
+    }
     let settings = settings(scene);
     // Frames, reference and spectra appear together, or none of them.
     let files = crate::output::OutputSet::begin();
@@ -203,6 +217,72 @@ fn render_files(scene: &Scene, request: &Args) -> Result<RenderReport> {
     if let Some(path) = &request.save_spectra {
         report.outputs.push(path.clone());
     }
+    files.commit()?;
+    Ok(report)
+}
+
+/// `--orbit sun`: the camera stays, the sun turns about the vertical axis
+/// (its elevation kept), and every frame is lit again from the inputs'
+/// densities with the scene's `[lighting]`, then rendered. The report gives
+/// each frame's relighting time.
+fn render_sun_orbit(scene: &Scene, request: &Args) -> Result<RenderReport> {
+    if let Some(input) = request.inputs.iter().find(|i| is_spectra(i)) {
+        bail!(
+            "{}: --orbit sun relights the density, so it needs .vdb inputs, not saved spectra",
+            input.display()
+        );
+    }
+    if request.save_spectra.is_some() {
+        bail!("--save-spectra keeps one frame's light; it does not go with --orbit sun");
+    }
+    let frame = request.input_frame.choice();
+    let mut densities = Vec::new();
+    for path in &request.inputs {
+        let info = crate::vdb::inspect(path, false)?;
+        crate::lit_file::find(path, &info, names::DENSITY)?;
+        let f = frame.resolve(&info.metadata).with_context(|| path.display().to_string())?;
+        let name = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+        densities.push((name, crate::lit_file::read_density(path, &info, names::DENSITY, &f)?));
+    }
+    let path = std::path::absolute(&request.output)
+        .with_context(|| format!("{}: cannot make the output path absolute", request.output.display()))?;
+    let files = crate::output::OutputSet::begin();
+    let mut report: Option<RenderReport> = None;
+    let (mut relight, mut spectra, mut frame_seconds) = (Vec::new(), 0.0, Vec::new());
+    for i in 0..request.frames {
+        let mut lit_scene = scene.clone();
+        let [x, y, z] = scene.sun.direction;
+        let turn = std::f64::consts::TAU * i as f64 / request.frames as f64;
+        lit_scene.sun.direction = [x * turn.cos() - y * turn.sin(), x * turn.sin() + y * turn.cos(), z];
+        let light_settings = crate::light::Settings::from_scene(&lit_scene);
+        let t = Instant::now();
+        let mut clouds = Vec::new();
+        for (name, density) in &densities {
+            let lit = crate::light::light(density, &light_settings)
+                .with_context(|| format!("relighting {name}"))?;
+            clouds.push(Cloud::from_lighting(name, density, &lit)?);
+        }
+        relight.push(t.elapsed().as_secs_f64());
+        let (prepared, seconds) = prepare_all(&clouds, &settings(&lit_scene))?;
+        spectra += seconds;
+        let target = if request.frames > 1 {
+            crate::render::picture::numbered(&path, i, request.frames)
+        } else {
+            path.clone()
+        };
+        let output = PreviewOutput { path: target, frames: 1, renderer: Renderer::Fourier };
+        let r =
+            write_previews(&lit_scene, &clouds, &prepared, seconds, &[output], request.reference && i == 0)?;
+        frame_seconds.push(r.first_frame_seconds);
+        match &mut report {
+            None => report = Some(r),
+            Some(first) => first.outputs.extend(r.outputs),
+        }
+    }
+    let mut report = report.expect("at least one frame");
+    frame_seconds.sort_by(f64::total_cmp);
+    (report.frames, report.spectra_seconds, report.relight_seconds) = (request.frames, spectra, relight);
+    report.median_frame_seconds = frame_seconds[frame_seconds.len() / 2];
     files.commit()?;
     Ok(report)
 }

@@ -86,6 +86,9 @@ pub struct RenderReport {
     pub outputs: Vec<PathBuf>,
     /// The process's peak resident memory so far (Linux's VmHWM), bytes.
     pub peak_memory: Option<u64>,
+    /// A sun orbit's relighting, seconds per frame (empty when the light
+    /// stays as it was read).
+    pub relight_seconds: Vec<f64>,
 }
 
 /// The process's peak resident memory (VmHWM in /proc/self/status), where
@@ -120,6 +123,14 @@ impl RenderReport {
                     pieces[0].volumes
                 );
             }
+        }
+        if !self.relight_seconds.is_empty() {
+            s += &format!(
+                "sun orbit: relit {} frame(s) from the density: first {:.3} s, median {:.3} s per frame\n",
+                self.relight_seconds.len(),
+                self.relight_seconds[0],
+                median(self.relight_seconds.clone())
+            );
         }
         s += &format!(
             "spectra {:.3} s; {} frame(s) of {}x{}: first {:.2} ms, median {:.2} ms ({} interpolation, padding {}{}{}, {} precision)\n",
@@ -319,5 +330,6 @@ pub fn write_previews(
         brightness,
         outputs: written,
         peak_memory: peak_memory(),
+        relight_seconds: Vec::new(),
     })
 }
