@@ -78,7 +78,9 @@ use rayon::prelude::*;
 /// Light components `Effects::all()` solves (sun, sky zenith, sky horizon).
 const COMPONENTS: usize = 3;
 /// The issue's targets.
-const TARGET_SECONDS: f64 = 2.0;
+const TARGET_SECONDS: f64 = 0.5;
+const CONVERGED_TARGET_SECONDS: f64 = 60.0;
+const DEFAULT_TARGET_SECONDS: f64 = 0.15;
 const TARGET_BYTES: f64 = 2e9;
 
 fn env_usize(name: &str, default: usize) -> usize {
@@ -492,7 +494,7 @@ fn main() {
             m.ratio()
         ),
         None => {
-            println!("(fast 128³ with 3 bands not among the configurations: no verdict on the 2 s target)")
+            println!("(fast 128³ with 3 bands not among the configurations: no verdict on the {TARGET_SECONDS} s target)")
         }
     }
     if let Some(worst) = results.iter().filter(|m| m.peak_rss.is_some()).max_by_key(|m| m.peak_rss) {
@@ -512,8 +514,109 @@ fn main() {
             if over.is_empty() { String::new() } else { format!(" (over: {})", over.join(", ")) }
         );
     }
+    if let Some(m) = results.iter().find(|m| m.n == 128 && m.bands == 3 && m.mode == LightMode::Converged) {
+        println!(
+            "converged 128³ 3 bands: {:.1} s — {} the ≤ {CONVERGED_TARGET_SECONDS} s target",
+            m.seconds,
+            if m.seconds <= CONVERGED_TARGET_SECONDS { "MEETS" } else { "MISSES" }
+        );
+    }
+    if let Some(m) = results.iter().find(|m| m.n == 128 && m.bands == 3 && m.mode == LightMode::Fast) {
+        println!(
+            "dense grid (the sphere, 128³, 3 bands): {:.1} M voxel-directions per second per core \
+             (n³ × 64 directions / (fast seconds × {} cores))",
+            (m.n * m.n * m.n * 64) as f64 / (m.seconds * rayon::current_num_threads() as f64) / 1e6,
+            rayon::current_num_threads()
+        );
+    }
+    if env_usize("CUMULUS_BENCH_DEFAULT_SCENE", 1) > 0 {
+        default_scene(reps, floor_reps);
+    }
     accuracy_table(env_usize("CUMULUS_BENCH_MC_PATHS", 512));
     println!("total {:.1} s; load average now {}", t0.elapsed().as_secs_f64(), load_average());
+}
+
+/// The default scene's fast light (a sparse grid): its density from
+/// `cumulus run` of the built-in scene, in a temporary folder, lit with
+/// the scene's own settings; against a floor of one pass that reads the
+/// density and writes the light held (bands² × 3 components per voxel with
+/// medium); the peak memory of the calls against the SH grids as written
+/// (bands² × 3 components × the lattice, 4 B each).
+fn default_scene(reps: usize, floor_reps: usize) {
+    use cumulus::grid::frame::FrameChoice;
+    println!();
+    let dir = tempfile::tempdir().expect("a temporary folder");
+    let t = Instant::now();
+    let status = std::process::Command::new(env!("CARGO_BIN_EXE_cumulus"))
+        .arg("run")
+        .current_dir(dir.path())
+        .stdout(std::process::Stdio::null())
+        .status()
+        .expect("cumulus runs");
+    assert!(status.success(), "cumulus run of the default scene failed");
+    eprintln!("  default scene simulated in {:.1} s", t.elapsed().as_secs_f64());
+    let path = dir.path().join("cumulus_default.vdb");
+    let info = cumulus::vdb::inspect(&path, false).expect("the default scene's file");
+    let frame = FrameChoice::default().resolve(&info.metadata).expect("its frame");
+    let density = cumulus::lit_file::read_density(&path, &info, "density", &frame).expect("its density");
+    let scene = cumulus::scene::Scene::default_scene();
+    let s = Settings::from_scene(&scene);
+    let k = s.bands * s.bands;
+    let (mut walls, mut sweeps, mut held) = (Vec::new(), Vec::new(), 0);
+    let before = vm_bytes("VmRSS:").unwrap_or(0);
+    let own_peak = reset_peak_rss();
+    let mut report = None;
+    for _ in 0..reps {
+        let t = Instant::now();
+        let lit = light::light(&density, &s).expect("the light stage runs");
+        walls.push(t.elapsed().as_secs_f64());
+        sweeps.push(lit.report.sweep_seconds);
+        held = lit.components[0].1.voxels.as_ref().map_or(density.data().len(), Vec::len);
+        report = Some(lit.report);
+    }
+    let peak = vm_bytes("VmHWM:");
+    let report = report.expect("a call");
+    let floors: Vec<f64> = (0..floor_reps)
+        .map(|_| {
+            let t = Instant::now();
+            let sum: f64 = density.data().par_iter().map(|v| *v as f64).sum();
+            std::hint::black_box(sum);
+            floor_pass(k * COMPONENTS * held);
+            t.elapsed().as_secs_f64()
+        })
+        .collect();
+    let (wall, floor) = (median(&walls), median(&floors));
+    let (lo, hi) = min_max(&walls);
+    let [x, y, z] = report.dims;
+    let written = 4.0 * (k * COMPONENTS * x * y * z) as f64;
+    println!(
+        "default scene, fast light: {x}x{y}x{z} lattice, {} voxels with medium, {} active, {} bands: {wall:.3} s \
+         (median of {reps}, range {lo:.3}..{hi:.3}; sweep {:.3} s; {:.1}× its floor {floor:.4} s) — {} the ≤ {DEFAULT_TARGET_SECONDS} s target",
+        held,
+        report.active_voxels,
+        s.bands,
+        median(&sweeps),
+        wall / floor,
+        if wall <= DEFAULT_TARGET_SECONDS { "MEETS" } else { "MISSES" }
+    );
+    println!(
+        "sparse grid (the default scene): {:.1} M voxel-directions per second per core (lattice voxels × {} directions / (seconds × {} cores))",
+        (x * y * z * s.directions) as f64 / (wall * rayon::current_num_threads() as f64) / 1e6,
+        s.directions,
+        rayon::current_num_threads()
+    );
+    if let Some(peak) = peak {
+        let own = peak.saturating_sub(before) as f64;
+        println!(
+            "default scene, fast light: peak RSS {:.0} MiB{}, {:.0} MiB over what the process held before ({:.2}× the SH grids as written, {:.0} MiB) — {} the ≤ 1.5× target",
+            mib(peak as f64),
+            if own_peak { "" } else { " (not reset: the process's whole peak)" },
+            mib(own),
+            own / written,
+            mib(written),
+            if own <= 1.5 * written { "MEETS" } else { "MISSES" }
+        );
+    }
 }
 
 /// Each mode's time and error against the Monte Carlo reference, with and

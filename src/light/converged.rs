@@ -176,6 +176,9 @@ pub fn light_with(
     tolerance: f64,
     max_iterations: usize,
 ) -> (Lit, Convergence) {
+    // The iteration holds every voxel (the fast sweep's start holds the
+    // voxels with medium).
+    let start = start.to_dense(medium.sigma_t.len());
     let transport = Transport::new(medium, env, component, effects, bands, dirs, &start);
     let k_count = transport.k_count;
     // Changes are relative to the solution, but never to less than 1e-6 of

@@ -484,7 +484,6 @@ pub fn light(density: &ScalarGrid, settings: &Settings) -> Result<IncidentLight>
             (_, None) => unreachable!("the sweep lit every component"),
             (LightMode::Fast, Some(lit)) => (lit, None),
             (LightMode::Converged, Some(lit)) => {
-                let lit = lit.to_dense(sigma.len());
                 let (lit, c) = converged::light(
                     &medium,
                     &env,

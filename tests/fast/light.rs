@@ -39,8 +39,10 @@ fn grid(dims: [usize; 3], f: impl Fn(usize, usize, usize) -> f32) -> ScalarGrid 
     ScalarGrid::from_vec(dims, 1.0, [0.0; 3], data).unwrap()
 }
 
-fn component(l: &IncidentLight, c: Component) -> &light::Lit {
-    &l.components.iter().find(|(k, _)| *k == c).expect("component was lit").1
+/// A component's light on every voxel of the lattice (0 in clear air).
+fn component(l: &IncidentLight, c: Component) -> light::Lit {
+    let cells = l.report.dims.iter().product();
+    l.components.iter().find(|(k, _)| *k == c).expect("component was lit").1.to_dense(cells)
 }
 
 fn coefficients(lit: &light::Lit, cell: usize) -> Vec<f32> {
@@ -61,7 +63,7 @@ fn a_voxel_in_empty_space_sees_only_the_sun_the_sky_and_the_ground() {
         let cell = 2 + 5 * (2 + 5 * 2);
         let grids = lit.grids(&density).unwrap();
         for c in [Component::Sun, Component::SkyZenith, Component::SkyHorizon] {
-            let got = coefficients(component(&lit, c), cell);
+            let got = coefficients(&component(&lit, c), cell);
             // The written grids hold the same coefficients.
             let prefix = if c == Component::Sun { String::new() } else { format!("{}_", c.name()) };
             for (k, v) in got.iter().enumerate() {
@@ -111,7 +113,7 @@ fn the_path_traced_bake_of_a_voxel_in_clear_air_sees_the_sun_the_sky_and_the_gro
     let lit = light::light(&density, &s).unwrap();
     let cell = 2 + 5 * (2 + 5 * 2);
     for (n, c) in [Component::Sun, Component::SkyZenith, Component::SkyHorizon].into_iter().enumerate() {
-        let got = coefficients(component(&lit, c), cell);
+        let got = coefficients(&component(&lit, c), cell);
         let mut want = sh::project(s.bands, |w| env.background(c, w), &sh::Quadrature::exact(200));
         if c == Component::Sun {
             let mut y = vec![0.0; 9];
@@ -151,7 +153,7 @@ fn transmittance_through_a_slab_is_exp_minus_tau() {
             let depth = if from_top { dims[2] - 1 - k } else { k };
             let tau = sigma * (depth as f32 + 0.5);
             let cell = 2 + 6 * (3 + 6 * k);
-            let t = coefficients(sun_lit, cell)[0] / 0.282_094_8;
+            let t = coefficients(&sun_lit, cell)[0] / 0.282_094_8;
             let want = (-tau).exp();
             assert!((t - want).abs() <= 1e-4 * want, "{sun:?} layer {k}: {t} vs {want}");
         }
@@ -547,10 +549,7 @@ fn the_path_traced_bake_stays_finite_on_the_hard_cases() {
         let k = sh::coefficient_count(2);
         for (c, l) in &lit.components {
             assert!(l.diffuse.iter().all(|v| v.is_finite()), "{what}, {c:?}: not finite");
-            assert!(
-                (0..density.data().len()).all(|n| l.diffuse[k * n] >= 0.0),
-                "{what}, {c:?}: negative band 0"
-            );
+            assert!(l.diffuse.iter().step_by(k).all(|v| *v >= 0.0), "{what}, {c:?}: negative band 0");
         }
         // Three components, each within its 2 s (and one check of the clock per 64 photons).
         assert!(seconds < 3.0 * 2.0 + 5.0, "{what}: {seconds:.1} s for a 2 s budget per component");

@@ -31,12 +31,128 @@ use super::{with_coefficient_count, Behind, Sample, Sweep};
 pub const TILE_B: usize = 16;
 pub const TILE_C: usize = 8;
 
+/// A rectangle of a slice's cells, bounds inclusive (empty when b0 > b1).
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Rect {
+    b0: isize,
+    b1: isize,
+    c0: isize,
+    c1: isize,
+}
+
+impl Rect {
+    const EMPTY: Rect = Rect { b0: 0, b1: -1, c0: 0, c1: -1 };
+
+    fn is_empty(&self) -> bool {
+        self.b0 > self.b1 || self.c0 > self.c1
+    }
+
+    fn union(self, o: Rect) -> Rect {
+        match (self.is_empty(), o.is_empty()) {
+            (true, _) => o,
+            (_, true) => self,
+            _ => Rect {
+                b0: self.b0.min(o.b0),
+                b1: self.b1.max(o.b1),
+                c0: self.c0.min(o.c0),
+                c1: self.c1.max(o.c1),
+            },
+        }
+    }
+
+    fn intersect(self, o: Rect) -> Rect {
+        let r = Rect {
+            b0: self.b0.max(o.b0),
+            b1: self.b1.min(o.b1),
+            c0: self.c0.max(o.c0),
+            c1: self.c1.min(o.c1),
+        };
+        if r.is_empty() {
+            Rect::EMPTY
+        } else {
+            r
+        }
+    }
+
+    /// Shifted by (db, dc) and grown by `grow` cells towards +b and +c.
+    fn moved(self, db: isize, dc: isize, grow: isize) -> Rect {
+        if self.is_empty() {
+            return self;
+        }
+        Rect { b0: self.b0 + db, b1: self.b1 + db + grow, c0: self.c0 + dc, c1: self.c1 + dc + grow }
+    }
+}
+
+/// A slice's tiles: their rectangles, and which tiles a rectangle meets.
+struct Tiles {
+    across_b: usize,
+    across_c: usize,
+    nb: usize,
+    nc: usize,
+}
+
+impl Tiles {
+    fn count(&self) -> usize {
+        self.across_b * self.across_c
+    }
+
+    fn rect(&self, t: usize) -> Rect {
+        let (tb, tc) = ((t % self.across_b) as isize, (t / self.across_b) as isize);
+        let (b, c) = (TILE_B as isize, TILE_C as isize);
+        Rect {
+            b0: tb * b,
+            b1: ((tb + 1) * b).min(self.nb as isize) - 1,
+            c0: tc * c,
+            c1: ((tc + 1) * c).min(self.nc as isize) - 1,
+        }
+    }
+
+    /// Calls `f` with every tile `r` meets (clipped to the slice).
+    fn meeting(&self, r: Rect, mut f: impl FnMut(usize)) {
+        let r = r.intersect(Rect { b0: 0, b1: self.nb as isize - 1, c0: 0, c1: self.nc as isize - 1 });
+        if r.is_empty() {
+            return;
+        }
+        let (b, c) = (TILE_B as isize, TILE_C as isize);
+        for tc in r.c0 / c..=r.c1 / c {
+            for tb in r.b0 / b..=r.b1 / b {
+                f(tb as usize + self.across_b * tc as usize);
+            }
+        }
+    }
+}
+
 /// One forward sample's slice: its lanes (T, then per component L, Q =
-/// (1 − T)·J and J, each a padded slice) and which tiles may differ from
-/// the background.
+/// (1 − T)·J and J, each a padded slice) and, per tile, the cells that
+/// may differ from the background.
 struct Slice {
     lanes: Vec<f32>,
-    dirty: Vec<bool>,
+    dirty: Vec<Rect>,
+}
+
+/// Per forward sample, slice (in sweep order) and tile: whether the tile's
+/// light reaches a cell whose coefficients are formed (`seeds`), in this
+/// slice or downstream. Found backwards from each slice's seeds through
+/// the cells their taps read; a tile that does not is never marched (its
+/// light is never used).
+fn needed_tiles(tiles: &Tiles, seeds: &[Vec<Rect>], taps: (isize, isize)) -> Vec<Vec<bool>> {
+    let (db, dc) = taps;
+    let mut needed = vec![Vec::new(); seeds.len()];
+    let mut reach = vec![Rect::EMPTY; tiles.count()];
+    for pos in (0..seeds.len()).rev() {
+        for (r, c) in reach.iter_mut().zip(&seeds[pos]) {
+            *r = r.union(*c);
+        }
+        needed[pos] = reach.iter().map(|r| !r.is_empty()).collect();
+        // What this slice's needed cells read in the slice before.
+        let mut before = vec![Rect::EMPTY; tiles.count()];
+        for r in reach.iter().filter(|r| !r.is_empty()) {
+            let read = r.moved(db, dc, 1);
+            tiles.meeting(read, |t| before[t] = before[t].union(read.intersect(tiles.rect(t))));
+        }
+        reach = before;
+    }
+    needed
 }
 
 /// Per component, the coefficients of the voxels `voxels` lists (sorted
@@ -52,8 +168,13 @@ fn sweep_k<const K: usize>(sw: &Sweep, voxels: &[usize]) -> Vec<Vec<f32>> {
     let len = lane_len(&shape);
     let (l, q, jj) = (|c: usize| 1 + c, |c: usize| 1 + nc + c, |c: usize| 1 + 2 * nc + c);
     let lanes = 1 + 3 * nc;
-    let (tiles_b, tiles_c) = (shape.nb.div_ceil(TILE_B), shape.nc.div_ceil(TILE_C));
-    let tiles = tiles_b * tiles_c;
+    let grid = Tiles {
+        across_b: shape.nb.div_ceil(TILE_B),
+        across_c: shape.nc.div_ceil(TILE_C),
+        nb: shape.nb,
+        nc: shape.nc,
+    };
+    let tiles = grid.count();
     let fresh = |s: &Sample| {
         let mut v = vec![0.0f32; lanes * len];
         v[..len].fill(1.0);
@@ -61,7 +182,7 @@ fn sweep_k<const K: usize>(sw: &Sweep, voxels: &[usize]) -> Vec<Vec<f32>> {
             v[l(c) * len..][..len].fill(s.background[c]);
             v[jj(c) * len..][..len].fill(s.clear_j[c]);
         }
-        Slice { lanes: v, dirty: vec![false; tiles] }
+        Slice { lanes: v, dirty: vec![Rect::EMPTY; tiles] }
     };
     let mut prev: Vec<Slice> = samples.iter().map(fresh).collect();
     let mut cur: Vec<Slice> = samples.iter().map(fresh).collect();
@@ -75,25 +196,60 @@ fn sweep_k<const K: usize>(sw: &Sweep, voxels: &[usize]) -> Vec<Vec<f32>> {
     let slab = shape.nb * shape.nc;
     let per_voxel = nc * K;
     // Per slice: σt, and the cloud's voxels and tiles; of the next slice too.
-    let gather = |ia: usize, sigma: &mut Vec<f32>, cloud: &mut Vec<usize>, tiles_with: &mut Vec<bool>| {
+    let gather = |ia: usize, sigma: &mut Vec<f32>, cloud: &mut Vec<usize>| {
         cloud.clear();
-        tiles_with.iter_mut().for_each(|t| *t = false);
         for ic in 0..shape.nc {
             for ib in 0..shape.nb {
                 let v = ib + shape.nb * ic;
                 sigma[v] = medium.sigma_t[march.cell(dims, ia, ib, ic)];
                 if sigma[v] > 0.0 {
                     cloud.push(v);
-                    tiles_with[ib / TILE_B + tiles_b * (ic / TILE_C)] = true;
                 }
             }
         }
     };
+    // Per slice (in sweep order) and tile, the rectangle of its voxels with medium.
+    let cloud_rects: Vec<Vec<Rect>> = march
+        .order
+        .par_iter()
+        .map(|&ia| {
+            let mut rects = vec![Rect::EMPTY; tiles];
+            for ic in 0..shape.nc {
+                for ib in 0..shape.nb {
+                    if medium.sigma_t[march.cell(dims, ia, ib, ic)] > 0.0 {
+                        let (b, c) = (ib as isize, ic as isize);
+                        let t = ib / TILE_B + grid.across_b * (ic / TILE_C);
+                        rects[t] = rects[t].union(Rect { b0: b, b1: b, c0: c, c1: c });
+                    }
+                }
+            }
+            rects
+        })
+        .collect();
+    // The cells whose coefficients are formed, per slice and tile: those
+    // with medium and (as rectangles) those the next slice's voxels with
+    // medium read through any sample's taps. Every sample's light is
+    // needed there.
+    let (db_lo, db_hi) = reads.iter().fold((isize::MAX, isize::MIN), |(a, b), r| (a.min(r.0), b.max(r.0)));
+    let (dc_lo, dc_hi) = reads.iter().fold((isize::MAX, isize::MIN), |(a, b), r| (a.min(r.1), b.max(r.1)));
+    let seeds: Vec<Vec<Rect>> = (0..cloud_rects.len())
+        .map(|pos| {
+            let mut rects = cloud_rects[pos].clone();
+            for r in cloud_rects.get(pos + 1).into_iter().flatten().filter(|r| !r.is_empty()) {
+                let read = Rect { b0: r.b0 + db_lo, b1: r.b1 + db_hi, c0: r.c0 + dc_lo, c1: r.c1 + dc_hi };
+                grid.meeting(read, |t| rects[t] = rects[t].union(read.intersect(grid.rect(t))));
+            }
+            rects
+        })
+        .collect();
+    let needed_by: Vec<Vec<Vec<bool>>> = samples
+        .par_iter()
+        .map(|s| needed_tiles(&grid, &seeds, (s.march.taps[0].0, s.march.taps[0].1)))
+        .collect();
     let (mut sigma, mut next_sigma) = (vec![0.0f32; slab], vec![0.0f32; slab]);
     let (mut cloud, mut next_cloud) = (Vec::new(), Vec::new());
-    let (mut cloud_tiles, mut next_cloud_tiles) = (vec![false; tiles], vec![false; tiles]);
     if let Some(&first) = march.order.first() {
-        gather(first, &mut next_sigma, &mut next_cloud, &mut next_cloud_tiles);
+        gather(first, &mut next_sigma, &mut next_cloud);
     }
     // The voxels of this slice whose coefficients are formed (marked, and
     // listed: the voxels with medium first).
@@ -106,11 +262,11 @@ fn sweep_k<const K: usize>(sw: &Sweep, voxels: &[usize]) -> Vec<Vec<f32>> {
     for (pos, &ia) in march.order.iter().enumerate() {
         std::mem::swap(&mut sigma, &mut next_sigma);
         std::mem::swap(&mut cloud, &mut next_cloud);
-        std::mem::swap(&mut cloud_tiles, &mut next_cloud_tiles);
         match march.order.get(pos + 1) {
-            Some(&next) => gather(next, &mut next_sigma, &mut next_cloud, &mut next_cloud_tiles),
+            Some(&next) => gather(next, &mut next_sigma, &mut next_cloud),
             None => next_cloud.clear(),
         }
+        let cloud_tiles = &cloud_rects[pos];
         need.clear();
         need.extend_from_slice(&cloud);
         for &v in &cloud {
@@ -139,44 +295,60 @@ fn sweep_k<const K: usize>(sw: &Sweep, voxels: &[usize]) -> Vec<Vec<f32>> {
             slice_tsun[v] = (-sw.tau_sun[cell_of(v)]).exp();
         }
 
-        // March each forward sample through the tiles that can differ.
-        cur.par_iter_mut().zip(prev.par_iter()).zip(samples.par_iter()).for_each(|((cur, prev), s)| {
-            let (db, dc) = (s.march.taps[0].0, s.march.taps[0].1);
-            // The tiles of the slice before that cells lo..hi read.
-            let span = |lo: usize, hi: usize, d: isize, n: usize, tile: usize| {
-                let clamp = |x: isize| x.clamp(0, n as isize - 1) as usize / tile;
-                (clamp(lo as isize + d), clamp(hi as isize + d))
-            };
-            for tc in 0..tiles_c {
-                let (c0, c1) = (tc * TILE_C, ((tc + 1) * TILE_C).min(shape.nc));
-                let (pc0, pc1) = span(c0, c1, dc, shape.nc, TILE_C);
-                for tb in 0..tiles_b {
-                    let (b0, b1) = (tb * TILE_B, ((tb + 1) * TILE_B).min(shape.nb));
-                    let t = tb + tiles_b * tc;
-                    let (pb0, pb1) = span(b0, b1, db, shape.nb, TILE_B);
-                    let upstream_differs =
-                        (pc0..=pc1).any(|y| (pb0..=pb1).any(|x| prev.dirty[x + tiles_b * y]));
-                    if cloud_tiles[t] || upstream_differs {
-                        for ic in c0..c1 {
-                            march_row(sw, s, prev, &mut cur.lanes, ic, b0, b1, &sigma, &slice_tsun);
+        // March each forward sample through the tiles whose light can
+        // differ from the background and reaches a voxel with medium.
+        cur.par_iter_mut().zip(prev.par_iter()).zip(samples.par_iter().zip(&needed_by)).for_each(
+            |((cur, prev), (s, needed))| {
+                let (db, dc) = (s.march.taps[0].0, s.march.taps[0].1);
+                for t in (0..tiles).filter(|&t| needed[pos][t]) {
+                    let tile = grid.rect(t);
+                    // A cell reads the cells (db, dc) and one more along b
+                    // and c away in the slice before: those that differed
+                    // there make it differ.
+                    let mut differs = cloud_tiles[t];
+                    grid.meeting(tile.moved(db, dc, 1), |p| {
+                        differs = differs.union(prev.dirty[p].moved(-db - 1, -dc - 1, 1).intersect(tile));
+                    });
+                    // Rows of `differs` are marched over its width, and
+                    // what else differed two slices ago is set back to the
+                    // background, so that outside `differs` the slice holds
+                    // the background exactly (a cell marched from upstream
+                    // cells that were not needed holds a value no needed
+                    // cell reads, and must not be taken for the background).
+                    let stale = cur.dirty[t];
+                    let reset = |lanes: &mut [f32], ic: usize, b0: isize, b1: isize| {
+                        if b0 > b1 {
+                            return;
                         }
-                        cur.dirty[t] = true;
-                    } else if cur.dirty[t] {
-                        // Back to the background, as it was before the
-                        // light that differed two slices ago.
-                        for ic in c0..c1 {
-                            let n = shape.at(b0, ic);
-                            cur.lanes[n..n + b1 - b0].fill(1.0);
-                            for c in 0..nc {
-                                cur.lanes[l(c) * len + n..][..b1 - b0].fill(s.background[c]);
-                                cur.lanes[q(c) * len + n..][..b1 - b0].fill(0.0);
+                        let (n, w) = (shape.at(b0 as usize, ic), (b1 - b0 + 1) as usize);
+                        lanes[n..n + w].fill(1.0);
+                        for c in 0..nc {
+                            lanes[l(c) * len + n..][..w].fill(s.background[c]);
+                            lanes[q(c) * len + n..][..w].fill(0.0);
+                        }
+                    };
+                    let rows = stale.union(differs);
+                    for ic in rows.c0..=rows.c1 {
+                        let row = ic as usize;
+                        let marched = !differs.is_empty() && (differs.c0..=differs.c1).contains(&ic);
+                        let (m0, m1) = (differs.b0, differs.b1);
+                        if marched {
+                            let (b0, b1) = (m0 as usize, m1 as usize + 1);
+                            march_row(sw, s, prev, &mut cur.lanes, row, b0, b1, &sigma, &slice_tsun);
+                        }
+                        if !stale.is_empty() && (stale.c0..=stale.c1).contains(&ic) {
+                            if marched {
+                                reset(&mut cur.lanes, row, stale.b0, stale.b1.min(m0 - 1));
+                                reset(&mut cur.lanes, row, stale.b0.max(m1 + 1), stale.b1);
+                            } else {
+                                reset(&mut cur.lanes, row, stale.b0, stale.b1);
                             }
                         }
-                        cur.dirty[t] = false;
                     }
+                    cur.dirty[t] = differs;
                 }
-            }
-        });
+            },
+        );
 
         // Coefficients of the needed voxels.
         slice_coeffs.resize(need.len() * per_voxel, 0.0);
