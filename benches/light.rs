@@ -1,8 +1,7 @@
 //! `cargo bench --bench light`: the light stage (`light::light`) on an
 //! optically thick test cloud at n³ for 1–4 SH bands, fast and converged
 //! modes, against a streaming floor measured in the same run. Targets (the
-//! issue): the fast mode at 128³ with 3 bands in under 2 s; peak memory under
-//! 2 GB.
+//! first issue): peak memory under 2 GB; for today's, see below.
 //!
 //! The cloud is `light::accuracy::sphere(n, 20)`: a sphere of radius 0.4·n
 //! with a smooth edge and optical diameter τ = 20 through its centre, voxel
@@ -22,6 +21,18 @@
 //! configuration's time is printed as a multiple of it ("×floor"), the floor
 //! of the same n and band count, measured just before the configuration (so
 //! under the same machine load).
+//!
+//! Targets (issue 30): the fast mode at 128³ with 3 bands ≤ 0.5 s; the
+//! converged mode at 128³ with 3 bands ≤ 60 s, an accelerated sweep at most
+//! 2× a plain one (the progress line gives each component's transport and
+//! diffusion seconds per sweep); the default scene's fast light ≤ 0.15 s
+//! with a peak memory ≤ 1.5× its SH grids. The default scene (a sparse
+//! grid) is run first: `cumulus run` of the built-in scene in a temporary
+//! folder (about 40 s), then its density lit `CUMULUS_BENCH_REPS` times,
+//! against a floor of reading the density and writing the light it holds
+//! (`CUMULUS_BENCH_DEFAULT_SCENE=0` leaves it out). Throughput is printed
+//! as voxel-directions per second per core (lattice voxels × 64
+//! directions / (seconds × threads)) for the sphere and the default scene.
 //!
 //! Times: the fast mode is the median of `CUMULUS_BENCH_REPS` calls (wall
 //! time around `light::light`, which includes its input check, the active
@@ -324,6 +335,9 @@ fn main() {
         light::sh::MAX_BANDS
     );
     assert!(!modes.is_empty(), "CUMULUS_BENCH_MODES: at least one mode");
+    // The default scene first, so that its peak memory is over a process
+    // that holds only its density.
+    let default = (env_usize("CUMULUS_BENCH_DEFAULT_SCENE", 1) > 0).then(|| default_scene(reps, floor_reps));
     let (nproc, cpu) = machine();
     println!(
         "light: sphere(n, tau = 20), all effects (3 components), albedo {ALBEDO}, g {G}, delta-M {}, 64 directions, \
@@ -529,8 +543,8 @@ fn main() {
             rayon::current_num_threads()
         );
     }
-    if env_usize("CUMULUS_BENCH_DEFAULT_SCENE", 1) > 0 {
-        default_scene(reps, floor_reps);
+    for line in default.iter().flatten() {
+        println!("{line}");
     }
     accuracy_table(env_usize("CUMULUS_BENCH_MC_PATHS", 512));
     println!("total {:.1} s; load average now {}", t0.elapsed().as_secs_f64(), load_average());
@@ -542,9 +556,9 @@ fn main() {
 /// density and writes the light held (bands² × 3 components per voxel with
 /// medium); the peak memory of the calls against the SH grids as written
 /// (bands² × 3 components × the lattice, 4 B each).
-fn default_scene(reps: usize, floor_reps: usize) {
+fn default_scene(reps: usize, floor_reps: usize) -> Vec<String> {
     use cumulus::grid::frame::FrameChoice;
-    println!();
+    let mut lines = vec![String::new()];
     let dir = tempfile::tempdir().expect("a temporary folder");
     let t = Instant::now();
     let status = std::process::Command::new(env!("CARGO_BIN_EXE_cumulus"))
@@ -589,7 +603,7 @@ fn default_scene(reps: usize, floor_reps: usize) {
     let (lo, hi) = min_max(&walls);
     let [x, y, z] = report.dims;
     let written = 4.0 * (k * COMPONENTS * x * y * z) as f64;
-    println!(
+    lines.push(format!(
         "default scene, fast light: {x}x{y}x{z} lattice, {} voxels with medium, {} active, {} bands: {wall:.3} s \
          (median of {reps}, range {lo:.3}..{hi:.3}; sweep {:.3} s; {:.1}× its floor {floor:.4} s) — {} the ≤ {DEFAULT_TARGET_SECONDS} s target",
         held,
@@ -598,16 +612,16 @@ fn default_scene(reps: usize, floor_reps: usize) {
         median(&sweeps),
         wall / floor,
         if wall <= DEFAULT_TARGET_SECONDS { "MEETS" } else { "MISSES" }
-    );
-    println!(
+    ));
+    lines.push(format!(
         "sparse grid (the default scene): {:.1} M voxel-directions per second per core (lattice voxels × {} directions / (seconds × {} cores))",
         (x * y * z * s.directions) as f64 / (wall * rayon::current_num_threads() as f64) / 1e6,
         s.directions,
         rayon::current_num_threads()
-    );
+    ));
     if let Some(peak) = peak {
         let own = peak.saturating_sub(before) as f64;
-        println!(
+        lines.push(format!(
             "default scene, fast light: peak RSS {:.0} MiB{}, {:.0} MiB over what the process held before ({:.2}× the SH grids as written, {:.0} MiB) — {} the ≤ 1.5× target",
             mib(peak as f64),
             if own_peak { "" } else { " (not reset: the process's whole peak)" },
@@ -615,8 +629,9 @@ fn default_scene(reps: usize, floor_reps: usize) {
             own / written,
             mib(written),
             if own <= 1.5 * written { "MEETS" } else { "MISSES" }
-        );
+        ));
     }
+    lines
 }
 
 /// Each mode's time and error against the Monte Carlo reference, with and

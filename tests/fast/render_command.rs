@@ -101,6 +101,46 @@ fn render_writes_frames_spectra_and_an_orbit() {
     assert_ne!(a.as_raw(), b.as_raw(), "the orbit turns");
 }
 
+/// `--orbit sun`: the camera stays and the sun turns; each frame is lit
+/// again from the density. Its first frame is the sun of the scene, so it
+/// is the frame of the file `cumulus light` lit with the same scene; the
+/// next, with the sun half way round, is not; saved spectra are refused
+/// (they hold one light).
+#[test]
+fn a_sun_orbit_relights_every_frame() {
+    let dir = tempfile::tempdir().unwrap();
+    let lit = lit_sphere(dir.path());
+    let p = |n: &str| dir.path().join(n).to_str().unwrap().to_string();
+    let (sun, still_path) = (p("sun.exr"), p("still.exr"));
+    let view = ["--size", "48x40", "--direction", "0.3,1,-0.2"];
+    let mut still_args = vec!["render", lit.to_str().unwrap(), "-o", &still_path];
+    still_args.extend(view);
+    let o = cumulus(&still_args);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let mut args =
+        vec!["render", lit.to_str().unwrap(), "-o", &sun, "--orbit", "sun", "--frames", "2", "--json"];
+    args.extend(view);
+    let o = cumulus(&args);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let report: serde_json::Value = serde_json::from_str(&stdout(&o)).unwrap();
+    let relit = report["relight_seconds"].as_array().unwrap();
+    assert_eq!(relit.len(), 2, "one relight per frame: {report}");
+    assert!(relit.iter().all(|s| s.as_f64().unwrap() > 0.0));
+    assert_eq!(report["frames"], 2);
+    let still = picture::read_exr(&dir.path().join("still.exr")).unwrap();
+    let first = picture::read_exr(&dir.path().join("sun_0000.exr")).unwrap();
+    let second = picture::read_exr(&dir.path().join("sun_0001.exr")).unwrap();
+    let same = picture::difference(&first, &still).unwrap().max_abs;
+    assert!(same < 1e-4, "the first frame is the scene's sun: {same}");
+    let turned = picture::difference(&second, &still).unwrap().max_abs;
+    assert!(turned > 0.01, "the sun turned: {turned}");
+
+    let o = cumulus(&["render", lit.to_str().unwrap(), "-o", &p("x.png"), "--save-spectra", &p("s.cuspec")]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = cumulus(&["render", &p("s.cuspec"), "-o", &p("y.png"), "--orbit", "sun", "--frames", "2"]);
+    assert!(!o.status.success() && stderr(&o).contains("needs .vdb inputs"), "{}", stderr(&o));
+}
+
 #[test]
 fn a_bare_density_is_lit_before_it_is_rendered() {
     let dir = tempfile::tempdir().unwrap();
