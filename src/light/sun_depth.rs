@@ -42,17 +42,10 @@ pub fn to_boundary(sigma_t: &[f32], dims: [usize; 3], voxel_size: f32, w: Vec3, 
     let mut crossed = [0u32; 3];
     let (mut t0, mut tau) = (0.0f64, 0.0f64);
     loop {
-        let a = if next[0] <= next[1] {
-            if next[0] <= next[2] {
-                0
-            } else {
-                2
-            }
-        } else if next[1] <= next[2] {
-            1
-        } else {
-            2
-        };
+        // The nearest crossing (the lowest axis on a tie), chosen without
+        // branches: which axis comes next is the walk's unpredictable part.
+        let a01 = usize::from(next[1] < next[0]);
+        let a = if next[2] < next[a01] { 2 } else { a01 };
         let t1 = next[a];
         tau += sigma_t[index as usize] as f64 * h * (t1 - t0);
         at[a] += step[a];

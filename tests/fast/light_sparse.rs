@@ -1,11 +1,11 @@
 //! The fast mode's sparse sweep against its dense reference
-//! (`light::fast::dense`): the same coefficients, within f32 rounding, at
+//! (`light::fast::dense`, `Kernel::Dense`): the same coefficients, within f32 rounding, at
 //! every voxel with medium, on clouds made to catch a skipped tile that
 //! mattered — several clouds whose shadows and scattered light cross clear
 //! air into each other, a cloud touching the grid's faces, a single voxel,
 //! an empty grid — and the same bits on one and two threads.
 
-use cumulus::light::fast::{self, Backward};
+use cumulus::light::fast::{self, Backward, Kernel};
 use cumulus::light::model::{Component, Environment, Medium};
 use cumulus::light::{sh, Effects, Lit};
 use glam::Vec3;
@@ -34,8 +34,8 @@ fn light(sigma: &[f32], dims: [usize; 3], sun: Vec3, backward: Backward, dense: 
     let medium = Medium { sigma_t: sigma, dims, voxel_size: 1.0, albedo: 0.95, g: 0.7 };
     let env = Environment { sun, ground_albedo: Some(0.3) };
     let dirs = sh::Quadrature::fibonacci(64);
-    let run = if dense { fast::light_dense } else { fast::light };
-    run(backward, &medium, &env, &COMPONENTS, &Effects::all(), 3, &dirs)
+    let kernel = if dense { Kernel::Dense } else { Kernel::Sparse };
+    fast::light_by(kernel, backward, &medium, &env, &COMPONENTS, &Effects::all(), 3, &dirs)
 }
 
 /// Compares the sparse sweep with the dense one at every voxel with medium.

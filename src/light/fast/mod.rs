@@ -344,10 +344,34 @@ impl<'a> Sweep<'a> {
     }
 }
 
+/// Which kernel marches the sweep.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Kernel {
+    /// [`sparse`]: the voxels with medium, from the tiles that reach them.
+    Sparse,
+    /// [`dense`]: every voxel (the reference).
+    Dense,
+}
+
 /// Lights every component in one sweep: they share every lookup weight and
 /// transmittance, and differ only in their background and sun terms. The
 /// result holds the voxels with medium (σt > 0).
 pub fn light(
+    backward: Backward,
+    medium: &Medium,
+    env: &Environment,
+    components: &[Component],
+    effects: &Effects,
+    bands: usize,
+    dirs: &Quadrature,
+) -> Vec<Lit> {
+    light_by(Kernel::Sparse, backward, medium, env, components, effects, bands, dirs)
+}
+
+/// [`light`] by either kernel (the dense one holds every voxel).
+#[allow(clippy::too_many_arguments)]
+pub fn light_by(
+    kernel: Kernel,
     backward: Backward,
     medium: &Medium,
     env: &Environment,
@@ -361,26 +385,16 @@ pub fn light(
         return Vec::new();
     }
     let sweep = Sweep::new(backward, medium, env, components, effects, bands, dirs);
-    let voxels: Vec<usize> =
-        medium.sigma_t.par_iter().enumerate().filter(|(_, s)| **s > 0.0).map(|(c, _)| c).collect();
-    let coeffs = sparse::sweep(&sweep, &voxels);
-    sweep.into_lit(coeffs, Some(voxels), env, bands)
-}
-
-/// [`light`] by the dense kernel: every voxel's coefficients (the reference).
-pub fn light_dense(
-    backward: Backward,
-    medium: &Medium,
-    env: &Environment,
-    components: &[Component],
-    effects: &Effects,
-    bands: usize,
-    dirs: &Quadrature,
-) -> Vec<Lit> {
-    if components.is_empty() {
-        return Vec::new();
+    match kernel {
+        Kernel::Sparse => {
+            let voxels: Vec<usize> =
+                medium.sigma_t.par_iter().enumerate().filter(|(_, s)| **s > 0.0).map(|(c, _)| c).collect();
+            let coeffs = sparse::sweep(&sweep, &voxels);
+            sweep.into_lit(coeffs, Some(voxels), env, bands)
+        }
+        Kernel::Dense => {
+            let coeffs = dense::sweep(&sweep);
+            sweep.into_lit(coeffs, None, env, bands)
+        }
     }
-    let sweep = Sweep::new(backward, medium, env, components, effects, bands, dirs);
-    let coeffs = dense::sweep(&sweep);
-    sweep.into_lit(coeffs, None, env, bands)
 }

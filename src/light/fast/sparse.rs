@@ -299,54 +299,9 @@ fn sweep_k<const K: usize>(sw: &Sweep, voxels: &[usize]) -> Vec<Vec<f32>> {
         // differ from the background and reaches a voxel with medium.
         cur.par_iter_mut().zip(prev.par_iter()).zip(samples.par_iter().zip(&needed_by)).for_each(
             |((cur, prev), (s, needed))| {
-                let (db, dc) = (s.march.taps[0].0, s.march.taps[0].1);
-                for t in (0..tiles).filter(|&t| needed[pos][t]) {
-                    let tile = grid.rect(t);
-                    // A cell reads the cells (db, dc) and one more along b
-                    // and c away in the slice before: those that differed
-                    // there make it differ.
-                    let mut differs = cloud_tiles[t];
-                    grid.meeting(tile.moved(db, dc, 1), |p| {
-                        differs = differs.union(prev.dirty[p].moved(-db - 1, -dc - 1, 1).intersect(tile));
-                    });
-                    // Rows of `differs` are marched over its width, and
-                    // what else differed two slices ago is set back to the
-                    // background, so that outside `differs` the slice holds
-                    // the background exactly (a cell marched from upstream
-                    // cells that were not needed holds a value no needed
-                    // cell reads, and must not be taken for the background).
-                    let stale = cur.dirty[t];
-                    let reset = |lanes: &mut [f32], ic: usize, b0: isize, b1: isize| {
-                        if b0 > b1 {
-                            return;
-                        }
-                        let (n, w) = (shape.at(b0 as usize, ic), (b1 - b0 + 1) as usize);
-                        lanes[n..n + w].fill(1.0);
-                        for c in 0..nc {
-                            lanes[l(c) * len + n..][..w].fill(s.background[c]);
-                            lanes[q(c) * len + n..][..w].fill(0.0);
-                        }
-                    };
-                    let rows = stale.union(differs);
-                    for ic in rows.c0..=rows.c1 {
-                        let row = ic as usize;
-                        let marched = !differs.is_empty() && (differs.c0..=differs.c1).contains(&ic);
-                        let (m0, m1) = (differs.b0, differs.b1);
-                        if marched {
-                            let (b0, b1) = (m0 as usize, m1 as usize + 1);
-                            march_row(sw, s, prev, &mut cur.lanes, row, b0, b1, &sigma, &slice_tsun);
-                        }
-                        if !stale.is_empty() && (stale.c0..=stale.c1).contains(&ic) {
-                            if marched {
-                                reset(&mut cur.lanes, row, stale.b0, stale.b1.min(m0 - 1));
-                                reset(&mut cur.lanes, row, stale.b0.max(m1 + 1), stale.b1);
-                            } else {
-                                reset(&mut cur.lanes, row, stale.b0, stale.b1);
-                            }
-                        }
-                    }
-                    cur.dirty[t] = differs;
-                }
+                let slice =
+                    Marching { sw, grid: &grid, cloud: cloud_tiles, sigma: &sigma, t_sun: &slice_tsun };
+                slice.sample(s, &needed[pos], prev, cur)
             },
         );
 
@@ -394,6 +349,93 @@ fn sweep_k<const K: usize>(sw: &Sweep, voxels: &[usize]) -> Vec<Vec<f32>> {
         std::mem::swap(&mut prev, &mut cur);
     }
     out
+}
+
+/// What marching one slice reads: the sweep, the slice's tiles and the
+/// rectangles of their voxels with medium, its σt and transmittance to the
+/// sun.
+struct Marching<'a> {
+    sw: &'a Sweep<'a>,
+    grid: &'a Tiles,
+    cloud: &'a [Rect],
+    sigma: &'a [f32],
+    t_sun: &'a [f32],
+}
+
+impl Marching<'_> {
+    /// Marches sample `s` through the tiles `needed` marks whose light can
+    /// differ from the background (with AVX2 where the processor has it:
+    /// the same operations in the same order, eight lanes at a time, so the
+    /// same values).
+    fn sample(&self, s: &Sample, needed: &[bool], prev: &Slice, cur: &mut Slice) {
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: the processor has AVX2 (checked just above).
+            return unsafe { self.sample_avx2(s, needed, prev, cur) };
+        }
+        self.sample_any(s, needed, prev, cur)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn sample_avx2(&self, s: &Sample, needed: &[bool], prev: &Slice, cur: &mut Slice) {
+        self.sample_any(s, needed, prev, cur)
+    }
+
+    #[inline(always)]
+    fn sample_any(&self, s: &Sample, needed: &[bool], prev: &Slice, cur: &mut Slice) {
+        let sw = self.sw;
+        let (shape, nc, len) = (sw.shape, sw.nc, lane_len(&sw.shape));
+        let (l, q) = (|c: usize| 1 + c, |c: usize| 1 + nc + c);
+        let (db, dc) = (s.march.taps[0].0, s.march.taps[0].1);
+        for t in (0..self.grid.count()).filter(|&t| needed[t]) {
+            let tile = self.grid.rect(t);
+            // A cell reads the cells (db, dc) and one more along b
+            // and c away in the slice before: those that differed
+            // there make it differ.
+            let mut differs = self.cloud[t];
+            self.grid.meeting(tile.moved(db, dc, 1), |p| {
+                differs = differs.union(prev.dirty[p].moved(-db - 1, -dc - 1, 1).intersect(tile));
+            });
+            // Rows of `differs` are marched over its width, and
+            // what else differed two slices ago is set back to the
+            // background, so that outside `differs` the slice holds
+            // the background exactly (a cell marched from upstream
+            // cells that were not needed holds a value no needed
+            // cell reads, and must not be taken for the background).
+            let stale = cur.dirty[t];
+            let reset = |lanes: &mut [f32], ic: usize, b0: isize, b1: isize| {
+                if b0 > b1 {
+                    return;
+                }
+                let (n, w) = (shape.at(b0 as usize, ic), (b1 - b0 + 1) as usize);
+                lanes[n..n + w].fill(1.0);
+                for c in 0..nc {
+                    lanes[l(c) * len + n..][..w].fill(s.background[c]);
+                    lanes[q(c) * len + n..][..w].fill(0.0);
+                }
+            };
+            let rows = stale.union(differs);
+            for ic in rows.c0..=rows.c1 {
+                let row = ic as usize;
+                let marched = !differs.is_empty() && (differs.c0..=differs.c1).contains(&ic);
+                let (m0, m1) = (differs.b0, differs.b1);
+                if marched {
+                    let (b0, b1) = (m0 as usize, m1 as usize + 1);
+                    march_row(sw, s, prev, &mut cur.lanes, row, b0, b1, self.sigma, self.t_sun);
+                }
+                if !stale.is_empty() && (stale.c0..=stale.c1).contains(&ic) {
+                    if marched {
+                        reset(&mut cur.lanes, row, stale.b0, stale.b1.min(m0 - 1));
+                        reset(&mut cur.lanes, row, stale.b0.max(m1 + 1), stale.b1);
+                    } else {
+                        reset(&mut cur.lanes, row, stale.b0, stale.b1);
+                    }
+                }
+            }
+            cur.dirty[t] = differs;
+        }
+    }
 }
 
 /// A lane's length: a padded slice, and room for a whole tile row read
