@@ -364,9 +364,7 @@ struct Marching<'a> {
 
 impl Marching<'_> {
     /// Marches sample `s` through the tiles `needed` marks whose light can
-    /// differ from the background (with AVX2 where the processor has it:
-    /// the same operations in the same order, eight lanes at a time, so the
-    /// same values).
+    /// differ from the background.
     fn sample(&self, s: &Sample, needed: &[bool], prev: &Slice, cur: &mut Slice) {
         #[cfg(target_arch = "x86_64")]
         if std::is_x86_feature_detected!("avx2") {
@@ -376,6 +374,9 @@ impl Marching<'_> {
         self.sample_any(s, needed, prev, cur)
     }
 
+    /// [`Marching::sample`] compiled for AVX2: the same operations in the
+    /// same order, eight lanes at a time instead of four, so the same
+    /// values (no fused multiply-add is enabled).
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
     unsafe fn sample_avx2(&self, s: &Sample, needed: &[bool], prev: &Slice, cur: &mut Slice) {
@@ -438,6 +439,19 @@ impl Marching<'_> {
     }
 }
 
+/// The bilinear upstream value of a tile row's cells from one lane of the
+/// slice before, the taps given as offsets of the row's first cell.
+#[inline(always)]
+fn upstream_row(p: &[f32], taps: &[(usize, f32); 4], out: &mut [f32; TILE_B]) {
+    let row =
+        |i: usize| -> &[f32; TILE_B] { p[taps[i].0..taps[i].0 + TILE_B].try_into().expect("a tile row") };
+    let (r0, r1, r2, r3) = (row(0), row(1), row(2), row(3));
+    let [w0, w1, w2, w3] = taps.map(|t| t.1);
+    for x in 0..TILE_B {
+        out[x] = w0 * r0[x] + w1 * r1[x] + w2 * r2[x] + w3 * r3[x];
+    }
+}
+
 /// A lane's length: a padded slice, and room for a whole tile row read
 /// past its end (the march reads [`TILE_B`] cells whatever the tile's width).
 fn lane_len(shape: &crate::light::sweep::SliceShape) -> usize {
@@ -479,14 +493,7 @@ fn march_row(
     // A whole tile row of each tap, whatever the tile's width: fixed-length
     // runs the compiler vectorises.
     let upstream = |lane: usize, out: &mut [f32; TILE_B]| {
-        let p = &prev.lanes[lane * len..(lane + 1) * len];
-        let row =
-            |i: usize| -> &[f32; TILE_B] { p[taps[i].0..taps[i].0 + TILE_B].try_into().expect("a tile row") };
-        let (r0, r1, r2, r3) = (row(0), row(1), row(2), row(3));
-        let [w0, w1, w2, w3] = taps.map(|t| t.1);
-        for x in 0..TILE_B {
-            out[x] = w0 * r0[x] + w1 * r1[x] + w2 * r2[x] + w3 * r3[x];
-        }
+        upstream_row(&prev.lanes[lane * len..(lane + 1) * len], &taps, out)
     };
     let forward = if sw.forward_scattering { 1.0 } else { 0.0 };
     let (mut t_up, mut l_up, mut q_up, mut j_up) =
