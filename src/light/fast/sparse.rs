@@ -1,26 +1,30 @@
 //! The fast mode's sparse kernel: the dense kernel's sweep
-//! ([`super::dense`]), with the work that cannot change anything left out.
+//! ([`super::dense`]), with the work that cannot change anything left out
+//! (docs/lighting.md, "Sparse sweeps").
 //!
-//! - **Marching**: per forward sample, a slice is marched in tiles of
-//!   [`TILE`]² voxels, and only the tiles whose light can differ from the
-//!   background: those with medium, and those whose upstream taps read a
-//!   tile that differed in the slice before. Elsewhere the light is the
-//!   background (T = 1, nothing emitted), which the slice buffers hold
-//!   already; a tile that differed two slices ago is reset to it. A cloud's
-//!   shadow and scattered light still cross the clear air between clouds,
-//!   voxel by voxel, as in the dense sweep.
+//! - **Marching**: a slice is cut into tiles of [`TILE_B`] × [`TILE_C`]
+//!   voxels. Per forward sample, each tile carries the rectangle of its
+//!   cells whose light may differ from the background (T = 1, nothing
+//!   emitted): its voxels with medium, and the cells whose taps read a
+//!   cell that differed in the slice before. A backward pass per sample
+//!   marks the tiles whose light reaches a cell whose coefficients are
+//!   formed; only those are marched, over their rectangle's rows. What
+//!   differed two slices ago is set back to the background, so outside
+//!   the rectangles the slice buffers hold the background exactly. A
+//!   cloud's shadow and scattered light still cross the clear air between
+//!   clouds, voxel by voxel, as in the dense sweep.
 //! - **Projecting**: the SH coefficients, and each sample's J and emission
 //!   from them, are formed only at the voxels with medium (the result) and
-//!   at those whose J a voxel with medium in the next slice borrows through
-//!   its taps. Clear voxels elsewhere scatter nothing (T = 1), so their
-//!   J is never used.
+//!   at the cells whose J a voxel with medium in the next slice borrows
+//!   through its taps. Clear voxels elsewhere scatter nothing (T = 1), so
+//!   their J is never used.
 //!
 //! Each value is computed by the same expression, in the same order, as in
 //! the dense kernel; where the dense kernel marches a background through
 //! clear air, its bilinear weights (summing to 1 within rounding) may move
-//! the last bits, so the two agree within f32 rounding (tests/fast/light.rs
-//! compares them). Every value is computed by one task, so the result does
-//! not depend on the thread count.
+//! the last bits, so the two agree within f32 rounding
+//! (tests/fast/light_sparse.rs compares them). Every value is computed by
+//! one task, so the result does not depend on the thread count.
 
 use rayon::prelude::*;
 
