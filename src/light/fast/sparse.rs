@@ -496,18 +496,16 @@ fn march_row(
     let taps = s.march.taps.map(|(db, dc, wt)| ((n0 as isize + db + dc * shape.width as isize) as usize, wt));
     // A whole tile row of each tap, whatever the tile's width: fixed-length
     // runs the compiler vectorises.
-    let upstream = |lane: usize, out: &mut [f32; TILE_B]| {
-        upstream_row(&prev.lanes[lane * len..(lane + 1) * len], &taps, out)
-    };
+    let lane = |i: usize| &prev.lanes[i * len..(i + 1) * len];
     let forward = if sw.forward_scattering { 1.0 } else { 0.0 };
     let (mut t_up, mut l_up, mut q_up, mut j_up) =
         ([0.0; TILE_B], [0.0; TILE_B], [0.0; TILE_B], [0.0; TILE_B]);
-    upstream(0, &mut t_up);
+    upstream_row(lane(0), &taps, &mut t_up);
     cur[n0..n0 + w].copy_from_slice(&t_here[..w]);
     for c in 0..nc {
-        upstream(1 + c, &mut l_up);
-        upstream(1 + nc + c, &mut q_up);
-        upstream(1 + 2 * nc + c, &mut j_up);
+        upstream_row(lane(1 + c), &taps, &mut l_up);
+        upstream_row(lane(1 + nc + c), &taps, &mut q_up);
+        upstream_row(lane(1 + 2 * nc + c), &taps, &mut j_up);
         let phase = s.sun_phase[c];
         let mut l_out = [0.0f32; TILE_B];
         for x in 0..TILE_B {
