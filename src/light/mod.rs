@@ -439,10 +439,19 @@ pub fn light(density: &ScalarGrid, settings: &Settings) -> Result<IncidentLight>
                 LightMode::Fast => fast::Backward::Reflected,
                 _ => fast::Backward::Background,
             };
-            fast::light(backward, &medium, &env, &wanted, &settings.effects, settings.bands, &dirs)
-                .into_iter()
-                .map(Some)
-                .collect()
+            fast::light(
+                fast::Kernel::Sparse,
+                backward,
+                &medium,
+                &env,
+                &wanted,
+                &settings.effects,
+                settings.bands,
+                &dirs,
+            )
+            .into_iter()
+            .map(Some)
+            .collect()
         }
         LightMode::PathTraced => {
             let cloud = Medium {

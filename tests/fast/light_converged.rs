@@ -18,10 +18,18 @@ fn solve(albedo: f32, method: Method, tolerance: f64, max: usize) -> (Lit, Conve
     let env = Environment { sun: Vec3::new(0.3, 0.2, 0.93).normalize(), ground_albedo: Some(0.3) };
     let effects = Effects::all();
     let dirs = sh::Quadrature::fibonacci(64);
-    let start =
-        fast::light(fast::Backward::Background, &medium, &env, &[Component::Sun], &effects, BANDS, &dirs)
-            .pop()
-            .unwrap();
+    let start = fast::light(
+        fast::Kernel::Sparse,
+        fast::Backward::Background,
+        &medium,
+        &env,
+        &[Component::Sun],
+        &effects,
+        BANDS,
+        &dirs,
+    )
+    .pop()
+    .unwrap();
     converged::light_with(
         method,
         &medium,

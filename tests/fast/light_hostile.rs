@@ -55,6 +55,7 @@ fn a_diverging_converged_solve_is_refused() {
     let dirs = sh::Quadrature::fibonacci(32);
     for method in [Method::Plain, Method::Accelerated] {
         let start = fast::light(
+            fast::Kernel::Sparse,
             fast::Backward::Background,
             &medium,
             &env,

@@ -35,7 +35,7 @@ fn light(sigma: &[f32], dims: [usize; 3], sun: Vec3, backward: Backward, dense: 
     let env = Environment { sun, ground_albedo: Some(0.3) };
     let dirs = sh::Quadrature::fibonacci(64);
     let kernel = if dense { Kernel::Dense } else { Kernel::Sparse };
-    fast::light_by(kernel, backward, &medium, &env, &COMPONENTS, &Effects::all(), 3, &dirs)
+    fast::light(kernel, backward, &medium, &env, &COMPONENTS, &Effects::all(), 3, &dirs)
 }
 
 /// Compares the sparse sweep with the dense one at every voxel with medium.

@@ -355,22 +355,10 @@ pub enum Kernel {
 
 /// Lights every component in one sweep: they share every lookup weight and
 /// transmittance, and differ only in their background and sun terms. The
-/// result holds the voxels with medium (σt > 0).
-pub fn light(
-    backward: Backward,
-    medium: &Medium,
-    env: &Environment,
-    components: &[Component],
-    effects: &Effects,
-    bands: usize,
-    dirs: &Quadrature,
-) -> Vec<Lit> {
-    light_by(Kernel::Sparse, backward, medium, env, components, effects, bands, dirs)
-}
-
-/// [`light`] by either kernel (the dense one holds every voxel).
+/// sparse kernel's result holds the voxels with medium (σt > 0), the
+/// dense one's every voxel.
 #[allow(clippy::too_many_arguments)]
-pub fn light_by(
+pub fn light(
     kernel: Kernel,
     backward: Backward,
     medium: &Medium,
